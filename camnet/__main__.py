@@ -1,0 +1,3 @@
+from camnet.cli import main
+
+main()

@@ -1,0 +1,366 @@
+"""The shared file formats (docs/formats.md): observations CSV, intrinsics JSON, calibration JSON,
+ground-truth JSON. Readers give errors that name the file, the line and the problem."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from camnet.errors import InputError
+from camnet.geometry.camera import PinholeCamera
+
+OBSERVATIONS_HEADER = ["camera_id", "timestamp", "u1", "v1", "u2", "v2"]
+CALIBRATION_FORMAT = "camnet.calibration/1"
+GROUND_TRUTH_FORMAT = "camnet.ground_truth/1"
+
+
+def camera_sort_key(camera_id: str) -> tuple:
+    """Integers sort numerically and before strings, so '2' < '10' and the reference is well defined."""
+    s = str(camera_id)
+    try:
+        return (0, int(s), s)
+    except ValueError:
+        return (1, 0, s)
+
+
+def sorted_ids(ids) -> list[str]:
+    return sorted({str(i) for i in ids}, key=camera_sort_key)
+
+
+# --------------------------------------------------------------------------------------------
+# Observations
+# --------------------------------------------------------------------------------------------
+@dataclass
+class Observations:
+    """One row per camera per frame. uv1/uv2 are NaN where that LED was not seen.
+
+    `line` keeps each row's line number in the file (1-based, header = 1) for messages.
+    """
+
+    camera_id: np.ndarray  # (n,) str
+    timestamp: np.ndarray  # (n,) float seconds, shared clock
+    uv1: np.ndarray  # (n, 2) distorted pixels
+    uv2: np.ndarray  # (n, 2)
+    line: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.timestamp)
+
+    @property
+    def camera_ids(self) -> list[str]:
+        return sorted_ids(self.camera_id)
+
+    def subset(self, mask: np.ndarray) -> Observations:
+        return Observations(self.camera_id[mask], self.timestamp[mask], self.uv1[mask], self.uv2[mask],
+                            None if self.line is None else self.line[mask])
+
+    def sorted_by_time(self) -> Observations:
+        order = np.lexsort((self.camera_id, self.timestamp))
+        return self.subset(order)
+
+
+def _parse_float(text: str, *, path: Path, line: int, column: str, allow_empty: bool) -> float:
+    text = text.strip()
+    if text == "":
+        if allow_empty:
+            return math.nan
+        raise InputError(f"column '{column}' is empty; a number is required", where=f"{path}:{line}")
+    try:
+        value = float(text)
+    except ValueError:
+        raise InputError(f"column '{column}' is not a number: {text!r}", where=f"{path}:{line}") from None
+    if not math.isfinite(value):
+        raise InputError(f"column '{column}' is not finite: {text!r}", where=f"{path}:{line}")
+    return value
+
+
+def read_observations(path: str | Path) -> Observations:
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("observations file not found", where=str(path))
+    cams: list[str] = []
+    ts: list[float] = []
+    rows_uv: list[tuple[float, float, float, float]] = []
+    lines: list[int] = []
+    with path.open(newline="") as f:
+        reader = csv.reader(f)
+        try:
+            header = next(reader)
+        except StopIteration:
+            raise InputError(f"file is empty; expected the header {','.join(OBSERVATIONS_HEADER)}",
+                             where=f"{path}:1") from None
+        header = [h.strip() for h in header]
+        missing = [h for h in OBSERVATIONS_HEADER if h not in header]
+        if missing:
+            raise InputError(
+                f"missing column(s) {', '.join(missing)}; expected the header "
+                f"{','.join(OBSERVATIONS_HEADER)}, found {','.join(header)}",
+                where=f"{path}:1",
+            )
+        idx = [header.index(h) for h in OBSERVATIONS_HEADER]
+        for lineno, row in enumerate(reader, start=2):
+            if not row or all(c.strip() == "" for c in row):
+                continue
+            if len(row) < len(header):
+                raise InputError(f"expected {len(header)} columns, found {len(row)}", where=f"{path}:{lineno}")
+            cam = row[idx[0]].strip()
+            if cam == "":
+                raise InputError("column 'camera_id' is empty", where=f"{path}:{lineno}")
+            t = _parse_float(row[idx[1]], path=path, line=lineno, column="timestamp", allow_empty=False)
+            vals = [
+                _parse_float(row[i], path=path, line=lineno, column=name, allow_empty=True)
+                for i, name in zip(idx[2:], OBSERVATIONS_HEADER[2:], strict=True)
+            ]
+            for a, b, name in ((vals[0], vals[1], "u1,v1"), (vals[2], vals[3], "u2,v2")):
+                if math.isnan(a) != math.isnan(b):
+                    raise InputError(f"LED '{name}' has one coordinate but not the other",
+                                     where=f"{path}:{lineno}")
+            if all(math.isnan(v) for v in vals):
+                raise InputError("row has neither LED; omit rows where no LED was seen",
+                                 where=f"{path}:{lineno}")
+            cams.append(cam)
+            ts.append(t)
+            rows_uv.append(tuple(vals))
+            lines.append(lineno)
+    if not cams:
+        raise InputError("no observation rows after the header", where=str(path))
+    uv = np.asarray(rows_uv, dtype=float)
+    return Observations(np.asarray(cams, dtype=object), np.asarray(ts), uv[:, :2].copy(), uv[:, 2:].copy(),
+                        np.asarray(lines))
+
+
+def write_observations(path: str | Path, obs: Observations) -> None:
+    def cell(x: float) -> str:
+        return "" if math.isnan(x) else f"{x:.4f}"
+
+    o = obs.sorted_by_time()
+    with _atomic_text(path) as f:
+        f.write(",".join(OBSERVATIONS_HEADER) + "\n")
+        for cam, t, a, b in zip(o.camera_id, o.timestamp, o.uv1, o.uv2, strict=True):
+            f.write(f"{cam},{t:.6f},{cell(a[0])},{cell(a[1])},{cell(b[0])},{cell(b[1])}\n")
+
+
+def group_frames(timestamps: np.ndarray, tolerance_s: float) -> np.ndarray:
+    """Frame index per row: rows whose timestamps lie within `tolerance_s` of the previous one join it."""
+    order = np.argsort(timestamps, kind="stable")
+    ts = timestamps[order]
+    new = np.ones(len(ts), dtype=bool)
+    new[1:] = np.diff(ts) > tolerance_s
+    frame_sorted = np.cumsum(new) - 1
+    out = np.empty(len(ts), dtype=np.int64)
+    out[order] = frame_sorted
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Intrinsics
+# --------------------------------------------------------------------------------------------
+def _load_json(path: Path, what: str) -> Any:
+    if not path.is_file():
+        raise InputError(f"{what} file not found", where=str(path))
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise InputError(f"not valid JSON: {e.msg}", where=f"{path}:{e.lineno}") from None
+
+
+def parse_intrinsics_entry(entry: Any, *, where: str) -> PinholeCamera:
+    if not isinstance(entry, dict):
+        raise InputError("expected an object with width, height, fx, fy, cx, cy, dist", where=where)
+    vals = {}
+    for key in ("width", "height", "fx", "fy", "cx", "cy"):
+        if key not in entry:
+            raise InputError(f"missing key '{key}'", where=where)
+        v = entry[key]
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+            raise InputError(f"'{key}' must be a number, found {v!r}", where=where)
+        vals[key] = v
+    for key in ("width", "height", "fx", "fy"):
+        if vals[key] <= 0:
+            raise InputError(f"'{key}' must be > 0, found {vals[key]!r}", where=where)
+    dist = entry.get("dist", [0.0] * 5)
+    if (not isinstance(dist, list) or not all(isinstance(d, (int, float)) for d in dist)
+            or len(dist) not in (4, 5, 0)):
+        raise InputError(f"'dist' must be a list of 5 numbers [k1, k2, p1, p2, k3], found {dist!r}", where=where)
+    dist = [float(d) for d in dist] + [0.0] * (5 - len(dist))
+    return PinholeCamera(int(vals["width"]), int(vals["height"]), float(vals["fx"]), float(vals["fy"]),
+                         float(vals["cx"]), float(vals["cy"]), tuple(dist))
+
+
+def read_intrinsics(path: str | Path) -> dict[str, PinholeCamera]:
+    path = Path(path)
+    data = _load_json(path, "intrinsics")
+    if not isinstance(data, dict) or not isinstance(data.get("cameras"), dict):
+        raise InputError('expected {"cameras": {"<id>": {...}}} at the top level', where=str(path))
+    out = {}
+    for cam_id, entry in data["cameras"].items():
+        out[str(cam_id)] = parse_intrinsics_entry(entry, where=f"{path}: cameras.{cam_id}")
+    if not out:
+        raise InputError("'cameras' is empty", where=str(path))
+    return out
+
+
+def write_intrinsics(path: str | Path, cameras: dict[str, PinholeCamera]) -> None:
+    data = {"cameras": {cid: cameras[cid].to_dict() for cid in sorted_ids(cameras)}}
+    _atomic_write_json(path, data)
+
+
+# --------------------------------------------------------------------------------------------
+# Calibration and ground truth
+# --------------------------------------------------------------------------------------------
+@dataclass
+class CameraPose:
+    R_world_camera: np.ndarray
+    t_world_camera: np.ndarray
+    covariance: np.ndarray | None = None  # 6×6 [centre, rotation], world axes (docs/conventions.md)
+    extra: dict | None = None
+
+    @property
+    def T_world_camera(self) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, :3] = self.R_world_camera
+        T[:3, 3] = self.t_world_camera
+        return T
+
+
+@dataclass
+class Calibration:
+    reference_camera: str
+    wand_length_m: float
+    cameras: dict[str, CameraPose]
+    uncalibrated: dict[str, str] | None = None  # camera -> reason
+    summary: dict | None = None
+
+
+def write_calibration(path: str | Path, calib: Calibration) -> None:
+    cams = {}
+    for cid in sorted_ids(calib.cameras):
+        c = calib.cameras[cid]
+        entry: dict[str, Any] = {
+            "R_world_camera": np.asarray(c.R_world_camera).tolist(),
+            "t_world_camera": np.asarray(c.t_world_camera).tolist(),
+        }
+        if c.covariance is not None:
+            entry["covariance"] = np.asarray(c.covariance).tolist()
+        if c.extra:
+            entry.update(c.extra)
+        cams[cid] = entry
+    data: dict[str, Any] = {
+        "format": CALIBRATION_FORMAT,
+        "reference_camera": calib.reference_camera,
+        "wand_length_m": calib.wand_length_m,
+        "covariance_convention": "6x6 over [camera centre (m), rotation (rad)] in world axes; "
+                                 "t = t_mean + dt, R = exp(dtheta^) R_mean",
+        "cameras": cams,
+    }
+    if calib.uncalibrated:
+        data["uncalibrated"] = {cid: calib.uncalibrated[cid] for cid in sorted_ids(calib.uncalibrated)}
+    if calib.summary:
+        data["summary"] = calib.summary
+    _atomic_write_json(path, data)
+
+
+def _read_pose(entry: Any, *, where: str, need_cov: bool = False) -> CameraPose:
+    if not isinstance(entry, dict):
+        raise InputError("expected an object with R_world_camera and t_world_camera", where=where)
+    try:
+        R = np.asarray(entry["R_world_camera"], dtype=float)
+        t = np.asarray(entry["t_world_camera"], dtype=float)
+    except KeyError as e:
+        raise InputError(f"missing key {e.args[0]!r}", where=where) from None
+    except (TypeError, ValueError):
+        raise InputError("R_world_camera / t_world_camera must be numeric arrays", where=where) from None
+    if R.shape != (3, 3) or t.shape != (3,):
+        raise InputError(f"R_world_camera must be 3x3 and t_world_camera 3, found {R.shape} and {t.shape}",
+                         where=where)
+    if abs(np.linalg.det(R) - 1.0) > 1e-3 or np.abs(R.T @ R - np.eye(3)).max() > 1e-3:
+        raise InputError("R_world_camera is not a rotation matrix", where=where)
+    cov = None
+    if "covariance" in entry:
+        cov = np.asarray(entry["covariance"], dtype=float)
+        if cov.shape != (6, 6):
+            raise InputError(f"covariance must be 6x6, found {cov.shape}", where=where)
+    elif need_cov:
+        raise InputError("missing key 'covariance'", where=where)
+    extra = {k: v for k, v in entry.items() if k not in ("R_world_camera", "t_world_camera", "covariance")}
+    return CameraPose(R, t, cov, extra or None)
+
+
+def read_calibration(path: str | Path) -> Calibration:
+    path = Path(path)
+    data = _load_json(path, "calibration")
+    if not isinstance(data, dict) or not isinstance(data.get("cameras"), dict):
+        raise InputError('expected {"format": ..., "cameras": {...}}', where=str(path))
+    fmt = data.get("format")
+    if fmt not in (CALIBRATION_FORMAT, GROUND_TRUTH_FORMAT):
+        raise InputError(f"unknown format {fmt!r}; expected {CALIBRATION_FORMAT!r}", where=str(path))
+    cams = {str(k): _read_pose(v, where=f"{path}: cameras.{k}") for k, v in data["cameras"].items()}
+    ref = str(data.get("reference_camera", sorted_ids(cams)[0] if cams else ""))
+    return Calibration(ref, float(data.get("wand_length_m", math.nan)), cams,
+                       data.get("uncalibrated"), data.get("summary"))
+
+
+def write_ground_truth(path: str | Path, *, cameras: dict[str, tuple[np.ndarray, np.ndarray]],
+                       wand_length_m: float, scenario: dict, extra: dict | None = None) -> None:
+    ids = sorted_ids(cameras)
+    data: dict[str, Any] = {
+        "format": GROUND_TRUTH_FORMAT,
+        "frame": "scenario world (z up); camnet scores in the reference camera's frame",
+        "reference_camera": ids[0],
+        "wand_length_m": wand_length_m,
+        "scenario": scenario,
+        "cameras": {
+            cid: {"R_world_camera": np.asarray(cameras[cid][0]).tolist(),
+                  "t_world_camera": np.asarray(cameras[cid][1]).tolist()}
+            for cid in ids
+        },
+    }
+    if extra:
+        data.update(extra)
+    _atomic_write_json(path, data)
+
+
+def read_ground_truth(path: str | Path) -> Calibration:
+    return read_calibration(path)
+
+
+# --------------------------------------------------------------------------------------------
+# Atomic writes: a crash never leaves a half-written file behind.
+# --------------------------------------------------------------------------------------------
+class _atomic_text:
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+
+    def __enter__(self):
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd, self.tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", dir=self.path.parent)
+        self.f = os.fdopen(fd, "w", newline="")
+        return self.f
+
+    def __exit__(self, exc_type, exc, tb):
+        self.f.flush()
+        os.fsync(self.f.fileno())
+        self.f.close()
+        if exc_type is None:
+            os.replace(self.tmp, self.path)
+        else:
+            os.unlink(self.tmp)
+        return False
+
+
+def _atomic_write_json(path: str | Path, data: Any) -> None:
+    with _atomic_text(path) as f:
+        json.dump(data, f, indent=1)
+        f.write("\n")
+
+
+def atomic_write_json(path: str | Path, data: Any) -> None:
+    _atomic_write_json(path, data)

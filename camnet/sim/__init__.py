@@ -1,0 +1,1 @@
+"""Simulation: synthetic worlds (scenarios), the simulated radio network runner, metrics and plots."""

@@ -1,0 +1,458 @@
+"""Synthetic worlds: cameras at known poses and an LED wand moving through them.
+
+A scenario is defined by a TOML file in configs/scenarios/ (docs/scenarios.md says what each key means).
+`build_scenario(name_or_path, seed)` gives a `Scenario`, deterministic by seed, that
+* knows every camera's intrinsics and true pose (`T_world_cam`),
+* gives the wand's two LED positions at any time (`wand_at(t)`, continuous, for the mock camera),
+* renders the observations file rows the cameras would produce (`observations()`), with pixel noise and
+  the realism options (dropped LEDs, reflections, identity swaps).
+
+World frame: metres, z up. Camera frames follow docs/conventions.md.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from camnet.calib.formats import Observations, sorted_ids
+from camnet.errors import ConfigError
+from camnet.geometry import so3
+from camnet.geometry.camera import PinholeCamera
+
+SCENARIO_DIR = Path(__file__).resolve().parents[2] / "configs" / "scenarios"
+_TRAJ_RATE_HZ = 100.0  # internal sampling of the wand trajectory before spline interpolation
+
+
+# --------------------------------------------------------------------------------------------
+# Config
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Realism:
+    drop_rate: float = 0.0  # per LED per camera-frame: the LED is not reported
+    reflection_rate: float = 0.0  # per camera-frame row: one LED replaced by a stray blob nearby
+    reflection_offset_px: tuple[float, float] = (8.0, 60.0)
+    swap_rate: float = 0.0  # per camera-frame row with both LEDs: LED identities exchanged
+    min_separation_px: float = 4.0  # LEDs closer than this in an image are unresolvable: the row is dropped
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    name: str
+    description: str
+    layout: str  # "cube_planes" | "room_ceiling"
+    size_m: tuple[float, float, float]
+    camera_count: int
+    layout_options: dict[str, Any]
+    resolutions: tuple[tuple[int, int, float, float], ...]  # (width, height, f_min_px, f_max_px)
+    principal_jitter_px: float
+    distortion: dict[str, tuple[float, float]]  # coefficient -> (min, max)
+    sigma_px: float
+    wand_length_m: float
+    wand_speed_mps: float
+    wand_wall_margin_m: float
+    wand_height_range_m: tuple[float, float] | None
+    wand_turn_rate_rad_s: float
+    rate_hz: float
+    duration_s: float
+    realism: Realism = field(default_factory=Realism)
+
+    @property
+    def frame_count(self) -> int:
+        return int(round(self.duration_s * self.rate_hz))
+
+
+def scenario_names() -> list[str]:
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+
+
+def _resolve(name_or_path: str | Path) -> Path:
+    p = Path(name_or_path)
+    if p.suffix == ".toml" and p.is_file():
+        return p
+    cand = SCENARIO_DIR / f"{name_or_path}.toml"
+    if cand.is_file():
+        return cand
+    raise ConfigError(f"unknown scenario {str(name_or_path)!r}; known: {', '.join(scenario_names())} "
+                      f"(or give a path to a .toml file)")
+
+
+def _get(d: dict, key: str, typ, where: str, default=None):
+    if key not in d:
+        if default is not None:
+            return default
+        raise ConfigError(f"missing key '{key}'", where=where)
+    v = d[key]
+    if typ is float and isinstance(v, int) and not isinstance(v, bool):
+        v = float(v)
+    if not isinstance(v, typ) or isinstance(v, bool) and typ is not bool:
+        raise ConfigError(f"'{key}' must be {typ.__name__}, found {v!r}", where=where)
+    return v
+
+
+def load_scenario_config(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> ScenarioConfig:
+    path = _resolve(name_or_path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"not valid TOML: {e}", where=str(path)) from None
+    for k, v in (overrides or {}).items():
+        # "section.key" overrides, e.g. {"realism.swap_rate": 0.01, "wand.duration_s": 30}
+        sec, _, key = k.rpartition(".")
+        tgt = raw.setdefault(sec, {}) if sec else raw
+        tgt[key] = v
+    w = str(path)
+    world = raw.get("world", {})
+    cams = raw.get("cameras", {})
+    wand = raw.get("wand", {})
+    noise = raw.get("noise", {})
+    real = raw.get("realism", {})
+    res_list = _get(cams, "resolutions", list, f"{w} [cameras]")
+    resolutions = []
+    for r in res_list:
+        if not (isinstance(r, list) and len(r) == 4):
+            raise ConfigError(f"each of cameras.resolutions must be [width, height, f_min_px, f_max_px], found {r!r}",
+                              where=w)
+        resolutions.append((int(r[0]), int(r[1]), float(r[2]), float(r[3])))
+    dist = {k: (float(v[0]), float(v[1])) for k, v in cams.get("distortion", {}).items()}
+    for k in dist:
+        if k not in ("k1", "k2", "p1", "p2", "k3"):
+            raise ConfigError(f"unknown distortion coefficient {k!r}; expected k1, k2, p1, p2, k3",
+                              where=f"{w} [cameras.distortion]")
+    hr = wand.get("height_range_m")
+    cfg = ScenarioConfig(
+        name=str(raw.get("name", path.stem)),
+        description=str(raw.get("description", "")),
+        layout=_get(world, "layout", str, f"{w} [world]"),
+        size_m=tuple(float(x) for x in _get(world, "size_m", list, f"{w} [world]")),
+        camera_count=_get(cams, "count", int, f"{w} [cameras]"),
+        layout_options={k: v for k, v in cams.items() if k not in ("count", "resolutions", "distortion",
+                                                                   "principal_jitter_px")},
+        resolutions=tuple(resolutions),
+        principal_jitter_px=float(cams.get("principal_jitter_px", 0.0)),
+        distortion=dist,
+        sigma_px=_get(noise, "sigma_px", float, f"{w} [noise]"),
+        wand_length_m=_get(wand, "length_m", float, f"{w} [wand]"),
+        wand_speed_mps=_get(wand, "speed_mps", float, f"{w} [wand]"),
+        wand_wall_margin_m=_get(wand, "wall_margin_m", float, f"{w} [wand]"),
+        wand_height_range_m=None if hr is None else (float(hr[0]), float(hr[1])),
+        wand_turn_rate_rad_s=float(wand.get("turn_rate_rad_s", 1.0)),
+        rate_hz=_get(wand, "rate_hz", float, f"{w} [wand]"),
+        duration_s=_get(wand, "duration_s", float, f"{w} [wand]"),
+        realism=Realism(
+            drop_rate=float(real.get("drop_rate", 0.0)),
+            reflection_rate=float(real.get("reflection_rate", 0.0)),
+            reflection_offset_px=tuple(float(x) for x in real.get("reflection_offset_px", (8.0, 60.0))),
+            swap_rate=float(real.get("swap_rate", 0.0)),
+            min_separation_px=float(real.get("min_separation_px", 4.0)),
+        ),
+    )
+    if cfg.layout not in ("cube_planes", "room_ceiling"):
+        raise ConfigError(f"world.layout must be 'cube_planes' or 'room_ceiling', found {cfg.layout!r}", where=w)
+    if cfg.wand_length_m <= 0 or cfg.rate_hz <= 0 or cfg.duration_s <= 0 or cfg.camera_count < 2:
+        raise ConfigError("wand.length_m, wand.rate_hz and wand.duration_s must be > 0 and cameras.count ≥ 2",
+                          where=w)
+    for name in ("drop_rate", "reflection_rate", "swap_rate"):
+        v = getattr(cfg.realism, name)
+        if not 0.0 <= v < 1.0:
+            raise ConfigError(f"realism.{name} must be in [0, 1), found {v}", where=w)
+    return cfg
+
+
+# --------------------------------------------------------------------------------------------
+# Scenario
+# --------------------------------------------------------------------------------------------
+def look_rotation(forward: np.ndarray, down_hint: np.ndarray) -> np.ndarray:
+    """R_world_cam whose z axis is `forward` and whose y axis (image down) is closest to `down_hint`."""
+    z = forward / np.linalg.norm(forward)
+    y = down_hint - np.dot(down_hint, z) * z
+    if np.linalg.norm(y) < 1e-6:
+        y = np.cross(z, [1.0, 0.0, 0.0])
+    y /= np.linalg.norm(y)
+    x = np.cross(y, z)
+    return np.stack([x, y, z], axis=1)
+
+
+def _tilt(normal: np.ndarray, tilt_rad: float, azimuth_rad: float) -> np.ndarray:
+    a = np.cross(normal, [0.0, 0.0, 1.0])
+    if np.linalg.norm(a) < 1e-6:
+        a = np.array([1.0, 0.0, 0.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(normal, a)
+    axis = math.cos(azimuth_rad) * a + math.sin(azimuth_rad) * b
+    return so3.exp(axis * tilt_rad) @ normal
+
+
+@dataclass
+class Scenario:
+    config: ScenarioConfig
+    seed: int
+    intrinsics: dict[str, PinholeCamera]
+    T_world_cam: dict[str, np.ndarray]
+    frame_times_s: np.ndarray
+    _center: CubicSpline
+    _dir_t: np.ndarray
+    _dir_q: np.ndarray
+
+    @property
+    def camera_ids(self) -> list[str]:
+        return sorted_ids(self.intrinsics)
+
+    @property
+    def wand_length_m(self) -> float:
+        return self.config.wand_length_m
+
+    def wand_at(self, t_s: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+        """LED 1 and LED 2 world positions at time(s) t (continuous; clamped to the trajectory's span)."""
+        t = np.clip(np.asarray(t_s, dtype=float), self._dir_t[0], self._dir_t[-1])
+        c = self._center(t)
+        u = self._direction(t)
+        h = 0.5 * self.config.wand_length_m
+        return c + h * u, c - h * u
+
+    def _direction(self, t: np.ndarray) -> np.ndarray:
+        # linear interpolation of unit vectors, renormalised (samples are 10 ms apart: error ≪ 1e-4 rad)
+        idx = np.clip(np.searchsorted(self._dir_t, t, side="right") - 1, 0, len(self._dir_t) - 2)
+        t0, t1 = self._dir_t[idx], self._dir_t[idx + 1]
+        a = ((t - t0) / (t1 - t0))[..., None]
+        u = (1 - a) * self._dir_q[idx] + a * self._dir_q[idx + 1]
+        return u / np.linalg.norm(u, axis=-1, keepdims=True)
+
+    def project(self, camera_id: str, p_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """True (noise-free, distorted) pixels of world points in a camera and a visibility mask."""
+        cam = self.intrinsics[camera_id]
+        T = self.T_world_cam[camera_id]
+        p_cam = (np.asarray(p_world) - T[:3, 3]) @ T[:3, :3]
+        z = p_cam[..., 2]
+        safe = np.where(z[..., None] > 1e-6, p_cam, np.array([0.0, 0.0, 1.0]))
+        uv = cam.project(safe)
+        # distortion polynomials fold back far outside the image: require the undistorted point inside too
+        xy = safe[..., :2] / safe[..., 2:3]
+        ideal = cam.normalized_to_pixel(xy)
+        visible = (z > 0.05) & cam.in_image(uv) & cam.in_image(ideal, margin_px=-0.25 * cam.width)
+        return uv, visible
+
+    def observations(self, *, with_noise: bool = True) -> tuple[Observations, dict]:
+        """Observation rows for all frames, and a record of the injected corruptions."""
+        cfg = self.config
+        rng = np.random.default_rng([self.seed, 2])
+        P1, P2 = self.wand_at(self.frame_times_s)
+        rows_cam, rows_t, rows_a, rows_b = [], [], [], []
+        for cid in self.camera_ids:
+            uv1, vis1 = self.project(cid, P1)
+            uv2, vis2 = self.project(cid, P2)
+            sep = np.linalg.norm(uv1 - uv2, axis=1)
+            keep = (vis1 | vis2) & ~(vis1 & vis2 & (sep < cfg.realism.min_separation_px))
+            idx = np.flatnonzero(keep)
+            a = np.where(vis1[idx, None], uv1[idx], np.nan)
+            b = np.where(vis2[idx, None], uv2[idx], np.nan)
+            rows_cam.append(np.full(len(idx), cid, dtype=object))
+            rows_t.append(self.frame_times_s[idx])
+            rows_a.append(a)
+            rows_b.append(b)
+        cam = np.concatenate(rows_cam)
+        t = np.concatenate(rows_t)
+        a = np.concatenate(rows_a)
+        b = np.concatenate(rows_b)
+        if with_noise:
+            a = a + rng.normal(0.0, cfg.sigma_px, a.shape)
+            b = b + rng.normal(0.0, cfg.sigma_px, b.shape)
+        injected = self._corrupt(rng, cam, t, a, b)
+        keep = ~(np.isnan(a[:, 0]) & np.isnan(b[:, 0]))
+        obs = Observations(cam[keep], t[keep], a[keep], b[keep]).sorted_by_time()
+        return obs, injected
+
+    def _corrupt(self, rng, cam, t, a, b) -> dict:
+        r = self.config.realism
+        n = len(t)
+        injected: dict[str, Any] = {"dropped_leds": 0, "reflections": [], "swaps": []}
+        if r.drop_rate > 0:
+            for arr in (a, b):
+                d = (rng.random(n) < r.drop_rate) & ~np.isnan(arr[:, 0])
+                arr[d] = np.nan
+                injected["dropped_leds"] += int(d.sum())
+        if r.reflection_rate > 0:
+            for i in np.flatnonzero(rng.random(n) < r.reflection_rate):
+                led = int(rng.integers(2))
+                arr = a if led == 0 else b
+                if np.isnan(arr[i, 0]):
+                    arr = b if led == 0 else a
+                    led = 1 - led
+                cam_model = self.intrinsics[str(cam[i])]
+                for _ in range(20):
+                    ang = rng.uniform(0, 2 * math.pi)
+                    rad = rng.uniform(*r.reflection_offset_px)
+                    p = arr[i] + rad * np.array([math.cos(ang), math.sin(ang)])
+                    if cam_model.in_image(p):
+                        arr[i] = p
+                        injected["reflections"].append([str(cam[i]), round(float(t[i]), 6), led + 1])
+                        break
+        if r.swap_rate > 0:
+            both = ~np.isnan(a[:, 0]) & ~np.isnan(b[:, 0])
+            for i in np.flatnonzero((rng.random(n) < r.swap_rate) & both):
+                a[i], b[i] = b[i].copy(), a[i].copy()
+                injected["swaps"].append([str(cam[i]), round(float(t[i]), 6)])
+        return injected
+
+
+def build_scenario(name_or_path: str | Path = "cube50", seed: int = 0,
+                   overrides: dict[str, Any] | None = None) -> Scenario:
+    cfg = load_scenario_config(name_or_path, overrides)
+    rng_cams = np.random.default_rng([seed, 0])
+    rng_wand = np.random.default_rng([seed, 1])
+    if cfg.layout == "cube_planes":
+        poses = _layout_cube_planes(cfg, rng_cams)
+    else:
+        poses = _layout_room_ceiling(cfg, rng_cams)
+    intr = _draw_intrinsics(cfg, rng_cams)
+    ids = [str(i) for i in range(cfg.camera_count)]
+    t_samples, centers, dirs = _wand_trajectory(cfg, rng_wand)
+    frame_times = np.arange(cfg.frame_count) / cfg.rate_hz
+    return Scenario(cfg, seed, dict(zip(ids, intr, strict=True)), dict(zip(ids, poses, strict=True)),
+                    frame_times, CubicSpline(t_samples, centers, axis=0), t_samples, dirs)
+
+
+def _draw_intrinsics(cfg: ScenarioConfig, rng) -> list[PinholeCamera]:
+    out = []
+    for _ in range(cfg.camera_count):
+        w, h, fmin, fmax = cfg.resolutions[int(rng.integers(len(cfg.resolutions)))]
+        f = rng.uniform(fmin, fmax)
+        j = cfg.principal_jitter_px
+        cx = (w - 1) / 2 + rng.uniform(-j, j)
+        cy = (h - 1) / 2 + rng.uniform(-j, j)
+        dist = tuple(float(rng.uniform(*cfg.distortion[k])) if k in cfg.distortion else 0.0
+                     for k in ("k1", "k2", "p1", "p2", "k3"))
+        out.append(PinholeCamera(w, h, f, f, cx, cy, dist))
+    return out
+
+
+def _layout_cube_planes(cfg: ScenarioConfig, rng) -> list[np.ndarray]:
+    sx, sy, sz = cfg.size_m
+    planes = cfg.layout_options.get("planes", ["x-", "x+", "y-", "y+", "top"])
+    tmin, tmax = (math.radians(v) for v in cfg.layout_options.get("tilt_deg", [2.0, 20.0]))
+    edge = float(cfg.layout_options.get("edge_margin_m", 0.5))
+    out = []
+    for _ in range(cfg.camera_count):
+        plane = planes[int(rng.integers(len(planes)))]
+        u, v = rng.uniform(0.0, 1.0, 2)
+        if plane == "x-":
+            c = np.array([0.0, edge + u * (sy - 2 * edge), edge + v * (sz - 2 * edge)])
+            n = np.array([1.0, 0.0, 0.0])
+        elif plane == "x+":
+            c = np.array([sx, edge + u * (sy - 2 * edge), edge + v * (sz - 2 * edge)])
+            n = np.array([-1.0, 0.0, 0.0])
+        elif plane == "y-":
+            c = np.array([edge + u * (sx - 2 * edge), 0.0, edge + v * (sz - 2 * edge)])
+            n = np.array([0.0, 1.0, 0.0])
+        elif plane == "y+":
+            c = np.array([edge + u * (sx - 2 * edge), sy, edge + v * (sz - 2 * edge)])
+            n = np.array([0.0, -1.0, 0.0])
+        elif plane == "top":
+            c = np.array([edge + u * (sx - 2 * edge), edge + v * (sy - 2 * edge), sz])
+            n = np.array([0.0, 0.0, -1.0])
+        else:
+            raise ConfigError(f"unknown plane {plane!r}; expected x-, x+, y-, y+, top, bottom")
+        fwd = _tilt(n, rng.uniform(tmin, tmax), rng.uniform(0, 2 * math.pi))
+        if plane == "top":
+            ang = rng.uniform(0, 2 * math.pi)
+            down = np.array([math.cos(ang), math.sin(ang), 0.0])
+        else:
+            down = np.array([0.0, 0.0, -1.0])
+        T = np.eye(4)
+        T[:3, :3] = look_rotation(fwd, down)
+        T[:3, 3] = c
+        out.append(T)
+    return out
+
+
+def _layout_room_ceiling(cfg: ScenarioConfig, rng) -> list[np.ndarray]:
+    """Cameras spread around the perimeter just below the ceiling, aimed at points in the capture volume."""
+    sx, sy, sz = cfg.size_m
+    o = cfg.layout_options
+    hmin, hmax = o.get("mount_height_m", [sz - 0.4, sz - 0.1])
+    inset = float(o.get("wall_inset_m", 0.2))
+    aim_margin = float(o.get("aim_margin_m", 1.5))
+    aim_z = o.get("aim_height_m", [0.5, 1.2])
+    n = cfg.camera_count
+    perim = 2 * (sx + sy)
+    out = []
+    for k in range(n):
+        s = ((k + rng.uniform(-0.3, 0.3)) / n) % 1.0 * perim
+        if s < sx:
+            c = [s, inset]
+        elif s < sx + sy:
+            c = [sx - inset, s - sx]
+        elif s < 2 * sx + sy:
+            c = [sx - (s - sx - sy), sy - inset]
+        else:
+            c = [inset, sy - (s - 2 * sx - sy)]
+        c = np.array([np.clip(c[0], inset, sx - inset), np.clip(c[1], inset, sy - inset), rng.uniform(hmin, hmax)])
+        aim = np.array([rng.uniform(aim_margin, sx - aim_margin), rng.uniform(aim_margin, sy - aim_margin),
+                        rng.uniform(*aim_z)])
+        T = np.eye(4)
+        roll = math.radians(float(o.get("roll_jitter_deg", 3.0)))
+        R = look_rotation(aim - c, np.array([0.0, 0.0, -1.0]))
+        T[:3, :3] = R @ so3.exp(np.array([0.0, 0.0, rng.uniform(-roll, roll)]))
+        T[:3, 3] = c
+        out.append(T)
+    return out
+
+
+def _wand_trajectory(cfg: ScenarioConfig, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centre: constant speed, heading steered towards random waypoints with a bounded turn rate (smooth).
+    Direction: integrated smooth random angular velocity (Ornstein-Uhlenbeck)."""
+    dt = 1.0 / _TRAJ_RATE_HZ
+    n = int(math.ceil(cfg.duration_s * _TRAJ_RATE_HZ)) + 2
+    lo = np.full(3, cfg.wand_wall_margin_m)
+    hi = np.asarray(cfg.size_m) - cfg.wand_wall_margin_m
+    if cfg.wand_height_range_m is not None:
+        lo[2], hi[2] = cfg.wand_height_range_m
+    if np.any(hi <= lo):
+        raise ConfigError("the wand's allowed volume is empty (world.size_m vs wand.wall_margin_m)")
+    speed = cfg.wand_speed_mps
+    # waypoints fill the allowed volume; the bounded turn rate keeps the path smooth, and the rare
+    # overshoot past a waypoint near a wall is clipped to the volume
+    turn_radius = max(0.3, min(1.0, float(np.min(hi - lo)) / 4))
+    max_turn = speed / turn_radius * dt
+    inner_lo = lo + np.minimum(0.5 * turn_radius, (hi - lo) / 4)
+    inner_hi = hi - np.minimum(0.5 * turn_radius, (hi - lo) / 4)
+    p = rng.uniform(inner_lo, inner_hi)
+    goal = rng.uniform(inner_lo, inner_hi)
+    h = goal - p
+    h /= np.linalg.norm(h)
+    centers = np.empty((n, 3))
+    for k in range(n):
+        centers[k] = p
+        to_goal = goal - p
+        dist = np.linalg.norm(to_goal)
+        if dist < turn_radius:
+            goal = rng.uniform(inner_lo, inner_hi)
+            continue_vec = goal - p
+            to_goal, dist = continue_vec, np.linalg.norm(continue_vec)
+        want = to_goal / max(dist, 1e-9)
+        ang = math.acos(float(np.clip(np.dot(h, want), -1.0, 1.0)))
+        if ang > 1e-9:
+            axis = np.cross(h, want)
+            if np.linalg.norm(axis) < 1e-9:
+                axis = np.cross(h, [0.0, 0.0, 1.0])
+            axis /= np.linalg.norm(axis)
+            h = so3.exp(axis * min(ang, max_turn)) @ h
+        p = np.clip(p + speed * dt * h, lo, hi)
+    # direction: OU angular velocity, so the wand "turns randomly" but smoothly
+    tau = 1.0
+    sigma_w = cfg.wand_turn_rate_rad_s
+    w = rng.normal(0, sigma_w, 3)
+    R = so3.exp(rng.normal(0, math.pi, 3))
+    dirs = np.empty((n, 3))
+    for k in range(n):
+        dirs[k] = R[:, 0]
+        w = w + (-w / tau) * dt + sigma_w * math.sqrt(2 * dt / tau) * rng.normal(0, 1, 3)
+        R = so3.exp(w * dt) @ R
+    t = np.arange(n) * dt
+    return t, centers, dirs

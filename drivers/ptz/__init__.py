@@ -1,0 +1,1 @@
+"""PTZ heads over serial VISCA (driver, codec, emulator)."""
