@@ -55,9 +55,9 @@ def _register() -> None:
             continue
         if getattr(mod, "NAME", None):
             app.add_typer(mod.app, name=mod.NAME)
-        else:  # a module of top-level commands
-            for cmd in mod.app.registered_commands:
-                app.registered_commands.append(cmd)
+        else:  # a module of top-level commands (and groups) merged into the root
+            app.registered_commands.extend(mod.app.registered_commands)
+            app.registered_groups.extend(mod.app.registered_groups)
 
 
 _register()
