@@ -72,13 +72,18 @@ def _Q(xi: np.ndarray) -> np.ndarray:
     rho, phi = xi[:3], xi[3:]
     th = float(np.linalg.norm(phi))
     rx, px = so3.hat(rho), so3.hat(phi)
-    if th < 1e-5:
-        return 0.5 * rx + (px @ rx + rx @ px) / 6.0
-    th2, th3, th4, th5 = th**2, th**3, th**4, th**5
-    s, c = np.sin(th), np.cos(th)
-    a = (th - s) / th3
-    b = (th2 + 2 * c - 2) / (2 * th4)
-    d = (2 * th - 3 * s + th * c) / (2 * th5)
+    if th < 2e-2:
+        # Taylor series: the closed forms cancel catastrophically for small θ (b's error ~1e-16/θ⁴)
+        th2 = th * th
+        a = 1.0 / 6.0 - th2 / 120.0 + th2 * th2 / 5040.0
+        b = 1.0 / 24.0 - th2 / 720.0 + th2 * th2 / 40320.0
+        d = 1.0 / 120.0 - th2 / 2520.0 + th2 * th2 / 120960.0
+    else:
+        th2, th3, th4, th5 = th**2, th**3, th**4, th**5
+        s, c = np.sin(th), np.cos(th)
+        a = (th - s) / th3
+        b = (th2 + 2 * c - 2) / (2 * th4)
+        d = (2 * th - 3 * s + th * c) / (2 * th5)
     return (
         0.5 * rx
         + a * (px @ rx + rx @ px + px @ rx @ px)

@@ -56,12 +56,16 @@ def log(R: np.ndarray) -> np.ndarray:
 
 def _log_one(R: np.ndarray) -> np.ndarray:
     cos_theta = np.clip((np.trace(R) - 1.0) * 0.5, -1.0, 1.0)
-    theta = float(np.arccos(cos_theta))
     w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    sin_theta = 0.5 * float(np.linalg.norm(w))
+    # atan2, not arccos: arccos(cos θ) loses half the digits near 0 and near π (error ~1e-8 rad at π)
+    theta = float(np.arctan2(sin_theta, cos_theta))
     if theta < 1e-6:
         return 0.5 * w * (1.0 + theta**2 / 6.0)
-    if np.pi - theta > 1e-3:
-        return theta / (2.0 * np.sin(theta)) * w
+    # w = 2 sin θ a carries absolute error ~1e-16, i.e. relative ~1e-16 / sin θ: switch to the symmetric part
+    # well before π (at 1e-3 from π the error was 3e-13 rad)
+    if np.pi - theta > 0.1:
+        return theta / (2.0 * sin_theta) * w
     # Near π: sin θ ~ 0, take the axis from the symmetric part R + Rᵀ = 2 cos θ I + 2 (1 - cos θ) a aᵀ.
     B = (R + R.T) * 0.5 - cos_theta * np.eye(3)
     i = int(np.argmax(np.diag(B)))
@@ -80,9 +84,10 @@ def left_jacobian(phi: np.ndarray) -> np.ndarray:
     K = hat(phi)
     if theta < 1e-6:
         return np.eye(3) + 0.5 * K + K @ K / 6.0
+    # 1 - cos θ = 2 sin²(θ/2) without the cancellation that costs ~1e-16/θ² relative error for small θ
     return (
         np.eye(3)
-        + (1.0 - np.cos(theta)) / theta**2 * K
+        + 2.0 * np.sin(0.5 * theta) ** 2 / theta**2 * K
         + (theta - np.sin(theta)) / theta**3 * (K @ K)
     )
 
