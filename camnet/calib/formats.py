@@ -4,6 +4,7 @@ ground-truth JSON. Readers give errors that name the file, the line and the prob
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import os
@@ -90,7 +91,12 @@ def read_observations(path: str | Path) -> Observations:
     ts: list[float] = []
     rows_uv: list[tuple[float, float, float, float]] = []
     lines: list[int] = []
-    with path.open(newline="") as f:
+    try:
+        with path.open(newline="", encoding="utf-8") as f:
+            text = f.read()
+    except UnicodeDecodeError as e:
+        raise InputError(f"not a UTF-8 text file ({e.reason} at byte {e.start})", where=str(path)) from None
+    with io.StringIO(text) as f:
         reader = csv.reader(f)
         try:
             header = next(reader)
@@ -109,8 +115,10 @@ def read_observations(path: str | Path) -> Observations:
         for lineno, row in enumerate(reader, start=2):
             if not row or all(c.strip() == "" for c in row):
                 continue
-            if len(row) < len(header):
-                raise InputError(f"expected {len(header)} columns, found {len(row)}", where=f"{path}:{lineno}")
+            # too many cells is as wrong as too few: the values no longer line up with the header
+            if len(row) != len(header):
+                raise InputError(f"expected {len(header)} columns ({','.join(header)}), found {len(row)}",
+                                 where=f"{path}:{lineno}")
             cam = row[idx[0]].strip()
             if cam == "":
                 raise InputError("column 'camera_id' is empty", where=f"{path}:{lineno}")
@@ -142,7 +150,11 @@ def write_observations(path: str | Path, obs: Observations) -> None:
         return "" if math.isnan(x) else f"{x:.4f}"
 
     o = obs.sorted_by_time()
-    with _atomic_text(path) as f:
+    for cam in set(map(str, o.camera_id)):
+        if cam != cam.strip() or cam == "" or any(ch in cam for ch in ',"\r\n'):
+            raise InputError(f"camera id {cam!r} cannot be written to a CSV cell (empty, padded, or has , \" "
+                             "or a newline)", where=str(path))
+    with _AtomicText(path) as f:
         f.write(",".join(OBSERVATIONS_HEADER) + "\n")
         for cam, t, a, b in zip(o.camera_id, o.timestamp, o.uv1, o.uv2, strict=True):
             f.write(f"{cam},{t:.6f},{cell(a[0])},{cell(a[1])},{cell(b[0])},{cell(b[1])}\n")
@@ -167,9 +179,11 @@ def _load_json(path: Path, what: str) -> Any:
     if not path.is_file():
         raise InputError(f"{what} file not found", where=str(path))
     try:
-        return json.loads(path.read_text())
+        return json.loads(path.read_text(encoding="utf-8"))
     except json.JSONDecodeError as e:
-        raise InputError(f"not valid JSON: {e.msg}", where=f"{path}:{e.lineno}") from None
+        raise InputError(f"not valid JSON: {e.msg} (column {e.colno})", where=f"{path}:{e.lineno}") from None
+    except UnicodeDecodeError as e:
+        raise InputError(f"not a UTF-8 text file ({e.reason} at byte {e.start})", where=str(path)) from None
 
 
 def parse_intrinsics_entry(entry: Any, *, where: str) -> PinholeCamera:
@@ -186,10 +200,15 @@ def parse_intrinsics_entry(entry: Any, *, where: str) -> PinholeCamera:
     for key in ("width", "height", "fx", "fy"):
         if vals[key] <= 0:
             raise InputError(f"'{key}' must be > 0, found {vals[key]!r}", where=where)
+    for key in ("width", "height"):
+        if vals[key] != int(vals[key]):
+            raise InputError(f"'{key}' must be a whole number of pixels, found {vals[key]!r}", where=where)
     dist = entry.get("dist", [0.0] * 5)
-    if (not isinstance(dist, list) or not all(isinstance(d, (int, float)) for d in dist)
-            or len(dist) not in (4, 5, 0)):
-        raise InputError(f"'dist' must be a list of 5 numbers [k1, k2, p1, p2, k3], found {dist!r}", where=where)
+    if (not isinstance(dist, list) or len(dist) not in (4, 5, 0)
+            or not all(isinstance(d, (int, float)) and not isinstance(d, bool) and math.isfinite(d)
+                       for d in dist)):
+        raise InputError(f"'dist' must be a list of 5 finite numbers [k1, k2, p1, p2, k3] (or 4, or empty), "
+                         f"found {dist!r}", where=where)
     dist = [float(d) for d in dist] + [0.0] * (5 - len(dist))
     return PinholeCamera(int(vals["width"]), int(vals["height"]), float(vals["fx"]), float(vals["fy"]),
                          float(vals["cx"]), float(vals["cy"]), tuple(dist))
@@ -281,13 +300,24 @@ def _read_pose(entry: Any, *, where: str, need_cov: bool = False) -> CameraPose:
     if R.shape != (3, 3) or t.shape != (3,):
         raise InputError(f"R_world_camera must be 3x3 and t_world_camera 3, found {R.shape} and {t.shape}",
                          where=where)
-    if abs(np.linalg.det(R) - 1.0) > 1e-3 or np.abs(R.T @ R - np.eye(3)).max() > 1e-3:
-        raise InputError("R_world_camera is not a rotation matrix", where=where)
+    # NaN compares False with everything: check finiteness first or a NaN matrix passes the rotation test
+    if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
+        raise InputError("R_world_camera / t_world_camera contain non-finite values", where=where)
+    orth_err = float(np.abs(R.T @ R - np.eye(3)).max())
+    det = float(np.linalg.det(R))
+    if abs(det - 1.0) > 1e-3 or orth_err > 1e-3:
+        raise InputError(f"R_world_camera is not a rotation matrix (det {det:.6g}, expected 1; "
+                         f"max |RᵀR - I| {orth_err:.3g}, expected < 1e-3)", where=where)
     cov = None
     if "covariance" in entry:
-        cov = np.asarray(entry["covariance"], dtype=float)
+        try:
+            cov = np.asarray(entry["covariance"], dtype=float)
+        except (TypeError, ValueError):
+            raise InputError("covariance must be a 6x6 numeric array", where=where) from None
         if cov.shape != (6, 6):
             raise InputError(f"covariance must be 6x6, found {cov.shape}", where=where)
+        if not np.all(np.isfinite(cov)) or np.abs(cov - cov.T).max() > 1e-9 * max(1.0, np.abs(cov).max()):
+            raise InputError("covariance must be finite and symmetric", where=where)
     elif need_cov:
         raise InputError("missing key 'covariance'", where=where)
     extra = {k: v for k, v in entry.items() if k not in ("R_world_camera", "t_world_camera", "covariance")}
@@ -304,7 +334,10 @@ def read_calibration(path: str | Path) -> Calibration:
         raise InputError(f"unknown format {fmt!r}; expected {CALIBRATION_FORMAT!r}", where=str(path))
     cams = {str(k): _read_pose(v, where=f"{path}: cameras.{k}") for k, v in data["cameras"].items()}
     ref = str(data.get("reference_camera", sorted_ids(cams)[0] if cams else ""))
-    return Calibration(ref, float(data.get("wand_length_m", math.nan)), cams,
+    wand = data.get("wand_length_m", math.nan)
+    if isinstance(wand, bool) or not isinstance(wand, (int, float)):
+        raise InputError(f"'wand_length_m' must be a number, found {wand!r}", where=str(path))
+    return Calibration(ref, float(wand), cams,
                        data.get("uncalibrated"), data.get("summary"))
 
 
@@ -335,7 +368,7 @@ def read_ground_truth(path: str | Path) -> Calibration:
 # --------------------------------------------------------------------------------------------
 # Atomic writes: a crash never leaves a half-written file behind.
 # --------------------------------------------------------------------------------------------
-class _atomic_text:
+class _AtomicText:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
 
@@ -357,7 +390,7 @@ class _atomic_text:
 
 
 def _atomic_write_json(path: str | Path, data: Any) -> None:
-    with _atomic_text(path) as f:
+    with _AtomicText(path) as f:
         json.dump(data, f, indent=1)
         f.write("\n")
 
