@@ -1,0 +1,275 @@
+"""PTZ camera profiles: per-model VISCA variants, ranges, units, speeds and zoom optics (configs/ptz/*.toml).
+
+The API speaks degrees, degrees per second, horizontal field of view and focal length in pixels; a profile
+converts to and from the raw VISCA units. camnet's angle convention (docs/ptz.md): +pan_deg turns the camera
+to the right seen from behind it, +tilt_deg turns it up; ``pan.sign`` maps that to the model's unit sign.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from camnet.errors import ConfigError
+
+PROFILE_DIR = Path(__file__).resolve().parents[2] / "configs" / "ptz"
+
+
+@dataclass(frozen=True)
+class AxisProfile:
+    min_units: int
+    max_units: int
+    deg_per_unit: float
+    sign: int
+    speed_min: int
+    speed_max: int
+    speed_deg_s: tuple[float, ...]  # index i -> speed byte speed_min + i
+    accel_deg_s2: float
+
+    def units_from_deg(self, deg: float) -> int:
+        return round(self.sign * deg / self.deg_per_unit)
+
+    def deg_from_units(self, units: int) -> float:
+        return self.sign * units * self.deg_per_unit
+
+    @property
+    def min_deg(self) -> float:
+        return min(self.deg_from_units(self.min_units), self.deg_from_units(self.max_units))
+
+    @property
+    def max_deg(self) -> float:
+        return max(self.deg_from_units(self.min_units), self.deg_from_units(self.max_units))
+
+    def speed_for_byte(self, speed_byte: int) -> float:
+        """deg/s for a speed byte (clamped into the model's range)."""
+        i = min(max(speed_byte, self.speed_min), self.speed_max) - self.speed_min
+        return self.speed_deg_s[i]
+
+    def byte_for_speed(self, speed_deg_s: float | None) -> int:
+        """The fastest speed byte not faster than ``speed_deg_s`` (None = the maximum), at least speed_min."""
+        if speed_deg_s is None:
+            return self.speed_max
+        best = self.speed_min
+        for i, v in enumerate(self.speed_deg_s):
+            if v <= speed_deg_s + 1e-9:
+                best = self.speed_min + i
+        return best
+
+
+@dataclass(frozen=True)
+class ZoomProfile:
+    min_units: int
+    max_optical_units: int
+    max_units: int
+    hfov_wide_deg: float
+    image_width_px: int
+    optical_units: tuple[int, ...]
+    optical_magnification: tuple[float, ...]
+    digital_units: tuple[int, ...]
+    digital_magnification: tuple[float, ...]
+    wide_to_tele_s: tuple[float, float]  # full optical travel time at variable speed 0 and speed_max
+    speed_max: int
+
+    def magnification(self, zoom_units: int | float) -> float:
+        """Total magnification (optical × digital) at a zoom position, piecewise-linear in the tables."""
+        z = float(min(max(zoom_units, self.min_units), self.max_units))
+        m = float(np.interp(min(z, self.max_optical_units), self.optical_units, self.optical_magnification))
+        if z > self.max_optical_units and self.digital_units:
+            m *= float(np.interp(z, self.digital_units, self.digital_magnification))
+        return m
+
+    def hfov_deg(self, zoom_units: int | float) -> float:
+        half = math.radians(self.hfov_wide_deg) / 2
+        return math.degrees(2 * math.atan(math.tan(half) / self.magnification(zoom_units)))
+
+    def focal_px(self, zoom_units: int | float, image_width_px: int | None = None) -> float:
+        """Focal length in pixels for an image ``image_width_px`` wide (default: the profile's width)."""
+        w = self.image_width_px if image_width_px is None else image_width_px
+        return (w / 2) / math.tan(math.radians(self.hfov_deg(zoom_units)) / 2)
+
+    def units_for_magnification(self, m: float) -> int:
+        """Inverse of :meth:`magnification` (tables are monotonic)."""
+        m_opt_max = self.optical_magnification[-1]
+        if m <= m_opt_max or not self.digital_units:
+            m = min(max(m, self.optical_magnification[0]), m_opt_max)
+            return round(float(np.interp(m, self.optical_magnification, self.optical_units)))
+        m_dig = min(m / m_opt_max, self.digital_magnification[-1])
+        return round(float(np.interp(m_dig, self.digital_magnification, self.digital_units)))
+
+    def units_for_hfov(self, hfov_deg: float) -> int:
+        if not 0 < hfov_deg < 180:
+            raise ConfigError(
+                f"horizontal field of view must be in (0, 180) degrees, got {hfov_deg}", where="--hfov-deg"
+            )
+        m = math.tan(math.radians(self.hfov_wide_deg) / 2) / math.tan(math.radians(hfov_deg) / 2)
+        return self.units_for_magnification(m)
+
+    def units_for_focal_px(self, focal_px: float, image_width_px: int | None = None) -> int:
+        w = self.image_width_px if image_width_px is None else image_width_px
+        return self.units_for_hfov(math.degrees(2 * math.atan((w / 2) / focal_px)))
+
+    def rate_units_s(self, speed: int | None) -> float:
+        """Zoom drive rate (units/s) at variable speed 0..speed_max (None = standard speed = the middle)."""
+        p = self.speed_max // 2 if speed is None else min(max(speed, 0), self.speed_max)
+        slow, fast = self.wide_to_tele_s
+        # travel time interpolated geometrically between the slowest and fastest speeds
+        t = slow * (fast / slow) ** (p / self.speed_max)
+        return (self.max_optical_units - self.min_units) / t
+
+
+@dataclass(frozen=True)
+class PtzProfile:
+    name: str
+    description: str
+    pan_nibbles: int
+    single_speed: bool
+    reject_zero_speed: bool
+    vendor_id: int
+    model_id: int
+    rom_version: int
+    max_socket: int
+    baud: int
+    command_spacing_s: float
+    inquiry_spacing_s: float
+    ack_timeout_s: float
+    processing_latency_s: float
+    pan: AxisProfile
+    tilt: AxisProfile
+    zoom: ZoomProfile
+    focus_min_units: int
+    focus_max_units: int
+    source: str = ""
+
+    def move_time_s(
+        self, dpan_deg: float, dtilt_deg: float, pan_speed_byte: int, tilt_speed_byte: int
+    ) -> float:
+        """Time of a trapezoidal move (ideal, ignoring the camera's own latency): the slower axis."""
+
+        def axis(d: float, ax: AxisProfile, sb: int) -> float:
+            v, a, d = ax.speed_for_byte(sb), ax.accel_deg_s2, abs(d)
+            if d <= v * v / a:  # triangular profile
+                return 2 * math.sqrt(d / a)
+            return d / v + v / a
+
+        return max(axis(dpan_deg, self.pan, pan_speed_byte), axis(dtilt_deg, self.tilt, tilt_speed_byte))
+
+
+def profile_names() -> list[str]:
+    return sorted(p.stem for p in PROFILE_DIR.glob("*.toml"))
+
+
+def _get(d: dict[str, Any], key: str, typ: type | tuple[type, ...], where: str) -> Any:
+    if key not in d:
+        raise ConfigError(f"missing key '{key}'", where=where)
+    v = d[key]
+    if isinstance(typ, tuple) and float in typ and isinstance(v, int) and not isinstance(v, bool):
+        return float(v)
+    if not isinstance(v, typ) or (isinstance(v, bool) and typ is not bool):
+        raise ConfigError(f"key '{key}' must be {typ}, got {v!r}", where=where)
+    return v
+
+
+def _axis(d: dict[str, Any], where: str) -> AxisProfile:
+    num = (int, float)
+    ax = AxisProfile(
+        min_units=_get(d, "min_units", int, where),
+        max_units=_get(d, "max_units", int, where),
+        deg_per_unit=_get(d, "deg_per_unit", num, where),
+        sign=int(d.get("sign", 1)),
+        speed_min=_get(d, "speed_min", int, where),
+        speed_max=_get(d, "speed_max", int, where),
+        speed_deg_s=tuple(float(v) for v in _get(d, "speed_deg_s", list, where)),
+        accel_deg_s2=_get(d, "accel_deg_s2", num, where),
+    )
+    if ax.sign not in (1, -1):
+        raise ConfigError(f"sign must be 1 or -1, got {ax.sign}", where=f"{where}.sign")
+    if len(ax.speed_deg_s) != ax.speed_max - ax.speed_min + 1:
+        raise ConfigError(
+            f"speed_deg_s needs {ax.speed_max - ax.speed_min + 1} entries (speed_min..speed_max), "
+            f"got {len(ax.speed_deg_s)}",
+            where=f"{where}.speed_deg_s",
+        )
+    if any(b < a for a, b in zip(ax.speed_deg_s, ax.speed_deg_s[1:], strict=False)) or ax.speed_deg_s[0] <= 0:
+        raise ConfigError("speed_deg_s must be positive and not decrease", where=f"{where}.speed_deg_s")
+    if not ax.min_units < 0 < ax.max_units or ax.deg_per_unit <= 0 or ax.accel_deg_s2 <= 0:
+        raise ConfigError("need min_units < 0 < max_units, deg_per_unit > 0, accel_deg_s2 > 0", where=where)
+    return ax
+
+
+def load_profile(name_or_path: str | Path) -> PtzProfile:
+    """Load a profile by name (``evi-d70``) from configs/ptz/ or from a .toml path."""
+    path = Path(name_or_path)
+    if path.suffix != ".toml":
+        path = PROFILE_DIR / f"{name_or_path}.toml"
+        if not path.is_file():
+            raise ConfigError(
+                f"unknown PTZ model '{name_or_path}'; expected one of {profile_names()} "
+                f"(configs/ptz/) or a .toml path",
+                where="--model",
+            )
+    try:
+        raw = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        raise ConfigError(f"cannot read PTZ profile: {e}", where=str(path)) from None
+    w = str(path)
+    for sec in ("visca", "pan", "tilt", "zoom", "focus"):
+        if not isinstance(raw.get(sec), dict):
+            raise ConfigError(f"missing table [{sec}]", where=w)
+    v, z, f = raw["visca"], raw["zoom"], raw["focus"]
+    num = (int, float)
+    zoom = ZoomProfile(
+        min_units=_get(z, "min_units", int, f"{w}:zoom"),
+        max_optical_units=_get(z, "max_optical_units", int, w),
+        max_units=_get(z, "max_units", int, f"{w}:zoom"),
+        hfov_wide_deg=_get(z, "hfov_wide_deg", num, w),
+        image_width_px=_get(z, "image_width_px", int, f"{w}:zoom"),
+        optical_units=tuple(_get(z, "optical_units", list, f"{w}:zoom")),
+        optical_magnification=tuple(float(m) for m in _get(z, "optical_magnification", list, f"{w}:zoom")),
+        digital_units=tuple(z.get("digital_units", [])),
+        digital_magnification=tuple(float(m) for m in z.get("digital_magnification", [])),
+        wide_to_tele_s=tuple(float(t) for t in _get(z, "wide_to_tele_s", list, f"{w}:zoom")),
+        speed_max=int(z.get("speed_max", 7)),
+    )
+    if (
+        len(zoom.optical_units) != len(zoom.optical_magnification)
+        or len(zoom.optical_units) < 2
+        or len(zoom.digital_units) != len(zoom.digital_magnification)
+    ):
+        raise ConfigError(
+            "zoom tables: *_units and *_magnification need the same length (>= 2 optical)", where=f"{w}:zoom"
+        )
+    if (
+        list(zoom.optical_units) != sorted(zoom.optical_units)
+        or zoom.optical_units[-1] != zoom.max_optical_units
+    ):
+        raise ConfigError("zoom.optical_units must increase and end at max_optical_units", where=f"{w}:zoom")
+    p = PtzProfile(
+        name=str(raw.get("name", path.stem)),
+        description=str(raw.get("description", "")),
+        pan_nibbles=_get(v, "pan_nibbles", int, f"{w}:visca"),
+        single_speed=bool(v.get("single_speed", False)),
+        reject_zero_speed=bool(v.get("reject_zero_speed", False)),
+        vendor_id=_get(v, "vendor_id", int, f"{w}:visca"),
+        model_id=_get(v, "model_id", int, f"{w}:visca"),
+        rom_version=int(v.get("rom_version", 0)),
+        max_socket=int(v.get("max_socket", 2)),
+        baud=int(v.get("baud", 9600)),
+        command_spacing_s=float(v.get("command_spacing_s", 0.0)),
+        inquiry_spacing_s=float(v.get("inquiry_spacing_s", 0.0)),
+        ack_timeout_s=float(v.get("ack_timeout_s", 0.2)),
+        processing_latency_s=float(v.get("processing_latency_s", 0.0)),
+        pan=_axis(raw["pan"], f"{w}:pan"),
+        tilt=_axis(raw["tilt"], f"{w}:tilt"),
+        zoom=zoom,
+        focus_min_units=_get(f, "min_units", int, f"{w}:focus"),
+        focus_max_units=_get(f, "max_units", int, w),
+        source=w,
+    )
+    if p.pan_nibbles not in (4, 5):
+        raise ConfigError(f"visca.pan_nibbles must be 4 or 5, got {p.pan_nibbles}", where=f"{w}:visca")
+    return p
