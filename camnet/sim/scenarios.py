@@ -65,7 +65,7 @@ class ScenarioConfig:
 
     @property
     def frame_count(self) -> int:
-        return int(round(self.duration_s * self.rate_hz))
+        return round(self.duration_s * self.rate_hz)
 
 
 def scenario_names() -> list[str]:
@@ -91,9 +91,58 @@ def _get(d: dict, key: str, typ, where: str, default=None):
     v = d[key]
     if typ is float and isinstance(v, int) and not isinstance(v, bool):
         v = float(v)
-    if not isinstance(v, typ) or isinstance(v, bool) and typ is not bool:
+    if not isinstance(v, typ) or (isinstance(v, bool) and typ is not bool):
         raise ConfigError(f"'{key}' must be {typ.__name__}, found {v!r}", where=where)
     return v
+
+
+# Every key a scenario TOML may hold (docs/scenarios.md); a typo is an error, not a silently ignored key.
+_KNOWN_KEYS: dict[str, set[str]] = {
+    "": {"name", "description", "world", "cameras", "noise", "wand", "realism"},
+    "world": {"layout", "size_m"},
+    "cameras": {"count", "resolutions", "principal_jitter_px", "distortion",
+                # cube_planes
+                "planes", "tilt_deg", "edge_margin_m",
+                # room_ceiling
+                "mount_height_m", "wall_inset_m", "aim_margin_m", "aim_height_m", "roll_jitter_deg"},
+    "cameras.distortion": {"k1", "k2", "p1", "p2", "k3"},
+    "noise": {"sigma_px"},
+    "wand": {"length_m", "speed_mps", "wall_margin_m", "height_range_m", "turn_rate_rad_s", "rate_hz",
+             "duration_s"},
+    "realism": {"drop_rate", "reflection_rate", "reflection_offset_px", "swap_rate", "min_separation_px"},
+}
+
+
+def _check_keys(raw: dict, where: str, prefix: str = "") -> None:
+    known = _KNOWN_KEYS[prefix]
+    for k, v in raw.items():
+        full = f"{prefix}.{k}" if prefix else k
+        if k not in known:
+            if prefix == "cameras.distortion":
+                raise ConfigError(f"unknown distortion coefficient {k!r}; expected k1, k2, p1, p2, k3",
+                                  where=f"{where} [cameras.distortion]")
+            raise ConfigError(f"unknown key {full!r}; expected one of {', '.join(sorted(known))}",
+                              where=f"{where} [{prefix or 'top level'}]")
+        if full in _KNOWN_KEYS:
+            if not isinstance(v, dict):
+                raise ConfigError(f"{full!r} must be a table, found {v!r}", where=where)
+            _check_keys(v, where, full)
+
+
+def _num(d: dict, key: str, where: str, default: float) -> float:
+    v = d.get(key, default)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ConfigError(f"'{key}' must be a finite number, found {v!r}", where=where)
+    return float(v)
+
+
+def _nums(d: dict, key: str, where: str, n: int, default=None) -> tuple[float, ...]:
+    v = d.get(key, default)
+    if (not isinstance(v, (list, tuple)) or len(v) != n
+            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+                       for x in v)):
+        raise ConfigError(f"'{key}' must be a list of {n} numbers, found {v!r}", where=where)
+    return tuple(float(x) for x in v)
 
 
 def load_scenario_config(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> ScenarioConfig:
@@ -103,11 +152,16 @@ def load_scenario_config(name_or_path: str | Path, overrides: dict[str, Any] | N
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"not valid TOML: {e}", where=str(path)) from None
     for k, v in (overrides or {}).items():
-        # "section.key" overrides, e.g. {"realism.swap_rate": 0.01, "wand.duration_s": 30}
-        sec, _, key = k.rpartition(".")
-        tgt = raw.setdefault(sec, {}) if sec else raw
+        # dotted overrides: {"realism.swap_rate": 0.01, "wand.duration_s": 30, "cameras.distortion.k1": [..]}
+        *secs, key = k.split(".")
+        tgt = raw
+        for sec in secs:
+            tgt = tgt.setdefault(sec, {})
+            if not isinstance(tgt, dict):
+                raise ConfigError(f"override {k!r}: {sec!r} is not a table", where=str(path))
         tgt[key] = v
     w = str(path)
+    _check_keys(raw, w)
     world = raw.get("world", {})
     cams = raw.get("cameras", {})
     wand = raw.get("wand", {})
@@ -116,48 +170,61 @@ def load_scenario_config(name_or_path: str | Path, overrides: dict[str, Any] | N
     res_list = _get(cams, "resolutions", list, f"{w} [cameras]")
     resolutions = []
     for r in res_list:
-        if not (isinstance(r, list) and len(r) == 4):
-            raise ConfigError(f"each of cameras.resolutions must be [width, height, f_min_px, f_max_px], found {r!r}",
-                              where=w)
+        ok = (isinstance(r, list) and len(r) == 4 and all(isinstance(x, int) and not isinstance(x, bool)
+                                                         and x > 0 for x in r[:2])
+              and all(isinstance(x, (int, float)) and not isinstance(x, bool) and 0 < x < math.inf
+                      for x in r[2:])
+              and r[2] <= r[3])
+        if not ok:
+            raise ConfigError("each of cameras.resolutions must be [width, height, f_min_px, f_max_px] with "
+                              f"integer width, height > 0 and 0 < f_min_px <= f_max_px, found {r!r}",
+                              where=f"{w} [cameras]")
         resolutions.append((int(r[0]), int(r[1]), float(r[2]), float(r[3])))
-    dist = {k: (float(v[0]), float(v[1])) for k, v in cams.get("distortion", {}).items()}
-    for k in dist:
-        if k not in ("k1", "k2", "p1", "p2", "k3"):
-            raise ConfigError(f"unknown distortion coefficient {k!r}; expected k1, k2, p1, p2, k3",
+    dist_raw = cams.get("distortion", {})
+    dist = {k: _nums(dist_raw, k, f"{w} [cameras.distortion]", 2) for k in dist_raw}
+    for k, (lo_k, hi_k) in dist.items():
+        if lo_k > hi_k:
+            raise ConfigError(f"'{k}' must be [min, max] with min <= max, found {[lo_k, hi_k]}",
                               where=f"{w} [cameras.distortion]")
     hr = wand.get("height_range_m")
+    if hr is not None:
+        hr = _nums(wand, "height_range_m", f"{w} [wand]", 2)
     cfg = ScenarioConfig(
         name=str(raw.get("name", path.stem)),
         description=str(raw.get("description", "")),
         layout=_get(world, "layout", str, f"{w} [world]"),
-        size_m=tuple(float(x) for x in _get(world, "size_m", list, f"{w} [world]")),
+        size_m=_nums(world, "size_m", f"{w} [world]", 3, default=_get(world, "size_m", list, f"{w} [world]")),
         camera_count=_get(cams, "count", int, f"{w} [cameras]"),
         layout_options={k: v for k, v in cams.items() if k not in ("count", "resolutions", "distortion",
                                                                    "principal_jitter_px")},
         resolutions=tuple(resolutions),
-        principal_jitter_px=float(cams.get("principal_jitter_px", 0.0)),
+        principal_jitter_px=_num(cams, "principal_jitter_px", f"{w} [cameras]", 0.0),
         distortion=dist,
         sigma_px=_get(noise, "sigma_px", float, f"{w} [noise]"),
         wand_length_m=_get(wand, "length_m", float, f"{w} [wand]"),
         wand_speed_mps=_get(wand, "speed_mps", float, f"{w} [wand]"),
         wand_wall_margin_m=_get(wand, "wall_margin_m", float, f"{w} [wand]"),
-        wand_height_range_m=None if hr is None else (float(hr[0]), float(hr[1])),
-        wand_turn_rate_rad_s=float(wand.get("turn_rate_rad_s", 1.0)),
+        wand_height_range_m=hr,
+        wand_turn_rate_rad_s=_num(wand, "turn_rate_rad_s", f"{w} [wand]", 1.0),
         rate_hz=_get(wand, "rate_hz", float, f"{w} [wand]"),
         duration_s=_get(wand, "duration_s", float, f"{w} [wand]"),
         realism=Realism(
-            drop_rate=float(real.get("drop_rate", 0.0)),
-            reflection_rate=float(real.get("reflection_rate", 0.0)),
-            reflection_offset_px=tuple(float(x) for x in real.get("reflection_offset_px", (8.0, 60.0))),
-            swap_rate=float(real.get("swap_rate", 0.0)),
-            min_separation_px=float(real.get("min_separation_px", 4.0)),
+            drop_rate=_num(real, "drop_rate", f"{w} [realism]", 0.0),
+            reflection_rate=_num(real, "reflection_rate", f"{w} [realism]", 0.0),
+            reflection_offset_px=_nums(real, "reflection_offset_px", f"{w} [realism]", 2, (8.0, 60.0)),
+            swap_rate=_num(real, "swap_rate", f"{w} [realism]", 0.0),
+            min_separation_px=_num(real, "min_separation_px", f"{w} [realism]", 4.0),
         ),
     )
     if cfg.layout not in ("cube_planes", "room_ceiling"):
-        raise ConfigError(f"world.layout must be 'cube_planes' or 'room_ceiling', found {cfg.layout!r}", where=w)
+        raise ConfigError(f"world.layout must be 'cube_planes' or 'room_ceiling', found {cfg.layout!r}",
+                          where=w)
     if cfg.wand_length_m <= 0 or cfg.rate_hz <= 0 or cfg.duration_s <= 0 or cfg.camera_count < 2:
         raise ConfigError("wand.length_m, wand.rate_hz and wand.duration_s must be > 0 and cameras.count ≥ 2",
                           where=w)
+    if cfg.sigma_px < 0 or cfg.wand_speed_mps <= 0:
+        raise ConfigError(f"noise.sigma_px must be ≥ 0 and wand.speed_mps > 0, found {cfg.sigma_px} and "
+                          f"{cfg.wand_speed_mps}", where=w)
     for name in ("drop_rate", "reflection_rate", "swap_rate"):
         v = getattr(cfg.realism, name)
         if not 0.0 <= v < 1.0:
@@ -211,7 +278,9 @@ class Scenario:
     def wand_at(self, t_s: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
         """LED 1 and LED 2 world positions at time(s) t (continuous; clamped to the trajectory's span)."""
         t = np.clip(np.asarray(t_s, dtype=float), self._dir_t[0], self._dir_t[-1])
-        c = self._center(t)
+        # the spline overshoots samples that were clipped at the volume's faces by ~0.5 mm: clip again
+        lo, hi = _wand_box(self.config)
+        c = np.clip(self._center(t), lo, hi)
         u = self._direction(t)
         h = 0.5 * self.config.wand_length_m
         return c + h * u, c - h * u
@@ -356,10 +425,14 @@ def _layout_cube_planes(cfg: ScenarioConfig, rng) -> list[np.ndarray]:
         elif plane == "top":
             c = np.array([edge + u * (sx - 2 * edge), edge + v * (sy - 2 * edge), sz])
             n = np.array([0.0, 0.0, -1.0])
+        elif plane == "bottom":
+            c = np.array([edge + u * (sx - 2 * edge), edge + v * (sy - 2 * edge), 0.0])
+            n = np.array([0.0, 0.0, 1.0])
         else:
-            raise ConfigError(f"unknown plane {plane!r}; expected x-, x+, y-, y+, top, bottom")
+            raise ConfigError(f"unknown plane {plane!r}; expected x-, x+, y-, y+, top, bottom",
+                              where="[cameras] planes")
         fwd = _tilt(n, rng.uniform(tmin, tmax), rng.uniform(0, 2 * math.pi))
-        if plane == "top":
+        if plane in ("top", "bottom"):
             ang = rng.uniform(0, 2 * math.pi)
             down = np.array([math.cos(ang), math.sin(ang), 0.0])
         else:
@@ -392,7 +465,8 @@ def _layout_room_ceiling(cfg: ScenarioConfig, rng) -> list[np.ndarray]:
             c = [sx - (s - sx - sy), sy - inset]
         else:
             c = [inset, sy - (s - 2 * sx - sy)]
-        c = np.array([np.clip(c[0], inset, sx - inset), np.clip(c[1], inset, sy - inset), rng.uniform(hmin, hmax)])
+        c = np.array([np.clip(c[0], inset, sx - inset), np.clip(c[1], inset, sy - inset),
+                      rng.uniform(hmin, hmax)])
         aim = np.array([rng.uniform(aim_margin, sx - aim_margin), rng.uniform(aim_margin, sy - aim_margin),
                         rng.uniform(*aim_z)])
         T = np.eye(4)
@@ -404,15 +478,21 @@ def _layout_room_ceiling(cfg: ScenarioConfig, rng) -> list[np.ndarray]:
     return out
 
 
-def _wand_trajectory(cfg: ScenarioConfig, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Centre: constant speed, heading steered towards random waypoints with a bounded turn rate (smooth).
-    Direction: integrated smooth random angular velocity (Ornstein-Uhlenbeck)."""
-    dt = 1.0 / _TRAJ_RATE_HZ
-    n = int(math.ceil(cfg.duration_s * _TRAJ_RATE_HZ)) + 2
+def _wand_box(cfg: ScenarioConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The box the wand's centre stays in: wall_margin_m inside the walls, height_range_m if given."""
     lo = np.full(3, cfg.wand_wall_margin_m)
     hi = np.asarray(cfg.size_m) - cfg.wand_wall_margin_m
     if cfg.wand_height_range_m is not None:
         lo[2], hi[2] = cfg.wand_height_range_m
+    return lo, hi
+
+
+def _wand_trajectory(cfg: ScenarioConfig, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centre: constant speed, heading steered towards random waypoints with a bounded turn rate (smooth).
+    Direction: integrated smooth random angular velocity (Ornstein-Uhlenbeck)."""
+    dt = 1.0 / _TRAJ_RATE_HZ
+    n = math.ceil(cfg.duration_s * _TRAJ_RATE_HZ) + 2
+    lo, hi = _wand_box(cfg)
     if np.any(hi <= lo):
         raise ConfigError("the wand's allowed volume is empty (world.size_m vs wand.wall_margin_m)")
     speed = cfg.wand_speed_mps
