@@ -1,0 +1,111 @@
+"""`camnet ptz ...` end to end: the emulator as a subprocess printing its pty path, commands against it."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from camnet.cli import main
+
+
+def run(argv, capsys) -> tuple[int, str, str]:
+    try:
+        main(argv)
+        code = 0
+    except SystemExit as e:
+        code = e.code or 0
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+@pytest.fixture
+def emulator_process():
+    """`camnet ptz emulate` in a subprocess (as a person would start it); yields the printed pty path."""
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "camnet",
+            "ptz",
+            "emulate",
+            "--model",
+            "evi-d70",
+            "--time-scale",
+            "20",
+            "--duration-s",
+            "60",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        port = proc.stdout.readline().strip()
+        assert port.startswith("/dev/pts/"), (port, proc.stderr.read() if proc.poll() is not None else "")
+        assert "evi-d70 emulator" in proc.stdout.readline()
+        yield port
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(5)
+        finally:
+            proc.stdout.close()
+            proc.stderr.close()
+    assert proc.returncode == 0
+
+
+def test_cli_against_the_emulator_process(emulator_process, capsys):
+    port = emulator_process
+    base = ["--port", port, "--model", "evi-d70"]
+    code, out, _ = run(["ptz", "info", *base], capsys)
+    assert code == 0 and "vendor 0020 model 040E" in out and "power on" in out
+    code, out, _ = run(
+        ["ptz", "goto", *base, "--pan-deg", "30", "--tilt-deg", "-10", "--hfov-deg", "20"], capsys
+    )
+    assert code == 0 and "at pan +30.000 deg, tilt -9.975 deg" in out
+    code, out, _ = run(["ptz", "where", *base, "--json"], capsys)
+    d = json.loads(out)
+    assert d["pan_deg"] == pytest.approx(30.0) and d["hfov_deg"] == pytest.approx(20.0, abs=0.05)
+    code, out, _ = run(["ptz", "zoom", *base, "--units", "0"], capsys)
+    assert code == 0 and "HFOV 48.00 deg" in out
+    code, out, _ = run(["ptz", "stop", *base], capsys)
+    assert code == 0 and "stopped near pan +30.000" in out
+    code, out, _ = run(["ptz", "home", *base], capsys)
+    assert code == 0 and "home after" in out
+    code, out, _ = run(["ptz", "where", *base], capsys)
+    assert "pan +0.000 deg (0), tilt +0.000 deg (0)" in out
+
+
+def test_cli_bad_input_is_one_line_errors(capsys, tmp_path):
+    code, _, err = run(["ptz", "where", "--port", "/dev/nonexistent-visca"], capsys)
+    assert code == 2 and "cannot open VISCA port '/dev/nonexistent-visca'" in err and "Traceback" not in err
+    code, _, err = run(["ptz", "info", "--port", "loop://", "--model", "evi-d99"], capsys)
+    assert code == 2 and "--model: unknown PTZ model 'evi-d99'" in err
+    code, _, err = run(
+        [
+            "ptz",
+            "goto",
+            "--port",
+            "loop://",
+            "--pan-deg",
+            "0",
+            "--tilt-deg",
+            "0",
+            "--zoom",
+            "1",
+            "--hfov-deg",
+            "3",
+        ],
+        capsys,
+    )
+    assert code == 2 and "--zoom or --hfov-deg, not both" in err
+    code, _, err = run(["ptz", "goto", "--port", "loop://", "--pan-deg", "400", "--tilt-deg", "0"], capsys)
+    assert code == 2 and "--pan-deg: pan 400.0 deg outside" in err
+
+
+def test_cli_models(capsys):
+    code, out, _ = run(["ptz", "models"], capsys)
+    assert code == 0 and "evi-d70" in out and "brc-h700" in out and "ptzoptics-g2" in out
