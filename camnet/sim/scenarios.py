@@ -487,6 +487,27 @@ def _wand_box(cfg: ScenarioConfig) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
+def _dot(a, b) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a, b) -> list[float]:
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _unit(a) -> list[float]:
+    n = math.sqrt(_dot(a, a))
+    return [a[0] / n, a[1] / n, a[2] / n]
+
+
+def _rotate(axis, angle: float, v) -> list[float]:
+    """Rodrigues: v rotated by `angle` (rad) about the unit vector `axis`."""
+    c, s = math.cos(angle), math.sin(angle)
+    kxv = _cross(axis, v)
+    kv = _dot(axis, v) * (1.0 - c)
+    return [v[i] * c + kxv[i] * s + axis[i] * kv for i in range(3)]
+
+
 def _wand_trajectory(cfg: ScenarioConfig, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Centre: constant speed, heading steered towards random waypoints with a bounded turn rate (smooth).
     Direction: integrated smooth random angular velocity (Ornstein-Uhlenbeck)."""
@@ -502,37 +523,46 @@ def _wand_trajectory(cfg: ScenarioConfig, rng) -> tuple[np.ndarray, np.ndarray, 
     max_turn = speed / turn_radius * dt
     inner_lo = lo + np.minimum(0.5 * turn_radius, (hi - lo) / 4)
     inner_hi = hi - np.minimum(0.5 * turn_radius, (hi - lo) / 4)
-    p = rng.uniform(inner_lo, inner_hi)
-    goal = rng.uniform(inner_lo, inner_hi)
-    h = goal - p
-    h /= np.linalg.norm(h)
+    # Plain-float 3-vector arithmetic: numpy's per-call overhead on (3,) arrays made a 600 s trajectory
+    # take 7 s; the algorithm and the random draws (their order and number) are unchanged.
+    lo_f, hi_f = lo.tolist(), hi.tolist()
+    p = rng.uniform(inner_lo, inner_hi).tolist()
+    goal = rng.uniform(inner_lo, inner_hi).tolist()
+    h = _unit([goal[i] - p[i] for i in range(3)])
+    step = speed * dt
     centers = np.empty((n, 3))
     for k in range(n):
         centers[k] = p
-        to_goal = goal - p
-        dist = np.linalg.norm(to_goal)
+        to_goal = [goal[i] - p[i] for i in range(3)]
+        dist = math.sqrt(_dot(to_goal, to_goal))
         if dist < turn_radius:
-            goal = rng.uniform(inner_lo, inner_hi)
-            continue_vec = goal - p
-            to_goal, dist = continue_vec, np.linalg.norm(continue_vec)
-        want = to_goal / max(dist, 1e-9)
-        ang = math.acos(float(np.clip(np.dot(h, want), -1.0, 1.0)))
+            goal = rng.uniform(inner_lo, inner_hi).tolist()
+            to_goal = [goal[i] - p[i] for i in range(3)]
+            dist = math.sqrt(_dot(to_goal, to_goal))
+        want = [x / max(dist, 1e-9) for x in to_goal]
+        ang = math.acos(min(1.0, max(-1.0, _dot(h, want))))
         if ang > 1e-9:
-            axis = np.cross(h, want)
-            if np.linalg.norm(axis) < 1e-9:
-                axis = np.cross(h, [0.0, 0.0, 1.0])
-            axis /= np.linalg.norm(axis)
-            h = so3.exp(axis * min(ang, max_turn)) @ h
-        p = np.clip(p + speed * dt * h, lo, hi)
-    # direction: OU angular velocity, so the wand "turns randomly" but smoothly
+            axis = _cross(h, want)
+            if math.sqrt(_dot(axis, axis)) < 1e-9:  # turning back: any axis perpendicular to h
+                axis = _cross(h, [0.0, 0.0, 1.0])
+                if math.sqrt(_dot(axis, axis)) < 1e-9:
+                    axis = _cross(h, [1.0, 0.0, 0.0])
+            h = _rotate(_unit(axis), min(ang, max_turn), h)
+        p = [min(hi_f[i], max(lo_f[i], p[i] + step * h[i])) for i in range(3)]
+    # direction: OU angular velocity, so the wand "turns randomly" but smoothly; only the rotation's first
+    # column (the wand's axis) is needed
     tau = 1.0
     sigma_w = cfg.wand_turn_rate_rad_s
-    w = rng.normal(0, sigma_w, 3)
-    R = so3.exp(rng.normal(0, math.pi, 3))
+    w = rng.normal(0, sigma_w, 3).tolist()
+    u = so3.exp(rng.normal(0, math.pi, 3))[:, 0].tolist()
+    kick = sigma_w * math.sqrt(2 * dt / tau)
+    noise = rng.normal(0, 1, (n, 3)).tolist()  # the same stream as n draws of 3
     dirs = np.empty((n, 3))
     for k in range(n):
-        dirs[k] = R[:, 0]
-        w = w + (-w / tau) * dt + sigma_w * math.sqrt(2 * dt / tau) * rng.normal(0, 1, 3)
-        R = so3.exp(w * dt) @ R
+        dirs[k] = u
+        w = [w[i] + (-w[i] / tau) * dt + kick * noise[k][i] for i in range(3)]
+        ang = math.sqrt(_dot(w, w)) * dt
+        if ang > 0.0:
+            u = _rotate([x * dt / ang for x in w], ang, u)
     t = np.arange(n) * dt
     return t, centers, dirs

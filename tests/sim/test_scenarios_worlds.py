@@ -135,15 +135,25 @@ def test_cube50_wand(cube):
     assert np.min(u @ u[0]) < 0.5
 
 
-def test_cube50_frame_clock():
+def test_cube50_full_length_frame_clock_and_wand():
     cfg = load_scenario_config("cube50")
     assert (cfg.rate_hz, cfg.duration_s, cfg.frame_count) == (10.0, 600.0, 6000)
     assert cfg.camera_count == 50 and cfg.sigma_px == 0.5 and cfg.wand_length_m == 1.0
-    assert cfg.wand_speed_mps == 1.5 and cfg.wand_wall_margin_m == 1.5
-    sc = build_scenario("cube50", 0, overrides={"wand.duration_s": 3.0})
-    np.testing.assert_allclose(sc.frame_times_s, np.arange(30) / 10.0, atol=0)
+    sc = build_scenario("cube50", 0)  # the full 600 s (about 0.5 s to build)
+    assert len(sc.frame_times_s) == 6000
+    np.testing.assert_allclose(sc.frame_times_s, np.arange(6000) / 10.0, atol=0)
     obs, _ = sc.observations()
-    assert set(np.round(obs.timestamp * 10.0, 9)) <= set(range(30))  # timestamps on the shared 10 Hz clock
+    ticks = obs.timestamp * 10.0
+    assert np.abs(ticks - np.round(ticks)).max() < 1e-9  # timestamps on the shared 10 Hz clock
+    assert len(np.unique(np.round(ticks))) > 5900  # the wand is seen in (almost) every frame
+    P1, P2 = sc.wand_at(np.linspace(0.0, 600.0, 600001))
+    np.testing.assert_allclose(np.linalg.norm(P1 - P2, axis=1), 1.0, atol=1e-12)
+    centre = 0.5 * (P1 + P2)
+    assert centre.min() >= 1.5 and centre.max() <= 18.5
+    speed = np.linalg.norm(np.diff(centre, axis=0), axis=1) / 1e-3
+    assert abs(np.median(speed) - 1.5) < 0.01 and np.mean(np.abs(speed - 1.5) < 0.015) > 0.95
+    # the wand explores the whole allowed volume, not one corner of it
+    assert np.all(centre.min(axis=0) < 3.0) and np.all(centre.max(axis=0) > 17.0)
 
 
 # --------------------------------------------------------------------------------------------------
