@@ -162,6 +162,7 @@ def write_observations(path: str | Path, obs: Observations) -> None:
 
 def group_frames(timestamps: np.ndarray, tolerance_s: float) -> np.ndarray:
     """Frame index per row: rows whose timestamps lie within `tolerance_s` of the previous one join it."""
+    timestamps = np.asarray(timestamps, dtype=float)
     order = np.argsort(timestamps, kind="stable")
     ts = timestamps[order]
     new = np.ones(len(ts), dtype=bool)

@@ -188,6 +188,7 @@ def test_group_frames_tolerance():
     # rows join the previous row, so a slow drift chains into one frame: documented behaviour
     np.testing.assert_array_equal(group_frames(np.array([0.0, 0.0008, 0.0016, 0.0024]), 1e-3), [0, 0, 0, 0])
     assert len(group_frames(np.array([]), 1e-3)) == 0
+    np.testing.assert_array_equal(group_frames([0.0, 0.5, 0.0001], 1e-3), [0, 1, 0])  # a plain list too
     # zero tolerance: only identical timestamps share a frame
     np.testing.assert_array_equal(group_frames(np.array([1.0, 1.0, 1.0 + 1e-12]), 0.0), [0, 0, 1])
 
