@@ -186,6 +186,7 @@ class ViscaPtz:
         self._closed.set()
         self._reader.join(timeout=2.0)
         self._ser.close()
+        self._ser = None  # drop it: pyserial's spy:// keeps its log file open until the port object is freed
         with self._state:
             for m in self._pending.values():
                 m._finish(PtzError(f"{m.name}: port closed while the move was pending"))
@@ -664,9 +665,9 @@ class ViscaPtz:
             if e.code != ERR_BUFFER_FULL:
                 raise
         with self._state:
-            sockets = [s for s, m in self._pending.items() if m.axes & {"pan", "tilt"}] or list(
-                self._pending
-            )[:1]
+            # the pan-tilt move's socket; if the driver does not know it (a lost ACK), try both: cancelling
+            # an empty socket only answers "no socket"
+            sockets = [s for s, m in self._pending.items() if m.axes & {"pan", "tilt"}] or [1, 2]
         for s in sockets:
             self.cancel(s)
         return self._command(pkt, "Pan-tiltDrive Stop", axes=frozenset({"pan", "tilt"}), idempotent=True)

@@ -30,7 +30,7 @@ def no_leaks():
 
 @pytest.fixture
 def make_head(no_leaks):
-    """make_head(model, *, baud=0, time_scale=20, driver_kw={}, **emulator_kw) -> (emulator, driver).
+    """make_head(model, *, baud=0, time_scale=20, driver_kw={}, driver=True, **emulator_kw) -> (emu, driver).
 
     Defaults favour fast tests (no wire timing, fast motion, no inter-command spacing); timing tests pass
     baud=9600 and time_scale=1 explicitly.
@@ -44,11 +44,14 @@ def make_head(no_leaks):
         time_scale: float = 20.0,
         driver_kw: dict | None = None,
         url: str | None = None,
+        driver: bool = True,
         **emu_kw,
     ):
         prof = load_profile(model)
         emu = ViscaEmulator(prof, baud=baud, time_scale=time_scale, **emu_kw).start()
         opened.append(emu)
+        if not driver:  # the test brings its own client on the pty
+            return emu, None
         kw = {"command_spacing_s": 0.0, "inquiry_spacing_s": 0.0, "baud": baud or 9600}
         kw.update(driver_kw or {})
         drv = ViscaPtz(emu.tcp_url if url == "tcp" else (url or emu.port), prof, **kw)

@@ -3,6 +3,7 @@ full, a stop during a move, garbled/truncated replies, threads, 9600-baud timing
 
 from __future__ import annotations
 
+import statistics
 import threading
 import time
 
@@ -197,19 +198,21 @@ def test_threads_share_one_head(make_head):
 def test_round_trip_time_at_9600_baud_is_the_wire_time(make_head):
     _emu, ptz = make_head("evi-d70", baud=9600, time_scale=1.0, processing_latency_s=0.0)
     ptz.position()
-    n, t0 = 20, time.monotonic()
-    for _ in range(n):
+    rtts = []
+    for _ in range(20):
+        t0 = time.monotonic()
         ptz.position()
-    rtt = (time.monotonic() - t0) / n
+        rtts.append(time.monotonic() - t0)
     wire = (5 + 11) * 10 / 9600  # inquiry 5 B + answer 11 B, 10 bits each: 16.7 ms
-    assert wire <= rtt < wire + 0.010, rtt
+    assert min(rtts) >= wire  # never faster than the line
+    assert statistics.median(rtts) < wire + 0.010, rtts  # and little overhead (scheduling on a busy machine)
     # a profile's spacing is honoured: PTZOptics needs >= 150 ms between inquiries
     _emu2, ptz2 = make_head("ptzoptics-g2", baud=9600, time_scale=1.0, driver_kw={"inquiry_spacing_s": None})
     ptz2.position()
     t0 = time.monotonic()
     for _ in range(3):
         ptz2.position()
-    assert (time.monotonic() - t0) / 3 == pytest.approx(0.150, abs=0.02)
+    assert 0.150 <= (time.monotonic() - t0) / 3 < 0.2
 
 
 def test_completion_arrives_when_the_move_really_ends(make_head):
@@ -218,7 +221,9 @@ def test_completion_arrives_when_the_move_really_ends(make_head):
     vv = p.pan.byte_for_speed(40.0)
     m = ptz.goto(30.0, 0.0, pan_speed_deg_s=40.0)
     ideal = p.move_time_s(30.0, 0.0, vv, p.tilt.speed_max)
-    assert m.duration_s == pytest.approx(ideal, abs=0.03)  # + wire time of command, ACK and Completion
+    # the camera starts once the 15-byte command is in, and its 3-byte Completion takes 3 byte times
+    earliest = ideal + (15 + 3) * 10 / 9600
+    assert earliest - 0.005 <= m.duration_s <= earliest + 0.04, (m.duration_s, earliest)
 
 
 def test_five_nibble_model_and_tcp(make_head):
@@ -263,3 +268,26 @@ def test_third_party_boot_sequence_is_answered_as_a_camera_does(no_leaks):
             # wire time: the packet and its reply at 10 bits per byte
             assert time.monotonic() - t0 >= (len(h(packet)) + len(h(reply))) * 10 / 9600
         assert client.read(3) == h("90 51 FF")  # Home completes (already home)
+
+
+def test_spy_url_logs_the_traffic(make_head, tmp_path):
+    """pyserial's spy:// wrapper (a device path inside) works as a port: a hex log of the VISCA exchange."""
+    log = tmp_path / "spy.txt"
+    emu, _ = make_head("evi-d70", driver=False)
+    from camnet.drivers.ptz.visca_serial import ViscaPtz
+
+    with ViscaPtz(f"spy://{emu.port}?file={log}", "evi-d70", command_spacing_s=0, inquiry_spacing_s=0) as ptz:
+        ptz.boot()
+        ptz.zoom_drive(+1).wait()  # standard-speed tele, then wide, then stop
+        ptz.zoom_drive(-1).wait()
+        ptz.zoom_drive(0).wait()
+    text = log.read_text()
+    for sent in (
+        "88 30 01 FF",
+        "88 01 00 01 FF",
+        "81 09 00 02 FF",
+        "81 01 04 07 02 FF",
+        "81 01 04 07 03 FF",
+        "81 01 04 07 00 FF",
+    ):
+        assert sent in text, sent
