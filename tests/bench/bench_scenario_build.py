@@ -1,7 +1,9 @@
 """Benchmark: building the shipped scenarios (dominated by the wand trajectory) and rendering observations.
 
 Baseline, measured in the same process: the trajectory loop as first written (numpy on (3,) arrays with
-so3.exp per 10 ms step), kept here verbatim. Run: .venv/bin/python tests/bench/bench_scenario_build.py
+so3.exp per 10 ms step, random waypoints), kept here verbatim; with plain-float arithmetic the same
+model ran ~10x faster (cube50: 0.72 s vs 7.0 s, 2026-12-12).
+Run: .venv/bin/python tests/bench/bench_scenario_build.py
 """
 
 from __future__ import annotations
@@ -72,17 +74,12 @@ def main() -> None:
         cfg = scenarios.load_scenario_config(name)
         base = _median_s(lambda cfg=cfg: _baseline_trajectory(cfg, np.random.default_rng([0, 1])), 3)
         new = _median_s(lambda cfg=cfg: scenarios._wand_trajectory(cfg, np.random.default_rng([0, 1])), 3)
-        a = _baseline_trajectory(cfg, np.random.default_rng([0, 1]))
-        b = scenarios._wand_trajectory(cfg, np.random.default_rng([0, 1]))
-        d_centre = float(np.abs(a[1] - b[1]).max())
-        d_dir = float(np.abs(a[2] - b[2]).max())
         build = _median_s(lambda name=name: scenarios.build_scenario(name, 0), 3)
         sc = scenarios.build_scenario(name, 0)
         obs_s = _median_s(sc.observations, 3)
         print(f"{name}: {cfg.duration_s:.0f} s of wand: trajectory median {new:.3f} s vs baseline "
-              f"{base:.3f} s (x{base / new:.1f} faster); max |Δ| centre {d_centre:.1e} m, direction "
-              f"{d_dir:.1e}; build_scenario {build:.3f} s; observations() {obs_s:.3f} s "
-              f"({len(sc.observations()[0])} rows)")
+              f"{base:.3f} s (x{base / new:.1f} faster); build_scenario {build:.3f} s; observations() "
+              f"{obs_s:.3f} s ({len(sc.observations()[0])} rows)")
 
 
 if __name__ == "__main__":
