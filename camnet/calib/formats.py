@@ -112,7 +112,8 @@ def read_observations(path: str | Path) -> Observations:
                 where=f"{path}:1",
             )
         idx = [header.index(h) for h in OBSERVATIONS_HEADER]
-        for lineno, row in enumerate(reader, start=2):
+        for row in reader:
+            lineno = reader.line_num  # the physical line, also when a quoted cell spans lines
             if not row or all(c.strip() == "" for c in row):
                 continue
             # too many cells is as wrong as too few: the values no longer line up with the header

@@ -157,6 +157,13 @@ def test_obs_wrong_column_count(tmp_path, row):
     assert f"{p}:3" in msg and "expected 6 columns" in msg and f"found {row.count(',') + 1}" in msg
 
 
+def test_obs_line_numbers_count_physical_lines(tmp_path):
+    # a quoted cell spanning two lines must not shift the line numbers of later rows
+    p = _write(tmp_path, "q.csv", HEADER + '"a\nb",0.0,1,2,3,4\n\n1,0.1,x,2,3,4\n')
+    msg = _error(read_observations, p)
+    assert f"{p}:5" in msg and "'u1'" in msg
+
+
 def test_obs_empty_camera_id(tmp_path):
     p = _write(tmp_path, "id.csv", HEADER + " ,0.0,1,2,3,4\n")
     msg = _error(read_observations, p)
