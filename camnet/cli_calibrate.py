@@ -13,7 +13,8 @@ app = typer.Typer(help="Wand calibration: solve a network's poses from observati
 
 @app.command("solve")
 def solve_cmd(
-    observations: Path = typer.Option(..., "--observations", help="Observations CSV (camera_id,timestamp,u1,v1,u2,v2)."),
+    observations: Path = typer.Option(..., "--observations",
+                                      help="Observations CSV (camera_id,timestamp,u1,v1,u2,v2)."),
     intrinsics: Path = typer.Option(..., "--intrinsics", help="Intrinsics JSON ({\"cameras\": {id: {...}}})."),
     wand_length_m: float = typer.Option(..., "--wand-length", help="Distance between the wand's LEDs, metres."),
     output: Path = typer.Option(Path("calibration.json"), "--output", "-o", help="Calibration JSON to write."),
