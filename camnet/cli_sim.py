@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated
 
 import typer
 
@@ -46,3 +47,160 @@ def list_cmd() -> None:
 
     for n in scenario_names():
         typer.echo(f"{n:12s} {load_scenario_config(n).description}")
+
+
+# --------------------------------------------------------------------------------------------
+# Simulated networks running the pure node (issue 3): `run` and `compare`.
+# --------------------------------------------------------------------------------------------
+_APPROACH_HELP = ("p2p (online peer-to-peer, statistically sound), faithful (the paper's Alg. 1-3 as written), "
+                  "centralized (base station solves), offline (collect all, then calibrate), or all")
+
+
+def _load_dataset(scenario, seed, duration_s, observations, intrinsics, ground_truth, wand_length):
+    from camnet.errors import InputError
+    from camnet.sim.network import dataset_from_files, dataset_from_scenario
+
+    files = [observations, intrinsics, ground_truth]
+    if any(f is not None for f in files):
+        if not all(f is not None for f in files) or wand_length is None:
+            raise InputError("a replay needs --observations, --intrinsics, --ground-truth and --wand-length together",
+                             where="camnet sim run")
+        return dataset_from_files(observations, intrinsics, ground_truth, wand_length)
+    overrides = {} if duration_s is None else {"wand.duration_s": duration_s}
+    return dataset_from_scenario(scenario, seed, overrides)
+
+
+def _run_many(approaches, ds, radio, node, steps, settle_s, sample_s, seed, out, progress):
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from camnet.sim.network import RunOptions, run_network, write_run
+    from camnet.sim.plots import write_figures
+
+    results = []
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[sim]}"),
+                  TimeElapsedColumn(), disable=not progress, transient=False) as bar:
+        for a in approaches:
+            task = bar.add_task(f"{a:12s}", total=1.0, sim="")
+
+            def cb(t, total, _a, task=task):
+                bar.update(task, completed=t / max(total, 1e-9), sim=f"{t:7.1f} / {total:.0f} s simulated")
+
+            opts = RunOptions(approach=a, radio=radio, node=node, steps=steps, settle_s=settle_s,
+                              sample_s=sample_s, seed=seed)
+            r = run_network(ds, opts, progress=cb)
+            write_run(r, out / a if len(approaches) > 1 else out)
+            results.append(r)
+    write_figures(results, out)
+    return results
+
+
+def _table(results) -> str:
+    lines = [f"{'approach':12s} {'calibrated':>10s} {'t RMSE mm':>10s} {'R RMSE deg':>10s} {'bits sent':>12s} "
+             f"{'bits recv':>12s} {'max mem KiB':>11s} {'steps/s':>8s}"]
+    for r in results:
+        s = r.summary
+        t = s.get("translation_rmse_m")
+        rr = s.get("rotation_rmse_deg")
+        lines.append(f"{r.approach:12s} {s['cameras_calibrated']:>5d}/{s['cameras']:<4d} "
+                     f"{'-' if t is None else f'{1000 * t:10.1f}':>10s} {'-' if rr is None else f'{rr:10.3f}':>10s} "
+                     f"{s['bits_sent']:12d} {s['bits_received']:12d} {s['max_peak_memory_bytes'] / 1024:11.1f} "
+                     f"{s['steps_per_s']:8.1f}")
+    return "\n".join(lines)
+
+
+def _radio(radio_config, range_m, loss, latency_s, jitter_s):
+    from camnet.transport.memory import load_radio_config
+
+    return load_radio_config(radio_config).with_overrides(range_m=range_m, loss=loss, latency_s=latency_s,
+                                                          jitter_s=jitter_s)
+
+
+def _check_approaches(approach: str) -> list[str]:
+    from camnet.errors import InputError
+    from camnet.node.config import APPROACHES
+
+    if approach == "all":
+        return list(APPROACHES)
+    names = [a.strip() for a in approach.split(",") if a.strip()]
+    bad = [a for a in names if a not in APPROACHES]
+    if bad or not names:
+        raise InputError(f"unknown approach {', '.join(bad) or approach!r}; expected {_APPROACH_HELP}",
+                         where="--approach")
+    return names
+
+
+@app.command("run")
+def run_cmd(
+    out: Annotated[Path, typer.Option(
+        "--out", "-o", help="Directory for calibration.json, metrics.json and figures.")],
+    scenario: Annotated[str, typer.Option(
+        "--scenario", help="Scenario name or .toml path (ignored for a replay).")] = "cube50",
+    approach: Annotated[str, typer.Option(
+        "--approach", "-a", help=_APPROACH_HELP + "; comma-separate several.")] = "p2p",
+    seed: Annotated[int, typer.Option(
+        "--seed", "-s", help="Seed of the scenario and of the radio (loss, jitter).")] = 0,
+    steps: Annotated[int | None, typer.Option("--steps", help="Run only the first N wand frames.")] = None,
+    duration_s: Annotated[float | None, typer.Option(
+        "--duration-s", help="Override the scenario's wand duration (s).")] = None,
+    range_m: Annotated[float | None, typer.Option(
+        "--range-m", help="Radio range (m); default from configs/radio.toml (10 m).")] = None,
+    loss: Annotated[float | None, typer.Option("--loss", help="Message loss probability per link, e.g. 0.2.")] = None,
+    latency_s: Annotated[float | None, typer.Option("--latency-s", help="Radio latency (s).")] = None,
+    jitter_s: Annotated[float | None, typer.Option(
+        "--jitter-s", help="Extra random delay U(0, j) per delivery (s).")] = None,
+    radio_config: Annotated[Path | None, typer.Option(
+        "--radio-config", help="Radio TOML (default configs/radio.toml).")] = None,
+    settle_s: Annotated[float, typer.Option("--settle-s", help="Simulated seconds after the last frame.")] = 30.0,
+    sample_s: Annotated[float, typer.Option("--sample-s", help="Metrics sampling period (simulated s).")] = 10.0,
+    pair_capacity: Annotated[int | None, typer.Option(
+        "--pair-capacity", help="p2p: frames kept per pair edge (memory bound).")] = None,
+    observations: Annotated[Path | None, typer.Option("--observations", help="Replay: observations CSV.")] = None,
+    intrinsics: Annotated[Path | None, typer.Option("--intrinsics", help="Replay: intrinsics JSON.")] = None,
+    ground_truth: Annotated[Path | None, typer.Option(
+        "--ground-truth", help="Replay: ground truth JSON (places the nodes).")] = None,
+    wand_length: Annotated[float | None, typer.Option("--wand-length", help="Replay: LED distance (m).")] = None,
+    progress: Annotated[bool, typer.Option("--progress/--no-progress", help="Show a progress bar.")] = True,
+) -> None:
+    """Run the camera nodes on a simulated radio network and write the network's calibration, metrics and the
+    paper's figures (RMSE over time, cameras calibrated, bits, memory).
+
+    Example: camnet sim run --scenario cube50 --approach p2p --steps 1200 --out out/p2p
+
+    Replay a recorded data set through the online approaches, in observation-time order:
+    camnet sim run --approach p2p --observations obs.csv --intrinsics intr.json --ground-truth gt.json
+    --wand-length 0.5 --out out/replay
+    """
+    approaches = _check_approaches(approach)
+    ds = _load_dataset(scenario, seed, duration_s, observations, intrinsics, ground_truth, wand_length)
+    radio = _radio(radio_config, range_m, loss, latency_s, jitter_s)
+    node = {} if pair_capacity is None else {"pair_capacity": pair_capacity}
+    results = _run_many(approaches, ds, radio, node, steps, settle_s, sample_s, seed, out, progress)
+    typer.echo(_table(results))
+    typer.echo(f"wrote {out}")
+
+
+@app.command("compare")
+def compare_cmd(
+    out: Annotated[Path, typer.Option("--out", "-o", help="Directory: one sub-directory per approach + figures.")],
+    scenario: Annotated[str, typer.Option("--scenario", help="Scenario name or .toml path.")] = "cube50",
+    approach: Annotated[str, typer.Option(
+        "--approach", "-a", help=_APPROACH_HELP + "; comma-separate several.")] = "all",
+    seed: Annotated[int, typer.Option("--seed", "-s", help="Seed of the scenario and of the radio.")] = 0,
+    steps: Annotated[int | None, typer.Option("--steps", help="Run only the first N wand frames.")] = None,
+    duration_s: Annotated[float | None, typer.Option(
+        "--duration-s", help="Override the scenario's wand duration (s).")] = None,
+    range_m: Annotated[float | None, typer.Option("--range-m", help="Radio range (m).")] = None,
+    loss: Annotated[float | None, typer.Option("--loss", help="Message loss probability per link.")] = None,
+    settle_s: Annotated[float, typer.Option("--settle-s", help="Simulated seconds after the last frame.")] = 30.0,
+    progress: Annotated[bool, typer.Option("--progress/--no-progress", help="Show a progress bar.")] = True,
+) -> None:
+    """Run several approaches on the same trajectory and radio, and put them side by side (table + figures).
+
+    Example: camnet sim compare --scenario cube50 --steps 1200 --out out/compare
+    """
+    approaches = _check_approaches(approach)
+    ds = _load_dataset(scenario, seed, duration_s, None, None, None, None)
+    radio = _radio(None, range_m, loss, None, None)
+    results = _run_many(approaches, ds, radio, {}, steps, settle_s, 10.0, seed, out, progress)
+    typer.echo(_table(results))
+    typer.echo(f"wrote {out}")

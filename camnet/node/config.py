@@ -1,0 +1,62 @@
+"""Node parameters (docs/p2p.md explains each and the choice of default)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+from camnet.errors import ConfigError
+
+APPROACHES = ("p2p", "faithful", "centralized", "offline")
+
+
+@dataclass(frozen=True)
+class NodeConfig:
+    approach: str = "p2p"
+    wand_length_m: float = 1.0
+    sigma_px: float | None = None  # pixel noise; None: estimated from each fit's residuals
+    match_window_s: float = 1.0  # how long a measurement waits for its partner from a neighbour
+    # p2p: per-edge bounded, well-spread correspondence set, re-estimated whole (warm start)
+    min_frames: int = (
+        40  # the paper's floor is 8 correspondences; fewer than ~40 frames often fit a wrong basin
+    )
+    min_cells: int = 8  # distinct image/depth cells the frames must cover before a first estimate
+    pair_capacity: int = 200  # frames kept per edge (memory bound)
+    reestimate_fraction: float = 0.3  # re-estimate once new frames ≥ this × frames seen so far ...
+    reestimate_min_new: int = 10  # ... and at least this many
+    # broadcasts of estimates: on a change of κ σ, at most every min_interval, at least every heartbeat
+    edge_kappa: float = 1.0
+    global_kappa: float = 0.5
+    min_interval_s: float = 2.0
+    heartbeat_s: float = 30.0
+    # faithful: |C^{i,k}| > faithful_batch - 1 triggers a local calibration on the unused correspondences
+    faithful_batch: int = 9
+    # centralized
+    sink: int = 0
+    solve_interval_s: float = 60.0
+    beacon_interval_s: float = 30.0
+    forward_buffer: int = 2000  # measurements a node holds while it has no route
+
+    def __post_init__(self) -> None:
+        if self.approach not in APPROACHES:
+            raise ConfigError(f"approach must be one of {', '.join(APPROACHES)}, found {self.approach!r}")
+        if not self.wand_length_m > 0:
+            raise ConfigError(f"wand_length_m must be > 0, found {self.wand_length_m}")
+        if self.min_frames < 4:
+            raise ConfigError(f"min_frames must be ≥ 4 (8 points), found {self.min_frames}")
+        if self.pair_capacity < self.min_frames:
+            raise ConfigError(
+                f"pair_capacity ({self.pair_capacity}) must be ≥ min_frames ({self.min_frames})"
+            )
+        if self.faithful_batch < 5:
+            raise ConfigError(f"faithful_batch must be ≥ 5, found {self.faithful_batch}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> NodeConfig:
+        names = {f.name for f in fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ConfigError(f"unknown node config key(s) {', '.join(sorted(unknown))}")
+        return cls(**d)

@@ -1,0 +1,131 @@
+"""Measurement windows and the bounded, well-spread correspondence set of one pair edge.
+
+A correspondence is one frame where both LEDs are seen by both cameras: uv_i (2, 2) and uv_k (2, 2).
+The set keeps at most `capacity` frames. Each frame falls in a cell of a coarse grid over both images
+(wand midpoint, 4×4 per image) and the wand's apparent length (a depth proxy, 2 bins); when the set is full a
+new frame evicts one from the most crowded cell, so the kept frames cover the images and the depth range
+instead of the last few seconds of waving. Eviction inside a cell is uniformly random (seeded), so each cell
+holds a uniform sample of its history.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+MEAS_BYTES = 16  # one measurement tuple as stored and sent (the wire body of a Measurement)
+_GRID = 4
+
+
+class MeasurementWindow:
+    """Recent measurements by capture time (ms): a measurement waits here for its partners, then expires."""
+
+    def __init__(self) -> None:
+        self.by_t: dict[int, np.ndarray] = {}
+
+    def __len__(self) -> int:
+        return len(self.by_t)
+
+    def add(self, t_ms: int, uv: np.ndarray) -> None:
+        self.by_t[t_ms] = np.asarray(uv, dtype=float).reshape(2, 2)
+
+    def get(self, t_ms: int, tol_ms: int = 0) -> tuple[int, np.ndarray] | None:
+        for d in (0, *(s * k for k in range(1, tol_ms + 1) for s in (-1, 1))):
+            v = self.by_t.get(t_ms + d)
+            if v is not None:
+                return t_ms + d, v
+        return None
+
+    def pop(self, t_ms: int) -> None:
+        self.by_t.pop(t_ms, None)
+
+    def expire(self, older_than_ms: int) -> int:
+        old = [t for t in self.by_t if t < older_than_ms]
+        for t in old:
+            del self.by_t[t]
+        return len(old)
+
+    def to_json(self) -> list:
+        return [[t, v.ravel().tolist()] for t, v in self.by_t.items()]
+
+    @classmethod
+    def from_json(cls, data: list) -> MeasurementWindow:
+        w = cls()
+        for t, v in data:
+            w.add(int(t), np.asarray(v, dtype=float))
+        return w
+
+
+class PairSet:
+    def __init__(self, capacity: int | None, size_i: tuple[int, int], size_k: tuple[int, int]):
+        self.capacity = capacity  # None: unbounded (the offline approach)
+        self.size_i = size_i
+        self.size_k = size_k
+        self.uv_i: list[np.ndarray] = []
+        self.uv_k: list[np.ndarray] = []
+        self.t_ms: list[int] = []
+        self.cells: list[int] = []
+        self.total_seen = 0
+        self.new_since_estimate = 0
+
+    def __len__(self) -> int:
+        return len(self.t_ms)
+
+    def _cell(self, uv_i: np.ndarray, uv_k: np.ndarray) -> int:
+        def g(uv, size):
+            m = uv.mean(axis=0)
+            gx = int(np.clip(m[0] / size[0] * _GRID, 0, _GRID - 1))
+            gy = int(np.clip(m[1] / size[1] * _GRID, 0, _GRID - 1))
+            return gx * _GRID + gy
+
+        length = float(np.linalg.norm(uv_i[0] - uv_i[1]))
+        depth_bin = int(length > 0.08 * max(self.size_i))
+        return (g(uv_i, self.size_i) * _GRID * _GRID + g(uv_k, self.size_k)) * 2 + depth_bin
+
+    def add(self, t_ms: int, uv_i: np.ndarray, uv_k: np.ndarray, rng: np.random.Generator) -> None:
+        uv_i = np.asarray(uv_i, dtype=float).reshape(2, 2)
+        uv_k = np.asarray(uv_k, dtype=float).reshape(2, 2)
+        c = self._cell(uv_i, uv_k)
+        self.total_seen += 1
+        self.new_since_estimate += 1
+        if self.capacity is None or len(self) < self.capacity:
+            self.uv_i.append(uv_i)
+            self.uv_k.append(uv_k)
+            self.t_ms.append(t_ms)
+            self.cells.append(c)
+            return
+        counts: dict[int, int] = {}
+        for x in self.cells:
+            counts[x] = counts.get(x, 0) + 1
+        c_max = max(counts.values())
+        # the new frame's cell after adding it would be the most crowded: replace inside its own cell
+        victim_cell = c if counts.get(c, 0) + 1 > c_max else max(counts, key=lambda x: (counts[x], x))
+        members = [j for j, x in enumerate(self.cells) if x == victim_cell]
+        j = members[int(rng.integers(len(members)))]
+        self.uv_i[j], self.uv_k[j], self.t_ms[j], self.cells[j] = uv_i, uv_k, t_ms, c
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.stack(self.uv_i), np.stack(self.uv_k)
+
+    def to_json(self) -> dict:
+        return {
+            "capacity": self.capacity,
+            "size_i": list(self.size_i),
+            "size_k": list(self.size_k),
+            "uv_i": [u.ravel().tolist() for u in self.uv_i],
+            "uv_k": [u.ravel().tolist() for u in self.uv_k],
+            "t_ms": list(self.t_ms),
+            "cells": list(self.cells),
+            "total_seen": self.total_seen,
+            "new_since_estimate": self.new_since_estimate,
+        }
+
+    @classmethod
+    def from_json(cls, d: dict) -> PairSet:
+        s = cls(d["capacity"], tuple(d["size_i"]), tuple(d["size_k"]))
+        s.uv_i = [np.asarray(u, dtype=float).reshape(2, 2) for u in d["uv_i"]]
+        s.uv_k = [np.asarray(u, dtype=float).reshape(2, 2) for u in d["uv_k"]]
+        s.t_ms = [int(t) for t in d["t_ms"]]
+        s.cells = [int(c) for c in d["cells"]]
+        s.total_seen = int(d["total_seen"])
+        s.new_since_estimate = int(d["new_since_estimate"])
+        return s

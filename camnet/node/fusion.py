@@ -1,0 +1,175 @@
+"""Pose fusion on SE(3) (left perturbations, tangent [ρ, φ], docs/conventions.md) and the paper's literal
+WRLS on the 6-vector [q_x, q_y, q_z, t] for the `faithful` variant.
+
+Pure numpy; no state.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from camnet.geometry import se3, so3
+
+_EPS_INFO = 1e-12
+
+
+def _sym(S: np.ndarray) -> np.ndarray:
+    return 0.5 * (S + S.T)
+
+
+def safe_inv(S: np.ndarray) -> np.ndarray:
+    """Inverse of a covariance that may be (numerically) rank-deficient: eigenvalue-floored."""
+    S = _sym(np.asarray(S, dtype=float))
+    w, V = np.linalg.eigh(S)
+    floor = max(float(w.max()), 1e-30) * 1e-12
+    return _sym((V / np.maximum(w, floor)) @ V.T)
+
+
+def candidate_from_neighbour(
+    T_world_k: np.ndarray, cov_world_k: np.ndarray, T_cam_i_cam_k: np.ndarray, cov_i_k: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """T_world_i = T_world_k · T_cam_k_cam_i and, for the left perturbation of T_world_i,
+    (the edge's covariance alone, the edge's plus the neighbour's)."""
+    T_k_i = se3.inverse(T_cam_i_cam_k)
+    cov_k_i = se3.inverse_cov(T_cam_i_cam_k, cov_i_k)
+    A = se3.adjoint(T_world_k)
+    cov_edge = _sym(A @ cov_k_i @ A.T)
+    return T_world_k @ T_k_i, cov_edge, _sym(cov_edge + cov_world_k)
+
+
+def fuse_se3(
+    candidates: list[np.ndarray],
+    infos: list[np.ndarray],
+    T_start: np.ndarray | None = None,
+    iterations: int = 10,
+    tol: float = 1e-10,
+) -> tuple[np.ndarray, np.ndarray]:
+    """argmin_T Σ_k ‖log(C_k T⁻¹)‖²_{W_k}: Gauss-Newton on SE(3) with left perturbations (Barfoot & Furgale
+    2014, fusion of K pose measurements). Returns (T, Σ = (Σ W_k)⁻¹ to first order)."""
+    T = np.array(candidates[0] if T_start is None else T_start, dtype=float)
+    W_sum = np.sum(infos, axis=0)
+    for _ in range(iterations):
+        g = np.zeros(6)
+        H = np.zeros((6, 6))
+        for C, W in zip(candidates, infos, strict=True):
+            e = se3.log(C @ se3.inverse(T))
+            # log(exp(e) exp(−δ)) ≈ e − J_r(e)⁻¹ δ for the update T ← exp(δ) T; J_r(e) = J_l(−e)
+            Jinv = se3.left_jacobian_inv(-e)
+            H += Jinv.T @ W @ Jinv
+            g += Jinv.T @ W @ e
+        delta = np.linalg.solve(H + _EPS_INFO * np.eye(6), g)
+        T = se3.exp(delta) @ T
+        if float(np.linalg.norm(delta)) < tol:
+            break
+    return T, safe_inv(W_sum)
+
+
+CHI2_6DOF_999 = 22.46  # 99.9 % of a 6-dof chi-square
+
+
+def gate_candidates(
+    candidates: list[np.ndarray],
+    covs: list[np.ndarray],
+    T_start: np.ndarray | None = None,
+    threshold: float = CHI2_6DOF_999,
+) -> list[int]:
+    """Indices of the candidates that agree with the fused pose: with three or more, the worst one beyond the
+    chi-square gate (its own covariance) is dropped, repeatedly, while three remain. A wrong edge (a two-view
+    fit in the wrong basin) then cannot pull a node's pose."""
+    keep = list(range(len(candidates)))
+    while len(keep) >= 3:
+        T, _ = fuse_se3(
+            [candidates[m] for m in keep], [safe_inv(covs[m]) for m in keep], T_start, iterations=4
+        )
+        d2 = [mahalanobis2(candidates[j], T, covs[j]) for j in keep]
+        worst = int(np.argmax(d2))
+        if d2[worst] <= threshold:
+            break
+        keep.pop(worst)
+    return keep
+
+
+def covariance_intersection(covs: list[np.ndarray]) -> np.ndarray:
+    """Covariance intersection of estimates with unknown cross-correlation: P⁻¹ = Σ ω_k P_k⁻¹, Σ ω_k = 1,
+    ω_k ∝ 1 / tr(P_k) (the fast, non-iterative weights of Niehsen 2002). Consistent for any correlation."""
+    tr = np.array([max(float(np.trace(P)), 1e-30) for P in covs])
+    w = (1.0 / tr) / np.sum(1.0 / tr)
+    info = sum(wk * safe_inv(P) for wk, P in zip(w, covs, strict=True))
+    return safe_inv(info)
+
+
+def mahalanobis2(T_a: np.ndarray, T_b: np.ndarray, cov: np.ndarray) -> float:
+    """Squared Mahalanobis distance of log(T_a T_b⁻¹) under cov (left perturbation)."""
+    e = se3.log(T_a @ se3.inverse(T_b))
+    return float(e @ safe_inv(cov) @ e)
+
+
+# --------------------------------------------------------------------------------------------
+# The paper's parameterisation (faithful variant): p = [q_x, q_y, q_z, t_x, t_y, t_z], q_w = +sqrt(1 − |q|²)
+# --------------------------------------------------------------------------------------------
+def p_from_T(T: np.ndarray) -> np.ndarray:
+    q = so3.matrix_to_quat(T[:3, :3])
+    if q[0] < 0:
+        q = -q
+    return np.concatenate([q[1:], T[:3, 3]])
+
+
+def T_from_p(p: np.ndarray) -> np.ndarray:
+    p = np.asarray(p, dtype=float)
+    qv = p[:3]
+    n2 = float(qv @ qv)
+    if n2 > 1.0:  # |q_xyz| > 1 has no q_w: the 3-component form breaks here; clamp onto the unit sphere
+        qv = qv / np.sqrt(n2)
+        n2 = 1.0
+    q = np.concatenate([[np.sqrt(max(0.0, 1.0 - n2))], qv])
+    return se3.make(so3.quat_to_matrix(q), p[3:6])
+
+
+def _num_jac(f, x: np.ndarray, h: float = 1e-6) -> np.ndarray:
+    x = np.asarray(x, dtype=float)
+    f0 = f(x)
+    J = np.empty((len(f0), len(x)))
+    for j in range(len(x)):
+        d = np.zeros_like(x)
+        d[j] = h
+        J[:, j] = (f(x + d) - f(x - d)) / (2 * h)
+    return J
+
+
+def cov_tangent_to_p(T: np.ndarray, cov_left: np.ndarray) -> np.ndarray:
+    """Σ over the left tangent [ρ, φ] of T -> Σ over p (first order, numeric Jacobian)."""
+    J = _num_jac(lambda xi: p_from_T(se3.exp(xi) @ T), np.zeros(6))
+    return _sym(J @ cov_left @ J.T)
+
+
+def p_inverse(p: np.ndarray, cov_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(p, Σ) of H(p)⁻¹: the paper's 'compute p'^{i,k} from H(p'^{k,i})⁻¹'."""
+    J = _num_jac(lambda x: p_from_T(se3.inverse(T_from_p(x))), p)
+    return p_from_T(se3.inverse(T_from_p(p))), _sym(J @ cov_p @ J.T)
+
+
+def p_compose(
+    p_a: np.ndarray, cov_a: np.ndarray, p_b: np.ndarray, cov_b: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(p, Σ) of H(p_a) H(p_b), a and b independent."""
+    Ja = _num_jac(lambda x: p_from_T(T_from_p(x) @ T_from_p(p_b)), p_a)
+    Jb = _num_jac(lambda x: p_from_T(T_from_p(p_a) @ T_from_p(x)), p_b)
+    p = p_from_T(T_from_p(p_a) @ T_from_p(p_b))
+    return p, _sym(Ja @ cov_a @ Ja.T + Jb @ cov_b @ Jb.T)
+
+
+def wrls_update(
+    p_prev: np.ndarray, cov_prev: np.ndarray, p_new: np.ndarray, cov_new: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Eqs. 11–13 on raw 6-vectors: K = Σ(Σ + Σ')⁻¹, p = p + K(p' − p), Σ = Σ − KΣ. Pseudo-inverse, as Eq. 8
+    covariances are rank-deficient (the scale direction)."""
+    K = cov_prev @ np.linalg.pinv(_sym(cov_prev + cov_new), rcond=1e-10, hermitian=True)
+    p = p_prev + K @ (p_new - p_prev)
+    return p, _sym(cov_prev - K @ cov_prev)
+
+
+def p_cov_to_tangent(p: np.ndarray, cov_p: np.ndarray) -> np.ndarray:
+    """Σ over p -> Σ over the left tangent of T(p) (to report the faithful variant in the common format)."""
+    T = T_from_p(p)
+    J = _num_jac(lambda x: se3.log(T_from_p(x) @ se3.inverse(T)), p)
+    return _sym(J @ cov_p @ J.T)

@@ -1,0 +1,475 @@
+"""Online peer-to-peer calibration (the paper's Alg. 1–3, each step made statistically sound; docs/p2p.md).
+
+* Data collection: each measurement with both LEDs is broadcast; a node keeps its own and its neighbours'
+  measurements only for `match_window_s`, long enough to pair them by capture time.
+* Local calibration: each pair edge has one owner, the lower ID; the owner keeps a bounded, well-spread
+  correspondence set (correspondences.PairSet) and re-estimates the edge from the whole set with the
+  two-view ML adjustment warm-started at the previous estimate. The new estimate *replaces* the old one (it
+  already contains the old data), and the other end adopts its inverse: no correspondence is counted twice.
+* Recursive estimation / reference index: the lowest ID reachable over calibrated edges is the reference
+  (a min-ID flood, Alg. 2). A node's global pose is the solution of its local pose-graph problem over all
+  neighbours holding a pose in that reference, T_world_i = argmin Σ_k ‖log(T_world_k T_k_i T_world_i⁻¹)‖²
+  weighted by the edge information: a distributed Jacobi iteration on the pose graph that converges to the
+  centralized pose-graph optimum with the reference fixed. Its reported covariance is the covariance
+  intersection of the per-neighbour candidates (edge ⊕ neighbour's pose), consistent for any correlation
+  between neighbours' poses (they share data through loops).
+* Broadcasts of estimates happen on a change of more than κσ, at most every `min_interval_s`, and as a
+  heartbeat every `heartbeat_s` (so a lost message is repaired).
+
+The `offline` approach is this node with unbounded storage: it keeps everything until EndOfData, then
+estimates each edge once from all its frames and runs the same pose-graph iteration.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from camnet import wire
+from camnet.errors import WireError
+from camnet.geometry import se3
+from camnet.node import fusion
+from camnet.node.correspondences import MEAS_BYTES, MeasurementWindow, PairSet
+from camnet.node.events import EndOfData, MessageReceived, NeighbourDown, NeighbourUp, OwnMeasurement, Tick
+from camnet.node.node import Node, PoseEstimate, _num, _unnum, mat
+from camnet.node.outputs import Broadcast
+
+
+@dataclass
+class Edge:
+    T_i_k: np.ndarray  # T_cam_i_cam_k: maps the neighbour's frame into this node's
+    cov: np.ndarray  # 6x6 left perturbation of T_i_k
+    n_frames: int
+    seq: int
+    owner: bool  # True: this node computes it; False: adopted from the neighbour (the inverse)
+
+
+@dataclass
+class NeighbourPose:
+    reference: int
+    T_world: np.ndarray
+    cov: np.ndarray
+    hops: int
+    seq: int
+
+
+def _seq_newer(a: int, b: int) -> bool:
+    """Is a newer than b (16-bit wrap-around)?"""
+    return 0 < ((a - b) & 0xFFFF) < 0x8000
+
+
+class P2PNode(Node):
+    def __init__(self, node_id, camera, config, rng):
+        super().__init__(node_id, camera, config, rng)
+        self.approach = config.approach
+        self.deferred = config.approach == "offline"
+        self.ended = False
+        self.own = MeasurementWindow()
+        self.nbr: dict[int, MeasurementWindow] = {}
+        self.pairs: dict[int, PairSet] = {}
+        self.edges: dict[int, Edge] = {}
+        self.edge_sent: dict[int, tuple[np.ndarray, np.ndarray, float]] = {}
+        self.pending_edges: set[int] = set()
+        self.cold_n: dict[int, int] = {}
+        self.nbr_pose: dict[int, NeighbourPose] = {}
+        self.ref = self.id
+        self.T_world = np.eye(4)
+        self.cov_world = np.zeros((6, 6))
+        self.cov_info = np.zeros((6, 6))
+        self.hops = 0
+        self.global_seq = 0
+        self.global_sent: tuple[int, np.ndarray, np.ndarray, float] | None = None
+        self.pending_global = False
+        self.last_t_s = 0.0
+        self.dirty = False
+
+    # ------------------------------------------------------------------------------------------
+    def handle(self, event) -> list:
+        self.last_t_s = event.t_s
+        out: list = []
+        if not self._intr_announced:
+            out += self.announce_intrinsics(event.t_s)
+        if isinstance(event, OwnMeasurement):
+            out += self._on_own(event)
+        elif isinstance(event, MessageReceived):
+            msg = self.decode(event)
+            if msg is not None:
+                out += self._on_message(msg, event.t_s)
+        elif isinstance(event, Tick):
+            out += self._on_tick(event.t_s)
+        elif isinstance(event, EndOfData):
+            self.ended = True
+            if self.deferred:
+                for k in sorted(self.pairs):
+                    self._estimate(k, event.t_s)
+            self._recompute_global(event.t_s)
+        elif isinstance(event, NeighbourUp):
+            self.nbr.setdefault(event.peer, MeasurementWindow())
+        elif isinstance(event, NeighbourDown):
+            self._drop_neighbour(event.peer, event.t_s)
+        out += self._flush(event.t_s)
+        return out
+
+    def _drop_neighbour(self, k: int, t_s: float) -> None:
+        self.nbr.pop(k, None)
+        self.nbr_pose.pop(k, None)
+        if self.edges.pop(k, None) is not None:
+            self._update_global(t_s)
+
+    # -- data collection -------------------------------------------------------------------------
+    def _on_own(self, ev: OwnMeasurement) -> list:
+        uv = np.asarray(ev.uv_px, dtype=float).reshape(2, 2)
+        if not np.isfinite(uv).all():
+            self.count("own_single_led")  # one LED carries no wand-length constraint: not sent
+            return []
+        t_ms = round(ev.t_capture_s * 1000.0)
+        try:
+            payload = wire.encode(wire.Measurement(self.id, t_ms, tuple(uv.ravel()), ev.target))
+        except WireError:
+            self.count("own_out_of_range")
+            return []
+        self.own.add(t_ms, uv)
+        for k, win in self.nbr.items():
+            hit = win.get(t_ms)
+            if hit is not None:
+                self._correspond(k, t_ms, uv, hit[1], ev.t_s)
+                if not self.deferred:
+                    win.pop(hit[0])
+        return [Broadcast(payload, "measurement")]
+
+    def _correspond(self, k: int, t_ms: int, uv_i, uv_k, t_s: float) -> None:
+        cam_k = self.intr.get(k)
+        if cam_k is None:
+            self.count("correspondence_without_intrinsics")
+            return
+        ps = self.pairs.get(k)
+        if ps is None:
+            cap = None if self.deferred else self.config.pair_capacity
+            ps = self.pairs[k] = PairSet(cap, (self.cam.width, self.cam.height), (cam_k.width, cam_k.height))
+        ps.add(t_ms, uv_i, uv_k, self.rng)
+        if not self.deferred:
+            self._maybe_estimate(k, t_s)
+
+    def _on_message(self, msg, t_s: float) -> list:
+        if isinstance(msg, wire.Measurement):
+            k = msg.sender
+            if k < self.id:
+                return []  # the lower ID owns the edge; it needs my measurements, I do not need its
+            out = [] if k in self.intr else self.request_intrinsics(k, t_s)
+            uv_k = np.asarray(msg.uv_px, dtype=float).reshape(2, 2)
+            if not np.isfinite(uv_k).all():
+                return out
+            win = self.nbr.setdefault(k, MeasurementWindow())
+            hit = self.own.get(msg.t_ms)
+            if hit is not None:
+                self._correspond(k, msg.t_ms, hit[1], uv_k, t_s)
+                if self.deferred:
+                    win.add(msg.t_ms, uv_k)
+            else:
+                win.add(msg.t_ms, uv_k)
+            return out
+        if isinstance(msg, wire.IntrinsicsMsg):
+            return self.on_intrinsics(msg, t_s)
+        if isinstance(msg, wire.PairEstimateMsg):
+            self._on_pair(msg, t_s)
+            return []
+        if isinstance(msg, wire.GlobalPoseMsg):
+            self._on_global(msg, t_s)
+            return []
+        self.count("ignored_type")
+        return []
+
+    # -- local calibration -----------------------------------------------------------------------
+    def _maybe_estimate(self, k: int, t_s: float) -> None:
+        ps = self.pairs[k]
+        n = len(ps)
+        if n < self.config.min_frames:
+            return
+        if k in self.edges or ps.total_seen > n or self.counters.get(f"pair_fail_{k}"):
+            # geometric in the frames seen: each re-estimate follows a fixed fraction of new information
+            need = max(self.config.reestimate_min_new, int(self.config.reestimate_fraction * ps.total_seen))
+            if ps.new_since_estimate < need:
+                return
+        self._estimate(k, t_s)
+
+    def _estimate(self, k: int, t_s: float) -> None:
+        from camnet.calib.twoview import PairFailure, estimate_pair
+
+        ps = self.pairs.get(k)
+        if ps is None or len(ps) < self.config.min_frames or k not in self.intr:
+            return
+        if len(set(ps.cells)) < self.config.min_cells:
+            return  # frames from a short stretch of waving: two-view geometry is ambiguous there
+        uv_i, uv_k = ps.arrays()
+        prev = self.edges.get(k)
+        ps.new_since_estimate = 0
+
+        def run(T_init):
+            return estimate_pair(
+                self.cam,
+                self.intr[k],
+                uv_i,
+                uv_k,
+                self.config.wand_length_m,
+                method="ml",
+                sigma_px=self.config.sigma_px,
+                T_init_cam_i_cam_k=T_init,
+                min_frames=self.config.min_frames,
+                rng=self.rng,
+            )
+
+        results = []
+        if prev is not None:
+            with contextlib.suppress(PairFailure):
+                results.append(run(prev.T_i_k))
+        # a warm start can sit in a wrong basin found from few frames: start cold again whenever the set
+        # has grown by half since the last cold start, and keep the fit that explains more frames better
+        if prev is None or len(ps) >= 1.5 * self.cold_n.get(k, 0) or not results:
+            self.cold_n[k] = len(ps)
+            with contextlib.suppress(PairFailure):
+                results.append(run(None))
+        if not results:
+            self.count("pair_failures")
+            self.count(f"pair_fail_{k}")
+            return
+        est = min(results, key=lambda e: (-e.n_frames, e.rms_px))
+        self.count("pair_estimates")
+        self.edges[k] = Edge(
+            est.T_cam_i_cam_k, est.cov, est.n_frames, 0 if prev is None else prev.seq + 1, True
+        )
+        self._consider_edge_broadcast(k)
+        self._update_global(t_s)
+
+    def _consider_edge_broadcast(self, k: int) -> None:
+        e = self.edges[k]
+        sent = self.edge_sent.get(k)
+        if (
+            sent is None
+            or fusion.mahalanobis2(e.T_i_k, sent[0], e.cov) > self.config.edge_kappa**2
+            or np.trace(sent[1]) > 2.0 * np.trace(e.cov)
+        ):
+            self.pending_edges.add(k)
+
+    def _on_pair(self, msg: wire.PairEstimateMsg, t_s: float) -> None:
+        k = msg.sender
+        if msg.peer != self.id:
+            return  # an edge between two other nodes
+        if k > self.id:
+            self.count("pair_from_non_owner")  # this node owns that edge
+            return
+        cur = self.edges.get(k)
+        if cur is not None and not _seq_newer(msg.seq, cur.seq):
+            self.count("stale_pair")
+            return
+        T_k_i = msg.T_sender_peer
+        self.edges[k] = Edge(
+            se3.inverse(T_k_i), se3.inverse_cov(T_k_i, msg.cov), msg.n_frames, msg.seq, False
+        )
+        self._update_global(t_s)
+
+    # -- recursive estimation: reference index + local pose graph ----------------------------------
+    def _on_global(self, msg: wire.GlobalPoseMsg, t_s: float) -> None:
+        cur = self.nbr_pose.get(msg.sender)
+        if cur is not None and cur.reference == msg.reference and not _seq_newer(msg.seq, cur.seq):
+            self.count("stale_global")
+            return
+        self.nbr_pose[msg.sender] = NeighbourPose(
+            msg.reference, msg.T_world_sender, msg.cov, msg.hops, msg.seq
+        )
+        if msg.sender in self.edges:
+            self._update_global(t_s)
+
+    def _update_global(self, t_s: float) -> None:
+        self.dirty = True  # recomputed at the next tick: many inputs change between two ticks
+
+    def _recompute_global(self, t_s: float) -> None:
+        self.dirty = False
+        if self.deferred and not self.ended:
+            return
+        linked = [k for k in self.edges if k in self.nbr_pose]
+        new_ref = min([self.id] + [self.nbr_pose[k].reference for k in linked])
+        old_ref = self.ref
+        if new_ref == self.id:
+            self.ref, self.T_world, self.hops = self.id, np.eye(4), 0
+            self.cov_world = np.zeros((6, 6))
+            self.cov_info = np.zeros((6, 6))
+        else:
+            Cs, infos, fulls, hops = [], [], [], []
+            for k in linked:
+                g = self.nbr_pose[k]
+                if g.reference != new_ref:
+                    continue
+                e = self.edges[k]
+                C, cov_edge, cov_full = fusion.candidate_from_neighbour(g.T_world, g.cov, e.T_i_k, e.cov)
+                Cs.append(C)
+                infos.append(fusion.safe_inv(cov_edge))
+                fulls.append(cov_full)
+                hops.append(g.hops)
+            if old_ref == new_ref:
+                T0 = self.T_world
+            else:  # a change of reference: start from the best single path into the new frame
+                T0 = Cs[int(np.argmin([np.trace(S) for S in fulls]))]
+            keep = fusion.gate_candidates(Cs, fulls, T0)
+            Cs, infos, fulls = [Cs[j] for j in keep], [infos[j] for j in keep], [fulls[j] for j in keep]
+            hops = [hops[j] for j in keep]
+            if old_ref != new_ref:
+                T0 = Cs[int(np.argmin([np.trace(S) for S in fulls]))]
+            self.T_world, self.cov_info = fusion.fuse_se3(Cs, infos, T0)
+            self.cov_world = fusion.covariance_intersection(fulls)
+            self.ref = new_ref
+            self.hops = 1 + min(hops)
+        if self.ref != old_ref:
+            self.count("reference_changes")
+        if not self.edges:
+            return
+        sent = self.global_sent
+        if sent is None or sent[0] != self.ref:
+            self.pending_global = True
+        elif self.ref != self.id:
+            thr = self.config.global_kappa**2
+            if fusion.mahalanobis2(self.T_world, sent[1], self.cov_world) > thr or np.trace(
+                sent[2]
+            ) > 2.0 * np.trace(self.cov_world):
+                self.pending_global = True
+
+    # -- output ------------------------------------------------------------------------------------
+    def _flush(self, t_s: float) -> list:
+        out = []
+        gap = self.config.min_interval_s
+        for k in sorted(self.pending_edges):
+            sent = self.edge_sent.get(k)
+            if sent is not None and t_s - sent[2] < gap:
+                continue
+            e = self.edges[k]
+            msg = wire.PairEstimateMsg(self.id, k, e.seq, e.n_frames, e.T_i_k, e.cov)
+            out.append(Broadcast(wire.encode(msg), "pair_estimate"))
+            self.edge_sent[k] = (e.T_i_k, e.cov, t_s)
+            self.pending_edges.discard(k)
+        if self.pending_global and (
+            self.global_sent is None or self.global_sent[0] != self.ref or t_s - self.global_sent[3] >= gap
+        ):
+            self.global_seq = (self.global_seq + 1) & 0xFFFF
+            msg = wire.GlobalPoseMsg(
+                self.id, self.ref, self.global_seq, self.hops, self.T_world, self.cov_world
+            )
+            out.append(Broadcast(wire.encode(msg), "global_pose"))
+            self.global_sent = (self.ref, self.T_world, self.cov_world, t_s)
+            self.pending_global = False
+        return out
+
+    def _on_tick(self, t_s: float) -> list:
+        if self.dirty:
+            self._recompute_global(t_s)
+        if not self.deferred:
+            horizon_ms = int((t_s - self.config.match_window_s) * 1000.0)
+            self.own.expire(horizon_ms)
+            for win in self.nbr.values():
+                win.expire(horizon_ms)
+        hb = self.config.heartbeat_s
+        for k, e in self.edges.items():
+            sent = self.edge_sent.get(k)
+            if e.owner and sent is not None and t_s - sent[2] >= hb:
+                self.pending_edges.add(k)
+        if self.edges and self.global_sent is not None and t_s - self.global_sent[3] >= hb:
+            self.pending_global = True
+        return []
+
+    # -- reporting ---------------------------------------------------------------------------------
+    def estimates(self) -> dict[int, PoseEstimate]:
+        if not self.edges or (self.ref == self.id and not self.nbr_pose):
+            return {}
+        return {self.id: PoseEstimate(self.ref, self.T_world.copy(), self.cov_world.copy(), self.hops)}
+
+    def memory_bytes(self) -> int:
+        n = len(self.own) + sum(len(w) for w in self.nbr.values())
+        if not self.deferred:
+            n += 2 * sum(len(p) for p in self.pairs.values())
+        return n * MEAS_BYTES
+
+    # -- persistence -------------------------------------------------------------------------------
+    def snapshot(self) -> dict:
+        d = self._base_snapshot()
+        d.update(
+            {
+                "ended": self.ended,
+                "own": self.own.to_json(),
+                "nbr": {str(k): w.to_json() for k, w in self.nbr.items()},
+                "pairs": {str(k): p.to_json() for k, p in self.pairs.items()},
+                "edges": {
+                    str(k): {
+                        "T": e.T_i_k.tolist(),
+                        "cov": e.cov.tolist(),
+                        "n": e.n_frames,
+                        "seq": e.seq,
+                        "owner": e.owner,
+                    }
+                    for k, e in self.edges.items()
+                },
+                "edge_sent": {
+                    str(k): [s[0].tolist(), s[1].tolist(), s[2]] for k, s in self.edge_sent.items()
+                },
+                "pending_edges": sorted(self.pending_edges),
+                "cold_n": {str(k): v for k, v in self.cold_n.items()},
+                "nbr_pose": {
+                    str(k): {
+                        "ref": g.reference,
+                        "T": g.T_world.tolist(),
+                        "cov": g.cov.tolist(),
+                        "hops": g.hops,
+                        "seq": g.seq,
+                    }
+                    for k, g in self.nbr_pose.items()
+                },
+                "ref": self.ref,
+                "T_world": self.T_world.tolist(),
+                "cov_world": self.cov_world.tolist(),
+                "cov_info": self.cov_info.tolist(),
+                "hops": self.hops,
+                "global_seq": self.global_seq,
+                "global_sent": None
+                if self.global_sent is None
+                else [
+                    self.global_sent[0],
+                    self.global_sent[1].tolist(),
+                    self.global_sent[2].tolist(),
+                    self.global_sent[3],
+                ],
+                "pending_global": self.pending_global,
+                "dirty": self.dirty,
+                "last_t_s": _num(self.last_t_s),
+            }
+        )
+        return d
+
+    def _restore(self, d: dict) -> None:
+        self.ended = bool(d["ended"])
+        self.own = MeasurementWindow.from_json(d["own"])
+        self.nbr = {int(k): MeasurementWindow.from_json(w) for k, w in d["nbr"].items()}
+        self.pairs = {int(k): PairSet.from_json(p) for k, p in d["pairs"].items()}
+        self.edges = {
+            int(k): Edge(mat(e["T"]), mat(e["cov"]), int(e["n"]), int(e["seq"]), bool(e["owner"]))
+            for k, e in d["edges"].items()
+        }
+        self.edge_sent = {int(k): (mat(s[0]), mat(s[1]), float(s[2])) for k, s in d["edge_sent"].items()}
+        self.pending_edges = {int(k) for k in d["pending_edges"]}
+        self.cold_n = {int(k): int(v) for k, v in d["cold_n"].items()}
+        self.nbr_pose = {
+            int(k): NeighbourPose(int(g["ref"]), mat(g["T"]), mat(g["cov"]), int(g["hops"]), int(g["seq"]))
+            for k, g in d["nbr_pose"].items()
+        }
+        self.ref = int(d["ref"])
+        self.T_world = mat(d["T_world"])
+        self.cov_world = mat(d["cov_world"])
+        self.cov_info = mat(d["cov_info"])
+        self.hops = int(d["hops"])
+        self.global_seq = int(d["global_seq"])
+        gs = d["global_sent"]
+        self.global_sent = None if gs is None else (int(gs[0]), mat(gs[1]), mat(gs[2]), float(gs[3]))
+        self.pending_global = bool(d["pending_global"])
+        self.dirty = bool(d["dirty"])
+        self.last_t_s = _unnum(d["last_t_s"])
+        if not math.isfinite(self.last_t_s):
+            self.last_t_s = 0.0

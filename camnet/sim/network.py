@@ -1,0 +1,361 @@
+"""Run the pure nodes on the simulated radio: a virtual clock, the wand frames in observation-time order,
+deliveries in arrival order, ticks, and the metrics of the paper's Figs. 5–9 sampled over time.
+
+The same loop replays a recorded data set (observations, intrinsics, ground truth): the ground truth's camera
+centres place the nodes for the radio and score the result. Nodes discover their vision neighbours from
+co-visibility (their measurements meet in time), never from the ground truth.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from camnet.calib.formats import (
+    Calibration,
+    CameraPose,
+    Observations,
+    read_calibration,
+    read_intrinsics,
+    read_observations,
+    sorted_ids,
+)
+from camnet.errors import InputError
+from camnet.geometry import se3
+from camnet.geometry.camera import PinholeCamera
+from camnet.node.config import NodeConfig
+from camnet.node.events import EndOfData, MessageReceived, NeighbourUp, OwnMeasurement, Tick
+from camnet.node.node import Node, make_node
+from camnet.node.outputs import Broadcast, Unicast
+from camnet.transport.memory import RadioConfig, SimRadio
+
+
+@dataclass
+class Dataset:
+    name: str
+    obs: Observations
+    intrinsics: dict[str, PinholeCamera]
+    truth: Calibration  # ground truth poses (scenario world frame)
+    wand_length_m: float
+    sigma_px: float | None = None
+
+    @property
+    def camera_ids(self) -> list[str]:
+        return sorted_ids(self.intrinsics)
+
+
+def dataset_from_scenario(name: str, seed: int = 0, overrides: dict | None = None) -> Dataset:
+    from camnet.sim.scenarios import build_scenario
+
+    sc = build_scenario(name, seed, overrides)
+    obs, _ = sc.observations()
+    truth = Calibration(
+        sc.camera_ids[0],
+        sc.wand_length_m,
+        {c: CameraPose(T[:3, :3].copy(), T[:3, 3].copy()) for c, T in sc.T_world_cam.items()},
+    )
+    return Dataset(f"{sc.config.name}/seed{seed}", obs, dict(sc.intrinsics), truth, sc.wand_length_m)
+
+
+def dataset_from_files(
+    observations: str | Path, intrinsics: str | Path, ground_truth: str | Path, wand_length_m: float
+) -> Dataset:
+    if not wand_length_m > 0:
+        raise InputError(f"--wand-length must be > 0 m, found {wand_length_m}", where="--wand-length")
+    obs = read_observations(observations)
+    intr = read_intrinsics(intrinsics)
+    truth = read_calibration(ground_truth)
+    missing = [c for c in obs.camera_ids if c not in intr]
+    if missing:
+        raise InputError(
+            f"camera(s) {', '.join(missing)} have observations but no intrinsics", where=str(intrinsics)
+        )
+    no_pos = [c for c in intr if c not in truth.cameras]
+    if no_pos:
+        raise InputError(
+            f"camera(s) {', '.join(no_pos)} have no position in the ground truth (needed to place "
+            f"the nodes for the radio)",
+            where=str(ground_truth),
+        )
+    return Dataset(Path(observations).stem, obs, intr, truth, float(wand_length_m))
+
+
+@dataclass
+class RunOptions:
+    approach: str = "p2p"
+    radio: RadioConfig = field(default_factory=RadioConfig)
+    node: dict = field(default_factory=dict)  # NodeConfig overrides
+    steps: int | None = None  # wand frames to run (None: all)
+    tick_s: float = 0.5
+    sample_s: float = 10.0
+    settle_s: float = 30.0  # simulated time after the last frame (estimates propagate; offline calibrates)
+    seed: int = 0
+    sync_tolerance_s: float = 1e-3
+
+
+@dataclass
+class RunResult:
+    approach: str
+    calibration: Calibration | None
+    score: dict | None
+    timeline: list[dict]
+    per_node: dict[str, dict]
+    summary: dict
+    ids: list[str]
+    nodes: dict = field(default_factory=dict, repr=False)
+    radio: object = None
+
+
+def _frames(obs: Observations, tol_s: float) -> list[tuple[float, list[int]]]:
+    order = np.argsort(obs.timestamp, kind="stable")
+    out: list[tuple[float, list[int]]] = []
+    for r in order:
+        t = float(obs.timestamp[r])
+        if out and t - out[-1][0] <= tol_s:
+            out[-1][1].append(int(r))
+        else:
+            out.append((t, [int(r)]))
+    return out
+
+
+def estimates_to_calibration(
+    ests: dict[int, object], ids: list[str], wand_length_m: float
+) -> Calibration | None:
+    """Merge node estimates into one calibration in the frame of the lowest reference they agree on."""
+    if not ests:
+        return None
+    ref_idx = min(e.reference for e in ests.values())
+    cams = {ids[ref_idx]: CameraPose(np.eye(3), np.zeros(3), np.zeros((6, 6)))}
+    unc = {}
+    for i, e in ests.items():
+        if e.reference != ref_idx:
+            unc[ids[i]] = f"in the frame of camera {ids[e.reference]}, not linked to {ids[ref_idx]}"
+            continue
+        T = e.T_world_cam
+        cams[ids[i]] = CameraPose(
+            T[:3, :3].copy(), T[:3, 3].copy(), se3.cov_left_to_center_rot(T, e.cov), {"hops": int(e.hops)}
+        )
+    for j, c in enumerate(ids):
+        if c not in cams and c not in unc:
+            unc[c] = "no estimate"
+            del j
+    return Calibration(ids[ref_idx], wand_length_m, cams, unc or None)
+
+
+def run_network(
+    ds: Dataset, opts: RunOptions, progress: Callable[[float, float, str], None] | None = None
+) -> RunResult:
+    from camnet.calib.score import score
+
+    wall0 = time.perf_counter()
+    ids = ds.camera_ids
+    idx = {c: i for i, c in enumerate(ids)}
+    pos = {idx[c]: ds.truth.cameras[c].t_world_camera for c in ids}
+    rng = np.random.default_rng([opts.seed, 7])
+    radio = SimRadio(pos, opts.radio, np.random.default_rng([opts.seed, 8]))
+    node_kw = {"wand_length_m": ds.wand_length_m, "approach": opts.approach}
+    if ds.sigma_px is not None:
+        node_kw["sigma_px"] = ds.sigma_px
+    node_kw.update(opts.node)
+    cfg = NodeConfig(**node_kw)
+    extra = {}
+    if opts.approach == "centralized":
+        extra = {"intrinsics": {idx[c]: ds.intrinsics[c] for c in ids}, "ids": ids}
+    nodes: dict[int, Node] = {}
+    for c in ids:
+        i = idx[c]
+        nodes[i] = make_node(i, ds.intrinsics[c], cfg, np.random.default_rng([opts.seed, 100 + i]), **extra)
+    del rng
+
+    frames = _frames(ds.obs, opts.sync_tolerance_s)
+    if opts.steps is not None:
+        frames = frames[: max(0, opts.steps)]
+    if not frames:
+        raise InputError("no frames to run (check --steps and the observations)")
+    t0 = frames[0][0]
+    t_end_data = frames[-1][0]
+    t_stop = t_end_data + opts.settle_s
+    timeline: list[dict] = []
+    peak_mem = {i: 0 for i in nodes}
+    n_events = 0
+
+    def dispatch(i: int, ev) -> None:
+        nonlocal n_events
+        n_events += 1
+        for o in nodes[i].handle(ev):
+            if isinstance(o, Broadcast):
+                radio.broadcast(i, o.payload, ev.t_s, o.kind)
+            elif isinstance(o, Unicast):
+                radio.unicast(i, o.dst, o.payload, ev.t_s, o.kind)
+
+    def sample(t: float) -> None:
+        ests = {}
+        for n in nodes.values():
+            ests.update(n.estimates())
+        for i, n in nodes.items():
+            peak_mem[i] = max(peak_mem[i], n.memory_bytes())
+        cal = estimates_to_calibration(ests, ids, ds.wand_length_m)
+        row = {
+            "t_s": t - t0,
+            "cameras_calibrated": 0,
+            "translation_rmse_m": math.nan,
+            "rotation_rmse_deg": math.nan,
+            "bits_sent": sum(s.bits_sent for s in radio.stats.values()),
+            "bits_received": sum(s.bits_received for s in radio.stats.values()),
+            "max_memory_bytes": max(n.memory_bytes() for n in nodes.values()),
+            "peak_memory_bytes": max(peak_mem.values()),
+        }
+        if cal is not None and len(cal.cameras) > 1:
+            s = score(ds.truth, cal)
+            row.update(
+                cameras_calibrated=len(cal.cameras),
+                reference=cal.reference_camera,
+                translation_rmse_m=s["translation_rmse_m"],
+                rotation_rmse_deg=s["rotation_rmse_deg"],
+                mean_nees=s.get("mean_nees", math.nan),
+            )
+        timeline.append(row)
+
+    for i in nodes:
+        for k in radio.neighbours(i):
+            dispatch(i, NeighbourUp(t0, k))
+
+    next_tick = t0
+    next_sample = t0 + opts.sample_s
+
+    def advance(t: float) -> None:
+        nonlocal next_tick, next_sample
+        while True:
+            ta = radio.next_arrival_s()
+            ta = math.inf if ta is None else ta
+            if min(ta, next_tick) > t:
+                return
+            if ta <= next_tick:
+                for d in radio.deliver_until(ta):
+                    dispatch(d.dst, MessageReceived(d.t_rx_s, d.src, d.payload))
+            else:
+                for i in nodes:
+                    dispatch(i, Tick(next_tick))
+                if next_tick >= next_sample:
+                    sample(next_tick)
+                    next_sample += opts.sample_s
+                next_tick += opts.tick_s
+
+    cam_rows = ds.obs.camera_id
+    for fi, (t, rows) in enumerate(frames):
+        advance(t)
+        for r in rows:
+            uv = np.stack([ds.obs.uv1[r], ds.obs.uv2[r]])
+            dispatch(idx[str(cam_rows[r])], OwnMeasurement(t, float(ds.obs.timestamp[r]), uv))
+        if progress is not None and fi % 50 == 0:
+            progress(t - t0, t_stop - t0, opts.approach)
+    advance(t_end_data + 1e-6)
+    for i in nodes:
+        dispatch(i, EndOfData(t_end_data + 1e-6))
+    advance(t_stop)
+    sample(t_stop)
+    if progress is not None:
+        progress(t_stop - t0, t_stop - t0, opts.approach)
+
+    ests = {}
+    for n in nodes.values():
+        ests.update(n.estimates())
+    cal = estimates_to_calibration(ests, ids, ds.wand_length_m)
+    sc = score(ds.truth, cal) if cal is not None and len(cal.cameras) > 1 else None
+    wall = time.perf_counter() - wall0
+    per_node = {}
+    for i, n in nodes.items():
+        st = radio.stats[i].to_dict()
+        st.update(
+            peak_memory_bytes=peak_mem[i],
+            counters=dict(n.counters),
+            radio_neighbours=len(radio.neighbours(i)),
+        )
+        per_node[ids[i]] = st
+    hop_from_ref = radio.hop_counts(0)
+    tot_sent = sum(s.bits_sent for s in radio.stats.values())
+    tot_recv = sum(s.bits_received for s in radio.stats.values())
+    kinds: dict[str, int] = {}
+    for s in radio.stats.values():
+        for k, v in s.by_kind_bits_sent.items():
+            kinds[k] = kinds.get(k, 0) + v
+    summary = {
+        "dataset": ds.name,
+        "approach": opts.approach,
+        "cameras": len(ids),
+        "frames": len(frames),
+        "simulated_s": t_stop - t0,
+        "wall_s": wall,
+        "steps_per_s": len(frames) / wall,
+        "events": n_events,
+        "radio": {
+            "range_m": opts.radio.range_m,
+            "loss": opts.radio.loss,
+            "latency_s": opts.radio.latency_s,
+            "jitter_s": opts.radio.jitter_s,
+            "dropped_deliveries": radio.dropped,
+            "radio_diameter_hops": max(hop_from_ref.values()),
+            "radio_connected": len(hop_from_ref) == len(ids),
+            "mean_radio_neighbours": float(np.mean([len(radio.neighbours(i)) for i in nodes])),
+        },
+        "bits_sent": tot_sent,
+        "bits_received": tot_recv,
+        "bits_sent_by_kind": kinds,
+        "bits_sent_per_node": tot_sent / len(ids),
+        "bits_received_per_node": tot_recv / len(ids),
+        "energy_j": sum(s.energy_tx_j + s.energy_rx_j for s in radio.stats.values()),
+        "max_peak_memory_bytes": max(peak_mem.values()),
+        "cameras_calibrated": 0 if cal is None else len(cal.cameras),
+        "node_config": replace(cfg).to_dict(),
+    }
+    if sc is not None:
+        summary.update(
+            translation_rmse_m=sc["translation_rmse_m"],
+            rotation_rmse_deg=sc["rotation_rmse_deg"],
+            fitted_translation_rmse_m=sc["fitted_translation_rmse_m"],
+            fitted_rotation_rmse_deg=sc["fitted_rotation_rmse_deg"],
+            mean_nees=sc.get("mean_nees"),
+            reference_camera=sc["reference_camera"],
+        )
+    if cal is not None:
+        cal.summary = {"approach": opts.approach, "dataset": ds.name}
+    return RunResult(opts.approach, cal, sc, timeline, per_node, summary, ids, nodes, radio)
+
+
+def write_run(result: RunResult, out_dir: str | Path) -> dict[str, Path]:
+    """calibration.json (the shared calibration format) and metrics.json for one approach."""
+    from camnet.calib.formats import atomic_write_json, write_calibration
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {}
+    if result.calibration is not None:
+        paths["calibration"] = out / "calibration.json"
+        write_calibration(paths["calibration"], result.calibration)
+    metrics = {
+        "format": "camnet.sim_metrics/1",
+        "summary": result.summary,
+        "timeline": result.timeline,
+        "score": None if result.score is None else {k: v for k, v in result.score.items()},
+        "per_node": result.per_node,
+    }
+    paths["metrics"] = out / "metrics.json"
+    atomic_write_json(paths["metrics"], _jsonable(metrics))
+    return paths
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, np.generic):
+        return _jsonable(x.item())
+    return x

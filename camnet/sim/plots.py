@@ -1,0 +1,91 @@
+"""The paper's figures from run results: RMSE over time (Figs. 5–6), cameras calibrated (Fig. 7), bits sent,
+received per approach (Fig. 8), maximum memory per node (Fig. 9). matplotlib with the Agg backend."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _series(result, key: str):
+    t = [r["t_s"] for r in result.timeline]
+    v = [r.get(key, math.nan) for r in result.timeline]
+    return t, v
+
+
+def write_figures(results: list, out_dir: str | Path) -> list[Path]:
+    """One PNG per figure; every approach in `results` side by side."""
+    plt = _plt()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    label = {
+        "p2p": "peer-to-peer",
+        "faithful": "peer-to-peer (paper as written)",
+        "centralized": "centralized",
+        "offline": "distributed offline",
+    }
+    for key, ylabel, fname, scale, logy in (
+        ("translation_rmse_m", "translation RMSE (m)", "fig5_translation_rmse.png", 1.0, True),
+        ("rotation_rmse_deg", "rotation RMSE (deg)", "fig6_rotation_rmse.png", 1.0, True),
+        ("cameras_calibrated", "cameras calibrated", "fig7_cameras_calibrated.png", 1.0, False),
+    ):
+        fig, ax = plt.subplots(figsize=(6.4, 4.0))
+        for r in results:
+            t, v = _series(r, key)
+            ax.plot(t, [x * scale for x in v], marker=".", label=label.get(r.approach, r.approach))
+        ax.set_xlabel("simulation time (s)")
+        ax.set_ylabel(ylabel)
+        if logy:
+            ax.set_yscale("log")
+        if key == "cameras_calibrated" and results:
+            ax.axhline(
+                results[0].summary["cameras"], color="grey", lw=0.8, ls="--", label="cameras in network"
+            )
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        ax.set_title(f"{ylabel} — {results[0].summary['dataset']}" if results else ylabel, fontsize=9)
+        fig.tight_layout()
+        p = out / fname
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+    names = [label.get(r.approach, r.approach) for r in results]
+    x = range(len(results))
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    w = 0.38
+    ax.bar([i - w / 2 for i in x], [r.summary["bits_sent"] for r in results], w, label="sent")
+    ax.bar([i + w / 2 for i in x], [r.summary["bits_received"] for r in results], w, label="received")
+    ax.set_xticks(list(x), names, fontsize=8, rotation=10)
+    ax.set_ylabel("bits (whole network)")
+    ax.set_yscale("log")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, axis="y")
+    ax.set_title("bits sent and received (Fig. 8)", fontsize=9)
+    fig.tight_layout()
+    p = out / "fig8_bits.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    paths.append(p)
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    ax.bar(list(x), [r.summary["max_peak_memory_bytes"] / 1024 for r in results])
+    ax.set_xticks(list(x), names, fontsize=8, rotation=10)
+    ax.set_ylabel("maximum memory per node (KiB of measurements)")
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3, axis="y")
+    ax.set_title("maximum memory per node (Fig. 9)", fontsize=9)
+    fig.tight_layout()
+    p = out / "fig9_memory.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    paths.append(p)
+    return paths

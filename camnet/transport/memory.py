@@ -1,0 +1,207 @@
+"""The simulated radio: unit-disk range, optional loss, latency and jitter (reordering), seeded,
+per-node bits and first-order radio energy (Heinzelman 2000). docs/radio.md describes the model and config.
+
+`SimRadio` is the shared medium of one simulated network; `MemoryTransport` is one node's Transport on it.
+The simulator drives time: `deliver_until(t_s)` hands out every delivery due by then, in arrival order.
+"""
+
+from __future__ import annotations
+
+import heapq
+import tomllib
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from camnet.errors import ConfigError
+from camnet.transport.base import Received, Transport, TransportStats
+
+DEFAULT_RADIO_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "radio.toml"
+
+
+@dataclass(frozen=True)
+class RadioConfig:
+    range_m: float = 10.0
+    loss: float = 0.0
+    latency_s: float = 0.005
+    jitter_s: float = 0.010
+    e_elec_j_per_bit: float = 50e-9
+    eps_amp_j_per_bit_m2: float = 100e-12
+
+    def with_overrides(self, **kw) -> RadioConfig:
+        cfg = replace(self, **{k: v for k, v in kw.items() if v is not None})
+        cfg.validate("overrides")
+        return cfg
+
+    def validate(self, where: str) -> None:
+        if not self.range_m > 0:
+            raise ConfigError(f"radio.range_m must be > 0, found {self.range_m}", where=where)
+        if not 0.0 <= self.loss < 1.0:
+            raise ConfigError(f"radio.loss must be in [0, 1), found {self.loss}", where=where)
+        if self.latency_s < 0 or self.jitter_s < 0:
+            raise ConfigError("radio.latency_s and radio.jitter_s must be ≥ 0", where=where)
+        if self.e_elec_j_per_bit < 0 or self.eps_amp_j_per_bit_m2 < 0:
+            raise ConfigError("energy parameters must be ≥ 0", where=where)
+
+
+def load_radio_config(path: str | Path | None = None) -> RadioConfig:
+    p = Path(path) if path is not None else DEFAULT_RADIO_CONFIG
+    if not p.is_file():
+        raise ConfigError("radio config file not found", where=str(p))
+    try:
+        raw = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"not valid TOML: {e}", where=str(p)) from None
+    known = {
+        "radio": ("range_m", "loss", "latency_s", "jitter_s"),
+        "energy": ("e_elec_j_per_bit", "eps_amp_j_per_bit_m2"),
+    }
+    kw = {}
+    for sec, body in raw.items():
+        if sec not in known or not isinstance(body, dict):
+            raise ConfigError(f"unknown section [{sec}]; expected [radio] and [energy]", where=str(p))
+        for k, v in body.items():
+            if k not in known[sec]:
+                raise ConfigError(
+                    f"unknown key {sec}.{k}; expected one of {', '.join(known[sec])}", where=str(p)
+                )
+            if not isinstance(v, (int, float)) or isinstance(v, bool):
+                raise ConfigError(f"{sec}.{k} must be a number, found {v!r}", where=str(p))
+            kw[k] = float(v)
+    cfg = RadioConfig(**kw)
+    cfg.validate(str(p))
+    return cfg
+
+
+@dataclass(frozen=True)
+class Delivery:
+    t_rx_s: float
+    dst: int
+    src: int
+    payload: bytes
+
+
+class SimRadio:
+    """Shared medium. Positions in metres; node ids are ints. Everything random comes from `rng`."""
+
+    def __init__(self, positions_m: dict[int, np.ndarray], config: RadioConfig, rng: np.random.Generator):
+        self.config = config
+        self.rng = rng
+        self.ids = sorted(positions_m)
+        self.pos = {i: np.asarray(positions_m[i], dtype=float) for i in self.ids}
+        P = np.stack([self.pos[i] for i in self.ids]) if self.ids else np.zeros((0, 3))
+        D = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=-1)
+        self._dist = {
+            (a, b): float(D[ia, ib]) for ia, a in enumerate(self.ids) for ib, b in enumerate(self.ids)
+        }
+        self._nbrs = {
+            a: sorted(b for ib, b in enumerate(self.ids) if b != a and D[ia, ib] <= config.range_m)
+            for ia, a in enumerate(self.ids)
+        }
+        self.stats = {i: TransportStats() for i in self.ids}
+        self._queue: list[tuple[float, int, Delivery]] = []
+        self._seq = 0
+        self.dropped = 0
+
+    def neighbours(self, node: int) -> list[int]:
+        return self._nbrs[node]
+
+    def distance_m(self, a: int, b: int) -> float:
+        return self._dist[(a, b)]
+
+    def hop_counts(self, src: int) -> dict[int, int]:
+        """BFS hop distance from `src` over the radio graph (for reports; the nodes never see it)."""
+        out = {src: 0}
+        frontier = [src]
+        while frontier:
+            nxt = []
+            for a in frontier:
+                for b in self._nbrs[a]:
+                    if b not in out:
+                        out[b] = out[a] + 1
+                        nxt.append(b)
+            frontier = nxt
+        return out
+
+    def _account_tx(self, src: int, nbits: int, d_m: float, kind: str) -> None:
+        c = self.config
+        s = self.stats[src]
+        s.bits_sent += nbits
+        s.messages_sent += 1
+        s.energy_tx_j += nbits * (c.e_elec_j_per_bit + c.eps_amp_j_per_bit_m2 * d_m * d_m)
+        if kind:
+            s.by_kind_bits_sent[kind] = s.by_kind_bits_sent.get(kind, 0) + nbits
+
+    def _schedule(self, t_s: float, src: int, dst: int, payload: bytes) -> None:
+        c = self.config
+        if c.loss > 0 and self.rng.random() < c.loss:
+            self.dropped += 1
+            return
+        t_rx = t_s + c.latency_s + (self.rng.random() * c.jitter_s if c.jitter_s > 0 else 0.0)
+        self._seq += 1
+        heapq.heappush(self._queue, (t_rx, self._seq, Delivery(t_rx, dst, src, payload)))
+
+    def broadcast(self, src: int, payload: bytes, t_s: float, kind: str = "") -> None:
+        # one transmission at the power that reaches the whole disk
+        self._account_tx(src, 8 * len(payload), self.config.range_m, kind)
+        for dst in self._nbrs[src]:
+            self._schedule(t_s, src, dst, payload)
+
+    def unicast(self, src: int, dst: int, payload: bytes, t_s: float, kind: str = "") -> None:
+        if dst not in self._nbrs[src]:
+            raise ConfigError(
+                f"node {src} cannot unicast to {dst}: not within radio range "
+                f"({self._dist[(src, dst)]:.1f} m > {self.config.range_m} m)"
+            )
+        self._account_tx(src, 8 * len(payload), self._dist[(src, dst)], kind)
+        self._schedule(t_s, src, dst, payload)
+
+    def next_arrival_s(self) -> float | None:
+        return self._queue[0][0] if self._queue else None
+
+    def deliver_until(self, t_s: float) -> list[Delivery]:
+        out = []
+        c = self.config
+        while self._queue and self._queue[0][0] <= t_s:
+            d = heapq.heappop(self._queue)[2]
+            nbits = 8 * len(d.payload)
+            s = self.stats[d.dst]
+            s.bits_received += nbits
+            s.messages_received += 1
+            s.energy_rx_j += nbits * c.e_elec_j_per_bit
+            out.append(d)
+        return out
+
+    def pending(self) -> int:
+        return len(self._queue)
+
+
+class MemoryTransport(Transport):
+    """One node's Transport on a SimRadio; the owner advances time with `set_time` (the simulator's clock)."""
+
+    def __init__(self, radio: SimRadio, node_id: int):
+        self.radio = radio
+        self.node_id = node_id
+        self.stats = radio.stats[node_id]
+        self.now_s = 0.0
+        self._inbox: list[Received] = []
+
+    def set_time(self, t_s: float) -> None:
+        self.now_s = t_s
+
+    def deliver(self, d: Delivery) -> None:
+        self._inbox.append(Received(d.src, d.payload, d.t_rx_s))
+
+    def broadcast(self, payload: bytes, *, kind: str = "") -> None:
+        self.radio.broadcast(self.node_id, payload, self.now_s, kind)
+
+    def unicast(self, dst: int, payload: bytes, *, kind: str = "") -> None:
+        self.radio.unicast(self.node_id, dst, payload, self.now_s, kind)
+
+    def receive(self) -> list[Received]:
+        out, self._inbox = self._inbox, []
+        return out
+
+    def neighbours(self) -> set[int]:
+        return set(self.radio.neighbours(self.node_id))

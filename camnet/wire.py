@@ -1,0 +1,415 @@
+"""Wire messages: dataclasses and a compact, versioned binary codec (docs/wire.md has the byte layouts).
+
+Every message is ``[version u8][type id u8][body]``, little-endian. Message types live in a registry keyed by
+the one-byte type id, so other modules register their own (the clustering protocol uses 0x20–0x2F):
+
+    @register
+    @dataclass(frozen=True)
+    class MyMessage:
+        TYPE_ID: ClassVar[int] = 0x30
+        ...
+        def pack_body(self) -> bytes: ...
+        @classmethod
+        def unpack_body(cls, body: bytes) -> MyMessage: ...   # raise WireError (or struct.error) on bad input
+
+`decode` never raises anything but `WireError` for bad bytes, so a neighbour's garbage is counted and dropped.
+Sizes are in bits (`size_bits`) because the radio budget and the paper's Fig. 8 count bits.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass, field
+from typing import ClassVar, Protocol
+
+import numpy as np
+
+from camnet.errors import WireError
+
+WIRE_VERSION = 1
+HEADER_BYTES = 2
+
+# Pixels travel as u16 in 1/16 px with a 64 px offset: [-64, 4032) px; quantisation σ = 0.018 px ≪ 0.5 px noise
+PX_SCALE = 16.0
+PX_OFFSET = 64.0
+_PX_MAX_CODE = 0xFFFF
+
+
+class WireMessage(Protocol):
+    TYPE_ID: ClassVar[int]
+
+    def pack_body(self) -> bytes: ...
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> WireMessage: ...
+
+
+_REGISTRY: dict[int, type] = {}
+
+
+def register(cls: type) -> type:
+    """Register a message class under its TYPE_ID (0x01–0xFF). Usable as a class decorator."""
+    tid = getattr(cls, "TYPE_ID", None)
+    if not isinstance(tid, int) or not 0 < tid <= 0xFF:
+        raise WireError(f"{cls.__name__}.TYPE_ID must be an int in 1..255, found {tid!r}")
+    other = _REGISTRY.get(tid)
+    if other is not None and other is not cls and other.__qualname__ != cls.__qualname__:
+        raise WireError(
+            f"type id 0x{tid:02x} is already registered to {other.__module__}.{other.__qualname__}; "
+            f"cannot register {cls.__module__}.{cls.__qualname__}"
+        )
+    _REGISTRY[tid] = cls
+    return cls
+
+
+def registered_types() -> dict[int, type]:
+    return dict(_REGISTRY)
+
+
+def encode(msg) -> bytes:
+    tid = getattr(type(msg), "TYPE_ID", None)
+    if tid is None or _REGISTRY.get(tid) is not type(msg):
+        raise WireError(f"{type(msg).__name__} is not a registered wire message")
+    return bytes((WIRE_VERSION, tid)) + msg.pack_body()
+
+
+def decode(data: bytes):
+    """bytes -> message; raises WireError (only) for anything malformed."""
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        raise WireError(f"expected bytes, found {type(data).__name__}")
+    data = bytes(data)
+    if len(data) < HEADER_BYTES:
+        raise WireError(f"message of {len(data)} byte(s) is shorter than the {HEADER_BYTES}-byte header")
+    if data[0] != WIRE_VERSION:
+        raise WireError(f"wire version {data[0]} is not supported (expected {WIRE_VERSION})")
+    cls = _REGISTRY.get(data[1])
+    if cls is None:
+        raise WireError(f"unknown message type id 0x{data[1]:02x}")
+    try:
+        return cls.unpack_body(data[HEADER_BYTES:])
+    except WireError:
+        raise
+    except (struct.error, ValueError, IndexError, OverflowError) as e:
+        raise WireError(f"{cls.__name__} (type 0x{data[1]:02x}) did not decode: {e}") from None
+
+
+def size_bits(msg) -> int:
+    return 8 * len(encode(msg))
+
+
+# --------------------------------------------------------------------------------------------
+# Helpers
+# --------------------------------------------------------------------------------------------
+def _exact(fmt: struct.Struct, body: bytes, name: str) -> tuple:
+    if len(body) != fmt.size:
+        raise WireError(f"{name} body must be {fmt.size} bytes, found {len(body)}")
+    return fmt.unpack(body)
+
+
+def _finite(values, name: str) -> None:
+    if not all(math.isfinite(v) for v in values):
+        raise WireError(f"{name} carries a non-finite number")
+
+
+def _px_code(v: float) -> int:
+    c = round((v + PX_OFFSET) * PX_SCALE)
+    if not 0 <= c <= _PX_MAX_CODE:
+        raise WireError(
+            f"pixel coordinate {v} is outside the wire range "
+            f"[{-PX_OFFSET}, {(_PX_MAX_CODE / PX_SCALE) - PX_OFFSET}) px"
+        )
+    return c
+
+
+def _px_value(c: int) -> float:
+    return c / PX_SCALE - PX_OFFSET
+
+
+def pack_pose(T: np.ndarray) -> tuple[float, ...]:
+    """4x4 -> (t, rotation vector): a full rotation parameterisation (angles up to π)."""
+    from camnet.geometry import so3
+
+    return (*map(float, T[:3, 3]), *map(float, so3.log(T[:3, :3])))
+
+
+def unpack_pose(v) -> np.ndarray:
+    from camnet.geometry import se3, so3
+
+    return se3.make(so3.exp(np.asarray(v[3:6], dtype=float)), np.asarray(v[0:3], dtype=float))
+
+
+_TRIU = np.triu_indices(6)
+
+
+def pack_cov(S: np.ndarray) -> tuple[float, ...]:
+    return tuple(float(x) for x in np.asarray(S)[_TRIU])
+
+
+def unpack_cov(v) -> np.ndarray:
+    S = np.zeros((6, 6))
+    S[_TRIU] = v
+    return S + np.triu(S, 1).T
+
+
+# --------------------------------------------------------------------------------------------
+# Core messages (type ids 0x01–0x1F)
+# --------------------------------------------------------------------------------------------
+@register
+@dataclass(frozen=True)
+class Measurement:
+    """The paper's measurement tuple z = (m, d, t): both LEDs' distorted pixels, target id, capture time."""
+
+    TYPE_ID: ClassVar[int] = 0x01
+    _FMT: ClassVar[struct.Struct] = struct.Struct("<HIBB4H")  # sender, t_ms, target, led mask, 4 px codes
+
+    sender: int  # node id (u16)
+    t_ms: int  # capture time, ms on the shared clock (u32)
+    uv_px: tuple[float, float, float, float]  # u1, v1, u2, v2; NaN where an LED was not seen
+    target: int = 0  # the target description d (u8): which wand
+
+    def pack_body(self) -> bytes:
+        u1, _, u2, _ = self.uv_px
+        mask = (0 if math.isnan(u1) else 1) | (0 if math.isnan(u2) else 2)
+        codes = [_px_code(x) if (mask & (1 if i < 2 else 2)) else 0 for i, x in enumerate(self.uv_px)]
+        return self._FMT.pack(self.sender, self.t_ms, self.target, mask, *codes)
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> Measurement:
+        sender, t_ms, target, mask, *codes = _exact(cls._FMT, body, "Measurement")
+        if mask & ~3 or mask == 0:
+            raise WireError(f"Measurement LED mask must be 1, 2 or 3, found {mask}")
+        uv = tuple(_px_value(c) if (mask & (1 if i < 2 else 2)) else math.nan for i, c in enumerate(codes))
+        return cls(sender, t_ms, uv, target)
+
+
+@register
+@dataclass(frozen=True)
+class PairEstimateMsg:
+    """An edge estimate T_sender_peer (maps the peer's camera frame into the sender's) with its covariance.
+
+    `cov` is 6x6 over the left perturbation [ρ, φ] (docs/conventions.md); `seq` increases per edge."""
+
+    TYPE_ID: ClassVar[int] = 0x02
+    _FMT: ClassVar[struct.Struct] = struct.Struct("<HHHH6f21f")
+
+    sender: int
+    peer: int
+    seq: int
+    n_frames: int
+    T_sender_peer: np.ndarray = field(compare=False)
+    cov: np.ndarray = field(compare=False)
+
+    def pack_body(self) -> bytes:
+        return self._FMT.pack(
+            self.sender,
+            self.peer,
+            self.seq & 0xFFFF,
+            min(self.n_frames, 0xFFFF),
+            *pack_pose(self.T_sender_peer),
+            *pack_cov(self.cov),
+        )
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> PairEstimateMsg:
+        v = _exact(cls._FMT, body, "PairEstimateMsg")
+        _finite(v[4:], "PairEstimateMsg")
+        return cls(v[0], v[1], v[2], v[3], unpack_pose(v[4:10]), unpack_cov(v[10:31]))
+
+
+@register
+@dataclass(frozen=True)
+class GlobalPoseMsg:
+    """A node's global pose T_world_sender in the frame of camera `reference`, covariance left-perturbation
+    [ρ, φ]. `hops` is the sender's distance (in pose-graph edges) from the reference."""
+
+    TYPE_ID: ClassVar[int] = 0x03
+    _FMT: ClassVar[struct.Struct] = struct.Struct("<HHHB6f21f")
+
+    sender: int
+    reference: int
+    seq: int
+    hops: int
+    T_world_sender: np.ndarray = field(compare=False)
+    cov: np.ndarray = field(compare=False)
+
+    def pack_body(self) -> bytes:
+        return self._FMT.pack(
+            self.sender,
+            self.reference,
+            self.seq & 0xFFFF,
+            min(self.hops, 255),
+            *pack_pose(self.T_world_sender),
+            *pack_cov(self.cov),
+        )
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> GlobalPoseMsg:
+        v = _exact(cls._FMT, body, "GlobalPoseMsg")
+        _finite(v[4:], "GlobalPoseMsg")
+        return cls(v[0], v[1], v[2], v[3], unpack_pose(v[4:10]), unpack_cov(v[10:31]))
+
+
+@register
+@dataclass(frozen=True)
+class RouteBeacon:
+    """Centralized baseline: a flood from the base station; each node's parent is the neighbour it first
+    heard with the fewest hops."""
+
+    TYPE_ID: ClassVar[int] = 0x04
+    _FMT: ClassVar[struct.Struct] = struct.Struct("<HHB")
+
+    sender: int
+    sink: int
+    hops: int
+
+    def pack_body(self) -> bytes:
+        return self._FMT.pack(self.sender, self.sink, min(self.hops, 255))
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> RouteBeacon:
+        return cls(*_exact(cls._FMT, body, "RouteBeacon"))
+
+
+@register
+@dataclass(frozen=True)
+class RoutedMeasurement:
+    """Centralized baseline: a measurement forwarded hop by hop to the base station `sink`.
+    `origin` is the camera that made it."""
+
+    TYPE_ID: ClassVar[int] = 0x05
+    _FMT: ClassVar[struct.Struct] = struct.Struct("<HHIBB4H")
+
+    sink: int
+    origin: int
+    t_ms: int
+    uv_px: tuple[float, float, float, float]
+    target: int = 0
+
+    def pack_body(self) -> bytes:
+        m = Measurement(self.origin, self.t_ms, self.uv_px, self.target).pack_body()
+        return struct.pack("<H", self.sink) + m
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> RoutedMeasurement:
+        if len(body) != cls._FMT.size:
+            raise WireError(f"RoutedMeasurement body must be {cls._FMT.size} bytes, found {len(body)}")
+        (sink,) = struct.unpack_from("<H", body)
+        m = Measurement.unpack_body(body[2:])
+        return cls(sink, m.sender, m.t_ms, m.uv_px, m.target)
+
+
+@dataclass(frozen=True)
+class FaithfulPair:
+    peer: int
+    p: tuple[float, ...]  # the paper's p = [q_x, q_y, q_z, t_x, t_y, t_z] of T_sender_peer (q_w ≥ 0 implied)
+    cov: np.ndarray = field(compare=False)  # 6x6 over p
+
+
+@register
+@dataclass(frozen=True)
+class FaithfulState:
+    """The paper's m1 = (i, P^i): the sender's global pose p^{w,i} and all its pairwise estimates, in the
+    paper's 6-vector [q_x, q_y, q_z, t] with covariances over that vector (the `faithful` variant only)."""
+
+    TYPE_ID: ClassVar[int] = 0x06
+    _HEAD: ClassVar[struct.Struct] = struct.Struct("<HHB6f21fB")
+    _PAIR: ClassVar[struct.Struct] = struct.Struct("<H6f21f")
+
+    sender: int
+    reference: int
+    has_global: bool
+    p_world: tuple[float, ...]  # p^{w,i} of T_world_sender
+    cov_world: np.ndarray = field(compare=False)
+    pairs: tuple[FaithfulPair, ...] = ()
+
+    def pack_body(self) -> bytes:
+        if len(self.pairs) > 255:
+            raise WireError(f"FaithfulState carries at most 255 pairs, found {len(self.pairs)}")
+        out = [
+            self._HEAD.pack(
+                self.sender,
+                self.reference,
+                int(self.has_global),
+                *map(float, self.p_world),
+                *pack_cov(self.cov_world),
+                len(self.pairs),
+            )
+        ]
+        for pr in self.pairs:
+            out.append(self._PAIR.pack(pr.peer, *map(float, pr.p), *pack_cov(pr.cov)))
+        return b"".join(out)
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> FaithfulState:
+        if len(body) < cls._HEAD.size:
+            raise WireError(f"FaithfulState body must be at least {cls._HEAD.size} bytes, found {len(body)}")
+        h = cls._HEAD.unpack_from(body)
+        n = h[-1]
+        if len(body) != cls._HEAD.size + n * cls._PAIR.size:
+            raise WireError(
+                f"FaithfulState with {n} pairs must be {cls._HEAD.size + n * cls._PAIR.size} "
+                f"bytes, found {len(body)}"
+            )
+        _finite(h[3:-1], "FaithfulState")
+        pairs = []
+        for j in range(n):
+            v = cls._PAIR.unpack_from(body, cls._HEAD.size + j * cls._PAIR.size)
+            _finite(v[1:], "FaithfulState pair")
+            pairs.append(FaithfulPair(v[0], tuple(v[1:7]), unpack_cov(v[7:28])))
+        return cls(h[0], h[1], bool(h[2]), tuple(h[3:9]), unpack_cov(h[9:30]), tuple(pairs))
+
+
+NO_NODE = 0xFFFF
+
+
+@register
+@dataclass(frozen=True)
+class IntrinsicsMsg:
+    """A camera's intrinsics (a pairwise estimate needs both cameras'). `request` names a node whose
+    intrinsics the sender lacks (NO_NODE = none): that node answers with its own."""
+
+    TYPE_ID: ClassVar[int] = 0x07
+    _FMT: ClassVar[struct.Struct] = struct.Struct("<HHHH4f5f")
+
+    sender: int
+    request: int
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    dist: tuple[float, float, float, float, float]
+
+    def pack_body(self) -> bytes:
+        return self._FMT.pack(
+            self.sender, self.request, self.width, self.height, self.fx, self.fy, self.cx, self.cy, *self.dist
+        )
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> IntrinsicsMsg:
+        v = _exact(cls._FMT, body, "IntrinsicsMsg")
+        _finite(v[4:], "IntrinsicsMsg")
+        if v[2] == 0 or v[3] == 0 or not (v[4] > 0 and v[5] > 0):
+            raise WireError("IntrinsicsMsg needs width, height, fx, fy > 0")
+        return cls(v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], tuple(v[8:13]))
+
+    @classmethod
+    def from_camera(cls, sender: int, cam, request: int = NO_NODE) -> IntrinsicsMsg:
+        return cls(
+            sender,
+            request,
+            cam.width,
+            cam.height,
+            cam.fx,
+            cam.fy,
+            cam.cx,
+            cam.cy,
+            tuple(float(d) for d in cam.dist),
+        )
+
+    def camera(self):
+        from camnet.geometry.camera import PinholeCamera
+
+        return PinholeCamera(self.width, self.height, self.fx, self.fy, self.cx, self.cy, tuple(self.dist))
