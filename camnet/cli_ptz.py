@@ -20,7 +20,8 @@ app = typer.Typer(
 )
 
 PORT_HELP = (
-    "Serial device or pyserial URL (/dev/ttyUSB0, /dev/pts/3, socket://127.0.0.1:5678). Env: CAMNET_PTZ_PORT."
+    "Serial device or pyserial URL (/dev/ttyUSB0, /dev/pts/3, socket://127.0.0.1:5678 for raw VISCA over TCP, "
+    "viscaip://10.0.0.9:52381 for Sony VISCA over IP). Env: CAMNET_PTZ_PORT."
 )
 MODEL_HELP = "Camera profile from configs/ptz/ (evi-d70, brc-h700, ptzoptics-g2) or a .toml path."
 
@@ -115,13 +116,9 @@ def goto_cmd(
     pan_deg: float = typer.Option(..., "--pan-deg", help="Pan angle in degrees, + = right."),
     tilt_deg: float = typer.Option(..., "--tilt-deg", help="Tilt angle in degrees, + = up."),
     zoom: int = typer.Option(None, "--zoom", help="Zoom position in raw VISCA units (0 = wide)."),
-    hfov_deg: float = typer.Option(
-        None, "--hfov-deg", help="Zoom to this horizontal field of view (degrees)."
-    ),
+    hfov_deg: float = typer.Option(None, "--hfov-deg", help="Zoom to this horizontal field of view (degrees)."),
     speed_deg_s: float = typer.Option(None, "--speed-deg-s", help="Pan/tilt speed limit (default: fastest)."),
-    wait: bool = typer.Option(
-        True, "--wait/--no-wait", help="Wait for the Completion (the move really ended)."
-    ),
+    wait: bool = typer.Option(True, "--wait/--no-wait", help="Wait for the Completion (the move really ended)."),
     port: str = _port_opt(),
     model: str = _model_opt(),
     address: int = ADDRESS,
@@ -145,17 +142,13 @@ def goto_cmd(
             if z is not None:
                 z.wait()
             pt = ptz.position()
-            typer.echo(
-                f"at pan {pt.pan_deg:+.3f} deg, tilt {pt.tilt_deg:+.3f} deg after {m.duration_s:.2f} s"
-            )
+            typer.echo(f"at pan {pt.pan_deg:+.3f} deg, tilt {pt.tilt_deg:+.3f} deg after {m.duration_s:.2f} s")
         else:
             typer.echo(f"moving (socket {m.socket})")
 
 
 @app.command("home")
-def home_cmd(
-    port: str = _port_opt(), model: str = _model_opt(), address: int = ADDRESS, baud: int = BAUD
-) -> None:
+def home_cmd(port: str = _port_opt(), model: str = _model_opt(), address: int = ADDRESS, baud: int = BAUD) -> None:
     """Move to pan 0, tilt 0 and wait until there.
 
     Example: camnet ptz home --port /dev/ttyUSB0
@@ -166,9 +159,7 @@ def home_cmd(
 
 
 @app.command("stop")
-def stop_cmd(
-    port: str = _port_opt(), model: str = _model_opt(), address: int = ADDRESS, baud: int = BAUD
-) -> None:
+def stop_cmd(port: str = _port_opt(), model: str = _model_opt(), address: int = ADDRESS, baud: int = BAUD) -> None:
     """Stop pan and tilt now (cancels a pending move if both command sockets are busy).
 
     Example: camnet ptz stop --port /dev/ttyUSB0
@@ -192,9 +183,7 @@ def zoom_cmd(
     tele: bool = typer.Option(False, "--tele", help="Start zooming in (continuous)."),
     wide: bool = typer.Option(False, "--wide", help="Start zooming out (continuous)."),
     stop: bool = typer.Option(False, "--stop", help="Stop a continuous zoom."),
-    speed: int = typer.Option(
-        None, "--speed", min=0, max=7, help="Continuous zoom speed 0 (slow) .. 7 (fast)."
-    ),
+    speed: int = typer.Option(None, "--speed", min=0, max=7, help="Continuous zoom speed 0 (slow) .. 7 (fast)."),
     port: str = _port_opt(),
     model: str = _model_opt(),
     address: int = ADDRESS,
@@ -207,9 +196,7 @@ def zoom_cmd(
     from camnet.errors import InputError
 
     chosen = [
-        n
-        for n, v in (("--units", units), ("--hfov-deg", hfov_deg), ("--focal-px", focal_px))
-        if v is not None
+        n for n, v in (("--units", units), ("--hfov-deg", hfov_deg), ("--focal-px", focal_px)) if v is not None
     ] + [n for n, v in (("--tele", tele), ("--wide", wide), ("--stop", stop)) if v]
     if len(chosen) > 1:
         raise InputError(
@@ -222,22 +209,23 @@ def zoom_cmd(
         elif chosen:
             ptz.zoom_to(units=units, hfov_deg=hfov_deg, focal_px=focal_px, image_width_px=width_px)
         z = ptz.zoom(width_px)
-        typer.echo(
-            f"zoom {z.units:#06x}: x{z.magnification:.2f}, HFOV {z.hfov_deg:.2f} deg, f {z.focal_px:.1f} px"
-        )
+        typer.echo(f"zoom {z.units:#06x}: x{z.magnification:.2f}, HFOV {z.hfov_deg:.2f} deg, f {z.focal_px:.1f} px")
 
 
 @app.command("emulate")
 def emulate_cmd(
     model: str = _model_opt(),
-    baud: int = typer.Option(
-        None, "--baud", help="Wire timing on the pty (default: the profile's; 0 = none)."
-    ),
+    baud: int = typer.Option(None, "--baud", help="Wire timing on the pty (default: the profile's; 0 = none)."),
     tcp_port: int = typer.Option(
         None,
         "--tcp-port",
-        help="Also serve raw VISCA on this TCP port (127.0.0.1; "
-        "0 = any free port), as PTZOptics-style VISCA over IP.",
+        help="Also serve raw VISCA on this TCP port (127.0.0.1; 0 = any free port), as PTZOptics-style VISCA over IP.",
+    ),
+    udp_port: int = typer.Option(
+        None,
+        "--udp-port",
+        help="Also serve Sony VISCA over IP (UDP, 8-byte header; Sony uses 52381) on this port of 127.0.0.1 "
+        "(0 = any free port); the driver reaches it as viscaip://127.0.0.1:PORT.",
     ),
     time_scale: float = typer.Option(
         1.0, "--time-scale", min=0.01, help="Run the camera's motion this many times faster than real time."
@@ -250,7 +238,7 @@ def emulate_cmd(
     """Run a VISCA camera emulator on a pseudo-terminal and print its path.
 
     Point any VISCA client at the printed path (9600 8N1, raw). Example:
-    camnet ptz emulate --model evi-d70 --tcp-port 5678
+    camnet ptz emulate --model evi-d70 --tcp-port 5678 --udp-port 52381
     """
     import signal
     import sys
@@ -266,9 +254,10 @@ def emulate_cmd(
         stop["now"] = True
 
     signal.signal(signal.SIGTERM, _term)
-    with ViscaEmulator(prof, baud=baud, tcp_port=tcp_port, time_scale=time_scale) as emu:
+    with ViscaEmulator(prof, baud=baud, tcp_port=tcp_port, udp_port=udp_port, time_scale=time_scale) as emu:
         typer.echo(emu.port)
         tcp = f", raw VISCA on {emu.tcp_url}" if emu.tcp_url else ""
+        tcp += f", Sony VISCA over IP on {emu.udp_url}" if emu.udp_url else ""
         typer.echo(
             f"{prof.name} emulator, camera 1, {emu.baud or 'no'} baud timing{tcp}. "
             f"Try: camnet ptz info --port {emu.port} --model {prof.name}   (Ctrl-C to stop)"

@@ -109,9 +109,7 @@ class PtzCameraModel:
         uv, front = self.project(p_world, pan_rad, tilt_rad, zoom)
         return front & self.camera(zoom).in_image(uv, margin_px)
 
-    def look_at(
-        self, p_world: np.ndarray, iterations: int = 50, tol_rad: float = 1e-12
-    ) -> tuple[float, float]:
+    def look_at(self, p_world: np.ndarray, iterations: int = 50, tol_rad: float = 1e-12) -> tuple[float, float]:
         """(pan_rad, tilt_rad) that put ``p_world`` on the optical axis.
 
         Exact in one step when the camera sits on the axes; with offsets, a fixed-point iteration on the

@@ -65,8 +65,7 @@ def encode_nibbles(value: int, n: int, *, signed: bool = True) -> bytes:
     lo, hi = (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if signed else (0, (1 << bits) - 1)
     if not lo <= value <= hi:
         raise ViscaEncodeError(
-            f"value {value} does not fit {n} {'signed' if signed else 'unsigned'} nibbles "
-            f"(expected {lo}..{hi})"
+            f"value {value} does not fit {n} {'signed' if signed else 'unsigned'} nibbles (expected {lo}..{hi})"
         )
     u = value & ((1 << bits) - 1)
     return bytes((u >> (4 * (n - 1 - i))) & 0x0F for i in range(n))
@@ -366,11 +365,7 @@ class Reply:
         )
 
     def __str__(self) -> str:
-        extra = (
-            f" socket {self.socket}"
-            if self.kind in (ReplyKind.ACK, ReplyKind.COMPLETION, ReplyKind.ERROR)
-            else ""
-        )
+        extra = f" socket {self.socket}" if self.kind in (ReplyKind.ACK, ReplyKind.COMPLETION, ReplyKind.ERROR) else ""
         err = f" {self.error_name}" if self.kind is ReplyKind.ERROR else ""
         return f"{self.kind.value}{extra}{err} [{self.raw.hex(' ')}]"
 
@@ -505,9 +500,7 @@ def encode_version_answer(info: VersionInfo) -> bytes:
 def decode_version_answer(data: bytes) -> VersionInfo:
     # Version bytes are whole bytes (GG GG HH HH JJ JJ KK); the parser already guarantees each is <= 0x7F.
     if len(data) != 7:
-        raise PtzProtocolError(
-            f"version inquiry answer: expected 7 data bytes, got {len(data)} ({data.hex(' ')})"
-        )
+        raise PtzProtocolError(f"version inquiry answer: expected 7 data bytes, got {len(data)} ({data.hex(' ')})")
     return VersionInfo((data[0] << 8) | data[1], (data[2] << 8) | data[3], (data[4] << 8) | data[5], data[6])
 
 
@@ -534,8 +527,7 @@ def decode_unsigned4_answer(data: bytes, what: str) -> int:
 def decode_one_byte_answer(data: bytes, what: str, allowed: tuple[int, ...]) -> int:
     if len(data) != 1 or data[0] not in allowed:
         raise PtzProtocolError(
-            f"{what} answer: expected one byte in {[hex(a) for a in allowed]}, "
-            f"got {data.hex(' ') or 'nothing'}"
+            f"{what} answer: expected one byte in {[hex(a) for a in allowed]}, got {data.hex(' ') or 'nothing'}"
         )
     return data[0]
 
@@ -604,9 +596,7 @@ def decode_command(packet: bytes, *, pan_nibbles: int = 4, single_speed: bool = 
             vv, ww, pd, td = rest
             if pd not in (1, 2, 3) or td not in (1, 2, 3):
                 raise ViscaSyntaxError(f"drive directions {pd:02x} {td:02x} not in 01..03")
-            return Command(
-                "pan_tilt_drive", a, {"pan_speed": vv, "tilt_speed": ww, "pan_dir": pd, "tilt_dir": td}
-            )
+            return Command("pan_tilt_drive", a, {"pan_speed": vv, "tilt_speed": ww, "pan_dir": pd, "tilt_dir": td})
         if op in (b"\x02", b"\x03"):
             name = "pan_tilt_absolute" if op == b"\x02" else "pan_tilt_relative"
             if len(rest) != 2 + pan_nibbles + 4:
@@ -647,12 +637,44 @@ def decode_command(packet: bytes, *, pan_nibbles: int = 4, single_speed: bool = 
                 return Command(f"{what}_drive", a, {"dir": +1 if p & 0xF0 == 0x20 else -1, "speed": p & 0x0F})
             raise ViscaSyntaxError(f"{what} parameter {p:02x} not in 00, 02, 03, 2p, 3p (p = 0..7)")
         if op in (b"\x47", b"\x48") and len(rest) == 4:
-            return Command(
-                "zoom_direct" if op == b"\x47" else "focus_direct", a, {"units": _nib(rest, signed=False)}
-            )
+            return Command("zoom_direct" if op == b"\x47" else "focus_direct", a, {"units": _nib(rest, signed=False)})
         if op == b"\x38" and rest in (b"\x02", b"\x03", b"\x10"):
             return Command("focus_mode", a, {"mode": {2: "auto", 3: "manual", 0x10: "toggle"}[rest[0]]})
         if op == b"\x18" and rest in (b"\x01", b"\x02"):
             return Command("focus_one_push" if rest == b"\x01" else "focus_infinity", a)
         raise ViscaSyntaxError(f"unknown camera command {packet.hex(' ')}")
     raise ViscaSyntaxError(f"unknown command {packet.hex(' ')}")
+
+
+# --------------------------------------------------------------------------------------------------
+# Sony VISCA over IP (UDP 52381): an 8-byte header before each message (visca.md §1.7)
+# --------------------------------------------------------------------------------------------------
+
+IP_TYPE_COMMAND = 0x0100
+IP_TYPE_INQUIRY = 0x0110
+IP_TYPE_REPLY = 0x0111
+IP_TYPE_DEVICE_SETTING = 0x0120
+IP_TYPE_CONTROL = 0x0200
+IP_TYPE_CONTROL_REPLY = 0x0201
+
+
+def ip_wrap(payload_type: int, seq: int, payload: bytes) -> bytes:
+    """Header (payload type 2 B, payload length 2 B, sequence number 4 B, big-endian) + payload."""
+    return (
+        bytes([payload_type >> 8, payload_type & 0xFF, 0, len(payload)])
+        + (seq & 0xFFFFFFFF).to_bytes(4, "big")
+        + payload
+    )
+
+
+def ip_unwrap(datagram: bytes) -> tuple[int, int, bytes] | None:
+    """(payload type, sequence number, payload), or None if the header is malformed (length 1..16)."""
+    if len(datagram) < 8:
+        return None
+    ptype = int.from_bytes(datagram[0:2], "big")
+    n = int.from_bytes(datagram[2:4], "big")
+    seq = int.from_bytes(datagram[4:8], "big")
+    payload = datagram[8:]
+    if n != len(payload) or not 1 <= n <= 16:
+        return None
+    return ptype, seq, payload

@@ -92,9 +92,7 @@ class _Axis:
         a = self.accel
         if self.mode == "target":
             err = self.target - self.pos
-            v_des = math.copysign(
-                min(self.vmax, math.sqrt(2 * a * abs(err)) if math.isfinite(a) else self.vmax), err
-            )
+            v_des = math.copysign(min(self.vmax, math.sqrt(2 * a * abs(err)) if math.isfinite(a) else self.vmax), err)
         elif self.mode == "drive":
             v_des = self.drive_dir * self.vmax
         else:
@@ -166,9 +164,7 @@ class ViscaCameraModel:
         if p.reject_zero_speed and (vv == 0 or ww == 0):
             raise ViscaSyntaxError("speed byte 00 rejected by this model")
         if vv > p.pan.speed_max or ww > p.tilt.speed_max:
-            raise ViscaSyntaxError(
-                f"speed bytes {vv:02x} {ww:02x} above {p.pan.speed_max:02x}/{p.tilt.speed_max:02x}"
-            )
+            raise ViscaSyntaxError(f"speed bytes {vv:02x} {ww:02x} above {p.pan.speed_max:02x}/{p.tilt.speed_max:02x}")
         return (
             p.pan.speed_for_byte(vv) / p.pan.deg_per_unit,
             p.tilt.speed_for_byte(ww) / p.tilt.deg_per_unit,
@@ -328,9 +324,7 @@ class ViscaCameraModel:
     def _answer(self, n: str) -> bytes:
         p, ax = self.profile, self.axes
         if n == "version_inq":
-            return codec.encode_version_answer(
-                VersionInfo(p.vendor_id, p.model_id, p.rom_version, p.max_socket)
-            )
+            return codec.encode_version_answer(VersionInfo(p.vendor_id, p.model_id, p.rom_version, p.max_socket))
         if n == "power_inq":
             return bytes([0x02 if self.power_on else 0x03])
         if n == "pan_tilt_pos_inq":
@@ -428,15 +422,14 @@ class ViscaEmulator:
         tcp_port: int | None = None,
         tcp_host: str = "127.0.0.1",
         pty: bool = True,
+        udp_port: int | None = None,
         processing_latency_s: float | None = None,
         log_limit: int = 10000,
     ) -> None:
         self.profile = profile
         self.baud = profile.baud if baud is None else baud
         self.time_scale = time_scale
-        self.latency_s = (
-            profile.processing_latency_s if processing_latency_s is None else processing_latency_s
-        )
+        self.latency_s = profile.processing_latency_s if processing_latency_s is None else processing_latency_s
         self._t0 = time.monotonic()
         self.camera = ViscaCameraModel(profile, address=address)
         self._lock = threading.Lock()
@@ -454,6 +447,9 @@ class ViscaEmulator:
         self._listen: socketlib.socket | None = None
         self._tcp_link: _Link | None = None
         self.tcp_address: tuple[str, int] | None = None
+        self._udp: socketlib.socket | None = None
+        self._udp_seen: dict[Any, tuple[int, list[bytes]]] = {}  # peer -> (last sequence number, its replies)
+        self.udp_address: tuple[str, int] | None = None
         try:
             if pty:
                 master, slave = os.openpty()
@@ -474,6 +470,12 @@ class ViscaEmulator:
                 ls.setblocking(False)
                 self._listen = ls
                 self.tcp_address = ls.getsockname()[:2]
+            if udp_port is not None:
+                us = socketlib.socket(socketlib.AF_INET, socketlib.SOCK_DGRAM)
+                us.bind((tcp_host, udp_port))
+                us.setblocking(False)
+                self._udp = us
+                self.udp_address = us.getsockname()[:2]
         except OSError as e:
             self._close_fds()
             raise DeviceError(f"cannot start the VISCA emulator: {e}") from e
@@ -484,6 +486,11 @@ class ViscaEmulator:
     @property
     def tcp_url(self) -> str | None:
         return f"socket://{self.tcp_address[0]}:{self.tcp_address[1]}" if self.tcp_address else None
+
+    @property
+    def udp_url(self) -> str | None:
+        """Sony VISCA over IP (UDP with the 8-byte header), for the driver's viscaip:// handler."""
+        return f"viscaip://{self.udp_address[0]}:{self.udp_address[1]}" if self.udp_address else None
 
     def start(self) -> ViscaEmulator:
         if not self._started:
@@ -534,11 +541,11 @@ class ViscaEmulator:
             os.write(self._wake_w, b"x")
 
     def _close_fds(self) -> None:
-        for s in (self._listen, self._tcp_link.sock if self._tcp_link else None):
+        for s in (self._listen, self._tcp_link.sock if self._tcp_link else None, self._udp):
             if s is not None:
                 with contextlib.suppress(OSError):
                     s.close()
-        self._listen = None
+        self._listen = self._udp = None
         for fd in self._fds:
             with contextlib.suppress(OSError):
                 os.close(fd)
@@ -563,9 +570,10 @@ class ViscaEmulator:
 
     def _deliver(self, replies: list[tuple[Any, bytes]], now: float) -> None:
         for src, data in replies:
-            link = (
-                src if isinstance(src, _Link) and src in self._links else (self._pty_link or self._tcp_link)
-            )
+            if isinstance(src, _UdpSource):
+                self._send_udp(src, data, now)
+                continue
+            link = src if isinstance(src, _Link) and src in self._links else (self._pty_link or self._tcp_link)
             if link is not None:
                 self._enqueue(link, data, now)
 
@@ -641,6 +649,8 @@ class ViscaEmulator:
             rlist = [self._wake_r] + [link.fd for link in self._links]
             if self._listen is not None:
                 rlist.append(self._listen.fileno())
+            if self._udp is not None:
+                rlist.append(self._udp.fileno())
             try:
                 ready, _, _ = select.select(rlist, [], [], timeout)
             except (OSError, ValueError):
@@ -652,6 +662,8 @@ class ViscaEmulator:
                         os.read(self._wake_r, 4096)
                 elif self._listen is not None and fd == self._listen.fileno():
                     self._accept()
+                elif self._udp is not None and fd == self._udp.fileno():
+                    self._read_udp(now)
                 else:
                     link = next((lk for lk in self._links if lk.fd == fd), None)
                     if link is not None:
@@ -681,3 +693,56 @@ class ViscaEmulator:
             self._drop_tcp()
             return
         self._on_bytes(link, data, now)
+
+    # ------------------------------------------------------------------ VISCA over IP (UDP)
+    def _send_udp(self, src: _UdpSource, data: bytes, now: float) -> None:
+        dgram = codec.ip_wrap(codec.IP_TYPE_REPLY, src.seq, data)
+        src.replies.append(dgram)
+        self.log.append((now - self._t0, "udp>", data))
+        with contextlib.suppress(OSError):
+            self._udp.sendto(dgram, src.addr)
+
+    def _read_udp(self, now: float) -> None:
+        try:
+            dgram, addr = self._udp.recvfrom(2048)
+        except OSError:
+            return
+        msg = codec.ip_unwrap(dgram)
+        if msg is None:  # abnormality in the message: control ERROR 0F 02
+            with contextlib.suppress(OSError):
+                self._udp.sendto(codec.ip_wrap(codec.IP_TYPE_CONTROL_REPLY, 0, b"\x0f\x02"), addr)
+            return
+        ptype, seq, payload = msg
+        if ptype == codec.IP_TYPE_CONTROL:
+            if payload == b"\x01":  # RESET: the sequence number starts again
+                self._udp_seen.pop(addr, None)
+                reply = codec.ip_wrap(codec.IP_TYPE_CONTROL_REPLY, seq, b"\x01")
+            else:
+                reply = codec.ip_wrap(codec.IP_TYPE_CONTROL_REPLY, seq, b"\x0f\x02")
+            with contextlib.suppress(OSError):
+                self._udp.sendto(reply, addr)
+            return
+        if ptype not in (codec.IP_TYPE_COMMAND, codec.IP_TYPE_INQUIRY, codec.IP_TYPE_DEVICE_SETTING):
+            with contextlib.suppress(OSError):
+                self._udp.sendto(codec.ip_wrap(codec.IP_TYPE_CONTROL_REPLY, seq, b"\x0f\x02"), addr)
+            return
+        last = self._udp_seen.get(addr)
+        if last is not None and last[0] == seq:
+            # a resend of a message already executed (its reply was lost): answer again, do not execute again
+            for d in last[1]:
+                with contextlib.suppress(OSError):
+                    self._udp.sendto(d, addr)
+            self.camera.counts["udp_resends"] = self.camera.counts.get("udp_resends", 0) + 1
+            return
+        src = _UdpSource(addr, seq)
+        self._udp_seen[addr] = (seq, src.replies)
+        self.log.append((now - self._t0, "udp<", payload))
+        with self._lock:
+            self._deliver(self.camera.handle(payload, self.sim_time_s(), src), now)
+
+
+@dataclass(eq=False)
+class _UdpSource:
+    addr: Any
+    seq: int
+    replies: list[bytes] = field(default_factory=list)

@@ -145,9 +145,7 @@ class PtzProfile:
     focus_max_units: int
     source: str = ""
 
-    def move_time_s(
-        self, dpan_deg: float, dtilt_deg: float, pan_speed_byte: int, tilt_speed_byte: int
-    ) -> float:
+    def move_time_s(self, dpan_deg: float, dtilt_deg: float, pan_speed_byte: int, tilt_speed_byte: int) -> float:
         """Time of a trapezoidal move (ideal, ignoring the camera's own latency): the slower axis."""
 
         def axis(d: float, ax: AxisProfile, sb: int) -> float:
@@ -208,8 +206,7 @@ def load_profile(name_or_path: str | Path) -> PtzProfile:
         path = PROFILE_DIR / f"{name_or_path}.toml"
         if not path.is_file():
             raise ConfigError(
-                f"unknown PTZ model '{name_or_path}'; expected one of {profile_names()} "
-                f"(configs/ptz/) or a .toml path",
+                f"unknown PTZ model '{name_or_path}'; expected one of {profile_names()} (configs/ptz/) or a .toml path",
                 where="--model",
             )
     try:
@@ -243,10 +240,7 @@ def load_profile(name_or_path: str | Path) -> PtzProfile:
         raise ConfigError(
             "zoom tables: *_units and *_magnification need the same length (>= 2 optical)", where=f"{w}:zoom"
         )
-    if (
-        list(zoom.optical_units) != sorted(zoom.optical_units)
-        or zoom.optical_units[-1] != zoom.max_optical_units
-    ):
+    if list(zoom.optical_units) != sorted(zoom.optical_units) or zoom.optical_units[-1] != zoom.max_optical_units:
         raise ConfigError("zoom.optical_units must increase and end at max_optical_units", where=f"{w}:zoom")
     p = PtzProfile(
         name=str(raw.get("name", path.stem)),

@@ -137,16 +137,15 @@ class ViscaPtz:
     ) -> None:
         import serial  # heavy-ish import kept lazy; pyserial is a core dependency
 
+        if "camnet.drivers.ptz" not in serial.protocol_handler_packages:
+            serial.protocol_handler_packages.append("camnet.drivers.ptz")  # viscaip:// (protocol_viscaip.py)
+
         self.profile = load_profile(profile) if isinstance(profile, str) else profile
         self.address = address
         self.baud = self.profile.baud if baud is None else baud
         self.retries = retries
-        self.command_spacing_s = (
-            self.profile.command_spacing_s if command_spacing_s is None else command_spacing_s
-        )
-        self.inquiry_spacing_s = (
-            self.profile.inquiry_spacing_s if inquiry_spacing_s is None else inquiry_spacing_s
-        )
+        self.command_spacing_s = self.profile.command_spacing_s if command_spacing_s is None else command_spacing_s
+        self.inquiry_spacing_s = self.profile.inquiry_spacing_s if inquiry_spacing_s is None else inquiry_spacing_s
         self._ack_timeout_base_s = self.profile.ack_timeout_s if ack_timeout_s is None else ack_timeout_s
         self.buffer_full_timeout_s = buffer_full_timeout_s
         self.url = url
@@ -288,8 +287,10 @@ class ViscaPtz:
                 else:
                     self.stats.stray += 1
                 return
-            if req is not None and ((k is ReplyKind.ADDRESS_SET and req.kind == "address_set")
-                                    or (k is ReplyKind.IF_CLEAR and req.kind == "if_clear_broadcast")):
+            if req is not None and (
+                (k is ReplyKind.ADDRESS_SET and req.kind == "address_set")
+                or (k is ReplyKind.IF_CLEAR and req.kind == "if_clear_broadcast")
+            ):
                 self._answer(req, r)
             else:
                 self.stats.stray += 1
@@ -425,25 +426,19 @@ class ViscaPtz:
                 raise PtzProtocolError(f"expected an inquiry answer (y0 50 ... FF), got {r}")
             return decode(r.data)
 
-        return self._request(
-            packet, "inquiry", what=what, idempotent=True, reply_bytes=answer_bytes, decode=dec
-        )
+        return self._request(packet, "inquiry", what=what, idempotent=True, reply_bytes=answer_bytes, decode=dec)
 
     # ------------------------------------------------------------------ interface / system
     def address_set(self) -> int:
         """Broadcast AddressSet; returns the number of cameras on the chain (this one takes address 1)."""
-        r = self._request(
-            codec.address_set(), "address_set", what="AddressSet", idempotent=True, reply_bytes=4
-        )
+        r = self._request(codec.address_set(), "address_set", what="AddressSet", idempotent=True, reply_bytes=4)
         self.address = 1
         return r.data[0] - 1
 
     def if_clear(self, broadcast: bool = True) -> None:
         """IF_Clear: empties both sockets and stops motion; pending moves end with an error."""
         if broadcast:
-            self._request(
-                codec.if_clear(None), "if_clear_broadcast", what="IF_Clear", idempotent=True, reply_bytes=5
-            )
+            self._request(codec.if_clear(None), "if_clear_broadcast", what="IF_Clear", idempotent=True, reply_bytes=5)
         else:
             self._request(codec.if_clear(self.address), "if_clear", what="IF_Clear", idempotent=True)
         with self._state:
@@ -459,9 +454,7 @@ class ViscaPtz:
         return self.version()
 
     def version(self) -> VersionInfo:
-        return self._inquiry(
-            codec.version_inquiry(self.address), "CAM_VersionInq", codec.decode_version_answer, 10
-        )
+        return self._inquiry(codec.version_inquiry(self.address), "CAM_VersionInq", codec.decode_version_answer, 10)
 
     def power(self, on: bool, *, wait: bool = True) -> Move:
         m = self._command(codec.power(self.address, on), f"CAM_Power {'On' if on else 'Off'}", timeout_s=15.0)
@@ -499,8 +492,15 @@ class ViscaPtz:
         reply raises PtzError. For diagnostics and for commands this driver does not wrap."""
         kind = "inquiry" if len(packet) > 1 and packet[1] == 0x09 else "command"
         move = None if kind == "inquiry" else Move(f"raw {packet.hex(' ')}", frozenset(), 5.0)
-        return self._request(bytes(packet), kind, what=f"raw {packet.hex(' ')}", idempotent=idempotent,
-                             reply_bytes=16, move=move, buffer_full_timeout_s=0.0)
+        return self._request(
+            bytes(packet),
+            kind,
+            what=f"raw {packet.hex(' ')}",
+            idempotent=idempotent,
+            reply_bytes=16,
+            move=move,
+            buffer_full_timeout_s=0.0,
+        )
 
     def pending_moves(self) -> dict[int, Move]:
         with self._state:
@@ -619,13 +619,9 @@ class ViscaPtz:
         """Continuous drive at signed speeds (+ = right / up, 0 = hold that axis); stops at travel limits."""
         p = self.profile
         pan_dir = (
-            codec.PAN_STOP
-            if pan_deg_s == 0
-            else (codec.PAN_RIGHT if pan_deg_s * p.pan.sign > 0 else codec.PAN_LEFT)
+            codec.PAN_STOP if pan_deg_s == 0 else (codec.PAN_RIGHT if pan_deg_s * p.pan.sign > 0 else codec.PAN_LEFT)
         )
-        tilt_dir = (
-            codec.TILT_STOP if tilt_deg_s == 0 else (codec.TILT_UP if tilt_deg_s > 0 else codec.TILT_DOWN)
-        )
+        tilt_dir = codec.TILT_STOP if tilt_deg_s == 0 else (codec.TILT_UP if tilt_deg_s > 0 else codec.TILT_DOWN)
         vv = p.pan.byte_for_speed(abs(pan_deg_s)) if pan_deg_s else p.pan.speed_min
         ww = p.tilt.byte_for_speed(abs(tilt_deg_s)) if tilt_deg_s else p.tilt.speed_min
         pkt = codec.pan_tilt_drive(
@@ -679,9 +675,7 @@ class ViscaPtz:
             if timeout_s is not None
             else self._move_timeout(p.pan.max_deg, p.tilt.max_deg, p.pan.speed_max, p.tilt.speed_max)
         )
-        m = self._command(
-            codec.pan_tilt_home(self.address), "Home", axes=frozenset({"pan", "tilt"}), timeout_s=t
-        )
+        m = self._command(codec.pan_tilt_home(self.address), "Home", axes=frozenset({"pan", "tilt"}), timeout_s=t)
         return m.wait() if wait else m
 
     def reset(self, *, wait: bool = True, timeout_s: float | None = None) -> Move:
@@ -745,11 +739,7 @@ class ViscaPtz:
                 f"zoom {units} outside {z.min_units}..{z.max_units} units of {self.profile.name}",
                 where="--zoom",
             )
-        t = (
-            timeout_s
-            if timeout_s is not None
-            else 1.5 * z.wide_to_tele_s[1] * (z.max_units / z.max_optical_units) + 2
-        )
+        t = timeout_s if timeout_s is not None else 1.5 * z.wide_to_tele_s[1] * (z.max_units / z.max_optical_units) + 2
         m = self._command(
             codec.zoom_direct(self.address, units),
             f"Zoom Direct {units:#06x}",

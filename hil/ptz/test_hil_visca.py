@@ -49,10 +49,7 @@ def test_absolute_move_reaches_target_and_completes_when_still(ptz):
         p2 = ptz.position()
         print(f"goto {pan:+.1f},{tilt:+.1f}: {m.duration_s:.2f} s -> {p1.pan_deg:+.3f},{p1.tilt_deg:+.3f}")
         assert (p1.pan_units, p1.tilt_units) == (p2.pan_units, p2.tilt_units)
-        assert (
-            abs(p1.pan_deg - pan) <= 1.01 * k
-            and abs(p1.tilt_deg - tilt) <= 1.01 * ptz.profile.tilt.deg_per_unit
-        )
+        assert abs(p1.pan_deg - pan) <= 1.01 * k and abs(p1.tilt_deg - tilt) <= 1.01 * ptz.profile.tilt.deg_per_unit
 
 
 def test_stop_during_a_move(ptz):

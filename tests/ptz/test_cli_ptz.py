@@ -62,9 +62,7 @@ def test_cli_against_the_emulator_process(emulator_process, capsys):
     base = ["--port", port, "--model", "evi-d70"]
     code, out, _ = run(["ptz", "info", *base], capsys)
     assert code == 0 and "vendor 0020 model 040E" in out and "power on" in out
-    code, out, _ = run(
-        ["ptz", "goto", *base, "--pan-deg", "30", "--tilt-deg", "-10", "--hfov-deg", "20"], capsys
-    )
+    code, out, _ = run(["ptz", "goto", *base, "--pan-deg", "30", "--tilt-deg", "-10", "--hfov-deg", "20"], capsys)
     assert code == 0 and "at pan +30.000 deg, tilt -9.975 deg" in out
     code, out, _ = run(["ptz", "where", *base, "--json"], capsys)
     d = json.loads(out)

@@ -38,9 +38,7 @@ def test_pan_right_and_tilt_up_move_the_optical_axis_right_and_up():
 
 
 def test_a_point_centred_by_look_at_stays_centred_as_it_moves():
-    m = model(
-        t_pan_tilt_m=np.array([0.0, -0.03, 0.0]), T_tilt_cam=se3.make(np.eye(3), np.array([0.0, 0.02, 0.06]))
-    )
+    m = model(t_pan_tilt_m=np.array([0.0, -0.03, 0.0]), T_tilt_cam=se3.make(np.eye(3), np.array([0.0, 0.02, 0.06])))
     cam = m.camera(0x2000)
     for t in np.linspace(0.0, 1.0, 11):  # a target walking past the head, 3..12 m away
         p = np.array([4.0 + 8.0 * t, 2.0 - 6.0 + 12.0 * t, 1.0 + 0.5 * t])

@@ -24,9 +24,7 @@ def test_evi_d70_ranges_match_the_manual():
     assert p.pan.deg_from_units(100) == pytest.approx(7.5)  # "100 relative steps ... 7.5 degrees"
     assert p.zoom.hfov_deg(0) == pytest.approx(48.0)
     # pinhole prediction at 18x optical: 2 atan(tan 24° / 18) = 2.83°
-    assert p.zoom.hfov_deg(0x4000) == pytest.approx(
-        math.degrees(2 * math.atan(math.tan(math.radians(24)) / 18))
-    )
+    assert p.zoom.hfov_deg(0x4000) == pytest.approx(math.degrees(2 * math.atan(math.tan(math.radians(24)) / 18)))
     assert p.zoom.magnification(0x3B4B) == pytest.approx(12.0)  # the D30-mode tele anchor
     assert p.zoom.magnification(0x7AC0) == pytest.approx(18 * 12)
 

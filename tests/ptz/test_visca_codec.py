@@ -85,9 +85,7 @@ def test_signed_nibbles_are_twos_complement():
 
 
 @given(
-    st.integers(4, 5).flatmap(
-        lambda n: st.tuples(st.just(n), st.integers(-(1 << (4 * n - 1)), (1 << (4 * n - 1)) - 1))
-    )
+    st.integers(4, 5).flatmap(lambda n: st.tuples(st.just(n), st.integers(-(1 << (4 * n - 1)), (1 << (4 * n - 1)) - 1)))
 )
 def test_nibbles_round_trip(n_value):
     n, v = n_value
@@ -173,11 +171,7 @@ def test_every_reply_and_error_decodes_with_its_socket(raw, kind, socket, code):
 
 def test_0x62_is_socket_2_not_syntax_error():
     r = codec.decode_reply(h("90 62 41 FF"))
-    assert (
-        r.socket == 2
-        and r.error_code == codec.ERR_NOT_EXECUTABLE
-        and r.error_name == "command not executable"
-    )
+    assert r.socket == 2 and r.error_code == codec.ERR_NOT_EXECUTABLE and r.error_name == "command not executable"
 
 
 def test_broadcast_and_inquiry_replies():
