@@ -1,0 +1,1 @@
+"""Vision: the LED wand detector (with ROI tracking), intrinsics calibration and import, snapshots."""
