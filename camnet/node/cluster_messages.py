@@ -331,29 +331,33 @@ class _WithPayload(ClusterMessage):
 class Handoff(_WithPayload):
     """The head lost the target: ``dst_id`` becomes head of epoch ``epoch`` and receives ``payload``.
 
-    Broadcast, so the other members learn the new head and re-join it (if they can hear it).
+    ``transfer_id`` (the sender's own counter) pairs the HANDOFF_ACK with this transfer and lets the
+    receiver ignore retransmissions. Broadcast, so the other members learn the new head and re-join it.
     """
 
     TYPE_ID: ClassVar[int] = 0x27
     NAME: ClassVar[str] = "HANDOFF"
-    _BODY: ClassVar[struct.Struct] = struct.Struct("<HH")
+    _BODY: ClassVar[struct.Struct] = struct.Struct("<HHH")
 
     dst_id: int = 0
     epoch: int = 0
+    transfer_id: int = 0
     payload: bytes = b""
 
     def _body_values(self) -> tuple:
-        return (self.dst_id, self.epoch)
+        return (self.dst_id, self.epoch, self.transfer_id)
 
     def _validate(self) -> None:
         super()._validate()
         _check_range("dst_id", self.dst_id, MAX_NODE_ID, self.NAME)
         _check_range("epoch", self.epoch, MAX_EPOCH, self.NAME)
+        _check_range("transfer_id", self.transfer_id, 0xFFFF, self.NAME)
 
 
 @dataclass(frozen=True)
 class HandoffAck(ClusterMessage):
-    """The new head confirms the handoff of epoch ``epoch`` from ``dst_id`` (the old head)."""
+    """The receiver of HANDOFF or MERGE ``transfer_id`` from ``dst_id`` got its payload and took it on
+    (for a MERGE: the yielding head is now its member)."""
 
     TYPE_ID: ClassVar[int] = 0x28
     NAME: ClassVar[str] = "HANDOFF_ACK"
@@ -361,22 +365,22 @@ class HandoffAck(ClusterMessage):
     _BODY: ClassVar[struct.Struct] = struct.Struct("<HH")
 
     dst_id: int = 0
-    epoch: int = 0
+    transfer_id: int = 0
 
     def _body_values(self) -> tuple:
-        return (self.dst_id, self.epoch)
+        return (self.dst_id, self.transfer_id)
 
     def _validate(self) -> None:
         super()._validate()
         _check_range("dst_id", self.dst_id, MAX_NODE_ID, self.NAME)
-        _check_range("epoch", self.epoch, MAX_EPOCH, self.NAME)
+        _check_range("transfer_id", self.transfer_id, 0xFFFF, self.NAME)
 
 
 @dataclass(frozen=True)
 class Merge(_WithPayload):
     """A head yields to a better-ranked head ``dst_id`` it hears: joins it and hands over ``payload``.
 
-    ``epoch`` is the yielding cluster's epoch (the receiver de-duplicates on ``(src_id, epoch)``).
+    ``criterion`` is the yielding node's own (it becomes a member); ``transfer_id`` as in HANDOFF.
     Broadcast, so the yielding head's members re-join ``dst_id`` (if they can hear it).
     """
 
@@ -385,17 +389,17 @@ class Merge(_WithPayload):
     _BODY: ClassVar[struct.Struct] = struct.Struct("<HHf")
 
     dst_id: int = 0
-    epoch: int = 0
+    transfer_id: int = 0
     criterion: float = 0.0
     payload: bytes = b""
 
     def _body_values(self) -> tuple:
-        return (self.dst_id, self.epoch, self.criterion)
+        return (self.dst_id, self.transfer_id, self.criterion)
 
     def _validate(self) -> None:
         super()._validate()
         _check_range("dst_id", self.dst_id, MAX_NODE_ID, self.NAME)
-        _check_range("epoch", self.epoch, MAX_EPOCH, self.NAME)
+        _check_range("transfer_id", self.transfer_id, 0xFFFF, self.NAME)
         _check_criterion(self, self.criterion)
 
 

@@ -285,18 +285,16 @@ TRANSITIONS: tuple[Transition, ...] = (
     Transition(S.HEAD, E.RX_MERGE, "names_me", "absorb_merge", S.HEAD),
     Transition(S.HEAD, E.RX_HANDOFF, "names_me", "absorb_handoff", S.HEAD),
     # handing off: the old head no longer sees the target and waits for its successor's confirmation
-    Transition(S.HANDING_OFF, E.RX_HANDOFF_ACK, "from_successor", "handoff_confirmed", S.IDLE),
-    Transition(S.HANDING_OFF, E.RX_BEACON, "from_successor", "handoff_confirmed", S.IDLE),
+    Transition(S.HANDING_OFF, E.RX_HANDOFF_ACK, "acks_my_transfer", "handoff_confirmed", S.IDLE),
     Transition(S.HANDING_OFF, E.RX_LEAVE, "from_successor_others_left", "hand_off_next", S.HANDING_OFF),
     Transition(S.HANDING_OFF, E.RX_LEAVE, "from_successor", "handoff_failed", S.IDLE),
     Transition(S.HANDING_OFF, E.RX_LEAVE, None, "remove_member", S.HANDING_OFF),
     Transition(S.HANDING_OFF, E.HANDOFF_TIMEOUT, "handoff_retries_left", "resend_handoff", S.HANDING_OFF),
     Transition(S.HANDING_OFF, E.HANDOFF_TIMEOUT, "others_left", "hand_off_next", S.HANDING_OFF),
     Transition(S.HANDING_OFF, E.HANDOFF_TIMEOUT, None, "handoff_failed", S.IDLE),
-    # merging: the yielding head joins the winner; its JOIN_ACK confirms the merge
+    # merging: the yielding head joins the winner; its HANDOFF_ACK confirms the merge and the membership
     Transition(S.MERGING, E.LOST, None, "abandon_merge", S.IDLE),
-    Transition(S.MERGING, E.RX_JOIN_ACK, "from_head", "merge_confirmed", S.MEMBER),
-    Transition(S.MERGING, E.RX_BEACON, "from_head_lists_me", "merge_confirmed", S.MEMBER),
+    Transition(S.MERGING, E.RX_HANDOFF_ACK, "acks_my_transfer", "merge_confirmed", S.MEMBER),
     Transition(S.MERGING, E.RX_JOIN_NACK, "from_head", "merge_failed", S.CANDIDATE),
     Transition(S.MERGING, E.RX_HANDOFF, "names_me", "refuse_handoff", S.MERGING),
     Transition(S.MERGING, E.MERGE_TIMEOUT, "merge_retries_left", "resend_merge", S.MERGING),
@@ -320,6 +318,7 @@ GUARDS: dict[str, str] = {
     "member_or_room": "the sender is a member already or there are fewer than max_members",
     "sender_outranks_me_as_head": "the other head's (rank criterion, -id) > mine",
     "from_successor": "the sender is the member I am handing off to",
+    "acks_my_transfer": "from the node I am handing off / merging to, for my current transfer_id",
     "from_successor_others_left": "from my successor (refusing), and untried members remain",
     "handoff_retries_left": "fewer than handoff_retries HANDOFFs sent to this successor",
     "others_left": "members not tried yet remain",
@@ -332,7 +331,7 @@ ACTIONS: dict[str, str] = {
     "refuse_membership": "send LEAVE to that head (I am not its member)",
     "refuse_handoff": "send LEAVE to the old head (cannot take the role)",
     "join_sender": "send JOIN to the beacon's head",
-    "take_over": "epoch+1, rank := my criterion; HANDOFF_ACK, broadcast HEAD_ANNOUNCE; emit StateReceived",
+    "take_over": "epoch := HANDOFF's, rank := my criterion; HANDOFF_ACK, HEAD_ANNOUNCE; emit StateReceived",
     "note_rival": "remember the sender's rank for this round",
     "reassert": "rebroadcast my ELECT (once per round) so a later candidate hears it",
     "become_head": "epoch 0, rank := my criterion; broadcast HEAD_ANNOUNCE",
@@ -344,7 +343,7 @@ ACTIONS: dict[str, str] = {
     "rejoin": "my head's HEARTBEAT dropped me: send JOIN to it again",
     "heard_head": "restart the head_silent_s timer",
     "refresh_lease": "send JOIN(refresh) with my criterion",
-    "hand_off": "pick the best member by (criterion, -id); broadcast HANDOFF(payload)",
+    "hand_off": "pick the best member by (criterion, -id); broadcast HANDOFF(epoch+1, payload)",
     "dissolve": "nothing to hand over: the cluster ends",
     "send_heartbeat": "drop members silent for member_timeout_s; broadcast HEARTBEAT(members)",
     "accept_member": "add/refresh the member; JOIN_ACK unless it is a refresh",
@@ -352,7 +351,7 @@ ACTIONS: dict[str, str] = {
     "remove_member": "drop the sender from the members",
     "answer_beacon": "broadcast HEAD_ANNOUNCE (at most once per beacon_min_interval_s)",
     "yield_to_sender": "broadcast MERGE(payload) to the better head",
-    "absorb_merge": "add the yielding head as a member, JOIN_ACK; emit StateReceived once",
+    "absorb_merge": "add the yielding head as a member, HANDOFF_ACK; emit StateReceived once",
     "absorb_handoff": "HANDOFF_ACK; emit StateReceived once (my cluster stays)",
     "handoff_confirmed": "emit StateTransferDone(confirmed)",
     "hand_off_next": "broadcast HANDOFF to the next best untried member",
@@ -403,12 +402,13 @@ class _Target:
     epoch: int = 0
     rank: float = 0.0
     members: dict[int, _Member] = field(default_factory=dict)
-    absorbed: set[tuple[int, int, str]] = field(default_factory=set)
+    absorbed: set[tuple[int, int, str]] = field(default_factory=set)  # (src, transfer_id, kind) taken
     last_beacon_s: float = -math.inf
     # handing off / merging
     successor: int | None = None
     tried: set[int] = field(default_factory=set)
     payload: bytes = b""
+    transfer_id: int = 0
 
 
 def _rank(criterion: float, node_id: int) -> tuple[float, int]:
@@ -454,6 +454,7 @@ class ClusterProtocol:
         self._targets: dict[int, _Target] = {}
         self._out: list[Output] = []
         self._now_s = -math.inf
+        self._transfers = 0  # numbers this node's HANDOFF/MERGE transfers (wraps at 16 bits)
         self.dropped: dict[str, int] = {"malformed": 0, "weak_link": 0, "ignored": 0}
 
     # ---- inputs ---------------------------------------------------------------------------------
@@ -647,23 +648,28 @@ class ClusterProtocol:
         options = [(_rank(m.criterion, mid), mid) for mid, m in ts.members.items() if mid not in ts.tried]
         return max(options)[1] if options else None
 
+    def _new_transfer(self, ts: _Target) -> None:
+        self._transfers = (self._transfers + 1) & 0xFFFF
+        ts.transfer_id = self._transfers
+        ts.attempts = 0
+
     def _send_handoff(self, ts: _Target, now_s: float) -> None:
         assert ts.successor is not None
         ts.attempts += 1
         self._send(Handoff(self.node_id, ts.target_id, ts.successor, (ts.epoch + 1) % (MAX_EPOCH + 1),
-                           ts.payload))
+                           ts.transfer_id, ts.payload))
         ts.timers[Event.HANDOFF_TIMEOUT] = now_s + self.params.handoff_retry_s
 
     def _next_successor(self, ts: _Target, now_s: float) -> None:
         ts.successor = self._pick_successor(ts)
         ts.tried.add(ts.successor)  # type: ignore[arg-type]
-        ts.attempts = 0
+        self._new_transfer(ts)  # a late ack from an earlier successor no longer matches
         self._send_handoff(ts, now_s)
 
     def _send_merge(self, ts: _Target, now_s: float) -> None:
         assert ts.head_id is not None
         ts.attempts += 1
-        self._send(Merge(self.node_id, ts.target_id, ts.head_id, ts.epoch, ts.criterion, ts.payload))
+        self._send(Merge(self.node_id, ts.target_id, ts.head_id, ts.transfer_id, ts.criterion, ts.payload))
         ts.timers[Event.MERGE_TIMEOUT] = now_s + self.params.merge_retry_s
 
     def _payload(self, ts: _Target) -> bytes:
@@ -719,6 +725,10 @@ class ClusterProtocol:
     def _g_from_successor(self, ts: _Target, msg: Any, now_s: float) -> bool:
         return msg.src_id == ts.successor
 
+    def _g_acks_my_transfer(self, ts: _Target, msg: Any, now_s: float) -> bool:
+        peer = ts.successor if ts.state is State.HANDING_OFF else ts.head_id
+        return msg.src_id == peer and msg.transfer_id == ts.transfer_id
+
     def _g_from_successor_others_left(self, ts: _Target, msg: Any, now_s: float) -> bool:
         return msg.src_id == ts.successor and self._g_others_left(ts, msg, now_s)
 
@@ -750,9 +760,9 @@ class ClusterProtocol:
         self._join(ts, msg.src_id, now_s, first=True)
 
     def _a_take_over(self, ts: _Target, msg: Any, now_s: float) -> None:
-        self._send(HandoffAck(self.node_id, ts.target_id, msg.src_id, msg.epoch), to=msg.src_id)
+        self._send(HandoffAck(self.node_id, ts.target_id, msg.src_id, msg.transfer_id), to=msg.src_id)
         self._start_head(ts, msg.epoch, now_s)
-        ts.absorbed.add((msg.src_id, msg.epoch, "handoff"))
+        ts.absorbed.add((msg.src_id, msg.transfer_id, "handoff"))
         self._out.append(StateReceived(ts.target_id, msg.src_id, "handoff", msg.payload))
 
     def _a_note_rival(self, ts: _Target, msg: Any, now_s: float) -> None:
@@ -832,7 +842,7 @@ class ClusterProtocol:
         ts.payload = self._payload(ts)
         ts.members = {}
         ts.head_id = msg.src_id
-        ts.attempts = 0
+        self._new_transfer(ts)
         self._send_merge(ts, now_s)
 
     def _a_absorb_merge(self, ts: _Target, msg: Any, now_s: float) -> None:
@@ -841,15 +851,15 @@ class ClusterProtocol:
             weakest = min((m for m in ts.members if m != msg.src_id),
                           key=lambda m: _rank(ts.members[m].criterion, m))
             del ts.members[weakest]
-        self._send(JoinAck(self.node_id, ts.target_id, msg.src_id, ts.epoch), to=msg.src_id)
-        key = (msg.src_id, msg.epoch, "merge")
+        self._send(HandoffAck(self.node_id, ts.target_id, msg.src_id, msg.transfer_id), to=msg.src_id)
+        key = (msg.src_id, msg.transfer_id, "merge")
         if key not in ts.absorbed:
             ts.absorbed.add(key)
             self._out.append(StateReceived(ts.target_id, msg.src_id, "merge", msg.payload))
 
     def _a_absorb_handoff(self, ts: _Target, msg: Any, now_s: float) -> None:
-        self._send(HandoffAck(self.node_id, ts.target_id, msg.src_id, msg.epoch), to=msg.src_id)
-        key = (msg.src_id, msg.epoch, "handoff")
+        self._send(HandoffAck(self.node_id, ts.target_id, msg.src_id, msg.transfer_id), to=msg.src_id)
+        key = (msg.src_id, msg.transfer_id, "handoff")
         if key not in ts.absorbed:
             ts.absorbed.add(key)
             self._out.append(StateReceived(ts.target_id, msg.src_id, "handoff", msg.payload))

@@ -43,7 +43,7 @@ messages = st.one_of(
     st.builds(Leave, node_ids, target_ids, node_ids),
     st.builds(Heartbeat, node_ids, target_ids, epochs, criteria,
               st.lists(node_ids, max_size=255).map(tuple)),
-    st.builds(Handoff, node_ids, target_ids, node_ids, epochs, payloads),
+    st.builds(Handoff, node_ids, target_ids, node_ids, epochs, epochs, payloads),
     st.builds(HandoffAck, node_ids, target_ids, node_ids, epochs),
     st.builds(Merge, node_ids, target_ids, node_ids, epochs, criteria, payloads),
 )
@@ -95,7 +95,7 @@ def test_fixed_sizes_match_the_documented_layouts():
     for cls, nbytes in sizes.items():
         assert cls(1, 2).size_bits == 8 * nbytes, cls.NAME
     assert Heartbeat(1, 0, 3, 0.5, (4, 5, 6)).size_bits == 8 * (HEADER_BYTES + 7 + 2 * 3)
-    assert Handoff(1, 0, 2, 3, b"abc").size_bits == 8 * (HEADER_BYTES + 4 + 4 + 3)
+    assert Handoff(1, 0, 2, 3, 4, b"abc").size_bits == 8 * (HEADER_BYTES + 6 + 4 + 3)
     assert Merge(1, 0, 2, 3, 0.5, b"abcd").size_bits == 8 * (HEADER_BYTES + 8 + 4 + 4)
 
 
@@ -106,7 +106,7 @@ def test_fixed_sizes_match_the_documented_layouts():
     (bytes([0x20, 0, 1, 0]) + struct.pack("<f", math.inf), "finite"),
     (bytes([0x22, 0, 1, 0]) + struct.pack("<HfB", 2, 0.5, 7), "flags byte"),
     (bytes([0x26, 0, 1, 0]) + struct.pack("<HfB", 0, 0.5, 3) + b"\x01\x00", "member count 3"),
-    (bytes([0x27, 0, 1, 0]) + struct.pack("<HHI", 2, 0, 10) + b"abc", "payload length says 10"),
+    (bytes([0x27, 0, 1, 0]) + struct.pack("<HHHI", 2, 0, 1, 10) + b"abc", "payload length says 10"),
     (bytes([0x29, 0, 1, 0]) + struct.pack("<HHf", 2, 0, 0.5) + b"\x00\x00", "truncated"),
 ])
 def test_malformed_frames_name_the_problem(frame, fragment):
@@ -126,8 +126,9 @@ def test_decode_with_the_wrong_class_is_refused():
     (Elect(1, 0, math.nan), "criterion"),
     (Elect(1, 0, 1e300), "float32"),
     (Heartbeat(1, 0, 0, 0.0, tuple(range(256))), "at most 255"),
-    (Handoff(1, 0, 2, 70000, b""), "epoch"),
-    (Handoff(1, 0, 2, 0, "text"), "payload"),  # type: ignore[arg-type]
+    (Handoff(1, 0, 2, 70000, 0, b""), "epoch"),
+    (Handoff(1, 0, 2, 0, 70000, b""), "transfer_id"),
+    (Handoff(1, 0, 2, 0, 0, "text"), "payload"),  # type: ignore[arg-type]
 ])
 def test_unencodable_fields_raise_wire_error_naming_the_field(msg, fragment):
     with pytest.raises(WireError, match=fragment):

@@ -10,6 +10,7 @@ from camnet.node.cluster_harness import LockstepNetwork, role_events, transfers
 from camnet.node.cluster_messages import (
     Elect,
     Handoff,
+    HandoffAck,
     HeadAnnounce,
     Heartbeat,
     Join,
@@ -157,7 +158,8 @@ def test_head_that_loses_the_wand_hands_role_and_state_to_its_best_member():
     assert net.clusters(0) == {0: frozenset({1, 2, 3})}
     rec = net.step({0: {1: 0.3, 2: 0.7, 3: 0.5}})
     assert net.nodes[0].state(0) is State.HANDING_OFF
-    assert [s.msg for s in sends(rec.outputs[0], Handoff)] == [Handoff(0, 0, 2, 1, payload_of(0, 0))]
+    assert [(s.msg.dst_id, s.msg.epoch, s.msg.payload) for s in sends(rec.outputs[0], Handoff)] == [
+        (2, 1, payload_of(0, 0))]
     run(net, {0: {1: 0.3, 2: 0.7, 3: 0.5}}, 6)
     assert net.clusters(0) == {2: frozenset({1, 3})}
     assert net.nodes[0].state(0) is State.IDLE
@@ -189,9 +191,13 @@ def test_handoff_moves_to_the_next_member_when_the_chosen_one_refuses():
     head = _head_with_members({7: 0.8, 8: 0.6})
     out = head.on_lost(0, 0.3)
     assert [s.msg.dst_id for s in sends(out, Handoff)] == [7]
+    first = sends(out, Handoff)[0].msg.transfer_id
     out = head.on_message(Leave(7, 0, 1), 0.31)  # 7 lost the wand meanwhile and refuses
-    assert [s.msg.dst_id for s in sends(out, Handoff)] == [8]
-    out = head.on_message(HeadAnnounce(8, 0, 1, 0.6, 0), 0.35)  # 8's beacon confirms like an ack
+    [second] = [s.msg for s in sends(out, Handoff)]
+    assert second.dst_id == 8 and second.transfer_id != first
+    head.on_message(HandoffAck(7, 0, 1, first), 0.33)  # a late ack for the old transfer is not taken
+    assert head.state(0) is State.HANDING_OFF
+    out = head.on_message(HandoffAck(8, 0, 1, second.transfer_id), 0.35)
     assert head.state(0) is State.IDLE
     assert [o for o in out if isinstance(o, StateTransferDone)] == [StateTransferDone(0, "handoff", 8, True)]
 
@@ -215,18 +221,18 @@ def test_a_member_named_in_a_handoff_takes_over_and_acknowledges():
     m.on_detect(0, 0.8, 0.0)
     m.on_message(JoinAck(1, 0, 7, 4), 0.05)
     assert m.state(0) is State.MEMBER and m.head_of(0) == 1
-    out = m.on_message(Handoff(1, 0, 7, 5, b"xyz"), 0.1)
+    out = m.on_message(Handoff(1, 0, 7, 5, 42, b"xyz"), 0.1)
     assert m.state(0) is State.HEAD and m.view(0).epoch == 5
     assert StateReceived(0, 1, "handoff", b"xyz") in out
-    assert [s.to for s in out if isinstance(s, Send) and s.msg.NAME == "HANDOFF_ACK"] == [1]
-    out = m.on_message(Handoff(1, 0, 7, 5, b"xyz"), 0.12)  # duplicate (ack lost): re-acked, not re-delivered
+    assert [(s.to, s.msg) for s in sends(out, HandoffAck)] == [(1, HandoffAck(7, 0, 1, 42))]
+    out = m.on_message(Handoff(1, 0, 7, 5, 42, b"xyz"), 0.12)  # duplicate (ack lost): re-acked only
     assert not [o for o in out if isinstance(o, StateReceived)]
-    assert [s.to for s in out if isinstance(s, Send) and s.msg.NAME == "HANDOFF_ACK"] == [1]
+    assert [(s.to, s.msg) for s in sends(out, HandoffAck)] == [(1, HandoffAck(7, 0, 1, 42))]
 
 
 def test_a_node_that_does_not_see_the_wand_refuses_a_handoff():
     p = ClusterProtocol(7, P)
-    out = p.on_message(Handoff(1, 0, 7, 1, b""), 0.0)
+    out = p.on_message(Handoff(1, 0, 7, 1, 1, b""), 0.0)
     assert p.state(0) is State.IDLE and [s.msg for s in sends(out, Leave)] == [Leave(7, 0, 1)]
 
 
