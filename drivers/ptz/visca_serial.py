@@ -405,19 +405,25 @@ class ViscaPtz:
         buffer_full_timeout_s: float | None = None,
     ) -> Move:
         move = Move(what, axes, timeout_s)
-        self._request(
-            packet,
-            "command",
-            what=what,
-            idempotent=idempotent,
-            move=move,
-            buffer_full_timeout_s=buffer_full_timeout_s,
-        )
-        if axes:
-            with self._state:
-                for m in self._pending.values():
-                    if m is not move and m.axes & axes:
-                        m.interrupted = True  # the camera overrides it; its Completion comes now
+        # a command on the same axes overrides a pending move (whose Completion then comes before our ACK):
+        # mark those moves first, and unmark them if the camera does not take this command
+        with self._state:
+            superseded = [m for m in self._pending.values() if m.axes & axes and not m.interrupted]
+            for m in superseded:
+                m.interrupted = True
+        try:
+            self._request(
+                packet,
+                "command",
+                what=what,
+                idempotent=idempotent,
+                move=move,
+                buffer_full_timeout_s=buffer_full_timeout_s,
+            )
+        except PtzError:
+            for m in superseded:
+                m.interrupted = False
+            raise
         return move
 
     def _inquiry(self, packet: bytes, what: str, decode, answer_bytes: int):

@@ -291,3 +291,14 @@ def test_spy_url_logs_the_traffic(make_head, tmp_path):
         "81 01 04 07 00 FF",
     ):
         assert sent in text, sent
+
+
+def test_a_new_goto_overrides_a_pending_one(make_head):
+    emu, ptz = make_head("evi-d70", time_scale=5.0)
+    first = ptz.goto(-120.0, 0.0, pan_speed_deg_s=20.0, wait=False)
+    time.sleep(0.05)
+    second = ptz.goto(10.0, 5.0, wait=False)
+    assert first.wait(1.0).interrupted and not second.interrupted
+    second.wait()
+    assert ptz.position().pan_deg == pytest.approx(10.0, abs=0.076)
+    assert emu.state()["sockets"] == {1: None, 2: None}
