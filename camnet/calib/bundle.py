@@ -14,12 +14,12 @@ solution (undamped), i.e. the marginal covariance with the wand positions elimin
 
 from __future__ import annotations
 
+import itertools
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sp
 from scipy.linalg import cho_factor, cho_solve
 
 from camnet.geometry import se3, so3
@@ -77,6 +77,29 @@ def tangent_basis(u: np.ndarray) -> np.ndarray:
     return np.stack([b1, b2], axis=2)
 
 
+class _Segments:
+    """Sum rows of an array by group id with np.add.reduceat (groups made contiguous by `order`)."""
+
+    def __init__(self, ids: np.ndarray, n: int, order: np.ndarray | None) -> None:
+        self.order = order
+        sorted_ids = ids if order is None else ids[order]
+        self.n = n
+        if len(sorted_ids) == 0:
+            self.starts = np.zeros(0, dtype=np.int64)
+            self.present = np.zeros(0, dtype=np.int64)
+            return
+        change = np.flatnonzero(np.r_[True, sorted_ids[1:] != sorted_ids[:-1]])
+        self.starts = change
+        self.present = sorted_ids[change]
+
+    def sum(self, rows: np.ndarray) -> np.ndarray:
+        out = np.zeros((self.n, *rows.shape[1:]))
+        if len(self.starts):
+            src = rows if self.order is None else rows[self.order]
+            out[self.present] = np.add.reduceat(src, self.starts, axis=0)
+        return out
+
+
 def _block_sum(index: np.ndarray, blocks: np.ndarray, n: int) -> np.ndarray:
     """Sum blocks (k, r, c) into (n, r, c) by index, via one bincount."""
     k, r, c = blocks.shape
@@ -109,6 +132,11 @@ class WandBundleAdjuster:
         self.pair_cam = self.pair_keys // self.F
         self.pair_frame = self.pair_keys % self.F
         self.pair_free = self.free_index[self.pair_cam]
+        # segment-sum plans: observations are sorted by camera then frame, so camera and pair groups are
+        # contiguous runs; frame groups need one gather
+        self._by_cam = _Segments(self.obs.cam, self.C, None)
+        self._by_pair = _Segments(self.pair_of_obs, len(self.pair_keys), None)
+        self._by_frame = _Segments(self.obs.frame, self.F, np.argsort(self.obs.frame, kind="stable"))
 
     # --- model ----------------------------------------------------------------------------------
     def _project(self, state: BAState, with_jac: bool):
@@ -154,36 +182,92 @@ class WandBundleAdjuster:
         B = Jp @ (R @ dXw)  # (n, 2, 5)
         wA = A * w[:, None, None]
         wB = B * w[:, None, None]
-        U = _block_sum(self.obs.cam, np.swapaxes(wA, 1, 2) @ A, self.C)
-        V = _block_sum(self.obs.frame, np.swapaxes(wB, 1, 2) @ B, self.F)
-        Wp = _block_sum(self.pair_of_obs, np.swapaxes(wA, 1, 2) @ B, len(self.pair_keys))
-        gc = -_block_sum(self.obs.cam, np.einsum("nki,nk->ni", wA, e)[:, :, None], self.C)[:, :, 0]
-        gf = -_block_sum(self.obs.frame, np.einsum("nki,nk->ni", wB, e)[:, :, None], self.F)[:, :, 0]
+        U = self._by_cam.sum(np.swapaxes(wA, 1, 2) @ A)
+        V = self._by_frame.sum(np.swapaxes(wB, 1, 2) @ B)
+        Wp = self._by_pair.sum(np.swapaxes(wA, 1, 2) @ B)
+        gc = -self._by_cam.sum(np.einsum("nki,nk->ni", wA, e))
+        gf = -self._by_frame.sum(np.einsum("nki,nk->ni", wB, e))
         return U, V, Wp, gc, gf
 
-    def _reduced_system(self, U, V, Wp, gc, gf, lam: float):
+    def _reduced_system(self, U, V, Wp, gc, gf):
+        """Schur complement on the frames: S = U − Σ_f W_f V_f⁻¹ W_fᵀ over the free cameras, and its
+        right-hand side (a dense GEMM for up to 150 cameras, frames batched by camera count beyond)."""
         nf = len(self.free)
-        Vd = V.copy()
-        idx = np.arange(5)
-        Vd[:, idx, idx] += lam * V[:, idx, idx] + 1e-12
-        Vinv = np.linalg.inv(Vd)
+        V = V.copy()
+        V[:, np.arange(5), np.arange(5)] += 1e-12
+        Vinv = np.linalg.inv(V)
+        pc, pf, Wk = self._free_pairs(Wp)
+        Y = np.einsum("pij,pjk->pik", Wk, Vinv[pf])  # (P, 6, 5)
+        N = 6 * nf
+        S = -(self._schur_dense(Y, Wk, pc, pf, N) if nf <= 150 else self._schur_grouped(Y, Wk, pc, N))
+        for i, cam in enumerate(self.free):
+            S[6 * i:6 * i + 6, 6 * i:6 * i + 6] += U[cam]
+        corr = np.einsum("pik,pk->pi", Y, gf[pf])
+        rhs = gc[self.free].ravel() - _block_sum(pc, corr[:, :, None], nf)[:, :, 0].ravel()
+        return S, rhs, (pc, pf, Wk), Vinv
+
+    def _schur_dense(self, Y, Wk, pc, pf, N):
+        """Σ_f Y_f W_fᵀ as one dense GEMM per chunk of frames (fast while the camera count is modest)."""
+        order = np.argsort(pf, kind="stable")
+        chunk_frames = max(1, int(8_000_000 // max(N * 5, 1)))  # ≤ 64 MB per dense operand
+        bounds = np.searchsorted(pf[order], np.arange(0, self.F + chunk_frames, chunk_frames))
+        out = np.zeros((N, N))
+        for a, b in itertools.pairwise(bounds):
+            if a == b:
+                continue
+            sel = order[a:b]
+            f0 = pf[sel].min()
+            ncol = 5 * (pf[sel].max() - f0 + 1)
+            Yd = np.zeros((N, ncol))
+            Wd = np.zeros((N, ncol))
+            zeros = np.zeros((1, 6, 5), dtype=np.int64)
+            r = pc[sel][:, None, None] * 6 + np.arange(6)[None, :, None] + zeros
+            c = (pf[sel] - f0)[:, None, None] * 5 + np.arange(5)[None, None, :] + zeros
+            Yd[r, c] = Y[sel]
+            Wd[r, c] = Wk[sel]
+            out += Yd @ Wd.T
+        return out
+
+    def _schur_grouped(self, Y, Wk, pc, N):
+        """Σ_f Y_f W_fᵀ with frames batched by their camera count: cost Σ_f k_f², for many cameras."""
+        nf = N // 6
+        acc = np.zeros(nf * nf * 36)
+        for idx in self._frame_groups:
+            blocks = np.einsum("gaij,gbkj->gabik", Y[idx], Wk[idx])  # (G, k, k, 6, 6)
+            key = pc[idx][:, :, None] * nf + pc[idx][:, None, :]
+            flat = (key[..., None] * 36 + np.arange(36)).ravel()
+            acc += np.bincount(flat, weights=blocks.ravel(), minlength=nf * nf * 36)
+        return acc.reshape(nf, nf, 6, 6).transpose(0, 2, 1, 3).reshape(N, N)
+
+    def _free_pairs(self, Wp):
         keep = self.pair_free >= 0
-        pc = self.pair_free[keep]
-        pf = self.pair_frame[keep]
-        Wk = Wp[keep]
-        rows = (pc[:, None, None] * 6 + np.arange(6)[None, :, None]) * np.ones((1, 1, 5), dtype=np.int64)
-        cols = (pf[:, None, None] * 5 + np.arange(5)[None, None, :]) * np.ones((1, 6, 1), dtype=np.int64)
-        W = sp.csr_matrix((Wk.ravel(), (rows.ravel(), cols.ravel())), shape=(6 * nf, 5 * self.F))
-        Vinv_sp = _block_diag_csr(Vinv)
-        Y = W @ Vinv_sp
-        S = -(Y @ W.T).toarray()
-        Uf = U[self.free]
-        for i in range(nf):
-            blk = Uf[i].copy()
-            blk[np.arange(6), np.arange(6)] *= 1.0 + lam
-            S[6 * i:6 * i + 6, 6 * i:6 * i + 6] += blk
-        rhs = gc[self.free].ravel() - Y @ gf.ravel()
-        return S, rhs, W, Vinv
+        return self.pair_free[keep], self.pair_frame[keep], Wp[keep]
+
+    def _Wt_times(self, Wparts, dc: np.ndarray) -> np.ndarray:
+        """Σ_{c∈f} W_cfᵀ δc_c per frame, (F, 5)."""
+        pc, pf, Wk = Wparts
+        if len(pc) == 0:
+            return np.zeros((self.F, 5))
+        contrib = np.einsum("pij,pi->pj", Wk, dc.reshape(-1, 6)[pc])
+        return _block_sum(pf, contrib[:, :, None], self.F)[:, :, 0]
+
+    @property
+    def _frame_groups(self) -> list[np.ndarray]:
+        """Free-pair indices grouped by frame, frames batched by their number of free cameras."""
+        if getattr(self, "_groups_cache", None) is None:
+            keep = self.pair_free >= 0
+            pf = self.pair_frame[keep]
+            order = np.argsort(pf, kind="stable")
+            counts = np.bincount(pf, minlength=self.F)
+            starts = np.concatenate([[0], np.cumsum(counts)])
+            groups = []
+            for k in np.unique(counts[counts > 0]):
+                frames = np.flatnonzero(counts == k)
+                idx = order[starts[frames][:, None] + np.arange(k)[None, :]]  # (G, k)
+                step = max(1, int(2_000_000 // (k * k * 36)))  # bound the (G, k, k, 6, 6) temporary
+                groups.extend(idx[i:i + step] for i in range(0, len(idx), step))
+            self._groups_cache = groups
+        return self._groups_cache
 
     # --- the solve --------------------------------------------------------------------------------
     def robust_sigma(self, state: BAState) -> float:
@@ -203,7 +287,7 @@ class WandBundleAdjuster:
         dXw = np.concatenate([np.broadcast_to(np.eye(3), (n, 3, 3)),
                               (self.sign * self.half_L)[:, None, None] * Bu], axis=2)
         B = Jp @ (R @ dXw)
-        V = _block_sum(self.obs.frame, np.swapaxes(B, 1, 2) @ B, self.F)
+        V = self._by_frame.sum(np.swapaxes(B, 1, 2) @ B)
         V[:, np.arange(5), np.arange(5)] += 1e-12
         Vinv = np.linalg.inv(V)[self.obs.frame]
         H = B @ Vinv @ np.swapaxes(B, 1, 2)
@@ -229,15 +313,20 @@ class WandBundleAdjuster:
         it = 0
         for it in range(1, max_iterations + 1):
             U, V, Wp, gc, gf = self._normal_equations(state, w)
+            # Damping on the reduced camera system only: the frames' 5×5 blocks are well conditioned (each
+            # LED has ≥ 2 views), so each trial step re-solves a 6C×6C system, not the Schur complement.
+            S, rhs, W, Vinv = self._reduced_system(U, V, Wp, gc, gf)
+            diag = np.diag(S).copy() if S.size else np.zeros(0)
             improved = False
             for _ in range(12):
-                S, rhs, W, Vinv = self._reduced_system(U, V, Wp, gc, gf, lam)
+                Sd = S.copy()
+                Sd[np.diag_indices_from(Sd)] += lam * diag + 1e-12
                 try:
-                    dc = cho_solve(cho_factor(S), rhs) if S.size else np.zeros(0)
+                    dc = cho_solve(cho_factor(Sd), rhs) if S.size else np.zeros(0)
                 except np.linalg.LinAlgError:
                     lam *= 10.0
                     continue
-                df = np.einsum("fij,fj->fi", Vinv, gf - (W.T @ dc).reshape(self.F, 5))
+                df = np.einsum("fij,fj->fi", Vinv, gf - self._Wt_times(W, dc))
                 trial = self._apply(state, dc, df)
                 e_new = self.residuals(trial)
                 cost_new = _huber_cost(e_new, sig, huber_k)
@@ -254,7 +343,7 @@ class WandBundleAdjuster:
             if not improved:
                 converged = True  # no step lowers the cost: at the minimum to machine precision
                 break
-            if sigma_px is None and it <= 3:
+            if sigma_px is None and it <= 2:
                 sig = self.robust_sigma(state)  # re-estimate σ as the model settles
                 cost = _huber_cost(e, sig, huber_k)
             w = _huber_weights(e, sig, huber_k)
@@ -270,7 +359,7 @@ class WandBundleAdjuster:
         """Fill result.cam_cov: σ² (reduced camera matrix)⁻¹ at the solution, λ = 0."""
         e, w = result.residuals, result.weights
         U, V, Wp, gc, gf = self._normal_equations(result.state, w)
-        S, _, _, _ = self._reduced_system(U, V, Wp, gc, gf, 0.0)
+        S, _, _, _ = self._reduced_system(U, V, Wp, gc, gf)
         n_res = 2 * len(e)
         n_par = 6 * len(self.free) + 5 * self.F
         if sigma_px is None:
@@ -295,14 +384,6 @@ class WandBundleAdjuster:
         u = state.u + np.einsum("fij,fj->fi", Bu, df[:, 3:])
         out.u = u / np.linalg.norm(u, axis=1, keepdims=True)
         return out
-
-
-def _block_diag_csr(blocks: np.ndarray) -> sp.csr_matrix:
-    F, k, _ = blocks.shape
-    base = (np.arange(F) * k)[:, None, None]
-    rows = base + np.arange(k)[None, :, None] + np.zeros((1, 1, k), dtype=np.int64)
-    cols = base + np.arange(k)[None, None, :] + np.zeros((1, k, 1), dtype=np.int64)
-    return sp.csr_matrix((blocks.ravel(), (rows.ravel(), cols.ravel())), shape=(F * k, F * k))
 
 
 def _huber_weights(e: np.ndarray, sigma: float, k: float) -> np.ndarray:

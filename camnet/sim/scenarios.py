@@ -509,45 +509,52 @@ def _rotate(axis, angle: float, v) -> list[float]:
 
 
 def _wand_trajectory(cfg: ScenarioConfig, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Centre: constant speed, heading steered towards random waypoints with a bounded turn rate (smooth).
-    Direction: integrated smooth random angular velocity (Ornstein-Uhlenbeck)."""
+    """Centre: constant speed; the heading turns smoothly at random (an Ornstein-Uhlenbeck turn rate) and is
+    steered away from the walls of the allowed volume at a bounded turn rate, like a billiard ball with
+    rounded bounces. Its stationary density is close to uniform over the volume, corners included (random waypoints
+    would crowd the centre and starve the cameras that look into corners). Direction: integrated smooth random
+    angular velocity (Ornstein-Uhlenbeck)."""
     dt = 1.0 / _TRAJ_RATE_HZ
     n = math.ceil(cfg.duration_s * _TRAJ_RATE_HZ) + 2
     lo, hi = _wand_box(cfg)
     if np.any(hi <= lo):
         raise ConfigError("the wand's allowed volume is empty (world.size_m vs wand.wall_margin_m)")
     speed = cfg.wand_speed_mps
-    # waypoints fill the allowed volume; the bounded turn rate keeps the path smooth, and the rare
-    # overshoot past a waypoint near a wall is clipped to the volume
-    turn_radius = max(0.3, min(1.0, float(np.min(hi - lo)) / 4))
-    max_turn = speed / turn_radius * dt
-    inner_lo = lo + np.minimum(0.5 * turn_radius, (hi - lo) / 4)
-    inner_hi = hi - np.minimum(0.5 * turn_radius, (hi - lo) / 4)
-    # Plain-float 3-vector arithmetic: numpy's per-call overhead on (3,) arrays made a 600 s trajectory
-    # take 7 s; the algorithm and the random draws (their order and number) are unchanged.
+    span = float(np.min(hi - lo))
+    r_wall = max(0.1, min(0.5, span / 8))  # tightest turn, used to bounce off a wall
+    d_wall = 2.0 * r_wall  # start turning this far from a wall
+    max_turn = speed / r_wall * dt
+    wander = speed / max(1.0, span / 4)  # std of the random turn rate (rad/s): curves of ~span/4 radius
+    tau_turn = 1.0
+    # Plain-float 3-vector arithmetic: numpy's per-call overhead on (3,) arrays is what dominates otherwise.
     lo_f, hi_f = lo.tolist(), hi.tolist()
-    p = rng.uniform(inner_lo, inner_hi).tolist()
-    goal = rng.uniform(inner_lo, inner_hi).tolist()
-    h = _unit([goal[i] - p[i] for i in range(3)])
+    p = rng.uniform(lo + d_wall, hi - d_wall).tolist()
+    h = _unit(rng.normal(0, 1, 3).tolist())
+    omega = [0.0, 0.0, 0.0]
+    kick = wander * math.sqrt(2 * dt / tau_turn)
+    noise = rng.normal(0, 1, (n, 3)).tolist()
     step = speed * dt
     centers = np.empty((n, 3))
     for k in range(n):
         centers[k] = p
-        to_goal = [goal[i] - p[i] for i in range(3)]
-        dist = math.sqrt(_dot(to_goal, to_goal))
-        if dist < turn_radius:
-            goal = rng.uniform(inner_lo, inner_hi).tolist()
-            to_goal = [goal[i] - p[i] for i in range(3)]
-            dist = math.sqrt(_dot(to_goal, to_goal))
-        want = [x / max(dist, 1e-9) for x in to_goal]
-        ang = math.acos(min(1.0, max(-1.0, _dot(h, want))))
-        if ang > 1e-9:
+        # random turning: OU turn-rate vector, kept perpendicular to the heading
+        omega = [omega[i] * (1 - dt / tau_turn) + kick * noise[k][i] for i in range(3)]
+        along = _dot(omega, h)
+        omega = [omega[i] - along * h[i] for i in range(3)]
+        rate = math.sqrt(_dot(omega, omega))
+        if rate > 1e-12:
+            h = _rotate([x / rate for x in omega], min(rate * dt, max_turn), h)
+        # walls: reflect the heading component that points at a wall closer than d_wall
+        want = list(h)
+        for i in range(3):
+            if (p[i] - lo_f[i] < d_wall and h[i] < 0) or (hi_f[i] - p[i] < d_wall and h[i] > 0):
+                want[i] = -h[i]
+        if want != h:
+            want = _unit(want)
+            ang = math.acos(min(1.0, max(-1.0, _dot(h, want))))
             axis = _cross(h, want)
-            if math.sqrt(_dot(axis, axis)) < 1e-9:  # turning back: any axis perpendicular to h
-                axis = _cross(h, [0.0, 0.0, 1.0])
-                if math.sqrt(_dot(axis, axis)) < 1e-9:
-                    axis = _cross(h, [1.0, 0.0, 0.0])
-            h = _rotate(_unit(axis), min(ang, max_turn), h)
+            if ang > 1e-9 and _dot(axis, axis) > 1e-18:
+                h = _rotate(_unit(axis), min(ang, max_turn), h)
         p = [min(hi_f[i], max(lo_f[i], p[i] + step * h[i])) for i in range(3)]
     # direction: OU angular velocity, so the wand "turns randomly" but smoothly; only the rotation's first
     # column (the wand's axis) is needed

@@ -1,0 +1,483 @@
+"""The central wand solve: every camera's pose in one metric frame, with covariances.
+
+1. frames from timestamps (rows within `sync_tolerance_s` are one frame);
+2. a maximum spanning tree of cameras by shared two-LED frames, grown from the reference (Prim), each edge's
+   relative pose from `twoview.estimate_pair` (5-point RANSAC, cheirality, wand-length scale, two-view
+   adjustment); an edge whose pair fails is skipped and the next best taken;
+3. the initial wand positions by N-view triangulation;
+4. a sparse bundle adjustment over all poses and wand positions (wand length exact, Huber loss), then
+   outlier rejection (leverage-standardised residuals beyond the 99.9 % χ²(2) gate) and re-solve until stable;
+5. per-camera 6×6 covariances from the normal matrix; reprojection RMS, outliers and the wand score.
+
+See docs/calibrate.md for the choices and what each reported figure means.
+"""
+
+from __future__ import annotations
+
+import heapq
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from camnet.calib.bundle import BAResult, BAState, WandBundleAdjuster, WandObservations
+from camnet.calib.formats import (
+    Calibration,
+    CameraPose,
+    Observations,
+    group_frames,
+    read_intrinsics,
+    read_observations,
+    sorted_ids,
+    write_calibration,
+)
+from camnet.calib.twoview import OUTLIER_CHI2_2DOF, PairFailure, estimate_pair
+from camnet.errors import CalibrationError, InputError
+from camnet.geometry import se3, so3
+from camnet.geometry.camera import PinholeCamera
+from camnet.geometry.triangulation import triangulate_dlt
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class SolveOptions:
+    sync_tolerance_s: float = 1e-3
+    min_shared_frames: int = 8  # two-LED frames a pair must share to be an edge of the camera graph
+    reference: str | None = None  # default: lowest ID of the largest linkable group
+    sigma_px: float | None = None  # pixel noise; None = estimated from the residuals
+    max_pair_frames: int = 150  # frames per pairwise initialisation (spread over time; the BA refines)
+    outlier_rounds: int = 5
+    progress: bool = False
+    seed: int = 0
+
+
+@dataclass
+class CameraReport:
+    observations_used: int = 0  # LED sightings that are inliers of the final solve
+    outliers_rejected: int = 0
+    reprojection_rms_px: float = math.nan  # per coordinate, inliers
+    frames_seen: int = 0
+
+
+@dataclass
+class SolveResult:
+    calibration: Calibration
+    per_camera: dict[str, CameraReport]
+    wand_score_pct: float
+    sigma_px: float
+    residual_rms_px: float  # per coordinate over all inliers
+    frames_used: int
+    outliers_rejected: int
+    time_s: float
+    ba: BAResult | None = None
+    notes: list[str] = field(default_factory=list)
+    # per input row and LED (n, 2): 0 not seen, 1 inlier, 2 rejected as an outlier, 3 not used (its camera is
+    # uncalibrated or its frame lacks a second view of an LED)
+    led_status: np.ndarray | None = None
+    # index maps for tests / reuse
+    camera_index: dict[str, int] = field(default_factory=dict)
+
+
+class _Progress:
+    """A rich progress display on stderr when asked for; nothing otherwise."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self._p = None
+        self._task = None
+
+    def __enter__(self):
+        if self.enabled:
+            from rich.console import Console
+            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+            self._p = Progress(TextColumn("{task.description}"), BarColumn(),
+                               TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
+                               console=Console(stderr=True), transient=False)
+            self._p.__enter__()
+        return self
+
+    def stage(self, description: str, total: int) -> None:
+        if self._p is not None:
+            self._task = self._p.add_task(description, total=total)
+
+    def advance(self, n: int = 1) -> None:
+        if self._p is not None and self._task is not None:
+            self._p.advance(self._task, n)
+
+    def __exit__(self, *exc):
+        if self._p is not None:
+            self._p.__exit__(*exc)
+        return False
+
+
+# --------------------------------------------------------------------------------------------
+def _validate(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_length_m: float,
+              source: str) -> None:
+    if not (isinstance(wand_length_m, (int, float)) and math.isfinite(wand_length_m) and wand_length_m > 0):
+        raise InputError(f"the wand length must be a number > 0 (metres), got {wand_length_m!r}",
+                         where="--wand-length")
+    missing = [c for c in obs.camera_ids if c not in intrinsics]
+    if missing:
+        first = missing[0]
+        line = None
+        if obs.line is not None:
+            line = int(obs.line[np.flatnonzero(obs.camera_id == first)[0]])
+        where = f"{source}:{line}" if line else source
+        raise InputError(f"camera(s) {', '.join(missing)} have observations but no entry in the intrinsics "
+                         f"(cameras there: {', '.join(sorted_ids(intrinsics))})", where=where)
+
+
+def solve(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_length_m: float,
+          options: SolveOptions | None = None, *, source: str = "observations") -> SolveResult:
+    opts = options or SolveOptions()
+    t_start = time.perf_counter()
+    _validate(obs, intrinsics, wand_length_m, source)
+    ids = obs.camera_ids
+    C = len(ids)
+    cindex = {cid: i for i, cid in enumerate(ids)}
+    cams = [intrinsics[cid] for cid in ids]
+    frame = group_frames(obs.timestamp, opts.sync_tolerance_s)
+    F = int(frame.max()) + 1
+    cam_of_row = np.array([cindex[c] for c in obs.camera_id])
+    # one row per camera per frame
+    key = cam_of_row.astype(np.int64) * F + frame
+    uniq, counts = np.unique(key, return_counts=True)
+    if np.any(counts > 1):
+        dup_key = uniq[np.flatnonzero(counts > 1)[0]]
+        rows = np.flatnonzero(key == dup_key)[:2]
+        lines = [int(obs.line[r]) for r in rows] if obs.line is not None else list(rows)
+        t0, t1 = obs.timestamp[rows[0]], obs.timestamp[rows[1]]
+        raise InputError(f"camera {obs.camera_id[rows[0]]} has two rows in one frame (lines {lines[0]} and "
+                         f"{lines[1]}): timestamps {t0:.6f} and {t1:.6f} are within "
+                         f"--sync-tolerance-s={opts.sync_tolerance_s}", where=source)
+    uv = np.full((C, F, 2, 2), np.nan)
+    uv[cam_of_row, frame, 0] = obs.uv1
+    uv[cam_of_row, frame, 1] = obs.uv2
+    xy = np.full_like(uv, np.nan)
+    for c in range(C):
+        seen = np.isfinite(uv[c, :, :, 0])
+        xy[c][seen] = cams[c].undistort_pixels(uv[c][seen])
+    both = np.isfinite(uv).all(axis=(2, 3))  # (C, F)
+    shared = both.astype(np.int32) @ both.T.astype(np.int32)
+    np.fill_diagonal(shared, 0)
+
+    uncalibrated: dict[str, str] = {}
+    notes: list[str] = []
+    with _Progress(opts.progress) as prog:
+        T_world_cam, ref, pair_failures = _initial_network(ids, cams, uv, xy, both, shared, wand_length_m,
+                                                           opts, prog, uncalibrated)
+        _resect_remaining(ids, cams, uv, xy, T_world_cam, uncalibrated, notes)
+        if len(T_world_cam) < 2:
+            reasons = "; ".join(f"{cid}: {r}" for cid, r in uncalibrated.items())
+            raise CalibrationError(f"no two cameras could be linked ({reasons})")
+        result, inlier, frames_used, cam_list, frame_list = _bundle(
+            ids, cams, uv, xy, T_world_cam, ref, wand_length_m, opts, prog)
+    # --- outputs ---------------------------------------------------------------------------------
+    per_camera: dict[str, CameraReport] = {cid: CameraReport() for cid in ids}
+    for c in range(C):
+        per_camera[ids[c]].frames_seen = int(np.isfinite(uv[c, :, :, 0]).any(axis=1).sum())
+    sig = result.sigma_px
+    o_all = inlier["obs"]
+    e = inlier["residuals"]
+    keep = inlier["mask"]
+    for li, c in enumerate(cam_list):
+        sel = o_all.cam == li
+        rep = per_camera[ids[c]]
+        rep.observations_used = int(np.sum(sel & keep))
+        rep.outliers_rejected = int(np.sum(sel & ~keep))
+        if rep.observations_used:
+            rep.reprojection_rms_px = float(np.sqrt(np.mean(e[sel & keep] ** 2)))
+    cameras_out: dict[str, CameraPose] = {}
+    for li, c in enumerate(cam_list):
+        T_cam_world = result.state.T_cam_world[li]
+        T_world_cam = se3.inverse(T_cam_world)
+        cov_left = se3.inverse_cov(T_cam_world, result.cam_cov[li])
+        cov = se3.cov_left_to_center_rot(T_world_cam, cov_left)
+        rep = per_camera[ids[c]]
+        cameras_out[ids[c]] = CameraPose(
+            T_world_cam[:3, :3], T_world_cam[:3, 3], cov,
+            {"observations_used": rep.observations_used, "outliers_rejected": rep.outliers_rejected,
+             "reprojection_rms_px": round(rep.reprojection_rms_px, 4),
+             "sigma_position_m": float(np.sqrt(max(np.trace(cov[:3, :3]), 0.0))),
+             "sigma_rotation_deg": float(np.degrees(np.sqrt(max(np.trace(cov[3:, 3:]), 0.0))))})
+    for c in range(C):
+        if ids[c] not in cameras_out and ids[c] not in uncalibrated:
+            uncalibrated[ids[c]] = ("all its observations were rejected or its frames could not be "
+                                    "triangulated")
+    wand_score = _wand_score(cams, cam_list, result.state, o_all, keep, frame_list, wand_length_m)
+    rms_all = float(np.sqrt(np.mean(e[keep] ** 2)))
+    for cid, reason in pair_failures.items():
+        notes.append(f"pair {cid}: {reason}")
+    summary = {
+        "wand_score_pct": round(wand_score, 4),
+        "sigma_px": round(sig, 4),
+        "residual_rms_px": round(rms_all, 4),
+        "frames_used": int(frames_used),
+        "outliers_rejected": int(np.sum(~keep)),
+        "observations_used": int(np.sum(keep)),
+        "bundle_iterations": int(result.iterations),
+        "solve_time_s": round(time.perf_counter() - t_start, 2),
+    }
+    calib = Calibration(ids[ref], float(wand_length_m), cameras_out, uncalibrated or None, summary)
+    led_status = np.where(np.isfinite(np.stack([obs.uv1[:, 0], obs.uv2[:, 0]], axis=1)), 3, 0)
+    row_of = -np.ones((C, F), dtype=np.int64)
+    row_of[cam_of_row, frame] = np.arange(len(obs))
+    rows = row_of[np.asarray(cam_list)[o_all.cam], frame_list[o_all.frame]]
+    led_status[rows, o_all.led] = np.where(keep, 1, np.where(inlier["gated"], 3, 2))
+    return SolveResult(calib, per_camera, wand_score, sig, rms_all, frames_used, int(np.sum(~keep)),
+                       time.perf_counter() - t_start, result, notes, {cid: i for i, cid in enumerate(ids)},
+                       led_status)
+
+
+def _spread(frames: np.ndarray, k: int) -> np.ndarray:
+    if len(frames) <= k:
+        return frames
+    return frames[np.linspace(0, len(frames) - 1, k).round().astype(int)]
+
+
+def _initial_network(ids, cams, uv, xy, both, shared, wand_length_m, opts, prog, uncalibrated):
+    """Prim's maximum spanning tree by shared frames from the reference, estimating each edge when used."""
+    C = len(ids)
+    adj = shared >= opts.min_shared_frames
+    # groups of linkable cameras
+    comp = -np.ones(C, dtype=int)
+    for s in range(C):
+        if comp[s] >= 0:
+            continue
+        stack = [s]
+        comp[s] = s
+        while stack:
+            a = stack.pop()
+            for b in np.flatnonzero(adj[a]):
+                if comp[b] < 0:
+                    comp[b] = s
+                    stack.append(b)
+    if opts.reference is not None:
+        if opts.reference not in ids:
+            raise InputError(f"reference camera {opts.reference!r} has no observations "
+                             f"(cameras: {', '.join(ids)})", where="--reference")
+        ref = ids.index(opts.reference)
+    else:
+        sizes = {g: int(np.sum(comp == g)) for g in set(comp.tolist())}
+        best = max(sizes.values())
+        # lowest ID among the largest groups (ids are sorted, so the first member)
+        ref = min(c for c in range(C) if sizes[comp[c]] == best)
+    rng = np.random.default_rng(opts.seed)
+    T_world_cam = {ref: np.eye(4)}
+    failures: dict[str, str] = {}
+    heap: list[tuple[int, int, int]] = []
+
+    def push(a):
+        for b in np.flatnonzero(adj[a]):
+            if b not in T_world_cam:
+                heapq.heappush(heap, (-int(shared[a, b]), a, int(b)))
+
+    push(ref)
+    prog.stage("pairwise poses (spanning tree)", int(np.sum(comp == comp[ref])) - 1)
+    tried: set[tuple[int, int]] = set()
+    while heap:
+        _, a, b = heapq.heappop(heap)
+        if b in T_world_cam or (a, b) in tried:
+            continue
+        tried.add((a, b))
+        frames = _spread(np.flatnonzero(both[a] & both[b]), opts.max_pair_frames)
+        try:
+            est = estimate_pair(cams[a], cams[b], uv[a, frames], uv[b, frames], wand_length_m,
+                                sigma_px=opts.sigma_px, rng=rng)
+        except PairFailure as e:
+            failures[f"{ids[a]}-{ids[b]}"] = e.reason
+            log.info("pair %s-%s failed: %s", ids[a], ids[b], e.reason)
+            continue
+        T_world_cam[b] = T_world_cam[a] @ est.T_cam_i_cam_k
+        prog.advance()
+        push(b)
+    for c in range(C):
+        if c in T_world_cam:
+            continue
+        best_share = int(shared[c].max()) if C > 1 else 0
+        if comp[c] != comp[ref]:
+            if best_share < opts.min_shared_frames:
+                uncalibrated[ids[c]] = (f"shares at most {best_share} frames with both LEDs with any other "
+                                        f"camera (need {opts.min_shared_frames})")
+            else:
+                uncalibrated[ids[c]] = (f"its group of linked cameras does not include the reference camera "
+                                        f"{ids[ref]}")
+        else:
+            reasons = [r for k, r in failures.items() if ids[c] in k.split("-")]
+            uncalibrated[ids[c]] = "every pairwise pose with a linked camera failed" + (
+                f" ({reasons[0]})" if reasons else "")
+    return T_world_cam, ref, failures
+
+
+def _resect_remaining(ids, cams, uv, xy, T_world_cam, uncalibrated, notes, min_points: int = 6) -> None:
+    """Cameras left out of the tree (too few two-LED frames shared with any one camera) may still see LEDs
+    that the linked cameras triangulate: place them by PnP (RANSAC) on those points."""
+    todo = [ids.index(cid) for cid in list(uncalibrated) if np.isfinite(uv[ids.index(cid), :, :, 0]).any()]
+    if not todo:
+        return
+    cam_list = sorted(T_world_cam)
+    T_cam_world = np.stack([se3.inverse(T_world_cam[c]) for c in cam_list])
+    F = uv.shape[1]
+    X = _triangulate_frames(cam_list, T_cam_world, xy, np.arange(F))  # (F, 2, 3)
+    for c in todo:
+        seen = np.isfinite(xy[c, :, :, 0]) & np.isfinite(X[..., 0])
+        f_idx, led = np.nonzero(seen)
+        if len(f_idx) < min_points:
+            uncalibrated[ids[c]] += (f"; only {len(f_idx)} of its LED sightings are triangulated by the "
+                                     f"linked cameras (resection needs {min_points})")
+            continue
+        obj = X[f_idx, led].astype(np.float64)
+        img = xy[c, f_idx, led].astype(np.float64)
+        thr = 2.0 / cams[c].fx
+        ok, rvec_cam_world, t_cam_world, inl = cv2.solvePnPRansac(
+            obj, img, np.eye(3), None, reprojectionError=thr, iterationsCount=500, confidence=0.999,
+            flags=cv2.SOLVEPNP_EPNP)
+        n_inl = 0 if inl is None else len(inl)
+        if not ok or n_inl < min_points:
+            uncalibrated[ids[c]] += f"; resection from {len(f_idx)} triangulated LED sightings failed"
+            continue
+        inl = inl.ravel()
+        ok, rvec_cam_world, t_cam_world = cv2.solvePnP(obj[inl], img[inl], np.eye(3), None, rvec_cam_world,
+                                                       t_cam_world, useExtrinsicGuess=True,
+                                                       flags=cv2.SOLVEPNP_ITERATIVE)
+        T = se3.make(so3.exp(rvec_cam_world.ravel()), t_cam_world.ravel())
+        T_world_cam[c] = se3.inverse(T)
+        notes.append(f"camera {ids[c]} placed by resection from {n_inl} of {len(f_idx)} triangulated LED "
+                     f"sightings ({uncalibrated.pop(ids[c])})")
+
+
+def _triangulate_frames(cam_list, T_cam_world, xy, frame_list):
+    """(F, 2, 3) LED positions by N-view DLT; NaN where an LED is seen by fewer than two cameras."""
+    Fn = len(frame_list)
+    X = np.full((Fn, 2, 3), np.nan)
+    sub = xy[cam_list][:, frame_list]  # (Cl, Fn, 2, 2)
+    seen = np.isfinite(sub[..., 0])  # (Cl, Fn, 2)
+    for f in range(Fn):
+        for led in range(2):
+            cs = np.flatnonzero(seen[:, f, led])
+            if len(cs) < 2:
+                continue
+            X[f, led] = triangulate_dlt(T_cam_world[cs], sub[cs, f, led])
+    return X
+
+
+def _bundle(ids, cams, uv, xy, T_world_cam, ref, wand_length_m, opts, prog):
+    cam_list = sorted(T_world_cam)  # camera indices taking part
+    li_of = {c: i for i, c in enumerate(cam_list)}
+    T_cam_world = np.stack([se3.inverse(T_world_cam[c]) for c in cam_list])
+    sub_uv = uv[cam_list]  # (Cl, F, 2, 2)
+    seen = np.isfinite(sub_uv[..., 0])
+    views = seen.sum(axis=0)  # (F, 2)
+    frame_list = np.flatnonzero((views >= 2).all(axis=1))
+    if len(frame_list) == 0:
+        raise CalibrationError("no frame has both LEDs seen by two or more linked cameras")
+    X = _triangulate_frames(cam_list, T_cam_world, xy, frame_list)
+    m = 0.5 * (X[:, 0] + X[:, 1])
+    d = X[:, 0] - X[:, 1]
+    u = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    # all LED sightings of the participating cameras in those frames
+    cl, fl, led = np.nonzero(seen[:, frame_list])
+    obs_all = WandObservations(cl, fl, led, sub_uv[:, frame_list][cl, fl, led])
+    cams_l = [cams[c] for c in cam_list]
+    fixed = {li_of[ref]}
+    keep = np.ones(len(obs_all), dtype=bool)
+    state = BAState(T_cam_world, m, u)
+    result = None
+    prog.stage("bundle adjustment (rounds of outlier rejection)", opts.outlier_rounds)
+    for _round in range(opts.outlier_rounds):
+        # frames where both LEDs keep ≥ 2 inlier views
+        inl_views = np.zeros((len(frame_list), 2), dtype=int)
+        np.add.at(inl_views, (obs_all.frame[keep], obs_all.led[keep]), 1)
+        good_frames = (inl_views >= 2).all(axis=1)
+        use = keep & good_frames[obs_all.frame]
+        fmap = -np.ones(len(frame_list), dtype=int)
+        fmap[good_frames] = np.arange(int(good_frames.sum()))
+        o = WandObservations(obs_all.cam[use], fmap[obs_all.frame[use]], obs_all.led[use], obs_all.uv[use])
+        adj = WandBundleAdjuster(cams_l, o, int(good_frames.sum()), wand_length_m, fixed)
+        st = BAState(state.T_cam_world, state.m[good_frames], state.u[good_frames])
+        result = adj.solve(st, sigma_px=opts.sigma_px, compute_covariance=False)
+        state.T_cam_world = result.state.T_cam_world
+        state.m[good_frames] = result.state.m
+        state.u[good_frames] = result.state.u
+        sig = result.sigma_px
+        # judge every sighting: leverage-standardised for the fitted ones, plain for the rest
+        r2 = np.empty(len(obs_all))
+        r2[use] = adj.standardized_r2(result.state, sig)
+        rest = ~use
+        if rest.any():
+            full = WandBundleAdjuster(cams_l, obs_all.subset(rest), len(frame_list), wand_length_m, fixed)
+            e_rest = full.residuals(state)[np.argsort(full.order)]
+            r2[rest] = np.sum(e_rest**2, axis=1) / sig**2
+        r2[~good_frames[obs_all.frame]] = np.inf  # frames that lost their support stay out
+        new_keep = r2 < OUTLIER_CHI2_2DOF
+        prog.advance()
+        changed = int(np.sum(new_keep != keep))
+        keep = new_keep
+        # stop when the inlier set is stable; a handful of borderline points flipping (≤ 0.02 %) does not
+        # move the solution measurably and would otherwise cost another full adjustment
+        if changed <= max(2, int(2e-4 * len(keep))):
+            break
+    # final covariance (and residuals for every sighting) on the last inlier set
+    adj.covariance(result, sigma_px=opts.sigma_px)
+    full = WandBundleAdjuster(cams_l, obs_all, len(frame_list), wand_length_m, fixed)
+    e_all = full.residuals(state)[np.argsort(full.order)]
+    keep_final = keep & good_frames[obs_all.frame]
+    inlier = {"obs": obs_all, "residuals": e_all, "mask": keep_final, "gated": keep}
+    # the covariance's camera order is cam_list; expose the solved state on the result
+    result.state = BAState(state.T_cam_world, state.m, state.u)
+    return result, inlier, int(good_frames.sum()), cam_list, frame_list
+
+
+def _wand_score(cams, cam_list, state, obs_all, keep, frame_list, wand_length_m) -> float:
+    """std/mean (%) of the wand length triangulated freely (no length constraint) from the inliers."""
+    Fn = len(frame_list)
+    xy = np.full((len(cam_list), Fn, 2, 2), np.nan)
+    o = obs_all.subset(keep)
+    for li in range(len(cam_list)):
+        sel = o.cam == li
+        if sel.any():
+            xy[li, o.frame[sel], o.led[sel]] = cams[cam_list[li]].undistort_pixels(o.uv[sel])
+    X = _triangulate_frames(list(range(len(cam_list))), state.T_cam_world, xy, np.arange(Fn))
+    L = np.linalg.norm(X[:, 0] - X[:, 1], axis=1)
+    L = L[np.isfinite(L)]
+    if len(L) < 2:
+        return math.nan
+    return float(100.0 * np.std(L) / np.mean(L))
+
+
+# --------------------------------------------------------------------------------------------
+def format_report(res: SolveResult) -> str:
+    cal = res.calibration
+    lines = [f"reference camera {cal.reference_camera}; {len(cal.cameras)} calibrated, "
+             f"{len(cal.uncalibrated or {})} uncalibrated; wand length {cal.wand_length_m} m",
+             f"{'camera':>8} {'used':>7} {'outliers':>8} {'rms px':>7} {'σ pos mm':>9} {'σ rot deg':>9}"]
+    for cid in sorted_ids(res.per_camera):
+        if cid in cal.cameras:
+            r = res.per_camera[cid]
+            ex = cal.cameras[cid].extra or {}
+            lines.append(f"{cid:>8} {r.observations_used:7d} {r.outliers_rejected:8d} "
+                         f"{r.reprojection_rms_px:7.3f} {1000 * ex.get('sigma_position_m', 0):9.2f} "
+                         f"{ex.get('sigma_rotation_deg', 0):9.4f}")
+    for cid, reason in (cal.uncalibrated or {}).items():
+        lines.append(f"{cid:>8} uncalibrated: {reason}")
+    lines.append(f"wand score {res.wand_score_pct:.3f} % (std/mean of the freely triangulated wand length); "
+                 f"σ̂ {res.sigma_px:.3f} px; residual RMS {res.residual_rms_px:.3f} px; "
+                 f"{res.frames_used} frames; {res.outliers_rejected} outliers rejected; {res.time_s:.1f} s")
+    return "\n".join(lines)
+
+
+def run_solve(observations: str | Path, intrinsics: str | Path, wand_length_m: float, output: str | Path,
+              options: SolveOptions | None = None) -> str:
+    if not (math.isfinite(wand_length_m) and wand_length_m > 0):
+        raise InputError(f"the wand length must be > 0 metres, got {wand_length_m}", where="--wand-length")
+    obs = read_observations(observations)
+    intr = read_intrinsics(intrinsics)
+    res = solve(obs, intr, wand_length_m, options, source=str(observations))
+    write_calibration(output, res.calibration)
+    return format_report(res) + f"\nwrote {output}"
