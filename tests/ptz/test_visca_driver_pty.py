@@ -65,6 +65,12 @@ def test_every_command_and_inquiry(make_head):
     ptz.power(True)
     assert ptz.power_on()
     assert ptz.cancel(1) is False  # nothing to cancel
+    m = ptz.goto(-90.0, 0.0, pan_speed_deg_s=5.0, wait=False)
+    ptz.if_clear(broadcast=False)  # IF_Clear to the camera (z0 50 FF): sockets emptied, motion stopped
+    with pytest.raises(PtzError, match="cleared by IF_Clear"):
+        m.wait(0.5)
+    time.sleep(0.1)
+    assert not emu.state()["moving"]["pan"]
     assert ptz.stats.timeouts == 0 and ptz.stats.stray == 0 and ptz.stats.garbage_bytes == 0
 
 
