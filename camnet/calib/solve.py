@@ -231,8 +231,8 @@ def solve(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_length_m
     rows = row_of[np.asarray(cam_list)[o_all.cam], frame_list[o_all.frame]]
     led_status[rows, o_all.led] = np.where(keep, 1, np.where(inlier["gated"], 3, 2))
     return SolveResult(calib, per_camera, wand_score, sig, rms_all, frames_used, int(np.sum(~keep)),
-                       time.perf_counter() - t_start, result, notes, {cid: i for i, cid in enumerate(ids)},
-                       led_status)
+                       time.perf_counter() - t_start, ba=result, notes=notes,
+                       camera_index={cid: i for i, cid in enumerate(ids)}, led_status=led_status)
 
 
 def _spread(frames: np.ndarray, k: int) -> np.ndarray:
