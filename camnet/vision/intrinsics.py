@@ -150,7 +150,7 @@ def _read_storage(path: Path):
         text = "%YAML:1.0\n---\n" + text  # ROS writes plain YAML; OpenCV's reader wants its header
     try:
         fs = cv2.FileStorage(text, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)
-    except cv2.error as e:
+    except (cv2.error, SystemError) as e:  # a parse error surfaces as SystemError from the constructor
         raise InputError(f"not a YAML/XML file OpenCV can read: {str(e).strip().splitlines()[-1]}",
                          where=str(path)) from None
     if not fs.isOpened() or not fs.root().isMap():

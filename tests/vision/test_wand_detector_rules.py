@@ -1,0 +1,73 @@
+"""Rejection rules on hand-made frames: each distractor is rejected for its stated reason."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from camnet.drivers.camera.mock import splat
+
+from camnet.errors import InputError
+from camnet.vision.colours import parse_colour
+from camnet.vision.detector import DetectorConfig, WandDetector
+
+RED = parse_colour("red").emission_bgr
+GREEN = parse_colour("green").emission_bgr
+
+
+def frame(*lights) -> np.ndarray:
+    img = np.full((240, 320, 3), 40, np.float32)
+    for uv, r, colour in lights:
+        splat(img, np.array([uv], float), r, colour, 700.0, 130.0, max(1.0, 1.2 * r))
+    return cv2.convertScaleAbs(img)
+
+
+def test_two_leds_are_found_at_their_centres():
+    d = WandDetector(DetectorConfig(roi=False)).detect(frame(((100.3, 80.7), 2.0, RED), ((180.6, 150.2), 2.0, GREEN)))
+    assert d.status == "both"
+    assert np.linalg.norm(d.uv1 - (100.3, 80.7)) < 0.1 and np.linalg.norm(d.uv2 - (180.6, 150.2)) < 0.1
+
+
+@pytest.mark.parametrize(("light", "reason"), [
+    (((250.0, 50.0), 3.0, (1.0, 1.0, 1.0)), "saturation"),  # a white lamp
+    (((250.0, 50.0), 3.0, parse_colour("blue").emission_bgr), "colour"),  # an off-colour lamp
+    (((250.0, 50.0), 25.0, RED), "size"),  # a red sign, far too big
+])
+def test_distractors_are_rejected_for_their_reason(light, reason):
+    d = WandDetector(DetectorConfig(roi=False)).detect(frame(((100.3, 80.7), 2.0, RED), ((180.6, 150.2), 2.0, GREEN),
+                                                             light))
+    assert d.status == "both"
+    assert [b.reject for b in d.blobs if np.linalg.norm(b.uv - light[0]) < 5] == [reason]
+
+
+def test_a_streak_too_long_is_rejected_for_shape():
+    img = np.full((240, 320, 3), 40, np.float32)
+    # a long exposure of a fast LED: the light spreads over the streak, bright enough to clip
+    splat(img, np.stack([np.linspace(60, 120, 120), np.full(120, 100.0)], axis=1), 1.5, RED, 20000.0, 3000.0, 1.5)
+    d = WandDetector(DetectorConfig(roi=False)).detect(cv2.convertScaleAbs(img))
+    assert [b.reject for b in d.blobs] == ["shape"]
+
+
+def test_two_candidates_of_one_colour_make_the_frame_ambiguous_not_a_guess():
+    d = WandDetector(DetectorConfig(roi=False)).detect(frame(((100.0, 80.0), 2.0, RED), ((180.0, 150.0), 2.0, GREEN),
+                                                             ((260.0, 60.0), 2.0, RED)))
+    assert d.status == "ambiguous" and d.uv1 is None and d.uv2 is None
+
+
+def test_roi_tracking_follows_and_falls_back_when_the_wand_jumps():
+    det = WandDetector(DetectorConfig(roi=True))
+    for k in range(5):
+        d = det.detect(frame(((100.0 + 3 * k, 80.0), 2.0, RED), ((180.0 + 3 * k, 150.0), 2.0, GREEN)))
+        assert d.status == "both" and d.mode == ("full" if k == 0 else "roi")
+    d = det.detect(frame(((40.0, 200.0), 2.0, RED), ((90.0, 210.0), 2.0, GREEN)))  # far from the prediction
+    assert d.status == "both" and d.mode == "full" and det.stats["roi_fallback"] == 1
+    assert np.linalg.norm(d.uv1 - (40.0, 200.0)) < 0.1
+
+
+def test_config_errors():
+    with pytest.raises(InputError, match="closer than twice the hue tolerance"):
+        DetectorConfig(led1=parse_colour("red"), led2=parse_colour("orange")).validate()
+    with pytest.raises(InputError, match="unknown colour"):
+        parse_colour("teal-ish")
+    with pytest.raises(InputError, match=r"\(H, W, 3\) uint8"):
+        WandDetector().detect(np.zeros((10, 10), np.uint8))
