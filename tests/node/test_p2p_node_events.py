@@ -1,0 +1,201 @@
+"""The pure node driven by events alone (no simulator): reference change, adopting the owner's edge versus
+the paper's fusion with the neighbour's inverse, the local pose-graph solve, a malformed message, snapshots,
+and a local calibration from measurement events."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from camnet import wire
+from camnet.geometry import se3, so3
+from camnet.geometry.camera import PinholeCamera
+from camnet.node import fusion
+from camnet.node.config import NodeConfig
+from camnet.node.events import MessageReceived, OwnMeasurement, Tick
+from camnet.node.node import Node, make_node
+
+CAM = PinholeCamera(640, 480, 500.0, 500.0, 319.5, 239.5)
+
+
+def _T(seed: int, scale: float = 4.0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return se3.make(so3.exp(rng.normal(0, 0.6, 3)), rng.normal(0, scale, 3))
+
+
+def _cov(sd_t: float = 0.02, sd_r: float = 0.003) -> np.ndarray:
+    return np.diag([sd_t**2] * 3 + [sd_r**2] * 3)
+
+
+def _node(i: int, approach: str = "p2p") -> Node:
+    return make_node(i, CAM, NodeConfig(approach=approach, wand_length_m=1.0), np.random.default_rng(i))
+
+
+def _msg(t: float, src: int, msg) -> MessageReceived:
+    return MessageReceived(t, src, wire.encode(msg))
+
+
+def _sent(outputs, cls):
+    return [m for m in (wire.decode(o.payload) for o in outputs) if isinstance(m, cls)]
+
+
+def test_reference_change_re_expresses_the_global_pose():
+    node = _node(5)
+    T_3_5, S_35 = _T(1), _cov()
+    node.handle(_msg(0.0, 3, wire.PairEstimateMsg(3, 5, 0, 120, T_3_5, S_35)))
+    node.handle(_msg(0.1, 3, wire.GlobalPoseMsg(3, 3, 1, 0, np.eye(4), np.zeros((6, 6)))))
+    out = node.handle(Tick(1.0))
+    (g,) = _sent(out, wire.GlobalPoseMsg)
+    assert g.reference == 3 and node.ref == 3
+    assert np.allclose(node.T_world, T_3_5, atol=1e-9)
+
+    # camera 3 joins camera 1's frame: camera 5 follows at once (a reference change is never rate-limited)
+    T_1_3, S_13 = _T(2), _cov(0.01, 0.002)
+    node.handle(_msg(1.2, 3, wire.GlobalPoseMsg(3, 1, 2, 1, T_1_3, S_13)))
+    out = node.handle(Tick(1.5))
+    (g,) = _sent(out, wire.GlobalPoseMsg)
+    assert g.reference == 1 and g.hops == 2
+    assert np.allclose(node.T_world, T_1_3 @ T_3_5, atol=1e-6)
+    # Alg. 2's covariance propagation: Σ_w5 = Σ_w3 + Ad(T_w3) Σ_35 Ad(T_w3)ᵀ (left perturbations)
+    A = se3.adjoint(T_1_3)
+    assert np.allclose(node.cov_world, S_13 + A @ S_35 @ A.T, rtol=1e-6, atol=1e-12)
+    assert node.counters["reference_changes"] == 2
+
+    # a neighbour still in a higher reference does not pull the node back
+    node.handle(_msg(1.6, 4, wire.PairEstimateMsg(4, 5, 0, 80, _T(3), _cov())))
+    node.handle(_msg(1.7, 4, wire.GlobalPoseMsg(4, 4, 1, 0, np.eye(4), np.zeros((6, 6)))))
+    node.handle(Tick(2.0))
+    assert node.ref == 1
+
+
+def test_p2p_adopts_the_owners_edge_instead_of_fusing_it_with_its_inverse():
+    node = _node(6)
+    node.handle(Tick(0.0))
+    T_2_6, S = _T(4), _cov()
+    node.handle(_msg(0.1, 2, wire.PairEstimateMsg(2, 6, 0, 100, T_2_6, S)))
+    e = node.edges[2]
+    assert not e.owner
+    assert np.allclose(e.T_i_k, se3.inverse(T_2_6), atol=1e-6)
+    assert np.allclose(e.cov, se3.inverse_cov(T_2_6, S), rtol=1e-5, atol=1e-12)
+    # the owner re-estimates from its whole bounded set: the new estimate replaces the old (same information,
+    # not twice the information); an older sequence number arriving late is ignored
+    T_new = se3.exp(np.array([0.01, 0, 0, 0, 0.001, 0])) @ T_2_6
+    node.handle(_msg(0.2, 2, wire.PairEstimateMsg(2, 6, 1, 110, T_new, S)))
+    node.handle(_msg(0.3, 2, wire.PairEstimateMsg(2, 6, 0, 100, T_2_6, S)))
+    assert node.counters["stale_pair"] == 1
+    assert np.allclose(node.edges[2].T_i_k, se3.inverse(T_new), atol=1e-6)
+    assert np.trace(node.edges[2].cov) == pytest.approx(np.trace(se3.inverse_cov(T_new, S)), rel=1e-5)
+    # node 6 owns its edges with higher IDs: an estimate of such an edge from the other end is refused
+    node.handle(_msg(0.4, 9, wire.PairEstimateMsg(9, 6, 0, 100, _T(5), S)))
+    assert node.counters["pair_from_non_owner"] == 1 and 9 not in node.edges
+
+
+def test_faithful_fuses_the_neighbours_inverse_with_eqs_11_to_13_and_double_counts():
+    node = _node(2, "faithful")
+    node.handle(Tick(0.0))
+    T_4_2, S = _T(6, 2.0), _cov()
+    p = fusion.p_from_T(T_4_2)
+    Sp = fusion.cov_tangent_to_p(T_4_2, S)
+
+    def state(pp):
+        pair = wire.FaithfulPair(2, tuple(pp), Sp)
+        return wire.FaithfulState(4, 4, True, tuple(fusion.p_from_T(np.eye(4))), np.zeros((6, 6)), (pair,))
+
+    node.handle(_msg(0.1, 4, state(p)))
+    p_ik, S_ik = fusion.p_inverse(p, Sp)
+    assert np.allclose(node.rel[4][0], p_ik, atol=1e-6)
+    # the same correspondences, estimated once more at the other end, come back: Eq. 13 halves the covariance
+    p2 = p + np.array([0.0, 0.0, 0.0, 0.01, 0.0, 0.0])
+    node.handle(_msg(1.1, 4, state(p2)))
+    p2_ik, S2_ik = fusion.p_inverse(p2, Sp)
+    K = S_ik @ np.linalg.pinv(S_ik + S2_ik)
+    assert np.allclose(node.rel[4][0], p_ik + K @ (p2_ik - p_ik), atol=1e-9)
+    assert np.trace(node.rel[4][1]) == pytest.approx(0.5 * np.trace(S_ik), rel=0.02)
+    # chained reference (Alg. 2): the sender's ID and reference (4) are higher, so node 2 keeps its own
+    assert node.ref == 2
+
+
+def test_the_global_pose_solves_the_local_pose_graph_and_gates_a_wrong_edge():
+    node = _node(9)
+    T_w9 = _T(7)
+    rng = np.random.default_rng(0)
+    S = _cov(0.01, 0.002)
+    for k, seed in ((3, 8), (4, 9), (5, 10), (6, 11)):
+        T_wk = _T(seed)
+        T_k9 = se3.inverse(T_wk) @ T_w9
+        if k == 6:  # a two-view fit in the wrong basin: 2 m and 10° off
+            T_k9 = se3.exp(np.array([2.0, 0, 0, 0, 0.17, 0])) @ T_k9
+        else:
+            T_k9 = se3.exp(rng.normal(0, [0.01] * 3 + [0.002] * 3)) @ T_k9
+        node.handle(_msg(0.0, k, wire.PairEstimateMsg(k, 9, 0, 100, T_k9, S)))
+        node.handle(_msg(0.0, k, wire.GlobalPoseMsg(k, 0, 1, 2, T_wk, _cov(0.005, 0.001))))
+    node.handle(Tick(1.0))
+    dt, dr = se3.distance(node.T_world, T_w9)
+    assert node.ref == 0 and dt < 0.05 and dr < np.radians(0.5)
+    # honest: the reported covariance (covariance intersection over the paths) is wider than the information
+    # sum, which would treat the neighbours' poses as independent, and it covers the actual error
+    assert np.trace(node.cov_world) > 2.0 * np.trace(node.cov_info)
+    assert fusion.mahalanobis2(node.T_world, T_w9, node.cov_world) < 22.5
+
+
+def test_a_malformed_message_is_counted_and_dropped():
+    node = _node(3)
+    node.handle(Tick(0.0))
+    for payload in (b"\x01\x02garbage", b"", b"\x07\x01" + bytes(16), b"\x01\xfe"):
+        assert node.handle(MessageReceived(0.5, 8, payload)) == []
+    assert node.counters["malformed"] == 4
+    # a message whose sender field lies about the radio source is dropped too
+    assert node.handle(_msg(0.6, 8, wire.GlobalPoseMsg(2, 0, 1, 1, np.eye(4), _cov()))) == []
+    assert node.counters["inconsistent_sender"] == 1
+    assert node.ref == 3 and not node.nbr_pose
+
+
+@pytest.mark.parametrize("approach", ["p2p", "faithful", "offline", "centralized"])
+def test_snapshot_restores_an_equivalent_node(approach):
+    node = _node(5, approach)
+    node.handle(Tick(0.0))
+    node.handle(OwnMeasurement(0.1, 0.1, np.array([[100.0, 120.0], [150.0, 160.0]])))
+    node.handle(_msg(0.2, 3, wire.PairEstimateMsg(3, 5, 0, 120, _T(1), _cov())))
+    node.handle(_msg(0.3, 3, wire.GlobalPoseMsg(3, 0, 1, 1, _T(2), _cov())))
+    snap = json.loads(json.dumps(node.snapshot()))
+    twin = Node.restore(snap)
+    assert json.dumps(twin.snapshot(), sort_keys=True) == json.dumps(node.snapshot(), sort_keys=True)
+    for ev in (Tick(1.0), OwnMeasurement(1.1, 1.1, np.array([[200.0, 100.0], [220.0, 130.0]])), Tick(3.5)):
+        a, b = node.handle(ev), twin.handle(ev)
+        assert [o.payload for o in a] == [o.payload for o in b]
+    assert node.estimates().keys() == twin.estimates().keys()
+
+
+def test_local_calibration_from_measurement_events_recovers_the_pair():
+    from camnet.sim.scenarios import build_scenario
+
+    sc = build_scenario("tiny8", 0)
+    obs, _ = sc.observations()
+    ids = sc.camera_ids
+    rows = {c: {round(t * 1000): np.stack([a, b]) for t, a, b in
+                zip(obs.timestamp[obs.camera_id == c], obs.uv1[obs.camera_id == c], obs.uv2[obs.camera_id == c],
+                    strict=True)} for c in ids}
+    both = {c: {t for t, uv in r.items() if np.isfinite(uv).all()} for c, r in rows.items()}
+    i, k = max(((a, b) for a in range(len(ids)) for b in range(a + 1, len(ids))),
+               key=lambda p: len(both[ids[p[0]]] & both[ids[p[1]]]))
+    ci, ck = ids[i], ids[k]
+    node = make_node(i, sc.intrinsics[ci], NodeConfig(wand_length_m=sc.wand_length_m), np.random.default_rng(0))
+    node.handle(_msg(0.0, k, wire.IntrinsicsMsg.from_camera(k, sc.intrinsics[ck])))
+    sent_pairs = []
+    for t_ms in sorted(both[ci] & both[ck]):
+        t = t_ms / 1000.0
+        node.handle(OwnMeasurement(t, t, rows[ci][t_ms]))
+        out = node.handle(_msg(t + 0.005, k, wire.Measurement(k, t_ms, tuple(rows[ck][t_ms].ravel()))))
+        out += node.handle(Tick(t + 0.01))
+        sent_pairs += _sent(out, wire.PairEstimateMsg)
+    T_true = se3.inverse(sc.T_world_cam[ci]) @ sc.T_world_cam[ck]
+    e = node.edges[k]
+    dt, dr = se3.distance(e.T_i_k, T_true)
+    assert dt < 0.05 and np.degrees(dr) < 0.3, (dt, np.degrees(dr), e.n_frames)
+    assert fusion.mahalanobis2(e.T_i_k, T_true, e.cov) < 30.0  # covariance within reason (6 dof)
+    assert sent_pairs and sent_pairs[-1].peer == k
+    # bounded memory: the pair set never exceeds its capacity, the windows only hold the last second
+    assert len(node.pairs[k]) <= node.config.pair_capacity
+    assert node.memory_bytes() <= (2 * node.config.pair_capacity + 2 * 10) * 16

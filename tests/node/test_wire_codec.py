@@ -1,0 +1,145 @@
+"""The wire codec: round trips, sizes, the type registry, and malformed bytes -> WireError only."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import struct
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from camnet import wire
+from camnet.errors import WireError
+from camnet.geometry import se3, so3
+
+
+def _pose(seed: int, angle: float | None = None) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    ang = rng.uniform(0, np.pi) if angle is None else angle
+    return se3.make(so3.exp(axis * ang), rng.normal(0, 5, 3))
+
+
+def _cov(seed: int) -> np.ndarray:
+    A = np.random.default_rng(seed).normal(size=(6, 6))
+    return A @ A.T * 1e-3
+
+
+def test_measurement_round_trip_quantises_to_a_sixteenth_pixel():
+    m = wire.Measurement(7, 123_456, (10.3, 479.96, 639.5, -0.5), target=2)
+    b = wire.encode(m)
+    assert len(b) == 18 and wire.size_bits(m) == 144
+    d = wire.decode(b)
+    assert (d.sender, d.t_ms, d.target) == (7, 123_456, 2)
+    assert np.allclose(d.uv_px, m.uv_px, atol=1 / 32 + 1e-9)
+
+
+def test_measurement_with_one_led_keeps_nan():
+    d = wire.decode(wire.encode(wire.Measurement(1, 5, (math.nan, math.nan, 100.0, 200.0))))
+    assert math.isnan(d.uv_px[0]) and math.isnan(d.uv_px[1]) and d.uv_px[2:] == (100.0, 200.0)
+
+
+def test_pixels_outside_the_wire_range_are_refused():
+    with pytest.raises(WireError, match="outside the wire range"):
+        wire.encode(wire.Measurement(1, 5, (5000.0, 1.0, 2.0, 3.0)))
+
+
+@pytest.mark.parametrize("angle", [0.0, 0.3, np.pi - 1e-4, np.pi])
+def test_pose_messages_round_trip_any_rotation_including_half_turns(angle):
+    T = _pose(1, angle)
+    S = _cov(2)
+    for msg in (wire.PairEstimateMsg(3, 9, 65535, 250, T, S), wire.GlobalPoseMsg(3, 0, 17, 4, T, S)):
+        d = wire.decode(wire.encode(msg))
+        T2 = d.T_sender_peer if isinstance(d, wire.PairEstimateMsg) else d.T_world_sender
+        dt, dr = se3.distance(T, T2)
+        assert dt < 1e-5 and dr < 1e-5  # float32 on the wire
+        assert np.allclose(d.cov, S, rtol=1e-6, atol=1e-9)
+        assert np.allclose(d.cov, d.cov.T)
+
+
+def test_faithful_state_carries_all_pairs():
+    pairs = tuple(wire.FaithfulPair(k, (0.1, 0.2, 0.3, 1.0, 2.0, 3.0), _cov(k)) for k in (4, 8, 15))
+    msg = wire.FaithfulState(2, 0, True, (0.0, 0.0, 0.1, 5.0, 6.0, 7.0), _cov(9), pairs)
+    d = wire.decode(wire.encode(msg))
+    assert [p.peer for p in d.pairs] == [4, 8, 15]
+    assert wire.size_bits(msg) == 8 * (2 + struct.calcsize("<HHB6f21fB") + 3 * struct.calcsize("<H6f21f"))
+
+
+def test_other_messages_round_trip():
+    for msg in (wire.RouteBeacon(4, 0, 3), wire.RoutedMeasurement(0, 12, 99, (1.0, 2.0, 3.0, 4.0))):
+        assert wire.decode(wire.encode(msg)) == msg
+    from camnet.geometry.camera import PinholeCamera
+
+    cam = PinholeCamera(640, 480, 500.0, 501.0, 319.5, 239.5, (0.01, -0.02, 0.0, 0.0, 0.001))
+    d = wire.decode(wire.encode(wire.IntrinsicsMsg.from_camera(5, cam)))
+    assert d.request == wire.NO_NODE and d.camera().width == 640
+    assert np.allclose(d.camera().K, cam.K, atol=1e-4)
+
+
+@pytest.mark.parametrize(
+    ("data", "match"),
+    [
+        (b"", "shorter than"),
+        (b"\x01", "shorter than"),
+        (b"\x09\x01" + bytes(16), "version 9"),
+        (b"\x01\xee" + bytes(16), "unknown message type id 0xee"),
+        (b"\x01\x01" + bytes(15), "must be 16 bytes"),
+        (b"\x01\x01" + bytes(16), "LED mask"),
+        (b"\x01\x03" + struct.pack("<HHHB6f21f", 1, 0, 0, 0, *([math.nan] * 27)), "non-finite"),
+        (b"\x01\x06" + bytes(5), "at least"),
+    ],
+)
+def test_malformed_bytes_raise_wire_error(data, match):
+    with pytest.raises(WireError, match=match):
+        wire.decode(data)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=200))
+def test_random_bytes_never_raise_anything_but_wire_error(data):
+    with contextlib.suppress(WireError):
+        wire.decode(data)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 255), st.binary(max_size=120))
+def test_registered_types_with_random_bodies_raise_only_wire_error(tid, body):
+    with contextlib.suppress(WireError):
+        wire.decode(bytes((wire.WIRE_VERSION, tid)) + body)
+
+
+def test_registry_lets_other_modules_add_types_and_refuses_a_taken_id():
+    @dataclass(frozen=True)
+    class Ping:
+        TYPE_ID: ClassVar[int] = 0x3E
+        n: int
+
+        def pack_body(self) -> bytes:
+            return struct.pack("<I", self.n)
+
+        @classmethod
+        def unpack_body(cls, body: bytes):
+            return cls(struct.unpack("<I", body)[0])
+
+    wire.register(Ping)
+    try:
+        assert wire.decode(wire.encode(Ping(42))) == Ping(42)
+        with pytest.raises(WireError, match="did not decode"):
+            wire.decode(b"\x01\x3e\x00")
+
+        class Impostor(Ping):
+            pass
+
+        Impostor.__qualname__ = "Impostor"
+        with pytest.raises(WireError, match="already registered"):
+            wire.register(Impostor)
+    finally:
+        wire._REGISTRY.pop(0x3E, None)
+    with pytest.raises(WireError, match="not a registered"):
+        wire.encode(Ping(1))

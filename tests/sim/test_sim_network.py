@@ -1,0 +1,143 @@
+"""The nodes on the simulated radio (camnet.sim.network) on the small `tiny8` world: p2p calibrates every
+camera with a vision path, with bounded memory, estimate traffic below measurement traffic, under 20 % loss;
+the baselines run; the CLI writes its files and replays recorded data."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from camnet.sim.network import RunOptions, dataset_from_scenario, run_network
+from camnet.transport.memory import RadioConfig
+
+RANGE_M = 6.0  # on the 8 m cube: multi-hop
+
+
+@pytest.fixture(scope="module")
+def ds():
+    return dataset_from_scenario("tiny8", 0, {"wand.duration_s": 120.0})
+
+
+def _vision_reachable(ds, radio, min_frames: int) -> set[str]:
+    """Cameras linked to the lowest ID by pairs of radio neighbours (the paper's V^i ⊆ S^i) sharing
+    ≥ min_frames frames with both LEDs (from the data)."""
+    o = ds.obs
+    ok = np.isfinite(o.uv1[:, 0]) & np.isfinite(o.uv2[:, 0])
+    frames = {c: set(np.round(o.timestamp[(o.camera_id == c) & ok] * 1000).astype(int)) for c in ds.camera_ids}
+    ids = ds.camera_ids
+    seen, todo = {ids[0]}, [ids[0]]
+    while todo:
+        a = todo.pop()
+        for b in ids:
+            if b not in seen and int(b) in radio.neighbours(int(a)) and len(frames[a] & frames[b]) >= min_frames:
+                seen.add(b)
+                todo.append(b)
+    return seen
+
+
+@pytest.fixture(scope="module")
+def p2p(ds):
+    return run_network(ds, RunOptions(approach="p2p", radio=RadioConfig(range_m=RANGE_M)))
+
+
+def test_p2p_calibrates_every_camera_with_a_vision_path(ds, p2p):
+    s = p2p.summary
+    assert s["radio"]["radio_diameter_hops"] >= 2
+    reachable = _vision_reachable(ds, p2p.radio, 60)  # pairs with clearly enough frames (the node needs 40 spread ones)
+    assert len(reachable) >= 6
+    assert reachable <= set(p2p.calibration.cameras)
+    assert s["translation_rmse_m"] < 0.05 and s["rotation_rmse_deg"] < 0.3
+    assert 0.5 < s["mean_nees"] / 6.0 < 5.0  # the reported covariance roughly describes the errors
+
+
+def test_p2p_estimate_traffic_stays_below_measurement_traffic(p2p):
+    k = p2p.summary["bits_sent_by_kind"]
+    assert k["pair_estimate"] + k["global_pose"] < k["measurement"]
+
+
+def test_p2p_memory_is_bounded_and_offline_memory_grows(ds, p2p):
+    cfg = p2p.nodes[0].config
+    for n in p2p.nodes.values():
+        owned = sum(1 for k in n.pairs)
+        bound = (2 * cfg.pair_capacity * owned + 2 * 10 * (1 + len(n.nbr))) * 16
+        assert p2p.per_node[p2p.ids[n.id]]["peak_memory_bytes"] <= bound
+    short = run_network(ds, RunOptions(approach="p2p", radio=RadioConfig(range_m=RANGE_M), steps=600))
+    full_pairs = max(len(p) for n in p2p.nodes.values() for p in n.pairs.values())
+    assert full_pairs == cfg.pair_capacity  # the sets filled, and stopped there
+    assert p2p.summary["max_peak_memory_bytes"] <= 1.3 * short.summary["max_peak_memory_bytes"] + 2 * 16 * 200
+    off_short = run_network(ds, RunOptions(approach="offline", radio=RadioConfig(range_m=RANGE_M), steps=600))
+    off = run_network(ds, RunOptions(approach="offline", radio=RadioConfig(range_m=RANGE_M)))
+    assert off.summary["max_peak_memory_bytes"] > 1.7 * off_short.summary["max_peak_memory_bytes"]
+    assert off.summary["translation_rmse_m"] < 0.05
+
+
+def test_p2p_with_20_percent_loss_still_calibrates_every_reachable_camera(ds, p2p):
+    lossy = run_network(ds, RunOptions(approach="p2p", radio=RadioConfig(range_m=RANGE_M, loss=0.2), seed=3))
+    assert lossy.summary["radio"]["dropped_deliveries"] > 0
+    assert _vision_reachable(ds, p2p.radio, 60) <= set(lossy.calibration.cameras)
+    assert lossy.summary["translation_rmse_m"] < 0.08
+
+
+def test_centralized_routes_every_measurement_to_the_base_station(ds):
+    r = run_network(ds, RunOptions(approach="centralized", radio=RadioConfig(range_m=RANGE_M), steps=400))
+    sink = r.nodes[0]
+    both = np.isfinite(ds.obs.uv1[:, 0]) & np.isfinite(ds.obs.uv2[:, 0])
+    t_last = sorted(set(ds.obs.timestamp))[399]
+    n_meas = int(np.sum(both & (ds.obs.timestamp <= t_last)))
+    assert len(sink.store) == n_meas  # no loss: everything arrived, over multi-hop routes
+    hops = r.radio.hop_counts(0)
+    routed_hops = sum(hops[int(c)] for c, ok, t in zip(ds.obs.camera_id, both, ds.obs.timestamp, strict=True)
+                      if ok and t <= t_last)
+    assert r.summary["bits_sent_by_kind"]["measurement"] == routed_hops * 20 * 8  # 20-byte routed message/hop
+    assert r.summary["cameras_calibrated"] == 8 and r.summary["translation_rmse_m"] < 0.05
+
+
+def test_runs_are_deterministic_by_seed(ds):
+    a = run_network(ds, RunOptions(approach="p2p", radio=RadioConfig(range_m=RANGE_M, loss=0.1), steps=300))
+    b = run_network(ds, RunOptions(approach="p2p", radio=RadioConfig(range_m=RANGE_M, loss=0.1), steps=300))
+    assert a.timeline == b.timeline and a.summary["bits_sent"] == b.summary["bits_sent"]
+
+
+def test_cli_run_writes_calibration_metrics_and_figures(tmp_path):
+    from camnet.cli import app
+
+    out = tmp_path / "run"
+    res = CliRunner().invoke(app, ["sim", "run", "--scenario", "tiny8", "--approach", "p2p,centralized", "--steps",
+                                   "250", "--range-m", "6", "--settle-s", "5", "--out", str(out), "--no-progress"])
+    assert res.exit_code == 0, res.output
+    assert "p2p" in res.output and "centralized" in res.output
+    for a in ("p2p", "centralized"):
+        m = json.loads((out / a / "metrics.json").read_text())
+        assert m["summary"]["frames"] == 250 and m["timeline"]
+        cal = json.loads((out / a / "calibration.json").read_text())
+        assert cal["format"] == "camnet.calibration/1"
+    for f in ("fig5_translation_rmse", "fig6_rotation_rmse", "fig7_cameras_calibrated", "fig8_bits", "fig9_memory"):
+        assert (out / f"{f}.png").stat().st_size > 1000
+
+
+def test_cli_replays_recorded_files_and_reports_bad_options(tmp_path):
+    from camnet.cli import main
+
+    d = tmp_path / "data"
+    with pytest.raises(SystemExit) as e:
+        main(["sim", "scenario", "tiny8", "--out", str(d), "--duration-s", "25"])
+    assert e.value.code in (0, None)
+    out = tmp_path / "replay"
+    args = ["sim", "run", "--approach", "offline", "--observations", str(d / "observations.csv"), "--intrinsics",
+            str(d / "intrinsics.json"), "--ground-truth", str(d / "ground_truth.json"), "--wand-length", "0.8",
+            "--settle-s", "5", "--out", str(out), "--no-progress"]
+    with pytest.raises(SystemExit) as e:
+        main(args)
+    assert e.value.code in (0, None)
+    assert json.loads((out / "metrics.json").read_text())["summary"]["cameras"] == 8
+
+    runner = CliRunner()
+    from camnet.cli import app
+
+    bad = runner.invoke(app, ["sim", "run", "--approach", "p3p", "--out", str(out)])
+    assert bad.exit_code != 0 and "unknown approach" in str(bad.exception or bad.output)
+    half = runner.invoke(app, ["sim", "run", "--observations", str(d / "observations.csv"), "--out", str(out)])
+    assert half.exit_code != 0 and "--ground-truth" in str(half.exception or half.output)
