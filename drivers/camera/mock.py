@@ -197,13 +197,17 @@ class MockWandCamera(CameraSource):
 
     def render(self, k: int) -> tuple[np.ndarray, LedTruth]:
         """Frame k (time t0 + k / fps, the middle of the exposure): BGR uint8 image and its truth."""
+        return self.render_at(self.time_of(k))
+
+    def render_at(self, t_mid: float) -> tuple[np.ndarray, LedTruth]:
+        """The view at scenario time t_mid (the middle of the exposure), deterministic by seed and time."""
         import cv2
 
         s = self.settings
-        t_mid = self.time_of(k)
         bg = self._background()
         h, w = bg.shape[:2]
-        rng = np.random.default_rng([s.seed, 11, self.cam_index, k])
+        # keyed by time (µs), not frame index: the same instant renders the same at any fps
+        rng = np.random.default_rng([s.seed, 11, self.cam_index, int(round(t_mid * 1e6)) & 0x7FFFFFFFFFFF])
         if s.noise > 0:
             dy, dx = (int(v) for v in rng.integers(0, _NOISE_PAD, 2))
             img = cv2.add(bg, self._noise_bank()[dy:dy + h, dx:dx + w])

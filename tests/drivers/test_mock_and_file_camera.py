@@ -98,3 +98,12 @@ def test_file_loop_restarts_with_rising_timestamps(tmp_path: Path):
     assert [g.seq for g in got] == list(range(7))
     assert np.all(np.diff([g.t_capture_ns for g in got]) > 0)
     assert abs(int(got[3].image.mean()) - int(got[0].image.mean())) <= 2  # frame 0 again
+
+
+def test_mock_frame_depends_on_time_not_on_frame_rate():
+    with open_camera("mock://wand?scenario=room12&camera=0&seed=1&t0=20&fps=30") as a, \
+            open_camera("mock://wand?scenario=room12&camera=0&seed=1&t0=20&fps=15") as b:
+        fa = [a.read() for _ in range(3)][2]  # t = 20 + 2/30
+        fb = [b.read() for _ in range(2)][1]  # t = 20 + 1/15
+    assert fa.t_capture_ns == fb.t_capture_ns
+    assert np.array_equal(fa.image, fb.image)
