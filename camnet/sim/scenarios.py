@@ -332,6 +332,13 @@ class Scenario:
         if with_noise:
             a = a + rng.normal(0.0, cfg.sigma_px, a.shape)
             b = b + rng.normal(0.0, cfg.sigma_px, b.shape)
+            # a detector cannot report a centroid outside the image: noise that pushes one out drops it
+            for arr in (a, b):
+                for cid in self.camera_ids:
+                    sel = cam == cid
+                    out = sel & ~np.isnan(arr[:, 0])
+                    out[out] = ~self.intrinsics[cid].in_image(arr[out])
+                    arr[out] = np.nan
         injected = self._corrupt(rng, cam, t, a, b)
         keep = ~(np.isnan(a[:, 0]) & np.isnan(b[:, 0]))
         obs = Observations(cam[keep], t[keep], a[keep], b[keep]).sorted_by_time()

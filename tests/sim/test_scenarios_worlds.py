@@ -98,8 +98,11 @@ def test_cube50_intrinsics(cube):
 def test_cube50_pixel_noise_is_half_a_pixel(cube):
     noisy, _ = cube.observations()
     clean, _ = cube.observations(with_noise=False)
-    assert list(noisy.camera_id) == list(clean.camera_id)
-    r = np.concatenate([(noisy.uv1 - clean.uv1).ravel(), (noisy.uv2 - clean.uv2).ravel()])
+    # noise that pushes a centroid out of the image drops it (and a row left without LEDs): align rows by key
+    key = {(c, t): i for i, (c, t) in enumerate(zip(clean.camera_id, clean.timestamp, strict=True))}
+    idx = np.array([key[(c, t)] for c, t in zip(noisy.camera_id, noisy.timestamp, strict=True)])
+    assert len(noisy) > 0.99 * len(clean)
+    r = np.concatenate([(noisy.uv1 - clean.uv1[idx]).ravel(), (noisy.uv2 - clean.uv2[idx]).ravel()])
     r = r[~np.isnan(r)]
     assert len(r) > 5000
     # std error of the std estimate: 0.5 / sqrt(2 n) ≈ 0.003; allow 5 σ
