@@ -89,3 +89,23 @@ def write_figures(results: list, out_dir: str | Path) -> list[Path]:
     plt.close(fig)
     paths.append(p)
     return paths
+
+
+class _Loaded:
+    def __init__(self, metrics: dict):
+        self.summary = metrics["summary"]
+        self.timeline = [{k: (math.nan if v is None else v) for k, v in r.items()} for r in metrics["timeline"]]
+        self.approach = self.summary["approach"]
+
+
+def load_results(metrics_paths: list[str | Path], labels: list[str] | None = None) -> list:
+    """Results read back from metrics.json files (runs made separately), ready for `write_figures`."""
+    import json
+
+    out = []
+    for j, p in enumerate(metrics_paths):
+        r = _Loaded(json.loads(Path(p).read_text()))
+        if labels is not None:
+            r.approach = labels[j]
+        out.append(r)
+    return out
