@@ -92,7 +92,13 @@ class _Axis:
         a = self.accel
         if self.mode == "target":
             err = self.target - self.pos
-            v_des = math.copysign(min(self.vmax, math.sqrt(2 * a * abs(err)) if math.isfinite(a) else self.vmax), err)
+            if math.isfinite(a):
+                # the fastest speed that still stops on the target braking at `a` in steps of dt (the discrete
+                # form of sqrt(2 a err); the continuous one, stepped explicitly, arrives ~dt·10 early)
+                v_brake = a * dt * (math.sqrt(2 * abs(err) / (a * dt * dt) + 0.25) - 0.5)
+            else:
+                v_brake = self.vmax
+            v_des = math.copysign(min(self.vmax, v_brake), err)
         elif self.mode == "drive":
             v_des = self.drive_dir * self.vmax
         else:

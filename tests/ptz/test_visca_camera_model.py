@@ -44,7 +44,7 @@ def test_absolute_move_completes_when_it_really_ends_within_speed_and_accel_limi
     assert done == [h("90 51 FF")]
     assert (cam.axes["pan"].pos, cam.axes["tilt"].pos) == (1200, -300)
     expected = d70.move_time_s(1200 * 0.075, 300 * 0.075, vv, ww)  # ideal trapezoid, slower axis
-    assert t_done == pytest.approx(expected, abs=0.02)
+    assert expected - 0.002 <= t_done <= expected + 0.006  # + one 5 ms step of this loop
     t, pan = np.array([x[0] for x in trace]), np.array([x[1] for x in trace])
     v_deg_s = np.diff(pan) / np.diff(t) * d70.pan.deg_per_unit
     assert v_deg_s.max() <= d70.pan.speed_for_byte(vv) * 1.001

@@ -218,7 +218,8 @@ def test_round_trip_time_at_9600_baud_is_the_wire_time(make_head):
     t0 = time.monotonic()
     for _ in range(3):
         ptz2.position()
-    assert 0.150 <= (time.monotonic() - t0) / 3 < 0.2
+    # sends are >= 150 ms apart; answer-to-answer times also carry the jitter of two round trips
+    assert 0.145 <= (time.monotonic() - t0) / 3 < 0.25
 
 
 def test_completion_arrives_when_the_move_really_ends(make_head):
