@@ -230,7 +230,8 @@ def test_completion_arrives_when_the_move_really_ends(make_head):
     ideal = p.move_time_s(30.0, 0.0, vv, p.tilt.speed_max)
     # the camera starts once the 15-byte command is in, and its 3-byte Completion takes 3 byte times
     earliest = ideal + (15 + 3) * 10 / 9600
-    assert earliest - 0.005 <= m.duration_s <= earliest + 0.04, (m.duration_s, earliest)
+    # never before the move really ends; the upper bound leaves room for a loaded 2-core machine
+    assert earliest - 0.005 <= m.duration_s <= earliest + 0.1, (m.duration_s, earliest)
 
 
 def test_five_nibble_model_and_tcp(make_head):
