@@ -45,6 +45,16 @@ class RadioConfig:
             raise ConfigError("energy parameters must be ≥ 0", where=where)
 
 
+def tx_energy_j(config: RadioConfig, nbits: int, d_m: float) -> float:
+    """First-order radio model: sending nbits over d_m metres (E_elec k + eps_amp k d²)."""
+    return nbits * (config.e_elec_j_per_bit + config.eps_amp_j_per_bit_m2 * d_m * d_m)
+
+
+def rx_energy_j(config: RadioConfig, nbits: int) -> float:
+    """First-order radio model: receiving nbits (E_elec k)."""
+    return nbits * config.e_elec_j_per_bit
+
+
 def load_radio_config(path: str | Path | None = None) -> RadioConfig:
     p = Path(path) if path is not None else DEFAULT_RADIO_CONFIG
     if not p.is_file():
@@ -129,7 +139,7 @@ class SimRadio:
         s = self.stats[src]
         s.bits_sent += nbits
         s.messages_sent += 1
-        s.energy_tx_j += nbits * (c.e_elec_j_per_bit + c.eps_amp_j_per_bit_m2 * d_m * d_m)
+        s.energy_tx_j += tx_energy_j(c, nbits, d_m)
         if kind:
             s.by_kind_bits_sent[kind] = s.by_kind_bits_sent.get(kind, 0) + nbits
 
@@ -169,7 +179,7 @@ class SimRadio:
             s = self.stats[d.dst]
             s.bits_received += nbits
             s.messages_received += 1
-            s.energy_rx_j += nbits * c.e_elec_j_per_bit
+            s.energy_rx_j += rx_energy_j(c, nbits)
             out.append(d)
         return out
 
