@@ -138,7 +138,8 @@ class ViscaPtz:
         import serial  # heavy-ish import kept lazy; pyserial is a core dependency
 
         if "camnet.drivers.ptz" not in serial.protocol_handler_packages:
-            serial.protocol_handler_packages.append("camnet.drivers.ptz")  # viscaip:// (protocol_viscaip.py)
+            # viscaip:// (protocol_viscaip.py) and viscaemu:// (protocol_viscaemu.py)
+            serial.protocol_handler_packages.append("camnet.drivers.ptz")
 
         self.profile = load_profile(profile) if isinstance(profile, str) else profile
         self.address = address

@@ -310,3 +310,16 @@ def test_a_new_goto_overrides_a_pending_one(make_head):
     second.wait()
     assert ptz.position().pan_deg == pytest.approx(10.0, abs=0.076)
     assert emu.state()["sockets"] == {1: None, 2: None}
+
+
+def test_viscaemu_url_runs_the_driver_against_a_private_emulator(no_leaks):
+    from camnet.drivers.ptz.visca_serial import ViscaPtz
+
+    with ViscaPtz("viscaemu://brc-h700?baud=0&time_scale=20", "brc-h700", command_spacing_s=0) as ptz:
+        assert ptz.boot().vendor_id == 0x0001
+        ptz.goto(-60.0, 30.0)
+        assert ptz.position().pan_deg == pytest.approx(-60.0, abs=0.005)
+    with pytest.raises(DeviceError, match=r"viscaemu://evi-d99: .*unknown PTZ model"):
+        ViscaPtz("viscaemu://evi-d99", "evi-d70")
+    with pytest.raises(DeviceError, match="option 'speed' unknown"):
+        ViscaPtz("viscaemu://evi-d70?speed=3", "evi-d70")
