@@ -51,6 +51,8 @@ class DetectorConfig:
     static_frames: int = 3  # a candidate at the same place (±static_px) in this many consecutive frames is
     static_px: float = 0.4  # static, and rejected: indicator LEDs, lamps (a wand held still is ignored)
 
+    warmup: bool = True  # the first static_frames − 1 frames after start/reset only learn the static lights
+
     def validate(self) -> None:
         if not 1 <= self.bright_threshold <= 255:
             raise InputError(f"bright_threshold must be in 1..255, found {self.bright_threshold}",
@@ -81,7 +83,7 @@ class Blob:
 class Detection:
     uv1: np.ndarray | None
     uv2: np.ndarray | None
-    status: str  # "both" | "led1" | "led2" | "none" | "ambiguous" | "too_bright"
+    status: str  # "both" | "led1" | "led2" | "none" | "ambiguous" | "too_bright" | "warmup"
     mode: str  # "full" | "roi" (the pass that produced the result)
     blobs: list[Blob]  # every analysed candidate, with its classification or rejection
     blob1: Blob | None = None
@@ -105,10 +107,12 @@ class WandDetector:
         self._extent = 3.0
         self.stats = {"full": 0, "roi": 0, "roi_fallback": 0}
         self._static: list[list[float]] = []  # [u, v, led, consecutive full passes seen]
+        self._frames = 0  # since start or reset()
 
     def reset(self) -> None:
         self._prev = None
         self._static = []
+        self._frames = 0
 
     def _update_static(self, blobs: list[Blob], windows) -> set[int]:
         """Match this pass's classified blobs to remembered positions; return the indices of static ones.
@@ -145,6 +149,7 @@ class WandDetector:
             raise InputError(f"expected an (H, W, 3) uint8 BGR image, found {image.shape} {image.dtype}",
                              where="detector")
         cfg = self.config
+        self._frames += 1
         if cfg.roi and self._prev is not None:
             det = self._detect_roi(image)
             if det is not None and det.status == "both":
@@ -154,6 +159,9 @@ class WandDetector:
             self.stats["roi_fallback"] += 1
         det = self._detect_windows(image, [(0, 0, image.shape[1], image.shape[0])], "full")
         self.stats["full"] += 1
+        if cfg.warmup and self._frames < cfg.static_frames and det.found:
+            # a static indicator pair would pass every test on the very first frames: learn them first
+            det = Detection(None, None, "warmup", "full", det.blobs)
         self._update(det)
         return det
 

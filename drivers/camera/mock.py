@@ -38,10 +38,16 @@ class LedTruth:
     occluded: np.ndarray  # (2,) bool: hidden on purpose (occlusion=)
     radius_px: np.ndarray  # (2,) rendered diffuser radius
     blur_px: np.ndarray  # (2,) length of the motion streak over the exposure
+    glare: np.ndarray  # (2,) bool: the LED overlaps another light's glow (value > 160 within r + 3 px)
 
     @property
     def visible(self) -> np.ndarray:
         return self.in_image & ~self.occluded
+
+    @property
+    def clear(self) -> np.ndarray:
+        """Visible and not lost in another light's glare: what a detector can be asked to find."""
+        return self.visible & ~self.glare
 
     @property
     def separation_px(self) -> float:
@@ -232,8 +238,15 @@ class MockWandCamera(CameraSource):
             splat(img, uv_sub[i][vis_sub[i]], float(radius[i]), self.led_colours[i].emission_bgr, 700.0,
                   130.0 * s.bloom, max(1.0, 1.2 * float(radius[i])), s.psf)
         out = cv2.convertScaleAbs(img)  # rounds and saturates to 0..255 (all values are ≥ 0)
+        glare = np.zeros(2, bool)
+        for i in range(2):
+            if vis_mid[i]:
+                r = int(math.ceil(radius[i] + 3 + blur[i] / 2))
+                u, v = int(round(uv_mid[i, 0])), int(round(uv_mid[i, 1]))
+                win = bg[max(v - r, 0):v + r + 1, max(u - r, 0):u + r + 1]
+                glare[i] = win.size > 0 and float(win.max()) > 160.0  # clutter stays ≤ 150: this is a light
         truth = LedTruth(uv=np.where(vis_mid[:, None], uv_mid, np.nan), in_image=vis_mid, occluded=occluded,
-                         radius_px=radius, blur_px=blur)
+                         radius_px=radius, blur_px=blur, glare=glare)
         return out, truth
 
     # -- CameraSource ----------------------------------------------------------------------------

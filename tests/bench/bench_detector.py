@@ -9,6 +9,14 @@ Medians over all frames and rounds; the ratio is median(detector) / median(HSV) 
     .venv/bin/python tests/bench/bench_detector.py [--frames 40] [--rounds 15]
 
 Goal (issue 5): full-frame ≤ 2.5×, ROI ≤ 0.5×.
+
+    .venv/bin/python tests/bench/bench_detector.py --accuracy [--frames 300]
+
+prints instead the accuracy figures against the mock's truth for every 1280×720 camera of room12 (seed 1):
+centroid error median / p95, detection rate over frames with both LEDs visible, apart and clear of other
+lights' glare (LedTruth.clear), and wrong
+detections (an accepted blob > 2 px from the truth, or reported while hidden), with clutter and lamps, and
+again with static lights of the LEDs' own colours and 10 % occlusion.
 """
 
 from __future__ import annotations
@@ -23,13 +31,57 @@ from camnet.drivers.camera import open_camera
 from camnet.vision.detector import DetectorConfig, WandDetector
 
 
+def accuracy(frames: int) -> None:
+    from camnet.sim.scenarios import build_scenario
+
+    sc = build_scenario("room12", 1)
+    cams = [c for c in sc.camera_ids if (sc.intrinsics[c].width, sc.intrinsics[c].height) == (1280, 720)]
+    print(f"room12 seed 1, 1280×720 cameras {cams}, {frames} frames each from t0=5 s")
+    for label, extra in (("clutter + 12 lamps", "&lights=12"),
+                         ("+ 2 same-colour lights, 20 lamps, 10 % occlusion",
+                          "&lights=20&same_colour_lights=2&occlusion=0.1")):
+        errors, eligible, found, wrong, n, visible = [], 0, 0, 0, 0, 0
+        for c in cams:
+            det = WandDetector(DetectorConfig())
+            with open_camera(f"mock://wand?scenario=room12&camera={c}&seed=1&t0=5&frames={frames}{extra}") as cam:
+                for f in cam:
+                    n += 1
+                    d = det.detect(f.image)
+                    t = f.truth
+                    bad = False
+                    for i, uv in enumerate((d.uv1, d.uv2)):
+                        if uv is None:
+                            continue
+                        if not t.visible[i]:
+                            bad = True
+                            continue
+                        e = float(np.linalg.norm(uv - t.uv[i]))
+                        errors.append(e)
+                        bad |= e > 2.0
+                    wrong += bad
+                    if t.visible.all() and t.separation_px > 4 * float(t.radius_px.max()) + 6:
+                        visible += 1
+                        if t.clear.all():
+                            eligible += 1
+                            found += d.status == "both"
+        e = np.array(errors)
+        print(f"  {label}: frames {n}; centroid error median {np.median(e):.4f} px, p95 "
+              f"{np.percentile(e, 95):.4f} px, max {e.max():.3f} px; both found {found}/{eligible} = "
+              f"{found / eligible:.2%} (of {visible} frames with both visible and apart, {visible - eligible} "
+              f"had an LED in another light's glare); wrong detections {wrong}/{n} = {wrong / n:.3%}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--rounds", type=int, default=15)
     ap.add_argument("--extra", default="", help="extra mock:// options, e.g. '&lights=20&same_colour_lights=2'")
+    ap.add_argument("--accuracy", action="store_true", help="print accuracy figures instead of timings")
     args = ap.parse_args()
     cv2.setNumThreads(1)
+    if args.accuracy:
+        accuracy(args.frames)
+        return
     print(f"cv2 {cv2.__version__}, threads {cv2.getNumThreads()}, frames {args.frames}, rounds {args.rounds}")
     print(f"{'resolution':>11} {'HSV ms':>8} {'full ms':>8} {'full/HSV':>9} {'ROI ms':>8} {'ROI/HSV':>8} "
           f"{'ROI share':>9} {'found':>6}")

@@ -42,7 +42,7 @@ def test_mock_motion_blur_integrates_the_exposure():
     with open_camera(url + "&exposure=100") as a, open_camera(url + "&exposure=30000") as b:
         fa, fb = a.read(), b.read()
     assert fb.truth.blur_px[0] > 10 * fa.truth.blur_px[0] > 0
-    det = WandDetector(DetectorConfig(roi=False, max_elongation=50))
+    det = WandDetector(DetectorConfig(roi=False, max_elongation=50, warmup=False))
     da, db = det.detect(fa.image), det.detect(fb.image)
     assert db.blob1.elongation > 1.3 * da.blob1.elongation  # a 2.5 px streak on a ~4 px disc
     assert db.blob1.area_px > da.blob1.area_px
@@ -68,8 +68,8 @@ def test_video_round_trip_gives_the_same_detections(tmp_path: Path, mock_frames,
     for f in frames:
         wr.write(f.image)
     wr.release()
-    d_src = WandDetector(DetectorConfig(roi=False))
-    d_file = WandDetector(DetectorConfig(roi=False))
+    d_src = WandDetector(DetectorConfig(roi=False, warmup=False))
+    d_file = WandDetector(DetectorConfig(roi=False, warmup=False))
     with open_camera(f"file://{path}") as cam:
         back = list(cam)
         assert cam.dropped == 0

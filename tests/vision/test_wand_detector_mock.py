@@ -35,7 +35,7 @@ def _run(url: str, n: int, roi: bool = True):
                 errors.append(e)
                 bad |= e > 2.0
             wrong += bad
-            if t.visible.all() and t.separation_px > 4 * float(t.radius_px.max()) + 6:
+            if t.clear.all() and t.separation_px > 4 * float(t.radius_px.max()) + 6:
                 eligible += 1
                 found += d.status == "both"
     assert frames == n

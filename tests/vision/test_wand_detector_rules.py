@@ -12,6 +12,7 @@ from camnet.vision.colours import parse_colour
 from camnet.vision.detector import DetectorConfig, WandDetector
 
 RED = parse_colour("red").emission_bgr
+SINGLE = DetectorConfig(roi=False, warmup=False)  # one-frame tests: no tracking, no warm-up
 GREEN = parse_colour("green").emission_bgr
 
 
@@ -23,7 +24,7 @@ def frame(*lights) -> np.ndarray:
 
 
 def test_two_leds_are_found_at_their_centres():
-    d = WandDetector(DetectorConfig(roi=False)).detect(frame(((100.3, 80.7), 2.0, RED), ((180.6, 150.2), 2.0, GREEN)))
+    d = WandDetector(SINGLE).detect(frame(((100.3, 80.7), 2.0, RED), ((180.6, 150.2), 2.0, GREEN)))
     assert d.status == "both"
     assert np.linalg.norm(d.uv1 - (100.3, 80.7)) < 0.1 and np.linalg.norm(d.uv2 - (180.6, 150.2)) < 0.1
 
@@ -34,8 +35,7 @@ def test_two_leds_are_found_at_their_centres():
     (((250.0, 50.0), 25.0, RED), "size"),  # a red sign, far too big
 ])
 def test_distractors_are_rejected_for_their_reason(light, reason):
-    d = WandDetector(DetectorConfig(roi=False)).detect(frame(((100.3, 80.7), 2.0, RED), ((180.6, 150.2), 2.0, GREEN),
-                                                             light))
+    d = WandDetector(SINGLE).detect(frame(((100.3, 80.7), 2.0, RED), ((180.6, 150.2), 2.0, GREEN), light))
     assert d.status == "both"
     assert [b.reject for b in d.blobs if np.linalg.norm(b.uv - light[0]) < 5] == [reason]
 
@@ -44,18 +44,18 @@ def test_a_streak_too_long_is_rejected_for_shape():
     img = np.full((240, 320, 3), 40, np.float32)
     # a long exposure of a fast LED: the light spreads over the streak, bright enough to clip
     splat(img, np.stack([np.linspace(60, 120, 120), np.full(120, 100.0)], axis=1), 1.5, RED, 20000.0, 3000.0, 1.5)
-    d = WandDetector(DetectorConfig(roi=False)).detect(cv2.convertScaleAbs(img))
+    d = WandDetector(DetectorConfig(roi=False, warmup=False)).detect(cv2.convertScaleAbs(img))
     assert [b.reject for b in d.blobs] == ["shape"]
 
 
 def test_two_candidates_of_one_colour_make_the_frame_ambiguous_not_a_guess():
-    d = WandDetector(DetectorConfig(roi=False)).detect(frame(((100.0, 80.0), 2.0, RED), ((180.0, 150.0), 2.0, GREEN),
-                                                             ((260.0, 60.0), 2.0, RED)))
+    d = WandDetector(SINGLE).detect(frame(((100.0, 80.0), 2.0, RED), ((180.0, 150.0), 2.0, GREEN),
+                                          ((260.0, 60.0), 2.0, RED)))
     assert d.status == "ambiguous" and d.uv1 is None and d.uv2 is None
 
 
 def test_roi_tracking_follows_and_falls_back_when_the_wand_jumps():
-    det = WandDetector(DetectorConfig(roi=True))
+    det = WandDetector(DetectorConfig(roi=True, warmup=False))
     for k in range(5):
         d = det.detect(frame(((100.0 + 3 * k, 80.0), 2.0, RED), ((180.0 + 3 * k, 150.0), 2.0, GREEN)))
         assert d.status == "both" and d.mode == ("full" if k == 0 else "roi")
@@ -71,3 +71,16 @@ def test_config_errors():
         parse_colour("teal-ish")
     with pytest.raises(InputError, match=r"\(H, W, 3\) uint8"):
         WandDetector().detect(np.zeros((10, 10), np.uint8))
+
+
+def test_static_lights_are_learnt_during_warmup_then_ignored():
+    # a static pair of indicator lights of the LED colours and no wand: it must never be reported
+    det = WandDetector(DetectorConfig(roi=True))
+    still = frame(((60.0, 60.0), 1.5, RED), ((90.0, 70.0), 1.5, GREEN))
+    assert [det.detect(still).status for _ in range(6)] == ["warmup", "warmup", "none", "none", "none", "none"]
+    # the waved wand appears next to them: found, the indicators are rejected as static
+    for k in range(4):
+        img = frame(((60.0, 60.0), 1.5, RED), ((90.0, 70.0), 1.5, GREEN),
+                    ((150.0 + 4 * k, 120.0), 2.0, RED), ((200.0 + 4 * k, 170.0), 2.0, GREEN))
+        d = det.detect(img)
+        assert d.status == "both" and np.linalg.norm(d.uv1 - (150.0 + 4 * k, 120.0)) < 0.1
