@@ -211,7 +211,11 @@ class _Rng(Protocol):
 
 @dataclass(frozen=True)
 class TargetView:
-    """Read-only snapshot of one node's clustering state for one target."""
+    """Read-only snapshot of one node's clustering state for one target.
+
+    ``head_id``: itself when head; the head it joined / is joining / merges into; else None.
+    ``epoch``: its cluster's epoch (a member's as last heard from its head). ``members``: a head's list.
+    """
 
     state: State
     head_id: int | None
@@ -786,6 +790,8 @@ class ClusterProtocol:
         ts.head_id = None
 
     def _a_become_member(self, ts: _Target, msg: Any, now_s: float) -> None:
+        if isinstance(msg, JoinAck | Heartbeat):
+            ts.epoch = msg.epoch  # the cluster's epoch, as the head tells it
         ts.timers[Event.HEAD_SILENT] = now_s + self.params.head_silent_s
         ts.timers[Event.REFRESH_DUE] = now_s + self.params.member_refresh_s
 
@@ -800,6 +806,8 @@ class ClusterProtocol:
         self._join(ts, msg.src_id, now_s, first=True)
 
     def _a_heard_head(self, ts: _Target, msg: Any, now_s: float) -> None:
+        if isinstance(msg, JoinAck | Heartbeat | HeadAnnounce):
+            ts.epoch = msg.epoch
         ts.timers[Event.HEAD_SILENT] = now_s + self.params.head_silent_s
 
     def _a_refresh_lease(self, ts: _Target, msg: Any, now_s: float) -> None:

@@ -15,7 +15,8 @@ the loss goes on. Checked at every step:
 
 and, once the wands stop, every connected group of cameras that see a wand is covered by clusters
 (each camera head or member, at least one head per group) within LIVENESS_S. That bound is 4 s
-(80 steps): in 3000 seeded runs of this generator the worst was 48 steps (2.4 s) at 30 % loss.
+(80 steps): over 4000 worlds of this generator the worst was 40 steps (2.0 s), at 30 % loss
+(tests/bench/bench_cluster_coverage.py).
 """
 
 from __future__ import annotations

@@ -164,6 +164,7 @@ def test_head_that_loses_the_wand_hands_role_and_state_to_its_best_member():
     assert net.clusters(0) == {2: frozenset({1, 3})}
     assert net.nodes[0].state(0) is State.IDLE
     assert net.nodes[2].view(0).epoch == 1
+    assert net.nodes[1].view(0).epoch == net.nodes[3].view(0).epoch == 1  # members learn the new epoch
     got = [(i, o) for _, i, o in transfers(net.log)]
     assert (2, StateReceived(0, 0, "handoff", payload_of(0, 0))) in got
     assert (0, StateTransferDone(0, "handoff", 2, True)) in got
