@@ -188,8 +188,8 @@ class WandDetector:
         pred = self._predicted()
         wins = []
         for i in range(2):
-            speed = float(np.linalg.norm(self._vel[i]))
-            half = int(np.clip(3 * self._extent + speed + 6, cfg.roi_min_half_px, cfg.roi_max_half_px))
+            speed = math.hypot(self._vel[i][0], self._vel[i][1])
+            half = int(min(max(3 * self._extent + speed + 6, cfg.roi_min_half_px), cfg.roi_max_half_px))
             u, v = pred[i]
             x0, y0 = max(int(u) - half, 0), max(int(v) - half, 0)
             x1, y1 = min(int(u) + half + 1, w), min(int(v) + half + 1, h)
@@ -246,7 +246,7 @@ class WandDetector:
         x1, y1 = min(bx + bw + pad, w), min(by + bh + pad, h)
         hsv = cv2.cvtColor(image[y0:y1, x0:x1], cv2.COLOR_BGR2HSV)
         V = cv2.extractChannel(hsv, 2)
-        for k, (ox, oy, ow, oh) in enumerate(boxes):  # keep neighbours' light out of this blob
+        for k, (ox, oy, ow, oh) in enumerate(boxes if len(boxes) > 1 else ()):  # keep neighbours' light out
             if k != j and ox < x1 and ox + ow > x0 and oy < y1 and oy + oh > y0:
                 V[max(oy - y0, 0):max(oy + oh - y0, 0), max(ox - x0, 0):max(ox + ow - x0, 0)] = 0
         vmin, vmax, _, _ = cv2.minMaxLoc(V)
@@ -269,27 +269,36 @@ class WandDetector:
         around = cv2.mean(patch, mask=cv2.compare(W, 0, cv2.CMP_EQ)) if area < W.size else (0.0, 0.0, 0.0)
         eb, eg, er = (max(inside[c] - around[c], 0.0) for c in range(3))
         hue_deg, excess_sat, _ = _hsv_deg(er, eg, eb)
-        white = cv2.countNonZero(cv2.inRange(hsv, (0, 0, 250), (179, 60, 255)))
-        n_sat = cv2.countNonZero(cv2.inRange(V, 250, 255))
-        d1 = hue_distance_deg(hue_deg, cfg.led1.hue_deg)
-        d2 = hue_distance_deg(hue_deg, cfg.led2.hue_deg)
-        blob = Blob(np.array([u, v]), area, int(vmax), n_sat, white, hue_deg, excess_sat, elong)
+        d1 = abs(hue_deg - cfg.led1.hue_deg) % 360.0
+        d1 = min(d1, 360.0 - d1)
+        d2 = abs(hue_deg - cfg.led2.hue_deg) % 360.0
+        d2 = min(d2, 360.0 - d2)
+        blob = Blob(np.array([u, v]), area, int(vmax), 0, 0, hue_deg, excess_sat, elong)
         if area < cfg.min_area_px or area > cfg.max_area_px:
             blob.reject = "size"
         elif elong > cfg.max_elongation:
             blob.reject = "shape"
-        elif excess_sat < cfg.min_excess_saturation or white > cfg.max_white_fraction * area:
+        elif excess_sat < cfg.min_excess_saturation:
             blob.reject = "saturation"
         elif min(d1, d2) > cfg.hue_tolerance_deg:
             blob.reject = "colour"
         else:
-            blob.led = 1 if d1 <= d2 else 2
+            blob.white_px = cv2.countNonZero(cv2.inRange(hsv, (0, 0, 250), (179, 60, 255)))
+            if blob.white_px > cfg.max_white_fraction * area:
+                blob.reject = "saturation"
+            else:
+                blob.led = 1 if d1 <= d2 else 2
+                blob.saturated_px = cv2.countNonZero(cv2.inRange(V, 250, 255))
         return blob
 
     def _pair(self, blobs: list[Blob], mode: str, static: set[int]) -> Detection:
         cfg = self.config
         pred = self._predicted()
-        gate = [cfg.gate_px + float(np.linalg.norm(self._vel[i])) for i in range(2)]
+        gate = [cfg.gate_px + math.hypot(self._vel[i][0], self._vel[i][1]) for i in range(2)]
+
+        def dist(b: Blob, p) -> float:
+            return math.hypot(b.uv[0] - p[0], b.uv[1] - p[1])
+
         static_ids = {id(blobs[i]) for i in static}
         cands: list[list[Blob]] = []
         for led in (1, 2):
@@ -297,22 +306,21 @@ class WandDetector:
             moving = [b for b in c if id(b) not in static_ids]
             # the wand is waved: moving candidates beat static ones; a static light is only an LED that
             # the tracker followed as it slowed down
-            c = moving or [b for b in c if pred is not None
-                           and np.linalg.norm(b.uv - pred[led - 1]) <= gate[led - 1]]
+            c = moving or [b for b in c if pred is not None and dist(b, pred[led - 1]) <= gate[led - 1]]
             for b in blobs:
                 if b.led == led and id(b) in static_ids and b not in c:
                     b.reject = "static"
             if pred is not None:
-                near = [b for b in c if np.linalg.norm(b.uv - pred[led - 1]) <= gate[led - 1]]
+                near = [b for b in c if dist(b, pred[led - 1]) <= gate[led - 1]]
                 c = near if (near or mode == "roi") else c
             cands.append(c)
         c1, c2 = cands
-        prev_sep = float(np.linalg.norm(self._prev[0] - self._prev[1])) if self._prev is not None else None
+        prev_sep = (math.hypot(*(self._prev[0] - self._prev[1]))) if self._prev is not None else None
 
         def plausible(a: Blob, b: Blob, strict: bool) -> bool:
             if id(a) in static_ids and id(b) in static_ids:
                 return False  # both ends still: not a wand being waved
-            sep = float(np.linalg.norm(a.uv - b.uv))
+            sep = math.hypot(a.uv[0] - b.uv[0], a.uv[1] - b.uv[1])
             if not cfg.min_separation_px <= sep <= cfg.max_separation_px:
                 return False
             if strict and prev_sep:
