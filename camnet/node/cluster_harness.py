@@ -129,13 +129,18 @@ class LockstepNetwork:
     """Every node runs a ClusterProtocol; frames reach one-hop neighbours one step later unless lost.
 
     ``loss``: probability that one receiver misses one frame (independent, seeded by ``seed``).
+    ``max_extra_delay_steps``: each delivery is late by U{0..this} more steps, which reorders frames.
+    Links are judged when a frame is sent.
     """
 
     def __init__(self, neighbours: Neighbours, params: ClusterParams | None = None, *, loss: float = 0.0,
-                 seed: int = 0, dt_s: float = 0.05, t0_s: float = 0.0,
+                 seed: int = 0, dt_s: float = 0.05, t0_s: float = 0.0, max_extra_delay_steps: int = 0,
                  state_provider: Callable[[int, int], bytes] | None = None) -> None:
         if not 0.0 <= loss < 1.0:
             raise ValueError(f"loss must be in [0, 1), got {loss}")
+        if max_extra_delay_steps < 0:
+            raise ValueError(f"max_extra_delay_steps must be >= 0, got {max_extra_delay_steps}")
+        self.max_extra_delay_steps = max_extra_delay_steps
         self.neighbours = {i: frozenset(n) for i, n in neighbours.items()}
         self.loss = loss
         self.dt_s = dt_s
@@ -146,7 +151,9 @@ class LockstepNetwork:
             provider = (lambda tid, i=i: state_provider(i, tid)) if state_provider else None
             self.nodes[i] = ClusterProtocol(i, params, rng=random.Random(seed * 1_000_003 + i),
                                             state_provider=provider)
-        self._in_flight: list[tuple[int, int | None, bytes]] = []
+        self._in_flight: list[tuple[int, int, int, int, bytes]] = []  # (due step, order, receiver, src, frame)
+        self._step_no = 0
+        self._order = 0
         self._seeing: dict[int, set[int]] = {}
         self.log: list[StepLog] = []
 
@@ -155,15 +162,11 @@ class LockstepNetwork:
         now = self.t_s
         rec = StepLog(now)
         outs: dict[int, list[Output]] = {i: [] for i in self.nodes}
-        frames, self._in_flight = self._in_flight, []
-        for src, to, data in frames:
-            receivers = self.neighbours[src] if to is None else (
-                {to} & self.neighbours[src])  # a unicast reaches its addressee only if in range
-            for r in sorted(receivers):
-                if self.loss and self._rng.random() < self.loss:
-                    continue
-                rec.received_bits += 8 * len(data)
-                outs[r] += self.nodes[r].on_bytes(data, now)
+        due = sorted(f for f in self._in_flight if f[0] <= self._step_no)
+        self._in_flight = [f for f in self._in_flight if f[0] > self._step_no]
+        for _, _, r, _, data in due:
+            rec.received_bits += 8 * len(data)
+            outs[r] += self.nodes[r].on_bytes(data, now)
         for tid in sorted(set(seeing) | set(self._seeing)):
             now_seeing = seeing.get(tid, {})
             for i in sorted(self.nodes):
@@ -181,11 +184,22 @@ class LockstepNetwork:
                     data = o.msg.encode()
                     rec.sent[o.msg.NAME] += 1
                     rec.sent_bits += 8 * len(data)
-                    self._in_flight.append((i, o.to, data))
+                    self._transmit(i, o.to, data)
         rec.outputs = {i: o for i, o in outs.items() if o}
         self.log.append(rec)
         self.t_s = now + self.dt_s
+        self._step_no += 1
         return rec
+
+    def _transmit(self, src: int, to: int | None, data: bytes) -> None:
+        # a unicast reaches its addressee only if it is in range
+        receivers = self.neighbours[src] if to is None else {to} & self.neighbours[src]
+        for r in sorted(receivers):
+            if self.loss and self._rng.random() < self.loss:
+                continue
+            delay = 1 + (self._rng.randint(0, self.max_extra_delay_steps) if self.max_extra_delay_steps else 0)
+            self._in_flight.append((self._step_no + delay, self._order, r, src, data))
+            self._order += 1
 
     def set_neighbours(self, neighbours: Neighbours) -> None:
         """Change the radio links (a link comes up or goes down); same node set."""

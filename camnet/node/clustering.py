@@ -246,7 +246,7 @@ TRANSITIONS: tuple[Transition, ...] = (
     Transition(S.IDLE, E.RX_HANDOFF, "names_me", "refuse_handoff", S.IDLE),
     # candidate: election rounds among the one-hop nodes that see the target
     Transition(S.CANDIDATE, E.LOST, None, None, S.IDLE),
-    Transition(S.CANDIDATE, E.RX_BEACON, None, "join_sender", S.JOINING),
+    Transition(S.CANDIDATE, E.RX_BEACON, "sender_has_room", "join_sender", S.JOINING),
     Transition(S.CANDIDATE, E.RX_HANDOFF, "names_me", "take_over", S.HEAD),
     Transition(S.CANDIDATE, E.RX_ELECT, "sender_outranks_me", "note_rival", S.CANDIDATE),
     Transition(S.CANDIDATE, E.RX_ELECT, None, "reassert", S.CANDIDATE),
@@ -284,7 +284,7 @@ TRANSITIONS: tuple[Transition, ...] = (
     Transition(S.HEAD, E.RX_JOIN, None, "refuse_join", S.HEAD),
     Transition(S.HEAD, E.RX_LEAVE, None, "remove_member", S.HEAD),
     Transition(S.HEAD, E.RX_ELECT, None, "answer_beacon", S.HEAD),
-    Transition(S.HEAD, E.RX_BEACON, "sender_outranks_me_as_head", "yield_to_sender", S.MERGING),
+    Transition(S.HEAD, E.RX_BEACON, "better_head_with_room", "yield_to_sender", S.MERGING),
     Transition(S.HEAD, E.RX_BEACON, None, "answer_beacon", S.HEAD),
     Transition(S.HEAD, E.RX_MERGE, "names_me", "absorb_merge", S.HEAD),
     Transition(S.HEAD, E.RX_HANDOFF, "names_me", "absorb_handoff", S.HEAD),
@@ -299,7 +299,6 @@ TRANSITIONS: tuple[Transition, ...] = (
     # merging: the yielding head joins the winner; its HANDOFF_ACK confirms the merge and the membership
     Transition(S.MERGING, E.LOST, None, "abandon_merge", S.IDLE),
     Transition(S.MERGING, E.RX_HANDOFF_ACK, "acks_my_transfer", "merge_confirmed", S.MEMBER),
-    Transition(S.MERGING, E.RX_JOIN_NACK, "from_head", "merge_failed", S.CANDIDATE),
     Transition(S.MERGING, E.RX_HANDOFF, "names_me", "refuse_handoff", S.MERGING),
     Transition(S.MERGING, E.MERGE_TIMEOUT, "merge_retries_left", "resend_merge", S.MERGING),
     Transition(S.MERGING, E.MERGE_TIMEOUT, None, "merge_failed", S.CANDIDATE),
@@ -320,7 +319,8 @@ GUARDS: dict[str, str] = {
     "join_retries_left": "fewer than join_retries JOINs sent",
     "has_members": "the cluster has at least one member",
     "member_or_room": "the sender is a member already or there are fewer than max_members",
-    "sender_outranks_me_as_head": "the other head's (rank criterion, -id) > mine",
+    "better_head_with_room": "the other head's (rank criterion, -id) > mine and it has < max_members",
+    "sender_has_room": "the beacon's head has fewer than max_members members",
     "from_successor": "the sender is the member I am handing off to",
     "acks_my_transfer": "from the node I am handing off / merging to, for my current transfer_id",
     "from_successor_others_left": "from my successor (refusing), and untried members remain",
@@ -723,8 +723,13 @@ class ClusterProtocol:
     def _g_member_or_room(self, ts: _Target, msg: Any, now_s: float) -> bool:
         return msg.src_id in ts.members or len(ts.members) < self.params.max_members
 
-    def _g_sender_outranks_me_as_head(self, ts: _Target, msg: Any, now_s: float) -> bool:
-        return _rank(msg.criterion, msg.src_id) > _rank(ts.rank, self.node_id)
+    def _g_better_head_with_room(self, ts: _Target, msg: Any, now_s: float) -> bool:
+        return (_rank(msg.criterion, msg.src_id) > _rank(ts.rank, self.node_id)
+                and self._g_sender_has_room(ts, msg, now_s))
+
+    def _g_sender_has_room(self, ts: _Target, msg: Any, now_s: float) -> bool:
+        n = msg.n_members if isinstance(msg, HeadAnnounce) else len(msg.members)
+        return n < self.params.max_members  # a full head would refuse: do not keep asking it
 
     def _g_from_successor(self, ts: _Target, msg: Any, now_s: float) -> bool:
         return msg.src_id == ts.successor
@@ -855,7 +860,7 @@ class ClusterProtocol:
 
     def _a_absorb_merge(self, ts: _Target, msg: Any, now_s: float) -> None:
         ts.members[msg.src_id] = _Member(msg.criterion, now_s)
-        if len(ts.members) > self.params.max_members:  # keep the limit: drop the weakest other member
+        if len(ts.members) > self.params.max_members:  # it filled up since its beacon: drop the weakest
             weakest = min((m for m in ts.members if m != msg.src_id),
                           key=lambda m: _rank(ts.members[m].criterion, m))
             del ts.members[weakest]
@@ -926,11 +931,22 @@ def _label(row: Transition) -> str:
     return text
 
 
-def transition_diagram() -> str:
-    """Mermaid ``stateDiagram-v2`` text of TRANSITIONS (one edge per row, self-loops included)."""
+def transition_diagram(*, compact: bool = False) -> str:
+    """Mermaid ``stateDiagram-v2`` text of TRANSITIONS: one edge per row, self-loops included; or, with
+    ``compact``, one edge per pair of different states labelled with the events that take it."""
     lines = ["stateDiagram-v2", f"    [*] --> {State.IDLE.value}"]
+    if not compact:
+        for row in TRANSITIONS:
+            lines.append(f"    {row.state.value} --> {row.next.value}: {_label(row)}")
+        return "\n".join(lines) + "\n"
+    edges: dict[tuple[State, State], list[str]] = {}
     for row in TRANSITIONS:
-        lines.append(f"    {row.state.value} --> {row.next.value}: {_label(row)}")
+        if row.next is not row.state:
+            events = edges.setdefault((row.state, row.next), [])
+            if row.event.value not in events:
+                events.append(row.event.value)
+    for (a, b), events in edges.items():
+        lines.append(f"    {a.value} --> {b.value}: {', '.join(events)}")
     return "\n".join(lines) + "\n"
 
 
@@ -944,6 +960,8 @@ def transition_table_markdown() -> str:
     return "\n".join(out) + "\n"
 
 
+OVERVIEW_BEGIN = "<!-- BEGIN GENERATED: overview_diagram -->"
+OVERVIEW_END = "<!-- END GENERATED: overview_diagram -->"
 DIAGRAM_BEGIN = "<!-- BEGIN GENERATED: transition_diagram -->"
 DIAGRAM_END = "<!-- END GENERATED: transition_diagram -->"
 TABLE_BEGIN = "<!-- BEGIN GENERATED: transition_table -->"
@@ -953,6 +971,7 @@ TABLE_END = "<!-- END GENERATED: transition_table -->"
 def generated_sections() -> dict[tuple[str, str], str]:
     """What docs/clustering.md holds between each pair of markers."""
     return {
+        (OVERVIEW_BEGIN, OVERVIEW_END): "```mermaid\n" + transition_diagram(compact=True) + "```\n",
         (DIAGRAM_BEGIN, DIAGRAM_END): "```mermaid\n" + transition_diagram() + "```\n",
         (TABLE_BEGIN, TABLE_END): transition_table_markdown(),
     }

@@ -2,9 +2,9 @@
 
 Runs the property test's own generator and checks (tests/node/test_cluster_protocol_properties.py,
 ``simulate``) on ``--examples`` hypothesis-drawn worlds — unit-disk topologies of 3–12 cameras, smooth
-wand walks, one or two wands, 0–30 % loss — and prints how many broke an invariant, the distribution
-of the time to cover every seeing group after the wands stop (against the test's bound as baseline),
-and how handoffs and merges ended.
+wand walks, one or two wands, 0–30 % loss, 0–2 steps of extra delay — and prints how many broke an
+invariant, the distribution of the time to cover every seeing group after the wands stop (against
+the test's bound as baseline), and how handoffs and merges ended.
 
     .venv/bin/python tests/bench/bench_cluster_coverage.py --examples 4000
 """
@@ -32,7 +32,7 @@ def main() -> None:
     props = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(props)
 
-    covered, by_loss, failing, tally = [], {}, [], Counter()
+    covered, by_loss, by_delay, failing, tally = [], {}, {}, [], Counter()
 
     @settings(max_examples=args.examples, deadline=None, database=None, suppress_health_check=list(HealthCheck))
     @given(props.worlds())
@@ -44,6 +44,7 @@ def main() -> None:
         steps = covered_after
         covered.append(steps)
         by_loss.setdefault(world["loss"], []).append(steps)
+        by_delay.setdefault(world["max_extra_delay_steps"], []).append(steps)
         for r in net.log:
             for outs in r.outputs.values():
                 for o in outs:
@@ -65,6 +66,9 @@ def main() -> None:
         for loss in sorted(by_loss):
             v = by_loss[loss]
             print(f"   loss {loss:.1f}: n={len(v)}, median {statistics.median(v)}, max {max(v)}")
+        for delay in sorted(by_delay):
+            v = by_delay[delay]
+            print(f"   extra delay up to {delay} step(s): n={len(v)}, median {statistics.median(v)}, max {max(v)}")
     print("transfers:", dict(sorted(tally.items())))
 
 

@@ -34,6 +34,13 @@ def test_diagram_has_one_edge_per_table_row():
         assert edge.strip().startswith(f"{row.state.value} --> {row.next.value}: {row.event.value}")
 
 
+def test_overview_has_one_edge_per_pair_of_different_states():
+    edges = [ln.split(":")[0].strip() for ln in transition_diagram(compact=True).splitlines()
+             if "-->" in ln and "[*]" not in ln]
+    pairs = {f"{r.state.value} --> {r.next.value}" for r in TRANSITIONS if r.next is not r.state}
+    assert sorted(edges) == sorted(pairs)
+
+
 def test_every_parameter_and_default_is_documented():
     text = DOC.read_text(encoding="utf-8")
     for f in dataclasses.fields(ClusterParams):

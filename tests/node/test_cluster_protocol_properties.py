@@ -3,7 +3,8 @@
 Each example: 3–12 cameras in the unit square, radio range 0.2–0.7, one or two wands on smooth random
 walks of 1–5 s at 0.2–1 unit/s (a camera sees a wand within its sensing radius 0.15–0.6, with optional
 detector flicker: a 5 % chance of missing a frame), 0–30 % independent
-loss per receiver per frame, 50 ms lock-step, one step of latency. After the walk the wands stop and
+loss per receiver per frame, 50 ms lock-step, one step of latency plus up to 0–2 extra steps per
+delivery (which reorders frames). After the walk the wands stop and
 the loss goes on. Checked at every step:
 
 * a member's head is a one-hop neighbour; no node is in two clusters of one wand; only cameras that
@@ -72,6 +73,7 @@ def worlds(draw):
         "walks": walks,
         "flicker": draw(st.sampled_from([0.0, 0.05])),
         "loss": draw(st.sampled_from([0.0, 0.1, 0.2, 0.3])),
+        "max_extra_delay_steps": draw(st.sampled_from([0, 0, 1, 2])),
         "seed": draw(st.integers(0, 2**20)),
     }
 
@@ -99,7 +101,7 @@ def simulate(world, params=PARAMS):
 
     nb = unit_disk_graph(world["points"], world["radio_range"])
     net = LockstepNetwork(nb, params, loss=world["loss"], seed=world["seed"], dt_s=DT_S,
-                          state_provider=payload)
+                          max_extra_delay_steps=world["max_extra_delay_steps"], state_provider=payload)
     rng = random.Random(world["seed"])
     flicker = iter(lambda: rng.random(), None)
     no_flicker = iter(lambda: 1.0, None)

@@ -133,6 +133,23 @@ def test_full_head_refuses_and_the_refused_node_starts_an_election():
     assert joiner.state(0) is State.CANDIDATE and sends(out, Elect)
 
 
+def test_a_full_head_is_neither_joined_nor_merged_into():
+    params = ClusterParams(elect_jitter_s=0.0, max_members=1)
+    c = ClusterProtocol(6, params)
+    c.on_detect(0, 0.3, 0.0)
+    c.on_message(Heartbeat(1, 0, 0, 0.9, (5,)), 0.01)  # better head, but full
+    assert c.state(0) is State.CANDIDATE
+    c.on_message(Heartbeat(2, 0, 0, 0.1, ()), 0.02)  # a head with room
+    assert c.state(0) is State.JOINING and c.view(0).head_id == 2
+    h = ClusterProtocol(7, params)
+    h.on_detect(0, 0.5, 0.0)
+    h.on_tick(0.2)
+    h.on_message(Heartbeat(1, 0, 0, 0.9, (5,)), 0.21)
+    assert h.state(0) is State.HEAD  # stays: the better head has no room for it
+    h.on_message(HeadAnnounce(1, 0, 0, 0.9, 0), 0.22)
+    assert h.state(0) is State.MERGING
+
+
 def test_join_is_retried_then_abandoned_for_an_election():
     p = ClusterProtocol(3, P)
     p.on_message(HeadAnnounce(1, 0, 0, 0.9, 0), 0.0)
