@@ -51,7 +51,7 @@ class DetectorConfig:
     static_frames: int = 3  # a candidate at the same place (±static_px) in this many consecutive frames is
     static_px: float = 0.4  # static, and rejected: indicator LEDs, lamps (a wand held still is ignored)
 
-    warmup: bool = True  # the first static_frames − 1 frames after start/reset only learn the static lights
+    warmup: bool = True  # the first frame after start/reset only learns where lights are (see docs/detector.md)
 
     def validate(self) -> None:
         if not 1 <= self.bright_threshold <= 255:
@@ -114,7 +114,7 @@ class WandDetector:
         self._static = []
         self._frames = 0
 
-    def _update_static(self, blobs: list[Blob], windows) -> set[int]:
+    def _update_static(self, blobs: list[Blob], windows, min_count: int) -> set[int]:
         """Match this pass's classified blobs to remembered positions; return the indices of static ones.
         Remembered positions inside the searched windows that were not seen again are forgotten."""
         cfg = self.config
@@ -127,7 +127,7 @@ class WandDetector:
                 if e[2] == b.led and abs(e[0] - b.uv[0]) <= cfg.static_px and abs(e[1] - b.uv[1]) <= cfg.static_px:
                     e[3] += 1
                     seen[si] = True
-                    if e[3] >= cfg.static_frames:
+                    if e[3] >= min_count:
                         static.add(bi)
                     break
             else:
@@ -159,8 +159,8 @@ class WandDetector:
             self.stats["roi_fallback"] += 1
         det = self._detect_windows(image, [(0, 0, image.shape[1], image.shape[0])], "full")
         self.stats["full"] += 1
-        if cfg.warmup and self._frames < cfg.static_frames and det.found:
-            # a static indicator pair would pass every test on the very first frames: learn them first
+        if cfg.warmup and self._frames == 1 and det.found:
+            # a static indicator pair would pass every test on the very first frame: see it twice first
             det = Detection(None, None, "warmup", "full", det.blobs)
         self._update(det)
         return det
@@ -226,7 +226,9 @@ class WandDetector:
                 boxes.append((bx + x0, by + y0, bw, bh))
                 owners.append((g, x0, y0))
         blobs = [self._analyse(image, box, boxes, j, *owners[j]) for j, box in enumerate(boxes)]
-        static = self._update_static(blobs, windows)
+        # while warming up, "still at last frame's place" is all the evidence there is
+        warming = cfg.warmup and self._frames < cfg.static_frames
+        static = self._update_static(blobs, windows, 2 if warming else cfg.static_frames)
         return self._pair(blobs, mode, static)
 
     def _analyse(self, image: np.ndarray, box, boxes, j: int, g=None, ox: int = 0, oy: int = 0) -> Blob:

@@ -77,7 +77,7 @@ def test_static_lights_are_learnt_during_warmup_then_ignored():
     # a static pair of indicator lights of the LED colours and no wand: it must never be reported
     det = WandDetector(DetectorConfig(roi=True))
     still = frame(((60.0, 60.0), 1.5, RED), ((90.0, 70.0), 1.5, GREEN))
-    assert [det.detect(still).status for _ in range(6)] == ["warmup", "warmup", "none", "none", "none", "none"]
+    assert [det.detect(still).status for _ in range(5)] == ["warmup", "none", "none", "none", "none"]
     # the waved wand appears next to them: found, the indicators are rejected as static
     for k in range(4):
         img = frame(((60.0, 60.0), 1.5, RED), ((90.0, 70.0), 1.5, GREEN),
