@@ -2,7 +2,7 @@
 
 Runs the property test's own generator and checks (tests/node/test_cluster_protocol_properties.py,
 ``simulate``) on ``--examples`` hypothesis-drawn worlds — unit-disk topologies of 3–12 cameras, smooth
-wand walks, one or two wands, 0–30 % loss, 0–2 steps of extra delay — and prints how many broke an
+wand walks, one or two wands, 0–30 % loss, 0–2 steps of extra delay, max_members 2 or 64 — and prints how many broke an
 invariant, the distribution of the time to cover every seeing group after the wands stop (against
 the test's bound as baseline), and how handoffs and merges ended.
 
@@ -32,7 +32,7 @@ def main() -> None:
     props = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(props)
 
-    covered, by_loss, by_delay, failing, tally = [], {}, {}, [], Counter()
+    covered, by_loss, by_delay, by_cap, failing, tally = [], {}, {}, {}, [], Counter()
 
     @settings(max_examples=args.examples, deadline=None, database=None, suppress_health_check=list(HealthCheck))
     @given(props.worlds())
@@ -45,6 +45,7 @@ def main() -> None:
         covered.append(steps)
         by_loss.setdefault(world["loss"], []).append(steps)
         by_delay.setdefault(world["max_extra_delay_steps"], []).append(steps)
+        by_cap.setdefault(world["max_members"], []).append(steps)
         for r in net.log:
             for outs in r.outputs.values():
                 for o in outs:
@@ -69,6 +70,9 @@ def main() -> None:
         for delay in sorted(by_delay):
             v = by_delay[delay]
             print(f"   extra delay up to {delay} step(s): n={len(v)}, median {statistics.median(v)}, max {max(v)}")
+        for cap in sorted(by_cap):
+            v = by_cap[cap]
+            print(f"   max_members {cap}: n={len(v)}, median {statistics.median(v)}, max {max(v)}")
     print("transfers:", dict(sorted(tally.items())))
 
 

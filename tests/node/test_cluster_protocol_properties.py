@@ -22,6 +22,7 @@ and, once the wands stop, every connected group of cameras that see a wand is co
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from hypothesis import HealthCheck, given, settings
@@ -74,6 +75,7 @@ def worlds(draw):
         "flicker": draw(st.sampled_from([0.0, 0.05])),
         "loss": draw(st.sampled_from([0.0, 0.1, 0.2, 0.3])),
         "max_extra_delay_steps": draw(st.sampled_from([0, 0, 1, 2])),
+        "max_members": draw(st.sampled_from([64, 64, 64, 2])),  # 2: full clusters, refusals
         "seed": draw(st.integers(0, 2**20)),
     }
 
@@ -95,10 +97,12 @@ def seeing_at(world, wands, flicker_draws):
     return out
 
 
-def simulate(world, params=PARAMS):
+def simulate(world, params=None):
     """Run the walk then the hold phase; return (network, problems, steps to coverage after the stop)."""
     import random
 
+    if params is None:
+        params = dataclasses.replace(PARAMS, max_members=world["max_members"])
     nb = unit_disk_graph(world["points"], world["radio_range"])
     net = LockstepNetwork(nb, params, loss=world["loss"], seed=world["seed"], dt_s=DT_S,
                           max_extra_delay_steps=world["max_extra_delay_steps"], state_provider=payload)
@@ -184,9 +188,11 @@ def test_without_loss_the_clusters_settle_and_stop_changing(world):
     changes = [(r.t_s, i, o) for r in last for i, outs in r.outputs.items() for o in outs
                if isinstance(o, RoleChanged)]
     assert changes == []
-    for tid in range(world["n_wands"]):  # settled: no two heads of one wand within radio range
-        heads = set(net.clusters(tid))
-        assert all(not (net.neighbours[h] & heads) for h in heads)
+    for tid in range(world["n_wands"]):  # settled: heads of one wand in range of each other only if full
+        cl = net.clusters(tid)
+        for h in cl:
+            for g in net.neighbours[h] & set(cl):
+                assert len(cl[h]) >= world["max_members"] or len(cl[g]) >= world["max_members"], (h, g)
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
