@@ -56,6 +56,8 @@ def capture_cmd(
     duration_s: float = typer.Option(None, "--duration-s", help="Stop after this many seconds."),
     wall_clock: bool = typer.Option(False, "--wall-clock", help="Write monotonic capture stamps as Unix time "
                                     "(for cameras on several NTP/PTP-synced machines)."),
+    append: bool = typer.Option(False, "--append", help="Add to an existing file (this camera's old rows are "
+                                "replaced, other cameras' kept): one file for the whole network."),
     led1: str = LED1, led2: str = LED2, bright_threshold: int = BRIGHT, roi: bool = ROI,
 ) -> None:
     """Detect the wand in every frame and record the observations (for `camnet calibrate solve`).
@@ -63,12 +65,12 @@ def capture_cmd(
     Timestamps are the frames' capture times in seconds (V4L2/DepthAI: this machine's monotonic clock, or
     Unix time with --wall-clock; mock: the scenario clock). Ctrl-C stops and still writes the file.
 
-    Example: camnet capture "mock://wand?scenario=room12&camera=3&seed=1&frames=300" --record cam3.csv
+    Example: camnet capture "mock://wand?scenario=room12&camera=3&seed=1&frames=300" --record obs.csv --append
     """
     from camnet.vision.commands import LoopOptions, run_capture
 
     typer.echo(run_capture(url, record, _detector_config(led1, led2, bright_threshold, roi), camera_id=camera_id,
-                           loop=LoopOptions(frames, duration_s), wall_clock=wall_clock))
+                           loop=LoopOptions(frames, duration_s), wall_clock=wall_clock, append=append))
 
 
 @wand.command("check")

@@ -67,8 +67,8 @@ def _camera_id(cam, given: str | None) -> str:
 
 # ---- capture -------------------------------------------------------------------------------------
 def run_capture(url: str, record: Path, detector_config, *, camera_id: str | None = None,
-                loop: LoopOptions | None = None, wall_clock: bool = False) -> str:
-    from camnet.calib.formats import write_observations
+                loop: LoopOptions | None = None, wall_clock: bool = False, append: bool = False) -> str:
+    from camnet.calib.formats import Observations, read_observations, write_observations
     from camnet.drivers.camera import open_camera
     from camnet.vision.detector import WandDetector
     from camnet.vision.records import ObservationRecorder
@@ -90,13 +90,22 @@ def run_capture(url: str, record: Path, detector_config, *, camera_id: str | Non
         except KeyboardInterrupt:
             interrupted = True  # keep what was captured
         dropped = cam.dropped
-    write_observations(record, rec.observations())
+    obs = rec.observations()
+    kept_rows = 0
+    if append and Path(record).is_file():  # other cameras' rows stay; this camera's old rows are replaced
+        old = read_observations(record)
+        keep = np.array([str(c) != cid for c in old.camera_id], dtype=bool)
+        kept_rows = int(keep.sum())
+        obs = Observations(np.concatenate([old.camera_id[keep], obs.camera_id]),
+                           np.concatenate([old.timestamp[keep], obs.timestamp]),
+                           np.concatenate([old.uv1[keep], obs.uv1]), np.concatenate([old.uv2[keep], obs.uv2]))
+    write_observations(record, obs)
     n = sum(counts.values())
     el = time.monotonic() - t0
     return (f"{'interrupted: ' if interrupted else ''}{n} frames in {el:.1f} s ({n / max(el, 1e-9):.1f} fps), "
             f"{dropped} dropped; both LEDs {counts['both']}, one LED {counts['led1'] + counts['led2']}, "
             f"none {counts['none']}, ambiguous {counts['ambiguous']}; wrote {len(rec)} rows for camera {cid} "
-            f"to {record}")
+            f"to {record}" + (f" (kept {kept_rows} rows of other cameras)" if append else ""))
 
 
 # ---- wand check ----------------------------------------------------------------------------------

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import cv2
@@ -107,3 +108,13 @@ def test_mock_frame_depends_on_time_not_on_frame_rate():
         fb = [b.read() for _ in range(2)][1]  # t = 20 + 1/15
     assert fa.t_capture_ns == fb.t_capture_ns
     assert np.array_equal(fa.image, fb.image)
+
+
+def test_realtime_mock_that_cannot_keep_up_counts_dropped_frames():
+    # 1000 fps on the wall clock is faster than rendering: frames are skipped and counted, as on a real camera
+    with open_camera("mock://wand?scenario=room12&camera=0&seed=1&fps=1000&realtime=1&frames=5000"
+                     "&width=320&height=180") as cam:
+        got = [cam.read() for _ in range(15)]
+        seqs = [f.seq for f in got]
+        assert cam.dropped > 0
+        assert cam.dropped == sum(b - a - 1 for a, b in itertools.pairwise(seqs))
