@@ -14,7 +14,8 @@ app = typer.Typer(help="Simulated camera networks: scenarios (synthetic worlds) 
 
 @app.command("scenario")
 def scenario_cmd(
-    name: str = typer.Argument(..., help="Scenario name from configs/scenarios/ (e.g. cube50, room12) or a .toml path."),
+    name: str = typer.Argument(..., help="Scenario name from configs/scenarios/ (e.g. cube50, room12) "
+                               "or a .toml path."),
     out: Path = typer.Option(..., "--out", "-o", help="Directory to write observations.csv, intrinsics.json, "
                              "ground_truth.json into (created)."),
     seed: int = typer.Option(0, "--seed", "-s", help="Random seed: the same seed gives the same files."),
@@ -22,7 +23,8 @@ def scenario_cmd(
     drop_rate: float = typer.Option(None, "--drop-rate", help="Fraction of LED sightings dropped."),
     reflection_rate: float = typer.Option(None, "--reflection-rate",
                                           help="Fraction of rows with one LED replaced by a stray blob nearby."),
-    swap_rate: float = typer.Option(None, "--swap-rate", help="Fraction of rows with the two LEDs' identities swapped."),
+    swap_rate: float = typer.Option(None, "--swap-rate",
+                                    help="Fraction of rows with the two LEDs' identities swapped."),
 ) -> None:
     """Write a synthetic world's observations, intrinsics and ground truth.
 
