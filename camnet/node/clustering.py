@@ -247,6 +247,7 @@ TRANSITIONS: tuple[Transition, ...] = (
     # candidate: election rounds among the one-hop nodes that see the target
     Transition(S.CANDIDATE, E.LOST, None, None, S.IDLE),
     Transition(S.CANDIDATE, E.RX_BEACON, "sender_has_room", "join_sender", S.JOINING),
+    Transition(S.CANDIDATE, E.RX_BEACON, "lists_me", "refuse_membership", S.CANDIDATE),
     Transition(S.CANDIDATE, E.RX_HANDOFF, "names_me", "take_over", S.HEAD),
     Transition(S.CANDIDATE, E.RX_ELECT, "sender_outranks_me", "note_rival", S.CANDIDATE),
     Transition(S.CANDIDATE, E.RX_ELECT, None, "reassert", S.CANDIDATE),
@@ -285,6 +286,7 @@ TRANSITIONS: tuple[Transition, ...] = (
     Transition(S.HEAD, E.RX_LEAVE, None, "remove_member", S.HEAD),
     Transition(S.HEAD, E.RX_ELECT, None, "answer_beacon", S.HEAD),
     Transition(S.HEAD, E.RX_BEACON, "better_head_with_room", "yield_to_sender", S.MERGING),
+    Transition(S.HEAD, E.RX_BEACON, "lists_me", "refuse_and_answer", S.HEAD),
     Transition(S.HEAD, E.RX_BEACON, None, "answer_beacon", S.HEAD),
     Transition(S.HEAD, E.RX_MERGE, "names_me", "absorb_merge", S.HEAD),
     Transition(S.HEAD, E.RX_HANDOFF, "names_me", "absorb_handoff", S.HEAD),
@@ -319,8 +321,8 @@ GUARDS: dict[str, str] = {
     "join_retries_left": "fewer than join_retries JOINs sent",
     "has_members": "the cluster has at least one member",
     "member_or_room": "the sender is a member already or there are fewer than max_members",
-    "better_head_with_room": "the other head's (rank criterion, -id) > mine and it has < max_members",
-    "sender_has_room": "the beacon's head has fewer than max_members members",
+    "better_head_with_room": "the other head's (rank criterion, -id) > mine and it has room for me",
+    "sender_has_room": "the beacon's head has fewer than max_members members, or lists me",
     "from_successor": "the sender is the member I am handing off to",
     "acks_my_transfer": "from the node I am handing off / merging to, for my current transfer_id",
     "from_successor_others_left": "from my successor (refusing), and untried members remain",
@@ -354,6 +356,7 @@ ACTIONS: dict[str, str] = {
     "refuse_join": "send JOIN_NACK(full)",
     "remove_member": "drop the sender from the members",
     "answer_beacon": "broadcast HEAD_ANNOUNCE (at most once per beacon_min_interval_s)",
+    "refuse_and_answer": "send LEAVE to that head (I am a head, not its member), then answer_beacon",
     "yield_to_sender": "broadcast MERGE(payload) to the better head",
     "absorb_merge": "add the yielding head as a member, HANDOFF_ACK; emit StateReceived once",
     "absorb_handoff": "HANDOFF_ACK; emit StateReceived once (my cluster stays)",
@@ -729,7 +732,7 @@ class ClusterProtocol:
 
     def _g_sender_has_room(self, ts: _Target, msg: Any, now_s: float) -> bool:
         n = msg.n_members if isinstance(msg, HeadAnnounce) else len(msg.members)
-        return n < self.params.max_members  # a full head would refuse: do not keep asking it
+        return n < self.params.max_members or self._lists(msg)  # a full head would refuse: do not ask it
 
     def _g_from_successor(self, ts: _Target, msg: Any, now_s: float) -> bool:
         return msg.src_id == ts.successor
@@ -850,6 +853,10 @@ class ClusterProtocol:
     def _a_answer_beacon(self, ts: _Target, msg: Any, now_s: float) -> None:
         if now_s - ts.last_beacon_s >= self.params.beacon_min_interval_s:
             self._beacon(ts, now_s)
+
+    def _a_refuse_and_answer(self, ts: _Target, msg: Any, now_s: float) -> None:
+        self._a_refuse_membership(ts, msg, now_s)
+        self._a_answer_beacon(ts, msg, now_s)
 
     def _a_yield_to_sender(self, ts: _Target, msg: Any, now_s: float) -> None:
         ts.payload = self._payload(ts)

@@ -148,6 +148,19 @@ def test_a_full_head_is_neither_joined_nor_merged_into():
     assert h.state(0) is State.HEAD  # stays: the better head has no room for it
     h.on_message(HeadAnnounce(1, 0, 0, 0.9, 0), 0.22)
     assert h.state(0) is State.MERGING
+    c2 = ClusterProtocol(5, params)
+    c2.on_detect(0, 0.3, 0.0)
+    c2.on_message(Heartbeat(1, 0, 0, 0.9, (5,)), 0.01)  # full, but it lists me: there is room for me
+    assert c2.state(0) is State.JOINING
+
+
+def test_a_head_listed_by_another_head_refuses_the_listing():
+    h = ClusterProtocol(7, P)
+    h.on_detect(0, 0.95, 0.0)
+    h.on_tick(0.2)
+    out = h.on_message(Heartbeat(1, 0, 0, 0.5, (7,)), 0.3)  # a worse head still lists me
+    assert h.state(0) is State.HEAD
+    assert [(s.to, s.msg) for s in sends(out, Leave)] == [(1, Leave(7, 0, 1))] and sends(out, HeadAnnounce)
 
 
 def test_join_is_retried_then_abandoned_for_an_election():
