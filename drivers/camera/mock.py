@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -93,14 +94,20 @@ def splat(img: np.ndarray, centres_px: np.ndarray, radius_px: float, colour_bgr,
     img[y0:y1, x0:x1] += prof[:, :, None] * np.asarray(colour_bgr, np.float32)[None, None, :]
 
 
+@functools.lru_cache(maxsize=4)
+def _scenario(name: str, seed: int):
+    # building a scenario's trajectory takes seconds; cameras of one scenario share it (read-only)
+    from camnet.sim.scenarios import build_scenario
+
+    return build_scenario(name, seed)
+
+
 class MockWandCamera(CameraSource):
     def __init__(self, settings: MockWandSettings, url: str = "") -> None:
         super().__init__()
-        from camnet.sim.scenarios import build_scenario
-
         self.settings = s = settings
         self.url = url
-        self.scenario = build_scenario(s.scenario, s.seed)
+        self.scenario = _scenario(s.scenario, s.seed)
         if s.camera not in self.scenario.intrinsics:
             raise InputError(f"camera {s.camera!r} is not in scenario {s.scenario!r} (cameras "
                              f"{', '.join(self.scenario.camera_ids)})", where=url or "mock://wand camera=")

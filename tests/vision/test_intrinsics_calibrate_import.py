@@ -32,7 +32,7 @@ def test_board_calibration_recovers_the_true_intrinsics(tmp_path: Path, pattern,
 def test_too_few_views_is_a_clear_error(tmp_path: Path):
     from camnet.errors import CalibrationError
 
-    url = "mock://board?pattern=chessboard&cols=9&rows=6&width=640&height=480&fx=600&views=3"
+    url = "mock://board?pattern=chessboard&cols=9&rows=6&width=320&height=240&fx=300&views=3"
     with pytest.raises(CalibrationError, match="need ≥ 4"):
         run_intrinsics_calibrate(url, BoardSpec("chessboard", 9, 6, 0.03), tmp_path / "x.json")
     with pytest.raises(CalibrationError, match="found in 0 distinct views"):

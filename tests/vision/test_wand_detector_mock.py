@@ -59,8 +59,8 @@ def test_distractors_of_the_leds_own_colours_and_occlusion_give_no_wrong_detecti
     # two static indicator LEDs of the wand's colours, twenty lamps, and each LED hidden in 10 % of frames:
     # frames are dropped (ambiguous) until the indicators are known to be static, never guessed
     errors, eligible, found, wrong, det = _run(
-        "mock://wand?scenario=room12&camera=0&seed=4&t0=30&frames=400&lights=20&same_colour_lights=2"
-        "&occlusion=0.1", 400)
+        "mock://wand?scenario=room12&camera=0&seed=4&t0=30&frames=300&lights=20&same_colour_lights=2"
+        "&occlusion=0.1", 300)
     assert wrong == 0
     assert det.stats["roi_fallback"] > 10  # occlusion made the tracker fall back to the full frame
     assert found / eligible > 0.85

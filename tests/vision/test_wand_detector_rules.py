@@ -84,3 +84,20 @@ def test_static_lights_are_learnt_during_warmup_then_ignored():
                     ((150.0 + 4 * k, 120.0), 2.0, RED), ((200.0 + 4 * k, 170.0), 2.0, GREEN))
         d = det.detect(img)
         assert d.status == "both" and np.linalg.norm(d.uv1 - (150.0 + 4 * k, 120.0)) < 0.1
+
+
+def test_led_colours_are_configurable_and_a_wrong_configuration_finds_nothing_rather_than_guessing():
+    from camnet.drivers.camera import open_camera
+
+    url = "mock://wand?scenario=room12&camera=0&seed=1&t0=5&frames=20&led1=blue&led2=yellow"
+    right = WandDetector(DetectorConfig(led1=parse_colour("blue"), led2=parse_colour("yellow")))
+    wrong = WandDetector(DetectorConfig())  # expects red and green
+    n_right, n_wrong = 0, 0
+    with open_camera(url) as cam:
+        for f in cam:
+            d = right.detect(f.image)
+            if d.status == "both":
+                n_right += 1
+                assert np.linalg.norm(d.uv1 - f.truth.uv[0]) < 0.5 and np.linalg.norm(d.uv2 - f.truth.uv[1]) < 0.5
+            n_wrong += wrong.detect(f.image).found
+    assert n_right >= 18 and n_wrong == 0
