@@ -24,7 +24,8 @@ def run_devices(*, depthai: bool = True, as_json: bool = False) -> str:
         from serial.tools import list_ports
 
         for p in sorted(list_ports.comports(), key=lambda p: p.device):
-            ports.append({"device": p.device, "name": p.description or p.device, "hwid": p.hwid or ""})
+            name = p.description if p.description and p.description != "n/a" else "serial port (no USB descriptor)"
+            ports.append({"device": p.device, "name": name, "hwid": p.hwid if p.hwid != "n/a" else ""})
     except ImportError:
         notes.append("serial ports not searched: pyserial is not installed (pip install pyserial)")
     if as_json:

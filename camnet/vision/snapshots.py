@@ -16,9 +16,13 @@ def annotate(image: np.ndarray, det: Detection, *, title: str = "", truth_uv: np
     h, w = out.shape[:2]
     for b in det.blobs:
         u, v = (int(round(x)) for x in b.uv)
-        if b.led is None:
+        if b.reject is not None:  # grey: rejected, with the reason
             cv2.rectangle(out, (u - 6, v - 6), (u + 6, v + 6), (160, 160, 160), 1)
-            cv2.putText(out, b.reject or "?", (u + 8, v - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (200, 200, 200), 1,
+            cv2.putText(out, b.reject, (u + 8, v - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (200, 200, 200), 1,
+                        cv2.LINE_AA)
+        elif b is not det.blob1 and b is not det.blob2:  # orange: of an LED's colour but not chosen
+            cv2.rectangle(out, (u - 7, v - 7), (u + 7, v + 7), (0, 140, 255), 1)
+            cv2.putText(out, f"LED{b.led}?", (u + 9, v - 9), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 140, 255), 1,
                         cv2.LINE_AA)
     if truth_uv is not None:
         for p in truth_uv:
