@@ -72,6 +72,7 @@ class V4l2Camera(CameraSource):
                         "exposure_us": cap.get(cv2.CAP_PROP_EXPOSURE) * 100.0, "gain": cap.get(cv2.CAP_PROP_GAIN)}
         self._seq = 0
         self._last_t_ns: int | None = None
+        self._timeout_s: float | None = None
 
     @property
     def resolution(self) -> tuple[int, int]:
@@ -84,6 +85,9 @@ class V4l2Camera(CameraSource):
     def read(self, timeout_s: float = 2.0) -> Frame | None:
         import cv2
 
+        if timeout_s != self._timeout_s:  # OpenCV's V4L2 select() timeout (default 10 s)
+            self._cap.set(cv2.CAP_PROP_READ_TIMEOUT_MSEC, float(timeout_s) * 1000.0)
+            self._timeout_s = timeout_s
         t0 = time.monotonic()
         ok, img = self._cap.read()
         t_read_ns = time.monotonic_ns()
