@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import types
 import typing
 from dataclasses import dataclass
@@ -22,6 +23,12 @@ from urllib.parse import parse_qsl, unquote, urlsplit
 from camnet.errors import InputError
 
 GRAMMAR = __doc__.split("Grammar", 1)[1].split(":", 1)[1].strip("\n")
+
+
+def _unquote_path(text: str) -> str:
+    """Percent-decoding that leaves printf patterns of image sequences alone: %04d stays %04d (0x04 is a
+    control character, never a path's), %20 becomes a space."""
+    return re.sub(r"%([0-9A-Fa-f]{2})", lambda m: chr(int(m[1], 16)) if int(m[1], 16) >= 0x20 else m[0], text)
 
 
 def _bool(text: str) -> bool:
@@ -228,7 +235,7 @@ def parse_camera_url(url: str) -> Settings:
         return _build(DepthaiSettings, url, {"device_id": unquote(parts.netloc + parts.path.strip("/"))},
                       parts.query)
     if scheme == "file":
-        return _build(FileSettings, url, {"path": unquote(parts.netloc + parts.path)}, parts.query)
+        return _build(FileSettings, url, {"path": _unquote_path(parts.netloc + parts.path)}, parts.query)
     if scheme == "mock":
         kind = (parts.netloc or parts.path.strip("/")).lower()
         if kind == "wand":

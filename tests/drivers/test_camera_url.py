@@ -29,6 +29,7 @@ def test_depthai_file_mock():
     assert d == DepthaiSettings("18443010D1", "CAM_B", 30.0, (1920, 1080), 1500.0, 800)
     f = parse_camera_url("file:///data/my%20clip.mp4?loop=1&realtime=yes")
     assert f == FileSettings("/data/my clip.mp4", True, True, None)
+    assert parse_camera_url("file:///data/frame_%04d.png").path == "/data/frame_%04d.png"  # image sequence
     m = parse_camera_url("mock://wand?scenario=cube50&camera=3&seed=1&fps=10&same_colour_lights=2")
     assert isinstance(m, MockWandSettings)
     assert (m.scenario, m.camera, m.seed, m.fps, m.same_colour_lights) == ("cube50", "3", 1, 10.0, 2)

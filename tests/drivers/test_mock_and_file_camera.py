@@ -118,3 +118,17 @@ def test_realtime_mock_that_cannot_keep_up_counts_dropped_frames():
         seqs = [f.seq for f in got]
         assert cam.dropped > 0
         assert cam.dropped == sum(b - a - 1 for a, b in itertools.pairwise(seqs))
+
+
+def test_file_image_sequence_and_realtime_pacing(tmp_path: Path):
+    import time
+
+    for i in range(6):
+        cv2.imwrite(str(tmp_path / f"frame_{i:04d}.png"), np.full((24, 32, 3), 30 * i, np.uint8))
+    with open_camera(f"file://{tmp_path}/frame_%04d.png?fps=50&realtime=1") as cam:
+        t0 = time.monotonic()
+        got = list(cam)
+        elapsed = time.monotonic() - t0
+    assert [int(g.image.mean()) for g in got] == [30 * i for i in range(6)]
+    assert [g.t_capture_ns for g in got] == [i * 20_000_000 for i in range(6)]
+    assert elapsed >= 0.09  # 5 frame periods of 20 ms, paced like a live camera
