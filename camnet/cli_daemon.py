@@ -1,0 +1,418 @@
+"""Top-level `camnet daemon`, `camnet router`, `camnet demo`, and `camnet calibrate status|export`
+(docs/daemon.md). `NAME = None`: the commands are merged into the root app; `status` and `export` are
+registered on the `calibrate` group from here."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import typer
+
+from camnet import cli_calibrate
+from camnet.errors import CamnetError, InputError
+
+NAME = None
+app = typer.Typer()
+
+
+# ------------------------------------------------------------------------------------------------
+# camnet daemon / camnet router
+# ------------------------------------------------------------------------------------------------
+@app.command("daemon")
+def daemon_cmd(
+    config: Path = typer.Option(..., "--config", "-c", help="Node config TOML (configs/node.example.toml)."),
+) -> None:
+    """Run one camera node: camera → wand detector → online calibration → Zenoh, until SIGINT/SIGTERM.
+
+    The node finds its neighbours through Zenoh liveliness (optionally only those in node.neighbours),
+    answers `camnet calibrate status`, and keeps its calibration state in node.state_dir so a restart resumes.
+
+    Example: camnet daemon --config configs/node.example.toml
+    """
+    from camnet.daemon import run_daemon
+
+    run_daemon(config)
+
+
+@app.command("router")
+def router_cmd(
+    listen: list[str] = typer.Option(["tcp/0.0.0.0:7447"], "--listen", "-l",
+                                     help="Endpoint(s) to listen on (repeat the option for several)."),
+    connect: list[str] = typer.Option([], "--connect", help="Other routers to link to (repeat the option)."),
+    zenoh_config: Path = typer.Option(None, "--zenoh-config", help="Zenoh JSON5 config passed through "
+                                      "(e.g. configs/zenoh/router-tls.json5); --listen/--connect override it."),
+) -> None:
+    """An in-process Zenoh router, for nodes that span subnets (daemons in client mode connect to it; routers
+    link to each other and route multi-hop). Runs until SIGINT/SIGTERM. Zenoh's own `zenohd` works the same.
+
+    Example: camnet router --listen tcp/0.0.0.0:7447
+    """
+    import threading
+
+    from camnet.transport.zenoh_transport import open_session
+    from camnet.transport.zenoh_transport import zenoh_config as zc
+
+    cfg = zc(config_file=str(zenoh_config) if zenoh_config else None, mode="router", listen=listen,
+             connect=connect or None, where="--zenoh-config" if zenoh_config else "--listen")
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    session = open_session(cfg, where="--listen")
+    try:
+        typer.echo(f"camnet router {session.info.zid()} listening on {', '.join(listen)}", err=True)
+        while not stop.wait(0.5):
+            pass
+    finally:
+        session.close()
+
+
+# ------------------------------------------------------------------------------------------------
+# camnet calibrate status / export
+# ------------------------------------------------------------------------------------------------
+_CONNECT_HELP = ("Zenoh endpoint of any daemon or router of the network (repeat for several), e.g. "
+                 "tcp/127.0.0.1:7447. Without it: a peer session with the Zenoh config given, or Zenoh's default.")
+
+
+@cli_calibrate.app.command("status")
+def status_cmd(
+    network: str = typer.Option("camnet", "--network", "-n", help="Network name (node.network in the configs)."),
+    connect: list[str] = typer.Option([], "--connect", help=_CONNECT_HELP),
+    zenoh_config: Path = typer.Option(None, "--zenoh-config", help="Zenoh JSON5 config for the operator session."),
+    as_json: bool = typer.Option(False, "--json", help="Print the status replies as one JSON document."),
+    watch: bool = typer.Option(False, "--watch", "-w", help="Refresh every --interval seconds until Ctrl-C."),
+    interval_s: float = typer.Option(1.0, "--interval", help="Seconds between refreshes with --watch."),
+    timeout_s: float = typer.Option(2.0, "--timeout", help="Seconds to wait for the nodes' replies."),
+) -> None:
+    """Every node of a network: alive, role, calibrated, reference, pose and 1-σ uncertainty, neighbours,
+    measurements and pairs, bits and energy, budget, last error — and where to wave next.
+
+    Example: camnet calibrate status --network lab --connect tcp/192.0.2.10:7447 --watch
+    """
+    from rich.console import Console
+    from rich.live import Live
+
+    from camnet.daemon import _jsonable
+    from camnet.status import guidance, operator_session, print_status, query_status, render_table
+
+    if interval_s <= 0 or timeout_s <= 0:
+        raise InputError("--interval and --timeout must be > 0", where="--interval/--timeout")
+    session = operator_session(list(connect) or None, str(zenoh_config) if zenoh_config else None)
+    try:
+        if as_json:
+            while True:
+                snap = query_status(session, network, timeout_s)
+                snap["guidance"] = guidance(snap)
+                typer.echo(json.dumps(_jsonable(snap)))
+                if not watch:
+                    return
+                time.sleep(interval_s)
+        console = Console()
+        if not watch:
+            print_status(query_status(session, network, timeout_s), console)
+            return
+        with Live(console=console, refresh_per_second=2) as live:
+            while True:
+                snap = query_status(session, network, timeout_s)
+                from rich.console import Group
+                from rich.text import Text
+
+                lines = [Text(f"• {g}") for g in guidance(snap)]
+                live.update(Group(render_table(snap), *lines))
+                time.sleep(interval_s)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        session.close()
+
+
+@cli_calibrate.app.command("export")
+def export_cmd(
+    output: Path = typer.Option(..., "--output", "-o", help="File to write (a directory for --format colmap)."),
+    fmt: str = typer.Option("json", "--format", "-f", help="json (camnet.calibration/1), opencv (FileStorage "
+                            "YAML) or colmap (cameras.txt, images.txt, points3D.txt)."),
+    network: str = typer.Option("camnet", "--network", "-n", help="Network name."),
+    connect: list[str] = typer.Option([], "--connect", help=_CONNECT_HELP),
+    zenoh_config: Path = typer.Option(None, "--zenoh-config", help="Zenoh JSON5 config for the operator session."),
+    timeout_s: float = typer.Option(2.0, "--timeout", help="Seconds to wait for the nodes' replies."),
+) -> None:
+    """Collect the network's calibration from the running daemons into one file, in the frame of the lowest
+    reference camera (nodes not linked to it are listed as uncalibrated).
+
+    Example: camnet calibrate export --network lab --connect tcp/192.0.2.10:7447 --format opencv -o lab.yaml
+    """
+    from camnet.export import FORMATS, calibration_from_status, write_export
+    from camnet.status import operator_session, query_status
+
+    if fmt not in FORMATS:
+        raise InputError(f"must be one of {', '.join(FORMATS)}, found {fmt!r}", where="--format")
+    session = operator_session(list(connect) or None, str(zenoh_config) if zenoh_config else None)
+    try:
+        snap = query_status(session, network, timeout_s)
+    finally:
+        session.close()
+    if not snap["nodes"]:
+        raise InputError(f"no node of network {network!r} answered within {timeout_s:g} s", where="--network")
+    cal, intr = calibration_from_status(snap)
+    paths = write_export(cal, intr, fmt, output)
+    typer.echo(f"{len(cal.cameras)} camera(s) in the frame of camera {cal.reference_camera}"
+               f"{'' if not cal.uncalibrated else f', {len(cal.uncalibrated)} uncalibrated'}: "
+               + ", ".join(str(p) for p in paths))
+
+
+# ------------------------------------------------------------------------------------------------
+# A local network of daemon processes (camnet demo, tests/daemon)
+# ------------------------------------------------------------------------------------------------
+def free_ports(n: int) -> list[int]:
+    socks = []
+    try:
+        for _ in range(n):
+            s = socket.socket()
+            s.bind(("127.0.0.1", 0))
+            socks.append(s)
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()
+
+
+@dataclass
+class LocalNetwork:
+    """Daemons as separate processes on loopback: each a Zenoh router listening on its own port and linked to
+    the lower-ID ones (router links route multi-hop; docs/daemon.md), mock cameras of one scenario."""
+
+    out_dir: Path
+    scenario: str = "ring6"
+    seed: int = 0
+    network: str = "demo"
+    approach: str = "p2p"
+    width: int = 320
+    height: int = 240
+    overhead_bytes: int = 30
+    budgets: dict[int, dict] = field(default_factory=dict)  # node id -> [budget] table
+    node_params: dict = field(default_factory=dict)
+    extra_url: str = ""
+    ids: list[int] = field(default_factory=list)
+    ports: dict[int, int] = field(default_factory=dict)
+    procs: dict[int, subprocess.Popen] = field(default_factory=dict)
+    epoch_unix_s: float = 0.0
+
+    def prepare(self) -> None:
+        from camnet.sim.scenarios import build_scenario
+
+        sc = build_scenario(self.scenario, self.seed)
+        self.cam_ids = sc.camera_ids
+        self.wand_length_m = sc.wand_length_m
+        self.ids = list(range(len(self.cam_ids)))
+        self.ports = dict(zip(self.ids, free_ports(len(self.ids)), strict=True))
+        self.epoch_unix_s = time.time()
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        for i in self.ids:
+            self.write_config(i)
+
+    def endpoint(self, i: int) -> str:
+        return f"tcp/127.0.0.1:{self.ports[i]}"
+
+    def config_path(self, i: int) -> Path:
+        return self.out_dir / f"node{i}.toml"
+
+    def state_dir(self, i: int) -> Path:
+        return self.out_dir / f"state{i}"
+
+    def write_config(self, i: int) -> None:
+        url = (f"mock://wand?scenario={self.scenario}&camera={self.cam_ids[i]}&seed={self.seed}"
+               f"&width={self.width}&height={self.height}{self.extra_url}")
+        lines = [
+            "[node]", f"id = {i}", f'camera = "{url}"', f'network = "{self.network}"',
+            f'approach = "{self.approach}"', f"wand_length_m = {self.wand_length_m!r}",
+            f'state_dir = "{self.state_dir(i)}"', "",
+            "[clock]", f"epoch_unix_s = {self.epoch_unix_s!r}", "",
+            "[zenoh]", 'mode = "router"', f'listen = ["{self.endpoint(i)}"]',
+            "connect = [" + ", ".join(f'"{self.endpoint(j)}"' for j in self.ids if j < i) + "]",
+            "lease_ms = 3000", "",
+            "[radio]", f"overhead_bytes = {self.overhead_bytes}", "",
+        ]
+        if self.node_params:
+            lines += ["[node_params]"] + [f"{k} = {v!r}" for k, v in self.node_params.items()] + [""]
+        if i in self.budgets:
+            lines += ["[budget]"] + [f"{k} = {v!r}" for k, v in self.budgets[i].items()] + [""]
+        self.config_path(i).write_text("\n".join(lines))
+
+    def start(self, i: int) -> subprocess.Popen:
+        log = open(self.out_dir / f"node{i}.log", "ab")  # noqa: SIM115 - owned by the child
+        env = dict(os.environ, PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+        p = subprocess.Popen([sys.executable, "-m", "camnet", "-v", "daemon", "--config", str(self.config_path(i))],
+                             stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                             start_new_session=True, env=env)
+        log.close()
+        self.procs[i] = p
+        return p
+
+    def start_all(self) -> None:
+        for i in self.ids:
+            self.start(i)
+
+    def kill(self, i: int, sig: int = signal.SIGKILL) -> None:
+        p = self.procs.get(i)
+        if p is not None and p.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, sig)
+            p.wait(timeout=10)
+
+    def stop_all(self, timeout_s: float = 10.0) -> dict[int, int | None]:
+        """SIGTERM every daemon (a clean shutdown saves state); SIGKILL what is still there after timeout_s."""
+        for p in self.procs.values():
+            if p.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(p.pid, signal.SIGTERM)
+        deadline = time.monotonic() + timeout_s
+        codes: dict[int, int | None] = {}
+        for i, p in self.procs.items():
+            try:
+                codes[i] = p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                codes[i] = None
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(p.pid, signal.SIGKILL)
+                p.wait(timeout=10)
+        return codes
+
+    def truth(self):
+        from camnet.calib.formats import Calibration, CameraPose
+        from camnet.sim.scenarios import build_scenario
+
+        sc = build_scenario(self.scenario, self.seed)
+        return Calibration(str(self.ids[0]), sc.wand_length_m,
+                           {str(i): CameraPose(sc.T_world_cam[c][:3, :3].copy(), sc.T_world_cam[c][:3, 3].copy())
+                            for i, c in zip(self.ids, self.cam_ids, strict=True)})
+
+    def logged_observations(self):
+        """Every daemon's detections (state_dir/observations.csv), merged: what a central solve would get."""
+        import numpy as np
+
+        from camnet.calib.formats import Observations, read_intrinsics, read_observations
+
+        parts, intr = [], {}
+        for i in self.ids:
+            p = self.state_dir(i) / "observations.csv"
+            if p.is_file() and p.stat().st_size > 40:
+                parts.append(read_observations(p))
+                intr.update(read_intrinsics(self.state_dir(i) / "intrinsics.json"))
+        obs = Observations(np.concatenate([o.camera_id for o in parts]), np.concatenate([o.timestamp for o in parts]),
+                           np.concatenate([o.uv1 for o in parts]), np.concatenate([o.uv2 for o in parts]))
+        return obs.sorted_by_time(), intr
+
+
+def wait_for_session(net: LocalNetwork, timeout_s: float):
+    """An operator client session to daemon 0, once it listens (its interpreter and imports take a while)."""
+    from camnet.errors import ConfigError
+    from camnet.status import operator_session
+
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return operator_session([net.endpoint(0)])
+        except ConfigError:
+            if time.monotonic() > deadline or net.procs[0].poll() is not None:
+                raise
+            time.sleep(0.3)
+
+
+@app.command("demo")
+def demo_cmd(
+    nodes_scenario: str = typer.Option("ring6", "--scenario", help="Scenario of the mock cameras' shared world "
+                                       "(configs/scenarios/; one daemon per camera)."),
+    seed: int = typer.Option(0, "--seed", help="Scenario seed."),
+    out: Path = typer.Option(None, "--out", "-o", help="Directory for configs, state, logs and calibration.json "
+                             "(default: a new temporary directory)."),
+    approach: str = typer.Option("p2p", "--approach", help="p2p, faithful or offline."),
+    timeout_s: float = typer.Option(120.0, "--timeout", help="Give up waiting for every node to calibrate after "
+                                    "this many seconds."),
+    settle_s: float = typer.Option(10.0, "--settle", help="Seconds to keep running after all are calibrated "
+                                   "(estimates improve)."),
+    budget_j_per_hour: float = typer.Option(None, "--budget-j-per-hour",
+                                            help="Give every node this radio-power budget."),
+) -> None:
+    """A small network of daemons as separate processes, mock cameras of one shared world, real Zenoh on
+    loopback: shows the live status while they calibrate, then the result against the ground truth.
+
+    Example: camnet demo --scenario ring6 --out out/demo
+    """
+    import tempfile
+
+    from rich.console import Console, Group
+    from rich.live import Live
+    from rich.text import Text
+
+    from camnet.calib.score import score
+    from camnet.export import calibration_from_status, write_export
+    from camnet.status import guidance, network_calibrated, query_status, render_table
+
+    out = out or Path(tempfile.mkdtemp(prefix="camnet-demo-"))
+    net = LocalNetwork(out, nodes_scenario, seed, network=f"demo{os.getpid()}", approach=approach,
+                       budgets={})
+    net.prepare()
+    if budget_j_per_hour is not None:
+        net.budgets = {i: {"energy_j_per_hour": budget_j_per_hour} for i in net.ids}
+        for i in net.ids:
+            net.write_config(i)
+    console = Console() if sys.stdout.isatty() else Console(width=170)
+    console.print(f"[bold]camnet demo[/bold]: {len(net.ids)} daemons on scenario {nodes_scenario!r}, "
+                  f"network {net.network!r}, files in {out}")
+    net.start_all()
+    session = None
+    snap = None
+    try:
+        session = wait_for_session(net, 30.0)
+        t0 = time.monotonic()
+        t_all = None
+        with Live(console=console, refresh_per_second=2) as live:
+            while True:
+                snap = query_status(session, net.network, 2.0)
+                n_cal = sum(1 for s in snap["nodes"].values() if s["calibrated"])
+                done = network_calibrated(snap, len(net.ids))
+                elapsed = time.monotonic() - t0
+                head = Text(f"t = {elapsed:5.1f} s: {len(snap['nodes'])}/{len(net.ids)} answering, "
+                            f"{n_cal} calibrated")
+                live.update(Group(head, render_table(snap), *[Text(f"• {g}") for g in guidance(snap)]))
+                if done and t_all is None:
+                    t_all = elapsed
+                if t_all is not None and elapsed - t_all >= settle_s:
+                    break
+                if elapsed > timeout_s:
+                    break
+                for i, p in net.procs.items():
+                    if p.poll() is not None:
+                        raise CamnetError(f"daemon {i} exited with code {p.returncode}; see {out}/node{i}.log")
+                time.sleep(1.0)
+        if t_all is None:
+            console.print(f"[yellow]not every node calibrated within {timeout_s:g} s[/yellow]")
+        else:
+            console.print(f"all {len(net.ids)} nodes calibrated in the frame of camera 0, {t_all:.1f} s after start")
+        cal, intr = calibration_from_status(snap, net.wand_length_m)
+        write_export(cal, intr, "json", out / "calibration.json")
+        if len(cal.cameras) > 1:
+            s = score(net.truth(), cal)
+            console.print(f"result against ground truth (frame of camera {cal.reference_camera}): "
+                          f"translation RMSE {s['translation_rmse_m'] * 1e3:.1f} mm, "
+                          f"rotation RMSE {s['rotation_rmse_deg']:.3f}°"
+                          + (f", mean NEES {s['mean_nees']:.2f}" if s.get("mean_nees") is not None else "")
+                          + f" over {len(cal.cameras)} cameras; calibration in {out / 'calibration.json'}")
+            tot = sum(s["traffic"]["bits_received"] for s in snap["nodes"].values())
+            console.print(f"traffic: {tot / len(snap['nodes']) / 8e3:.1f} kB received per node "
+                          f"(payload + {net.overhead_bytes} B/message overhead)")
+    finally:
+        if session is not None:
+            session.close()
+        codes = net.stop_all()
+        bad = {i: c for i, c in codes.items() if c != 0}
+        if bad:
+            console.print(f"[yellow]daemons that did not exit cleanly: {bad}[/yellow]")

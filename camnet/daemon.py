@@ -1,0 +1,634 @@
+"""`camnet daemon`: glue only — camera driver → wand detector → pure node → Zenoh, and back (docs/daemon.md).
+
+The node (camnet.node) decides everything; this body supplies the wall clock (the shared camera clock, see
+`SharedClock`), feeds it frames, arrivals, neighbour changes and ticks, sends what it returns, applies the
+radio-power budget (camnet.budget), answers status queries (camnet.status), and persists the node's state
+atomically so a restarted daemon resumes. SIGINT/SIGTERM end the loop; the state is saved and the Zenoh
+session closed in a `finally`, so the process never hangs on exit.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import signal
+import threading
+import time
+import tomllib
+from collections import deque
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from camnet.budget import Budget, BudgetConfig
+from camnet.errors import CamnetError, ConfigError
+from camnet.node.events import MessageReceived, NeighbourDown, NeighbourUp, OwnMeasurement, Tick
+from camnet.node.outputs import Broadcast, Unicast
+
+log = logging.getLogger("camnet.daemon")
+
+STATE_FORMAT = "camnet.daemon_state/1"
+COVERAGE_GRID = (8, 6)  # image cells (columns, rows) for the "where to wave" guidance
+
+
+# ------------------------------------------------------------------------------------------------
+# Config
+# ------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class DaemonConfig:
+    node_id: int
+    camera: str
+    network: str = "camnet"
+    approach: str = "p2p"
+    wand_length_m: float = 1.0
+    neighbours: tuple[int, ...] | None = None  # configured one-hop neighbours (None: every present node)
+    state_dir: str = "state"
+    intrinsics: str | None = None  # intrinsics JSON (the shared format); mock:// cameras bring their own
+    intrinsics_camera: str | None = None  # its key in that file (default: the node id)
+    # clock
+    epoch_unix_s: float = 0.0  # the network's time origin: shared clock = CLOCK_REALTIME - epoch
+    frame_slot_s: float | None = None  # quantise capture times to this grid (free-running cameras)
+    tick_s: float = 0.5
+    save_interval_s: float = 2.0
+    status_interval_s: float = 0.5
+    # zenoh
+    zenoh_config: str | None = None
+    zenoh_mode: str | None = "router"
+    listen: tuple[str, ...] | None = None
+    connect: tuple[str, ...] | None = None
+    lease_ms: int = 3000
+    # radio accounting
+    overhead_bytes: int = 0
+    range_m: float = 10.0
+    radio_config: str | None = None  # configs/radio.toml by default (energy per bit)
+    # detector colours
+    led1: str = "red"
+    led2: str = "green"
+    node_params: dict = field(default_factory=dict)  # NodeConfig overrides (docs/p2p.md)
+    budget: BudgetConfig = field(default_factory=BudgetConfig)
+    log_observations: bool = True  # state_dir/observations.csv in the shared format
+
+
+_SECTIONS = {
+    "node": {"id": "node_id", "camera": "camera", "network": "network", "approach": "approach",
+             "wand_length_m": "wand_length_m", "neighbours": "neighbours", "state_dir": "state_dir",
+             "intrinsics": "intrinsics", "intrinsics_camera": "intrinsics_camera",
+             "log_observations": "log_observations"},
+    "clock": {"epoch_unix_s": "epoch_unix_s", "frame_slot_s": "frame_slot_s", "tick_s": "tick_s",
+              "save_interval_s": "save_interval_s", "status_interval_s": "status_interval_s"},
+    "zenoh": {"config_file": "zenoh_config", "mode": "zenoh_mode", "listen": "listen", "connect": "connect",
+              "lease_ms": "lease_ms"},
+    "radio": {"overhead_bytes": "overhead_bytes", "range_m": "range_m", "config": "radio_config"},
+    "detector": {"led1": "led1", "led2": "led2"},
+}
+_TYPES = {"node_id": int, "camera": str, "network": str, "approach": str, "wand_length_m": float,
+          "state_dir": str, "intrinsics": str, "intrinsics_camera": str, "log_observations": bool,
+          "epoch_unix_s": float, "frame_slot_s": float, "tick_s": float, "save_interval_s": float,
+          "status_interval_s": float, "zenoh_config": str, "zenoh_mode": str, "lease_ms": int,
+          "overhead_bytes": int, "range_m": float, "radio_config": str, "led1": str, "led2": str}
+
+
+def _typed(key: str, value, typ, where: str):
+    if typ is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if not isinstance(value, typ) or (typ is not bool and isinstance(value, bool)):
+        raise ConfigError(f"{key} must be {typ.__name__}, found {value!r}", where=where)
+    return value
+
+
+def daemon_config_from_dict(raw: dict, where: str = "node config", base_dir: Path | None = None) -> DaemonConfig:
+    kw: dict = {}
+    for sec, body in raw.items():
+        if sec in ("node_params", "budget"):
+            if not isinstance(body, dict):
+                raise ConfigError(f"[{sec}] must be a table", where=where)
+            continue
+        if sec not in _SECTIONS or not isinstance(body, dict):
+            raise ConfigError(f"unknown section [{sec}]; expected one of "
+                              f"{', '.join(['node', 'clock', 'zenoh', 'radio', 'detector', 'budget', 'node_params'])}",
+                              where=where)
+        for k, v in body.items():
+            if k not in _SECTIONS[sec]:
+                raise ConfigError(f"unknown key {sec}.{k}; expected one of {', '.join(_SECTIONS[sec])}",
+                                  where=where)
+            name = _SECTIONS[sec][k]
+            if name in ("neighbours",):
+                if not isinstance(v, list) or not all(isinstance(x, int) and not isinstance(x, bool) for x in v):
+                    raise ConfigError(f"{sec}.{k} must be a list of node ids (integers), found {v!r}", where=where)
+                v = tuple(v)
+            elif name in ("listen", "connect"):
+                if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+                    raise ConfigError(f"{sec}.{k} must be a list of endpoint strings like "
+                                      f"\"tcp/192.0.2.10:7447\", found {v!r}", where=where)
+                v = tuple(v)
+            else:
+                v = _typed(f"{sec}.{k}", v, _TYPES[name], where)
+            kw[name] = v
+    for req in ("node_id", "camera"):
+        if req not in kw:
+            raise ConfigError(f"missing required key node.{'id' if req == 'node_id' else req}", where=where)
+    if base_dir is not None:  # relative paths in a config file are relative to that file
+        for name in ("state_dir", "intrinsics", "zenoh_config", "radio_config"):
+            if name in kw and not Path(kw[name]).is_absolute():
+                kw[name] = str(base_dir / kw[name])
+    b = raw.get("budget", {})
+    known_b = {f.name for f in fields(BudgetConfig)}
+    for k in b:
+        if k not in known_b:
+            raise ConfigError(f"unknown key budget.{k}; expected one of {', '.join(sorted(known_b))}", where=where)
+    kw["budget"] = BudgetConfig(**b)
+    kw["node_params"] = dict(raw.get("node_params", {}))
+    cfg = DaemonConfig(**kw)
+    validate_daemon_config(cfg, where)
+    return cfg
+
+
+def validate_daemon_config(cfg: DaemonConfig, where: str) -> None:
+    from camnet.node.config import NodeConfig
+    from camnet.transport.zenoh_transport import KeySpace
+
+    if not 0 <= cfg.node_id < 0xFFFF:
+        raise ConfigError(f"node.id must be in 0..65534, found {cfg.node_id}", where=where)
+    KeySpace(cfg.network)
+    if cfg.approach not in ("p2p", "faithful", "offline"):
+        raise ConfigError(f"node.approach must be p2p, faithful or offline for a daemon, found {cfg.approach!r}",
+                          where=where)
+    if not cfg.wand_length_m > 0:
+        raise ConfigError(f"node.wand_length_m must be > 0, found {cfg.wand_length_m}", where=where)
+    for k in ("tick_s", "save_interval_s", "status_interval_s"):
+        if not getattr(cfg, k) > 0:
+            raise ConfigError(f"clock.{k} must be > 0, found {getattr(cfg, k)}", where=where)
+    if cfg.frame_slot_s is not None and not cfg.frame_slot_s > 0:
+        raise ConfigError(f"clock.frame_slot_s must be > 0, found {cfg.frame_slot_s}", where=where)
+    if cfg.overhead_bytes < 0:
+        raise ConfigError(f"radio.overhead_bytes must be ≥ 0, found {cfg.overhead_bytes}", where=where)
+    if not cfg.range_m > 0:
+        raise ConfigError(f"radio.range_m must be > 0, found {cfg.range_m}", where=where)
+    if cfg.lease_ms < 100:
+        raise ConfigError(f"zenoh.lease_ms must be ≥ 100, found {cfg.lease_ms}", where=where)
+    if cfg.neighbours is not None and cfg.node_id in cfg.neighbours:
+        raise ConfigError(f"node.neighbours must not list the node itself ({cfg.node_id})", where=where)
+    try:
+        NodeConfig(**{"wand_length_m": cfg.wand_length_m, "approach": cfg.approach, **cfg.node_params})
+    except TypeError as e:
+        raise ConfigError(f"[node_params]: {e}", where=where) from None
+    except ConfigError as e:
+        raise ConfigError(f"[node_params]: {e}", where=where) from None
+
+
+def load_daemon_config(path: str | Path) -> DaemonConfig:
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError("node config file not found", where=str(p))
+    try:
+        raw = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"not valid TOML: {e}", where=str(p)) from None
+    return daemon_config_from_dict(raw, str(p), p.parent)
+
+
+# ------------------------------------------------------------------------------------------------
+# Clock
+# ------------------------------------------------------------------------------------------------
+class SharedClock:
+    """The clock shared by the cameras: CLOCK_REALTIME (NTP/PTP-disciplined on every node) minus the network's
+    epoch, in seconds. Capture stamps on this machine's CLOCK_MONOTONIC are moved onto it with the offset
+    measured at start; the wire carries them as u32 milliseconds, so the epoch must be less than 49 days ago."""
+
+    def __init__(self, epoch_unix_s: float, frame_slot_s: float | None = None) -> None:
+        self.epoch_unix_s = float(epoch_unix_s)
+        self.frame_slot_s = frame_slot_s
+        self.mono_to_real_s = time.time() - time.monotonic()
+
+    def now_s(self) -> float:
+        return time.time() - self.epoch_unix_s
+
+    def capture_s(self, t_capture_ns: int, clock: str) -> float:
+        t = t_capture_ns * 1e-9
+        if clock == "monotonic":
+            t = t + self.mono_to_real_s - self.epoch_unix_s
+        elif clock == "media":
+            raise ConfigError("a file:// camera has media timestamps, not a clock shared with other cameras; "
+                              "replay recordings with `camnet sim run --observations` instead", where="node.camera")
+        # "scenario": mock cameras opened by the daemon are aligned to the shared clock already
+        if self.frame_slot_s:
+            t = round(t / self.frame_slot_s) * self.frame_slot_s
+        return t
+
+
+def align_mock_url(url: str, clock: SharedClock) -> str:
+    """A mock:// wand camera starts at the shared clock's "now", on its frame grid (so every daemon's frames
+    share capture instants) and paced on the wall clock, unless the URL says otherwise."""
+    if not url.startswith("mock://wand"):
+        return url
+    from camnet.drivers.camera.url import parse_camera_url
+
+    s = parse_camera_url(url)
+    extra = []
+    if "t0=" not in url:
+        fps = float(s.fps) if s.fps else None
+        if fps is None:
+            from camnet.sim.scenarios import build_scenario
+
+            fps = float(build_scenario(s.scenario, s.seed).config.rate_hz)
+        t0 = math.ceil(max(0.0, clock.now_s()) * fps) / fps
+        extra.append(f"t0={t0!r}")
+    if "realtime=" not in url:
+        extra.append("realtime=1")
+    if not extra:
+        return url
+    return url + ("&" if "?" in url else "?") + "&".join(extra)
+
+
+# ------------------------------------------------------------------------------------------------
+# The daemon
+# ------------------------------------------------------------------------------------------------
+def _measurement_needed_from(node, peer: int) -> bool:
+    """Does this node use the peer's measurements? The node says so if it can (`wants`), else by strategy."""
+    wants = getattr(node, "wants", None)
+    if wants is not None:
+        return bool(wants(peer, "m"))
+    if node.approach in ("p2p", "offline"):
+        return peer > node.id  # the lower ID owns an edge and needs the other end's measurements
+    return True
+
+
+class Coverage:
+    """Where the wand has been seen in this camera's image (COVERAGE_GRID cells, both LEDs)."""
+
+    def __init__(self, width: int, height: int, counts: list | None = None) -> None:
+        self.width, self.height = width, height
+        gx, gy = COVERAGE_GRID
+        self.counts = np.zeros((gy, gx), int) if counts is None else np.asarray(counts, int).reshape(gy, gx)
+
+    def add(self, uv: np.ndarray) -> None:
+        gx, gy = COVERAGE_GRID
+        for u, v in uv:
+            cx = min(gx - 1, max(0, int(u / self.width * gx)))
+            cy = min(gy - 1, max(0, int(v / self.height * gy)))
+            self.counts[cy, cx] += 1
+
+    @property
+    def fraction(self) -> float:
+        return float((self.counts > 0).mean())
+
+    def empty_cells(self) -> list[str]:
+        """Names of the image regions never covered, as a person points: 'top-left', 'centre', ..."""
+        gy, gx = self.counts.shape
+        out = []
+        for r, rn in ((slice(0, gy // 3), "top"), (slice(gy // 3, gy - gy // 3), "middle"),
+                      (slice(gy - gy // 3, gy), "bottom")):
+            for c, cn in ((slice(0, gx // 3), "left"), (slice(gx // 3, gx - gx // 3), "centre"),
+                          (slice(gx - gx // 3, gx), "right")):
+                if (self.counts[r, c] == 0).mean() > 0.5:
+                    out.append("centre" if (rn, cn) == ("middle", "centre") else f"{rn}-{cn}")
+        return out
+
+
+class Daemon:
+    def __init__(self, config: DaemonConfig, *, session=None) -> None:
+        self.cfg = config
+        self.clock = SharedClock(config.epoch_unix_s, config.frame_slot_s)
+        self.stop_event = threading.Event()
+        self.state_dir = Path(config.state_dir)
+        self.session = session  # None: opened by run()
+        self.node = None
+        self.transport = None
+        self.camera = None
+        self.budget = Budget(config.budget, self.clock.now_s())
+        self.starts = 1
+        self.restored_from: str | None = None
+        self.last_error: str | None = None
+        self.errors = 0
+        self.latencies_s: deque[float] = deque(maxlen=2000)
+        self.frames = 0
+        self.detections = 0
+        self._status_json = b"{}"
+        self._status_lock = threading.Lock()
+        self._obs_file = None
+        self.coverage: Coverage | None = None
+        self._t_started = self.clock.now_s()
+        self.end_of_stream = False
+        self._receivers_on = True
+        self._nbrs_subscribed: set[int] = set()
+
+    # -- set-up ---------------------------------------------------------------------------------------
+    def _intrinsics(self):
+        cam_model = getattr(self.camera, "camera", None)  # mock:// cameras carry their model
+        if self.cfg.intrinsics:
+            from camnet.calib.formats import read_intrinsics
+
+            intr = read_intrinsics(self.cfg.intrinsics)
+            key = self.cfg.intrinsics_camera or str(self.cfg.node_id)
+            if key not in intr:
+                raise ConfigError(f"camera {key!r} is not in the intrinsics file (it has "
+                                  f"{', '.join(intr)})", where="node.intrinsics_camera")
+            cam_model = intr[key]
+        if cam_model is None:
+            raise ConfigError("this camera needs an intrinsics file (node.intrinsics); only mock:// cameras "
+                              "bring their own (run `camnet vision intrinsics` to make one)", where="node.intrinsics")
+        return cam_model
+
+    def _make_node(self, cam_model):
+        from camnet.node.config import NodeConfig
+        from camnet.node.node import Node, make_node
+
+        path = self.state_dir / "state.json"
+        if path.is_file():
+            try:
+                d = json.loads(path.read_text())
+            except (OSError, json.JSONDecodeError) as e:
+                raise ConfigError(f"state file unreadable ({e}); move it away to start from zero",
+                                  where=str(path)) from None
+            if d.get("format") != STATE_FORMAT:
+                raise ConfigError(f"not a daemon state file (format {d.get('format')!r}, expected {STATE_FORMAT!r})",
+                                  where=str(path))
+            if int(d["node"]["id"]) != self.cfg.node_id:
+                raise ConfigError(f"state is of node {d['node']['id']}, the config says node.id = {self.cfg.node_id}",
+                                  where=str(path))
+            node = Node.restore(d["node"])
+            self.starts = int(d.get("starts", 1)) + 1
+            self.restored_from = str(path)
+            self._restored = d
+            return node
+        self._restored = None
+        ncfg = NodeConfig(**{"wand_length_m": self.cfg.wand_length_m, "approach": self.cfg.approach,
+                             **self.cfg.node_params})
+        return make_node(self.cfg.node_id, cam_model, ncfg, np.random.default_rng([self.cfg.node_id, 20261212]))
+
+    def open(self) -> None:
+        from camnet.drivers.camera import open_camera
+        from camnet.transport.base import TransportStats
+        from camnet.transport.memory import load_radio_config
+        from camnet.transport.zenoh_transport import ZenohTransport, open_session, zenoh_config
+        from camnet.vision.colours import parse_colour
+        from camnet.vision.detector import DetectorConfig, WandDetector
+
+        cfg = self.cfg
+        self.state_dir.mkdir(parents=True, exist_ok=True)
+        radio = load_radio_config(cfg.radio_config)
+        self.detector = WandDetector(DetectorConfig(led1=parse_colour(cfg.led1, where="detector.led1"),
+                                                    led2=parse_colour(cfg.led2, where="detector.led2")))
+        self.camera_url = align_mock_url(cfg.camera, self.clock)
+        self.camera = open_camera(self.camera_url)
+        cam_model = self._intrinsics()
+        self.node = self._make_node(cam_model)
+        self.cam_model = cam_model
+        stats = TransportStats()
+        restored = self._restored
+        if restored is not None:
+            st = restored.get("stats", {})
+            for k in ("bits_sent", "bits_received", "messages_sent", "messages_received"):
+                setattr(stats, k, int(st.get(k, 0)))
+            for k in ("energy_tx_j", "energy_rx_j"):
+                setattr(stats, k, float(st.get(k, 0.0)))
+            stats.by_kind_bits_sent = dict(st.get("by_kind_bits_sent", {}))
+            self.frames = int(restored.get("frames", 0))
+            self.detections = int(restored.get("detections", 0))
+            self.errors = int(restored.get("errors", 0))
+            self.last_error = restored.get("last_error")
+        self.coverage = Coverage(cam_model.width, cam_model.height,
+                                 None if restored is None else restored.get("coverage"))
+        if self.session is None:
+            zc = zenoh_config(config_file=cfg.zenoh_config, mode=cfg.zenoh_mode,
+                              listen=None if cfg.listen is None else list(cfg.listen),
+                              connect=None if cfg.connect is None else list(cfg.connect),
+                              lease_ms=cfg.lease_ms, where="[zenoh]")
+            from camnet.transport.zenoh_transport import open_session as _open
+
+            self.session = _open(zc, where="[zenoh]")
+        del open_session
+        self.transport = ZenohTransport(
+            self.session, cfg.network, cfg.node_id, clock=self.clock.now_s,
+            allowed=None if cfg.neighbours is None else set(cfg.neighbours), overhead_bytes=cfg.overhead_bytes,
+            radio=radio, range_m=cfg.range_m, wanted=self._wanted, stats=stats)
+        now = self.clock.now_s()
+        self.budget = Budget(cfg.budget, now, stats.energy_tx_j + stats.energy_rx_j)
+        if restored is not None and restored.get("budget"):
+            self.budget.restore(restored["budget"], now, stats.energy_tx_j + stats.energy_rx_j)
+        self._msg_cost_j = self._measurement_cost_j(radio)
+        self.queryable = self.session.declare_queryable(self.transport.keys.status(cfg.node_id), self._on_query)
+        if cfg.log_observations:
+            p = self.state_dir / "observations.csv"
+            new = not p.exists() or p.stat().st_size == 0
+            self._obs_file = open(p, "a", buffering=1)  # noqa: SIM115 - kept open for the daemon's life
+            if new:
+                self._obs_file.write("camera_id,timestamp,u1,v1,u2,v2\n")
+            from camnet.calib.formats import write_intrinsics
+
+            write_intrinsics(self.state_dir / "intrinsics.json", {str(cfg.node_id): cam_model})
+        log.info("node %d up: camera %s, network %s, %s", cfg.node_id, self.camera_url, cfg.network,
+                 f"resumed from {self.restored_from} (start {self.starts})" if self.restored_from else "fresh state")
+
+    def _measurement_cost_j(self, radio) -> float:
+        from camnet.node.correspondences import MEAS_BYTES
+        from camnet.transport.memory import tx_energy_j
+
+        return tx_energy_j(radio, 8 * (MEAS_BYTES + 1 + self.cfg.overhead_bytes), self.cfg.range_m)
+
+    def _wanted(self, peer: int, channel: str) -> bool:
+        if channel == "c":
+            return True  # cluster control is small and keeps roles consistent
+        if not self._receivers_on:
+            return False  # over budget: receivers off until the bucket refills
+        return channel != "m" or _measurement_needed_from(self.node, peer)
+
+    # -- the loop -------------------------------------------------------------------------------------
+    def _send(self, outputs, t_frame_perf: float | None = None) -> None:
+        for o in outputs:
+            try:
+                if isinstance(o, Broadcast):
+                    self.transport.broadcast(o.payload, kind=o.kind)
+                    if t_frame_perf is not None and o.kind == "measurement":
+                        self.latencies_s.append(time.perf_counter() - t_frame_perf)
+                elif isinstance(o, Unicast):
+                    self.transport.unicast(o.dst, o.payload, kind=o.kind)
+            except Exception as e:
+                self._error(f"send failed: {e}")
+
+    def _error(self, text: str) -> None:
+        self.errors += 1
+        self.last_error = f"{time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())} {text}"
+        log.warning("%s", text)
+
+    def handle(self, event, t_frame_perf: float | None = None) -> None:
+        try:
+            out = self.node.handle(event)
+        except CamnetError as e:
+            self._error(f"{type(event).__name__}: {e}")
+            return
+        self._send(out, t_frame_perf)
+
+    def _on_frame(self, frame) -> None:
+        t_perf = time.perf_counter()
+        self.frames += 1
+        det = self.detector.detect(frame.image)
+        if det.found == 0:
+            return
+        t_cap = self.clock.capture_s(frame.t_capture_ns, frame.clock)
+        nan = np.array([np.nan, np.nan])
+        uv = np.stack([nan if det.uv1 is None else det.uv1, nan if det.uv2 is None else det.uv2])
+        if self._obs_file is not None:
+            cells = ["" if not np.isfinite(x) else f"{x:.3f}" for x in uv.ravel()]
+            self._obs_file.write(f"{self.cfg.node_id},{t_cap:.6f},{','.join(cells)}\n")
+        if det.found < 2:
+            return
+        self.detections += 1
+        self.coverage.add(uv)
+        self.budget.update(self.clock.now_s(), self._spent())
+        if not self.budget.may_publish(self._msg_cost_j):
+            return  # fewer measurements published: the budget would be exceeded
+        self.handle(OwnMeasurement(self.clock.now_s(), t_cap, uv), t_perf)
+
+    def _spent(self) -> float:
+        s = self.transport.stats
+        return s.energy_tx_j + s.energy_rx_j
+
+    def step(self, t_wait_s: float) -> None:
+        """Everything but the camera: presence, arrivals, tick, subscriptions, status, state."""
+        tr = self.transport
+        for up, peer in tr.presence_changes():
+            self.handle((NeighbourUp if up else NeighbourDown)(self.clock.now_s(), peer))
+            self._subs_dirty = True
+        for r in tr.receive():
+            self.handle(MessageReceived(self.clock.now_s(), r.src, r.payload))
+        now = self.clock.now_s()
+        if now >= self._next_tick:
+            self._next_tick = now + self.cfg.tick_s
+            self.handle(Tick(now))
+            self.budget.update(now, self._spent())
+            on = self.budget.receivers_on()
+            if on != self._receivers_on:
+                self._receivers_on = on
+                self._subs_dirty = True
+            if self.transport.neighbours() != self._nbrs_subscribed:
+                self._subs_dirty = True
+        if self._subs_dirty:
+            self._subs_dirty = False
+            self._nbrs_subscribed = tr.neighbours()
+            tr.sync_subscriptions()
+        if now >= self._next_status:
+            self._next_status = now + self.cfg.status_interval_s
+            self.refresh_status()
+        if now >= self._next_save:
+            self._next_save = now + self.cfg.save_interval_s
+            self.save_state()
+        if t_wait_s > 0:
+            tr.arrived.wait(t_wait_s)
+
+    def run(self, *, max_frames: int | None = None, install_signals: bool = True) -> None:
+        if install_signals:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, lambda *_: self.stop_event.set())
+        try:
+            self.open()
+            self._next_tick = self._next_status = self._next_save = self.clock.now_s()
+            self._subs_dirty = True
+            n = 0
+            while not self.stop_event.is_set():
+                if not self.end_of_stream:
+                    try:
+                        frame = self.camera.read(timeout_s=1.0)
+                    except CamnetError as e:
+                        self._error(f"camera: {e}")
+                        frame = None
+                        time.sleep(0.2)
+                    else:
+                        if frame is None:
+                            self.end_of_stream = True
+                            log.info("camera stream ended after %d frames; serving estimates", self.frames)
+                        else:
+                            self._on_frame(frame)
+                            n += 1
+                            if max_frames is not None and n >= max_frames:
+                                break
+                    self.step(0.0)
+                else:
+                    self.step(0.05)
+        finally:
+            self.close()
+
+    # -- status and state -------------------------------------------------------------------------
+    def status(self) -> dict:
+        from camnet.status import node_status
+
+        return node_status(self)
+
+    def refresh_status(self) -> None:
+        try:
+            data = json.dumps(_jsonable(self.status())).encode()
+        except Exception as e:
+            self._error(f"status: {e}")
+            return
+        with self._status_lock:
+            self._status_json = data
+
+    def _on_query(self, query) -> None:
+        import zenoh
+
+        with self._status_lock:
+            data = self._status_json
+        with query:
+            query.reply(self.transport.keys.status(self.cfg.node_id), data, encoding=zenoh.Encoding.APPLICATION_JSON)
+
+    def save_state(self) -> None:
+        from camnet.calib.formats import atomic_write_json
+
+        if self.node is None:
+            return
+        d = {
+            "format": STATE_FORMAT,
+            "saved_unix_s": time.time(),
+            "starts": self.starts,
+            "node": self.node.snapshot(),
+            "stats": self.transport.stats.to_dict() if self.transport else {},
+            "budget": self.budget.to_json(),
+            "frames": self.frames,
+            "detections": self.detections,
+            "errors": self.errors,
+            "last_error": self.last_error,
+            "coverage": None if self.coverage is None else self.coverage.counts.tolist(),
+        }
+        try:
+            atomic_write_json(self.state_dir / "state.json", _jsonable(d))
+        except OSError as e:
+            self._error(f"cannot save state: {e}")
+
+    def close(self) -> None:
+        try:
+            if self.node is not None and self.transport is not None:
+                self.save_state()
+        finally:
+            if self._obs_file is not None:
+                self._obs_file.close()
+                self._obs_file = None
+            if self.camera is not None:
+                self.camera.close()
+            if self.transport is not None:
+                self.transport.close()
+            elif self.session is not None:
+                self.session.close()
+            log.info("node %d down (state saved in %s)", self.cfg.node_id, self.state_dir)
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, np.generic):
+        return _jsonable(x.item())
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def run_daemon(config_path: str | Path) -> None:
+    cfg = load_daemon_config(config_path)
+    os.environ.setdefault("DEPTHAI_LEVEL", "error")
+    Daemon(cfg).run()

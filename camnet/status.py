@@ -1,0 +1,232 @@
+"""Status: what a daemon answers on `camnet/<network>/<id>/status`, how the operator collects it, and the
+operator's view with guidance on where to wave (docs/daemon.md, "Status").
+
+The reply is JSON (format camnet.node_status/1). `query_status` gets every node's reply with
+ConsolidationMode.NONE (the default consolidation merges and holds replies) and lists the nodes that hold a
+liveliness token but did not answer.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import numpy as np
+
+STATUS_FORMAT = "camnet.node_status/1"
+
+
+# ------------------------------------------------------------------------------------------------
+# Node side
+# ------------------------------------------------------------------------------------------------
+def node_status(d) -> dict:
+    """The status of a running camnet.daemon.Daemon (called on the daemon's own thread)."""
+    from camnet.daemon import _measurement_needed_from
+    from camnet.geometry import se3, so3
+
+    node, tr, cfg = d.node, d.transport, d.cfg
+    now = d.clock.now_s()
+    ests = node.estimates()
+    own = ests.get(node.id)
+    pose = None
+    if own is not None:
+        T = own.T_world_cam
+        cov = se3.cov_left_to_center_rot(T, own.cov)
+        sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        pose = {
+            "reference": own.reference,
+            "R_world_camera": T[:3, :3].tolist(),
+            "t_world_camera": T[:3, 3].tolist(),
+            "q_world_camera": _quat(T[:3, :3]),
+            "rotvec_world_camera_rad": so3.log(T[:3, :3]).tolist(),
+            "covariance": cov.tolist(),
+            "sigma_position_m": float(np.linalg.norm(sd[:3])),
+            "sigma_rotation_deg": float(np.degrees(np.linalg.norm(sd[3:]))),
+            "hops": int(own.hops),
+        }
+    nbrs = sorted(tr.neighbours())
+    pairs = {}
+    edges = getattr(node, "edges", {})
+    pair_sets = getattr(node, "pairs", {})
+    for k in nbrs:
+        e = edges.get(k)
+        ps = pair_sets.get(k)
+        owner = _measurement_needed_from(node, k)
+        pairs[str(k)] = {
+            "owner": bool(owner),
+            "correspondences": None if ps is None else len(ps),
+            "calibrated": e is not None,
+            "frames": None if e is None else int(e.n_frames),
+        }
+    lacking = [int(k) for k, p in pairs.items() if not p["calibrated"]]
+    st = tr.stats
+    cov = d.coverage
+    role = getattr(node, "role", None) or ("member" if node.approach != "centralized" else "node")
+    if own is not None and own.reference == node.id:
+        role = "reference"
+    lat = sorted(d.latencies_s)
+    return {
+        "format": STATUS_FORMAT,
+        "node": node.id,
+        "network": cfg.network,
+        "alive": True,
+        "t_s": now,
+        "uptime_s": now - d._t_started,
+        "starts": d.starts,
+        "restored": d.restored_from is not None,
+        "approach": node.approach,
+        "wand_length_m": node.config.wand_length_m,
+        "role": role,
+        "calibrated": own is not None,
+        "reference": None if own is None else own.reference,
+        "pose": pose,
+        "intrinsics": d.cam_model.to_dict(),
+        "camera": d.camera_url,
+        "end_of_stream": d.end_of_stream,
+        "neighbours": nbrs,
+        "present": sorted(tr.present()),
+        "subscriptions": tr.subscriptions(),
+        "frames": d.frames,
+        "measurements": d.detections,
+        "counters": dict(node.counters),
+        "pairs": pairs,
+        "pairs_lacking": lacking,
+        "coverage": {"fraction": cov.fraction, "counts": cov.counts.tolist(), "empty": cov.empty_cells()},
+        "traffic": {"bits_sent": st.bits_sent, "bits_received": st.bits_received,
+                    "messages_sent": st.messages_sent, "messages_received": st.messages_received,
+                    "energy_tx_j": st.energy_tx_j, "energy_rx_j": st.energy_rx_j,
+                    "energy_j": st.energy_tx_j + st.energy_rx_j, "overhead_bytes": tr.overhead_bytes,
+                    "by_kind_bits_sent": dict(st.by_kind_bits_sent)},
+        "budget": d.budget.status(now),
+        "latency_ms": {"n": len(lat), "median": _pct(lat, 50) * 1e3, "p99": _pct(lat, 99) * 1e3},
+        "memory_bytes": node.memory_bytes(),
+        "errors": d.errors,
+        "last_error": d.last_error,
+    }
+
+
+def _pct(v: list, p: float) -> float:
+    return float(np.percentile(v, p)) if v else math.nan
+
+
+def _quat(R: np.ndarray) -> list[float]:
+    from scipy.spatial.transform import Rotation
+
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    q = np.array([w, x, y, z])
+    return (q if q[0] >= 0 else -q).tolist()
+
+
+# ------------------------------------------------------------------------------------------------
+# Operator side
+# ------------------------------------------------------------------------------------------------
+def operator_session(connect: list[str] | None, zenoh_config_file: str | None = None, mode: str = "client"):
+    from camnet.transport.zenoh_transport import open_session, zenoh_config
+
+    cfg = zenoh_config(config_file=zenoh_config_file, mode=mode if connect or zenoh_config_file else "peer",
+                       connect=connect, where="--connect")
+    return open_session(cfg, where="--connect")
+
+
+def query_status(session, network: str, timeout_s: float = 2.0) -> dict:
+    """{"nodes": {id: status}, "silent": [ids alive but not answering], "errors": [...]}"""
+    import zenoh
+
+    from camnet.transport.zenoh_transport import KeySpace
+
+    keys = KeySpace(network)
+    nodes: dict[int, dict] = {}
+    errors = []
+    for r in session.get(keys.status("*"), timeout=timeout_s, consolidation=zenoh.ConsolidationMode.NONE):
+        if r.ok is not None:
+            try:
+                d = json.loads(r.ok.payload.to_bytes())
+                nodes[int(d["node"])] = d
+            except (ValueError, KeyError, TypeError) as e:
+                errors.append(f"{r.ok.key_expr}: unreadable status ({e})")
+        else:
+            errors.append(r.err.payload.to_string())
+    alive = set()
+    for r in session.liveliness().get(keys.alive("*"), timeout=timeout_s):
+        if r.ok is not None:
+            tail = str(r.ok.key_expr).rsplit("/", 1)[-1]
+            if tail.isdigit():
+                alive.add(int(tail))
+    silent = sorted(alive - set(nodes))
+    return {"network": network, "t_unix_s": time.time(), "nodes": {k: nodes[k] for k in sorted(nodes)},
+            "silent": silent, "errors": errors}
+
+
+def network_calibrated(snapshot: dict, expected: int | None = None) -> bool:
+    """Every answering node (at least `expected`) holds a pose in the frame of the lowest node id."""
+    nodes = snapshot["nodes"]
+    if not nodes or (expected is not None and len(nodes) < expected):
+        return False
+    ref = min(nodes)
+    return all(s["calibrated"] and s["reference"] == ref for n, s in nodes.items() if n != ref)
+
+
+def guidance(snapshot: dict) -> list[str]:
+    """Where to wave next: cameras whose image is poorly covered, neighbour pairs without enough correspondences."""
+    out = []
+    for nid, s in snapshot["nodes"].items():
+        if s.get("end_of_stream"):
+            continue
+        cov = s["coverage"]
+        if cov["fraction"] < 0.6 and cov["empty"]:
+            out.append(f"camera {nid}: {cov['fraction']:.0%} of its image covered; wave towards its "
+                       f"{', '.join(cov['empty'][:4])}")
+        lacking = s.get("pairs_lacking") or []
+        own_lacking = [k for k in lacking if s["pairs"].get(str(k), {}).get("owner")]
+        if own_lacking:
+            counts = ", ".join(f"{k} ({s['pairs'][str(k)]['correspondences'] or 0} frames)" for k in own_lacking)
+            out.append(f"camera {nid}: no pose yet with {counts}: wave where both see it")
+    return out
+
+
+def render_table(snapshot: dict) -> object:
+    """A rich Table: one row per node."""
+    from rich.table import Table
+
+    t = Table(title=f"camnet network {snapshot['network']!r}: {len(snapshot['nodes'])} node(s) answering",
+              title_justify="left")
+    for col in ("node", "alive", "role", "calib", "ref", "position m", "rotvec °", "σpos mm", "σrot °", "nbrs",
+                "meas", "pairs", "tx/rx kbit", "mJ", "budget", "last error"):
+        t.add_column(col, overflow="fold")
+    for nid, s in snapshot["nodes"].items():
+        p = s.get("pose")
+        pos = rot = sp = sr = "-"
+        if p is not None:
+            pos = " ".join(f"{v:+.2f}" for v in p["t_world_camera"])
+            rot = " ".join(f"{math.degrees(v):+.0f}" for v in p["rotvec_world_camera_rad"])
+            sp = f"{p['sigma_position_m'] * 1e3:.1f}"
+            sr = f"{p['sigma_rotation_deg']:.2f}"
+        pairs = s.get("pairs", {})
+        n_cal = sum(1 for v in pairs.values() if v["calibrated"])
+        tr = s["traffic"]
+        b = s["budget"]
+        if b.get("enabled"):
+            budget = (f"{b['spent_j'] * 1e3:.1f} of {b['allowed_j'] * 1e3:.1f} mJ"
+                      f"{', limiting' if b.get('limiting') else ''}{'' if b.get('within') else ', OVER'}")
+        else:
+            budget = "-"
+        t.add_row(str(nid), "yes", s["role"], "yes" if s["calibrated"] else "no",
+                  "-" if s["reference"] is None else str(s["reference"]), pos, rot, sp, sr,
+                  ",".join(str(k) for k in s["neighbours"]), str(s["measurements"]),
+                  f"{n_cal}/{len(pairs)}", f"{tr['bits_sent'] / 1e3:.0f}/{tr['bits_received'] / 1e3:.0f}",
+                  f"{tr['energy_j'] * 1e3:.1f}", budget, s.get("last_error") or "")
+    for nid in snapshot["silent"]:
+        t.add_row(str(nid), "yes", "?", "?", "", "", "", "", "", "", "", "", "", "", "", "no status reply")
+    return t
+
+
+def print_status(snapshot: dict, console) -> None:
+    console.print(render_table(snapshot))
+    g = guidance(snapshot)
+    if g:
+        console.print("[bold]Where to wave next:[/bold]")
+        for line in g:
+            console.print(f"  • {line}")
+    for e in snapshot["errors"]:
+        console.print(f"[yellow]{e}[/yellow]")
