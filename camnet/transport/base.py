@@ -28,6 +28,7 @@ class TransportStats:
     energy_tx_j: float = 0.0
     energy_rx_j: float = 0.0
     by_kind_bits_sent: dict[str, int] = field(default_factory=dict)
+    by_kind_bits_received: dict[str, int] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return {
@@ -38,6 +39,7 @@ class TransportStats:
             "energy_tx_j": self.energy_tx_j,
             "energy_rx_j": self.energy_rx_j,
             "by_kind_bits_sent": dict(self.by_kind_bits_sent),
+            "by_kind_bits_received": dict(self.by_kind_bits_received),
         }
 
 

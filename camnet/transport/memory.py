@@ -90,6 +90,8 @@ class Delivery:
     dst: int
     src: int
     payload: bytes
+    kind: str = ""
+    unicast: bool = False
 
 
 class SimRadio:
@@ -113,6 +115,14 @@ class SimRadio:
         self._queue: list[tuple[float, int, Delivery]] = []
         self._seq = 0
         self.dropped = 0
+        # receivers switched off (cluster members): dst -> listens(src, kind, unicast); unheard bits per node
+        self._listens: dict = {}
+        self.unheard_bits = {i: 0 for i in self.ids}
+
+    def set_receiver_filter(self, node: int, listens) -> None:
+        """`listens(src, kind, unicast) -> bool` is asked at each delivery to `node`; False: its receiver was
+        off, the frame is neither received nor counted in its bits_received (it is in unheard_bits)."""
+        self._listens[node] = listens
 
     def neighbours(self, node: int) -> list[int]:
         return self._nbrs[node]
@@ -143,20 +153,21 @@ class SimRadio:
         if kind:
             s.by_kind_bits_sent[kind] = s.by_kind_bits_sent.get(kind, 0) + nbits
 
-    def _schedule(self, t_s: float, src: int, dst: int, payload: bytes) -> None:
+    def _schedule(self, t_s: float, src: int, dst: int, payload: bytes, kind: str = "",
+                  unicast: bool = False) -> None:
         c = self.config
         if c.loss > 0 and self.rng.random() < c.loss:
             self.dropped += 1
             return
         t_rx = t_s + c.latency_s + (self.rng.random() * c.jitter_s if c.jitter_s > 0 else 0.0)
         self._seq += 1
-        heapq.heappush(self._queue, (t_rx, self._seq, Delivery(t_rx, dst, src, payload)))
+        heapq.heappush(self._queue, (t_rx, self._seq, Delivery(t_rx, dst, src, payload, kind, unicast)))
 
     def broadcast(self, src: int, payload: bytes, t_s: float, kind: str = "") -> None:
         # one transmission at the power that reaches the whole disk
         self._account_tx(src, 8 * len(payload), self.config.range_m, kind)
         for dst in self._nbrs[src]:
-            self._schedule(t_s, src, dst, payload)
+            self._schedule(t_s, src, dst, payload, kind)
 
     def unicast(self, src: int, dst: int, payload: bytes, t_s: float, kind: str = "") -> None:
         if dst not in self._nbrs[src]:
@@ -165,7 +176,7 @@ class SimRadio:
                 f"({self._dist[(src, dst)]:.1f} m > {self.config.range_m} m)"
             )
         self._account_tx(src, 8 * len(payload), self._dist[(src, dst)], kind)
-        self._schedule(t_s, src, dst, payload)
+        self._schedule(t_s, src, dst, payload, kind, True)
 
     def next_arrival_s(self) -> float | None:
         return self._queue[0][0] if self._queue else None
@@ -176,7 +187,13 @@ class SimRadio:
         while self._queue and self._queue[0][0] <= t_s:
             d = heapq.heappop(self._queue)[2]
             nbits = 8 * len(d.payload)
+            listens = self._listens.get(d.dst)
+            if listens is not None and not listens(d.src, d.kind, d.unicast):
+                self.unheard_bits[d.dst] += nbits
+                continue
             s = self.stats[d.dst]
+            if d.kind:
+                s.by_kind_bits_received[d.kind] = s.by_kind_bits_received.get(d.kind, 0) + nbits
             s.bits_received += nbits
             s.messages_received += 1
             s.energy_rx_j += rx_energy_j(c, nbits)
