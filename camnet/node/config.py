@@ -6,7 +6,7 @@ from dataclasses import asdict, dataclass, fields
 
 from camnet.errors import ConfigError
 
-APPROACHES = ("p2p", "faithful", "centralized", "offline")
+APPROACHES = ("p2p", "faithful", "centralized", "offline", "cluster", "cluster-faithful")
 
 
 @dataclass(frozen=True)

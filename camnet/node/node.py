@@ -192,4 +192,9 @@ def make_node(
         from camnet.node.centralized import CentralizedNode
 
         return CentralizedNode(node_id, camera, config, rng, **kw)
+    if config.approach in ("cluster", "cluster-faithful"):
+        from camnet.node.cluster_calib import ClusterFaithfulNode, ClusterNode
+
+        cls = ClusterNode if config.approach == "cluster" else ClusterFaithfulNode
+        return cls(node_id, camera, config, rng)
     raise ConfigError(f"unknown approach {config.approach!r}")
