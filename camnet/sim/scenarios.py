@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -62,6 +62,7 @@ class ScenarioConfig:
     rate_hz: float
     duration_s: float
     realism: Realism = field(default_factory=Realism)
+    wand_count: int = 1  # wands moving at once, each on its own trajectory (Scenario.for_wand)
 
     @property
     def frame_count(self) -> int:
@@ -108,7 +109,7 @@ _KNOWN_KEYS: dict[str, set[str]] = {
     "cameras.distortion": {"k1", "k2", "p1", "p2", "k3"},
     "noise": {"sigma_px"},
     "wand": {"length_m", "speed_mps", "wall_margin_m", "height_range_m", "turn_rate_rad_s", "rate_hz",
-             "duration_s"},
+             "duration_s", "count"},
     "realism": {"drop_rate", "reflection_rate", "reflection_offset_px", "swap_rate", "min_separation_px"},
 }
 
@@ -215,7 +216,10 @@ def load_scenario_config(name_or_path: str | Path, overrides: dict[str, Any] | N
             swap_rate=_num(real, "swap_rate", f"{w} [realism]", 0.0),
             min_separation_px=_num(real, "min_separation_px", f"{w} [realism]", 4.0),
         ),
+        wand_count=_get(wand, "count", int, f"{w} [wand]", 1),
     )
+    if not 1 <= cfg.wand_count <= 255:
+        raise ConfigError(f"wand.count must be in 1..255 (one target id each), found {cfg.wand_count}", where=w)
     if cfg.layout not in ("cube_planes", "room_ceiling"):
         raise ConfigError(f"world.layout must be 'cube_planes' or 'room_ceiling', found {cfg.layout!r}",
                           where=w)
@@ -266,6 +270,7 @@ class Scenario:
     _center: CubicSpline
     _dir_t: np.ndarray
     _dir_q: np.ndarray
+    wand_index: int = 0  # which of config.wand_count wands this view follows (for_wand)
 
     @property
     def camera_ids(self) -> list[str]:
@@ -310,7 +315,7 @@ class Scenario:
     def observations(self, *, with_noise: bool = True) -> tuple[Observations, dict]:
         """Observation rows for all frames, and a record of the injected corruptions."""
         cfg = self.config
-        rng = np.random.default_rng([self.seed, 2])
+        rng = np.random.default_rng([self.seed, 2] if self.wand_index == 0 else [self.seed, 2, self.wand_index])
         P1, P2 = self.wand_at(self.frame_times_s)
         rows_cam, rows_t, rows_a, rows_b = [], [], [], []
         for cid in self.camera_ids:
@@ -375,6 +380,18 @@ class Scenario:
                 a[i], b[i] = b[i].copy(), a[i].copy()
                 injected["swaps"].append([str(cam[i]), round(float(t[i]), 6)])
         return injected
+
+
+def for_wand(sc: Scenario, wand: int) -> Scenario:
+    """The same world seen with wand `wand` (0..wand_count-1) instead: its own trajectory and pixel noise
+    (wand 0 is the scenario itself, so every single-wand figure stays the same)."""
+    if not 0 <= wand < sc.config.wand_count:
+        raise ConfigError(f"wand {wand} does not exist: the scenario has wand.count = {sc.config.wand_count}")
+    if wand == 0:
+        return sc
+    t_samples, centers, dirs = _wand_trajectory(sc.config, np.random.default_rng([sc.seed, 1, wand]))
+    return replace(sc, _center=CubicSpline(t_samples, centers, axis=0), _dir_t=t_samples,
+                               _dir_q=dirs, wand_index=wand)
 
 
 def build_scenario(name_or_path: str | Path = "cube50", seed: int = 0,
