@@ -222,6 +222,9 @@ def run_wand_check(url: str, detector_config, *, loop: LoopOptions | None = None
     for i, L in enumerate(rep["led"]):
         if L["frames"] and L["clipped_share"] and L["clipped_share"] > 0.9 and (L["area_px_median"] or 0) > 150:
             hints.append(f"LED{i + 1} is large and clipped: shorten the exposure for sharper centroids")
+    if counts["both"] / n < 0.5 and rejects["saturation"] > n:
+        hints.append("many bright blobs without colour: if they are the LEDs, their cores clip to white — set a "
+                     "short manual exposure (v4l2:...?exposure=500, depthai://...?exposure=500)")
     if counts["both"] / n < 0.5:
         hints.append("fewer than half the frames have both LEDs: check --led1/--led2 colours, exposure and "
                      "--bright-threshold (see the snapshots)")
