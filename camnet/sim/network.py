@@ -43,6 +43,7 @@ class Dataset:
     truth: Calibration  # ground truth poses (scenario world frame)
     wand_length_m: float
     sigma_px: float | None = None
+    extra_wands: list[Observations] = field(default_factory=list)  # wands 1, 2, ... (target ids), same world
 
     @property
     def camera_ids(self) -> list[str]:
@@ -59,7 +60,11 @@ def dataset_from_scenario(name: str, seed: int = 0, overrides: dict | None = Non
         sc.wand_length_m,
         {c: CameraPose(T[:3, :3].copy(), T[:3, 3].copy()) for c, T in sc.T_world_cam.items()},
     )
-    return Dataset(f"{sc.config.name}/seed{seed}", obs, dict(sc.intrinsics), truth, sc.wand_length_m)
+    from camnet.sim.scenarios import for_wand
+
+    extra = [for_wand(sc, w).observations()[0] for w in range(1, sc.config.wand_count)]
+    return Dataset(f"{sc.config.name}/seed{seed}", obs, dict(sc.intrinsics), truth, sc.wand_length_m,
+                   extra_wands=extra)
 
 
 def dataset_from_files(
@@ -171,14 +176,31 @@ def run_network(
         i = idx[c]
         nodes[i] = make_node(i, ds.intrinsics[c], cfg, np.random.default_rng([opts.seed, 100 + i]), **extra)
     del rng
+    tick_s = opts.tick_s
+    for i, n in nodes.items():
+        if hasattr(n, "listens"):  # cluster members switch their receivers off (docs/cluster_calibration.md)
+            radio.set_receiver_filter(i, n.listens)
+        tick_s = min(tick_s, getattr(n, "preferred_tick_s", tick_s))
 
     frames = _frames(ds.obs, opts.sync_tolerance_s)
     if opts.steps is not None:
         frames = frames[: max(0, opts.steps)]
+    wand_obs = [ds.obs, *ds.extra_wands]
+    if ds.extra_wands and opts.approach not in ("cluster", "cluster-faithful"):
+        raise InputError(f"approach {opts.approach!r} does not tell wands apart; {len(wand_obs)} wands need "
+                         "--approach cluster or cluster-faithful", where="--approach")
+    # (time, wand, rows) of every wand, in time order; wand w's frames carry target id w
+    wand_frames = sorted(((t, 0, rows) for t, rows in frames), key=lambda f: f[0])
+    for w, ob in enumerate(ds.extra_wands, start=1):
+        fw = _frames(ob, opts.sync_tolerance_s)
+        if opts.steps is not None:
+            fw = fw[: max(0, opts.steps)]
+        wand_frames += [(t, w, rows) for t, rows in fw]
+    wand_frames.sort(key=lambda f: (f[0], f[1]))
     if not frames:
         raise InputError("no frames to run (check --steps and the observations)")
-    t0 = frames[0][0]
-    t_end_data = frames[-1][0]
+    t0 = wand_frames[0][0]
+    t_end_data = wand_frames[-1][0]
     t_stop = t_end_data + opts.settle_s
     timeline: list[dict] = []
     peak_mem = {i: 0 for i in nodes}
@@ -210,6 +232,11 @@ def run_network(
             "max_memory_bytes": max(n.memory_bytes() for n in nodes.values()),
             "peak_memory_bytes": max(peak_mem.values()),
         }
+        row.update(_split_bits(radio))
+        cstats = [n.cluster_stats() for n in nodes.values() if hasattr(n, "cluster_stats")]
+        if cstats:
+            row["clusters"] = sum(c["heads"] for c in cstats)
+            row["protocol_messages"] = sum(c["protocol_msgs"] for c in cstats)
         if cal is not None and len(cal.cameras) > 1:
             s = score(ds.truth, cal)
             row.update(
@@ -244,14 +271,14 @@ def run_network(
                 if next_tick >= next_sample:
                     sample(next_tick)
                     next_sample += opts.sample_s
-                next_tick += opts.tick_s
+                next_tick += tick_s
 
-    cam_rows = ds.obs.camera_id
-    for fi, (t, rows) in enumerate(frames):
+    for fi, (t, w, rows) in enumerate(wand_frames):
         advance(t)
+        ob = wand_obs[w]
         for r in rows:
-            uv = np.stack([ds.obs.uv1[r], ds.obs.uv2[r]])
-            dispatch(idx[str(cam_rows[r])], OwnMeasurement(t, float(ds.obs.timestamp[r]), uv))
+            uv = np.stack([ob.uv1[r], ob.uv2[r]])
+            dispatch(idx[str(ob.camera_id[r])], OwnMeasurement(t, float(ob.timestamp[r]), uv, w))
         if progress is not None and fi % 50 == 0:
             progress(t - t0, t_stop - t0, opts.approach)
     advance(t_end_data + 1e-6)
@@ -284,6 +311,10 @@ def run_network(
     for s in radio.stats.values():
         for k, v in s.by_kind_bits_sent.items():
             kinds[k] = kinds.get(k, 0) + v
+    kinds_rx: dict[str, int] = {}
+    for s in radio.stats.values():
+        for k, v in s.by_kind_bits_received.items():
+            kinds_rx[k] = kinds_rx.get(k, 0) + v
     summary = {
         "dataset": ds.name,
         "approach": opts.approach,
@@ -306,6 +337,9 @@ def run_network(
         "bits_sent": tot_sent,
         "bits_received": tot_recv,
         "bits_sent_by_kind": kinds,
+        "bits_received_by_kind": kinds_rx,
+        **_split_bits(radio),
+        "bits_unheard_receiver_off": sum(radio.unheard_bits.values()),
         "bits_sent_per_node": tot_sent / len(ids),
         "bits_received_per_node": tot_recv / len(ids),
         "energy_j": sum(s.energy_tx_j + s.energy_rx_j for s in radio.stats.values()),
@@ -325,6 +359,17 @@ def run_network(
     if cal is not None:
         cal.summary = {"approach": opts.approach, "dataset": ds.name}
     return RunResult(opts.approach, cal, sc, timeline, per_node, summary, ids, nodes, radio)
+
+
+PROTOCOL_KIND_PREFIX = "protocol:"  # radio kinds of cluster-maintenance messages; every other kind is data
+
+
+def _split_bits(radio: SimRadio) -> dict:
+    """Bits received, split into protocol (cluster maintenance) and data (measurements, estimates, ...)."""
+    proto = sum(v for s in radio.stats.values() for k, v in s.by_kind_bits_received.items()
+                if k.startswith(PROTOCOL_KIND_PREFIX))
+    total = sum(s.bits_received for s in radio.stats.values())
+    return {"bits_received_protocol": proto, "bits_received_data": total - proto}
 
 
 def write_run(result: RunResult, out_dir: str | Path) -> dict[str, Path]:
