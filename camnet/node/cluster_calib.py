@@ -1,0 +1,420 @@
+"""Cluster-based online calibration (paper 000, §4.2, Alg. 4–5) on the event-driven clustering protocol.
+
+Cameras that see a wand form single-hop clusters around it (`camnet/node/clustering.py` decides who is head and
+who is member); docs/cluster_calibration.md states every choice. In short:
+
+* A **member** sends each frame's measurement tuple by unicast to its head, without the target descriptor
+  (`ClusterMeasurement`, 16 bytes), and switches its receiver off: it hears only its head's broadcasts of the
+  protocol and unicasts addressed to it (`listens()`, which the simulated radio consults at delivery).
+* The **head** pairs its own measurement of a frame with each member's (same capture ms) and stores the pair in
+  that member's bounded, well-spread correspondence set (`correspondences.PairSet`, as in p2p) while the cluster
+  is active.
+* When the head **leaves** the role (it lost the wand and hands off, it yields in a merge, or it dissolves) it
+  runs the local calibration against each member of that session: the p2p re-estimation of the edge from its
+  whole set with `estimate_pair(method="ml")`, warm-started from the edge's current estimate. The estimate goes
+  by unicast to the member; the p2p pose graph and reference propagation integrate it.
+* **One owner per correspondence set**: the set of edge (i, k) collected while i was head lives with i, the one
+  collected while k was head lives with k. A frame enters only the set of the head that collected it, so the
+  two sets hold disjoint frames; each end fuses its own estimate with the other end's (information sum in the
+  tangent space), and sends only its own, so no frame is counted twice.
+* **Several wands**: the protocol runs one state machine per target id and the node keeps one collection per
+  target; sets of an edge are geometric and take frames of any wand (same LED distance), nothing else is shared.
+
+The `cluster-faithful` variant keeps the same clustering and radio behaviour but calibrates as the paper writes:
+the head stores the raw correspondences of the session and, on leaving, runs the paper's local calibration
+(8-point, Eq. 7–8, batches of `faithful_batch`) and WRLS fusion (`faithful.FaithfulNode`).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import random
+import struct
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from camnet import wire
+from camnet.errors import WireError
+from camnet.geometry import se3
+from camnet.node import fusion
+from camnet.node.cluster_messages import ALL_MESSAGES, ClusterMessage
+from camnet.node.clustering import ClusterParams, ClusterProtocol, RoleChanged, Send, State, wand_criterion
+from camnet.node.correspondences import MEAS_BYTES, MeasurementWindow, PairSet
+from camnet.node.events import NeighbourDown, NeighbourUp, OwnMeasurement
+from camnet.node.faithful import FaithfulNode
+from camnet.node.node import mat
+from camnet.node.outputs import Broadcast, Unicast
+from camnet.node.p2p import Edge, P2PNode, _seq_newer
+
+for _cls in ALL_MESSAGES:  # the clustering frames travel through the node's wire codec ([version][type][body])
+    wire.register(_cls)
+
+PROTOCOL_KIND = "protocol:"  # radio `kind` prefix of cluster-maintenance bits (the rest is data)
+
+
+@wire.register
+@dataclass(frozen=True)
+class ClusterMeasurement:
+    """A member's measurement tuple for its head, without the target descriptor (the head knows which of its
+    clusters the member is in): sender u16, capture ms u32, u1 v1 u2 v2 as 4 pixel codes (both LEDs seen)."""
+
+    TYPE_ID: ClassVar[int] = 0x30
+    _FMT: ClassVar[struct.Struct] = struct.Struct("<HI4H")
+
+    sender: int
+    t_ms: int
+    uv_px: tuple[float, float, float, float]
+
+    def pack_body(self) -> bytes:
+        return self._FMT.pack(self.sender, self.t_ms, *(wire._px_code(x) for x in self.uv_px))
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> ClusterMeasurement:
+        sender, t_ms, *codes = wire._exact(cls._FMT, body, "ClusterMeasurement")
+        return cls(sender, t_ms, tuple(wire._px_value(c) for c in codes))
+
+
+_MEMBER_LIKE = (State.MEMBER,)
+_ACTIVE = (State.CANDIDATE, State.JOINING, State.HEAD, State.HANDING_OFF, State.MERGING)
+
+
+class _ClusterGlue:
+    """What both cluster variants share: the protocol, the members' uplink, the heads' collection, the
+    receiver policy. The calibration itself is the base class's (`_collect`, `_session_done`)."""
+
+    preferred_tick_s = 0.05  # the protocol's timers are 0.1–0.7 s: the body should tick at least this often
+
+    def _init_cluster(self, rng: np.random.Generator) -> None:
+        self.proto = ClusterProtocol(
+            # the election jitter's seed comes from a copy: the node's own stream (and snapshots) stay as p2p's
+            self.id, ClusterParams(), rng=random.Random(int(copy.deepcopy(rng).integers(2**62))),
+            state_provider=lambda t: b"",
+        )
+        self.head_own: dict[int, MeasurementWindow] = {}  # target -> the head's own recent measurements
+        self.session: dict[int, set[int]] = {}  # target -> members that contributed while I am head
+        self.proto_now = -math.inf
+        self.radio_nbrs: set[int] = set()  # from NeighbourUp (empty: unknown, send anyway)
+        self.cluster_log: dict[str, int] = {}
+
+    # -- the body asks -------------------------------------------------------------------------------
+    def listens(self, src: int, kind: str, unicast: bool) -> bool:
+        """Is the receiver on for this delivery? A node that is only a member (of one or more clusters) and
+        does nothing else for any wand has its receiver off except for unicasts to it and its heads'
+        protocol broadcasts (beacons, HANDOFF, MERGE); everyone else listens."""
+        heads = set()
+        for t in self.proto.targets():
+            st = self.proto.state(t)
+            if st in _ACTIVE:
+                return True
+            if st is State.MEMBER:
+                heads.add(self.proto.head_of(t))
+        if not heads or unicast:
+            return True
+        return src in heads and kind.startswith(PROTOCOL_KIND)
+
+    def decode(self, ev):
+        msg = super().decode(ev)
+        if isinstance(msg, ClusterMessage) and msg.src_id != ev.src:
+            self.count("inconsistent_sender")
+            return None
+        return msg
+
+    def cluster_stats(self) -> dict:
+        """For the simulator's timeline: clusters this node heads now, protocol messages it sent so far."""
+        heads = sum(1 for t in self.proto.targets() if self.proto.state(t) is State.HEAD)
+        return {"heads": heads, "protocol_msgs": self.counters.get("protocol_msgs", 0)}
+
+    # -- protocol plumbing -----------------------------------------------------------------------------
+    def _clock(self, t_s: float) -> float:
+        self.proto_now = max(self.proto_now, t_s)
+        return self.proto_now
+
+    def _proto_out(self, outs: list, t_s: float) -> list:
+        res = []
+        for o in outs:
+            if isinstance(o, Send):
+                kind = PROTOCOL_KIND + o.msg.NAME.lower()
+                if o.to is not None and self.radio_nbrs and o.to not in self.radio_nbrs:
+                    # e.g. JOIN to a successor named in a HANDOFF that is out of my range: a real radio
+                    # loses it; the protocol's timeout then starts an election (fragmentation)
+                    self.count("unicast_out_of_range")
+                    continue
+                payload = wire.encode(o.msg)
+                res.append(Broadcast(payload, kind) if o.to is None else Unicast(o.to, payload, kind))
+                self.count("protocol_msgs")
+            elif isinstance(o, RoleChanged):
+                self.count(f"role_{o.new.value}")
+                if o.old is State.HEAD and o.new is not State.HEAD:
+                    self._leave_head(o.target_id, t_s)
+                if o.new is State.HEAD:
+                    self.session.setdefault(o.target_id, set())
+                    self.head_own.setdefault(o.target_id, MeasurementWindow())
+        return res
+
+    def _leave_head(self, target: int, t_s: float) -> None:
+        peers = sorted(self.session.pop(target, set()))
+        self.head_own.pop(target, None)
+        self.count("head_sessions")
+        self._session_done(peers, t_s)
+
+    def _cluster_tick(self, event) -> list:
+        t_s = event.t_s
+        if isinstance(event, NeighbourUp):
+            self.radio_nbrs.add(event.peer)
+        elif isinstance(event, NeighbourDown):
+            self.radio_nbrs.discard(event.peer)
+        return self._proto_out(self.proto.on_tick(self._clock(t_s)), t_s)
+
+    # -- measurements ----------------------------------------------------------------------------------
+    def _on_own(self, ev: OwnMeasurement) -> list:
+        uv = np.asarray(ev.uv_px, dtype=float).reshape(2, 2)
+        if not np.isfinite(uv).all():
+            self.count("own_single_led")  # no wand-length constraint: no detection for the clustering either
+            return []
+        t_ms = round(ev.t_capture_s * 1000.0)
+        try:
+            codes = tuple(wire._px_code(x) for x in uv.ravel())
+        except WireError:
+            self.count("own_out_of_range")
+            return []
+        del codes
+        now = self._clock(ev.t_s)
+        crit = wand_criterion(*uv[0], *uv[1], self.cam.width, self.cam.height)
+        out = self._proto_out(self.proto.on_detect(ev.target, crit, now), ev.t_s)
+        st = self.proto.state(ev.target)
+        if st is State.HEAD:
+            self.head_own.setdefault(ev.target, MeasurementWindow()).add(t_ms, uv)
+        elif st is State.MEMBER:
+            head = self.proto.head_of(ev.target)
+            same_head = [t for t in self.proto.targets() if t != ev.target and self.proto.head_of(t) == head]
+            if same_head:  # the head could not tell my clusters apart: send the descriptor this time
+                msg = wire.Measurement(self.id, t_ms, tuple(uv.ravel()), ev.target)
+                self.count("member_tuples_with_descriptor")
+            else:
+                msg = ClusterMeasurement(self.id, t_ms, tuple(uv.ravel()))
+            out.append(Unicast(head, wire.encode(msg), "cluster_measurement"))
+        else:
+            self.count("own_outside_cluster")  # the paper collects only inside an active cluster
+        return out
+
+    def _on_member_measurement(self, k: int, t_ms: int, uv_k: np.ndarray, target: int | None, t_s: float) -> list:
+        if target is None:
+            mine = [t for t in self.proto.targets() if k in self.proto.view(t).members
+                    and self.proto.state(t) is State.HEAD]
+            if len(mine) != 1:
+                self.count("cluster_measurement_unplaced")
+                return []
+            target = mine[0]
+        if self.proto.state(target) is not State.HEAD:
+            self.count("cluster_measurement_not_head")
+            return []
+        self.proto.note_member_alive(target, k, self._clock(t_s))
+        out = [] if k in self.intr else self.request_intrinsics(k, t_s)
+        hit = self.head_own.get(target, MeasurementWindow()).get(t_ms)
+        if hit is None:
+            self.count("cluster_measurement_unmatched")
+            return out
+        if k not in self.intr:
+            self.count("correspondence_without_intrinsics")
+            return out
+        self.session.setdefault(target, set()).add(k)
+        self._collect(k, t_ms, hit[1], uv_k)
+        return out
+
+    def _on_cluster_message(self, msg, t_s: float) -> list | None:
+        """Cluster traffic, or None for the base class's messages."""
+        if isinstance(msg, ClusterMessage):
+            return self._proto_out(self.proto.on_message(msg, self._clock(t_s)), t_s)
+        if isinstance(msg, ClusterMeasurement):
+            return self._on_member_measurement(msg.sender, msg.t_ms, np.asarray(msg.uv_px).reshape(2, 2), None, t_s)
+        if isinstance(msg, wire.Measurement):  # only members send measurements in the cluster approaches
+            uv = np.asarray(msg.uv_px, dtype=float).reshape(2, 2)
+            if not np.isfinite(uv).all():
+                return []
+            return self._on_member_measurement(msg.sender, msg.t_ms, uv, msg.target, t_s)
+        return None
+
+    def _expire_head_own(self, t_s: float) -> None:
+        horizon_ms = int((t_s - self.config.match_window_s) * 1000.0)
+        for w in self.head_own.values():
+            w.expire(horizon_ms)
+
+    def _glue_memory(self) -> int:
+        return sum(len(w) for w in self.head_own.values()) * MEAS_BYTES
+
+
+class ClusterNode(_ClusterGlue, P2PNode):
+    """`cluster`: clustering + the statistically sound p2p machinery (bounded sets, ML, pose graph)."""
+
+    approach = "cluster"
+
+    def __init__(self, node_id, camera, config, rng):
+        P2PNode.__init__(self, node_id, camera, config, rng)
+        self.approach = "cluster"
+        self.own_edges: dict[int, Edge] = {}  # estimated here from the set this node collected as head
+        self.peer_edges: dict[int, Edge] = {}  # the other end's estimate from its own set (inverted)
+        self._init_cluster(rng)
+
+    def handle(self, event) -> list:
+        out = self._cluster_tick(event)
+        return out + P2PNode.handle(self, event)
+
+    def _on_message(self, msg, t_s: float) -> list:
+        res = self._on_cluster_message(msg, t_s)
+        return P2PNode._on_message(self, msg, t_s) if res is None else res
+
+    def _on_tick(self, t_s: float) -> list:
+        self._expire_head_own(t_s)
+        return P2PNode._on_tick(self, t_s)
+
+    # -- collection and local calibration ----------------------------------------------------------------
+    def _collect(self, k: int, t_ms: int, uv_i, uv_k) -> None:
+        ps = self.pairs.get(k)
+        if ps is None:
+            cam_k = self.intr[k]
+            ps = self.pairs[k] = PairSet(self.config.pair_capacity, (self.cam.width, self.cam.height),
+                                         (cam_k.width, cam_k.height))
+        ps.add(t_ms, uv_i, uv_k, self.rng)
+
+    def _session_done(self, peers: list[int], t_s: float) -> None:
+        for k in peers:
+            self._maybe_estimate(k, t_s)  # p2p's schedule: geometric in the frames seen, cold restarts
+
+    def _estimate(self, k: int, t_s: float) -> None:
+        fused, own = self.edges.get(k), self.own_edges.get(k)
+        n_before = self.counters.get("pair_estimates", 0)
+        if fused is not None:  # warm start from everything known about the edge, with my own sequence number
+            self.edges[k] = Edge(fused.T_i_k, fused.cov, fused.n_frames, own.seq if own else 0xFFFF, True)
+        P2PNode._estimate(self, k, t_s)
+        if self.counters.get("pair_estimates", 0) > n_before:
+            self.own_edges[k] = self.edges[k]
+        self._fuse_edge(k)
+
+    def _fuse_edge(self, k: int) -> None:
+        parts = [e for e in (self.own_edges.get(k), self.peer_edges.get(k)) if e is not None]
+        if not parts:
+            self.edges.pop(k, None)
+            return
+        if len(parts) == 1:
+            e = parts[0]
+            self.edges[k] = Edge(e.T_i_k, e.cov, e.n_frames, e.seq, k in self.own_edges)
+            return
+        a, b = parts
+        if fusion.mahalanobis2(a.T_i_k, b.T_i_k, a.cov + b.cov) > fusion.CHI2_6DOF_999:
+            # one half sits in a wrong basin (few frames): trust the half with more frames until they agree
+            self.count("edge_halves_disagree")
+            e = max(parts, key=lambda p: p.n_frames)
+            self.edges[k] = Edge(e.T_i_k, e.cov, e.n_frames, a.seq, True)
+            return
+        # disjoint frames: independent estimates, information adds
+        T, cov = fusion.fuse_se3([a.T_i_k, b.T_i_k], [fusion.safe_inv(a.cov), fusion.safe_inv(b.cov)], a.T_i_k)
+        self.edges[k] = Edge(T, cov, a.n_frames + b.n_frames, a.seq, True)
+
+    def _on_pair(self, msg: wire.PairEstimateMsg, t_s: float) -> None:
+        k = msg.sender
+        if msg.peer != self.id:
+            return
+        cur = self.peer_edges.get(k)
+        if cur is not None and not _seq_newer(msg.seq, cur.seq):
+            self.count("stale_pair")
+            return
+        T_k_i = msg.T_sender_peer
+        self.peer_edges[k] = Edge(se3.inverse(T_k_i), se3.inverse_cov(T_k_i, msg.cov), msg.n_frames, msg.seq,
+                                  False)
+        self._fuse_edge(k)
+        self._update_global(t_s)
+
+    def _drop_neighbour(self, k: int, t_s: float) -> None:
+        self.own_edges.pop(k, None)
+        self.peer_edges.pop(k, None)
+        P2PNode._drop_neighbour(self, k, t_s)
+
+    def _flush(self, t_s: float) -> list:
+        # p2p's flush sends self.edges[k]; send only what this node estimated from its own set
+        fused = self.edges
+        self.edges = {**fused, **self.own_edges}
+        try:
+            out = P2PNode._flush(self, t_s)
+        finally:
+            self.edges = fused
+        res = []
+        for o in out:
+            if isinstance(o, Broadcast) and o.kind == "pair_estimate":  # only the peer uses it
+                res.append(Unicast(wire.decode(o.payload).peer, o.payload, o.kind))
+            else:
+                res.append(o)
+        return res
+
+    def memory_bytes(self) -> int:
+        return P2PNode.memory_bytes(self) + self._glue_memory()
+
+    def snapshot(self) -> dict:
+        d = P2PNode.snapshot(self)
+
+        def ej(e: Edge) -> dict:
+            return {"T": e.T_i_k.tolist(), "cov": e.cov.tolist(), "n": e.n_frames, "seq": e.seq}
+
+        d["own_edges"] = {str(k): ej(e) for k, e in self.own_edges.items()}
+        d["peer_edges"] = {str(k): ej(e) for k, e in self.peer_edges.items()}
+        return d
+
+    def _restore(self, d: dict) -> None:
+        P2PNode._restore(self, d)
+
+        def je(e: dict, owner: bool) -> Edge:
+            return Edge(mat(e["T"]), mat(e["cov"]), int(e["n"]), int(e["seq"]), owner)
+
+        self.own_edges = {int(k): je(e, True) for k, e in d.get("own_edges", {}).items()}
+        self.peer_edges = {int(k): je(e, False) for k, e in d.get("peer_edges", {}).items()}
+
+
+class ClusterFaithfulNode(_ClusterGlue, FaithfulNode):
+    """`cluster-faithful`: the clustering with the paper's local calibration and WRLS fusion."""
+
+    approach = "cluster-faithful"
+
+    def __init__(self, node_id, camera, config, rng):
+        FaithfulNode.__init__(self, node_id, camera, config, rng)
+        self.approach = "cluster-faithful"
+        self.stored: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}  # member -> this session's pairs
+        self._init_cluster(rng)
+
+    def handle(self, event) -> list:
+        out = self._cluster_tick(event)
+        self._expire_head_own(event.t_s)
+        return out + FaithfulNode.handle(self, event)
+
+    def _on_message(self, msg, t_s: float) -> list:
+        res = self._on_cluster_message(msg, t_s)
+        return FaithfulNode._on_message(self, msg, t_s) if res is None else res
+
+    def _collect(self, k: int, t_ms: int, uv_i, uv_k) -> None:
+        self.stored.setdefault(k, []).append((np.asarray(uv_i, float), np.asarray(uv_k, float)))
+
+    def _session_done(self, peers: list[int], t_s: float) -> None:
+        b = self.config.faithful_batch
+        for k in peers:
+            lst = self.unused.setdefault(k, [])
+            for pair in self.stored.pop(k, []):
+                lst.append(pair)
+                if len(lst) >= b:
+                    self._local_calibration()
+            del lst[: max(0, len(lst) - 4 * b)]  # as p2p-faithful: a failing pair keeps its newest batches
+
+    def memory_bytes(self) -> int:
+        n = 2 * sum(len(v) for v in self.stored.values())
+        return FaithfulNode.memory_bytes(self) + n * MEAS_BYTES + self._glue_memory()
+
+    def snapshot(self) -> dict:
+        d = FaithfulNode.snapshot(self)
+        d["stored"] = {str(k): [[a.ravel().tolist(), b.ravel().tolist()] for a, b in v]
+                       for k, v in self.stored.items()}
+        return d
+
+    def _restore(self, d: dict) -> None:
+        FaithfulNode._restore(self, d)
+        self.stored = {int(k): [(mat(a).reshape(2, 2), mat(b).reshape(2, 2)) for a, b in v]
+                       for k, v in d.get("stored", {}).items()}

@@ -1,0 +1,223 @@
+"""The cluster-based calibration node (camnet.node.cluster_calib) driven by events: two cameras of the tiny8 world
+form a cluster, the member's tuples reach the head only, the head calibrates the edge when it loses the wand and
+the member adopts it; receivers of members are off; two wands are never mixed; snapshots round-trip."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from camnet import wire
+from camnet.errors import WireError
+from camnet.geometry import se3, so3
+from camnet.node.cluster_calib import ClusterMeasurement, ClusterNode
+from camnet.node.cluster_messages import HeadAnnounce, JoinAck
+from camnet.node.clustering import State
+from camnet.node.config import NodeConfig
+from camnet.node.events import MessageReceived, NeighbourUp, OwnMeasurement, Tick
+from camnet.node.node import Node, make_node
+from camnet.node.outputs import Broadcast, Unicast
+from camnet.sim.network import dataset_from_scenario
+
+A, B = 1, 7  # tiny8 cameras 1 and 7 share ~300 frames with both LEDs in 60 s
+
+
+@pytest.fixture(scope="module")
+def ds():
+    return dataset_from_scenario("tiny8", 0, {"wand.duration_s": 60.0})
+
+
+def _nodes(ds, approach="cluster", ids=(A, B)):
+    cfg = NodeConfig(approach=approach, wand_length_m=ds.wand_length_m)
+    return {i: make_node(i, ds.intrinsics[str(i)], cfg, np.random.default_rng([5, i])) for i in ids}
+
+
+class Wire:
+    """Instant delivery between a few nodes, through each receiver's `listens` (as the simulated radio)."""
+
+    def __init__(self, nodes):
+        self.nodes = nodes
+        self.received_by = {i: [] for i in nodes}  # (src, kind)
+        self.unheard = {i: 0 for i in nodes}
+
+    def send(self, src, outs, t_s):
+        queue = [(src, o) for o in outs]
+        while queue:
+            s, o = queue.pop(0)
+            dsts = [o.dst] if isinstance(o, Unicast) else [d for d in self.nodes if d != s]
+            for d in dsts:
+                n = self.nodes[d]
+                if not n.listens(s, o.kind, isinstance(o, Unicast)):
+                    self.unheard[d] += 1
+                    continue
+                self.received_by[d].append((s, o.kind))
+                queue += [(d, x) for x in n.handle(MessageReceived(t_s, s, o.payload))]
+
+    def event(self, i, ev):
+        self.send(i, self.nodes[i].handle(ev), ev.t_s)
+
+
+def _run_frames(ds, net, t_end_s, step_s=0.05, target_of=lambda cam: 0, obs=None):
+    o = ds.obs if obs is None else obs
+    rows = [r for r in range(len(o.timestamp)) if int(o.camera_id[r]) in net.nodes and o.timestamp[r] < t_end_s]
+    for i in net.nodes:
+        for k in net.nodes:
+            if k != i:
+                net.event(i, NeighbourUp(0.0, k))
+    t = 0.0
+    for r in sorted(rows, key=lambda r: o.timestamp[r]):
+        while t + step_s <= o.timestamp[r]:
+            t += step_s
+            for i in net.nodes:
+                net.event(i, Tick(t))
+        i = int(o.camera_id[r])
+        uv = np.stack([o.uv1[r], o.uv2[r]])
+        net.event(i, OwnMeasurement(float(o.timestamp[r]), float(o.timestamp[r]), uv, target_of(i)))
+    return t
+
+
+def _settle(net, t, seconds, step_s=0.05):
+    for _ in range(int(seconds / step_s)):
+        t += step_s
+        for i in net.nodes:
+            net.event(i, Tick(t))
+    return t
+
+
+def test_head_calibrates_its_member_on_leaving_and_the_member_adopts_it(ds):
+    net = Wire(_nodes(ds))
+    t = _run_frames(ds, net, 60.0)
+    heads = [i for i, n in net.nodes.items() if n.counters.get("head_sessions")]
+    assert heads, "a cluster formed and its head left it"
+    t = _settle(net, t, 3.0)  # the wand is gone: the last head loses it, hands off or dissolves
+    for n in net.nodes.values():
+        assert n.proto.state(0) is State.IDLE
+    # only heads store pairs, and the measurement tuples went by unicast to the head, never broadcast
+    sent_meas = [k for i in net.nodes for (_, k) in net.received_by[i] if k in ("measurement",)]
+    assert sent_meas == []
+    assert any(k == "cluster_measurement" for i in net.nodes for (_, k) in net.received_by[i])
+    T_true = se3.inverse(ds.truth.cameras[str(A)].T_world_camera) @ ds.truth.cameras[str(B)].T_world_camera
+    a, b = net.nodes[A], net.nodes[B]
+    assert B in a.edges and A in b.edges
+    for T_est in (a.edges[B].T_i_k, se3.inverse(b.edges[A].T_i_k)):
+        assert np.linalg.norm(T_est[:3, 3] - T_true[:3, 3]) < 0.03  # m, for a 2.5 m baseline, 0.5 px noise
+        assert np.degrees(np.linalg.norm(so3.log(T_est[:3, :3] @ T_true[:3, :3].T))) < 0.3
+    # one owner per correspondence set: the frames in A's set and in B's set are disjoint
+    ta = set(a.pairs[B].t_ms) if B in a.pairs else set()
+    tb = set(b.pairs[A].t_ms) if A in b.pairs else set()
+    assert not ta & tb
+    assert len(ta) + len(tb) >= 40
+    # what an end sends is its own estimate only (fused estimates would count the other end's frames twice)
+    for n, k in ((a, B), (b, A)):
+        if k in n.own_edges and k in n.peer_edges:
+            assert n.edges[k].n_frames == n.own_edges[k].n_frames + n.peer_edges[k].n_frames
+
+
+def test_a_member_hears_only_its_head_and_unicasts(ds):
+    n = _nodes(ds, ids=(3,))[3]
+    n.handle(NeighbourUp(0.0, 5))
+    n.handle(MessageReceived(0.0, 5, wire.encode(HeadAnnounce(5, 0, epoch=0, criterion=0.9, n_members=0))))
+    out = n.handle(OwnMeasurement(0.1, 0.1, np.array([[300.0, 200.0], [340.0, 220.0]]), 0))
+    assert n.proto.state(0) is State.JOINING
+    assert any(isinstance(o, Unicast) and o.dst == 5 and o.kind == "protocol:join" for o in out)
+    assert n.listens(9, "global_pose", False)  # joining: receiver on
+    n.handle(MessageReceived(0.12, 5, wire.encode(JoinAck(5, 0, dst_id=3, epoch=0))))
+    assert n.proto.state(0) is State.MEMBER
+    assert n.listens(5, "protocol:heartbeat", False)
+    assert n.listens(5, "protocol:handoff", False)
+    assert not n.listens(5, "global_pose", False)  # the head's data broadcasts: off
+    assert not n.listens(9, "protocol:heartbeat", False)  # other clusters: off
+    assert not n.listens(9, "pair_estimate", False)
+    assert n.listens(9, "pair_estimate", True)  # addressed to me
+    out = n.handle(OwnMeasurement(0.2, 0.2, np.array([[301.0, 201.0], [341.0, 221.0]]), 0))
+    meas = [o for o in out if o.kind == "cluster_measurement"]
+    assert len(meas) == 1 and isinstance(meas[0], Unicast) and meas[0].dst == 5
+    msg = wire.decode(meas[0].payload)
+    assert isinstance(msg, ClusterMeasurement) and msg.sender == 3 and msg.t_ms == 200
+    assert len(meas[0].payload) == 16  # no target descriptor, no LED mask: 2 bytes less than a Measurement
+    assert not any(isinstance(o, Broadcast) and o.kind == "cluster_measurement" for o in out)
+    # a second wand it sees and is not a member for: the receiver is on again
+    n.handle(OwnMeasurement(0.25, 0.25, np.array([[100.0, 100.0], [140.0, 120.0]]), 1))
+    assert n.proto.state(1) is State.CANDIDATE and n.listens(9, "global_pose", False)
+
+
+def test_cluster_measurement_codec():
+    m = ClusterMeasurement(12, 123456, (1.5, 2.25, 639.0, -3.0))
+    back = wire.decode(wire.encode(m))
+    assert back.sender == 12 and back.t_ms == 123456
+    assert np.allclose(back.uv_px, m.uv_px, atol=1 / 32)
+    with pytest.raises(WireError, match="ClusterMeasurement body must be 14 bytes"):
+        wire.decode(wire.encode(m)[:-1])
+    with pytest.raises(WireError, match="outside the wire range"):
+        wire.encode(ClusterMeasurement(1, 0, (5000.0, 0.0, 0.0, 0.0)))
+
+
+def test_malformed_and_spoofed_cluster_frames_are_counted_and_dropped(ds):
+    n = _nodes(ds, ids=(3,))[3]
+    out = n.handle(MessageReceived(0.0, 5, bytes([wire.WIRE_VERSION, 0x21, 0, 5])))
+    assert [o.kind for o in out] == ["intrinsics"]  # its first event: it announces itself, nothing else
+    assert n.counters["malformed"] == 1
+    spoof = wire.encode(HeadAnnounce(6, 0, epoch=0, criterion=0.9, n_members=0))  # says 6, comes from 5
+    n.handle(MessageReceived(0.1, 5, spoof))
+    assert n.counters["inconsistent_sender"] == 1
+    assert n.proto.targets() == []
+
+
+def test_two_wands_are_never_mixed(ds):
+    """Two real wands at once, seen by both cameras at the same capture times: a head that paired a member's
+    wand-1 tuple with its own wand-0 tuple of the same ms would wreck the edge. When the member is in the same
+    head's cluster for both wands, its tuples carry the descriptor (the head could not tell them apart)."""
+    ds2 = dataset_from_scenario("tiny8", 0, {"wand.duration_s": 60.0, "wand.count": 2})
+    net = Wire(_nodes(ds2))
+    events = []
+    for w, o in enumerate([ds2.obs, *ds2.extra_wands]):
+        for r in range(len(o.timestamp)):
+            if int(o.camera_id[r]) in (A, B) and o.timestamp[r] < 60.0:
+                events.append((float(o.timestamp[r]), w, int(o.camera_id[r]), np.stack([o.uv1[r], o.uv2[r]])))
+    events.sort(key=lambda e: (e[0], e[1], e[2]))
+    both = {w: set() for w in (0, 1)}
+    for w in (0, 1):
+        for ts, ww, i, _ in events:
+            if ww == w:
+                both[w].add((round(ts * 1000), i))
+    shared = {t for (t, i) in both[0] if i == A} & {t for (t, i) in both[1] if i == B}
+    assert len(shared) > 20  # the same capture ms carry wand 0 in one camera and wand 1 in the other
+    for i in net.nodes:
+        for k in net.nodes:
+            if k != i:
+                net.event(i, NeighbourUp(0.0, k))
+    t = 0.0
+    for ts, w, i, uv in events:
+        while t + 0.05 <= ts:
+            t += 0.05
+            for j in net.nodes:
+                net.event(j, Tick(t))
+        net.event(i, OwnMeasurement(ts, ts, uv, w))
+    _settle(net, t, 3.0)
+    T_true = se3.inverse(ds2.truth.cameras[str(A)].T_world_camera) @ ds2.truth.cameras[str(B)].T_world_camera
+    a, b = net.nodes[A], net.nodes[B]
+    assert B in a.edges
+    T_est = a.edges[B].T_i_k
+    assert np.linalg.norm(T_est[:3, 3] - T_true[:3, 3]) < 0.03
+    assert np.degrees(np.linalg.norm(so3.log(T_est[:3, :3] @ T_true[:3, :3].T))) < 0.3
+    assert a.counters.get("member_tuples_with_descriptor", 0) + b.counters.get("member_tuples_with_descriptor", 0) > 0
+    for n in net.nodes.values():
+        for t_id in (0, 1):
+            assert n.proto.state(t_id) is State.IDLE
+    assert a.counters.get("cluster_measurement_unplaced", 0) + b.counters.get("cluster_measurement_unplaced", 0) \
+        < 0.1 * len(events)
+
+
+def test_snapshot_restore_keeps_the_calibration_state(ds):
+    net = Wire(_nodes(ds))
+    t = _run_frames(ds, net, 40.0)
+    _settle(net, t, 3.0)
+    for n in net.nodes.values():
+        d = n.snapshot()
+        m = Node.restore(d)
+        assert isinstance(m, ClusterNode)
+        assert m.snapshot() == d
+        assert set(m.own_edges) == set(n.own_edges) and set(m.peer_edges) == set(n.peer_edges)
+        for k in n.edges:
+            assert np.allclose(m.edges[k].T_i_k, n.edges[k].T_i_k)
+        assert m.proto.targets() == []  # clustering is soft state: a restarted node rejoins as idle
