@@ -33,6 +33,8 @@ def write_figures(results: list, out_dir: str | Path) -> list[Path]:
         "faithful": "peer-to-peer (paper as written)",
         "centralized": "centralized",
         "offline": "distributed offline",
+        "cluster": "cluster-based",
+        "cluster-faithful": "cluster-based (paper as written)",
     }
     for key, ylabel, fname, scale, logy in (
         ("translation_rmse_m", "translation RMSE (m)", "fig5_translation_rmse.png", 1.0, True),
@@ -76,6 +78,7 @@ def write_figures(results: list, out_dir: str | Path) -> list[Path]:
     fig.savefig(p, dpi=110)
     plt.close(fig)
     paths.append(p)
+    paths += _cluster_figures(plt, results, names, out)
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     ax.bar(list(x), [r.summary["max_peak_memory_bytes"] / 1024 for r in results])
     ax.set_xticks(list(x), names, fontsize=8, rotation=10)
@@ -88,6 +91,51 @@ def write_figures(results: list, out_dir: str | Path) -> list[Path]:
     fig.savefig(p, dpi=110)
     plt.close(fig)
     paths.append(p)
+    return paths
+
+
+def _cluster_figures(plt, results: list, names: list[str], out: Path) -> list[Path]:
+    """Bits received split into data and protocol (cluster maintenance), and for the cluster approaches the
+    number of clusters and the maintenance messages sent over time."""
+    paths = []
+    if all("bits_received_data" in r.summary for r in results) and results:
+        x = list(range(len(results)))
+        data = [r.summary["bits_received_data"] for r in results]
+        proto = [r.summary["bits_received_protocol"] for r in results]
+        fig, ax = plt.subplots(figsize=(6.4, 4.0))
+        ax.bar(x, data, label="data (measurements, estimates, intrinsics)")
+        ax.bar(x, proto, bottom=data, label="protocol (cluster maintenance)")
+        ax.set_xticks(x, names, fontsize=8, rotation=10)
+        ax.set_ylabel("bits received (whole network)")
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3, axis="y")
+        ax.set_title("bits received: data and protocol", fontsize=9)
+        fig.tight_layout()
+        p = out / "fig8b_bits_received_split.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+    clustered = [(r, n) for r, n in zip(results, names, strict=True) if any("clusters" in row for row in r.timeline)]
+    if clustered:
+        fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.4, 5.6), sharex=True)
+        for r, n in clustered:
+            t, c = _series(r, "clusters")
+            a1.plot(t, c, marker=".", label=n)
+            t, m = _series(r, "protocol_messages")
+            rate = [math.nan] + [(m[j] - m[j - 1]) / max(t[j] - t[j - 1], 1e-9) for j in range(1, len(m))]
+            a2.plot(t, rate, marker=".", label=n)
+        a1.set_ylabel("clusters (heads) at the sample")
+        a2.set_ylabel("maintenance messages / s")
+        a2.set_xlabel("simulation time (s)")
+        for a in (a1, a2):
+            a.grid(alpha=0.3)
+            a.legend(fontsize=8)
+        a1.set_title("clusters and cluster-maintenance messages over time", fontsize=9)
+        fig.tight_layout()
+        p = out / "fig10_clusters.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
     return paths
 
 
