@@ -55,7 +55,10 @@ def list_cmd() -> None:
 # Simulated networks running the pure node (issue 3): `run` and `compare`.
 # --------------------------------------------------------------------------------------------
 _APPROACH_HELP = ("p2p (online peer-to-peer, statistically sound), faithful (the paper's Alg. 1-3 as written), "
-                  "centralized (base station solves), offline (collect all, then calibrate), or all")
+                  "centralized (base station solves), offline (collect all, then calibrate), cluster (cluster-based: "
+                  "heads calibrate their members, members' receivers off), cluster-faithful (cluster-based with "
+                  "the paper's local calibration and WRLS), or all; a scenario with wand.count > 1 (cube50x2) "
+                  "needs a cluster approach")
 
 
 def _load_dataset(scenario, seed, duration_s, observations, intrinsics, ground_truth, wand_length):
@@ -168,6 +171,8 @@ def run_cmd(
 
     Example: camnet sim run --scenario cube50 --approach p2p --steps 1200 --out out/p2p
 
+    Cluster-based, two wands at once: camnet sim run --scenario cube50x2 --approach cluster --out out/x2
+
     Replay a recorded data set through the online approaches, in observation-time order:
     camnet sim run --approach p2p --observations obs.csv --intrinsics intr.json --ground-truth gt.json
     --wand-length 0.5 --out out/replay
@@ -199,6 +204,9 @@ def compare_cmd(
     """Run several approaches on the same trajectory and radio, and put them side by side (table + figures).
 
     Example: camnet sim compare --scenario cube50 --steps 1200 --out out/compare
+
+    Cluster-based against peer-to-peer and distributed offline:
+    camnet sim compare --scenario cube50 --approach cluster,p2p,offline --out out/cluster
     """
     approaches = _check_approaches(approach)
     ds = _load_dataset(scenario, seed, duration_s, None, None, None, None)
