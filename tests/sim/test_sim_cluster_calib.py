@@ -1,0 +1,95 @@
+"""The cluster-based approaches on the simulated radio, small `tiny8` world (8 cameras, 6 m radio range:
+multi-hop): accuracy close to p2p's, far fewer bits received, less memory than distributed offline, receivers
+of members really off, bits split into data and protocol, clusters over time; two wands at once calibrate
+sooner than one; the CLI runs it."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+from typer.testing import CliRunner
+
+from camnet.sim.network import RunOptions, dataset_from_scenario, run_network
+from camnet.transport.memory import RadioConfig
+
+RANGE_M = 6.0
+
+
+@pytest.fixture(scope="module")
+def ds():
+    return dataset_from_scenario("tiny8", 0, {"wand.duration_s": 120.0})
+
+
+@pytest.fixture(scope="module")
+def runs(ds):
+    radio = RadioConfig(range_m=RANGE_M)
+    return {a: run_network(ds, RunOptions(approach=a, radio=radio)) for a in ("cluster", "p2p", "offline")}
+
+
+def test_cluster_accuracy_close_to_p2p(runs):
+    c, p = runs["cluster"].summary, runs["p2p"].summary
+    assert c["cameras_calibrated"] >= p["cameras_calibrated"] - 1  # edges exist only between a head and a member
+    assert c["translation_rmse_m"] < 0.05 and c["rotation_rmse_deg"] < 0.3
+    assert c["translation_rmse_m"] < 1.3 * p["translation_rmse_m"] + 0.01
+    assert c["mean_nees"] / 6.0 < 5.0  # the reported covariance roughly describes the errors
+
+
+def test_cluster_receives_far_fewer_bits_than_p2p(runs):
+    c, p = runs["cluster"].summary, runs["p2p"].summary
+    assert c["bits_received"] <= 0.4 * p["bits_received"]
+    assert c["bits_received_data"] + c["bits_received_protocol"] == c["bits_received"]
+    assert c["bits_received_protocol"] > 0 and p["bits_received_protocol"] == 0
+    kinds = c["bits_received_by_kind"]
+    assert "measurement" not in kinds  # no tuple is broadcast: members unicast to their head
+    assert kinds["cluster_measurement"] == c["bits_sent_by_kind"]["cluster_measurement"]  # heard by one node each
+    assert c["bits_unheard_receiver_off"] > 0  # members' receivers were off for some traffic
+
+
+def test_cluster_memory_below_half_of_distributed_offline(runs):
+    assert runs["cluster"].summary["max_peak_memory_bytes"] <= 0.5 * runs["offline"].summary["max_peak_memory_bytes"]
+
+
+def test_cluster_timeline_has_clusters_and_maintenance_messages(runs):
+    tl = runs["cluster"].timeline
+    assert max(r["clusters"] for r in tl) >= 1
+    assert tl[-1]["clusters"] == 0  # the wand is gone at the end: every cluster dissolved
+    msgs = [r["protocol_messages"] for r in tl]
+    assert msgs == sorted(msgs) and msgs[-1] > 0
+    assert all("clusters" not in r for r in runs["p2p"].timeline)
+
+
+def test_two_wands_calibrate_sooner_than_one():
+    radio = RadioConfig(range_m=RANGE_M)
+
+    def first_time(res, n):
+        return next((r["t_s"] for r in res.timeline if r["cameras_calibrated"] >= n), math.inf)
+
+    one = run_network(dataset_from_scenario("tiny8", 0, {"wand.duration_s": 60.0}),
+                      RunOptions(approach="cluster", radio=radio, sample_s=5.0))
+    two = run_network(dataset_from_scenario("tiny8", 0, {"wand.duration_s": 60.0, "wand.count": 2}),
+                      RunOptions(approach="cluster", radio=radio, sample_s=5.0))
+    n = one.summary["cameras_calibrated"]
+    assert n >= 3
+    # in the same 60 s, twice the frames: more cameras calibrated, the one-wand count reached no later
+    assert two.summary["cameras_calibrated"] > n
+    assert first_time(two, n) <= first_time(one, n)
+    assert first_time(two, n + 1) < first_time(one, n + 1) == math.inf
+    assert two.summary["translation_rmse_m"] < 0.05
+
+
+def test_cli_runs_cluster_faithful_and_writes_the_figures(tmp_path):
+    from camnet.cli import app
+
+    res = CliRunner().invoke(app, ["sim", "run", "--scenario", "tiny8", "--approach", "cluster,cluster-faithful",
+                                   "--steps", "200", "--range-m", "6", "--out", str(tmp_path), "--no-progress"])
+    assert res.exit_code == 0, res.output
+    m = json.loads((tmp_path / "cluster-faithful" / "metrics.json").read_text())
+    assert m["summary"]["approach"] == "cluster-faithful"
+    assert m["summary"]["bits_received_protocol"] > 0
+    for f in ("fig8b_bits_received_split.png", "fig10_clusters.png", "fig7_cameras_calibrated.png"):
+        assert (tmp_path / f).stat().st_size > 1000
+    bad = CliRunner().invoke(app, ["sim", "run", "--scenario", "cube50x2", "--approach", "p2p", "--steps", "5",
+                                   "--out", str(tmp_path / "bad"), "--no-progress"])
+    assert bad.exit_code != 0 and "does not tell wands apart" in str(bad.exception or bad.output)
