@@ -66,7 +66,7 @@ class ClusterParams:
     member_timeout_s: float = 3.5  # a head drops a member not heard from this long
     handoff_retry_s: float = 0.15  # HANDOFF resent after this without HANDOFF_ACK
     handoff_retries: int = 3  # HANDOFFs sent to one successor before trying the next member
-    merge_retry_s: float = 0.15  # MERGE resent after this without JOIN_ACK from the winner
+    merge_retry_s: float = 0.15  # MERGE resent after this without HANDOFF_ACK from the winner
     merge_retries: int = 3  # MERGEs sent before giving up and starting an election
     lost_after_s: float | None = 0.35  # no on_detect this long counts as on_lost (None: only on_lost)
     beacon_min_interval_s: float = 0.05  # answers to ELECTs / rival beacons at most this often

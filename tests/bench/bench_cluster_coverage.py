@@ -39,7 +39,8 @@ def main() -> None:
     def run(world):
         net, problems, covered_after = props.simulate(world)
         if problems or covered_after is None:
-            failing.append((world["loss"], problems[:3], covered_after))
+            failing.append((world["loss"], world["max_extra_delay_steps"], world["max_members"], problems[:3],
+                            covered_after))
             return
         steps = covered_after
         covered.append(steps)

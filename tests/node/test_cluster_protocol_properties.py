@@ -12,12 +12,13 @@ the loss goes on. Checked at every step:
 * a head that loses the wand hands off in the same step (HANDOFF sent) when it has members, else
   dissolves; a handoff confirmed to the old head was delivered, with its payload, to the new head;
 * a member follows a head that stopped being head for at most head_silent_s + 2 steps, and a head
-  lists a node that does not follow it for at most member_timeout_s + heartbeat_s + 2 steps;
+  lists a node that does not follow it for at most member_timeout_s + heartbeat_s + 2 steps (both
+  + the extra delivery delay);
 
 and, once the wands stop, every connected group of cameras that see a wand is covered by clusters
-(each camera head or member, at least one head per group) within LIVENESS_S. That bound is 4 s
-(80 steps): over 4000 worlds of this generator the worst was 40 steps (2.0 s), at 30 % loss
-(tests/bench/bench_cluster_coverage.py).
+(each camera head or member, at least one head per group) within LIVENESS_S. That bound is 5 s
+(100 steps): over 4000 worlds of this generator the worst was 62 steps (3.1 s), at 30 % loss with
+max_members 2; p99 21 steps (tests/bench/bench_cluster_coverage.py).
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ from camnet.node.clustering import (
 )
 
 DT_S = 0.05
-LIVENESS_S = 4.0
+LIVENESS_S = 5.0
 PARAMS = ClusterParams()
 
 @st.composite
@@ -112,8 +113,9 @@ def simulate(world, params=None):
     problems: list[str] = []
     orphaned: dict[tuple, int] = {}
     stale: dict[tuple, int] = {}
-    orphan_cap = steps_for(params.head_silent_s, DT_S) + 2
-    stale_cap = steps_for(params.member_timeout_s + params.heartbeat_s, DT_S) + 2
+    late = world["max_extra_delay_steps"]  # a beacon can arrive this much later than it was sent
+    orphan_cap = steps_for(params.head_silent_s, DT_S) + late + 2
+    stale_cap = steps_for(params.member_timeout_s + params.heartbeat_s, DT_S) + late + 2
     hold = steps_for(LIVENESS_S, DT_S)
     covered_after = None
 
