@@ -401,8 +401,21 @@ class ClusterFaithfulNode(_ClusterGlue, FaithfulNode):
             for pair in self.stored.pop(k, []):
                 lst.append(pair)
                 if len(lst) >= b:
-                    self._local_calibration()
+                    self._calibrate_one(k)
             del lst[: max(0, len(lst) - 4 * b)]  # as p2p-faithful: a failing pair keeps its newest batches
+
+    def _calibrate_one(self, k: int) -> None:
+        """The paper's local calibration (faithful.FaithfulNode) on this member's batch only."""
+        saved, self.unused = self.unused, {k: self.unused[k]}
+        try:
+            self._local_calibration()
+        except np.linalg.LinAlgError:
+            # the paper's Eq. 8 normal matrix can be singular on a degenerate batch (twoview raises
+            # LinAlgError, not PairFailure): a failed estimate; the batch is dropped
+            self.count("pair_failures")
+            saved[k].clear()
+        finally:
+            self.unused = saved
 
     def memory_bytes(self) -> int:
         n = 2 * sum(len(v) for v in self.stored.values())
