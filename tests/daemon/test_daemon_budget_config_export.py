@@ -1,0 +1,170 @@
+"""Pure parts of the daemon: the radio-power budget's decisions, node config validation (errors name the key),
+the shared clock, coverage guidance, and the export formats read back by OpenCV and parsed as COLMAP text."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from camnet.budget import Budget, BudgetConfig
+from camnet.calib.formats import read_calibration
+from camnet.daemon import Coverage, SharedClock, align_mock_url, daemon_config_from_dict, load_daemon_config
+from camnet.errors import ConfigError
+from camnet.export import calibration_from_status, write_export
+from camnet.geometry import so3
+
+
+# -- budget ---------------------------------------------------------------------------------------------
+def test_hourly_budget_throttles_before_exceeding_and_refills():
+    b = Budget(BudgetConfig(energy_j_per_hour=3.6, burst_s=10.0, reserve_fraction=0.25), t_s=0.0)
+    assert b.capacity_j == pytest.approx(0.01)  # 1 mJ/s × 10 s
+    spent, published, t = 0.0, 0, 0.0
+    cost = 0.001
+    for k in range(200):  # 20 s of a node that would like to send 10 messages per second of 1 mJ
+        t = k * 0.1
+        b.update(t, spent)
+        if b.may_publish(cost):
+            spent += cost
+            published += 1
+        assert spent <= b.allowed_j(t) + 1e-12
+    assert b.throttled > 0
+    # over 20 s at 1 mJ/s plus a 10 mJ bucket, at most 30 messages; it keeps publishing at about the rate
+    assert 15 <= published <= 30
+    st = b.status(t)
+    assert st["within"] and st["limiting"] and st["remaining_j"] <= b.capacity_j
+
+
+def test_receivers_go_off_below_the_reserve_and_on_again_above_twice_it():
+    b = Budget(BudgetConfig(energy_j_per_hour=3.6, burst_s=10.0, reserve_fraction=0.25), t_s=0.0)
+    b.update(0.1, 0.008)  # an expensive reception: 8 of 10 mJ
+    assert not b.receivers_on() and not b.may_lead()
+    b.update(3.0, 0.008)  # +2.9 mJ refilled: 4.9 mJ ≥ 2 × 2.5? no
+    assert not b.receivers_on()
+    b.update(3.2, 0.008)
+    assert b.receivers_on() and b.receivers_off_s > 3.0
+
+
+def test_total_budget_and_bad_budget_keys():
+    b = Budget(BudgetConfig(energy_j_total=1.0), t_s=0.0, spent_j=0.5)
+    b.update(10.0, 0.9)
+    assert b.tokens_j == pytest.approx(0.1) and not b.may_publish(0.01)
+    with pytest.raises(ConfigError, match=r"budget\.energy_j_per_hour"):
+        BudgetConfig(energy_j_per_hour=-1)
+    with pytest.raises(ConfigError, match="not both"):
+        BudgetConfig(energy_j_per_hour=1, energy_j_total=1)
+    assert Budget(BudgetConfig(), 0.0).may_publish(1e9)  # no budget: never in the way
+
+
+# -- config ---------------------------------------------------------------------------------------------
+def test_example_config_loads(tmp_path):
+    from pathlib import Path
+
+    cfg = load_daemon_config(Path(__file__).resolve().parents[2] / "configs" / "node.example.toml")
+    assert cfg.node_id == 3 and cfg.neighbours == (2, 4) and cfg.budget.energy_j_per_hour == 2.0
+
+
+@pytest.mark.parametrize(("raw", "match"), [
+    ({"node": {"camera": "mock://wand"}}, "missing required key node.id"),
+    ({"node": {"id": 1, "camera": "x", "colour": 1}}, "unknown key node.colour"),
+    ({"node": {"id": "one", "camera": "x"}}, "node.id must be int"),
+    ({"node": {"id": 1, "camera": "x"}, "zenoh": {"listen": "tcp/1.2.3.4:1"}}, "zenoh.listen must be a list"),
+    ({"node": {"id": 1, "camera": "x", "neighbours": [1, 2]}}, "must not list the node itself"),
+    ({"node": {"id": 1, "camera": "x", "approach": "magic"}}, "node.approach"),
+    ({"node": {"id": 1, "camera": "x"}, "budget": {"watts": 1}}, "unknown key budget.watts"),
+    ({"node": {"id": 1, "camera": "x"}, "node_params": {"min_frames": 1}}, r"\[node_params\]"),
+    ({"node": {"id": 1, "camera": "x"}, "nodes": {}}, r"unknown section \[nodes\]"),
+    ({"node": {"id": 1, "camera": "x", "network": "a/b"}}, "network name"),
+])
+def test_bad_config_names_the_key(raw, match):
+    with pytest.raises(ConfigError, match=match):
+        daemon_config_from_dict(raw, "node.toml")
+
+
+def test_daemon_cli_bad_config_is_one_line_error(tmp_path):
+    import subprocess
+    import sys
+
+    p = tmp_path / "node.toml"
+    p.write_text('[node]\nid = 1\ncamera = "mock://wand"\n[radio]\nrange = 3\n')
+    r = subprocess.run([sys.executable, "-m", "camnet", "daemon", "--config", str(p)], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 2 and "unknown key radio.range" in r.stderr and "Traceback" not in r.stderr
+
+
+# -- clock and coverage -----------------------------------------------------------------------------------
+def test_shared_clock_and_mock_alignment():
+    c = SharedClock(epoch_unix_s=0.0, frame_slot_s=0.1)
+    assert c.capture_s(1_234_000_000, "scenario") == pytest.approx(1.2)
+    url = align_mock_url("mock://wand?scenario=ring6&camera=0&fps=10", SharedClock(epoch_unix_s=1e9 * 0))
+    assert "realtime=1" in url and "t0=" in url
+    t0 = float(url.split("t0=")[1].split("&")[0])
+    assert abs(t0 * 10 - round(t0 * 10)) < 1e-6  # on the frame grid: every daemon's frames share instants
+    with pytest.raises(ConfigError, match="media"):
+        c.capture_s(0, "media")
+
+
+def test_coverage_names_empty_regions():
+    cov = Coverage(640, 480)
+    cov.add(np.array([[10.0, 10.0], [630.0, 10.0]]))
+    assert cov.fraction == pytest.approx(2 / 48)
+    assert "centre" in cov.empty_cells() and "bottom-left" in cov.empty_cells()
+
+
+# -- export -----------------------------------------------------------------------------------------------
+def _status_snapshot():
+    rng = np.random.default_rng(0)
+    nodes = {}
+    for i in range(3):
+        R = so3.exp(rng.normal(size=3) * 0.3)
+        t = rng.normal(size=3)
+        if i == 0:
+            R, t = np.eye(3), np.zeros(3)
+        nodes[i] = {"node": i, "wand_length_m": 0.6,
+                    "intrinsics": {"width": 640, "height": 480, "fx": 500.0, "fy": 501.0, "cx": 320.0, "cy": 240.0,
+                                   "dist": [0.01, -0.02, 0.0, 0.0, 0.0 if i else 0.003]},
+                    "pose": {"reference": 0, "R_world_camera": R.tolist(), "t_world_camera": t.tolist(),
+                             "covariance": (np.eye(6) * 1e-6 * (i > 0)).tolist(), "hops": i}}
+    nodes[3] = dict(nodes[1], node=3, pose=None)
+    return {"network": "unit", "nodes": nodes, "silent": [], "errors": []}
+
+
+def test_export_json_opencv_colmap(tmp_path):
+    import cv2
+
+    snap = _status_snapshot()
+    cal, intr = calibration_from_status(snap)
+    assert sorted(cal.cameras) == ["0", "1", "2"] and cal.uncalibrated == {"3": "not calibrated"}
+    write_export(cal, intr, "json", tmp_path / "c.json")
+    back = read_calibration(tmp_path / "c.json")
+    np.testing.assert_allclose(back.cameras["2"].t_world_camera, snap["nodes"][2]["pose"]["t_world_camera"])
+    write_export(cal, intr, "opencv", tmp_path / "c.yaml")
+    fs = cv2.FileStorage(str(tmp_path / "c.yaml"), cv2.FILE_STORAGE_READ)
+    node = fs.getNode("camera_2")
+    R_wc = np.asarray(snap["nodes"][2]["pose"]["R_world_camera"])
+    t_wc = np.asarray(snap["nodes"][2]["pose"]["t_world_camera"])
+    np.testing.assert_allclose(node.getNode("R_camera_world").mat(), R_wc.T, atol=1e-12)
+    np.testing.assert_allclose(node.getNode("t_camera_world").mat().ravel(), -R_wc.T @ t_wc, atol=1e-12)
+    assert node.getNode("camera_matrix").mat()[0, 0] == 500.0
+    fs.release()
+    paths = write_export(cal, intr, "colmap", tmp_path / "colmap")
+    cams = [ln.split() for ln in paths[0].read_text().splitlines() if not ln.startswith("#")]
+    imgs = [ln.split() for ln in paths[1].read_text().splitlines() if ln and not ln.startswith("#")]
+    assert [c[1] for c in cams] == ["FULL_OPENCV", "OPENCV", "OPENCV"]
+    qw, qx, qy, qz, tx, ty, tz = (float(v) for v in imgs[2][1:8])
+    from scipy.spatial.transform import Rotation
+
+    R_cw = Rotation.from_quat([qx, qy, qz, qw]).as_matrix()
+    np.testing.assert_allclose(R_cw, R_wc.T, atol=1e-9)
+    np.testing.assert_allclose([tx, ty, tz], -R_wc.T @ t_wc, atol=1e-9)
+    with pytest.raises(ConfigError.__mro__[1], match="--format"):
+        write_export(cal, intr, "ply", tmp_path / "x")
+
+
+def test_export_with_nothing_calibrated_is_an_error():
+    from camnet.errors import CalibrationError
+
+    snap = _status_snapshot()
+    for s in snap["nodes"].values():
+        s["pose"] = None
+    with pytest.raises(CalibrationError, match="no node"):
+        calibration_from_status(snap)
