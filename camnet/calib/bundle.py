@@ -20,7 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve
+from scipy.linalg import blas, cho_factor, cho_solve
 
 from camnet.geometry import se3, so3
 from camnet.geometry.camera import PinholeCamera
@@ -199,34 +199,39 @@ class WandBundleAdjuster:
         pc, pf, Wk = self._free_pairs(Wp)
         Y = np.einsum("pij,pjk->pik", Wk, Vinv[pf])  # (P, 6, 5)
         N = 6 * nf
-        S = -(self._schur_dense(Y, Wk, pc, pf, N) if nf <= 150 else self._schur_grouped(Y, Wk, pc, N))
+        S = -(self._schur_syrk(V, Wk, pc, pf, N) if nf <= 150 else self._schur_grouped(Y, Wk, pc, N))
         for i, cam in enumerate(self.free):
             S[6 * i:6 * i + 6, 6 * i:6 * i + 6] += U[cam]
         corr = np.einsum("pik,pk->pi", Y, gf[pf])
         rhs = gc[self.free].ravel() - _block_sum(pc, corr[:, :, None], nf)[:, :, 0].ravel()
         return S, rhs, (pc, pf, Wk), Vinv
 
-    def _schur_dense(self, Y, Wk, pc, pf, N):
-        """Σ_f Y_f W_fᵀ as one dense GEMM per chunk of frames (fast while the camera count is modest)."""
+    def _schur_syrk(self, V, Wk, pc, pf, N):
+        """Σ_f W_f V_f⁻¹ W_fᵀ = Z Zᵀ with Z_f = W_f L_f⁻ᵀ (V_f = L_f L_fᵀ): one dense symmetric rank-k update
+        (BLAS syrk, half a GEMM) per chunk of frames — fast while the camera count is modest."""
+        try:
+            Linv = np.linalg.inv(np.linalg.cholesky(V))
+        except np.linalg.LinAlgError:  # a frame block not positive definite: take the general path
+            Vinv = np.linalg.inv(V)
+            return self._schur_grouped(np.einsum("pij,pjk->pik", Wk, Vinv[pf]), Wk, pc, N)
+        Z = np.einsum("pij,pkj->pik", Wk, Linv[pf])  # (P, 6, 5)
         order = np.argsort(pf, kind="stable")
         chunk_frames = max(1, int(8_000_000 // max(N * 5, 1)))  # ≤ 64 MB per dense operand
         bounds = np.searchsorted(pf[order], np.arange(0, self.F + chunk_frames, chunk_frames))
-        out = np.zeros((N, N))
+        out = np.zeros((N, N), order="F")
+        zeros = np.zeros((1, 6, 5), dtype=np.int64)
         for a, b in itertools.pairwise(bounds):
             if a == b:
                 continue
             sel = order[a:b]
             f0 = pf[sel].min()
-            ncol = 5 * (pf[sel].max() - f0 + 1)
-            Yd = np.zeros((N, ncol))
-            Wd = np.zeros((N, ncol))
-            zeros = np.zeros((1, 6, 5), dtype=np.int64)
+            Zd = np.zeros((N, 5 * (pf[sel].max() - f0 + 1)), order="F")
             r = pc[sel][:, None, None] * 6 + np.arange(6)[None, :, None] + zeros
             c = (pf[sel] - f0)[:, None, None] * 5 + np.arange(5)[None, None, :] + zeros
-            Yd[r, c] = Y[sel]
-            Wd[r, c] = Wk[sel]
-            out += Yd @ Wd.T
-        return out
+            Zd[r, c] = Z[sel]
+            out = blas.dsyrk(1.0, Zd, beta=1.0, c=out, overwrite_c=True)  # upper triangle
+        upper = np.triu(out)
+        return upper + np.triu(out, 1).T
 
     def _schur_grouped(self, Y, Wk, pc, N):
         """Σ_f Y_f W_fᵀ with frames batched by their camera count: cost Σ_f k_f², for many cameras."""
