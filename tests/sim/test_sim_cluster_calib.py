@@ -93,3 +93,26 @@ def test_cli_runs_cluster_faithful_and_writes_the_figures(tmp_path):
     bad = CliRunner().invoke(app, ["sim", "run", "--scenario", "cube50x2", "--approach", "p2p", "--steps", "5",
                                    "--out", str(tmp_path / "bad"), "--no-progress"])
     assert bad.exit_code != 0 and "does not tell wands apart" in str(bad.exception or bad.output)
+
+
+def test_radio_receiver_filter_keeps_unheard_frames_out_of_the_received_bits():
+    import numpy as np
+
+    from camnet.transport.memory import SimRadio
+
+    pos = {0: np.zeros(3), 1: np.array([1.0, 0, 0]), 2: np.array([2.0, 0, 0])}
+    radio = SimRadio(pos, RadioConfig(range_m=5.0, jitter_s=0.0), np.random.default_rng(0))
+    asked = []
+
+    def off_but_unicast(src, kind, unicast):
+        asked.append((src, kind, unicast))
+        return unicast
+
+    radio.set_receiver_filter(2, off_but_unicast)
+    radio.broadcast(0, b"x" * 10, 0.0, "global_pose")
+    radio.unicast(0, 2, b"y" * 4, 0.0, "pair_estimate")
+    got = radio.deliver_until(1.0)
+    assert sorted((d.dst, d.payload[:1]) for d in got) == [(1, b"x"), (2, b"y")]
+    assert asked == [(0, "global_pose", False), (0, "pair_estimate", True)]
+    assert radio.stats[2].bits_received == 32 and radio.unheard_bits[2] == 80
+    assert radio.stats[1].by_kind_bits_received == {"global_pose": 80}
