@@ -288,7 +288,8 @@ TRANSITIONS: tuple[Transition, ...] = (
     Transition(S.HEAD, E.RX_BEACON, "better_head_with_room", "yield_to_sender", S.MERGING),
     Transition(S.HEAD, E.RX_BEACON, "lists_me", "refuse_and_answer", S.HEAD),
     Transition(S.HEAD, E.RX_BEACON, None, "answer_beacon", S.HEAD),
-    Transition(S.HEAD, E.RX_MERGE, "names_me", "absorb_merge", S.HEAD),
+    Transition(S.HEAD, E.RX_MERGE, "names_me_with_room", "absorb_merge", S.HEAD),
+    Transition(S.HEAD, E.RX_MERGE, "names_me", "refuse_join", S.HEAD),
     Transition(S.HEAD, E.RX_HANDOFF, "names_me", "absorb_handoff", S.HEAD),
     # handing off: the old head no longer sees the target and waits for its successor's confirmation
     Transition(S.HANDING_OFF, E.RX_HANDOFF_ACK, "acks_my_transfer", "handoff_confirmed", S.IDLE),
@@ -301,6 +302,7 @@ TRANSITIONS: tuple[Transition, ...] = (
     # merging: the yielding head joins the winner; its HANDOFF_ACK confirms the merge and the membership
     Transition(S.MERGING, E.LOST, None, "abandon_merge", S.IDLE),
     Transition(S.MERGING, E.RX_HANDOFF_ACK, "acks_my_transfer", "merge_confirmed", S.MEMBER),
+    Transition(S.MERGING, E.RX_JOIN_NACK, "from_head", "resume_head", S.HEAD),
     Transition(S.MERGING, E.RX_HANDOFF, "names_me", "refuse_handoff", S.MERGING),
     Transition(S.MERGING, E.MERGE_TIMEOUT, "merge_retries_left", "resend_merge", S.MERGING),
     Transition(S.MERGING, E.MERGE_TIMEOUT, None, "merge_failed", S.CANDIDATE),
@@ -311,6 +313,7 @@ GUARDS: dict[str, str] = {
     "fresh_head_known": "a head beacon for this target was heard within head_silent_s",
     "lists_me": "the HEARTBEAT lists me although I am not that head's member (stale list)",
     "names_me": "the message's dst_id is me",
+    "names_me_with_room": "names me, and I have fewer than max_members members (or the sender is one)",
     "sender_outranks_me": "(criterion, -id) of the ELECT's sender > mine",
     "i_rank_first": "no ELECT heard this round ranks above my (criterion, -id)",
     "from_head": "the sender is the head I joined / am joining",
@@ -353,7 +356,7 @@ ACTIONS: dict[str, str] = {
     "dissolve": "nothing to hand over: the cluster ends",
     "send_heartbeat": "drop members silent for member_timeout_s; broadcast HEARTBEAT(members)",
     "accept_member": "add/refresh the member; JOIN_ACK unless it is a refresh",
-    "refuse_join": "send JOIN_NACK(full)",
+    "refuse_join": "send JOIN_NACK(full) to the sender",
     "remove_member": "drop the sender from the members",
     "answer_beacon": "broadcast HEAD_ANNOUNCE (at most once per beacon_min_interval_s)",
     "refuse_and_answer": "send LEAVE to that head (I am a head, not its member), then answer_beacon",
@@ -367,6 +370,7 @@ ACTIONS: dict[str, str] = {
     "abandon_merge": "send LEAVE to the winner; emit StateTransferDone(not confirmed)",
     "merge_confirmed": "emit StateTransferDone(confirmed)",
     "merge_failed": "emit StateTransferDone(not confirmed); start an election",
+    "resume_head": "the winner is full: emit StateTransferDone(not confirmed); head again, same epoch and rank",
     "resend_merge": "broadcast MERGE again",
 }
 
@@ -717,6 +721,10 @@ class ClusterProtocol:
     def _g_from_head_not_dropping_me(self, ts: _Target, msg: Any, now_s: float) -> bool:
         return msg.src_id == ts.head_id and (isinstance(msg, HeadAnnounce) or self._lists(msg))
 
+    def _g_names_me_with_room(self, ts: _Target, msg: Any, now_s: float) -> bool:
+        return msg.dst_id == self.node_id and (msg.src_id in ts.members
+                                               or len(ts.members) < self.params.max_members)
+
     def _g_join_retries_left(self, ts: _Target, msg: Any, now_s: float) -> bool:
         return ts.attempts < self.params.join_retries
 
@@ -867,10 +875,6 @@ class ClusterProtocol:
 
     def _a_absorb_merge(self, ts: _Target, msg: Any, now_s: float) -> None:
         ts.members[msg.src_id] = _Member(msg.criterion, now_s)
-        if len(ts.members) > self.params.max_members:  # it filled up since its beacon: drop the weakest
-            weakest = min((m for m in ts.members if m != msg.src_id),
-                          key=lambda m: _rank(ts.members[m].criterion, m))
-            del ts.members[weakest]
         self._send(HandoffAck(self.node_id, ts.target_id, msg.src_id, msg.transfer_id), to=msg.src_id)
         key = (msg.src_id, msg.transfer_id, "merge")
         if key not in ts.absorbed:
@@ -914,6 +918,14 @@ class ClusterProtocol:
         self._out.append(StateTransferDone(ts.target_id, "merge", ts.head_id, False))
         ts.payload = b""
         self._a_start_election(ts, msg, now_s)
+
+    def _a_resume_head(self, ts: _Target, msg: Any, now_s: float) -> None:
+        self._out.append(StateTransferDone(ts.target_id, "merge", ts.head_id, False))
+        ts.payload = b""
+        ts.head_id = None
+        ts.absorbed = set()
+        self._beacon(ts, now_s)  # its former members, refused by the winner too, find it again
+        ts.timers[Event.HEARTBEAT_DUE] = now_s + self.params.heartbeat_s
 
     def _a_resend_merge(self, ts: _Target, msg: Any, now_s: float) -> None:
         self._send_merge(ts, now_s)

@@ -17,8 +17,8 @@ the loss goes on. Checked at every step:
 
 and, once the wands stop, every connected group of cameras that see a wand is covered by clusters
 (each camera head or member, at least one head per group) within LIVENESS_S. That bound is 5 s
-(100 steps): over 4000 worlds of this generator the worst was 62 steps (3.1 s), at 30 % loss with
-max_members 2; p99 21 steps (tests/bench/bench_cluster_coverage.py).
+(100 steps): over 4000 worlds of this generator the worst was 45 steps (2.25 s), at 30 % loss;
+p99 19 steps (tests/bench/bench_cluster_coverage.py).
 """
 
 from __future__ import annotations

@@ -17,6 +17,7 @@ from camnet.node.cluster_messages import (
     JoinAck,
     JoinNack,
     Leave,
+    Merge,
 )
 from camnet.node.clustering import (
     ACTIONS,
@@ -152,6 +153,25 @@ def test_a_full_head_is_neither_joined_nor_merged_into():
     c2.on_detect(0, 0.3, 0.0)
     c2.on_message(Heartbeat(1, 0, 0, 0.9, (5,)), 0.01)  # full, but it lists me: there is room for me
     assert c2.state(0) is State.JOINING
+
+
+def test_a_full_head_refuses_a_merge_and_the_yielding_head_stays_head():
+    params = ClusterParams(elect_jitter_s=0.0, max_members=1)
+    w = ClusterProtocol(1, params)
+    w.on_detect(0, 0.9, 0.0)
+    w.on_tick(0.2)
+    w.on_message(Join(5, 0, 1, 0.3), 0.21)  # now full
+    loser = ClusterProtocol(7, params)
+    loser.on_detect(0, 0.5, 0.0)
+    loser.on_tick(0.2)
+    [merge] = [s.msg for s in sends(loser.on_message(HeadAnnounce(1, 0, 0, 0.9, 0), 0.22), Merge)]
+    assert loser.state(0) is State.MERGING
+    out = w.on_message(merge, 0.23)
+    assert [(s.to, s.msg) for s in sends(out, JoinNack)] == [(7, JoinNack(1, 0, 7))]
+    assert w.view(0).members == {5} and not [o for o in out if isinstance(o, StateReceived)]
+    out = loser.on_message(JoinNack(1, 0, 7), 0.24)
+    assert loser.state(0) is State.HEAD and sends(out, HeadAnnounce)
+    assert StateTransferDone(0, "merge", 1, False) in out
 
 
 def test_a_head_listed_by_another_head_refuses_the_listing():
