@@ -320,6 +320,7 @@ def run_network(
         "approach": opts.approach,
         "cameras": len(ids),
         "frames": len(frames),
+        "wand_frames": len(wand_frames),  # frames of every wand (= frames with one wand)
         "simulated_s": t_stop - t0,
         "wall_s": wall,
         "steps_per_s": len(frames) / wall,
