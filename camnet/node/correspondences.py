@@ -81,7 +81,9 @@ class PairSet:
         depth_bin = int(length > 0.08 * max(self.size_i))
         return (g(uv_i, self.size_i) * _GRID * _GRID + g(uv_k, self.size_k)) * 2 + depth_bin
 
-    def add(self, t_ms: int, uv_i: np.ndarray, uv_k: np.ndarray, rng: np.random.Generator) -> None:
+    def add(self, t_ms: int, uv_i: np.ndarray, uv_k: np.ndarray, rng: np.random.Generator
+            ) -> tuple[np.ndarray, np.ndarray] | None:
+        """Add a frame; when full, returns the evicted frame (uv_i, uv_k) so its information can be kept."""
         uv_i = np.asarray(uv_i, dtype=float).reshape(2, 2)
         uv_k = np.asarray(uv_k, dtype=float).reshape(2, 2)
         c = self._cell(uv_i, uv_k)
@@ -92,7 +94,7 @@ class PairSet:
             self.uv_k.append(uv_k)
             self.t_ms.append(t_ms)
             self.cells.append(c)
-            return
+            return None
         counts: dict[int, int] = {}
         for x in self.cells:
             counts[x] = counts.get(x, 0) + 1
@@ -101,7 +103,9 @@ class PairSet:
         victim_cell = c if counts.get(c, 0) + 1 > c_max else max(counts, key=lambda x: (counts[x], x))
         members = [j for j, x in enumerate(self.cells) if x == victim_cell]
         j = members[int(rng.integers(len(members)))]
+        evicted = (self.uv_i[j], self.uv_k[j])
         self.uv_i[j], self.uv_k[j], self.t_ms[j], self.cells[j] = uv_i, uv_k, t_ms, c
+        return evicted
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         return np.stack(self.uv_i), np.stack(self.uv_k)

@@ -138,7 +138,7 @@ class FaithfulNode(Node):
                     min_frames=5,
                     rng=self.rng,
                 )
-            except PairFailure:
+            except (PairFailure, np.linalg.LinAlgError):  # twoview's Eq. 8 path can hit a singular block
                 self.count("pair_failures")
                 continue
             lst.clear()  # Alg. 1: remove used measurements

@@ -34,8 +34,11 @@ from camnet.geometry import se3
 from camnet.node import fusion
 from camnet.node.correspondences import MEAS_BYTES, MeasurementWindow, PairSet
 from camnet.node.events import EndOfData, MessageReceived, NeighbourDown, NeighbourUp, OwnMeasurement, Tick
+from camnet.node.marginal import EdgePrior, evicted_information
 from camnet.node.node import Node, PoseEstimate, _num, _unnum, mat
 from camnet.node.outputs import Broadcast
+
+EVICT_BATCH = 50  # evicted frames are folded into the edge's prior in batches (vectorised; ≤ 50 held)
 
 
 @dataclass
@@ -74,6 +77,9 @@ class P2PNode(Node):
         self.edge_sent: dict[int, tuple[np.ndarray, np.ndarray, float]] = {}
         self.pending_edges: set[int] = set()
         self.cold_n: dict[int, int] = {}
+        self.priors: dict[int, EdgePrior] = {}  # information of frames evicted from the pair sets
+        self.pending_evict: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+        self.set_est: dict[int, tuple[np.ndarray, np.ndarray, float, int]] = {}  # last set-only estimate
         self.nbr_pose: dict[int, NeighbourPose] = {}
         self.ref = self.id
         self.T_world = np.eye(4)
@@ -149,9 +155,42 @@ class P2PNode(Node):
         if ps is None:
             cap = None if self.deferred else self.config.pair_capacity
             ps = self.pairs[k] = PairSet(cap, (self.cam.width, self.cam.height), (cam_k.width, cam_k.height))
-        ps.add(t_ms, uv_i, uv_k, self.rng)
+        evicted = ps.add(t_ms, uv_i, uv_k, self.rng)
+        if evicted is not None:
+            pend = self.pending_evict.setdefault(k, [])
+            pend.append(evicted)
+            if len(pend) >= EVICT_BATCH:
+                if k in self.set_est:
+                    self._fold_evicted(k)
+                    self._recombine(k)
+                else:
+                    del pend[0]
+                    self.count("evicted_without_estimate")
         if not self.deferred:
             self._maybe_estimate(k, t_s)
+
+    def _fold_evicted(self, k: int) -> None:
+        """Add the pending evicted frames' information to the edge's prior, at the current estimate."""
+        pend = self.pending_evict.get(k)
+        if not pend or k not in self.edges:
+            return
+        T = self.edges[k].T_i_k
+        sigma = self.config.sigma_px or self.set_est[k][2]
+        H, g, n = evicted_information(self.cam, self.intr[k], T, np.stack([a for a, _ in pend]),
+                                      np.stack([b for _, b in pend]), self.config.wand_length_m, sigma)
+        self.priors.setdefault(k, EdgePrior()).add(T, H, g, n)
+        self.count("evicted_frames_kept", n)
+        pend.clear()
+
+    def _recombine(self, k: int) -> None:
+        T_set, cov_set, _, n_set = self.set_est[k]
+        prior = self.priors.get(k)
+        T, cov = (T_set, cov_set) if prior is None else prior.combine(T_set, cov_set)
+        prev = self.edges[k]
+        n = n_set + (0 if prior is None else prior.frames)
+        self.edges[k] = Edge(T, cov, n, prev.seq + 1, True)
+        self._consider_edge_broadcast(k)
+        self._update_global(self.last_t_s)
 
     def _on_message(self, msg, t_s: float) -> list:
         if isinstance(msg, wire.Measurement):
@@ -223,13 +262,13 @@ class P2PNode(Node):
 
         results = []
         if prev is not None:
-            with contextlib.suppress(PairFailure):
+            with contextlib.suppress(PairFailure, np.linalg.LinAlgError):
                 results.append(run(prev.T_i_k))
         # a warm start can sit in a wrong basin found from few frames: start cold again whenever the set
         # has grown by half since the last cold start, and keep the fit that explains more frames better
         if prev is None or len(ps) >= 1.5 * self.cold_n.get(k, 0) or not results:
             self.cold_n[k] = len(ps)
-            with contextlib.suppress(PairFailure):
+            with contextlib.suppress(PairFailure, np.linalg.LinAlgError):
                 results.append(run(None))
         if not results:
             self.count("pair_failures")
@@ -387,6 +426,7 @@ class P2PNode(Node):
         n = len(self.own) + sum(len(w) for w in self.nbr.values())
         if not self.deferred:
             n += 2 * sum(len(p) for p in self.pairs.values())
+            n += 2 * sum(len(v) for v in self.pending_evict.values())
         return n * MEAS_BYTES
 
     # -- persistence -------------------------------------------------------------------------------
@@ -413,6 +453,12 @@ class P2PNode(Node):
                 },
                 "pending_edges": sorted(self.pending_edges),
                 "cold_n": {str(k): v for k, v in self.cold_n.items()},
+                "priors": {str(k): p.to_json() for k, p in self.priors.items()},
+                "pending_evict": {
+                    str(k): [[a.ravel().tolist(), b.ravel().tolist()] for a, b in v]
+                    for k, v in self.pending_evict.items()
+                },
+                "set_est": {str(k): [v[0].tolist(), v[1].tolist(), v[2], v[3]] for k, v in self.set_est.items()},
                 "nbr_pose": {
                     str(k): {
                         "ref": g.reference,
@@ -456,6 +502,10 @@ class P2PNode(Node):
         self.edge_sent = {int(k): (mat(s[0]), mat(s[1]), float(s[2])) for k, s in d["edge_sent"].items()}
         self.pending_edges = {int(k) for k in d["pending_edges"]}
         self.cold_n = {int(k): int(v) for k, v in d["cold_n"].items()}
+        self.priors = {int(k): EdgePrior.from_json(p) for k, p in d["priors"].items()}
+        self.pending_evict = {int(k): [(mat(a).reshape(2, 2), mat(b).reshape(2, 2)) for a, b in v]
+                              for k, v in d["pending_evict"].items()}
+        self.set_est = {int(k): (mat(v[0]), mat(v[1]), float(v[2]), int(v[3])) for k, v in d["set_est"].items()}
         self.nbr_pose = {
             int(k): NeighbourPose(int(g["ref"]), mat(g["T"]), mat(g["cov"]), int(g["hops"]), int(g["seq"]))
             for k, g in d["nbr_pose"].items()

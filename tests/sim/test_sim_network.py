@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from camnet.node.p2p import EVICT_BATCH
 from camnet.sim.network import RunOptions, dataset_from_scenario, run_network
 from camnet.transport.memory import RadioConfig
 
@@ -62,12 +63,13 @@ def test_p2p_memory_is_bounded_and_offline_memory_grows(ds, p2p):
     cfg = p2p.nodes[0].config
     for n in p2p.nodes.values():
         owned = sum(1 for k in n.pairs)
-        bound = (2 * cfg.pair_capacity * owned + 2 * 10 * (1 + len(n.nbr))) * 16
+        # pair sets + evicted frames waiting to be folded into the edge prior + 1 s measurement windows
+        bound = (2 * (cfg.pair_capacity + EVICT_BATCH) * owned + 2 * 10 * (1 + len(n.nbr))) * 16
         assert p2p.per_node[p2p.ids[n.id]]["peak_memory_bytes"] <= bound
     short = run_network(ds, RunOptions(approach="p2p", radio=RadioConfig(range_m=RANGE_M), steps=600))
     full_pairs = max(len(p) for n in p2p.nodes.values() for p in n.pairs.values())
     assert full_pairs == cfg.pair_capacity  # the sets filled, and stopped there
-    assert p2p.summary["max_peak_memory_bytes"] <= 1.3 * short.summary["max_peak_memory_bytes"] + 2 * 16 * 200
+    assert p2p.summary["max_peak_memory_bytes"] <= 1.3 * short.summary["max_peak_memory_bytes"] + 2 * 16 * 250
     off_short = run_network(ds, RunOptions(approach="offline", radio=RadioConfig(range_m=RANGE_M), steps=600))
     off = run_network(ds, RunOptions(approach="offline", radio=RadioConfig(range_m=RANGE_M)))
     assert off.summary["max_peak_memory_bytes"] > 1.7 * off_short.summary["max_peak_memory_bytes"]
