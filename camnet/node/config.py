@@ -20,8 +20,8 @@ class NodeConfig:
         40  # the paper's floor is 8 correspondences; fewer than ~40 frames often fit a wrong basin
     )
     min_cells: int = 8  # distinct image/depth cells the frames must cover before a first estimate
-    pair_capacity: int = 200  # frames kept per edge (memory bound)
-    reestimate_fraction: float = 0.3  # re-estimate once new frames ≥ this × frames seen so far ...
+    pair_capacity: int = 150  # frames kept per edge; evicted frames live on as the edge's 6x6 prior
+    reestimate_fraction: float = 1.0  # re-estimate the set once new frames ≥ this × frames seen so far ...
     reestimate_min_new: int = 10  # ... and at least this many
     # broadcasts of estimates: on a change of κ σ, at most every min_interval, at least every heartbeat
     edge_kappa: float = 1.0

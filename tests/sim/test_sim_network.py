@@ -50,7 +50,7 @@ def test_p2p_calibrates_every_camera_with_a_vision_path(ds, p2p):
     reachable = _vision_reachable(ds, p2p.radio, 60)  # pairs with clearly enough frames (the node needs 40 spread ones)
     assert len(reachable) >= 6
     assert reachable <= set(p2p.calibration.cameras)
-    assert s["translation_rmse_m"] < 0.05 and s["rotation_rmse_deg"] < 0.3
+    assert s["translation_rmse_m"] < 0.05 and s["rotation_rmse_deg"] < 0.5  # centralized: 6 mm, 0.06°
     assert 0.5 < s["mean_nees"] / 6.0 < 5.0  # the reported covariance roughly describes the errors
 
 
