@@ -31,6 +31,8 @@ from camnet.node.outputs import Broadcast, Unicast
 log = logging.getLogger("camnet.daemon")
 
 STATE_FORMAT = "camnet.daemon_state/1"
+# the centralized baseline needs every camera's intrinsics at the base station: simulator only for now
+DAEMON_APPROACHES = ("p2p", "faithful", "offline", "cluster", "cluster-faithful")
 COVERAGE_GRID = (8, 6)  # image cells (columns, rows) for the "where to wave" guidance
 
 
@@ -52,6 +54,7 @@ class DaemonConfig:
     epoch_unix_s: float = 0.0  # the network's time origin: shared clock = CLOCK_REALTIME - epoch
     frame_slot_s: float | None = None  # quantise capture times to this grid (free-running cameras)
     tick_s: float = 0.5
+    neighbour_grace_s: float = 10.0  # a neighbour back within this is a restart, not a departure
     save_interval_s: float = 2.0
     status_interval_s: float = 0.5
     # zenoh
@@ -78,7 +81,8 @@ _SECTIONS = {
              "intrinsics": "intrinsics", "intrinsics_camera": "intrinsics_camera",
              "log_observations": "log_observations"},
     "clock": {"epoch_unix_s": "epoch_unix_s", "frame_slot_s": "frame_slot_s", "tick_s": "tick_s",
-              "save_interval_s": "save_interval_s", "status_interval_s": "status_interval_s"},
+              "neighbour_grace_s": "neighbour_grace_s", "save_interval_s": "save_interval_s",
+              "status_interval_s": "status_interval_s"},
     "zenoh": {"config_file": "zenoh_config", "mode": "zenoh_mode", "listen": "listen", "connect": "connect",
               "lease_ms": "lease_ms"},
     "radio": {"overhead_bytes": "overhead_bytes", "range_m": "range_m", "config": "radio_config"},
@@ -86,7 +90,8 @@ _SECTIONS = {
 }
 _TYPES = {"node_id": int, "camera": str, "network": str, "approach": str, "wand_length_m": float,
           "state_dir": str, "intrinsics": str, "intrinsics_camera": str, "log_observations": bool,
-          "epoch_unix_s": float, "frame_slot_s": float, "tick_s": float, "save_interval_s": float,
+          "epoch_unix_s": float, "frame_slot_s": float, "tick_s": float, "neighbour_grace_s": float,
+          "save_interval_s": float,
           "status_interval_s": float, "zenoh_config": str, "zenoh_mode": str, "lease_ms": int,
           "overhead_bytes": int, "range_m": float, "radio_config": str, "led1": str, "led2": str}
 
@@ -153,14 +158,16 @@ def validate_daemon_config(cfg: DaemonConfig, where: str) -> None:
     if not 0 <= cfg.node_id < 0xFFFF:
         raise ConfigError(f"node.id must be in 0..65534, found {cfg.node_id}", where=where)
     KeySpace(cfg.network)
-    if cfg.approach not in ("p2p", "faithful", "offline"):
-        raise ConfigError(f"node.approach must be p2p, faithful or offline for a daemon, found {cfg.approach!r}",
-                          where=where)
+    if cfg.approach not in DAEMON_APPROACHES:
+        raise ConfigError(f"node.approach must be one of {', '.join(DAEMON_APPROACHES)} for a daemon, found "
+                          f"{cfg.approach!r}", where=where)
     if not cfg.wand_length_m > 0:
         raise ConfigError(f"node.wand_length_m must be > 0, found {cfg.wand_length_m}", where=where)
     for k in ("tick_s", "save_interval_s", "status_interval_s"):
         if not getattr(cfg, k) > 0:
             raise ConfigError(f"clock.{k} must be > 0, found {getattr(cfg, k)}", where=where)
+    if cfg.neighbour_grace_s < 0:
+        raise ConfigError(f"clock.neighbour_grace_s must be ≥ 0, found {cfg.neighbour_grace_s}", where=where)
     if cfg.frame_slot_s is not None and not cfg.frame_slot_s > 0:
         raise ConfigError(f"clock.frame_slot_s must be > 0, found {cfg.frame_slot_s}", where=where)
     if cfg.overhead_bytes < 0:
@@ -313,6 +320,7 @@ class Daemon:
         self._t_started = self.clock.now_s()
         self.end_of_stream = False
         self._receivers_on = True
+        self._going: dict[int, float] = {}  # neighbours whose token went away: NeighbourDown after the grace
         self._nbrs_subscribed: set[int] = set()
 
     # -- set-up ---------------------------------------------------------------------------------------
@@ -430,6 +438,13 @@ class Daemon:
         return tx_energy_j(radio, 8 * (MEAS_BYTES + 1 + self.cfg.overhead_bytes), self.cfg.range_m)
 
     def _wanted(self, peer: int, channel: str) -> bool:
+        listens = getattr(self.node, "listens", None)
+        if listens is not None:  # the cluster strategy says when its receiver is on (members: off)
+            if channel == "c":
+                return bool(listens(peer, "protocol:", False))
+            if not self._receivers_on:
+                return False
+            return bool(listens(peer, "measurement" if channel == "m" else "estimate", False))
         if channel == "c":
             return True  # cluster control is small and keeps roles consistent
         if not self._receivers_on:
@@ -491,13 +506,21 @@ class Daemon:
         """Everything but the camera: presence, arrivals, tick, subscriptions, status, state."""
         tr = self.transport
         for up, peer in tr.presence_changes():
-            self.handle((NeighbourUp if up else NeighbourDown)(self.clock.now_s(), peer))
             self._subs_dirty = True
+            if up:
+                if self._going.pop(peer, None) is None:  # back within the grace: it only restarted
+                    self.handle(NeighbourUp(self.clock.now_s(), peer))
+            else:
+                self._going[peer] = self.clock.now_s() + self.cfg.neighbour_grace_s
+        for peer, t_down in list(self._going.items()):
+            if self.clock.now_s() >= t_down:
+                del self._going[peer]
+                self.handle(NeighbourDown(self.clock.now_s(), peer))
         for r in tr.receive():
             self.handle(MessageReceived(self.clock.now_s(), r.src, r.payload))
         now = self.clock.now_s()
         if now >= self._next_tick:
-            self._next_tick = now + self.cfg.tick_s
+            self._next_tick = now + self._tick_s
             self.handle(Tick(now))
             self.budget.update(now, self._spent())
             on = self.budget.receivers_on()
@@ -506,7 +529,7 @@ class Daemon:
                 self._subs_dirty = True
             if self.transport.neighbours() != self._nbrs_subscribed:
                 self._subs_dirty = True
-        if self._subs_dirty:
+        if self._subs_dirty or self._role_driven:
             self._subs_dirty = False
             self._nbrs_subscribed = tr.neighbours()
             tr.sync_subscriptions()
@@ -525,6 +548,8 @@ class Daemon:
                 signal.signal(sig, lambda *_: self.stop_event.set())
         try:
             self.open()
+            self._role_driven = hasattr(self.node, "listens")
+            self._tick_s = min(self.cfg.tick_s, float(getattr(self.node, "preferred_tick_s", self.cfg.tick_s)))
             self._next_tick = self._next_status = self._next_save = self.clock.now_s()
             self._subs_dirty = True
             n = 0

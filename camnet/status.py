@@ -62,9 +62,7 @@ def node_status(d) -> dict:
     lacking = [int(k) for k, p in pairs.items() if not p["calibrated"]]
     st = tr.stats
     cov = d.coverage
-    role = getattr(node, "role", None) or ("member" if node.approach != "centralized" else "node")
-    if own is not None and own.reference == node.id:
-        role = "reference"
+    role = _role(node, own)
     lat = sorted(d.latencies_s)
     return {
         "format": STATUS_FORMAT,
@@ -104,6 +102,19 @@ def node_status(d) -> dict:
         "errors": d.errors,
         "last_error": d.last_error,
     }
+
+
+def _role(node, own) -> str:
+    proto = getattr(node, "proto", None)
+    if proto is not None:  # cluster strategy: its roles per wand
+        states = {proto.state(t).name.lower() for t in proto.targets()}
+        for r in ("head", "candidate", "member"):
+            if r in states:
+                return f"cluster {r}"
+        return "cluster idle"
+    if own is not None and own.reference == node.id:
+        return "reference"
+    return "peer"
 
 
 def _pct(v: list, p: float) -> float:

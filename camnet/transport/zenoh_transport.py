@@ -35,7 +35,7 @@ _KIND_CHANNEL = {"measurement": "m", "cluster": "c"}
 def channel_of(kind: str) -> str:
     if kind in _KIND_CHANNEL:
         return _KIND_CHANNEL[kind]
-    if kind.startswith("cluster"):
+    if kind.startswith(("protocol:", "cluster")):  # the clustering protocol's kinds (node/cluster_calib.py)
         return "c"
     return "e"
 
