@@ -77,6 +77,51 @@ class ClusterMeasurement:
         return cls(sender, t_ms, tuple(wire._px_value(c) for c in codes))
 
 
+@wire.register
+@dataclass(frozen=True)
+class PairFramesMsg:
+    """Frames of edge (sender, peer) that the sender collected as head but cannot estimate from (fewer than
+    `min_frames`): they move to the peer, the lower ID, which adds them to its own set for that edge. Each frame:
+    t_ms u32, the sender's u1 v1 u2 v2 then the peer's, as pixel codes."""
+
+    TYPE_ID: ClassVar[int] = 0x31
+    _HEAD: ClassVar[struct.Struct] = struct.Struct("<HHB")
+    _FRAME: ClassVar[struct.Struct] = struct.Struct("<I8H")
+    MAX_FRAMES: ClassVar[int] = 255
+
+    sender: int
+    peer: int
+    t_ms: tuple[int, ...]
+    uv_sender: tuple[tuple[float, ...], ...]  # per frame (u1, v1, u2, v2)
+    uv_peer: tuple[tuple[float, ...], ...]
+
+    def pack_body(self) -> bytes:
+        n = len(self.t_ms)
+        if not n <= self.MAX_FRAMES or len(self.uv_sender) != n or len(self.uv_peer) != n:
+            raise WireError(f"PairFramesMsg carries 0..{self.MAX_FRAMES} frames with both cameras' pixels")
+        out = [self._HEAD.pack(self.sender, self.peer, n)]
+        for t, a, b in zip(self.t_ms, self.uv_sender, self.uv_peer, strict=True):
+            out.append(self._FRAME.pack(t, *(wire._px_code(x) for x in (*a, *b))))
+        return b"".join(out)
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> PairFramesMsg:
+        if len(body) < cls._HEAD.size:
+            raise WireError(f"PairFramesMsg body must be at least {cls._HEAD.size} bytes, found {len(body)}")
+        sender, peer, n = cls._HEAD.unpack_from(body)
+        if len(body) != cls._HEAD.size + n * cls._FRAME.size:
+            raise WireError(f"PairFramesMsg with {n} frames must be {cls._HEAD.size + n * cls._FRAME.size} "
+                            f"bytes, found {len(body)}")
+        ts, ua, ub = [], [], []
+        for j in range(n):
+            t, *codes = cls._FRAME.unpack_from(body, cls._HEAD.size + j * cls._FRAME.size)
+            px = [wire._px_value(c) for c in codes]
+            ts.append(t)
+            ua.append(tuple(px[:4]))
+            ub.append(tuple(px[4:]))
+        return cls(sender, peer, tuple(ts), tuple(ua), tuple(ub))
+
+
 _MEMBER_LIKE = (State.MEMBER,)
 _ACTIVE = (State.CANDIDATE, State.JOINING, State.HEAD, State.HANDING_OFF, State.MERGING)
 
@@ -257,14 +302,30 @@ class ClusterNode(_ClusterGlue, P2PNode):
         self.own_edges: dict[int, Edge] = {}  # estimated here from the set this node collected as head
         self.peer_edges: dict[int, Edge] = {}  # the other end's estimate from its own set (inverted)
         self._init_cluster(rng)
+        self._moves: list = []  # PairFramesMsg unicasts decided while handling the protocol
 
     def handle(self, event) -> list:
         out = self._cluster_tick(event)
-        return out + P2PNode.handle(self, event)
+        out += P2PNode.handle(self, event)
+        moves, self._moves = self._moves, []
+        return out + moves
 
     def _on_message(self, msg, t_s: float) -> list:
+        if isinstance(msg, PairFramesMsg):
+            self._on_frames(msg, t_s)
+            return []
         res = self._on_cluster_message(msg, t_s)
         return P2PNode._on_message(self, msg, t_s) if res is None else res
+
+    def _on_frames(self, msg: PairFramesMsg, t_s: float) -> None:
+        k = msg.sender
+        if msg.peer != self.id or k < self.id or k not in self.intr:
+            self.count("pair_frames_refused")  # frames move only toward the lower ID, which must know k
+            return
+        for t_ms, a, b in zip(msg.t_ms, msg.uv_sender, msg.uv_peer, strict=True):
+            self._collect(k, t_ms, np.asarray(b, dtype=float).reshape(2, 2), np.asarray(a, dtype=float).reshape(2, 2))
+        self.count("pair_frames_adopted", len(msg.t_ms))
+        self._maybe_estimate(k, t_s)
 
     def _on_tick(self, t_s: float) -> list:
         self._expire_head_own(t_s)
@@ -281,7 +342,26 @@ class ClusterNode(_ClusterGlue, P2PNode):
 
     def _session_done(self, peers: list[int], t_s: float) -> None:
         for k in peers:
+            ps = self.pairs.get(k)
+            if ps is None:
+                continue  # its frames moved to k when my session for another wand ended
             self._maybe_estimate(k, t_s)  # p2p's schedule: geometric in the frames seen, cold restarts
+            if k < self.id and k not in self.own_edges and ps is not None and len(ps) > 0:
+                # no estimate of my own from them (too few or too clustered frames): move them to the lower ID
+                # (they leave my set, so each frame still lives in one set), where the edge's halves add up
+                self._move_frames(k, ps)
+
+    def _move_frames(self, k: int, ps: PairSet) -> None:
+        uv_i, uv_k = ps.arrays()
+        n = len(ps)
+        for j0 in range(0, n, PairFramesMsg.MAX_FRAMES):
+            j1 = min(n, j0 + PairFramesMsg.MAX_FRAMES)
+            msg = PairFramesMsg(self.id, k, tuple(ps.t_ms[j0:j1]),
+                                tuple(tuple(u.ravel()) for u in uv_i[j0:j1]),
+                                tuple(tuple(u.ravel()) for u in uv_k[j0:j1]))
+            self._moves.append(Unicast(k, wire.encode(msg), "pair_frames"))
+        self.count("pair_frames_moved", n)
+        del self.pairs[k]
 
     def _estimate(self, k: int, t_s: float) -> None:
         fused, own = self.edges.get(k), self.own_edges.get(k)

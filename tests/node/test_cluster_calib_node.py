@@ -10,7 +10,7 @@ import pytest
 from camnet import wire
 from camnet.errors import WireError
 from camnet.geometry import se3, so3
-from camnet.node.cluster_calib import ClusterMeasurement, ClusterNode
+from camnet.node.cluster_calib import ClusterMeasurement, ClusterNode, PairFramesMsg
 from camnet.node.cluster_messages import HeadAnnounce, JoinAck
 from camnet.node.clustering import State
 from camnet.node.config import NodeConfig
@@ -107,6 +107,8 @@ def test_head_calibrates_its_member_on_leaving_and_the_member_adopts_it(ds):
     tb = set(b.pairs[A].t_ms) if A in b.pairs else set()
     assert not ta & tb
     assert len(ta) + len(tb) >= 40
+    if A not in b.own_edges:  # B (the higher ID) could not estimate from its frames: they moved to A
+        assert b.counters.get("pair_frames_moved", 0) == a.counters.get("pair_frames_adopted", 0)
     # what an end sends is its own estimate only (fused estimates would count the other end's frames twice)
     for n, k in ((a, B), (b, A)):
         if k in n.own_edges and k in n.peer_edges:
@@ -150,6 +152,30 @@ def test_cluster_measurement_codec():
         wire.decode(wire.encode(m)[:-1])
     with pytest.raises(WireError, match="outside the wire range"):
         wire.encode(ClusterMeasurement(1, 0, (5000.0, 0.0, 0.0, 0.0)))
+
+
+def test_pair_frames_codec():
+    m = PairFramesMsg(9, 2, (100, 200), ((1.0, 2.0, 3.0, 4.0), (5.0, 6.0, 7.0, 8.0)),
+                      ((10.0, 20.0, 30.0, 40.0), (50.0, 60.0, 70.0, 80.0)))
+    data = wire.encode(m)
+    assert len(data) == 2 + 5 + 2 * 20
+    back = wire.decode(data)
+    assert back.t_ms == (100, 200) and np.allclose(back.uv_peer, m.uv_peer) and np.allclose(back.uv_sender, m.uv_sender)
+    with pytest.raises(WireError, match="with 2 frames must be"):
+        wire.decode(data[:-3])
+    with pytest.raises(WireError, match=r"0\.\.255 frames"):
+        wire.encode(PairFramesMsg(9, 2, (1,), (), ()))
+
+
+def test_frames_move_only_toward_the_lower_id(ds):
+    n = _nodes(ds, ids=(3,))[3]
+    n.intr[5] = ds.intrinsics["5"]
+    n.intr[2] = ds.intrinsics["2"]
+    uv = ((300.0, 200.0, 340.0, 220.0),)
+    n.handle(MessageReceived(0.0, 5, wire.encode(PairFramesMsg(5, 3, (100,), uv, uv))))
+    assert len(n.pairs[5]) == 1 and n.counters["pair_frames_adopted"] == 1
+    n.handle(MessageReceived(0.1, 2, wire.encode(PairFramesMsg(2, 3, (100,), uv, uv))))  # from a lower ID
+    assert 2 not in n.pairs and n.counters["pair_frames_refused"] == 1
 
 
 def test_malformed_and_spoofed_cluster_frames_are_counted_and_dropped(ds):

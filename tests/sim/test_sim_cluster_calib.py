@@ -82,10 +82,10 @@ def test_two_wands_calibrate_sooner_than_one():
 def test_cli_runs_cluster_faithful_and_writes_the_figures(tmp_path):
     from camnet.cli import app
 
-    res = CliRunner().invoke(app, ["sim", "run", "--scenario", "tiny8", "--approach", "cluster,cluster-faithful",
+    res = CliRunner().invoke(app, ["sim", "run", "--scenario", "tiny8", "--approach", "cluster-faithful",
                                    "--steps", "200", "--range-m", "6", "--out", str(tmp_path), "--no-progress"])
     assert res.exit_code == 0, res.output
-    m = json.loads((tmp_path / "cluster-faithful" / "metrics.json").read_text())
+    m = json.loads((tmp_path / "metrics.json").read_text())
     assert m["summary"]["approach"] == "cluster-faithful"
     assert m["summary"]["bits_received_protocol"] > 0
     for f in ("fig8b_bits_received_split.png", "fig10_clusters.png", "fig7_cameras_calibrated.png"):
