@@ -228,8 +228,11 @@ class P2PNode(Node):
         if n < self.config.min_frames:
             return
         if k in self.edges or ps.total_seen > n or self.counters.get(f"pair_fail_{k}"):
-            # geometric in the frames seen: each re-estimate follows a fixed fraction of new information
-            need = max(self.config.reestimate_min_new, int(self.config.reestimate_fraction * ps.total_seen))
+            # geometric: while the set fills, whenever it has grown by half; once full (evicted frames then feed
+            # the prior continuously), whenever the frames seen have grown by reestimate_fraction
+            growing = ps.capacity is None or n < ps.capacity
+            frac = 0.5 * n if growing else self.config.reestimate_fraction * ps.total_seen
+            need = max(self.config.reestimate_min_new, int(frac))
             if ps.new_since_estimate < need:
                 return
         self._estimate(k, t_s)
@@ -276,11 +279,13 @@ class P2PNode(Node):
             return
         est = min(results, key=lambda e: (-e.n_frames, e.rms_px))
         self.count("pair_estimates")
-        self.edges[k] = Edge(
-            est.T_cam_i_cam_k, est.cov, est.n_frames, 0 if prev is None else prev.seq + 1, True
-        )
-        self._consider_edge_broadcast(k)
-        self._update_global(t_s)
+        self.set_est[k] = (est.T_cam_i_cam_k, est.cov, est.sigma_px, est.n_frames)
+        if prev is None:
+            self.edges[k] = Edge(est.T_cam_i_cam_k, est.cov, est.n_frames, 0, True)
+        else:  # evicted frames waiting for folding are linearised at the new set estimate
+            self.edges[k] = Edge(est.T_cam_i_cam_k, est.cov, est.n_frames, prev.seq, True)
+        self._fold_evicted(k)
+        self._recombine(k)
 
     def _consider_edge_broadcast(self, k: int) -> None:
         e = self.edges[k]
