@@ -69,6 +69,9 @@ def test_p2p_memory_is_bounded_and_offline_memory_grows(ds, p2p):
     short = run_network(ds, RunOptions(approach="p2p", radio=RadioConfig(range_m=RANGE_M), steps=600))
     full_pairs = max(len(p) for n in p2p.nodes.values() for p in n.pairs.values())
     assert full_pairs == cfg.pair_capacity  # the sets filled, and stopped there
+    # ... and the frames they let go still count: the edge estimate carries them through its prior
+    kept = [e.n_frames for n in p2p.nodes.values() for k, e in n.edges.items() if e.owner and k in n.priors]
+    assert kept and max(kept) > cfg.pair_capacity + 100
     assert p2p.summary["max_peak_memory_bytes"] <= 1.3 * short.summary["max_peak_memory_bytes"] + 2 * 16 * 250
     off_short = run_network(ds, RunOptions(approach="offline", radio=RadioConfig(range_m=RANGE_M), steps=600))
     off = run_network(ds, RunOptions(approach="offline", radio=RadioConfig(range_m=RANGE_M)))
