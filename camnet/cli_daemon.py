@@ -333,7 +333,7 @@ def demo_cmd(
     seed: int = typer.Option(0, "--seed", help="Scenario seed."),
     out: Path = typer.Option(None, "--out", "-o", help="Directory for configs, state, logs and calibration.json "
                              "(default: a new temporary directory)."),
-    approach: str = typer.Option("p2p", "--approach", help="p2p, faithful or offline."),
+    approach: str = typer.Option("p2p", "--approach", help="p2p, faithful, offline, cluster or cluster-faithful."),
     timeout_s: float = typer.Option(120.0, "--timeout", help="Give up waiting for every node to calibrate after "
                                     "this many seconds."),
     settle_s: float = typer.Option(10.0, "--settle", help="Seconds to keep running after all are calibrated "
@@ -393,6 +393,7 @@ def demo_cmd(
                     if p.poll() is not None:
                         raise CamnetError(f"daemon {i} exited with code {p.returncode}; see {out}/node{i}.log")
                 time.sleep(1.0)
+        console.print()
         if t_all is None:
             console.print(f"[yellow]not every node calibrated within {timeout_s:g} s[/yellow]")
         else:

@@ -63,11 +63,20 @@ def net(tmp_path_factory):
 def test_six_daemons_calibrate_resume_and_report(net: LocalNetwork):
     session = wait_for_session(net, 30.0)
     t0 = time.monotonic()
+    first_in_ref0: dict[int, float] = {}  # node -> seconds until it first held a pose in camera 0's frame
+
+    def poll():
+        s = query_status(session, net.network, 2.0)
+        for k, st in s["nodes"].items():
+            if st["calibrated"] and st["reference"] == 0:
+                first_in_ref0.setdefault(k, time.monotonic() - t0)
+        return network_calibrated(s, 6) and s
+
     try:
-        snap = _wait(lambda: (s := query_status(session, net.network, 2.0)) and network_calibrated(s, 6) and s,
-                     120.0, "all six daemons to calibrate in the frame of camera 0")
+        snap = _wait(poll, 120.0, "all six daemons to calibrate in the frame of camera 0")
         t_all_s = time.monotonic() - t0
-        print(f"all 6 calibrated {t_all_s:.1f} s after the operator connected")
+        print(f"all 6 calibrated {t_all_s:.1f} s after the operator connected; first in camera 0's frame: "
+              + ", ".join(f"{k}: {v:.1f} s" for k, v in sorted(first_in_ref0.items())))
 
         # -- kill one daemon mid-run, restart it: it resumes from its state --------------------------
         time.sleep(net_save_margin_s := 3.0)  # > clock.save_interval_s: its calibrated state is on disk
