@@ -119,5 +119,56 @@ def main() -> None:
           f"bare put rate / daemon rate = {bare_rate / rate:.0f}x")
 
 
+def receive_phase(n_msgs: int) -> None:
+    """Messages per second the daemon sustains on its receive path: a neighbour (node 1) publishes measurement
+    messages as fast as it can; the daemon (node 0, the edge owner, so subscribed) drains and handles them."""
+    from camnet import wire
+    from camnet.cli_daemon import free_ports
+    from camnet.daemon import Daemon, daemon_config_from_dict
+    from camnet.transport.zenoh_transport import KeySpace, open_session, zenoh_config
+
+    ep = f"tcp/127.0.0.1:{free_ports(1)[0]}"
+    router = open_session(zenoh_config(mode="router", listen=[ep]))
+    peer = open_session(zenoh_config(mode="client", connect=[ep]))
+    keys = KeySpace("benchrx")
+    tok = peer.liveliness().declare_token(keys.alive(1))
+    try:
+        url = "mock://wand?scenario=ring6&camera=0&seed=0&width=320&height=240&t0=0.0&realtime=0&frames=1"
+        with tempfile.TemporaryDirectory() as tmp:
+            cfg = daemon_config_from_dict({"node": {"id": 0, "camera": url, "network": "benchrx",
+                                                    "wand_length_m": 0.6, "state_dir": str(Path(tmp) / "s"),
+                                                    "log_observations": False}})
+            d = Daemon(cfg, session=router)
+            th = threading.Thread(target=d.run, kwargs={"install_signals": False}, daemon=True)
+            th.start()
+            deadline = time.monotonic() + 20
+            while time.monotonic() < deadline and (d.transport is None
+                                                    or keys.bcast(1, "m") not in d.transport.subscriptions()):
+                time.sleep(0.05)
+            time.sleep(0.5)
+            pub = peer.declare_publisher(keys.bcast(1, "m"))
+            base = d.node.counters.get("received", 0)
+            payloads = [wire.encode(wire.Measurement(1, 1000 + k, (100.0, 100.0, 150.0, 120.0), 0))
+                        for k in range(n_msgs)]
+            t0 = time.perf_counter()
+            for p in payloads:
+                pub.put(p)
+            t_pub = time.perf_counter() - t0
+            last, t_last = -1, time.perf_counter()
+            while time.perf_counter() - t_last < 1.0:
+                n = d.node.counters.get("received", 0) - base
+                if n != last:
+                    last, t_last = n, time.perf_counter()
+                time.sleep(0.01)
+            d.stop_event.set()
+            th.join(timeout=10)
+        print(f"receive path: {n_msgs} measurement messages published in {t_pub:.2f} s; the daemon handled {last} "
+              f"in {t_last - t0:.2f} s = {last / (t_last - t0):.0f} msg/s sustained")
+    finally:
+        tok.undeclare()
+        peer.close()
+
+
 if __name__ == "__main__":
     main()
+    receive_phase(20000)
