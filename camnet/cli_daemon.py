@@ -79,7 +79,7 @@ def router_cmd(
 # camnet calibrate status / export
 # ------------------------------------------------------------------------------------------------
 _CONNECT_HELP = ("Zenoh endpoint of any daemon or router of the network (repeat for several), e.g. "
-                 "tcp/127.0.0.1:7447. Without it: a peer session with the Zenoh config given, or Zenoh's default.")
+                 "tcp/127.0.0.1:7447 (or give --zenoh-config).")
 
 
 @cli_calibrate.app.command("status")

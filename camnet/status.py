@@ -133,8 +133,12 @@ def _quat(R: np.ndarray) -> list[float]:
 # Operator side
 # ------------------------------------------------------------------------------------------------
 def operator_session(connect: list[str] | None, zenoh_config_file: str | None = None, mode: str = "client"):
+    from camnet.errors import InputError
     from camnet.transport.zenoh_transport import open_session, zenoh_config
 
+    if not connect and not zenoh_config_file:
+        raise InputError("give --connect ENDPOINT (any daemon or router of the network, e.g. tcp/192.0.2.10:7447) "
+                         "or --zenoh-config FILE: camnet does not scout by multicast", where="--connect")
     cfg = zenoh_config(config_file=zenoh_config_file, mode=mode if connect or zenoh_config_file else "peer",
                        connect=connect, where="--connect")
     return open_session(cfg, where="--connect")

@@ -168,3 +168,12 @@ def test_export_with_nothing_calibrated_is_an_error():
         s["pose"] = None
     with pytest.raises(CalibrationError, match="no node"):
         calibration_from_status(snap)
+
+
+def test_status_without_an_endpoint_says_how_to_connect():
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "camnet", "calibrate", "status", "--network", "lab"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--connect" in r.stderr and "Traceback" not in r.stderr
