@@ -25,7 +25,7 @@ import numpy as np
 
 from camnet.budget import Budget, BudgetConfig
 from camnet.errors import CamnetError, ConfigError
-from camnet.node.events import MessageReceived, NeighbourDown, NeighbourUp, OwnMeasurement, Tick
+from camnet.node.events import EndOfData, MessageReceived, NeighbourDown, NeighbourUp, OwnMeasurement, Tick
 from camnet.node.outputs import Broadcast, Unicast
 
 log = logging.getLogger("camnet.daemon")
@@ -565,6 +565,7 @@ class Daemon:
                         if frame is None:
                             self.end_of_stream = True
                             log.info("camera stream ended after %d frames; serving estimates", self.frames)
+                            self.handle(EndOfData(self.clock.now_s()))  # the wand session is over
                         else:
                             self._on_frame(frame)
                             n += 1
