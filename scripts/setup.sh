@@ -1,8 +1,15 @@
 #!/usr/bin/env bash
-# Create .venv and install camnet with the exact versions in requirements.lock (idempotent).
+# Create .venv and install camnet with the exact versions in requirements.lock (idempotent: a stamp of the lock
+# file and pyproject.toml skips the install when nothing changed).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
-.venv/bin/python -m pip install -q --disable-pip-version-check -r requirements.lock
-.venv/bin/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
+stamp=$(cat requirements.lock pyproject.toml | sha256sum | cut -d' ' -f1)
+if [ "$(cat .venv/.camnet-installed 2>/dev/null)" != "$stamp" ] || [ ! -x .venv/bin/camnet ]; then
+    echo "setting up .venv (requirements.lock + editable camnet) ..." >&2
+    .venv/bin/python -m pip install -q --disable-pip-version-check -r requirements.lock
+    .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e . 2>/dev/null \
+        || .venv/bin/python -m pip install --disable-pip-version-check --no-deps --no-build-isolation -e .
+    echo "$stamp" > .venv/.camnet-installed
+fi
