@@ -174,6 +174,10 @@ class P2PNode(Node):
         pend = self.pending_evict.get(k)
         if not pend or k not in self.edges:
             return
+        if self.set_est[k][3] < 0.9 * self.config.pair_capacity:
+            pend.clear()  # not yet estimated from a full set: too uncertain to linearise the evicted frames at
+            self.count("evicted_before_full_estimate")
+            return
         T = self.edges[k].T_i_k
         sigma = self.config.sigma_px or self.set_est[k][2]
         H, g, n = evicted_information(self.cam, self.intr[k], T, np.stack([a for a, _ in pend]),
@@ -186,6 +190,13 @@ class P2PNode(Node):
         T_set, cov_set, _, n_set = self.set_est[k]
         prior = self.priors.get(k)
         T, cov = (T_set, cov_set) if prior is None else prior.combine(T_set, cov_set)
+        if prior is not None and fusion.mahalanobis2(T_set, T, cov_set) > fusion.CHI2_6DOF_999:
+            # the set disagrees with the frames it let go: they were linearised at an estimate that has since
+            # moved (an early fit from few frames); their information is no longer valid there
+            self.priors.pop(k)
+            self.count("prior_resets")
+            prior = None
+            T, cov = T_set, cov_set
         prev = self.edges[k]
         n = n_set + (0 if prior is None else prior.frames)
         self.edges[k] = Edge(T, cov, n, prev.seq + 1, True)
