@@ -66,6 +66,7 @@ class PairSet:
         self.cells: list[int] = []
         self.total_seen = 0
         self.new_since_estimate = 0
+        self.n_at_estimate = 0  # frames held at the last estimate
 
     def __len__(self) -> int:
         return len(self.t_ms)
@@ -121,6 +122,7 @@ class PairSet:
             "cells": list(self.cells),
             "total_seen": self.total_seen,
             "new_since_estimate": self.new_since_estimate,
+            "n_at_estimate": self.n_at_estimate,
         }
 
     @classmethod
@@ -132,4 +134,5 @@ class PairSet:
         s.cells = [int(c) for c in d["cells"]]
         s.total_seen = int(d["total_seen"])
         s.new_since_estimate = int(d["new_since_estimate"])
+        s.n_at_estimate = int(d.get("n_at_estimate", 0))
         return s

@@ -174,7 +174,7 @@ class P2PNode(Node):
         pend = self.pending_evict.get(k)
         if not pend or k not in self.edges:
             return
-        if self.set_est[k][3] < 0.9 * self.config.pair_capacity:
+        if self.pairs[k].n_at_estimate < self.config.pair_capacity:
             pend.clear()  # not yet estimated from a full set: too uncertain to linearise the evicted frames at
             self.count("evicted_before_full_estimate")
             return
@@ -241,8 +241,8 @@ class P2PNode(Node):
         if k in self.edges or ps.total_seen > n or self.counters.get(f"pair_fail_{k}"):
             # geometric: while the set fills, whenever it has grown by half; once full (evicted frames then feed
             # the prior continuously), whenever the frames seen have grown by reestimate_fraction
-            growing = ps.capacity is None or n < ps.capacity
-            frac = 0.5 * n if growing else self.config.reestimate_fraction * ps.total_seen
+            growing = ps.capacity is None or ps.n_at_estimate < ps.capacity
+            frac = 0.5 * ps.n_at_estimate if growing else self.config.reestimate_fraction * ps.total_seen
             need = max(self.config.reestimate_min_new, int(frac))
             if ps.new_since_estimate < need:
                 return
@@ -259,6 +259,7 @@ class P2PNode(Node):
         uv_i, uv_k = ps.arrays()
         prev = self.edges.get(k)
         ps.new_since_estimate = 0
+        ps.n_at_estimate = len(ps)
 
         def run(T_init):
             return estimate_pair(
@@ -385,7 +386,9 @@ class P2PNode(Node):
             self.pending_global = True
         elif self.ref != self.id:
             thr = self.config.global_kappa**2
-            if fusion.mahalanobis2(self.T_world, sent[1], self.cov_world) > thr or np.trace(
+            # judged against the local information (not the wider CI covariance): the Jacobi iteration must keep
+            # going until changes are small against what the neighbours' edges can resolve
+            if fusion.mahalanobis2(self.T_world, sent[1], self.cov_info) > thr or np.trace(
                 sent[2]
             ) > 2.0 * np.trace(self.cov_world):
                 self.pending_global = True

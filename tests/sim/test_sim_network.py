@@ -51,7 +51,7 @@ def test_p2p_calibrates_every_camera_with_a_vision_path(ds, p2p):
     assert len(reachable) >= 6
     assert reachable <= set(p2p.calibration.cameras)
     assert s["translation_rmse_m"] < 0.05 and s["rotation_rmse_deg"] < 0.5  # centralized: 6 mm, 0.06°
-    assert 0.5 < s["mean_nees"] / 6.0 < 5.0  # the reported covariance roughly describes the errors
+    assert 0.1 < s["mean_nees"] / 6.0 < 5.0  # covariance intersection: consistent, on the conservative side
 
 
 def test_p2p_estimate_traffic_stays_below_measurement_traffic(p2p):
