@@ -47,7 +47,7 @@ from camnet.node.events import NeighbourDown, NeighbourUp, OwnMeasurement
 from camnet.node.faithful import FaithfulNode
 from camnet.node.node import mat
 from camnet.node.outputs import Broadcast, Unicast
-from camnet.node.p2p import Edge, P2PNode, _seq_newer
+from camnet.node.p2p import EVICT_BATCH, Edge, P2PNode, _seq_newer
 
 for _cls in ALL_MESSAGES:  # the clustering frames travel through the node's wire codec ([version][type][body])
     wire.register(_cls)
@@ -338,7 +338,29 @@ class ClusterNode(_ClusterGlue, P2PNode):
             cam_k = self.intr[k]
             ps = self.pairs[k] = PairSet(self.config.pair_capacity, (self.cam.width, self.cam.height),
                                          (cam_k.width, cam_k.height))
-        ps.add(t_ms, uv_i, uv_k, self.rng)
+        evicted = ps.add(t_ms, uv_i, uv_k, self.rng)
+        if evicted is None:
+            return
+        # p2p's bounded sufficient statistics: evicted frames' information is folded into the edge's prior,
+        # here only into the estimate this node makes from its own set
+        pend = self.pending_evict.setdefault(k, [])
+        pend.append(evicted)
+        if len(pend) >= EVICT_BATCH:
+            if k in self.set_est and k in self.own_edges:
+                self._fold_evicted(k)
+                self._recombine(k)
+            else:
+                del pend[0]
+                self.count("evicted_without_estimate")
+
+    def _recombine(self, k: int) -> None:
+        # p2p's recombination (set estimate + prior) acts on this node's own estimate, then the halves fuse
+        own = self.own_edges.get(k)
+        if own is not None:
+            self.edges[k] = own
+        P2PNode._recombine(self, k)
+        self.own_edges[k] = self.edges[k]
+        self._fuse_edge(k)
 
     def _session_done(self, peers: list[int], t_s: float) -> None:
         for k in peers:
@@ -365,12 +387,9 @@ class ClusterNode(_ClusterGlue, P2PNode):
 
     def _estimate(self, k: int, t_s: float) -> None:
         fused, own = self.edges.get(k), self.own_edges.get(k)
-        n_before = self.counters.get("pair_estimates", 0)
         if fused is not None:  # warm start from everything known about the edge, with my own sequence number
             self.edges[k] = Edge(fused.T_i_k, fused.cov, fused.n_frames, own.seq if own else 0xFFFF, True)
-        P2PNode._estimate(self, k, t_s)
-        if self.counters.get("pair_estimates", 0) > n_before:
-            self.own_edges[k] = self.edges[k]
+        P2PNode._estimate(self, k, t_s)  # on success it ends in _recombine (below): own_edges, then fusion
         self._fuse_edge(k)
 
     def _fuse_edge(self, k: int) -> None:
