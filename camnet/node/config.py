@@ -25,8 +25,8 @@ class NodeConfig:
     reestimate_min_new: int = 10  # ... and at least this many
     # broadcasts of estimates: on a change of κ σ, at most every min_interval, at least every heartbeat
     edge_kappa: float = 1.0
-    global_kappa: float = 0.3
-    min_interval_s: float = 2.0
+    global_kappa: float = 0.5
+    min_interval_s: float = 4.0
     heartbeat_s: float = 15.0
     # faithful: |C^{i,k}| > faithful_batch - 1 triggers a local calibration on the unused correspondences
     faithful_batch: int = 9

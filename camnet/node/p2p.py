@@ -305,7 +305,7 @@ class P2PNode(Node):
         if (
             sent is None
             or fusion.mahalanobis2(e.T_i_k, sent[0], e.cov) > self.config.edge_kappa**2
-            or np.trace(sent[1]) > 2.0 * np.trace(e.cov)
+            or np.trace(sent[1]) > 4.0 * np.trace(e.cov)
         ):
             self.pending_edges.add(k)
 
