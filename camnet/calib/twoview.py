@@ -222,8 +222,11 @@ def _faithful(cam_i, cam_k, uv_i, uv_k, idx, xy_i, xy_k, wand_length_m, n_in, si
     H_pp = np.einsum("nki,nkj->ij", Ak, Ak)
     H_pl = np.einsum("nki,nkj->nij", Ak, Bk)
     H_ll = np.einsum("nki,nkj->nij", Ji, Ji) + np.einsum("nki,nkj->nij", Bk, Bk)
-    S = (H_pp - np.einsum("nij,njk,nlk->il", H_pl, np.linalg.inv(H_ll), H_pl)) / sig**2
-    cov_k_i = np.linalg.pinv(S, hermitian=True)
+    try:
+        S = (H_pp - np.einsum("nij,njk,nlk->il", H_pl, np.linalg.inv(H_ll), H_pl)) / sig**2
+        cov_k_i = np.linalg.pinv(S, hermitian=True)
+    except np.linalg.LinAlgError as e:  # a point with a singular 3×3 block (on the baseline): Eq. 8 undefined
+        raise PairFailure(f"Eq. 8 covariance undefined ({e})") from None
     cov = se3.inverse_cov(T_k_i, cov_k_i)
     wand_i = np.full((n_in, 2, 3), np.nan)
     wand_i[idx, 0] = X1
