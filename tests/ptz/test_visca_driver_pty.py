@@ -109,7 +109,8 @@ def test_every_error_reply_is_a_ptz_error_with_its_code(make_head):
 def test_buffer_full_is_retried_until_a_socket_frees(make_head):
     _emu, ptz = make_head("evi-d70", time_scale=5.0)
     ptz.set_focus_auto(False).wait()
-    a = ptz.goto(20.0, 0.0, wait=False)
+    # slow enough (20° at 10°/s = 2 s, 0.4 s at 5×) that both sockets are still busy when the focus goes out
+    a = ptz.goto(20.0, 0.0, pan_speed_deg_s=10.0, wait=False)
     b = ptz.zoom_to(units=0x2000, wait=False)
     t0 = time.monotonic()
     c = ptz.focus_to(0x9000, wait=False)  # buffer full at first; sent again when a socket is free
