@@ -9,6 +9,7 @@ back an equivalent node (JSON-able snapshot, for daemon restarts).
 
 from __future__ import annotations
 
+import abc
 import math
 from dataclasses import dataclass
 
@@ -65,7 +66,7 @@ def mat(a) -> np.ndarray:
     return np.asarray(a, dtype=float)
 
 
-class Node:
+class Node(abc.ABC):
     approach = "base"
 
     def __init__(self, node_id: int, camera: PinholeCamera, config: NodeConfig, rng: np.random.Generator):
@@ -119,16 +120,17 @@ class Node:
         return self.announce_intrinsics(t_s, request=peer)
 
     # -- interface ------------------------------------------------------------------------------
+    @abc.abstractmethod
     def handle(self, event) -> list:
-        raise NotImplementedError
+        """One event in (with the time inside it), the outputs to carry out back."""
 
+    @abc.abstractmethod
     def estimates(self) -> dict[int, PoseEstimate]:
         """Global poses this node holds (its own for the distributed approaches, all for a base station)."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def memory_bytes(self) -> int:
         """Bytes of stored measurements (the paper's Fig. 9 quantity)."""
-        raise NotImplementedError
 
     def _base_snapshot(self) -> dict:
         return {
@@ -152,8 +154,9 @@ class Node:
         self._intr_last_tx = _unnum(d["intr_last_tx"])
         self._intr_req_tx = {int(k): float(v) for k, v in d["intr_req_tx"].items()}
 
+    @abc.abstractmethod
     def snapshot(self) -> dict:
-        raise NotImplementedError
+        """The node's whole state as JSON-able data (restored by `Node.restore`)."""
 
     @staticmethod
     def restore(d: dict) -> Node:
@@ -165,8 +168,9 @@ class Node:
         node._restore(d)
         return node
 
+    @abc.abstractmethod
     def _restore(self, d: dict) -> None:
-        raise NotImplementedError
+        """The strategy's part of `restore`."""
 
 
 def _num(x: float):
