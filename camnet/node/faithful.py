@@ -19,7 +19,6 @@ import math
 import numpy as np
 
 from camnet import wire
-from camnet.errors import WireError
 from camnet.node import fusion
 from camnet.node.correspondences import MEAS_BYTES, MeasurementWindow
 from camnet.node.events import EndOfData, MessageReceived, NeighbourDown, NeighbourUp, OwnMeasurement, Tick
@@ -70,16 +69,10 @@ class FaithfulNode(Node):
 
     # -- Alg. 3: data collection --------------------------------------------------------------------
     def _on_own(self, ev: OwnMeasurement) -> list:
-        uv = np.asarray(ev.uv_px, dtype=float).reshape(2, 2)
-        if not np.isfinite(uv).all():
-            self.count("own_single_led")
+        own = self.encode_own(ev)
+        if own is None:
             return []
-        t_ms = round(ev.t_capture_s * 1000.0)
-        try:
-            payload = wire.encode(wire.Measurement(self.id, t_ms, tuple(uv.ravel()), ev.target))
-        except WireError:
-            self.count("own_out_of_range")
-            return []
+        t_ms, uv, payload = own
         self.own.add(t_ms, uv)
         for k, w in self.nbr.items():
             hit = w.get(t_ms)

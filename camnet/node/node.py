@@ -19,7 +19,7 @@ from camnet import wire
 from camnet.errors import ConfigError, WireError
 from camnet.geometry.camera import PinholeCamera
 from camnet.node.config import NodeConfig
-from camnet.node.events import MessageReceived
+from camnet.node.events import MessageReceived, OwnMeasurement
 from camnet.node.outputs import Broadcast
 
 SNAPSHOT_FORMAT = "camnet.node_snapshot/1"
@@ -85,6 +85,21 @@ class Node(abc.ABC):
     # -- bookkeeping ------------------------------------------------------------------------------
     def count(self, key: str, n: int = 1) -> None:
         self.counters[key] = self.counters.get(key, 0) + n
+
+    def encode_own(self, ev: OwnMeasurement) -> tuple[int, np.ndarray, bytes] | None:
+        """An own wand measurement as (t_ms, uv (2, 2) px, encoded broadcast), or None — counted — when an LED
+        is missing (one LED carries no wand-length constraint) or a pixel is outside the wire's range."""
+        uv = np.asarray(ev.uv_px, dtype=float).reshape(2, 2)
+        if not np.isfinite(uv).all():
+            self.count("own_single_led")
+            return None
+        t_ms = round(ev.t_capture_s * 1000.0)
+        try:
+            payload = wire.encode(wire.Measurement(self.id, t_ms, tuple(uv.ravel()), ev.target))
+        except WireError:
+            self.count("own_out_of_range")
+            return None
+        return t_ms, uv, payload
 
     def decode(self, ev: MessageReceived):
         """The neighbour's bytes, or None (counted) when they do not decode or lie about their sender."""

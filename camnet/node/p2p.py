@@ -29,7 +29,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from camnet import wire
-from camnet.errors import WireError
 from camnet.geometry import se3
 from camnet.node import fusion
 from camnet.node.correspondences import MEAS_BYTES, MeasurementWindow, PairSet
@@ -127,16 +126,10 @@ class P2PNode(Node):
 
     # -- data collection -------------------------------------------------------------------------
     def _on_own(self, ev: OwnMeasurement) -> list:
-        uv = np.asarray(ev.uv_px, dtype=float).reshape(2, 2)
-        if not np.isfinite(uv).all():
-            self.count("own_single_led")  # one LED carries no wand-length constraint: not sent
+        own = self.encode_own(ev)
+        if own is None:
             return []
-        t_ms = round(ev.t_capture_s * 1000.0)
-        try:
-            payload = wire.encode(wire.Measurement(self.id, t_ms, tuple(uv.ravel()), ev.target))
-        except WireError:
-            self.count("own_out_of_range")
-            return []
+        t_ms, uv, payload = own
         self.own.add(t_ms, uv)
         for k, win in self.nbr.items():
             hit = win.get(t_ms)
