@@ -142,8 +142,14 @@ def unpack_pose(v) -> np.ndarray:
 _TRIU = np.triu_indices(6)
 
 
+_COV_MAX = 1e30  # float32 holds 3.4e38; a variance beyond 1e30 means "unknown" and saturates there
+
+
 def pack_cov(S: np.ndarray) -> tuple[float, ...]:
-    return tuple(float(x) for x in np.asarray(S)[_TRIU])
+    v = np.asarray(S, dtype=float)[_TRIU]
+    if not np.isfinite(v).all():
+        raise WireError("covariance has non-finite entries")
+    return tuple(float(x) for x in np.clip(v, -_COV_MAX, _COV_MAX))
 
 
 def unpack_cov(v) -> np.ndarray:

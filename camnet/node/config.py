@@ -23,6 +23,11 @@ class NodeConfig:
     pair_capacity: int = 150  # frames kept per edge; evicted frames live on as the edge's 6x6 prior
     reestimate_fraction: float = 1.0  # re-estimate the set once new frames ≥ this × frames seen so far ...
     reestimate_min_new: int = 10  # ... and at least this many
+    # p2p: local bundle adjustment of the own pose on multi-view frames, neighbours' poses fixed (local_ba.py)
+    local_ba: bool = True
+    local_capacity: int = 300  # multi-view frames kept (own + every neighbour's measurement of the capture)
+    local_min_frames: int = 30  # frames shared with posed neighbours before the adjustment replaces the pose graph
+    local_ba_interval_s: float = 4.0  # at most one adjustment per this interval
     # broadcasts of estimates: on a change of κ σ, at most every min_interval, at least every heartbeat
     edge_kappa: float = 1.0
     global_kappa: float = 0.5
@@ -46,6 +51,10 @@ class NodeConfig:
         if self.pair_capacity < self.min_frames:
             raise ConfigError(
                 f"pair_capacity ({self.pair_capacity}) must be ≥ min_frames ({self.min_frames})"
+            )
+        if self.local_capacity < self.local_min_frames:
+            raise ConfigError(
+                f"local_capacity ({self.local_capacity}) must be ≥ local_min_frames ({self.local_min_frames})"
             )
         if self.faithful_batch < 5:
             raise ConfigError(f"faithful_batch must be ≥ 5, found {self.faithful_batch}")

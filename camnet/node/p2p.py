@@ -33,6 +33,7 @@ from camnet.geometry import se3
 from camnet.node import fusion
 from camnet.node.correspondences import MEAS_BYTES, MeasurementWindow, PairSet
 from camnet.node.events import EndOfData, MessageReceived, NeighbourDown, NeighbourUp, OwnMeasurement, Tick
+from camnet.node.local_ba import LocalBAFailure, LocalFrames, refine_own_pose, resect_own_pose
 from camnet.node.marginal import EdgePrior, evicted_information
 from camnet.node.node import Node, PoseEstimate, _num, _unnum, mat
 from camnet.node.outputs import Broadcast
@@ -90,6 +91,15 @@ class P2PNode(Node):
         self.pending_global = False
         self.last_t_s = 0.0
         self.dirty = False
+        # local bundle adjustment (p2p only): multi-view frames waiting for the neighbours' measurements, the
+        # bounded set, and the state of the last adjustment
+        self.use_ba = config.approach == "p2p" and config.local_ba
+        self.mv_pending: dict[int, dict[int, np.ndarray]] = {}
+        self.local = LocalFrames(config.local_capacity, (camera.width, camera.height))
+        self.ba_t_s = -math.inf
+        self.ba_ok = False  # the pose is the adjustment's (not the pose graph's)
+        self.ba_seen = 0  # local.total_seen at the last adjustment
+        self.ba_stats: dict = {}
 
     # ------------------------------------------------------------------------------------------
     def handle(self, event) -> list:
@@ -131,6 +141,8 @@ class P2PNode(Node):
             return []
         t_ms, uv, payload = own
         self.own.add(t_ms, uv)
+        if self.use_ba:
+            self.mv_pending.setdefault(t_ms, {})[self.id] = uv
         for k, win in self.nbr.items():
             hit = win.get(t_ms)
             if hit is not None:
@@ -199,10 +211,15 @@ class P2PNode(Node):
     def _on_message(self, msg, t_s: float) -> list:
         if isinstance(msg, wire.Measurement):
             k = msg.sender
-            if k < self.id:
-                return []  # the lower ID owns the edge; it needs my measurements, I do not need its
-            out = [] if k in self.intr else self.request_intrinsics(k, t_s)
             uv_k = np.asarray(msg.uv_px, dtype=float).reshape(2, 2)
+            if self.use_ba:
+                out = [] if k in self.intr else self.request_intrinsics(k, t_s)
+                horizon_ms = int((t_s - self.config.match_window_s) * 1000.0)
+                if np.isfinite(uv_k).all() and msg.t_ms >= horizon_ms:
+                    self.mv_pending.setdefault(msg.t_ms, {})[k] = uv_k
+            if k < self.id:
+                return out if self.use_ba else []  # the lower ID owns the edge: the pair set is its
+            out = [] if k in self.intr else self.request_intrinsics(k, t_s)
             if not np.isfinite(uv_k).all():
                 return out
             win = self.nbr.setdefault(k, MeasurementWindow())
@@ -224,6 +241,14 @@ class P2PNode(Node):
             return []
         self.count("ignored_type")
         return []
+
+    def _mature_frames(self, horizon_ms: int) -> None:
+        """Captures older than the match window have all the neighbours' measurements they will get."""
+        for t in [t for t in self.mv_pending if t < horizon_ms]:
+            d = self.mv_pending.pop(t)
+            own = d.pop(self.id, None)
+            if own is not None and d:
+                self.local.add(t, own, d, self.rng)
 
     # -- local calibration -----------------------------------------------------------------------
     def _maybe_estimate(self, k: int, t_s: float) -> None:
@@ -292,6 +317,80 @@ class P2PNode(Node):
         self._fold_evicted(k)
         self._recombine(k)
 
+    def _resect(self, t_s: float) -> bool:
+        """A node without a usable pair edge (its pairs fail the two-view fit, e.g. a camera looking at the
+        wand from far away) takes its pose from the neighbours that have one: PnP on the wand they triangulate,
+        then the local adjustment. True when it now holds a pose in a lower reference."""
+        refs = [g.reference for k, g in self.nbr_pose.items() if k in self.intr and g.reference < self.id]
+        if not refs:
+            return False
+        ref = min(refs)
+        if self.ba_ok and self.ref == ref:
+            self._local_adjust(t_s)  # keep refining; the pose stays if the adjustment is rate-limited
+            return self.ba_ok
+        if t_s - self.ba_t_s < self.config.local_ba_interval_s:
+            return False
+        posed = {k for k, g in self.nbr_pose.items() if g.reference == ref and k in self.intr}
+        own_uv, nbr_uv = self.local.frames_with(posed)
+        if len(own_uv) < self.config.local_min_frames:
+            return False
+        try:
+            T0 = resect_own_pose(self.cam, own_uv, nbr_uv, {k: self.intr[k] for k in posed},
+                                 {k: self.nbr_pose[k].T_world for k in posed})
+        except LocalBAFailure:
+            self.ba_t_s = t_s
+            self.count("resection_failures")
+            return False
+        prev = (self.ref, self.T_world, self.hops)
+        self.ref, self.T_world = ref, T0
+        self.hops = 1 + min(g.hops for k, g in self.nbr_pose.items() if k in posed)
+        self._local_adjust(t_s)
+        if not self.ba_ok:
+            self.ref, self.T_world, self.hops = prev
+            return False
+        self.count("resections")
+        return True
+
+    def _local_adjust(self, t_s: float) -> None:
+        """Refine the own pose by the local bundle adjustment, the neighbours in this reference held fixed."""
+        if t_s - self.ba_t_s < self.config.local_ba_interval_s:
+            return
+        posed = {
+            k
+            for k, g in self.nbr_pose.items()
+            if g.reference == self.ref and k in self.intr and k != self.id
+        }
+        own_uv, nbr_uv = self.local.frames_with(posed)
+        if len(own_uv) < self.config.local_min_frames:
+            return
+        self.ba_t_s = t_s
+        try:
+            res = refine_own_pose(
+                self.cam,
+                self.T_world,
+                own_uv,
+                nbr_uv,
+                {k: self.intr[k] for k in posed},
+                {k: self.nbr_pose[k].T_world for k in posed},
+                {k: self.nbr_pose[k].cov for k in posed},
+                self.config.wand_length_m,
+                sigma_px=self.config.sigma_px,
+            )
+        except (LocalBAFailure, np.linalg.LinAlgError):
+            self.count("local_ba_failures")
+            self.ba_ok = False
+            return
+        if not (res.rms_px < 3.0 * res.sigma_px and res.n_outlier_rows < 0.5 * (res.n_rows + res.n_outlier_rows)):
+            self.count("local_ba_rejected")  # neighbours' poses that do not explain the frames: keep the graph
+            self.ba_ok = False
+            return
+        self.count("local_ba")
+        self.T_world, self.cov_world, self.cov_info = res.T_world_cam, res.cov, res.cov_conditional
+        self.ba_ok = True
+        self.ba_seen = self.local.total_seen
+        self.ba_stats = {"frames": res.n_frames, "rows": res.n_rows, "outlier_rows": res.n_outlier_rows,
+                         "sigma_px": res.sigma_px, "rms_px": res.rms_px}
+
     def _consider_edge_broadcast(self, k: int) -> None:
         e = self.edges[k]
         sent = self.edge_sent.get(k)
@@ -328,7 +427,7 @@ class P2PNode(Node):
         self.nbr_pose[msg.sender] = NeighbourPose(
             msg.reference, msg.T_world_sender, msg.cov, msg.hops, msg.seq
         )
-        if msg.sender in self.edges:
+        if msg.sender in self.edges or self.use_ba:  # the local adjustment uses every posed neighbour
             self._update_global(t_s)
 
     def _update_global(self, t_s: float) -> None:
@@ -341,7 +440,10 @@ class P2PNode(Node):
         linked = [k for k in self.edges if k in self.nbr_pose]
         new_ref = min([self.id] + [self.nbr_pose[k].reference for k in linked])
         old_ref = self.ref
-        if new_ref == self.id:
+        if new_ref == self.id and self.use_ba and self._resect(t_s):
+            pass  # no usable edge, but posed neighbours triangulate the wand: the pose comes from them
+        elif new_ref == self.id:
+            self.ba_ok = False
             self.ref, self.T_world, self.hops = self.id, np.eye(4), 0
             self.cov_world = np.zeros((6, 6))
             self.cov_info = np.zeros((6, 6))
@@ -366,13 +468,19 @@ class P2PNode(Node):
             hops = [hops[j] for j in keep]
             if old_ref != new_ref:
                 T0 = Cs[int(np.argmin([np.trace(S) for S in fulls]))]
-            self.T_world, self.cov_info = fusion.fuse_se3(Cs, infos, T0)
-            self.cov_world = fusion.covariance_intersection(fulls)
+            ref_changed = old_ref != new_ref
+            if not (self.ba_ok and not ref_changed):
+                self.T_world, self.cov_info = fusion.fuse_se3(Cs, infos, T0)
+                self.cov_world = fusion.covariance_intersection(fulls)
+            if ref_changed:
+                self.ba_ok = False
             self.ref = new_ref
             self.hops = 1 + min(hops)
+            if self.use_ba:
+                self._local_adjust(t_s)
         if self.ref != old_ref:
             self.count("reference_changes")
-        if not self.edges:
+        if not self.edges and not self.ba_ok:
             return
         sent = self.global_sent
         if sent is None or sent[0] != self.ref:
@@ -414,6 +522,11 @@ class P2PNode(Node):
     def _on_tick(self, t_s: float) -> list:
         if self.dirty:
             self._recompute_global(t_s)
+        if self.use_ba:
+            seen = self.local.total_seen
+            self._mature_frames(int((t_s - self.config.match_window_s) * 1000.0))
+            if self.local.total_seen > seen and t_s - self.ba_t_s >= self.config.local_ba_interval_s:
+                self.dirty = True  # new frames for the adjustment
         if not self.deferred:
             horizon_ms = int((t_s - self.config.match_window_s) * 1000.0)
             self.own.expire(horizon_ms)
@@ -424,18 +537,19 @@ class P2PNode(Node):
             sent = self.edge_sent.get(k)
             if e.owner and sent is not None and t_s - sent[2] >= hb:
                 self.pending_edges.add(k)
-        if self.edges and self.global_sent is not None and t_s - self.global_sent[3] >= hb:
+        if (self.edges or self.ba_ok) and self.global_sent is not None and t_s - self.global_sent[3] >= hb:
             self.pending_global = True
         return []
 
     # -- reporting ---------------------------------------------------------------------------------
     def estimates(self) -> dict[int, PoseEstimate]:
-        if not self.edges or (self.ref == self.id and not self.nbr_pose):
+        if (not self.edges and not self.ba_ok) or (self.ref == self.id and not self.nbr_pose):
             return {}
         return {self.id: PoseEstimate(self.ref, self.T_world.copy(), self.cov_world.copy(), self.hops)}
 
     def memory_bytes(self) -> int:
         n = len(self.own) + sum(len(w) for w in self.nbr.values())
+        n += sum(len(d) for d in self.mv_pending.values()) + self.local.n_measurements()
         if not self.deferred:
             n += 2 * sum(len(p) for p in self.pairs.values())
             n += 2 * sum(len(v) for v in self.pending_evict.values())
@@ -498,6 +612,13 @@ class P2PNode(Node):
                 "pending_global": self.pending_global,
                 "dirty": self.dirty,
                 "last_t_s": _num(self.last_t_s),
+                "mv_pending": [[t, {str(k): v.ravel().tolist() for k, v in d.items()}]
+                               for t, d in self.mv_pending.items()],
+                "local": self.local.to_json(),
+                "ba_t_s": _num(self.ba_t_s),
+                "ba_ok": self.ba_ok,
+                "ba_seen": self.ba_seen,
+                "ba_stats": self.ba_stats,
             }
         )
         return d
@@ -533,5 +654,13 @@ class P2PNode(Node):
         self.pending_global = bool(d["pending_global"])
         self.dirty = bool(d["dirty"])
         self.last_t_s = _unnum(d["last_t_s"])
+        self.mv_pending = {int(t): {int(k): mat(v).reshape(2, 2) for k, v in f.items()}
+                           for t, f in d.get("mv_pending", [])}
+        if "local" in d:
+            self.local = LocalFrames.from_json(d["local"])
+        self.ba_t_s = _unnum(d.get("ba_t_s"))
+        self.ba_ok = bool(d.get("ba_ok", False))
+        self.ba_seen = int(d.get("ba_seen", 0))
+        self.ba_stats = dict(d.get("ba_stats", {}))
         if not math.isfinite(self.last_t_s):
             self.last_t_s = 0.0

@@ -196,6 +196,8 @@ def test_local_calibration_from_measurement_events_recovers_the_pair():
     assert dt < 0.05 and np.degrees(dr) < 0.3, (dt, np.degrees(dr), e.n_frames)
     assert fusion.mahalanobis2(e.T_i_k, T_true, e.cov) < 30.0  # covariance within reason (6 dof)
     assert sent_pairs and sent_pairs[-1].peer == k
-    # bounded memory: the pair set never exceeds its capacity, the windows only hold the last second
+    # bounded memory: the pair set and the multi-view set never exceed their capacities, the windows and the
+    # pending captures only hold the last second
     assert len(node.pairs[k]) <= node.config.pair_capacity
-    assert node.memory_bytes() <= (2 * node.config.pair_capacity + 2 * 10) * 16
+    assert len(node.local) <= node.config.local_capacity
+    assert node.memory_bytes() <= (2 * node.config.pair_capacity + 2 * node.config.local_capacity + 4 * 10) * 16

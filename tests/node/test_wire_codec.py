@@ -143,3 +143,11 @@ def test_registry_lets_other_modules_add_types_and_refuses_a_taken_id():
         wire._REGISTRY.pop(0x3E, None)
     with pytest.raises(WireError, match="not a registered"):
         wire.encode(Ping(1))
+
+
+def test_a_huge_covariance_saturates_and_a_nan_one_is_refused():
+    big = np.diag([1e40] * 3 + [1.0] * 3)
+    msg = wire.decode(wire.encode(wire.GlobalPoseMsg(1, 0, 1, 1, np.eye(4), big)))
+    assert np.isfinite(msg.cov).all() and msg.cov[0, 0] >= 1e29 and msg.cov[5, 5] == 1.0
+    with pytest.raises(WireError):
+        wire.encode(wire.GlobalPoseMsg(1, 0, 1, 1, np.eye(4), np.full((6, 6), np.nan)))

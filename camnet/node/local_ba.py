@@ -1,0 +1,435 @@
+"""Local bundle adjustment of one node's pose (the paper's optional "Refine P^i by Bundle Adjustment", Alg. 1).
+
+A node holds a bounded, well-spread set of *multi-view* frames: its own wand measurement and every radio
+neighbour's measurement of the same capture (`LocalFrames`). Given the neighbours' current global poses, it
+adjusts its own pose and each frame's wand (midpoint + direction, the wand length exact) to minimise the
+reprojection error in all the cameras, the neighbours held fixed. As neighbours do the same and re-broadcast,
+this is a block-coordinate (Gauss–Seidel) descent on the network's full bundle adjustment: the central solve's
+optimum is a fixed point, because a node's block holds every term its pose appears in (for frames all of whose
+cameras are its radio neighbours). Unlike the pose graph of pairwise edges, a frame seen by several cameras is
+triangulated once from all of them, which is where the central solve's accuracy comes from.
+
+Covariance of the result (left perturbation in world axes): the conditional part σ²S⁻¹ (S = the own pose's
+Schur complement, structure eliminated) plus the neighbours' errors propagated through the sensitivity
+G_k = ∂ξ_own/∂ξ_k, bounded for *any* correlation between neighbours by Cov(Σ G_k δ_k) ⪯ Σ ω_k⁻¹ G_k Σ_k G_kᵀ,
+Σ ω_k = 1 (ω_k ∝ √tr(G_k Σ_k G_kᵀ) minimises the trace of the bound). Neighbours' poses share paths to the
+reference, so they are correlated; the bound stays consistent where an information sum would be over-confident.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import sparse
+
+from camnet.geometry import se3, so3
+from camnet.geometry.camera import PinholeCamera
+
+_GRID = 4
+
+
+class LocalFrames:
+    """At most `capacity` multi-view frames: own uv (2, 2) and {neighbour: uv (2, 2)}. When full, a new frame
+    replaces a random frame of the most crowded cell (own-image wand midpoint 4×4 × 2 apparent-length bins), so
+    the set covers the image and the depth range, not the last seconds of waving."""
+
+    def __init__(self, capacity: int, size: tuple[int, int]):
+        self.capacity = capacity
+        self.size = size
+        self.t_ms: list[int] = []
+        self.own: list[np.ndarray] = []
+        self.nbr: list[dict[int, np.ndarray]] = []
+        self.cells: list[int] = []
+        self.total_seen = 0
+
+    def __len__(self) -> int:
+        return len(self.t_ms)
+
+    def n_measurements(self) -> int:
+        return len(self.own) + sum(len(d) for d in self.nbr)
+
+    def _cell(self, uv: np.ndarray) -> int:
+        m = uv.mean(axis=0)
+        gx = int(np.clip(m[0] / self.size[0] * _GRID, 0, _GRID - 1))
+        gy = int(np.clip(m[1] / self.size[1] * _GRID, 0, _GRID - 1))
+        depth_bin = int(float(np.linalg.norm(uv[0] - uv[1])) > 0.08 * max(self.size))
+        return (gx * _GRID + gy) * 2 + depth_bin
+
+    def add(self, t_ms: int, uv_own: np.ndarray, uv_nbr: dict[int, np.ndarray], rng: np.random.Generator) -> None:
+        uv_own = np.asarray(uv_own, dtype=float).reshape(2, 2)
+        uv_nbr = {int(k): np.asarray(v, dtype=float).reshape(2, 2) for k, v in uv_nbr.items()}
+        c = self._cell(uv_own)
+        self.total_seen += 1
+        if len(self) < self.capacity:
+            self.t_ms.append(t_ms)
+            self.own.append(uv_own)
+            self.nbr.append(uv_nbr)
+            self.cells.append(c)
+            return
+        counts: dict[int, int] = {}
+        for x in self.cells:
+            counts[x] = counts.get(x, 0) + 1
+        c_max = max(counts.values())
+        victim = c if counts.get(c, 0) + 1 > c_max else max(counts, key=lambda x: (counts[x], x))
+        members = [j for j, x in enumerate(self.cells) if x == victim]
+        j = members[int(rng.integers(len(members)))]
+        self.t_ms[j], self.own[j], self.nbr[j], self.cells[j] = t_ms, uv_own, uv_nbr, c
+
+    def frames_with(self, peers: set[int]) -> tuple[list[np.ndarray], list[dict[int, np.ndarray]]]:
+        """The frames that at least one of `peers` saw, restricted to those peers."""
+        own, nbr = [], []
+        for u, d in zip(self.own, self.nbr, strict=True):
+            dd = {k: v for k, v in d.items() if k in peers}
+            if dd:
+                own.append(u)
+                nbr.append(dd)
+        return own, nbr
+
+    def to_json(self) -> dict:
+        return {
+            "capacity": self.capacity,
+            "size": list(self.size),
+            "t_ms": list(self.t_ms),
+            "own": [u.ravel().tolist() for u in self.own],
+            "nbr": [{str(k): v.ravel().tolist() for k, v in d.items()} for d in self.nbr],
+            "cells": list(self.cells),
+            "total_seen": self.total_seen,
+        }
+
+    @classmethod
+    def from_json(cls, d: dict) -> LocalFrames:
+        s = cls(int(d["capacity"]), (int(d["size"][0]), int(d["size"][1])))
+        s.t_ms = [int(t) for t in d["t_ms"]]
+        s.own = [np.asarray(u, dtype=float).reshape(2, 2) for u in d["own"]]
+        s.nbr = [{int(k): np.asarray(v, dtype=float).reshape(2, 2) for k, v in f.items()} for f in d["nbr"]]
+        s.cells = [int(c) for c in d["cells"]]
+        s.total_seen = int(d["total_seen"])
+        return s
+
+
+@dataclass
+class LocalBAResult:
+    T_world_cam: np.ndarray
+    cov: np.ndarray  # conditional + propagated neighbours' uncertainty (left perturbation, world axes)
+    cov_conditional: np.ndarray  # σ²S⁻¹: what the frames resolve with the neighbours fixed
+    sigma_px: float
+    rms_px: float
+    n_frames: int
+    n_rows: int
+    n_outlier_rows: int
+    sensitivity: dict[int, np.ndarray]  # G_k = ∂ξ_own/∂ξ_k
+
+
+class LocalBAFailure(Exception):  # noqa: N818
+    pass
+
+
+def _basis(u: np.ndarray) -> np.ndarray:
+    a = np.where(np.abs(u[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
+    b1 = np.cross(u, a)
+    b1 /= np.linalg.norm(b1, axis=1, keepdims=True)
+    b2 = np.cross(u, b1)
+    return np.stack([b1, b2], axis=2)
+
+
+class _Problem:
+    """Rows = (frame, camera) observations; camera 0 is the node's own (the only free pose)."""
+
+    def __init__(self, cams: list[PinholeCamera], frame_of_row: np.ndarray, cam_of_row: np.ndarray,
+                 uv: np.ndarray, n_frames: int, L: float):
+        self.cams = cams
+        self.f = frame_of_row
+        self.c = cam_of_row
+        self.uv = uv  # (R, 2, 2)
+        self.F = n_frames
+        self.h = 0.5 * L
+        self.groups = [(ci, np.flatnonzero(cam_of_row == ci)) for ci in range(len(cams))]
+        self.groups = [(ci, rows) for ci, rows in self.groups if len(rows)]
+        own = np.flatnonzero(cam_of_row == 0)
+        if len(own) != n_frames or not np.array_equal(frame_of_row[own], np.arange(n_frames)):
+            raise ValueError("exactly one own row per frame, in frame order")
+        self.own_rows = own
+        R = len(frame_of_row)
+        self._agg = sparse.csr_matrix((np.ones(R), (frame_of_row, np.arange(R))), shape=(n_frames, R))
+
+    def sum_rows(self, x: np.ndarray) -> np.ndarray:
+        """Per-frame sums of row quantities x (R, ...) -> (F, ...)."""
+        return np.asarray(self._agg @ x.reshape(len(x), -1)).reshape((self.F, *x.shape[1:]))
+
+    def evaluate(self, T_world: list[np.ndarray], m: np.ndarray, u: np.ndarray, jac: bool):
+        R = len(self.f)
+        r = np.empty((R, 4))
+        front = np.ones(R, dtype=bool)
+        A = np.zeros((R, 4, 6)) if jac else None
+        B = np.zeros((R, 4, 5)) if jac else None
+        Bu = _basis(u)
+        for ci, rows in self.groups:
+            T_cw = se3.inverse(T_world[ci])
+            Rcw, tcw = T_cw[:3, :3], T_cw[:3, 3]
+            fr = self.f[rows]
+            for led, sgn in ((0, 1.0), (1, -1.0)):
+                X = m[fr] + sgn * self.h * u[fr]
+                pc = X @ Rcw.T + tcw
+                front[rows] &= pc[:, 2] > 1e-6
+                pc[:, 2] = np.maximum(pc[:, 2], 1e-6)
+                p, J = self.cams[ci].project_with_jacobian(pc)
+                r[rows, 2 * led:2 * led + 2] = p - self.uv[rows, led]
+                if jac:
+                    JR = J @ Rcw
+                    n = len(rows)
+                    dX_ds = np.concatenate([np.broadcast_to(np.eye(3), (n, 3, 3)), sgn * self.h * Bu[fr]], axis=2)
+                    B[rows, 2 * led:2 * led + 2] = JR @ dX_ds
+                    # exp(ξ) T_world: a point X in world moves as exp(−ξ) X ≈ X − ρ + X^ φ in the camera's eyes
+                    dX_dxi = np.concatenate([-np.broadcast_to(np.eye(3), (n, 3, 3)), so3.hat(X)], axis=2)
+                    A[rows, 2 * led:2 * led + 2] = JR @ dX_dxi
+        return r, A, B, Bu, front
+
+
+def _triangulate(prob: _Problem, T_world: list[np.ndarray], cams: list[PinholeCamera]) -> tuple[np.ndarray, ...]:
+    """Midpoint (least-squares ray intersection) of each LED over all the frame's cameras."""
+    F = prob.F
+    P = []
+    for led in (0, 1):
+        M = np.zeros((F, 3, 3))
+        b = np.zeros((F, 3))
+        for ci, rows in prob.groups:
+            Tw = T_world[ci]
+            xy = cams[ci].undistort_pixels(prob.uv[rows, led])
+            d = np.concatenate([xy, np.ones((len(rows), 1))], axis=1) @ Tw[:3, :3].T
+            d /= np.linalg.norm(d, axis=1, keepdims=True)
+            Pm = np.eye(3) - d[:, :, None] * d[:, None, :]
+            np.add.at(M, prob.f[rows], Pm)  # groups are per camera: one row per frame at most
+            np.add.at(b, prob.f[rows], Pm @ Tw[:3, 3])
+        P.append(np.linalg.solve(M + 1e-12 * np.eye(3), b[..., None])[..., 0])
+    d = P[0] - P[1]
+    n = np.linalg.norm(d, axis=1, keepdims=True)
+    ok = np.isfinite(d).all(axis=1) & (n[:, 0] > 1e-9)
+    u = np.where(ok[:, None], d / np.maximum(n, 1e-12), np.array([[1.0, 0.0, 0.0]]))
+    return 0.5 * (P[0] + P[1]), u, ok
+
+
+def _huber_w(r: np.ndarray, sigma: float, k: float = 2.5) -> np.ndarray:
+    """Per-LED Huber weights (R, 4) from the 2-D residual norm."""
+    e = np.sqrt(r[:, 0::2] ** 2 + r[:, 1::2] ** 2)
+    w = np.where(e <= k * sigma, 1.0, k * sigma / np.maximum(e, 1e-12))
+    return np.repeat(w, 2, axis=1)
+
+
+def _cost(r: np.ndarray, w: np.ndarray) -> float:
+    return float(np.sum(w * r**2))
+
+
+def refine_own_pose(
+    cam_own: PinholeCamera,
+    T_world_own: np.ndarray,
+    own_uv: list[np.ndarray],
+    nbr_uv: list[dict[int, np.ndarray]],
+    nbr_cams: dict[int, PinholeCamera],
+    nbr_T_world: dict[int, np.ndarray],
+    nbr_cov: dict[int, np.ndarray],
+    wand_length_m: float,
+    sigma_px: float | None = None,
+    iterations: int = 10,
+    gate_sigma: float = 5.0,
+    min_own_rows: int = 10,
+    max_sd_m: float = 1.0,
+) -> LocalBAResult:
+    """Adjust the own pose (and each frame's wand) with the neighbours' poses fixed. Raises LocalBAFailure."""
+    peers = sorted({k for d in nbr_uv for k in d})
+    if not peers or not own_uv:
+        raise LocalBAFailure("no frame shared with a neighbour that has a pose")
+    index = {k: j + 1 for j, k in enumerate(peers)}
+    cams = [cam_own] + [nbr_cams[k] for k in peers]
+    T_world = [np.asarray(T_world_own, dtype=float)] + [np.asarray(nbr_T_world[k], dtype=float) for k in peers]
+    F = len(own_uv)
+    rows_f = list(range(F))
+    rows_c = [0] * F
+    rows_uv = list(own_uv)
+    for fi, d in enumerate(nbr_uv):
+        for k, v in d.items():
+            rows_f.append(fi)
+            rows_c.append(index[k])
+            rows_uv.append(v)
+    prob = _Problem(cams, np.asarray(rows_f), np.asarray(rows_c), np.stack(rows_uv), F, wand_length_m)
+    m, u, ok = _triangulate(prob, T_world, cams)
+    if ok.sum() < 5:
+        raise LocalBAFailure("wands do not triangulate")
+    # rows flagged out (outliers, a wand behind a camera) get weight 0 but stay, to keep the arrays aligned
+    row_ok = ok[prob.f].astype(float)
+
+    def structure_steps(T_world, m, u, row_ok, n=3):
+        for _ in range(n):
+            r, _, B, Bu, front = prob.evaluate(T_world, m, u, jac=True)
+            w = (row_ok * front)[:, None] * np.ones((1, 4))
+            V = prob.sum_rows(np.einsum("rki,rk,rkj->rij", B, w, B))
+            g = prob.sum_rows(np.einsum("rki,rk,rk->ri", B, w, r))
+            ds = -np.linalg.solve(V + 1e-9 * np.eye(5), g[..., None])[..., 0]
+            m = m + ds[:, :3]
+            u = u + np.einsum("nij,nj->ni", Bu, ds[:, 3:])
+            u /= np.linalg.norm(u, axis=1, keepdims=True)
+        return m, u
+
+    m, u = structure_steps(T_world, m, u, row_ok, n=2)
+    r, *_ , front = prob.evaluate(T_world, m, u, jac=False)
+    sig = sigma_px
+    if sig is None:
+        e = np.abs(r[(row_ok * front) > 0]).ravel()
+        sig = max(1.4826 * float(np.median(e)) if len(e) else 1.0, 0.05)
+
+    def gate(r, front):
+        e2 = r[:, 0::2] ** 2 + r[:, 1::2] ** 2
+        return ((e2.max(axis=1) < (gate_sigma * sig) ** 2) & front).astype(float)
+
+    for round_ in range(2):
+        if round_:  # drop rows beyond the gate (a reflection, a neighbour's wrong measurement) and re-solve
+            r, *_, front = prob.evaluate(T_world, m, u, jac=False)
+            gated = row_ok * gate(r, front)
+            if np.array_equal(gated, row_ok):
+                break
+            row_ok = gated
+        lam = 1e-4
+        r, A, B, Bu, front = prob.evaluate(T_world, m, u, jac=True)
+        w = _huber_w(r, sig) * (row_ok * front)[:, None]
+        cost = _cost(r, w)
+        for _ in range(iterations):
+            U, Wf, V, gc, gf = _normal(prob, A, B, r, w)
+            Vi = np.linalg.inv(V + 1e-9 * np.eye(5))
+            WVi = Wf @ Vi  # (F, 6, 5)
+            S = U - np.einsum("fij,fkj->ik", WVi, Wf)
+            rhs = gc - np.einsum("fij,fj->i", WVi, gf)
+            improved = False
+            for _try in range(6):
+                Sd = S + lam * np.diag(np.diag(S) + 1e-9)
+                try:
+                    delta = -np.linalg.solve(Sd, rhs)
+                except np.linalg.LinAlgError as exc:
+                    raise LocalBAFailure("singular pose system") from exc
+                if _try == 0 and -float(rhs @ delta) < 1e-6 * cost:
+                    break  # the predicted decrease is negligible: at the optimum already (a warm start)
+                ds = -np.einsum("fij,fj->fi", Vi, gf + np.einsum("fij,i->fj", Wf, delta))
+                T_new = [se3.exp(delta) @ T_world[0], *T_world[1:]]
+                m_new = m + ds[:, :3]
+                u_new = u + np.einsum("nij,nj->ni", Bu, ds[:, 3:])
+                u_new /= np.linalg.norm(u_new, axis=1, keepdims=True)
+                r_new, A_new, B_new, Bu_new, front_new = prob.evaluate(T_new, m_new, u_new, jac=True)
+                w_new = _huber_w(r_new, sig) * (row_ok * front_new)[:, None]
+                c_new = _cost(r_new, w_new)
+                if c_new < cost:
+                    converged = cost - c_new < 1e-7 * cost
+                    T_world, m, u, cost = T_new, m_new, u_new, c_new
+                    r, A, B, Bu, front, w = r_new, A_new, B_new, Bu_new, front_new, w_new
+                    lam = max(lam / 10.0, 1e-9)
+                    improved = True
+                    break
+                lam *= 10.0
+            if not improved:
+                break
+            if converged:
+                break
+        if sigma_px is None:
+            used = (row_ok * front) > 0
+            n_res = 4 * int(used.sum())
+            dof = n_res - 5 * F - 6
+            if dof > 10:
+                sig = float(np.sqrt(np.sum(w[used] * r[used] ** 2) / dof))
+    if not np.isfinite(T_world[0]).all():
+        raise LocalBAFailure("non-finite pose")
+    U, Wf, V, gc, gf = _normal(prob, A, B, r, w)
+    Vi = np.linalg.inv(V + 1e-9 * np.eye(5))
+    WVi = Wf @ Vi
+    S = U - np.einsum("fij,fkj->ik", WVi, Wf)
+    try:
+        S_inv = np.linalg.inv(S)
+    except np.linalg.LinAlgError as exc:
+        raise LocalBAFailure("singular pose system") from exc
+    cov_cond = sig**2 * 0.5 * (S_inv + S_inv.T)
+    # sensitivity to each neighbour's pose: S δ_own + S_ok δ_k = 0 with S_ok = −Σ_f W_f V_f⁻¹ W_kfᵀ
+    sens: dict[int, np.ndarray] = {}
+    nb = np.flatnonzero(prob.c != 0)
+    if len(nb):
+        Wk = np.einsum("rki,rk,rkj->rij", B[nb], w[nb], A[nb])  # (n, 5, 6): B_kᵀ W A_k of each neighbour row
+        cross = -np.einsum("rij,rjk->rik", WVi[prob.f[nb]], Wk)  # (n, 6, 6)
+        S_ok = np.zeros((len(cams), 6, 6))
+        np.add.at(S_ok, prob.c[nb], cross)
+        for k, j in index.items():
+            sens[k] = -S_inv @ S_ok[j]
+    cov_prop = np.zeros((6, 6))
+    terms = [(G @ nbr_cov[k] @ G.T) for k, G in sens.items() if k in nbr_cov]
+    tr = np.array([max(float(np.trace(t)), 0.0) for t in terms])
+    if len(terms) and tr.sum() > 0:
+        omega = np.sqrt(tr) / np.sum(np.sqrt(tr))
+        for t, om in zip(terms, omega, strict=True):
+            if om > 0:
+                cov_prop += t / om
+    used = (row_ok * front) > 0
+    rms = float(np.sqrt(np.mean(r[used] ** 2))) if used.any() else float("nan")
+    cov = 0.5 * (cov_cond + cov_prop + (cov_cond + cov_prop).T)
+    n_own = int(used[prob.own_rows].sum())
+    if n_own < min_own_rows:
+        raise LocalBAFailure(f"{n_own} own frames left after the gate, need {min_own_rows}")
+    if not (np.isfinite(cov).all() and np.trace(cov_cond[:3, :3]) < max_sd_m**2):
+        raise LocalBAFailure("the frames do not determine the pose")
+    return LocalBAResult(T_world[0], cov, cov_cond, sig, rms, F, int(used.sum()), int((~used).sum()), sens)
+
+
+def _normal(prob: _Problem, A, B, r, w):
+    o = prob.own_rows
+    Ao, Bo, ro, wo = A[o], B[o], r[o], w[o]
+    U = np.einsum("fki,fk,fkj->ij", Ao, wo, Ao)
+    Wf = np.einsum("fki,fk,fkj->fij", Ao, wo, Bo)  # (F, 6, 5)
+    gc = np.einsum("fki,fk,fk->i", Ao, wo, ro)
+    V = prob.sum_rows(np.einsum("rki,rk,rkj->rij", B, w, B))
+    gf = prob.sum_rows(np.einsum("rki,rk,rk->ri", B, w, r))
+    return U, Wf, V, gc, gf
+
+
+def resect_own_pose(
+    cam_own: PinholeCamera,
+    own_uv: list[np.ndarray],
+    nbr_uv: list[dict[int, np.ndarray]],
+    nbr_cams: dict[int, PinholeCamera],
+    nbr_T_world: dict[int, np.ndarray],
+    min_points: int = 12,
+    reproj_px: float = 4.0,
+) -> np.ndarray:
+    """An initial own pose T_world_cam for a node with no usable pair edge (PnP on the LEDs triangulated by the
+    neighbours that already have poses; frames seen by two or more of them). Raises LocalBAFailure."""
+    import cv2
+
+    Xs, xs = [], []
+    for u, d in zip(own_uv, nbr_uv, strict=True):
+        if len(d) < 2:
+            continue
+        for led in (0, 1):
+            M = np.zeros((3, 3))
+            b = np.zeros(3)
+            dirs = []
+            for k, v in d.items():
+                Tw = nbr_T_world[k]
+                xy = nbr_cams[k].undistort_pixels(v[led : led + 1])[0]
+                ray = Tw[:3, :3] @ np.array([xy[0], xy[1], 1.0])
+                ray /= np.linalg.norm(ray)
+                P = np.eye(3) - np.outer(ray, ray)
+                M += P
+                b += P @ Tw[:3, 3]
+                dirs.append(ray)
+            # rays close to parallel do not fix the point: skip the LED
+            if max(np.degrees(np.arccos(np.clip(a @ c, -1, 1))) for a in dirs for c in dirs) < 2.0:
+                continue
+            Xs.append(np.linalg.solve(M, b))
+            xs.append(cam_own.undistort_pixels(u[led : led + 1])[0])
+    if len(Xs) < min_points:
+        raise LocalBAFailure(f"{len(Xs)} LEDs triangulated by the neighbours, need {min_points}")
+    X = np.asarray(Xs, dtype=np.float64)
+    x = np.asarray(xs, dtype=np.float64)
+    f = 0.5 * (cam_own.fx + cam_own.fy)
+    ok, rvec, tvec, inliers = cv2.solvePnPRansac(
+        X, x, np.eye(3), None, reprojectionError=reproj_px / f, iterationsCount=200, confidence=0.999,
+        flags=cv2.SOLVEPNP_EPNP,
+    )
+    if not ok or inliers is None or len(inliers) < min_points:
+        raise LocalBAFailure("PnP found no consistent pose")
+    R_cw, _ = cv2.Rodrigues(rvec)
+    T_cw = se3.make(R_cw, tvec.ravel())
+    return se3.inverse(T_cw)
