@@ -45,6 +45,7 @@ from camnet.node.clustering import ClusterParams, ClusterProtocol, RoleChanged, 
 from camnet.node.correspondences import MEAS_BYTES, MeasurementWindow, PairSet
 from camnet.node.events import NeighbourDown, NeighbourUp, OwnMeasurement
 from camnet.node.faithful import FaithfulNode
+from camnet.node.local_ba import LocalBAFailure, refine_own_pose, resect_own_pose
 from camnet.node.node import mat
 from camnet.node.outputs import Broadcast, Unicast
 from camnet.node.p2p import EVICT_BATCH, Edge, P2PNode, _seq_newer
@@ -120,6 +121,35 @@ class PairFramesMsg:
             ua.append(tuple(px[:4]))
             ub.append(tuple(px[4:]))
         return cls(sender, peer, tuple(ts), tuple(ua), tuple(ub))
+
+
+@wire.register
+@dataclass(frozen=True)
+class AssignedPoseMsg:
+    """A head's local bundle adjustment of a member's global pose (the member's receiver is off: it cannot
+    adjust itself), unicast to the member: T_world_member in the frame of camera `reference`, covariance over
+    the left perturbation [ρ, φ], `seq` per head."""
+
+    TYPE_ID: ClassVar[int] = 0x32
+    _FMT: ClassVar[struct.Struct] = struct.Struct("<HHHHB6f21f")
+
+    sender: int
+    member: int
+    reference: int
+    seq: int
+    hops: int
+    T_world_member: np.ndarray
+    cov: np.ndarray
+
+    def pack_body(self) -> bytes:
+        return self._FMT.pack(self.sender, self.member, self.reference, self.seq & 0xFFFF, min(self.hops, 255),
+                              *wire.pack_pose(self.T_world_member), *wire.pack_cov(self.cov))
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> AssignedPoseMsg:
+        v = wire._exact(cls._FMT, body, "AssignedPoseMsg")
+        wire._finite(v[5:], "AssignedPoseMsg")
+        return cls(v[0], v[1], v[2], v[3], v[4], wire.unpack_pose(v[5:11]), wire.unpack_cov(v[11:32]))
 
 
 _MEMBER_LIKE = (State.MEMBER,)
@@ -200,6 +230,7 @@ class _ClusterGlue:
         return res
 
     def _leave_head(self, target: int, t_s: float) -> None:
+        self.assign_due = True
         peers = sorted(self.session.pop(target, set()))
         self.head_own.pop(target, None)
         self.count("head_sessions")
@@ -232,6 +263,8 @@ class _ClusterGlue:
         st = self.proto.state(ev.target)
         if st is State.HEAD:
             self.head_own.setdefault(ev.target, MeasurementWindow()).add(t_ms, uv)
+            if self.use_ba:
+                self.mv_pending.setdefault(t_ms, {})[self.id] = uv
         elif st is State.MEMBER:
             head = self.proto.head_of(ev.target)
             same_head = [t for t in self.proto.targets() if t != ev.target and self.proto.head_of(t) == head]
@@ -267,6 +300,8 @@ class _ClusterGlue:
             return out
         self.session.setdefault(target, set()).add(k)
         self._collect(k, t_ms, hit[1], uv_k)
+        if self.use_ba:
+            self.mv_pending.setdefault(t_ms, {})[k] = uv_k
         return out
 
     def _on_cluster_message(self, msg, t_s: float) -> list | None:
@@ -303,6 +338,10 @@ class ClusterNode(_ClusterGlue, P2PNode):
         self.peer_edges: dict[int, Edge] = {}  # the other end's estimate from its own set (inverted)
         self._init_cluster(rng)
         self._moves: list = []  # PairFramesMsg unicasts decided while handling the protocol
+        self.assign_t_s = -math.inf  # the last round of members' adjustments (as head)
+        self.assign_due = False  # a head session ended: adjust its members once more
+        self.assign_seq = 0
+        self.assigned_seq: dict[int, int] = {}  # head -> last AssignedPoseMsg seq adopted from it
 
     def handle(self, event) -> list:
         out = self._cluster_tick(event)
@@ -313,6 +352,9 @@ class ClusterNode(_ClusterGlue, P2PNode):
     def _on_message(self, msg, t_s: float) -> list:
         if isinstance(msg, PairFramesMsg):
             self._on_frames(msg, t_s)
+            return []
+        if isinstance(msg, AssignedPoseMsg):
+            self._on_assigned(msg, t_s)
             return []
         res = self._on_cluster_message(msg, t_s)
         return P2PNode._on_message(self, msg, t_s) if res is None else res
@@ -329,7 +371,86 @@ class ClusterNode(_ClusterGlue, P2PNode):
 
     def _on_tick(self, t_s: float) -> list:
         self._expire_head_own(t_s)
-        return P2PNode._on_tick(self, t_s)
+        out = P2PNode._on_tick(self, t_s)
+        if self.use_ba and self.config.local_ba:
+            out += self._assign_members(t_s)
+        return out
+
+    # -- the head's local adjustment of its members ----------------------------------------------------
+    def _assign_members(self, t_s: float) -> list:
+        """As head (and once more when a session ends): for each member in the multi-view frames this node
+        collected, the local bundle adjustment of the member's pose with this node and the other posed cameras
+        held fixed; the result goes to the member by unicast. The member's receiver is off, so it cannot hear
+        its neighbours' measurements to adjust itself; the head holds exactly those frames."""
+        if t_s - self.assign_t_s < self.config.local_ba_interval_s:
+            return []
+        heading = any(self.proto.state(t) is State.HEAD for t in self.proto.targets())
+        if not (heading or self.assign_due) or self.id not in self.estimates():
+            return []
+        self.assign_t_s = t_s
+        self.assign_due = False
+        ref = self.ref
+        if ref == self.id and any(g.reference < ref for g in self.nbr_pose.values()):
+            return []  # a lower reference exists: my own frame is about to be abandoned
+        posed = {k: g for k, g in self.nbr_pose.items() if g.reference == ref and k in self.intr}
+        members = sorted({k for d in self.local.nbr for k in d if k in self.intr})
+        out = []
+        for k in members:
+            own_uv, nbr_uv = [], []
+            for u, d in zip(self.local.own, self.local.nbr, strict=True):
+                if k in d:
+                    others = {j: v for j, v in d.items() if j != k and j in posed}
+                    others[self.id] = u
+                    own_uv.append(d[k])
+                    nbr_uv.append(others)
+            known = self.nbr_pose.get(k)
+            if len(own_uv) < self.config.local_min_frames or (known is not None and known.reference < ref):
+                continue
+            fixed = {j: g for j, g in posed.items() if j != k}
+            cams = {j: self.intr[j] for j in fixed} | {self.id: self.cam}
+            T_fixed = {j: g.T_world for j, g in fixed.items()} | {self.id: self.T_world}
+            cov_fixed = {j: g.cov for j, g in fixed.items()} | {self.id: self.cov_world}
+            try:
+                g = posed.get(k)
+                T0 = g.T_world if g is not None else resect_own_pose(self.intr[k], own_uv, nbr_uv, cams, T_fixed)
+                res = refine_own_pose(self.intr[k], T0, own_uv, nbr_uv, cams, T_fixed, cov_fixed,
+                                      self.config.wand_length_m, sigma_px=self.config.sigma_px)
+            except (LocalBAFailure, np.linalg.LinAlgError):
+                self.count("member_ba_failures")
+                continue
+            if not res.rms_px < 3.0 * res.sigma_px:
+                self.count("member_ba_rejected")
+                continue
+            hops = 1 + min([self.hops] + [g.hops for g in fixed.values()])
+            self.assign_seq = (self.assign_seq + 1) & 0xFFFF
+            msg = AssignedPoseMsg(self.id, k, ref, self.assign_seq, hops, res.T_world_cam, res.cov)
+            out.append(Unicast(k, wire.encode(msg), "assigned_pose"))
+            self.count("member_ba")
+        return out
+
+    def _on_assigned(self, msg: AssignedPoseMsg, t_s: float) -> None:
+        if msg.member != self.id:
+            return
+        last = self.assigned_seq.get(msg.sender)
+        if last is not None and not _seq_newer(msg.seq, last):
+            self.count("stale_assigned_pose")
+            return
+        has_pose = self.id in self.estimates()
+        if has_pose and msg.reference > self.ref:
+            self.count("assigned_pose_other_reference")  # I already hold a pose in a lower reference
+            return
+        self.assigned_seq[msg.sender] = msg.seq
+        if msg.reference != self.ref:
+            self.count("reference_changes")
+        self.ref, self.T_world, self.cov_world, self.hops = msg.reference, msg.T_world_member, msg.cov, msg.hops
+        self.cov_info = msg.cov
+        self.ba_ok = True  # an adjusted pose: the pose graph does not overwrite it
+        self.count("assigned_poses")
+        sent = self.global_sent
+        if sent is None or sent[0] != self.ref or fusion.mahalanobis2(self.T_world, sent[1], self.cov_world) > (
+            self.config.global_kappa**2
+        ):
+            self.pending_global = True
 
     # -- collection and local calibration ----------------------------------------------------------------
     def _collect(self, k: int, t_ms: int, uv_i, uv_k) -> None:
@@ -456,6 +577,9 @@ class ClusterNode(_ClusterGlue, P2PNode):
         def ej(e: Edge) -> dict:
             return {"T": e.T_i_k.tolist(), "cov": e.cov.tolist(), "n": e.n_frames, "seq": e.seq}
 
+        d["assign"] = {"t_s": None if not math.isfinite(self.assign_t_s) else self.assign_t_s,
+                       "due": self.assign_due, "seq": self.assign_seq,
+                       "adopted": {str(k): v for k, v in self.assigned_seq.items()}}
         d["own_edges"] = {str(k): ej(e) for k, e in self.own_edges.items()}
         d["peer_edges"] = {str(k): ej(e) for k, e in self.peer_edges.items()}
         return d
@@ -466,6 +590,11 @@ class ClusterNode(_ClusterGlue, P2PNode):
         def je(e: dict, owner: bool) -> Edge:
             return Edge(mat(e["T"]), mat(e["cov"]), int(e["n"]), int(e["seq"]), owner)
 
+        a = d.get("assign", {})
+        self.assign_t_s = -math.inf if a.get("t_s") is None else float(a["t_s"])
+        self.assign_due = bool(a.get("due", False))
+        self.assign_seq = int(a.get("seq", 0))
+        self.assigned_seq = {int(k): int(v) for k, v in a.get("adopted", {}).items()}
         self.own_edges = {int(k): je(e, True) for k, e in d.get("own_edges", {}).items()}
         self.peer_edges = {int(k): je(e, False) for k, e in d.get("peer_edges", {}).items()}
 

@@ -23,8 +23,12 @@ class NodeConfig:
     pair_capacity: int = 150  # frames kept per edge; evicted frames live on as the edge's 6x6 prior
     reestimate_fraction: float = 1.0  # re-estimate the set once new frames ≥ this × frames seen so far ...
     reestimate_min_new: int = 10  # ... and at least this many
-    # p2p: local bundle adjustment of the own pose on multi-view frames, neighbours' poses fixed (local_ba.py)
-    local_ba: bool = True
+    # p2p/cluster: multi-view frames (own + every neighbour's measurement of a capture, local_ba.py) serve
+    # `resection`: a node without a usable pair edge takes its pose from posed neighbours (PnP + adjustment);
+    # `local_ba`: every node's pose from the adjustment with its neighbours fixed (block-coordinate descent on the
+    # network's bundle adjustment; off: measured to stall or diverge on cube50, docs/p2p.md)
+    resection: bool = True
+    local_ba: bool = False
     local_capacity: int = 300  # multi-view frames kept (own + every neighbour's measurement of the capture)
     local_min_frames: int = 30  # frames shared with posed neighbours before the adjustment replaces the pose graph
     local_ba_interval_s: float = 4.0  # at most one adjustment per this interval

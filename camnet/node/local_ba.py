@@ -10,10 +10,11 @@ cameras are its radio neighbours). Unlike the pose graph of pairwise edges, a fr
 triangulated once from all of them, which is where the central solve's accuracy comes from.
 
 Covariance of the result (left perturbation in world axes): the conditional part σ²S⁻¹ (S = the own pose's
-Schur complement, structure eliminated) plus the neighbours' errors propagated through the sensitivity
-G_k = ∂ξ_own/∂ξ_k, bounded for *any* correlation between neighbours by Cov(Σ G_k δ_k) ⪯ Σ ω_k⁻¹ G_k Σ_k G_kᵀ,
-Σ ω_k = 1 (ω_k ∝ √tr(G_k Σ_k G_kᵀ) minimises the trace of the bound). Neighbours' poses share paths to the
-reference, so they are correlated; the bound stays consistent where an information sum would be over-confident.
+Schur complement, structure eliminated) plus the neighbours' uncertainty. A common shift of all neighbours moves
+the own pose with it (the sensitivities G_k = ∂ξ_own/∂ξ_k sum to the identity), so their covariances carry over
+unchanged, and they are combined by covariance intersection, consistent for any correlation between them (they
+share paths to the reference). Summing them instead would, on a graph with loops, count a node's own earlier
+uncertainty again at every round and grow without bound.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from scipy import sparse
 
 from camnet.geometry import se3, so3
 from camnet.geometry.camera import PinholeCamera
+from camnet.node import fusion
 
 _GRID = 4
 
@@ -354,14 +356,12 @@ def refine_own_pose(
         np.add.at(S_ok, prob.c[nb], cross)
         for k, j in index.items():
             sens[k] = -S_inv @ S_ok[j]
-    cov_prop = np.zeros((6, 6))
-    terms = [(G @ nbr_cov[k] @ G.T) for k, G in sens.items() if k in nbr_cov]
-    tr = np.array([max(float(np.trace(t)), 0.0) for t in terms])
-    if len(terms) and tr.sum() > 0:
-        omega = np.sqrt(tr) / np.sum(np.sqrt(tr))
-        for t, om in zip(terms, omega, strict=True):
-            if om > 0:
-                cov_prop += t / om
+    # the neighbours' uncertainty, carried over one-to-one (a common shift of the neighbours shifts the own pose
+    # with it: Σ_k G_k = I), combined by covariance intersection: a soft minimum over the neighbours, so the
+    # uncertainty grows with the distance from the reference but not with the number of iterations (a sum over
+    # neighbours, correlated through loops, would count my own past uncertainty again at every round)
+    covs = [nbr_cov[k] for k in peers if k in nbr_cov]
+    cov_prop = fusion.covariance_intersection(covs) if covs else np.zeros((6, 6))
     used = (row_ok * front) > 0
     rms = float(np.sqrt(np.mean(r[used] ** 2))) if used.any() else float("nan")
     cov = 0.5 * (cov_cond + cov_prop + (cov_cond + cov_prop).T)

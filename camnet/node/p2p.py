@@ -93,7 +93,7 @@ class P2PNode(Node):
         self.dirty = False
         # local bundle adjustment (p2p only): multi-view frames waiting for the neighbours' measurements, the
         # bounded set, and the state of the last adjustment
-        self.use_ba = config.approach == "p2p" and config.local_ba
+        self.use_ba = config.approach in ("p2p", "cluster") and (config.local_ba or config.resection)
         self.mv_pending: dict[int, dict[int, np.ndarray]] = {}
         self.local = LocalFrames(config.local_capacity, (camera.width, camera.height))
         self.ba_t_s = -math.inf
@@ -317,17 +317,10 @@ class P2PNode(Node):
         self._fold_evicted(k)
         self._recombine(k)
 
-    def _resect(self, t_s: float) -> bool:
-        """A node without a usable pair edge (its pairs fail the two-view fit, e.g. a camera looking at the
-        wand from far away) takes its pose from the neighbours that have one: PnP on the wand they triangulate,
-        then the local adjustment. True when it now holds a pose in a lower reference."""
-        refs = [g.reference for k, g in self.nbr_pose.items() if k in self.intr and g.reference < self.id]
-        if not refs:
-            return False
-        ref = min(refs)
-        if self.ba_ok and self.ref == ref:
-            self._local_adjust(t_s)  # keep refining; the pose stays if the adjustment is rate-limited
-            return self.ba_ok
+    def _resect(self, t_s: float, ref: int) -> bool:
+        """A node without a usable pair edge into reference `ref` (its pairs fail the two-view fit, e.g. a camera
+        seeing the wand only from far away) takes its pose from the neighbours that have one: PnP on the wand
+        they triangulate, then the local adjustment. True when it now holds a pose in `ref`."""
         if t_s - self.ba_t_s < self.config.local_ba_interval_s:
             return False
         posed = {k for k, g in self.nbr_pose.items() if g.reference == ref and k in self.intr}
@@ -341,12 +334,13 @@ class P2PNode(Node):
             self.ba_t_s = t_s
             self.count("resection_failures")
             return False
-        prev = (self.ref, self.T_world, self.hops)
+        prev = (self.ref, self.T_world, self.hops, self.ba_ok)
         self.ref, self.T_world = ref, T0
         self.hops = 1 + min(g.hops for k, g in self.nbr_pose.items() if k in posed)
+        self.ba_ok = False
         self._local_adjust(t_s)
         if not self.ba_ok:
-            self.ref, self.T_world, self.hops = prev
+            self.ref, self.T_world, self.hops, self.ba_ok = prev
             return False
         self.count("resections")
         return True
@@ -438,16 +432,23 @@ class P2PNode(Node):
         if self.deferred and not self.ended:
             return
         linked = [k for k in self.edges if k in self.nbr_pose]
-        new_ref = min([self.id] + [self.nbr_pose[k].reference for k in linked])
+        # a pose from the local adjustment (or assigned by a cluster head) holds its reference by itself
+        held = [self.ref] if self.ba_ok else []
+        new_ref = min([self.id] + held + [self.nbr_pose[k].reference for k in linked])
         old_ref = self.ref
-        if new_ref == self.id and self.use_ba and self._resect(t_s):
-            pass  # no usable edge, but posed neighbours triangulate the wand: the pose comes from them
-        elif new_ref == self.id:
+        if self.use_ba:
+            # posed neighbours in a lower reference than any edge reaches: resect into it (no usable edge to them)
+            lower = [g.reference for k, g in self.nbr_pose.items() if k in self.intr and g.reference < new_ref]
+            if lower and self._resect(t_s, min(lower)):
+                new_ref = self.ref
+        if new_ref == self.id:
             self.ba_ok = False
             self.ref, self.T_world, self.hops = self.id, np.eye(4), 0
             self.cov_world = np.zeros((6, 6))
             self.cov_info = np.zeros((6, 6))
-        else:
+        elif new_ref != self.ref or not self.ba_ok or (
+            not self.config.local_ba and any(self.nbr_pose[k].reference == new_ref for k in linked)
+        ):
             Cs, infos, fulls, hops = [], [], [], []
             for k in linked:
                 g = self.nbr_pose[k]
@@ -468,16 +469,17 @@ class P2PNode(Node):
             hops = [hops[j] for j in keep]
             if old_ref != new_ref:
                 T0 = Cs[int(np.argmin([np.trace(S) for S in fulls]))]
-            ref_changed = old_ref != new_ref
-            if not (self.ba_ok and not ref_changed):
-                self.T_world, self.cov_info = fusion.fuse_se3(Cs, infos, T0)
-                self.cov_world = fusion.covariance_intersection(fulls)
-            if ref_changed:
-                self.ba_ok = False
+            # weights: each candidate's full information (edge ⊕ the neighbour's own uncertainty), so a neighbour
+            # close to the reference outweighs one far from it. Weighting by the edge alone is the Jacobi iteration
+            # of the pose graph, whose slow modes (the network bending about the reference) outlive a run
+            self.T_world, _ = fusion.fuse_se3(Cs, [fusion.safe_inv(F) for F in fulls], T0)
+            self.cov_info = fusion.safe_inv(np.sum(infos, axis=0))
+            self.cov_world = fusion.covariance_intersection(fulls)
+            self.ba_ok = False
             self.ref = new_ref
             self.hops = 1 + min(hops)
-            if self.use_ba:
-                self._local_adjust(t_s)
+        if self.use_ba and self.ref != self.id and (self.config.local_ba or self.ba_ok):
+            self._local_adjust(t_s)  # every node (local_ba), or one whose pose came from a resection
         if self.ref != old_ref:
             self.count("reference_changes")
         if not self.edges and not self.ba_ok:

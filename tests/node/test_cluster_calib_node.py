@@ -27,8 +27,8 @@ def ds():
     return dataset_from_scenario("tiny8", 0, {"wand.duration_s": 60.0})
 
 
-def _nodes(ds, approach="cluster", ids=(A, B)):
-    cfg = NodeConfig(approach=approach, wand_length_m=ds.wand_length_m)
+def _nodes(ds, approach="cluster", ids=(A, B), **kw):
+    cfg = NodeConfig(approach=approach, wand_length_m=ds.wand_length_m, **kw)
     return {i: make_node(i, ds.intrinsics[str(i)], cfg, np.random.default_rng([5, i])) for i in ids}
 
 
@@ -247,3 +247,26 @@ def test_snapshot_restore_keeps_the_calibration_state(ds):
         for k in n.edges:
             assert np.allclose(m.edges[k].T_i_k, n.edges[k].T_i_k)
         assert m.proto.targets() == []  # clustering is soft state: a restarted node rejoins as idle
+
+
+def test_heads_adjust_their_members_poses_and_the_members_adopt_them():
+    """Four tiny8 cameras around camera 1 (the reference): heads run the local bundle adjustment of each member
+    on the multi-view frames they collected and unicast the result; the members adopt it (`local_ba`, off by
+    default: on cube50 the block-coordinate descent does not converge, docs/p2p.md)."""
+    ds = dataset_from_scenario("tiny8", 0, {"wand.duration_s": 90.0})
+    net = Wire(_nodes(ds, ids=(1, 5, 6, 7), local_ba=True))
+    t = _run_frames(ds, net, 90.0)
+    _settle(net, t, 6.0)
+    T_ref = se3.inverse(ds.truth.cameras["1"].T_world_camera)
+    assert sum(n.counters.get("member_ba", 0) for n in net.nodes.values()) >= 3
+    assert sum(n.counters.get("assigned_poses", 0) for n in net.nodes.values()) >= 1
+    for i, n in net.nodes.items():
+        est = n.estimates()[i]
+        assert est.reference == 1
+        dt, dr = se3.distance(est.T_world_cam, T_ref @ ds.truth.cameras[str(i)].T_world_camera)
+        assert dt < 0.05 and np.degrees(dr) < 0.5, (i, dt, np.degrees(dr))
+    # the adopters heard the assignment from a head that ran the adjustments
+    for i, n in net.nodes.items():
+        if n.counters.get("assigned_poses"):
+            heads = {s for (s, k) in net.received_by[i] if k == "assigned_pose"}
+            assert heads and all(net.nodes[h].counters.get("member_ba") for h in heads)
