@@ -496,6 +496,8 @@ class Daemon:
         self.budget.update(self.clock.now_s(), self._spent())
         if not self.budget.may_publish(self._msg_cost_j):
             return  # fewer measurements published: the budget would be exceeded
+        if hasattr(self.node, "may_lead"):
+            self.node.may_lead = self.budget.may_lead()  # the cluster node declines the head role when low
         self.handle(OwnMeasurement(self.clock.now_s(), t_cap, uv), t_perf)
 
     def _spent(self) -> float:

@@ -54,6 +54,7 @@ for _cls in ALL_MESSAGES:  # the clustering frames travel through the node's wir
     wire.register(_cls)
 
 PROTOCOL_KIND = "protocol:"  # radio `kind` prefix of cluster-maintenance bits (the rest is data)
+HEAD_ESTIMATE_INTERVAL_S = 10.0  # while head, the members' edges are estimated at most this often (p2p schedule)
 
 
 @wire.register
@@ -172,6 +173,10 @@ class _ClusterGlue:
         self.session: dict[int, set[int]] = {}  # target -> members that contributed while I am head
         self.proto_now = -math.inf
         self.radio_nbrs: set[int] = set()  # from NeighbourUp (empty: unknown, send anyway)
+        # set by the body (the daemon's radio-power budget): a node that may not lead declines the head role
+        # unless no camera that ranks above it sees the wand (then a cluster with it as head is still better
+        # than none)
+        self.may_lead = True
         self.cluster_log: dict[str, int] = {}
 
     # -- the body asks -------------------------------------------------------------------------------
@@ -259,6 +264,8 @@ class _ClusterGlue:
         del codes
         now = self._clock(ev.t_s)
         crit = wand_criterion(*uv[0], *uv[1], self.cam.width, self.cam.height)
+        if not self.may_lead:
+            crit = 0.0  # declines the head role: ranks below every camera that sees the wand at all
         out = self._proto_out(self.proto.on_detect(ev.target, crit, now), ev.t_s)
         st = self.proto.state(ev.target)
         if st is State.HEAD:
@@ -338,6 +345,7 @@ class ClusterNode(_ClusterGlue, P2PNode):
         self.peer_edges: dict[int, Edge] = {}  # the other end's estimate from its own set (inverted)
         self._init_cluster(rng)
         self._moves: list = []  # PairFramesMsg unicasts decided while handling the protocol
+        self.head_est_t_s = -math.inf  # the last periodic estimation while head
         self.assign_t_s = -math.inf  # the last round of members' adjustments (as head)
         self.assign_due = False  # a head session ended: adjust its members once more
         self.assign_seq = 0
@@ -371,6 +379,15 @@ class ClusterNode(_ClusterGlue, P2PNode):
 
     def _on_tick(self, t_s: float) -> list:
         self._expire_head_own(t_s)
+        if t_s - self.head_est_t_s >= HEAD_ESTIMATE_INTERVAL_S:
+            # a long-lived cluster (a wand waved in one place, or a small network whose head keeps it) would
+            # otherwise calibrate nothing until its head leaves: estimate on p2p's geometric schedule meanwhile
+            self.head_est_t_s = t_s
+            for target in self.proto.targets():
+                if self.proto.state(target) is State.HEAD:
+                    for k in sorted(self.session.get(target, ())):
+                        if k in self.pairs:
+                            self._maybe_estimate(k, t_s)
         out = P2PNode._on_tick(self, t_s)
         if self.use_ba and self.config.local_ba:
             out += self._assign_members(t_s)
@@ -577,6 +594,7 @@ class ClusterNode(_ClusterGlue, P2PNode):
         def ej(e: Edge) -> dict:
             return {"T": e.T_i_k.tolist(), "cov": e.cov.tolist(), "n": e.n_frames, "seq": e.seq}
 
+        d["head_est_t_s"] = None if not math.isfinite(self.head_est_t_s) else self.head_est_t_s
         d["assign"] = {"t_s": None if not math.isfinite(self.assign_t_s) else self.assign_t_s,
                        "due": self.assign_due, "seq": self.assign_seq,
                        "adopted": {str(k): v for k, v in self.assigned_seq.items()}}
@@ -590,6 +608,7 @@ class ClusterNode(_ClusterGlue, P2PNode):
         def je(e: dict, owner: bool) -> Edge:
             return Edge(mat(e["T"]), mat(e["cov"]), int(e["n"]), int(e["seq"]), owner)
 
+        self.head_est_t_s = -math.inf if d.get("head_est_t_s") is None else float(d["head_est_t_s"])
         a = d.get("assign", {})
         self.assign_t_s = -math.inf if a.get("t_s") is None else float(a["t_s"])
         self.assign_due = bool(a.get("due", False))

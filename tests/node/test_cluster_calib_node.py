@@ -270,3 +270,16 @@ def test_heads_adjust_their_members_poses_and_the_members_adopt_them():
         if n.counters.get("assigned_poses"):
             heads = {s for (s, k) in net.received_by[i] if k == "assigned_pose"}
             assert heads and all(net.nodes[h].counters.get("member_ba") for h in heads)
+
+
+def test_a_node_that_may_not_lead_declines_the_head_role(ds):
+    """The budget hook: a camera that may not lead enters elections with criterion 0, so it becomes head less
+    often (only when it alone sees the wand, or a departing head has no one else to hand to)."""
+    heads = {}
+    for may_lead in (True, False):
+        net = Wire(_nodes(ds))
+        net.nodes[A].may_lead = may_lead
+        _run_frames(ds, net, 20.0)
+        heads[may_lead] = {i: n.counters.get("role_head", 0) for i, n in net.nodes.items()}
+    assert heads[False][A] < heads[True][A]
+    assert heads[False][A] < heads[False][B]

@@ -102,7 +102,7 @@ def test_local_frames_stay_bounded_and_spread():
     rng = np.random.default_rng(0)
     for t in range(400):  # 360 frames in one corner, then 40 spread over the image
         c = np.array([50.0, 50.0]) if t < 360 else rng.uniform([0, 0], [640, 480])
-        uv = np.stack([c, c + [10.0, 0.0]])
+        uv = np.stack([c, c + np.array([10.0, 0.0])])
         lf.add(t, uv, {1: uv}, rng)
     assert len(lf) == 40 and lf.total_seen == 400
     assert len(set(lf.cells)) >= 8  # the late spread frames displaced the corner's crowd
