@@ -445,6 +445,16 @@ class ClusterNode(_ClusterGlue, P2PNode):
             self.count("member_ba")
         return out
 
+    def _adopt_nb_edge(self, k: int, e) -> None:
+        """The neighbourhood adjustment on the frames collected as head (own + members', disjoint from every
+        other head's) replaces this node's own half of each edge, whatever the IDs; the halves then fuse."""
+        prev = self.own_edges.get(k)
+        edge = Edge(e.T_own_k, e.cov, e.n_frames, 0 if prev is None else prev.seq + 1, True)
+        self.nb_edges[k] = edge
+        self.own_edges[k] = edge
+        self._fuse_edge(k)
+        self._consider_edge_broadcast(k)
+
     def _on_assigned(self, msg: AssignedPoseMsg, t_s: float) -> None:
         if msg.member != self.id:
             return

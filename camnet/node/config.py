@@ -29,7 +29,11 @@ class NodeConfig:
     # network's bundle adjustment; off: measured to stall or diverge on cube50, docs/p2p.md)
     resection: bool = True
     local_ba: bool = False
-    local_capacity: int = 300  # multi-view frames kept (own + every neighbour's measurement of the capture)
+    # `nbhd_ba`: the owner's edges from a bundle adjustment of its whole radio neighbourhood on those frames (the
+    # own camera the gauge), instead of two-view estimates: the wand triangulated from every camera that saw it
+    nbhd_ba: bool = True
+    nbhd_interval_s: float = 45.0  # at most one neighbourhood adjustment per this interval (≈0.7 s CPU each)
+    local_capacity: int = 1000  # multi-view frames kept (own + every neighbour's measurement of the capture)
     local_min_frames: int = 30  # frames shared with posed neighbours before the adjustment replaces the pose graph
     local_ba_interval_s: float = 4.0  # at most one adjustment per this interval
     # broadcasts of estimates: on a change of κ σ, at most every min_interval, at least every heartbeat

@@ -433,3 +433,97 @@ def resect_own_pose(
     R_cw, _ = cv2.Rodrigues(rvec)
     T_cw = se3.make(R_cw, tvec.ravel())
     return se3.inverse(T_cw)
+
+
+@dataclass
+class NeighbourhoodEdge:
+    T_own_k: np.ndarray  # T_cam_own_cam_k
+    cov: np.ndarray  # left perturbation of T_own_k
+    n_frames: int  # frames in which both cameras saw the wand
+
+
+def neighbourhood_edges(
+    cam_own: PinholeCamera,
+    own_uv: list[np.ndarray],
+    nbr_uv: list[dict[int, np.ndarray]],
+    nbr_cams: dict[int, PinholeCamera],
+    T_own_k: dict[int, np.ndarray],
+    wand_length_m: float,
+    sigma_px: float | None = None,
+    min_frames: int = 30,
+) -> tuple[dict[int, NeighbourhoodEdge], float]:
+    """Bundle adjustment of the node's radio neighbourhood on its multi-view frames: the own camera is the gauge,
+    every neighbour with a starting edge T_own_k is free, the wand length exact (the central solve's engine,
+    camnet.calib.bundle). Returns the adjusted edges to the neighbours that saw ≥ `min_frames` of the frames,
+    with their covariances (the neighbour's block of the inverse reduced camera matrix), and σ. Raises
+    LocalBAFailure.
+
+    A frame seen by five cameras is triangulated once from all five, so each edge draws on the wand as the
+    others see it: on cube50 a pose graph of these edges has its optimum at 10.5–16.5 mm (1000–300 frames per
+    node) where the two-view edges' is at 24.7 mm (tests/bench/bench_pose_graph.py)."""
+    from camnet.calib.bundle import BAState, WandBundleAdjuster, WandObservations
+
+    counts: dict[int, int] = {}
+    for d in nbr_uv:
+        for k in d:
+            if k in T_own_k and k in nbr_cams:
+                counts[k] = counts.get(k, 0) + 1
+    peers = sorted(k for k, c in counts.items() if c >= min_frames)
+    if not peers:
+        raise LocalBAFailure("no neighbour with an edge shares enough frames")
+    index = {k: j + 1 for j, k in enumerate(peers)}
+    cams = [cam_own] + [nbr_cams[k] for k in peers]
+    T_cw = np.stack([np.eye(4)] + [se3.inverse(T_own_k[k]) for k in peers])  # world = the own camera
+    rc, rf, rl, ruv = [], [], [], []
+    n_f = 0
+    for u, d in zip(own_uv, nbr_uv, strict=True):
+        views = [(0, u)] + [(index[k], v) for k, v in d.items() if k in index]
+        if len(views) < 2:
+            continue
+        for c, v in views:
+            for led in (0, 1):
+                rc.append(c)
+                rf.append(n_f)
+                rl.append(led)
+                ruv.append(v[led])
+        n_f += 1
+    if n_f < min_frames:
+        raise LocalBAFailure(f"{n_f} frames with a neighbour, need {min_frames}")
+    obs = WandObservations(np.asarray(rc), np.asarray(rf), np.asarray(rl), np.asarray(ruv, dtype=float))
+    # structure: midpoint triangulation of each LED from all its rays at the starting poses
+    P = []
+    for led in (0, 1):
+        M = np.zeros((n_f, 3, 3))
+        b = np.zeros((n_f, 3))
+        for c in range(len(cams)):
+            sel = (obs.cam == c) & (obs.led == led)
+            if not sel.any():
+                continue
+            Tw = se3.inverse(T_cw[c])
+            xy = cams[c].undistort_pixels(obs.uv[sel])
+            d = np.concatenate([xy, np.ones((len(xy), 1))], axis=1) @ Tw[:3, :3].T
+            d /= np.linalg.norm(d, axis=1, keepdims=True)
+            Pm = np.eye(3) - d[:, :, None] * d[:, None, :]
+            np.add.at(M, obs.frame[sel], Pm)
+            np.add.at(b, obs.frame[sel], Pm @ Tw[:3, 3])
+        P.append(np.linalg.solve(M + 1e-12 * np.eye(3), b[..., None])[..., 0])
+    d = P[0] - P[1]
+    nrm = np.linalg.norm(d, axis=1, keepdims=True)
+    if not (np.isfinite(d).all() and (nrm > 1e-9).all()):
+        raise LocalBAFailure("wands do not triangulate at the starting edges")
+    try:
+        ba = WandBundleAdjuster(cams, obs, n_f, wand_length_m, {0})
+        res = ba.solve(BAState(T_cw, 0.5 * (P[0] + P[1]), d / nrm), sigma_px=sigma_px, max_iterations=30)
+    except np.linalg.LinAlgError as exc:
+        raise LocalBAFailure("singular neighbourhood adjustment") from exc
+    if res.cam_cov is None or not np.isfinite(res.state.T_cam_world).all():
+        raise LocalBAFailure("neighbourhood adjustment failed")
+    out = {}
+    Tc = res.state.T_cam_world
+    for k, j in index.items():
+        T = se3.inverse(Tc[j])  # T_own_k = T_cam_own_world (identity) · T_world_cam_k
+        A = se3.adjoint(T)
+        # T_cam_k_world = exp(δ) T̄  ⇒  T_own_k = T̄⁻¹ exp(−δ): a right perturbation, carried to the left by Ad(T)
+        cov = A @ res.cam_cov[j] @ A.T
+        out[k] = NeighbourhoodEdge(T, 0.5 * (cov + cov.T), counts[k])
+    return out, float(res.sigma_px)

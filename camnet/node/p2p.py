@@ -93,7 +93,10 @@ class P2PNode(Node):
         self.dirty = False
         # local bundle adjustment (p2p only): multi-view frames waiting for the neighbours' measurements, the
         # bounded set, and the state of the last adjustment
-        self.use_ba = config.approach in ("p2p", "cluster") and (config.local_ba or config.resection)
+        self.use_ba = config.approach in ("p2p", "cluster") and (config.local_ba or config.resection or config.nbhd_ba)
+        self.use_nbhd = config.approach in ("p2p", "cluster") and config.nbhd_ba
+        self.nb_edges: dict[int, Edge] = {}  # owned edges from the neighbourhood adjustment (they win)
+        self.nb_t_s = -math.inf
         self.mv_pending: dict[int, dict[int, np.ndarray]] = {}
         self.local = LocalFrames(config.local_capacity, (camera.width, camera.height))
         self.ba_t_s = -math.inf
@@ -131,6 +134,7 @@ class P2PNode(Node):
     def _drop_neighbour(self, k: int, t_s: float) -> None:
         self.nbr.pop(k, None)
         self.nbr_pose.pop(k, None)
+        self.nb_edges.pop(k, None)
         if self.edges.pop(k, None) is not None:
             self._update_global(t_s)
 
@@ -205,6 +209,10 @@ class P2PNode(Node):
         prev = self.edges[k]
         n = n_set + (0 if prior is None else prior.frames)
         self.edges[k] = Edge(T, cov, n, prev.seq + 1, True)
+        nb = self.nb_edges.get(k)
+        if nb is not None:  # the neighbourhood adjustment's edge stands until the next adjustment
+            self.edges[k] = Edge(nb.T_i_k, nb.cov, nb.n_frames, prev.seq, True)
+            return
         self._consider_edge_broadcast(k)
         self._update_global(self.last_t_s)
 
@@ -241,6 +249,40 @@ class P2PNode(Node):
             return []
         self.count("ignored_type")
         return []
+
+    def _neighbourhood_adjust(self, t_s: float) -> None:
+        """Re-estimate the edges this node owns by a bundle adjustment of its radio neighbourhood on the
+        multi-view frames (own camera fixed, every neighbour with an edge free, wand length exact)."""
+        from camnet.node.local_ba import neighbourhood_edges
+
+        self.nb_t_s = t_s
+        starts = {k: e.T_i_k for k, e in self.edges.items() if k in self.intr}
+        if not any(k > self.id for k in starts):
+            return
+        try:
+            res, sigma = neighbourhood_edges(self.cam, self.local.own, self.local.nbr, self.intr, starts,
+                                             self.config.wand_length_m, sigma_px=self.config.sigma_px,
+                                             min_frames=self.config.local_min_frames)
+        except LocalBAFailure:
+            self.count("nbhd_ba_failures")
+            return
+        pair_sigmas = [v[2] for v in self.set_est.values()]
+        if pair_sigmas and sigma > 2.0 * float(np.median(pair_sigmas)):
+            self.count("nbhd_ba_rejected")  # the frames do not agree with the starting edges: keep the pairs
+            return
+        self.count("nbhd_ba")
+        for k, e in res.items():
+            self._adopt_nb_edge(k, e)
+        self._update_global(t_s)
+
+    def _adopt_nb_edge(self, k: int, e) -> None:
+        if k < self.id:
+            return  # that edge is the neighbour's to estimate (one owner per edge)
+        prev = self.edges.get(k)
+        edge = Edge(e.T_own_k, e.cov, e.n_frames, 0 if prev is None else prev.seq + 1, True)
+        self.nb_edges[k] = edge
+        self.edges[k] = edge
+        self._consider_edge_broadcast(k)
 
     def _mature_frames(self, horizon_ms: int) -> None:
         """Captures older than the match window have all the neighbours' measurements they will get."""
@@ -524,6 +566,10 @@ class P2PNode(Node):
     def _on_tick(self, t_s: float) -> list:
         if self.dirty:
             self._recompute_global(t_s)
+        if self.use_nbhd and t_s - self.nb_t_s >= self.config.nbhd_interval_s and len(self.local) >= (
+            self.config.local_min_frames
+        ):
+            self._neighbourhood_adjust(t_s)
         if self.use_ba:
             seen = self.local.total_seen
             self._mature_frames(int((t_s - self.config.match_window_s) * 1000.0))
@@ -621,6 +667,9 @@ class P2PNode(Node):
                 "ba_ok": self.ba_ok,
                 "ba_seen": self.ba_seen,
                 "ba_stats": self.ba_stats,
+                "nb_edges": {str(k): {"T": e.T_i_k.tolist(), "cov": e.cov.tolist(), "n": e.n_frames, "seq": e.seq}
+                             for k, e in self.nb_edges.items()},
+                "nb_t_s": _num(self.nb_t_s),
             }
         )
         return d
@@ -664,5 +713,8 @@ class P2PNode(Node):
         self.ba_ok = bool(d.get("ba_ok", False))
         self.ba_seen = int(d.get("ba_seen", 0))
         self.ba_stats = dict(d.get("ba_stats", {}))
+        self.nb_edges = {int(k): Edge(mat(e["T"]), mat(e["cov"]), int(e["n"]), int(e["seq"]), True)
+                         for k, e in d.get("nb_edges", {}).items()}
+        self.nb_t_s = _unnum(d.get("nb_t_s"))
         if not math.isfinite(self.last_t_s):
             self.last_t_s = 0.0

@@ -144,3 +144,33 @@ def test_p2p_node_takes_its_pose_from_posed_neighbours_by_events(world):
     dt, dr = se3.distance(est.T_world_cam, T0 @ sc.T_world_cam[ids[me]])
     assert dt < 0.01 and np.degrees(dr) < 0.1, (dt, np.degrees(dr), node.counters)
     assert node.counters.get("resections", 0) == 1 and node.counters.get("local_ba", 0) >= 2
+
+
+def test_neighbourhood_adjustment_beats_two_view_edges_on_the_same_frames(world):
+    """The owner's edges from a bundle adjustment of its whole neighbourhood (own camera the gauge) on 250
+    multi-view frames, against two-view estimates of each edge from the frames the pair shares among them."""
+    from camnet.calib.twoview import estimate_pair
+    from camnet.node.local_ba import neighbourhood_edges
+
+    sc, f = world
+    own = sc.camera_ids[7]  # sees the wand with every other camera of tiny8
+    own_uv, nbr_uv, others = _frames(sc, f, own)
+    T_true = {int(c): se3.inverse(sc.T_world_cam[own]) @ sc.T_world_cam[c] for c in others}
+    rng = np.random.default_rng(2)
+    starts = {k: se3.exp(np.r_[rng.normal(0, 0.05, 3), rng.normal(0, 0.01, 3)]) @ T for k, T in T_true.items()}
+    cams = {int(c): sc.intrinsics[c] for c in others}
+    edges, sigma = neighbourhood_edges(sc.intrinsics[own], own_uv, nbr_uv, cams, starts, sc.wand_length_m)
+    assert abs(sigma - sc.config.sigma_px) < 0.1 * sc.config.sigma_px
+    err_nb, err_2v = [], []
+    for k, e in edges.items():
+        d = se3.log(e.T_own_k @ se3.inverse(T_true[k]))
+        assert d @ np.linalg.solve(e.cov, d) < CHI2_6_999, k  # the covariance describes the error
+        err_nb.append(np.linalg.norm(d[:3]))
+        rows = [j for j, dd in enumerate(nbr_uv) if k in dd]
+        two = estimate_pair(sc.intrinsics[own], cams[k], np.stack([own_uv[j] for j in rows]),
+                            np.stack([nbr_uv[j][k] for j in rows]), sc.wand_length_m, rng=np.random.default_rng(1))
+        err_2v.append(np.linalg.norm(two.T_cam_i_cam_k[:3, 3] - T_true[k][:3, 3]))
+    assert len(edges) >= 4
+    # measured: 6.4 mm against 7.7 mm RMS over the 6 edges (tiny8: 2-3 cameras per frame; cube50 has more)
+    rms = [float(np.sqrt(np.mean(np.square(x)))) for x in (err_nb, err_2v)]
+    assert rms[0] < 0.9 * rms[1], (err_nb, err_2v)
