@@ -91,8 +91,8 @@ class P2PNode(Node):
         self.pending_global = False
         self.last_t_s = 0.0
         self.dirty = False
-        # local bundle adjustment (p2p only): multi-view frames waiting for the neighbours' measurements, the
-        # bounded set, and the state of the last adjustment
+        # multi-view frames (p2p and cluster; docs/p2p.md 5b, 7b): captures waiting for the neighbours'
+        # measurements, the bounded set, the neighbourhood adjustment's edges, the own-pose adjustment's state
         self.use_ba = config.approach in ("p2p", "cluster") and (config.local_ba or config.resection or config.nbhd_ba)
         self.use_nbhd = config.approach in ("p2p", "cluster") and config.nbhd_ba
         self.nb_edges: dict[int, Edge] = {}  # owned edges from the neighbourhood adjustment (they win)
