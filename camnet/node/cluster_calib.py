@@ -183,9 +183,7 @@ class _ClusterGlue:
     def listens(self, src: int, kind: str, unicast: bool) -> bool:
         """Is the receiver on for this delivery? A node that is only a member (of one or more clusters) and
         does nothing else for any wand has its receiver off except for unicasts to it and its heads'
-        protocol broadcasts (beacons, HANDOFF, MERGE), and (the `cluster` variant) the global poses of the
-        neighbours it has an edge to, without which its own pose would wait for the end of every cluster it is
-        in; everyone else listens."""
+        protocol broadcasts (beacons, HANDOFF, MERGE); everyone else listens."""
         heads = set()
         for t in self.proto.targets():
             st = self.proto.state(t)
@@ -195,12 +193,7 @@ class _ClusterGlue:
                 heads.add(self.proto.head_of(t))
         if not heads or unicast:
             return True
-        if kind in ("global_pose", "estimate") and self._wants_estimates_of(src):
-            return True  # a neighbour I have an edge to: its global pose feeds my own (small, rate-limited)
         return src in heads and kind.startswith(PROTOCOL_KIND)
-
-    def _wants_estimates_of(self, src: int) -> bool:
-        return False
 
     def decode(self, ev):
         msg = super().decode(ev)
@@ -451,9 +444,6 @@ class ClusterNode(_ClusterGlue, P2PNode):
             out.append(Unicast(k, wire.encode(msg), "assigned_pose"))
             self.count("member_ba")
         return out
-
-    def _wants_estimates_of(self, src: int) -> bool:
-        return src in self.edges
 
     def _adopt_nb_edge(self, k: int, e) -> None:
         """The neighbourhood adjustment on the frames collected as head (own + members', disjoint from every
