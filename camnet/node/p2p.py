@@ -220,14 +220,16 @@ class P2PNode(Node):
         if isinstance(msg, wire.Measurement):
             k = msg.sender
             uv_k = np.asarray(msg.uv_px, dtype=float).reshape(2, 2)
+            if k < self.id and not self.use_ba:
+                return []  # the lower ID owns the edge: the pair set is its, and no multi-view frames here
+            # (one request per event: a second call inside the rate limit would return nothing)
+            out = [] if k in self.intr else self.request_intrinsics(k, t_s)
             if self.use_ba:
-                out = [] if k in self.intr else self.request_intrinsics(k, t_s)
                 horizon_ms = int((t_s - self.config.match_window_s) * 1000.0)
                 if np.isfinite(uv_k).all() and msg.t_ms >= horizon_ms:
                     self.mv_pending.setdefault(msg.t_ms, {})[k] = uv_k
             if k < self.id:
-                return out if self.use_ba else []  # the lower ID owns the edge: the pair set is its
-            out = [] if k in self.intr else self.request_intrinsics(k, t_s)
+                return out
             if not np.isfinite(uv_k).all():
                 return out
             win = self.nbr.setdefault(k, MeasurementWindow())

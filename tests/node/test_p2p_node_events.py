@@ -201,3 +201,17 @@ def test_local_calibration_from_measurement_events_recovers_the_pair():
     assert len(node.pairs[k]) <= node.config.pair_capacity
     assert len(node.local) <= node.config.local_capacity
     assert node.memory_bytes() <= (2 * node.config.pair_capacity + 2 * node.config.local_capacity + 4 * 10) * 16
+
+
+@pytest.mark.parametrize("peer", [0, 5])
+def test_a_measurement_from_a_camera_without_intrinsics_asks_for_them(peer):
+    """Announcements at start-up can be lost (a daemon starts before its neighbours subscribe): a node that hears a
+    neighbour whose intrinsics it lacks asks for them, lower and higher IDs alike (the lower ones' frames feed the
+    multi-view set), at most every 2 s."""
+    node = make_node(2, CAM, NodeConfig(), np.random.default_rng(0))
+    node.handle(Tick(0.0))  # the start-up announcement
+    asked = []
+    for j, t in enumerate((1.0, 1.5, 3.5)):
+        out = node.handle(_msg(t, peer, wire.Measurement(peer, 1000 + j, (100.0, 100.0, 120.0, 110.0))))
+        asked.append([m.request for m in _sent(out, wire.IntrinsicsMsg)])
+    assert asked == [[peer], [], [peer]]
