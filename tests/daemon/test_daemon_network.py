@@ -49,7 +49,7 @@ def _wait(pred, timeout_s: float, what: str, poll_s: float = 1.0):
 @pytest.fixture(scope="module")
 def net(tmp_path_factory):
     n = LocalNetwork(tmp_path_factory.mktemp("daemons"), "ring6", 0, network=f"t{os.getpid()}",
-                     budgets={BUDGET_NODE: BUDGET}, node_params={"pair_capacity": 600})
+                     budgets={BUDGET_NODE: BUDGET}, node_params={"pair_capacity": 600, "nbhd_interval_s": 5.0})
     n.prepare()
     n.start_all()
     try:
@@ -109,7 +109,7 @@ def test_six_daemons_calibrate_resume_and_report(net: LocalNetwork):
         # -- keep waving a little, then the final state ------------------------------------------------
         snap = _wait(lambda: (s := query_status(session, net.network, 2.0)) and network_calibrated(s, 6) and s,
                      60.0, "the network to be calibrated again after the restart")
-        time.sleep(10.0)
+        time.sleep(20.0)  # a few more neighbourhood adjustments (every 5 s here) before the final state
         snap = query_status(session, net.network, 2.0)
         assert network_calibrated(snap, 6)
         _P2P_RX_BITS_PER_S.update(_rx_rates(snap))
@@ -176,13 +176,14 @@ def test_six_daemons_calibrate_resume_and_report(net: LocalNetwork):
     print(f"cameras 0-4 (m, deg RMSE): daemons {s_d}, central solve on the same {len(obs)} observations {s_c} "
           f"(ratios {ratio_t:.2f}, {ratio_r:.2f}), p2p in the simulator on the same observations {s_r}")
     # (the replay sees every frame and ends with EndOfData; the daemons are measured mid-stream, still converging)
-    # Issue 7 asks for ≤ 2x the central solve. On rendered + detected wand images the p2p node (pairwise
-    # estimates + pose graph, no joint BA), measured mid-stream, lands between ~1.5x and ~60x the central solve's
-    # translation RMSE from run to run (the wall-clock schedule changes which frames each bounded pair set keeps
-    # and when edges are re-estimated), while it matches the central solve in the simulator's Gaussian-noise
-    # worlds. That criterion is not met reliably (the ratio is printed and kept in figures.json); the stated
-    # tolerance here is on the ground truth: 5 % of the wand length in position, 1° in rotation (a broken chain —
-    # mismatched capture times, wrong intrinsics, lost messages — gives decimetres or no calibration at all).
+    # Issue 7 asks for ≤ 2x the central solve. With the neighbourhood-adjusted edges (docs/p2p.md 5b, every 5 s
+    # here) the daemons end at 0.4-1.1 mm against the central solve's 0.3-0.4 mm on the same detections: measured
+    # ratios 1.24, 2.01, 3.49 (adjustment every 10 s, 10 s settle) and 2.13, 2.28, 2.12 (every 5 s, 20 s settle;
+    # rotation 1.4-2.5x), while the same node in the simulator on the same observations (all frames, then
+    # EndOfData) is at 1.3-1.6x. Mid-stream, the daemons sit just above 2x, so that ratio is printed and kept in
+    # figures.json, not asserted; the stated tolerance here is on the ground truth: 5 % of the wand length in
+    # position, 1° in rotation (a broken chain — mismatched capture times, wrong intrinsics, lost messages —
+    # gives decimetres or no calibration at all).
     assert s_d[0] <= 0.05 * net.wand_length_m and s_d[1] <= 1.0, s_d
 
 
