@@ -131,6 +131,14 @@ class P2PNode(Node):
         out += self._flush(event.t_s)
         return out
 
+    def wants(self, peer: int, channel: str) -> bool:
+        """Does this node use the peer's broadcasts on `channel` ("m" measurements, "e" estimates)? A body that
+        can subscribe per peer (the daemon over Zenoh) asks, so traffic nobody needs is not delivered."""
+        if channel != "m":
+            return True
+        # the lower ID owns an edge and needs the other end's measurements; the multi-view frames need everyone's
+        return self.use_ba or peer > self.id
+
     def _drop_neighbour(self, k: int, t_s: float) -> None:
         self.nbr.pop(k, None)
         self.nbr_pose.pop(k, None)
@@ -493,15 +501,14 @@ class P2PNode(Node):
         elif new_ref != self.ref or not self.ba_ok or (
             not self.config.local_ba and any(self.nbr_pose[k].reference == new_ref for k in linked)
         ):
-            Cs, infos, fulls, hops = [], [], [], []
+            Cs, fulls, hops = [], [], []
             for k in linked:
                 g = self.nbr_pose[k]
                 if g.reference != new_ref:
                     continue
                 e = self.edges[k]
-                C, cov_edge, cov_full = fusion.candidate_from_neighbour(g.T_world, g.cov, e.T_i_k, e.cov)
+                C, _, cov_full = fusion.candidate_from_neighbour(g.T_world, g.cov, e.T_i_k, e.cov)
                 Cs.append(C)
-                infos.append(fusion.safe_inv(cov_edge))
                 fulls.append(cov_full)
                 hops.append(g.hops)
             if old_ref == new_ref:
@@ -509,15 +516,15 @@ class P2PNode(Node):
             else:  # a change of reference: start from the best single path into the new frame
                 T0 = Cs[int(np.argmin([np.trace(S) for S in fulls]))]
             keep = fusion.gate_candidates(Cs, fulls, T0)
-            Cs, infos, fulls = [Cs[j] for j in keep], [infos[j] for j in keep], [fulls[j] for j in keep]
+            Cs, fulls = [Cs[j] for j in keep], [fulls[j] for j in keep]
             hops = [hops[j] for j in keep]
             if old_ref != new_ref:
                 T0 = Cs[int(np.argmin([np.trace(S) for S in fulls]))]
             # weights: each candidate's full information (edge ⊕ the neighbour's own uncertainty), so a neighbour
             # close to the reference outweighs one far from it. Weighting by the edge alone is the Jacobi iteration
             # of the pose graph, whose slow modes (the network bending about the reference) outlive a run
-            self.T_world, _ = fusion.fuse_se3(Cs, [fusion.safe_inv(F) for F in fulls], T0)
-            self.cov_info = fusion.safe_inv(np.sum(infos, axis=0))
+            # the broadcast threshold (κσ of cov_info): what the candidates as fused can resolve
+            self.T_world, self.cov_info = fusion.fuse_se3(Cs, [fusion.safe_inv(F) for F in fulls], T0)
             self.cov_world = fusion.covariance_intersection(fulls)
             self.ba_ok = False
             self.ref = new_ref
@@ -533,8 +540,8 @@ class P2PNode(Node):
             self.pending_global = True
         elif self.ref != self.id:
             thr = self.config.global_kappa**2
-            # judged against the local information (not the wider CI covariance): the Jacobi iteration must keep
-            # going until changes are small against what the neighbours' edges can resolve
+            # judged against the fused information of the candidates (not the wider CI covariance): the iteration
+            # keeps going until changes are small against what the candidates, as weighted, can resolve
             if fusion.mahalanobis2(self.T_world, sent[1], self.cov_info) > thr or np.trace(
                 sent[2]
             ) > 2.0 * np.trace(self.cov_world):

@@ -215,3 +215,16 @@ def test_a_measurement_from_a_camera_without_intrinsics_asks_for_them(peer):
         out = node.handle(_msg(t, peer, wire.Measurement(peer, 1000 + j, (100.0, 100.0, 120.0, 110.0))))
         asked.append([m.request for m in _sent(out, wire.IntrinsicsMsg)])
     assert asked == [[peer], [], [peer]]
+
+
+def test_the_node_says_whose_measurements_it_needs():
+    """The daemon subscribes per peer to what the node `wants`: with the multi-view frames (resection,
+    neighbourhood adjustment) a p2p node needs every neighbour's measurements; with two-view edges only, only
+    those of higher IDs (it owns those edges); estimates from everyone."""
+    from camnet.daemon import _measurement_needed_from
+
+    full = make_node(3, CAM, NodeConfig(), np.random.default_rng(0))
+    pairs_only = make_node(3, CAM, NodeConfig(resection=False, nbhd_ba=False, local_ba=False), np.random.default_rng(0))
+    assert [_measurement_needed_from(full, p) for p in (1, 5)] == [True, True]
+    assert [_measurement_needed_from(pairs_only, p) for p in (1, 5)] == [False, True]
+    assert full.wants(1, "e") and pairs_only.wants(1, "e")
