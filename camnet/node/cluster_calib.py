@@ -262,6 +262,8 @@ class _ClusterGlue:
             self.count("own_out_of_range")
             return []
         del codes
+        if hasattr(self, "t_cap_ms"):  # the p2p machinery's capture-time horizon (docs/p2p.md)
+            self.t_cap_ms = max(self.t_cap_ms, t_ms)
         now = self._clock(ev.t_s)
         crit = wand_criterion(*uv[0], *uv[1], self.cam.width, self.cam.height)
         if not self.may_lead:
@@ -325,7 +327,8 @@ class _ClusterGlue:
         return None
 
     def _expire_head_own(self, t_s: float) -> None:
-        horizon_ms = int((t_s - self.config.match_window_s) * 1000.0)
+        horizon_ms = self._horizon_ms() if hasattr(self, "t_cap_ms") else int(
+            (t_s - self.config.match_window_s) * 1000.0)
         for w in self.head_own.values():
             w.expire(horizon_ms)
 

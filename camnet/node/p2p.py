@@ -98,6 +98,9 @@ class P2PNode(Node):
         self.nb_edges: dict[int, Edge] = {}  # owned edges from the neighbourhood adjustment (they win)
         self.nb_t_s = -math.inf
         self.mv_pending: dict[int, dict[int, np.ndarray]] = {}
+        # the latest capture time seen (ms): windows expire by capture time, not by the event clock, so a body
+        # whose frames reach the node late (a loaded machine, a slow detector) still pairs them
+        self.t_cap_ms = -(2**62)
         self.local = LocalFrames(config.local_capacity, (camera.width, camera.height))
         self.ba_t_s = -math.inf
         self.ba_ok = False  # the pose is the adjustment's (not the pose graph's)
@@ -152,6 +155,7 @@ class P2PNode(Node):
         if own is None:
             return []
         t_ms, uv, payload = own
+        self.t_cap_ms = max(self.t_cap_ms, t_ms)
         self.own.add(t_ms, uv)
         if self.use_ba:
             self.mv_pending.setdefault(t_ms, {})[self.id] = uv
@@ -228,14 +232,15 @@ class P2PNode(Node):
         if isinstance(msg, wire.Measurement):
             k = msg.sender
             uv_k = np.asarray(msg.uv_px, dtype=float).reshape(2, 2)
+            # a neighbour's capture time moves the horizon too (a node that does not see the wand must still
+            # expire what it holds), but never beyond a minute past this node's clock (a garbled time stamp)
+            self.t_cap_ms = max(self.t_cap_ms, min(msg.t_ms, int(1000.0 * t_s) + 60_000))
             if k < self.id and not self.use_ba:
                 return []  # the lower ID owns the edge: the pair set is its, and no multi-view frames here
             # (one request per event: a second call inside the rate limit would return nothing)
             out = [] if k in self.intr else self.request_intrinsics(k, t_s)
-            if self.use_ba:
-                horizon_ms = int((t_s - self.config.match_window_s) * 1000.0)
-                if np.isfinite(uv_k).all() and msg.t_ms >= horizon_ms:
-                    self.mv_pending.setdefault(msg.t_ms, {})[k] = uv_k
+            if self.use_ba and np.isfinite(uv_k).all() and msg.t_ms >= self._horizon_ms():
+                self.mv_pending.setdefault(msg.t_ms, {})[k] = uv_k
             if k < self.id:
                 return out
             if not np.isfinite(uv_k).all():
@@ -293,6 +298,10 @@ class P2PNode(Node):
         self.nb_edges[k] = edge
         self.edges[k] = edge
         self._consider_edge_broadcast(k)
+
+    def _horizon_ms(self) -> int:
+        """Capture times older than this (ms) have all the partners they will get."""
+        return int(self.t_cap_ms - 1000.0 * self.config.match_window_s)
 
     def _mature_frames(self, horizon_ms: int) -> None:
         """Captures older than the match window have all the neighbours' measurements they will get."""
@@ -581,11 +590,11 @@ class P2PNode(Node):
             self._neighbourhood_adjust(t_s)
         if self.use_ba:
             seen = self.local.total_seen
-            self._mature_frames(int((t_s - self.config.match_window_s) * 1000.0))
+            self._mature_frames(self._horizon_ms())
             if self.local.total_seen > seen and t_s - self.ba_t_s >= self.config.local_ba_interval_s:
                 self.dirty = True  # new frames for the adjustment
         if not self.deferred:
-            horizon_ms = int((t_s - self.config.match_window_s) * 1000.0)
+            horizon_ms = self._horizon_ms()
             self.own.expire(horizon_ms)
             for win in self.nbr.values():
                 win.expire(horizon_ms)
@@ -679,6 +688,7 @@ class P2PNode(Node):
                 "nb_edges": {str(k): {"T": e.T_i_k.tolist(), "cov": e.cov.tolist(), "n": e.n_frames, "seq": e.seq}
                              for k, e in self.nb_edges.items()},
                 "nb_t_s": _num(self.nb_t_s),
+                "t_cap_ms": self.t_cap_ms,
             }
         )
         return d
@@ -725,5 +735,6 @@ class P2PNode(Node):
         self.nb_edges = {int(k): Edge(mat(e["T"]), mat(e["cov"]), int(e["n"]), int(e["seq"]), True)
                          for k, e in d.get("nb_edges", {}).items()}
         self.nb_t_s = _unnum(d.get("nb_t_s"))
+        self.t_cap_ms = int(d.get("t_cap_ms", -(2**62)))
         if not math.isfinite(self.last_t_s):
             self.last_t_s = 0.0

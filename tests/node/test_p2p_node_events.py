@@ -228,3 +228,21 @@ def test_the_node_says_whose_measurements_it_needs():
     assert [_measurement_needed_from(full, p) for p in (1, 5)] == [True, True]
     assert [_measurement_needed_from(pairs_only, p) for p in (1, 5)] == [False, True]
     assert full.wants(1, "e") and pairs_only.wants(1, "e")
+
+
+def test_windows_expire_by_capture_time_so_late_frames_still_pair():
+    """A loaded body (six daemons and a simulator on two cores) hands frames to the node seconds after capture:
+    the match windows and the multi-view frames go by capture time, so nothing is lost to the lag."""
+    lag_s = 3.0
+    node = make_node(1, CAM, NodeConfig(), np.random.default_rng(0))
+    node.handle(_msg(0.0, 4, wire.IntrinsicsMsg.from_camera(4, CAM)))
+    for j in range(30):
+        t = 1.0 + 0.1 * j
+        uv = (100.0 + j, 100.0, 140.0 + j, 110.0)
+        node.handle(OwnMeasurement(t + lag_s, t, np.array(uv).reshape(2, 2)))
+        node.handle(_msg(t + lag_s + 0.005, 4, wire.Measurement(4, round(t * 1000), uv)))
+        node.handle(Tick(t + lag_s + 0.01))
+    node.handle(Tick(10.0))
+    assert len(node.pairs[4]) == 30
+    assert len(node.local) == 19  # all but the captures within the match window of the latest (2.9–3.9 s)
+    assert len(node.own) == 0 or max(node.own.by_t) >= 3000  # old own measurements expired
