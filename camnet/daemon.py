@@ -253,8 +253,12 @@ def align_mock_url(url: str, clock: SharedClock) -> str:
 # ------------------------------------------------------------------------------------------------
 # The daemon
 # ------------------------------------------------------------------------------------------------
-def _measurement_needed_from(node, peer: int) -> bool:
-    """Does this node use the peer's measurements? The node says so if it can (`wants`), else by strategy."""
+def _measurement_needed_from(node, peer: int, frugal: bool = False) -> bool:
+    """Does this node use the peer's measurements? The node says so if it can (`wants`), else by strategy.
+    `frugal` (a radio-power budget is set): only what an edge owner needs (the higher IDs' measurements); the
+    multi-view frames, which need every neighbour's, are the first thing a budget gives up."""
+    if frugal and node.approach in ("p2p", "offline"):
+        return peer > node.id
     wants = getattr(node, "wants", None)
     if wants is not None:
         return bool(wants(peer, "m"))
@@ -449,7 +453,7 @@ class Daemon:
             return True  # cluster control is small and keeps roles consistent
         if not self._receivers_on:
             return False  # over budget: receivers off until the bucket refills
-        return channel != "m" or _measurement_needed_from(self.node, peer)
+        return channel != "m" or _measurement_needed_from(self.node, peer, frugal=self.budget.config.enabled)
 
     # -- the loop -------------------------------------------------------------------------------------
     def _send(self, outputs, t_frame_perf: float | None = None) -> None:

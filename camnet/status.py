@@ -52,7 +52,7 @@ def node_status(d) -> dict:
     for k in nbrs:
         e = edges.get(k)
         ps = pair_sets.get(k)
-        owner = _measurement_needed_from(node, k)
+        owner = e.owner if e is not None and hasattr(e, "owner") else _measurement_needed_from(node, k, frugal=True)
         pairs[str(k)] = {
             "owner": bool(owner),
             "correspondences": None if ps is None else len(ps),

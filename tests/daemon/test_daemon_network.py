@@ -176,14 +176,12 @@ def test_six_daemons_calibrate_resume_and_report(net: LocalNetwork):
     print(f"cameras 0-4 (m, deg RMSE): daemons {s_d}, central solve on the same {len(obs)} observations {s_c} "
           f"(ratios {ratio_t:.2f}, {ratio_r:.2f}), p2p in the simulator on the same observations {s_r}")
     # (the replay sees every frame and ends with EndOfData; the daemons are measured mid-stream, still converging)
-    # Issue 7 asks for ≤ 2x the central solve. With the neighbourhood-adjusted edges (docs/p2p.md 5b, every 5 s
-    # here) the daemons end at 0.4-1.1 mm against the central solve's 0.3-0.4 mm on the same detections: measured
-    # ratios 1.24, 2.01, 3.49 (adjustment every 10 s, 10 s settle) and 2.13, 2.28, 2.12 (every 5 s, 20 s settle;
-    # rotation 1.4-2.5x), while the same node in the simulator on the same observations (all frames, then
-    # EndOfData) is at 1.3-1.6x. Mid-stream, the daemons sit just above 2x, so that ratio is printed and kept in
-    # figures.json, not asserted; the stated tolerance here is on the ground truth: 5 % of the wand length in
-    # position, 1° in rotation (a broken chain — mismatched capture times, wrong intrinsics, lost messages —
-    # gives decimetres or no calibration at all).
+    # Issue 7: within 2x of the central solve on the same observations. Measured (session 2, multi-view
+    # frames by capture time, neighbourhood-adjusted edges every 5 s, full-information fusion): ratios 0.84/0.92,
+    # 0.97/0.95, 1.04/0.89 (translation/rotation) over three runs, the daemons at 0.17-0.34 mm against the central
+    # solve's 0.21-0.33 mm. Also on the ground truth: 5 % of the wand length in position, 1° in rotation (a broken
+    # chain — mismatched capture times, wrong intrinsics, lost messages — gives decimetres or no calibration).
+    assert ratio_t <= 2.0 and ratio_r <= 2.0, figures
     assert s_d[0] <= 0.05 * net.wand_length_m and s_d[1] <= 1.0, s_d
 
 
