@@ -272,7 +272,7 @@ class _ClusterGlue:
         st = self.proto.state(ev.target)
         if st is State.HEAD:
             self.head_own.setdefault(ev.target, MeasurementWindow()).add(t_ms, uv)
-            if self.use_ba:
+            if getattr(self, "use_ba", False):  # the cluster variant's multi-view frames (not cluster-faithful)
                 self.mv_pending.setdefault(t_ms, {})[self.id] = uv
         elif st is State.MEMBER:
             head = self.proto.head_of(ev.target)
@@ -309,7 +309,7 @@ class _ClusterGlue:
             return out
         self.session.setdefault(target, set()).add(k)
         self._collect(k, t_ms, hit[1], uv_k)
-        if self.use_ba:
+        if getattr(self, "use_ba", False):
             self.mv_pending.setdefault(t_ms, {})[k] = uv_k
         return out
 

@@ -34,6 +34,7 @@ class NodeConfig:
     nbhd_ba: bool = True
     nbhd_interval_s: float = 45.0  # at most one neighbourhood adjustment per this interval (≈0.7 s CPU each)
     local_capacity: int = 1000  # multi-view frames kept (own + every neighbour's measurement of the capture)
+    cluster_local_capacity: int = 150  # the same for a cluster head (own + members'): its memory budget is tighter
     local_min_frames: int = 30  # frames shared with posed neighbours before the adjustment replaces the pose graph
     local_ba_interval_s: float = 4.0  # at most one adjustment per this interval
     # broadcasts of estimates: on a change of κ σ, at most every min_interval, at least every heartbeat
@@ -60,9 +61,10 @@ class NodeConfig:
             raise ConfigError(
                 f"pair_capacity ({self.pair_capacity}) must be ≥ min_frames ({self.min_frames})"
             )
-        if self.local_capacity < self.local_min_frames:
+        if min(self.local_capacity, self.cluster_local_capacity) < self.local_min_frames:
             raise ConfigError(
-                f"local_capacity ({self.local_capacity}) must be ≥ local_min_frames ({self.local_min_frames})"
+                f"local_capacity ({self.local_capacity}) and cluster_local_capacity ({self.cluster_local_capacity}) "
+                f"must be ≥ local_min_frames ({self.local_min_frames})"
             )
         if self.faithful_batch < 5:
             raise ConfigError(f"faithful_batch must be ≥ 5, found {self.faithful_batch}")

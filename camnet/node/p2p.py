@@ -101,7 +101,8 @@ class P2PNode(Node):
         # the latest capture time seen (ms): windows expire by capture time, not by the event clock, so a body
         # whose frames reach the node late (a loaded machine, a slow detector) still pairs them
         self.t_cap_ms = -(2**62)
-        self.local = LocalFrames(config.local_capacity, (camera.width, camera.height))
+        cap = config.cluster_local_capacity if config.approach == "cluster" else config.local_capacity
+        self.local = LocalFrames(cap, (camera.width, camera.height))
         self.ba_t_s = -math.inf
         self.ba_ok = False  # the pose is the adjustment's (not the pose graph's)
         self.ba_seen = 0  # local.total_seen at the last adjustment

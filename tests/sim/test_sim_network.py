@@ -64,7 +64,10 @@ def test_p2p_memory_is_bounded_and_offline_memory_grows(ds, p2p):
     for n in p2p.nodes.values():
         owned = sum(1 for k in n.pairs)
         # pair sets + evicted frames waiting to be folded into the edge prior + 1 s measurement windows
-        bound = (2 * (cfg.pair_capacity + EVICT_BATCH) * owned + 2 * 10 * (1 + len(n.nbr))) * 16
+        # + the multi-view frames (≤ local_capacity captures × (own + every neighbour)) and 1 s of pending ones
+        peers = set(n.nbr) | {k for d in n.local.nbr for k in d} | {k for d in n.mv_pending.values() for k in d}
+        bound = (2 * (cfg.pair_capacity + EVICT_BATCH) * owned + 2 * 10 * (1 + len(n.nbr))
+                 + (cfg.local_capacity + 20) * (1 + len(peers))) * 16
         assert p2p.per_node[p2p.ids[n.id]]["peak_memory_bytes"] <= bound
     short = run_network(ds, RunOptions(approach="p2p", radio=RadioConfig(range_m=RANGE_M), steps=600))
     full_pairs = max(len(p) for n in p2p.nodes.values() for p in n.pairs.values())
