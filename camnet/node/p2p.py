@@ -105,8 +105,7 @@ class P2PNode(Node):
         self.local = LocalFrames(cap, (camera.width, camera.height))
         self.ba_t_s = -math.inf
         self.ba_ok = False  # the pose is the adjustment's (not the pose graph's)
-        self.ba_seen = 0  # local.total_seen at the last adjustment
-        self.ba_stats: dict = {}
+        self.ba_stats: dict = {}  # the last own-pose adjustment (diagnostics, persisted)
 
     # ------------------------------------------------------------------------------------------
     def handle(self, event) -> list:
@@ -443,7 +442,6 @@ class P2PNode(Node):
         self.count("local_ba")
         self.T_world, self.cov_world, self.cov_info = res.T_world_cam, res.cov, res.cov_conditional
         self.ba_ok = True
-        self.ba_seen = self.local.total_seen
         self.ba_stats = {"frames": res.n_frames, "rows": res.n_rows, "outlier_rows": res.n_outlier_rows,
                          "sigma_px": res.sigma_px, "rms_px": res.rms_px}
 
@@ -684,7 +682,6 @@ class P2PNode(Node):
                 "local": self.local.to_json(),
                 "ba_t_s": _num(self.ba_t_s),
                 "ba_ok": self.ba_ok,
-                "ba_seen": self.ba_seen,
                 "ba_stats": self.ba_stats,
                 "nb_edges": {str(k): {"T": e.T_i_k.tolist(), "cov": e.cov.tolist(), "n": e.n_frames, "seq": e.seq}
                              for k, e in self.nb_edges.items()},
@@ -731,7 +728,6 @@ class P2PNode(Node):
             self.local = LocalFrames.from_json(d["local"])
         self.ba_t_s = _unnum(d.get("ba_t_s"))
         self.ba_ok = bool(d.get("ba_ok", False))
-        self.ba_seen = int(d.get("ba_seen", 0))
         self.ba_stats = dict(d.get("ba_stats", {}))
         self.nb_edges = {int(k): Edge(mat(e["T"]), mat(e["cov"]), int(e["n"]), int(e["seq"]), True)
                          for k, e in d.get("nb_edges", {}).items()}
