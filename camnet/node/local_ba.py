@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import sparse
 
+from camnet.calib.bundle import tangent_basis
 from camnet.geometry import se3, so3
 from camnet.geometry.camera import PinholeCamera
 from camnet.node import fusion
@@ -127,14 +128,6 @@ class LocalBAFailure(Exception):  # noqa: N818
     pass
 
 
-def _basis(u: np.ndarray) -> np.ndarray:
-    a = np.where(np.abs(u[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
-    b1 = np.cross(u, a)
-    b1 /= np.linalg.norm(b1, axis=1, keepdims=True)
-    b2 = np.cross(u, b1)
-    return np.stack([b1, b2], axis=2)
-
-
 class _Problem:
     """Rows = (frame, camera) observations; camera 0 is the node's own (the only free pose)."""
 
@@ -165,7 +158,7 @@ class _Problem:
         front = np.ones(R, dtype=bool)
         A = np.zeros((R, 4, 6)) if jac else None
         B = np.zeros((R, 4, 5)) if jac else None
-        Bu = _basis(u)
+        Bu = tangent_basis(u)
         for ci, rows in self.groups:
             T_cw = se3.inverse(T_world[ci])
             Rcw, tcw = T_cw[:3, :3], T_cw[:3, 3]

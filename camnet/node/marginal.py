@@ -14,18 +14,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from camnet.calib.bundle import tangent_basis
 from camnet.geometry import se3, so3
 from camnet.geometry.camera import PinholeCamera
 from camnet.geometry.triangulation import triangulate_two_view
-
-
-def _basis(u: np.ndarray) -> np.ndarray:
-    """(n, 3, 2) orthonormal tangent basis of unit vectors u (n, 3)."""
-    a = np.where(np.abs(u[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
-    b1 = np.cross(u, a)
-    b1 /= np.linalg.norm(b1, axis=1, keepdims=True)
-    b2 = np.cross(u, b1)
-    return np.stack([b1, b2], axis=2)
 
 
 def _system(cam_i, cam_k, T_i_k, uv_i, uv_k, m, u, L):
@@ -33,7 +25,7 @@ def _system(cam_i, cam_k, T_i_k, uv_i, uv_k, m, u, L):
     n = len(m)
     T_k_i = se3.inverse(T_i_k)
     R = T_k_i[:3, :3]
-    Bu = _basis(u)
+    Bu = tangent_basis(u)
     h = 0.5 * L
     r = np.empty((n, 8))
     A = np.zeros((n, 8, 6))
