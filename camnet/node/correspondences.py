@@ -16,6 +16,18 @@ MEAS_BYTES = 16  # one measurement tuple as stored and sent (the wire body of a 
 _GRID = 4
 
 
+def crowded_victim(cells: list[int], c: int, rng: np.random.Generator) -> int:
+    """Index of the frame a full, cell-balanced set gives up for a new frame in cell `c`: a uniformly random frame
+    of the most crowded cell, or of `c` itself when adding the new frame would make `c` the most crowded."""
+    counts: dict[int, int] = {}
+    for x in cells:
+        counts[x] = counts.get(x, 0) + 1
+    c_max = max(counts.values())
+    victim_cell = c if counts.get(c, 0) + 1 > c_max else max(counts, key=lambda x: (counts[x], x))
+    members = [j for j, x in enumerate(cells) if x == victim_cell]
+    return members[int(rng.integers(len(members)))]
+
+
 class MeasurementWindow:
     """Recent measurements by capture time (ms): a measurement waits here for its partners, then expires."""
 
@@ -96,14 +108,7 @@ class PairSet:
             self.t_ms.append(t_ms)
             self.cells.append(c)
             return None
-        counts: dict[int, int] = {}
-        for x in self.cells:
-            counts[x] = counts.get(x, 0) + 1
-        c_max = max(counts.values())
-        # the new frame's cell after adding it would be the most crowded: replace inside its own cell
-        victim_cell = c if counts.get(c, 0) + 1 > c_max else max(counts, key=lambda x: (counts[x], x))
-        members = [j for j, x in enumerate(self.cells) if x == victim_cell]
-        j = members[int(rng.integers(len(members)))]
+        j = crowded_victim(self.cells, c, rng)
         evicted = (self.uv_i[j], self.uv_k[j])
         self.uv_i[j], self.uv_k[j], self.t_ms[j], self.cells[j] = uv_i, uv_k, t_ms, c
         return evicted

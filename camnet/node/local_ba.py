@@ -28,6 +28,7 @@ from camnet.calib.bundle import tangent_basis
 from camnet.geometry import se3, so3
 from camnet.geometry.camera import PinholeCamera
 from camnet.node import fusion
+from camnet.node.correspondences import crowded_victim
 
 _GRID = 4
 
@@ -70,13 +71,7 @@ class LocalFrames:
             self.nbr.append(uv_nbr)
             self.cells.append(c)
             return
-        counts: dict[int, int] = {}
-        for x in self.cells:
-            counts[x] = counts.get(x, 0) + 1
-        c_max = max(counts.values())
-        victim = c if counts.get(c, 0) + 1 > c_max else max(counts, key=lambda x: (counts[x], x))
-        members = [j for j, x in enumerate(self.cells) if x == victim]
-        j = members[int(rng.integers(len(members)))]
+        j = crowded_victim(self.cells, c, rng)
         self.t_ms[j], self.own[j], self.nbr[j], self.cells[j] = t_ms, uv_own, uv_nbr, c
 
     def frames_with(self, peers: set[int]) -> tuple[list[np.ndarray], list[dict[int, np.ndarray]]]:
@@ -181,22 +176,25 @@ class _Problem:
         return r, A, B, Bu, front
 
 
+def _ray_midpoints(n_frames: int, views) -> np.ndarray:
+    """Least-squares intersection of rays, per frame: `views` yields (frame index (n,), camera (PinholeCamera),
+    T_world_cam, distorted pixels (n, 2)) groups; returns (n_frames, 3) points in world."""
+    M = np.zeros((n_frames, 3, 3))
+    b = np.zeros((n_frames, 3))
+    for frames, cam, Tw, uv in views:
+        xy = cam.undistort_pixels(uv)
+        d = np.concatenate([xy, np.ones((len(xy), 1))], axis=1) @ Tw[:3, :3].T
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        Pm = np.eye(3) - d[:, :, None] * d[:, None, :]
+        np.add.at(M, frames, Pm)
+        np.add.at(b, frames, Pm @ Tw[:3, 3])
+    return np.linalg.solve(M + 1e-12 * np.eye(3), b[..., None])[..., 0]
+
+
 def _triangulate(prob: _Problem, T_world: list[np.ndarray], cams: list[PinholeCamera]) -> tuple[np.ndarray, ...]:
     """Midpoint (least-squares ray intersection) of each LED over all the frame's cameras."""
-    F = prob.F
-    P = []
-    for led in (0, 1):
-        M = np.zeros((F, 3, 3))
-        b = np.zeros((F, 3))
-        for ci, rows in prob.groups:
-            Tw = T_world[ci]
-            xy = cams[ci].undistort_pixels(prob.uv[rows, led])
-            d = np.concatenate([xy, np.ones((len(rows), 1))], axis=1) @ Tw[:3, :3].T
-            d /= np.linalg.norm(d, axis=1, keepdims=True)
-            Pm = np.eye(3) - d[:, :, None] * d[:, None, :]
-            np.add.at(M, prob.f[rows], Pm)  # groups are per camera: one row per frame at most
-            np.add.at(b, prob.f[rows], Pm @ Tw[:3, 3])
-        P.append(np.linalg.solve(M + 1e-12 * np.eye(3), b[..., None])[..., 0])
+    P = [_ray_midpoints(prob.F, ((prob.f[rows], cams[ci], T_world[ci], prob.uv[rows, led])
+                                 for ci, rows in prob.groups)) for led in (0, 1)]
     d = P[0] - P[1]
     n = np.linalg.norm(d, axis=1, keepdims=True)
     ok = np.isfinite(d).all(axis=1) & (n[:, 0] > 1e-9)
@@ -486,20 +484,9 @@ def neighbourhood_edges(
     # structure: midpoint triangulation of each LED from all its rays at the starting poses
     P = []
     for led in (0, 1):
-        M = np.zeros((n_f, 3, 3))
-        b = np.zeros((n_f, 3))
-        for c in range(len(cams)):
-            sel = (obs.cam == c) & (obs.led == led)
-            if not sel.any():
-                continue
-            Tw = se3.inverse(T_cw[c])
-            xy = cams[c].undistort_pixels(obs.uv[sel])
-            d = np.concatenate([xy, np.ones((len(xy), 1))], axis=1) @ Tw[:3, :3].T
-            d /= np.linalg.norm(d, axis=1, keepdims=True)
-            Pm = np.eye(3) - d[:, :, None] * d[:, None, :]
-            np.add.at(M, obs.frame[sel], Pm)
-            np.add.at(b, obs.frame[sel], Pm @ Tw[:3, 3])
-        P.append(np.linalg.solve(M + 1e-12 * np.eye(3), b[..., None])[..., 0])
+        sels = [(c, (obs.cam == c) & (obs.led == led)) for c in range(len(cams))]
+        P.append(_ray_midpoints(n_f, ((obs.frame[sel], cams[c], se3.inverse(T_cw[c]), obs.uv[sel])
+                                      for c, sel in sels if sel.any())))
     d = P[0] - P[1]
     nrm = np.linalg.norm(d, axis=1, keepdims=True)
     if not (np.isfinite(d).all() and (nrm > 1e-9).all()):
