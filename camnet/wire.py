@@ -419,3 +419,100 @@ class IntrinsicsMsg:
         from camnet.geometry.camera import PinholeCamera
 
         return PinholeCamera(self.width, self.height, self.fx, self.fy, self.cx, self.cy, tuple(self.dist))
+
+
+@register
+@dataclass(frozen=True)
+class FrameCensusMsg:
+    """How many cameras took part in each of the sender's recent multi-view frames (its own sighting and every
+    neighbour's of one capture): the frame's sightings are counted once, by the observer that holds most of them
+    (docs/p2p.md, "Belief propagation"). Entries are (capture time t_ms, count), within 65.5 s after `t0_ms`."""
+
+    TYPE_ID: ClassVar[int] = 0x08
+    _HEAD: ClassVar[struct.Struct] = struct.Struct("<HIH")
+    _ENTRY: ClassVar[struct.Struct] = struct.Struct("<HB")
+
+    sender: int
+    t0_ms: int
+    entries: tuple[tuple[int, int], ...]  # (t_ms, count)
+
+    def pack_body(self) -> bytes:
+        parts = [self._HEAD.pack(self.sender, self.t0_ms & 0xFFFFFFFF, len(self.entries))]
+        for t, n in self.entries:
+            dt = t - self.t0_ms
+            if not 0 <= dt <= 0xFFFF:
+                raise WireError(f"FrameCensusMsg entry {t} ms is not within 65.5 s after t0 {self.t0_ms} ms")
+            parts.append(self._ENTRY.pack(dt, min(n, 255)))
+        return b"".join(parts)
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> FrameCensusMsg:
+        h = cls._HEAD.size
+        if len(body) < h:
+            raise WireError(f"FrameCensusMsg body is {len(body)} bytes, needs ≥ {h}")
+        sender, t0, n = cls._HEAD.unpack(body[:h])
+        if len(body) != h + n * cls._ENTRY.size:
+            raise WireError(f"FrameCensusMsg announces {n} entries but has {len(body) - h} bytes for them")
+        entries = tuple((t0 + dt, c) for dt, c in cls._ENTRY.iter_unpack(body[h:]))
+        return cls(sender, t0, entries)
+
+
+@dataclass(frozen=True)
+class FactorEntry:
+    """One Gaussian message of the sender's neighbourhood factor to `target`'s pose T_cam_world (information
+    form, left perturbation), linearised at the pose `target` broadcast with sequence number `seq`."""
+
+    target: int
+    seq: int
+    info: np.ndarray = field(compare=False)  # 6×6
+    eta: np.ndarray = field(compare=False)  # 6
+
+
+@register
+@dataclass(frozen=True)
+class FactorMsg:
+    """Gaussian belief propagation (docs/p2p.md, "Belief propagation"): the sender's factor's messages to its
+    neighbours' poses, in the frame of camera `reference`."""
+
+    TYPE_ID: ClassVar[int] = 0x09
+    _HEAD: ClassVar[struct.Struct] = struct.Struct("<HHB")
+    _ENTRY: ClassVar[struct.Struct] = struct.Struct("<HH21f6f")
+
+    sender: int
+    reference: int
+    entries: tuple[FactorEntry, ...]
+
+    def pack_body(self) -> bytes:
+        if len(self.entries) > 255:
+            raise WireError("FactorMsg holds at most 255 entries")
+        parts = [self._HEAD.pack(self.sender, self.reference, len(self.entries))]
+        for e in self.entries:
+            eta = np.asarray(e.eta, dtype=float)
+            if not np.isfinite(eta).all():
+                raise WireError("FactorMsg entry has a non-finite information vector")
+            parts.append(self._ENTRY.pack(e.target, e.seq & 0xFFFF, *pack_cov(e.info),
+                                          *np.clip(eta, -_COV_MAX, _COV_MAX)))
+        return b"".join(parts)
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> FactorMsg:
+        h = cls._HEAD.size
+        if len(body) < h:
+            raise WireError(f"FactorMsg body is {len(body)} bytes, needs ≥ {h}")
+        sender, ref, n = cls._HEAD.unpack(body[:h])
+        if len(body) != h + n * cls._ENTRY.size:
+            raise WireError(f"FactorMsg announces {n} entries but has {len(body) - h} bytes for them")
+        entries = []
+        for v in cls._ENTRY.iter_unpack(body[h:]):
+            _finite(v[2:], "FactorMsg")
+            entries.append(FactorEntry(v[0], v[1], unpack_cov(v[2:23]), np.asarray(v[23:29], dtype=float)))
+        return cls(sender, ref, tuple(entries))
+
+
+@register
+@dataclass(frozen=True)
+class VariableMsg(FactorMsg):
+    """Gaussian belief propagation, the other direction: the sender's pose belief without the `target` factor's
+    own message (entry.target = the factor's node), linearised at the sender's broadcast pose `seq`."""
+
+    TYPE_ID: ClassVar[int] = 0x0A

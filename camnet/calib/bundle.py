@@ -360,6 +360,14 @@ class WandBundleAdjuster:
             self.covariance(result, sigma_px=sigma_px)
         return result
 
+    def reduced_camera_system(self, state: BAState, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The Gauss-Newton system of the free cameras with the frames eliminated, at `state` with IRLS weights
+        (unscaled by σ²): S (6C_free × 6C_free) and the right-hand side r, so the cost is ≈ const − rᵀδ + ½ δᵀSδ
+        in the cameras' left perturbations δ (its minimiser δ = S⁻¹r is the Gauss–Newton step)."""
+        U, V, Wp, gc, gf = self._normal_equations(state, weights)
+        S, rhs, _, _ = self._reduced_system(U, V, Wp, gc, gf)
+        return S, rhs
+
     def covariance(self, result: BAResult, sigma_px: float | None = None) -> None:
         """Fill result.cam_cov: σ² (reduced camera matrix)⁻¹ at the solution, λ = 0."""
         e, w = result.residuals, result.weights

@@ -37,6 +37,13 @@ class NodeConfig:
     cluster_local_capacity: int = 150  # the same for a cluster head (own + members'): its memory budget is tighter
     local_min_frames: int = 30  # frames shared with posed neighbours before the adjustment replaces the pose graph
     local_ba_interval_s: float = 4.0  # at most one adjustment per this interval
+    # `gbp` (p2p): Gaussian belief propagation on the network's bundle adjustment, split into one factor per node
+    # (its owned multi-view frames, structure eliminated); a node's pose is its belief once it has one
+    gbp: bool = False
+    gbp_interval_s: float = 10.0  # each node relinearises its factor and sends its messages at most this often
+    gbp_kappa: float = 0.5  # a message is re-sent when it would move the receiver by more than κσ ...
+    gbp_heartbeat_s: float = 60.0  # ... and at least this often (a lost message is repaired)
+    census_interval_s: float = 5.0  # how often a node announces its frames' view counts (FrameCensusMsg)
     # broadcasts of estimates: on a change of κ σ, at most every min_interval, at least every heartbeat
     edge_kappa: float = 1.0
     global_kappa: float = 0.5
@@ -66,6 +73,8 @@ class NodeConfig:
                 f"local_capacity ({self.local_capacity}) and cluster_local_capacity ({self.cluster_local_capacity}) "
                 f"must be ≥ local_min_frames ({self.local_min_frames})"
             )
+        if not (self.gbp_interval_s > 0 and self.census_interval_s > 0 and self.gbp_kappa >= 0):
+            raise ConfigError("gbp_interval_s and census_interval_s must be > 0 and gbp_kappa ≥ 0")
         if self.faithful_batch < 5:
             raise ConfigError(f"faithful_batch must be ≥ 5, found {self.faithful_batch}")
 

@@ -36,8 +36,9 @@ from camnet.node.events import EndOfData, MessageReceived, NeighbourDown, Neighb
 from camnet.node.local_ba import LocalBAFailure, LocalFrames, refine_own_pose, resect_own_pose
 from camnet.node.marginal import EdgePrior, evicted_information
 from camnet.node.node import Node, PoseEstimate, _num, _unnum, mat
-from camnet.node.outputs import Broadcast
+from camnet.node.outputs import Broadcast, Unicast
 
+GBP_MSG_BYTES = 27 * 8 + 128  # Λ (21) and η (6), and the pose they are linearised at
 EVICT_BATCH = 50  # evicted frames are folded into the edge's prior in batches (vectorised; ≤ 50 held)
 
 
@@ -106,6 +107,26 @@ class P2PNode(Node):
         self.ba_t_s = -math.inf
         self.ba_ok = False  # the pose is the adjustment's (not the pose graph's)
         self.ba_stats: dict = {}  # the last own-pose adjustment (diagnostics, persisted)
+        # Gaussian belief propagation (`gbp`, docs/p2p.md "Belief propagation"): view counts of frames; the messages
+        # this node's pose received (factor owner -> (Λ, η, the own T_cam_world they are linearised at)); the last
+        # ones its factor sent (neighbour -> (Λ, η, the neighbour's pose they were linearised at, time)); its
+        # broadcast poses by seq
+        self.use_gbp = config.approach == "p2p" and config.gbp and self.use_ba
+        self.census_best: dict[int, tuple[int, int]] = {}  # t_ms -> (count, -id) of the best other observer
+        self.census_out: list[tuple[int, int]] = []
+        self.census_t_s = -math.inf
+        self.gbp_inbox: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self.gbp_sent: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, float]] = {}
+        # the neighbours' poses' messages to this node's factor (neighbour -> (Λ, η, their broadcast seq)), and
+        # this pose's last messages to the neighbours' factors (factor's node -> (Λ, η, T_cam_world at, time))
+        self.gbp_var_in: dict[int, tuple[np.ndarray, np.ndarray, int]] = {}
+        self.gbp_var_sent: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, float]] = {}
+        self.nbr_lin_hist: dict[int, dict[int, np.ndarray]] = {}  # neighbour -> its broadcast seq -> T_cam_world
+        self.gbp_outbox: list = []  # retractions, sent with the next outputs
+        self.gbp_t_s = -math.inf
+        self.gbp_ok = False  # the pose is the belief's
+        self.gbp_dirty = False
+        self.lin_hist: dict[int, np.ndarray] = {}  # own broadcast seq -> T_cam_world then
 
     # ------------------------------------------------------------------------------------------
     def handle(self, event) -> list:
@@ -146,6 +167,10 @@ class P2PNode(Node):
         self.nbr.pop(k, None)
         self.nbr_pose.pop(k, None)
         self.nb_edges.pop(k, None)
+        for d in (self.gbp_sent, self.gbp_var_in, self.gbp_var_sent, self.nbr_lin_hist):
+            d.pop(k, None)
+        if self.gbp_inbox.pop(k, None) is not None:
+            self.gbp_dirty = True
         if self.edges.pop(k, None) is not None:
             self._update_global(t_s)
 
@@ -262,6 +287,17 @@ class P2PNode(Node):
         if isinstance(msg, wire.GlobalPoseMsg):
             self._on_global(msg, t_s)
             return []
+        if isinstance(msg, wire.FrameCensusMsg):
+            if self.use_gbp:
+                live = self._horizon_ms() - 120_000  # older frames are stored already or gone
+                for t, n in msg.entries:
+                    best = self.census_best.get(t)
+                    if t >= live and (best is None or (n, -msg.sender) > best):
+                        self.census_best[t] = (n, -msg.sender)
+            return []
+        if isinstance(msg, wire.FactorMsg):  # and VariableMsg
+            self._on_factor(msg)
+            return []
         self.count("ignored_type")
         return []
 
@@ -310,6 +346,8 @@ class P2PNode(Node):
             own = d.pop(self.id, None)
             if own is not None and d:
                 self.local.add(t, own, d, self.rng)
+                if self.use_gbp:
+                    self.census_out.append((t, 1 + len(d)))
 
     # -- local calibration -----------------------------------------------------------------------
     def _maybe_estimate(self, k: int, t_s: float) -> None:
@@ -481,6 +519,15 @@ class P2PNode(Node):
         self.nbr_pose[msg.sender] = NeighbourPose(
             msg.reference, msg.T_world_sender, msg.cov, msg.hops, msg.seq
         )
+        if self.use_gbp:  # the poses its messages to this node's factor may be linearised at
+            hist = self.nbr_lin_hist.setdefault(msg.sender, {})
+            if cur is not None and cur.reference != msg.reference:  # its belief propagation starts afresh
+                hist.clear()
+                for d in (self.gbp_var_in, self.gbp_sent, self.gbp_var_sent):
+                    d.pop(msg.sender, None)
+            hist[msg.seq] = se3.inverse(msg.T_world_sender)
+            for q in [q for q in hist if ((msg.seq - q) & 0xFFFF) >= 16]:
+                del hist[q]
         if msg.sender in self.edges or self.use_ba:  # the local adjustment uses every posed neighbour
             self._update_global(t_s)
 
@@ -493,7 +540,7 @@ class P2PNode(Node):
             return
         linked = [k for k in self.edges if k in self.nbr_pose]
         # a pose from the local adjustment (or assigned by a cluster head) holds its reference by itself
-        held = [self.ref] if self.ba_ok else []
+        held = [self.ref] if (self.ba_ok or self.gbp_ok) else []
         new_ref = min([self.id] + held + [self.nbr_pose[k].reference for k in linked])
         old_ref = self.ref
         if self.use_ba:
@@ -501,14 +548,16 @@ class P2PNode(Node):
             lower = [g.reference for k, g in self.nbr_pose.items() if k in self.intr and g.reference < new_ref]
             if lower and self._resect(t_s, min(lower)):
                 new_ref = self.ref
+        if new_ref != old_ref:
+            self._gbp_reset()  # messages and beliefs are in the old reference's frame
         if new_ref == self.id:
             self.ba_ok = False
             self.ref, self.T_world, self.hops = self.id, np.eye(4), 0
             self.cov_world = np.zeros((6, 6))
             self.cov_info = np.zeros((6, 6))
-        elif new_ref != self.ref or not self.ba_ok or (
+        elif new_ref != self.ref or (not self.gbp_ok and (not self.ba_ok or (
             not self.config.local_ba and any(self.nbr_pose[k].reference == new_ref for k in linked)
-        ):
+        ))):
             Cs, fulls, hops = [], [], []
             for k in linked:
                 g = self.nbr_pose[k]
@@ -541,7 +590,10 @@ class P2PNode(Node):
             self._local_adjust(t_s)  # every node (local_ba), or one whose pose came from a resection
         if self.ref != old_ref:
             self.count("reference_changes")
-        if not self.edges and not self.ba_ok:
+        self._consider_global_broadcast()
+
+    def _consider_global_broadcast(self) -> None:
+        if not self.edges and not self.ba_ok and not self.gbp_ok:
             return
         sent = self.global_sent
         if sent is None or sent[0] != self.ref:
@@ -557,7 +609,7 @@ class P2PNode(Node):
 
     # -- output ------------------------------------------------------------------------------------
     def _flush(self, t_s: float) -> list:
-        out = []
+        out, self.gbp_outbox = self.gbp_outbox, []
         gap = self.config.min_interval_s
         for k in sorted(self.pending_edges):
             sent = self.edge_sent.get(k)
@@ -578,9 +630,16 @@ class P2PNode(Node):
             out.append(Broadcast(wire.encode(msg), "global_pose"))
             self.global_sent = (self.ref, self.T_world, self.cov_world, t_s)
             self.pending_global = False
+            if self.use_gbp:  # neighbours' factors cite this pose as the point their messages are linearised at
+                self.lin_hist[self.global_seq] = se3.inverse(self.T_world)
+                for q in [q for q in self.lin_hist if ((self.global_seq - q) & 0xFFFF) >= 32]:
+                    del self.lin_hist[q]
         return out
 
     def _on_tick(self, t_s: float) -> list:
+        out: list = []
+        if self.use_gbp:
+            out += self._gbp_tick(t_s)
         if self.dirty:
             self._recompute_global(t_s)
         if self.use_nbhd and t_s - self.nb_t_s >= self.config.nbhd_interval_s and len(self.local) >= (
@@ -602,13 +661,216 @@ class P2PNode(Node):
             sent = self.edge_sent.get(k)
             if e.owner and sent is not None and t_s - sent[2] >= hb:
                 self.pending_edges.add(k)
-        if (self.edges or self.ba_ok) and self.global_sent is not None and t_s - self.global_sent[3] >= hb:
+        if (self.edges or self.ba_ok or self.gbp_ok) and self.global_sent is not None and (
+            t_s - self.global_sent[3] >= hb
+        ):
             self.pending_global = True
-        return []
+        return out
+
+    # -- Gaussian belief propagation (`gbp`, docs/p2p.md "Belief propagation") ---------------------------------
+    def _gbp_reset(self) -> None:
+        # the neighbours drop what this node's factor told them in the old frame (they may stay in it)
+        for k in list(self.gbp_sent):
+            self._gbp_retract(k, self.ref)
+        for d in (self.gbp_inbox, self.gbp_sent, self.gbp_var_in, self.gbp_var_sent, self.lin_hist,
+                  self.nbr_lin_hist):
+            d.clear()
+        self.gbp_ok = False
+        self.gbp_dirty = False
+
+    def _gbp_tick(self, t_s: float) -> list:
+        out: list = []
+        if self.census_out and t_s - self.census_t_s >= self.config.census_interval_s:
+            self.census_t_s = t_s
+            entries = sorted(self.census_out)
+            self.census_out = []
+            while entries:
+                t0 = entries[0][0]
+                chunk = [e for e in entries[:1000] if e[0] - t0 <= 0xFFFF]
+                entries = entries[len(chunk):]
+                out.append(Broadcast(wire.encode(wire.FrameCensusMsg(self.id, t0, tuple(chunk))), "census"))
+            live = self._horizon_ms() - 120_000
+            kept = set(self.local.t_ms)
+            self.census_best = {t: v for t, v in self.census_best.items() if t >= live or t in kept}
+        if t_s - self.gbp_t_s >= self.config.gbp_interval_s:
+            out += self._gbp_factor(t_s)
+        if self.gbp_dirty:
+            out += self._gbp_update(t_s)
+        return out
+
+    def _owned_frames(self, posed: set[int]) -> list[dict[int, np.ndarray]]:
+        """The multi-view frames this node holds more sightings of than any observing neighbour (ties: the lower
+        ID), restricted to the posed neighbours: each sighting enters one factor."""
+        out = []
+        for t, u, d in zip(self.local.t_ms, self.local.own, self.local.nbr, strict=True):
+            best = self.census_best.get(t)
+            if best is not None and best > (1 + len(d), -self.id):
+                continue
+            views = {k: v for k, v in d.items() if k in posed}
+            if views:
+                views[self.id] = u
+                out.append(views)
+        return out
+
+    def _gbp_incoming(self, k: int, T_cw_k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The message of variable k to this node's factor, at T_cw_k: the reference is held fixed; the own pose
+        sends its belief without this factor's message; a neighbour what it last sent (nothing yet: free)."""
+        from camnet.node import gbp
+
+        if k == self.ref:
+            return gbp.FIXED_INFO * np.eye(6), np.zeros(6)
+        if k == self.id:
+            others = [m for f, m in self.gbp_inbox.items() if f != self.id]
+            L = sum((m[0] for m in others), np.zeros((6, 6)))
+            e = sum((gbp.reexpress(mL, me, T_lin, T_cw_k) for mL, me, T_lin in others), np.zeros(6))
+            return L, e
+        got = self.gbp_var_in.get(k)
+        T_lin = None if got is None else self.nbr_lin_hist.get(k, {}).get(got[2])
+        if T_lin is None:
+            return np.zeros((6, 6)), np.zeros(6)
+        return got[0], gbp.reexpress(got[0], got[1], T_lin, T_cw_k)
+
+    def _gbp_factor(self, t_s: float) -> list:
+        """Relinearise this node's factor at the current poses and send its messages (one unicast per neighbour
+        whose message moved by more than κσ since the last one, or is older than the heartbeat)."""
+        from camnet.node import gbp
+
+        self.gbp_t_s = t_s
+        if not (self.edges or self.ba_ok or self.gbp_ok):
+            return []
+        posed = {k for k, g in self.nbr_pose.items() if g.reference == self.ref and k in self.intr}
+        frames = self._owned_frames(posed)
+        if len(frames) < self.config.local_min_frames:
+            for k in list(self.gbp_sent):
+                self._gbp_retract(k, self.ref)
+            return []
+        T_cw = {k: se3.inverse(self.nbr_pose[k].T_world) for k in posed}
+        T_cw[self.id] = se3.inverse(self.T_world)
+        cams = {k: self.intr[k] for k in posed}
+        cams[self.id] = self.cam
+        try:
+            scope, L, eta, _ = gbp.linearize_factor(cams, frames, T_cw, self.config.wand_length_m,
+                                                    self.config.sigma_px)
+            msgs = gbp.factor_messages(L, eta, [self._gbp_incoming(k, T_cw[k]) for k in scope])
+        except (gbp.FactorError, np.linalg.LinAlgError):
+            self.count("gbp_factor_failures")
+            return []
+        self.count("gbp_factors")
+        for k in [k for k in self.gbp_sent if k not in scope]:
+            self._gbp_retract(k, self.ref)
+        out = []
+        for k, (mL, me) in zip(scope, msgs, strict=True):
+            if k == self.id:
+                self.gbp_inbox[self.id] = (mL, me, T_cw[k])
+                self.gbp_dirty = True
+                continue
+            if k == self.ref:
+                continue  # the reference does not move
+            sent = self.gbp_sent.get(k)
+            if sent is not None and t_s - sent[3] < self.config.gbp_heartbeat_s and not self._gbp_changed(
+                    mL, me, sent[0], gbp.reexpress(sent[0], sent[1], sent[2], T_cw[k]),
+                    gbp.info_cw_from_cov_wc(self.nbr_pose[k].T_world, self.nbr_pose[k].cov)):
+                continue
+            entry = wire.FactorEntry(k, self.nbr_pose[k].seq, mL, me)
+            out.append(Unicast(k, wire.encode(wire.FactorMsg(self.id, self.ref, (entry,))), "factor"))
+            self.gbp_sent[k] = (mL, me, T_cw[k], t_s)
+        return out
+
+    def _gbp_retract(self, k: int, ref: int) -> None:
+        """Tell k to forget this factor's last message: the factor no longer covers k (its frames moved to another
+        owner, were evicted, or k left the reference). A message left standing would pin k where it once was."""
+        self.gbp_sent.pop(k, None)
+        self.gbp_var_in.pop(k, None)
+        entry = wire.FactorEntry(k, 0, np.zeros((6, 6)), np.zeros(6))
+        self.gbp_outbox.append(Unicast(k, wire.encode(wire.FactorMsg(self.id, ref, (entry,))), "factor"))
+        self.count("gbp_retractions")
+
+    def _gbp_changed(self, L_new, e_new, L_old, e_old, belief) -> bool:
+        """Would replacing the old message by the new move the receiver's belief by more than κσ, or change
+        its information by more than a quarter?"""
+        dL = L_new - L_old
+        step = np.linalg.solve(belief + dL + 1e-9 * np.eye(6), e_new - e_old)
+        return bool(step @ (belief @ step) > self.config.gbp_kappa**2
+                    or np.linalg.norm(dL) > 0.25 * max(np.linalg.norm(L_old), 1e-300))
+
+    def _on_factor(self, msg: wire.FactorMsg) -> None:
+        """A factor's message to this node's pose (FactorMsg), or a neighbour pose's message to this node's
+        factor (VariableMsg)."""
+        if not self.use_gbp:
+            return
+        if msg.reference != self.ref:
+            self.count("factor_other_reference")
+            return
+        for e in msg.entries:
+            if e.target != self.id:
+                continue
+            if isinstance(msg, wire.VariableMsg):
+                self.gbp_var_in[msg.sender] = (e.info, e.eta, e.seq)
+                continue
+            if not e.info.any() and not e.eta.any():
+                if self.gbp_inbox.pop(msg.sender, None) is not None:  # a retraction
+                    self.gbp_var_sent.pop(msg.sender, None)
+                    self.gbp_dirty = True
+                continue
+            T_lin = self.lin_hist.get(e.seq)
+            if T_lin is None:
+                self.count("factor_unknown_pose")  # linearised at a pose this node no longer remembers
+                continue
+            self.gbp_inbox[msg.sender] = (e.info, e.eta, T_lin)
+            self.gbp_dirty = True
+
+    def _gbp_update(self, t_s: float) -> list:
+        """The own pose from the messages: the belief's mean (one Newton step of the network's adjustment as the
+        messages see it), its covariance the belief's; then the pose's messages to the factors that sent one."""
+        from camnet.node import gbp
+
+        self.gbp_dirty = False
+        if self.ref == self.id:
+            return []  # the reference stays where it is
+        T_now = se3.inverse(self.T_world)
+        L = sum(m[0] for m in self.gbp_inbox.values()) + 1e-6 * np.eye(6)
+        e = sum((gbp.reexpress(mL, me, T_lin, T_now) for mL, me, T_lin in self.gbp_inbox.values()), np.zeros(6))
+        try:
+            delta = np.linalg.solve(L, e)
+            cov_cw = np.linalg.inv(L)
+        except np.linalg.LinAlgError:
+            return []
+        if not (np.isfinite(delta).all() and np.trace(cov_cw[:3, :3]) < 0.1**2
+                and np.trace(cov_cw[3:, 3:]) < np.radians(1.0) ** 2):
+            return []  # not anchored to the reference yet: the pose graph's pose stands
+        T_cw = se3.exp(delta) @ T_now
+        self.T_world = se3.inverse(T_cw)
+        self.cov_world = gbp.cov_wc_from_info_cw(self.T_world, L)
+        self.cov_info = self.cov_world
+        if not self.gbp_ok:
+            self.count("gbp_takeovers")
+        self.gbp_ok = True
+        self.ba_ok = False
+        self._consider_global_broadcast()
+        # the pose's message to each factor: the belief without that factor's own message, expressed at the pose
+        # last broadcast (the factor's node knows it by its sequence number)
+        T_b = self.lin_hist.get(self.global_seq) if self.global_sent is not None else None
+        if T_b is None:
+            return []
+        e_b = e - L @ delta  # the belief's η at T_cw (0), carried to the broadcast pose next
+        out = []
+        for f, (mL, me, T_lin) in self.gbp_inbox.items():
+            if f == self.id:
+                continue
+            vL = L - mL
+            ve = gbp.reexpress(L, e_b, T_cw, T_b) - gbp.reexpress(mL, me, T_lin, T_b)
+            sent = self.gbp_var_sent.get(f)
+            if sent is not None and t_s - sent[3] < self.config.gbp_heartbeat_s and not self._gbp_changed(
+                    vL, ve, sent[0], gbp.reexpress(sent[0], sent[1], sent[2], T_b), L):
+                continue
+            entry = wire.FactorEntry(f, self.global_seq, vL, ve)
+            out.append(Unicast(f, wire.encode(wire.VariableMsg(self.id, self.ref, (entry,))), "factor"))
+            self.gbp_var_sent[f] = (vL, ve, T_b, t_s)
+        return out
 
     # -- reporting ---------------------------------------------------------------------------------
     def estimates(self) -> dict[int, PoseEstimate]:
-        if (not self.edges and not self.ba_ok) or (self.ref == self.id and not self.nbr_pose):
+        if (not self.edges and not self.ba_ok and not self.gbp_ok) or (self.ref == self.id and not self.nbr_pose):
             return {}
         return {self.id: PoseEstimate(self.ref, self.T_world.copy(), self.cov_world.copy(), self.hops)}
 
@@ -618,7 +880,11 @@ class P2PNode(Node):
         if not self.deferred:
             n += 2 * sum(len(p) for p in self.pairs.values())
             n += 2 * sum(len(v) for v in self.pending_evict.values())
-        return n * MEAS_BYTES
+        gbp_msgs = len(self.gbp_inbox) + len(self.gbp_sent) + len(self.gbp_var_in) + len(self.gbp_var_sent)
+        poses = len(self.lin_hist) + sum(len(h) for h in self.nbr_lin_hist.values())
+        # a message is 27 numbers and the 4×4 pose it is linearised at; a census entry two numbers
+        gbp_bytes = gbp_msgs * GBP_MSG_BYTES + poses * 128 + len(self.census_best) * 16 + len(self.census_out) * 16
+        return n * MEAS_BYTES + gbp_bytes
 
     # -- persistence -------------------------------------------------------------------------------
     def snapshot(self) -> dict:
@@ -687,9 +953,49 @@ class P2PNode(Node):
                              for k, e in self.nb_edges.items()},
                 "nb_t_s": _num(self.nb_t_s),
                 "t_cap_ms": self.t_cap_ms,
+                "gbp": self._gbp_to_json(),
             }
         )
         return d
+
+    def _gbp_to_json(self) -> dict:
+        def msgs(d):
+            return {str(k): [v[0].tolist(), v[1].tolist(), *[x.tolist() if isinstance(x, np.ndarray) else x
+                                                             for x in v[2:]]] for k, v in d.items()}
+
+        return {
+            "census_best": [[t, n, m] for t, (n, m) in self.census_best.items()],
+            "census_out": [list(e) for e in self.census_out],
+            "census_t_s": _num(self.census_t_s),
+            "inbox": msgs(self.gbp_inbox),
+            "sent": msgs(self.gbp_sent),
+            "var_in": msgs(self.gbp_var_in),
+            "var_sent": msgs(self.gbp_var_sent),
+            "lin_hist": {str(q): T.tolist() for q, T in self.lin_hist.items()},
+            "nbr_lin_hist": {str(k): {str(q): T.tolist() for q, T in h.items()} for k, h in self.nbr_lin_hist.items()},
+            "t_s": _num(self.gbp_t_s),
+            "ok": self.gbp_ok,
+            "dirty": self.gbp_dirty,
+        }
+
+    def _gbp_from_json(self, g: dict) -> None:
+        def msgs(d, n_arrays):
+            return {int(k): (mat(v[0]), np.asarray(v[1], dtype=float),
+                             *[mat(x) if j < n_arrays else x for j, x in enumerate(v[2:])])
+                    for k, v in d.items()}
+
+        self.census_best = {int(t): (int(n), int(m)) for t, n, m in g["census_best"]}
+        self.census_out = [(int(t), int(n)) for t, n in g["census_out"]]
+        self.census_t_s = _unnum(g["census_t_s"])
+        self.gbp_inbox = msgs(g["inbox"], 1)
+        self.gbp_sent = {k: (*v[:3], float(v[3])) for k, v in msgs(g["sent"], 1).items()}
+        self.gbp_var_in = {k: (v[0], v[1], int(v[2])) for k, v in msgs(g["var_in"], 0).items()}
+        self.gbp_var_sent = {k: (*v[:3], float(v[3])) for k, v in msgs(g["var_sent"], 1).items()}
+        self.lin_hist = {int(q): mat(T) for q, T in g["lin_hist"].items()}
+        self.nbr_lin_hist = {int(k): {int(q): mat(T) for q, T in h.items()} for k, h in g["nbr_lin_hist"].items()}
+        self.gbp_t_s = _unnum(g["t_s"])
+        self.gbp_ok = bool(g["ok"])
+        self.gbp_dirty = bool(g["dirty"])
 
     def _restore(self, d: dict) -> None:
         self.ended = bool(d["ended"])
@@ -733,5 +1039,7 @@ class P2PNode(Node):
                          for k, e in d.get("nb_edges", {}).items()}
         self.nb_t_s = _unnum(d.get("nb_t_s"))
         self.t_cap_ms = int(d.get("t_cap_ms", -(2**62)))
+        if "gbp" in d:
+            self._gbp_from_json(d["gbp"])
         if not math.isfinite(self.last_t_s):
             self.last_t_s = 0.0

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from camnet.node.p2p import EVICT_BATCH
+from camnet.node.p2p import EVICT_BATCH, GBP_MSG_BYTES
 from camnet.sim.network import RunOptions, dataset_from_scenario, run_network
 from camnet.transport.memory import RadioConfig
 
@@ -56,7 +56,22 @@ def test_p2p_calibrates_every_camera_with_a_vision_path(ds, p2p):
 
 def test_p2p_estimate_traffic_stays_below_measurement_traffic(p2p):
     k = p2p.summary["bits_sent_by_kind"]
-    assert k["pair_estimate"] + k["global_pose"] < k["measurement"]
+    estimates = sum(v for kind, v in k.items() if kind not in ("measurement", "intrinsics"))
+    assert estimates < k["measurement"]
+
+
+def test_belief_propagation_over_neighbourhood_factors_beats_the_pose_graph_on_tiny8(ds, p2p):
+    """docs/p2p.md, gbp: the same run with the joint factors exchanged — measured 36.6 → 14.3 mm, 0.37 → 0.15°
+    (and 14.2 → 4.3 mm at 10 m range, one hop); its messages stay below the measurement traffic."""
+    g = run_network(ds, RunOptions(approach="p2p", radio=RadioConfig(range_m=RANGE_M), node={"gbp": True}))
+    s, s0 = g.summary, p2p.summary
+    assert s["cameras_calibrated"] == s0["cameras_calibrated"]
+    assert s["translation_rmse_m"] < 0.6 * s0["translation_rmse_m"]
+    assert s["rotation_rmse_deg"] < 0.6 * s0["rotation_rmse_deg"]
+    assert 0.2 < s["mean_nees"] / 6.0 < 6.0
+    k = s["bits_sent_by_kind"]
+    assert 0 < k["factor"] + k["census"] < k["measurement"]
+    assert sum(n.counters.get("gbp_takeovers", 0) for n in g.nodes.values()) >= s["cameras_calibrated"] - 1
 
 
 def test_p2p_memory_is_bounded_and_offline_memory_grows(ds, p2p):
@@ -66,8 +81,11 @@ def test_p2p_memory_is_bounded_and_offline_memory_grows(ds, p2p):
         # pair sets + evicted frames waiting to be folded into the edge prior + 1 s measurement windows
         # + the multi-view frames (≤ local_capacity captures × (own + every neighbour)) and 1 s of pending ones
         peers = set(n.nbr) | {k for d in n.local.nbr for k in d} | {k for d in n.mv_pending.values() for k in d}
+        # + belief propagation: ≤ 4 messages per neighbour, 16 poses each remembered, view counts of the kept
+        # frames and of the last 2 minutes' (10 Hz)
         bound = (2 * (cfg.pair_capacity + EVICT_BATCH) * owned + 2 * 10 * (1 + len(n.nbr))
                  + (cfg.local_capacity + 20) * (1 + len(peers))) * 16
+        bound += 4 * (1 + len(peers)) * GBP_MSG_BYTES + 16 * (1 + len(peers)) * 128 + (cfg.local_capacity + 1300) * 16
         assert p2p.per_node[p2p.ids[n.id]]["peak_memory_bytes"] <= bound
     short = run_network(ds, RunOptions(approach="p2p", radio=RadioConfig(range_m=RANGE_M), steps=600))
     full_pairs = max(len(p) for n in p2p.nodes.values() for p in n.pairs.values())

@@ -1,0 +1,145 @@
+"""Gaussian belief propagation over neighbourhood factors (docs/p2p.md, "Belief propagation"). Pure numerics.
+
+The network's bundle adjustment is a sum of factors, one per node: the node's *owned* multi-view frames (those
+in which it holds more of the sightings than any observing neighbour, so every sighting counts once) with the
+wand structure eliminated, a Gaussian over the poses of the node and the neighbours in those frames. To first
+order their sum is the central solve's reduced camera system restricted to what one-hop radio can gather.
+
+Variables are the cameras' poses T_cam_world with left perturbations ξ = [ρ, φ] (the bundle adjuster's
+convention), beliefs and messages in information form (Λ, η) in the tangent space at a linearisation point:
+the Gaussian exp(−½ ξᵀΛξ + ηᵀξ), mean Λ⁻¹η. When the point moves by δ (T ← exp(δ) T) a message is carried
+along to first order: η ← η − Λδ.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from camnet.geometry import se3
+from camnet.geometry.camera import PinholeCamera
+
+FIXED_INFO = 1e12  # information of a pose held fixed (the reference camera)
+
+
+class FactorError(RuntimeError):
+    pass
+
+
+def linearize_factor(
+    cams: dict[int, PinholeCamera],
+    frames: list[dict[int, np.ndarray]],
+    T_cw: dict[int, np.ndarray],
+    wand_length_m: float,
+    sigma_px: float | None,
+) -> tuple[list[int], np.ndarray, np.ndarray, float]:
+    """The factor of `frames` ({camera: uv (2, 2)} each, ≥ 2 views) at the poses T_cw (T_cam_world): the wand of
+    each frame re-fitted to those poses (wand length exact, Huber weights), then eliminated. Returns the scope
+    (camera ids, sorted), Λ (6n × 6n), η (6n) and σ in px."""
+    from camnet.calib.bundle import BAState, WandBundleAdjuster
+    from camnet.node.local_ba import _ray_midpoints
+
+    scope = sorted({k for f in frames for k in f})
+    obs = _observations(frames, {k: j for j, k in enumerate(scope)})
+    n_f = len(frames)
+    cam_list = [cams[k] for k in scope]
+    T = np.stack([T_cw[k] for k in scope])
+    P = []
+    for led in (0, 1):
+        sels = [(c, (obs.cam == c) & (obs.led == led)) for c in range(len(scope))]
+        P.append(_ray_midpoints(n_f, ((obs.frame[sel], cam_list[c], se3.inverse(T[c]), obs.uv[sel])
+                                      for c, sel in sels if sel.any())))
+    d = P[0] - P[1]
+    nrm = np.linalg.norm(d, axis=1, keepdims=True)
+    if not (np.isfinite(d).all() and (nrm > 1e-9).all()):
+        raise FactorError("wands do not triangulate at the neighbours' poses")
+    try:
+        fit = WandBundleAdjuster(cam_list, obs, n_f, wand_length_m, set(range(len(scope))))
+        st = fit.solve(BAState(T, 0.5 * (P[0] + P[1]), d / nrm), sigma_px=sigma_px, max_iterations=4,
+                       compute_covariance=False)
+        S, rhs = WandBundleAdjuster(cam_list, obs, n_f, wand_length_m, set()).reduced_camera_system(
+            st.state, st.weights)
+    except np.linalg.LinAlgError as exc:
+        raise FactorError("singular wand fit") from exc
+    s2 = st.sigma_px**2
+    if not (np.isfinite(S).all() and np.isfinite(rhs).all()):
+        raise FactorError("non-finite factor")
+    return scope, 0.5 * (S + S.T) / s2, rhs / s2, float(st.sigma_px)
+
+
+def _observations(frames: list[dict[int, np.ndarray]], index: dict[int, int]):
+    """The bundle adjuster's rows for `frames`, cameras numbered by `index`."""
+    from camnet.calib.bundle import WandObservations
+
+    rc, rf, rl, ruv = [], [], [], []
+    for n_f, views in enumerate(frames):
+        for k, uv in views.items():
+            for led in (0, 1):
+                rc.append(index[k])
+                rf.append(n_f)
+                rl.append(led)
+                ruv.append(uv[led])
+    return WandObservations(np.asarray(rc), np.asarray(rf), np.asarray(rl), np.asarray(ruv, dtype=float))
+
+
+def factor_messages(
+    info: np.ndarray, eta: np.ndarray, incoming: list[tuple[np.ndarray, np.ndarray]]
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The factor's message to each of its n variables: the factor times every other variable's incoming message,
+    marginalised onto that variable (Schur complement)."""
+    n = len(incoming)
+    L = info.copy()
+    e = eta.copy()
+    for j, (Lj, ej) in enumerate(incoming):
+        s = slice(6 * j, 6 * j + 6)
+        L[s, s] += Lj
+        e[s] += ej
+    out = []
+    for j, (Lj, ej) in enumerate(incoming):
+        s = slice(6 * j, 6 * j + 6)
+        a = np.arange(6 * j, 6 * j + 6)
+        r = np.r_[0:6 * j, 6 * j + 6:6 * n]
+        Laa = L[s, s] - Lj
+        ea = e[s] - ej
+        if not len(r):
+            out.append((_sym(Laa), ea))
+            continue
+        Lrr = L[np.ix_(r, r)] + 1e-12 * max(float(np.abs(np.diag(L)).max()), 1.0) * np.eye(len(r))
+        Lar = L[np.ix_(a, r)]
+        X = np.linalg.solve(Lrr, np.c_[Lar.T, e[r]])
+        out.append((_sym(Laa - Lar @ X[:, :6]), ea - Lar @ X[:, 6]))
+    return out
+
+
+def reexpress(info: np.ndarray, eta: np.ndarray, T_from: np.ndarray, T_to: np.ndarray) -> np.ndarray:
+    """η of a message linearised at T_from, carried to T_to (first order)."""
+    delta = se3.log(T_to @ se3.inverse(T_from))
+    return eta - info @ delta
+
+
+def psd(L: np.ndarray) -> np.ndarray:
+    """The positive semi-definite part (an incoming message that is a difference of two may not be)."""
+    w, V = np.linalg.eigh(_sym(L))
+    return _sym((V * np.maximum(w, 0.0)) @ V.T)
+
+
+def info_cw_from_cov_wc(T_world_cam: np.ndarray, cov_wc: np.ndarray) -> np.ndarray:
+    """Information of T_cam_world from the covariance of T_world_cam (both left perturbations):
+    T_cw = T̄_cw exp(−ξ) = exp(−Ad(T̄_cw) ξ) T̄_cw. A zero covariance (a pose held fixed) gives FIXED_INFO."""
+    cov_wc = _sym(np.asarray(cov_wc, dtype=float))
+    if np.trace(cov_wc) < 1e-18:
+        return FIXED_INFO * np.eye(6)
+    A = se3.adjoint(se3.inverse(T_world_cam))
+    w, V = np.linalg.eigh(_sym(A @ cov_wc @ A.T))
+    return _sym((V / np.maximum(w, 1e-24)) @ V.T)
+
+
+def cov_wc_from_info_cw(T_world_cam: np.ndarray, info_cw: np.ndarray) -> np.ndarray:
+    """The inverse of info_cw_from_cov_wc."""
+    Ainv = se3.adjoint(T_world_cam)
+    w, V = np.linalg.eigh(_sym(info_cw))
+    cov_cw = (V / np.maximum(w, 1e-30)) @ V.T
+    return _sym(Ainv @ cov_cw @ Ainv.T)
+
+
+def _sym(S: np.ndarray) -> np.ndarray:
+    return 0.5 * (S + S.T)

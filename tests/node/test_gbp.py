@@ -1,0 +1,194 @@
+"""Gaussian belief propagation over neighbourhood factors (camnet.node.gbp, the p2p node's `gbp` option): the message
+algebra against exact marginals, a factor against the scenario's ground truth, and the node's handling of
+censuses and factor messages by events."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from camnet import wire
+from camnet.geometry import se3
+from camnet.geometry.camera import PinholeCamera
+from camnet.node import gbp
+from camnet.node.config import NodeConfig
+from camnet.node.events import MessageReceived, OwnMeasurement, Tick
+from camnet.node.node import make_node
+from camnet.node.outputs import Broadcast
+from camnet.sim.scenarios import build_scenario
+
+CAM = PinholeCamera(640, 480, 500.0, 500.0, 319.5, 239.5)
+
+
+def _spd(rng, n):
+    A = rng.normal(size=(n, n))
+    return A @ A.T + n * np.eye(n)
+
+
+def test_messages_on_a_tree_give_the_exact_marginals():
+    """A chain x0 — x1 — x2 of 6-dof variables with a prior on x0: belief propagation is exact on a tree."""
+    rng = np.random.default_rng(3)
+    factors = {"p": ([0], _spd(rng, 6), rng.normal(size=6)), "a": ([0, 1], _spd(rng, 12), rng.normal(size=12)),
+               "b": ([1, 2], _spd(rng, 12), rng.normal(size=12))}
+    Lj = np.zeros((18, 18))
+    ej = np.zeros(18)
+    for scope, L, e in factors.values():
+        idx = np.concatenate([np.arange(6 * v, 6 * v + 6) for v in scope])
+        Lj[np.ix_(idx, idx)] += L
+        ej[idx] += e
+    mean = np.linalg.solve(Lj, ej)
+    cov = np.linalg.inv(Lj)
+    msg = {(f, v): (np.zeros((6, 6)), np.zeros(6)) for f, (scope, _, _) in factors.items() for v in scope}
+    for _ in range(4):
+        belief = {v: [np.zeros((6, 6)), np.zeros(6)] for v in range(3)}
+        for (_, v), (L, e) in msg.items():
+            belief[v][0] = belief[v][0] + L
+            belief[v][1] = belief[v][1] + e
+        new = {}
+        for f, (scope, L, e) in factors.items():
+            inc = [(belief[v][0] - msg[(f, v)][0], belief[v][1] - msg[(f, v)][1]) for v in scope]
+            for v, m in zip(scope, gbp.factor_messages(L, e, inc), strict=True):
+                new[(f, v)] = m
+        msg = new
+    for v in range(3):
+        L = sum(m[0] for (_, w), m in msg.items() if w == v)
+        e = sum(m[1] for (_, w), m in msg.items() if w == v)
+        s = slice(6 * v, 6 * v + 6)
+        np.testing.assert_allclose(np.linalg.solve(L, e), mean[s], atol=1e-9)
+        np.testing.assert_allclose(np.linalg.inv(L), cov[s, s], atol=1e-9)
+
+
+def test_covariance_conversion_is_the_first_order_map_of_the_inverse_pose():
+    rng = np.random.default_rng(1)
+    T_wc = se3.exp(rng.normal(size=6))
+    cov = np.linalg.inv(_spd(rng, 6)) * 1e-4
+    info = gbp.info_cw_from_cov_wc(T_wc, cov)
+    np.testing.assert_allclose(gbp.cov_wc_from_info_cw(T_wc, info), cov, rtol=1e-8, atol=1e-16)
+    # T_wc = exp(ξ) T̄_wc  ⇒  T_cw = exp(ξ') T̄_cw with ξ' = −Ad(T̄_cw) ξ, so Λ_cw = (Ad Σ Adᵀ)⁻¹
+    xi = 1e-6 * rng.normal(size=6)
+    xi_cw = se3.log(se3.inverse(se3.exp(xi) @ T_wc) @ T_wc)
+    A = se3.adjoint(se3.inverse(T_wc))
+    np.testing.assert_allclose(xi_cw, -A @ xi, rtol=1e-4, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.inv(info), A @ cov @ A.T, rtol=1e-8, atol=1e-16)
+    assert np.allclose(gbp.info_cw_from_cov_wc(T_wc, np.zeros((6, 6))), gbp.FIXED_INFO * np.eye(6))
+
+
+@pytest.fixture(scope="module")
+def world():
+    sc = build_scenario("tiny8", 0, {"wand.duration_s": 120.0})
+    obs, _ = sc.observations()
+    f = {}
+    for c in sc.camera_ids:
+        m = obs.camera_id == c
+        f[int(c)] = {round(t * 1000): np.stack([a, b]) for t, a, b in zip(obs.timestamp[m], obs.uv1[m],
+                                                                         obs.uv2[m], strict=True)
+                     if np.isfinite([*a, *b]).all()}
+    return sc, f
+
+
+def test_a_factor_pulls_a_displaced_pose_to_the_bundle_adjustment_optimum(world):
+    """The factor of four cameras' frames, linearised with camera 3 displaced by 3 cm / 0.6° and the other three
+    held at the truth (FIXED_INFO): three Gauss-Newton steps take camera 3 to the full bundle adjustment's
+    solution on the same frames (< 0.05 mm), and that is within its covariance of the truth."""
+    from camnet.calib.bundle import BAState, WandBundleAdjuster
+    from camnet.node.local_ba import _ray_midpoints
+
+    sc, f = world
+    ids = [0, 1, 2, 3]
+    times = sorted(set().union(*(f[k].keys() for k in ids)))
+    frames = [v for v in ({k: f[k][t] for k in ids if t in f[k]} for t in times) if len(v) >= 2]
+    cams = {k: sc.intrinsics[str(k)] for k in ids}
+    truth = {k: se3.inverse(sc.T_world_cam[str(k)]) for k in ids}  # T_cam_world
+    T = dict(truth)
+    T[3] = se3.exp(np.array([0.02, -0.015, 0.015, 0.006, -0.004, 0.005])) @ truth[3]
+    for _ in range(3):
+        scope, L, eta, sigma = gbp.linearize_factor(cams, frames, T, sc.wand_length_m, None)
+        assert scope == ids
+        held = L.copy()
+        for j in range(3):
+            held[6 * j:6 * j + 6, 6 * j:6 * j + 6] += gbp.FIXED_INFO * np.eye(6)
+        T[3] = se3.exp(np.linalg.solve(held, eta)[18:24]) @ T[3]
+    assert abs(sigma - sc.config.sigma_px) < 0.2 * sc.config.sigma_px  # σ estimated at the last linearisation
+    # the same problem solved by the central engine
+    obs = gbp._observations(frames, {k: k for k in ids})
+    T0 = np.stack([T[k] for k in ids])
+    P = [_ray_midpoints(len(frames), ((obs.frame[s], cams[c], se3.inverse(T0[c]), obs.uv[s])
+                                      for c in ids for s in [(obs.cam == c) & (obs.led == led)] if s.any()))
+         for led in (0, 1)]
+    d = P[0] - P[1]
+    ba = WandBundleAdjuster([cams[k] for k in ids], obs, len(frames), sc.wand_length_m, {0, 1, 2})
+    res = ba.solve(BAState(T0, 0.5 * (P[0] + P[1]), d / np.linalg.norm(d, axis=1, keepdims=True)))
+    gap = se3.log(T[3] @ se3.inverse(res.state.T_cam_world[3]))
+    assert np.linalg.norm(gap[:3]) < 5e-5 and np.linalg.norm(gap[3:]) < 1e-6
+    err = se3.log(T[3] @ se3.inverse(truth[3]))
+    assert err @ np.linalg.solve(res.cam_cov[3], err) < 22.46  # χ²(6) 99.9 %
+
+
+def _uv(x: float) -> tuple[float, float, float, float]:
+    return (100.0 + x, 120.0, 300.0 + x, 140.0)
+
+
+def test_the_census_decides_which_node_counts_a_frame():
+    """Node 1 announces how many cameras took part in each matured frame; a frame in which a neighbour holds
+    more sightings is that neighbour's to count, not node 1's."""
+    node = make_node(1, CAM, NodeConfig(approach="p2p", gbp=True), np.random.default_rng(0))
+    out = []
+    for j, t_ms in enumerate((1000, 1100)):
+        out += node.handle(OwnMeasurement(t_ms / 1000.0, t_ms / 1000.0, np.array(_uv(j)).reshape(2, 2)))
+        out += node.handle(MessageReceived(t_ms / 1000.0 + 0.01, 2, wire.encode(wire.Measurement(2, t_ms, _uv(5)))))
+    out += node.handle(OwnMeasurement(3.0, 3.0, np.array(_uv(9)).reshape(2, 2)))  # moves the capture horizon on
+    for t in (3.5, 9.0):
+        out += node.handle(Tick(t))
+    census = [wire.decode(o.payload) for o in out if isinstance(o, Broadcast) and o.kind == "census"]
+    assert [c.entries for c in census] == [((1000, 2), (1100, 2))]
+    assert len(node._owned_frames({2})) == 2
+    node.handle(MessageReceived(9.5, 3, wire.encode(wire.FrameCensusMsg(3, 1100, ((1100, 3),)))))
+    owned = node._owned_frames({2})
+    assert len(owned) == 1 and np.allclose(owned[0][1], np.array(_uv(0)).reshape(2, 2))
+    # a tie goes to the lower ID: node 0's count of 2 takes frame 1000 from node 1
+    node.handle(MessageReceived(9.6, 0, wire.encode(wire.FrameCensusMsg(0, 1000, ((1000, 2),)))))
+    assert node._owned_frames({2}) == []
+
+
+def test_factor_messages_are_used_only_at_a_pose_the_node_broadcast():
+    node = make_node(1, CAM, NodeConfig(approach="p2p", gbp=True), np.random.default_rng(0))
+    entry = wire.FactorEntry(1, 7, np.eye(6), np.zeros(6))
+    node.handle(MessageReceived(1.0, 2, wire.encode(wire.FactorMsg(2, 1, (entry,)))))
+    assert node.counters.get("factor_unknown_pose") == 1  # seq 7 was never broadcast
+    node.handle(MessageReceived(1.1, 2, wire.encode(wire.FactorMsg(2, 0, (entry,)))))
+    assert node.counters.get("factor_other_reference") == 1  # node 1 is not in camera 0's frame
+    other = wire.FactorEntry(5, 7, np.eye(6), np.zeros(6))
+    node.handle(MessageReceived(1.2, 2, wire.encode(wire.FactorMsg(2, 1, (other,)))))
+    assert node.gbp_inbox == {}
+
+
+def test_malformed_census_and_factor_messages_are_counted_and_dropped():
+    node = make_node(1, CAM, NodeConfig(approach="p2p", gbp=True), np.random.default_rng(0))
+    good = wire.encode(wire.FactorMsg(2, 1, (wire.FactorEntry(1, 0, np.eye(6), np.zeros(6)),)))
+    census = wire.encode(wire.FrameCensusMsg(2, 0, ((0, 2), (5, 3))))
+    node.handle(Tick(0.0))  # the start-up announcement
+    for bad in (good[:-3], census[:-1], census + b"\x00"):
+        assert node.handle(MessageReceived(1.0, 2, bad)) == []
+    assert node.counters["malformed"] == 3
+    with pytest.raises(wire.WireError):
+        wire.encode(wire.FrameCensusMsg(2, 0, ((70_000, 2),)))
+
+
+def test_a_node_in_the_middle_of_belief_propagation_restores_from_its_snapshot():
+    """A daemon restarted mid-run resumes the messages, censuses and remembered poses exactly."""
+    import json
+
+    from camnet.node.node import Node
+    from camnet.sim.network import RunOptions, dataset_from_scenario, run_network
+
+    res = run_network(dataset_from_scenario("tiny8", 0, {"wand.duration_s": 50.0}),
+                      RunOptions(approach="p2p", node={"gbp": True}, settle_s=5.0))
+    node = max(res.nodes.values(), key=lambda n: len(n.gbp_inbox) + len(n.gbp_var_in))
+    assert node.gbp_inbox and node.gbp_var_in and node.census_best and node.nbr_lin_hist
+    twin = Node.restore(json.loads(json.dumps(node.snapshot())))
+    assert json.dumps(twin.snapshot(), sort_keys=True) == json.dumps(node.snapshot(), sort_keys=True)
+    t = node.last_t_s
+    for ev in (Tick(t + 0.5), Tick(t + 30.0)):
+        a, b = node.handle(ev), twin.handle(ev)
+        assert [o.payload for o in a] == [o.payload for o in b]
+    assert np.allclose(node.T_world, twin.T_world)
