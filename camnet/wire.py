@@ -421,6 +421,16 @@ class IntrinsicsMsg:
         return PinholeCamera(self.width, self.height, self.fx, self.fy, self.cx, self.cy, tuple(self.dist))
 
 
+def _head_and_entries(head: struct.Struct, entry: struct.Struct, body: bytes, name: str):
+    """A fixed header whose last field is the entry count, then that many fixed-size entries."""
+    if len(body) < head.size:
+        raise WireError(f"{name} body is {len(body)} bytes, needs ≥ {head.size}")
+    h = head.unpack(body[:head.size])
+    if len(body) != head.size + h[-1] * entry.size:
+        raise WireError(f"{name} announces {h[-1]} entries but has {len(body) - head.size} bytes for them")
+    return h, entry.iter_unpack(body[head.size:])
+
+
 @register
 @dataclass(frozen=True)
 class FrameCensusMsg:
@@ -447,14 +457,8 @@ class FrameCensusMsg:
 
     @classmethod
     def unpack_body(cls, body: bytes) -> FrameCensusMsg:
-        h = cls._HEAD.size
-        if len(body) < h:
-            raise WireError(f"FrameCensusMsg body is {len(body)} bytes, needs ≥ {h}")
-        sender, t0, n = cls._HEAD.unpack(body[:h])
-        if len(body) != h + n * cls._ENTRY.size:
-            raise WireError(f"FrameCensusMsg announces {n} entries but has {len(body) - h} bytes for them")
-        entries = tuple((t0 + dt, c) for dt, c in cls._ENTRY.iter_unpack(body[h:]))
-        return cls(sender, t0, entries)
+        (sender, t0, _), rows = _head_and_entries(cls._HEAD, cls._ENTRY, body, "FrameCensusMsg")
+        return cls(sender, t0, tuple((t0 + dt, c) for dt, c in rows))
 
 
 @dataclass(frozen=True)
@@ -496,14 +500,9 @@ class FactorMsg:
 
     @classmethod
     def unpack_body(cls, body: bytes) -> FactorMsg:
-        h = cls._HEAD.size
-        if len(body) < h:
-            raise WireError(f"FactorMsg body is {len(body)} bytes, needs ≥ {h}")
-        sender, ref, n = cls._HEAD.unpack(body[:h])
-        if len(body) != h + n * cls._ENTRY.size:
-            raise WireError(f"FactorMsg announces {n} entries but has {len(body) - h} bytes for them")
+        (sender, ref, _), rows = _head_and_entries(cls._HEAD, cls._ENTRY, body, cls.__name__)
         entries = []
-        for v in cls._ENTRY.iter_unpack(body[h:]):
+        for v in rows:
             _finite(v[2:], "FactorMsg")
             entries.append(FactorEntry(v[0], v[1], unpack_cov(v[2:23]), np.asarray(v[23:29], dtype=float)))
         return cls(sender, ref, tuple(entries))

@@ -67,6 +67,14 @@ class Observations:
         order = np.lexsort((self.camera_id, self.timestamp))
         return self.subset(order)
 
+    def wand_frames(self) -> dict[str, dict[int, np.ndarray]]:
+        """The sightings with both LEDs, per camera and capture time in ms: {camera: {t_ms: (2, 2) [LED1, LED2]}}."""
+        out: dict[str, dict[int, np.ndarray]] = {c: {} for c in self.camera_ids}
+        ok = np.isfinite(self.uv1).all(axis=1) & np.isfinite(self.uv2).all(axis=1)
+        for c, t, a, b in zip(self.camera_id[ok], self.timestamp[ok], self.uv1[ok], self.uv2[ok], strict=True):
+            out[str(c)][round(t * 1000)] = np.stack([a, b])
+        return out
+
 
 def _parse_float(text: str, *, path: Path, line: int, column: str, allow_empty: bool) -> float:
     text = text.strip()

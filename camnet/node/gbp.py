@@ -36,25 +36,19 @@ def linearize_factor(
     each frame re-fitted to those poses (wand length exact, Huber weights), then eliminated. Returns the scope
     (camera ids, sorted), Λ (6n × 6n), η (6n) and σ in px."""
     from camnet.calib.bundle import BAState, WandBundleAdjuster
-    from camnet.node.local_ba import _ray_midpoints
+    from camnet.node.local_ba import wand_start
 
     scope = sorted({k for f in frames for k in f})
     obs = _observations(frames, {k: j for j, k in enumerate(scope)})
     n_f = len(frames)
     cam_list = [cams[k] for k in scope]
     T = np.stack([T_cw[k] for k in scope])
-    P = []
-    for led in (0, 1):
-        sels = [(c, (obs.cam == c) & (obs.led == led)) for c in range(len(scope))]
-        P.append(_ray_midpoints(n_f, ((obs.frame[sel], cam_list[c], se3.inverse(T[c]), obs.uv[sel])
-                                      for c, sel in sels if sel.any())))
-    d = P[0] - P[1]
-    nrm = np.linalg.norm(d, axis=1, keepdims=True)
-    if not (np.isfinite(d).all() and (nrm > 1e-9).all()):
+    wand = wand_start(obs, cam_list, T, n_f)
+    if wand is None:
         raise FactorError("wands do not triangulate at the neighbours' poses")
     try:
         fit = WandBundleAdjuster(cam_list, obs, n_f, wand_length_m, set(range(len(scope))))
-        st = fit.solve(BAState(T, 0.5 * (P[0] + P[1]), d / nrm), sigma_px=sigma_px, max_iterations=4,
+        st = fit.solve(BAState(T, *wand), sigma_px=sigma_px, max_iterations=4,
                        compute_covariance=False)
         S, rhs = WandBundleAdjuster(cam_list, obs, n_f, wand_length_m, set()).reduced_camera_system(
             st.state, st.weights)

@@ -176,6 +176,22 @@ class _Problem:
         return r, A, B, Bu, front
 
 
+def wand_start(obs, cams: list[PinholeCamera], T_cw: np.ndarray, n_frames: int):
+    """The bundle adjuster's starting wands: each LED triangulated (ray midpoints) from all its sightings at the
+    poses T_cw (T_cam_world by camera index of `obs`, a WandObservations), as (midpoints, unit directions LED2 →
+    LED1); None if a wand does not triangulate there."""
+    P = []
+    for led in (0, 1):
+        sels = [(c, (obs.cam == c) & (obs.led == led)) for c in range(len(cams))]
+        P.append(_ray_midpoints(n_frames, ((obs.frame[sel], cams[c], se3.inverse(T_cw[c]), obs.uv[sel])
+                                           for c, sel in sels if sel.any())))
+    d = P[0] - P[1]
+    nrm = np.linalg.norm(d, axis=1, keepdims=True)
+    if not (np.isfinite(d).all() and (nrm > 1e-9).all()):
+        return None
+    return 0.5 * (P[0] + P[1]), d / nrm
+
+
 def _ray_midpoints(n_frames: int, views) -> np.ndarray:
     """Least-squares intersection of rays, per frame: `views` yields (frame index (n,), camera (PinholeCamera),
     T_world_cam, distorted pixels (n, 2)) groups; returns (n_frames, 3) points in world."""
@@ -481,19 +497,12 @@ def neighbourhood_edges(
     if n_f < min_frames:
         raise LocalBAFailure(f"{n_f} frames with a neighbour, need {min_frames}")
     obs = WandObservations(np.asarray(rc), np.asarray(rf), np.asarray(rl), np.asarray(ruv, dtype=float))
-    # structure: midpoint triangulation of each LED from all its rays at the starting poses
-    P = []
-    for led in (0, 1):
-        sels = [(c, (obs.cam == c) & (obs.led == led)) for c in range(len(cams))]
-        P.append(_ray_midpoints(n_f, ((obs.frame[sel], cams[c], se3.inverse(T_cw[c]), obs.uv[sel])
-                                      for c, sel in sels if sel.any())))
-    d = P[0] - P[1]
-    nrm = np.linalg.norm(d, axis=1, keepdims=True)
-    if not (np.isfinite(d).all() and (nrm > 1e-9).all()):
+    wand = wand_start(obs, cams, T_cw, n_f)
+    if wand is None:
         raise LocalBAFailure("wands do not triangulate at the starting edges")
     try:
         ba = WandBundleAdjuster(cams, obs, n_f, wand_length_m, {0})
-        res = ba.solve(BAState(T_cw, 0.5 * (P[0] + P[1]), d / nrm), sigma_px=sigma_px, max_iterations=30)
+        res = ba.solve(BAState(T_cw, *wand), sigma_px=sigma_px, max_iterations=30)
     except np.linalg.LinAlgError as exc:
         raise LocalBAFailure("singular neighbourhood adjustment") from exc
     if res.cam_cov is None or not np.isfinite(res.state.T_cam_world).all():

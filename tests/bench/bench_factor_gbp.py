@@ -18,27 +18,18 @@ import argparse
 import pickle
 import sys
 import time
-from collections import deque
 from pathlib import Path
 
 import numpy as np
 
-from camnet.calib.bundle import BAState, WandBundleAdjuster, WandObservations
+from camnet.calib.bundle import BAState, WandBundleAdjuster
 from camnet.geometry import se3
+from camnet.node import gbp
+from camnet.node.local_ba import wand_start
 from camnet.sim.scenarios import build_scenario
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bench_pose_graph import edges_of
-
-
-def per_camera_frames(sc):
-    obs, _ = sc.observations()
-    f = {}
-    for c in sc.camera_ids:
-        m = obs.camera_id == c
-        f[c] = {round(t * 1000): np.stack([a, b]) for t, a, b in zip(obs.timestamp[m], obs.uv1[m], obs.uv2[m],
-                                                                    strict=True) if np.isfinite([*a, *b]).all()}
-    return f
+from bench_pose_graph import chain_init, edges_of
 
 
 def owned_factors(sc, f, range_m, capacity, rng, ownership="lowest"):
@@ -75,67 +66,10 @@ def _cover(f, ids, nbrs, k, t):
     return sum(1 for j in [k, *nbrs[k]] if t in f[ids[j]])
 
 
-def build_problem(sc, frames_list, scope):
-    """WandObservations over the cameras `scope` (list of global indices) for the given frames."""
-    idx = {g: k for k, g in enumerate(scope)}
-    rc, rf, rl, ruv = [], [], [], []
-    for n_f, views in enumerate(frames_list):
-        for g, uv in views.items():
-            for led in (0, 1):
-                rc.append(idx[g])
-                rf.append(n_f)
-                rl.append(led)
-                ruv.append(uv[led])
-    obs = WandObservations(np.asarray(rc), np.asarray(rf), np.asarray(rl), np.asarray(ruv, dtype=float))
-    cams = [sc.intrinsics[sc.camera_ids[g]] for g in scope]
-    return cams, obs, len(frames_list)
-
-
-def triangulate(cams, obs, n_f, T_cw):
-    from camnet.node.local_ba import _ray_midpoints
-    P = []
-    for led in (0, 1):
-        sels = [(c, (obs.cam == c) & (obs.led == led)) for c in range(len(cams))]
-        P.append(_ray_midpoints(n_f, ((obs.frame[sel], cams[c], se3.inverse(T_cw[c]), obs.uv[sel])
-                                      for c, sel in sels if sel.any())))
-    dvec = P[0] - P[1]
-    return 0.5 * (P[0] + P[1]), dvec / np.linalg.norm(dvec, axis=1, keepdims=True)
-
-
-class Factor:
-    def __init__(self, sc, frames, sigma_px):
-        self.scope = sorted({g for v in frames for g in v})
-        cams, obs, n_f = build_problem(sc, frames, self.scope)
-        self.L = sc.wand_length_m
-        self.struct = WandBundleAdjuster(cams, obs, n_f, self.L, set(range(len(self.scope))))
-        self.full = WandBundleAdjuster(cams, obs, n_f, self.L, set())
-        self.cams, self.obs, self.n_f = cams, obs, n_f
-        self.sigma = sigma_px
-        self.m = self.u = None
-
-    def linearize(self, T_cw_global):
-        T_cw = np.stack([T_cw_global[g] for g in self.scope])
-        if self.m is None:
-            self.m, self.u = triangulate(self.cams, self.obs, self.n_f, T_cw)
-        st = self.struct.solve(BAState(T_cw, self.m, self.u), sigma_px=self.sigma, max_iterations=4,
-                               compute_covariance=False)
-        self.m, self.u = st.state.m, st.state.u
-        U, V, Wp, gc, gf = self.full._normal_equations(st.state, st.weights)
-        S, rhs, _, _ = self.full._reduced_system(U, V, Wp, gc, gf)
-        return S / self.sigma**2, rhs / self.sigma**2
-
-
-def schur_to(Lam, eta, k):
-    """Marginal (info form) of block k of a joint Gaussian in information form."""
-    n = Lam.shape[0] // 6
-    a = np.arange(6 * k, 6 * k + 6)
-    r = np.concatenate([np.arange(6 * q, 6 * q + 6) for q in range(n) if q != k]) if n > 1 else np.zeros(0, int)
-    if not len(r):
-        return Lam, eta
-    Lrr = Lam[np.ix_(r, r)]
-    Lar = Lam[np.ix_(a, r)]
-    X = np.linalg.solve(Lrr, np.c_[Lar.T, eta[r]])
-    return Lam[np.ix_(a, a)] - Lar @ X[:, :6], eta[a] - Lar @ X[:, 6]
+def problem(sc, frames_list, scope):
+    """The bundle adjuster's cameras and rows for `frames_list` over the cameras `scope` (global indices)."""
+    obs = gbp._observations(frames_list, {g: k for k, g in enumerate(scope)})
+    return [sc.intrinsics[sc.camera_ids[g]] for g in scope], obs, len(frames_list)
 
 
 def rmse(T_cw, truth_cw):
@@ -159,7 +93,7 @@ def main() -> None:
     n = len(ids)
     ref = se3.inverse(sc.T_world_cam[ids[0]])
     truth_cw = [se3.inverse(ref @ sc.T_world_cam[c]) for c in ids]
-    f = per_camera_frames(sc)
+    f = sc.observations()[0].wand_frames()
     t0 = time.perf_counter()
     factors_frames, _ = owned_factors(sc, f, a.range_m, a.capacity, np.random.default_rng(0),
                                            a.ownership)
@@ -172,33 +106,21 @@ def main() -> None:
         edges = edges_of(sc, a.range_m, 40)
         if a.cache:
             a.cache.write_bytes(pickle.dumps(edges))
-    adj: dict[int, dict] = {i: {} for i in range(n)}
-    for (i, j), (Tij, _) in edges.items():
-        adj[i][j] = Tij
-        adj[j][i] = se3.inverse(Tij)
-    chain = {0: np.eye(4)}
-    q = deque([0])
-    while q:
-        i = q.popleft()
-        for k, Tik in adj[i].items():
-            if k not in chain:
-                chain[k] = chain[i] @ Tik
-                q.append(k)
+    chain = chain_init(edges, n, np.eye(4))
     T = {g: se3.inverse(chain[g]) for g in range(n)}
     print(f"chain init {rmse(T, truth_cw)[0] * 1e3:.1f} mm")
     # the optimum of the same data: one adjustment over every owned frame
     allframes = [v for fr in factors_frames.values() for v in fr]
-    cams, obs, n_f = build_problem(sc, allframes, list(range(n)))
+    cams, obs, n_f = problem(sc, allframes, list(range(n)))
     T_cw0 = np.stack([T[g] for g in range(n)])
-    m0, u0 = triangulate(cams, obs, n_f, T_cw0)
     t0 = time.perf_counter()
     res = WandBundleAdjuster(cams, obs, n_f, sc.wand_length_m, {0}).solve(
-        BAState(T_cw0, m0, u0), sigma_px=sc.config.sigma_px, compute_covariance=False)
+        BAState(T_cw0, *wand_start(obs, cams, T_cw0, n_f)), sigma_px=sc.config.sigma_px, compute_covariance=False)
     opt = rmse(res.state.T_cam_world, truth_cw)
     print(f"optimum of the owned frames: {opt[0] * 1e3:.2f} mm / {opt[1]:.4f}° ({time.perf_counter() - t0:.0f} s)")
-    F = {i: Factor(sc, fr, sc.config.sigma_px) for i, fr in factors_frames.items()}
-    prior_L = {g: np.eye(6) * (1e12 if g == 0 else 1.0) for g in range(n)}
-    msg = {(i, g): (np.zeros((6, 6)), np.zeros(6)) for i, fac in F.items() for g in fac.scope}
+    cam_of = {g: sc.intrinsics[c] for g, c in enumerate(ids)}
+    prior_L = {g: np.eye(6) * (gbp.FIXED_INFO if g == 0 else 1.0) for g in range(n)}
+    msg: dict = {}
     for it in range(1, a.iterations + 1):
         t0 = time.perf_counter()
         belief = {g: [prior_L[g].copy(), np.zeros(6)] for g in range(n)}
@@ -206,23 +128,12 @@ def main() -> None:
             belief[g][0] += L
             belief[g][1] += e
         new = {}
-        for i, fac in F.items():
-            Lf, ef = fac.linearize(T)
-            for k, g in enumerate(fac.scope):
-                bL, be = belief[g]
-                mL, me = msg[(i, g)]
-                s = np.arange(6 * k, 6 * k + 6)
-                Lf[np.ix_(s, s)] += bL - mL
-                ef[s] += be - me
-            for k, g in enumerate(fac.scope):
-                bL, be = belief[g]
-                mL, me = msg[(i, g)]
-                s = np.arange(6 * k, 6 * k + 6)
-                L2, e2 = Lf.copy(), ef.copy()
-                L2[np.ix_(s, s)] -= bL - mL
-                e2[s] -= be - me
-                nL, ne = schur_to(L2, e2, k)
-                nL = 0.5 * (nL + nL.T)
+        for i, frames in factors_frames.items():
+            scope, Lf, ef, _ = gbp.linearize_factor(cam_of, frames, T, sc.wand_length_m, sc.config.sigma_px)
+            zero = (np.zeros((6, 6)), np.zeros(6))
+            old_msgs = [msg.get((i, g), zero) for g in scope]
+            incoming = [(belief[g][0] - m[0], belief[g][1] - m[1]) for g, m in zip(scope, old_msgs, strict=True)]
+            for g, (nL, ne), (mL, me) in zip(scope, gbp.factor_messages(Lf, ef, incoming), old_msgs, strict=True):
                 if a.damping:
                     ne = (1 - a.damping) * ne + a.damping * me
                     nL = (1 - a.damping) * nL + a.damping * mL

@@ -30,13 +30,8 @@ from camnet.sim.scenarios import build_scenario
 
 
 def edges_of(sc, range_m: float, min_frames: int) -> dict:
-    obs, _ = sc.observations()
     ids = list(sc.camera_ids)
-    f = {}
-    for c in ids:
-        m = obs.camera_id == c
-        f[c] = {round(t * 1000): np.stack([a, b]) for t, a, b in zip(obs.timestamp[m], obs.uv1[m], obs.uv2[m],
-                                                                    strict=True) if np.isfinite([*a, *b]).all()}
+    f = sc.observations()[0].wand_frames()
     centre = {c: sc.T_world_cam[c][:3, 3] for c in ids}
     edges = {}
     for i, a in enumerate(ids):
@@ -52,6 +47,23 @@ def edges_of(sc, range_m: float, min_frames: int) -> dict:
                 continue
             edges[(i, j)] = (est.T_cam_i_cam_k, est.cov)
     return edges
+
+
+def chain_init(edges: dict, n: int, T_world_0: np.ndarray) -> dict:
+    """T_world_cam of every camera reached from camera 0 along a breadth-first chain of the edges."""
+    adj: dict[int, dict] = {i: {} for i in range(n)}
+    for (i, j), (Tij, _) in edges.items():
+        adj[i][j] = Tij
+        adj[j][i] = se3.inverse(Tij)
+    chain = {0: T_world_0}
+    q = deque([0])
+    while q:
+        i = q.popleft()
+        for k, Tik in adj[i].items():
+            if k not in chain:
+                chain[k] = chain[i] @ Tik
+                q.append(k)
+    return chain
 
 
 def rmse(T: dict, truth: list) -> tuple[float, float]:
@@ -117,14 +129,7 @@ def main() -> None:
     for (i, j), (Tij, cov) in edges.items():
         adj[i][j] = (Tij, cov)
         adj[j][i] = (se3.inverse(Tij), se3.inverse_cov(Tij, cov))
-    chain = {0: truth[0]}
-    q = deque([0])
-    while q:
-        i = q.popleft()
-        for k, (Tik, _) in adj[i].items():
-            if k not in chain:
-                chain[k] = chain[i] @ Tik
-                q.append(k)
+    chain = chain_init(edges, n, truth[0])
     opt = rmse(exact_optimum(edges, chain, n), truth)
     print(f"chain initialisation {rmse(chain, truth)[0] * 1e3:.1f} mm; exact pose-graph optimum "
           f"{opt[0] * 1e3:.1f} mm / {opt[1]:.3f}°")

@@ -76,14 +76,7 @@ def test_covariance_conversion_is_the_first_order_map_of_the_inverse_pose():
 @pytest.fixture(scope="module")
 def world():
     sc = build_scenario("tiny8", 0, {"wand.duration_s": 120.0})
-    obs, _ = sc.observations()
-    f = {}
-    for c in sc.camera_ids:
-        m = obs.camera_id == c
-        f[int(c)] = {round(t * 1000): np.stack([a, b]) for t, a, b in zip(obs.timestamp[m], obs.uv1[m],
-                                                                         obs.uv2[m], strict=True)
-                     if np.isfinite([*a, *b]).all()}
-    return sc, f
+    return sc, {int(c): d for c, d in sc.observations()[0].wand_frames().items()}
 
 
 def test_a_factor_pulls_a_displaced_pose_to_the_bundle_adjustment_optimum(world):
@@ -91,7 +84,7 @@ def test_a_factor_pulls_a_displaced_pose_to_the_bundle_adjustment_optimum(world)
     held at the truth (FIXED_INFO): three Gauss-Newton steps take camera 3 to the full bundle adjustment's
     solution on the same frames (< 0.05 mm), and that is within its covariance of the truth."""
     from camnet.calib.bundle import BAState, WandBundleAdjuster
-    from camnet.node.local_ba import _ray_midpoints
+    from camnet.node.local_ba import wand_start
 
     sc, f = world
     ids = [0, 1, 2, 3]
@@ -112,12 +105,8 @@ def test_a_factor_pulls_a_displaced_pose_to_the_bundle_adjustment_optimum(world)
     # the same problem solved by the central engine
     obs = gbp._observations(frames, {k: k for k in ids})
     T0 = np.stack([T[k] for k in ids])
-    P = [_ray_midpoints(len(frames), ((obs.frame[s], cams[c], se3.inverse(T0[c]), obs.uv[s])
-                                      for c in ids for s in [(obs.cam == c) & (obs.led == led)] if s.any()))
-         for led in (0, 1)]
-    d = P[0] - P[1]
     ba = WandBundleAdjuster([cams[k] for k in ids], obs, len(frames), sc.wand_length_m, {0, 1, 2})
-    res = ba.solve(BAState(T0, 0.5 * (P[0] + P[1]), d / np.linalg.norm(d, axis=1, keepdims=True)))
+    res = ba.solve(BAState(T0, *wand_start(obs, [cams[k] for k in ids], T0, len(frames))))
     gap = se3.log(T[3] @ se3.inverse(res.state.T_cam_world[3]))
     assert np.linalg.norm(gap[:3]) < 5e-5 and np.linalg.norm(gap[3:]) < 1e-6
     err = se3.log(T[3] @ se3.inverse(truth[3]))

@@ -20,13 +20,7 @@ CHI2_6_999 = 22.46
 @pytest.fixture(scope="module")
 def world():
     sc = build_scenario("tiny8", 0, {"wand.duration_s": 120.0})
-    obs, _ = sc.observations()
-    f = {}
-    for c in sc.camera_ids:
-        m = obs.camera_id == c
-        f[c] = {round(t * 1000): np.stack([a, b]) for t, a, b in zip(obs.timestamp[m], obs.uv1[m], obs.uv2[m],
-                                                                    strict=True) if np.isfinite([*a, *b]).all()}
-    return sc, f
+    return sc, sc.observations()[0].wand_frames()
 
 
 def _frames(sc, f, own, n=250, seed=0):
