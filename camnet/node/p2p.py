@@ -30,7 +30,7 @@ import numpy as np
 
 from camnet import wire
 from camnet.geometry import se3
-from camnet.node import fusion
+from camnet.node import fusion, gbp
 from camnet.node.correspondences import MEAS_BYTES, MeasurementWindow, PairSet
 from camnet.node.events import EndOfData, MessageReceived, NeighbourDown, NeighbourUp, OwnMeasurement, Tick
 from camnet.node.local_ba import LocalBAFailure, LocalFrames, refine_own_pose, resect_own_pose
@@ -715,8 +715,6 @@ class P2PNode(Node):
     def _gbp_incoming(self, k: int, T_cw_k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The message of variable k to this node's factor, at T_cw_k: the reference is held fixed; the own pose
         sends its belief without this factor's message; a neighbour what it last sent (nothing yet: free)."""
-        from camnet.node import gbp
-
         if k == self.ref:
             return gbp.FIXED_INFO * np.eye(6), np.zeros(6)
         if k == self.id:
@@ -733,8 +731,6 @@ class P2PNode(Node):
     def _gbp_factor(self, t_s: float) -> list:
         """Relinearise this node's factor at the current poses and send its messages (one unicast per neighbour
         whose message moved by more than κσ since the last one, or is older than the heartbeat)."""
-        from camnet.node import gbp
-
         self.gbp_t_s = t_s
         if not (self.edges or self.ba_ok or self.gbp_ok):
             return []
@@ -822,8 +818,6 @@ class P2PNode(Node):
     def _gbp_update(self, t_s: float) -> list:
         """The own pose from the messages: the belief's mean (one Newton step of the network's adjustment as the
         messages see it), its covariance the belief's; then the pose's messages to the factors that sent one."""
-        from camnet.node import gbp
-
         self.gbp_dirty = False
         if self.ref == self.id:
             return []  # the reference stays where it is
