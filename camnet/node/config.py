@@ -41,6 +41,7 @@ class NodeConfig:
     # (its owned multi-view frames, structure eliminated); a node's pose is its belief once it has one
     gbp: bool = False
     gbp_interval_s: float = 10.0  # each node relinearises its factor and sends its messages at most this often
+    gbp_alpha: float = 0.5  # factor messages scaled by this (< 1 offsets loopy belief propagation's overcounting)
     gbp_kappa: float = 0.5  # a message is re-sent when it would move the receiver by more than κσ ...
     gbp_heartbeat_s: float = 60.0  # ... and at least this often (a lost message is repaired)
     census_interval_s: float = 5.0  # how often a node announces its frames' view counts (FrameCensusMsg)
@@ -73,8 +74,11 @@ class NodeConfig:
                 f"local_capacity ({self.local_capacity}) and cluster_local_capacity ({self.cluster_local_capacity}) "
                 f"must be ≥ local_min_frames ({self.local_min_frames})"
             )
-        if not (self.gbp_interval_s > 0 and self.census_interval_s > 0 and self.gbp_kappa >= 0):
-            raise ConfigError("gbp_interval_s and census_interval_s must be > 0 and gbp_kappa ≥ 0")
+        if not (self.gbp_interval_s > 0 and self.census_interval_s > 0 and self.gbp_kappa >= 0
+                and 0 < self.gbp_alpha <= 1):
+            raise ConfigError("gbp_interval_s and census_interval_s must be > 0, gbp_kappa ≥ 0 and gbp_alpha in "
+                              f"(0, 1], found {self.gbp_interval_s}, {self.census_interval_s}, {self.gbp_kappa}, "
+                              f"{self.gbp_alpha}")
         if self.faithful_batch < 5:
             raise ConfigError(f"faithful_batch must be ≥ 5, found {self.faithful_batch}")
 

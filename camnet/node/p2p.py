@@ -755,7 +755,9 @@ class P2PNode(Node):
         for k in [k for k in self.gbp_sent if k not in scope]:
             self._gbp_retract(k, self.ref)
         out = []
+        a = self.config.gbp_alpha
         for k, (mL, me) in zip(scope, msgs, strict=True):
+            mL, me = a * mL, a * me
             if k == self.id:
                 self.gbp_inbox[self.id] = (mL, me, T_cw[k])
                 self.gbp_dirty = True

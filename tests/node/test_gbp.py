@@ -181,3 +181,12 @@ def test_a_node_in_the_middle_of_belief_propagation_restores_from_its_snapshot()
         a, b = node.handle(ev), twin.handle(ev)
         assert [o.payload for o in a] == [o.payload for o in b]
     assert np.allclose(node.T_world, twin.T_world)
+
+
+@pytest.mark.parametrize("bad", [{"gbp_alpha": 0.0}, {"gbp_alpha": 1.5}, {"gbp_interval_s": 0.0},
+                                 {"census_interval_s": -1.0}, {"gbp_kappa": -0.1}])
+def test_belief_propagation_parameters_are_checked(bad):
+    from camnet.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="gbp_alpha in"):
+        NodeConfig(**bad)
