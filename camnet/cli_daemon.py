@@ -184,6 +184,17 @@ def free_ports(n: int) -> list[int]:
             s.close()
 
 
+def _toml_value(v) -> str:
+    """A scalar as TOML writes it (Python's repr of True, None or a string is not TOML)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)  # a TOML basic string: double quotes, backslash escapes
+    raise InputError(f"cannot write {v!r} ({type(v).__name__}) as a TOML value")
+
+
 @dataclass
 class LocalNetwork:
     """Daemons as separate processes on loopback: each a Zenoh router listening on its own port and linked to
@@ -241,9 +252,9 @@ class LocalNetwork:
             "[radio]", f"overhead_bytes = {self.overhead_bytes}", "",
         ]
         if self.node_params:
-            lines += ["[node_params]"] + [f"{k} = {v!r}" for k, v in self.node_params.items()] + [""]
+            lines += ["[node_params]"] + [f"{k} = {_toml_value(v)}" for k, v in self.node_params.items()] + [""]
         if i in self.budgets:
-            lines += ["[budget]"] + [f"{k} = {v!r}" for k, v in self.budgets[i].items()] + [""]
+            lines += ["[budget]"] + [f"{k} = {_toml_value(v)}" for k, v in self.budgets[i].items()] + [""]
         self.config_path(i).write_text("\n".join(lines))
 
     def start(self, i: int) -> subprocess.Popen:
