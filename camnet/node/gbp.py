@@ -36,10 +36,10 @@ def linearize_factor(
     each frame re-fitted to those poses (wand length exact, Huber weights), then eliminated. Returns the scope
     (camera ids, sorted), Λ (6n × 6n), η (6n) and σ in px."""
     from camnet.calib.bundle import BAState, WandBundleAdjuster
-    from camnet.node.local_ba import wand_start
+    from camnet.node.local_ba import frame_observations, wand_start
 
     scope = sorted({k for f in frames for k in f})
-    obs = _observations(frames, {k: j for j, k in enumerate(scope)})
+    obs = frame_observations(frames, {k: j for j, k in enumerate(scope)})
     n_f = len(frames)
     cam_list = [cams[k] for k in scope]
     T = np.stack([T_cw[k] for k in scope])
@@ -58,21 +58,6 @@ def linearize_factor(
     if not (np.isfinite(S).all() and np.isfinite(rhs).all()):
         raise FactorError("non-finite factor")
     return scope, 0.5 * (S + S.T) / s2, rhs / s2, float(st.sigma_px)
-
-
-def _observations(frames: list[dict[int, np.ndarray]], index: dict[int, int]):
-    """The bundle adjuster's rows for `frames`, cameras numbered by `index`."""
-    from camnet.calib.bundle import WandObservations
-
-    rc, rf, rl, ruv = [], [], [], []
-    for n_f, views in enumerate(frames):
-        for k, uv in views.items():
-            for led in (0, 1):
-                rc.append(index[k])
-                rf.append(n_f)
-                rl.append(led)
-                ruv.append(uv[led])
-    return WandObservations(np.asarray(rc), np.asarray(rf), np.asarray(rl), np.asarray(ruv, dtype=float))
 
 
 def factor_messages(

@@ -176,6 +176,25 @@ class _Problem:
         return r, A, B, Bu, front
 
 
+_OWN = -1  # the own camera's key in a neighbourhood's frames (neighbours are keyed by node ID ≥ 0)
+
+
+def frame_observations(frames: list[dict[int, np.ndarray]], index: dict[int, int]):
+    """The bundle adjuster's rows (WandObservations) for multi-view frames ({camera: uv (2, 2)} each), cameras
+    numbered by `index`, frames by their order."""
+    from camnet.calib.bundle import WandObservations
+
+    rc, rf, rl, ruv = [], [], [], []
+    for n_f, views in enumerate(frames):
+        for k, uv in views.items():
+            for led in (0, 1):
+                rc.append(index[k])
+                rf.append(n_f)
+                rl.append(led)
+                ruv.append(uv[led])
+    return WandObservations(np.asarray(rc), np.asarray(rf), np.asarray(rl), np.asarray(ruv, dtype=float))
+
+
 def wand_start(obs, cams: list[PinholeCamera], T_cw: np.ndarray, n_frames: int):
     """The bundle adjuster's starting wands: each LED triangulated (ray midpoints) from all its sightings at the
     poses T_cw (T_cam_world by camera index of `obs`, a WandObservations), as (midpoints, unit directions LED2 →
@@ -468,7 +487,7 @@ def neighbourhood_edges(
     A frame seen by five cameras is triangulated once from all five, so each edge draws on the wand as the
     others see it: on cube50 a pose graph of these edges has its optimum at 10.5–16.5 mm (1000–300 frames per
     node) where the two-view edges' is at 24.7 mm (tests/bench/bench_pose_graph.py)."""
-    from camnet.calib.bundle import BAState, WandBundleAdjuster, WandObservations
+    from camnet.calib.bundle import BAState, WandBundleAdjuster
 
     counts: dict[int, int] = {}
     for d in nbr_uv:
@@ -481,22 +500,15 @@ def neighbourhood_edges(
     index = {k: j + 1 for j, k in enumerate(peers)}
     cams = [cam_own] + [nbr_cams[k] for k in peers]
     T_cw = np.stack([np.eye(4)] + [se3.inverse(T_own_k[k]) for k in peers])  # world = the own camera
-    rc, rf, rl, ruv = [], [], [], []
-    n_f = 0
+    frames = []
     for u, d in zip(own_uv, nbr_uv, strict=True):
-        views = [(0, u)] + [(index[k], v) for k, v in d.items() if k in index]
-        if len(views) < 2:
-            continue
-        for c, v in views:
-            for led in (0, 1):
-                rc.append(c)
-                rf.append(n_f)
-                rl.append(led)
-                ruv.append(v[led])
-        n_f += 1
+        views = {k: v for k, v in d.items() if k in index}
+        if views:
+            frames.append({_OWN: u, **views})
+    n_f = len(frames)
     if n_f < min_frames:
         raise LocalBAFailure(f"{n_f} frames with a neighbour, need {min_frames}")
-    obs = WandObservations(np.asarray(rc), np.asarray(rf), np.asarray(rl), np.asarray(ruv, dtype=float))
+    obs = frame_observations(frames, {_OWN: 0, **index})
     wand = wand_start(obs, cams, T_cw, n_f)
     if wand is None:
         raise LocalBAFailure("wands do not triangulate at the starting edges")

@@ -25,7 +25,7 @@ import numpy as np
 from camnet.calib.bundle import BAState, WandBundleAdjuster
 from camnet.geometry import se3
 from camnet.node import gbp
-from camnet.node.local_ba import wand_start
+from camnet.node.local_ba import frame_observations, wand_start
 from camnet.sim.scenarios import build_scenario
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -68,7 +68,7 @@ def _cover(f, ids, nbrs, k, t):
 
 def problem(sc, frames_list, scope):
     """The bundle adjuster's cameras and rows for `frames_list` over the cameras `scope` (global indices)."""
-    obs = gbp._observations(frames_list, {g: k for k, g in enumerate(scope)})
+    obs = frame_observations(frames_list, {g: k for k, g in enumerate(scope)})
     return [sc.intrinsics[sc.camera_ids[g]] for g in scope], obs, len(frames_list)
 
 

@@ -84,7 +84,7 @@ def test_a_factor_pulls_a_displaced_pose_to_the_bundle_adjustment_optimum(world)
     held at the truth (FIXED_INFO): three Gauss-Newton steps take camera 3 to the full bundle adjustment's
     solution on the same frames (< 0.05 mm), and that is within its covariance of the truth."""
     from camnet.calib.bundle import BAState, WandBundleAdjuster
-    from camnet.node.local_ba import wand_start
+    from camnet.node.local_ba import frame_observations, wand_start
 
     sc, f = world
     ids = [0, 1, 2, 3]
@@ -103,7 +103,7 @@ def test_a_factor_pulls_a_displaced_pose_to_the_bundle_adjustment_optimum(world)
         T[3] = se3.exp(np.linalg.solve(held, eta)[18:24]) @ T[3]
     assert abs(sigma - sc.config.sigma_px) < 0.2 * sc.config.sigma_px  # σ estimated at the last linearisation
     # the same problem solved by the central engine
-    obs = gbp._observations(frames, {k: k for k in ids})
+    obs = frame_observations(frames, {k: k for k in ids})
     T0 = np.stack([T[k] for k in ids])
     ba = WandBundleAdjuster([cams[k] for k in ids], obs, len(frames), sc.wand_length_m, {0, 1, 2})
     res = ba.solve(BAState(T0, *wand_start(obs, [cams[k] for k in ids], T0, len(frames))))
