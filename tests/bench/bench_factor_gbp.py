@@ -15,7 +15,6 @@ the central solve on every frame.
 from __future__ import annotations
 
 import argparse
-import pickle
 import sys
 import time
 from pathlib import Path
@@ -29,7 +28,7 @@ from camnet.node.local_ba import frame_observations, wand_start
 from camnet.sim.scenarios import build_scenario
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bench_pose_graph import chain_init, edges_of
+from bench_pose_graph import cached_edges, chain_init
 
 
 def owned_factors(sc, f, range_m, capacity, rng, ownership="lowest"):
@@ -100,12 +99,7 @@ def main() -> None:
     print(f"{len(factors_frames)} factors, {sum(map(len, factors_frames.values()))} owned frames "
           f"({time.perf_counter() - t0:.0f} s)")
     # initialisation: breadth-first chain of two-view edges (as bench_pose_graph)
-    if a.cache and a.cache.exists():
-        edges = pickle.loads(a.cache.read_bytes())
-    else:
-        edges = edges_of(sc, a.range_m, 40)
-        if a.cache:
-            a.cache.write_bytes(pickle.dumps(edges))
+    edges = cached_edges(sc, a.range_m, 40, a.cache)
     chain = chain_init(edges, n, np.eye(4))
     T = {g: se3.inverse(chain[g]) for g in range(n)}
     print(f"chain init {rmse(T, truth_cw)[0] * 1e3:.1f} mm")

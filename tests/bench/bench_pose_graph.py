@@ -49,6 +49,16 @@ def edges_of(sc, range_m: float, min_frames: int) -> dict:
     return edges
 
 
+def cached_edges(sc, range_m: float, min_frames: int, cache: Path | None) -> dict:
+    """edges_of, read from the pickle `cache` when it exists, else computed (and written there if given)."""
+    if cache and cache.exists():
+        return pickle.loads(cache.read_bytes())
+    edges = edges_of(sc, range_m, min_frames)
+    if cache:
+        cache.write_bytes(pickle.dumps(edges))
+    return edges
+
+
 def chain_init(edges: dict, n: int, T_world_0: np.ndarray) -> dict:
     """T_world_cam of every camera reached from camera 0 along a breadth-first chain of the edges."""
     adj: dict[int, dict] = {i: {} for i in range(n)}
@@ -116,12 +126,7 @@ def main() -> None:
     sc = build_scenario(a.scenario, a.seed)
     n = len(sc.camera_ids)
     t0 = time.perf_counter()
-    if a.cache and a.cache.exists():
-        edges = pickle.loads(a.cache.read_bytes())
-    else:
-        edges = edges_of(sc, a.range_m, a.min_frames)
-        if a.cache:
-            a.cache.write_bytes(pickle.dumps(edges))
+    edges = cached_edges(sc, a.range_m, a.min_frames, a.cache)
     print(f"{len(edges)} edges in {time.perf_counter() - t0:.0f} s")
     ref = se3.inverse(sc.T_world_cam[sc.camera_ids[0]])
     truth = [ref @ sc.T_world_cam[c] for c in sc.camera_ids]
