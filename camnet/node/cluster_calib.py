@@ -484,6 +484,8 @@ class ClusterNode(_ClusterGlue, P2PNode):
 
     # -- collection and local calibration ----------------------------------------------------------------
     def _collect(self, k: int, t_ms: int, uv_i, uv_k) -> None:
+        if self._short_wand(uv_i, uv_k):
+            return
         ps = self.pairs.get(k)
         if ps is None:
             cam_k = self.intr[k]

@@ -21,6 +21,9 @@ class NodeConfig:
     )
     min_cells: int = 8  # distinct image/depth cells the frames must cover before a first estimate
     pair_capacity: int = 150  # frames kept per edge; evicted frames live on as the edge's 6x6 prior
+    # a frame whose wand is shorter than this in either image stays out of the pair sets: a wand a few pixels long
+    # fixes its depth so poorly that the two-view fit is biased and over-confident (docs/p2p.md, "at scale")
+    min_wand_px: float = 0.0
     reestimate_fraction: float = 1.0  # re-estimate the set once new frames ≥ this × frames seen so far ...
     reestimate_min_new: int = 10  # ... and at least this many
     # p2p/cluster: multi-view frames (own + every neighbour's measurement of a capture, local_ba.py) serve
@@ -79,6 +82,8 @@ class NodeConfig:
             raise ConfigError("gbp_interval_s and census_interval_s must be > 0, gbp_kappa ≥ 0 and gbp_alpha in "
                               f"(0, 1], found {self.gbp_interval_s}, {self.census_interval_s}, {self.gbp_kappa}, "
                               f"{self.gbp_alpha}")
+        if not self.min_wand_px >= 0:
+            raise ConfigError(f"min_wand_px must be ≥ 0, found {self.min_wand_px}")
         if self.faithful_batch < 5:
             raise ConfigError(f"faithful_batch must be ≥ 5, found {self.faithful_batch}")
 

@@ -16,6 +16,12 @@ MEAS_BYTES = 16  # one measurement tuple as stored and sent (the wire body of a 
 _GRID = 4
 
 
+def wand_px(uv: np.ndarray) -> float:
+    """The wand's apparent length in an image (pixels between the two LEDs)."""
+    uv = np.asarray(uv, dtype=float).reshape(2, 2)
+    return float(np.hypot(*(uv[0] - uv[1])))
+
+
 def crowded_victim(cells: list[int], c: int, rng: np.random.Generator) -> int:
     """Index of the frame a full, cell-balanced set gives up for a new frame in cell `c`: a uniformly random frame
     of the most crowded cell, or of `c` itself when adding the new frame would make `c` the most crowded."""

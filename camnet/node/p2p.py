@@ -31,7 +31,7 @@ import numpy as np
 from camnet import wire
 from camnet.geometry import se3
 from camnet.node import fusion, gbp
-from camnet.node.correspondences import MEAS_BYTES, MeasurementWindow, PairSet
+from camnet.node.correspondences import MEAS_BYTES, MeasurementWindow, PairSet, wand_px
 from camnet.node.events import EndOfData, MessageReceived, NeighbourDown, NeighbourUp, OwnMeasurement, Tick
 from camnet.node.local_ba import LocalBAFailure, LocalFrames, refine_own_pose, resect_own_pose
 from camnet.node.marginal import EdgePrior, evicted_information
@@ -192,10 +192,20 @@ class P2PNode(Node):
                     win.pop(hit[0])
         return [Broadcast(payload, "measurement")]
 
+    def _short_wand(self, uv_i, uv_k) -> bool:
+        """Is the wand too short in either image for a two-view estimate (`min_wand_px`)?"""
+        m = self.config.min_wand_px
+        if m > 0.0 and min(wand_px(uv_i), wand_px(uv_k)) < m:
+            self.count("short_wand_frames")
+            return True
+        return False
+
     def _correspond(self, k: int, t_ms: int, uv_i, uv_k, t_s: float) -> None:
         cam_k = self.intr.get(k)
         if cam_k is None:
             self.count("correspondence_without_intrinsics")
+            return
+        if self._short_wand(uv_i, uv_k):
             return
         ps = self.pairs.get(k)
         if ps is None:

@@ -167,6 +167,17 @@ def test_pair_frames_codec():
         wire.encode(PairFramesMsg(9, 2, (1,), (), ()))
 
 
+def test_short_wands_stay_out_of_the_pair_sets(ds):
+    """`min_wand_px`: a wand a few pixels long fixes its depth too poorly for a two-view fit (docs/p2p.md)."""
+    net = Wire(_nodes(ds, min_wand_px=1e4))
+    _run_frames(ds, net, 20.0)
+    assert all(not n.pairs for n in net.nodes.values())
+    assert sum(n.counters.get("short_wand_frames", 0) for n in net.nodes.values()) > 20
+    net = Wire(_nodes(ds))
+    _run_frames(ds, net, 20.0)
+    assert any(n.pairs for n in net.nodes.values())
+
+
 def test_frames_move_only_toward_the_lower_id(ds):
     n = _nodes(ds, ids=(3,))[3]
     n.intr[5] = ds.intrinsics["5"]

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from camnet import wire
+from camnet.errors import ConfigError
 from camnet.geometry import se3, so3
 from camnet.geometry.camera import PinholeCamera
 from camnet.node import fusion
@@ -168,7 +169,8 @@ def test_snapshot_restores_an_equivalent_node(approach):
     assert node.estimates().keys() == twin.estimates().keys()
 
 
-def test_local_calibration_from_measurement_events_recovers_the_pair():
+def _tiny8_best_pair():
+    """tiny8's pair sharing the most frames with both LEDs: (scenario, i, k, {camera: {t_ms: uv}}, shared t_ms)."""
     from camnet.sim.scenarios import build_scenario
 
     sc = build_scenario("tiny8", 0)
@@ -180,11 +182,39 @@ def test_local_calibration_from_measurement_events_recovers_the_pair():
     both = {c: {t for t, uv in r.items() if np.isfinite(uv).all()} for c, r in rows.items()}
     i, k = max(((a, b) for a in range(len(ids)) for b in range(a + 1, len(ids))),
                key=lambda p: len(both[ids[p[0]]] & both[ids[p[1]]]))
-    ci, ck = ids[i], ids[k]
+    return sc, i, k, rows, sorted(both[ids[i]] & both[ids[k]])
+
+
+def test_short_wands_stay_out_of_the_pair_set():
+    """`min_wand_px`: a frame whose wand is shorter than this in either image never enters the pair set (on
+    cube500 such frames bias the two-view fit, docs/p2p.md)."""
+    from camnet.node.correspondences import wand_px
+
+    sc, i, k, rows, shared = _tiny8_best_pair()
+    ci, ck = sc.camera_ids[i], sc.camera_ids[k]
+    short = [t for t in shared if min(wand_px(rows[ci][t]), wand_px(rows[ck][t])) < 60.0]
+    assert 0 < len(short) < len(shared)
+    node = make_node(i, sc.intrinsics[ci], NodeConfig(wand_length_m=sc.wand_length_m, min_wand_px=60.0),
+                     np.random.default_rng(0))
+    node.handle(_msg(0.0, k, wire.IntrinsicsMsg.from_camera(k, sc.intrinsics[ck])))
+    for t_ms in shared:
+        t = t_ms / 1000.0
+        node.handle(OwnMeasurement(t, t, rows[ci][t_ms]))
+        node.handle(_msg(t + 0.005, k, wire.Measurement(k, t_ms, tuple(rows[ck][t_ms].ravel()))))
+    kept = [t for t in shared if t not in set(short)]
+    assert node.pairs[k].t_ms == kept  # fewer than the set's capacity: nothing evicted
+    assert node.counters["short_wand_frames"] == len(short)
+    with pytest.raises(ConfigError, match="min_wand_px"):
+        NodeConfig(min_wand_px=-1.0)
+
+
+def test_local_calibration_from_measurement_events_recovers_the_pair():
+    sc, i, k, rows, shared = _tiny8_best_pair()
+    ci, ck = sc.camera_ids[i], sc.camera_ids[k]
     node = make_node(i, sc.intrinsics[ci], NodeConfig(wand_length_m=sc.wand_length_m), np.random.default_rng(0))
     node.handle(_msg(0.0, k, wire.IntrinsicsMsg.from_camera(k, sc.intrinsics[ck])))
     sent_pairs = []
-    for t_ms in sorted(both[ci] & both[ck]):
+    for t_ms in shared:
         t = t_ms / 1000.0
         node.handle(OwnMeasurement(t, t, rows[ci][t_ms]))
         out = node.handle(_msg(t + 0.005, k, wire.Measurement(k, t_ms, tuple(rows[ck][t_ms].ravel()))))
