@@ -386,7 +386,10 @@ def refine_own_pose(
     # with it: Σ_k G_k = I), combined by covariance intersection: a soft minimum over the neighbours, so the
     # uncertainty grows with the distance from the reference but not with the number of iterations (a sum over
     # neighbours, correlated through loops, would count my own past uncertainty again at every round)
-    covs = [nbr_cov[k] for k in peers if k in nbr_cov]
+    # The reference (zero covariance) stays out: CI weights by 1/trace and would give it all the weight, so the
+    # other neighbours' uncertainty would vanish (measured on cube50's cluster run at 150 s: a pose resected from
+    # the reference and one neighbour 12σ off its reported covariance, passed down a chain of 9 hops)
+    covs = [nbr_cov[k] for k in peers if k in nbr_cov and np.trace(nbr_cov[k]) > 0.0]
     cov_prop = fusion.covariance_intersection(covs) if covs else np.zeros((6, 6))
     used = (row_ok * front) > 0
     rms = float(np.sqrt(np.mean(r[used] ** 2))) if used.any() else float("nan")

@@ -38,6 +38,7 @@ from camnet.node.marginal import EdgePrior, evicted_information
 from camnet.node.node import Node, PoseEstimate, _num, _unnum, mat
 from camnet.node.outputs import Broadcast, Unicast
 
+LOST_REF_HOLD_S = 60.0  # a reference lost for want of a closer neighbour is refused from others this long
 GBP_MSG_BYTES = 27 * 8 + 128  # Λ (21) and η (6), and the pose they are linearised at
 EVICT_BATCH = 50  # evicted frames are folded into the edge's prior in batches (vectorised; ≤ 50 held)
 
@@ -88,6 +89,7 @@ class P2PNode(Node):
         self.cov_info = np.zeros((6, 6))
         self.hops = 0
         self.global_seq = 0
+        self.lost_ref: tuple[int, int, float] | None = None  # (reference, my hops then, t_s) when support was lost
         self.global_sent: tuple[int, np.ndarray, np.ndarray, float] | None = None
         self.pending_global = False
         self.last_t_s = 0.0
@@ -551,11 +553,14 @@ class P2PNode(Node):
         linked = [k for k in self.edges if k in self.nbr_pose]
         # a pose from the local adjustment (or assigned by a cluster head) holds its reference by itself
         held = [self.ref] if (self.ba_ok or self.gbp_ok) else []
-        new_ref = min([self.id] + held + [self.nbr_pose[k].reference for k in linked])
-        old_ref = self.ref
+        if self.lost_ref is not None and t_s - self.lost_ref[2] > LOST_REF_HOLD_S:
+            self.lost_ref = None
+        new_ref = min([self.id] + held + [self.nbr_pose[k].reference for k in linked if self._supports(k)])
+        old_ref, old_hops = self.ref, self.hops
         if self.use_ba:
             # posed neighbours in a lower reference than any edge reaches: resect into it (no usable edge to them)
-            lower = [g.reference for k, g in self.nbr_pose.items() if k in self.intr and g.reference < new_ref]
+            lower = [g.reference for k, g in self.nbr_pose.items()
+                     if k in self.intr and g.reference < new_ref and self._supports(k)]
             if lower and self._resect(t_s, min(lower)):
                 new_ref = self.ref
         if new_ref != old_ref:
@@ -600,7 +605,24 @@ class P2PNode(Node):
             self._local_adjust(t_s)  # every node (local_ba), or one whose pose came from a resection
         if self.ref != old_ref:
             self.count("reference_changes")
+            if old_ref != self.id and self.ref > old_ref:  # support lost: do not take it back from a loop
+                self.lost_ref = (old_ref, old_hops, t_s)
+                self.count("reference_lost")
+            elif self.lost_ref is not None and self.ref <= self.lost_ref[0]:
+                self.lost_ref = None
         self._consider_global_broadcast()
+
+    def _supports(self, k: int) -> bool:
+        """May neighbour k's pose carry its reference to me? Distance-vector loop freedom: a neighbour in my
+        reference that is no closer to it than I am may be holding it through me, and two such nodes keep each
+        other in a reference they are no longer connected to, their hop counts growing (count-to-infinity; seen
+        on cube50's cluster run and on cube500). A reference lost that way is taken back only from a neighbour
+        closer to it than I was, or after `LOST_REF_HOLD_S`."""
+        g = self.nbr_pose[k]
+        if g.reference == self.ref and self.ref != self.id:
+            return g.hops < self.hops
+        lost = self.lost_ref
+        return lost is None or g.reference != lost[0] or g.hops < lost[1]
 
     def _consider_global_broadcast(self) -> None:
         if not self.edges and not self.ba_ok and not self.gbp_ok:
@@ -937,6 +959,7 @@ class P2PNode(Node):
                 "cov_world": self.cov_world.tolist(),
                 "cov_info": self.cov_info.tolist(),
                 "hops": self.hops,
+                "lost_ref": None if self.lost_ref is None else list(self.lost_ref),
                 "global_seq": self.global_seq,
                 "global_sent": None
                 if self.global_sent is None
@@ -1028,6 +1051,8 @@ class P2PNode(Node):
         self.cov_world = mat(d["cov_world"])
         self.cov_info = mat(d["cov_info"])
         self.hops = int(d["hops"])
+        lr = d.get("lost_ref")
+        self.lost_ref = None if lr is None else (int(lr[0]), int(lr[1]), float(lr[2]))
         self.global_seq = int(d["global_seq"])
         gs = d["global_sent"]
         self.global_sent = None if gs is None else (int(gs[0]), mat(gs[1]), mat(gs[2]), float(gs[3]))

@@ -57,6 +57,12 @@ def test_refine_recovers_the_own_pose_with_true_neighbours(world):
     assert np.allclose(res.cov, res.cov_conditional)
     assert np.linalg.eigvalsh(res1.cov - res1.cov_conditional).min() > -1e-12
     assert np.trace(res1.cov[:3, :3]) > 2 * np.trace(res.cov[:3, :3])
+    # ... also when one of them is the reference (zero covariance): it must not take all of the covariance
+    # intersection's weight and hide the others' uncertainty
+    cov2 = dict(cov1)
+    cov2[min(cov2)] = np.zeros((6, 6))
+    res2 = refine_own_pose(sc.intrinsics[own], T0, own_uv, nbr_uv, cams, Tw, cov2, sc.wand_length_m)
+    np.testing.assert_allclose(res2.cov - res2.cov_conditional, res1.cov - res1.cov_conditional, rtol=1e-9)
 
 
 def test_resection_finds_the_pose_from_the_neighbours_wand(world):

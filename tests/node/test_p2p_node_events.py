@@ -71,6 +71,30 @@ def test_reference_change_re_expresses_the_global_pose():
     assert node.ref == 1
 
 
+def test_a_reference_is_not_kept_through_a_loop_of_neighbours():
+    """Count-to-infinity: two nodes that lost their path to the reference would keep each other in it, their hop
+    counts growing. A neighbour no closer to the reference than this node does not carry it, and a reference lost
+    that way is taken back only from a neighbour closer than this node was."""
+    node = _node(5)
+    for k in (2, 3, 4):
+        node.handle(_msg(0.0, k, wire.PairEstimateMsg(k, 5, 0, 120, _T(k), _cov())))
+    node.handle(_msg(0.1, 3, wire.GlobalPoseMsg(3, 1, 1, 1, _T(7), _cov())))
+    node.handle(_msg(0.2, 4, wire.GlobalPoseMsg(4, 1, 1, 3, _T(8), _cov())))
+    node.handle(Tick(1.0))
+    assert (node.ref, node.hops) == (1, 2)  # through 3; 4 (3 hops) fuses in but is no closer than this node
+    node.handle(_msg(1.1, 3, wire.GlobalPoseMsg(3, 3, 2, 0, np.eye(4), np.zeros((6, 6)))))  # 3 lost reference 1
+    node.handle(Tick(2.0))
+    assert node.ref == 3 and node.counters["reference_lost"] == 1  # 4 alone may not hold reference 1 for it
+    node.handle(_msg(2.1, 4, wire.GlobalPoseMsg(4, 1, 2, 4, _T(8), _cov())))  # 4 counting up through others
+    node.handle(Tick(3.0))
+    assert node.ref == 3
+    node.handle(_msg(3.1, 2, wire.GlobalPoseMsg(2, 1, 1, 1, _T(9), _cov())))  # a neighbour closer than it was
+    node.handle(Tick(4.0))
+    assert (node.ref, node.hops) == (1, 2) and node.lost_ref is None
+    restored = Node.restore(json.loads(json.dumps(node.snapshot())))
+    assert restored.snapshot() == node.snapshot()
+
+
 def test_p2p_adopts_the_owners_edge_instead_of_fusing_it_with_its_inverse():
     node = _node(6)
     node.handle(Tick(0.0))
