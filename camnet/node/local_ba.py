@@ -387,8 +387,8 @@ def refine_own_pose(
     # uncertainty grows with the distance from the reference but not with the number of iterations (a sum over
     # neighbours, correlated through loops, would count my own past uncertainty again at every round)
     # The reference (zero covariance) stays out: CI weights by 1/trace and would give it all the weight, so the
-    # other neighbours' uncertainty would vanish (measured on cube50's cluster run at 150 s: a pose resected from
-    # the reference and one neighbour 12σ off its reported covariance, passed down a chain of 9 hops)
+    # other neighbours' uncertainty would vanish (cube50's cluster run at 150 s: a camera adjusted against the
+    # reference and one neighbour was off its reported covariance by χ² = 818; 23 with the reference left out)
     covs = [nbr_cov[k] for k in peers if k in nbr_cov and np.trace(nbr_cov[k]) > 0.0]
     cov_prop = fusion.covariance_intersection(covs) if covs else np.zeros((6, 6))
     used = (row_ok * front) > 0
