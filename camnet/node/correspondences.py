@@ -19,7 +19,7 @@ _GRID = 4
 def wand_px(uv: np.ndarray) -> float:
     """The wand's apparent length in an image (pixels between the two LEDs)."""
     uv = np.asarray(uv, dtype=float).reshape(2, 2)
-    return float(np.hypot(*(uv[0] - uv[1])))
+    return float(np.linalg.norm(uv[0] - uv[1]))
 
 
 def crowded_victim(cells: list[int], c: int, rng: np.random.Generator) -> int:
@@ -96,7 +96,7 @@ class PairSet:
             gy = int(np.clip(m[1] / size[1] * _GRID, 0, _GRID - 1))
             return gx * _GRID + gy
 
-        length = float(np.linalg.norm(uv_i[0] - uv_i[1]))
+        length = wand_px(uv_i)
         depth_bin = int(length > 0.08 * max(self.size_i))
         return (g(uv_i, self.size_i) * _GRID * _GRID + g(uv_k, self.size_k)) * 2 + depth_bin
 

@@ -28,7 +28,7 @@ from camnet.calib.bundle import tangent_basis
 from camnet.geometry import se3, so3
 from camnet.geometry.camera import PinholeCamera
 from camnet.node import fusion
-from camnet.node.correspondences import crowded_victim
+from camnet.node.correspondences import crowded_victim, wand_px
 
 _GRID = 4
 
@@ -57,7 +57,7 @@ class LocalFrames:
         m = uv.mean(axis=0)
         gx = int(np.clip(m[0] / self.size[0] * _GRID, 0, _GRID - 1))
         gy = int(np.clip(m[1] / self.size[1] * _GRID, 0, _GRID - 1))
-        depth_bin = int(float(np.linalg.norm(uv[0] - uv[1])) > 0.08 * max(self.size))
+        depth_bin = int(wand_px(uv) > 0.08 * max(self.size))
         return (gx * _GRID + gy) * 2 + depth_bin
 
     def add(self, t_ms: int, uv_own: np.ndarray, uv_nbr: dict[int, np.ndarray], rng: np.random.Generator) -> None:
