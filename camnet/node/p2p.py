@@ -557,7 +557,7 @@ class P2PNode(Node):
             self.lost_ref = None
         new_ref = min([self.id] + held + [self.nbr_pose[k].reference for k in linked if self._supports(k)])
         old_ref, old_hops = self.ref, self.hops
-        if self.use_ba:
+        if self.use_ba and self.config.resection:
             # posed neighbours in a lower reference than any edge reaches: resect into it (no usable edge to them)
             lower = [g.reference for k, g in self.nbr_pose.items()
                      if k in self.intr and g.reference < new_ref and self._supports(k)]

@@ -110,13 +110,15 @@ def test_local_frames_stay_bounded_and_spread():
     assert twin.to_json() == lf.to_json()
 
 
-def test_p2p_node_takes_its_pose_from_posed_neighbours_by_events(world):
+@pytest.mark.parametrize("resection", [True, False])
+def test_p2p_node_takes_its_pose_from_posed_neighbours_by_events(world, resection):
     """A node that has no pair edge of its own (here: it is the highest ID, so every edge's owner is a neighbour
-    that never reports) hears its neighbours' measurements and global poses and calibrates itself."""
+    that never reports) hears its neighbours' measurements and global poses and calibrates itself; with
+    `resection` off it does not (the option used to be ignored while `nbhd_ba` was on)."""
     sc, f = world
     ids = sc.camera_ids
     me = len(ids) - 1
-    cfg = NodeConfig(wand_length_m=sc.wand_length_m, local_ba_interval_s=1.0)
+    cfg = NodeConfig(wand_length_m=sc.wand_length_m, local_ba_interval_s=1.0, resection=resection)
     node = make_node(me, sc.intrinsics[ids[me]], cfg, np.random.default_rng(0))
     T0 = se3.inverse(sc.T_world_cam[ids[0]])  # world = camera 0's frame
 
@@ -139,6 +141,9 @@ def test_p2p_node_takes_its_pose_from_posed_neighbours_by_events(world):
                                                             T0 @ sc.T_world_cam[ids[1]],
                                                             np.diag([1e-6] * 3 + [1e-8] * 3))))
     assert not node.edges
+    if not resection:
+        assert me not in node.estimates() and not node.counters.get("resections")
+        return
     est = node.estimates()[me]
     assert est.reference == 0
     dt, dr = se3.distance(est.T_world_cam, T0 @ sc.T_world_cam[ids[me]])
