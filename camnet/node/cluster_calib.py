@@ -17,6 +17,9 @@ who is member); docs/cluster_calibration.md states every choice. In short:
   collected while k was head lives with k. A frame enters only the set of the head that collected it, so the
   two sets hold disjoint frames; each end fuses its own estimate with the other end's (information sum in the
   tangent space), and sends only its own, so no frame is counted twice.
+* **Edges between members** (`member_edges`): members do not hear each other, but a head holds all its members'
+  sightings of the frames it collected; its neighbourhood adjustment of them also gives each pair of members'
+  edge (`MemberEdgeMsg`, unicast to both), one more part of that edge with frames no other head has.
 * **Several wands**: the protocol runs one state machine per target id and the node keeps one collection per
   target; sets of an edge are geometric and take frames of any wand (same LED distance), nothing else is shared.
 
@@ -150,6 +153,37 @@ class AssignedPoseMsg:
     def unpack_body(cls, body: bytes) -> AssignedPoseMsg:
         v = wire._exact(cls._FMT, body, "AssignedPoseMsg")
         wire._finite(v[5:], "AssignedPoseMsg")
+        return cls(v[0], v[1], v[2], v[3], v[4], wire.unpack_pose(v[5:11]), wire.unpack_cov(v[11:32]))
+
+
+@wire.register
+@dataclass(frozen=True)
+class MemberEdgeMsg:
+    """A head's estimate of the edge between two of its members, T_cam_a_cam_b (a < b), from its neighbourhood
+    adjustment on the multi-view frames it collected; unicast to both members. Covariance over the left
+    perturbation [ρ, φ]; `seq` per head and pair; `n_frames` the frames in which both saw the wand."""
+
+    TYPE_ID: ClassVar[int] = 0x33
+    _FMT: ClassVar[struct.Struct] = struct.Struct("<HHHHH6f21f")
+
+    sender: int
+    a: int
+    b: int
+    seq: int
+    n_frames: int
+    T_a_b: np.ndarray
+    cov: np.ndarray
+
+    def pack_body(self) -> bytes:
+        return self._FMT.pack(self.sender, self.a, self.b, self.seq & 0xFFFF, min(self.n_frames, 0xFFFF),
+                              *wire.pack_pose(self.T_a_b), *wire.pack_cov(self.cov))
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> MemberEdgeMsg:
+        v = wire._exact(cls._FMT, body, "MemberEdgeMsg")
+        wire._finite(v[5:], "MemberEdgeMsg")
+        if not v[1] < v[2]:
+            raise WireError(f"MemberEdgeMsg: members must be ordered a < b, found {v[1]}, {v[2]}")
         return cls(v[0], v[1], v[2], v[3], v[4], wire.unpack_pose(v[5:11]), wire.unpack_cov(v[11:32]))
 
 
@@ -346,6 +380,8 @@ class ClusterNode(_ClusterGlue, P2PNode):
         self.approach = "cluster"
         self.own_edges: dict[int, Edge] = {}  # estimated here from the set this node collected as head
         self.peer_edges: dict[int, Edge] = {}  # the other end's estimate from its own set (inverted)
+        self.member_edges: dict[int, dict[int, Edge]] = {}  # k -> head -> that head's estimate of T_i_k
+        self.member_edge_sent: dict[tuple[int, int], tuple[int, int]] = {}  # as head: (a, b) -> (seq, frames)
         self._init_cluster(rng)
         self._moves: list = []  # PairFramesMsg unicasts decided while handling the protocol
         self.head_est_t_s = -math.inf  # the last periodic estimation while head
@@ -366,6 +402,9 @@ class ClusterNode(_ClusterGlue, P2PNode):
             return []
         if isinstance(msg, AssignedPoseMsg):
             self._on_assigned(msg, t_s)
+            return []
+        if isinstance(msg, MemberEdgeMsg):
+            self._on_member_edge(msg, t_s)
             return []
         res = self._on_cluster_message(msg, t_s)
         return P2PNode._on_message(self, msg, t_s) if res is None else res
@@ -447,6 +486,50 @@ class ClusterNode(_ClusterGlue, P2PNode):
             out.append(Unicast(k, wire.encode(msg), "assigned_pose"))
             self.count("member_ba")
         return out
+
+    def _nbhd_worth(self, starts: dict) -> bool:
+        # a head replaces its own half of every edge, whatever the IDs (p2p's owner rule would skip a head whose
+        # members all have lower IDs; docs/cluster_calibration.md, session 5)
+        return bool(starts)
+
+    def _wants_between(self) -> bool:
+        return self.config.member_edges
+
+    def _adopt_between(self, between: dict) -> None:
+        """Edges between members from the neighbourhood adjustment (`member_edges`): unicast to both members
+        when the frames behind them changed. Each frame is collected by one head, so different heads' estimates
+        of an edge share no frames (the head's own edges to the two members are from the same frames, as p2p's
+        owner's edges are)."""
+        for (a, b), e in sorted(between.items()):
+            last = self.member_edge_sent.get((a, b))
+            if last is not None and last[1] == e.n_frames:
+                continue
+            seq = 0 if last is None else (last[0] + 1) & 0xFFFF
+            self.member_edge_sent[(a, b)] = (seq, e.n_frames)
+            payload = wire.encode(MemberEdgeMsg(self.id, a, b, seq, e.n_frames, e.T_own_k, e.cov))
+            self._moves += [Unicast(a, payload, "member_edge"), Unicast(b, payload, "member_edge")]
+            self.count("member_edges_sent")
+
+    def _on_member_edge(self, msg: MemberEdgeMsg, t_s: float) -> None:
+        if self.id not in (msg.a, msg.b) or msg.sender == self.id:
+            return
+        k = msg.b if self.id == msg.a else msg.a
+        if self.radio_nbrs and k not in self.radio_nbrs:
+            self.count("member_edge_out_of_range")  # we cannot hear each other's poses: the edge is no use
+            return
+        parts = self.member_edges.setdefault(k, {})
+        cur = parts.get(msg.sender)
+        if cur is not None and not _seq_newer(msg.seq, cur.seq):
+            self.count("stale_member_edge")
+            return
+        if self.id == msg.a:
+            T, cov = msg.T_a_b, msg.cov
+        else:
+            T, cov = se3.inverse(msg.T_a_b), se3.inverse_cov(msg.T_a_b, msg.cov)
+        parts[msg.sender] = Edge(T, cov, msg.n_frames, msg.seq, False)
+        self.count("member_edges_adopted")
+        self._fuse_edge(k)
+        self._update_global(t_s)
 
     def _adopt_nb_edge(self, k: int, e) -> None:
         """The neighbourhood adjustment on the frames collected as head (own + members', disjoint from every
@@ -547,23 +630,25 @@ class ClusterNode(_ClusterGlue, P2PNode):
 
     def _fuse_edge(self, k: int) -> None:
         parts = [e for e in (self.own_edges.get(k), self.peer_edges.get(k)) if e is not None]
+        parts += [self.member_edges[k][h] for h in sorted(self.member_edges.get(k, {}))]
         if not parts:
             self.edges.pop(k, None)
             return
-        if len(parts) == 1:
-            e = parts[0]
-            self.edges[k] = Edge(e.T_i_k, e.cov, e.n_frames, e.seq, k in self.own_edges)
-            return
-        a, b = parts
-        if fusion.mahalanobis2(a.T_i_k, b.T_i_k, a.cov + b.cov) > fusion.CHI2_6DOF_999:
-            # one half sits in a wrong basin (few frames): trust the half with more frames until they agree
-            self.count("edge_halves_disagree")
-            e = max(parts, key=lambda p: p.n_frames)
-            self.edges[k] = Edge(e.T_i_k, e.cov, e.n_frames, a.seq, True)
-            return
-        # disjoint frames: independent estimates, information adds
-        T, cov = fusion.fuse_se3([a.T_i_k, b.T_i_k], [fusion.safe_inv(a.cov), fusion.safe_inv(b.cov)], a.T_i_k)
-        self.edges[k] = Edge(T, cov, a.n_frames + b.n_frames, a.seq, True)
+        owner, seq = k in self.own_edges, parts[0].seq
+        # disjoint frames: independent estimates, information adds. A part in a wrong basin (few frames) would
+        # pull the sum: parts join in order of frames, each only if it agrees with the sum so far
+        order = sorted(parts, key=lambda p: -p.n_frames)
+        Ts, infos, n = [order[0].T_i_k], [fusion.safe_inv(order[0].cov)], order[0].n_frames
+        T, cov = order[0].T_i_k, order[0].cov
+        for p in order[1:]:
+            if fusion.mahalanobis2(T, p.T_i_k, cov + p.cov) > fusion.CHI2_6DOF_999:
+                self.count("edge_halves_disagree")
+                continue
+            Ts.append(p.T_i_k)
+            infos.append(fusion.safe_inv(p.cov))
+            n += p.n_frames
+            T, cov = fusion.fuse_se3(Ts, infos, Ts[0])
+        self.edges[k] = Edge(T, cov, n, seq, owner)
 
     def _on_pair(self, msg: wire.PairEstimateMsg, t_s: float) -> None:
         k = msg.sender
@@ -582,6 +667,7 @@ class ClusterNode(_ClusterGlue, P2PNode):
     def _drop_neighbour(self, k: int, t_s: float) -> None:
         self.own_edges.pop(k, None)
         self.peer_edges.pop(k, None)
+        self.member_edges.pop(k, None)
         P2PNode._drop_neighbour(self, k, t_s)
 
     def _flush(self, t_s: float) -> list:
@@ -615,6 +701,9 @@ class ClusterNode(_ClusterGlue, P2PNode):
                        "adopted": {str(k): v for k, v in self.assigned_seq.items()}}
         d["own_edges"] = {str(k): ej(e) for k, e in self.own_edges.items()}
         d["peer_edges"] = {str(k): ej(e) for k, e in self.peer_edges.items()}
+        d["member_edges"] = {str(k): {str(h): ej(e) for h, e in parts.items()}
+                             for k, parts in self.member_edges.items()}
+        d["member_edge_sent"] = [[a, b, seq, n] for (a, b), (seq, n) in sorted(self.member_edge_sent.items())]
         return d
 
     def _restore(self, d: dict) -> None:
@@ -631,6 +720,9 @@ class ClusterNode(_ClusterGlue, P2PNode):
         self.assigned_seq = {int(k): int(v) for k, v in a.get("adopted", {}).items()}
         self.own_edges = {int(k): je(e, True) for k, e in d.get("own_edges", {}).items()}
         self.peer_edges = {int(k): je(e, False) for k, e in d.get("peer_edges", {}).items()}
+        self.member_edges = {int(k): {int(h): je(e, False) for h, e in parts.items()}
+                             for k, parts in d.get("member_edges", {}).items()}
+        self.member_edge_sent = {(int(a), int(b)): (int(q), int(n)) for a, b, q, n in d.get("member_edge_sent", [])}
 
 
 class ClusterFaithfulNode(_ClusterGlue, FaithfulNode):

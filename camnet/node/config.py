@@ -37,7 +37,10 @@ class NodeConfig:
     nbhd_ba: bool = True
     nbhd_interval_s: float = 45.0  # at most one neighbourhood adjustment per this interval (≈0.7 s CPU each)
     local_capacity: int = 1000  # multi-view frames kept (own + every neighbour's measurement of the capture)
-    cluster_local_capacity: int = 150  # the same for a cluster head (own + members'): its memory budget is tighter
+    cluster_local_capacity: int = 1000  # the same for a cluster head (own + members'; 150 until session 5)
+    # cluster: a head's neighbourhood adjustment also estimates the edges between its members (which do not hear
+    # each other) and unicasts them to both; each head's frames are its own, so the parts of an edge add up
+    member_edges: bool = True
     local_min_frames: int = 30  # frames shared with posed neighbours before the adjustment replaces the pose graph
     local_ba_interval_s: float = 4.0  # at most one adjustment per this interval
     # `gbp` (p2p): Gaussian belief propagation on the network's bundle adjustment, split into one factor per node

@@ -480,12 +480,16 @@ def neighbourhood_edges(
     wand_length_m: float,
     sigma_px: float | None = None,
     min_frames: int = 30,
+    between: dict | None = None,
 ) -> tuple[dict[int, NeighbourhoodEdge], float]:
     """Bundle adjustment of the node's radio neighbourhood on its multi-view frames: the own camera is the gauge,
     every neighbour with a starting edge T_own_k is free, the wand length exact (the central solve's engine,
     camnet.calib.bundle). Returns the adjusted edges to the neighbours that saw ≥ `min_frames` of the frames,
     with their covariances (the neighbour's block of the inverse reduced camera matrix), and σ. Raises
-    LocalBAFailure.
+    LocalBAFailure. With `between` (a dict, filled here), also the edges between two neighbours that saw
+    ≥ `min_frames` of the same frames: `between[(a, b)]` (a < b) is T_cam_a_cam_b from the same adjustment,
+    its covariance from the pair's joint block (a cluster head's estimate for two members, which do not listen
+    to each other).
 
     A frame seen by five cameras is triangulated once from all five, so each edge draws on the wand as the
     others see it: on cube50 a pose graph of these edges has its optimum at 10.5–16.5 mm (1000–300 frames per
@@ -493,10 +497,15 @@ def neighbourhood_edges(
     from camnet.calib.bundle import BAState, WandBundleAdjuster
 
     counts: dict[int, int] = {}
+    pair_counts: dict[tuple[int, int], int] = {}
     for d in nbr_uv:
-        for k in d:
-            if k in T_own_k and k in nbr_cams:
-                counts[k] = counts.get(k, 0) + 1
+        seen = sorted(k for k in d if k in T_own_k and k in nbr_cams)
+        for k in seen:
+            counts[k] = counts.get(k, 0) + 1
+        if between is not None:
+            for a_i, a in enumerate(seen):
+                for b in seen[a_i + 1:]:
+                    pair_counts[(a, b)] = pair_counts.get((a, b), 0) + 1
     peers = sorted(k for k, c in counts.items() if c >= min_frames)
     if not peers:
         raise LocalBAFailure("no neighbour with an edge shares enough frames")
@@ -530,4 +539,17 @@ def neighbourhood_edges(
         # T_cam_k_world = exp(δ) T̄  ⇒  T_own_k = T̄⁻¹ exp(−δ): a right perturbation, carried to the left by Ad(T)
         cov = A @ res.cam_cov[j] @ A.T
         out[k] = NeighbourhoodEdge(T, 0.5 * (cov + cov.T), counts[k])
+    if between is not None and res.S_inv is not None:
+        slot = {c: i for i, c in enumerate(ba.free)}  # camera index -> block of S⁻¹
+        s2 = float(res.sigma_px) ** 2
+        for (a, b), n_ab in pair_counts.items():
+            if n_ab < min_frames or a not in index or b not in index:
+                continue
+            ia, ib = slot[index[a]], slot[index[b]]
+            T_ab = Tc[index[a]] @ se3.inverse(Tc[index[b]])  # T_cam_a_own · T_own_cam_b
+            # Tc_a = exp(δa) T̄a, Tc_b = exp(δb) T̄b  ⇒  T_ab = exp(δa − Ad(T̄_ab) δb) T̄_ab
+            J = np.hstack([np.eye(6), -se3.adjoint(T_ab)])
+            idx = np.r_[6 * ia:6 * ia + 6, 6 * ib:6 * ib + 6]
+            cov = s2 * J @ res.S_inv[np.ix_(idx, idx)] @ J.T
+            between[(a, b)] = NeighbourhoodEdge(T_ab, 0.5 * (cov + cov.T), n_ab)
     return out, float(res.sigma_px)

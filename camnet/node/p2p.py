@@ -320,12 +320,13 @@ class P2PNode(Node):
 
         self.nb_t_s = t_s
         starts = {k: e.T_i_k for k, e in self.edges.items() if k in self.intr}
-        if not any(k > self.id for k in starts):
+        if not self._nbhd_worth(starts):
             return
+        between = {} if self._wants_between() else None
         try:
             res, sigma = neighbourhood_edges(self.cam, self.local.own, self.local.nbr, self.intr, starts,
                                              self.config.wand_length_m, sigma_px=self.config.sigma_px,
-                                             min_frames=self.config.local_min_frames)
+                                             min_frames=self.config.local_min_frames, between=between)
         except LocalBAFailure:
             self.count("nbhd_ba_failures")
             return
@@ -336,7 +337,18 @@ class P2PNode(Node):
         self.count("nbhd_ba")
         for k, e in res.items():
             self._adopt_nb_edge(k, e)
+        if between:
+            self._adopt_between(between)
         self._update_global(t_s)
+
+    def _nbhd_worth(self, starts: dict) -> bool:
+        return any(k > self.id for k in starts)  # it re-estimates only the edges this node owns
+
+    def _wants_between(self) -> bool:
+        return False  # neighbours hear each other and estimate their own edge (a cluster's members do not)
+
+    def _adopt_between(self, between: dict) -> None:
+        raise NotImplementedError  # only nodes that ask for edges between their neighbours get them
 
     def _adopt_nb_edge(self, k: int, e) -> None:
         if k < self.id:

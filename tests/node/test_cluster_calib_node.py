@@ -10,7 +10,7 @@ import pytest
 from camnet import wire
 from camnet.errors import WireError
 from camnet.geometry import se3, so3
-from camnet.node.cluster_calib import ClusterMeasurement, ClusterNode, PairFramesMsg
+from camnet.node.cluster_calib import ClusterMeasurement, ClusterNode, MemberEdgeMsg, PairFramesMsg
 from camnet.node.cluster_messages import HeadAnnounce, JoinAck
 from camnet.node.clustering import State
 from camnet.node.config import NodeConfig
@@ -165,6 +165,47 @@ def test_pair_frames_codec():
         wire.decode(data[:-3])
     with pytest.raises(WireError, match=r"0\.\.255 frames"):
         wire.encode(PairFramesMsg(9, 2, (1,), (), ()))
+
+
+def test_member_edge_codec():
+    T = se3.exp(np.array([1.0, -2.0, 0.5, 0.1, 0.2, -0.3]))
+    cov = np.diag([1e-4, 2e-4, 3e-4, 1e-6, 2e-6, 3e-6])
+    data = wire.encode(MemberEdgeMsg(4, 2, 9, 70000, 31, T, cov))
+    assert len(data) == 2 + 10 + 27 * 4
+    back = wire.decode(data)
+    assert (back.sender, back.a, back.b, back.seq, back.n_frames) == (4, 2, 9, 70000 & 0xFFFF, 31)
+    assert np.allclose(back.T_a_b, T, atol=1e-5) and np.allclose(back.cov, cov, rtol=1e-5)
+    with pytest.raises(WireError, match="ordered a < b"):
+        wire.decode(wire.encode(MemberEdgeMsg(4, 9, 2, 0, 31, T, cov)))
+
+
+def test_heads_estimate_the_edges_between_their_members(ds):
+    """Four tiny8 cameras: members do not hear each other, so a head's neighbourhood adjustment estimates the
+    edges between its members and unicasts them to both; each end fuses the heads' parts (disjoint frames) with
+    its own and the peer's. Every part is checked against the truth (χ², 99.9 %)."""
+    ds = dataset_from_scenario("tiny8", 0, {"wand.duration_s": 180.0})
+    # tiny8's heads hold few frames of two members at once: the thresholds are lowered to see it in 180 s
+    net = Wire(_nodes(ds, ids=(1, 5, 6, 7), local_min_frames=15, nbhd_interval_s=20.0))
+    t = _run_frames(ds, net, 180.0)
+    _settle(net, t, 6.0)
+    assert sum(n.counters.get("member_edges_sent", 0) for n in net.nodes.values()) >= 1
+    parts = 0
+    for i, n in net.nodes.items():
+        for k, by_head in n.member_edges.items():
+            T_true = se3.inverse(ds.truth.cameras[str(i)].T_world_camera) @ ds.truth.cameras[str(k)].T_world_camera
+            for h, e in by_head.items():
+                assert h not in (i, k) and ("member_edge" in {kind for (s, kind) in net.received_by[i] if s == h})
+                d = se3.log(e.T_i_k @ se3.inverse(T_true))
+                assert d @ np.linalg.solve(e.cov, d) < 22.46, (i, k, h)  # χ²(6) 99.9 %
+                parts += 1
+            # the fused edge counts every part's frames once (own, the peer's, each head's) unless one disagreed
+            n_parts = sum(e.n_frames for e in [n.own_edges.get(k), n.peer_edges.get(k), *by_head.values()] if e)
+            assert n.edges[k].n_frames == n_parts or n.counters.get("edge_halves_disagree")
+    assert parts >= 2  # both ends of at least one pair
+    for n in net.nodes.values():  # the parts survive a restart
+        d = n.snapshot()
+        m = Node.restore(d)
+        assert m.snapshot() == d and set(m.member_edges) == set(n.member_edges)
 
 
 def test_short_wands_stay_out_of_the_pair_sets(ds):

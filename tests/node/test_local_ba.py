@@ -179,3 +179,29 @@ def test_neighbourhood_adjustment_beats_two_view_edges_on_the_same_frames(world)
     # measured: 6.4 mm against 7.7 mm RMS over the 6 edges (tiny8: 2-3 cameras per frame; cube50 has more)
     rms = [float(np.sqrt(np.mean(np.square(x)))) for x in (err_nb, err_2v)]
     assert rms[0] < 0.9 * rms[1], (err_nb, err_2v)
+
+
+def test_neighbourhood_adjustment_gives_the_edges_between_neighbours(world):
+    """A cluster head's estimate for two members (`between`): T_cam_a_cam_b from the same adjustment, its
+    covariance from the pair's joint block, consistent with the truth (χ², 99.9 %); the same relative pose as the
+    two adjusted edges to the head compose to."""
+    from camnet.node.local_ba import neighbourhood_edges
+
+    sc, f = world
+    own = sc.camera_ids[7]
+    own_uv, nbr_uv, others = _frames(sc, f, own)
+    T_own = {int(c): se3.inverse(sc.T_world_cam[own]) @ sc.T_world_cam[c] for c in others}
+    rng = np.random.default_rng(3)
+    starts = {k: se3.exp(np.r_[rng.normal(0, 0.05, 3), rng.normal(0, 0.01, 3)]) @ T for k, T in T_own.items()}
+    cams = {int(c): sc.intrinsics[c] for c in others}
+    between: dict = {}
+    edges, _ = neighbourhood_edges(sc.intrinsics[own], own_uv, nbr_uv, cams, starts, sc.wand_length_m,
+                                   between=between)
+    assert len(between) >= 3
+    for (a, b), e in between.items():
+        assert a < b and a in edges and b in edges
+        T_true = se3.inverse(T_own[a]) @ T_own[b]
+        d = se3.log(e.T_own_k @ se3.inverse(T_true))
+        assert d @ np.linalg.solve(e.cov, d) < CHI2_6_999, (a, b)
+        dt, _ = se3.distance(e.T_own_k, se3.inverse(edges[a].T_own_k) @ edges[b].T_own_k)
+        assert dt < 1e-9
