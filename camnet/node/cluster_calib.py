@@ -492,8 +492,8 @@ class ClusterNode(_ClusterGlue, P2PNode):
         # members all have lower IDs; docs/cluster_calibration.md, session 5)
         return bool(starts)
 
-    def _wants_between(self) -> bool:
-        return self.config.member_edges
+    def _between_sink(self):
+        return self._adopt_between if self.config.member_edges else None
 
     def _adopt_between(self, between: dict) -> None:
         """Edges between members from the neighbourhood adjustment (`member_edges`): unicast to both members

@@ -322,7 +322,8 @@ class P2PNode(Node):
         starts = {k: e.T_i_k for k, e in self.edges.items() if k in self.intr}
         if not self._nbhd_worth(starts):
             return
-        between = {} if self._wants_between() else None
+        sink = self._between_sink()
+        between = {} if sink is not None else None
         try:
             res, sigma = neighbourhood_edges(self.cam, self.local.own, self.local.nbr, self.intr, starts,
                                              self.config.wand_length_m, sigma_px=self.config.sigma_px,
@@ -338,17 +339,16 @@ class P2PNode(Node):
         for k, e in res.items():
             self._adopt_nb_edge(k, e)
         if between:
-            self._adopt_between(between)
+            sink(between)
         self._update_global(t_s)
 
     def _nbhd_worth(self, starts: dict) -> bool:
         return any(k > self.id for k in starts)  # it re-estimates only the edges this node owns
 
-    def _wants_between(self) -> bool:
-        return False  # neighbours hear each other and estimate their own edge (a cluster's members do not)
-
-    def _adopt_between(self, between: dict) -> None:
-        raise NotImplementedError  # only nodes that ask for edges between their neighbours get them
+    def _between_sink(self):
+        """Where the edges between two neighbours from the neighbourhood adjustment go, or None not to compute
+        them: in p2p two neighbours hear each other and estimate their own edge (a cluster's members do not)."""
+        return None
 
     def _adopt_nb_edge(self, k: int, e) -> None:
         if k < self.id:
