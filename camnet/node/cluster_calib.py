@@ -492,6 +492,35 @@ class ClusterNode(_ClusterGlue, P2PNode):
         # members all have lower IDs; docs/cluster_calibration.md, session 5)
         return bool(starts)
 
+    def _nbhd_starts(self, starts: dict) -> dict:
+        """A member with no edge to this head and no pose in its reference (a camera whose pairs never pass the
+        two-view gate, as cube50's camera 19; it cannot resect itself, its receiver is off) enters the adjustment
+        from a resection in the head's frame: PnP on the wand that the head and its started members triangulate."""
+        posed = {k for k, g in self.nbr_pose.items() if g.reference == self.ref}
+        members = sorted({k for d in self.local.nbr for k in d} & set(self.intr) - set(starts) - posed)
+        if not members:
+            return starts
+        out = dict(starts)
+        T_world = {self.id: np.eye(4)} | starts
+        cams = {self.id: self.cam} | {k: self.intr[k] for k in starts}
+        for k in members:
+            uv_k, seen_by = [], []
+            for u, d in zip(self.local.own, self.local.nbr, strict=True):
+                if k in d:
+                    others = {j: v for j, v in d.items() if j in starts} | {self.id: u}
+                    if len(others) >= 2:
+                        uv_k.append(d[k])
+                        seen_by.append(others)
+            if len(uv_k) < self.config.local_min_frames:
+                continue
+            try:
+                out[k] = resect_own_pose(self.intr[k], uv_k, seen_by, cams, T_world)
+            except LocalBAFailure:
+                self.count("nbhd_resection_failures")
+                continue
+            self.count("nbhd_resected_members")
+        return out
+
     def _between_sink(self):
         return self._adopt_between if self.config.member_edges else None
 

@@ -322,6 +322,7 @@ class P2PNode(Node):
         starts = {k: e.T_i_k for k, e in self.edges.items() if k in self.intr}
         if not self._nbhd_worth(starts):
             return
+        starts = self._nbhd_starts(starts)
         sink = self._between_sink()
         between = {} if sink is not None else None
         try:
@@ -344,6 +345,9 @@ class P2PNode(Node):
 
     def _nbhd_worth(self, starts: dict) -> bool:
         return any(k > self.id for k in starts)  # it re-estimates only the edges this node owns
+
+    def _nbhd_starts(self, starts: dict) -> dict:
+        return starts  # the neighbours with an edge (one without can resect itself: it hears the frames too)
 
     def _between_sink(self):
         """Where the edges between two neighbours from the neighbourhood adjustment go, or None not to compute

@@ -208,6 +208,35 @@ def test_heads_estimate_the_edges_between_their_members(ds):
         assert m.snapshot() == d and set(m.member_edges) == set(n.member_edges)
 
 
+def test_a_head_resects_a_member_without_an_edge_into_its_adjustment():
+    """A member with no edge to its head and no pose (its pairs fail the two-view gate; its receiver is off, so it
+    cannot resect itself) enters the head's adjustment from PnP on the wand the head and the started members
+    triangulate: the start is already close to the truth (tiny8, head camera 7, its frames with four members)."""
+    from camnet.sim.scenarios import build_scenario
+
+    sc = build_scenario("tiny8", 0, {"wand.duration_s": 60.0})
+    f = sc.observations()[0].wand_frames()
+    head, members = 7, (1, 4, 5, 6)
+    cfg = NodeConfig(approach="cluster", wand_length_m=sc.wand_length_m)
+    node = make_node(head, sc.intrinsics[str(head)], cfg, np.random.default_rng(0))
+    for k in members:
+        node.handle(MessageReceived(0.0, k, wire.encode(wire.IntrinsicsMsg.from_camera(k, sc.intrinsics[str(k)]))))
+    for t_ms, uv in sorted(f[str(head)].items()):
+        seen = {k: f[str(k)][t_ms] for k in members if t_ms in f[str(k)]}
+        if seen:
+            node.local.add(t_ms, uv, seen, node.rng)
+    T_head = {k: se3.inverse(sc.T_world_cam[str(head)]) @ sc.T_world_cam[str(k)] for k in members}
+    starts = {k: T_head[k] for k in members if k != 5}
+    out = node._nbhd_starts(starts)
+    assert set(out) == set(members) and node.counters.get("nbhd_resected_members") == 1
+    dt, dr = se3.distance(out[5], T_head[5])
+    assert dt < 0.05 and np.degrees(dr) < 0.5, (dt, np.degrees(dr))  # m, deg: 0.5 px noise, 1 m wand
+    # a member whose pose the head has heard (in its reference) is left to the edges
+    node.handle(MessageReceived(1.0, 5, wire.encode(wire.GlobalPoseMsg(5, head, 1, 1, T_head[5], np.eye(6) * 1e-4))))
+    assert node.nbr_pose[5].reference == node.ref == head
+    assert set(node._nbhd_starts(starts)) == set(starts)
+
+
 def test_short_wands_stay_out_of_the_pair_sets(ds):
     """`min_wand_px`: a wand a few pixels long fixes its depth too poorly for a two-view fit (docs/p2p.md)."""
     net = Wire(_nodes(ds, min_wand_px=1e4))
