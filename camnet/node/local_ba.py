@@ -499,10 +499,11 @@ def neighbourhood_edges(
     counts: dict[int, int] = {}
     pair_counts: dict[tuple[int, int], int] = {}
     for d in nbr_uv:
-        seen = sorted(k for k in d if k in T_own_k and k in nbr_cams)
+        seen = [k for k in d if k in T_own_k and k in nbr_cams]
         for k in seen:
             counts[k] = counts.get(k, 0) + 1
         if between is not None:
+            seen.sort()  # pairs keyed (a, b) with a < b
             for a_i, a in enumerate(seen):
                 for b in seen[a_i + 1:]:
                     pair_counts[(a, b)] = pair_counts.get((a, b), 0) + 1
