@@ -46,10 +46,9 @@ class NodeConfig:
     # `gbp` (p2p): Gaussian belief propagation on the network's bundle adjustment, split into one factor per node
     # (its owned multi-view frames, structure eliminated); a node's pose is its belief once it has one
     gbp: bool = False
-    gbp_interval_s: float = 10.0  # each node relinearises its factor and sends its messages at most this often
-    gbp_alpha: float = 0.5  # factor messages scaled by this (< 1 offsets loopy belief propagation's overcounting)
-    gbp_kappa: float = 0.5  # a message is re-sent when it would move the receiver by more than κσ ...
-    gbp_heartbeat_s: float = 60.0  # ... and at least this often (a lost message is repaired)
+    gbp_interval_s: float = 5.0  # one round of messages (factors, then poses half a round later), on the clock
+    gbp_epoch_rounds: int = 6  # rounds per epoch: factors relinearised at its start, poses moved at its end
+    gbp_min_frames: int = 5  # owned frames a node needs for a factor (a camera's few frames still count)
     census_interval_s: float = 5.0  # how often a node announces its frames' view counts (FrameCensusMsg)
     # broadcasts of estimates: on a change of κ σ, at most every min_interval, at least every heartbeat
     edge_kappa: float = 1.0
@@ -80,11 +79,11 @@ class NodeConfig:
                 f"local_capacity ({self.local_capacity}) and cluster_local_capacity ({self.cluster_local_capacity}) "
                 f"must be ≥ local_min_frames ({self.local_min_frames})"
             )
-        if not (self.gbp_interval_s > 0 and self.census_interval_s > 0 and self.gbp_kappa >= 0
-                and 0 < self.gbp_alpha <= 1):
-            raise ConfigError("gbp_interval_s and census_interval_s must be > 0, gbp_kappa ≥ 0 and gbp_alpha in "
-                              f"(0, 1], found {self.gbp_interval_s}, {self.census_interval_s}, {self.gbp_kappa}, "
-                              f"{self.gbp_alpha}")
+        if not (self.gbp_interval_s > 0 and self.census_interval_s > 0 and self.gbp_epoch_rounds >= 2
+                and self.gbp_min_frames >= 1):
+            raise ConfigError("gbp_interval_s and census_interval_s must be > 0, gbp_epoch_rounds ≥ 2 and "
+                              f"gbp_min_frames ≥ 1, found {self.gbp_interval_s}, {self.census_interval_s}, "
+                              f"{self.gbp_epoch_rounds}, {self.gbp_min_frames}")
         if not self.min_wand_px >= 0:
             raise ConfigError(f"min_wand_px must be ≥ 0, found {self.min_wand_px}")
         if self.faithful_batch < 5:

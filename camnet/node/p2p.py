@@ -61,6 +61,11 @@ class NeighbourPose:
     seq: int
 
 
+def _round(t_s: float, period_s: float, phase: float = 0.0) -> float:
+    """The index of the round (of `period_s`, starting at `phase` of a period) that t_s falls in."""
+    return math.floor(t_s / period_s - phase) if math.isfinite(t_s) else -math.inf
+
+
 def _seq_newer(a: int, b: int) -> bool:
     """Is a newer than b (16-bit wrap-around)?"""
     return 0 < ((a - b) & 0xFFFF) < 0x8000
@@ -118,16 +123,14 @@ class P2PNode(Node):
         self.census_out: list[tuple[int, int]] = []
         self.census_t_s = -math.inf
         self.gbp_inbox: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-        self.gbp_sent: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, float]] = {}
-        # the neighbours' poses' messages to this node's factor (neighbour -> (Λ, η, their broadcast seq)), and
-        # this pose's last messages to the neighbours' factors (factor's node -> (Λ, η, T_cam_world at, time))
+        # the neighbours' poses' messages to this node's factor this epoch (neighbour -> (Λ, η, their broadcast
+        # seq)); the factor as linearised at the epoch's start (scope, Λ, η, {k: (T_cam_world, seq)})
         self.gbp_var_in: dict[int, tuple[np.ndarray, np.ndarray, int]] = {}
-        self.gbp_var_sent: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, float]] = {}
+        self.gbp_factor: tuple | None = None
         self.nbr_lin_hist: dict[int, dict[int, np.ndarray]] = {}  # neighbour -> its broadcast seq -> T_cam_world
-        self.gbp_outbox: list = []  # retractions, sent with the next outputs
-        self.gbp_t_s = -math.inf
+        self.gbp_t_s = -math.inf  # the last factor step, and the last pose step
+        self.gbp_var_t_s = -math.inf
         self.gbp_ok = False  # the pose is the belief's
-        self.gbp_dirty = False
         self.lin_hist: dict[int, np.ndarray] = {}  # own broadcast seq -> T_cam_world then
 
     # ------------------------------------------------------------------------------------------
@@ -169,10 +172,8 @@ class P2PNode(Node):
         self.nbr.pop(k, None)
         self.nbr_pose.pop(k, None)
         self.nb_edges.pop(k, None)
-        for d in (self.gbp_sent, self.gbp_var_in, self.gbp_var_sent, self.nbr_lin_hist):
+        for d in (self.gbp_inbox, self.gbp_var_in, self.nbr_lin_hist):
             d.pop(k, None)
-        if self.gbp_inbox.pop(k, None) is not None:
-            self.gbp_dirty = True
         if self.edges.pop(k, None) is not None:
             self._update_global(t_s)
 
@@ -551,8 +552,7 @@ class P2PNode(Node):
             hist = self.nbr_lin_hist.setdefault(msg.sender, {})
             if cur is not None and cur.reference != msg.reference:  # its belief propagation starts afresh
                 hist.clear()
-                for d in (self.gbp_var_in, self.gbp_sent, self.gbp_var_sent):
-                    d.pop(msg.sender, None)
+                self.gbp_var_in.pop(msg.sender, None)
             hist[msg.seq] = se3.inverse(msg.T_world_sender)
             for q in [q for q in hist if ((msg.seq - q) & 0xFFFF) >= 16]:
                 del hist[q]
@@ -657,7 +657,7 @@ class P2PNode(Node):
 
     # -- output ------------------------------------------------------------------------------------
     def _flush(self, t_s: float) -> list:
-        out, self.gbp_outbox = self.gbp_outbox, []
+        out = []
         gap = self.config.min_interval_s
         for k in sorted(self.pending_edges):
             sent = self.edge_sent.get(k)
@@ -716,15 +716,17 @@ class P2PNode(Node):
         return out
 
     # -- Gaussian belief propagation (`gbp`, docs/p2p.md "Belief propagation") ---------------------------------
+    # Epochs of `gbp_epoch_rounds` rounds of `gbp_interval_s` on the shared clock. At an epoch's first round each
+    # factor is linearised at the poses its neighbours broadcast; through the epoch, linear belief propagation runs
+    # on that linearisation from empty messages (factors at the start of each round, poses at its middle); at the
+    # last middle each anchored pose moves to its belief's mean. An epoch is one Gauss–Newton step of the network's
+    # adjustment, solved by belief propagation. Messages never outlive their epoch: carried from one linearisation
+    # to the next, their precisions went stale and held the poses where they were (docs/p2p.md).
     def _gbp_reset(self) -> None:
-        # the neighbours drop what this node's factor told them in the old frame (they may stay in it)
-        for k in list(self.gbp_sent):
-            self._gbp_retract(k, self.ref)
-        for d in (self.gbp_inbox, self.gbp_sent, self.gbp_var_in, self.gbp_var_sent, self.lin_hist,
-                  self.nbr_lin_hist):
+        for d in (self.gbp_inbox, self.gbp_var_in, self.lin_hist, self.nbr_lin_hist):
             d.clear()
+        self.gbp_factor = None
         self.gbp_ok = False
-        self.gbp_dirty = False
 
     def _gbp_tick(self, t_s: float) -> list:
         out: list = []
@@ -740,10 +742,15 @@ class P2PNode(Node):
             live = self._horizon_ms() - 120_000
             kept = set(self.local.t_ms)
             self.census_best = {t: v for t, v in self.census_best.items() if t >= live or t in kept}
-        if t_s - self.gbp_t_s >= self.config.gbp_interval_s:
-            out += self._gbp_factor(t_s)
-        if self.gbp_dirty:
-            out += self._gbp_update(t_s)
+        dt, m = self.config.gbp_interval_s, self.config.gbp_epoch_rounds
+        r = _round(t_s, dt)
+        if r > _round(self.gbp_t_s, dt):
+            self.gbp_t_s = t_s
+            out += self._gbp_factor_step(r % m == 0)
+        r = _round(t_s, dt, 0.5)
+        if r > _round(self.gbp_var_t_s, dt, 0.5):
+            self.gbp_var_t_s = t_s
+            out += self._gbp_variable_step(t_s, r % m == m - 1)
         return out
 
     def _owned_frames(self, posed: set[int]) -> list[dict[int, np.ndarray]]:
@@ -762,7 +769,7 @@ class P2PNode(Node):
 
     def _gbp_incoming(self, k: int, T_cw_k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The message of variable k to this node's factor, at T_cw_k: the reference is held fixed; the own pose
-        sends its belief without this factor's message; a neighbour what it last sent (nothing yet: free)."""
+        sends its belief without this factor's message; a neighbour what it sent this epoch (nothing yet: free)."""
         if k == self.ref:
             return gbp.FIXED_INFO * np.eye(6), np.zeros(6)
         if k == self.id:
@@ -776,68 +783,50 @@ class P2PNode(Node):
             return np.zeros((6, 6)), np.zeros(6)
         return got[0], gbp.reexpress(got[0], got[1], T_lin, T_cw_k)
 
-    def _gbp_factor(self, t_s: float) -> list:
-        """Relinearise this node's factor at the current poses and send its messages (one unicast per neighbour
-        whose message moved by more than κσ since the last one, or is older than the heartbeat)."""
-        self.gbp_t_s = t_s
+    def _gbp_linearize(self) -> tuple | None:
+        """This node's factor at its own pose and its neighbours' broadcast ones: (scope, Λ, η, {k: (T_cam_world
+        linearised at, the neighbour's broadcast seq)}), or None (no pose, or too few owned frames)."""
         if not (self.edges or self.ba_ok or self.gbp_ok):
-            return []
+            return None
         posed = {k for k, g in self.nbr_pose.items() if g.reference == self.ref and k in self.intr}
         frames = self._owned_frames(posed)
-        if len(frames) < self.config.local_min_frames:
-            for k in list(self.gbp_sent):
-                self._gbp_retract(k, self.ref)
-            return []
-        T_cw = {k: se3.inverse(self.nbr_pose[k].T_world) for k in posed}
-        T_cw[self.id] = se3.inverse(self.T_world)
+        if len(frames) < self.config.gbp_min_frames:
+            return None
+        lin = {k: (se3.inverse(self.nbr_pose[k].T_world), self.nbr_pose[k].seq) for k in posed}
+        lin[self.id] = (se3.inverse(self.T_world), -1)
         cams = {k: self.intr[k] for k in posed}
         cams[self.id] = self.cam
         try:
-            scope, L, eta, _ = gbp.linearize_factor(cams, frames, T_cw, self.config.wand_length_m,
-                                                    self.config.sigma_px)
-            msgs = gbp.factor_messages(L, eta, [self._gbp_incoming(k, T_cw[k]) for k in scope])
+            scope, L, eta, _ = gbp.linearize_factor(cams, frames, {k: v[0] for k, v in lin.items()},
+                                                    self.config.wand_length_m, self.config.sigma_px)
         except (gbp.FactorError, np.linalg.LinAlgError):
             self.count("gbp_factor_failures")
-            return []
+            return None
         self.count("gbp_factors")
-        for k in [k for k in self.gbp_sent if k not in scope]:
-            self._gbp_retract(k, self.ref)
+        return scope, L, eta, {k: lin[k] for k in scope}
+
+    def _gbp_factor_step(self, relinearise: bool) -> list:
+        """The factor's messages of this round, one unicast per neighbour in its scope; at an epoch's first round
+        the factor is relinearised first and the previous epoch's messages forgotten."""
+        if relinearise:
+            self.gbp_var_in.clear()
+            self.gbp_factor = self._gbp_linearize()
+        if self.gbp_factor is None:
+            return []
+        scope, L, eta, lin = self.gbp_factor
+        try:
+            msgs = gbp.factor_messages(L, eta, [self._gbp_incoming(k, lin[k][0]) for k in scope])
+        except np.linalg.LinAlgError:
+            self.count("gbp_factor_failures")
+            return []
         out = []
-        a = self.config.gbp_alpha
         for k, (mL, me) in zip(scope, msgs, strict=True):
-            mL, me = a * mL, a * me
             if k == self.id:
-                self.gbp_inbox[self.id] = (mL, me, T_cw[k])
-                self.gbp_dirty = True
-                continue
-            if k == self.ref:
-                continue  # the reference does not move
-            sent = self.gbp_sent.get(k)
-            if sent is not None and t_s - sent[3] < self.config.gbp_heartbeat_s and not self._gbp_changed(
-                    mL, me, sent[0], gbp.reexpress(sent[0], sent[1], sent[2], T_cw[k]),
-                    gbp.info_cw_from_cov_wc(self.nbr_pose[k].T_world, self.nbr_pose[k].cov)):
-                continue
-            entry = wire.FactorEntry(k, self.nbr_pose[k].seq, mL, me)
-            out.append(Unicast(k, wire.encode(wire.FactorMsg(self.id, self.ref, (entry,))), "factor"))
-            self.gbp_sent[k] = (mL, me, T_cw[k], t_s)
+                self.gbp_inbox[self.id] = (mL, me, lin[k][0])
+            elif k != self.ref:  # the reference does not move
+                entry = wire.FactorEntry(k, lin[k][1], mL, me)
+                out.append(Unicast(k, wire.encode(wire.FactorMsg(self.id, self.ref, (entry,))), "factor"))
         return out
-
-    def _gbp_retract(self, k: int, ref: int) -> None:
-        """Tell k to forget this factor's last message: the factor no longer covers k (its frames moved to another
-        owner, were evicted, or k left the reference). A message left standing would pin k where it once was."""
-        self.gbp_sent.pop(k, None)
-        self.gbp_var_in.pop(k, None)
-        entry = wire.FactorEntry(k, 0, np.zeros((6, 6)), np.zeros(6))
-        self.gbp_outbox.append(Unicast(k, wire.encode(wire.FactorMsg(self.id, ref, (entry,))), "factor"))
-        self.count("gbp_retractions")
-
-    def _gbp_changed(self, L_new, e_new, L_old, e_old, belief) -> bool:
-        """Would replacing the old message by the new move the receiver's belief by more than κσ, or change
-        its information by more than a quarter?"""
-        dL = L_new - L_old
-        step = np.linalg.solve(belief + dL + 1e-9 * np.eye(6), e_new - e_old)
-        return bool(step @ (belief @ step) > self.config.gbp_kappa**2
-                    or np.linalg.norm(dL) > 0.25 * max(np.linalg.norm(L_old), 1e-300))
 
     def _on_factor(self, msg: wire.FactorMsg) -> None:
         """A factor's message to this node's pose (FactorMsg), or a neighbour pose's message to this node's
@@ -853,27 +842,41 @@ class P2PNode(Node):
             if isinstance(msg, wire.VariableMsg):
                 self.gbp_var_in[msg.sender] = (e.info, e.eta, e.seq)
                 continue
-            if not e.info.any() and not e.eta.any():
-                if self.gbp_inbox.pop(msg.sender, None) is not None:  # a retraction
-                    self.gbp_var_sent.pop(msg.sender, None)
-                    self.gbp_dirty = True
-                continue
             T_lin = self.lin_hist.get(e.seq)
             if T_lin is None:
                 self.count("factor_unknown_pose")  # linearised at a pose this node no longer remembers
                 continue
             self.gbp_inbox[msg.sender] = (e.info, e.eta, T_lin)
-            self.gbp_dirty = True
 
-    def _gbp_update(self, t_s: float) -> list:
-        """The own pose from the messages: the belief's mean (one Newton step of the network's adjustment as the
-        messages see it), its covariance the belief's; then the pose's messages to the factors that sent one."""
-        self.gbp_dirty = False
-        if self.ref == self.id:
-            return []  # the reference stays where it is
+    def _gbp_variable_step(self, t_s: float, last: bool) -> list:
+        """The own pose's part of a round: its belief (the sum of the factors' messages) less each factor's own
+        message, to that factor; at an epoch's last round the pose moves to the belief's mean instead, if the
+        belief is anchored to the reference (one Newton step of the network's adjustment as the factors see it),
+        and the messages are forgotten."""
+        if self.ref == self.id or not self.gbp_inbox:
+            if last:
+                self.gbp_inbox.clear()
+            return []
         T_now = se3.inverse(self.T_world)
         L = sum(m[0] for m in self.gbp_inbox.values()) + 1e-6 * np.eye(6)
         e = sum((gbp.reexpress(mL, me, T_lin, T_now) for mL, me, T_lin in self.gbp_inbox.values()), np.zeros(6))
+        if last:
+            self.gbp_inbox.clear()
+            return self._gbp_move(L, e, T_now)
+        # to each factor: the belief without that factor's message, at the pose last broadcast (the factor's node
+        # knows it by its sequence number)
+        T_b = self.lin_hist.get(self.global_seq) if self.global_sent is not None else None
+        if T_b is None:
+            return []
+        e_b = gbp.reexpress(L, e, T_now, T_b)
+        out = []
+        for f, (mL, me, T_lin) in self.gbp_inbox.items():
+            if f != self.id:
+                entry = wire.FactorEntry(f, self.global_seq, L - mL, e_b - gbp.reexpress(mL, me, T_lin, T_b))
+                out.append(Unicast(f, wire.encode(wire.VariableMsg(self.id, self.ref, (entry,))), "factor"))
+        return out
+
+    def _gbp_move(self, L: np.ndarray, e: np.ndarray, T_now: np.ndarray) -> list:
         try:
             delta = np.linalg.solve(L, e)
             cov_cw = np.linalg.inv(L)
@@ -882,35 +885,20 @@ class P2PNode(Node):
         if not (np.isfinite(delta).all() and np.trace(cov_cw[:3, :3]) < 0.1**2
                 and np.trace(cov_cw[3:, 3:]) < np.radians(1.0) ** 2):
             return []  # not anchored to the reference yet: the pose graph's pose stands
-        T_cw = se3.exp(delta) @ T_now
-        self.T_world = se3.inverse(T_cw)
-        self.cov_world = gbp.cov_wc_from_info_cw(self.T_world, L)
-        self.cov_info = self.cov_world
+        self.T_world = se3.inverse(se3.exp(delta) @ T_now)
+        # loopy beliefs are overconfident (NEES/6 in the hundreds on cube50): the pose reports the pose graph's
+        # covariance (the covariance intersection of its candidates), which bounds the error; the belief sets
+        # only the broadcast threshold
+        self.cov_info = gbp.cov_wc_from_info_cw(self.T_world, L)
+        fulls = [fusion.candidate_from_neighbour(g.T_world, g.cov, e.T_i_k, e.cov)[2]
+                 for k, e in self.edges.items() if (g := self.nbr_pose.get(k)) is not None and g.reference == self.ref]
+        self.cov_world = fusion.covariance_intersection(fulls) if fulls else self.cov_info
         if not self.gbp_ok:
             self.count("gbp_takeovers")
         self.gbp_ok = True
         self.ba_ok = False
-        self._consider_global_broadcast()
-        # the pose's message to each factor: the belief without that factor's own message, expressed at the pose
-        # last broadcast (the factor's node knows it by its sequence number)
-        T_b = self.lin_hist.get(self.global_seq) if self.global_sent is not None else None
-        if T_b is None:
-            return []
-        e_b = e - L @ delta  # the belief's η at T_cw (0), carried to the broadcast pose next
-        out = []
-        for f, (mL, me, T_lin) in self.gbp_inbox.items():
-            if f == self.id:
-                continue
-            vL = L - mL
-            ve = gbp.reexpress(L, e_b, T_cw, T_b) - gbp.reexpress(mL, me, T_lin, T_b)
-            sent = self.gbp_var_sent.get(f)
-            if sent is not None and t_s - sent[3] < self.config.gbp_heartbeat_s and not self._gbp_changed(
-                    vL, ve, sent[0], gbp.reexpress(sent[0], sent[1], sent[2], T_b), L):
-                continue
-            entry = wire.FactorEntry(f, self.global_seq, vL, ve)
-            out.append(Unicast(f, wire.encode(wire.VariableMsg(self.id, self.ref, (entry,))), "factor"))
-            self.gbp_var_sent[f] = (vL, ve, T_b, t_s)
-        return out
+        self.pending_global = True  # the next epoch's factors are linearised at it
+        return []
 
     # -- reporting ---------------------------------------------------------------------------------
     def estimates(self) -> dict[int, PoseEstimate]:
@@ -924,10 +912,14 @@ class P2PNode(Node):
         if not self.deferred:
             n += 2 * sum(len(p) for p in self.pairs.values())
             n += 2 * sum(len(v) for v in self.pending_evict.values())
-        gbp_msgs = len(self.gbp_inbox) + len(self.gbp_sent) + len(self.gbp_var_in) + len(self.gbp_var_sent)
+        gbp_msgs = len(self.gbp_inbox) + len(self.gbp_var_in)
         poses = len(self.lin_hist) + sum(len(h) for h in self.nbr_lin_hist.values())
-        # a message is 27 numbers and the 4×4 pose it is linearised at; a census entry two numbers
+        # a message is 27 numbers and the 4×4 pose it is linearised at; a census entry two numbers; the factor
+        # (6n)² + 6n numbers and n poses
         gbp_bytes = gbp_msgs * GBP_MSG_BYTES + poses * 128 + len(self.census_best) * 16 + len(self.census_out) * 16
+        if self.gbp_factor is not None:
+            n_s = len(self.gbp_factor[0])
+            gbp_bytes += 8 * (36 * n_s * n_s + 6 * n_s) + 128 * n_s
         return n * MEAS_BYTES + gbp_bytes
 
     # -- persistence -------------------------------------------------------------------------------
@@ -1013,14 +1005,16 @@ class P2PNode(Node):
             "census_out": [list(e) for e in self.census_out],
             "census_t_s": _num(self.census_t_s),
             "inbox": msgs(self.gbp_inbox),
-            "sent": msgs(self.gbp_sent),
             "var_in": msgs(self.gbp_var_in),
-            "var_sent": msgs(self.gbp_var_sent),
+            "factor": None if self.gbp_factor is None else {
+                "scope": list(self.gbp_factor[0]), "info": self.gbp_factor[1].tolist(),
+                "eta": self.gbp_factor[2].tolist(),
+                "lin": {str(k): [T.tolist(), q] for k, (T, q) in self.gbp_factor[3].items()}},
             "lin_hist": {str(q): T.tolist() for q, T in self.lin_hist.items()},
             "nbr_lin_hist": {str(k): {str(q): T.tolist() for q, T in h.items()} for k, h in self.nbr_lin_hist.items()},
             "t_s": _num(self.gbp_t_s),
+            "var_t_s": _num(self.gbp_var_t_s),
             "ok": self.gbp_ok,
-            "dirty": self.gbp_dirty,
         }
 
     def _gbp_from_json(self, g: dict) -> None:
@@ -1033,14 +1027,16 @@ class P2PNode(Node):
         self.census_out = [(int(t), int(n)) for t, n in g["census_out"]]
         self.census_t_s = _unnum(g["census_t_s"])
         self.gbp_inbox = msgs(g["inbox"], 1)
-        self.gbp_sent = {k: (*v[:3], float(v[3])) for k, v in msgs(g["sent"], 1).items()}
         self.gbp_var_in = {k: (v[0], v[1], int(v[2])) for k, v in msgs(g["var_in"], 0).items()}
-        self.gbp_var_sent = {k: (*v[:3], float(v[3])) for k, v in msgs(g["var_sent"], 1).items()}
+        f = g.get("factor")
+        self.gbp_factor = None if f is None else (
+            [int(k) for k in f["scope"]], np.asarray(f["info"], dtype=float), np.asarray(f["eta"], dtype=float),
+            {int(k): (mat(T), int(q)) for k, (T, q) in f["lin"].items()})
         self.lin_hist = {int(q): mat(T) for q, T in g["lin_hist"].items()}
         self.nbr_lin_hist = {int(k): {int(q): mat(T) for q, T in h.items()} for k, h in g["nbr_lin_hist"].items()}
         self.gbp_t_s = _unnum(g["t_s"])
+        self.gbp_var_t_s = _unnum(g.get("var_t_s"))
         self.gbp_ok = bool(g["ok"])
-        self.gbp_dirty = bool(g["dirty"])
 
     def _restore(self, d: dict) -> None:
         self.ended = bool(d["ended"])

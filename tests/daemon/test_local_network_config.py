@@ -12,7 +12,7 @@ from camnet.errors import InputError
 
 
 def test_node_params_and_budgets_round_trip_through_toml(tmp_path):
-    params = {"gbp": True, "nbhd_ba": False, "pair_capacity": 600, "gbp_alpha": 0.15, "approach": 'p2p "x"'}
+    params = {"gbp": True, "nbhd_ba": False, "pair_capacity": 600, "gbp_epoch_rounds": 8, "approach": 'p2p "x"'}
     net = LocalNetwork(tmp_path, "ring6", 0, network="cfgtest", node_params=params,
                        budgets={1: {"energy_j_per_hour": 0.6, "burst_s": 10.0}})
     net.prepare()

@@ -4,6 +4,8 @@ censuses and factor messages by events."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -183,10 +185,39 @@ def test_a_node_in_the_middle_of_belief_propagation_restores_from_its_snapshot()
     assert np.allclose(node.T_world, twin.T_world)
 
 
-@pytest.mark.parametrize("bad", [{"gbp_alpha": 0.0}, {"gbp_alpha": 1.5}, {"gbp_interval_s": 0.0},
-                                 {"census_interval_s": -1.0}, {"gbp_kappa": -0.1}])
+@pytest.mark.parametrize("bad", [{"gbp_epoch_rounds": 1}, {"gbp_interval_s": 0.0}, {"census_interval_s": -1.0}])
 def test_belief_propagation_parameters_are_checked(bad):
     from camnet.errors import ConfigError
 
-    with pytest.raises(ConfigError, match="gbp_alpha in"):
+    with pytest.raises(ConfigError, match="gbp_epoch_rounds ≥ 2"):
         NodeConfig(**bad)
+
+
+def test_belief_propagation_runs_in_epochs_of_rounds_on_the_shared_clock(monkeypatch):
+    """Factors send at the start of a round, poses at its middle; in an epoch's last round the poses move instead
+    of sending, and the messages are forgotten (docs/p2p.md, "Belief propagation"). Observed at the radio."""
+    from camnet.sim.network import RunOptions, dataset_from_scenario, run_network
+    from camnet.transport.memory import SimRadio
+
+    sent: list[tuple[float, type]] = []
+    unicast = SimRadio.unicast
+
+    def record(self, src, dst, payload, t_s, kind=""):
+        if kind == "factor":
+            sent.append((t_s, type(wire.decode(payload))))
+        return unicast(self, src, dst, payload, t_s, kind)
+
+    monkeypatch.setattr(SimRadio, "unicast", record)
+    cfg = NodeConfig()
+    dt, m = cfg.gbp_interval_s, cfg.gbp_epoch_rounds
+    res = run_network(dataset_from_scenario("tiny8", 0, {"wand.duration_s": 70.0}),
+                      RunOptions(approach="p2p", node={"gbp": True}, settle_s=5.0, tick_s=0.5))
+    factor_t = [t for t, k in sent if k is wire.FactorMsg]
+    var_t = [t for t, k in sent if k is wire.VariableMsg]
+    assert factor_t and var_t
+    # each within one tick (0.5 s) of its phase of the clock
+    assert all(t % dt < 0.5 + 1e-9 for t in factor_t)
+    assert all(0.5 * dt - 1e-9 <= t % dt < 0.5 * dt + 0.5 + 1e-9 for t in var_t)
+    rounds = {math.floor(t / dt - 0.5) % m for t in var_t}
+    assert m - 1 not in rounds and len(rounds) == m - 1
+    assert sum(n.counters.get("gbp_takeovers", 0) for n in res.nodes.values()) >= 1
