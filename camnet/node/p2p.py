@@ -750,7 +750,7 @@ class P2PNode(Node):
         r = _round(t_s, dt, 0.5)
         if r > _round(self.gbp_var_t_s, dt, 0.5):
             self.gbp_var_t_s = t_s
-            out += self._gbp_variable_step(t_s, r % m == m - 1)
+            out += self._gbp_variable_step(r % m == m - 1)
         return out
 
     def _owned_frames(self, posed: set[int]) -> list[dict[int, np.ndarray]]:
@@ -848,7 +848,7 @@ class P2PNode(Node):
                 continue
             self.gbp_inbox[msg.sender] = (e.info, e.eta, T_lin)
 
-    def _gbp_variable_step(self, t_s: float, last: bool) -> list:
+    def _gbp_variable_step(self, last: bool) -> list:
         """The own pose's part of a round: its belief (the sum of the factors' messages) less each factor's own
         message, to that factor; at an epoch's last round the pose moves to the belief's mean instead, if the
         belief is anchored to the reference (one Newton step of the network's adjustment as the factors see it),
@@ -886,12 +886,13 @@ class P2PNode(Node):
                 and np.trace(cov_cw[3:, 3:]) < np.radians(1.0) ** 2):
             return []  # not anchored to the reference yet: the pose graph's pose stands
         self.T_world = se3.inverse(se3.exp(delta) @ T_now)
-        # loopy beliefs are overconfident (NEES/6 in the hundreds on cube50): the pose reports the pose graph's
+        # loopy beliefs are overconfident (mean NEES/6 up to 170 on cube50): the pose reports the pose graph's
         # covariance (the covariance intersection of its candidates), which bounds the error; the belief sets
         # only the broadcast threshold
         self.cov_info = gbp.cov_wc_from_info_cw(self.T_world, L)
-        fulls = [fusion.candidate_from_neighbour(g.T_world, g.cov, e.T_i_k, e.cov)[2]
-                 for k, e in self.edges.items() if (g := self.nbr_pose.get(k)) is not None and g.reference == self.ref]
+        fulls = [fusion.candidate_from_neighbour(g.T_world, g.cov, edge.T_i_k, edge.cov)[2]
+                 for k, edge in self.edges.items()
+                 if (g := self.nbr_pose.get(k)) is not None and g.reference == self.ref]
         self.cov_world = fusion.covariance_intersection(fulls) if fulls else self.cov_info
         if not self.gbp_ok:
             self.count("gbp_takeovers")
