@@ -61,8 +61,8 @@ def test_p2p_estimate_traffic_stays_below_measurement_traffic(p2p):
 
 
 def test_belief_propagation_over_neighbourhood_factors_beats_the_pose_graph_on_tiny8(ds, p2p):
-    """docs/p2p.md, gbp: the same run with the joint factors exchanged — measured 36.6 → 15.0 mm, 0.37 → 0.165°
-    (and 14.2 → 4.5 mm at 10 m range, one hop); its messages stay below the measurement traffic."""
+    """docs/p2p.md, gbp: the same run with the joint factors exchanged — measured 36.6 → 16.5 mm, 0.37 → 0.174°
+    (session 6's epochs; 15.0 mm / 0.165° before); its messages stay below the measurement traffic."""
     g = run_network(ds, RunOptions(approach="p2p", radio=RadioConfig(range_m=RANGE_M), node={"gbp": True}))
     s, s0 = g.summary, p2p.summary
     assert s["cameras_calibrated"] == s0["cameras_calibrated"]
