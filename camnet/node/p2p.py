@@ -862,7 +862,8 @@ class P2PNode(Node):
         e = sum((gbp.reexpress(mL, me, T_lin, T_now) for mL, me, T_lin in self.gbp_inbox.values()), np.zeros(6))
         if last:
             self.gbp_inbox.clear()
-            return self._gbp_move(L, e, T_now)
+            self._gbp_move(L, e, T_now)
+            return []
         # to each factor: the belief without that factor's message, at the pose last broadcast (the factor's node
         # knows it by its sequence number)
         T_b = self.lin_hist.get(self.global_seq) if self.global_sent is not None else None
@@ -876,15 +877,16 @@ class P2PNode(Node):
                 out.append(Unicast(f, wire.encode(wire.VariableMsg(self.id, self.ref, (entry,))), "factor"))
         return out
 
-    def _gbp_move(self, L: np.ndarray, e: np.ndarray, T_now: np.ndarray) -> list:
+    def _gbp_move(self, L: np.ndarray, e: np.ndarray, T_now: np.ndarray) -> None:
+        """The pose to the mean of the belief (Λ, η at T_now), if it is anchored to the reference."""
         try:
             delta = np.linalg.solve(L, e)
             cov_cw = np.linalg.inv(L)
         except np.linalg.LinAlgError:
-            return []
+            return
         if not (np.isfinite(delta).all() and np.trace(cov_cw[:3, :3]) < 0.1**2
                 and np.trace(cov_cw[3:, 3:]) < np.radians(1.0) ** 2):
-            return []  # not anchored to the reference yet: the pose graph's pose stands
+            return  # not anchored to the reference yet: the pose graph's pose stands
         self.T_world = se3.inverse(se3.exp(delta) @ T_now)
         # loopy beliefs are overconfident (mean NEES/6 up to 170 on cube50): the pose reports the pose graph's
         # covariance (the covariance intersection of its candidates), which bounds the error; the belief sets
@@ -899,7 +901,6 @@ class P2PNode(Node):
         self.gbp_ok = True
         self.ba_ok = False
         self.pending_global = True  # the next epoch's factors are linearised at it
-        return []
 
     # -- reporting ---------------------------------------------------------------------------------
     def estimates(self) -> dict[int, PoseEstimate]:
