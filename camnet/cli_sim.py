@@ -120,6 +120,57 @@ def _radio(radio_config, range_m, loss, latency_s, jitter_s):
                                                           jitter_s=jitter_s)
 
 
+def _node_params(pairs: list[str] | None, pair_capacity: int | None = None) -> dict:
+    """NodeConfig overrides from repeated --node-param KEY=VALUE (VALUE in TOML syntax: true, 5, 0.5, "x"; a bare
+    word is taken as a string), checked against NodeConfig before anything runs."""
+    import tomllib
+    from dataclasses import fields
+
+    from camnet.errors import ConfigError, InputError
+    from camnet.node.config import NodeConfig
+
+    out: dict = {} if pair_capacity is None else {"pair_capacity": pair_capacity}
+    defaults = {f.name: f.default for f in fields(NodeConfig)}
+    for pair in pairs or []:
+        key, sep, text = (x.strip() for x in pair.partition("="))
+        if not sep or not key or not text:
+            raise InputError(f"{pair!r} is not KEY=VALUE (e.g. gbp=true)", where="--node-param")
+        if key in ("approach", "wand_length_m"):
+            raise InputError(f"{key} is set by --approach and the scenario's wand, not here", where="--node-param")
+        if key not in defaults:
+            known = sorted(set(defaults) - {"approach", "wand_length_m"})
+            raise InputError(f"{key!r} is not a node parameter; known: {', '.join(known)}", where="--node-param")
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text
+        out[key] = _typed(key, value, defaults[key])
+    try:
+        NodeConfig(**out)
+    except (ConfigError, TypeError, ValueError) as e:
+        raise InputError(str(e), where="--node-param") from None
+    return out
+
+
+def _typed(key: str, value, default):
+    """value as the type of the parameter's default (an int where a float is expected is fine)."""
+    from camnet.errors import InputError
+
+    number = isinstance(value, int | float) and not isinstance(value, bool)
+    if isinstance(default, bool):
+        ok = isinstance(value, bool)
+    elif isinstance(default, int):
+        ok = number and isinstance(value, int)
+    elif isinstance(default, float) or default is None:  # None: an optional number (sigma_px)
+        ok = number
+    else:
+        ok = isinstance(value, type(default))
+    if not ok:
+        kind = "a number" if default is None else type(default).__name__
+        raise InputError(f"{key} needs {kind}, found {value!r}", where="--node-param")
+    return float(value) if isinstance(default, float) else value
+
+
 def _check_approaches(approach: str) -> list[str]:
     from camnet.errors import InputError
     from camnet.node.config import APPROACHES
@@ -159,6 +210,9 @@ def run_cmd(
     sample_s: Annotated[float, typer.Option("--sample-s", help="Metrics sampling period (simulated s).")] = 10.0,
     pair_capacity: Annotated[int | None, typer.Option(
         "--pair-capacity", help="p2p: frames kept per pair edge (memory bound).")] = None,
+    node_param: Annotated[list[str] | None, typer.Option(
+        "--node-param", help="A node parameter, KEY=VALUE, repeatable (docs/p2p.md, \"Parameters\"; "
+        "configs/node.example.toml), e.g. --node-param gbp=true.")] = None,
     observations: Annotated[Path | None, typer.Option("--observations", help="Replay: observations CSV.")] = None,
     intrinsics: Annotated[Path | None, typer.Option("--intrinsics", help="Replay: intrinsics JSON.")] = None,
     ground_truth: Annotated[Path | None, typer.Option(
@@ -171,6 +225,8 @@ def run_cmd(
 
     Example: camnet sim run --scenario cube50 --approach p2p --steps 1200 --out out/p2p
 
+    With belief propagation over neighbourhood factors: add --node-param gbp=true
+
     Cluster-based, two wands at once: camnet sim run --scenario cube50x2 --approach cluster --out out/x2
 
     Replay a recorded data set through the online approaches, in observation-time order:
@@ -180,7 +236,7 @@ def run_cmd(
     approaches = _check_approaches(approach)
     ds = _load_dataset(scenario, seed, duration_s, observations, intrinsics, ground_truth, wand_length)
     radio = _radio(radio_config, range_m, loss, latency_s, jitter_s)
-    node = {} if pair_capacity is None else {"pair_capacity": pair_capacity}
+    node = _node_params(node_param, pair_capacity)
     results = _run_many(approaches, ds, radio, node, steps, settle_s, sample_s, seed, out, progress)
     typer.echo(_table(results))
     typer.echo(f"wrote {out}")
@@ -199,6 +255,9 @@ def compare_cmd(
     range_m: Annotated[float | None, typer.Option("--range-m", help="Radio range (m).")] = None,
     loss: Annotated[float | None, typer.Option("--loss", help="Message loss probability per link.")] = None,
     settle_s: Annotated[float, typer.Option("--settle-s", help="Simulated seconds after the last frame.")] = 30.0,
+    node_param: Annotated[list[str] | None, typer.Option(
+        "--node-param", help="A node parameter, KEY=VALUE, repeatable (docs/p2p.md, \"Parameters\"; "
+        "configs/node.example.toml), e.g. --node-param gbp=true.")] = None,
     progress: Annotated[bool, typer.Option("--progress/--no-progress", help="Show a progress bar.")] = True,
 ) -> None:
     """Run several approaches on the same trajectory and radio, and put them side by side (table + figures).
@@ -211,6 +270,6 @@ def compare_cmd(
     approaches = _check_approaches(approach)
     ds = _load_dataset(scenario, seed, duration_s, None, None, None, None)
     radio = _radio(None, range_m, loss, None, None)
-    results = _run_many(approaches, ds, radio, {}, steps, settle_s, 10.0, seed, out, progress)
+    results = _run_many(approaches, ds, radio, _node_params(node_param), steps, settle_s, 10.0, seed, out, progress)
     typer.echo(_table(results))
     typer.echo(f"wrote {out}")

@@ -318,6 +318,7 @@ def run_network(
     summary = {
         "dataset": ds.name,
         "approach": opts.approach,
+        "node_params": dict(opts.node),  # the NodeConfig overrides of the run
         "cameras": len(ids),
         "frames": len(frames),
         "wand_frames": len(wand_frames),  # frames of every wand (= frames with one wand)

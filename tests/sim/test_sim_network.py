@@ -167,3 +167,23 @@ def test_cli_replays_recorded_files_and_reports_bad_options(tmp_path):
     assert bad.exit_code != 0 and "unknown approach" in str(bad.exception or bad.output)
     half = runner.invoke(app, ["sim", "run", "--observations", str(d / "observations.csv"), "--out", str(out)])
     assert half.exit_code != 0 and "--ground-truth" in str(half.exception or half.output)
+
+
+def test_cli_sets_node_parameters_and_refuses_bad_ones(tmp_path):
+    """--node-param KEY=VALUE reaches every node (and metrics.json); a typo, a wrong type or a bad value is refused
+    before anything runs, naming the key."""
+    from camnet.cli import app
+
+    out = tmp_path / "np"
+    runner = CliRunner()
+    args = ["sim", "run", "--scenario", "tiny8", "--approach", "p2p", "--steps", "120", "--settle-s", "2",
+            "--out", str(out), "--no-progress"]
+    res = runner.invoke(app, [*args, "--node-param", "gbp=true", "--node-param", "min_interval_s=3"])
+    assert res.exit_code == 0, res.output
+    summary = json.loads((out / "metrics.json").read_text())["summary"]
+    assert summary["node_params"] == {"gbp": True, "min_interval_s": 3.0}
+    for bad, says in (("gbp", "KEY=VALUE"), ("gpb=true", "not a node parameter"), ("gbp=yes", "needs bool"),
+                      ("pair_capacity=2.5", "needs int"), ("gbp_epoch_rounds=1", "gbp_epoch_rounds ≥ 2"),
+                      ("approach=cluster", "set by --approach")):
+        r = runner.invoke(app, [*args, "--node-param", bad])
+        assert r.exit_code != 0 and says in str(r.exception or r.output), (bad, r.output)
