@@ -185,7 +185,8 @@ def test_a_node_in_the_middle_of_belief_propagation_restores_from_its_snapshot()
     assert np.allclose(node.T_world, twin.T_world)
 
 
-@pytest.mark.parametrize("bad", [{"gbp_epoch_rounds": 1}, {"gbp_interval_s": 0.0}, {"census_interval_s": -1.0}])
+@pytest.mark.parametrize("bad", [{"gbp_epoch_rounds": 1}, {"gbp_interval_s": 0.0}, {"census_interval_s": -1.0},
+                                 {"gbp_min_frames": 0}])
 def test_belief_propagation_parameters_are_checked(bad):
     from camnet.errors import ConfigError
 
@@ -195,7 +196,7 @@ def test_belief_propagation_parameters_are_checked(bad):
 
 def test_belief_propagation_runs_in_epochs_of_rounds_on_the_shared_clock(monkeypatch):
     """Factors send at the start of a round, poses at its middle; in an epoch's last round the poses move instead
-    of sending, and the messages are forgotten (docs/p2p.md, "Belief propagation"). Observed at the radio."""
+    of sending (docs/p2p.md, "Belief propagation"). Observed at the radio."""
     from camnet.sim.network import RunOptions, dataset_from_scenario, run_network
     from camnet.transport.memory import SimRadio
 
