@@ -3,7 +3,8 @@ off), mock cameras of one world (configs/scenarios/ring6.toml): all calibrate; t
 central solve on the very observations the daemons detected; `camnet calibrate status --json` from another
 process lists every node; a daemon killed mid-run (SIGKILL) and restarted resumes from its state; a node with a
 radio-power budget below what p2p needs stays within it, still calibrates, and its status says so.
-Every process is killed by process group in the finalizer."""
+The same six daemons with belief propagation (`gbp`) on exchange its messages over Zenoh in rounds of the
+shared clock. Every process is killed by process group in the finalizer."""
 
 from __future__ import annotations
 
@@ -219,3 +220,46 @@ def test_cluster_mode_receives_fewer_bytes_per_node(tmp_path):
     print(f"mean received per node: cluster {mean_cl:.0f} bit/s, p2p {mean_p2p:.0f} bit/s "
           f"(ratio {mean_cl / mean_p2p:.2f})")
     assert mean_cl < mean_p2p
+
+
+def test_belief_propagation_runs_between_daemons_over_zenoh(tmp_path):
+    """Six daemons with `gbp` on: the factors' and poses' messages travel as Zenoh unicasts in rounds of the
+    daemons' shared clock, beliefs take the poses over, and the network stays within 5 % of the wand length and
+    1° of the ground truth (the p2p run's bound)."""
+    from camnet.calib.score import score
+    from camnet.export import calibration_from_status
+
+    params = {"gbp": True, "gbp_interval_s": 2.0, "nbhd_interval_s": 5.0, "pair_capacity": 600}
+    n = LocalNetwork(tmp_path, "ring6", 0, network=f"g{os.getpid()}", node_params=params)
+    n.prepare()
+    n.start_all()
+
+    def took(s: dict) -> list[int]:  # nodes whose pose their belief has taken over
+        return [k for k, st in s["nodes"].items() if st["counters"].get("gbp_takeovers", 0)]
+
+    try:
+        session = wait_for_session(n, 30.0)
+        try:
+            _wait(lambda: (s := query_status(session, n.network, 2.0)) and network_calibrated(s, 6)
+                  and len(took(s)) >= 3, 150.0, "six daemons calibrated, three of them by their beliefs")
+            time.sleep(2 * 6 * params["gbp_interval_s"])  # two more epochs
+            snap = query_status(session, n.network, 2.0)
+        finally:
+            session.close()
+    finally:
+        codes = n.stop_all(timeout_s=15.0)
+    assert codes == {i: 0 for i in n.ids}, codes
+    assert network_calibrated(snap, 6) and len(took(snap)) >= 3, {k: s["counters"] for k, s in snap["nodes"].items()}
+    factor_bits = {k: s["traffic"]["by_kind_bits_sent"].get("factor", 0) for k, s in snap["nodes"].items()}
+    counters = {k: s["counters"] for k, s in snap["nodes"].items()}
+    print(f"factor bits sent per node: {factor_bits}; belief takeovers: {took(snap)}")
+    assert sum(v > 0 for v in factor_bits.values()) >= 3
+    assert sum(c.get("gbp_factors", 0) for c in counters.values()) > 0
+    # a message cites the pose it is linearised at; one the receiver does not remember is rare, not the rule
+    unknown = sum(c.get("factor_unknown_pose", 0) for c in counters.values())
+    assert unknown <= 0.1 * sum(c.get("received", 0) for c in counters.values()), counters
+    cal, _ = calibration_from_status(snap, n.wand_length_m)
+    per = score(n.truth(), cal)["per_camera"]
+    print({k: (round(v["translation_error_m"] * 1e3, 2), round(v["rotation_error_deg"], 3)) for k, v in per.items()})
+    assert all(v["translation_error_m"] <= 0.05 * n.wand_length_m and v["rotation_error_deg"] <= 1.0
+               for v in per.values()), per
