@@ -9,7 +9,12 @@ into one factor over its own and its neighbours' poses: the wand structure elimi
 Printed: RMSE per iteration, the optimum of the same factors (one bundle adjustment over all owned frames), and
 the central solve on every frame.
 
+With `--epoch-rounds M` the schedule is the node's (`gbp`, docs/p2p.md): each of `--iterations` epochs
+linearises every factor once, runs M synchronous rounds of linear GaBP from empty messages (`--keep-messages`:
+carried over from the last epoch instead), then moves every anchored pose to its belief's mean.
+
     .venv/bin/python tests/bench/bench_factor_gbp.py --iterations 40 [--cache /tmp/edges.pkl]
+    .venv/bin/python tests/bench/bench_factor_gbp.py --ownership coverage --epoch-rounds 6 --iterations 6
 """
 
 from __future__ import annotations
@@ -76,6 +81,54 @@ def rmse(T_cw, truth_cw):
     return float(np.sqrt(np.mean([a**2 for a, _ in e]))), float(np.degrees(np.sqrt(np.mean([b**2 for _, b in e]))))
 
 
+def run_epochs(factors_frames, T, cam_of, sc, truth_cw, rounds, epochs, keep, opt) -> None:
+    """The node's schedule, synchronous: per epoch one linearisation, `rounds` rounds of GaBP, one move."""
+    zero = (np.zeros((6, 6)), np.zeros(6))
+    fixed = (gbp.FIXED_INFO * np.eye(6), np.zeros(6))
+    fmsg: dict = {}  # (factor, pose) -> (Λ, η)
+    vmsg: dict = {}  # (pose, factor) -> (Λ, η)
+
+    def belief(g, without=None):
+        L, e = 1e-6 * np.eye(6), np.zeros(6)
+        for (f, h), (mL, me) in fmsg.items():
+            if h == g and f != without:
+                L, e = L + mL, e + me
+        return L, e
+
+    for ep in range(1, epochs + 1):
+        t0 = time.perf_counter()
+        fac = {i: gbp.linearize_factor(cam_of, fr, T, sc.wand_length_m, sc.config.sigma_px)[:3]
+               for i, fr in factors_frames.items()}
+        if not keep:
+            fmsg, vmsg = {}, {}
+        for _ in range(rounds):
+            for i, (scope, L, e) in fac.items():
+                inc = [fixed if g == 0 else belief(g, without=i) if g == i else vmsg.get((g, i), zero)
+                       for g in scope]
+                for g, m in zip(scope, gbp.factor_messages(L, e, inc), strict=True):
+                    fmsg[(i, g)] = m
+            for g in T:
+                if g:
+                    L, e = belief(g)
+                    for (f, h), (mL, me) in fmsg.items():
+                        if h == g and f != g:
+                            vmsg[(g, f)] = (L - mL, e - me)
+        moved = {}
+        for g in T:
+            L, e = belief(g)
+            C = np.linalg.inv(L)
+            if g and np.trace(C[:3, :3]) < 0.1**2 and np.trace(C[3:, 3:]) < np.radians(1.0) ** 2:
+                moved[g] = np.linalg.solve(L, e)
+        for g, d in moved.items():
+            T[g] = se3.exp(d) @ T[g]
+        # carried over (--keep-messages): to first order at the moved poses
+        fmsg = {k: (mL, me - mL @ moved.get(k[1], np.zeros(6))) for k, (mL, me) in fmsg.items()}
+        vmsg = {k: (mL, me - mL @ moved.get(k[0], np.zeros(6))) for k, (mL, me) in vmsg.items()}
+        r = rmse(T, truth_cw)
+        print(f"epoch {ep:3d} ({rounds} rounds): {r[0] * 1e3:7.2f} mm / {r[1]:.4f}°  ({r[0] / opt[0]:.2f}× the "
+              f"optimum, {len(moved)} poses moved, {time.perf_counter() - t0:.1f} s)", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenario", default="cube50")
@@ -86,6 +139,8 @@ def main() -> None:
     ap.add_argument("--damping", type=float, default=0.0)
     ap.add_argument("--cache", type=Path)
     ap.add_argument("--ownership", choices=("lowest", "coverage", "all"), default="lowest")
+    ap.add_argument("--epoch-rounds", type=int, default=0, help="the node's schedule: rounds per epoch")
+    ap.add_argument("--keep-messages", action="store_true", help="with --epoch-rounds: carry messages over")
     a = ap.parse_args()
     sc = build_scenario(a.scenario, a.seed)
     ids = list(sc.camera_ids)
@@ -113,6 +168,9 @@ def main() -> None:
     opt = rmse(res.state.T_cam_world, truth_cw)
     print(f"optimum of the owned frames: {opt[0] * 1e3:.2f} mm / {opt[1]:.4f}° ({time.perf_counter() - t0:.0f} s)")
     cam_of = {g: sc.intrinsics[c] for g, c in enumerate(ids)}
+    if a.epoch_rounds:
+        run_epochs(factors_frames, T, cam_of, sc, truth_cw, a.epoch_rounds, a.iterations, a.keep_messages, opt)
+        return
     prior_L = {g: np.eye(6) * (gbp.FIXED_INFO if g == 0 else 1.0) for g in range(n)}
     msg: dict = {}
     for it in range(1, a.iterations + 1):
