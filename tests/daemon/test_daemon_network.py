@@ -47,6 +47,25 @@ def _wait(pred, timeout_s: float, what: str, poll_s: float = 1.0):
     raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
 
 
+def _snapshot_after(n: LocalNetwork, ready, what: str, timeout_s: float, settle_s: float) -> dict:
+    """Start the network, wait until ready(status), let it run settle_s more, and return the status then; every
+    daemon is stopped (and must exit 0) whatever happens."""
+    n.prepare()
+    n.start_all()
+    try:
+        session = wait_for_session(n, 30.0)
+        try:
+            _wait(lambda: ready(query_status(session, n.network, 2.0)), timeout_s, what)
+            time.sleep(settle_s)
+            snap = query_status(session, n.network, 2.0)
+        finally:
+            session.close()
+    finally:
+        codes = n.stop_all(timeout_s=15.0)
+    assert codes == {i: 0 for i in n.ids}, codes
+    return snap
+
+
 @pytest.fixture(scope="module")
 def net(tmp_path_factory):
     n = LocalNetwork(tmp_path_factory.mktemp("daemons"), "ring6", 0, network=f"t{os.getpid()}",
@@ -192,19 +211,7 @@ def test_cluster_mode_receives_fewer_bytes_per_node(tmp_path):
     if not _P2P_RX_BITS_PER_S:
         pytest.fail("run together with test_six_daemons_calibrate_resume_and_report (it measures the p2p rates)")
     n = LocalNetwork(tmp_path, "ring6", 0, network=f"c{os.getpid()}", approach="cluster")
-    n.prepare()
-    n.start_all()
-    try:
-        session = wait_for_session(n, 30.0)
-        try:
-            _wait(lambda: len(query_status(session, n.network, 2.0)["nodes"]) == 6, 30.0, "six cluster daemons")
-            time.sleep(20.0)
-            snap = query_status(session, n.network, 2.0)
-        finally:
-            session.close()
-    finally:
-        codes = n.stop_all(timeout_s=15.0)
-    assert codes == {i: 0 for i in n.ids}, codes
+    snap = _snapshot_after(n, lambda s: len(s["nodes"]) == 6, "six cluster daemons", 30.0, 20.0)
     roles = {k: s["role"] for k, s in snap["nodes"].items()}
     subs = {k: len(s["subscriptions"]) for k, s in snap["nodes"].items()}
     cl = _rx_rates(snap)
@@ -231,24 +238,13 @@ def test_belief_propagation_runs_between_daemons_over_zenoh(tmp_path):
 
     params = {"gbp": True, "gbp_interval_s": 2.0, "nbhd_interval_s": 5.0, "pair_capacity": 600}
     n = LocalNetwork(tmp_path, "ring6", 0, network=f"g{os.getpid()}", node_params=params)
-    n.prepare()
-    n.start_all()
 
     def took(s: dict) -> list[int]:  # nodes whose pose their belief has taken over
         return [k for k, st in s["nodes"].items() if st["counters"].get("gbp_takeovers", 0)]
 
-    try:
-        session = wait_for_session(n, 30.0)
-        try:
-            _wait(lambda: (s := query_status(session, n.network, 2.0)) and network_calibrated(s, 6)
-                  and len(took(s)) >= 3, 150.0, "six daemons calibrated, three of them by their beliefs")
-            time.sleep(2 * 6 * params["gbp_interval_s"])  # two more epochs
-            snap = query_status(session, n.network, 2.0)
-        finally:
-            session.close()
-    finally:
-        codes = n.stop_all(timeout_s=15.0)
-    assert codes == {i: 0 for i in n.ids}, codes
+    snap = _snapshot_after(n, lambda s: network_calibrated(s, 6) and len(took(s)) >= 3,
+                           "six daemons calibrated, three of them by their beliefs", 150.0,
+                           2 * 6 * params["gbp_interval_s"])  # then two more epochs
     assert network_calibrated(snap, 6) and len(took(snap)) >= 3, {k: s["counters"] for k, s in snap["nodes"].items()}
     factor_bits = {k: s["traffic"]["by_kind_bits_sent"].get("factor", 0) for k, s in snap["nodes"].items()}
     counters = {k: s["counters"] for k, s in snap["nodes"].items()}
