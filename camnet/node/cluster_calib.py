@@ -307,7 +307,7 @@ class _ClusterGlue:
         if st is State.HEAD:
             self.head_own.setdefault(ev.target, MeasurementWindow()).add(t_ms, uv)
             if getattr(self, "use_ba", False):  # the cluster variant's multi-view frames (not cluster-faithful)
-                self.mv_pending.setdefault(t_ms, {})[self.id] = uv
+                self.mv_pending.setdefault((t_ms, ev.target), {})[self.id] = uv
         elif st is State.MEMBER:
             head = self.proto.head_of(ev.target)
             same_head = [t for t in self.proto.targets() if t != ev.target and self.proto.head_of(t) == head]
@@ -344,7 +344,7 @@ class _ClusterGlue:
         self.session.setdefault(target, set()).add(k)
         self._collect(k, t_ms, hit[1], uv_k)
         if getattr(self, "use_ba", False):
-            self.mv_pending.setdefault(t_ms, {})[k] = uv_k
+            self.mv_pending.setdefault((t_ms, target), {})[k] = uv_k
         return out
 
     def _on_cluster_message(self, msg, t_s: float) -> list | None:
@@ -374,6 +374,7 @@ class ClusterNode(_ClusterGlue, P2PNode):
     """`cluster`: clustering + the statistically sound p2p machinery (bounded sets, ML, pose graph)."""
 
     approach = "cluster"
+    gbp_census = False  # each multi-view frame is the head's that collected it: belief propagation needs no census
 
     def __init__(self, node_id, camera, config, rng):
         P2PNode.__init__(self, node_id, camera, config, rng)

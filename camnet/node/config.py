@@ -43,13 +43,17 @@ class NodeConfig:
     member_edges: bool = True
     local_min_frames: int = 30  # frames shared with posed neighbours before the adjustment replaces the pose graph
     local_ba_interval_s: float = 4.0  # at most one adjustment per this interval
-    # `gbp` (p2p): Gaussian belief propagation on the network's bundle adjustment, split into one factor per node
+    # `gbp` (p2p, off): Gaussian belief propagation on the network's bundle adjustment, split into one factor per node
     # (its owned multi-view frames, structure eliminated); a node's pose is its belief once it has one
     gbp: bool = False
     gbp_interval_s: float = 5.0  # one round of messages (factors, then poses half a round later), on the clock
     gbp_epoch_rounds: int = 6  # rounds per epoch: factors relinearised at its start, poses moved at its end
     gbp_min_frames: int = 5  # owned frames a node needs for a factor (a camera's few frames still count)
     census_interval_s: float = 5.0  # how often a node announces its frames' view counts (FrameCensusMsg)
+    # the same in the cluster approach, on by default: each head's collected frames are one factor over it and
+    # its members (docs/cluster_calibration.md); rounds twice as long keep its bits received within budget
+    cluster_gbp: bool = True
+    cluster_gbp_interval_s: float = 10.0
     # broadcasts of estimates: on a change of κ σ, at most every min_interval, at least every heartbeat
     edge_kappa: float = 1.0
     global_kappa: float = 0.5
@@ -79,11 +83,12 @@ class NodeConfig:
                 f"local_capacity ({self.local_capacity}) and cluster_local_capacity ({self.cluster_local_capacity}) "
                 f"must be ≥ local_min_frames ({self.local_min_frames})"
             )
-        if not (self.gbp_interval_s > 0 and self.census_interval_s > 0 and self.gbp_epoch_rounds >= 2
-                and self.gbp_min_frames >= 1):
-            raise ConfigError("gbp_interval_s and census_interval_s must be > 0, gbp_epoch_rounds ≥ 2 and "
-                              f"gbp_min_frames ≥ 1, found {self.gbp_interval_s}, {self.census_interval_s}, "
-                              f"{self.gbp_epoch_rounds}, {self.gbp_min_frames}")
+        if not (min(self.gbp_interval_s, self.cluster_gbp_interval_s, self.census_interval_s) > 0
+                and self.gbp_epoch_rounds >= 2 and self.gbp_min_frames >= 1):
+            raise ConfigError("gbp_interval_s, cluster_gbp_interval_s and census_interval_s must be > 0, "
+                              f"gbp_epoch_rounds ≥ 2 and gbp_min_frames ≥ 1, found {self.gbp_interval_s}, "
+                              f"{self.cluster_gbp_interval_s}, {self.census_interval_s}, {self.gbp_epoch_rounds}, "
+                              f"{self.gbp_min_frames}")
         if not self.min_wand_px >= 0:
             raise ConfigError(f"min_wand_px must be ≥ 0, found {self.min_wand_px}")
         if self.faithful_batch < 5:

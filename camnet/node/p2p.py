@@ -39,7 +39,10 @@ from camnet.node.node import Node, PoseEstimate, _num, _unnum, mat
 from camnet.node.outputs import Broadcast, Unicast
 
 LOST_REF_HOLD_S = 60.0  # a reference lost for want of a closer neighbour is refused from others this long
-GBP_MSG_BYTES = 27 * 8 + 128  # Λ (21) and η (6), and the pose they are linearised at
+# belief propagation's state as an embedded node stores it, in the wire's float32: a message is Λ (21 numbers) and
+# η (6) and the pose it is linearised at (6), a pose 6 numbers, the factor its upper triangle and η
+GBP_MSG_BYTES = (27 + 6) * 4
+GBP_POSE_BYTES = 6 * 4
 EVICT_BATCH = 50  # evicted frames are folded into the edge's prior in batches (vectorised; ≤ 50 held)
 
 
@@ -72,6 +75,10 @@ def _seq_newer(a: int, b: int) -> bool:
 
 
 class P2PNode(Node):
+    # belief propagation: who owns a multi-view frame is agreed by a census of view counts (a cluster's frames
+    # are owned by the head that collected them, so it needs none)
+    gbp_census = True
+
     def __init__(self, node_id, camera, config, rng):
         super().__init__(node_id, camera, config, rng)
         self.approach = config.approach
@@ -105,7 +112,8 @@ class P2PNode(Node):
         self.use_nbhd = config.approach in ("p2p", "cluster") and config.nbhd_ba
         self.nb_edges: dict[int, Edge] = {}  # owned edges from the neighbourhood adjustment (they win)
         self.nb_t_s = -math.inf
-        self.mv_pending: dict[int, dict[int, np.ndarray]] = {}
+        # (capture ms, wand) -> {camera: uv}: two wands seen at the same capture are two frames, never mixed
+        self.mv_pending: dict[tuple[int, int], dict[int, np.ndarray]] = {}
         # the latest capture time seen (ms): windows expire by capture time, not by the event clock, so a body
         # whose frames reach the node late (a loaded machine, a slow detector) still pairs them
         self.t_cap_ms = -(2**62)
@@ -118,7 +126,9 @@ class P2PNode(Node):
         # this node's pose received (factor owner -> (Λ, η, the own T_cam_world they are linearised at)); the last
         # ones its factor sent (neighbour -> (Λ, η, the neighbour's pose they were linearised at, time)); its
         # broadcast poses by seq
-        self.use_gbp = config.approach == "p2p" and config.gbp and self.use_ba
+        self.use_gbp = self.use_ba and (config.gbp if config.approach == "p2p" else
+                                        config.cluster_gbp and config.approach == "cluster")
+        self.gbp_interval_s = config.cluster_gbp_interval_s if config.approach == "cluster" else config.gbp_interval_s
         self.census_best: dict[int, tuple[int, int]] = {}  # t_ms -> (count, -id) of the best other observer
         self.census_out: list[tuple[int, int]] = []
         self.census_t_s = -math.inf
@@ -127,7 +137,6 @@ class P2PNode(Node):
         # seq)); the factor as linearised at the epoch's start (scope, Λ, η, {k: (T_cam_world, seq)})
         self.gbp_var_in: dict[int, tuple[np.ndarray, np.ndarray, int]] = {}
         self.gbp_factor: tuple | None = None
-        self.nbr_lin_hist: dict[int, dict[int, np.ndarray]] = {}  # neighbour -> its broadcast seq -> T_cam_world
         self.gbp_t_s = -math.inf  # the last factor step, and the last pose step
         self.gbp_var_t_s = -math.inf
         self.gbp_ok = False  # the pose is the belief's
@@ -172,7 +181,7 @@ class P2PNode(Node):
         self.nbr.pop(k, None)
         self.nbr_pose.pop(k, None)
         self.nb_edges.pop(k, None)
-        for d in (self.gbp_inbox, self.gbp_var_in, self.nbr_lin_hist):
+        for d in (self.gbp_inbox, self.gbp_var_in):
             d.pop(k, None)
         if self.edges.pop(k, None) is not None:
             self._update_global(t_s)
@@ -186,7 +195,7 @@ class P2PNode(Node):
         self.t_cap_ms = max(self.t_cap_ms, t_ms)
         self.own.add(t_ms, uv)
         if self.use_ba:
-            self.mv_pending.setdefault(t_ms, {})[self.id] = uv
+            self.mv_pending.setdefault((t_ms, 0), {})[self.id] = uv  # p2p: one wand (target 0)
         for k, win in self.nbr.items():
             hit = win.get(t_ms)
             if hit is not None:
@@ -278,7 +287,7 @@ class P2PNode(Node):
             # (one request per event: a second call inside the rate limit would return nothing)
             out = [] if k in self.intr else self.request_intrinsics(k, t_s)
             if self.use_ba and np.isfinite(uv_k).all() and msg.t_ms >= self._horizon_ms():
-                self.mv_pending.setdefault(msg.t_ms, {})[k] = uv_k
+                self.mv_pending.setdefault((msg.t_ms, 0), {})[k] = uv_k
             if k < self.id:
                 return out
             if not np.isfinite(uv_k).all():
@@ -370,12 +379,13 @@ class P2PNode(Node):
 
     def _mature_frames(self, horizon_ms: int) -> None:
         """Captures older than the match window have all the neighbours' measurements they will get."""
-        for t in [t for t in self.mv_pending if t < horizon_ms]:
-            d = self.mv_pending.pop(t)
+        for key in [key for key in self.mv_pending if key[0] < horizon_ms]:
+            t = key[0]
+            d = self.mv_pending.pop(key)
             own = d.pop(self.id, None)
             if own is not None and d:
                 self.local.add(t, own, d, self.rng)
-                if self.use_gbp:
+                if self.use_gbp and self.gbp_census:
                     self.census_out.append((t, 1 + len(d)))
 
     # -- local calibration -----------------------------------------------------------------------
@@ -548,14 +558,8 @@ class P2PNode(Node):
         self.nbr_pose[msg.sender] = NeighbourPose(
             msg.reference, msg.T_world_sender, msg.cov, msg.hops, msg.seq
         )
-        if self.use_gbp:  # the poses its messages to this node's factor may be linearised at
-            hist = self.nbr_lin_hist.setdefault(msg.sender, {})
-            if cur is not None and cur.reference != msg.reference:  # its belief propagation starts afresh
-                hist.clear()
-                self.gbp_var_in.pop(msg.sender, None)
-            hist[msg.seq] = se3.inverse(msg.T_world_sender)
-            for q in [q for q in hist if ((msg.seq - q) & 0xFFFF) >= 16]:
-                del hist[q]
+        if self.use_gbp and cur is not None and cur.reference != msg.reference:
+            self.gbp_var_in.pop(msg.sender, None)  # its belief propagation starts afresh
         if msg.sender in self.edges or self.use_ba:  # the local adjustment uses every posed neighbour
             self._update_global(t_s)
 
@@ -723,7 +727,7 @@ class P2PNode(Node):
     # adjustment, solved by belief propagation. Messages never outlive their epoch: carried from one linearisation
     # to the next, their precisions went stale and held the poses where they were (docs/p2p.md).
     def _gbp_reset(self) -> None:
-        for d in (self.gbp_inbox, self.gbp_var_in, self.lin_hist, self.nbr_lin_hist):
+        for d in (self.gbp_inbox, self.gbp_var_in, self.lin_hist):
             d.clear()
         self.gbp_factor = None
         self.gbp_ok = False
@@ -742,7 +746,7 @@ class P2PNode(Node):
             live = self._horizon_ms() - 120_000
             kept = set(self.local.t_ms)
             self.census_best = {t: v for t, v in self.census_best.items() if t >= live or t in kept}
-        dt, m = self.config.gbp_interval_s, self.config.gbp_epoch_rounds
+        dt, m = self.gbp_interval_s, self.config.gbp_epoch_rounds
         r = _round(t_s, dt)
         if r > _round(self.gbp_t_s, dt):
             self.gbp_t_s = t_s
@@ -775,13 +779,14 @@ class P2PNode(Node):
         if k == self.id:
             others = [m for f, m in self.gbp_inbox.items() if f != self.id]
             L = sum((m[0] for m in others), np.zeros((6, 6)))
-            e = sum((gbp.reexpress(mL, me, T_lin, T_cw_k) for mL, me, T_lin in others), np.zeros(6))
+            e = sum((gbp.reexpress(mL, me, T_lin, T_cw_k) for mL, me, T_lin, _ in others), np.zeros(6))
             return L, e
+        # a pose answers a factor at the pose that factor is linearised at (the sequence number it cited)
         got = self.gbp_var_in.get(k)
-        T_lin = None if got is None else self.nbr_lin_hist.get(k, {}).get(got[2])
-        if T_lin is None:
+        at = self.gbp_factor[3].get(k) if self.gbp_factor is not None else None
+        if got is None or at is None or at[1] != got[2]:
             return np.zeros((6, 6)), np.zeros(6)
-        return got[0], gbp.reexpress(got[0], got[1], T_lin, T_cw_k)
+        return got[0], got[1]
 
     def _gbp_linearize(self) -> tuple | None:
         """This node's factor at its own pose and its neighbours' broadcast ones: (scope, Λ, η, {k: (T_cam_world
@@ -803,7 +808,8 @@ class P2PNode(Node):
             self.count("gbp_factor_failures")
             return None
         self.count("gbp_factors")
-        return scope, L, eta, {k: lin[k] for k in scope}
+        # stored as it is counted (memory_bytes), in float32; the messages are computed in float64
+        return scope, L.astype(np.float32), eta.astype(np.float32), {k: lin[k] for k in scope}
 
     def _gbp_factor_step(self, relinearise: bool) -> list:
         """The factor's messages of this round, one unicast per neighbour in its scope; at an epoch's first round
@@ -815,14 +821,15 @@ class P2PNode(Node):
             return []
         scope, L, eta, lin = self.gbp_factor
         try:
-            msgs = gbp.factor_messages(L, eta, [self._gbp_incoming(k, lin[k][0]) for k in scope])
+            msgs = gbp.factor_messages(L.astype(float), eta.astype(float),
+                                       [self._gbp_incoming(k, lin[k][0]) for k in scope])
         except np.linalg.LinAlgError:
             self.count("gbp_factor_failures")
             return []
         out = []
         for k, (mL, me) in zip(scope, msgs, strict=True):
             if k == self.id:
-                self.gbp_inbox[self.id] = (mL, me, lin[k][0])
+                self.gbp_inbox[self.id] = (mL, me, lin[k][0], -1)
             elif k != self.ref:  # the reference does not move
                 entry = wire.FactorEntry(k, lin[k][1], mL, me)
                 out.append(Unicast(k, wire.encode(wire.FactorMsg(self.id, self.ref, (entry,))), "factor"))
@@ -846,7 +853,7 @@ class P2PNode(Node):
             if T_lin is None:
                 self.count("factor_unknown_pose")  # linearised at a pose this node no longer remembers
                 continue
-            self.gbp_inbox[msg.sender] = (e.info, e.eta, T_lin)
+            self.gbp_inbox[msg.sender] = (e.info, e.eta, T_lin, e.seq)
 
     def _gbp_variable_step(self, last: bool) -> list:
         """The own pose's part of a round: its belief (the sum of the factors' messages) less each factor's own
@@ -859,21 +866,18 @@ class P2PNode(Node):
             return []
         T_now = se3.inverse(self.T_world)
         L = sum(m[0] for m in self.gbp_inbox.values()) + 1e-6 * np.eye(6)
-        e = sum((gbp.reexpress(mL, me, T_lin, T_now) for mL, me, T_lin in self.gbp_inbox.values()), np.zeros(6))
+        e = sum((gbp.reexpress(mL, me, T_lin, T_now) for mL, me, T_lin, _ in self.gbp_inbox.values()), np.zeros(6))
         if last:
             self.gbp_inbox.clear()
             self._gbp_move(L, e, T_now)
             return []
-        # to each factor: the belief without that factor's message, at the pose last broadcast (the factor's node
-        # knows it by its sequence number)
-        T_b = self.lin_hist.get(self.global_seq) if self.global_sent is not None else None
-        if T_b is None:
-            return []
-        e_b = gbp.reexpress(L, e, T_now, T_b)
+        # to each factor: the belief without that factor's message, at the pose that factor is linearised at (its
+        # node knows it by the sequence number it cited; it may have missed the broadcasts since, e.g. a cluster
+        # member's receiver is off)
         out = []
-        for f, (mL, me, T_lin) in self.gbp_inbox.items():
+        for f, (mL, me, T_lin, seq) in self.gbp_inbox.items():
             if f != self.id:
-                entry = wire.FactorEntry(f, self.global_seq, L - mL, e_b - gbp.reexpress(mL, me, T_lin, T_b))
+                entry = wire.FactorEntry(f, seq, L - mL, gbp.reexpress(L, e, T_now, T_lin) - me)
                 out.append(Unicast(f, wire.encode(wire.VariableMsg(self.id, self.ref, (entry,))), "factor"))
         return out
 
@@ -915,13 +919,13 @@ class P2PNode(Node):
             n += 2 * sum(len(p) for p in self.pairs.values())
             n += 2 * sum(len(v) for v in self.pending_evict.values())
         gbp_msgs = len(self.gbp_inbox) + len(self.gbp_var_in)
-        poses = len(self.lin_hist) + sum(len(h) for h in self.nbr_lin_hist.values())
-        # a message is 27 numbers and the 4×4 pose it is linearised at; a census entry two numbers; the factor
-        # (6n)² + 6n numbers and n poses
-        gbp_bytes = gbp_msgs * GBP_MSG_BYTES + poses * 128 + len(self.census_best) * 16 + len(self.census_out) * 16
+        poses = len(self.lin_hist)
+        # a census entry is two numbers; the factor over n poses 6n(6n + 1)/2 + 6n numbers and the n poses
+        gbp_bytes = gbp_msgs * GBP_MSG_BYTES + poses * GBP_POSE_BYTES
+        gbp_bytes += (len(self.census_best) + len(self.census_out)) * 16
         if self.gbp_factor is not None:
             n_s = len(self.gbp_factor[0])
-            gbp_bytes += 8 * (36 * n_s * n_s + 6 * n_s) + 128 * n_s
+            gbp_bytes += 4 * (3 * n_s * (6 * n_s + 1) + 6 * n_s) + GBP_POSE_BYTES * n_s
         return n * MEAS_BYTES + gbp_bytes
 
     # -- persistence -------------------------------------------------------------------------------
@@ -982,8 +986,8 @@ class P2PNode(Node):
                 "pending_global": self.pending_global,
                 "dirty": self.dirty,
                 "last_t_s": _num(self.last_t_s),
-                "mv_pending": [[t, {str(k): v.ravel().tolist() for k, v in d.items()}]
-                               for t, d in self.mv_pending.items()],
+                "mv_pending": [[t, target, {str(k): v.ravel().tolist() for k, v in d.items()}]
+                               for (t, target), d in self.mv_pending.items()],
                 "local": self.local.to_json(),
                 "ba_t_s": _num(self.ba_t_s),
                 "ba_ok": self.ba_ok,
@@ -1013,7 +1017,6 @@ class P2PNode(Node):
                 "eta": self.gbp_factor[2].tolist(),
                 "lin": {str(k): [T.tolist(), q] for k, (T, q) in self.gbp_factor[3].items()}},
             "lin_hist": {str(q): T.tolist() for q, T in self.lin_hist.items()},
-            "nbr_lin_hist": {str(k): {str(q): T.tolist() for q, T in h.items()} for k, h in self.nbr_lin_hist.items()},
             "t_s": _num(self.gbp_t_s),
             "var_t_s": _num(self.gbp_var_t_s),
             "ok": self.gbp_ok,
@@ -1028,14 +1031,16 @@ class P2PNode(Node):
         self.census_best = {int(t): (int(n), int(m)) for t, n, m in g["census_best"]}
         self.census_out = [(int(t), int(n)) for t, n in g["census_out"]]
         self.census_t_s = _unnum(g["census_t_s"])
-        self.gbp_inbox = msgs(g["inbox"], 1)
+        # (snapshots before session 7 lack the sequence number a message cited: those messages expire, as they
+        # would at the epoch's end)
+        self.gbp_inbox = {k: v for k, v in msgs(g["inbox"], 1).items() if len(v) == 4}
         self.gbp_var_in = {k: (v[0], v[1], int(v[2])) for k, v in msgs(g["var_in"], 0).items()}
         f = g.get("factor")
         self.gbp_factor = None if f is None else (
-            [int(k) for k in f["scope"]], np.asarray(f["info"], dtype=float), np.asarray(f["eta"], dtype=float),
+            [int(k) for k in f["scope"]], np.asarray(f["info"], dtype=np.float32),
+            np.asarray(f["eta"], dtype=np.float32),
             {int(k): (mat(T), int(q)) for k, (T, q) in f["lin"].items()})
         self.lin_hist = {int(q): mat(T) for q, T in g["lin_hist"].items()}
-        self.nbr_lin_hist = {int(k): {int(q): mat(T) for q, T in h.items()} for k, h in g["nbr_lin_hist"].items()}
         self.gbp_t_s = _unnum(g["t_s"])
         self.gbp_var_t_s = _unnum(g.get("var_t_s"))
         self.gbp_ok = bool(g["ok"])
@@ -1073,8 +1078,9 @@ class P2PNode(Node):
         self.pending_global = bool(d["pending_global"])
         self.dirty = bool(d["dirty"])
         self.last_t_s = _unnum(d["last_t_s"])
-        self.mv_pending = {int(t): {int(k): mat(v).reshape(2, 2) for k, v in f.items()}
-                           for t, f in d.get("mv_pending", [])}
+        # [t_ms, target, sightings]; [t_ms, sightings] before session 7 (one wand)
+        self.mv_pending = {(int(e[0]), int(e[1]) if len(e) == 3 else 0): {
+            int(k): mat(v).reshape(2, 2) for k, v in e[-1].items()} for e in d.get("mv_pending", [])}
         if "local" in d:
             self.local = LocalFrames.from_json(d["local"])
         self.ba_t_s = _unnum(d.get("ba_t_s"))

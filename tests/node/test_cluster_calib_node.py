@@ -281,7 +281,9 @@ def test_two_wands_are_never_mixed(ds):
         for r in range(len(o.timestamp)):
             if int(o.camera_id[r]) in (A, B) and o.timestamp[r] < 60.0:
                 events.append((float(o.timestamp[r]), w, int(o.camera_id[r]), np.stack([o.uv1[r], o.uv2[r]])))
-    events.sort(key=lambda e: (e[0], e[1], e[2]))
+    # within a capture, camera B reports its wands in the other order than A: a store keyed by capture time alone
+    # would pair A's wand-1 sighting with B's wand-0 one
+    events.sort(key=lambda e: (e[0], e[1] if e[2] == A else -e[1], e[2]))
     both = {w: set() for w in (0, 1)}
     for w in (0, 1):
         for ts, ww, i, _ in events:
@@ -313,6 +315,17 @@ def test_two_wands_are_never_mixed(ds):
             assert n.proto.state(t_id) is State.IDLE
     assert a.counters.get("cluster_measurement_unplaced", 0) + b.counters.get("cluster_measurement_unplaced", 0) \
         < 0.1 * len(events)
+    # the heads' multi-view frames (the neighbourhood adjustment's and belief propagation's data): every sighting
+    # of a frame is of one wand (before session 7 a wand-1 sighting could join a wand-0 frame of the same ms)
+    seen = {(round(ts * 1000), i, w): uv for ts, w, i, uv in events}
+    frames = 0
+    for n in net.nodes.values():
+        for t_ms, own, nbr in zip(n.local.t_ms, n.local.own, n.local.nbr, strict=True):
+            views = {n.id: own, **nbr}
+            assert any(all((t_ms, k, w) in seen and np.abs(seen[(t_ms, k, w)] - uv).max() < 0.1
+                           for k, uv in views.items()) for w in (0, 1)), (n.id, t_ms)
+            frames += 1
+    assert frames > 20
 
 
 def test_snapshot_restore_keeps_the_calibration_state(ds):

@@ -175,7 +175,7 @@ def test_a_node_in_the_middle_of_belief_propagation_restores_from_its_snapshot()
     res = run_network(dataset_from_scenario("tiny8", 0, {"wand.duration_s": 50.0}),
                       RunOptions(approach="p2p", node={"gbp": True}, settle_s=5.0))
     node = max(res.nodes.values(), key=lambda n: len(n.gbp_inbox) + len(n.gbp_var_in))
-    assert node.gbp_inbox and node.gbp_var_in and node.census_best and node.nbr_lin_hist
+    assert node.gbp_inbox and node.gbp_var_in and node.census_best and node.lin_hist
     twin = Node.restore(json.loads(json.dumps(node.snapshot())))
     assert json.dumps(twin.snapshot(), sort_keys=True) == json.dumps(node.snapshot(), sort_keys=True)
     t = node.last_t_s
