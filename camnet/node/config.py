@@ -48,6 +48,10 @@ class NodeConfig:
     gbp: bool = False
     gbp_interval_s: float = 5.0  # one round of messages (factors, then poses half a round later), on the clock
     gbp_epoch_rounds: int = 6  # rounds per epoch: factors relinearised at its start, poses moved at its end
+    # messages are carried from one epoch into the next (first order), in cycles of this many epochs on the shared
+    # clock, each cycle starting from empty messages (1: every epoch from empty). Carried for good, they hold the
+    # poses (cube50: 25-49 mm); restarted every epoch, the network-wide modes never build up (docs/p2p.md)
+    gbp_keep_epochs: int = 3
     gbp_min_frames: int = 5  # owned frames a node needs for a factor (a camera's few frames still count)
     census_interval_s: float = 5.0  # how often a node announces its frames' view counts (FrameCensusMsg)
     # the same in the cluster approach, on by default: each head's collected frames are one factor over it and
@@ -84,11 +88,11 @@ class NodeConfig:
                 f"must be ≥ local_min_frames ({self.local_min_frames})"
             )
         if not (min(self.gbp_interval_s, self.cluster_gbp_interval_s, self.census_interval_s) > 0
-                and self.gbp_epoch_rounds >= 2 and self.gbp_min_frames >= 1):
+                and self.gbp_epoch_rounds >= 2 and self.gbp_min_frames >= 1 and self.gbp_keep_epochs >= 1):
             raise ConfigError("gbp_interval_s, cluster_gbp_interval_s and census_interval_s must be > 0, "
-                              f"gbp_epoch_rounds ≥ 2 and gbp_min_frames ≥ 1, found {self.gbp_interval_s}, "
-                              f"{self.cluster_gbp_interval_s}, {self.census_interval_s}, {self.gbp_epoch_rounds}, "
-                              f"{self.gbp_min_frames}")
+                              "gbp_epoch_rounds ≥ 2, gbp_min_frames ≥ 1 and gbp_keep_epochs ≥ 1, found "
+                              f"{self.gbp_interval_s}, {self.cluster_gbp_interval_s}, {self.census_interval_s}, "
+                              f"{self.gbp_epoch_rounds}, {self.gbp_min_frames}, {self.gbp_keep_epochs}")
         if not self.min_wand_px >= 0:
             raise ConfigError(f"min_wand_px must be ≥ 0, found {self.min_wand_px}")
         if self.faithful_batch < 5:

@@ -140,6 +140,10 @@ class P2PNode(Node):
         self.gbp_t_s = -math.inf  # the last factor step, and the last pose step
         self.gbp_var_t_s = -math.inf
         self.gbp_ok = False  # the pose is the belief's
+        # who wrote to this node this epoch (factors to its pose, poses to its factor): only their messages are
+        # carried into the next epoch (a factor that dropped this pose, or a pose its factor dropped, would
+        # otherwise stay in the beliefs for good)
+        self.gbp_fresh: set[tuple[str, int]] = set()
         self.lin_hist: dict[int, np.ndarray] = {}  # own broadcast seq -> T_cam_world then
 
     # ------------------------------------------------------------------------------------------
@@ -727,7 +731,7 @@ class P2PNode(Node):
     # adjustment, solved by belief propagation. Messages never outlive their epoch: carried from one linearisation
     # to the next, their precisions went stale and held the poses where they were (docs/p2p.md).
     def _gbp_reset(self) -> None:
-        for d in (self.gbp_inbox, self.gbp_var_in, self.lin_hist):
+        for d in (self.gbp_inbox, self.gbp_var_in, self.lin_hist, self.gbp_fresh):
             d.clear()
         self.gbp_factor = None
         self.gbp_ok = False
@@ -746,15 +750,15 @@ class P2PNode(Node):
             live = self._horizon_ms() - 120_000
             kept = set(self.local.t_ms)
             self.census_best = {t: v for t, v in self.census_best.items() if t >= live or t in kept}
-        dt, m = self.gbp_interval_s, self.config.gbp_epoch_rounds
+        dt, m, keep = self.gbp_interval_s, self.config.gbp_epoch_rounds, self.config.gbp_keep_epochs
         r = _round(t_s, dt)
         if r > _round(self.gbp_t_s, dt):
             self.gbp_t_s = t_s
-            out += self._gbp_factor_step(r % m == 0)
+            out += self._gbp_factor_step(r % m == 0, (r // m) % keep == 0)
         r = _round(t_s, dt, 0.5)
         if r > _round(self.gbp_var_t_s, dt, 0.5):
             self.gbp_var_t_s = t_s
-            out += self._gbp_variable_step(r % m == m - 1)
+            out += self._gbp_variable_step(r % m == m - 1, (r // m + 1) % keep == 0)
         return out
 
     def _owned_frames(self, posed: set[int]) -> list[dict[int, np.ndarray]]:
@@ -811,12 +815,23 @@ class P2PNode(Node):
         # stored as it is counted (memory_bytes), in float32; the messages are computed in float64
         return scope, L.astype(np.float32), eta.astype(np.float32), {k: lin[k] for k in scope}
 
-    def _gbp_factor_step(self, relinearise: bool) -> list:
+    def _gbp_factor_step(self, relinearise: bool, restart: bool = True) -> list:
         """The factor's messages of this round, one unicast per neighbour in its scope; at an epoch's first round
-        the factor is relinearised first and the previous epoch's messages forgotten."""
+        the factor is relinearised first and the previous epoch's messages forgotten (`restart`) or carried to
+        the new linearisation point (first order)."""
         if relinearise:
-            self.gbp_var_in.clear()
+            old = self.gbp_factor
             self.gbp_factor = self._gbp_linearize()
+            if restart or old is None or self.gbp_factor is None:
+                self.gbp_var_in.clear()
+            else:
+                new_lin, kept = self.gbp_factor[3], {}
+                for k, (mL, me, seq) in self.gbp_var_in.items():
+                    at, to = old[3].get(k), new_lin.get(k)
+                    if ("v", k) in self.gbp_fresh and at is not None and to is not None and at[1] == seq:
+                        kept[k] = (mL, gbp.reexpress(mL, me, at[0], to[0]), to[1])
+                self.gbp_var_in = kept
+            self.gbp_fresh = {x for x in self.gbp_fresh if x[0] != "v"}
         if self.gbp_factor is None:
             return []
         scope, L, eta, lin = self.gbp_factor
@@ -848,27 +863,35 @@ class P2PNode(Node):
                 continue
             if isinstance(msg, wire.VariableMsg):
                 self.gbp_var_in[msg.sender] = (e.info, e.eta, e.seq)
+                self.gbp_fresh.add(("v", msg.sender))
                 continue
             T_lin = self.lin_hist.get(e.seq)
             if T_lin is None:
                 self.count("factor_unknown_pose")  # linearised at a pose this node no longer remembers
                 continue
             self.gbp_inbox[msg.sender] = (e.info, e.eta, T_lin, e.seq)
+            self.gbp_fresh.add(("f", msg.sender))
 
-    def _gbp_variable_step(self, last: bool) -> list:
+    def _gbp_variable_step(self, last: bool, restart_next: bool = True) -> list:
         """The own pose's part of a round: its belief (the sum of the factors' messages) less each factor's own
         message, to that factor; at an epoch's last round the pose moves to the belief's mean instead, if the
         belief is anchored to the reference (one Newton step of the network's adjustment as the factors see it),
         and the messages are forgotten."""
         if self.ref == self.id or not self.gbp_inbox:
-            if last:
+            if last and restart_next:
                 self.gbp_inbox.clear()
+            if last:
+                self.gbp_fresh = {x for x in self.gbp_fresh if x[0] != "f"}
             return []
         T_now = se3.inverse(self.T_world)
         L = sum(m[0] for m in self.gbp_inbox.values()) + 1e-6 * np.eye(6)
         e = sum((gbp.reexpress(mL, me, T_lin, T_now) for mL, me, T_lin, _ in self.gbp_inbox.values()), np.zeros(6))
         if last:
-            self.gbp_inbox.clear()
+            if restart_next:
+                self.gbp_inbox.clear()
+            else:
+                self.gbp_inbox = {f: m for f, m in self.gbp_inbox.items() if f == self.id or ("f", f) in self.gbp_fresh}
+            self.gbp_fresh = {x for x in self.gbp_fresh if x[0] != "f"}
             self._gbp_move(L, e, T_now)
             return []
         # to each factor: the belief without that factor's message, at the pose that factor is linearised at (its
@@ -1020,6 +1043,7 @@ class P2PNode(Node):
             "t_s": _num(self.gbp_t_s),
             "var_t_s": _num(self.gbp_var_t_s),
             "ok": self.gbp_ok,
+            "fresh": sorted([kind, k] for kind, k in self.gbp_fresh),
         }
 
     def _gbp_from_json(self, g: dict) -> None:
@@ -1044,6 +1068,7 @@ class P2PNode(Node):
         self.gbp_t_s = _unnum(g["t_s"])
         self.gbp_var_t_s = _unnum(g.get("var_t_s"))
         self.gbp_ok = bool(g["ok"])
+        self.gbp_fresh = {(str(kind), int(k)) for kind, k in g.get("fresh", [])}
 
     def _restore(self, d: dict) -> None:
         self.ended = bool(d["ended"])

@@ -186,7 +186,7 @@ def test_a_node_in_the_middle_of_belief_propagation_restores_from_its_snapshot()
 
 
 @pytest.mark.parametrize("bad", [{"gbp_epoch_rounds": 1}, {"gbp_interval_s": 0.0}, {"census_interval_s": -1.0},
-                                 {"gbp_min_frames": 0}])
+                                 {"gbp_min_frames": 0}, {"gbp_keep_epochs": 0}, {"cluster_gbp_interval_s": 0.0}])
 def test_belief_propagation_parameters_are_checked(bad):
     from camnet.errors import ConfigError
 
@@ -222,3 +222,38 @@ def test_belief_propagation_runs_in_epochs_of_rounds_on_the_shared_clock(monkeyp
     rounds = {math.floor(t / dt - 0.5) % m for t in var_t}
     assert m - 1 not in rounds and len(rounds) == m - 1
     assert sum(n.counters.get("gbp_takeovers", 0) for n in res.nodes.values()) >= 1
+
+
+def test_messages_carry_into_the_next_epoch_only_within_a_keep_cycle_and_only_if_renewed(monkeypatch):
+    """`gbp_keep_epochs` = 2: at the second epoch's relinearisation a pose's message to the factor is carried to the
+    new linearisation point (η ← η − Λδ, citing the new pose), one that was not renewed in the epoch is dropped;
+    at the next cycle's start everything restarts from empty. On the pose's side the same at the epoch's end."""
+    node = make_node(1, CAM, NodeConfig(approach="p2p", gbp=True, gbp_keep_epochs=2), np.random.default_rng(0))
+    node.ref, node.edges = 0, {2: None}
+    T_old, T_new = np.eye(4), se3.exp(np.r_[0.01, 0.0, 0.0, 0.0, 0.0, 0.002])
+    Lm = _spd(np.random.default_rng(1), 6)
+    eta = np.arange(6.0)
+    scope = [1, 2, 3]
+    node.gbp_factor = (scope, np.eye(18, dtype=np.float32), np.zeros(18, dtype=np.float32),
+                       {1: (np.eye(4), -1), 2: (T_old, 4), 3: (T_old, 4)})
+    fresh = {1: (np.eye(4), -1), 2: (T_new, 5), 3: (T_new, 9)}
+    monkeypatch.setattr(node, "_gbp_linearize", lambda: (scope, np.eye(18, dtype=np.float32),
+                                                         np.zeros(18, dtype=np.float32), fresh))
+    for k in (2, 3):
+        node.gbp_var_in[k] = (Lm, eta, 4)
+    node.gbp_fresh = {("v", 2)}  # pose 3 sent nothing this epoch
+    node._gbp_factor_step(relinearise=True, restart=False)
+    assert set(node.gbp_var_in) == {2}
+    L2, e2, seq2 = node.gbp_var_in[2]
+    assert L2 is Lm  # the precision carries over unchanged
+    assert seq2 == 5 and np.allclose(e2, gbp.reexpress(Lm, eta, T_old, T_new))
+    node._gbp_factor_step(relinearise=True, restart=True)
+    assert node.gbp_var_in == {}
+    # the pose's side: a factor's message survives the epoch's end only if renewed in it
+    node.T_world = np.eye(4)
+    node.gbp_inbox = {7: (Lm, eta, np.eye(4), 3), 8: (Lm, eta, np.eye(4), 3)}
+    node.gbp_fresh = {("f", 7)}
+    node._gbp_variable_step(last=True, restart_next=False)
+    assert set(node.gbp_inbox) == {7} and not node.gbp_fresh
+    node._gbp_variable_step(last=True, restart_next=True)
+    assert node.gbp_inbox == {}
