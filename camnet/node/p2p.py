@@ -122,10 +122,9 @@ class P2PNode(Node):
         self.ba_t_s = -math.inf
         self.ba_ok = False  # the pose is the adjustment's (not the pose graph's)
         self.ba_stats: dict = {}  # the last own-pose adjustment (diagnostics, persisted)
-        # Gaussian belief propagation (`gbp`, docs/p2p.md "Belief propagation"): view counts of frames; the messages
-        # this node's pose received (factor owner -> (Λ, η, the own T_cam_world they are linearised at)); the last
-        # ones its factor sent (neighbour -> (Λ, η, the neighbour's pose they were linearised at, time)); its
-        # broadcast poses by seq
+        # Gaussian belief propagation (`gbp`, `cluster_gbp`; docs/p2p.md "Belief propagation"): view counts of
+        # frames; the messages this node's pose received (factor owner -> (Λ, η, the own T_cam_world they are
+        # linearised at, the broadcast seq they cited)); its broadcast poses by seq
         self.use_gbp = self.use_ba and (config.gbp if config.approach == "p2p" else
                                         config.cluster_gbp and config.approach == "cluster")
         self.gbp_interval_s = config.cluster_gbp_interval_s if config.approach == "cluster" else config.gbp_interval_s
@@ -726,10 +725,12 @@ class P2PNode(Node):
     # -- Gaussian belief propagation (`gbp`, docs/p2p.md "Belief propagation") ---------------------------------
     # Epochs of `gbp_epoch_rounds` rounds of `gbp_interval_s` on the shared clock. At an epoch's first round each
     # factor is linearised at the poses its neighbours broadcast; through the epoch, linear belief propagation runs
-    # on that linearisation from empty messages (factors at the start of each round, poses at its middle); at the
-    # last middle each anchored pose moves to its belief's mean. An epoch is one Gauss–Newton step of the network's
-    # adjustment, solved by belief propagation. Messages never outlive their epoch: carried from one linearisation
-    # to the next, their precisions went stale and held the poses where they were (docs/p2p.md).
+    # on that linearisation (factors at the start of each round, poses at its middle); at the last middle each
+    # anchored pose moves to its belief's mean. An epoch is one Gauss–Newton step of the network's adjustment,
+    # solved by belief propagation. Messages are carried into the next epoch (first order) within cycles of
+    # `gbp_keep_epochs` epochs, each cycle starting from empty messages: restarted every epoch, the truncated
+    # solve is biased and the network-wide modes never build up; carried for good, they hold the poses
+    # (docs/p2p.md).
     def _gbp_reset(self) -> None:
         for d in (self.gbp_inbox, self.gbp_var_in, self.lin_hist, self.gbp_fresh):
             d.clear()
@@ -875,8 +876,8 @@ class P2PNode(Node):
     def _gbp_variable_step(self, last: bool, restart_next: bool = True) -> list:
         """The own pose's part of a round: its belief (the sum of the factors' messages) less each factor's own
         message, to that factor; at an epoch's last round the pose moves to the belief's mean instead, if the
-        belief is anchored to the reference (one Newton step of the network's adjustment as the factors see it),
-        and the messages are forgotten."""
+        belief is anchored to the reference (one Newton step of the network's adjustment as the factors see it);
+        the factors' messages renewed this epoch are kept for the next, unless a cycle of epochs ends."""
         if self.ref == self.id or not self.gbp_inbox:
             if last and restart_next:
                 self.gbp_inbox.clear()

@@ -43,7 +43,7 @@ def test_cluster_accuracy_close_to_p2p(runs):
 def test_cluster_receives_far_fewer_bits_than_p2p(runs):
     """The paper's data path within 40 % of p2p's bits received (tiny8: 38.8 %); belief propagation adds only
     unicast factor and pose messages, each heard by its addressee even with its receiver off (tiny8: 3.9 % of
-    p2p's bits; on cube50 the whole default is 35.5 %, docs/cluster_calibration.md)."""
+    p2p's bits; on cube50 the whole default is 35.4–35.7 %, docs/cluster_calibration.md)."""
     c, p = runs["cluster"].summary, runs["p2p"].summary
     assert runs["cluster_pose_graph"].summary["bits_received"] <= 0.4 * p["bits_received"]
     gbp_bits = c["bits_received_by_kind"]["factor"]
@@ -61,7 +61,7 @@ def test_cluster_receives_far_fewer_bits_than_p2p(runs):
 def test_cluster_memory_below_half_of_distributed_offline():
     """Compared once the cluster's bounded stores (1000 multi-view frames at a head, belief propagation's factor)
     have mostly filled: offline's grows with the run. tiny8, 360 s: 47.4 against 101.1 KB; at 240 s 36.2 against
-    67.1 (29.6 without belief propagation's state); cube50 at 600 s: ≤ 37 % (docs/cluster_calibration.md)."""
+    67.1 (29.6 without belief propagation's state); cube50 at 600 s: ≤ 36 % (docs/cluster_calibration.md)."""
     ds = dataset_from_scenario("tiny8", 0, {"wand.duration_s": 360.0})
     mem = {a: run_network(ds, RunOptions(approach=a, radio=RadioConfig(range_m=RANGE_M))).summary[
         "max_peak_memory_bytes"] for a in ("cluster", "offline")}
