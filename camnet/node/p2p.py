@@ -879,20 +879,14 @@ class P2PNode(Node):
         belief is anchored to the reference (one Newton step of the network's adjustment as the factors see it);
         the factors' messages renewed this epoch are kept for the next, unless a cycle of epochs ends."""
         if self.ref == self.id or not self.gbp_inbox:
-            if last and restart_next:
-                self.gbp_inbox.clear()
             if last:
-                self.gbp_fresh = {x for x in self.gbp_fresh if x[0] != "f"}
+                self._gbp_epoch_end(restart_next)
             return []
         T_now = se3.inverse(self.T_world)
         L = sum(m[0] for m in self.gbp_inbox.values()) + 1e-6 * np.eye(6)
         e = sum((gbp.reexpress(mL, me, T_lin, T_now) for mL, me, T_lin, _ in self.gbp_inbox.values()), np.zeros(6))
         if last:
-            if restart_next:
-                self.gbp_inbox.clear()
-            else:
-                self.gbp_inbox = {f: m for f, m in self.gbp_inbox.items() if f == self.id or ("f", f) in self.gbp_fresh}
-            self.gbp_fresh = {x for x in self.gbp_fresh if x[0] != "f"}
+            self._gbp_epoch_end(restart_next)
             self._gbp_move(L, e, T_now)
             return []
         # to each factor: the belief without that factor's message, at the pose that factor is linearised at (its
@@ -904,6 +898,15 @@ class P2PNode(Node):
                 entry = wire.FactorEntry(f, seq, L - mL, gbp.reexpress(L, e, T_now, T_lin) - me)
                 out.append(Unicast(f, wire.encode(wire.VariableMsg(self.id, self.ref, (entry,))), "factor"))
         return out
+
+    def _gbp_epoch_end(self, restart_next: bool) -> None:
+        """The pose's side of an epoch's end: the factors' messages are forgotten at a cycle's end, otherwise
+        those renewed in this epoch are kept for the next."""
+        if restart_next:
+            self.gbp_inbox.clear()
+        else:
+            self.gbp_inbox = {f: m for f, m in self.gbp_inbox.items() if f == self.id or ("f", f) in self.gbp_fresh}
+        self.gbp_fresh = {x for x in self.gbp_fresh if x[0] != "f"}
 
     def _gbp_move(self, L: np.ndarray, e: np.ndarray, T_now: np.ndarray) -> None:
         """The pose to the mean of the belief (Λ, η at T_now), if it is anchored to the reference."""
