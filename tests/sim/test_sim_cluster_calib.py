@@ -58,14 +58,35 @@ def test_cluster_receives_far_fewer_bits_than_p2p(runs):
     assert c["bits_unheard_receiver_off"] > 0  # members' receivers were off for some traffic
 
 
-def test_cluster_memory_below_half_of_distributed_offline():
+@pytest.fixture(scope="module")
+def long_runs():
+    """tiny8 for 360 s: the bounded stores have mostly filled, and belief propagation has had six epochs."""
+    ds = dataset_from_scenario("tiny8", 0, {"wand.duration_s": 360.0})
+    return {a: run_network(ds, RunOptions(approach=a, radio=RadioConfig(range_m=RANGE_M)))
+            for a in ("cluster", "offline")}
+
+
+def test_cluster_memory_below_half_of_distributed_offline(long_runs):
     """Compared once the cluster's bounded stores (1000 multi-view frames at a head, belief propagation's factor)
     have mostly filled: offline's grows with the run. tiny8, 360 s: 47.4 against 101.1 KB; at 240 s 36.2 against
     67.1 (29.6 without belief propagation's state); cube50 at 600 s: ≤ 36 % (docs/cluster_calibration.md)."""
-    ds = dataset_from_scenario("tiny8", 0, {"wand.duration_s": 360.0})
-    mem = {a: run_network(ds, RunOptions(approach=a, radio=RadioConfig(range_m=RANGE_M))).summary[
-        "max_peak_memory_bytes"] for a in ("cluster", "offline")}
+    mem = {a: r.summary["max_peak_memory_bytes"] for a, r in long_runs.items()}
     assert mem["cluster"] <= 0.5 * mem["offline"], mem
+
+
+def test_belief_propagation_takes_over_in_the_cluster_approach(long_runs):
+    """The heads' factors and the members' poses exchange unicasts, heard with the members' receivers off; no
+    census is sent (a head's frames are its own). By 360 s every non-reference pose is its belief's, within 2 cm
+    and 0.3° of the truth (measured 7.5 mm / 0.098°; without belief propagation 15.3 mm / 0.145°)."""
+    r = long_runs["cluster"]
+    s = r.summary
+    assert "census" not in s["bits_sent_by_kind"]
+    assert s["bits_received_by_kind"]["factor"] == s["bits_sent_by_kind"]["factor"] > 0
+    assert s["bits_unheard_receiver_off"] > 0
+    ref = min(r.nodes)
+    assert all(n.gbp_ok for i, n in r.nodes.items() if i != ref)
+    assert s["cameras_calibrated"] == len(r.nodes)
+    assert s["translation_rmse_m"] < 0.02 and s["rotation_rmse_deg"] < 0.3
 
 
 def test_cluster_timeline_has_clusters_and_maintenance_messages(runs):
