@@ -120,6 +120,10 @@ def _radio(radio_config, range_m, loss, latency_s, jitter_s):
                                                           jitter_s=jitter_s)
 
 
+_NODE_PARAM_HELP = ("A node parameter, KEY=VALUE, repeatable (docs/p2p.md, \"Parameters\"; "
+                    "configs/node.example.toml), e.g. --node-param gbp=true.")
+
+
 def _node_params(pairs: list[str] | None, pair_capacity: int | None = None) -> dict:
     """NodeConfig overrides from repeated --node-param KEY=VALUE (VALUE in TOML syntax: true, 5, 0.5, "x"; a bare
     word is taken as a string), checked against NodeConfig before anything runs."""
@@ -210,9 +214,7 @@ def run_cmd(
     sample_s: Annotated[float, typer.Option("--sample-s", help="Metrics sampling period (simulated s).")] = 10.0,
     pair_capacity: Annotated[int | None, typer.Option(
         "--pair-capacity", help="p2p: frames kept per pair edge (memory bound).")] = None,
-    node_param: Annotated[list[str] | None, typer.Option(
-        "--node-param", help="A node parameter, KEY=VALUE, repeatable (docs/p2p.md, \"Parameters\"; "
-        "configs/node.example.toml), e.g. --node-param gbp=true.")] = None,
+    node_param: Annotated[list[str] | None, typer.Option("--node-param", help=_NODE_PARAM_HELP)] = None,
     observations: Annotated[Path | None, typer.Option("--observations", help="Replay: observations CSV.")] = None,
     intrinsics: Annotated[Path | None, typer.Option("--intrinsics", help="Replay: intrinsics JSON.")] = None,
     ground_truth: Annotated[Path | None, typer.Option(
@@ -255,9 +257,7 @@ def compare_cmd(
     range_m: Annotated[float | None, typer.Option("--range-m", help="Radio range (m).")] = None,
     loss: Annotated[float | None, typer.Option("--loss", help="Message loss probability per link.")] = None,
     settle_s: Annotated[float, typer.Option("--settle-s", help="Simulated seconds after the last frame.")] = 30.0,
-    node_param: Annotated[list[str] | None, typer.Option(
-        "--node-param", help="A node parameter, KEY=VALUE, repeatable (docs/p2p.md, \"Parameters\"; "
-        "configs/node.example.toml), e.g. --node-param gbp=true.")] = None,
+    node_param: Annotated[list[str] | None, typer.Option("--node-param", help=_NODE_PARAM_HELP)] = None,
     progress: Annotated[bool, typer.Option("--progress/--no-progress", help="Show a progress bar.")] = True,
 ) -> None:
     """Run several approaches on the same trajectory and radio, and put them side by side (table + figures).

@@ -142,7 +142,8 @@ class P2PNode(Node):
         # who wrote to this node this epoch (factors to its pose, poses to its factor): only their messages are
         # carried into the next epoch (a factor that dropped this pose, or a pose its factor dropped, would
         # otherwise stay in the beliefs for good)
-        self.gbp_fresh: set[tuple[str, int]] = set()
+        self.gbp_fresh_poses: set[int] = set()  # poses that wrote to this node's factor
+        self.gbp_fresh_factors: set[int] = set()  # factors that wrote to this node's pose
         self.lin_hist: dict[int, np.ndarray] = {}  # own broadcast seq -> T_cam_world then
 
     # ------------------------------------------------------------------------------------------
@@ -732,7 +733,8 @@ class P2PNode(Node):
     # solve is biased and the network-wide modes never build up; carried for good, they hold the poses
     # (docs/p2p.md).
     def _gbp_reset(self) -> None:
-        for d in (self.gbp_inbox, self.gbp_var_in, self.lin_hist, self.gbp_fresh):
+        for d in (self.gbp_inbox, self.gbp_var_in, self.lin_hist, self.gbp_fresh_poses,
+                  self.gbp_fresh_factors):
             d.clear()
         self.gbp_factor = None
         self.gbp_ok = False
@@ -829,10 +831,10 @@ class P2PNode(Node):
                 new_lin, kept = self.gbp_factor[3], {}
                 for k, (mL, me, seq) in self.gbp_var_in.items():
                     at, to = old[3].get(k), new_lin.get(k)
-                    if ("v", k) in self.gbp_fresh and at is not None and to is not None and at[1] == seq:
+                    if k in self.gbp_fresh_poses and at is not None and to is not None and at[1] == seq:
                         kept[k] = (mL, gbp.reexpress(mL, me, at[0], to[0]), to[1])
                 self.gbp_var_in = kept
-            self.gbp_fresh = {x for x in self.gbp_fresh if x[0] != "v"}
+            self.gbp_fresh_poses.clear()
         if self.gbp_factor is None:
             return []
         scope, L, eta, lin = self.gbp_factor
@@ -864,14 +866,14 @@ class P2PNode(Node):
                 continue
             if isinstance(msg, wire.VariableMsg):
                 self.gbp_var_in[msg.sender] = (e.info, e.eta, e.seq)
-                self.gbp_fresh.add(("v", msg.sender))
+                self.gbp_fresh_poses.add(msg.sender)
                 continue
             T_lin = self.lin_hist.get(e.seq)
             if T_lin is None:
                 self.count("factor_unknown_pose")  # linearised at a pose this node no longer remembers
                 continue
             self.gbp_inbox[msg.sender] = (e.info, e.eta, T_lin, e.seq)
-            self.gbp_fresh.add(("f", msg.sender))
+            self.gbp_fresh_factors.add(msg.sender)
 
     def _gbp_variable_step(self, last: bool, restart_next: bool = True) -> list:
         """The own pose's part of a round: its belief (the sum of the factors' messages) less each factor's own
@@ -905,8 +907,8 @@ class P2PNode(Node):
         if restart_next:
             self.gbp_inbox.clear()
         else:
-            self.gbp_inbox = {f: m for f, m in self.gbp_inbox.items() if f == self.id or ("f", f) in self.gbp_fresh}
-        self.gbp_fresh = {x for x in self.gbp_fresh if x[0] != "f"}
+            self.gbp_inbox = {f: m for f, m in self.gbp_inbox.items() if f == self.id or f in self.gbp_fresh_factors}
+        self.gbp_fresh_factors.clear()
 
     def _gbp_move(self, L: np.ndarray, e: np.ndarray, T_now: np.ndarray) -> None:
         """The pose to the mean of the belief (Λ, η at T_now), if it is anchored to the reference."""
@@ -1047,7 +1049,8 @@ class P2PNode(Node):
             "t_s": _num(self.gbp_t_s),
             "var_t_s": _num(self.gbp_var_t_s),
             "ok": self.gbp_ok,
-            "fresh": sorted([kind, k] for kind, k in self.gbp_fresh),
+            "fresh_poses": sorted(self.gbp_fresh_poses),
+            "fresh_factors": sorted(self.gbp_fresh_factors),
         }
 
     def _gbp_from_json(self, g: dict) -> None:
@@ -1072,7 +1075,8 @@ class P2PNode(Node):
         self.gbp_t_s = _unnum(g["t_s"])
         self.gbp_var_t_s = _unnum(g.get("var_t_s"))
         self.gbp_ok = bool(g["ok"])
-        self.gbp_fresh = {(str(kind), int(k)) for kind, k in g.get("fresh", [])}
+        self.gbp_fresh_poses = {int(k) for k in g.get("fresh_poses", [])}
+        self.gbp_fresh_factors = {int(k) for k in g.get("fresh_factors", [])}
 
     def _restore(self, d: dict) -> None:
         self.ended = bool(d["ended"])

@@ -241,7 +241,7 @@ def test_messages_carry_into_the_next_epoch_only_within_a_keep_cycle_and_only_if
                                                          np.zeros(18, dtype=np.float32), fresh))
     for k in (2, 3):
         node.gbp_var_in[k] = (Lm, eta, 4)
-    node.gbp_fresh = {("v", 2)}  # pose 3 sent nothing this epoch
+    node.gbp_fresh_poses = {2}  # pose 3 sent nothing this epoch
     node._gbp_factor_step(relinearise=True, restart=False)
     assert set(node.gbp_var_in) == {2}
     L2, e2, seq2 = node.gbp_var_in[2]
@@ -252,8 +252,8 @@ def test_messages_carry_into_the_next_epoch_only_within_a_keep_cycle_and_only_if
     # the pose's side: a factor's message survives the epoch's end only if renewed in it
     node.T_world = np.eye(4)
     node.gbp_inbox = {7: (Lm, eta, np.eye(4), 3), 8: (Lm, eta, np.eye(4), 3)}
-    node.gbp_fresh = {("f", 7)}
+    node.gbp_fresh_factors = {7}
     node._gbp_variable_step(last=True, restart_next=False)
-    assert set(node.gbp_inbox) == {7} and not node.gbp_fresh
+    assert set(node.gbp_inbox) == {7} and not node.gbp_fresh_factors
     node._gbp_variable_step(last=True, restart_next=True)
     assert node.gbp_inbox == {}
