@@ -515,3 +515,43 @@ class VariableMsg(FactorMsg):
     own message (entry.target = the factor's node), linearised at the sender's broadcast pose `seq`."""
 
     TYPE_ID: ClassVar[int] = 0x0A
+
+
+@register
+@dataclass(frozen=True)
+class SolveStepMsg:
+    """The Chebyshev solve of the factors (docs/p2p.md, "The Chebyshev solve"): iteration `iteration` of the
+    epoch, one 6-vector on `target`'s pose T_cam_world (left perturbation [ρ, φ]), at the pose `target` broadcast
+    with sequence number `seq`. From a pose to a factor (`kind` 0): the pose's trial point, displaced by `vec` from
+    that broadcast pose. From a factor to a pose (`kind` 1): the factor's gradient (information vector) there at
+    the trial points of its scope."""
+
+    TYPE_ID: ClassVar[int] = 0x0B
+    _FMT: ClassVar[struct.Struct] = struct.Struct("<HHHHBB6f")
+
+    sender: int
+    reference: int
+    target: int
+    seq: int
+    iteration: int
+    kind: int  # 0: the pose's trial displacement, 1: the factor's gradient
+    vec: np.ndarray = field(compare=False)  # 6
+
+    def pack_body(self) -> bytes:
+        v = np.asarray(self.vec, dtype=float)
+        if v.shape != (6,) or not np.isfinite(v).all():
+            raise WireError("SolveStepMsg carries a 6-vector of finite numbers")
+        if self.kind not in (0, 1) or not 0 <= self.iteration <= 255:
+            raise WireError(f"SolveStepMsg kind {self.kind} / iteration {self.iteration} out of range")
+        return self._FMT.pack(self.sender, self.reference, self.target, self.seq & 0xFFFF, self.iteration,
+                              self.kind, *np.clip(v, -_COV_MAX, _COV_MAX))
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> SolveStepMsg:
+        if len(body) != cls._FMT.size:
+            raise WireError(f"SolveStepMsg body is {len(body)} bytes, expected {cls._FMT.size}")
+        v = cls._FMT.unpack(body)
+        _finite(v[6:], "SolveStepMsg")
+        if v[5] not in (0, 1):
+            raise WireError(f"SolveStepMsg kind {v[5]} is not 0 or 1")
+        return cls(*v[:6], np.asarray(v[6:], dtype=float))

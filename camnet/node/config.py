@@ -58,6 +58,26 @@ class NodeConfig:
     # its members (docs/cluster_calibration.md); rounds twice as long keep its bits received within budget
     cluster_gbp: bool = True
     cluster_gbp_interval_s: float = 10.0
+    # how the factors are solved (p2p; cluster_gbp_solver in the cluster approach): "bp", belief propagation in
+    # epochs (above); "chebyshev", each epoch one Gauss–Newton step whose linear system is solved by
+    # `cheb_iterations` Chebyshev iterations preconditioned by each pose's own block of the factors (one 6-vector
+    # each way between a factor and a pose per iteration; its fixed point is the factors' optimum, but the
+    # network-wide modes converge slowly); "alternate", the two in turn, epoch by epoch on the shared clock, the
+    # pose published after each Chebyshev epoch (docs/p2p.md, "The Chebyshev solve"). "alternate" needs both
+    # epochs equally long
+    gbp_solver: str = "bp"
+    cluster_gbp_solver: str = "alternate"
+    cheb_interval_s: float = 3.0  # one iteration: factors' gradients at its start, poses' trial points half later
+    cheb_iterations: int = 20  # iterations per epoch (factors relinearised at its start, poses moved at its end)
+    # the interval assumed to hold the spectrum of the preconditioned system (cube50: 0.0005–2.35). Above it the
+    # iteration diverges, so the top has a margin; a bottom set high only slows the slowest modes
+    cheb_lambda_min: float = 0.003
+    cheb_lambda_max: float = 4.0
+    # a Chebyshev step at an epoch's end is not taken if the pose missed more than this share of its factors'
+    # gradients (lost messages leave the residuals stale), or if it moves the camera further than this
+    cheb_max_missing: float = 0.05
+    gbp_step_max_m: float = 0.3
+    gbp_step_max_deg: float = 2.0
     # broadcasts of estimates: on a change of κ σ, at most every min_interval, at least every heartbeat
     edge_kappa: float = 1.0
     global_kappa: float = 0.5
@@ -93,6 +113,17 @@ class NodeConfig:
                               "gbp_epoch_rounds ≥ 2, gbp_min_frames ≥ 1 and gbp_keep_epochs ≥ 1, found "
                               f"{self.gbp_interval_s}, {self.cluster_gbp_interval_s}, {self.census_interval_s}, "
                               f"{self.gbp_epoch_rounds}, {self.gbp_min_frames}, {self.gbp_keep_epochs}")
+        for key in ("gbp_solver", "cluster_gbp_solver"):
+            if getattr(self, key) not in ("bp", "chebyshev", "alternate"):
+                raise ConfigError(f"{key} must be 'bp', 'chebyshev' or 'alternate', found {getattr(self, key)!r}")
+        if not (self.cheb_interval_s > 0 and 2 <= self.cheb_iterations <= 255
+                and 0 < self.cheb_lambda_min < self.cheb_lambda_max and 0 <= self.cheb_max_missing < 1
+                and self.gbp_step_max_m > 0 and self.gbp_step_max_deg > 0):
+            raise ConfigError("cheb_interval_s must be > 0, cheb_iterations in 2..255, 0 < cheb_lambda_min < "
+                              "cheb_lambda_max, 0 ≤ cheb_max_missing < 1, gbp_step_max_m and gbp_step_max_deg > 0, "
+                              f"found {self.cheb_interval_s}, {self.cheb_iterations}, {self.cheb_lambda_min}, "
+                              f"{self.cheb_lambda_max}, {self.cheb_max_missing}, {self.gbp_step_max_m}, "
+                              f"{self.gbp_step_max_deg}")
         if not self.min_wand_px >= 0:
             raise ConfigError(f"min_wand_px must be ≥ 0, found {self.min_wand_px}")
         if self.faithful_batch < 5:

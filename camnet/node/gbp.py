@@ -89,6 +89,20 @@ def factor_messages(
     return out
 
 
+def chebyshev_step(k: int, z: np.ndarray, d_prev: np.ndarray, rho_prev: float, lam_min: float,
+                   lam_max: float) -> tuple[np.ndarray, float]:
+    """Iteration k (from 0) of the Chebyshev semi-iteration for H x = b, x_0 = 0, preconditioned by M with the
+    spectrum of M⁻¹H assumed in [lam_min, lam_max]: z = M⁻¹ (b − H x_k). Returns the increment d_k
+    (x_{k+1} = x_k + d_k) and ρ_k, which the next iteration takes with d_k. The scalars depend on k and the
+    interval alone, so each block of x can iterate on its own, given its block of the residual (Saad, Iterative
+    Methods for Sparse Linear Systems, 2nd ed., Alg. 12.1)."""
+    theta, half = 0.5 * (lam_max + lam_min), 0.5 * (lam_max - lam_min)
+    if k == 0:
+        return z / theta, half / theta
+    rho = 1.0 / (2.0 * theta / half - rho_prev)
+    return rho * rho_prev * d_prev + (2.0 * rho / half) * z, rho
+
+
 def reexpress(info: np.ndarray, eta: np.ndarray, T_from: np.ndarray, T_to: np.ndarray) -> np.ndarray:
     """η of a message linearised at T_from, carried to T_to (first order)."""
     delta = se3.log(T_to @ se3.inverse(T_from))

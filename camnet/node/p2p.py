@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from camnet import wire
+from camnet.errors import ConfigError
 from camnet.geometry import se3
 from camnet.node import fusion, gbp
 from camnet.node.correspondences import MEAS_BYTES, MeasurementWindow, PairSet, wand_px
@@ -128,6 +129,12 @@ class P2PNode(Node):
         self.use_gbp = self.use_ba and (config.gbp if config.approach == "p2p" else
                                         config.cluster_gbp and config.approach == "cluster")
         self.gbp_interval_s = config.cluster_gbp_interval_s if config.approach == "cluster" else config.gbp_interval_s
+        self.gbp_solver = config.cluster_gbp_solver if config.approach == "cluster" else config.gbp_solver
+        if self.use_gbp and self.gbp_solver == "alternate" and not math.isclose(
+                self.gbp_interval_s * config.gbp_epoch_rounds, config.cheb_interval_s * config.cheb_iterations):
+            raise ConfigError(f"the 'alternate' solver needs belief propagation's epoch ({self.gbp_interval_s} s × "
+                              f"{config.gbp_epoch_rounds}) as long as the Chebyshev one ({config.cheb_interval_s} s × "
+                              f"{config.cheb_iterations})")
         self.census_best: dict[int, tuple[int, int]] = {}  # t_ms -> (count, -id) of the best other observer
         self.census_out: list[tuple[int, int]] = []
         self.census_t_s = -math.inf
@@ -145,6 +152,22 @@ class P2PNode(Node):
         self.gbp_fresh_poses: set[int] = set()  # poses that wrote to this node's factor
         self.gbp_fresh_factors: set[int] = set()  # factors that wrote to this node's pose
         self.lin_hist: dict[int, np.ndarray] = {}  # own broadcast seq -> T_cam_world then
+        # the Chebyshev solve (solver "chebyshev", or "alternate" in its Chebyshev epochs). As a factor: the
+        # scope's poses' latest trial displacements (pose -> (iteration, ξ at the pose the factor is linearised
+        # at)). As a pose: the factors' diagonal blocks (the preconditioner) and latest gradients (factor ->
+        # (iteration, gradient, the T_cam_world and broadcast seq it is at)); the epoch's base pose, iterate,
+        # last increment and ρ
+        self.cheb_xi: dict[int, tuple[int, np.ndarray]] = {}
+        self.cheb_diag: dict[int, np.ndarray] = {}
+        self.cheb_grad: dict[int, tuple[int, np.ndarray, np.ndarray, int]] = {}
+        self.cheb_base: np.ndarray | None = None
+        self.cheb_x = np.zeros(6)
+        self.cheb_d = np.zeros(6)
+        self.cheb_rho = 0.0
+        self.cheb_heard = [0, 0]  # this epoch: the factors' gradients heard for their iteration, and expected
+        # `alternate`: the pose and covariance published (estimates()), those after the last Chebyshev epoch;
+        # belief propagation's epochs in between move only the point the next epoch is linearised at
+        self.gbp_pub: tuple[np.ndarray, np.ndarray] | None = None
 
     # ------------------------------------------------------------------------------------------
     def handle(self, event) -> list:
@@ -185,7 +208,7 @@ class P2PNode(Node):
         self.nbr.pop(k, None)
         self.nbr_pose.pop(k, None)
         self.nb_edges.pop(k, None)
-        for d in (self.gbp_inbox, self.gbp_var_in):
+        for d in (self.gbp_inbox, self.gbp_var_in, self.cheb_xi, self.cheb_diag, self.cheb_grad):
             d.pop(k, None)
         if self.edges.pop(k, None) is not None:
             self._update_global(t_s)
@@ -322,7 +345,10 @@ class P2PNode(Node):
                         self.census_best[t] = (n, -msg.sender)
             return []
         if isinstance(msg, wire.FactorMsg):  # and VariableMsg
-            self._on_factor(msg)
+            self._on_factor(msg, t_s)
+            return []
+        if isinstance(msg, wire.SolveStepMsg):
+            self._on_solve_step(msg)
             return []
         self.count("ignored_type")
         return []
@@ -734,10 +760,12 @@ class P2PNode(Node):
     # (docs/p2p.md).
     def _gbp_reset(self) -> None:
         for d in (self.gbp_inbox, self.gbp_var_in, self.lin_hist, self.gbp_fresh_poses,
-                  self.gbp_fresh_factors):
+                  self.gbp_fresh_factors, self.cheb_xi):
             d.clear()
+        self._cheb_end()
         self.gbp_factor = None
         self.gbp_ok = False
+        self.gbp_pub = None
 
     def _gbp_tick(self, t_s: float) -> list:
         out: list = []
@@ -753,16 +781,37 @@ class P2PNode(Node):
             live = self._horizon_ms() - 120_000
             kept = set(self.local.t_ms)
             self.census_best = {t: v for t, v in self.census_best.items() if t >= live or t in kept}
+        if self._solver(t_s) == "chebyshev":
+            return out + self._cheb_tick(t_s)
         dt, m, keep = self.gbp_interval_s, self.config.gbp_epoch_rounds, self.config.gbp_keep_epochs
+        if self.gbp_solver == "alternate":
+            keep = 1
         r = _round(t_s, dt)
         if r > _round(self.gbp_t_s, dt):
             self.gbp_t_s = t_s
             out += self._gbp_factor_step(r % m == 0, (r // m) % keep == 0)
         r = _round(t_s, dt, 0.5)
-        if r > _round(self.gbp_var_t_s, dt, 0.5):
+        if r > _round(self.gbp_var_t_s, dt, 0.5) and self._in_phase((r + 0.5) * dt, t_s):
             self.gbp_var_t_s = t_s
             out += self._gbp_variable_step(r % m == m - 1, (r // m + 1) % keep == 0)
         return out
+
+    def _in_phase(self, t_step_s: float, t_s: float) -> bool:
+        """`alternate`: a step is due only if its time on the clock is in the epoch t_s is in (the other solver's
+        schedule ran before it)."""
+        if self.gbp_solver != "alternate":
+            return True
+        epoch_s = self.config.cheb_interval_s * self.config.cheb_iterations
+        return t_step_s >= math.floor(t_s / epoch_s + 1e-9) * epoch_s - 1e-9
+
+    def _solver(self, t_s: float) -> str:
+        """The solver of the epoch t_s is in: `alternate` takes belief propagation in even epochs of the shared
+        clock, Chebyshev in odd ones."""
+        solver = self.gbp_solver
+        if solver == "alternate":
+            epoch_s = self.config.cheb_interval_s * self.config.cheb_iterations
+            solver = "chebyshev" if math.floor(t_s / epoch_s + 1e-9) % 2 else "bp"
+        return solver
 
     def _owned_frames(self, posed: set[int]) -> list[dict[int, np.ndarray]]:
         """The multi-view frames this node holds more sightings of than any observing neighbour (ties: the lower
@@ -853,7 +902,7 @@ class P2PNode(Node):
                 out.append(Unicast(k, wire.encode(wire.FactorMsg(self.id, self.ref, (entry,))), "factor"))
         return out
 
-    def _on_factor(self, msg: wire.FactorMsg) -> None:
+    def _on_factor(self, msg: wire.FactorMsg, t_s: float) -> None:
         """A factor's message to this node's pose (FactorMsg), or a neighbour pose's message to this node's
         factor (VariableMsg)."""
         if not self.use_gbp:
@@ -871,6 +920,10 @@ class P2PNode(Node):
             T_lin = self.lin_hist.get(e.seq)
             if T_lin is None:
                 self.count("factor_unknown_pose")  # linearised at a pose this node no longer remembers
+                continue
+            if self._solver(t_s) == "chebyshev":  # iteration 0: the diagonal block and the gradient
+                self.cheb_diag[msg.sender] = e.info
+                self.cheb_grad[msg.sender] = (0, e.eta, T_lin, e.seq)
                 continue
             self.gbp_inbox[msg.sender] = (e.info, e.eta, T_lin, e.seq)
             self.gbp_fresh_factors.add(msg.sender)
@@ -910,21 +963,33 @@ class P2PNode(Node):
             self.gbp_inbox = {f: m for f, m in self.gbp_inbox.items() if f == self.id or f in self.gbp_fresh_factors}
         self.gbp_fresh_factors.clear()
 
-    def _gbp_move(self, L: np.ndarray, e: np.ndarray, T_now: np.ndarray) -> None:
-        """The pose to the mean of the belief (Λ, η at T_now), if it is anchored to the reference."""
+    @staticmethod
+    def _belief_step(L: np.ndarray, e: np.ndarray) -> np.ndarray | None:
+        """The mean of the belief (Λ, η), if the belief is anchored to the reference (σ < 10 cm and 1°)."""
         try:
             delta = np.linalg.solve(L, e)
             cov_cw = np.linalg.inv(L)
         except np.linalg.LinAlgError:
-            return
+            return None
         if not (np.isfinite(delta).all() and np.trace(cov_cw[:3, :3]) < 0.1**2
                 and np.trace(cov_cw[3:, 3:]) < np.radians(1.0) ** 2):
-            return  # not anchored to the reference yet: the pose graph's pose stands
-        self.T_world = se3.inverse(se3.exp(delta) @ T_now)
+            return None
+        return delta
+
+    def _gbp_move(self, L: np.ndarray, e: np.ndarray, T_now: np.ndarray) -> None:
+        """The pose to the mean of the belief (Λ, η at T_now), if it is anchored to the reference."""
+        delta = self._belief_step(L, e)
+        if delta is not None:  # else not anchored to the reference yet: the pose graph's pose stands
+            self._take_factor_pose(se3.exp(delta) @ T_now, L)
+
+    def _take_factor_pose(self, T_cw: np.ndarray, info_cw: np.ndarray) -> None:
+        """The pose becomes the factors' (T_cam_world, with `info_cw` the information that sets the broadcast
+        threshold)."""
+        self.T_world = se3.inverse(T_cw)
         # loopy beliefs are overconfident (mean NEES/6 up to 170 on cube50): the pose reports the pose graph's
         # covariance (the covariance intersection of its candidates), which bounds the error; the belief sets
         # only the broadcast threshold
-        self.cov_info = gbp.cov_wc_from_info_cw(self.T_world, L)
+        self.cov_info = gbp.cov_wc_from_info_cw(self.T_world, info_cw)
         fulls = [fusion.candidate_from_neighbour(g.T_world, g.cov, edge.T_i_k, edge.cov)[2]
                  for k, edge in self.edges.items()
                  if (g := self.nbr_pose.get(k)) is not None and g.reference == self.ref]
@@ -935,11 +1000,153 @@ class P2PNode(Node):
         self.ba_ok = False
         self.pending_global = True  # the next epoch's factors are linearised at it
 
+    # -- the Chebyshev solve (solver "chebyshev" or "alternate", docs/p2p.md "The Chebyshev solve") -----------
+    # Epochs of `cheb_iterations` iterations of `cheb_interval_s` on the shared clock. At an epoch's start each
+    # factor is linearised at the poses its scope broadcast, as for belief propagation. The network then solves
+    # that linearisation's Gauss–Newton system H δ = g (H, g the sums of the factors' Λ, η) by Chebyshev
+    # iteration preconditioned by each pose's own block of H: at an iteration's start each factor sends each pose
+    # in its scope its gradient at the poses' latest trial points (with its diagonal block, at iteration 0); at
+    # the middle each pose sums them and takes its Chebyshev step, and sends its new trial point to each factor;
+    # at the last middle it moves there. Every quantity is a sum over factors or local to a pose, so no message
+    # crosses more than one hop, and the step is a function of the summed gradient alone: the optimum of the
+    # factors is the fixed point (belief propagation truncated from empty messages has a fixed point elsewhere).
+    def _cheb_tick(self, t_s: float) -> list:
+        out: list = []
+        dt, m = self.config.cheb_interval_s, self.config.cheb_iterations
+        r_f, r_v = _round(t_s, dt), _round(t_s, dt, 0.5)
+        due_f = r_f > _round(self.gbp_t_s, dt)
+        due_v = r_v > _round(self.gbp_var_t_s, dt, 0.5) and self._in_phase((r_v + 0.5) * dt, t_s)
+        # in their order on the clock, when one tick is late for both (a pose's step at an epoch's end comes
+        # before the factors' relinearisation that starts the next)
+        if due_v and (not due_f or r_v + 0.5 < r_f):
+            self.gbp_var_t_s = t_s
+            out += self._cheb_variable_step(int(r_v % m))
+            due_v = False
+        if due_f:
+            self.gbp_t_s = t_s
+            out += self._cheb_factor_step(int(r_f % m))
+        if due_v:
+            self.gbp_var_t_s = t_s
+            out += self._cheb_variable_step(int(r_v % m))
+        return out
+
+    def _cheb_trial(self, T_lin: np.ndarray) -> np.ndarray:
+        """This pose's trial point as a displacement from T_lin (T_cam_world; left perturbation)."""
+        T_now = se3.inverse(self.T_world) if self.cheb_base is None else se3.exp(self.cheb_x) @ self.cheb_base
+        return se3.log(T_now @ se3.inverse(T_lin))
+
+    def _cheb_factor_step(self, k: int) -> list:
+        """Iteration k's start: the factor's gradient on each pose of its scope, at their trial points (the
+        factor relinearised first, at iteration 0)."""
+        if k == 0:
+            self.gbp_factor = self._gbp_linearize()
+            self.cheb_xi.clear()
+        if self.gbp_factor is None:
+            return []
+        scope, L, eta, lin = self.gbp_factor
+        xi = np.zeros(6 * len(scope))
+        for j, g in enumerate(scope):
+            got = self.cheb_xi.get(g)
+            if g == self.id:
+                xi[6 * j:6 * j + 6] = self._cheb_trial(lin[g][0])
+            elif got is not None and g != self.ref:
+                xi[6 * j:6 * j + 6] = got[1]
+        grad = eta.astype(float) - L.astype(float) @ xi
+        out = []
+        for j, g in enumerate(scope):
+            s = slice(6 * j, 6 * j + 6)
+            if g == self.id:
+                if k == 0:
+                    self.cheb_diag[g] = L[s, s].astype(float)
+                if g in self.cheb_diag:
+                    self.cheb_grad[g] = (k, grad[s], lin[g][0], -1)
+            elif g != self.ref:
+                if k == 0:
+                    msg = wire.FactorMsg(self.id, self.ref, (wire.FactorEntry(g, lin[g][1], L[s, s], grad[s]),))
+                else:
+                    msg = wire.SolveStepMsg(self.id, self.ref, g, lin[g][1], k, 1, grad[s])
+                out.append(Unicast(g, wire.encode(msg), "factor"))
+        return out
+
+    def _on_solve_step(self, msg: wire.SolveStepMsg) -> None:
+        if not self.use_gbp or self.gbp_solver == "bp" or msg.target != self.id:
+            return
+        if msg.reference != self.ref:
+            self.count("factor_other_reference")
+            return
+        if msg.kind == 0:  # a pose's trial point, for this node's factor
+            lin = self.gbp_factor[3].get(msg.sender) if self.gbp_factor is not None else None
+            got = self.cheb_xi.get(msg.sender)
+            if lin is not None and lin[1] == msg.seq and (got is None or msg.iteration >= got[0]):
+                self.cheb_xi[msg.sender] = (msg.iteration, msg.vec)
+            return
+        got = self.cheb_grad.get(msg.sender)
+        T_lin = self.lin_hist.get(msg.seq)
+        if T_lin is None:
+            self.count("factor_unknown_pose")
+        elif msg.sender in self.cheb_diag and (got is None or msg.iteration >= got[0]):
+            self.cheb_grad[msg.sender] = (msg.iteration, msg.vec, T_lin, msg.seq)
+
+    def _cheb_variable_step(self, k: int) -> list:
+        """Iteration k's middle: the pose's Chebyshev step on the summed gradient, then its trial point to each
+        factor; at the epoch's last iteration the pose moves to it instead."""
+        last = k == self.config.cheb_iterations - 1
+        if self.ref == self.id or not self.cheb_diag or (k > 0 and self.cheb_base is None):
+            if last:
+                self._cheb_end()
+            return []
+        D = sum(self.cheb_diag.values()) + 1e-6 * np.eye(6)
+        r = sum((v[1] for v in self.cheb_grad.values()), np.zeros(6))
+        try:
+            z = np.linalg.solve(D, r)
+        except np.linalg.LinAlgError:
+            self.count("gbp_factor_failures")
+            self._cheb_end()
+            return []
+        if k == 0:
+            self.cheb_base = se3.inverse(self.T_world)
+            self.cheb_x = np.zeros(6)
+            self.cheb_heard = [0, 0]
+        self.cheb_heard[0] += sum(1 for f in self.cheb_diag if self.cheb_grad.get(f, (-1,))[0] == k)
+        self.cheb_heard[1] += len(self.cheb_diag)
+        self.cheb_d, self.cheb_rho = gbp.chebyshev_step(k, z, self.cheb_d, self.cheb_rho, self.config.cheb_lambda_min,
+                                                        self.config.cheb_lambda_max)
+        self.cheb_x = self.cheb_x + self.cheb_d
+        if last:
+            T_new = se3.exp(self.cheb_x) @ self.cheb_base
+            moved_m, moved_rad = se3.distance(se3.inverse(T_new), se3.inverse(self.cheb_base))
+            heard, expected = self.cheb_heard
+            if heard < (1.0 - self.config.cheb_max_missing) * expected:
+                # lost messages: the residuals were stale (with 20 % loss a run went to 177 mm this way)
+                self.count("gbp_steps_incomplete")
+            elif not np.isfinite(self.cheb_x).all() or moved_m > self.config.gbp_step_max_m or (
+                    moved_rad > np.radians(self.config.gbp_step_max_deg)):
+                self.count("gbp_steps_refused")
+            else:
+                self._take_factor_pose(T_new, D)
+            if self.gbp_solver == "alternate" and self.gbp_ok:
+                self.gbp_pub = (self.T_world.copy(), self.cov_world.copy())
+            self._cheb_end()
+            return []
+        out = []
+        for f, (_, _, T_lin, seq) in self.cheb_grad.items():
+            if f != self.id:
+                msg = wire.SolveStepMsg(self.id, self.ref, f, seq, k, 0, self._cheb_trial(T_lin))
+                out.append(Unicast(f, wire.encode(msg), "factor"))
+        return out
+
+    def _cheb_end(self) -> None:
+        """The pose's epoch ends: its preconditioner, gradients and iterate are forgotten."""
+        self.cheb_diag.clear()
+        self.cheb_grad.clear()
+        self.cheb_base = None
+
     # -- reporting ---------------------------------------------------------------------------------
     def estimates(self) -> dict[int, PoseEstimate]:
         if (not self.edges and not self.ba_ok and not self.gbp_ok) or (self.ref == self.id and not self.nbr_pose):
             return {}
-        return {self.id: PoseEstimate(self.ref, self.T_world.copy(), self.cov_world.copy(), self.hops)}
+        T, C = self.gbp_pub if (self.gbp_ok and self.gbp_pub is not None) else (self.T_world, self.cov_world)
+        return {self.id: PoseEstimate(self.ref, T.copy(), C.copy(), self.hops)}
 
     def memory_bytes(self) -> int:
         n = len(self.own) + sum(len(w) for w in self.nbr.values())
@@ -947,8 +1154,9 @@ class P2PNode(Node):
         if not self.deferred:
             n += 2 * sum(len(p) for p in self.pairs.values())
             n += 2 * sum(len(v) for v in self.pending_evict.values())
-        gbp_msgs = len(self.gbp_inbox) + len(self.gbp_var_in)
-        poses = len(self.lin_hist)
+        # a Chebyshev diagonal block with its gradient is counted as a message, a trial point as a pose
+        gbp_msgs = len(self.gbp_inbox) + len(self.gbp_var_in) + len(self.cheb_diag)
+        poses = len(self.lin_hist) + len(self.cheb_xi)
         # a census entry is two numbers; the factor over n poses 6n(6n + 1)/2 + 6n numbers and the n poses
         gbp_bytes = gbp_msgs * GBP_MSG_BYTES + poses * GBP_POSE_BYTES
         gbp_bytes += (len(self.census_best) + len(self.census_out)) * 16
@@ -1051,6 +1259,15 @@ class P2PNode(Node):
             "ok": self.gbp_ok,
             "fresh_poses": sorted(self.gbp_fresh_poses),
             "fresh_factors": sorted(self.gbp_fresh_factors),
+            "cheb": {
+                "xi": {str(k): [q, v.tolist()] for k, (q, v) in self.cheb_xi.items()},
+                "diag": {str(k): v.tolist() for k, v in self.cheb_diag.items()},
+                "grad": {str(k): [q, v.tolist(), T.tolist(), seq] for k, (q, v, T, seq) in self.cheb_grad.items()},
+                "base": None if self.cheb_base is None else self.cheb_base.tolist(),
+                "x": self.cheb_x.tolist(), "d": self.cheb_d.tolist(), "rho": self.cheb_rho,
+                "heard": list(self.cheb_heard),
+                "pub": None if self.gbp_pub is None else [self.gbp_pub[0].tolist(), self.gbp_pub[1].tolist()],
+            },
         }
 
     def _gbp_from_json(self, g: dict) -> None:
@@ -1077,6 +1294,18 @@ class P2PNode(Node):
         self.gbp_ok = bool(g["ok"])
         self.gbp_fresh_poses = {int(k) for k in g.get("fresh_poses", [])}
         self.gbp_fresh_factors = {int(k) for k in g.get("fresh_factors", [])}
+        c = g.get("cheb")
+        if c is not None:  # (snapshots before session 8 have none: the solve starts at the next epoch)
+            self.cheb_xi = {int(k): (int(q), np.asarray(v, dtype=float)) for k, (q, v) in c["xi"].items()}
+            self.cheb_diag = {int(k): mat(v) for k, v in c["diag"].items()}
+            self.cheb_grad = {int(k): (int(q), np.asarray(v, dtype=float), mat(T), int(seq))
+                              for k, (q, v, T, seq) in c["grad"].items()}
+            self.cheb_base = None if c["base"] is None else mat(c["base"])
+            self.cheb_x = np.asarray(c["x"], dtype=float)
+            self.cheb_d = np.asarray(c["d"], dtype=float)
+            self.cheb_rho = float(c["rho"])
+            self.cheb_heard = [int(v) for v in c["heard"]]
+            self.gbp_pub = None if c["pub"] is None else (mat(c["pub"][0]), mat(c["pub"][1]))
 
     def _restore(self, d: dict) -> None:
         self.ended = bool(d["ended"])

@@ -4,6 +4,7 @@ censuses and factor messages by events."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -16,7 +17,7 @@ from camnet.node import gbp
 from camnet.node.config import NodeConfig
 from camnet.node.events import MessageReceived, OwnMeasurement, Tick
 from camnet.node.node import make_node
-from camnet.node.outputs import Broadcast
+from camnet.node.outputs import Broadcast, Unicast
 from camnet.sim.scenarios import build_scenario
 
 CAM = PinholeCamera(640, 480, 500.0, 500.0, 319.5, 239.5)
@@ -185,6 +186,29 @@ def test_a_node_in_the_middle_of_belief_propagation_restores_from_its_snapshot()
     assert np.allclose(node.T_world, twin.T_world)
 
 
+def test_a_node_in_the_middle_of_a_chebyshev_epoch_restores_from_its_snapshot():
+    """The cluster approach's default alternates solvers; stopped 20 s into a Chebyshev epoch a node resumes its
+    preconditioner, gradients, iterate and published pose exactly."""
+    import json
+
+    from camnet.node.node import Node
+    from camnet.sim.network import RunOptions, dataset_from_scenario, run_network
+    from camnet.transport.memory import RadioConfig
+
+    res = run_network(dataset_from_scenario("tiny8", 0, {"wand.duration_s": 435.0}),
+                      RunOptions(approach="cluster", radio=RadioConfig(range_m=6.0), settle_s=5.0))
+    node = max(res.nodes.values(), key=lambda n: len(n.cheb_diag) + len(n.cheb_xi))
+    assert node.cheb_diag and node.cheb_grad and node.cheb_base is not None and node.gbp_pub is not None
+    twin = Node.restore(json.loads(json.dumps(node.snapshot())))
+    assert json.dumps(twin.snapshot(), sort_keys=True) == json.dumps(node.snapshot(), sort_keys=True)
+    t = node.last_t_s
+    for ev in (Tick(t + 1.0), Tick(t + 2.0), Tick(t + 40.0)):
+        a, b = node.handle(ev), twin.handle(ev)
+        assert [o.payload for o in a] == [o.payload for o in b]
+    assert np.allclose(node.T_world, twin.T_world)
+    assert np.allclose(node.estimates()[node.id].T_world_cam, twin.estimates()[twin.id].T_world_cam)
+
+
 @pytest.mark.parametrize("bad", [{"gbp_epoch_rounds": 1}, {"gbp_interval_s": 0.0}, {"census_interval_s": -1.0},
                                  {"gbp_min_frames": 0}, {"gbp_keep_epochs": 0}, {"cluster_gbp_interval_s": 0.0}])
 def test_belief_propagation_parameters_are_checked(bad):
@@ -257,3 +281,159 @@ def test_messages_carry_into_the_next_epoch_only_within_a_keep_cycle_and_only_if
     assert set(node.gbp_inbox) == {7} and not node.gbp_fresh_factors
     node._gbp_variable_step(last=True, restart_next=True)
     assert node.gbp_inbox == {}
+
+
+def _chebyshev_network(monkeypatch, m: int, lam: tuple[float, float]):
+    """Nodes 0 (the reference) to 3, each with one factor over three of the poses, linearised at the poses they
+    broadcast; one epoch of the Chebyshev solve driven by ticks, every unicast delivered at once. Returns the
+    nodes, their poses before, the factors and the poses seen during the epoch."""
+    rng = np.random.default_rng(5)
+    cfg = NodeConfig(approach="p2p", gbp=True, gbp_solver="chebyshev", cheb_iterations=m, cheb_interval_s=1.0,
+                     cheb_lambda_min=lam[0], cheb_lambda_max=lam[1])
+    nodes = {i: make_node(i, CAM, cfg, np.random.default_rng(i)) for i in range(4)}
+    T_cw = {i: se3.exp(np.r_[rng.normal(0, 1.0, 3), rng.normal(0, 0.3, 3)]) for i in range(4)}
+    scopes = {0: [0, 1, 3], 1: [0, 1, 2], 2: [1, 2, 3], 3: [0, 2, 3]}
+    factors = {}
+    for i, node in nodes.items():
+        node.ref, node.T_world = 0, se3.inverse(T_cw[i])
+        node.lin_hist[10 + i] = T_cw[i]
+        L = _spd(rng, 18).astype(np.float32)
+        eta = (L.astype(float) @ rng.normal(0, 0.005, 18)).astype(np.float32)
+        lin = {g: (T_cw[g], -1 if g == i else 10 + g) for g in scopes[i]}
+        factors[i] = (scopes[i], L, eta, lin)
+        monkeypatch.setattr(node, "_gbp_linearize", lambda f=factors[i]: f)
+    during = []
+    t = 0.0
+    while t < m - 0.1:
+        outs = [(i, o) for i, node in nodes.items() for o in node.handle(Tick(t))]
+        for i, o in outs:
+            if isinstance(o, Unicast):  # factor and pose messages; broadcasts have no listener here
+                nodes[o.dst].handle(MessageReceived(t, i, o.payload))
+        during.append({i: n.T_world.copy() for i, n in nodes.items()})
+        t += 0.25
+    return nodes, T_cw, factors, during
+
+
+def _summed_system(factors):
+    H, g = np.zeros((24, 24)), np.zeros(24)
+    for scope, L, eta, _ in factors.values():
+        idx = np.concatenate([np.arange(6 * v, 6 * v + 6) for v in scope])
+        H[np.ix_(idx, idx)] += L.astype(float)
+        g[idx] += eta.astype(float)
+    return H[6:, 6:], g[6:]  # pose 0 is the reference, held fixed
+
+
+def test_the_chebyshev_solve_is_the_preconditioned_iteration_of_the_summed_factors(monkeypatch):
+    """Each pose takes the block of the Chebyshev iteration of H δ = g (H, g the sums of the factors),
+    preconditioned by its own block of H, that a central solver would compute; it moves only at the epoch's end
+    and the reference never moves."""
+    m, lam = 7, (0.05, 3.0)
+    nodes, T_cw, factors, during = _chebyshev_network(monkeypatch, m, lam)
+    H, g = _summed_system(factors)
+    D = np.zeros_like(H)
+    for j in range(3):
+        s = slice(6 * j, 6 * j + 6)
+        D[s, s] = H[s, s] + 1e-6 * np.eye(6)
+    x, d, rho = np.zeros(18), np.zeros(18), 0.0
+    for k in range(m):
+        d, rho = gbp.chebyshev_step(k, np.linalg.solve(D, g - H @ x), d, rho, *lam)
+        x = x + d
+    assert all(np.allclose(p[i], se3.inverse(T_cw[i])) for p in during[:-2] for i in nodes)
+    assert np.allclose(nodes[0].T_world, se3.inverse(T_cw[0]))
+    for i in (1, 2, 3):
+        assert nodes[i].gbp_ok
+        step = se3.log(se3.inverse(nodes[i].T_world) @ se3.inverse(T_cw[i]))
+        assert np.allclose(step, x[6 * (i - 1):6 * i], rtol=1e-3, atol=1e-7), i
+
+
+def test_the_chebyshev_solve_converges_to_the_gauss_newton_step(monkeypatch):
+    """With the interval holding the preconditioned spectrum, 40 iterations reach H⁻¹g: the factors' optimum
+    is the fixed point, whatever each factor's share of the gradient."""
+    _, _, factors0, _ = _chebyshev_network(monkeypatch, 2, (0.05, 3.0))
+    H, g = _summed_system(factors0)
+    D = np.kron(np.eye(3), np.ones((6, 6))) * H
+    ev = np.linalg.eigvals(np.linalg.solve(D, H)).real
+    nodes, T_cw, _, _ = _chebyshev_network(monkeypatch, 40, (0.9 * ev.min(), 1.1 * ev.max()))
+    x = np.linalg.solve(H, g)
+    for i in (1, 2, 3):
+        step = se3.log(se3.inverse(nodes[i].T_world) @ se3.inverse(T_cw[i]))
+        assert np.allclose(step, x[6 * (i - 1):6 * i], rtol=1e-3, atol=1e-7), i
+
+
+def test_the_alternate_solver_takes_belief_propagation_and_chebyshev_epochs_in_turn(monkeypatch):
+    """The cluster approach's default: in each cycle of epochs on the shared clock the first runs belief
+    propagation (factor and pose messages), the others the Chebyshev solve (its diagonal blocks at iteration 0,
+    then 6-vectors); the estimate a node publishes changes only when a Chebyshev epoch ends. Observed at the
+    radio and at the node."""
+    from camnet.sim.network import RunOptions, dataset_from_scenario, run_network
+    from camnet.transport.memory import RadioConfig, SimRadio
+
+    sent: list[tuple[float, object]] = []
+    unicast = SimRadio.unicast
+
+    def record(self, src, dst, payload, t_s, kind=""):
+        if kind == "factor":
+            sent.append((t_s, wire.decode(payload)))
+        return unicast(self, src, dst, payload, t_s, kind)
+
+    monkeypatch.setattr(SimRadio, "unicast", record)
+    from camnet.node.p2p import P2PNode
+
+    published: dict[int, list] = {}
+    estimates = P2PNode.estimates
+
+    def record_estimates(self):
+        out = estimates(self)
+        if self.id in out:
+            published.setdefault(self.id, []).append((self.last_t_s, out[self.id].T_world_cam,
+                                                      (self.gbp_ok, self.ref)))
+        return out
+
+    monkeypatch.setattr(P2PNode, "estimates", record_estimates)
+    cfg = NodeConfig()
+    assert cfg.cluster_gbp_solver == "alternate"
+    epoch_s = cfg.cheb_interval_s * cfg.cheb_iterations
+    assert epoch_s == cfg.cluster_gbp_interval_s * cfg.gbp_epoch_rounds
+    res = run_network(dataset_from_scenario("tiny8", 0, {"wand.duration_s": 400.0}),
+                      RunOptions(approach="cluster", radio=RadioConfig(range_m=6.0), settle_s=20.0, sample_s=1.0))
+    cycle, cheb = 2, {1}  # belief propagation's epoch, then a Chebyshev one
+    phase = {type(m): set() for _, m in sent}
+    for t, m in sent:
+        phase[type(m)].add(math.floor(t / epoch_s) % cycle)
+    assert phase[wire.VariableMsg] == {0} and phase[wire.SolveStepMsg] == cheb
+    assert phase[wire.FactorMsg] == {0} | cheb  # belief propagation's messages; the Chebyshev diagonal blocks
+    kinds = {m.kind for _, m in sent if isinstance(m, wire.SolveStepMsg)}
+    assert kinds == {0, 1}
+    # once a pose is belief propagation's, what it publishes changes only when a Chebyshev epoch ends (its last
+    # middle); the point it is linearised at moves at belief propagation's epoch ends too
+    moved_at = [(j + 1) * epoch_s - 0.5 * cfg.cheb_interval_s for j in cheb]
+    changes = [t % (cycle * epoch_s) for seq in published.values()
+               for (_, a, ok), (t, b, now) in itertools.pairwise(seq)
+               if ok[0] and now == ok and not np.array_equal(a, b)]  # (a change of reference starts afresh)
+    assert changes and all(any(m - 1e-6 <= u <= m + 1.0 for m in moved_at) for u in changes), sorted(changes)
+    assert any(not np.array_equal(n.T_world, n.estimates()[i].T_world_cam) for i, n in res.nodes.items()
+               if i != min(res.nodes))
+
+
+@pytest.mark.parametrize(("bad", "match"), [
+    ({"gbp_solver": "cg"}, "gbp_solver must be"), ({"cluster_gbp_solver": "gabp"}, "cluster_gbp_solver must be"),
+    ({"cheb_lambda_min": 2.0, "cheb_lambda_max": 1.0}, "cheb_lambda_min"), ({"cheb_iterations": 1}, "cheb_iterations"),
+    ({"cheb_interval_s": 0.0}, "cheb_interval_s"), ({"gbp_step_max_deg": 0.0}, "gbp_step_max_deg"),
+])
+def test_chebyshev_parameters_are_checked(bad, match):
+    from camnet.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=match):
+        NodeConfig(**bad)
+
+
+def test_the_alternate_solver_needs_equal_epochs():
+    """p2p's belief propagation epochs are 30 s (5 s rounds), the Chebyshev ones 60 s: `alternate` is refused
+    until they are equal."""
+    from camnet.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="as long as the Chebyshev one"):
+        make_node(1, CAM, NodeConfig(approach="p2p", gbp=True, gbp_solver="alternate"), np.random.default_rng(0))
+    node = make_node(1, CAM, NodeConfig(approach="p2p", gbp=True, gbp_solver="alternate", cheb_interval_s=1.5),
+                     np.random.default_rng(0))
+    assert node.gbp_solver == "alternate"

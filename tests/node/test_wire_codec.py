@@ -80,6 +80,9 @@ def test_other_messages_round_trip():
     d = wire.decode(wire.encode(wire.IntrinsicsMsg.from_camera(5, cam)))
     assert d.request == wire.NO_NODE and d.camera().width == 640
     assert np.allclose(d.camera().K, cam.K, atol=1e-4)
+    step = wire.SolveStepMsg(3, 0, 7, 65535, 19, 1, np.array([1e-3, -2.0, 0.5, 0.0, 1e-7, 3.0]))
+    back = wire.decode(wire.encode(step))
+    assert back == step and np.allclose(back.vec, step.vec, rtol=1e-6) and len(wire.encode(step)) == 36
 
 
 @pytest.mark.parametrize(
@@ -93,6 +96,9 @@ def test_other_messages_round_trip():
         (b"\x01\x01" + bytes(16), "LED mask"),
         (b"\x01\x03" + struct.pack("<HHHB6f21f", 1, 0, 0, 0, *([math.nan] * 27)), "non-finite"),
         (b"\x01\x06" + bytes(5), "at least"),
+        (b"\x01\x0b" + bytes(33), "expected 34"),
+        (b"\x01\x0b" + struct.pack("<HHHHBB6f", 1, 0, 2, 0, 0, 2, *([0.0] * 6)), "kind 2"),
+        (b"\x01\x0b" + struct.pack("<HHHHBB6f", 1, 0, 2, 0, 0, 0, math.inf, *([0.0] * 5)), "non-finite"),
     ],
 )
 def test_malformed_bytes_raise_wire_error(data, match):

@@ -41,9 +41,9 @@ def test_cluster_accuracy_close_to_p2p(runs):
 
 
 def test_cluster_receives_far_fewer_bits_than_p2p(runs):
-    """The paper's data path within 40 % of p2p's bits received (tiny8: 38.8 %); belief propagation adds only
-    unicast factor and pose messages, each heard by its addressee even with its receiver off (tiny8: 3.9 % of
-    p2p's bits; on cube50 the whole default is 35.4–35.7 %, docs/cluster_calibration.md)."""
+    """The paper's data path within 40 % of p2p's bits received (tiny8: 38.8 %); the factors' solve adds only
+    unicast factor, pose and Chebyshev messages, each heard by its addressee even with its receiver off (tiny8:
+    3.7 % of p2p's bits; on cube50 the whole default is 37.1–37.5 %, docs/cluster_calibration.md)."""
     c, p = runs["cluster"].summary, runs["p2p"].summary
     assert runs["cluster_pose_graph"].summary["bits_received"] <= 0.4 * p["bits_received"]
     gbp_bits = c["bits_received_by_kind"]["factor"]
@@ -67,17 +67,19 @@ def long_runs():
 
 
 def test_cluster_memory_below_half_of_distributed_offline(long_runs):
-    """Compared once the cluster's bounded stores (1000 multi-view frames at a head, belief propagation's factor)
-    have mostly filled: offline's grows with the run. tiny8, 360 s: 47.4 against 101.1 KB; at 240 s 36.2 against
-    67.1 (29.6 without belief propagation's state); cube50 at 600 s: ≤ 36 % (docs/cluster_calibration.md)."""
+    """Compared once the cluster's bounded stores (1000 multi-view frames at a head, the factors' solve's state)
+    have mostly filled: offline's grows with the run. tiny8, 360 s: 47.7 against 101.1 KB (session 7: 47.4); at
+    240 s (session 7) 36.2 against 67.1 (29.6 without the solve's state); cube50 at 600 s: ≤ 37 %
+    (docs/cluster_calibration.md)."""
     mem = {a: r.summary["max_peak_memory_bytes"] for a, r in long_runs.items()}
     assert mem["cluster"] <= 0.5 * mem["offline"], mem
 
 
 def test_belief_propagation_takes_over_in_the_cluster_approach(long_runs):
     """The heads' factors and the members' poses exchange unicasts, heard with the members' receivers off; no
-    census is sent (a head's frames are its own). By 360 s every non-reference pose is its belief's, within 2 cm
-    and 0.3° of the truth (measured 7.5 mm / 0.098°; without belief propagation 15.3 mm / 0.145°)."""
+    census is sent (a head's frames are its own). By 360 s every non-reference pose is the factors' solve's,
+    within 2 cm and 0.3° of the truth (measured with the default `alternate` solver 4.6 mm / 0.061°, with
+    session 7's belief propagation 7.5 mm / 0.098°; without the factors 15.3 mm / 0.145°)."""
     r = long_runs["cluster"]
     s = r.summary
     assert "census" not in s["bits_sent_by_kind"]
