@@ -476,6 +476,11 @@ class P2PNode(Node):
             self.count(f"pair_fail_{k}")
             return
         est = min(results, key=lambda e: (-e.n_frames, e.rms_px))
+        if not (np.isfinite(est.cov).all() and np.linalg.eigvalsh(0.5 * (est.cov + est.cov.T)).min() > 0):
+            # a degenerate fit claims a direction known exactly (or nothing): it would poison every fusion and
+            # fold that inverts it (the demo's daemon once died on such a covariance, session 8)
+            self.count("pair_singular_covariance")
+            return
         self.count("pair_estimates")
         self.set_est[k] = (est.T_cam_i_cam_k, est.cov, est.sigma_px, est.n_frames)
         if prev is None:

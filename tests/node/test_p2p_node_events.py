@@ -257,6 +257,29 @@ def test_local_calibration_from_measurement_events_recovers_the_pair():
     assert node.memory_bytes() <= (2 * node.config.pair_capacity + 2 * node.config.local_capacity + 4 * 10) * 16
 
 
+def test_a_pair_fit_with_a_singular_covariance_is_refused_not_fatal(monkeypatch):
+    """A degenerate two-view fit can return a covariance that is singular; the node counts it and keeps no
+    edge from it (before session 8 it raised in the prior's fold, and a daemon died)."""
+    import dataclasses
+
+    import camnet.calib.twoview as twoview
+
+    real = twoview.estimate_pair
+    monkeypatch.setattr(twoview, "estimate_pair", lambda *a, **kw: dataclasses.replace(real(*a, **kw),
+                                                                                       cov=np.zeros((6, 6))))
+    sc, i, k, rows, shared = _tiny8_best_pair()
+    ci, ck = sc.camera_ids[i], sc.camera_ids[k]
+    node = make_node(i, sc.intrinsics[ci], NodeConfig(wand_length_m=sc.wand_length_m), np.random.default_rng(0))
+    node.handle(_msg(0.0, k, wire.IntrinsicsMsg.from_camera(k, sc.intrinsics[ck])))
+    for t_ms in shared:
+        t = t_ms / 1000.0
+        node.handle(OwnMeasurement(t, t, rows[ci][t_ms]))
+        node.handle(_msg(t + 0.005, k, wire.Measurement(k, t_ms, tuple(rows[ck][t_ms].ravel()))))
+        node.handle(Tick(t + 0.01))
+    assert node.counters["pair_singular_covariance"] >= 1
+    assert k not in node.edges and "pair_estimates" not in node.counters
+
+
 @pytest.mark.parametrize("peer", [0, 5])
 def test_a_measurement_from_a_camera_without_intrinsics_asks_for_them(peer):
     """Announcements at start-up can be lost (a daemon starts before its neighbours subscribe): a node that hears a
