@@ -801,22 +801,23 @@ class P2PNode(Node):
             out += self._gbp_variable_step(r % m == m - 1, (r // m + 1) % keep == 0)
         return out
 
+    def _epoch(self, t_s: float) -> tuple[int, float]:
+        """The Chebyshev epoch t_s is in on the shared clock, and when it started."""
+        epoch_s = self.config.cheb_interval_s * self.config.cheb_iterations
+        e = math.floor(t_s / epoch_s + 1e-9)
+        return e, e * epoch_s
+
     def _in_phase(self, t_step_s: float, t_s: float) -> bool:
         """`alternate`: a step is due only if its time on the clock is in the epoch t_s is in (the other solver's
         schedule ran before it)."""
-        if self.gbp_solver != "alternate":
-            return True
-        epoch_s = self.config.cheb_interval_s * self.config.cheb_iterations
-        return t_step_s >= math.floor(t_s / epoch_s + 1e-9) * epoch_s - 1e-9
+        return self.gbp_solver != "alternate" or t_step_s >= self._epoch(t_s)[1] - 1e-9
 
     def _solver(self, t_s: float) -> str:
         """The solver of the epoch t_s is in: `alternate` takes belief propagation in even epochs of the shared
         clock, Chebyshev in odd ones."""
-        solver = self.gbp_solver
-        if solver == "alternate":
-            epoch_s = self.config.cheb_interval_s * self.config.cheb_iterations
-            solver = "chebyshev" if math.floor(t_s / epoch_s + 1e-9) % 2 else "bp"
-        return solver
+        if self.gbp_solver != "alternate":
+            return self.gbp_solver
+        return "chebyshev" if self._epoch(t_s)[0] % 2 else "bp"
 
     def _owned_frames(self, posed: set[int]) -> list[dict[int, np.ndarray]]:
         """The multi-view frames this node holds more sightings of than any observing neighbour (ties: the lower
