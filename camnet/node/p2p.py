@@ -969,24 +969,17 @@ class P2PNode(Node):
             self.gbp_inbox = {f: m for f, m in self.gbp_inbox.items() if f == self.id or f in self.gbp_fresh_factors}
         self.gbp_fresh_factors.clear()
 
-    @staticmethod
-    def _belief_step(L: np.ndarray, e: np.ndarray) -> np.ndarray | None:
-        """The mean of the belief (Λ, η), if the belief is anchored to the reference (σ < 10 cm and 1°)."""
+    def _gbp_move(self, L: np.ndarray, e: np.ndarray, T_now: np.ndarray) -> None:
+        """The pose to the mean of the belief (Λ, η at T_now), if it is anchored to the reference."""
         try:
             delta = np.linalg.solve(L, e)
             cov_cw = np.linalg.inv(L)
         except np.linalg.LinAlgError:
-            return None
+            return
         if not (np.isfinite(delta).all() and np.trace(cov_cw[:3, :3]) < 0.1**2
                 and np.trace(cov_cw[3:, 3:]) < np.radians(1.0) ** 2):
-            return None
-        return delta
-
-    def _gbp_move(self, L: np.ndarray, e: np.ndarray, T_now: np.ndarray) -> None:
-        """The pose to the mean of the belief (Λ, η at T_now), if it is anchored to the reference."""
-        delta = self._belief_step(L, e)
-        if delta is not None:  # else not anchored to the reference yet: the pose graph's pose stands
-            self._take_factor_pose(se3.exp(delta) @ T_now, L)
+            return  # not anchored to the reference yet: the pose graph's pose stands
+        self._take_factor_pose(se3.exp(delta) @ T_now, L)
 
     def _take_factor_pose(self, T_cw: np.ndarray, info_cw: np.ndarray) -> None:
         """The pose becomes the factors' (T_cam_world, with `info_cw` the information that sets the broadcast
