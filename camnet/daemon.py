@@ -27,6 +27,7 @@ from camnet.budget import Budget, BudgetConfig
 from camnet.errors import CamnetError, ConfigError
 from camnet.node.events import EndOfData, MessageReceived, NeighbourDown, NeighbourUp, OwnMeasurement, Tick
 from camnet.node.outputs import Broadcast, Unicast
+from camnet.status import PoseAge
 
 log = logging.getLogger("camnet.daemon")
 
@@ -315,6 +316,7 @@ class Daemon:
         self.last_error: str | None = None
         self.errors = 0
         self.latencies_s: deque[float] = deque(maxlen=2000)
+        self.pose_age = PoseAge()
         self.frames = 0
         self.detections = 0
         self._status_json = b"{}"

@@ -20,6 +20,25 @@ STATUS_FORMAT = "camnet.node_status/1"
 # ------------------------------------------------------------------------------------------------
 # Node side
 # ------------------------------------------------------------------------------------------------
+class PoseAge:
+    """Seconds since the published pose last changed, as seen at each status refresh: the operator's sign that
+    the network has folded in the wand's last passes (the cluster approach publishes a pose every 120 s, 60–180 s
+    after the frames it draws on; docs/cluster_calibration.md)."""
+
+    def __init__(self) -> None:
+        self._key: tuple | None = None
+        self._since_s = math.nan
+
+    def update(self, reference: int | None, T_world_cam: np.ndarray | None, now_s: float) -> float | None:
+        if reference is None or T_world_cam is None:
+            self._key = None
+            return None
+        key = (int(reference), np.asarray(T_world_cam, dtype=float).tobytes())
+        if key != self._key:
+            self._key, self._since_s = key, now_s
+        return now_s - self._since_s
+
+
 def node_status(d) -> dict:
     """The status of a running camnet.daemon.Daemon (called on the daemon's own thread)."""
     from camnet.daemon import _measurement_needed_from
@@ -79,6 +98,8 @@ def node_status(d) -> dict:
         "calibrated": own is not None,
         "reference": None if own is None else own.reference,
         "pose": pose,
+        "pose_age_s": d.pose_age.update(None if own is None else own.reference,
+                                        None if own is None else own.T_world_cam, now),
         "intrinsics": d.cam_model.to_dict(),
         "camera": d.camera_url,
         "end_of_stream": d.end_of_stream,
@@ -206,8 +227,8 @@ def render_table(snapshot: dict) -> object:
 
     t = Table(title=f"camnet network {snapshot['network']!r}: {len(snapshot['nodes'])} node(s) answering",
               title_justify="left")
-    for col in ("node", "alive", "role", "calib", "ref", "position m", "rotvec °", "σpos mm", "σrot °", "nbrs",
-                "meas", "pairs", "tx/rx kbit", "mJ", "budget", "last error"):
+    for col in ("node", "alive", "role", "calib", "ref", "position m", "rotvec °", "σpos mm", "σrot °", "pose age s",
+                "nbrs", "meas", "pairs", "tx/rx kbit", "mJ", "budget", "last error"):
         t.add_column(col, overflow="fold")
     for nid, s in snapshot["nodes"].items():
         p = s.get("pose")
@@ -226,13 +247,15 @@ def render_table(snapshot: dict) -> object:
                       f"{', limiting' if b.get('limiting') else ''}{'' if b.get('within') else ', OVER'}")
         else:
             budget = "-"
+        age = s.get("pose_age_s")  # (absent from daemons before session 9)
         t.add_row(str(nid), "yes", s["role"], "yes" if s["calibrated"] else "no",
                   "-" if s["reference"] is None else str(s["reference"]), pos, rot, sp, sr,
-                  ",".join(str(k) for k in s["neighbours"]), str(s["measurements"]),
+                  "-" if age is None else f"{age:.0f}", ",".join(str(k) for k in s["neighbours"]),
+                  str(s["measurements"]),
                   f"{n_cal}/{len(pairs)}", f"{tr['bits_sent'] / 1e3:.0f}/{tr['bits_received'] / 1e3:.0f}",
                   f"{tr['energy_j'] * 1e3:.1f}", budget, s.get("last_error") or "")
     for nid in snapshot["silent"]:
-        t.add_row(str(nid), "yes", "?", "?", "", "", "", "", "", "", "", "", "", "", "", "no status reply")
+        t.add_row(str(nid), "yes", "?", "?", "", "", "", "", "", "", "", "", "", "", "", "", "no status reply")
     return t
 
 

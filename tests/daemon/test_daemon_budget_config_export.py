@@ -110,6 +110,20 @@ def test_coverage_names_empty_regions():
     assert "centre" in cov.empty_cells() and "bottom-left" in cov.empty_cells()
 
 
+def test_pose_age_counts_from_the_last_change_of_the_published_pose():
+    from camnet.status import PoseAge
+
+    age, T = PoseAge(), np.eye(4)
+    assert age.update(None, None, 5.0) is None  # no pose: no age
+    assert age.update(0, T, 10.0) == 0.0
+    assert age.update(0, T.copy(), 25.0) == 15.0  # the same pose, published again
+    T2 = T.copy()
+    T2[0, 3] = 1e-9
+    assert age.update(0, T2, 30.0) == 0.0  # any change restarts it
+    assert age.update(3, T2, 31.0) == 0.0  # so does a change of reference
+    assert age.update(None, None, 32.0) is None and age.update(3, T2, 40.0) == 0.0  # lost, then back
+
+
 # -- export -----------------------------------------------------------------------------------------------
 def _status_snapshot():
     rng = np.random.default_rng(0)

@@ -122,8 +122,8 @@ def test_six_daemons_calibrate_resume_and_report(net: LocalNetwork):
         cli = json.loads(r.stdout)
         assert sorted(int(k) for k in cli["nodes"]) == net.ids
         for k, s in cli["nodes"].items():
-            for key in ("role", "calibrated", "reference", "pose", "neighbours", "measurements", "pairs",
-                        "traffic", "budget", "last_error", "coverage"):
+            for key in ("role", "calibrated", "reference", "pose", "pose_age_s", "neighbours", "measurements",
+                        "pairs", "traffic", "budget", "last_error", "coverage"):
                 assert key in s, (k, key)
 
         # -- keep waving a little, then the final state ------------------------------------------------
@@ -132,6 +132,8 @@ def test_six_daemons_calibrate_resume_and_report(net: LocalNetwork):
         time.sleep(20.0)  # a few more neighbourhood adjustments (every 5 s here) before the final state
         snap = query_status(session, net.network, 2.0)
         assert network_calibrated(snap, 6)
+        for k, s in snap["nodes"].items():  # every calibrated pose has an age, within the daemon's uptime
+            assert s["pose_age_s"] is not None and 0.0 <= s["pose_age_s"] <= s["uptime_s"] + 1e-6, (k, s["pose_age_s"])
         _P2P_RX_BITS_PER_S.update(_rx_rates(snap))
     finally:
         session.close()
