@@ -247,7 +247,7 @@ def render_table(snapshot: dict) -> object:
                       f"{', limiting' if b.get('limiting') else ''}{'' if b.get('within') else ', OVER'}")
         else:
             budget = "-"
-        age = s.get("pose_age_s")  # (absent from daemons before session 9)
+        age = s.get("pose_age_s")  # (absent from older daemons' replies)
         t.add_row(str(nid), "yes", s["role"], "yes" if s["calibrated"] else "no",
                   "-" if s["reference"] is None else str(s["reference"]), pos, rot, sp, sr,
                   "-" if age is None else f"{age:.0f}", ",".join(str(k) for k in s["neighbours"]),
