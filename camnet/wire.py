@@ -555,3 +555,35 @@ class SolveStepMsg:
         if v[5] not in (0, 1):
             raise WireError(f"SolveStepMsg kind {v[5]} is not 0 or 1")
         return cls(*v[:6], np.asarray(v[6:], dtype=float))
+
+
+@register
+@dataclass(frozen=True)
+class GaugeMsg:
+    """The Chebyshev solve with a free gauge (docs/p2p.md, "The gauge"): at the end of Chebyshev epoch `epoch`
+    (its index on the shared clock, mod 2¹⁶), the rigid motion of the world that takes the reference camera
+    `reference` back to where it was, as a left-perturbation 6-vector w ([ρ, φ]) of T_world: every pose's new
+    T_cam_world is right-multiplied by exp(w). Sent by the reference to its links of the solve and relayed once
+    by every node that hears it."""
+
+    TYPE_ID: ClassVar[int] = 0x0C
+    _FMT: ClassVar[struct.Struct] = struct.Struct("<HHH6f")
+
+    sender: int
+    reference: int
+    epoch: int
+    w: np.ndarray = field(compare=False)  # 6
+
+    def pack_body(self) -> bytes:
+        v = np.asarray(self.w, dtype=float)
+        if v.shape != (6,) or not np.isfinite(v).all():
+            raise WireError("GaugeMsg carries a 6-vector of finite numbers")
+        return self._FMT.pack(self.sender, self.reference, self.epoch & 0xFFFF, *np.clip(v, -_COV_MAX, _COV_MAX))
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> GaugeMsg:
+        if len(body) != cls._FMT.size:
+            raise WireError(f"GaugeMsg body is {len(body)} bytes, expected {cls._FMT.size}")
+        v = cls._FMT.unpack(body)
+        _finite(v[3:], "GaugeMsg")
+        return cls(*v[:3], np.asarray(v[3:], dtype=float))

@@ -76,6 +76,12 @@ class NodeConfig:
     # a Chebyshev step at an epoch's end is not taken if the pose missed more than this share of its factors'
     # gradients (lost messages leave the residuals stale), or if it moves the camera further than this
     cheb_max_missing: float = 0.05
+    # the gauge of the Chebyshev solve: "free", every pose iterates, the reference's too, and at the epoch's end
+    # the network takes away the rigid motion that moves the reference (the reference's step, relayed over the
+    # solve's links, GaugeMsg); "anchored", the reference is held fixed through the iteration. Anchored, the
+    # network turning about the reference is the slowest mode (cube50: D⁻¹H's eigenvalue 0.0005 against 0.0014
+    # for the slowest with a free gauge), docs/p2p.md
+    cheb_gauge: str = "free"
     gbp_step_max_m: float = 0.3
     gbp_step_max_deg: float = 2.0
     # broadcasts of estimates: on a change of κ σ, at most every min_interval, at least every heartbeat
@@ -116,6 +122,8 @@ class NodeConfig:
         for key in ("gbp_solver", "cluster_gbp_solver"):
             if getattr(self, key) not in ("bp", "chebyshev", "alternate"):
                 raise ConfigError(f"{key} must be 'bp', 'chebyshev' or 'alternate', found {getattr(self, key)!r}")
+        if self.cheb_gauge not in ("free", "anchored"):
+            raise ConfigError(f"cheb_gauge must be 'free' or 'anchored', found {self.cheb_gauge!r}")
         if not (self.cheb_interval_s > 0 and 2 <= self.cheb_iterations <= 255
                 and 0 < self.cheb_lambda_min < self.cheb_lambda_max and 0 <= self.cheb_max_missing < 1
                 and self.gbp_step_max_m > 0 and self.gbp_step_max_deg > 0):

@@ -165,6 +165,12 @@ class P2PNode(Node):
         self.cheb_d = np.zeros(6)
         self.cheb_rho = 0.0
         self.cheb_heard = [0, 0]  # this epoch: the factors' gradients heard for their iteration, and expected
+        # free gauge (`cheb_gauge`): the links of the last epoch's solve (the factor's scope and the factors that
+        # wrote to this pose), the step waiting for the reference's gauge (epoch, new T_cam_world before the
+        # gauge, the epoch's base pose, the preconditioner block) and the gauges heard (epoch -> w)
+        self.cheb_peers: set[int] = set()
+        self.cheb_pending: tuple[int, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.cheb_gauges: dict[int, np.ndarray] = {}
         # `alternate`: the pose and covariance published (estimates()), those after the last Chebyshev epoch;
         # belief propagation's epochs in between move only the point the next epoch is linearised at
         self.gbp_pub: tuple[np.ndarray, np.ndarray] | None = None
@@ -350,6 +356,8 @@ class P2PNode(Node):
         if isinstance(msg, wire.SolveStepMsg):
             self._on_solve_step(msg)
             return []
+        if isinstance(msg, wire.GaugeMsg):
+            return self._on_gauge(msg)
         self.count("ignored_type")
         return []
 
@@ -768,6 +776,8 @@ class P2PNode(Node):
                   self.gbp_fresh_factors, self.cheb_xi):
             d.clear()
         self._cheb_end()
+        self.cheb_pending = None
+        self.cheb_gauges.clear()
         self.gbp_factor = None
         self.gbp_ok = False
         self.gbp_pub = None
@@ -878,6 +888,7 @@ class P2PNode(Node):
         the factor is relinearised first and the previous epoch's messages forgotten (`restart`) or carried to
         the new linearisation point (first order)."""
         if relinearise:
+            self._cheb_expire_pending()
             old = self.gbp_factor
             self.gbp_factor = self._gbp_linearize()
             if restart or old is None or self.gbp_factor is None:
@@ -1038,17 +1049,19 @@ class P2PNode(Node):
         """Iteration k's start: the factor's gradient on each pose of its scope, at their trial points (the
         factor relinearised first, at iteration 0)."""
         if k == 0:
+            self._cheb_expire_pending()
             self.gbp_factor = self._gbp_linearize()
             self.cheb_xi.clear()
         if self.gbp_factor is None:
             return []
         scope, L, eta, lin = self.gbp_factor
+        fixed = self.ref if self.config.cheb_gauge == "anchored" else None  # the pose held fixed, if any
         xi = np.zeros(6 * len(scope))
         for j, g in enumerate(scope):
             got = self.cheb_xi.get(g)
             if g == self.id:
                 xi[6 * j:6 * j + 6] = self._cheb_trial(lin[g][0])
-            elif got is not None and g != self.ref:
+            elif got is not None and g != fixed:
                 xi[6 * j:6 * j + 6] = got[1]
         grad = eta.astype(float) - L.astype(float) @ xi
         out = []
@@ -1059,7 +1072,7 @@ class P2PNode(Node):
                     self.cheb_diag[g] = L[s, s].astype(float)
                 if g in self.cheb_diag:
                     self.cheb_grad[g] = (k, grad[s], lin[g][0], -1)
-            elif g != self.ref:
+            elif g != fixed:
                 if k == 0:
                     msg = wire.FactorMsg(self.id, self.ref, (wire.FactorEntry(g, lin[g][1], L[s, s], grad[s]),))
                 else:
@@ -1090,7 +1103,8 @@ class P2PNode(Node):
         """Iteration k's middle: the pose's Chebyshev step on the summed gradient, then its trial point to each
         factor; at the epoch's last iteration the pose moves to it instead."""
         last = k == self.config.cheb_iterations - 1
-        if self.ref == self.id or not self.cheb_diag or (k > 0 and self.cheb_base is None):
+        free = self.config.cheb_gauge == "free"
+        if (self.ref == self.id and not free) or not self.cheb_diag or (k > 0 and self.cheb_base is None):
             if last:
                 self._cheb_end()
             return []
@@ -1113,20 +1127,26 @@ class P2PNode(Node):
         self.cheb_x = self.cheb_x + self.cheb_d
         if last:
             T_new = se3.exp(self.cheb_x) @ self.cheb_base
-            moved_m, moved_rad = se3.distance(se3.inverse(T_new), se3.inverse(self.cheb_base))
             heard, expected = self.cheb_heard
-            if heard < (1.0 - self.config.cheb_max_missing) * expected:
-                # lost messages: the residuals were stale (with 20 % loss a run went to 177 mm this way)
-                self.count("gbp_steps_incomplete")
-            elif not np.isfinite(self.cheb_x).all() or moved_m > self.config.gbp_step_max_m or (
-                    moved_rad > np.radians(self.config.gbp_step_max_deg)):
-                self.count("gbp_steps_refused")
+            out = []
+            if not free:
+                self._cheb_move(T_new, self.cheb_base, D, heard < (1.0 - self.config.cheb_max_missing) * expected)
             else:
-                self._take_factor_pose(T_new, D)
-            if self.gbp_solver == "alternate" and self.gbp_ok:
-                self.gbp_pub = (self.T_world.copy(), self.cov_world.copy())
+                epoch = self._epoch(self.last_t_s)[0] & 0xFFFF
+                self.cheb_peers = self._cheb_links()
+                if self.ref == self.id:
+                    # the rigid motion of the world that takes the reference back: T_new · W = base
+                    w = se3.log(se3.inverse(self.cheb_base) @ se3.exp(-self.cheb_x) @ self.cheb_base)
+                    if np.isfinite(w).all():
+                        out = self._on_gauge(wire.GaugeMsg(self.id, self.id, epoch, w))
+                elif heard < (1.0 - self.config.cheb_max_missing) * expected:
+                    self._cheb_move(T_new, self.cheb_base, D, True)
+                else:
+                    self.cheb_pending = (epoch, T_new, self.cheb_base, D)
+                    if epoch in self.cheb_gauges:  # the gauge came first (a body whose ticks lag)
+                        self._cheb_apply_gauge(epoch)
             self._cheb_end()
-            return []
+            return out
         out = []
         for f, (_, _, T_lin, seq) in self.cheb_grad.items():
             if f != self.id:
@@ -1139,6 +1159,59 @@ class P2PNode(Node):
         self.cheb_diag.clear()
         self.cheb_grad.clear()
         self.cheb_base = None
+
+    def _cheb_move(self, T_new: np.ndarray, T_base: np.ndarray, D: np.ndarray, incomplete: bool) -> None:
+        """The epoch's step: the pose moves from T_base to T_new (T_cam_world), unless it missed gradients or
+        the step is not finite or too large."""
+        moved_m, moved_rad = se3.distance(se3.inverse(T_new), se3.inverse(T_base))
+        if incomplete:
+            # lost messages: the residuals were stale (with 20 % loss a run went to 177 mm this way)
+            self.count("gbp_steps_incomplete")
+        elif not np.isfinite(T_new).all() or moved_m > self.config.gbp_step_max_m or (
+                moved_rad > np.radians(self.config.gbp_step_max_deg)):
+            self.count("gbp_steps_refused")
+        else:
+            self._take_factor_pose(T_new, D)
+        if self.gbp_solver == "alternate" and self.gbp_ok:
+            self.gbp_pub = (self.T_world.copy(), self.cov_world.copy())
+
+    # -- the free gauge (`cheb_gauge` "free", docs/p2p.md "The gauge") ------------------------------------------
+    # With every pose free the summed system is singular along the network's rigid motions, which the iteration
+    # leaves alone, and the modes that are slowest with the reference held fixed (the network turning about it)
+    # are gone. At the epoch's end the reference sends the world motion W that takes it back to where it was;
+    # every node relays it once over its links of the solve (unicasts, so a cluster member with its receiver off
+    # hears it) and a pose moves to T_new · W. A pose that has not heard W by the next epoch's start stays.
+    def _cheb_links(self) -> set[int]:
+        """The nodes this one exchanged the solve's messages with: its factor's scope and its pose's factors."""
+        scope = set(self.gbp_factor[0]) if self.gbp_factor is not None else set()
+        return (scope | set(self.cheb_grad)) - {self.id}
+
+    def _on_gauge(self, msg: wire.GaugeMsg) -> list:
+        if self.config.cheb_gauge != "free" or not self.use_gbp:
+            return []
+        if msg.reference != self.ref:
+            self.count("gauge_other_reference")
+            return []
+        if msg.epoch in self.cheb_gauges:
+            return []  # relayed to this node by another path
+        self.cheb_gauges[msg.epoch] = np.asarray(msg.w, dtype=float)
+        for e in sorted(self.cheb_gauges, key=lambda e: (msg.epoch - e) & 0xFFFF)[4:]:
+            del self.cheb_gauges[e]
+        if self.cheb_pending is not None and self.cheb_pending[0] == msg.epoch:
+            self._cheb_apply_gauge(msg.epoch)
+        relay = wire.encode(wire.GaugeMsg(self.id, msg.reference, msg.epoch, msg.w))
+        return [Unicast(k, relay, "gauge") for k in sorted((self.cheb_peers | self._cheb_links()) - {msg.sender})]
+
+    def _cheb_apply_gauge(self, epoch: int) -> None:
+        _, T_new, T_base, D = self.cheb_pending
+        self.cheb_pending = None
+        self._cheb_move(T_new @ se3.exp(self.cheb_gauges[epoch]), T_base, D, False)
+
+    def _cheb_expire_pending(self) -> None:
+        """A new epoch starts: a step still waiting for its gauge is dropped (the pose stays)."""
+        if self.cheb_pending is not None:
+            self.count("gbp_gauge_missing")
+            self.cheb_pending = None
 
     # -- reporting ---------------------------------------------------------------------------------
     def estimates(self) -> dict[int, PoseEstimate]:
@@ -1265,6 +1338,10 @@ class P2PNode(Node):
                 "base": None if self.cheb_base is None else self.cheb_base.tolist(),
                 "x": self.cheb_x.tolist(), "d": self.cheb_d.tolist(), "rho": self.cheb_rho,
                 "heard": list(self.cheb_heard),
+                "peers": sorted(self.cheb_peers),
+                "pending": None if self.cheb_pending is None else [
+                    self.cheb_pending[0], *(a.tolist() for a in self.cheb_pending[1:])],
+                "gauges": {str(e): w.tolist() for e, w in self.cheb_gauges.items()},
                 "pub": None if self.gbp_pub is None else [self.gbp_pub[0].tolist(), self.gbp_pub[1].tolist()],
             },
         }
@@ -1304,6 +1381,10 @@ class P2PNode(Node):
             self.cheb_d = np.asarray(c["d"], dtype=float)
             self.cheb_rho = float(c["rho"])
             self.cheb_heard = [int(v) for v in c["heard"]]
+            self.cheb_peers = {int(k) for k in c.get("peers", [])}
+            p = c.get("pending")
+            self.cheb_pending = None if p is None else (int(p[0]), mat(p[1]), mat(p[2]), mat(p[3]))
+            self.cheb_gauges = {int(e): np.asarray(w, dtype=float) for e, w in c.get("gauges", {}).items()}
             self.gbp_pub = None if c["pub"] is None else (mat(c["pub"][0]), mat(c["pub"][1]))
 
     def _restore(self, d: dict) -> None:

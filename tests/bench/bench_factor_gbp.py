@@ -15,6 +15,13 @@ carried over from the last epoch instead), then moves every anchored pose to its
 
     .venv/bin/python tests/bench/bench_factor_gbp.py --iterations 40 [--cache /tmp/edges.pkl]
     .venv/bin/python tests/bench/bench_factor_gbp.py --ownership coverage --epoch-rounds 6 --iterations 6
+
+With `--chebyshev M` each of `--iterations` epochs is the node's Chebyshev solve instead (docs/p2p.md, "The
+Chebyshev solve"): M iterations preconditioned by each pose's block, on `--lam-min`/`--lam-max`, then every pose
+moves. Both gauges run in the same process: `anchored` (the reference held fixed) and `free` (every pose iterates,
+then the world motion that takes the reference back), each with the slowest eigenvalues of D⁻¹H printed.
+
+    .venv/bin/python tests/bench/bench_factor_gbp.py --ownership coverage --chebyshev 20 --iterations 6
 """
 
 from __future__ import annotations
@@ -129,6 +136,40 @@ def run_epochs(factors_frames, T, cam_of, sc, truth_cw, rounds, epochs, keep, op
               f"optimum, {len(moved)} poses moved, {time.perf_counter() - t0:.1f} s)", flush=True)
 
 
+def run_chebyshev(factors_frames, T0, cam_of, sc, truth_cw, m, epochs, lam, opt) -> None:
+    """The Chebyshev epochs, synchronous, once with the reference held fixed and once with a free gauge."""
+    n = len(T0)
+    for gauge in ("anchored", "free"):
+        T = dict(T0)
+        for ep in range(1, epochs + 1):
+            t0 = time.perf_counter()
+            H, g = np.zeros((6 * n, 6 * n)), np.zeros(6 * n)
+            for frames in factors_frames.values():
+                scope, L, e, _ = gbp.linearize_factor(cam_of, frames, T, sc.wand_length_m, sc.config.sigma_px)
+                ix = np.concatenate([np.arange(6 * v, 6 * v + 6) for v in scope])
+                H[np.ix_(ix, ix)] += L
+                g[ix] += e
+            k0 = 6 if gauge == "anchored" else 0
+            Hf, gf = H[k0:, k0:], g[k0:]
+            D = np.kron(np.eye(len(gf) // 6), np.ones((6, 6))) * Hf + 1e-6 * np.eye(len(gf))
+            if ep == 1:
+                from scipy.linalg import eigh
+
+                ev = eigh(Hf, D, eigvals_only=True, subset_by_index=[0, 8])
+                print(f"{gauge}: slowest eigenvalues of D⁻¹H", " ".join(f"{v:.5f}" for v in ev))
+            x, d, rho = np.zeros(len(gf)), np.zeros(len(gf)), 0.0
+            for k in range(m):
+                d, rho = gbp.chebyshev_step(k, np.linalg.solve(D, gf - Hf @ x), d, rho, *lam)
+                x = x + d
+            x = np.r_[np.zeros(k0), x]
+            W = se3.inverse(T[0]) @ se3.exp(-x[:6]) @ T[0]  # the identity when anchored
+            T = {v: se3.exp(x[6 * v:6 * v + 6]) @ T[v] @ W for v in range(n)}
+            r = rmse(T, truth_cw)
+            print(f"{gauge} epoch {ep:3d} ({m} iterations): {r[0] * 1e3:7.2f} mm / {r[1]:.4f}°  ({r[0] / opt[0]:.2f}× "
+                  f"the optimum's translation, {r[1] / opt[1]:.2f}× its rotation, {time.perf_counter() - t0:.1f} s)",
+                  flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenario", default="cube50")
@@ -141,6 +182,9 @@ def main() -> None:
     ap.add_argument("--ownership", choices=("lowest", "coverage", "all"), default="lowest")
     ap.add_argument("--epoch-rounds", type=int, default=0, help="the node's schedule: rounds per epoch")
     ap.add_argument("--keep-messages", action="store_true", help="with --epoch-rounds: carry messages over")
+    ap.add_argument("--chebyshev", type=int, default=0, help="Chebyshev epochs of this many iterations, both gauges")
+    ap.add_argument("--lam-min", type=float, default=0.003)
+    ap.add_argument("--lam-max", type=float, default=4.0)
     a = ap.parse_args()
     sc = build_scenario(a.scenario, a.seed)
     ids = list(sc.camera_ids)
@@ -168,6 +212,9 @@ def main() -> None:
     opt = rmse(res.state.T_cam_world, truth_cw)
     print(f"optimum of the owned frames: {opt[0] * 1e3:.2f} mm / {opt[1]:.4f}° ({time.perf_counter() - t0:.0f} s)")
     cam_of = {g: sc.intrinsics[c] for g, c in enumerate(ids)}
+    if a.chebyshev:
+        run_chebyshev(factors_frames, T, cam_of, sc, truth_cw, a.chebyshev, a.iterations, (a.lam_min, a.lam_max), opt)
+        return
     if a.epoch_rounds:
         run_epochs(factors_frames, T, cam_of, sc, truth_cw, a.epoch_rounds, a.iterations, a.keep_messages, opt)
         return

@@ -283,13 +283,15 @@ def test_messages_carry_into_the_next_epoch_only_within_a_keep_cycle_and_only_if
     assert node.gbp_inbox == {}
 
 
-def _chebyshev_network(monkeypatch, m: int, lam: tuple[float, float]):
+def _chebyshev_network(monkeypatch, m: int, lam: tuple[float, float], gauge: str = "free"):
     """Nodes 0 (the reference) to 3, each with one factor over three of the poses, linearised at the poses they
-    broadcast; one epoch of the Chebyshev solve driven by ticks, every unicast delivered at once. Returns the
-    nodes, their poses before, the factors and the poses seen during the epoch."""
+    broadcast; one epoch of the Chebyshev solve driven by ticks, every unicast (and what it sets off: the gauge's
+    relays) delivered at once. The factors are invariant to a rigid motion of the world, as a bundle adjustment's
+    are: Λ_f annihilates the scope's rigid motions and η_f is in Λ_f's range. Returns the nodes, their poses
+    before, the factors and the poses seen during the epoch."""
     rng = np.random.default_rng(5)
     cfg = NodeConfig(approach="p2p", gbp=True, gbp_solver="chebyshev", cheb_iterations=m, cheb_interval_s=1.0,
-                     cheb_lambda_min=lam[0], cheb_lambda_max=lam[1])
+                     cheb_lambda_min=lam[0], cheb_lambda_max=lam[1], cheb_gauge=gauge)
     nodes = {i: make_node(i, CAM, cfg, np.random.default_rng(i)) for i in range(4)}
     T_cw = {i: se3.exp(np.r_[rng.normal(0, 1.0, 3), rng.normal(0, 0.3, 3)]) for i in range(4)}
     scopes = {0: [0, 1, 3], 1: [0, 1, 2], 2: [1, 2, 3], 3: [0, 2, 3]}
@@ -297,18 +299,22 @@ def _chebyshev_network(monkeypatch, m: int, lam: tuple[float, float]):
     for i, node in nodes.items():
         node.ref, node.T_world = 0, se3.inverse(T_cw[i])
         node.lin_hist[10 + i] = T_cw[i]
-        L = _spd(rng, 18).astype(np.float32)
-        eta = (L.astype(float) @ rng.normal(0, 0.005, 18)).astype(np.float32)
+        B = np.vstack([se3.adjoint(T_cw[g]) for g in scopes[i]])  # the world's rigid motions, per pose
+        Q = np.eye(18) - B @ np.linalg.solve(B.T @ B, B.T)
+        L = Q @ _spd(rng, 18) @ Q
+        L = ((L + L.T) / 2).astype(np.float32)
+        eta = (L.astype(float) @ rng.normal(0, 1e-4, 18)).astype(np.float32)
         lin = {g: (T_cw[g], -1 if g == i else 10 + g) for g in scopes[i]}
         factors[i] = (scopes[i], L, eta, lin)
         monkeypatch.setattr(node, "_gbp_linearize", lambda f=factors[i]: f)
     during = []
     t = 0.0
     while t < m - 0.1:
-        outs = [(i, o) for i, node in nodes.items() for o in node.handle(Tick(t))]
-        for i, o in outs:
-            if isinstance(o, Unicast):  # factor and pose messages; broadcasts have no listener here
-                nodes[o.dst].handle(MessageReceived(t, i, o.payload))
+        queue = [(i, o) for i, node in nodes.items() for o in node.handle(Tick(t))]
+        while queue:
+            i, o = queue.pop(0)
+            if isinstance(o, Unicast):  # factor, pose and gauge messages; broadcasts have no listener here
+                queue += [(o.dst, r) for r in nodes[o.dst].handle(MessageReceived(t, i, o.payload))]
         during.append({i: n.T_world.copy() for i, n in nodes.items()})
         t += 0.25
     return nodes, T_cw, factors, during
@@ -320,44 +326,83 @@ def _summed_system(factors):
         idx = np.concatenate([np.arange(6 * v, 6 * v + 6) for v in scope])
         H[np.ix_(idx, idx)] += L.astype(float)
         g[idx] += eta.astype(float)
-    return H[6:, 6:], g[6:]  # pose 0 is the reference, held fixed
+    return H, g
 
 
-def test_the_chebyshev_solve_is_the_preconditioned_iteration_of_the_summed_factors(monkeypatch):
+def _block_diagonal(H):
+    return np.kron(np.eye(len(H) // 6), np.ones((6, 6))) * H + 1e-6 * np.eye(len(H))
+
+
+@pytest.mark.parametrize("gauge", ["free", "anchored"])
+def test_the_chebyshev_solve_is_the_preconditioned_iteration_of_the_summed_factors(monkeypatch, gauge):
     """Each pose takes the block of the Chebyshev iteration of H δ = g (H, g the sums of the factors),
     preconditioned by its own block of H, that a central solver would compute; it moves only at the epoch's end
-    and the reference never moves."""
+    and the reference never moves. Anchored, the reference is left out of the iteration; with the free gauge it
+    iterates too, and every pose's step is followed by the world motion that takes the reference back."""
     m, lam = 7, (0.05, 3.0)
-    nodes, T_cw, factors, during = _chebyshev_network(monkeypatch, m, lam)
+    nodes, T_cw, factors, during = _chebyshev_network(monkeypatch, m, lam, gauge)
     H, g = _summed_system(factors)
-    D = np.zeros_like(H)
-    for j in range(3):
-        s = slice(6 * j, 6 * j + 6)
-        D[s, s] = H[s, s] + 1e-6 * np.eye(6)
-    x, d, rho = np.zeros(18), np.zeros(18), 0.0
+    free = 0 if gauge == "free" else 6  # the poses that iterate start at this row
+    H, g = H[free:, free:], g[free:]
+    D = _block_diagonal(H)
+    x, d, rho = np.zeros(len(g)), np.zeros(len(g)), 0.0
     for k in range(m):
         d, rho = gbp.chebyshev_step(k, np.linalg.solve(D, g - H @ x), d, rho, *lam)
         x = x + d
+    x = np.r_[np.zeros(free), x]
+    W = se3.inverse(T_cw[0]) @ se3.exp(-x[:6]) @ T_cw[0] if gauge == "free" else np.eye(4)
     assert all(np.allclose(p[i], se3.inverse(T_cw[i])) for p in during[:-2] for i in nodes)
     assert np.allclose(nodes[0].T_world, se3.inverse(T_cw[0]))
+    assert gauge == "anchored" or np.abs(x[:6]).max() > 1e-6  # the reference's own step is not nil
     for i in (1, 2, 3):
         assert nodes[i].gbp_ok
-        step = se3.log(se3.inverse(nodes[i].T_world) @ se3.inverse(T_cw[i]))
-        assert np.allclose(step, x[6 * (i - 1):6 * i], rtol=1e-3, atol=1e-7), i
+        expected = se3.exp(x[6 * i:6 * i + 6]) @ T_cw[i] @ W
+        assert np.allclose(se3.inverse(nodes[i].T_world), expected, rtol=1e-5, atol=1e-9), i
+        assert not nodes[i].counters.get("gbp_gauge_missing")
 
 
-def test_the_chebyshev_solve_converges_to_the_gauss_newton_step(monkeypatch):
-    """With the interval holding the preconditioned spectrum, 40 iterations reach H⁻¹g: the factors' optimum
-    is the fixed point, whatever each factor's share of the gradient."""
+@pytest.mark.parametrize("gauge", ["free", "anchored"])
+def test_the_chebyshev_solve_converges_to_the_gauss_newton_step(monkeypatch, gauge):
+    """With the interval holding the preconditioned spectrum (its non-zero part, with the free gauge), 40
+    iterations reach the Gauss–Newton step with the reference fixed, H⁻¹g on the other poses: the factors'
+    optimum is the fixed point, whatever each factor's share of the gradient, and the gauge only removes the
+    rigid motion the free iteration leaves."""
     _, _, factors0, _ = _chebyshev_network(monkeypatch, 2, (0.05, 3.0))
     H, g = _summed_system(factors0)
-    D = np.kron(np.eye(3), np.ones((6, 6))) * H
-    ev = np.linalg.eigvals(np.linalg.solve(D, H)).real
-    nodes, T_cw, _, _ = _chebyshev_network(monkeypatch, 40, (0.9 * ev.min(), 1.1 * ev.max()))
-    x = np.linalg.solve(H, g)
+    free = 0 if gauge == "free" else 6
+    ev = np.linalg.eigvals(np.linalg.solve(_block_diagonal(H[free:, free:]), H[free:, free:])).real
+    ev = ev[ev > 1e-6]
+    assert gauge == "anchored" or np.sum(np.linalg.eigvalsh(H) < 1e-6 * np.abs(H).max()) == 6  # the gauge
+    nodes, T_cw, _, _ = _chebyshev_network(monkeypatch, 40, (0.9 * ev.min(), 1.1 * ev.max()), gauge)
+    x = np.linalg.solve(H[6:, 6:], g[6:])
     for i in (1, 2, 3):
         step = se3.log(se3.inverse(nodes[i].T_world) @ se3.inverse(T_cw[i]))
-        assert np.allclose(step, x[6 * (i - 1):6 * i], rtol=1e-3, atol=1e-7), i
+        assert np.allclose(step, x[6 * (i - 1):6 * i], rtol=1e-3, atol=1e-9), i
+
+
+def test_a_pose_that_misses_the_gauge_stays():
+    """With the free gauge a pose's step waits for the reference's world motion; one that has not come when the
+    next epoch's factors are linearised is dropped, and counted."""
+    node = make_node(2, CAM, NodeConfig(approach="p2p", gbp=True, gbp_solver="chebyshev"), np.random.default_rng(0))
+    node.ref, node.T_world = 0, se3.exp(np.r_[0.1, 0.2, 0.3, 0.01, 0.02, 0.03])
+    before = node.T_world.copy()
+    node.cheb_pending = (7, se3.exp(np.full(6, 0.001)) @ se3.inverse(node.T_world), se3.inverse(node.T_world),
+                         np.eye(6))
+    node._cheb_factor_step(0)
+    assert node.cheb_pending is None and node.counters["gbp_gauge_missing"] == 1
+    assert np.array_equal(node.T_world, before)
+    # a gauge of another reference is not used, nor relayed
+    node.cheb_pending = (8, se3.exp(np.full(6, 0.001)) @ se3.inverse(node.T_world), se3.inverse(node.T_world),
+                         np.eye(6))
+    out = node.handle(MessageReceived(1.0, 1, wire.encode(wire.GaugeMsg(1, 1, 8, np.zeros(6)))))
+    assert not [o for o in out if isinstance(o, Unicast)] and node.counters["gauge_other_reference"] == 1
+    assert np.array_equal(node.T_world, before)
+    node.cheb_peers = {1, 3}
+    out = node.handle(MessageReceived(1.0, 1, wire.encode(wire.GaugeMsg(1, 0, 8, np.zeros(6)))))
+    assert sorted(o.dst for o in out if isinstance(o, Unicast)) == [3]  # relayed once, not back to its sender
+    assert node.cheb_pending is None and not np.array_equal(node.T_world, before)
+    again = node.handle(MessageReceived(1.1, 3, wire.encode(wire.GaugeMsg(3, 0, 8, np.zeros(6)))))
+    assert not [o for o in again if isinstance(o, Unicast)]
 
 
 def test_the_alternate_solver_takes_belief_propagation_and_chebyshev_epochs_in_turn(monkeypatch):
