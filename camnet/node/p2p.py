@@ -1017,7 +1017,8 @@ class P2PNode(Node):
     # iteration preconditioned by each pose's own block of H: at an iteration's start each factor sends each pose
     # in its scope its gradient at the poses' latest trial points (with its diagonal block, at iteration 0); at
     # the middle each pose sums them and takes its Chebyshev step, and sends its new trial point to each factor;
-    # at the last middle it moves there. Every quantity is a sum over factors or local to a pose, so no message
+    # at the last middle it moves there (with the free gauge, then by the world motion that puts the reference
+    # back: "the free gauge" below). Every quantity is a sum over factors or local to a pose, so no message
     # crosses more than one hop, and the step is a function of the summed gradient alone: the optimum of the
     # factors is the fixed point (belief propagation truncated from empty messages has a fixed point elsewhere).
     def _cheb_tick(self, t_s: float) -> list:
@@ -1101,7 +1102,8 @@ class P2PNode(Node):
 
     def _cheb_variable_step(self, k: int) -> list:
         """Iteration k's middle: the pose's Chebyshev step on the summed gradient, then its trial point to each
-        factor; at the epoch's last iteration the pose moves to it instead."""
+        factor; at the epoch's last iteration the pose moves to it instead (with the free gauge, once the
+        reference's world motion has come; the reference sends it)."""
         last = k == self.config.cheb_iterations - 1
         free = self.config.cheb_gauge == "free"
         if (self.ref == self.id and not free) or not self.cheb_diag or (k > 0 and self.cheb_base is None):
@@ -1228,7 +1230,9 @@ class P2PNode(Node):
             n += 2 * sum(len(v) for v in self.pending_evict.values())
         # a Chebyshev diagonal block with its gradient is counted as a message, a trial point as a pose
         gbp_msgs = len(self.gbp_inbox) + len(self.gbp_var_in) + len(self.cheb_diag)
-        poses = len(self.lin_hist) + len(self.cheb_xi)
+        poses = len(self.lin_hist) + len(self.cheb_xi) + len(self.cheb_gauges)
+        if self.cheb_pending is not None:  # a step waiting for its gauge: two poses and a block, as a message
+            poses, gbp_msgs = poses + 2, gbp_msgs + 1
         # a census entry is two numbers; the factor over n poses 6n(6n + 1)/2 + 6n numbers and the n poses
         gbp_bytes = gbp_msgs * GBP_MSG_BYTES + poses * GBP_POSE_BYTES
         gbp_bytes += (len(self.census_best) + len(self.census_out)) * 16

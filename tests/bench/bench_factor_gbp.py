@@ -48,6 +48,8 @@ def owned_factors(sc, f, range_m, capacity, rng, ownership="lowest"):
     centre = np.stack([sc.T_world_cam[c][:3, 3] for c in ids])
     d = np.linalg.norm(centre[:, None] - centre[None], axis=2)
     nbrs = {i: [j for j in range(len(ids)) if j != i and d[i, j] <= range_m] for i in range(len(ids))}
+    if ownership == "partition":
+        return _partition(f, ids, nbrs, capacity, rng), nbrs
     factors = {}
     for i, c in enumerate(ids):
         ts = sorted(f[c])
@@ -70,6 +72,27 @@ def owned_factors(sc, f, range_m, capacity, rng, ownership="lowest"):
         if frames:
             factors[i] = frames
     return factors, nbrs
+
+
+def _partition(f, ids, nbrs, capacity, rng):
+    """Every capture's sightings split into disjoint pieces of ≥ 2, greedily: the node (any node, observer or not)
+    that holds most of the sightings not yet taken (its own and its radio neighbours') takes them as one piece,
+    with a wand of its own, until no node holds two. Each sighting counts once; a capture's pieces do not share
+    their wand. A bound, not a protocol: it needs to know who took what, two hops away."""
+    n = len(ids)
+    closed = {k: {k, *nbrs[k]} for k in range(n)}
+    pieces: dict[int, list] = {}
+    for t in sorted(set().union(*(f[c].keys() for c in ids))):
+        left = {j for j in range(n) if t in f[ids[j]]}
+        while True:
+            host = max(range(n), key=lambda k: (len(left & closed[k]), -k))
+            piece = left & closed[host]
+            if len(piece) < 2:
+                break
+            pieces.setdefault(host, []).append({j: f[ids[j]][t] for j in piece})
+            left -= piece
+    return {k: [v[i] for i in sorted(rng.choice(len(v), capacity, replace=False))] if len(v) > capacity else v
+            for k, v in pieces.items()}
 
 
 def _cover(f, ids, nbrs, k, t):
@@ -179,7 +202,7 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=30)
     ap.add_argument("--damping", type=float, default=0.0)
     ap.add_argument("--cache", type=Path)
-    ap.add_argument("--ownership", choices=("lowest", "coverage", "all"), default="lowest")
+    ap.add_argument("--ownership", choices=("lowest", "coverage", "partition", "all"), default="lowest")
     ap.add_argument("--epoch-rounds", type=int, default=0, help="the node's schedule: rounds per epoch")
     ap.add_argument("--keep-messages", action="store_true", help="with --epoch-rounds: carry messages over")
     ap.add_argument("--chebyshev", type=int, default=0, help="Chebyshev epochs of this many iterations, both gauges")

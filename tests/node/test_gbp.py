@@ -405,6 +405,26 @@ def test_a_pose_that_misses_the_gauge_stays():
     assert not [o for o in again if isinstance(o, Unicast)]
 
 
+def test_a_step_waiting_for_its_gauge_survives_a_restart():
+    """Snapshot and restore between a pose's last Chebyshev step and its gauge: the twin takes the same move and
+    relays the gauge to the same links."""
+    import json
+
+    from camnet.node.node import Node
+
+    node = make_node(2, CAM, NodeConfig(approach="p2p", gbp=True, gbp_solver="chebyshev"), np.random.default_rng(0))
+    node.ref, node.T_world = 0, se3.exp(np.r_[0.1, 0.2, 0.3, 0.01, 0.02, 0.03])
+    T_cw = se3.inverse(node.T_world)
+    node.cheb_pending = (9, se3.exp(np.full(6, 0.001)) @ T_cw, T_cw, 2.0 * np.eye(6))
+    node.cheb_peers, node.cheb_gauges = {1, 3, 4}, {8: np.full(6, 1e-4)}
+    twin = Node.restore(json.loads(json.dumps(node.snapshot())))
+    gauge = wire.encode(wire.GaugeMsg(1, 0, 9, np.r_[0.0, 0.0, 0.002, 0.0, 0.001, 0.0]))
+    a, b = node.handle(MessageReceived(2.0, 1, gauge)), twin.handle(MessageReceived(2.0, 1, gauge))
+    assert [(o.dst, o.payload) for o in a if isinstance(o, Unicast)] == [
+        (o.dst, o.payload) for o in b if isinstance(o, Unicast)] and len(a) >= 2
+    assert node.gbp_ok and np.allclose(node.T_world, twin.T_world) and twin.cheb_pending is None
+
+
 def test_the_alternate_solver_takes_belief_propagation_and_chebyshev_epochs_in_turn(monkeypatch):
     """The cluster approach's default: in each cycle of epochs on the shared clock the first runs belief
     propagation (factor and pose messages), the others the Chebyshev solve (its diagonal blocks at iteration 0,
