@@ -83,6 +83,9 @@ def test_other_messages_round_trip():
     step = wire.SolveStepMsg(3, 0, 7, 65535, 19, 1, np.array([1e-3, -2.0, 0.5, 0.0, 1e-7, 3.0]))
     back = wire.decode(wire.encode(step))
     assert back == step and np.allclose(back.vec, step.vec, rtol=1e-6) and len(wire.encode(step)) == 36
+    gauge = wire.GaugeMsg(9, 0, 65535, np.array([-1e-4, 2e-3, 0.0, 5e-6, -7e-5, 1e-3]))
+    back = wire.decode(wire.encode(gauge))
+    assert back == gauge and np.allclose(back.w, gauge.w, rtol=1e-6) and len(wire.encode(gauge)) == 32
 
 
 @pytest.mark.parametrize(
@@ -99,6 +102,8 @@ def test_other_messages_round_trip():
         (b"\x01\x0b" + bytes(33), "expected 34"),
         (b"\x01\x0b" + struct.pack("<HHHHBB6f", 1, 0, 2, 0, 0, 2, *([0.0] * 6)), "kind 2"),
         (b"\x01\x0b" + struct.pack("<HHHHBB6f", 1, 0, 2, 0, 0, 0, math.inf, *([0.0] * 5)), "non-finite"),
+        (b"\x01\x0c" + bytes(29), "expected 30"),
+        (b"\x01\x0c" + struct.pack("<HHH6f", 1, 0, 2, math.nan, *([0.0] * 5)), "non-finite"),
     ],
 )
 def test_malformed_bytes_raise_wire_error(data, match):
