@@ -152,6 +152,14 @@ def pack_cov(S: np.ndarray) -> tuple[float, ...]:
     return tuple(float(x) for x in np.clip(v, -_COV_MAX, _COV_MAX))
 
 
+def _vec6(v, what: str) -> np.ndarray:
+    """A 6-vector to pack: finite, saturated as covariances are."""
+    v = np.asarray(v, dtype=float)
+    if v.shape != (6,) or not np.isfinite(v).all():
+        raise WireError(f"{what} carries a 6-vector of finite numbers")
+    return np.clip(v, -_COV_MAX, _COV_MAX)
+
+
 def unpack_cov(v) -> np.ndarray:
     S = np.zeros((6, 6))
     S[_TRIU] = v
@@ -538,13 +546,11 @@ class SolveStepMsg:
     vec: np.ndarray = field(compare=False)  # 6
 
     def pack_body(self) -> bytes:
-        v = np.asarray(self.vec, dtype=float)
-        if v.shape != (6,) or not np.isfinite(v).all():
-            raise WireError("SolveStepMsg carries a 6-vector of finite numbers")
+        v = _vec6(self.vec, "SolveStepMsg")
         if self.kind not in (0, 1) or not 0 <= self.iteration <= 255:
             raise WireError(f"SolveStepMsg kind {self.kind} / iteration {self.iteration} out of range")
         return self._FMT.pack(self.sender, self.reference, self.target, self.seq & 0xFFFF, self.iteration,
-                              self.kind, *np.clip(v, -_COV_MAX, _COV_MAX))
+                              self.kind, *v)
 
     @classmethod
     def unpack_body(cls, body: bytes) -> SolveStepMsg:
@@ -562,8 +568,8 @@ class SolveStepMsg:
 class GaugeMsg:
     """The Chebyshev solve with a free gauge (docs/p2p.md, "The gauge"): at the end of Chebyshev epoch `epoch`
     (its index on the shared clock, mod 2¹⁶), the rigid motion of the world that takes the reference camera
-    `reference` back to where it was, as a left-perturbation 6-vector w ([ρ, φ]) of T_world: every pose's new
-    T_cam_world is right-multiplied by exp(w). Sent by the reference to its links of the solve and relayed once
+    `reference` back to where it was, as the 6-vector w ([ρ, φ]) of W = exp(w): every pose's new T_cam_world is
+    right-multiplied by W. Sent by the reference to its links of the solve and relayed once
     by every node that hears it."""
 
     TYPE_ID: ClassVar[int] = 0x0C
@@ -575,10 +581,7 @@ class GaugeMsg:
     w: np.ndarray = field(compare=False)  # 6
 
     def pack_body(self) -> bytes:
-        v = np.asarray(self.w, dtype=float)
-        if v.shape != (6,) or not np.isfinite(v).all():
-            raise WireError("GaugeMsg carries a 6-vector of finite numbers")
-        return self._FMT.pack(self.sender, self.reference, self.epoch & 0xFFFF, *np.clip(v, -_COV_MAX, _COV_MAX))
+        return self._FMT.pack(self.sender, self.reference, self.epoch & 0xFFFF, *_vec6(self.w, "GaugeMsg"))
 
     @classmethod
     def unpack_body(cls, body: bytes) -> GaugeMsg:
