@@ -217,7 +217,7 @@ class LocalNetwork:
     epoch_unix_s: float = 0.0
 
     def prepare(self) -> None:
-        from camnet.sim.scenarios import build_scenario
+        from camnet.world.scenarios import build_scenario
 
         sc = build_scenario(self.scenario, self.seed)
         self.cam_ids = sc.camera_ids
@@ -298,7 +298,7 @@ class LocalNetwork:
 
     def truth(self):
         from camnet.calib.formats import Calibration, CameraPose
-        from camnet.sim.scenarios import build_scenario
+        from camnet.world.scenarios import build_scenario
 
         sc = build_scenario(self.scenario, self.seed)
         return Calibration(str(self.ids[0]), sc.wand_length_m,

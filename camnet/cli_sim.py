@@ -45,7 +45,7 @@ def scenario_cmd(
 @app.command("list")
 def list_cmd() -> None:
     """List the scenarios in configs/scenarios/."""
-    from camnet.sim.scenarios import load_scenario_config, scenario_names
+    from camnet.world.scenarios import load_scenario_config, scenario_names
 
     for n in scenario_names():
         typer.echo(f"{n:12s} {load_scenario_config(n).description}")

@@ -239,7 +239,7 @@ def align_mock_url(url: str, clock: SharedClock) -> str:
     if "t0=" not in url:
         fps = float(s.fps) if s.fps else None
         if fps is None:
-            from camnet.sim.scenarios import build_scenario
+            from camnet.world.scenarios import build_scenario
 
             fps = float(build_scenario(s.scenario, s.seed).config.rate_hz)
         t0 = math.ceil(max(0.0, clock.now_s()) * fps) / fps

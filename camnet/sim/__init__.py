@@ -1,1 +1,1 @@
-"""Simulation: synthetic worlds (scenarios), the simulated radio network runner, metrics and plots."""
+"""Simulation: the simulated radio network runner, metrics and plots (the synthetic worlds are camnet.world)."""

@@ -51,7 +51,7 @@ class Dataset:
 
 
 def dataset_from_scenario(name: str, seed: int = 0, overrides: dict | None = None) -> Dataset:
-    from camnet.sim.scenarios import build_scenario
+    from camnet.world.scenarios import build_scenario
 
     sc = build_scenario(name, seed, overrides)
     obs, _ = sc.observations()
@@ -60,7 +60,7 @@ def dataset_from_scenario(name: str, seed: int = 0, overrides: dict | None = Non
         sc.wand_length_m,
         {c: CameraPose(T[:3, :3].copy(), T[:3, 3].copy()) for c, T in sc.T_world_cam.items()},
     )
-    from camnet.sim.scenarios import for_wand
+    from camnet.world.scenarios import for_wand
 
     extra = [for_wand(sc, w).observations()[0] for w in range(1, sc.config.wand_count)]
     return Dataset(f"{sc.config.name}/seed{seed}", obs, dict(sc.intrinsics), truth, sc.wand_length_m,

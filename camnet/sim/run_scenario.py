@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from camnet.calib.formats import write_ground_truth, write_intrinsics, write_observations
-from camnet.sim.scenarios import build_scenario
+from camnet.world.scenarios import build_scenario
 
 
 def run_scenario(name: str, *, seed: int, out_dir: str | Path, overrides: dict[str, Any] | None = None) -> str:

@@ -1,6 +1,6 @@
 """`mock://` cameras: synthetic worlds rendered as a real camera would see them. Deterministic by seed and time.
 
-* `mock://wand?...` renders a scenario camera's view of the LED wand (camnet.sim.scenarios): each LED is a
+* `mock://wand?...` renders a scenario camera's view of the LED wand (camnet.world.scenarios): each LED is a
   small disc of its diffuser's size, saturated in its colour's channel, with a Gaussian bloom halo; motion
   blur integrates the wand's continuous trajectory over the exposure; the background has smooth texture,
   coloured clutter (kept below value 150, as with a short LED exposure) and other bright lights (white or
@@ -97,7 +97,7 @@ def splat(img: np.ndarray, centres_px: np.ndarray, radius_px: float, colour_bgr,
 @functools.lru_cache(maxsize=4)
 def _scenario(name: str, seed: int):
     # building a scenario's trajectory takes seconds; cameras of one scenario share it (read-only)
-    from camnet.sim.scenarios import build_scenario
+    from camnet.world.scenarios import build_scenario
 
     return build_scenario(name, seed)
 

@@ -28,7 +28,7 @@ import numpy as np
 from camnet.node.cluster_harness import LockstepNetwork
 from camnet.node.cluster_messages import Heartbeat, decode_cluster_message
 from camnet.node.clustering import ClusterParams, StateReceived, StateTransferDone, wand_criterion
-from camnet.sim.scenarios import build_scenario
+from camnet.world.scenarios import build_scenario
 
 MEAS_BITS_FALLBACK = 8 * 16  # camnet.wire Measurement: 2-byte header + 14-byte body
 

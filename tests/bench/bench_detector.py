@@ -32,7 +32,7 @@ from camnet.vision.detector import DetectorConfig, WandDetector
 
 
 def accuracy(frames: int) -> None:
-    from camnet.sim.scenarios import build_scenario
+    from camnet.world.scenarios import build_scenario
 
     sc = build_scenario("room12", 1)
     cams = [c for c in sc.camera_ids if (sc.intrinsics[c].width, sc.intrinsics[c].height) == (1280, 720)]

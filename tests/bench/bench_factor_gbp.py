@@ -37,7 +37,7 @@ from camnet.calib.bundle import BAState, WandBundleAdjuster
 from camnet.geometry import se3
 from camnet.node import gbp
 from camnet.node.local_ba import frame_observations, wand_start
-from camnet.sim.scenarios import build_scenario
+from camnet.world.scenarios import build_scenario
 
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_pose_graph import cached_edges, chain_init

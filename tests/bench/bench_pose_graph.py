@@ -26,7 +26,7 @@ import numpy as np
 from camnet.calib.twoview import PairFailure, estimate_pair
 from camnet.geometry import se3
 from camnet.node import fusion
-from camnet.sim.scenarios import build_scenario
+from camnet.world.scenarios import build_scenario
 
 
 def edges_of(sc, range_m: float, min_frames: int) -> dict:

@@ -22,7 +22,7 @@ from camnet.calib.bundle import WandBundleAdjuster
 from camnet.calib.formats import Calibration, CameraPose
 from camnet.calib.score import score
 from camnet.calib.solve import SolveOptions, solve
-from camnet.sim.scenarios import build_scenario
+from camnet.world.scenarios import build_scenario
 
 CASES = {
     "cube50": ("cube50", {}),

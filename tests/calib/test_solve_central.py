@@ -10,7 +10,7 @@ from camnet.calib.formats import Calibration, CameraPose, Observations
 from camnet.calib.score import score
 from camnet.calib.solve import SolveOptions, solve
 from camnet.errors import CalibrationError, InputError
-from camnet.sim.scenarios import build_scenario
+from camnet.world.scenarios import build_scenario
 
 
 def _truth(sc) -> Calibration:

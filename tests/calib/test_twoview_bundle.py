@@ -9,7 +9,7 @@ from camnet.calib.bundle import BAState, WandBundleAdjuster, WandObservations
 from camnet.calib.twoview import PairFailure, estimate_pair
 from camnet.geometry import se3, so3
 from camnet.geometry.camera import PinholeCamera
-from camnet.sim.scenarios import look_rotation
+from camnet.world.scenarios import look_rotation
 
 CAM = PinholeCamera(640, 480, 500.0, 500.0, 319.5, 239.5, (-0.05, 0.01, 0.0, 0.0, 0.0))
 L = 1.0

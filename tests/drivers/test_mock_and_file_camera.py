@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from camnet.drivers.camera import open_camera
 
-from camnet.sim.scenarios import build_scenario
 from camnet.vision.detector import DetectorConfig, WandDetector
+from camnet.world.scenarios import build_scenario
 
 URL = "mock://wand?scenario=room12&camera=0&seed=1&t0=20&frames=12"
 

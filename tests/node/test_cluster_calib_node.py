@@ -212,7 +212,7 @@ def test_a_head_resects_a_member_without_an_edge_into_its_adjustment():
     """A member with no edge to its head and no pose (its pairs fail the two-view gate; its receiver is off, so it
     cannot resect itself) enters the head's adjustment from PnP on the wand the head and the started members
     triangulate: the start is already close to the truth (tiny8, head camera 7, its frames with four members)."""
-    from camnet.sim.scenarios import build_scenario
+    from camnet.world.scenarios import build_scenario
 
     sc = build_scenario("tiny8", 0, {"wand.duration_s": 60.0})
     f = sc.observations()[0].wand_frames()

@@ -8,7 +8,7 @@ import numpy as np
 from camnet.calib.twoview import estimate_pair
 from camnet.geometry import se3
 from camnet.node.marginal import EdgePrior, evicted_information
-from camnet.sim.scenarios import build_scenario
+from camnet.world.scenarios import build_scenario
 
 
 def test_set_plus_prior_matches_the_all_frames_estimate():

@@ -18,7 +18,7 @@ from camnet.node.config import NodeConfig
 from camnet.node.events import MessageReceived, OwnMeasurement, Tick
 from camnet.node.node import make_node
 from camnet.node.outputs import Broadcast, Unicast
-from camnet.sim.scenarios import build_scenario
+from camnet.world.scenarios import build_scenario
 
 CAM = PinholeCamera(640, 480, 500.0, 500.0, 319.5, 239.5)
 

@@ -12,7 +12,7 @@ from camnet.node.config import NodeConfig
 from camnet.node.events import MessageReceived, OwnMeasurement, Tick
 from camnet.node.local_ba import LocalBAFailure, LocalFrames, refine_own_pose, resect_own_pose
 from camnet.node.node import make_node
-from camnet.sim.scenarios import build_scenario
+from camnet.world.scenarios import build_scenario
 
 CHI2_6_999 = 22.46
 

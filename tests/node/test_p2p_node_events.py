@@ -195,7 +195,7 @@ def test_snapshot_restores_an_equivalent_node(approach):
 
 def _tiny8_best_pair():
     """tiny8's pair sharing the most frames with both LEDs: (scenario, i, k, {camera: {t_ms: uv}}, shared t_ms)."""
-    from camnet.sim.scenarios import build_scenario
+    from camnet.world.scenarios import build_scenario
 
     sc = build_scenario("tiny8", 0)
     obs, _ = sc.observations()

@@ -11,7 +11,7 @@ import pytest
 from camnet.calib.formats import read_ground_truth, read_intrinsics, read_observations
 from camnet.errors import CamnetError, ConfigError
 from camnet.sim.run_scenario import run_scenario
-from camnet.sim.scenarios import SCENARIO_DIR, build_scenario, load_scenario_config, scenario_names
+from camnet.world.scenarios import SCENARIO_DIR, build_scenario, load_scenario_config, scenario_names
 
 
 def _err(name="cube50", overrides=None, build=False) -> str:

@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from camnet.sim.scenarios import build_scenario
+from camnet.world.scenarios import build_scenario
 
 DURATION = {"wand.duration_s": 20.0}
 

@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from camnet.sim.scenarios import build_scenario, load_scenario_config
+from camnet.world.scenarios import build_scenario, load_scenario_config
 
 SHORT = {"wand.duration_s": 20.0}
 

@@ -10,10 +10,10 @@ import numpy as np
 
 from camnet.calib.formats import read_calibration, read_observations, write_intrinsics
 from camnet.calib.solve import SolveOptions, run_solve
-from camnet.sim.scenarios import build_scenario
 from camnet.vision.colours import parse_colour
 from camnet.vision.commands import LoopOptions, run_capture
 from camnet.vision.detector import DetectorConfig
+from camnet.world.scenarios import build_scenario
 
 
 def test_captured_observations_calibrate_the_cameras(tmp_path: Path):
