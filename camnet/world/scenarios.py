@@ -63,6 +63,10 @@ class ScenarioConfig:
     duration_s: float
     realism: Realism = field(default_factory=Realism)
     wand_count: int = 1  # wands moving at once, each on its own trajectory (Scenario.for_wand)
+    wand_path: str = "billiard"  # generator of the centre's path, a key of _WAND_PATHS
+    wand_pause_s: float = 0.0  # waypoints, sweeps: stop this long at each waypoint / end of a pass
+    wand_regions: int = 4  # regions: sub-boxes of the wand's box, a grid in x and y
+    wand_region_s: float = 150.0  # regions: time spent in one before moving on to the next
 
     @property
     def frame_count(self) -> int:
@@ -97,6 +101,13 @@ def _get(d: dict, key: str, typ, where: str, default=None):
     return v
 
 
+# wand.path's own keys, and the paths that use each (given with another path, one is an error, not ignored)
+_PATH_KEYS: dict[str, tuple[str, ...]] = {"pause_s": ("waypoints", "sweeps"), "regions": ("regions",),
+                                          "region_s": ("regions",)}
+_MAX_REGIONS = 16
+_MIN_REGION_M = 1.0  # narrowest region (x and y) a wand can wander in
+
+
 # Every key a scenario TOML may hold (docs/scenarios.md); a typo is an error, not a silently ignored key.
 _KNOWN_KEYS: dict[str, set[str]] = {
     "": {"name", "description", "world", "cameras", "noise", "wand", "realism"},
@@ -109,7 +120,7 @@ _KNOWN_KEYS: dict[str, set[str]] = {
     "cameras.distortion": {"k1", "k2", "p1", "p2", "k3"},
     "noise": {"sigma_px"},
     "wand": {"length_m", "speed_mps", "wall_margin_m", "height_range_m", "turn_rate_rad_s", "rate_hz",
-             "duration_s", "count"},
+             "duration_s", "count", "path", "pause_s", "regions", "region_s"},
     "realism": {"drop_rate", "reflection_rate", "reflection_offset_px", "swap_rate", "min_separation_px"},
 }
 
@@ -190,6 +201,7 @@ def load_scenario_config(name_or_path: str | Path, overrides: dict[str, Any] | N
     hr = wand.get("height_range_m")
     if hr is not None:
         hr = _nums(wand, "height_range_m", f"{w} [wand]", 2)
+    path_name = _wand_path_options(wand, f"{w} [wand]")
     cfg = ScenarioConfig(
         name=str(raw.get("name", path.stem)),
         description=str(raw.get("description", "")),
@@ -217,6 +229,10 @@ def load_scenario_config(name_or_path: str | Path, overrides: dict[str, Any] | N
             min_separation_px=_num(real, "min_separation_px", f"{w} [realism]", 4.0),
         ),
         wand_count=_get(wand, "count", int, f"{w} [wand]", 1),
+        wand_path=path_name,
+        wand_pause_s=_num(wand, "pause_s", f"{w} [wand]", 2.0 if path_name == "sweeps" else 0.0),
+        wand_regions=_get(wand, "regions", int, f"{w} [wand]", 4),
+        wand_region_s=_num(wand, "region_s", f"{w} [wand]", 150.0),
     )
     if not 1 <= cfg.wand_count <= 255:
         raise ConfigError(f"wand.count must be in 1..255 (one target id each), found {cfg.wand_count}", where=w)
@@ -233,7 +249,36 @@ def load_scenario_config(name_or_path: str | Path, overrides: dict[str, Any] | N
         v = getattr(cfg.realism, name)
         if not 0.0 <= v < 1.0:
             raise ConfigError(f"realism.{name} must be in [0, 1), found {v}", where=w)
+    _check_wand_path(cfg, f"{w} [wand]")
     return cfg
+
+
+def _wand_path_options(wand: dict, where: str) -> str:
+    """wand.path, checked, after checking that no key of another path is given."""
+    name = _get(wand, "path", str, where, "billiard")
+    if name not in _WAND_PATHS:
+        raise ConfigError(f"unknown wand.path {name!r}; expected one of {', '.join(_WAND_PATHS)}", where=where)
+    for key, paths in _PATH_KEYS.items():
+        if key in wand and name not in paths:
+            raise ConfigError(f"wand.{key} applies to wand.path {' or '.join(map(repr, paths))}, not {name!r}",
+                              where=where)
+    return name
+
+
+def _check_wand_path(cfg: ScenarioConfig, where: str) -> None:
+    if cfg.wand_pause_s < 0:
+        raise ConfigError(f"wand.pause_s must be ≥ 0, found {cfg.wand_pause_s}", where=where)
+    if cfg.wand_region_s <= 0:
+        raise ConfigError(f"wand.region_s must be > 0, found {cfg.wand_region_s}", where=where)
+    if not 2 <= cfg.wand_regions <= _MAX_REGIONS:
+        raise ConfigError(f"wand.regions must be in 2..{_MAX_REGIONS}, found {cfg.wand_regions}", where=where)
+    box_lo, box_hi = _wand_box(cfg)
+    if cfg.wand_path == "regions" and np.all(box_hi > box_lo):  # an empty box is reported by build_scenario
+        lo, hi = _region_boxes(cfg)[0]
+        if min(hi[:2] - lo[:2]) < _MIN_REGION_M:
+            raise ConfigError(f"wand.regions = {cfg.wand_regions} makes regions of {hi[0] - lo[0]:.2f} x "
+                              f"{hi[1] - lo[1]:.2f} m; each must be at least {_MIN_REGION_M} m across in x and y",
+                              where=where)
 
 
 # --------------------------------------------------------------------------------------------
@@ -533,17 +578,34 @@ def _rotate(axis, angle: float, v) -> list[float]:
 
 
 def _wand_trajectory(cfg: ScenarioConfig, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Centre: constant speed; the heading turns smoothly at random (an Ornstein-Uhlenbeck turn rate) and is
-    steered away from the walls of the allowed volume at a bounded turn rate, like a billiard ball with
-    rounded bounces. Its stationary density is close to uniform over the volume, corners included (random waypoints
-    would crowd the centre and starve the cameras that look into corners). Direction: integrated smooth random
-    angular velocity (Ornstein-Uhlenbeck)."""
-    dt = 1.0 / _TRAJ_RATE_HZ
-    n = math.ceil(cfg.duration_s * _TRAJ_RATE_HZ) + 2
+    """The wand at _TRAJ_RATE_HZ: sample times (s), centres (world, m) and unit axis directions. The centre
+    follows the generator wand.path names (_WAND_PATHS); the direction is the same process for every path."""
     lo, hi = _wand_box(cfg)
     if np.any(hi <= lo):
         raise ConfigError("the wand's allowed volume is empty (world.size_m vs wand.wall_margin_m)")
-    speed = cfg.wand_speed_mps
+    return _WAND_PATHS[cfg.wand_path](cfg, rng)
+
+
+def _sample_count(cfg: ScenarioConfig) -> int:
+    return math.ceil(cfg.duration_s * _TRAJ_RATE_HZ) + 2
+
+
+def _wand_billiard(cfg: ScenarioConfig, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centre: constant speed; the heading turns smoothly at random (an Ornstein-Uhlenbeck turn rate) and is
+    steered away from the walls of the allowed volume at a bounded turn rate, like a billiard ball with
+    rounded bounces. Its stationary density is close to uniform over the volume, corners included (random waypoints
+    would crowd the centre and starve the cameras that look into corners)."""
+    lo, hi = _wand_box(cfg)
+    centers, _ = _billiard_centres(rng, lo, hi, cfg.wand_speed_mps, _sample_count(cfg))
+    return _with_directions(cfg, rng, centers)
+
+
+def _billiard_centres(rng, lo: np.ndarray, hi: np.ndarray, speed: float, n: int,
+                      start: tuple[list[float], list[float]] | None = None
+                      ) -> tuple[np.ndarray, tuple[list[float], list[float]]]:
+    """n billiard samples (m) in the box [lo, hi] and the state (position, unit heading) that follows the last;
+    from `start` if given, else from a random point and heading."""
+    dt = 1.0 / _TRAJ_RATE_HZ
     span = float(np.min(hi - lo))
     r_wall = max(0.1, min(0.5, span / 8))  # tightest turn, used to bounce off a wall
     d_wall = 2.0 * r_wall  # start turning this far from a wall
@@ -552,8 +614,11 @@ def _wand_trajectory(cfg: ScenarioConfig, rng) -> tuple[np.ndarray, np.ndarray, 
     tau_turn = 1.0
     # Plain-float 3-vector arithmetic: numpy's per-call overhead on (3,) arrays is what dominates otherwise.
     lo_f, hi_f = lo.tolist(), hi.tolist()
-    p = rng.uniform(lo + d_wall, hi - d_wall).tolist()
-    h = _unit(rng.normal(0, 1, 3).tolist())
+    if start is None:
+        p = rng.uniform(lo + d_wall, hi - d_wall).tolist()
+        h = _unit(rng.normal(0, 1, 3).tolist())
+    else:
+        p, h = list(start[0]), list(start[1])
     omega = [0.0, 0.0, 0.0]
     kick = wander * math.sqrt(2 * dt / tau_turn)
     noise = rng.normal(0, 1, (n, 3)).tolist()
@@ -580,8 +645,15 @@ def _wand_trajectory(cfg: ScenarioConfig, rng) -> tuple[np.ndarray, np.ndarray, 
             if ang > 1e-9 and _dot(axis, axis) > 1e-18:
                 h = _rotate(_unit(axis), min(ang, max_turn), h)
         p = [min(hi_f[i], max(lo_f[i], p[i] + step * h[i])) for i in range(3)]
-    # direction: OU angular velocity, so the wand "turns randomly" but smoothly; only the rotation's first
-    # column (the wand's axis) is needed
+    return centers, (p, h)
+
+
+def _with_directions(cfg: ScenarioConfig, rng, centers: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The sample times and the wand's axis for a path of centres, drawn after the path from the same rng."""
+    # OU angular velocity, so the wand "turns randomly" but smoothly; only the rotation's first column (the
+    # wand's axis) is needed
+    n = len(centers)
+    dt = 1.0 / _TRAJ_RATE_HZ
     tau = 1.0
     sigma_w = cfg.wand_turn_rate_rad_s
     w = rng.normal(0, sigma_w, 3).tolist()
@@ -597,3 +669,183 @@ def _wand_trajectory(cfg: ScenarioConfig, rng) -> tuple[np.ndarray, np.ndarray, 
             u = _rotate([x * dt / ang for x in w], ang, u)
     t = np.arange(n) * dt
     return t, centers, dirs
+
+
+# --- paths through chosen points, their corners rounded by a moving average ---------------------------------
+_SMOOTH_S = 1.0  # width of the Hann window rounding corners and pauses: a turn of the hand, like billiard bounces
+
+
+def _smoothing_kernel() -> np.ndarray:
+    k = 2 * round(0.5 * _SMOOTH_S * _TRAJ_RATE_HZ) + 1
+    w = np.hanning(k + 2)[1:-1]  # without the zero weights at the ends
+    return w / w.sum()
+
+
+def _polyline_span_s(n: int) -> float:
+    """How long (s) a polyline must last to give n smoothed samples."""
+    return (n + len(_smoothing_kernel()) - 2) / _TRAJ_RATE_HZ
+
+
+def _smoothed_polyline(stops: list[tuple[np.ndarray, float]], speed: float, n: int,
+                       lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """n samples (m) of the path through `stops` (point, hold there in s) at `speed` (m/s), averaged over a Hann
+    window: the velocity is continuous, corners are rounded and a hold is entered and left smoothly. An average
+    of points in a box is in the box, so the path stays in [lo, hi] if the stops do."""
+    knot_t, knot_p = [0.0], [stops[0][0]]
+    if stops[0][1] > 0:
+        knot_t.append(stops[0][1])
+        knot_p.append(stops[0][0])
+    for q, hold_s in stops[1:]:
+        leg_s = float(np.linalg.norm(q - knot_p[-1])) / speed
+        if leg_s > 0:  # np.interp needs increasing knot times
+            knot_t.append(knot_t[-1] + leg_s)
+            knot_p.append(q)
+        if hold_s > 0:
+            knot_t.append(knot_t[-1] + hold_s)
+            knot_p.append(q)
+    kernel = _smoothing_kernel()
+    t = np.arange(n + len(kernel) - 1) / _TRAJ_RATE_HZ
+    if knot_t[-1] < t[-1]:
+        raise ValueError(f"the stops last {knot_t[-1]:.2f} s, {t[-1]:.2f} s are needed")
+    P = np.asarray(knot_p)
+    raw = np.stack([np.interp(t, knot_t, P[:, i]) for i in range(3)], axis=1)
+    smooth = np.stack([np.convolve(raw[:, i], kernel, mode="valid") for i in range(3)], axis=1)
+    return np.clip(smooth, lo, hi)  # rounding of the weights' sum: ≤ 1e-14 m outside
+
+
+def _wand_waypoints(cfg: ScenarioConfig, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Random-waypoint motion: straight at speed_mps to a uniformly random point of the box, pause_s there,
+    on to the next; corners rounded over _SMOOTH_S. The legs cross the middle more often than they reach the
+    corners, so the middle of the volume is crowded: the opposite bias of billiard."""
+    lo, hi = _wand_box(cfg)
+    n = _sample_count(cfg)
+    need_s = _polyline_span_s(n)
+    stops = [(rng.uniform(lo, hi), cfg.wand_pause_s)]
+    total_s = cfg.wand_pause_s
+    while total_s < need_s:
+        q = rng.uniform(lo, hi)
+        total_s += float(np.linalg.norm(q - stops[-1][0])) / cfg.wand_speed_mps + cfg.wand_pause_s
+        stops.append((q, cfg.wand_pause_s))
+    return _with_directions(cfg, rng, _smoothed_polyline(stops, cfg.wand_speed_mps, n, lo, hi))
+
+
+_SWEEP_PASSES = 5  # passes in a layer: spaced a fifth of the box apart, a camera's view is crossed several times
+_SWEEP_LAYERS = 3  # layers in a raster, one in each third of the box
+
+
+def _wand_sweeps(cfg: ScenarioConfig, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A person painting the volume: rasters of layers, each layer _SWEEP_PASSES straight passes across the whole
+    box along x or y, back and forth (a serpentine), at speed_mps, holding still pause_s at both ends of every
+    pass (a stroke starts and ends at rest). A raster's layers are horizontal (at _SWEEP_LAYERS heights) or
+    vertical (at as many depths); its axes, the layers' order and positions (one in each third of the box)
+    and the passes' offset are drawn afresh for each raster, so rasters cover the volume at different places."""
+    lo, hi = _wand_box(cfg)
+    span = hi - lo
+    n = _sample_count(cfg)
+    need_s = _polyline_span_s(n)
+    stops: list[tuple[np.ndarray, float]] = []
+    total_s = 0.0
+    while total_s < need_s:
+        a = int(rng.integers(2))  # passes along x or y
+        vertical = bool(rng.integers(2))
+        b, c = (2, 1 - a) if vertical else (1 - a, 2)  # passes step along b; layers stacked along c
+        layers = (np.arange(_SWEEP_LAYERS) + rng.uniform(0, 1, _SWEEP_LAYERS)) / _SWEEP_LAYERS
+        if rng.integers(2):
+            layers = layers[::-1]
+        for layer in layers:
+            passes = (np.arange(_SWEEP_PASSES) + rng.uniform(0, 1)) / _SWEEP_PASSES
+            if rng.integers(2):
+                passes = passes[::-1]
+            first_end = int(rng.integers(2))
+            for j, pass_at in enumerate(passes):
+                ends = []
+                for e in ((first_end + j) % 2, (first_end + j + 1) % 2):
+                    q = np.empty(3)
+                    q[a] = lo[a] + e * span[a]
+                    q[b] = lo[b] + pass_at * span[b]
+                    q[c] = lo[c] + layer * span[c]
+                    ends.append(q)
+                if stops:
+                    total_s += float(np.linalg.norm(ends[0] - stops[-1][0])) / cfg.wand_speed_mps
+                stops += [(ends[0], cfg.wand_pause_s), (ends[1], cfg.wand_pause_s)]
+                total_s += span[a] / cfg.wand_speed_mps + 2 * cfg.wand_pause_s
+    return _with_directions(cfg, rng, _smoothed_polyline(stops, cfg.wand_speed_mps, n, lo, hi))
+
+
+# --- regions: billiard in one part of the box at a time ------------------------------------------------------
+def _region_boxes(cfg: ScenarioConfig) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The wand's box cut into wand.regions cells of a grid in x and y, as square as the count allows (4: the
+    quadrants), the longer side of the box cut more often; each cell spans the box's full height."""
+    lo, hi = _wand_box(cfg)
+    count = cfg.wand_regions
+    n_short = max(d for d in range(1, math.isqrt(count) + 1) if count % d == 0)
+    nx, ny = count // n_short, n_short
+    if hi[1] - lo[1] > hi[0] - lo[0]:
+        nx, ny = ny, nx
+    xs, ys = np.linspace(lo[0], hi[0], nx + 1), np.linspace(lo[1], hi[1], ny + 1)
+    return [(np.array([xs[i], ys[j], lo[2]]), np.array([xs[i + 1], ys[j + 1], hi[2]]))
+            for j in range(ny) for i in range(nx)]
+
+
+def _transit(rng, state: tuple[list[float], list[float]], lo_r: np.ndarray, hi_r: np.ndarray, lo: np.ndarray,
+             hi: np.ndarray, speed: float) -> tuple[np.ndarray, tuple[list[float], list[float]]]:
+    """From `state` (position, heading) into the region [lo_r, hi_r], inside by billiard's wall distance: at
+    constant speed, heading for a random point of the region's middle and turning no faster than a billiard
+    bounce (so the path stays C1). Samples (m) until it is in, and the state that follows them."""
+    dt = 1.0 / _TRAJ_RATE_HZ
+    r_wall = max(0.1, min(0.5, float(np.min(hi_r - lo_r)) / 8))  # as in _billiard_centres
+    inner_lo, inner_hi = lo_r + 2.0 * r_wall, hi_r - 2.0 * r_wall
+    goal = (inner_lo + (inner_hi - inner_lo) * rng.uniform(0.25, 0.75, 3)).tolist()
+    max_turn = speed / r_wall * dt
+    step = speed * dt
+    lo_f, hi_f, in_lo, in_hi = lo.tolist(), hi.tolist(), inner_lo.tolist(), inner_hi.tolist()
+    p, h = list(state[0]), list(state[1])
+    # the goal is ≥ a quarter of the inner box from its faces, so the pursuit gets in long before this
+    max_steps = math.ceil((float(np.linalg.norm(hi - lo)) / speed + 2 * math.pi * r_wall / speed) / dt) * 4
+    out = []
+    for _ in range(max_steps):
+        if all(in_lo[i] <= p[i] <= in_hi[i] for i in range(3)):
+            return np.array(out).reshape(-1, 3), (p, h)
+        out.append(p)
+        want = _unit([goal[i] - p[i] for i in range(3)])
+        ang = math.acos(min(1.0, max(-1.0, _dot(h, want))))
+        if ang > 1e-9:
+            axis = _cross(h, want)
+            if _dot(axis, axis) < 1e-18:  # heading straight away: turn about any perpendicular
+                axis = _cross(h, [0.0, 0.0, 1.0] if abs(h[2]) < 0.9 else [1.0, 0.0, 0.0])
+            h = _rotate(_unit(axis), min(ang, max_turn), h)
+        p = [min(hi_f[i], max(lo_f[i], p[i] + step * h[i])) for i in range(3)]
+    raise RuntimeError(f"the wand did not reach region {lo_r.tolist()}..{hi_r.tolist()} in {max_steps} steps")
+
+
+def _wand_regions(cfg: ScenarioConfig, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A wand that leaves cameras for minutes: billiard inside one region (_region_boxes) for region_s, then a
+    transit at the same speed into the next; the regions are visited in a random order, all of them before
+    any again, never the same twice in a row. A camera that sees one region sees no wand while it is elsewhere."""
+    lo, hi = _wand_box(cfg)
+    boxes = _region_boxes(cfg)
+    speed = cfg.wand_speed_mps
+    n = _sample_count(cfg)
+    dwell = max(1, round(cfg.wand_region_s * _TRAJ_RATE_HZ))
+    order = [int(i) for i in rng.permutation(len(boxes))]
+    here = order.pop(0)
+    seg, state = _billiard_centres(rng, *boxes[here], speed, min(dwell, n))
+    segs, count = [seg], len(seg)
+    while count < n:
+        if not order:
+            order = [int(i) for i in rng.permutation(len(boxes))]
+            if order[0] == here:
+                order.append(order.pop(0))
+        here = order.pop(0)
+        seg, state = _transit(rng, state, *boxes[here], lo, hi, speed)
+        segs.append(seg)
+        count += len(seg)
+        if count < n:
+            seg, state = _billiard_centres(rng, *boxes[here], speed, min(dwell, n - count), start=state)
+            segs.append(seg)
+            count += len(seg)
+    return _with_directions(cfg, rng, np.concatenate(segs)[:n])
+
+
+_WAND_PATHS = {"billiard": _wand_billiard, "waypoints": _wand_waypoints, "sweeps": _wand_sweeps,
+               "regions": _wand_regions}
