@@ -7,8 +7,8 @@ hour, or in total — into decisions the daemon applies before the budget is exc
 * publish a measurement only when the bucket holds its cost plus twice the reserve: the band between the
   reserve and twice it is left to receptions and estimates;
 * receivers off (no data subscriptions) while the bucket is below the reserve, on again at twice it;
-* decline the cluster-head role when less than half the bucket is left (`may_lead()`, for the cluster
-  strategy).
+* tell the brains how much of the bucket is left (`headroom()`, in a `RadioBudget` event): the cluster node
+  declines the head role below half of it, a node leaves the factor solve below `factors.min_headroom`.
 
 Per hour it is a token bucket: it fills at `energy_j_per_hour / 3600` J/s up to `burst_s` seconds' worth,
 and every joule spent (sent or received) is taken out, so over any interval T the node spends at most
@@ -114,8 +114,11 @@ class Budget:
     def _on_threshold_j(self) -> float:
         return min(2 * self.reserve_j, 0.9 * self.capacity_j)
 
-    def may_lead(self) -> bool:
-        return not self.config.enabled or self.tokens_j >= 0.5 * self.capacity_j
+    def headroom(self) -> float:
+        """The fraction of the bucket left (1.0 without a budget): what the brains see of it."""
+        if not self.config.enabled:
+            return 1.0
+        return float(min(1.0, max(0.0, self.tokens_j / self.capacity_j)))
 
     def allowed_j(self, t_s: float) -> float:
         """The most the node may have spent by t_s since it started counting (what "within budget" means)."""

@@ -243,7 +243,6 @@ class LocalNetwork:
                f"&width={self.width}&height={self.height}{self.extra_url}")
         lines = [
             "[node]", f"id = {i}", f'camera = "{url}"', f'network = "{self.network}"',
-            f'approach = "{self.approach}"', f"wand_length_m = {self.wand_length_m!r}",
             f'state_dir = "{self.state_dir(i)}"', "",
             "[clock]", f"epoch_unix_s = {self.epoch_unix_s!r}", "",
             "[zenoh]", 'mode = "router"', f'listen = ["{self.endpoint(i)}"]',
@@ -251,8 +250,17 @@ class LocalNetwork:
             "lease_ms = 3000", "",
             "[radio]", f"overhead_bytes = {self.overhead_bytes}", "",
         ]
-        if self.node_params:
-            lines += ["[node_params]"] + [f"{k} = {_toml_value(v)}" for k, v in self.node_params.items()] + [""]
+        lines += ["[calibration]", f'approach = "{self.approach}"', f"wand_length_m = {self.wand_length_m!r}"]
+        tables: dict[str, list[str]] = {}
+        for k, v in self.node_params.items():  # dotted keys: "factors.epoch_s" -> [calibration.factors]
+            sec, _, name = k.rpartition(".")
+            if sec:
+                tables.setdefault(sec, []).append(f"{name} = {_toml_value(v)}")
+            else:
+                lines.append(f"{name} = {_toml_value(v)}")
+        lines.append("")
+        for sec, body in tables.items():
+            lines += [f"[calibration.{sec}]", *body, ""]
         if i in self.budgets:
             lines += ["[budget]"] + [f"{k} = {_toml_value(v)}" for k, v in self.budgets[i].items()] + [""]
         self.config_path(i).write_text("\n".join(lines))
@@ -344,7 +352,8 @@ def demo_cmd(
     seed: int = typer.Option(0, "--seed", help="Scenario seed."),
     out: Path = typer.Option(None, "--out", "-o", help="Directory for configs, state, logs and calibration.json "
                              "(default: a new temporary directory)."),
-    approach: str = typer.Option("p2p", "--approach", help="p2p, faithful, offline, cluster or cluster-faithful."),
+    approach: str = typer.Option("p2p", "--approach",
+                                 help="p2p or cluster (docs/p2p.md, docs/cluster_calibration.md)."),
     timeout_s: float = typer.Option(120.0, "--timeout", help="Give up waiting for every node to calibrate after "
                                     "this many seconds."),
     settle_s: float = typer.Option(10.0, "--settle", help="Seconds to keep running after all are calibrated "

@@ -47,8 +47,10 @@ def list_cmd() -> None:
     """List the scenarios in configs/scenarios/."""
     from camnet.world.scenarios import load_scenario_config, scenario_names
 
-    for n in scenario_names():
-        typer.echo(f"{n:12s} {load_scenario_config(n).description}")
+    names = scenario_names()
+    width = max(len(n) for n in names)
+    for n in names:
+        typer.echo(f"{n:{width}s}  {load_scenario_config(n).description}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -75,7 +77,7 @@ def _load_dataset(scenario, seed, duration_s, observations, intrinsics, ground_t
     return dataset_from_scenario(scenario, seed, overrides)
 
 
-def _run_many(approaches, ds, radio, node, steps, settle_s, sample_s, seed, out, progress):
+def _run_many(approaches, ds, radio, node, steps, settle_s, sample_s, seed, out, progress, workers=1):
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from camnet.sim.network import RunOptions, run_network, write_run
@@ -91,7 +93,7 @@ def _run_many(approaches, ds, radio, node, steps, settle_s, sample_s, seed, out,
                 bar.update(task, completed=t / max(total, 1e-9), sim=f"{t:7.1f} / {total:.0f} s simulated")
 
             opts = RunOptions(approach=a, radio=radio, node=node, steps=steps, settle_s=settle_s,
-                              sample_s=sample_s, seed=seed)
+                              sample_s=sample_s, seed=seed, workers=workers)
             r = run_network(ds, opts, progress=cb)
             write_run(r, out / a if len(approaches) > 1 else out)
             results.append(r)
@@ -120,69 +122,49 @@ def _radio(radio_config, range_m, loss, latency_s, jitter_s):
                                                           jitter_s=jitter_s)
 
 
-_NODE_PARAM_HELP = ("A node parameter, KEY=VALUE, repeatable (docs/p2p.md, \"Parameters\"; "
-                    "configs/node.example.toml), e.g. --node-param gbp=true.")
+_WORKERS_HELP = ("Processes to spread the nodes over (the results do not depend on it; each worker holds its "
+                 "nodes, so memory grows with it). 1: the simulator's own process.")
+_NODE_PARAM_HELP = ("A node parameter by its dotted key, KEY=VALUE in TOML syntax, repeatable "
+                    "(docs/node_parameters.md), e.g. --node-param factors.enabled=false; the baselines' "
+                    "baseline.KEY (baseline.sink=3).")
 
 
-def _node_params(pairs: list[str] | None, pair_capacity: int | None = None) -> dict:
-    """NodeConfig overrides from repeated --node-param KEY=VALUE (VALUE in TOML syntax: true, 5, 0.5, "x"; a bare
-    word is taken as a string), checked against NodeConfig before anything runs."""
+def _node_params(pairs: list[str] | None, approaches: list[str], pair_capacity: int | None = None) -> dict:
+    """Node parameter overrides from repeated --node-param KEY=VALUE (VALUE in TOML syntax: true, 5, 0.5, "x"; a
+    bare word is taken as a string), checked against every approach of the run before anything runs."""
     import tomllib
-    from dataclasses import fields
 
     from camnet.errors import ConfigError, InputError
-    from camnet.node.config import NodeConfig
+    from camnet.sim.nodes import sim_configs
 
-    out: dict = {} if pair_capacity is None else {"pair_capacity": pair_capacity}
-    defaults = {f.name: f.default for f in fields(NodeConfig)}
+    out: dict = {} if pair_capacity is None else {"pairs.capacity": pair_capacity}
     for pair in pairs or []:
         key, sep, text = (x.strip() for x in pair.partition("="))
         if not sep or not key or not text:
-            raise InputError(f"{pair!r} is not KEY=VALUE (e.g. gbp=true)", where="--node-param")
+            raise InputError(f"{pair!r} is not KEY=VALUE (e.g. factors.enabled=false)", where="--node-param")
         if key in ("approach", "wand_length_m"):
             raise InputError(f"{key} is set by --approach and the scenario's wand, not here", where="--node-param")
-        if key not in defaults:
-            known = sorted(set(defaults) - {"approach", "wand_length_m"})
-            raise InputError(f"{key!r} is not a node parameter; known: {', '.join(known)}", where="--node-param")
         try:
             value = tomllib.loads(f"v = {text}")["v"]
         except tomllib.TOMLDecodeError:
             value = text
-        out[key] = _typed(key, value, defaults[key])
-    try:
-        NodeConfig(**out)
-    except (ConfigError, TypeError, ValueError) as e:
-        raise InputError(str(e), where="--node-param") from None
+        out[key] = value
+    for a in approaches:
+        try:
+            sim_configs(a, {"wand_length_m": 1.0, **out})
+        except ConfigError as e:
+            raise InputError(str(e), where="--node-param") from None
     return out
-
-
-def _typed(key: str, value, default):
-    """value as the type of the parameter's default (an int where a float is expected is fine)."""
-    from camnet.errors import InputError
-
-    number = isinstance(value, int | float) and not isinstance(value, bool)
-    if isinstance(default, bool):
-        ok = isinstance(value, bool)
-    elif isinstance(default, int):
-        ok = number and isinstance(value, int)
-    elif isinstance(default, float) or default is None:  # None: an optional number (sigma_px)
-        ok = number
-    else:
-        ok = isinstance(value, type(default))
-    if not ok:
-        kind = "a number" if default is None else type(default).__name__
-        raise InputError(f"{key} needs {kind}, found {value!r}", where="--node-param")
-    return float(value) if isinstance(default, float) else value
 
 
 def _check_approaches(approach: str) -> list[str]:
     from camnet.errors import InputError
-    from camnet.node.config import APPROACHES
+    from camnet.sim.nodes import SIM_APPROACHES
 
     if approach == "all":
-        return list(APPROACHES)
+        return list(SIM_APPROACHES)
     names = [a.strip() for a in approach.split(",") if a.strip()]
-    bad = [a for a in names if a not in APPROACHES]
+    bad = [a for a in names if a not in SIM_APPROACHES]
     if bad or not names:
         raise InputError(f"unknown approach {', '.join(bad) or approach!r}; expected {_APPROACH_HELP}",
                          where="--approach")
@@ -220,6 +202,7 @@ def run_cmd(
     ground_truth: Annotated[Path | None, typer.Option(
         "--ground-truth", help="Replay: ground truth JSON (places the nodes).")] = None,
     wand_length: Annotated[float | None, typer.Option("--wand-length", help="Replay: LED distance (m).")] = None,
+    workers: Annotated[int, typer.Option("--workers", "-j", min=1, help=_WORKERS_HELP)] = 1,
     progress: Annotated[bool, typer.Option("--progress/--no-progress", help="Show a progress bar.")] = True,
 ) -> None:
     """Run the camera nodes on a simulated radio network and write the network's calibration, metrics and the
@@ -227,7 +210,7 @@ def run_cmd(
 
     Example: camnet sim run --scenario cube50 --approach p2p --steps 1200 --out out/p2p
 
-    With belief propagation over neighbourhood factors: add --node-param gbp=true
+    The pose graph alone, without the factor solve: add --node-param factors.enabled=false
 
     Cluster-based, two wands at once: camnet sim run --scenario cube50x2 --approach cluster --out out/x2
 
@@ -238,8 +221,8 @@ def run_cmd(
     approaches = _check_approaches(approach)
     ds = _load_dataset(scenario, seed, duration_s, observations, intrinsics, ground_truth, wand_length)
     radio = _radio(radio_config, range_m, loss, latency_s, jitter_s)
-    node = _node_params(node_param, pair_capacity)
-    results = _run_many(approaches, ds, radio, node, steps, settle_s, sample_s, seed, out, progress)
+    node = _node_params(node_param, approaches, pair_capacity)
+    results = _run_many(approaches, ds, radio, node, steps, settle_s, sample_s, seed, out, progress, workers)
     typer.echo(_table(results))
     typer.echo(f"wrote {out}")
 
@@ -258,6 +241,7 @@ def compare_cmd(
     loss: Annotated[float | None, typer.Option("--loss", help="Message loss probability per link.")] = None,
     settle_s: Annotated[float, typer.Option("--settle-s", help="Simulated seconds after the last frame.")] = 30.0,
     node_param: Annotated[list[str] | None, typer.Option("--node-param", help=_NODE_PARAM_HELP)] = None,
+    workers: Annotated[int, typer.Option("--workers", "-j", min=1, help=_WORKERS_HELP)] = 1,
     progress: Annotated[bool, typer.Option("--progress/--no-progress", help="Show a progress bar.")] = True,
 ) -> None:
     """Run several approaches on the same trajectory and radio, and put them side by side (table + figures).
@@ -270,6 +254,7 @@ def compare_cmd(
     approaches = _check_approaches(approach)
     ds = _load_dataset(scenario, seed, duration_s, None, None, None, None)
     radio = _radio(None, range_m, loss, None, None)
-    results = _run_many(approaches, ds, radio, _node_params(node_param), steps, settle_s, 10.0, seed, out, progress)
+    node = _node_params(node_param, approaches)
+    results = _run_many(approaches, ds, radio, node, steps, settle_s, 10.0, seed, out, progress, workers)
     typer.echo(_table(results))
     typer.echo(f"wrote {out}")

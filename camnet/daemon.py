@@ -18,23 +18,25 @@ import threading
 import time
 import tomllib
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
 
+from camnet.brain import Brain, EndOfData, MessageReceived, NeighbourDown, NeighbourUp, RadioBudget, Tick
 from camnet.budget import Budget, BudgetConfig
 from camnet.errors import CamnetError, ConfigError
-from camnet.node.events import EndOfData, MessageReceived, NeighbourDown, NeighbourUp, OwnMeasurement, Tick
-from camnet.node.outputs import Broadcast, Unicast
+from camnet.geometry.camera import PinholeCamera
+from camnet.node.base import WandSighting
+from camnet.node.config import NodeConfig
 from camnet.status import PoseAge
 
 log = logging.getLogger("camnet.daemon")
 
-STATE_FORMAT = "camnet.daemon_state/1"
-# the centralized baseline needs every camera's intrinsics at the base station: simulator only for now
-DAEMON_APPROACHES = ("p2p", "faithful", "offline", "cluster", "cluster-faithful")
+STATE_FORMAT = "camnet.daemon_state/2"
 COVERAGE_GRID = (8, 6)  # image cells (columns, rows) for the "where to wave" guidance
+CALIBRATION = "calib"  # the calibration brain's name
 
 
 # ------------------------------------------------------------------------------------------------
@@ -45,8 +47,6 @@ class DaemonConfig:
     node_id: int
     camera: str
     network: str = "camnet"
-    approach: str = "p2p"
-    wand_length_m: float = 1.0
     neighbours: tuple[int, ...] | None = None  # configured one-hop neighbours (None: every present node)
     state_dir: str = "state"
     intrinsics: str | None = None  # intrinsics JSON (the shared format); mock:// cameras bring their own
@@ -71,14 +71,14 @@ class DaemonConfig:
     # detector colours
     led1: str = "red"
     led2: str = "green"
-    node_params: dict = field(default_factory=dict)  # NodeConfig overrides (docs/p2p.md)
+    calibration: NodeConfig = field(default_factory=NodeConfig)  # the calibration brain ([calibration])
     budget: BudgetConfig = field(default_factory=BudgetConfig)
     log_observations: bool = True  # state_dir/observations.csv in the shared format
 
 
 _SECTIONS = {
-    "node": {"id": "node_id", "camera": "camera", "network": "network", "approach": "approach",
-             "wand_length_m": "wand_length_m", "neighbours": "neighbours", "state_dir": "state_dir",
+    "node": {"id": "node_id", "camera": "camera", "network": "network", "neighbours": "neighbours",
+             "state_dir": "state_dir",
              "intrinsics": "intrinsics", "intrinsics_camera": "intrinsics_camera",
              "log_observations": "log_observations"},
     "clock": {"epoch_unix_s": "epoch_unix_s", "frame_slot_s": "frame_slot_s", "tick_s": "tick_s",
@@ -89,11 +89,10 @@ _SECTIONS = {
     "radio": {"overhead_bytes": "overhead_bytes", "range_m": "range_m", "config": "radio_config"},
     "detector": {"led1": "led1", "led2": "led2"},
 }
-_TYPES = {"node_id": int, "camera": str, "network": str, "approach": str, "wand_length_m": float,
-          "state_dir": str, "intrinsics": str, "intrinsics_camera": str, "log_observations": bool,
-          "epoch_unix_s": float, "frame_slot_s": float, "tick_s": float, "neighbour_grace_s": float,
-          "save_interval_s": float,
-          "status_interval_s": float, "zenoh_config": str, "zenoh_mode": str, "lease_ms": int,
+_TYPES = {"node_id": int, "camera": str, "network": str, "state_dir": str, "intrinsics": str,
+          "intrinsics_camera": str, "log_observations": bool, "epoch_unix_s": float, "frame_slot_s": float,
+          "tick_s": float, "neighbour_grace_s": float, "save_interval_s": float, "status_interval_s": float,
+          "zenoh_config": str, "zenoh_mode": str, "lease_ms": int,
           "overhead_bytes": int, "range_m": float, "radio_config": str, "led1": str, "led2": str}
 
 
@@ -108,15 +107,21 @@ def _typed(key: str, value, typ, where: str):
 def daemon_config_from_dict(raw: dict, where: str = "node config", base_dir: Path | None = None) -> DaemonConfig:
     kw: dict = {}
     for sec, body in raw.items():
-        if sec in ("node_params", "budget"):
+        if sec in ("calibration", "budget"):
             if not isinstance(body, dict):
                 raise ConfigError(f"[{sec}] must be a table", where=where)
             continue
+        if sec == "node_params":
+            raise ConfigError("[node_params] is now [calibration] with tables by part ([calibration.pairs], "
+                              "[calibration.factors], ...; docs/node_parameters.md)", where=where)
         if sec not in _SECTIONS or not isinstance(body, dict):
             raise ConfigError(f"unknown section [{sec}]; expected one of "
-                              f"{', '.join(['node', 'clock', 'zenoh', 'radio', 'detector', 'budget', 'node_params'])}",
+                              f"{', '.join(['node', 'clock', 'zenoh', 'radio', 'detector', 'budget', 'calibration'])}",
                               where=where)
         for k, v in body.items():
+            if sec == "node" and k in ("approach", "wand_length_m"):
+                raise ConfigError(f"node.{k} is now calibration.{k} (the calibration brain's [calibration] table)",
+                                  where=where)
             if k not in _SECTIONS[sec]:
                 raise ConfigError(f"unknown key {sec}.{k}; expected one of {', '.join(_SECTIONS[sec])}",
                                   where=where)
@@ -146,24 +151,22 @@ def daemon_config_from_dict(raw: dict, where: str = "node config", base_dir: Pat
         if k not in known_b:
             raise ConfigError(f"unknown key budget.{k}; expected one of {', '.join(sorted(known_b))}", where=where)
     kw["budget"] = BudgetConfig(**b)
-    kw["node_params"] = dict(raw.get("node_params", {}))
+    cal = dict(raw.get("calibration", {}))
+    try:
+        kw["calibration"] = NodeConfig.build(cal.pop("approach", "p2p"), **cal)
+    except ConfigError as e:
+        raise ConfigError(f"[calibration]: {e}", where=where) from None
     cfg = DaemonConfig(**kw)
     validate_daemon_config(cfg, where)
     return cfg
 
 
 def validate_daemon_config(cfg: DaemonConfig, where: str) -> None:
-    from camnet.node.config import NodeConfig
     from camnet.transport.zenoh_transport import KeySpace
 
     if not 0 <= cfg.node_id < 0xFFFF:
         raise ConfigError(f"node.id must be in 0..65534, found {cfg.node_id}", where=where)
     KeySpace(cfg.network)
-    if cfg.approach not in DAEMON_APPROACHES:
-        raise ConfigError(f"node.approach must be one of {', '.join(DAEMON_APPROACHES)} for a daemon, found "
-                          f"{cfg.approach!r}", where=where)
-    if not cfg.wand_length_m > 0:
-        raise ConfigError(f"node.wand_length_m must be > 0, found {cfg.wand_length_m}", where=where)
     for k in ("tick_s", "save_interval_s", "status_interval_s"):
         if not getattr(cfg, k) > 0:
             raise ConfigError(f"clock.{k} must be > 0, found {getattr(cfg, k)}", where=where)
@@ -179,12 +182,6 @@ def validate_daemon_config(cfg: DaemonConfig, where: str) -> None:
         raise ConfigError(f"zenoh.lease_ms must be ≥ 100, found {cfg.lease_ms}", where=where)
     if cfg.neighbours is not None and cfg.node_id in cfg.neighbours:
         raise ConfigError(f"node.neighbours must not list the node itself ({cfg.node_id})", where=where)
-    try:
-        NodeConfig(**{"wand_length_m": cfg.wand_length_m, "approach": cfg.approach, **cfg.node_params})
-    except TypeError as e:
-        raise ConfigError(f"[node_params]: {e}", where=where) from None
-    except ConfigError as e:
-        raise ConfigError(f"[node_params]: {e}", where=where) from None
 
 
 def load_daemon_config(path: str | Path) -> DaemonConfig:
@@ -254,20 +251,6 @@ def align_mock_url(url: str, clock: SharedClock) -> str:
 # ------------------------------------------------------------------------------------------------
 # The daemon
 # ------------------------------------------------------------------------------------------------
-def _measurement_needed_from(node, peer: int, frugal: bool = False) -> bool:
-    """Does this node use the peer's measurements? The node says so if it can (`wants`), else by strategy.
-    `frugal` (a radio-power budget is set): only what an edge owner needs (the higher IDs' measurements); the
-    multi-view frames, which need every neighbour's, are the first thing a budget gives up."""
-    if frugal and node.approach in ("p2p", "offline"):
-        return peer > node.id
-    wants = getattr(node, "wants", None)
-    if wants is not None:
-        return bool(wants(peer, "m"))
-    if node.approach in ("p2p", "offline"):
-        return peer > node.id  # the lower ID owns an edge and needs the other end's measurements
-    return True
-
-
 class Coverage:
     """Where the wand has been seen in this camera's image (COVERAGE_GRID cells, both LEDs)."""
 
@@ -300,21 +283,32 @@ class Coverage:
         return out
 
 
+BrainFactory = Callable[[PinholeCamera, dict | None], Brain]
+
+
 class Daemon:
-    def __init__(self, config: DaemonConfig, *, session=None) -> None:
+    """One camera's body. `brain_factory(camera, saved)` makes the calibration brain (a fresh one for
+    `saved=None`, else restored from its snapshot); the default is camnet.node's, a test may pass its own."""
+
+    def __init__(self, config: DaemonConfig, *, session=None, brain_factory: BrainFactory | None = None) -> None:
         self.cfg = config
         self.clock = SharedClock(config.epoch_unix_s, config.frame_slot_s)
         self.stop_event = threading.Event()
         self.state_dir = Path(config.state_dir)
         self.session = session  # None: opened by run()
-        self.node = None
-        self.transport = None
+        self.brain_factory = brain_factory or self._calibration_brain
+        self.brains: dict[str, Brain] = {}
+        self.transports: dict[str, object] = {}
+        self.zenoh = None
         self.camera = None
         self.budget = Budget(config.budget, self.clock.now_s())
         self.starts = 1
         self.restored_from: str | None = None
         self.last_error: str | None = None
         self.errors = 0
+        self.brain_errors: dict[str, int] = {}
+        self._failures_logged: set[tuple] = set()
+        self._good: dict[str, dict] = {}  # the last good snapshot of each brain (restored after a failure)
         self.latencies_s: deque[float] = deque(maxlen=2000)
         self.pose_age = PoseAge()
         self.frames = 0
@@ -325,9 +319,17 @@ class Daemon:
         self.coverage: Coverage | None = None
         self._t_started = self.clock.now_s()
         self.end_of_stream = False
-        self._receivers_on = True
+        self._budget_told: tuple | None = None
         self._going: dict[int, float] = {}  # neighbours whose token went away: NeighbourDown after the grace
-        self._nbrs_subscribed: set[int] = set()
+
+    @property
+    def node(self) -> Brain | None:
+        """The calibration brain."""
+        return self.brains.get(CALIBRATION)
+
+    @property
+    def transport(self):
+        return self.transports.get(CALIBRATION)
 
     # -- set-up ---------------------------------------------------------------------------------------
     def _intrinsics(self):
@@ -346,38 +348,38 @@ class Daemon:
                               "bring their own (run `camnet vision intrinsics` to make one)", where="node.intrinsics")
         return cam_model
 
-    def _make_node(self, cam_model):
-        from camnet.node.config import NodeConfig
-        from camnet.node.node import Node, make_node
+    def _calibration_brain(self, cam_model: PinholeCamera, saved: dict | None) -> Brain:
+        from camnet.node import make_node, restore_node
 
+        if saved is not None:
+            return restore_node(saved)
+        return make_node(self.cfg.node_id, cam_model, self.cfg.calibration,
+                         np.random.default_rng([self.cfg.node_id, 20261212]))
+
+    def _load_state(self) -> dict | None:
         path = self.state_dir / "state.json"
-        if path.is_file():
-            try:
-                d = json.loads(path.read_text())
-            except (OSError, json.JSONDecodeError) as e:
-                raise ConfigError(f"state file unreadable ({e}); move it away to start from zero",
-                                  where=str(path)) from None
-            if d.get("format") != STATE_FORMAT:
-                raise ConfigError(f"not a daemon state file (format {d.get('format')!r}, expected {STATE_FORMAT!r})",
-                                  where=str(path))
-            if int(d["node"]["id"]) != self.cfg.node_id:
-                raise ConfigError(f"state is of node {d['node']['id']}, the config says node.id = {self.cfg.node_id}",
-                                  where=str(path))
-            node = Node.restore(d["node"])
-            self.starts = int(d.get("starts", 1)) + 1
-            self.restored_from = str(path)
-            self._restored = d
-            return node
-        self._restored = None
-        ncfg = NodeConfig(**{"wand_length_m": self.cfg.wand_length_m, "approach": self.cfg.approach,
-                             **self.cfg.node_params})
-        return make_node(self.cfg.node_id, cam_model, ncfg, np.random.default_rng([self.cfg.node_id, 20261212]))
+        if not path.is_file():
+            return None
+        try:
+            d = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise ConfigError(f"state file unreadable ({e}); move it away to start from zero",
+                              where=str(path)) from None
+        if d.get("format") != STATE_FORMAT:
+            raise ConfigError(f"not a daemon state file of this camnet (format {d.get('format')!r}, expected "
+                              f"{STATE_FORMAT!r}); move it away to start from zero", where=str(path))
+        if int(d["node_id"]) != self.cfg.node_id:
+            raise ConfigError(f"state is of node {d['node_id']}, the config says node.id = {self.cfg.node_id}",
+                              where=str(path))
+        self.starts = int(d.get("starts", 1)) + 1
+        self.restored_from = str(path)
+        return d
 
     def open(self) -> None:
         from camnet.drivers.camera import open_camera
         from camnet.transport.base import TransportStats
         from camnet.transport.memory import load_radio_config
-        from camnet.transport.zenoh_transport import ZenohTransport, open_session, zenoh_config
+        from camnet.transport.zenoh_transport import ZenohNode, open_session, zenoh_config
         from camnet.vision.colours import parse_colour
         from camnet.vision.detector import DetectorConfig, WandDetector
 
@@ -389,10 +391,11 @@ class Daemon:
         self.camera_url = align_mock_url(cfg.camera, self.clock)
         self.camera = open_camera(self.camera_url)
         cam_model = self._intrinsics()
-        self.node = self._make_node(cam_model)
+        restored = self._load_state()
+        saved = {} if restored is None else restored.get("brains", {})
+        brain = self.brain_factory(cam_model, saved.get(CALIBRATION))
         self.cam_model = cam_model
         stats = TransportStats()
-        restored = self._restored
         if restored is not None:
             st = restored.get("stats", {})
             for k in ("bits_sent", "bits_received", "messages_sent", "messages_received"):
@@ -403,6 +406,7 @@ class Daemon:
             self.frames = int(restored.get("frames", 0))
             self.detections = int(restored.get("detections", 0))
             self.errors = int(restored.get("errors", 0))
+            self.brain_errors = {str(k): int(v) for k, v in restored.get("brain_errors", {}).items()}
             self.last_error = restored.get("last_error")
         self.coverage = Coverage(cam_model.width, cam_model.height,
                                  None if restored is None else restored.get("coverage"))
@@ -411,20 +415,17 @@ class Daemon:
                               listen=None if cfg.listen is None else list(cfg.listen),
                               connect=None if cfg.connect is None else list(cfg.connect),
                               lease_ms=cfg.lease_ms, where="[zenoh]")
-            from camnet.transport.zenoh_transport import open_session as _open
-
-            self.session = _open(zc, where="[zenoh]")
-        del open_session
-        self.transport = ZenohTransport(
-            self.session, cfg.network, cfg.node_id, clock=self.clock.now_s,
-            allowed=None if cfg.neighbours is None else set(cfg.neighbours), overhead_bytes=cfg.overhead_bytes,
-            radio=radio, range_m=cfg.range_m, wanted=self._wanted, stats=stats)
+            self.session = open_session(zc, where="[zenoh]")
+        self.zenoh = ZenohNode(self.session, cfg.network, cfg.node_id, clock=self.clock.now_s,
+                               allowed=None if cfg.neighbours is None else set(cfg.neighbours),
+                               overhead_bytes=cfg.overhead_bytes, radio=radio, range_m=cfg.range_m, stats=stats)
+        self._host(brain)
         now = self.clock.now_s()
         self.budget = Budget(cfg.budget, now, stats.energy_tx_j + stats.energy_rx_j)
         if restored is not None and restored.get("budget"):
             self.budget.restore(restored["budget"], now, stats.energy_tx_j + stats.energy_rx_j)
         self._msg_cost_j = self._measurement_cost_j(radio)
-        self.queryable = self.session.declare_queryable(self.transport.keys.status(cfg.node_id), self._on_query)
+        self.queryable = self.session.declare_queryable(self.zenoh.keys.status(cfg.node_id), self._on_query)
         if cfg.log_observations:
             p = self.state_dir / "observations.csv"
             new = not p.exists() or p.stat().st_size == 0
@@ -437,51 +438,76 @@ class Daemon:
         log.info("node %d up: camera %s, network %s, %s", cfg.node_id, self.camera_url, cfg.network,
                  f"resumed from {self.restored_from} (start {self.starts})" if self.restored_from else "fresh state")
 
+    def _host(self, brain: Brain) -> None:
+        """Give a brain its keys on the network and remember its state as good."""
+        tr = self.transports.get(brain.name) or self.zenoh.endpoint(brain.name)
+        tr.declare_channels(brain.channels)
+        tr.set_interest(brain.wants)
+        self.brains[brain.name] = brain
+        self.transports[brain.name] = tr
+        self._good[brain.name] = brain.snapshot()
+
     def _measurement_cost_j(self, radio) -> float:
         from camnet.node.correspondences import MEAS_BYTES
         from camnet.transport.memory import tx_energy_j
 
         return tx_energy_j(radio, 8 * (MEAS_BYTES + 1 + self.cfg.overhead_bytes), self.cfg.range_m)
 
-    def _wanted(self, peer: int, channel: str) -> bool:
-        listens = getattr(self.node, "listens", None)
-        if listens is not None:  # the cluster strategy says when its receiver is on (members: off)
-            if channel == "c":
-                return bool(listens(peer, "protocol:", False))
-            if not self._receivers_on:
-                return False
-            return bool(listens(peer, "measurement" if channel == "m" else "estimate", False))
-        if channel == "c":
-            return True  # cluster control is small and keeps roles consistent
-        if not self._receivers_on:
-            return False  # over budget: receivers off until the bucket refills
-        return channel != "m" or _measurement_needed_from(self.node, peer, frugal=self.budget.config.enabled)
-
     # -- the loop -------------------------------------------------------------------------------------
-    def _send(self, outputs, t_frame_perf: float | None = None) -> None:
+    def _send(self, name: str, outputs, t_frame_perf: float | None = None) -> None:
+        from camnet.brain import Broadcast
+        from camnet.transport.base import send
+
+        tr = self.transports[name]
         for o in outputs:
             try:
-                if isinstance(o, Broadcast):
-                    self.transport.broadcast(o.payload, kind=o.kind)
-                    if t_frame_perf is not None and o.kind == "measurement":
-                        self.latencies_s.append(time.perf_counter() - t_frame_perf)
-                elif isinstance(o, Unicast):
-                    self.transport.unicast(o.dst, o.payload, kind=o.kind)
+                send(tr, (o,))
             except Exception as e:
                 self._error(f"send failed: {e}")
+            else:
+                if t_frame_perf is not None and isinstance(o, Broadcast) and o.kind == "measurement":
+                    self.latencies_s.append(time.perf_counter() - t_frame_perf)
 
     def _error(self, text: str) -> None:
         self.errors += 1
         self.last_error = f"{time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())} {text}"
         log.warning("%s", text)
 
-    def handle(self, event, t_frame_perf: float | None = None) -> None:
+    def handle(self, event, t_frame_perf: float | None = None, only: str | None = None) -> None:
+        """One event to every brain that takes it (or to brain `only`)."""
+        for name, brain in list(self.brains.items()):
+            if only is not None and name != only:
+                continue
+            try:
+                out = brain.handle(event)
+            except Exception as e:  # a brain's bug must not stop the camera (docs/daemon.md, "Errors")
+                self._brain_failed(name, event, e)
+                continue
+            self._send(name, out, t_frame_perf)
+
+    def _brain_failed(self, name: str, event, e: Exception) -> None:
+        """Counted, shown in status, logged once per kind with the event and its traceback; the brain goes back
+        to its last good state (at most save_interval_s of its data is lost) and carries on."""
+        import traceback
+
+        tb = traceback.extract_tb(e.__traceback__)
+        where = f"{tb[-1].filename}:{tb[-1].lineno}" if tb else "?"
+        key = (name, type(e).__name__, where)
+        self.brain_errors[name] = self.brain_errors.get(name, 0) + 1
+        self.errors += 1
+        self.last_error = (f"{time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())} brain {name}: "
+                           f"{type(e).__name__}: {e} (handling {type(event).__name__}, at {where})")
+        if key not in self._failures_logged:
+            self._failures_logged.add(key)
+            log.error("brain %s failed handling %r; it goes back to its last good state (further failures of this "
+                      "kind are counted, not logged)", name, event, exc_info=e)
         try:
-            out = self.node.handle(event)
-        except CamnetError as e:
-            self._error(f"{type(event).__name__}: {e}")
-            return
-        self._send(out, t_frame_perf)
+            self._host(self._restore(name))
+        except Exception as e2:
+            log.error("brain %s could not be restored from its last good state: %s", name, e2)
+
+    def _restore(self, name: str) -> Brain:
+        return self.brain_factory(self.cam_model, self._good[name])
 
     def _on_frame(self, frame) -> None:
         t_perf = time.perf_counter()
@@ -502,45 +528,47 @@ class Daemon:
         self.budget.update(self.clock.now_s(), self._spent())
         if not self.budget.may_publish(self._msg_cost_j):
             return  # fewer measurements published: the budget would be exceeded
-        if hasattr(self.node, "may_lead"):
-            self.node.may_lead = self.budget.may_lead()  # the cluster node declines the head role when low
-        self.handle(OwnMeasurement(self.clock.now_s(), t_cap, uv), t_perf)
+        ev = WandSighting(self.clock.now_s(), t_cap, uv)
+        for name, brain in list(self.brains.items()):
+            if WandSighting in brain.senses:
+                self.handle(ev, t_perf, only=name)
 
     def _spent(self) -> float:
-        s = self.transport.stats
+        s = self.zenoh.stats
         return s.energy_tx_j + s.energy_rx_j
+
+    def _tell_budget(self, now: float) -> None:
+        """The budget's state to the brains when it changed (they give up traffic first; subscriptions follow)."""
+        b = self.budget
+        told = (b.config.enabled, round(b.headroom(), 2), b.receivers_on())
+        if told != self._budget_told:
+            self._budget_told = told
+            self.handle(RadioBudget(now, told[0], b.headroom(), told[2]))
 
     def step(self, t_wait_s: float) -> None:
         """Everything but the camera: presence, arrivals, tick, subscriptions, status, state."""
-        tr = self.transport
-        for up, peer in tr.presence_changes():
-            self._subs_dirty = True
-            if up:
-                if self._going.pop(peer, None) is None:  # back within the grace: it only restarted
-                    self.handle(NeighbourUp(self.clock.now_s(), peer))
-            else:
-                self._going[peer] = self.clock.now_s() + self.cfg.neighbour_grace_s
-        for peer, t_down in list(self._going.items()):
+        for name, tr in list(self.transports.items()):
+            for up, peer in tr.presence_changes():
+                if up:
+                    if self._going.pop((name, peer), None) is None:  # back within the grace: it only restarted
+                        self.handle(NeighbourUp(self.clock.now_s(), peer), only=name)
+                else:
+                    self._going[(name, peer)] = self.clock.now_s() + self.cfg.neighbour_grace_s
+        for (name, peer), t_down in list(self._going.items()):
             if self.clock.now_s() >= t_down:
-                del self._going[peer]
-                self.handle(NeighbourDown(self.clock.now_s(), peer))
-        for r in tr.receive():
-            self.handle(MessageReceived(self.clock.now_s(), r.src, r.payload))
+                del self._going[(name, peer)]
+                self.handle(NeighbourDown(self.clock.now_s(), peer), only=name)
+        for name, tr in list(self.transports.items()):
+            for r in tr.receive():
+                self.handle(MessageReceived(self.clock.now_s(), r.src, r.payload), only=name)
         now = self.clock.now_s()
         if now >= self._next_tick:
             self._next_tick = now + self._tick_s
             self.handle(Tick(now))
             self.budget.update(now, self._spent())
-            on = self.budget.receivers_on()
-            if on != self._receivers_on:
-                self._receivers_on = on
-                self._subs_dirty = True
-            if self.transport.neighbours() != self._nbrs_subscribed:
-                self._subs_dirty = True
-        if self._subs_dirty or self._role_driven:
-            self._subs_dirty = False
-            self._nbrs_subscribed = tr.neighbours()
-            tr.sync_subscriptions()
+            self._tell_budget(now)
+            for tr in self.transports.values():
+                tr.refresh_interest()  # the brains' roles and neighbours change between ticks
         if now >= self._next_status:
             self._next_status = now + self.cfg.status_interval_s
             self.refresh_status()
@@ -548,7 +576,7 @@ class Daemon:
             self._next_save = now + self.cfg.save_interval_s
             self.save_state()
         if t_wait_s > 0:
-            tr.arrived.wait(t_wait_s)
+            self.zenoh.arrived.wait(t_wait_s)
 
     def run(self, *, max_frames: int | None = None, install_signals: bool = True) -> None:
         if install_signals:
@@ -556,10 +584,11 @@ class Daemon:
                 signal.signal(sig, lambda *_: self.stop_event.set())
         try:
             self.open()
-            self._role_driven = hasattr(self.node, "listens")
-            self._tick_s = min(self.cfg.tick_s, float(getattr(self.node, "preferred_tick_s", self.cfg.tick_s)))
+            self._tick_s = min([self.cfg.tick_s] + [b.tick_s for b in self.brains.values()])
             self._next_tick = self._next_status = self._next_save = self.clock.now_s()
-            self._subs_dirty = True
+            self._tell_budget(self.clock.now_s())
+            for tr in self.transports.values():
+                tr.refresh_interest()
             n = 0
             while not self.stop_event.is_set():
                 if not self.end_of_stream:
@@ -606,23 +635,33 @@ class Daemon:
         with self._status_lock:
             data = self._status_json
         with query:
-            query.reply(self.transport.keys.status(self.cfg.node_id), data, encoding=zenoh.Encoding.APPLICATION_JSON)
+            query.reply(self.zenoh.keys.status(self.cfg.node_id), data, encoding=zenoh.Encoding.APPLICATION_JSON)
 
     def save_state(self) -> None:
         from camnet.calib.formats import atomic_write_json
 
-        if self.node is None:
+        if not self.brains:
             return
+        snaps = {}
+        for name, brain in self.brains.items():
+            try:
+                snaps[name] = brain.snapshot()
+            except Exception as e:  # a brain that cannot write its state keeps its last good one on disk
+                self._error(f"brain {name}: snapshot failed: {type(e).__name__}: {e}")
+                snaps[name] = self._good[name]
+            self._good[name] = snaps[name]
         d = {
             "format": STATE_FORMAT,
+            "node_id": self.cfg.node_id,
             "saved_unix_s": time.time(),
             "starts": self.starts,
-            "node": self.node.snapshot(),
-            "stats": self.transport.stats.to_dict() if self.transport else {},
+            "brains": snaps,
+            "stats": self.zenoh.stats.to_dict() if self.zenoh else {},
             "budget": self.budget.to_json(),
             "frames": self.frames,
             "detections": self.detections,
             "errors": self.errors,
+            "brain_errors": dict(self.brain_errors),
             "last_error": self.last_error,
             "coverage": None if self.coverage is None else self.coverage.counts.tolist(),
         }
@@ -633,7 +672,7 @@ class Daemon:
 
     def close(self) -> None:
         try:
-            if self.node is not None and self.transport is not None:
+            if self.brains and self.zenoh is not None:
                 self.save_state()
         finally:
             if self._obs_file is not None:
@@ -641,8 +680,8 @@ class Daemon:
                 self._obs_file = None
             if self.camera is not None:
                 self.camera.close()
-            if self.transport is not None:
-                self.transport.close()
+            if self.zenoh is not None:
+                self.zenoh.close()
             elif self.session is not None:
                 self.session.close()
             log.info("node %d down (state saved in %s)", self.cfg.node_id, self.state_dir)

@@ -40,14 +40,13 @@ class PoseAge:
 
 
 def node_status(d) -> dict:
-    """The status of a running camnet.daemon.Daemon (called on the daemon's own thread)."""
-    from camnet.daemon import _measurement_needed_from
+    """The status of a running camnet.daemon.Daemon (called on the daemon's own thread): the body's figures and,
+    from the calibration brain's typed status, its pose, edges and counters (docs/daemon.md, "Status")."""
     from camnet.geometry import se3, so3
 
-    node, tr, cfg = d.node, d.transport, d.cfg
+    cs = d.node.status()
     now = d.clock.now_s()
-    ests = node.estimates()
-    own = ests.get(node.id)
+    own = cs.pose
     pose = None
     if own is not None:
         T = own.T_world_cam
@@ -64,78 +63,62 @@ def node_status(d) -> dict:
             "sigma_rotation_deg": float(np.degrees(np.linalg.norm(sd[3:]))),
             "hops": int(own.hops),
         }
+    tr = d.transport
     nbrs = sorted(tr.neighbours())
     pairs = {}
-    edges = getattr(node, "edges", {})
-    pair_sets = getattr(node, "pairs", {})
     for k in nbrs:
-        e = edges.get(k)
-        ps = pair_sets.get(k)
-        owner = e.owner if e is not None and hasattr(e, "owner") else _measurement_needed_from(node, k, frugal=True)
-        pairs[str(k)] = {
-            "owner": bool(owner),
-            "correspondences": None if ps is None else len(ps),
-            "calibrated": e is not None,
-            "frames": None if e is None else int(e.n_frames),
-        }
+        e = cs.edges.get(k)
+        pairs[str(k)] = {"owner": bool(e is not None and e.owner) or (e is None and k > cs.node),
+                         "correspondences": None if e is None else e.correspondences,
+                         "calibrated": e is not None and e.calibrated,
+                         "frames": None if e is None else e.frames}
     lacking = [int(k) for k, p in pairs.items() if not p["calibrated"]]
-    st = tr.stats
+    st = d.zenoh.stats
     cov = d.coverage
-    role = _role(node, own)
     lat = sorted(d.latencies_s)
     return {
         "format": STATUS_FORMAT,
-        "node": node.id,
-        "network": cfg.network,
+        "node": cs.node,
+        "network": d.cfg.network,
         "alive": True,
         "t_s": now,
         "uptime_s": now - d._t_started,
         "starts": d.starts,
         "restored": d.restored_from is not None,
-        "approach": node.approach,
-        "wand_length_m": node.config.wand_length_m,
-        "role": role,
+        "approach": cs.approach,
+        "wand_length_m": cs.wand_length_m,
+        "role": cs.role,
         "calibrated": own is not None,
         "reference": None if own is None else own.reference,
         "pose": pose,
+        "pose_source": cs.pose_source or None,
+        "solver": cs.solver,
         "pose_age_s": d.pose_age.update(None if own is None else own.reference,
                                         None if own is None else own.T_world_cam, now),
         "intrinsics": d.cam_model.to_dict(),
         "camera": d.camera_url,
         "end_of_stream": d.end_of_stream,
         "neighbours": nbrs,
-        "present": sorted(tr.present()),
-        "subscriptions": tr.subscriptions(),
+        "present": sorted(d.zenoh.present()),
+        "subscriptions": sorted(k for t in d.transports.values() for k in t.subscriptions()),
         "frames": d.frames,
         "measurements": d.detections,
-        "counters": dict(node.counters),
+        "counters": dict(cs.counters),
         "pairs": pairs,
         "pairs_lacking": lacking,
         "coverage": {"fraction": cov.fraction, "counts": cov.counts.tolist(), "empty": cov.empty_cells()},
         "traffic": {"bits_sent": st.bits_sent, "bits_received": st.bits_received,
                     "messages_sent": st.messages_sent, "messages_received": st.messages_received,
                     "energy_tx_j": st.energy_tx_j, "energy_rx_j": st.energy_rx_j,
-                    "energy_j": st.energy_tx_j + st.energy_rx_j, "overhead_bytes": tr.overhead_bytes,
+                    "energy_j": st.energy_tx_j + st.energy_rx_j, "overhead_bytes": d.zenoh.overhead_bytes,
                     "by_kind_bits_sent": dict(st.by_kind_bits_sent)},
         "budget": d.budget.status(now),
         "latency_ms": {"n": len(lat), "median": _pct(lat, 50) * 1e3, "p99": _pct(lat, 99) * 1e3},
-        "memory_bytes": node.memory_bytes(),
+        "memory_bytes": cs.memory_bytes,
         "errors": d.errors,
+        "brain_errors": dict(d.brain_errors),
         "last_error": d.last_error,
     }
-
-
-def _role(node, own) -> str:
-    proto = getattr(node, "proto", None)
-    if proto is not None:  # cluster strategy: its roles per wand
-        states = {proto.state(t).name.lower() for t in proto.targets()}
-        for r in ("head", "candidate", "member"):
-            if r in states:
-                return f"cluster {r}"
-        return "cluster idle"
-    if own is not None and own.reference == node.id:
-        return "reference"
-    return "peer"
 
 
 def _pct(v: list, p: float) -> float:

@@ -590,3 +590,104 @@ class GaugeMsg:
         v = cls._FMT.unpack(body)
         _finite(v[3:], "GaugeMsg")
         return cls(*v[:3], np.asarray(v[3:], dtype=float))
+
+
+# --------------------------------------------------------------------------------------------
+# Cluster calibration (type ids 0x30–0x3F; the clustering protocol is 0x20–0x2F, camnet/node/cluster_messages.py)
+# --------------------------------------------------------------------------------------------
+@register
+@dataclass(frozen=True)
+class ClusterMeasurement:
+    """A member's measurement tuple for its head, without the target descriptor (the head knows which of its
+    clusters the member is in): sender u16, capture ms u32, u1 v1 u2 v2 as 4 pixel codes (both LEDs seen)."""
+
+    TYPE_ID: ClassVar[int] = 0x30
+    _FMT: ClassVar[struct.Struct] = struct.Struct("<HI4H")
+
+    sender: int
+    t_ms: int
+    uv_px: tuple[float, float, float, float]
+
+    def pack_body(self) -> bytes:
+        return self._FMT.pack(self.sender, self.t_ms, *(_px_code(x) for x in self.uv_px))
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> ClusterMeasurement:
+        sender, t_ms, *codes = _exact(cls._FMT, body, "ClusterMeasurement")
+        return cls(sender, t_ms, tuple(_px_value(c) for c in codes))
+
+
+@register
+@dataclass(frozen=True)
+class PairFramesMsg:
+    """Frames of edge (sender, peer) that the sender collected as head but cannot estimate from (fewer than
+    `min_frames`): they move to the peer, the lower ID, which adds them to its own set for that edge. Each frame:
+    t_ms u32, the sender's u1 v1 u2 v2 then the peer's, as pixel codes."""
+
+    TYPE_ID: ClassVar[int] = 0x31
+    _HEAD: ClassVar[struct.Struct] = struct.Struct("<HHB")
+    _FRAME: ClassVar[struct.Struct] = struct.Struct("<I8H")
+    MAX_FRAMES: ClassVar[int] = 255
+
+    sender: int
+    peer: int
+    t_ms: tuple[int, ...]
+    uv_sender: tuple[tuple[float, ...], ...]  # per frame (u1, v1, u2, v2)
+    uv_peer: tuple[tuple[float, ...], ...]
+
+    def pack_body(self) -> bytes:
+        n = len(self.t_ms)
+        if not n <= self.MAX_FRAMES or len(self.uv_sender) != n or len(self.uv_peer) != n:
+            raise WireError(f"PairFramesMsg carries 0..{self.MAX_FRAMES} frames with both cameras' pixels")
+        out = [self._HEAD.pack(self.sender, self.peer, n)]
+        for t, a, b in zip(self.t_ms, self.uv_sender, self.uv_peer, strict=True):
+            out.append(self._FRAME.pack(t, *(_px_code(x) for x in (*a, *b))))
+        return b"".join(out)
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> PairFramesMsg:
+        if len(body) < cls._HEAD.size:
+            raise WireError(f"PairFramesMsg body must be at least {cls._HEAD.size} bytes, found {len(body)}")
+        sender, peer, n = cls._HEAD.unpack_from(body)
+        if len(body) != cls._HEAD.size + n * cls._FRAME.size:
+            raise WireError(f"PairFramesMsg with {n} frames must be {cls._HEAD.size + n * cls._FRAME.size} "
+                            f"bytes, found {len(body)}")
+        ts, ua, ub = [], [], []
+        for j in range(n):
+            t, *codes = cls._FRAME.unpack_from(body, cls._HEAD.size + j * cls._FRAME.size)
+            px = [_px_value(c) for c in codes]
+            ts.append(t)
+            ua.append(tuple(px[:4]))
+            ub.append(tuple(px[4:]))
+        return cls(sender, peer, tuple(ts), tuple(ua), tuple(ub))
+
+
+@register
+@dataclass(frozen=True)
+class MemberEdgeMsg:
+    """A head's estimate of the edge between two of its members, T_cam_a_cam_b (a < b), from its neighbourhood
+    adjustment on the multi-view frames it collected; unicast to both members. Covariance over the left
+    perturbation [ρ, φ]; `seq` per head and pair; `n_frames` the frames in which both saw the wand."""
+
+    TYPE_ID: ClassVar[int] = 0x33
+    _FMT: ClassVar[struct.Struct] = struct.Struct("<HHHHH6f21f")
+
+    sender: int
+    a: int
+    b: int
+    seq: int
+    n_frames: int
+    T_a_b: np.ndarray
+    cov: np.ndarray
+
+    def pack_body(self) -> bytes:
+        return self._FMT.pack(self.sender, self.a, self.b, self.seq & 0xFFFF, min(self.n_frames, 0xFFFF),
+                              *pack_pose(self.T_a_b), *pack_cov(self.cov))
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> MemberEdgeMsg:
+        v = _exact(cls._FMT, body, "MemberEdgeMsg")
+        _finite(v[5:], "MemberEdgeMsg")
+        if not v[1] < v[2]:
+            raise WireError(f"MemberEdgeMsg: members must be ordered a < b, found {v[1]}, {v[2]}")
+        return cls(v[0], v[1], v[2], v[3], v[4], unpack_pose(v[5:11]), unpack_cov(v[11:32]))

@@ -1,149 +1,268 @@
-"""Node parameters (docs/p2p.md explains each and the choice of default)."""
+"""Parameters of the online calibration node, in sections, with per-approach defaults.
+
+`NodeConfig` is what a node is built with; each section is one part's parameters (docs/node_parameters.md is
+generated from this module: `python -m camnet.node.parameter_table --write docs/node_parameters.md`, and a test
+fails when it is stale). Every field's `doc` says what it does and why its default; a default that differs between the
+approaches is given by `_APPROACH_DEFAULTS`.
+
+Keys are addressed by dotted paths (`factors.epoch_s`), in the daemon's TOML as tables (`[calibration.factors]`)
+and on the simulator's command line as `--node-param factors.epoch_s=60`.
+"""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+import dataclasses
+import math
+import typing
+from dataclasses import dataclass, field
 
 from camnet.errors import ConfigError
 
-APPROACHES = ("p2p", "faithful", "centralized", "offline", "cluster", "cluster-faithful")
+APPROACHES = ("p2p", "cluster")
+
+
+def _doc(text: str, **kw):
+    return field(metadata={"doc": text}, **kw)
+
+
+@dataclass(frozen=True)
+class PairsConfig:
+    """Edge estimation: each pair edge's bounded correspondence set, its evicted-frame prior, two-view fits."""
+
+    min_frames: int = _doc("frames a pair needs before its first two-view fit; from fewer (or from one short "
+                           "stretch of waving) the two-view problem often has a confident fit in a wrong basin",
+                           default=40)
+    min_cells: int = _doc("distinct image/depth cells those frames must cover before a first fit", default=8)
+    capacity: int = _doc("frames kept per edge; frames evicted from a full set live on as the edge's 6x6 prior "
+                         "(their Gauss-Newton information), so memory is bounded and no data is lost", default=150)
+    min_wand_px: float = _doc("a frame whose wand is shorter than this (px) in either image stays out of the "
+                              "sets: a wand a few pixels long fixes its depth so poorly that the two-view fit is "
+                              "biased and over-confident (0: no limit)", default=0.0)
+    reestimate_fraction: float = _doc("once full, a set is re-estimated when the frames seen since the last fit "
+                                      "reach this fraction of all frames seen (geometric: ~10 fits per edge)",
+                                      default=1.0)
+    reestimate_min_new: int = _doc("... and at least this many new frames", default=10)
+
+    def validate(self) -> None:
+        _check(self.min_frames >= 4, "pairs.min_frames must be ≥ 4 (8 points)", self.min_frames)
+        _check(self.min_cells >= 1, "pairs.min_cells must be ≥ 1", self.min_cells)
+        _check(self.capacity >= self.min_frames, f"pairs.capacity must be ≥ pairs.min_frames ({self.min_frames})",
+               self.capacity)
+        _check(self.min_wand_px >= 0, "pairs.min_wand_px must be ≥ 0", self.min_wand_px)
+        _check(self.reestimate_fraction > 0, "pairs.reestimate_fraction must be > 0", self.reestimate_fraction)
+        _check(self.reestimate_min_new >= 1, "pairs.reestimate_min_new must be ≥ 1", self.reestimate_min_new)
+
+
+@dataclass(frozen=True)
+class FramesConfig:
+    """Multi-view frames: a node's own and its neighbours' sightings of one capture, the neighbourhood bundle
+    adjustment of the edges it owns, and resection of a pose no edge gives."""
+
+    capacity: int = _doc("multi-view frames kept (well spread over the own image and the depth range)",
+                         default=1000)
+    min_frames: int = _doc("frames shared with neighbours before a neighbourhood adjustment or a resection; an "
+                           "edge of the adjustment needs as many frames with that neighbour", default=30)
+    adjust_interval_s: float = _doc("at most one neighbourhood adjustment per this interval (about 0.7 s of CPU "
+                                    "each on cube50)", default=45.0)
+    resection_interval_s: float = _doc("at most one resection (or refinement of a resected pose) per this "
+                                       "interval", default=4.0)
+    member_edges: bool = _doc("cluster: a head's neighbourhood adjustment also estimates the edges between its "
+                              "members (which do not hear each other) and unicasts them to both", default=True)
+
+    def validate(self) -> None:
+        _check(self.min_frames >= 5, "frames.min_frames must be ≥ 5", self.min_frames)
+        _check(self.capacity >= self.min_frames, f"frames.capacity must be ≥ frames.min_frames ({self.min_frames})",
+               self.capacity)
+        _check(self.adjust_interval_s > 0, "frames.adjust_interval_s must be > 0", self.adjust_interval_s)
+        _check(self.resection_interval_s > 0, "frames.resection_interval_s must be > 0", self.resection_interval_s)
+
+
+@dataclass(frozen=True)
+class FactorsConfig:
+    """The factor solve: the network's bundle adjustment split into one factor per node (its owned multi-view
+    frames, the wand eliminated), solved in epochs that alternate belief propagation and Chebyshev iteration."""
+
+    enabled: bool = _doc("the factor solve runs (otherwise the pose graph of edges gives every pose)",
+                         default=True)
+    epoch_s: float = _doc("one epoch: factors relinearised at its start, poses moved at its end; belief "
+                          "propagation's and Chebyshev's epochs alternate on the shared clock. A cluster's epochs "
+                          "are twice as long so its factor bits stay within its budget", default=30.0)
+    bp_rounds: int = _doc("rounds of belief propagation in its epochs (factors' messages at a round's start, "
+                          "poses' at its middle)", default=6)
+    cheb_iterations: int = _doc("iterations in a Chebyshev epoch (one 6-vector each way between a factor and a "
+                                "pose per iteration)", default=20)
+    min_frames: int = _doc("owned frames a node needs for a factor (low on purpose: a camera that is rarely the "
+                           "best observer still owns a few frames, and their other sightings count only there)",
+                           default=5)
+    census_interval_s: float = _doc("p2p: how often a node announces its frames' view counts, which decide who "
+                                    "owns a frame", default=5.0)
+    lambda_min: float = _doc("the bottom of the interval assumed to hold the spectrum of the block-Jacobi "
+                             "preconditioned system (cube50: 0.0014-2.35 with the free gauge); set high, it only "
+                             "slows the slowest modes", default=0.003)
+    lambda_max: float = _doc("its top; above the true top the iteration diverges, hence the margin", default=4.0)
+    max_missing: float = _doc("a Chebyshev step is not taken if the pose missed more than this share of its "
+                              "factors' gradients (lost messages leave the residuals stale)", default=0.05)
+    step_max_m: float = _doc("an epoch's step that moves a camera further than this is refused", default=0.3)
+    step_max_deg: float = _doc("... or turns it by more than this", default=2.0)
+    min_headroom: float = _doc("below this fraction of its radio budget left, a node leaves the factor solve and "
+                               "its pose comes from the pose graph until the budget is back above 1.5x it",
+                               default=0.5)
+
+    @property
+    def bp_round_s(self) -> float:
+        return self.epoch_s / self.bp_rounds
+
+    @property
+    def cheb_interval_s(self) -> float:
+        return self.epoch_s / self.cheb_iterations
+
+    def validate(self) -> None:
+        _check(self.epoch_s > 0, "factors.epoch_s must be > 0", self.epoch_s)
+        _check(self.bp_rounds >= 2, "factors.bp_rounds must be ≥ 2", self.bp_rounds)
+        _check(2 <= self.cheb_iterations <= 255, "factors.cheb_iterations must be in 2..255", self.cheb_iterations)
+        _check(self.min_frames >= 1, "factors.min_frames must be ≥ 1", self.min_frames)
+        _check(self.census_interval_s > 0, "factors.census_interval_s must be > 0", self.census_interval_s)
+        _check(0 < self.lambda_min < self.lambda_max, "factors.lambda_min must be in (0, factors.lambda_max)",
+               self.lambda_min)
+        _check(0 <= self.max_missing < 1, "factors.max_missing must be in [0, 1)", self.max_missing)
+        _check(self.step_max_m > 0 and self.step_max_deg > 0, "factors.step_max_m and step_max_deg must be > 0",
+               (self.step_max_m, self.step_max_deg))
+        _check(0 <= self.min_headroom < 1, "factors.min_headroom must be in [0, 1)", self.min_headroom)
+
+
+@dataclass(frozen=True)
+class BroadcastConfig:
+    """When estimates go out: on a change of κσ, at most every min_interval, at least every heartbeat."""
+
+    edge_kappa: float = _doc("an edge estimate is sent when it moved by more than this many σ or its covariance "
+                             "trace shrank 4x", default=1.0)
+    global_kappa: float = _doc("a pose is sent when it moved by more than this many σ of what its inputs resolve "
+                               "or its covariance trace halved, and at once when its reference changes",
+                               default=0.5)
+    min_interval_s: float = _doc("at most one message per edge and per pose per this interval", default=4.0)
+    heartbeat_s: float = _doc("at least one per this interval, which repairs lost messages", default=15.0)
+
+    def validate(self) -> None:
+        _check(self.edge_kappa > 0 and self.global_kappa > 0, "broadcast.edge_kappa and global_kappa must be > 0",
+               (self.edge_kappa, self.global_kappa))
+        _check(self.min_interval_s >= 0, "broadcast.min_interval_s must be ≥ 0", self.min_interval_s)
+        _check(self.heartbeat_s > 0, "broadcast.heartbeat_s must be > 0", self.heartbeat_s)
+
+
+SECTIONS: dict[str, type] = {"pairs": PairsConfig, "frames": FramesConfig, "factors": FactorsConfig,
+                             "broadcast": BroadcastConfig}
+
+# what differs between the approaches, by dotted key
+_APPROACH_DEFAULTS: dict[str, dict[str, object]] = {
+    "p2p": {},
+    "cluster": {"factors.epoch_s": 60.0},
+}
 
 
 @dataclass(frozen=True)
 class NodeConfig:
-    approach: str = "p2p"
-    wand_length_m: float = 1.0
-    sigma_px: float | None = None  # pixel noise; None: estimated from each fit's residuals
-    match_window_s: float = 1.0  # how long a measurement waits for its partner from a neighbour
-    # p2p: per-edge bounded, well-spread correspondence set, re-estimated whole (warm start)
-    min_frames: int = (
-        40  # the paper's floor is 8 correspondences; fewer than ~40 frames often fit a wrong basin
-    )
-    min_cells: int = 8  # distinct image/depth cells the frames must cover before a first estimate
-    pair_capacity: int = 150  # frames kept per edge; evicted frames live on as the edge's 6x6 prior
-    # a frame whose wand is shorter than this in either image stays out of the pair sets: a wand a few pixels long
-    # fixes its depth so poorly that the two-view fit is biased and over-confident (docs/p2p.md, "at scale")
-    min_wand_px: float = 0.0
-    reestimate_fraction: float = 1.0  # re-estimate the set once new frames ≥ this × frames seen so far ...
-    reestimate_min_new: int = 10  # ... and at least this many
-    # p2p/cluster: multi-view frames (own + every neighbour's measurement of a capture, local_ba.py) serve
-    # `resection`: a node without a usable pair edge takes its pose from posed neighbours (PnP + adjustment);
-    # `local_ba`: every node's pose from the adjustment with its neighbours fixed (block-coordinate descent on the
-    # network's bundle adjustment; off: measured to stall or diverge on cube50, docs/p2p.md)
-    resection: bool = True
-    local_ba: bool = False
-    # `nbhd_ba`: the owner's edges from a bundle adjustment of its whole radio neighbourhood on those frames (the
-    # own camera the gauge), instead of two-view estimates: the wand triangulated from every camera that saw it
-    nbhd_ba: bool = True
-    nbhd_interval_s: float = 45.0  # at most one neighbourhood adjustment per this interval (≈0.7 s CPU each)
-    local_capacity: int = 1000  # multi-view frames kept (own + every neighbour's measurement of the capture)
-    cluster_local_capacity: int = 1000  # the same for a cluster head (own + members'; 150 until session 5)
-    # cluster: a head's neighbourhood adjustment also estimates the edges between its members (which do not hear
-    # each other) and unicasts them to both; each head's frames are its own, so the parts of an edge add up
-    member_edges: bool = True
-    local_min_frames: int = 30  # frames shared with posed neighbours before the adjustment replaces the pose graph
-    local_ba_interval_s: float = 4.0  # at most one adjustment per this interval
-    # `gbp` (p2p, off): Gaussian belief propagation on the network's bundle adjustment, split into one factor per node
-    # (its owned multi-view frames, structure eliminated); a node's pose is its belief once it has one
-    gbp: bool = False
-    gbp_interval_s: float = 5.0  # one round of messages (factors, then poses half a round later), on the clock
-    gbp_epoch_rounds: int = 6  # rounds per epoch: factors relinearised at its start, poses moved at its end
-    # messages are carried from one epoch into the next (first order), in cycles of this many epochs on the shared
-    # clock, each cycle starting from empty messages (1: every epoch from empty). Carried for good, they hold the
-    # poses (cube50: 25-49 mm); restarted every epoch, the network-wide modes never build up (docs/p2p.md)
-    gbp_keep_epochs: int = 3
-    gbp_min_frames: int = 5  # owned frames a node needs for a factor (a camera's few frames still count)
-    census_interval_s: float = 5.0  # how often a node announces its frames' view counts (FrameCensusMsg)
-    # the same in the cluster approach, on by default: each head's collected frames are one factor over it and
-    # its members (docs/cluster_calibration.md); rounds twice as long keep its bits received within budget
-    cluster_gbp: bool = True
-    cluster_gbp_interval_s: float = 10.0
-    # how the factors are solved (p2p; cluster_gbp_solver in the cluster approach): "bp", belief propagation in
-    # epochs (above); "chebyshev", each epoch one Gauss–Newton step whose linear system is solved by
-    # `cheb_iterations` Chebyshev iterations preconditioned by each pose's own block of the factors (one 6-vector
-    # each way between a factor and a pose per iteration; its fixed point is the factors' optimum, but the
-    # network-wide modes converge slowly); "alternate", the two in turn, epoch by epoch on the shared clock, the
-    # pose published after each Chebyshev epoch (docs/p2p.md, "The Chebyshev solve"). "alternate" needs both
-    # epochs equally long
-    gbp_solver: str = "bp"
-    cluster_gbp_solver: str = "alternate"
-    cheb_interval_s: float = 3.0  # one iteration: factors' gradients at its start, poses' trial points half later
-    cheb_iterations: int = 20  # iterations per epoch (factors relinearised at its start, poses moved at its end)
-    # the interval assumed to hold the spectrum of the preconditioned system (cube50: 0.0005–2.35). Above it the
-    # iteration diverges, so the top has a margin; a bottom set high only slows the slowest modes
-    cheb_lambda_min: float = 0.003
-    cheb_lambda_max: float = 4.0
-    # a Chebyshev step at an epoch's end is not taken if the pose missed more than this share of its factors'
-    # gradients (lost messages leave the residuals stale), or if it moves the camera further than this
-    cheb_max_missing: float = 0.05
-    # the gauge of the Chebyshev solve: "free", every pose iterates, the reference's too, and at the epoch's end
-    # the network takes away the rigid motion that moves the reference (the reference's step, relayed over the
-    # solve's links, GaugeMsg); "anchored", the reference is held fixed through the iteration. Anchored, the
-    # network turning about the reference is the slowest mode (cube50: D⁻¹H's eigenvalue 0.0005 against 0.0014
-    # for the slowest with a free gauge), docs/p2p.md
-    cheb_gauge: str = "free"
-    gbp_step_max_m: float = 0.3
-    gbp_step_max_deg: float = 2.0
-    # broadcasts of estimates: on a change of κ σ, at most every min_interval, at least every heartbeat
-    edge_kappa: float = 1.0
-    global_kappa: float = 0.5
-    min_interval_s: float = 4.0
-    heartbeat_s: float = 15.0
-    # faithful: |C^{i,k}| > faithful_batch - 1 triggers a local calibration on the unused correspondences
-    faithful_batch: int = 9
-    # centralized
-    sink: int = 0
-    solve_interval_s: float = 60.0
-    beacon_interval_s: float = 30.0
-    forward_buffer: int = 2000  # measurements a node holds while it has no route
+    approach: str = _doc("p2p: every camera broadcasts its sightings and estimates the edges to higher ids; "
+                         "cluster: cameras that see the wand form single-hop clusters whose head collects its "
+                         "members' sightings (members' receivers off)", default="p2p")
+    wand_length_m: float = _doc("distance between the wand's two LEDs", default=1.0)
+    sigma_px: float | None = _doc("pixel noise; unset: estimated from each fit's residuals", default=None)
+    match_window_s: float = _doc("how long a sighting waits for the neighbours' sightings of the same capture",
+                                 default=1.0)
+    pairs: PairsConfig = field(default_factory=PairsConfig)
+    frames: FramesConfig = field(default_factory=FramesConfig)
+    factors: FactorsConfig | None = None  # None: the approach's defaults
+    broadcast: BroadcastConfig = field(default_factory=BroadcastConfig)
 
     def __post_init__(self) -> None:
         if self.approach not in APPROACHES:
             raise ConfigError(f"approach must be one of {', '.join(APPROACHES)}, found {self.approach!r}")
-        if not self.wand_length_m > 0:
-            raise ConfigError(f"wand_length_m must be > 0, found {self.wand_length_m}")
-        if self.min_frames < 4:
-            raise ConfigError(f"min_frames must be ≥ 4 (8 points), found {self.min_frames}")
-        if self.pair_capacity < self.min_frames:
-            raise ConfigError(
-                f"pair_capacity ({self.pair_capacity}) must be ≥ min_frames ({self.min_frames})"
-            )
-        if min(self.local_capacity, self.cluster_local_capacity) < self.local_min_frames:
-            raise ConfigError(
-                f"local_capacity ({self.local_capacity}) and cluster_local_capacity ({self.cluster_local_capacity}) "
-                f"must be ≥ local_min_frames ({self.local_min_frames})"
-            )
-        if not (min(self.gbp_interval_s, self.cluster_gbp_interval_s, self.census_interval_s) > 0
-                and self.gbp_epoch_rounds >= 2 and self.gbp_min_frames >= 1 and self.gbp_keep_epochs >= 1):
-            raise ConfigError("gbp_interval_s, cluster_gbp_interval_s and census_interval_s must be > 0, "
-                              "gbp_epoch_rounds ≥ 2, gbp_min_frames ≥ 1 and gbp_keep_epochs ≥ 1, found "
-                              f"{self.gbp_interval_s}, {self.cluster_gbp_interval_s}, {self.census_interval_s}, "
-                              f"{self.gbp_epoch_rounds}, {self.gbp_min_frames}, {self.gbp_keep_epochs}")
-        for key in ("gbp_solver", "cluster_gbp_solver"):
-            if getattr(self, key) not in ("bp", "chebyshev", "alternate"):
-                raise ConfigError(f"{key} must be 'bp', 'chebyshev' or 'alternate', found {getattr(self, key)!r}")
-        if self.cheb_gauge not in ("free", "anchored"):
-            raise ConfigError(f"cheb_gauge must be 'free' or 'anchored', found {self.cheb_gauge!r}")
-        if not (self.cheb_interval_s > 0 and 2 <= self.cheb_iterations <= 255
-                and 0 < self.cheb_lambda_min < self.cheb_lambda_max and 0 <= self.cheb_max_missing < 1
-                and self.gbp_step_max_m > 0 and self.gbp_step_max_deg > 0):
-            raise ConfigError("cheb_interval_s must be > 0, cheb_iterations in 2..255, 0 < cheb_lambda_min < "
-                              "cheb_lambda_max, 0 ≤ cheb_max_missing < 1, gbp_step_max_m and gbp_step_max_deg > 0, "
-                              f"found {self.cheb_interval_s}, {self.cheb_iterations}, {self.cheb_lambda_min}, "
-                              f"{self.cheb_lambda_max}, {self.cheb_max_missing}, {self.gbp_step_max_m}, "
-                              f"{self.gbp_step_max_deg}")
-        if not self.min_wand_px >= 0:
-            raise ConfigError(f"min_wand_px must be ≥ 0, found {self.min_wand_px}")
-        if self.faithful_batch < 5:
-            raise ConfigError(f"faithful_batch must be ≥ 5, found {self.faithful_batch}")
+        if self.factors is None:
+            object.__setattr__(self, "factors", FactorsConfig(**_section_defaults(self.approach, "factors")))
+        _check(self.wand_length_m > 0, "wand_length_m must be > 0", self.wand_length_m)
+        _check(self.sigma_px is None or self.sigma_px > 0, "sigma_px must be > 0 (or unset)", self.sigma_px)
+        _check(self.match_window_s > 0, "match_window_s must be > 0", self.match_window_s)
+        for name in SECTIONS:
+            getattr(self, name).validate()
+
+    # -- building from user input -----------------------------------------------------------------------
+    @classmethod
+    def build(cls, approach: str = "p2p", **values) -> NodeConfig:
+        """A config from dotted keys or nested section tables (`{"factors.epoch_s": 60}` or
+        `{"factors": {"epoch_s": 60}}`), each checked by name and type; what is not given takes the
+        approach's default."""
+        if approach not in APPROACHES:
+            raise ConfigError(f"approach must be one of {', '.join(APPROACHES)}, found {approach!r}")
+        flat = dict(_flatten(values))
+        top: dict[str, object] = {}
+        sections: dict[str, dict[str, object]] = {s: _section_defaults(approach, s) for s in SECTIONS}
+        for key, v in flat.items():
+            sec, _, name = key.rpartition(".")
+            if sec:
+                if sec not in SECTIONS or name not in _field_types(SECTIONS[sec]):
+                    raise ConfigError(f"unknown node parameter {key!r}; {_known()}")
+                sections[sec][name] = _typed(key, v, _field_types(SECTIONS[sec])[name])
+            else:
+                if name in SECTIONS or name == "approach" or name not in _field_types(cls):
+                    raise ConfigError(f"unknown node parameter {key!r}; {_known()}")
+                top[name] = _typed(key, v, _field_types(cls)[name])
+        return cls(approach=approach, **top, **{s: SECTIONS[s](**kw) for s, kw in sections.items()})
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict) -> NodeConfig:
-        names = {f.name for f in fields(cls)}
-        unknown = set(d) - names
-        if unknown:
-            raise ConfigError(f"unknown node config key(s) {', '.join(sorted(unknown))}")
-        return cls(**d)
+        d = dict(d)
+        return cls.build(d.pop("approach", "p2p"), **d)
+
+    def overrides(self) -> dict[str, object]:
+        """The dotted keys whose value differs from the approach's default."""
+        base = _flatten(NodeConfig.build(self.approach).to_dict())
+        return {k: v for k, v in _flatten(self.to_dict()) if dict(base).get(k) != v}
+
+
+def _section_defaults(approach: str, section: str) -> dict[str, object]:
+    return {k.split(".", 1)[1]: v for k, v in _APPROACH_DEFAULTS[approach].items() if k.startswith(section + ".")}
+
+
+def _flatten(d: dict, prefix: str = "") -> list[tuple[str, object]]:
+    out = []
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out += _flatten(v, key + ".")
+        else:
+            out.append((key, v))
+    return out
+
+
+@typing.no_type_check
+def _field_types(cls: type) -> dict[str, object]:
+    hints = typing.get_type_hints(cls)
+    return {f.name: hints[f.name] for f in dataclasses.fields(cls)}
+
+
+def _typed(key: str, v, tp):
+    allowed = typing.get_args(tp) if typing.get_origin(tp) is not None else (tp,)
+    if v is None and type(None) in allowed:
+        return None
+    if float in allowed and isinstance(v, int) and not isinstance(v, bool):
+        v = float(v)
+    if not any(isinstance(v, a) and not (isinstance(v, bool) and a is not bool) for a in allowed
+               if isinstance(a, type)):
+        names = " or ".join(a.__name__ for a in allowed if a is not type(None))
+        raise ConfigError(f"node parameter {key!r} must be {names}, found {v!r}")
+    if isinstance(v, float) and not math.isfinite(v):
+        raise ConfigError(f"node parameter {key!r} must be finite, found {v!r}")
+    return v
+
+
+def _check(ok: bool, text: str, found) -> None:
+    if not ok:
+        raise ConfigError(f"{text}, found {found}")
+
+
+def _known() -> str:
+    keys = [f.name for f in dataclasses.fields(NodeConfig) if f.name not in SECTIONS and f.name != "approach"]
+    keys += [f"{s}.{f.name}" for s, c in SECTIONS.items() for f in dataclasses.fields(c)]
+    return "known: " + ", ".join(keys) + " (docs/node_parameters.md)"

@@ -15,14 +15,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from camnet.errors import CalibrationError
 from camnet.geometry import se3
 from camnet.geometry.camera import PinholeCamera
 
 FIXED_INFO = 1e12  # information of a pose held fixed (the reference camera)
 
 
-class FactorError(RuntimeError):
-    pass
+class FactorError(CalibrationError):
+    """A node's frames do not give a factor at the current poses."""
 
 
 def linearize_factor(

@@ -25,6 +25,7 @@ import numpy as np
 from scipy import sparse
 
 from camnet.calib.bundle import tangent_basis
+from camnet.errors import CalibrationError
 from camnet.geometry import se3, so3
 from camnet.geometry.camera import PinholeCamera
 from camnet.node import fusion
@@ -119,8 +120,8 @@ class LocalBAResult:
     sensitivity: dict[int, np.ndarray]  # G_k = ∂ξ_own/∂ξ_k
 
 
-class LocalBAFailure(Exception):  # noqa: N818
-    pass
+class LocalBAFailure(CalibrationError):  # noqa: N818
+    """The frames do not give the adjustment asked for (too few, degenerate, no consistent pose)."""
 
 
 class _Problem:

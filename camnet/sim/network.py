@@ -11,11 +11,12 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from camnet.brain import Broadcast, Unicast
 from camnet.calib.formats import (
     Calibration,
     CameraPose,
@@ -28,10 +29,9 @@ from camnet.calib.formats import (
 from camnet.errors import InputError
 from camnet.geometry import se3
 from camnet.geometry.camera import PinholeCamera
-from camnet.node.config import NodeConfig
-from camnet.node.events import EndOfData, MessageReceived, NeighbourUp, OwnMeasurement, Tick
-from camnet.node.node import Node, make_node
-from camnet.node.outputs import Broadcast, Unicast
+from camnet.node.base import CalibrationBrain
+from camnet.sim.hosts import END, RX, SIGHT, TICK, UP, Build, LocalHosts, ProcessHosts
+from camnet.sim.nodes import sim_configs
 from camnet.transport.memory import RadioConfig, SimRadio
 
 
@@ -51,7 +51,7 @@ class Dataset:
 
 
 def dataset_from_scenario(name: str, seed: int = 0, overrides: dict | None = None) -> Dataset:
-    from camnet.world.scenarios import build_scenario
+    from camnet.world.scenarios import build_scenario, for_wand
 
     sc = build_scenario(name, seed, overrides)
     obs, _ = sc.observations()
@@ -60,8 +60,6 @@ def dataset_from_scenario(name: str, seed: int = 0, overrides: dict | None = Non
         sc.wand_length_m,
         {c: CameraPose(T[:3, :3].copy(), T[:3, 3].copy()) for c, T in sc.T_world_cam.items()},
     )
-    from camnet.world.scenarios import for_wand
-
     extra = [for_wand(sc, w).observations()[0] for w in range(1, sc.config.wand_count)]
     return Dataset(f"{sc.config.name}/seed{seed}", obs, dict(sc.intrinsics), truth, sc.wand_length_m,
                    extra_wands=extra)
@@ -94,13 +92,14 @@ def dataset_from_files(
 class RunOptions:
     approach: str = "p2p"
     radio: RadioConfig = field(default_factory=RadioConfig)
-    node: dict = field(default_factory=dict)  # NodeConfig overrides
+    node: dict = field(default_factory=dict)  # node parameter overrides by dotted key (camnet.sim.nodes)
     steps: int | None = None  # wand frames to run (None: all)
     tick_s: float = 0.5
     sample_s: float = 10.0
     settle_s: float = 30.0  # simulated time after the last frame (estimates propagate; offline calibrates)
     seed: int = 0
     sync_tolerance_s: float = 1e-3
+    workers: int = 1  # processes the nodes are spread over (1: the simulator's own); results do not depend on it
 
 
 @dataclass
@@ -152,35 +151,53 @@ def estimates_to_calibration(
     return Calibration(ids[ref_idx], wand_length_m, cams, unc or None)
 
 
+class Observer:
+    """What a caller of `run_network` may watch without touching the nodes: every output a node sends (with the
+    simulated time and its sender) and the nodes at every metrics sample."""
+
+    def sent(self, t_s: float, src: int, output) -> None:
+        """A node's output, as it goes on the radio."""
+
+    def sampled(self, t_s: float, nodes: dict[int, CalibrationBrain]) -> None:
+        """The nodes at a metrics sample (read them, do not change them)."""
+
+
 def run_network(
-    ds: Dataset, opts: RunOptions, progress: Callable[[float, float, str], None] | None = None
+    ds: Dataset, opts: RunOptions, progress: Callable[[float, float, str], None] | None = None,
+    observer: Observer | None = None,
 ) -> RunResult:
-    from camnet.calib.score import score
 
     wall0 = time.perf_counter()
     ids = ds.camera_ids
     idx = {c: i for i, c in enumerate(ids)}
     pos = {idx[c]: ds.truth.cameras[c].t_world_camera for c in ids}
-    rng = np.random.default_rng([opts.seed, 7])
     radio = SimRadio(pos, opts.radio, np.random.default_rng([opts.seed, 8]))
-    node_kw = {"wand_length_m": ds.wand_length_m, "approach": opts.approach}
+    overrides = {"wand_length_m": ds.wand_length_m}
     if ds.sigma_px is not None:
-        node_kw["sigma_px"] = ds.sigma_px
-    node_kw.update(opts.node)
-    cfg = NodeConfig(**node_kw)
+        overrides["sigma_px"] = ds.sigma_px
+    overrides.update(opts.node)
+    cfg, baseline = sim_configs(opts.approach, overrides)
     extra = {}
     if opts.approach == "centralized":
         extra = {"intrinsics": {idx[c]: ds.intrinsics[c] for c in ids}, "ids": ids}
-    nodes: dict[int, Node] = {}
-    for c in ids:
-        i = idx[c]
-        nodes[i] = make_node(i, ds.intrinsics[c], cfg, np.random.default_rng([opts.seed, 100 + i]), **extra)
-    del rng
-    tick_s = opts.tick_s
-    for i, n in nodes.items():
-        if hasattr(n, "listens"):  # cluster members switch their receivers off (docs/cluster_calibration.md)
-            radio.set_receiver_filter(i, n.listens)
-        tick_s = min(tick_s, getattr(n, "preferred_tick_s", tick_s))
+    if opts.workers > 1 and observer is not None:
+        raise InputError("an observer watches the nodes in this process: run it with workers = 1", where="--workers")
+    build = Build(opts.approach, cfg.to_dict(), asdict(baseline), opts.seed,
+                  {idx[c]: ds.intrinsics[c] for c in ids}, {i: radio.neighbours(i) for i in idx.values()}, extra)
+    hosts = LocalHosts(build, sorted(idx.values())) if opts.workers <= 1 else ProcessHosts(
+        build, sorted(idx.values()), opts.workers)
+    try:
+        return _run(ds, opts, progress, observer, ids, radio, cfg, hosts, wall0)
+    finally:
+        hosts.close()
+
+
+def _run(ds, opts, progress, observer, ids, radio, cfg, hosts, wall0) -> RunResult:
+    from camnet.calib.score import score
+
+    idx = {c: i for i, c in enumerate(ids)}
+    probe = hosts.nodes if isinstance(hosts, LocalHosts) else None
+    tick_s = min(opts.tick_s, hosts.tick_s())
 
     frames = _frames(ds.obs, opts.sync_tolerance_s)
     if opts.steps is not None:
@@ -201,26 +218,22 @@ def run_network(
         raise InputError("no frames to run (check --steps and the observations)")
     t0 = wand_frames[0][0]
     t_end_data = wand_frames[-1][0]
+    t_end_mark = t_end_data + 1e-6  # EndOfData, just after the last frame
     t_stop = t_end_data + opts.settle_s
+    all_ids = sorted(idx.values())
     timeline: list[dict] = []
-    peak_mem = {i: 0 for i in nodes}
+    peak_mem = {i: 0 for i in all_ids}
     n_events = 0
 
-    def dispatch(i: int, ev) -> None:
-        nonlocal n_events
-        n_events += 1
-        for o in nodes[i].handle(ev):
-            if isinstance(o, Broadcast):
-                radio.broadcast(i, o.payload, ev.t_s, o.kind)
-            elif isinstance(o, Unicast):
-                radio.unicast(i, o.dst, o.payload, ev.t_s, o.kind)
-
     def sample(t: float) -> None:
+        if observer is not None:
+            observer.sampled(t, probe)
         ests = {}
-        for n in nodes.values():
-            ests.update(n.estimates())
-        for i, n in nodes.items():
-            peak_mem[i] = max(peak_mem[i], n.memory_bytes())
+        mems = {}
+        for i, (e, m) in hosts.sample().items():
+            ests.update(e)
+            mems[i] = m
+            peak_mem[i] = max(peak_mem[i], m)
         cal = estimates_to_calibration(ests, ids, ds.wand_length_m)
         row = {
             "t_s": t - t0,
@@ -229,14 +242,12 @@ def run_network(
             "rotation_rmse_deg": math.nan,
             "bits_sent": sum(s.bits_sent for s in radio.stats.values()),
             "bits_received": sum(s.bits_received for s in radio.stats.values()),
-            "max_memory_bytes": max(n.memory_bytes() for n in nodes.values()),
+            "max_memory_bytes": max(mems.values()),
             "peak_memory_bytes": max(peak_mem.values()),
         }
         row.update(_split_bits(radio))
-        cstats = [n.cluster_stats() for n in nodes.values() if hasattr(n, "cluster_stats")]
-        if cstats:
-            row["clusters"] = sum(c["heads"] for c in cstats)
-            row["protocol_messages"] = sum(c["protocol_msgs"] for c in cstats)
+        if opts.approach in ("cluster", "cluster-faithful"):
+            row["clusters"], row["protocol_messages"] = hosts.cluster_figures()
         if cal is not None and len(cal.cameras) > 1:
             s = score(ds.truth, cal)
             row.update(
@@ -248,46 +259,86 @@ def run_network(
             )
         timeline.append(row)
 
-    for i in nodes:
-        for k in radio.neighbours(i):
-            dispatch(i, NeighbourUp(t0, k))
+    # Time advances in windows of the radio's latency: what a node sends in a window arrives after it, so the
+    # nodes' events in a window are independent and the hosts may handle them in any process. A node's events
+    # at one instant go in the order UP, RX, TICK, SIGHT, END (a sighting after what arrived by then).
+    lookahead = opts.radio.latency_s
+    fi, next_tick, next_sample, ended, first = 0, t0, t0 + opts.sample_s, False, True
+    while True:
+        cands = [x for x in (wand_frames[fi][0] if fi < len(wand_frames) else None, radio.next_arrival_s(),
+                             next_tick, None if ended else t_end_mark) if x is not None]
+        t = min(cands)
+        if t > t_stop:
+            break
+        bound, closed = (t + lookahead, False) if lookahead > 0 else (t, True)
+        if next_tick < bound and next_tick >= next_sample:
+            bound, closed = next_tick, True  # a sample sees the nodes right after its tick
+        bound = min(bound, t_stop)
+        closed = closed or bound == t_stop
 
-    next_tick = t0
-    next_sample = t0 + opts.sample_s
+        def inside(x: float, bound=bound, closed=closed) -> bool:
+            return x <= bound if closed else x < bound
 
-    def advance(t: float) -> None:
-        nonlocal next_tick, next_sample
-        while True:
-            ta = radio.next_arrival_s()
-            ta = math.inf if ta is None else ta
-            if min(ta, next_tick) > t:
-                return
-            if ta <= next_tick:
-                for d in radio.deliver_until(ta):
-                    dispatch(d.dst, MessageReceived(d.t_rx_s, d.src, d.payload))
+        batch: dict[int, list] = {}
+        if first:
+            for i in all_ids:
+                batch.setdefault(i, []).append(((t0, UP, 0), (UP, t0)))
+            first = False
+        for d in radio.due_until(bound, before=not closed):
+            e = (RX, d.t_rx_s, d.src, d.payload, d.channel)
+            batch.setdefault(d.dst, []).append(((d.t_rx_s, RX, len(batch.get(d.dst, ()))), e, d))
+        sampled_tick = None
+        if inside(next_tick):
+            for i in all_ids:
+                batch.setdefault(i, []).append(((next_tick, TICK, 0), (TICK, next_tick)))
+            if next_tick >= next_sample:
+                sampled_tick = next_tick
+            next_tick += tick_s
+        while fi < len(wand_frames) and inside(wand_frames[fi][0]):
+            tf, w, rows = wand_frames[fi]
+            ob = wand_obs[w]
+            for r in rows:
+                i = idx[str(ob.camera_id[r])]
+                uv = np.stack([ob.uv1[r], ob.uv2[r]])
+                batch.setdefault(i, []).append(((tf, SIGHT, len(batch.get(i, ()))),
+                                                (SIGHT, tf, float(ob.timestamp[r]), uv, w)))
+            if progress is not None and fi % 50 == 0:
+                progress(tf - t0, t_stop - t0, opts.approach)
+            fi += 1
+        if not ended and inside(t_end_mark):
+            for i in all_ids:
+                batch.setdefault(i, []).append(((t_end_mark, END, 0), (END, t_end_mark)))
+            ended = True
+        for lst in batch.values():
+            lst.sort(key=lambda x: x[0])
+        results = hosts.run({i: [x[1] for x in lst] for i, lst in batch.items()})
+        sends = []
+        for i in sorted(batch):
+            for j, (x, res) in enumerate(zip(batch[i], results[i], strict=True)):
+                if x[1][0] == RX:
+                    radio.heard(x[2], res is not None)
+                if res is None:
+                    continue
+                n_events += 1
+                for m, o in enumerate(res):
+                    sends.append(((x[0][0], i, j, m), o))
+        sends.sort(key=lambda s: s[0])
+        for (t_send, i, _, _), o in sends:
+            if o[0] == "b":
+                if observer is not None:
+                    observer.sent(t_send, i, Broadcast(o[1], o[2], o[3]))
+                radio.broadcast(i, o[1], t_send, o[2], o[3])
             else:
-                for i in nodes:
-                    dispatch(i, Tick(next_tick))
-                if next_tick >= next_sample:
-                    sample(next_tick)
-                    next_sample += opts.sample_s
-                next_tick += tick_s
-
-    for fi, (t, w, rows) in enumerate(wand_frames):
-        advance(t)
-        ob = wand_obs[w]
-        for r in rows:
-            uv = np.stack([ob.uv1[r], ob.uv2[r]])
-            dispatch(idx[str(ob.camera_id[r])], OwnMeasurement(t, float(ob.timestamp[r]), uv, w))
-        if progress is not None and fi % 50 == 0:
-            progress(t - t0, t_stop - t0, opts.approach)
-    advance(t_end_data + 1e-6)
-    for i in nodes:
-        dispatch(i, EndOfData(t_end_data + 1e-6))
-    advance(t_stop)
+                if observer is not None:
+                    observer.sent(t_send, i, Unicast(o[1], o[2], o[3]))
+                radio.unicast(i, o[1], o[2], t_send, o[3])
+        if sampled_tick is not None:
+            sample(sampled_tick)
+            next_sample += opts.sample_s
     sample(t_stop)
     if progress is not None:
         progress(t_stop - t0, t_stop - t0, opts.approach)
+    nodes = hosts.final_nodes()
 
     ests = {}
     for n in nodes.values():
@@ -318,7 +369,7 @@ def run_network(
     summary = {
         "dataset": ds.name,
         "approach": opts.approach,
-        "node_params": dict(opts.node),  # the NodeConfig overrides of the run
+        "node_params": dict(opts.node),  # the node parameter overrides of the run
         "cameras": len(ids),
         "frames": len(frames),
         "wand_frames": len(wand_frames),  # frames of every wand (= frames with one wand)
@@ -347,7 +398,7 @@ def run_network(
         "energy_j": sum(s.energy_tx_j + s.energy_rx_j for s in radio.stats.values()),
         "max_peak_memory_bytes": max(peak_mem.values()),
         "cameras_calibrated": 0 if cal is None else len(cal.cameras),
-        "node_config": replace(cfg).to_dict(),
+        "node_config": cfg.to_dict(),
     }
     if sc is not None:
         summary.update(

@@ -1,15 +1,28 @@
-"""The Transport interface: how a node's body moves wire bytes to and from its one-hop neighbours.
+"""The Transport interface: how a body moves one brain's wire bytes to and from its node's neighbours.
 
-Two addressing modes cover both the paper's radio and Zenoh: `broadcast` (every communication neighbour hears
-it; on Zenoh a put on the sender's broadcast key that neighbours subscribe to) and `unicast` (one neighbour;
-on Zenoh a put on the destination's key). Bytes are counted on both sides: the radio budget counts bits.
-Transports move bytes only; they never decode (a bad message is the node's business, counted and dropped).
+The daemon (Zenoh, `zenoh_transport.py`) and the simulator (the simulated radio, `memory.py`) both drive brains
+through it, so a brain sees the same thing in either body:
+
+* `broadcast(payload, kind=, channel=)` reaches every neighbour that wants that channel of this node;
+  `unicast(dst, ...)` reaches one neighbour, whatever it wants;
+* `receive()` drains what has arrived, in arrival order; `presence_changes()` the neighbours that came or went;
+* `set_interest(wants)` gives the brain's `wants(peer, channel)`: on Zenoh the transport holds exactly those
+  subscriptions (call `refresh_interest()` when the answer may have changed), on the simulated radio a broadcast
+  the brain does not want is not heard (its receiver is off for it).
+
+Bits are counted on both sides (the radio budget counts bits). Transports move bytes only; they never decode (a
+bad message is the brain's business, counted and dropped).
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+
+from camnet.brain import Broadcast, Output, Unicast
+
+Interest = Callable[[int, str], bool]
 
 
 @dataclass(frozen=True)
@@ -44,14 +57,14 @@ class TransportStats:
 
 
 class Transport(ABC):
-    """One node's endpoint. Implementations: memory.MemoryTransport (simulated radio); Zenoh (later)."""
+    """One brain's endpoint on one node."""
 
     node_id: int
     stats: TransportStats
 
     @abstractmethod
-    def broadcast(self, payload: bytes, *, kind: str = "") -> None:
-        """Send to every current communication neighbour (`kind` labels the bits in the stats)."""
+    def broadcast(self, payload: bytes, *, kind: str = "", channel: str = "") -> None:
+        """Send to every current neighbour that wants `channel` (`kind` labels the bits in the stats)."""
 
     @abstractmethod
     def unicast(self, dst: int, payload: bytes, *, kind: str = "") -> None:
@@ -65,5 +78,25 @@ class Transport(ABC):
     def neighbours(self) -> set[int]:
         """Current communication neighbours (one hop)."""
 
+    @abstractmethod
+    def presence_changes(self) -> list[tuple[bool, int]]:
+        """(up, peer) for every neighbour that came or went since the last call."""
+
+    @abstractmethod
+    def set_interest(self, wants: Interest) -> None:
+        """The brain's `wants(peer, channel)`."""
+
+    def refresh_interest(self) -> None:  # noqa: B027 - a transport that asks at delivery needs nothing here
+        """The brain's answers may have changed: hold exactly the subscriptions it wants now."""
+
     def close(self) -> None:  # noqa: B027 - optional hook
         """Release resources (sockets, sessions)."""
+
+
+def send(transport: Transport, outputs: Iterable[Output]) -> None:
+    """Carry out a brain's outputs on its transport."""
+    for o in outputs:
+        if isinstance(o, Broadcast):
+            transport.broadcast(o.payload, kind=o.kind, channel=o.channel)
+        elif isinstance(o, Unicast):
+            transport.unicast(o.dst, o.payload, kind=o.kind)

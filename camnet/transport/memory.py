@@ -1,8 +1,12 @@
 """The simulated radio: unit-disk range, optional loss, latency and jitter (reordering), seeded,
 per-node bits and first-order radio energy (Heinzelman 2000). docs/radio.md describes the model and config.
 
-`SimRadio` is the shared medium of one simulated network; `MemoryTransport` is one node's Transport on it.
-The simulator drives time: `deliver_until(t_s)` hands out every delivery due by then, in arrival order.
+`SimRadio` is the shared medium of one simulated network: it schedules what is sent (range, loss, latency,
+jitter, from its seeded generator, in the order the simulator sends) and hands out what is due, in arrival order
+(`due_until`). `MemoryTransport` is one node's Transport: the simulator sets its clock, hands it the deliveries due
+and takes what the node sent (`take_outbox`) to put on the radio. A node's receiver hears a broadcast only on a
+channel its brain wants from that sender (`set_interest`): a cluster member's receiver is off; unicasts are always
+heard. Bits received are counted for what was heard (`heard`), the rest is `unheard_bits`.
 """
 
 from __future__ import annotations
@@ -14,8 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
+from camnet.brain import Broadcast, Unicast
 from camnet.errors import ConfigError
-from camnet.transport.base import Received, Transport, TransportStats
+from camnet.transport.base import Interest, Received, Transport, TransportStats
 
 DEFAULT_RADIO_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "radio.toml"
 
@@ -91,7 +96,7 @@ class Delivery:
     src: int
     payload: bytes
     kind: str = ""
-    unicast: bool = False
+    channel: str = ""  # a broadcast's channel ("" for a unicast)
 
 
 class SimRadio:
@@ -115,14 +120,7 @@ class SimRadio:
         self._queue: list[tuple[float, int, Delivery]] = []
         self._seq = 0
         self.dropped = 0
-        # receivers switched off (cluster members): dst -> listens(src, kind, unicast); unheard bits per node
-        self._listens: dict = {}
-        self.unheard_bits = {i: 0 for i in self.ids}
-
-    def set_receiver_filter(self, node: int, listens) -> None:
-        """`listens(src, kind, unicast) -> bool` is asked at each delivery to `node`; False: its receiver was
-        off, the frame is neither received nor counted in its bits_received (it is in unheard_bits)."""
-        self._listens[node] = listens
+        self.unheard_bits = {i: 0 for i in self.ids}  # broadcasts a receiver did not want
 
     def neighbours(self, node: int) -> list[int]:
         return self._nbrs[node]
@@ -153,21 +151,20 @@ class SimRadio:
         if kind:
             s.by_kind_bits_sent[kind] = s.by_kind_bits_sent.get(kind, 0) + nbits
 
-    def _schedule(self, t_s: float, src: int, dst: int, payload: bytes, kind: str = "",
-                  unicast: bool = False) -> None:
+    def _schedule(self, t_s: float, src: int, dst: int, payload: bytes, kind: str = "", channel: str = "") -> None:
         c = self.config
         if c.loss > 0 and self.rng.random() < c.loss:
             self.dropped += 1
             return
         t_rx = t_s + c.latency_s + (self.rng.random() * c.jitter_s if c.jitter_s > 0 else 0.0)
         self._seq += 1
-        heapq.heappush(self._queue, (t_rx, self._seq, Delivery(t_rx, dst, src, payload, kind, unicast)))
+        heapq.heappush(self._queue, (t_rx, self._seq, Delivery(t_rx, dst, src, payload, kind, channel)))
 
-    def broadcast(self, src: int, payload: bytes, t_s: float, kind: str = "") -> None:
+    def broadcast(self, src: int, payload: bytes, t_s: float, kind: str = "", channel: str = "") -> None:
         # one transmission at the power that reaches the whole disk
         self._account_tx(src, 8 * len(payload), self.config.range_m, kind)
         for dst in self._nbrs[src]:
-            self._schedule(t_s, src, dst, payload, kind)
+            self._schedule(t_s, src, dst, payload, kind, channel)
 
     def unicast(self, src: int, dst: int, payload: bytes, t_s: float, kind: str = "") -> None:
         if dst not in self._nbrs[src]:
@@ -176,59 +173,82 @@ class SimRadio:
                 f"({self._dist[(src, dst)]:.1f} m > {self.config.range_m} m)"
             )
         self._account_tx(src, 8 * len(payload), self._dist[(src, dst)], kind)
-        self._schedule(t_s, src, dst, payload, kind, True)
+        self._schedule(t_s, src, dst, payload, kind)
 
     def next_arrival_s(self) -> float | None:
         return self._queue[0][0] if self._queue else None
 
-    def deliver_until(self, t_s: float) -> list[Delivery]:
+    def due_until(self, t_s: float, before: bool = False) -> list[Delivery]:
+        """The deliveries due by t_s (strictly before it with `before`), in arrival order; each must then be
+        reported `heard` or not."""
         out = []
-        c = self.config
-        while self._queue and self._queue[0][0] <= t_s:
-            d = heapq.heappop(self._queue)[2]
-            nbits = 8 * len(d.payload)
-            listens = self._listens.get(d.dst)
-            if listens is not None and not listens(d.src, d.kind, d.unicast):
-                self.unheard_bits[d.dst] += nbits
-                continue
-            s = self.stats[d.dst]
-            if d.kind:
-                s.by_kind_bits_received[d.kind] = s.by_kind_bits_received.get(d.kind, 0) + nbits
-            s.bits_received += nbits
-            s.messages_received += 1
-            s.energy_rx_j += rx_energy_j(c, nbits)
-            out.append(d)
+        while self._queue and (self._queue[0][0] < t_s if before else self._queue[0][0] <= t_s):
+            out.append(heapq.heappop(self._queue)[2])
         return out
+
+    def heard(self, d: Delivery, heard: bool = True) -> None:
+        """Count a delivery as received (its receiver was on for it) or as unheard."""
+        nbits = 8 * len(d.payload)
+        if not heard:
+            self.unheard_bits[d.dst] += nbits
+            return
+        s = self.stats[d.dst]
+        if d.kind:
+            s.by_kind_bits_received[d.kind] = s.by_kind_bits_received.get(d.kind, 0) + nbits
+        s.bits_received += nbits
+        s.messages_received += 1
+        s.energy_rx_j += rx_energy_j(self.config, nbits)
 
     def pending(self) -> int:
         return len(self._queue)
 
 
 class MemoryTransport(Transport):
-    """One node's Transport on a SimRadio; the owner advances time with `set_time` (the simulator's clock)."""
+    """One node's Transport in the simulator. The simulator owns the time: `set_time` before each of the node's
+    events, `deliver` for each delivery due (False: its receiver did not want it), `take_outbox` for what the node
+    sent, as (time sent, output) to put on the radio."""
 
-    def __init__(self, radio: SimRadio, node_id: int):
-        self.radio = radio
+    def __init__(self, node_id: int, neighbours: list[int], stats: TransportStats | None = None) -> None:
         self.node_id = node_id
-        self.stats = radio.stats[node_id]
+        self.stats = stats or TransportStats()
         self.now_s = 0.0
+        self._nbrs = set(neighbours)
         self._inbox: list[Received] = []
+        self._outbox: list = []
+        self._presence = [(True, k) for k in sorted(neighbours)]  # the radio's disk is fixed
+        self._wants: Interest = lambda peer, channel: True
 
     def set_time(self, t_s: float) -> None:
         self.now_s = t_s
 
-    def deliver(self, d: Delivery) -> None:
-        self._inbox.append(Received(d.src, d.payload, d.t_rx_s))
+    def deliver(self, src: int, payload: bytes, t_rx_s: float, channel: str) -> bool:
+        if channel and not self._wants(src, channel):
+            return False
+        self._inbox.append(Received(src, payload, t_rx_s))
+        return True
 
-    def broadcast(self, payload: bytes, *, kind: str = "") -> None:
-        self.radio.broadcast(self.node_id, payload, self.now_s, kind)
+    def broadcast(self, payload: bytes, *, kind: str = "", channel: str = "") -> None:
+        self._outbox.append((self.now_s, Broadcast(payload, kind, channel)))
 
     def unicast(self, dst: int, payload: bytes, *, kind: str = "") -> None:
-        self.radio.unicast(self.node_id, dst, payload, self.now_s, kind)
+        if dst not in self._nbrs:
+            raise ConfigError(f"node {self.node_id} cannot unicast to {dst}: not within radio range")
+        self._outbox.append((self.now_s, Unicast(dst, payload, kind)))
+
+    def take_outbox(self) -> list:
+        out, self._outbox = self._outbox, []
+        return out
 
     def receive(self) -> list[Received]:
         out, self._inbox = self._inbox, []
         return out
 
     def neighbours(self) -> set[int]:
-        return set(self.radio.neighbours(self.node_id))
+        return set(self._nbrs)
+
+    def presence_changes(self) -> list[tuple[bool, int]]:
+        out, self._presence = self._presence, []
+        return out
+
+    def set_interest(self, wants: Interest) -> None:
+        self._wants = wants

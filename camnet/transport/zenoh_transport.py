@@ -1,17 +1,17 @@
-"""The Zenoh Transport: a node's one-hop broadcast and unicast over Eclipse Zenoh (docs/keyspace.md).
+"""The Zenoh transport: one brain's one-hop broadcast and unicast over Eclipse Zenoh (docs/keyspace.md).
 
-Every message a node broadcasts goes on one of its own keys, by channel (measurements, estimates, cluster
-control); a neighbour receives it only if it holds a subscription on that key, so a node that does not need
-a channel (a cluster member with its receivers off, a p2p node whose edge is owned by the neighbour) is not
-delivered that traffic at all. Neighbours are the nodes present (Zenoh liveliness tokens), optionally
-restricted to a configured list of one-hop neighbours.
+`ZenohNode` is a daemon's presence on the network: its liveliness token, the other nodes' tokens, the byte and
+energy counts. `ZenohNode.endpoint(brain)` gives one brain its `Transport`: every broadcast goes on one of the
+node's keys for that brain and channel, and a neighbour receives it only if it holds a subscription on that key,
+so traffic nobody wants (a cluster member with its receivers off, a neighbour's sightings a node has no use for)
+is not delivered at all. Neighbours are the nodes present, optionally restricted to a configured list.
 
-Bytes are counted on both sides as payload + a configurable per-message overhead, and converted to energy
-with the simulator's first-order radio model (camnet.transport.memory.tx_energy_j / rx_energy_j).
+Bytes are counted on both sides as payload + a configurable per-message overhead, and converted to energy with
+the simulator's first-order radio model (camnet.transport.memory.tx_energy_j / rx_energy_j).
 
-Zenoh's callback subscribers run on Zenoh's threads: they only append to a queue that `receive()` drains on
-the daemon's thread. A process holding callback subscribers never exits unless the session is closed, so the
-owner must call `close()` in a `finally` (docs/daemon.md).
+Zenoh's callback subscribers run on Zenoh's threads: they only append to queues that `receive()` drains on the
+daemon's thread. A process holding callback subscribers never exits unless the session is closed, so the owner
+must call `close()` in a `finally` (docs/daemon.md).
 """
 
 from __future__ import annotations
@@ -24,20 +24,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from camnet.errors import ConfigError
-from camnet.transport.base import Received, Transport, TransportStats
+from camnet.transport.base import Interest, Received, Transport, TransportStats
 from camnet.transport.memory import RadioConfig, rx_energy_j, tx_energy_j
-
-# channel of each output kind (camnet.node.outputs kind labels); anything else rides the estimate channel
-CHANNELS = ("m", "e", "c")
-_KIND_CHANNEL = {"measurement": "m", "cluster": "c"}
-
-
-def channel_of(kind: str) -> str:
-    if kind in _KIND_CHANNEL:
-        return _KIND_CHANNEL[kind]
-    if kind.startswith(("protocol:", "cluster")):  # the clustering protocol's kinds (node/cluster_calib.py)
-        return "c"
-    return "e"
 
 
 @dataclass(frozen=True)
@@ -55,11 +43,11 @@ class KeySpace:
     def root(self) -> str:
         return f"camnet/{self.network}"
 
-    def bcast(self, node: int, channel: str) -> str:
-        return f"{self.root}/{node}/{channel}"
+    def bcast(self, node: int | str, brain: str, channel: str) -> str:
+        return f"{self.root}/{node}/{brain}/{channel}"
 
-    def ucast(self, dst: int, src: int | str) -> str:
-        return f"{self.root}/{dst}/u/{src}"
+    def ucast(self, dst: int | str, brain: str, src: int | str) -> str:
+        return f"{self.root}/{dst}/{brain}/u/{src}"
 
     def alive(self, node: int | str) -> str:
         return f"{self.root}/alive/{node}"
@@ -110,18 +98,15 @@ def open_session(cfg, where: str = "zenoh"):
         raise ConfigError(f"cannot open the Zenoh session: {e}", where=where) from None
 
 
-class ZenohTransport(Transport):
-    """One node's endpoint on a Zenoh session (the session is the caller's; `close()` closes it too).
+class ZenohNode:
+    """A node's presence on a Zenoh session (the session is the caller's; `close()` closes it too).
 
-    `clock()` gives the body's clock (seconds) for arrival times. `allowed` restricts neighbours to a
-    configured one-hop list (None: every present node). `wanted(peer, channel)` decides the subscriptions;
-    call `sync_subscriptions()` after the answer may have changed.
-    """
+    `clock()` gives the body's clock (seconds) for arrival times. `allowed` restricts neighbours to a configured
+    one-hop list (None: every present node). Bits and energy of every endpoint go into one `stats`."""
 
     def __init__(self, session, network: str, node_id: int, *, clock: Callable[[], float],
                  allowed: set[int] | None = None, overhead_bytes: int = 0, radio: RadioConfig | None = None,
-                 range_m: float | None = None, wanted: Callable[[int, str], bool] | None = None,
-                 stats: TransportStats | None = None) -> None:
+                 range_m: float | None = None, stats: TransportStats | None = None) -> None:
         if overhead_bytes < 0:
             raise ConfigError(f"overhead_bytes must be ≥ 0, found {overhead_bytes}", where="radio.overhead_bytes")
         self.session = session
@@ -132,41 +117,31 @@ class ZenohTransport(Transport):
         self.overhead_bytes = int(overhead_bytes)
         self.radio = radio or RadioConfig()
         self.range_m = float(range_m if range_m is not None else self.radio.range_m)
-        self.wanted = wanted or (lambda peer, ch: True)
         self.stats = stats or TransportStats()
-        self._lock = threading.Lock()
-        self._inbox: deque[Received] = deque()
-        self._presence: deque[tuple[bool, int]] = deque()
-        self._present: set[int] = set()
-        self._subs: dict[tuple[int, str], object] = {}
+        self.lock = threading.Lock()
         self.arrived = threading.Event()  # set on every arrival: the body can wait on it
+        self._present: set[int] = set()
+        self._endpoints: list[ZenohTransport] = []
         self._closed = False
-        self._pubs = {ch: session.declare_publisher(self.keys.bcast(self.node_id, ch)) for ch in CHANNELS}
-        self._ucast_sub = session.declare_subscriber(self.keys.ucast(self.node_id, "*"), self._on_ucast)
         self._token = session.liveliness().declare_token(self.keys.alive(self.node_id))
-        self._live_sub = session.liveliness().declare_subscriber(self.keys.alive("*"), self._on_live,
-                                                                 history=True)
+        self._live_sub = session.liveliness().declare_subscriber(self.keys.alive("*"), self._on_live, history=True)
 
-    # -- Zenoh threads: only queue ------------------------------------------------------------------
-    def _count_rx(self, nbytes: int) -> None:
-        nbits = 8 * (nbytes + self.overhead_bytes)
-        s = self.stats
-        s.bits_received += nbits
-        s.messages_received += 1
-        s.energy_rx_j += rx_energy_j(self.radio, nbits)
+    def endpoint(self, brain: str) -> ZenohTransport:
+        ep = ZenohTransport(self, brain)
+        with self.lock:
+            self._endpoints.append(ep)
+            ep._presence.extend((True, p) for p in sorted(self._present) if self.is_neighbour(p))
+        return ep
 
-    def _on_data(self, src: int, sample) -> None:
-        payload = sample.payload.to_bytes()
-        with self._lock:
-            self._count_rx(len(payload))
-            self._inbox.append(Received(src, payload, self.clock()))
-        self.arrived.set()
+    def is_neighbour(self, peer: int) -> bool:
+        return self.allowed is None or peer in self.allowed
 
-    def _on_ucast(self, sample) -> None:
-        src = _last_int(str(sample.key_expr))
-        if src is None or src == self.node_id:
-            return
-        self._on_data(src, sample)
+    def present(self) -> set[int]:
+        with self.lock:
+            return set(self._present)
+
+    def neighbours(self) -> set[int]:
+        return {p for p in self.present() if self.is_neighbour(p)}
 
     def _on_live(self, sample) -> None:
         import zenoh
@@ -175,65 +150,32 @@ class ZenohTransport(Transport):
         if peer is None or peer == self.node_id:
             return
         up = sample.kind == zenoh.SampleKind.PUT
-        with self._lock:
+        with self.lock:
             (self._present.add if up else self._present.discard)(peer)
-            self._presence.append((up, peer))
+            if self.is_neighbour(peer):
+                for ep in self._endpoints:
+                    ep._presence.append((up, peer))
         self.arrived.set()
 
-    # -- Transport ----------------------------------------------------------------------------------
-    def _count_tx(self, nbytes: int, kind: str) -> None:
+    def count_rx(self, nbytes: int) -> None:
+        """(holding the lock)"""
         nbits = 8 * (nbytes + self.overhead_bytes)
         s = self.stats
-        with self._lock:
+        s.bits_received += nbits
+        s.messages_received += 1
+        s.energy_rx_j += rx_energy_j(self.radio, nbits)
+
+    def count_tx(self, nbytes: int, kind: str) -> None:
+        nbits = 8 * (nbytes + self.overhead_bytes)
+        s = self.stats
+        with self.lock:
             s.bits_sent += nbits
             s.messages_sent += 1
-            # a broadcast is sent at the power that reaches the configured range; so is a unicast (on a LAN
-            # the distance to the receiver is unknown, so the range is the bound)
+            # a broadcast is sent at the power that reaches the configured range; so is a unicast (on a LAN the
+            # distance to the receiver is unknown, so the range is the bound)
             s.energy_tx_j += tx_energy_j(self.radio, nbits, self.range_m)
             if kind:
                 s.by_kind_bits_sent[kind] = s.by_kind_bits_sent.get(kind, 0) + nbits
-
-    def broadcast(self, payload: bytes, *, kind: str = "") -> None:
-        self._pubs[channel_of(kind)].put(payload)
-        self._count_tx(len(payload), kind)
-
-    def unicast(self, dst: int, payload: bytes, *, kind: str = "") -> None:
-        self.session.put(self.keys.ucast(int(dst), self.node_id), payload)
-        self._count_tx(len(payload), kind)
-
-    def receive(self) -> list[Received]:
-        with self._lock:
-            out = list(self._inbox)
-            self._inbox.clear()
-            self.arrived.clear()
-        return out
-
-    def presence_changes(self) -> list[tuple[bool, int]]:
-        """(up, peer) for every neighbour that came or went since the last call (filtered by `allowed`)."""
-        with self._lock:
-            out = [(up, p) for up, p in self._presence if self.allowed is None or p in self.allowed]
-            self._presence.clear()
-        return out
-
-    def present(self) -> set[int]:
-        with self._lock:
-            return set(self._present)
-
-    def neighbours(self) -> set[int]:
-        p = self.present()
-        return p if self.allowed is None else p & self.allowed
-
-    def subscriptions(self) -> list[str]:
-        return sorted(self.keys.bcast(p, ch) for p, ch in self._subs)
-
-    def sync_subscriptions(self) -> None:
-        """Hold exactly the broadcast subscriptions the node's role needs now."""
-        want = {(p, ch) for p in self.neighbours() for ch in CHANNELS if self.wanted(p, ch)}
-        for key in [k for k in self._subs if k not in want]:
-            self._subs.pop(key).undeclare()
-        for p, ch in sorted(want - set(self._subs)):
-            self._subs[(p, ch)] = self.session.declare_subscriber(
-                self.keys.bcast(p, ch), lambda s, p=p: self._on_data(p, s))
 
     def close(self) -> None:
         if self._closed:
@@ -241,6 +183,93 @@ class ZenohTransport(Transport):
         self._closed = True
         with contextlib.suppress(Exception):
             self.session.close()
+
+
+class ZenohTransport(Transport):
+    """One brain's endpoint (made by `ZenohNode.endpoint`). `set_interest(wants)` decides the broadcast
+    subscriptions; call `refresh_interest()` after the answers may have changed."""
+
+    def __init__(self, node: ZenohNode, brain: str) -> None:
+        self.node = node
+        self.brain = brain
+        self.node_id = node.node_id
+        self.stats = node.stats
+        self.keys = node.keys
+        self.wanted: Interest = lambda peer, ch: True
+        self.channels: tuple[str, ...] = ()
+        self._inbox: deque[Received] = deque()
+        self._presence: deque[tuple[bool, int]] = deque()
+        self._subs: dict[tuple[int, str], object] = {}
+        self._pubs: dict[str, object] = {}
+        self._ucast_sub = node.session.declare_subscriber(self.keys.ucast(self.node_id, brain, "*"), self._on_ucast)
+
+    def declare_channels(self, channels: tuple[str, ...]) -> None:
+        """The brain's broadcast channels: a publisher each, and what `refresh_interest` subscribes to."""
+        self.channels = tuple(channels)
+        for ch in channels:
+            if ch not in self._pubs:
+                self._pubs[ch] = self.node.session.declare_publisher(self.keys.bcast(self.node_id, self.brain, ch))
+
+    # -- Zenoh threads: only queue ------------------------------------------------------------------
+    def _on_data(self, src: int, sample) -> None:
+        payload = sample.payload.to_bytes()
+        with self.node.lock:
+            self.node.count_rx(len(payload))
+            self._inbox.append(Received(src, payload, self.node.clock()))
+        self.node.arrived.set()
+
+    def _on_ucast(self, sample) -> None:
+        src = _last_int(str(sample.key_expr))
+        if src is None or src == self.node_id:
+            return
+        self._on_data(src, sample)
+
+    # -- Transport ----------------------------------------------------------------------------------
+    def broadcast(self, payload: bytes, *, kind: str = "", channel: str = "") -> None:
+        pub = self._pubs.get(channel)
+        if pub is None:
+            raise ConfigError(f"brain {self.brain!r} has no broadcast channel {channel!r} (declared: "
+                              f"{', '.join(self.channels) or 'none'})")
+        pub.put(payload)
+        self.node.count_tx(len(payload), kind)
+
+    def unicast(self, dst: int, payload: bytes, *, kind: str = "") -> None:
+        self.node.session.put(self.keys.ucast(int(dst), self.brain, self.node_id), payload)
+        self.node.count_tx(len(payload), kind)
+
+    def receive(self) -> list[Received]:
+        with self.node.lock:
+            out = list(self._inbox)
+            self._inbox.clear()
+            self.node.arrived.clear()
+        return out
+
+    def presence_changes(self) -> list[tuple[bool, int]]:
+        with self.node.lock:
+            out = list(self._presence)
+            self._presence.clear()
+        return out
+
+    def neighbours(self) -> set[int]:
+        return self.node.neighbours()
+
+    def subscriptions(self) -> list[str]:
+        return sorted(self.keys.bcast(p, self.brain, ch) for p, ch in self._subs)
+
+    def set_interest(self, wants: Interest) -> None:
+        self.wanted = wants
+
+    def refresh_interest(self) -> None:
+        """Hold exactly the broadcast subscriptions the brain wants now."""
+        want = {(p, ch) for p in self.neighbours() for ch in self.channels if self.wanted(p, ch)}
+        for key in [k for k in self._subs if k not in want]:
+            self._subs.pop(key).undeclare()
+        for p, ch in sorted(want - set(self._subs)):
+            self._subs[(p, ch)] = self.node.session.declare_subscriber(
+                self.keys.bcast(p, self.brain, ch), lambda s, p=p: self._on_data(p, s))
+
+    def close(self) -> None:
+        self.node.close()
 
 
 def _last_int(key: str) -> int | None:

@@ -37,7 +37,7 @@ def test_hourly_budget_throttles_before_exceeding_and_refills():
 def test_receivers_go_off_below_the_reserve_and_on_again_above_twice_it():
     b = Budget(BudgetConfig(energy_j_per_hour=3.6, burst_s=10.0, reserve_fraction=0.25), t_s=0.0)
     b.update(0.1, 0.008)  # an expensive reception: 8 of 10 mJ
-    assert not b.receivers_on() and not b.may_lead()
+    assert not b.receivers_on() and b.headroom() == pytest.approx(0.2, abs=1e-3)  # the brains see 20 % left
     b.update(3.0, 0.008)  # +2.9 mJ refilled: 4.9 mJ ≥ 2 × 2.5? no
     assert not b.receivers_on()
     b.update(3.2, 0.008)
@@ -69,9 +69,11 @@ def test_example_config_loads(tmp_path):
     ({"node": {"id": "one", "camera": "x"}}, "node.id must be int"),
     ({"node": {"id": 1, "camera": "x"}, "zenoh": {"listen": "tcp/1.2.3.4:1"}}, "zenoh.listen must be a list"),
     ({"node": {"id": 1, "camera": "x", "neighbours": [1, 2]}}, "must not list the node itself"),
-    ({"node": {"id": 1, "camera": "x", "approach": "magic"}}, "node.approach"),
+    ({"node": {"id": 1, "camera": "x", "approach": "p2p"}}, r"node.approach is now calibration.approach"),
+    ({"node": {"id": 1, "camera": "x"}, "calibration": {"approach": "magic"}}, "approach must be one of"),
+    ({"node": {"id": 1, "camera": "x"}, "calibration": {"factors": {"epoch": 3}}}, "unknown node parameter"),
     ({"node": {"id": 1, "camera": "x"}, "budget": {"watts": 1}}, "unknown key budget.watts"),
-    ({"node": {"id": 1, "camera": "x"}, "node_params": {"min_frames": 1}}, r"\[node_params\]"),
+    ({"node": {"id": 1, "camera": "x"}, "node_params": {"min_frames": 1}}, r"is now \[calibration\]"),
     ({"node": {"id": 1, "camera": "x"}, "nodes": {}}, r"unknown section \[nodes\]"),
     ({"node": {"id": 1, "camera": "x", "network": "a/b"}}, "network name"),
 ])

@@ -3,8 +3,8 @@ off), mock cameras of one world (configs/scenarios/ring6.toml): all calibrate; t
 central solve on the very observations the daemons detected; `camnet calibrate status --json` from another
 process lists every node; a daemon killed mid-run (SIGKILL) and restarted resumes from its state; a node with a
 radio-power budget below what p2p needs stays within it, still calibrates, and its status says so.
-The same six daemons with belief propagation (`gbp`) on exchange its messages over Zenoh in rounds of the
-shared clock. Every process is killed by process group in the finalizer."""
+The factor solve's messages travel over Zenoh in rounds of the daemons' shared clock. Every process is killed by
+process group in the finalizer."""
 
 from __future__ import annotations
 
@@ -69,7 +69,8 @@ def _snapshot_after(n: LocalNetwork, ready, what: str, timeout_s: float, settle_
 @pytest.fixture(scope="module")
 def net(tmp_path_factory):
     n = LocalNetwork(tmp_path_factory.mktemp("daemons"), "ring6", 0, network=f"t{os.getpid()}",
-                     budgets={BUDGET_NODE: BUDGET}, node_params={"pair_capacity": 600, "nbhd_interval_s": 5.0})
+                     budgets={BUDGET_NODE: BUDGET},
+                     node_params={"pairs.capacity": 600, "frames.adjust_interval_s": 5.0})
     n.prepare()
     n.start_all()
     try:
@@ -101,7 +102,8 @@ def test_six_daemons_calibrate_resume_and_report(net: LocalNetwork):
         # -- kill one daemon mid-run, restart it: it resumes from its state --------------------------
         time.sleep(net_save_margin_s := 3.0)  # > clock.save_interval_s: its calibrated state is on disk
         saved = json.loads((net.state_dir(KILLED_NODE) / "state.json").read_text())
-        assert saved["node"]["edges"], "the killed node had calibrated edges when its state was saved"
+        saved_node = saved["brains"]["calib"]["state"]
+        assert saved_node["edges"]["order"], "the killed node had calibrated edges when its state was saved"
         net.kill(KILLED_NODE)
         _wait(lambda: KILLED_NODE not in query_status(session, net.network, 1.0)["nodes"], 15.0,
               "the killed node to disappear")
@@ -111,7 +113,7 @@ def test_six_daemons_calibrate_resume_and_report(net: LocalNetwork):
         assert back["restored"] and back["starts"] == 2
         assert back["measurements"] >= saved["detections"] > 0
         assert back["calibrated"], "a restarted node resumes with its estimate, it does not start from zero"
-        assert back["counters"]["received"] >= saved["node"]["counters"]["received"]
+        assert back["counters"]["received"] >= saved_node["counters"]["received"]
         del net_save_margin_s
 
         # -- the operator's view from another process --------------------------------------------------
@@ -165,7 +167,7 @@ def test_six_daemons_calibrate_resume_and_report(net: LocalNetwork):
     assert codes == {i: 0 for i in net.ids}, codes
     for i in net.ids:
         st = json.loads((net.state_dir(i) / "state.json").read_text())
-        assert st["format"] == "camnet.daemon_state/1"
+        assert st["format"] == "camnet.daemon_state/2"
 
     # -- accuracy against the central solve on the same observations ------------------------------------
     from camnet.calib.score import score
@@ -180,7 +182,7 @@ def test_six_daemons_calibrate_resume_and_report(net: LocalNetwork):
 
     replay = run_network(Dataset("daemon-logs", obs, intr_logged, truth, net.wand_length_m),
                          RunOptions(approach="p2p", radio=RadioConfig(range_m=100.0), settle_s=20.0,
-                                    node={"pair_capacity": 600}))
+                                    node={"pairs.capacity": 600}))
 
     # the budget node published only part of what it detected (and its log has all): compare the others
     def rmse(c):
@@ -231,22 +233,23 @@ def test_cluster_mode_receives_fewer_bytes_per_node(tmp_path):
     assert mean_cl < mean_p2p
 
 
-def test_belief_propagation_runs_between_daemons_over_zenoh(tmp_path):
-    """Six daemons with `gbp` on: the factors' and poses' messages travel as Zenoh unicasts in rounds of the
-    daemons' shared clock, beliefs take the poses over, and the network stays within 5 % of the wand length and
-    1° of the ground truth (the p2p run's bound)."""
+def test_the_factor_solve_runs_between_daemons_over_zenoh(tmp_path):
+    """Six daemons (epochs of 20 s here): the factors' and poses' messages travel as Zenoh unicasts in rounds of
+    the daemons' shared clock, the solve takes the poses over, and the network stays within 5 % of the wand length
+    and 1° of the ground truth (the p2p run's bound)."""
     from camnet.calib.score import score
     from camnet.export import calibration_from_status
 
-    params = {"gbp": True, "gbp_interval_s": 2.0, "nbhd_interval_s": 5.0, "pair_capacity": 600}
+    params = {"factors.epoch_s": 20.0, "frames.adjust_interval_s": 5.0, "pairs.capacity": 600}
     n = LocalNetwork(tmp_path, "ring6", 0, network=f"g{os.getpid()}", node_params=params)
 
-    def took(s: dict) -> list[int]:  # nodes whose pose their belief has taken over
+    def took(s: dict) -> list[int]:  # nodes whose pose the factor solve has taken over
         return [k for k, st in s["nodes"].items() if st["counters"].get("gbp_takeovers", 0)]
 
     snap = _snapshot_after(n, lambda s: network_calibrated(s, 6) and len(took(s)) >= 3,
-                           "six daemons calibrated, three of them by their beliefs", 150.0,
-                           2 * 6 * params["gbp_interval_s"])  # then two more epochs
+                           "six daemons calibrated, three of them by the factor solve", 150.0,
+                           2 * 2 * params["factors.epoch_s"])  # then two more cycles of epochs
+    assert all(s["solver"] == "factors" for s in snap["nodes"].values())
     assert network_calibrated(snap, 6) and len(took(snap)) >= 3, {k: s["counters"] for k, s in snap["nodes"].items()}
     factor_bits = {k: s["traffic"]["by_kind_bits_sent"].get("factor", 0) for k, s in snap["nodes"].items()}
     counters = {k: s["counters"] for k, s in snap["nodes"].items()}

@@ -10,7 +10,7 @@ import sys
 import time
 
 from camnet.cli_daemon import free_ports
-from camnet.transport.zenoh_transport import ZenohTransport, open_session, zenoh_config
+from camnet.transport.zenoh_transport import ZenohNode, open_session, zenoh_config
 
 
 def test_router_process_routes_clients_and_stops_cleanly():
@@ -31,15 +31,17 @@ def test_router_process_routes_clients_and_stops_cleanly():
         sessions.append(a)
         b = open_session(zenoh_config(mode="client", connect=[ep]))
         sessions.append(b)
-        ta = ZenohTransport(a, "rt", 0, clock=time.monotonic)
-        tb = ZenohTransport(b, "rt", 1, clock=time.monotonic)
+        ta = ZenohNode(a, "rt", 0, clock=time.monotonic).endpoint("calib")
+        tb = ZenohNode(b, "rt", 1, clock=time.monotonic).endpoint("calib")
+        ta.declare_channels(("e",))
+        tb.declare_channels(("e",))
         deadline = time.monotonic() + 5
         while time.monotonic() < deadline and tb.neighbours() != {0}:
             time.sleep(0.02)
         assert tb.neighbours() == {0} and ta.neighbours() == {1}
-        tb.sync_subscriptions()
+        tb.refresh_interest()
         time.sleep(0.3)
-        ta.broadcast(b"hello", kind="global_pose")
+        ta.broadcast(b"hello", kind="global_pose", channel="e")
         deadline = time.monotonic() + 5
         got = []
         while time.monotonic() < deadline and not got:

@@ -11,7 +11,7 @@ import pytest
 from camnet.cli_daemon import free_ports
 from camnet.errors import ConfigError
 from camnet.transport.memory import RadioConfig, rx_energy_j, tx_energy_j
-from camnet.transport.zenoh_transport import KeySpace, ZenohTransport, open_session, zenoh_config
+from camnet.transport.zenoh_transport import KeySpace, ZenohNode, open_session, zenoh_config
 
 
 def _until(pred, timeout_s=5.0):
@@ -39,8 +39,12 @@ def three():
             s.close()
 
 
-def _transport(session, i, **kw):
-    return ZenohTransport(session, "unit", i, clock=time.monotonic, **kw)
+def _transport(session, i, wanted=None, brain="calib", **kw):
+    t = ZenohNode(session, "unit", i, clock=time.monotonic, **kw).endpoint(brain)
+    t.declare_channels(("m", "e", "c"))
+    if wanted is not None:
+        t.set_interest(wanted)
+    return t
 
 
 def test_broadcast_unicast_presence_and_counts(three):
@@ -49,9 +53,9 @@ def test_broadcast_unicast_presence_and_counts(three):
     assert _until(lambda: all(t.neighbours() == {0, 1, 2} - {t.node_id} for t in ts))
     assert sorted(ts[0].presence_changes()) == [(True, 1), (True, 2)]
     for t in ts:
-        t.sync_subscriptions()
+        t.refresh_interest()
     time.sleep(0.3)  # subscriptions propagate through the routers
-    ts[0].broadcast(b"\x01" * 20, kind="measurement")
+    ts[0].broadcast(b"\x01" * 20, kind="measurement", channel="m")
     ts[2].unicast(0, b"\x02" * 5, kind="pair_estimate")
     # 0 -> 2 goes two router hops: multi-hop reaches beyond the one-hop link
     assert _until(lambda: len(ts[2]._inbox) >= 1)
@@ -78,23 +82,23 @@ def test_unwanted_channel_is_not_delivered_and_neighbour_list_restricts(three):
     t0 = _transport(three[0], 0, allowed={1}, wanted=lambda peer, ch: wanted.get(ch, True))
     t1 = _transport(three[1], 1)
     t2 = _transport(three[2], 2)
-    assert _until(lambda: t0.present() == {1, 2})
-    assert t0.neighbours() == {1}  # 2 is present but not a configured neighbour
-    t0.sync_subscriptions()
-    assert t0.subscriptions() == [KeySpace("unit").bcast(1, "c"), KeySpace("unit").bcast(1, "e")]
+    assert _until(lambda: t0.node.present() == {1, 2})
+    assert t0.node.neighbours() == {1}  # 2 is present but not a configured neighbour
+    t0.refresh_interest()
+    assert t0.subscriptions() == [KeySpace("unit").bcast(1, "calib", "c"), KeySpace("unit").bcast(1, "calib", "e")]
     time.sleep(0.3)
-    t1.broadcast(b"meas", kind="measurement")
-    t1.broadcast(b"est", kind="global_pose")
-    t2.broadcast(b"est2", kind="global_pose")
+    t1.broadcast(b"meas", kind="measurement", channel="m")
+    t1.broadcast(b"est", kind="global_pose", channel="e")
+    t2.broadcast(b"est2", kind="global_pose", channel="e")
     assert _until(lambda: len(t0._inbox) >= 1)
     time.sleep(0.3)
     got = [(r.src, r.payload) for r in t0.receive()]
     assert got == [(1, b"est")]  # no measurement (receivers off for it), nothing from the non-neighbour
     assert t0.stats.messages_received == 1
     wanted["m"] = True
-    t0.sync_subscriptions()
+    t0.refresh_interest()
     time.sleep(0.3)
-    t1.broadcast(b"meas2", kind="measurement")
+    t1.broadcast(b"meas2", kind="measurement", channel="m")
     assert _until(lambda: len(t0._inbox) >= 1)
     assert [(r.src, r.payload) for r in t0.receive()] == [(1, b"meas2")]
     for t in (t0, t1, t2):

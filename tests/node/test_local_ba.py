@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 
 from camnet import wire
+from camnet.brain import MessageReceived, Tick
 from camnet.geometry import se3
+from camnet.node import make_node
+from camnet.node.base import WandSighting
 from camnet.node.config import NodeConfig
-from camnet.node.events import MessageReceived, OwnMeasurement, Tick
 from camnet.node.local_ba import LocalBAFailure, LocalFrames, refine_own_pose, resect_own_pose
-from camnet.node.node import make_node
 from camnet.world.scenarios import build_scenario
 
 CHI2_6_999 = 22.46
@@ -110,15 +111,14 @@ def test_local_frames_stay_bounded_and_spread():
     assert twin.to_json() == lf.to_json()
 
 
-@pytest.mark.parametrize("resection", [True, False])
-def test_p2p_node_takes_its_pose_from_posed_neighbours_by_events(world, resection):
-    """A node that has no pair edge of its own (here: it is the highest ID, so every edge's owner is a neighbour
-    that never reports) hears its neighbours' measurements and global poses and calibrates itself; with
-    `resection` off it does not (the option used to be ignored while `nbhd_ba` was on)."""
+def test_p2p_node_takes_its_pose_from_posed_neighbours_by_events(world):
+    """A node that has no pair edge of its own (here: it is the highest id, so every edge's owner is a neighbour
+    that never reports) hears its neighbours' sightings and global poses and calibrates itself by resection."""
     sc, f = world
     ids = sc.camera_ids
     me = len(ids) - 1
-    cfg = NodeConfig(wand_length_m=sc.wand_length_m, local_ba_interval_s=1.0, resection=resection)
+    cfg = NodeConfig.build(wand_length_m=sc.wand_length_m, **{"frames.resection_interval_s": 1.0,
+                                                               "factors.enabled": False})
     node = make_node(me, sc.intrinsics[ids[me]], cfg, np.random.default_rng(0))
     T0 = se3.inverse(sc.T_world_cam[ids[0]])  # world = camera 0's frame
 
@@ -131,7 +131,7 @@ def test_p2p_node_takes_its_pose_from_posed_neighbours_by_events(world, resectio
                                                    np.diag([1e-6] * 3 + [1e-8] * 3))))
     for t_ms in sorted(f[ids[me]])[:900]:
         t = t_ms / 1000.0
-        node.handle(OwnMeasurement(t, t, f[ids[me]][t_ms]))
+        node.handle(WandSighting(t, t, f[ids[me]][t_ms]))
         for j in range(me):
             if t_ms in f[ids[j]]:
                 node.handle(msg(t + 0.005, j, wire.Measurement(j, t_ms, tuple(f[ids[j]][t_ms].ravel()))))
@@ -140,10 +140,7 @@ def test_p2p_node_takes_its_pose_from_posed_neighbours_by_events(world, resectio
             node.handle(msg(t + 0.02, 1, wire.GlobalPoseMsg(1, 0, 2 + t_ms // 2000, 1,
                                                             T0 @ sc.T_world_cam[ids[1]],
                                                             np.diag([1e-6] * 3 + [1e-8] * 3))))
-    assert not node.edges
-    if not resection:
-        assert me not in node.estimates() and not node.counters.get("resections")
-        return
+    assert not node.edges.fused
     est = node.estimates()[me]
     assert est.reference == 0
     dt, dr = se3.distance(est.T_world_cam, T0 @ sc.T_world_cam[ids[me]])

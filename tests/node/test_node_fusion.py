@@ -6,6 +6,7 @@ import numpy as np
 
 from camnet.geometry import se3, so3
 from camnet.node import fusion
+from camnet.sim.baselines import paper_pose
 
 
 def test_fuse_se3_is_the_information_weighted_mean_on_the_group():
@@ -34,11 +35,11 @@ def test_half_turn_rotations_fuse_on_se3_but_break_the_three_component_quaternio
     assert np.degrees(so3.angle_between(T[:3, :3], so3.exp(axis * np.pi))) < 1e-6
     # the paper's p = [q_x, q_y, q_z, t] with q_w ≥ 0 implied: q_xyz flips sign across 180°, the WRLS mean
     # lands near the identity rotation, 180° away from both estimates
-    pa, pb = fusion.p_from_T(Ta), fusion.p_from_T(Tb)
-    Sa = fusion.cov_tangent_to_p(Ta, S)
-    Sb = fusion.cov_tangent_to_p(Tb, S)
-    p, _ = fusion.wrls_update(pa, Sa, pb, Sb)
-    err = np.degrees(so3.angle_between(fusion.T_from_p(p)[:3, :3], so3.exp(axis * np.pi)))
+    pa, pb = paper_pose.p_from_T(Ta), paper_pose.p_from_T(Tb)
+    Sa = paper_pose.cov_tangent_to_p(Ta, S)
+    Sb = paper_pose.cov_tangent_to_p(Tb, S)
+    p, _ = paper_pose.wrls_update(pa, Sa, pb, Sb)
+    err = np.degrees(so3.angle_between(paper_pose.T_from_p(p)[:3, :3], so3.exp(axis * np.pi)))
     assert err > 90.0
 
 

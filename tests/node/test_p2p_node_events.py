@@ -1,6 +1,6 @@
-"""The pure node driven by events alone (no simulator): reference change, adopting the owner's edge versus
-the paper's fusion with the neighbour's inverse, the local pose-graph solve, a malformed message, snapshots,
-and a local calibration from measurement events."""
+"""The pure p2p node driven by events alone (no simulator): reference change, adopting the owner's edge instead
+of fusing it with its inverse, the local pose-graph solve, a malformed message, snapshots, and a local
+calibration from sighting events."""
 
 from __future__ import annotations
 
@@ -10,13 +10,14 @@ import numpy as np
 import pytest
 
 from camnet import wire
+from camnet.brain import MessageReceived, Tick
 from camnet.errors import ConfigError
 from camnet.geometry import se3, so3
 from camnet.geometry.camera import PinholeCamera
-from camnet.node import fusion
+from camnet.node import fusion, make_node, restore_node
+from camnet.node.base import WandSighting
 from camnet.node.config import NodeConfig
-from camnet.node.events import MessageReceived, OwnMeasurement, Tick
-from camnet.node.node import Node, make_node
+from camnet.node.p2p import P2PNode
 
 CAM = PinholeCamera(640, 480, 500.0, 500.0, 319.5, 239.5)
 
@@ -30,8 +31,12 @@ def _cov(sd_t: float = 0.02, sd_r: float = 0.003) -> np.ndarray:
     return np.diag([sd_t**2] * 3 + [sd_r**2] * 3)
 
 
-def _node(i: int, approach: str = "p2p") -> Node:
-    return make_node(i, CAM, NodeConfig(approach=approach, wand_length_m=1.0), np.random.default_rng(i))
+def _node(i: int, **params) -> P2PNode:
+    return make_node(i, CAM, NodeConfig.build("p2p", wand_length_m=1.0, **params), np.random.default_rng(i))
+
+
+def _pose(node):
+    return node.pose.state
 
 
 def _msg(t: float, src: int, msg) -> MessageReceived:
@@ -49,8 +54,8 @@ def test_reference_change_re_expresses_the_global_pose():
     node.handle(_msg(0.1, 3, wire.GlobalPoseMsg(3, 3, 1, 0, np.eye(4), np.zeros((6, 6)))))
     out = node.handle(Tick(1.0))
     (g,) = _sent(out, wire.GlobalPoseMsg)
-    assert g.reference == 3 and node.ref == 3
-    assert np.allclose(node.T_world, T_3_5, atol=1e-9)
+    assert g.reference == 3 and node.pose.reference == 3
+    assert np.allclose(_pose(node).T_world_cam, T_3_5, atol=1e-9)
 
     # camera 3 joins camera 1's frame: camera 5 follows at once (a reference change is never rate-limited)
     T_1_3, S_13 = _T(2), _cov(0.01, 0.002)
@@ -58,17 +63,17 @@ def test_reference_change_re_expresses_the_global_pose():
     out = node.handle(Tick(1.5))
     (g,) = _sent(out, wire.GlobalPoseMsg)
     assert g.reference == 1 and g.hops == 2
-    assert np.allclose(node.T_world, T_1_3 @ T_3_5, atol=1e-6)
+    assert np.allclose(_pose(node).T_world_cam, T_1_3 @ T_3_5, atol=1e-6)
     # Alg. 2's covariance propagation: Σ_w5 = Σ_w3 + Ad(T_w3) Σ_35 Ad(T_w3)ᵀ (left perturbations)
     A = se3.adjoint(T_1_3)
-    assert np.allclose(node.cov_world, S_13 + A @ S_35 @ A.T, rtol=1e-6, atol=1e-12)
+    assert np.allclose(_pose(node).cov, S_13 + A @ S_35 @ A.T, rtol=1e-6, atol=1e-12)
     assert node.counters["reference_changes"] == 2
 
     # a neighbour still in a higher reference does not pull the node back
     node.handle(_msg(1.6, 4, wire.PairEstimateMsg(4, 5, 0, 80, _T(3), _cov())))
     node.handle(_msg(1.7, 4, wire.GlobalPoseMsg(4, 4, 1, 0, np.eye(4), np.zeros((6, 6)))))
     node.handle(Tick(2.0))
-    assert node.ref == 1
+    assert node.pose.reference == 1
 
 
 def test_a_reference_is_not_kept_through_a_loop_of_neighbours():
@@ -81,17 +86,17 @@ def test_a_reference_is_not_kept_through_a_loop_of_neighbours():
     node.handle(_msg(0.1, 3, wire.GlobalPoseMsg(3, 1, 1, 1, _T(7), _cov())))
     node.handle(_msg(0.2, 4, wire.GlobalPoseMsg(4, 1, 1, 3, _T(8), _cov())))
     node.handle(Tick(1.0))
-    assert (node.ref, node.hops) == (1, 2)  # through 3; 4 (3 hops) fuses in but is no closer than this node
+    assert (node.pose.reference, _pose(node).hops) == (1, 2)  # through 3; 4 (3 hops) is no closer than this node
     node.handle(_msg(1.1, 3, wire.GlobalPoseMsg(3, 3, 2, 0, np.eye(4), np.zeros((6, 6)))))  # 3 lost reference 1
     node.handle(Tick(2.0))
-    assert node.ref == 3 and node.counters["reference_lost"] == 1  # 4 alone may not hold reference 1 for it
+    assert node.pose.reference == 3 and node.counters["reference_lost"] == 1  # 4 alone may not hold reference 1
     node.handle(_msg(2.1, 4, wire.GlobalPoseMsg(4, 1, 2, 4, _T(8), _cov())))  # 4 counting up through others
     node.handle(Tick(3.0))
-    assert node.ref == 3
+    assert node.pose.reference == 3
     node.handle(_msg(3.1, 2, wire.GlobalPoseMsg(2, 1, 1, 1, _T(9), _cov())))  # a neighbour closer than it was
     node.handle(Tick(4.0))
-    assert (node.ref, node.hops) == (1, 2) and node.lost_ref is None
-    restored = Node.restore(json.loads(json.dumps(node.snapshot())))
+    assert (node.pose.reference, _pose(node).hops) == (1, 2) and _pose(node).lost_ref is None
+    restored = restore_node(json.loads(json.dumps(node.snapshot())))
     assert restored.snapshot() == node.snapshot()
 
 
@@ -100,8 +105,8 @@ def test_p2p_adopts_the_owners_edge_instead_of_fusing_it_with_its_inverse():
     node.handle(Tick(0.0))
     T_2_6, S = _T(4), _cov()
     node.handle(_msg(0.1, 2, wire.PairEstimateMsg(2, 6, 0, 100, T_2_6, S)))
-    e = node.edges[2]
-    assert not e.owner
+    e = node.edges.get(2)
+    assert node.edges.own(2) is None  # the other end's estimate, not this node's
     assert np.allclose(e.T_i_k, se3.inverse(T_2_6), atol=1e-6)
     assert np.allclose(e.cov, se3.inverse_cov(T_2_6, S), rtol=1e-5, atol=1e-12)
     # the owner re-estimates from its whole bounded set: the new estimate replaces the old (same information,
@@ -110,36 +115,11 @@ def test_p2p_adopts_the_owners_edge_instead_of_fusing_it_with_its_inverse():
     node.handle(_msg(0.2, 2, wire.PairEstimateMsg(2, 6, 1, 110, T_new, S)))
     node.handle(_msg(0.3, 2, wire.PairEstimateMsg(2, 6, 0, 100, T_2_6, S)))
     assert node.counters["stale_pair"] == 1
-    assert np.allclose(node.edges[2].T_i_k, se3.inverse(T_new), atol=1e-6)
-    assert np.trace(node.edges[2].cov) == pytest.approx(np.trace(se3.inverse_cov(T_new, S)), rel=1e-5)
+    assert np.allclose(node.edges.get(2).T_i_k, se3.inverse(T_new), atol=1e-6)
+    assert np.trace(node.edges.get(2).cov) == pytest.approx(np.trace(se3.inverse_cov(T_new, S)), rel=1e-5)
     # node 6 owns its edges with higher IDs: an estimate of such an edge from the other end is refused
     node.handle(_msg(0.4, 9, wire.PairEstimateMsg(9, 6, 0, 100, _T(5), S)))
     assert node.counters["pair_from_non_owner"] == 1 and 9 not in node.edges
-
-
-def test_faithful_fuses_the_neighbours_inverse_with_eqs_11_to_13_and_double_counts():
-    node = _node(2, "faithful")
-    node.handle(Tick(0.0))
-    T_4_2, S = _T(6, 2.0), _cov()
-    p = fusion.p_from_T(T_4_2)
-    Sp = fusion.cov_tangent_to_p(T_4_2, S)
-
-    def state(pp):
-        pair = wire.FaithfulPair(2, tuple(pp), Sp)
-        return wire.FaithfulState(4, 4, True, tuple(fusion.p_from_T(np.eye(4))), np.zeros((6, 6)), (pair,))
-
-    node.handle(_msg(0.1, 4, state(p)))
-    p_ik, S_ik = fusion.p_inverse(p, Sp)
-    assert np.allclose(node.rel[4][0], p_ik, atol=1e-6)
-    # the same correspondences, estimated once more at the other end, come back: Eq. 13 halves the covariance
-    p2 = p + np.array([0.0, 0.0, 0.0, 0.01, 0.0, 0.0])
-    node.handle(_msg(1.1, 4, state(p2)))
-    p2_ik, S2_ik = fusion.p_inverse(p2, Sp)
-    K = S_ik @ np.linalg.pinv(S_ik + S2_ik)
-    assert np.allclose(node.rel[4][0], p_ik + K @ (p2_ik - p_ik), atol=1e-9)
-    assert np.trace(node.rel[4][1]) == pytest.approx(0.5 * np.trace(S_ik), rel=0.02)
-    # chained reference (Alg. 2): the sender's ID and reference (4) are higher, so node 2 keeps its own
-    assert node.ref == 2
 
 
 def test_the_global_pose_solves_the_local_pose_graph_and_gates_a_wrong_edge():
@@ -157,12 +137,13 @@ def test_the_global_pose_solves_the_local_pose_graph_and_gates_a_wrong_edge():
         node.handle(_msg(0.0, k, wire.PairEstimateMsg(k, 9, 0, 100, T_k9, S)))
         node.handle(_msg(0.0, k, wire.GlobalPoseMsg(k, 0, 1, 2, T_wk, _cov(0.005, 0.001))))
     node.handle(Tick(1.0))
-    dt, dr = se3.distance(node.T_world, T_w9)
-    assert node.ref == 0 and dt < 0.05 and dr < np.radians(0.5)
+    ps = _pose(node)
+    dt, dr = se3.distance(ps.T_world_cam, T_w9)
+    assert node.pose.reference == 0 and dt < 0.05 and dr < np.radians(0.5)
     # honest: the reported covariance (covariance intersection over the paths) is wider than the information
     # sum, which would treat the neighbours' poses as independent, and it covers the actual error
-    assert np.trace(node.cov_world) > 2.0 * np.trace(node.cov_info)
-    assert fusion.mahalanobis2(node.T_world, T_w9, node.cov_world) < 22.5
+    assert np.trace(ps.cov) > 2.0 * np.trace(ps.cov_info)
+    assert fusion.mahalanobis2(ps.T_world_cam, T_w9, ps.cov) < 22.5
 
 
 def test_a_malformed_message_is_counted_and_dropped():
@@ -174,23 +155,7 @@ def test_a_malformed_message_is_counted_and_dropped():
     # a message whose sender field lies about the radio source is dropped too
     assert node.handle(_msg(0.6, 8, wire.GlobalPoseMsg(2, 0, 1, 1, np.eye(4), _cov()))) == []
     assert node.counters["inconsistent_sender"] == 1
-    assert node.ref == 3 and not node.nbr_pose
-
-
-@pytest.mark.parametrize("approach", ["p2p", "faithful", "offline", "centralized"])
-def test_snapshot_restores_an_equivalent_node(approach):
-    node = _node(5, approach)
-    node.handle(Tick(0.0))
-    node.handle(OwnMeasurement(0.1, 0.1, np.array([[100.0, 120.0], [150.0, 160.0]])))
-    node.handle(_msg(0.2, 3, wire.PairEstimateMsg(3, 5, 0, 120, _T(1), _cov())))
-    node.handle(_msg(0.3, 3, wire.GlobalPoseMsg(3, 0, 1, 1, _T(2), _cov())))
-    snap = json.loads(json.dumps(node.snapshot()))
-    twin = Node.restore(snap)
-    assert json.dumps(twin.snapshot(), sort_keys=True) == json.dumps(node.snapshot(), sort_keys=True)
-    for ev in (Tick(1.0), OwnMeasurement(1.1, 1.1, np.array([[200.0, 100.0], [220.0, 130.0]])), Tick(3.5)):
-        a, b = node.handle(ev), twin.handle(ev)
-        assert [o.payload for o in a] == [o.payload for o in b]
-    assert node.estimates().keys() == twin.estimates().keys()
+    assert node.pose.reference == 3 and not _pose(node).neighbours
 
 
 def _tiny8_best_pair():
@@ -218,66 +183,64 @@ def test_short_wands_stay_out_of_the_pair_set():
     ci, ck = sc.camera_ids[i], sc.camera_ids[k]
     short = [t for t in shared if min(wand_px(rows[ci][t]), wand_px(rows[ck][t])) < 60.0]
     assert 0 < len(short) < len(shared)
-    node = make_node(i, sc.intrinsics[ci], NodeConfig(wand_length_m=sc.wand_length_m, min_wand_px=60.0),
-                     np.random.default_rng(0))
+    node = make_node(i, sc.intrinsics[ci], NodeConfig.build(wand_length_m=sc.wand_length_m,
+                                                            **{"pairs.min_wand_px": 60.0}), np.random.default_rng(0))
     node.handle(_msg(0.0, k, wire.IntrinsicsMsg.from_camera(k, sc.intrinsics[ck])))
     for t_ms in shared:
         t = t_ms / 1000.0
-        node.handle(OwnMeasurement(t, t, rows[ci][t_ms]))
+        node.handle(WandSighting(t, t, rows[ci][t_ms]))
         node.handle(_msg(t + 0.005, k, wire.Measurement(k, t_ms, tuple(rows[ck][t_ms].ravel()))))
     kept = [t for t in shared if t not in set(short)]
-    assert node.pairs[k].t_ms == kept  # fewer than the set's capacity: nothing evicted
+    assert node.pairs.state.sets[k].t_ms == kept  # fewer than the set's capacity: nothing evicted
     assert node.counters["short_wand_frames"] == len(short)
     with pytest.raises(ConfigError, match="min_wand_px"):
-        NodeConfig(min_wand_px=-1.0)
+        NodeConfig.build(**{"pairs.min_wand_px": -1.0})
 
 
 def test_local_calibration_from_measurement_events_recovers_the_pair():
     sc, i, k, rows, shared = _tiny8_best_pair()
     ci, ck = sc.camera_ids[i], sc.camera_ids[k]
-    node = make_node(i, sc.intrinsics[ci], NodeConfig(wand_length_m=sc.wand_length_m), np.random.default_rng(0))
+    node = make_node(i, sc.intrinsics[ci], NodeConfig.build(wand_length_m=sc.wand_length_m), np.random.default_rng(0))
     node.handle(_msg(0.0, k, wire.IntrinsicsMsg.from_camera(k, sc.intrinsics[ck])))
     sent_pairs = []
     for t_ms in shared:
         t = t_ms / 1000.0
-        node.handle(OwnMeasurement(t, t, rows[ci][t_ms]))
+        node.handle(WandSighting(t, t, rows[ci][t_ms]))
         out = node.handle(_msg(t + 0.005, k, wire.Measurement(k, t_ms, tuple(rows[ck][t_ms].ravel()))))
         out += node.handle(Tick(t + 0.01))
         sent_pairs += _sent(out, wire.PairEstimateMsg)
     T_true = se3.inverse(sc.T_world_cam[ci]) @ sc.T_world_cam[ck]
-    e = node.edges[k]
+    e = node.edges.get(k)
     dt, dr = se3.distance(e.T_i_k, T_true)
     assert dt < 0.05 and np.degrees(dr) < 0.3, (dt, np.degrees(dr), e.n_frames)
     assert fusion.mahalanobis2(e.T_i_k, T_true, e.cov) < 30.0  # covariance within reason (6 dof)
     assert sent_pairs and sent_pairs[-1].peer == k
     # bounded memory: the pair set and the multi-view set never exceed their capacities, the windows and the
     # pending captures only hold the last second
-    assert len(node.pairs[k]) <= node.config.pair_capacity
-    assert len(node.local) <= node.config.local_capacity
-    assert node.memory_bytes() <= (2 * node.config.pair_capacity + 2 * node.config.local_capacity + 4 * 10) * 16
+    cfg = node.config
+    assert len(node.pairs.state.sets[k]) <= cfg.pairs.capacity
+    assert len(node.frames.local) <= cfg.frames.capacity
+    assert node.memory_bytes() <= (2 * cfg.pairs.capacity + 2 * cfg.frames.capacity + 4 * 10) * 16
 
 
-def test_a_pair_fit_with_a_singular_covariance_is_refused_not_fatal(monkeypatch):
-    """A degenerate two-view fit can return a covariance that is singular; the node counts it and keeps no
-    edge from it (before session 8 it raised in the prior's fold, and a daemon died)."""
+def test_a_pair_fit_with_a_singular_covariance_is_refused_not_fatal():
+    """A degenerate two-view fit can return a covariance that is singular; the edge estimator counts it and keeps
+    no edge from it (folding evicted frames at it would invert it)."""
     import dataclasses
 
-    import camnet.calib.twoview as twoview
+    from camnet.calib.twoview import estimate_pair
+    from camnet.node.base import Counters
+    from camnet.node.pairs import EdgeEstimator
 
-    real = twoview.estimate_pair
-    monkeypatch.setattr(twoview, "estimate_pair", lambda *a, **kw: dataclasses.replace(real(*a, **kw),
-                                                                                       cov=np.zeros((6, 6))))
     sc, i, k, rows, shared = _tiny8_best_pair()
     ci, ck = sc.camera_ids[i], sc.camera_ids[k]
-    node = make_node(i, sc.intrinsics[ci], NodeConfig(wand_length_m=sc.wand_length_m), np.random.default_rng(0))
-    node.handle(_msg(0.0, k, wire.IntrinsicsMsg.from_camera(k, sc.intrinsics[ck])))
-    for t_ms in shared:
-        t = t_ms / 1000.0
-        node.handle(OwnMeasurement(t, t, rows[ci][t_ms]))
-        node.handle(_msg(t + 0.005, k, wire.Measurement(k, t_ms, tuple(rows[ck][t_ms].ravel()))))
-        node.handle(Tick(t + 0.01))
-    assert node.counters["pair_singular_covariance"] >= 1
-    assert k not in node.edges and "pair_estimates" not in node.counters
+    counters = Counters()
+    pairs = EdgeEstimator(sc.intrinsics[ci], NodeConfig.build(wand_length_m=sc.wand_length_m),
+                          np.random.default_rng(0), counters,
+                          fit=lambda *a, **kw: dataclasses.replace(estimate_pair(*a, **kw), cov=np.zeros((6, 6))))
+    made = [pairs.add(k, t_ms, rows[ci][t_ms], rows[ck][t_ms], sc.intrinsics[ck], lambda _: None) for t_ms in shared]
+    assert counters["pair_singular_covariance"] >= 1
+    assert all(m is None for m in made) and "pair_estimates" not in counters
 
 
 @pytest.mark.parametrize("peer", [0, 5])
@@ -285,7 +248,7 @@ def test_a_measurement_from_a_camera_without_intrinsics_asks_for_them(peer):
     """Announcements at start-up can be lost (a daemon starts before its neighbours subscribe): a node that hears a
     neighbour whose intrinsics it lacks asks for them, lower and higher IDs alike (the lower ones' frames feed the
     multi-view set), at most every 2 s."""
-    node = make_node(2, CAM, NodeConfig(), np.random.default_rng(0))
+    node = _node(2)
     node.handle(Tick(0.0))  # the start-up announcement
     asked = []
     for j, t in enumerate((1.0, 1.5, 3.5)):
@@ -294,32 +257,34 @@ def test_a_measurement_from_a_camera_without_intrinsics_asks_for_them(peer):
     assert asked == [[peer], [], [peer]]
 
 
-def test_the_node_says_whose_measurements_it_needs():
-    """The daemon subscribes per peer to what the node `wants`: with the multi-view frames (resection,
-    neighbourhood adjustment) a p2p node needs every neighbour's measurements; with two-view edges only, only
-    those of higher IDs (it owns those edges); estimates from everyone."""
-    from camnet.daemon import _measurement_needed_from
+def test_the_node_says_whose_sightings_it_needs():
+    """The daemon subscribes per peer to what the node `wants`: a p2p node's multi-view frames need every
+    neighbour's sightings; under a radio budget it keeps only those of higher ids (it estimates those edges); with
+    its receivers off by the budget, nothing but what keeps it in its protocols."""
+    from camnet.brain import RadioBudget
 
-    full = make_node(3, CAM, NodeConfig(), np.random.default_rng(0))
-    pairs_only = make_node(3, CAM, NodeConfig(resection=False, nbhd_ba=False, local_ba=False), np.random.default_rng(0))
-    assert [_measurement_needed_from(full, p) for p in (1, 5)] == [True, True]
-    assert [_measurement_needed_from(pairs_only, p) for p in (1, 5)] == [False, True]
-    assert full.wants(1, "e") and pairs_only.wants(1, "e")
+    node = _node(3)
+    assert [node.wants(p, "m") for p in (1, 5)] == [True, True] and node.wants(1, "e")
+    node.handle(RadioBudget(1.0, limited=True, headroom=0.8))
+    assert [node.wants(p, "m") for p in (1, 5)] == [False, True] and node.wants(1, "e")
+    node.handle(RadioBudget(2.0, limited=True, headroom=0.1, receivers_on=False))
+    assert not any(node.wants(1, ch) for ch in ("m", "e", "c"))
 
 
 def test_windows_expire_by_capture_time_so_late_frames_still_pair():
     """A loaded body (six daemons and a simulator on two cores) hands frames to the node seconds after capture:
     the match windows and the multi-view frames go by capture time, so nothing is lost to the lag."""
     lag_s = 3.0
-    node = make_node(1, CAM, NodeConfig(), np.random.default_rng(0))
+    node = _node(1)
     node.handle(_msg(0.0, 4, wire.IntrinsicsMsg.from_camera(4, CAM)))
     for j in range(30):
         t = 1.0 + 0.1 * j
         uv = (100.0 + j, 100.0, 140.0 + j, 110.0)
-        node.handle(OwnMeasurement(t + lag_s, t, np.array(uv).reshape(2, 2)))
+        node.handle(WandSighting(t + lag_s, t, np.array(uv).reshape(2, 2)))
         node.handle(_msg(t + lag_s + 0.005, 4, wire.Measurement(4, round(t * 1000), uv)))
         node.handle(Tick(t + lag_s + 0.01))
     node.handle(Tick(10.0))
-    assert len(node.pairs[4]) == 30
-    assert len(node.local) == 19  # all but the captures within the match window of the latest (2.9–3.9 s)
-    assert len(node.own) == 0 or max(node.own.by_t) >= 3000  # old own measurements expired
+    assert len(node.pairs.state.sets[4]) == 30
+    assert len(node.frames.local) == 19  # all but the captures within the match window of the latest (2.9–3.9 s)
+    own = node.windows.state.own
+    assert len(own) == 0 or max(own.by_t) >= 3000  # old own sightings expired

@@ -11,6 +11,7 @@ import math
 import pytest
 from typer.testing import CliRunner
 
+from camnet.node.pose import FACTORS
 from camnet.sim.network import RunOptions, dataset_from_scenario, run_network
 from camnet.transport.memory import RadioConfig
 
@@ -26,9 +27,10 @@ def ds():
 def runs(ds):
     radio = RadioConfig(range_m=RANGE_M)
     out = {a: run_network(ds, RunOptions(approach=a, radio=radio)) for a in ("cluster", "p2p", "offline")}
-    # the paper's cluster approach: the heads' edges and the pose graph, without belief propagation
-    out["cluster_pose_graph"] = run_network(ds, RunOptions(approach="cluster", radio=radio,
-                                                           node={"cluster_gbp": False}))
+    # the paper's data paths: the heads' edges and the pose graph, and p2p's, without the factor solve
+    off = {"factors.enabled": False}
+    out["cluster_pose_graph"] = run_network(ds, RunOptions(approach="cluster", radio=radio, node=off))
+    out["p2p_pose_graph"] = run_network(ds, RunOptions(approach="p2p", radio=radio, node=off))
     return out
 
 
@@ -41,10 +43,10 @@ def test_cluster_accuracy_close_to_p2p(runs):
 
 
 def test_cluster_receives_far_fewer_bits_than_p2p(runs):
-    """The paper's data path within 40 % of p2p's bits received (tiny8: 38.8 %); the factors' solve adds only
-    unicast factor, pose and Chebyshev messages, each heard by its addressee even with its receiver off (tiny8:
-    3.7 % of p2p's bits; on cube50 the whole default is 37.1–37.5 %, docs/cluster_calibration.md)."""
-    c, p = runs["cluster"].summary, runs["p2p"].summary
+    """The paper's data path within 40 % of p2p's bits received (both without the factor solve; tiny8: 38.8 %);
+    the factor solve adds only unicast factor, pose and Chebyshev messages, each heard by its addressee even with
+    its receiver off (tiny8: 3.7 % of p2p's bits; cube50: docs/results.md)."""
+    c, p = runs["cluster"].summary, runs["p2p_pose_graph"].summary
     assert runs["cluster_pose_graph"].summary["bits_received"] <= 0.4 * p["bits_received"]
     gbp_bits = c["bits_received_by_kind"]["factor"]
     assert gbp_bits == c["bits_sent_by_kind"]["factor"] > 0  # unicasts: every one heard, by one node
@@ -60,33 +62,30 @@ def test_cluster_receives_far_fewer_bits_than_p2p(runs):
 
 @pytest.fixture(scope="module")
 def long_runs():
-    """tiny8 for 360 s: the bounded stores have mostly filled, and belief propagation has had six epochs."""
+    """tiny8 for 360 s: the bounded stores have mostly filled, and the factor solve has had six epochs."""
     ds = dataset_from_scenario("tiny8", 0, {"wand.duration_s": 360.0})
     return {a: run_network(ds, RunOptions(approach=a, radio=RadioConfig(range_m=RANGE_M)))
             for a in ("cluster", "offline")}
 
 
 def test_cluster_memory_below_half_of_distributed_offline(long_runs):
-    """Compared once the cluster's bounded stores (1000 multi-view frames at a head, the factors' solve's state)
-    have mostly filled: offline's grows with the run. tiny8, 360 s: 47.7 against 101.1 KB (session 7: 47.4); at
-    240 s (session 7) 36.2 against 67.1 (29.6 without the solve's state); cube50 at 600 s: ≤ 37 %
-    (docs/cluster_calibration.md)."""
+    """Compared once the cluster's bounded stores (1000 multi-view frames at a head, the factor solve's state)
+    have mostly filled: offline's grows with the run. tiny8, 360 s: 47.7 against 101.1 KB; cube50: docs/results.md."""
     mem = {a: r.summary["max_peak_memory_bytes"] for a, r in long_runs.items()}
     assert mem["cluster"] <= 0.5 * mem["offline"], mem
 
 
-def test_belief_propagation_takes_over_in_the_cluster_approach(long_runs):
+def test_the_factor_solve_takes_over_in_the_cluster_approach(long_runs):
     """The heads' factors and the members' poses exchange unicasts, heard with the members' receivers off; no
-    census is sent (a head's frames are its own). By 360 s every non-reference pose is the factors' solve's,
-    within 2 cm and 0.3° of the truth (measured with the default `alternate` solver 4.6 mm / 0.061°, with
-    session 7's belief propagation 7.5 mm / 0.098°; without the factors 15.3 mm / 0.145°)."""
+    census is sent (a head's frames are its own). By 360 s every non-reference pose is the factor solve's, within
+    2 cm and 0.3° of the truth (measured 4.6 mm / 0.061°; without the factors 15.3 mm / 0.145°)."""
     r = long_runs["cluster"]
     s = r.summary
     assert "census" not in s["bits_sent_by_kind"]
     assert s["bits_received_by_kind"]["factor"] == s["bits_sent_by_kind"]["factor"] > 0
     assert s["bits_unheard_receiver_off"] > 0
     ref = min(r.nodes)
-    assert all(n.gbp_ok for i, n in r.nodes.items() if i != ref)
+    assert all(n.pose.state.source == FACTORS for i, n in r.nodes.items() if i != ref)
     assert s["cameras_calibrated"] == len(r.nodes)
     assert s["translation_rmse_m"] < 0.02 and s["rotation_rmse_deg"] < 0.3
 
@@ -133,26 +132,3 @@ def test_cli_runs_cluster_faithful_and_writes_the_figures(tmp_path):
     bad = CliRunner().invoke(app, ["sim", "run", "--scenario", "cube50x2", "--approach", "p2p", "--steps", "5",
                                    "--out", str(tmp_path / "bad"), "--no-progress"])
     assert bad.exit_code != 0 and "does not tell wands apart" in str(bad.exception or bad.output)
-
-
-def test_radio_receiver_filter_keeps_unheard_frames_out_of_the_received_bits():
-    import numpy as np
-
-    from camnet.transport.memory import SimRadio
-
-    pos = {0: np.zeros(3), 1: np.array([1.0, 0, 0]), 2: np.array([2.0, 0, 0])}
-    radio = SimRadio(pos, RadioConfig(range_m=5.0, jitter_s=0.0), np.random.default_rng(0))
-    asked = []
-
-    def off_but_unicast(src, kind, unicast):
-        asked.append((src, kind, unicast))
-        return unicast
-
-    radio.set_receiver_filter(2, off_but_unicast)
-    radio.broadcast(0, b"x" * 10, 0.0, "global_pose")
-    radio.unicast(0, 2, b"y" * 4, 0.0, "pair_estimate")
-    got = radio.deliver_until(1.0)
-    assert sorted((d.dst, d.payload[:1]) for d in got) == [(1, b"x"), (2, b"y")]
-    assert asked == [(0, "global_pose", False), (0, "pair_estimate", True)]
-    assert radio.stats[2].bits_received == 32 and radio.unheard_bits[2] == 80
-    assert radio.stats[1].by_kind_bits_received == {"global_pose": 80}

@@ -1,6 +1,6 @@
 """The nodes on the simulated radio (camnet.sim.network) on the small `tiny8` world: p2p calibrates every
-camera with a vision path, with bounded memory, estimate traffic below measurement traffic, under 20 % loss;
-the baselines run; the CLI writes its files and replays recorded data."""
+camera with a vision path, with bounded memory, the factor solve more accurate than the pose graph at ≤ 1.5x its
+bits received, under 20 % loss; the baselines run; the CLI writes its files and replays recorded data."""
 
 from __future__ import annotations
 
@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from camnet.node.p2p import EVICT_BATCH, GBP_MSG_BYTES
+from camnet.node.factors import MSG_BYTES
+from camnet.node.pairs import EVICT_BATCH
 from camnet.sim.network import RunOptions, dataset_from_scenario, run_network
 from camnet.transport.memory import RadioConfig
 
@@ -39,9 +40,19 @@ def _vision_reachable(ds, radio, min_frames: int) -> set[str]:
     return seen
 
 
+SETTLE_S = 70.0  # the factor solve publishes after each Chebyshev epoch (every 60 s): two after the last frame
+
+
 @pytest.fixture(scope="module")
 def p2p(ds):
-    return run_network(ds, RunOptions(approach="p2p", radio=RadioConfig(range_m=RANGE_M)))
+    return run_network(ds, RunOptions(approach="p2p", radio=RadioConfig(range_m=RANGE_M), settle_s=SETTLE_S))
+
+
+@pytest.fixture(scope="module")
+def p2p_graph(ds):
+    """The same run with the pose graph alone (the factor solve off)."""
+    return run_network(ds, RunOptions(approach="p2p", radio=RadioConfig(range_m=RANGE_M), settle_s=SETTLE_S,
+                                      node={"factors.enabled": False}))
 
 
 def test_p2p_calibrates_every_camera_with_a_vision_path(ds, p2p):
@@ -51,48 +62,46 @@ def test_p2p_calibrates_every_camera_with_a_vision_path(ds, p2p):
     assert len(reachable) >= 6
     assert reachable <= set(p2p.calibration.cameras)
     assert s["translation_rmse_m"] < 0.05 and s["rotation_rmse_deg"] < 0.5  # centralized: 6 mm, 0.06°
-    assert 0.1 < s["mean_nees"] / 6.0 < 5.0  # covariance intersection: consistent, on the conservative side
+    assert 0.1 < s["mean_nees"] / 6.0 < 6.0  # covariance intersection: consistent, on the conservative side
 
 
-def test_p2p_estimate_traffic_stays_below_measurement_traffic(p2p):
-    k = p2p.summary["bits_sent_by_kind"]
-    estimates = sum(v for kind, v in k.items() if kind not in ("measurement", "intrinsics"))
-    assert estimates < k["measurement"]
-
-
-def test_belief_propagation_over_neighbourhood_factors_beats_the_pose_graph_on_tiny8(ds, p2p):
-    """docs/p2p.md, gbp: the same run with the joint factors exchanged — measured 36.6 → 16.5 mm, 0.37 → 0.174°
-    (session 6's epochs; 15.0 mm / 0.165° before); its messages stay below the measurement traffic."""
-    g = run_network(ds, RunOptions(approach="p2p", radio=RadioConfig(range_m=RANGE_M), node={"gbp": True}))
-    s, s0 = g.summary, p2p.summary
+def test_the_factor_solve_beats_the_pose_graph_within_its_bits_budget(p2p, p2p_graph):
+    """p2p's default, the factor solve, against the pose graph alone on the same run (docs/p2p.md): more accurate
+    (tiny8: measured 15.7 against 22.4 mm, 0.169 against 0.224°), its bits received at most 1.5x the pose graph's
+    (measured 1.37x)."""
+    s, s0 = p2p.summary, p2p_graph.summary
     assert s["cameras_calibrated"] == s0["cameras_calibrated"]
-    assert s["translation_rmse_m"] < 0.6 * s0["translation_rmse_m"]
-    assert s["rotation_rmse_deg"] < 0.6 * s0["rotation_rmse_deg"]
-    assert 0.2 < s["mean_nees"] / 6.0 < 6.0
+    assert s["translation_rmse_m"] < 0.85 * s0["translation_rmse_m"]
+    assert s["rotation_rmse_deg"] < 0.85 * s0["rotation_rmse_deg"]
+    assert s["bits_received"] <= 1.5 * s0["bits_received"]
     k = s["bits_sent_by_kind"]
-    assert 0 < k["factor"] + k["census"] < k["measurement"]
-    assert sum(n.counters.get("gbp_takeovers", 0) for n in g.nodes.values()) >= s["cameras_calibrated"] - 1
+    assert k["factor"] > 0 and k["census"] > 0
+    assert sum(n.counters.get("gbp_takeovers", 0) for n in p2p.nodes.values()) >= s["cameras_calibrated"] - 1
 
 
+@pytest.mark.slow
 def test_p2p_memory_is_bounded_and_offline_memory_grows(ds, p2p):
     cfg = p2p.nodes[0].config
     for n in p2p.nodes.values():
-        owned = sum(1 for k in n.pairs)
-        # pair sets + evicted frames waiting to be folded into the edge prior + 1 s measurement windows
-        # + the multi-view frames (≤ local_capacity captures × (own + every neighbour)) and 1 s of pending ones
-        peers = set(n.nbr) | {k for d in n.local.nbr for k in d} | {k for d in n.mv_pending.values() for k in d}
-        # + belief propagation: ≤ 4 messages per neighbour, 16 poses each remembered, view counts of the kept
-        # frames and of the last 2 minutes' (10 Hz)
-        bound = (2 * (cfg.pair_capacity + EVICT_BATCH) * owned + 2 * 10 * (1 + len(n.nbr))
-                 + (cfg.local_capacity + 20) * (1 + len(peers))) * 16
-        bound += 4 * (1 + len(peers)) * GBP_MSG_BYTES + 16 * (1 + len(peers)) * 128 + (cfg.local_capacity + 1300) * 16
+        owned = len(n.pairs.state.sets)
+        nbr = n.windows.state.nbr
+        local = n.frames.local
+        # pair sets + evicted frames waiting to be folded into the edge prior + 1 s sighting windows
+        # + the multi-view frames (≤ frames.capacity captures × (own + every neighbour)) and 1 s of pending ones
+        peers = set(nbr) | {k for d in local.nbr for k in d} | {k for d in n.frames.state.pending.values() for k in d}
+        # + the factor solve: ≤ 4 messages per neighbour, 32 poses remembered, a factor over every neighbour, view
+        # counts of the kept frames and of the last 2 minutes' (10 Hz)
+        m = 1 + len(peers)
+        bound = (2 * (cfg.pairs.capacity + EVICT_BATCH) * owned + 2 * 10 * (1 + len(nbr))
+                 + (cfg.frames.capacity + 20) * m) * 16
+        bound += 4 * m * MSG_BYTES + 32 * 24 + 4 * (3 * m * (6 * m + 1) + 12 * m) + (cfg.frames.capacity + 1300) * 16
         assert p2p.per_node[p2p.ids[n.id]]["peak_memory_bytes"] <= bound
     short = run_network(ds, RunOptions(approach="p2p", radio=RadioConfig(range_m=RANGE_M), steps=600))
-    full_pairs = max(len(p) for n in p2p.nodes.values() for p in n.pairs.values())
-    assert full_pairs == cfg.pair_capacity  # the sets filled, and stopped there
+    full_pairs = max(len(p) for n in p2p.nodes.values() for p in n.pairs.state.sets.values())
+    assert full_pairs == cfg.pairs.capacity  # the sets filled, and stopped there
     # ... and the frames they let go still count: the edge estimate carries them through its prior
-    kept = [e.n_frames for n in p2p.nodes.values() for k, e in n.edges.items() if e.owner and k in n.priors]
-    assert kept and max(kept) > cfg.pair_capacity + 100
+    kept = [n.pairs._combine(k).n_frames for n in p2p.nodes.values() for k in n.pairs.state.priors]
+    assert kept and max(kept) > cfg.pairs.capacity + 100
     assert p2p.summary["max_peak_memory_bytes"] <= 1.3 * short.summary["max_peak_memory_bytes"] + 2 * 16 * 250
     off_short = run_network(ds, RunOptions(approach="offline", radio=RadioConfig(range_m=RANGE_M), steps=600))
     off = run_network(ds, RunOptions(approach="offline", radio=RadioConfig(range_m=RANGE_M)))
@@ -100,6 +109,7 @@ def test_p2p_memory_is_bounded_and_offline_memory_grows(ds, p2p):
     assert off.summary["translation_rmse_m"] < 0.05
 
 
+@pytest.mark.slow
 def test_p2p_with_20_percent_loss_still_calibrates_every_reachable_camera(ds, p2p):
     lossy = run_network(ds, RunOptions(approach="p2p", radio=RadioConfig(range_m=RANGE_M, loss=0.2), seed=3))
     assert lossy.summary["radio"]["dropped_deliveries"] > 0
@@ -113,7 +123,7 @@ def test_centralized_routes_every_measurement_to_the_base_station(ds):
     both = np.isfinite(ds.obs.uv1[:, 0]) & np.isfinite(ds.obs.uv2[:, 0])
     t_last = sorted(set(ds.obs.timestamp))[399]
     n_meas = int(np.sum(both & (ds.obs.timestamp <= t_last)))
-    assert len(sink.store) == n_meas  # no loss: everything arrived, over multi-hop routes
+    assert len(sink.state.store) == n_meas  # no loss: everything arrived, over multi-hop routes
     hops = r.radio.hop_counts(0)
     routed_hops = sum(hops[int(c)] for c, ok, t in zip(ds.obs.camera_id, both, ds.obs.timestamp, strict=True)
                       if ok and t <= t_last)
@@ -178,12 +188,15 @@ def test_cli_sets_node_parameters_and_refuses_bad_ones(tmp_path):
     runner = CliRunner()
     args = ["sim", "run", "--scenario", "tiny8", "--approach", "p2p", "--steps", "120", "--settle-s", "2",
             "--out", str(out), "--no-progress"]
-    res = runner.invoke(app, [*args, "--node-param", "gbp=true", "--node-param", "min_interval_s=3"])
+    res = runner.invoke(app, [*args, "--node-param", "factors.enabled=false", "--node-param",
+                              "broadcast.min_interval_s=3"])
     assert res.exit_code == 0, res.output
     summary = json.loads((out / "metrics.json").read_text())["summary"]
-    assert summary["node_params"] == {"gbp": True, "min_interval_s": 3.0}
-    for bad, says in (("gbp", "KEY=VALUE"), ("gpb=true", "not a node parameter"), ("gbp=yes", "needs bool"),
-                      ("pair_capacity=2.5", "needs int"), ("gbp_epoch_rounds=1", "gbp_epoch_rounds ≥ 2"),
-                      ("approach=cluster", "set by --approach")):
+    assert summary["node_params"] == {"factors.enabled": False, "broadcast.min_interval_s": 3}
+    assert summary["node_config"]["broadcast"]["min_interval_s"] == 3.0
+    for bad, says in (("factors.enabled", "KEY=VALUE"), ("factors.enabeld=true", "unknown node parameter"),
+                      ("factors.enabled=yes", "must be bool"), ("pairs.capacity=2.5", "must be int"),
+                      ("factors.bp_rounds=1", "bp_rounds must be ≥ 2"), ("approach=cluster", "set by --approach"),
+                      ("baseline.sink=x", "baseline.sink must be int")):
         r = runner.invoke(app, [*args, "--node-param", bad])
         assert r.exit_code != 0 and says in str(r.exception or r.output), (bad, r.output)

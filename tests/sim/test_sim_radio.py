@@ -25,8 +25,10 @@ def test_bits_and_heinzelman_energy():
     r = _radio(latency_s=0.0, jitter_s=0.0)
     payload = bytes(100)
     r.broadcast(0, payload, 0.0, "x")
-    got = r.deliver_until(0.0)
+    got = r.due_until(0.0)
     assert sorted(d.dst for d in got) == [1, 3]
+    for d in got:
+        r.heard(d)
     c = r.config
     assert r.stats[0].bits_sent == 800 and r.stats[0].by_kind_bits_sent == {"x": 800}
     # broadcast at the power that reaches the range: E_elec k + eps_amp k R²
@@ -44,7 +46,7 @@ def test_loss_and_jitter_are_seeded_and_reorder():
                      np.random.default_rng(seed))
         for n in range(2000):
             r.broadcast(0, n.to_bytes(2, "little"), n * 0.001)
-        return [int.from_bytes(d.payload, "little") for d in r.deliver_until(100.0)], r.dropped
+        return [int.from_bytes(d.payload, "little") for d in r.due_until(100.0)], r.dropped
 
     a, dropped = run(5)
     assert run(5) == (a, dropped)
@@ -53,15 +55,29 @@ def test_loss_and_jitter_are_seeded_and_reorder():
 
 
 def test_memory_transport_implements_the_interface():
+    """What a node sends waits in its transport's outbox for the simulator, with the time it was sent; a delivery
+    the simulator hands it is received, unless it is a broadcast on a channel the node does not want (its
+    receiver off for it: not heard, not counted); unicasts are always heard."""
     r = _radio(latency_s=0.01, jitter_s=0.0)
-    t0, t1 = MemoryTransport(r, 0), MemoryTransport(r, 1)
+    t0, t1 = MemoryTransport(0, r.neighbours(0)), MemoryTransport(1, r.neighbours(1))
     t0.set_time(2.0)
-    t0.broadcast(b"hello", kind="m")
-    for d in r.deliver_until(3.0):
-        (t1 if d.dst == 1 else MemoryTransport(r, d.dst)).deliver(d)
+    t0.broadcast(b"hello", kind="m", channel="m")
+    t0.unicast(1, b"you", kind="pair_estimate")
+    with pytest.raises(ConfigError, match="not within radio range"):
+        t0.unicast(2, b"far")
+    sent = t0.take_outbox()
+    assert [(t, type(o).__name__) for t, o in sent] == [(2.0, "Broadcast"), (2.0, "Unicast")] and not t0.take_outbox()
+    r.broadcast(0, b"hello", 2.0, "m", "m")
+    r.unicast(0, 1, b"you", 2.0, "pair_estimate")
+    t1.set_interest(lambda peer, ch: ch != "m")
+    for d in r.due_until(3.0):
+        if d.dst == 1:
+            r.heard(d, t1.deliver(d.src, d.payload, d.t_rx_s, d.channel))
     (rx,) = t1.receive()
-    assert (rx.src, rx.payload, rx.t_rx_s) == (0, b"hello", pytest.approx(2.01))
+    assert (rx.src, rx.payload, rx.t_rx_s) == (0, b"you", pytest.approx(2.01))
     assert t1.receive() == [] and t0.neighbours() == {1, 3}
+    assert r.stats[1].bits_received == 8 * 3 and r.unheard_bits[1] == 8 * 5
+    assert sorted(t0.presence_changes()) == [(True, 1), (True, 3)] and t0.presence_changes() == []
 
 
 def test_radio_config_file_and_errors(tmp_path):

@@ -1,23 +1,24 @@
-"""The cluster-based calibration node (camnet.node.cluster_calib) driven by events: two cameras of the tiny8 world
-form a cluster, the member's tuples reach the head only, the head calibrates the edge when it loses the wand and
-the member adopts it; receivers of members are off; two wands are never mixed; snapshots round-trip."""
+"""The cluster-based calibration node (camnet.node.cluster) driven by events: two cameras of the tiny8 world form a
+cluster, the member's tuples reach the head only, the head calibrates the edge when it loses the wand and the
+member adopts it; receivers of members are off; two wands are never mixed; snapshots round-trip."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from camnet import wire
+from camnet import state, wire
+from camnet.brain import Broadcast, MessageReceived, NeighbourUp, RadioBudget, Tick, Unicast
 from camnet.errors import WireError
 from camnet.geometry import se3, so3
-from camnet.node.cluster_calib import ClusterMeasurement, ClusterNode, MemberEdgeMsg, PairFramesMsg
+from camnet.node import make_node, restore_node
+from camnet.node.base import WandSighting
+from camnet.node.cluster import ClusterNode
 from camnet.node.cluster_messages import HeadAnnounce, JoinAck
 from camnet.node.clustering import State
 from camnet.node.config import NodeConfig
-from camnet.node.events import MessageReceived, NeighbourUp, OwnMeasurement, Tick
-from camnet.node.node import Node, make_node
-from camnet.node.outputs import Broadcast, Unicast
 from camnet.sim.network import dataset_from_scenario
+from camnet.wire import ClusterMeasurement, MemberEdgeMsg, PairFramesMsg
 
 A, B = 1, 7  # tiny8 cameras 1 and 7 share ~300 frames with both LEDs in 60 s
 
@@ -27,13 +28,14 @@ def ds():
     return dataset_from_scenario("tiny8", 0, {"wand.duration_s": 60.0})
 
 
-def _nodes(ds, approach="cluster", ids=(A, B), **kw):
-    cfg = NodeConfig(approach=approach, wand_length_m=ds.wand_length_m, **kw)
+def _nodes(ds, ids=(A, B), **kw):
+    cfg = NodeConfig.build("cluster", wand_length_m=ds.wand_length_m, **kw)
     return {i: make_node(i, ds.intrinsics[str(i)], cfg, np.random.default_rng([5, i])) for i in ids}
 
 
 class Wire:
-    """Instant delivery between a few nodes, through each receiver's `listens` (as the simulated radio)."""
+    """Instant delivery between a few nodes, a broadcast only to receivers that want its channel (as the
+    simulated radio)."""
 
     def __init__(self, nodes):
         self.nodes = nodes
@@ -47,7 +49,7 @@ class Wire:
             dsts = [o.dst] if isinstance(o, Unicast) else [d for d in self.nodes if d != s]
             for d in dsts:
                 n = self.nodes[d]
-                if not n.listens(s, o.kind, isinstance(o, Unicast)):
+                if isinstance(o, Broadcast) and not n.wants(s, o.channel):
                     self.unheard[d] += 1
                     continue
                 self.received_by[d].append((s, o.kind))
@@ -72,7 +74,7 @@ def _run_frames(ds, net, t_end_s, step_s=0.05, target_of=lambda cam: 0, obs=None
                 net.event(i, Tick(t))
         i = int(o.camera_id[r])
         uv = np.stack([o.uv1[r], o.uv2[r]])
-        net.event(i, OwnMeasurement(float(o.timestamp[r]), float(o.timestamp[r]), uv, target_of(i)))
+        net.event(i, WandSighting(float(o.timestamp[r]), float(o.timestamp[r]), uv, target_of(i)))
     return t
 
 
@@ -91,7 +93,7 @@ def test_head_calibrates_its_member_on_leaving_and_the_member_adopts_it(ds):
     assert heads, "a cluster formed and its head left it"
     t = _settle(net, t, 3.0)  # the wand is gone: the last head loses it, hands off or dissolves
     for n in net.nodes.values():
-        assert n.proto.state(0) is State.IDLE
+        assert n.collection.proto.state(0) is State.IDLE
     # only heads store pairs, and the measurement tuples went by unicast to the head, never broadcast
     sent_meas = [k for i in net.nodes for (_, k) in net.received_by[i] if k in ("measurement",)]
     assert sent_meas == []
@@ -99,39 +101,40 @@ def test_head_calibrates_its_member_on_leaving_and_the_member_adopts_it(ds):
     T_true = se3.inverse(ds.truth.cameras[str(A)].T_world_camera) @ ds.truth.cameras[str(B)].T_world_camera
     a, b = net.nodes[A], net.nodes[B]
     assert B in a.edges and A in b.edges
-    for T_est in (a.edges[B].T_i_k, se3.inverse(b.edges[A].T_i_k)):
+    for T_est in (a.edges.get(B).T_i_k, se3.inverse(b.edges.get(A).T_i_k)):
         assert np.linalg.norm(T_est[:3, 3] - T_true[:3, 3]) < 0.03  # m, for a 2.5 m baseline, 0.5 px noise
         assert np.degrees(np.linalg.norm(so3.log(T_est[:3, :3] @ T_true[:3, :3].T))) < 0.3
     # one owner per correspondence set: the frames in A's set and in B's set are disjoint
-    ta = set(a.pairs[B].t_ms) if B in a.pairs else set()
-    tb = set(b.pairs[A].t_ms) if A in b.pairs else set()
+    sa, sb = a.pairs.state.sets, b.pairs.state.sets
+    ta = set(sa[B].t_ms) if B in sa else set()
+    tb = set(sb[A].t_ms) if A in sb else set()
     assert not ta & tb
     assert len(ta) + len(tb) >= 40
-    if A not in b.own_edges:  # B (the higher ID) could not estimate from its frames: they moved to A
+    if b.edges.own(A) is None:  # B (the higher id) could not estimate from its frames: they moved to A
         assert b.counters.get("pair_frames_moved", 0) == a.counters.get("pair_frames_adopted", 0)
     # what an end sends is its own estimate only (fused estimates would count the other end's frames twice)
     for n, k in ((a, B), (b, A)):
-        if k in n.own_edges and k in n.peer_edges:
-            assert n.edges[k].n_frames == n.own_edges[k].n_frames + n.peer_edges[k].n_frames
+        own, peer = n.edges.own(k), n.edges.state.peer.get(k)
+        if own is not None and peer is not None:
+            assert n.edges.get(k).n_frames == own.n_frames + peer.n_frames
 
 
 def test_a_member_hears_only_its_head_and_unicasts(ds):
     n = _nodes(ds, ids=(3,))[3]
     n.handle(NeighbourUp(0.0, 5))
     n.handle(MessageReceived(0.0, 5, wire.encode(HeadAnnounce(5, 0, epoch=0, criterion=0.9, n_members=0))))
-    out = n.handle(OwnMeasurement(0.1, 0.1, np.array([[300.0, 200.0], [340.0, 220.0]]), 0))
-    assert n.proto.state(0) is State.JOINING
+    out = n.handle(WandSighting(0.1, 0.1, np.array([[300.0, 200.0], [340.0, 220.0]]), 0))
+    proto = n.collection.proto
+    assert proto.state(0) is State.JOINING
     assert any(isinstance(o, Unicast) and o.dst == 5 and o.kind == "protocol:join" for o in out)
-    assert n.listens(9, "global_pose", False)  # joining: receiver on
+    assert n.wants(9, "e")  # joining: receiver on
     n.handle(MessageReceived(0.12, 5, wire.encode(JoinAck(5, 0, dst_id=3, epoch=0))))
-    assert n.proto.state(0) is State.MEMBER
-    assert n.listens(5, "protocol:heartbeat", False)
-    assert n.listens(5, "protocol:handoff", False)
-    assert not n.listens(5, "global_pose", False)  # the head's data broadcasts: off
-    assert not n.listens(9, "protocol:heartbeat", False)  # other clusters: off
-    assert not n.listens(9, "pair_estimate", False)
-    assert n.listens(9, "pair_estimate", True)  # addressed to me
-    out = n.handle(OwnMeasurement(0.2, 0.2, np.array([[301.0, 201.0], [341.0, 221.0]]), 0))
+    assert proto.state(0) is State.MEMBER
+    assert n.wants(5, "c")  # its head's protocol broadcasts (heartbeats, handoffs)
+    assert not n.wants(5, "e")  # the head's data broadcasts: off
+    assert not n.wants(9, "c")  # other clusters: off
+    assert not n.wants(9, "e")
+    out = n.handle(WandSighting(0.2, 0.2, np.array([[301.0, 201.0], [341.0, 221.0]]), 0))
     meas = [o for o in out if o.kind == "cluster_measurement"]
     assert len(meas) == 1 and isinstance(meas[0], Unicast) and meas[0].dst == 5
     msg = wire.decode(meas[0].payload)
@@ -139,8 +142,8 @@ def test_a_member_hears_only_its_head_and_unicasts(ds):
     assert len(meas[0].payload) == 16  # no target descriptor, no LED mask: 2 bytes less than a Measurement
     assert not any(isinstance(o, Broadcast) and o.kind == "cluster_measurement" for o in out)
     # a second wand it sees and is not a member for: the receiver is on again
-    n.handle(OwnMeasurement(0.25, 0.25, np.array([[100.0, 100.0], [140.0, 120.0]]), 1))
-    assert n.proto.state(1) is State.CANDIDATE and n.listens(9, "global_pose", False)
+    n.handle(WandSighting(0.25, 0.25, np.array([[100.0, 100.0], [140.0, 120.0]]), 1))
+    assert proto.state(1) is State.CANDIDATE and n.wants(9, "e")
 
 
 def test_cluster_measurement_codec():
@@ -185,13 +188,13 @@ def test_heads_estimate_the_edges_between_their_members(ds):
     its own and the peer's. Every part is checked against the truth (χ², 99.9 %)."""
     ds = dataset_from_scenario("tiny8", 0, {"wand.duration_s": 180.0})
     # tiny8's heads hold few frames of two members at once: the thresholds are lowered to see it in 180 s
-    net = Wire(_nodes(ds, ids=(1, 5, 6, 7), local_min_frames=15, nbhd_interval_s=20.0))
+    net = Wire(_nodes(ds, ids=(1, 5, 6, 7), **{"frames.min_frames": 15, "frames.adjust_interval_s": 20.0}))
     t = _run_frames(ds, net, 180.0)
     _settle(net, t, 6.0)
     assert sum(n.counters.get("member_edges_sent", 0) for n in net.nodes.values()) >= 1
     parts = 0
     for i, n in net.nodes.items():
-        for k, by_head in n.member_edges.items():
+        for k, by_head in n.edges.state.member.items():
             T_true = se3.inverse(ds.truth.cameras[str(i)].T_world_camera) @ ds.truth.cameras[str(k)].T_world_camera
             for h, e in by_head.items():
                 assert h not in (i, k) and ("member_edge" in {kind for (s, kind) in net.received_by[i] if s == h})
@@ -199,13 +202,12 @@ def test_heads_estimate_the_edges_between_their_members(ds):
                 assert d @ np.linalg.solve(e.cov, d) < 22.46, (i, k, h)  # χ²(6) 99.9 %
                 parts += 1
             # the fused edge counts every part's frames once (own, the peer's, each head's) unless one disagreed
-            n_parts = sum(e.n_frames for e in [n.own_edges.get(k), n.peer_edges.get(k), *by_head.values()] if e)
-            assert n.edges[k].n_frames == n_parts or n.counters.get("edge_halves_disagree")
+            n_parts = sum(e.n_frames for e in [n.edges.own(k), n.edges.state.peer.get(k), *by_head.values()] if e)
+            assert n.edges.get(k).n_frames == n_parts or n.counters.get("edge_halves_disagree")
     assert parts >= 2  # both ends of at least one pair
     for n in net.nodes.values():  # the parts survive a restart
-        d = n.snapshot()
-        m = Node.restore(d)
-        assert m.snapshot() == d and set(m.member_edges) == set(n.member_edges)
+        m = restore_node(n.snapshot())
+        assert state.equal(m.state, n.state) and m.edges.fused.keys() == n.edges.fused.keys()
 
 
 def test_a_head_resects_a_member_without_an_edge_into_its_adjustment():
@@ -217,46 +219,48 @@ def test_a_head_resects_a_member_without_an_edge_into_its_adjustment():
     sc = build_scenario("tiny8", 0, {"wand.duration_s": 60.0})
     f = sc.observations()[0].wand_frames()
     head, members = 7, (1, 4, 5, 6)
-    cfg = NodeConfig(approach="cluster", wand_length_m=sc.wand_length_m)
+    cfg = NodeConfig.build("cluster", wand_length_m=sc.wand_length_m)
     node = make_node(head, sc.intrinsics[str(head)], cfg, np.random.default_rng(0))
     for k in members:
         node.handle(MessageReceived(0.0, k, wire.encode(wire.IntrinsicsMsg.from_camera(k, sc.intrinsics[str(k)]))))
     for t_ms, uv in sorted(f[str(head)].items()):
         seen = {k: f[str(k)][t_ms] for k in members if t_ms in f[str(k)]}
         if seen:
-            node.local.add(t_ms, uv, seen, node.rng)
+            node.frames.local.add(t_ms, uv, seen, node.rng)
     T_head = {k: se3.inverse(sc.T_world_cam[str(head)]) @ sc.T_world_cam[str(k)] for k in members}
     starts = {k: T_head[k] for k in members if k != 5}
-    out = node._nbhd_starts(starts)
+    cams = node.cameras.state.cameras
+    out = node.frames.resect_members(starts, set(), cams)
     assert set(out) == set(members) and node.counters.get("nbhd_resected_members") == 1
     dt, dr = se3.distance(out[5], T_head[5])
     assert dt < 0.05 and np.degrees(dr) < 0.5, (dt, np.degrees(dr))  # m, deg: 0.5 px noise, 1 m wand
     # a member whose pose the head has heard (in its reference) is left to the edges
     node.handle(MessageReceived(1.0, 5, wire.encode(wire.GlobalPoseMsg(5, head, 1, 1, T_head[5], np.eye(6) * 1e-4))))
-    assert node.nbr_pose[5].reference == node.ref == head
-    assert set(node._nbhd_starts(starts)) == set(starts)
+    assert node.pose.state.neighbours[5].reference == node.pose.reference == head
+    exclude = {k for k, g in node.pose.state.neighbours.items() if g.reference == node.pose.reference}
+    assert set(node.frames.resect_members(starts, exclude, cams)) == set(starts)
 
 
 def test_short_wands_stay_out_of_the_pair_sets(ds):
     """`min_wand_px`: a wand a few pixels long fixes its depth too poorly for a two-view fit (docs/p2p.md)."""
-    net = Wire(_nodes(ds, min_wand_px=1e4))
+    net = Wire(_nodes(ds, **{"pairs.min_wand_px": 1e4}))
     _run_frames(ds, net, 20.0)
-    assert all(not n.pairs for n in net.nodes.values())
+    assert all(not n.pairs.state.sets for n in net.nodes.values())
     assert sum(n.counters.get("short_wand_frames", 0) for n in net.nodes.values()) > 20
     net = Wire(_nodes(ds))
     _run_frames(ds, net, 20.0)
-    assert any(n.pairs for n in net.nodes.values())
+    assert any(n.pairs.state.sets for n in net.nodes.values())
 
 
 def test_frames_move_only_toward_the_lower_id(ds):
     n = _nodes(ds, ids=(3,))[3]
-    n.intr[5] = ds.intrinsics["5"]
-    n.intr[2] = ds.intrinsics["2"]
+    for k in (5, 2):
+        n.handle(MessageReceived(0.0, k, wire.encode(wire.IntrinsicsMsg.from_camera(k, ds.intrinsics[str(k)]))))
     uv = ((300.0, 200.0, 340.0, 220.0),)
     n.handle(MessageReceived(0.0, 5, wire.encode(PairFramesMsg(5, 3, (100,), uv, uv))))
-    assert len(n.pairs[5]) == 1 and n.counters["pair_frames_adopted"] == 1
-    n.handle(MessageReceived(0.1, 2, wire.encode(PairFramesMsg(2, 3, (100,), uv, uv))))  # from a lower ID
-    assert 2 not in n.pairs and n.counters["pair_frames_refused"] == 1
+    assert n.pairs.set_size(5) == 1 and n.counters["pair_frames_adopted"] == 1
+    n.handle(MessageReceived(0.1, 2, wire.encode(PairFramesMsg(2, 3, (100,), uv, uv))))  # from a lower id
+    assert n.pairs.set_size(2) is None and n.counters["pair_frames_refused"] == 1
 
 
 def test_malformed_and_spoofed_cluster_frames_are_counted_and_dropped(ds):
@@ -267,7 +271,7 @@ def test_malformed_and_spoofed_cluster_frames_are_counted_and_dropped(ds):
     spoof = wire.encode(HeadAnnounce(6, 0, epoch=0, criterion=0.9, n_members=0))  # says 6, comes from 5
     n.handle(MessageReceived(0.1, 5, spoof))
     assert n.counters["inconsistent_sender"] == 1
-    assert n.proto.targets() == []
+    assert n.collection.proto.targets() == []
 
 
 def test_two_wands_are_never_mixed(ds):
@@ -301,26 +305,27 @@ def test_two_wands_are_never_mixed(ds):
             t += 0.05
             for j in net.nodes:
                 net.event(j, Tick(t))
-        net.event(i, OwnMeasurement(ts, ts, uv, w))
+        net.event(i, WandSighting(ts, ts, uv, w))
     _settle(net, t, 3.0)
     T_true = se3.inverse(ds2.truth.cameras[str(A)].T_world_camera) @ ds2.truth.cameras[str(B)].T_world_camera
     a, b = net.nodes[A], net.nodes[B]
     assert B in a.edges
-    T_est = a.edges[B].T_i_k
+    T_est = a.edges.get(B).T_i_k
     assert np.linalg.norm(T_est[:3, 3] - T_true[:3, 3]) < 0.03
     assert np.degrees(np.linalg.norm(so3.log(T_est[:3, :3] @ T_true[:3, :3].T))) < 0.3
     assert a.counters.get("member_tuples_with_descriptor", 0) + b.counters.get("member_tuples_with_descriptor", 0) > 0
     for n in net.nodes.values():
         for t_id in (0, 1):
-            assert n.proto.state(t_id) is State.IDLE
+            assert n.collection.proto.state(t_id) is State.IDLE
     assert a.counters.get("cluster_measurement_unplaced", 0) + b.counters.get("cluster_measurement_unplaced", 0) \
         < 0.1 * len(events)
-    # the heads' multi-view frames (the neighbourhood adjustment's and belief propagation's data): every sighting
-    # of a frame is of one wand (before session 7 a wand-1 sighting could join a wand-0 frame of the same ms)
+    # the heads' multi-view frames (the neighbourhood adjustment's and the factor solve's data): every sighting of
+    # a frame is of one wand
     seen = {(round(ts * 1000), i, w): uv for ts, w, i, uv in events}
     frames = 0
     for n in net.nodes.values():
-        for t_ms, own, nbr in zip(n.local.t_ms, n.local.own, n.local.nbr, strict=True):
+        local = n.frames.local
+        for t_ms, own, nbr in zip(local.t_ms, local.own, local.nbr, strict=True):
             views = {n.id: own, **nbr}
             assert any(all((t_ms, k, w) in seen and np.abs(seen[(t_ms, k, w)] - uv).max() < 0.1
                            for k, uv in views.items()) for w in (0, 1)), (n.id, t_ms)
@@ -333,47 +338,22 @@ def test_snapshot_restore_keeps_the_calibration_state(ds):
     t = _run_frames(ds, net, 40.0)
     _settle(net, t, 3.0)
     for n in net.nodes.values():
-        d = n.snapshot()
-        m = Node.restore(d)
+        m = restore_node(n.snapshot())
         assert isinstance(m, ClusterNode)
-        assert m.snapshot() == d
-        assert set(m.own_edges) == set(n.own_edges) and set(m.peer_edges) == set(n.peer_edges)
+        assert state.equal(m.state, n.state)
         for k in n.edges:
-            assert np.allclose(m.edges[k].T_i_k, n.edges[k].T_i_k)
-        assert m.proto.targets() == []  # clustering is soft state: a restarted node rejoins as idle
+            assert np.allclose(m.edges.get(k).T_i_k, n.edges.get(k).T_i_k)
+        assert m.collection.proto.targets() == []  # clustering is soft state: a restarted node rejoins as idle
 
 
-def test_heads_adjust_their_members_poses_and_the_members_adopt_them():
-    """Four tiny8 cameras around camera 1 (the reference): heads run the local bundle adjustment of each member
-    on the multi-view frames they collected and unicast the result; the members adopt it (`local_ba`, off by
-    default: on cube50 the block-coordinate descent does not converge, docs/p2p.md)."""
-    ds = dataset_from_scenario("tiny8", 0, {"wand.duration_s": 90.0})
-    net = Wire(_nodes(ds, ids=(1, 5, 6, 7), local_ba=True))
-    t = _run_frames(ds, net, 90.0)
-    _settle(net, t, 6.0)
-    T_ref = se3.inverse(ds.truth.cameras["1"].T_world_camera)
-    assert sum(n.counters.get("member_ba", 0) for n in net.nodes.values()) >= 3
-    assert sum(n.counters.get("assigned_poses", 0) for n in net.nodes.values()) >= 1
-    for i, n in net.nodes.items():
-        est = n.estimates()[i]
-        assert est.reference == 1
-        dt, dr = se3.distance(est.T_world_cam, T_ref @ ds.truth.cameras[str(i)].T_world_camera)
-        assert dt < 0.05 and np.degrees(dr) < 0.5, (i, dt, np.degrees(dr))
-    # the adopters heard the assignment from a head that ran the adjustments
-    for i, n in net.nodes.items():
-        if n.counters.get("assigned_poses"):
-            heads = {s for (s, k) in net.received_by[i] if k == "assigned_pose"}
-            assert heads and all(net.nodes[h].counters.get("member_ba") for h in heads)
-
-
-def test_a_node_that_may_not_lead_declines_the_head_role(ds):
-    """The budget hook: a camera that may not lead enters elections with criterion 0, so it becomes head less
-    often (only when it alone sees the wand, or a departing head has no one else to hand to)."""
+def test_a_node_short_of_radio_budget_declines_the_head_role(ds):
+    """Below half its radio budget a camera enters elections with criterion 0, so it becomes head less often (only
+    when it alone sees the wand, or a departing head has no one else to hand to)."""
     heads = {}
-    for may_lead in (True, False):
+    for headroom in (1.0, 0.3):
         net = Wire(_nodes(ds))
-        net.nodes[A].may_lead = may_lead
+        net.event(A, RadioBudget(0.0, limited=True, headroom=headroom))
         _run_frames(ds, net, 20.0)
-        heads[may_lead] = {i: n.counters.get("role_head", 0) for i, n in net.nodes.items()}
-    assert heads[False][A] < heads[True][A]
-    assert heads[False][A] < heads[False][B]
+        heads[headroom] = {i: n.counters.get("role_head", 0) for i, n in net.nodes.items()}
+    assert heads[0.3][A] < heads[1.0][A]
+    assert heads[0.3][A] < heads[0.3][B]

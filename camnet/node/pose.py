@@ -1,0 +1,265 @@
+"""The global pose: the reference frame (a min-id flood with loop freedom) and the node's pose in it.
+
+* **Reference.** The lowest id reachable over edges is the reference (the paper's reference index, Alg. 2). A
+  neighbour in my reference carries it to me only if it is closer to it than I am (fewer hops): one no closer may
+  be holding it through me, and two such nodes would keep each other in a reference they are no longer connected
+  to, their hop counts growing (count-to-infinity, as in distance-vector routing). A node that loses its
+  reference this way takes it back only from a neighbour closer than it was, or after `LOST_REF_HOLD_S`.
+* **Pose graph.** Each neighbour k with an edge and a pose in the reference gives a candidate
+  T_world_i = T_world_k T_cam_k_cam_i with covariance Σ_edge ⊕ Σ_k. The pose minimises Σ ‖log(C_k T⁻¹)‖²
+  weighted by each candidate's full information, after a χ² gate that drops a candidate disagreeing with the
+  others. Its reported covariance is the covariance intersection of the candidates (consistent for any
+  correlation between neighbours' poses, which share paths); the information sum (`cov_info`) sets only the
+  broadcast threshold.
+* **Sources.** The pose comes from the pose graph unless a source that knows more holds it: the factor solve
+  (`factors.FactorSolve`, which writes through `take_factor_pose`), or a resection for a node with no edge into a
+  reference its neighbours are posed in (`frames.MultiView`), refined while no edge gives a candidate.
+
+The one writer of the pose, the reference and the neighbours' poses as heard.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from camnet import wire
+from camnet.geometry import se3
+from camnet.node import fusion, gbp
+from camnet.node.base import Counters, PoseEstimate
+from camnet.node.cameras import PeerCameras
+from camnet.node.edges import EdgeTable, seq_newer
+from camnet.node.frames import MultiView
+
+LOST_REF_HOLD_S = 60.0  # a reference lost for want of a closer neighbour is refused from others this long
+GRAPH, RESECTION, FACTORS = "pose graph", "resection", "factors"
+
+
+@dataclass
+class NeighbourPose:
+    reference: int
+    T_world: np.ndarray
+    cov: np.ndarray
+    hops: int
+    seq: int
+
+
+@dataclass
+class PoseState:
+    reference: int
+    T_world_cam: np.ndarray = field(default_factory=lambda: np.eye(4))
+    cov: np.ndarray = field(default_factory=lambda: np.zeros((6, 6)))  # reported (covariance intersection)
+    cov_info: np.ndarray = field(default_factory=lambda: np.zeros((6, 6)))  # what the inputs resolve
+    hops: int = 0
+    source: str = GRAPH
+    neighbours: dict[int, NeighbourPose] = field(default_factory=dict)
+    lost_ref: tuple[int, int, float] | None = None  # (reference, my hops then, t_s) when support was lost
+    dirty: bool = False  # inputs changed since the last recomputation
+    published: tuple[np.ndarray, np.ndarray] | None = None  # the factor solve's pose as last published
+
+
+class GlobalPose:
+    """`on_reference_change()` is called when the reference changes (the factor solve starts afresh)."""
+
+    def __init__(self, node_id: int, counters: Counters, edges: EdgeTable, cameras: PeerCameras,
+                 frames: MultiView | None, on_reference_change: Callable[[], None],
+                 state: PoseState | None = None) -> None:
+        self.node_id = node_id
+        self.count = counters
+        self.edges = edges
+        self.cameras = cameras
+        self.frames = frames  # None: no multi-view frames (the offline baseline), so no resection
+        self.on_reference_change = on_reference_change
+        self.state = state or PoseState(node_id)
+
+    # -- reading ----------------------------------------------------------------------------------------
+    @property
+    def reference(self) -> int:
+        return self.state.reference
+
+    @property
+    def is_reference(self) -> bool:
+        return self.state.reference == self.node_id
+
+    def has_pose(self) -> bool:
+        """Something gives this node a pose (an edge, or a source that holds it)."""
+        return bool(self.edges.fused) or self.state.source != GRAPH
+
+    def estimate(self) -> PoseEstimate | None:
+        """The published pose, or None (no pose; or the own frame while no neighbour is posed)."""
+        st = self.state
+        if not self.has_pose() or (self.is_reference and not st.neighbours):
+            return None
+        T, C = st.published if (st.source == FACTORS and st.published is not None) else (st.T_world_cam, st.cov)
+        return PoseEstimate(st.reference, T.copy(), C.copy(), st.hops)
+
+    def posed(self, reference: int | None = None) -> dict[int, NeighbourPose]:
+        """The neighbours posed in `reference` (default: mine) whose camera models are known."""
+        ref = self.state.reference if reference is None else reference
+        return {k: g for k, g in self.state.neighbours.items() if g.reference == ref and k in self.cameras}
+
+    # -- inputs -----------------------------------------------------------------------------------------
+    def on_neighbour_pose(self, msg: wire.GlobalPoseMsg) -> bool:
+        """A neighbour's pose. Returns True when it moved to another reference than the one it had."""
+        cur = self.state.neighbours.get(msg.sender)
+        if cur is not None and cur.reference == msg.reference and not seq_newer(msg.seq, cur.seq):
+            self.count("stale_global")
+            return False
+        self.state.neighbours[msg.sender] = NeighbourPose(msg.reference, msg.T_world_sender, msg.cov, msg.hops,
+                                                          msg.seq)
+        self.state.dirty = True  # the resection and the refinement use every posed neighbour
+        return cur is not None and cur.reference != msg.reference
+
+    def mark_dirty(self) -> None:
+        self.state.dirty = True  # recomputed at the next tick: many inputs change between two ticks
+
+    def drop_neighbour(self, k: int) -> None:
+        self.state.neighbours.pop(k, None)
+
+    # -- the pose ---------------------------------------------------------------------------------------
+    def recompute(self, t_s: float) -> None:
+        st = self.state
+        st.dirty = False
+        linked = [k for k in self.edges if k in st.neighbours]
+        held = [st.reference] if st.source != GRAPH else []  # a held pose keeps its reference by itself
+        if st.lost_ref is not None and t_s - st.lost_ref[2] > LOST_REF_HOLD_S:
+            st.lost_ref = None
+        new_ref = min([self.node_id] + held + [st.neighbours[k].reference for k in linked if self._supports(k)])
+        old_ref, old_hops = st.reference, st.hops
+        if self.frames is not None:
+            # posed neighbours in a lower reference than any edge reaches: resect into it
+            lower = [g.reference for k, g in st.neighbours.items()
+                     if k in self.cameras and g.reference < new_ref and self._supports(k)]
+            if lower and self._resect(t_s, min(lower)):
+                new_ref = st.reference
+        if new_ref != old_ref:
+            self.on_reference_change()  # its messages and beliefs are in the old reference's frame
+            if st.source == FACTORS:
+                st.source = GRAPH
+            st.published = None
+        if new_ref == self.node_id:
+            st.source = GRAPH
+            st.reference, st.T_world_cam, st.hops = self.node_id, np.eye(4), 0
+            st.cov = np.zeros((6, 6))
+            st.cov_info = np.zeros((6, 6))
+        elif new_ref != st.reference or (st.source != FACTORS and (
+                st.source != RESECTION or any(st.neighbours[k].reference == new_ref for k in linked))):
+            self._pose_graph(linked, new_ref, old_ref)
+        if self.frames is not None and st.reference != self.node_id and st.source == RESECTION:
+            self._refine(t_s)  # a resected pose, while no edge gives a candidate
+        if st.reference != old_ref:
+            self.count("reference_changes")
+            if old_ref != self.node_id and st.reference > old_ref:  # support lost: do not take it back from a loop
+                st.lost_ref = (old_ref, old_hops, t_s)
+                self.count("reference_lost")
+            elif st.lost_ref is not None and st.reference <= st.lost_ref[0]:
+                st.lost_ref = None
+
+    def _pose_graph(self, linked: list[int], new_ref: int, old_ref: int) -> None:
+        st = self.state
+        Cs, fulls, hops = [], [], []
+        for k in linked:
+            g = st.neighbours[k]
+            if g.reference != new_ref:
+                continue
+            e = self.edges.get(k)
+            C, _, cov_full = fusion.candidate_from_neighbour(g.T_world, g.cov, e.T_i_k, e.cov)
+            Cs.append(C)
+            fulls.append(cov_full)
+            hops.append(g.hops)
+        if old_ref == new_ref:
+            T0 = st.T_world_cam
+        else:  # a change of reference: start from the best single path into the new frame
+            T0 = Cs[int(np.argmin([np.trace(S) for S in fulls]))]
+        keep = fusion.gate_candidates(Cs, fulls, T0)
+        Cs, fulls = [Cs[j] for j in keep], [fulls[j] for j in keep]
+        hops = [hops[j] for j in keep]
+        if old_ref != new_ref:
+            T0 = Cs[int(np.argmin([np.trace(S) for S in fulls]))]
+        # weights: each candidate's full information (edge ⊕ the neighbour's own uncertainty), so a neighbour close
+        # to the reference outweighs one far from it; weighting by the edge alone is the Jacobi iteration of the
+        # pose graph, whose slow modes (the network bending about the reference) outlive a run
+        st.T_world_cam, st.cov_info = fusion.fuse_se3(Cs, [fusion.safe_inv(F) for F in fulls], T0)
+        st.cov = fusion.covariance_intersection(fulls)
+        st.source = GRAPH
+        st.reference = new_ref
+        st.hops = 1 + min(hops)
+
+    def _supports(self, k: int) -> bool:
+        """May neighbour k's pose carry its reference to me (loop freedom, module docstring)?"""
+        st = self.state
+        g = st.neighbours[k]
+        if g.reference == st.reference and st.reference != self.node_id:
+            return g.hops < st.hops
+        lost = st.lost_ref
+        return lost is None or g.reference != lost[0] or g.hops < lost[1]
+
+    def _resect(self, t_s: float, ref: int) -> bool:
+        """A pose in reference `ref` from the neighbours posed in it, then refined. True when this node now holds
+        a pose in `ref`."""
+        st = self.state
+        if not self.frames.resection_due(t_s):
+            return False
+        posed = self.posed(ref)
+        cams = {k: self.cameras.get(k) for k in posed}
+        T0 = self.frames.resect(t_s, cams, {k: g.T_world for k, g in posed.items()})
+        if T0 is None:
+            return False
+        prev = (st.reference, st.T_world_cam, st.hops, st.source)
+        st.reference, st.T_world_cam = ref, T0
+        st.hops = 1 + min(g.hops for g in posed.values())
+        st.source = GRAPH
+        self._refine(t_s)
+        if st.source != RESECTION:
+            st.reference, st.T_world_cam, st.hops, st.source = prev
+            return False
+        self.count("resections")
+        return True
+
+    def _refine(self, t_s: float) -> None:
+        """The own pose refined with the posed neighbours held fixed; a failure gives the pose back to the
+        pose graph."""
+        st = self.state
+        posed = {k: g for k, g in self.posed().items() if k != self.node_id}
+        res = self.frames.refine(t_s, st.T_world_cam, {k: self.cameras.get(k) for k in posed},
+                                 {k: g.T_world for k, g in posed.items()}, {k: g.cov for k, g in posed.items()})
+        if res is None:
+            return
+        if res is False:
+            st.source = GRAPH
+            return
+        st.T_world_cam, st.cov, st.cov_info = res.T_world_cam, res.cov, res.cov_conditional
+        st.source = RESECTION
+
+    def take_factor_pose(self, T_cw: np.ndarray, info_cw: np.ndarray) -> None:
+        """The factor solve's pose (T_cam_world, with `info_cw` the information that sets the broadcast
+        threshold)."""
+        st = self.state
+        st.T_world_cam = se3.inverse(T_cw)
+        # loopy beliefs are overconfident (mean NEES/6 up to 170 on cube50): the pose reports the pose graph's
+        # covariance (the covariance intersection of its candidates), which bounds the error
+        st.cov_info = gbp.cov_wc_from_info_cw(st.T_world_cam, info_cw)
+        fulls = [fusion.candidate_from_neighbour(g.T_world, g.cov, e.T_i_k, e.cov)[2]
+                 for k in self.edges
+                 if (e := self.edges.get(k)) is not None and (g := st.neighbours.get(k)) is not None
+                 and g.reference == st.reference]
+        st.cov = fusion.covariance_intersection(fulls) if fulls else st.cov_info
+        if st.source != FACTORS:
+            self.count("gbp_takeovers")
+        st.source = FACTORS
+
+    def publish_factor_pose(self) -> None:
+        """The factor solve's epoch ended: its pose is what the node reports until the next one."""
+        st = self.state
+        if st.source == FACTORS:
+            st.published = (st.T_world_cam.copy(), st.cov.copy())
+
+    def leave_factors(self) -> None:
+        """The node left the factor solve: the pose graph gives the pose again."""
+        st = self.state
+        if st.source == FACTORS:
+            st.source = GRAPH
+            st.published = None
+            st.dirty = True

@@ -1,0 +1,447 @@
+"""The factor solve (camnet.node.factors, camnet.node.gbp): the message algebra against exact marginals, a factor
+against the scenario's ground truth, the census, the epochs of belief propagation and Chebyshev iteration with the
+free gauge against a central solver's iteration, and snapshots in the middle of either."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from camnet import state, wire
+from camnet.brain import Broadcast, MessageReceived, Tick, Unicast
+from camnet.errors import ConfigError
+from camnet.geometry import se3
+from camnet.geometry.camera import PinholeCamera
+from camnet.node import gbp, make_node, restore_node
+from camnet.node.base import WandSighting
+from camnet.node.config import NodeConfig
+from camnet.node.factors import Factor, FromFactor, FromPose, PendingStep
+from camnet.node.pose import FACTORS
+from camnet.sim.network import Observer, RunOptions, dataset_from_scenario, run_network
+from camnet.transport.memory import RadioConfig
+from camnet.world.scenarios import build_scenario
+
+CAM = PinholeCamera(640, 480, 500.0, 500.0, 319.5, 239.5)
+
+
+def _spd(rng, n):
+    A = rng.normal(size=(n, n))
+    return A @ A.T + n * np.eye(n)
+
+
+def test_messages_on_a_tree_give_the_exact_marginals():
+    """A chain x0 — x1 — x2 of 6-dof variables with a prior on x0: belief propagation is exact on a tree."""
+    rng = np.random.default_rng(3)
+    factors = {"p": ([0], _spd(rng, 6), rng.normal(size=6)), "a": ([0, 1], _spd(rng, 12), rng.normal(size=12)),
+               "b": ([1, 2], _spd(rng, 12), rng.normal(size=12))}
+    Lj = np.zeros((18, 18))
+    ej = np.zeros(18)
+    for scope, L, e in factors.values():
+        idx = np.concatenate([np.arange(6 * v, 6 * v + 6) for v in scope])
+        Lj[np.ix_(idx, idx)] += L
+        ej[idx] += e
+    mean = np.linalg.solve(Lj, ej)
+    cov = np.linalg.inv(Lj)
+    msg = {(f, v): (np.zeros((6, 6)), np.zeros(6)) for f, (scope, _, _) in factors.items() for v in scope}
+    for _ in range(4):
+        belief = {v: [np.zeros((6, 6)), np.zeros(6)] for v in range(3)}
+        for (_, v), (L, e) in msg.items():
+            belief[v][0] = belief[v][0] + L
+            belief[v][1] = belief[v][1] + e
+        new = {}
+        for f, (scope, L, e) in factors.items():
+            inc = [(belief[v][0] - msg[(f, v)][0], belief[v][1] - msg[(f, v)][1]) for v in scope]
+            for v, m in zip(scope, gbp.factor_messages(L, e, inc), strict=True):
+                new[(f, v)] = m
+        msg = new
+    for v in range(3):
+        L = sum(m[0] for (_, w), m in msg.items() if w == v)
+        e = sum(m[1] for (_, w), m in msg.items() if w == v)
+        s = slice(6 * v, 6 * v + 6)
+        np.testing.assert_allclose(np.linalg.solve(L, e), mean[s], atol=1e-9)
+        np.testing.assert_allclose(np.linalg.inv(L), cov[s, s], atol=1e-9)
+
+
+def test_covariance_conversion_is_the_first_order_map_of_the_inverse_pose():
+    rng = np.random.default_rng(1)
+    T_wc = se3.exp(rng.normal(size=6))
+    cov = np.linalg.inv(_spd(rng, 6)) * 1e-4
+    info = gbp.info_cw_from_cov_wc(T_wc, cov)
+    np.testing.assert_allclose(gbp.cov_wc_from_info_cw(T_wc, info), cov, rtol=1e-8, atol=1e-16)
+    # T_wc = exp(ξ) T̄_wc  ⇒  T_cw = exp(ξ') T̄_cw with ξ' = −Ad(T̄_cw) ξ, so Λ_cw = (Ad Σ Adᵀ)⁻¹
+    xi = 1e-6 * rng.normal(size=6)
+    xi_cw = se3.log(se3.inverse(se3.exp(xi) @ T_wc) @ T_wc)
+    A = se3.adjoint(se3.inverse(T_wc))
+    np.testing.assert_allclose(xi_cw, -A @ xi, rtol=1e-4, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.inv(info), A @ cov @ A.T, rtol=1e-8, atol=1e-16)
+    assert np.allclose(gbp.info_cw_from_cov_wc(T_wc, np.zeros((6, 6))), gbp.FIXED_INFO * np.eye(6))
+
+
+@pytest.fixture(scope="module")
+def world():
+    sc = build_scenario("tiny8", 0, {"wand.duration_s": 120.0})
+    return sc, {int(c): d for c, d in sc.observations()[0].wand_frames().items()}
+
+
+def test_a_factor_pulls_a_displaced_pose_to_the_bundle_adjustment_optimum(world):
+    """The factor of four cameras' frames, linearised with camera 3 displaced by 3 cm / 0.6° and the other three
+    held at the truth (FIXED_INFO): three Gauss-Newton steps take camera 3 to the full bundle adjustment's
+    solution on the same frames (< 0.05 mm), and that is within its covariance of the truth."""
+    from camnet.calib.bundle import BAState, WandBundleAdjuster
+    from camnet.node.local_ba import frame_observations, wand_start
+
+    sc, f = world
+    ids = [0, 1, 2, 3]
+    times = sorted(set().union(*(f[k].keys() for k in ids)))
+    frames = [v for v in ({k: f[k][t] for k in ids if t in f[k]} for t in times) if len(v) >= 2]
+    cams = {k: sc.intrinsics[str(k)] for k in ids}
+    truth = {k: se3.inverse(sc.T_world_cam[str(k)]) for k in ids}  # T_cam_world
+    T = dict(truth)
+    T[3] = se3.exp(np.array([0.02, -0.015, 0.015, 0.006, -0.004, 0.005])) @ truth[3]
+    for _ in range(3):
+        scope, L, eta, sigma = gbp.linearize_factor(cams, frames, T, sc.wand_length_m, None)
+        assert scope == ids
+        held = L.copy()
+        for j in range(3):
+            held[6 * j:6 * j + 6, 6 * j:6 * j + 6] += gbp.FIXED_INFO * np.eye(6)
+        T[3] = se3.exp(np.linalg.solve(held, eta)[18:24]) @ T[3]
+    assert abs(sigma - sc.config.sigma_px) < 0.2 * sc.config.sigma_px  # σ estimated at the last linearisation
+    # the same problem solved by the central engine
+    obs = frame_observations(frames, {k: k for k in ids})
+    T0 = np.stack([T[k] for k in ids])
+    ba = WandBundleAdjuster([cams[k] for k in ids], obs, len(frames), sc.wand_length_m, {0, 1, 2})
+    res = ba.solve(BAState(T0, *wand_start(obs, [cams[k] for k in ids], T0, len(frames))))
+    gap = se3.log(T[3] @ se3.inverse(res.state.T_cam_world[3]))
+    assert np.linalg.norm(gap[:3]) < 5e-5 and np.linalg.norm(gap[3:]) < 1e-6
+    err = se3.log(T[3] @ se3.inverse(truth[3]))
+    assert err @ np.linalg.solve(res.cam_cov[3], err) < 22.46  # χ²(6) 99.9 %
+
+
+def _uv(x: float) -> tuple[float, float, float, float]:
+    return (100.0 + x, 120.0, 300.0 + x, 140.0)
+
+
+def _node(i: int, **params):
+    return make_node(i, CAM, NodeConfig.build("p2p", **params), np.random.default_rng(0))
+
+
+def test_the_census_decides_which_node_counts_a_frame():
+    """Node 1 announces how many cameras took part in each matured frame; a frame in which a neighbour holds
+    more sightings is that neighbour's to count, not node 1's."""
+    node = _node(1)
+    out = []
+    for j, t_ms in enumerate((1000, 1100)):
+        out += node.handle(WandSighting(t_ms / 1000.0, t_ms / 1000.0, np.array(_uv(j)).reshape(2, 2)))
+        out += node.handle(MessageReceived(t_ms / 1000.0 + 0.01, 2, wire.encode(wire.Measurement(2, t_ms, _uv(5)))))
+    out += node.handle(WandSighting(3.0, 3.0, np.array(_uv(9)).reshape(2, 2)))  # moves the capture horizon on
+    for t in (3.5, 9.0):
+        out += node.handle(Tick(t))
+    census = [wire.decode(o.payload) for o in out if isinstance(o, Broadcast) and o.kind == "census"]
+    assert [c.entries for c in census] == [((1000, 2), (1100, 2))]
+    assert len(node.factors.owned_frames({2})) == 2
+    node.handle(MessageReceived(9.5, 3, wire.encode(wire.FrameCensusMsg(3, 1100, ((1100, 3),)))))
+    owned = node.factors.owned_frames({2})
+    assert len(owned) == 1 and np.allclose(owned[0][1], np.array(_uv(0)).reshape(2, 2))
+    # a tie goes to the lower id: node 0's count of 2 takes frame 1000 from node 1
+    node.handle(MessageReceived(9.6, 0, wire.encode(wire.FrameCensusMsg(0, 1000, ((1000, 2),)))))
+    assert node.factors.owned_frames({2}) == []
+
+
+def test_factor_messages_are_used_only_at_a_pose_the_node_broadcast():
+    node = _node(1)
+    entry = wire.FactorEntry(1, 7, np.eye(6), np.zeros(6))
+    node.handle(MessageReceived(1.0, 2, wire.encode(wire.FactorMsg(2, 1, (entry,)))))
+    assert node.counters.get("factor_unknown_pose") == 1  # seq 7 was never broadcast
+    node.handle(MessageReceived(1.1, 2, wire.encode(wire.FactorMsg(2, 0, (entry,)))))
+    assert node.counters.get("factor_other_reference") == 1  # node 1 is not in camera 0's frame
+    other = wire.FactorEntry(5, 7, np.eye(6), np.zeros(6))
+    node.handle(MessageReceived(1.2, 2, wire.encode(wire.FactorMsg(2, 1, (other,)))))
+    assert node.factors.state.inbox == {}
+
+
+def test_malformed_census_and_factor_messages_are_counted_and_dropped():
+    node = _node(1)
+    good = wire.encode(wire.FactorMsg(2, 1, (wire.FactorEntry(1, 0, np.eye(6), np.zeros(6)),)))
+    census = wire.encode(wire.FrameCensusMsg(2, 0, ((0, 2), (5, 3))))
+    node.handle(Tick(0.0))  # the start-up announcement
+    for bad in (good[:-3], census[:-1], census + b"\x00"):
+        assert node.handle(MessageReceived(1.0, 2, bad)) == []
+    assert node.counters["malformed"] == 3
+    with pytest.raises(wire.WireError):
+        wire.encode(wire.FrameCensusMsg(2, 0, ((70_000, 2),)))
+
+
+def _assert_twins(node, twin, events):
+    assert state.equal(node.state, twin.state)
+    for ev in events:
+        a, b = node.handle(ev), twin.handle(ev)
+        assert [o.payload for o in a] == [o.payload for o in b]
+    assert state.equal(node.state, twin.state)
+
+
+def test_a_node_in_the_middle_of_belief_propagation_restores_from_its_snapshot():
+    """A daemon restarted in the middle of a belief propagation epoch (60-90 s) resumes the messages, censuses and
+    remembered poses exactly."""
+    import json
+
+    res = run_network(dataset_from_scenario("tiny8", 0, {"wand.duration_s": 72.0}),
+                      RunOptions(approach="p2p", settle_s=5.0))
+    node = max(res.nodes.values(), key=lambda n: len(n.factors.state.inbox) + len(n.factors.state.from_poses))
+    st = node.factors.state
+    assert st.inbox and st.from_poses and node.census.state.best and st.lin_hist
+    twin = restore_node(json.loads(json.dumps(node.snapshot())))
+    t = res.summary["simulated_s"]
+    _assert_twins(node, twin, (Tick(t + 0.5), Tick(t + 30.0)))
+
+
+def test_a_node_in_the_middle_of_a_chebyshev_epoch_restores_from_its_snapshot():
+    """Stopped 15 s into a Chebyshev epoch (the cluster approach's are 60 s), a node resumes its preconditioner,
+    gradients, iterate and published pose exactly."""
+    import json
+
+    res = run_network(dataset_from_scenario("tiny8", 0, {"wand.duration_s": 430.0}),
+                      RunOptions(approach="cluster", radio=RadioConfig(range_m=6.0), settle_s=5.0))
+    node = max(res.nodes.values(), key=lambda n: len(n.factors.state.diag) + len(n.factors.state.trial))
+    st = node.factors.state
+    assert st.diag and st.grads and st.base is not None and node.pose.state.published is not None
+    twin = restore_node(json.loads(json.dumps(node.snapshot())))
+    t = res.summary["simulated_s"]
+    _assert_twins(node, twin, (Tick(t + 1.0), Tick(t + 2.0), Tick(t + 40.0)))
+    assert np.allclose(node.estimates()[node.id].T_world_cam, twin.estimates()[twin.id].T_world_cam)
+
+
+@pytest.mark.parametrize(("bad", "match"), [
+    ({"factors.bp_rounds": 1}, "bp_rounds"), ({"factors.epoch_s": 0.0}, "epoch_s"),
+    ({"factors.census_interval_s": -1.0}, "census_interval_s"), ({"factors.min_frames": 0}, "min_frames"),
+    ({"factors.lambda_min": 2.0, "factors.lambda_max": 1.0}, "lambda_min"),
+    ({"factors.cheb_iterations": 1}, "cheb_iterations"), ({"factors.step_max_deg": 0.0}, "step_max"),
+    ({"factors.max_missing": 1.0}, "max_missing"), ({"factors.min_headroom": 1.0}, "min_headroom"),
+    ({"factors.enabled": 1}, "must be bool"), ({"factors.solver": "bp"}, "unknown node parameter"),
+])
+def test_factor_parameters_are_checked(bad, match):
+    with pytest.raises(ConfigError, match=match):
+        NodeConfig.build(**bad)
+
+
+class _FactorLog(Observer):
+    def __init__(self) -> None:
+        self.msgs: list[tuple[float, object]] = []
+        self.published: dict[int, list] = {}
+
+    def sent(self, t_s, src, output) -> None:
+        if isinstance(output, Unicast) and output.kind == "factor":
+            self.msgs.append((t_s, wire.decode(output.payload)))
+
+    def sampled(self, t_s, nodes) -> None:
+        for i, n in nodes.items():
+            e = n.estimates().get(i)
+            if e is not None:
+                self.published.setdefault(i, []).append((t_s, e.T_world_cam, (n.pose.state.source, e.reference)))
+
+
+def test_belief_propagation_runs_in_rounds_on_the_shared_clock():
+    """Factors send at the start of a round, poses at its middle; in an epoch's last round the poses move instead
+    of sending (docs/p2p.md, "The factor solve"). Observed at the radio."""
+    log = _FactorLog()
+    fc = NodeConfig.build("p2p").factors
+    dt, m = fc.bp_round_s, fc.bp_rounds
+    res = run_network(dataset_from_scenario("tiny8", 0, {"wand.duration_s": 85.0}),  # to the end of epoch 2
+                      RunOptions(approach="p2p", settle_s=5.0, tick_s=0.5), observer=log)
+    factor_t = [t for t, k in log.msgs if type(k) is wire.FactorMsg]
+    var_t = [t for t, k in log.msgs if type(k) is wire.VariableMsg]
+    assert factor_t and var_t
+    # each within one tick (0.5 s) of its phase of the clock
+    assert all(t % dt < 0.5 + 1e-9 for t in factor_t)
+    assert all(0.5 * dt - 1e-9 <= t % dt < 0.5 * dt + 0.5 + 1e-9 for t in var_t)
+    rounds = {math.floor(t / dt - 0.5) % m for t in var_t}
+    assert m - 1 not in rounds and len(rounds) == m - 1
+    assert sum(n.counters.get("gbp_takeovers", 0) for n in res.nodes.values()) >= 1
+
+
+def test_belief_propagation_starts_every_epoch_from_empty_messages():
+    """At an epoch's first round the factor is relinearised and the poses' messages of the last epoch are
+    forgotten; at its last middle the pose moves to its belief's mean and forgets the factors' messages."""
+    node = _node(1)
+    f = node.factors
+    ps = node.pose.state
+    ps.reference = 0
+    scope = [0, 1, 2]
+    lin = {0: (np.eye(4), 3), 1: (np.eye(4), -1), 2: (np.eye(4), 4)}
+    f.linearize = lambda: Factor(scope, np.eye(18, dtype=np.float32), np.zeros(18, dtype=np.float32), lin)
+    Lm = _spd(np.random.default_rng(1), 6)
+    f.state.from_poses[2] = FromPose(Lm, np.arange(6.0), 4)
+    epoch_s = node.config.factors.epoch_s
+    node.handle(Tick(2 * epoch_s))  # a belief propagation epoch's first round
+    assert f.state.factor is not None and f.state.from_poses == {}
+    f.state.inbox[2] = FromFactor(np.eye(6) * 1e6, np.full(6, 1e-3) * 1e6, np.eye(4), -1)
+    node.handle(Tick(3 * epoch_s - 0.5 * node.config.factors.bp_round_s))  # its last middle
+    assert f.state.inbox == {} and ps.source == FACTORS
+    assert np.allclose(se3.inverse(ps.T_world_cam), se3.exp(np.full(6, 1e-3)), atol=1e-6)
+
+
+def _chebyshev_network(m: int, lam: tuple[float, float]):
+    """Nodes 0 (the reference) to 3, each with one factor over three of the poses, linearised at the poses they
+    broadcast; one Chebyshev epoch of m iterations (1 s each) driven by ticks, every unicast (and what it sets
+    off: the gauge's relays) delivered at once. The factors are invariant to a rigid motion of the world, as a
+    bundle adjustment's are: Λ_f annihilates the scope's rigid motions and η_f is in Λ_f's range. Returns the
+    nodes, their poses before, the factors and the poses seen during the epoch."""
+    rng = np.random.default_rng(5)
+    cfg = NodeConfig.build("p2p", **{"factors.cheb_iterations": m, "factors.epoch_s": float(m),
+                                     "factors.bp_rounds": 2, "factors.lambda_min": lam[0],
+                                     "factors.lambda_max": lam[1]})
+    nodes = {i: make_node(i, CAM, cfg, np.random.default_rng(i)) for i in range(4)}
+    T_cw = {i: se3.exp(np.r_[rng.normal(0, 1.0, 3), rng.normal(0, 0.3, 3)]) for i in range(4)}
+    scopes = {0: [0, 1, 3], 1: [0, 1, 2], 2: [1, 2, 3], 3: [0, 2, 3]}
+    factors = {}
+    for i, node in nodes.items():
+        node.pose.state.reference, node.pose.state.T_world_cam = 0, se3.inverse(T_cw[i])
+        node.factors.state.lin_hist[10 + i] = T_cw[i]
+        B = np.vstack([se3.adjoint(T_cw[g]) for g in scopes[i]])  # the world's rigid motions, per pose
+        Q = np.eye(18) - B @ np.linalg.solve(B.T @ B, B.T)
+        L = Q @ _spd(rng, 18) @ Q
+        L = ((L + L.T) / 2).astype(np.float32)
+        eta = (L.astype(float) @ rng.normal(0, 1e-4, 18)).astype(np.float32)
+        lin = {g: (T_cw[g], -1 if g == i else 10 + g) for g in scopes[i]}
+        factors[i] = Factor(scopes[i], L, eta, lin)
+        node.factors.linearize = lambda f=factors[i]: f
+    during = []
+    t = float(m)  # epoch 1: a Chebyshev one
+    while t < 2 * m - 0.1:
+        queue = [(i, o) for i, node in nodes.items() for o in node.handle(Tick(t))]
+        while queue:
+            i, o = queue.pop(0)
+            if isinstance(o, Unicast):  # factor, pose and gauge messages; broadcasts have no listener here
+                queue += [(o.dst, r) for r in nodes[o.dst].handle(MessageReceived(t, i, o.payload))]
+        during.append({i: n.pose.state.T_world_cam.copy() for i, n in nodes.items()})
+        t += 0.25
+    return nodes, T_cw, factors, during
+
+
+def _summed_system(factors):
+    H, g = np.zeros((24, 24)), np.zeros(24)
+    for f in factors.values():
+        idx = np.concatenate([np.arange(6 * v, 6 * v + 6) for v in f.scope])
+        H[np.ix_(idx, idx)] += f.info.astype(float)
+        g[idx] += f.eta.astype(float)
+    return H, g
+
+
+def _block_diagonal(H):
+    return np.kron(np.eye(len(H) // 6), np.ones((6, 6))) * H + 1e-6 * np.eye(len(H))
+
+
+def test_the_chebyshev_solve_is_the_preconditioned_iteration_of_the_summed_factors():
+    """Each pose takes the block of the Chebyshev iteration of H δ = g (H, g the sums of the factors),
+    preconditioned by its own block of H, that a central solver would compute, the reference's pose too (the
+    free gauge); it moves only at the epoch's end, by its step followed by the world motion that takes the
+    reference back, and the reference does not move."""
+    m, lam = 7, (0.05, 3.0)
+    nodes, T_cw, factors, during = _chebyshev_network(m, lam)
+    H, g = _summed_system(factors)
+    D = _block_diagonal(H)
+    x, d, rho = np.zeros(len(g)), np.zeros(len(g)), 0.0
+    for k in range(m):
+        d, rho = gbp.chebyshev_step(k, np.linalg.solve(D, g - H @ x), d, rho, *lam)
+        x = x + d
+    W = se3.inverse(T_cw[0]) @ se3.exp(-x[:6]) @ T_cw[0]
+    assert all(np.allclose(p[i], se3.inverse(T_cw[i])) for p in during[:-2] for i in nodes)
+    assert np.allclose(nodes[0].pose.state.T_world_cam, se3.inverse(T_cw[0]))
+    assert np.abs(x[:6]).max() > 1e-6  # the reference's own step is not nil
+    for i in (1, 2, 3):
+        assert nodes[i].pose.state.source == FACTORS
+        expected = se3.exp(x[6 * i:6 * i + 6]) @ T_cw[i] @ W
+        assert np.allclose(se3.inverse(nodes[i].pose.state.T_world_cam), expected, rtol=1e-5, atol=1e-9), i
+        assert not nodes[i].counters.get("gbp_gauge_missing")
+
+
+def test_the_chebyshev_solve_converges_to_the_gauss_newton_step():
+    """With the interval holding the non-zero part of the preconditioned spectrum, 40 iterations reach the
+    Gauss-Newton step with the reference fixed, H⁻¹g on the other poses: the factors' optimum is the fixed point,
+    whatever each factor's share of the gradient, and the gauge only removes the rigid motion the free iteration
+    leaves."""
+    _, _, factors0, _ = _chebyshev_network(2, (0.05, 3.0))
+    H, g = _summed_system(factors0)
+    ev = np.linalg.eigvals(np.linalg.solve(_block_diagonal(H), H)).real
+    ev = ev[ev > 1e-6]
+    assert np.sum(np.linalg.eigvalsh(H) < 1e-6 * np.abs(H).max()) == 6  # the gauge
+    nodes, T_cw, _, _ = _chebyshev_network(40, (0.9 * ev.min(), 1.1 * ev.max()))
+    x = np.linalg.solve(H[6:, 6:], g[6:])
+    for i in (1, 2, 3):
+        step = se3.log(se3.inverse(nodes[i].pose.state.T_world_cam) @ se3.inverse(T_cw[i]))
+        assert np.allclose(step, x[6 * (i - 1):6 * i], rtol=1e-3, atol=1e-9), i
+
+
+def _waiting(node, epoch: int):
+    ps = node.pose.state
+    ps.reference, ps.T_world_cam = 0, se3.exp(np.r_[0.1, 0.2, 0.3, 0.01, 0.02, 0.03])
+    T_cw = se3.inverse(ps.T_world_cam)
+    node.factors.state.pending = PendingStep(epoch, se3.exp(np.full(6, 0.001)) @ T_cw, T_cw, 2.0 * np.eye(6))
+    return ps.T_world_cam.copy()
+
+
+def test_a_pose_that_misses_the_gauge_stays():
+    """A pose's step waits for the reference's world motion; one that has not come when the next epoch's factors
+    are linearised is dropped, and counted. A gauge of another reference is neither used nor relayed; each gauge
+    is relayed once, not back to its sender."""
+    node = _node(2)
+    before = _waiting(node, 7)
+    node.handle(Tick(2 * node.config.factors.epoch_s))  # the next epoch starts
+    assert node.factors.state.pending is None and node.counters["gbp_gauge_missing"] == 1
+    assert np.array_equal(node.pose.state.T_world_cam, before)
+    before = _waiting(node, 8)
+    out = node.handle(MessageReceived(61.0, 1, wire.encode(wire.GaugeMsg(1, 1, 8, np.zeros(6)))))
+    assert not [o for o in out if isinstance(o, Unicast)] and node.counters["gauge_other_reference"] == 1
+    assert np.array_equal(node.pose.state.T_world_cam, before)
+    node.factors.state.links = {1, 3}
+    out = node.handle(MessageReceived(61.0, 1, wire.encode(wire.GaugeMsg(1, 0, 8, np.zeros(6)))))
+    assert sorted(o.dst for o in out if isinstance(o, Unicast)) == [3]  # relayed once, not back to its sender
+    assert node.factors.state.pending is None and not np.array_equal(node.pose.state.T_world_cam, before)
+    again = node.handle(MessageReceived(61.1, 3, wire.encode(wire.GaugeMsg(3, 0, 8, np.zeros(6)))))
+    assert not [o for o in again if isinstance(o, Unicast)]
+
+
+def test_a_step_waiting_for_its_gauge_survives_a_restart():
+    """Snapshot and restore between a pose's last Chebyshev step and its gauge: the twin takes the same move and
+    relays the gauge to the same links."""
+    import json
+
+    node = _node(2)
+    _waiting(node, 9)
+    node.factors.state.links, node.factors.state.gauges = {1, 3, 4}, {8: np.full(6, 1e-4)}
+    twin = restore_node(json.loads(json.dumps(node.snapshot())))
+    gauge = wire.encode(wire.GaugeMsg(1, 0, 9, np.r_[0.0, 0.0, 0.002, 0.0, 0.001, 0.0]))
+    a, b = node.handle(MessageReceived(2.0, 1, gauge)), twin.handle(MessageReceived(2.0, 1, gauge))
+    assert [(o.dst, o.payload) for o in a if isinstance(o, Unicast)] == [
+        (o.dst, o.payload) for o in b if isinstance(o, Unicast)] and len(a) >= 2
+    assert node.pose.state.source == FACTORS and state.equal(node.state, twin.state)
+    assert twin.factors.state.pending is None
+
+
+def test_the_solve_takes_belief_propagation_and_chebyshev_epochs_in_turn():
+    """Even epochs of the shared clock run belief propagation (factor and pose messages), odd ones the Chebyshev
+    solve (its diagonal blocks at iteration 0, then 6-vectors); the estimate a node publishes changes only when a
+    Chebyshev epoch ends. Observed at the radio and at the node, in the cluster approach."""
+    log = _FactorLog()
+    fc = NodeConfig.build("cluster").factors
+    epoch_s = fc.epoch_s
+    res = run_network(dataset_from_scenario("tiny8", 0, {"wand.duration_s": 400.0}),
+                      RunOptions(approach="cluster", radio=RadioConfig(range_m=6.0), settle_s=20.0, sample_s=1.0),
+                      observer=log)
+    phase = {type(m): set() for _, m in log.msgs}
+    for t, m in log.msgs:
+        phase[type(m)].add(math.floor(t / epoch_s) % 2)
+    assert phase[wire.VariableMsg] == {0} and phase[wire.SolveStepMsg] == {1}
+    assert phase[wire.FactorMsg] == {0, 1}  # belief propagation's messages; the Chebyshev diagonal blocks
+    assert {m.kind for _, m in log.msgs if isinstance(m, wire.SolveStepMsg)} == {0, 1}
+    # once a pose is the solve's, what it publishes changes only when a Chebyshev epoch ends (its last middle);
+    # the point it is linearised at moves at belief propagation's epoch ends too
+    moved_at = 2 * epoch_s - 0.5 * fc.cheb_interval_s
+    changes = [t % (2 * epoch_s) for seq in log.published.values()
+               for (_, a, ok), (t, b, now) in itertools.pairwise(seq)
+               if ok[0] == FACTORS and now == ok and not np.array_equal(a, b)]  # (a new reference starts afresh)
+    assert changes and all(moved_at - 1e-6 <= u <= moved_at + 1.0 for u in changes), sorted(changes)
+    assert any(not np.array_equal(n.pose.state.T_world_cam, n.estimates()[i].T_world_cam)
+               for i, n in res.nodes.items() if i != min(res.nodes))
