@@ -211,6 +211,7 @@ class LocalNetwork:
     budgets: dict[int, dict] = field(default_factory=dict)  # node id -> [budget] table
     node_params: dict = field(default_factory=dict)
     extra_url: str = ""
+    all_neighbours: bool = False  # node.neighbours = every other daemon (no discovery from sightings)
     ids: list[int] = field(default_factory=list)
     ports: dict[int, int] = field(default_factory=dict)
     procs: dict[int, subprocess.Popen] = field(default_factory=dict)
@@ -243,7 +244,8 @@ class LocalNetwork:
                f"&width={self.width}&height={self.height}{self.extra_url}")
         lines = [
             "[node]", f"id = {i}", f'camera = "{url}"', f'network = "{self.network}"',
-            f'state_dir = "{self.state_dir(i)}"', "",
+            f'state_dir = "{self.state_dir(i)}"',
+            *([f"neighbours = {[j for j in self.ids if j != i]}"] if self.all_neighbours else []), "",
             "[clock]", f"epoch_unix_s = {self.epoch_unix_s!r}", "",
             "[zenoh]", 'mode = "router"', f'listen = ["{self.endpoint(i)}"]',
             "connect = [" + ", ".join(f'"{self.endpoint(j)}"' for j in self.ids if j < i) + "]",

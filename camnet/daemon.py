@@ -26,6 +26,7 @@ import numpy as np
 
 from camnet.brain import Brain, EndOfData, MessageReceived, NeighbourDown, NeighbourUp, RadioBudget, Tick
 from camnet.budget import Budget, BudgetConfig
+from camnet.discovery import Discovery, DiscoveryConfig, DiscoveryState
 from camnet.errors import CamnetError, ConfigError
 from camnet.geometry.camera import PinholeCamera
 from camnet.node.base import WandSighting
@@ -73,6 +74,7 @@ class DaemonConfig:
     led2: str = "green"
     calibration: NodeConfig = field(default_factory=NodeConfig)  # the calibration brain ([calibration])
     budget: BudgetConfig = field(default_factory=BudgetConfig)
+    discovery: DiscoveryConfig = field(default_factory=DiscoveryConfig)  # without node.neighbours
     log_observations: bool = True  # state_dir/observations.csv in the shared format
 
 
@@ -107,7 +109,7 @@ def _typed(key: str, value, typ, where: str):
 def daemon_config_from_dict(raw: dict, where: str = "node config", base_dir: Path | None = None) -> DaemonConfig:
     kw: dict = {}
     for sec, body in raw.items():
-        if sec in ("calibration", "budget"):
+        if sec in ("calibration", "budget", "discovery"):
             if not isinstance(body, dict):
                 raise ConfigError(f"[{sec}] must be a table", where=where)
             continue
@@ -115,9 +117,8 @@ def daemon_config_from_dict(raw: dict, where: str = "node config", base_dir: Pat
             raise ConfigError("[node_params] is now [calibration] with tables by part ([calibration.pairs], "
                               "[calibration.factors], ...; docs/node_parameters.md)", where=where)
         if sec not in _SECTIONS or not isinstance(body, dict):
-            raise ConfigError(f"unknown section [{sec}]; expected one of "
-                              f"{', '.join(['node', 'clock', 'zenoh', 'radio', 'detector', 'budget', 'calibration'])}",
-                              where=where)
+            known = [*_SECTIONS, "budget", "discovery", "calibration"]
+            raise ConfigError(f"unknown section [{sec}]; expected one of {', '.join(known)}", where=where)
         for k, v in body.items():
             if sec == "node" and k in ("approach", "wand_length_m"):
                 raise ConfigError(f"node.{k} is now calibration.{k} (the calibration brain's [calibration] table)",
@@ -151,6 +152,13 @@ def daemon_config_from_dict(raw: dict, where: str = "node config", base_dir: Pat
         if k not in known_b:
             raise ConfigError(f"unknown key budget.{k}; expected one of {', '.join(sorted(known_b))}", where=where)
     kw["budget"] = BudgetConfig(**b)
+    disc = raw.get("discovery", {})
+    known_d = {f.name: f.type for f in fields(DiscoveryConfig)}
+    for k, v in disc.items():
+        if k not in known_d:
+            raise ConfigError(f"unknown key discovery.{k}; expected one of {', '.join(sorted(known_d))}", where=where)
+        disc[k] = _typed(f"discovery.{k}", v, int if known_d[k] in ("int", int) else float, where)
+    kw["discovery"] = DiscoveryConfig(**disc)
     cal = dict(raw.get("calibration", {}))
     try:
         kw["calibration"] = NodeConfig.build(cal.pop("approach", "p2p"), **cal)
@@ -320,6 +328,8 @@ class Daemon:
         self._t_started = self.clock.now_s()
         self.end_of_stream = False
         self._budget_told: tuple | None = None
+        self.discovery: Discovery | None = None  # neighbours from sightings (no node.neighbours configured)
+        self.digests_malformed = 0
         self._going: dict[int, float] = {}  # neighbours whose token went away: NeighbourDown after the grace
 
     @property
@@ -419,6 +429,14 @@ class Daemon:
         self.zenoh = ZenohNode(self.session, cfg.network, cfg.node_id, clock=self.clock.now_s,
                                allowed=None if cfg.neighbours is None else set(cfg.neighbours),
                                overhead_bytes=cfg.overhead_bytes, radio=radio, range_m=cfg.range_m, stats=stats)
+        if cfg.neighbours is None:
+            from camnet.state import from_json
+
+            saved_d = None if restored is None else restored.get("discovery")
+            self.discovery = Discovery(cfg.node_id, cfg.discovery,
+                                       None if saved_d is None else from_json(DiscoveryState, saved_d))
+            self.zenoh.share_sightings()
+            self.zenoh.set_allowed(set(self.discovery.state.neighbours))
         self._host(brain)
         now = self.clock.now_s()
         self.budget = Budget(cfg.budget, now, stats.energy_tx_j + stats.energy_rx_j)
@@ -524,6 +542,8 @@ class Daemon:
         if det.found < 2:
             return
         self.detections += 1
+        if self.discovery is not None:
+            self.discovery.own(t_cap)
         self.coverage.add(uv)
         self.budget.update(self.clock.now_s(), self._spent())
         if not self.budget.may_publish(self._msg_cost_j):
@@ -544,6 +564,27 @@ class Daemon:
         if told != self._budget_told:
             self._budget_told = told
             self.handle(RadioBudget(now, told[0], b.headroom(), told[2]))
+
+    def _discover(self, now: float) -> None:
+        """Neighbours from the sighting digests: publish the own, hear the others', set who may be a neighbour."""
+        from camnet import wire
+        from camnet.errors import WireError
+
+        for payload in self.zenoh.digests():
+            try:
+                msg = wire.decode(payload)
+            except WireError:
+                self.digests_malformed += 1
+                continue
+            if isinstance(msg, wire.SightingDigestMsg):
+                self.discovery.heard(msg)
+        digest = self.discovery.tick(now)
+        if digest is not None:
+            try:
+                self.zenoh.publish_digest(wire.encode(digest))
+            except Exception as e:
+                self._error(f"sighting digest not sent: {e}")
+        self.zenoh.set_allowed(self.discovery.neighbours(self.zenoh.present()))
 
     def step(self, t_wait_s: float) -> None:
         """Everything but the camera: presence, arrivals, tick, subscriptions, status, state."""
@@ -567,6 +608,8 @@ class Daemon:
             self.handle(Tick(now))
             self.budget.update(now, self._spent())
             self._tell_budget(now)
+            if self.discovery is not None:
+                self._discover(now)
             for tr in self.transports.values():
                 tr.refresh_interest()  # the brains' roles and neighbours change between ticks
         if now >= self._next_status:
@@ -639,6 +682,7 @@ class Daemon:
 
     def save_state(self) -> None:
         from camnet.calib.formats import atomic_write_json
+        from camnet.state import to_json
 
         if not self.brains:
             return
@@ -664,6 +708,7 @@ class Daemon:
             "brain_errors": dict(self.brain_errors),
             "last_error": self.last_error,
             "coverage": None if self.coverage is None else self.coverage.counts.tolist(),
+            "discovery": None if self.discovery is None else to_json(self.discovery.state),
         }
         try:
             atomic_write_json(self.state_dir / "state.json", _jsonable(d))

@@ -100,6 +100,10 @@ def node_status(d) -> dict:
         "end_of_stream": d.end_of_stream,
         "neighbours": nbrs,
         "present": sorted(d.zenoh.present()),
+        "discovery": None if d.discovery is None else {
+            "neighbours": list(d.discovery.state.neighbours),
+            "shared_slots": {str(k): round(v, 1) for k, v in sorted(d.discovery.state.scores.items())},
+            "max_neighbours": d.discovery.config.max_neighbours},
         "subscriptions": sorted(k for t in d.transports.values() for k in t.subscriptions()),
         "frames": d.frames,
         "measurements": d.detections,

@@ -592,6 +592,49 @@ class GaugeMsg:
         return cls(*v[:3], np.asarray(v[3:], dtype=float))
 
 
+@register
+@dataclass(frozen=True)
+class SightingDigestMsg:
+    """When the sender's camera saw the wand (docs/daemon.md, "Neighbours on a LAN"): bit j of `bitmap` is set
+    when it saw it in capture slot `slot0 + j` (slots of `SLOT_MS` ms on the shared clock). Daemons learn from
+    these which cameras share the wand with them, without hearing each other's sightings."""
+
+    TYPE_ID: ClassVar[int] = 0x0D
+    SLOT_MS: ClassVar[int] = 100
+    _HEAD: ClassVar[struct.Struct] = struct.Struct("<HIB")
+    MAX_BYTES: ClassVar[int] = 255
+
+    sender: int
+    slot0: int
+    bitmap: bytes
+
+    def pack_body(self) -> bytes:
+        if not len(self.bitmap) <= self.MAX_BYTES:
+            raise WireError(f"SightingDigestMsg bitmap holds at most {self.MAX_BYTES} bytes, found {len(self.bitmap)}")
+        return self._HEAD.pack(self.sender, self.slot0 & 0xFFFFFFFF, len(self.bitmap)) + bytes(self.bitmap)
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> SightingDigestMsg:
+        if len(body) < cls._HEAD.size:
+            raise WireError(f"SightingDigestMsg body must be at least {cls._HEAD.size} bytes, found {len(body)}")
+        sender, slot0, n = cls._HEAD.unpack_from(body)
+        if len(body) != cls._HEAD.size + n:
+            raise WireError(f"SightingDigestMsg with {n} bitmap bytes must be {cls._HEAD.size + n} bytes, "
+                            f"found {len(body)}")
+        return cls(sender, slot0, bytes(body[cls._HEAD.size:]))
+
+    @classmethod
+    def from_slots(cls, sender: int, slots: list[int]) -> SightingDigestMsg:
+        s0 = min(slots)
+        bits = bytearray((max(slots) - s0) // 8 + 1)
+        for s in slots:
+            bits[(s - s0) // 8] |= 1 << ((s - s0) % 8)
+        return cls(sender, s0, bytes(bits))
+
+    def slots(self) -> list[int]:
+        return [self.slot0 + 8 * j + b for j, byte in enumerate(self.bitmap) for b in range(8) if byte >> b & 1]
+
+
 # --------------------------------------------------------------------------------------------
 # Cluster calibration (type ids 0x30–0x3F; the clustering protocol is 0x20–0x2F, camnet/node/cluster_messages.py)
 # --------------------------------------------------------------------------------------------

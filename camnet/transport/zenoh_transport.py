@@ -52,6 +52,9 @@ class KeySpace:
     def alive(self, node: int | str) -> str:
         return f"{self.root}/alive/{node}"
 
+    def seen(self, node: int | str) -> str:
+        return f"{self.root}/{node}/seen"
+
     def status(self, node: int | str) -> str:
         return f"{self.root}/{node}/status"
 
@@ -101,8 +104,10 @@ def open_session(cfg, where: str = "zenoh"):
 class ZenohNode:
     """A node's presence on a Zenoh session (the session is the caller's; `close()` closes it too).
 
-    `clock()` gives the body's clock (seconds) for arrival times. `allowed` restricts neighbours to a configured
-    one-hop list (None: every present node). Bits and energy of every endpoint go into one `stats`."""
+    `clock()` gives the body's clock (seconds) for arrival times. `allowed` restricts neighbours to a set (a
+    configured one-hop list, or the neighbours discovered from sightings: `set_allowed`; None: every present
+    node). Bits and energy of every endpoint go into one `stats`. The node's sighting digests go on its `seen`
+    key, and everyone's are heard on one wildcard subscription (`digests()`)."""
 
     def __init__(self, session, network: str, node_id: int, *, clock: Callable[[], float],
                  allowed: set[int] | None = None, overhead_bytes: int = 0, radio: RadioConfig | None = None,
@@ -125,6 +130,46 @@ class ZenohNode:
         self._closed = False
         self._token = session.liveliness().declare_token(self.keys.alive(self.node_id))
         self._live_sub = session.liveliness().declare_subscriber(self.keys.alive("*"), self._on_live, history=True)
+        self._digests: deque[bytes] = deque()
+        self._seen_pub = None
+        self._seen_sub = None
+
+    def share_sightings(self) -> None:
+        """Publish and hear sighting digests (neighbour discovery on a LAN)."""
+        if self._seen_pub is None:
+            self._seen_pub = self.session.declare_publisher(self.keys.seen(self.node_id))
+            self._seen_sub = self.session.declare_subscriber(self.keys.seen("*"), self._on_digest)
+
+    def _on_digest(self, sample) -> None:
+        key = str(sample.key_expr).rsplit("/", 2)
+        if len(key) == 3 and key[1] == str(self.node_id):
+            return
+        payload = sample.payload.to_bytes()
+        with self.lock:
+            self.count_rx(len(payload))
+            self._digests.append(payload)
+        self.arrived.set()
+
+    def publish_digest(self, payload: bytes) -> None:
+        self._seen_pub.put(payload)
+        self.count_tx(len(payload), "sighting_digest")
+
+    def digests(self) -> list[bytes]:
+        with self.lock:
+            out = list(self._digests)
+            self._digests.clear()
+        return out
+
+    def set_allowed(self, allowed: set[int]) -> None:
+        """The neighbours may be these (of the nodes present): the endpoints see the difference as presence."""
+        allowed = {int(a) for a in allowed} - {self.node_id}
+        with self.lock:
+            before = {p for p in self._present if self.is_neighbour(p)}
+            self.allowed = allowed
+            after = {p for p in self._present if self.is_neighbour(p)}
+            for ep in self._endpoints:
+                ep._presence.extend([(False, p) for p in sorted(before - after)]
+                                    + [(True, p) for p in sorted(after - before)])
 
     def endpoint(self, brain: str) -> ZenohTransport:
         ep = ZenohTransport(self, brain)

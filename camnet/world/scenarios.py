@@ -46,7 +46,7 @@ class Realism:
 class ScenarioConfig:
     name: str
     description: str
-    layout: str  # "cube_planes" | "room_ceiling"
+    layout: str  # "cube_planes" | "room_ceiling" | "corridor"
     size_m: tuple[float, float, float]
     camera_count: int
     layout_options: dict[str, Any]
@@ -115,8 +115,10 @@ _KNOWN_KEYS: dict[str, set[str]] = {
     "cameras": {"count", "resolutions", "principal_jitter_px", "distortion",
                 # cube_planes
                 "planes", "tilt_deg", "edge_margin_m",
-                # room_ceiling
-                "mount_height_m", "wall_inset_m", "aim_margin_m", "aim_height_m", "roll_jitter_deg"},
+                # room_ceiling (and corridor)
+                "mount_height_m", "wall_inset_m", "aim_margin_m", "aim_height_m", "roll_jitter_deg",
+                # corridor
+                "aim_spread_m"},
     "cameras.distortion": {"k1", "k2", "p1", "p2", "k3"},
     "noise": {"sigma_px"},
     "wand": {"length_m", "speed_mps", "wall_margin_m", "height_range_m", "turn_rate_rad_s", "rate_hz",
@@ -236,8 +238,8 @@ def load_scenario_config(name_or_path: str | Path, overrides: dict[str, Any] | N
     )
     if not 1 <= cfg.wand_count <= 255:
         raise ConfigError(f"wand.count must be in 1..255 (one target id each), found {cfg.wand_count}", where=w)
-    if cfg.layout not in ("cube_planes", "room_ceiling"):
-        raise ConfigError(f"world.layout must be 'cube_planes' or 'room_ceiling', found {cfg.layout!r}",
+    if cfg.layout not in ("cube_planes", "room_ceiling", "corridor"):
+        raise ConfigError(f"world.layout must be 'cube_planes', 'room_ceiling' or 'corridor', found {cfg.layout!r}",
                           where=w)
     if cfg.wand_length_m <= 0 or cfg.rate_hz <= 0 or cfg.duration_s <= 0 or cfg.camera_count < 2:
         raise ConfigError("wand.length_m, wand.rate_hz and wand.duration_s must be > 0 and cameras.count ≥ 2",
@@ -446,6 +448,8 @@ def build_scenario(name_or_path: str | Path = "cube50", seed: int = 0,
     rng_wand = np.random.default_rng([seed, 1])
     if cfg.layout == "cube_planes":
         poses = _layout_cube_planes(cfg, rng_cams)
+    elif cfg.layout == "corridor":
+        poses = _layout_corridor(cfg, rng_cams)
     else:
         poses = _layout_room_ceiling(cfg, rng_cams)
     intr = _draw_intrinsics(cfg, rng_cams)
@@ -542,6 +546,32 @@ def _layout_room_ceiling(cfg: ScenarioConfig, rng) -> list[np.ndarray]:
         roll = math.radians(float(o.get("roll_jitter_deg", 3.0)))
         R = look_rotation(aim - c, np.array([0.0, 0.0, -1.0]))
         T[:3, :3] = R @ so3.exp(np.array([0.0, 0.0, rng.uniform(-roll, roll)]))
+        T[:3, 3] = c
+        out.append(T)
+    return out
+
+
+def _layout_corridor(cfg: ScenarioConfig, rng) -> list[np.ndarray]:
+    """Cameras below the ceiling along both long walls of a corridor (x is its length), evenly spaced and
+    alternating walls, each aimed across the corridor at a point within `aim_spread_m` of its own position along
+    it: a camera shares the wand with the few cameras near it, not with the whole corridor."""
+    sx, sy, _ = cfg.size_m
+    o = cfg.layout_options
+    hmin, hmax = o.get("mount_height_m", [2.2, 2.4])
+    inset = float(o.get("wall_inset_m", 0.2))
+    spread = float(o.get("aim_spread_m", 1.0))
+    aim_z = o.get("aim_height_m", [0.8, 1.4])
+    roll = math.radians(float(o.get("roll_jitter_deg", 3.0)))
+    n = cfg.camera_count
+    out = []
+    for k in range(n):
+        x = (k + 0.5) / n * sx
+        y = inset if k % 2 == 0 else sy - inset
+        c = np.array([x, y, rng.uniform(hmin, hmax)])
+        aim = np.array([np.clip(x + rng.uniform(-spread, spread), 0.0, sx), 0.5 * sy, rng.uniform(*aim_z)])
+        T = np.eye(4)
+        T[:3, :3] = look_rotation(aim - c, np.array([0.0, 0.0, -1.0])) @ so3.exp(
+            np.array([0.0, 0.0, rng.uniform(-roll, roll)]))
         T[:3, 3] = c
         out.append(T)
     return out
