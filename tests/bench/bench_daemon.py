@@ -45,13 +45,14 @@ def main() -> None:
             got["n"] += 1
 
     keys = KeySpace("bench")
-    client.declare_subscriber(keys.bcast(0, "m"), on_sample)
+    client.declare_subscriber(keys.bcast(0, "calib", "m"), on_sample)
     try:
         time.sleep(0.5)
         url = "mock://wand?scenario=ring6&camera=0&seed=0&width=320&height=240&t0=0.0&realtime=0"
         with tempfile.TemporaryDirectory() as tmp:
-            cfg = daemon_config_from_dict({"node": {"id": 0, "camera": url, "network": "bench", "wand_length_m": 0.6,
-                                                    "state_dir": str(Path(tmp) / "s"), "log_observations": False}})
+            cfg = daemon_config_from_dict({"node": {"id": 0, "camera": url, "network": "bench",
+                                                    "state_dir": str(Path(tmp) / "s"), "log_observations": False},
+                                           "calibration": {"wand_length_m": 0.6}})
             d = Daemon(cfg, session=router)
             t0 = time.perf_counter()
             d.run(max_frames=args.frames, install_signals=False)  # closes the router session at the end
@@ -86,10 +87,10 @@ def main() -> None:
     client = open_session(zenoh_config(mode="client", connect=[ep]))
     got["n"] = 0
     try:
-        client.declare_subscriber(keys.bcast(0, "m"), on_sample)
+        client.declare_subscriber(keys.bcast(0, "calib", "m"), on_sample)
         time.sleep(0.5)
         payload = wire.encode(wire.Measurement(0, 1234, (100.0, 100.0, 150.0, 120.0), 0))
-        pub = router.declare_publisher(keys.bcast(0, "m"))
+        pub = router.declare_publisher(keys.bcast(0, "calib", "m"))
         put_lat = np.empty(args.puts)
         t0 = time.perf_counter()
         for k in range(args.puts):
@@ -135,18 +136,18 @@ def receive_phase(n_msgs: int) -> None:
     try:
         url = "mock://wand?scenario=ring6&camera=0&seed=0&width=320&height=240&t0=0.0&realtime=0&frames=1"
         with tempfile.TemporaryDirectory() as tmp:
-            cfg = daemon_config_from_dict({"node": {"id": 0, "camera": url, "network": "benchrx",
-                                                    "wand_length_m": 0.6, "state_dir": str(Path(tmp) / "s"),
-                                                    "log_observations": False}})
+            cfg = daemon_config_from_dict({"node": {"id": 0, "camera": url, "network": "benchrx", "neighbours": [1],
+                                                    "state_dir": str(Path(tmp) / "s"), "log_observations": False},
+                                           "calibration": {"wand_length_m": 0.6}})
             d = Daemon(cfg, session=router)
             th = threading.Thread(target=d.run, kwargs={"install_signals": False}, daemon=True)
             th.start()
             deadline = time.monotonic() + 20
             while time.monotonic() < deadline and (d.transport is None
-                                                    or keys.bcast(1, "m") not in d.transport.subscriptions()):
+                                                    or keys.bcast(1, "calib", "m") not in d.transport.subscriptions()):
                 time.sleep(0.05)
             time.sleep(0.5)
-            pub = peer.declare_publisher(keys.bcast(1, "m"))
+            pub = peer.declare_publisher(keys.bcast(1, "calib", "m"))
             base = d.node.counters.get("received", 0)
             payloads = [wire.encode(wire.Measurement(1, 1000 + k, (100.0, 100.0, 150.0, 120.0), 0))
                         for k in range(n_msgs)]

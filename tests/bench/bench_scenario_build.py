@@ -1,8 +1,7 @@
 """Benchmark: building the shipped scenarios (dominated by the wand trajectory) and rendering observations.
 
-Baseline, measured in the same process: the trajectory loop as first written (numpy on (3,) arrays with
-so3.exp per 10 ms step, random waypoints), kept here verbatim; with plain-float arithmetic the same
-model ran ~10x faster (cube50: 0.72 s vs 7.0 s, 2026-12-12).
+Baseline, measured in the same process: the same kind of trajectory model written the direct way, numpy on (3,)
+arrays with so3.exp per 10 ms step (below); the shipped generator's plain-float arithmetic is timed against it.
 Run: .venv/bin/python tests/bench/bench_scenario_build.py
 """
 
@@ -15,7 +14,7 @@ import time
 import numpy as np
 
 from camnet.geometry import so3
-from camnet.sim import scenarios
+from camnet.world import scenarios
 
 
 def _baseline_trajectory(cfg, rng):

@@ -131,6 +131,22 @@ def test_centralized_routes_every_measurement_to_the_base_station(ds):
     assert r.summary["cameras_calibrated"] == 8 and r.summary["translation_rmse_m"] < 0.05
 
 
+def test_runs_do_not_depend_on_the_number_of_worker_processes(ds):
+    """The nodes spread over two worker processes give the run the simulator's own process gives: the same
+    timeline, bits and estimates, bit for bit (camnet/sim/hosts.py)."""
+    opts = dict(approach="p2p", radio=RadioConfig(range_m=RANGE_M, loss=0.1), steps=300, settle_s=5.0)
+    a = run_network(ds, RunOptions(**opts, workers=1))
+    b = run_network(ds, RunOptions(**opts, workers=2))
+    assert a.timeline == b.timeline and a.summary["bits_received"] == b.summary["bits_received"]
+    for i, n in a.nodes.items():
+        assert n.estimates().keys() == b.nodes[i].estimates().keys()
+        for k, e in n.estimates().items():
+            assert np.array_equal(e.T_world_cam, b.nodes[i].estimates()[k].T_world_cam)
+    cl = [run_network(ds, RunOptions(approach="cluster", radio=RadioConfig(range_m=RANGE_M), steps=200,
+                                     settle_s=2.0, workers=w)).timeline for w in (1, 2)]
+    assert cl[0] == cl[1]
+
+
 def test_runs_are_deterministic_by_seed(ds):
     a = run_network(ds, RunOptions(approach="p2p", radio=RadioConfig(range_m=RANGE_M, loss=0.1), steps=300))
     b = run_network(ds, RunOptions(approach="p2p", radio=RadioConfig(range_m=RANGE_M, loss=0.1), steps=300))
