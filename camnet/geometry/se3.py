@@ -9,11 +9,14 @@ import numpy as np
 
 from camnet.geometry import so3
 
+_BOTTOM = np.array([0.0, 0.0, 0.0, 1.0])
+
 
 def make(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    T = np.eye(4)
+    T = np.empty((4, 4))
     T[:3, :3] = R
     T[:3, 3] = t
+    T[3] = _BOTTOM
     return T
 
 
@@ -84,11 +87,14 @@ def _Q(xi: np.ndarray) -> np.ndarray:
         a = (th - s) / th3
         b = (th2 + 2 * c - 2) / (2 * th4)
         d = (2 * th - 3 * s + th * c) / (2 * th5)
+    # each product once, associated left to right as in the chained expressions
+    pr, rp, pp = px @ rx, rx @ px, px @ px
+    prp, ppr = pr @ px, pp @ rx
     return (
         0.5 * rx
-        + a * (px @ rx + rx @ px + px @ rx @ px)
-        + b * (px @ px @ rx + rx @ px @ px - 3 * px @ rx @ px)
-        + d * (px @ rx @ px @ px + px @ px @ rx @ px)
+        + a * (pr + rp + prp)
+        + b * (ppr + rp @ px - (3 * px) @ rx @ px)
+        + d * (prp @ px + ppr @ px)
     )
 
 

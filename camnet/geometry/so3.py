@@ -6,6 +6,8 @@ Rotation vectors φ = axis × angle (rad). Quaternions are unit, scalar first.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 _SMALL = 1e-8
@@ -14,6 +16,9 @@ _SMALL = 1e-8
 def hat(phi: np.ndarray) -> np.ndarray:
     """Skew-symmetric matrix: hat(a) @ b == cross(a, b). Batched over leading axes."""
     phi = np.asarray(phi, dtype=float)
+    if phi.shape == (3,):  # the common single vector: one array construction instead of six scatters
+        x, y, z = phi.tolist()
+        return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
     out = np.zeros((*phi.shape[:-1], 3, 3))
     x, y, z = phi[..., 0], phi[..., 1], phi[..., 2]
     out[..., 0, 1], out[..., 0, 2] = -z, y
@@ -33,6 +38,8 @@ def vee(M: np.ndarray) -> np.ndarray:
 def exp(phi: np.ndarray) -> np.ndarray:
     """Rodrigues: rotation vector -> rotation matrix."""
     phi = np.asarray(phi, dtype=float)
+    if phi.shape == (3,):
+        return _exp_one(phi)
     theta = np.linalg.norm(phi, axis=-1)[..., None, None]
     K = hat(phi)
     KK = K @ K
@@ -43,9 +50,24 @@ def exp(phi: np.ndarray) -> np.ndarray:
     return np.eye(3) + a * K + b * KK
 
 
+def _exp_one(phi: np.ndarray) -> np.ndarray:
+    """exp of one rotation vector: the batched arithmetic on Python floats (the norm's sum in its order, squares
+    as products, as numpy's power by 2 computes them)."""
+    x, y, z = phi.tolist()
+    theta = math.sqrt(x * x + y * y + z * z)
+    K = hat(phi)
+    if theta < _SMALL:
+        a, b = 1.0 - theta * theta / 6.0, 0.5 - theta * theta / 24.0
+    else:
+        a, b = math.sin(theta) / theta, (1.0 - math.cos(theta)) / (theta * theta)
+    return np.eye(3) + a * K + b * (K @ K)
+
+
 def log(R: np.ndarray) -> np.ndarray:
     """Rotation matrix -> rotation vector with angle in [0, π]; stable near 0 and near π."""
     R = np.asarray(R, dtype=float)
+    if R.shape == (3, 3):
+        return _log_one(R)
     single = R.ndim == 2
     Rb = R.reshape(-1, 3, 3)
     out = np.empty((Rb.shape[0], 3))
@@ -55,9 +77,10 @@ def log(R: np.ndarray) -> np.ndarray:
 
 
 def _log_one(R: np.ndarray) -> np.ndarray:
-    cos_theta = np.clip((np.trace(R) - 1.0) * 0.5, -1.0, 1.0)
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    sin_theta = 0.5 * float(np.linalg.norm(w))
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()  # element access on Python floats
+    cos_theta = min(max((r00 + r11 + r22 - 1.0) * 0.5, -1.0), 1.0)
+    w = np.array([r21 - r12, r02 - r20, r10 - r01])
+    sin_theta = 0.5 * math.sqrt(w.dot(w))
     # atan2, not arccos: arccos(cos θ) loses half the digits near 0 and near π (error ~1e-8 rad at π)
     theta = float(np.arctan2(sin_theta, cos_theta))
     if theta < 1e-6:
@@ -80,26 +103,26 @@ def _log_one(R: np.ndarray) -> np.ndarray:
 def left_jacobian(phi: np.ndarray) -> np.ndarray:
     """J_l(φ) with exp(φ + δ) ≈ exp(J_l(φ) δ) exp(φ)."""
     phi = np.asarray(phi, dtype=float)
-    theta = float(np.linalg.norm(phi))
+    theta = math.sqrt(phi.dot(phi))  # np.linalg.norm of a vector
     K = hat(phi)
     if theta < 1e-6:
         return np.eye(3) + 0.5 * K + K @ K / 6.0
     # 1 - cos θ = 2 sin²(θ/2) without the cancellation that costs ~1e-16/θ² relative error for small θ
     return (
         np.eye(3)
-        + 2.0 * np.sin(0.5 * theta) ** 2 / theta**2 * K
-        + (theta - np.sin(theta)) / theta**3 * (K @ K)
+        + 2.0 * math.sin(0.5 * theta) ** 2 / theta**2 * K
+        + (theta - math.sin(theta)) / theta**3 * (K @ K)
     )
 
 
 def left_jacobian_inv(phi: np.ndarray) -> np.ndarray:
     phi = np.asarray(phi, dtype=float)
-    theta = float(np.linalg.norm(phi))
+    theta = math.sqrt(phi.dot(phi))  # np.linalg.norm of a vector
     K = hat(phi)
     if theta < 1e-6:
         return np.eye(3) - 0.5 * K + K @ K / 12.0
     half = 0.5 * theta
-    coef = (1.0 - half * np.cos(half) / np.sin(half)) / theta**2
+    coef = (1.0 - half * math.cos(half) / math.sin(half)) / theta**2
     return np.eye(3) - 0.5 * K + coef * (K @ K)
 
 
