@@ -23,7 +23,7 @@ import numpy as np
 from scipy.linalg import blas, cho_factor, cho_solve
 
 from camnet.geometry import se3, so3
-from camnet.geometry.camera import PinholeCamera
+from camnet.geometry.camera import CameraRows, PinholeCamera
 
 log = logging.getLogger(__name__)
 
@@ -68,17 +68,31 @@ class BAResult:
     history: list[float] = field(default_factory=list)
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise a × b of (n, 3) arrays: np.cross's arithmetic without its axis handling."""
+    out = np.empty((len(a), 3))
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
 def tangent_basis(u: np.ndarray) -> np.ndarray:
     """(F, 3, 2) orthonormal bases of the planes perpendicular to unit vectors u."""
+    u = np.asarray(u, dtype=float)
     a = np.where(np.abs(u[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
-    b1 = np.cross(u, a)
-    b1 /= np.linalg.norm(b1, axis=1, keepdims=True)
-    b2 = np.cross(u, b1)
-    return np.stack([b1, b2], axis=2)
+    b1 = _cross(u, a)
+    b1 /= np.sqrt(np.add.reduce(b1 * b1, axis=1))[:, None]  # np.linalg.norm(axis=1)
+    out = np.empty((len(u), 3, 2))
+    out[:, :, 0] = b1
+    out[:, :, 1] = _cross(u, b1)
+    return out
 
 
 class _Segments:
-    """Sum rows of an array by group id with np.add.reduceat (groups made contiguous by `order`)."""
+    """Sum rows of an array by group id, exactly as np.add.reduceat does over the groups made contiguous by
+    `order` (the first row plus numpy's pairwise sum of the rest). Many short groups are summed a group length
+    at a time, one gather and add per row position, in place of reduceat's per-group inner loops."""
 
     def __init__(self, ids: np.ndarray, n: int, order: np.ndarray | None) -> None:
         self.order = order
@@ -87,17 +101,53 @@ class _Segments:
         if len(sorted_ids) == 0:
             self.starts = np.zeros(0, dtype=np.int64)
             self.present = np.zeros(0, dtype=np.int64)
+            self.plan = None
             return
         change = np.flatnonzero(np.r_[True, sorted_ids[1:] != sorted_ids[:-1]])
         self.starts = change
         self.present = sorted_ids[change]
+        lengths = np.diff(np.r_[change, len(sorted_ids)])
+        self.plan = None
+        if len(change) >= 32 and lengths.max() <= 8:  # pairwise_sum of < 8 rows is a plain running sum
+            pos = np.arange(len(sorted_ids)) if order is None else np.asarray(order)
+            self.plan = []
+            for m in np.unique(lengths):
+                g = np.flatnonzero(lengths == m)
+                self.plan.append((self.present[g], [pos[change[g] + j] for j in range(m)]))
 
     def sum(self, rows: np.ndarray) -> np.ndarray:
         out = np.zeros((self.n, *rows.shape[1:]))
-        if len(self.starts):
+        if self.plan is not None:
+            for dest, idx in self.plan:
+                head = rows[idx[0]]
+                if len(idx) > 1:
+                    tail = rows[idx[1]]
+                    for j in idx[2:]:
+                        tail += rows[j]
+                    head += tail
+                out[dest] = head
+        elif len(self.starts):
             src = rows if self.order is None else rows[self.order]
             out[self.present] = np.add.reduceat(src, self.starts, axis=0)
         return out
+
+
+def _syrk_plan(pc: np.ndarray, pf: np.ndarray, F: int, N: int) -> list:
+    """Where each pair's 6×5 block of Z goes in the dense (N × 5·frames) operand of each chunk of frames."""
+    order = np.argsort(pf, kind="stable")
+    chunk_frames = max(1, int(8_000_000 // max(N * 5, 1)))  # ≤ 64 MB per dense operand
+    bounds = np.searchsorted(pf[order], np.arange(0, F + chunk_frames, chunk_frames))
+    zeros = np.zeros((1, 6, 5), dtype=np.int64)
+    plan = []
+    for a, b in itertools.pairwise(bounds):
+        if a == b:
+            continue
+        sel = order[a:b]
+        f0 = pf[sel].min()
+        r = pc[sel][:, None, None] * 6 + np.arange(6)[None, :, None] + zeros
+        c = (pf[sel] - f0)[:, None, None] * 5 + np.arange(5)[None, None, :] + zeros
+        plan.append((sel, r, c, 5 * (pf[sel].max() - f0 + 1)))
+    return plan
 
 
 def _block_sum(index: np.ndarray, blocks: np.ndarray, n: int) -> np.ndarray:
@@ -137,31 +187,58 @@ class WandBundleAdjuster:
         self._by_cam = _Segments(self.obs.cam, self.C, None)
         self._by_pair = _Segments(self.pair_of_obs, len(self.pair_keys), None)
         self._by_frame = _Segments(self.obs.frame, self.F, np.argsort(self.obs.frame, kind="stable"))
+        self._rows = CameraRows(cameras, self.obs.cam)  # every observation projected in one pass
+        self._sh = self.sign * self.half_L
+        self._free_keep = self.pair_free >= 0
+        self._free_pc, self._free_pf = self.pair_free[self._free_keep], self.pair_frame[self._free_keep]
+        nf = len(self.free)
+        self._syrk_cache = {6 * nf: _syrk_plan(self._free_pc, self._free_pf, self.F, 6 * nf)} if nf <= 150 else {}
+
+    # --- within solve(): a state's projection, tangent bases and normal equations are computed once ----------
+    # (robust_sigma and the next linearisation project the same state; the trial steps from one state share its
+    # tangent bases; covariance() linearises where the last iteration did). States there are never modified.
+    _memo: dict | None = None
+
+    def _memo_get(self, key: str, *objs):
+        hit = self._memo.get(key) if self._memo is not None else None
+        if hit is not None and all(a is b for a, b in zip(hit[0], objs, strict=True)):
+            return hit[1]
+        return None
+
+    def _memo_put(self, key: str, objs: tuple, value):
+        if self._memo is not None:
+            self._memo[key] = (objs, value)
+        return value
+
+    def _tangent_basis(self, state: BAState) -> np.ndarray:
+        hit = self._memo_get("tb", state)
+        return hit if hit is not None else self._memo_put("tb", (state,), tangent_basis(state.u))
 
     # --- model ----------------------------------------------------------------------------------
     def _project(self, state: BAState, with_jac: bool):
+        hit = self._memo_get(f"project{int(with_jac)}", state)
+        if hit is not None:
+            return hit
+        return self._memo_put(f"project{int(with_jac)}", (state,), self._project_now(state, with_jac))
+
+    def _project_now(self, state: BAState, with_jac: bool):
         o = self.obs
-        X_w = state.m[o.frame] + (self.sign * self.half_L)[:, None] * state.u[o.frame]
+        X_w = state.m[o.frame] + self._sh[:, None] * state.u[o.frame]
         R = state.T_cam_world[o.cam, :3, :3]
         t = state.T_cam_world[o.cam, :3, 3]
         X_c = np.einsum("nij,nj->ni", R, X_w) + t
-        n = len(o)
-        uv = np.empty((n, 2))
-        Jp = np.empty((n, 2, 3)) if with_jac else None
-        for c, sl in enumerate(self.cam_slices):
-            if sl.start == sl.stop:
-                continue
-            Xc = X_c[sl]
-            bad = Xc[:, 2] < 1e-6
-            if bad.any():  # behind the camera: project a harmless point, then flag a huge residual
-                Xc = Xc.copy()
-                Xc[bad] = (0.0, 0.0, 1.0)
-            if with_jac:
-                uv[sl], Jp[sl] = self.cameras[c].project_with_jacobian(Xc)
-            else:
-                uv[sl] = self.cameras[c].project(Xc)
-            if bad.any():
-                uv[sl.start + np.flatnonzero(bad)] = 1e6
+        Xc = X_c
+        bad = Xc[:, 2] < 1e-6
+        any_bad = bool(bad.any())
+        if any_bad:  # behind the camera: project a harmless point, then flag a huge residual
+            Xc = Xc.copy()
+            Xc[bad] = (0.0, 0.0, 1.0)
+        if with_jac:
+            uv, Jp = self._rows.project_with_jacobian(Xc)
+        else:
+            uv, Jp = self._rows.project(Xc), None
+        if any_bad:
+            uv[bad] = 1e6
         return uv, X_c, R, Jp
 
     def residuals(self, state: BAState) -> np.ndarray:
@@ -170,15 +247,20 @@ class WandBundleAdjuster:
 
     # --- one linearisation ------------------------------------------------------------------------
     def _normal_equations(self, state: BAState, w: np.ndarray):
+        hit = self._memo_get("normal", state, w)
+        if hit is not None:
+            return hit
+        return self._memo_put("normal", (state, w), self._normal_equations_now(state, w))
+
+    def _normal_equations_now(self, state: BAState, w: np.ndarray):
         uv, X_c, R, Jp = self._project(state, True)
         e = uv - self.obs.uv
         n = len(e)
         # camera block: d X_c / d[ρ, φ] = [I, -X_c^]
         dXc_dcam = np.concatenate([np.broadcast_to(np.eye(3), (n, 3, 3)), -so3.hat(X_c)], axis=2)
         A = Jp @ dXc_dcam  # (n, 2, 6)
-        Bu = tangent_basis(state.u)[self.obs.frame]  # (n, 3, 2)
-        dXw = np.concatenate([np.broadcast_to(np.eye(3), (n, 3, 3)),
-                              (self.sign * self.half_L)[:, None, None] * Bu], axis=2)  # (n, 3, 5)
+        Bu = self._tangent_basis(state)[self.obs.frame]  # (n, 3, 2)
+        dXw = np.concatenate([np.broadcast_to(np.eye(3), (n, 3, 3)), self._sh[:, None, None] * Bu], axis=2)  # (n, 3, 5)
         B = Jp @ (R @ dXw)  # (n, 2, 5)
         wA = A * w[:, None, None]
         wB = B * w[:, None, None]
@@ -192,6 +274,12 @@ class WandBundleAdjuster:
     def _reduced_system(self, U, V, Wp, gc, gf):
         """Schur complement on the frames: S = U − Σ_f W_f V_f⁻¹ W_fᵀ over the free cameras, and its
         right-hand side (a dense GEMM for up to 150 cameras, frames batched by camera count beyond)."""
+        hit = self._memo_get("reduced", U, V, Wp, gc, gf)
+        if hit is not None:
+            return hit
+        return self._memo_put("reduced", (U, V, Wp, gc, gf), self._reduced_system_now(U, V, Wp, gc, gf))
+
+    def _reduced_system_now(self, U, V, Wp, gc, gf):
         nf = len(self.free)
         V = V.copy()
         V[:, np.arange(5), np.arange(5)] += 1e-12
@@ -215,19 +303,12 @@ class WandBundleAdjuster:
             Vinv = np.linalg.inv(V)
             return self._schur_grouped(np.einsum("pij,pjk->pik", Wk, Vinv[pf]), Wk, pc, N)
         Z = np.einsum("pij,pkj->pik", Wk, Linv[pf])  # (P, 6, 5)
-        order = np.argsort(pf, kind="stable")
-        chunk_frames = max(1, int(8_000_000 // max(N * 5, 1)))  # ≤ 64 MB per dense operand
-        bounds = np.searchsorted(pf[order], np.arange(0, self.F + chunk_frames, chunk_frames))
+        plan = self._syrk_cache.get(N) if (pc is self._free_pc and pf is self._free_pf) else None
+        if plan is None:  # where each block goes depends on the structure alone: made once per problem
+            plan = _syrk_plan(pc, pf, self.F, N)
         out = np.zeros((N, N), order="F")
-        zeros = np.zeros((1, 6, 5), dtype=np.int64)
-        for a, b in itertools.pairwise(bounds):
-            if a == b:
-                continue
-            sel = order[a:b]
-            f0 = pf[sel].min()
-            Zd = np.zeros((N, 5 * (pf[sel].max() - f0 + 1)), order="F")
-            r = pc[sel][:, None, None] * 6 + np.arange(6)[None, :, None] + zeros
-            c = (pf[sel] - f0)[:, None, None] * 5 + np.arange(5)[None, None, :] + zeros
+        for sel, r, c, width in plan:
+            Zd = np.zeros((N, width), order="F")
             Zd[r, c] = Z[sel]
             out = blas.dsyrk(1.0, Zd, beta=1.0, c=out, overwrite_c=True)  # upper triangle
         upper = np.triu(out)
@@ -245,8 +326,7 @@ class WandBundleAdjuster:
         return acc.reshape(nf, nf, 6, 6).transpose(0, 2, 1, 3).reshape(N, N)
 
     def _free_pairs(self, Wp):
-        keep = self.pair_free >= 0
-        return self.pair_free[keep], self.pair_frame[keep], Wp[keep]
+        return self._free_pc, self._free_pf, Wp[self._free_keep]
 
     def _Wt_times(self, Wparts, dc: np.ndarray) -> np.ndarray:
         """Σ_{c∈f} W_cfᵀ δc_c per frame, (F, 5)."""
@@ -288,9 +368,8 @@ class WandBundleAdjuster:
         uv, _, R, Jp = self._project(state, True)
         e = uv - self.obs.uv
         n = len(e)
-        Bu = tangent_basis(state.u)[self.obs.frame]
-        dXw = np.concatenate([np.broadcast_to(np.eye(3), (n, 3, 3)),
-                              (self.sign * self.half_L)[:, None, None] * Bu], axis=2)
+        Bu = self._tangent_basis(state)[self.obs.frame]
+        dXw = np.concatenate([np.broadcast_to(np.eye(3), (n, 3, 3)), self._sh[:, None, None] * Bu], axis=2)
         B = Jp @ (R @ dXw)
         V = self._by_frame.sum(np.swapaxes(B, 1, 2) @ B)
         V[:, np.arange(5), np.arange(5)] += 1e-12
@@ -307,6 +386,13 @@ class WandBundleAdjuster:
     def solve(self, state: BAState, *, sigma_px: float | None = None, huber_k: float = 2.5,
               max_iterations: int = 60, rel_tol: float = 1e-8, compute_covariance: bool = True,
               progress: Callable[[int, float], None] | None = None) -> BAResult:
+        self._memo = {}
+        try:
+            return self._solve(state, sigma_px, huber_k, max_iterations, rel_tol, compute_covariance, progress)
+        finally:
+            self._memo = None
+
+    def _solve(self, state, sigma_px, huber_k, max_iterations, rel_tol, compute_covariance, progress) -> BAResult:
         state = state.copy()
         e = self.residuals(state)
         sig = sigma_px if sigma_px is not None else self.robust_sigma(state)
@@ -393,7 +479,7 @@ class WandBundleAdjuster:
         for i, c in enumerate(self.free):
             out.T_cam_world[c] = se3.exp(dc[6 * i:6 * i + 6]) @ state.T_cam_world[c]
         out.m = state.m + df[:, :3]
-        Bu = tangent_basis(state.u)
+        Bu = self._tangent_basis(state)
         u = state.u + np.einsum("fij,fj->fi", Bu, df[:, 3:])
         out.u = u / np.linalg.norm(u, axis=1, keepdims=True)
         return out

@@ -134,3 +134,60 @@ class PinholeCamera:
             "cy": float(self.cy),
             "dist": [float(d) for d in self.dist],
         }
+
+
+class CameraRows:
+    """The intrinsics of `cameras[index[j]]` for each point row j, to project the points of several cameras in
+    one pass with PinholeCamera's arithmetic, operation for operation (a camera without distortion goes through
+    the distortion polynomial as in `project`, and skips the Jacobian's distortion factor as it does there)."""
+
+    def __init__(self, cameras: list[PinholeCamera], index: np.ndarray) -> None:
+        index = np.asarray(index, dtype=np.int64)
+        P = np.array([[c.fx, c.fy, c.cx, c.cy, *c.dist] for c in cameras], dtype=float).reshape(-1, 9)
+        self.fx, self.fy, self.cx, self.cy, self.k1, self.k2, self.p1, self.p2, self.k3 = (
+            np.ascontiguousarray(col) for col in P[index].T)
+        has = np.array([c.has_distortion for c in cameras], dtype=bool)
+        self.distorted_rows = np.flatnonzero(has[index]) if len(cameras) else np.zeros(0, dtype=np.int64)
+        self.all_distorted = len(self.distorted_rows) == len(index)
+
+    def _pixels(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """PinholeCamera.normalized_to_pixel(distort(xy))."""
+        k1, k2, p1, p2, k3 = self.k1, self.k2, self.p1, self.p2, self.k3
+        r2 = x * x + y * y
+        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+        return np.stack([self.fx * xd + self.cx, self.fy * yd + self.cy], axis=-1)
+
+    def project(self, p_cam: np.ndarray) -> np.ndarray:
+        """PinholeCamera.project of each row (z > 0)."""
+        xy = p_cam[:, :2] / p_cam[:, 2:3]
+        return self._pixels(xy[:, 0], xy[:, 1])
+
+    def project_with_jacobian(self, p_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """PinholeCamera.project_with_jacobian of each row."""
+        inv_z = 1.0 / p_cam[:, 2]
+        xy = p_cam[:, :2] * inv_z[:, None]
+        x, y = xy[:, 0], xy[:, 1]
+        uv = self._pixels(x, y)
+        dxy = np.zeros((len(p_cam), 2, 3))
+        dxy[:, 0, 0] = inv_z
+        dxy[:, 1, 1] = inv_z
+        dxy[:, 0, 2] = -x * inv_z
+        dxy[:, 1, 2] = -y * inv_z
+        d = slice(None) if self.all_distorted else self.distorted_rows
+        if len(self.distorted_rows):
+            xd, yd = x[d], y[d]
+            k1, k2, p1, p2, k3 = self.k1[d], self.k2[d], self.p1[d], self.p2[d], self.k3[d]
+            r2 = xd * xd + yd * yd
+            radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+            dradial_dr2 = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
+            J = np.empty((len(xd), 2, 2))
+            J[:, 0, 0] = radial + 2.0 * xd * xd * dradial_dr2 + 2.0 * p1 * yd + 6.0 * p2 * xd
+            J[:, 0, 1] = 2.0 * xd * yd * dradial_dr2 + 2.0 * p1 * xd + 2.0 * p2 * yd
+            J[:, 1, 0] = 2.0 * xd * yd * dradial_dr2 + 2.0 * p1 * xd + 2.0 * p2 * yd
+            J[:, 1, 1] = radial + 2.0 * yd * yd * dradial_dr2 + 6.0 * p1 * yd + 2.0 * p2 * xd
+            dxy[d] = J @ dxy[d]
+        dxy[:, 0, :] *= self.fx[:, None]
+        dxy[:, 1, :] *= self.fy[:, None]
+        return uv, dxy
