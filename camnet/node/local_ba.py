@@ -26,7 +26,7 @@ from scipy import sparse
 
 from camnet.calib.bundle import tangent_basis
 from camnet.geometry import se3, so3
-from camnet.geometry.camera import PinholeCamera
+from camnet.geometry.camera import CameraRows, PinholeCamera
 from camnet.node import fusion
 from camnet.node.correspondences import crowded_victim, wand_px
 
@@ -142,6 +142,7 @@ class _Problem:
         self.own_rows = own
         R = len(frame_of_row)
         self._agg = sparse.csr_matrix((np.ones(R), (frame_of_row, np.arange(R))), shape=(n_frames, R))
+        self._rows2 = CameraRows(cams, np.repeat(cam_of_row, 2))  # a row per LED: the intrinsics per point
 
     def sum_rows(self, x: np.ndarray) -> np.ndarray:
         """Per-frame sums of row quantities x (R, ...) -> (F, ...)."""
@@ -150,29 +151,34 @@ class _Problem:
     def evaluate(self, T_world: list[np.ndarray], m: np.ndarray, u: np.ndarray, jac: bool):
         R = len(self.f)
         r = np.empty((R, 4))
-        front = np.ones(R, dtype=bool)
         A = np.zeros((R, 4, 6)) if jac else None
         B = np.zeros((R, 4, 5)) if jac else None
         Bu = tangent_basis(u)
+        h = np.array([self.h, -self.h])  # LED1 = m + (L/2) u, LED2 = m − (L/2) u
+        X = m[self.f][:, None, :] + h[None, :, None] * u[self.f][:, None, :]  # (R, 2, 3)
+        # camera frame: one GEMM per camera (a row's product does not depend on the other rows)
+        pc = np.empty((R, 2, 3))
+        T_cw = [se3.inverse(T) for T in T_world]
         for ci, rows in self.groups:
-            T_cw = se3.inverse(T_world[ci])
-            Rcw, tcw = T_cw[:3, :3], T_cw[:3, 3]
-            fr = self.f[rows]
+            pc[rows] = X[rows] @ T_cw[ci][:3, :3].T + T_cw[ci][:3, 3]
+        front = (pc[:, :, 2] > 1e-6).all(axis=1)
+        pc[:, :, 2] = np.maximum(pc[:, :, 2], 1e-6)
+        p, J = self._rows2.project_with_jacobian(pc.reshape(-1, 3))
+        r[:] = (p.reshape(R, 2, 2) - self.uv).reshape(R, 4)
+        if jac:
+            J = J.reshape(R, 4, 3)
+            JR = np.empty((R, 4, 3))
+            for ci, rows in self.groups:
+                JR[rows] = J[rows] @ T_cw[ci][:3, :3]
+            eye = np.broadcast_to(np.eye(3), (R, 3, 3))
+            Buf = Bu[self.f]
             for led, sgn in ((0, 1.0), (1, -1.0)):
-                X = m[fr] + sgn * self.h * u[fr]
-                pc = X @ Rcw.T + tcw
-                front[rows] &= pc[:, 2] > 1e-6
-                pc[:, 2] = np.maximum(pc[:, 2], 1e-6)
-                p, J = self.cams[ci].project_with_jacobian(pc)
-                r[rows, 2 * led:2 * led + 2] = p - self.uv[rows, led]
-                if jac:
-                    JR = J @ Rcw
-                    n = len(rows)
-                    dX_ds = np.concatenate([np.broadcast_to(np.eye(3), (n, 3, 3)), sgn * self.h * Bu[fr]], axis=2)
-                    B[rows, 2 * led:2 * led + 2] = JR @ dX_ds
-                    # exp(ξ) T_world: a point X in world moves as exp(−ξ) X ≈ X − ρ + X^ φ in the camera's eyes
-                    dX_dxi = np.concatenate([-np.broadcast_to(np.eye(3), (n, 3, 3)), so3.hat(X)], axis=2)
-                    A[rows, 2 * led:2 * led + 2] = JR @ dX_dxi
+                JRl = JR[:, 2 * led:2 * led + 2]
+                dX_ds = np.concatenate([eye, sgn * self.h * Buf], axis=2)
+                B[:, 2 * led:2 * led + 2] = JRl @ dX_ds
+                # exp(ξ) T_world: a point X in world moves as exp(−ξ) X ≈ X − ρ + X^ φ in the camera's eyes
+                dX_dxi = np.concatenate([-eye, so3.hat(X[:, led])], axis=2)
+                A[:, 2 * led:2 * led + 2] = JRl @ dX_dxi
         return r, A, B, Bu, front
 
 
@@ -184,15 +190,15 @@ def frame_observations(frames: list[dict[int, np.ndarray]], index: dict[int, int
     numbered by `index`, frames by their order."""
     from camnet.calib.bundle import WandObservations
 
-    rc, rf, rl, ruv = [], [], [], []
-    for n_f, views in enumerate(frames):
-        for k, uv in views.items():
-            for led in (0, 1):
-                rc.append(index[k])
-                rf.append(n_f)
-                rl.append(led)
-                ruv.append(uv[led])
-    return WandObservations(np.asarray(rc), np.asarray(rf), np.asarray(rl), np.asarray(ruv, dtype=float))
+    keys = [k for views in frames for k in views]
+    if not keys:
+        return WandObservations(np.asarray([]), np.asarray([]), np.asarray([]), np.asarray([], dtype=float))
+    # rows in frame, view, LED order: two rows per view
+    cam = np.repeat(np.asarray([index[k] for k in keys]), 2)
+    frame = np.repeat(np.arange(len(frames)), 2 * np.asarray([len(views) for views in frames]))
+    led = np.tile(np.arange(2), len(keys))
+    uv = np.asarray([uv for views in frames for uv in views.values()], dtype=float).reshape(-1, 2)
+    return WandObservations(cam, frame, led, uv)
 
 
 def wand_start(obs, cams: list[PinholeCamera], T_cw: np.ndarray, n_frames: int):
@@ -426,28 +432,7 @@ def resect_own_pose(
     neighbours that already have poses; frames seen by two or more of them). Raises LocalBAFailure."""
     import cv2
 
-    Xs, xs = [], []
-    for u, d in zip(own_uv, nbr_uv, strict=True):
-        if len(d) < 2:
-            continue
-        for led in (0, 1):
-            M = np.zeros((3, 3))
-            b = np.zeros(3)
-            dirs = []
-            for k, v in d.items():
-                Tw = nbr_T_world[k]
-                xy = nbr_cams[k].undistort_pixels(v[led : led + 1])[0]
-                ray = Tw[:3, :3] @ np.array([xy[0], xy[1], 1.0])
-                ray /= np.linalg.norm(ray)
-                P = np.eye(3) - np.outer(ray, ray)
-                M += P
-                b += P @ Tw[:3, 3]
-                dirs.append(ray)
-            # rays close to parallel do not fix the point: skip the LED
-            if max(np.degrees(np.arccos(np.clip(a @ c, -1, 1))) for a in dirs for c in dirs) < 2.0:
-                continue
-            Xs.append(np.linalg.solve(M, b))
-            xs.append(cam_own.undistort_pixels(u[led : led + 1])[0])
+    Xs, xs = _neighbour_points(cam_own, own_uv, nbr_uv, nbr_cams, nbr_T_world)
     if len(Xs) < min_points:
         raise LocalBAFailure(f"{len(Xs)} LEDs triangulated by the neighbours, need {min_points}")
     X = np.asarray(Xs, dtype=np.float64)
@@ -462,6 +447,80 @@ def resect_own_pose(
     R_cw, _ = cv2.Rodrigues(rvec)
     T_cw = se3.make(R_cw, tvec.ravel())
     return se3.inverse(T_cw)
+
+
+def _undistort_each(cam: PinholeCamera, uv: np.ndarray) -> np.ndarray:
+    """cam.undistort_pixels of each point (n, 2) on its own, batched: a point stops iterating when its own error
+    is below the tolerance, as it would alone (undistort_pixels on a batch iterates until all points are)."""
+    xy_d = cam.pixel_to_normalized_distorted(uv)
+    if not cam.has_distortion:
+        return xy_d.copy()
+    xy = xy_d.copy()
+    active = np.arange(len(xy))
+    for _ in range(20):
+        cur = xy[active]
+        err = cam.distort(cur) - xy_d[active]
+        going = ~np.all(np.abs(err) < 1e-14, axis=1)
+        active, cur, err = active[going], cur[going], err[going]
+        if not len(active):
+            break
+        xy[active] = cur - np.linalg.solve(cam.distort_jacobian(cur), err[..., None])[..., 0]
+    return xy
+
+
+def _neighbour_points(cam_own, own_uv, nbr_uv, nbr_cams, nbr_T_world) -> tuple[np.ndarray, np.ndarray]:
+    """The LEDs that the posed neighbours triangulate (frames seen by ≥ 2 of them, rays ≥ 2° apart) as world
+    points (n, 3), with the own camera's undistorted sightings (n, 2), in frame then LED order. All frames at
+    once; every product is the stacked form of the one a single ray or point takes (the same BLAS call per item),
+    and sums run in the frame's neighbour order."""
+    rf, rk, ruv, frames = [], [], [], []  # one row per (frame, neighbour)
+    for fi, d in enumerate(nbr_uv):
+        if len(d) < 2:
+            continue
+        for k, v in d.items():
+            rf.append(len(frames))
+            rk.append(k)
+            ruv.append(v)
+        frames.append(fi)
+    if not frames:
+        return np.zeros((0, 3)), np.zeros((0, 2))
+    rf, rk = np.asarray(rf), np.asarray(rk)
+    ruv = np.asarray(ruv, dtype=float).reshape(-1, 2, 2)
+    n_fr, n = len(frames), len(rf)
+    rays = np.empty((n, 2, 3))
+    centres = np.empty((n, 3, 1))
+    for k in dict.fromkeys(rk.tolist()):
+        sel = np.flatnonzero(rk == k)
+        Tw = np.asarray(nbr_T_world[k], dtype=float)
+        xy = _undistort_each(nbr_cams[k], ruv[sel].reshape(-1, 2))
+        h = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)[:, :, None]
+        d = (np.broadcast_to(Tw[:3, :3], (len(h), 3, 3)) @ h)[:, :, 0]  # Tw_R @ [x, y, 1] of each ray
+        d /= np.sqrt((d[:, None, :] @ d[:, :, None])[:, 0, :])  # its norm, √(d·d)
+        rays[sel] = d.reshape(-1, 2, 3)
+        centres[sel] = Tw[:3, 3:4]
+    slot = np.arange(n) - np.searchsorted(rf, rf)  # position in the frame's neighbour order
+    K = int(slot.max()) + 1
+    X = np.zeros((n_fr, 2, 3))
+    keep = np.zeros((n_fr, 2), dtype=bool)
+    for led in (0, 1):
+        r = rays[:, led]
+        P = np.eye(3) - r[:, :, None] * r[:, None, :]
+        M = np.zeros((n_fr, 3, 3))
+        b = np.zeros((n_fr, 3))
+        np.add.at(M, rf, P)  # row after row: the loop's running sums
+        np.add.at(b, rf, (P @ centres)[:, :, 0])
+        D = np.zeros((n_fr, K, 3))
+        D[rf, slot] = r
+        valid = np.zeros((n_fr, K), dtype=bool)
+        valid[rf, slot] = True
+        ang = np.degrees(np.arccos(np.clip(D @ np.swapaxes(D, 1, 2), -1, 1)))
+        ang[~(valid[:, :, None] & valid[:, None, :])] = -np.inf
+        # rays close to parallel do not fix the point: skip the LED
+        keep[:, led] = ang.reshape(n_fr, -1).max(axis=1) >= 2.0
+        if keep[:, led].any():
+            X[keep[:, led], led] = np.linalg.solve(M[keep[:, led]], b[keep[:, led]][..., None])[..., 0]
+    own = np.asarray([own_uv[fi] for fi in frames], dtype=float).reshape(n_fr, 2, 2)
+    return X[keep], _undistort_each(cam_own, own[keep])
 
 
 @dataclass
