@@ -51,12 +51,14 @@ def fuse_se3(
     for _ in range(iterations):
         g = np.zeros(6)
         H = np.zeros((6, 6))
+        T_inv = se3.inverse(T)
         for C, W in zip(candidates, infos, strict=True):
-            e = se3.log(C @ se3.inverse(T))
+            e = se3.log(C @ T_inv)
             # log(exp(e) exp(−δ)) ≈ e − J_r(e)⁻¹ δ for the update T ← exp(δ) T; J_r(e) = J_l(−e)
             Jinv = se3.left_jacobian_inv(-e)
-            H += Jinv.T @ W @ Jinv
-            g += Jinv.T @ W @ e
+            JtW = Jinv.T @ W
+            H += JtW @ Jinv
+            g += JtW @ e
         delta = np.linalg.solve(H + _EPS_INFO * np.eye(6), g)
         T = se3.exp(delta) @ T
         if float(np.linalg.norm(delta)) < tol:
@@ -77,11 +79,17 @@ def gate_candidates(
     chi-square gate (its own covariance) is dropped, repeatedly, while three remain. A wrong edge (a two-view
     fit in the wrong basin) then cannot pull a node's pose."""
     keep = list(range(len(candidates)))
+    infos: dict[int, np.ndarray] = {}  # safe_inv of each candidate's covariance, made once
     while len(keep) >= 3:
-        T, _ = fuse_se3(
-            [candidates[m] for m in keep], [safe_inv(covs[m]) for m in keep], T_start, iterations=4
-        )
-        d2 = [mahalanobis2(candidates[j], T, covs[j]) for j in keep]
+        for m in keep:
+            if m not in infos:
+                infos[m] = safe_inv(covs[m])
+        T, _ = fuse_se3([candidates[m] for m in keep], [infos[m] for m in keep], T_start, iterations=4)
+        T_inv = se3.inverse(T)
+        d2 = []
+        for j in keep:  # mahalanobis2(candidates[j], T, covs[j])
+            e = se3.log(candidates[j] @ T_inv)
+            d2.append(float(e @ infos[j] @ e))
         worst = int(np.argmax(d2))
         if d2[worst] <= threshold:
             break
