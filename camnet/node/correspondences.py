@@ -10,6 +10,9 @@ holds a uniform sample of its history.
 
 from __future__ import annotations
 
+import math
+from collections import Counter
+
 import numpy as np
 
 MEAS_BYTES = 16  # one measurement tuple as stored and sent (the wire body of a Measurement)
@@ -25,13 +28,15 @@ def wand_px(uv: np.ndarray) -> float:
 def crowded_victim(cells: list[int], c: int, rng: np.random.Generator) -> int:
     """Index of the frame a full, cell-balanced set gives up for a new frame in cell `c`: a uniformly random frame
     of the most crowded cell, or of `c` itself when adding the new frame would make `c` the most crowded."""
-    counts: dict[int, int] = {}
-    for x in cells:
-        counts[x] = counts.get(x, 0) + 1
+    counts = Counter(cells)
     c_max = max(counts.values())
-    victim_cell = c if counts.get(c, 0) + 1 > c_max else max(counts, key=lambda x: (counts[x], x))
-    members = [j for j, x in enumerate(cells) if x == victim_cell]
-    return members[int(rng.integers(len(members)))]
+    # the most crowded cell, ties to the highest cell id ((count, cell) pairs are distinct)
+    victim_cell = c if counts.get(c, 0) + 1 > c_max else max((n, x) for x, n in counts.items())[1]
+    k = int(rng.integers(counts[victim_cell]))  # the k-th member of the cell, in index order
+    j = -1
+    for _ in range(k + 1):
+        j = cells.index(victim_cell, j + 1)
+    return j
 
 
 class MeasurementWindow:
@@ -90,15 +95,18 @@ class PairSet:
         return len(self.t_ms)
 
     def _cell(self, uv_i: np.ndarray, uv_k: np.ndarray) -> int:
+        # scalar arithmetic on the 4 + 4 numbers: the same mean and clip as the array forms
         def g(uv, size):
-            m = uv.mean(axis=0)
-            gx = int(np.clip(m[0] / size[0] * _GRID, 0, _GRID - 1))
-            gy = int(np.clip(m[1] / size[1] * _GRID, 0, _GRID - 1))
+            (u0, v0), (u1, v1) = uv
+            gx = int(min(max((u0 + u1) / 2 / size[0] * _GRID, 0), _GRID - 1))
+            gy = int(min(max((v0 + v1) / 2 / size[1] * _GRID, 0), _GRID - 1))
             return gx * _GRID + gy
 
-        length = wand_px(uv_i)
+        d = uv_i[0] - uv_i[1]
+        length = math.sqrt(d.dot(d))  # wand_px(uv_i): the norm is √(d·d)
+        li, lk = uv_i.tolist(), uv_k.tolist()
         depth_bin = int(length > 0.08 * max(self.size_i))
-        return (g(uv_i, self.size_i) * _GRID * _GRID + g(uv_k, self.size_k)) * 2 + depth_bin
+        return (g(li, self.size_i) * _GRID * _GRID + g(lk, self.size_k)) * 2 + depth_bin
 
     def add(self, t_ms: int, uv_i: np.ndarray, uv_k: np.ndarray, rng: np.random.Generator
             ) -> tuple[np.ndarray, np.ndarray] | None:
