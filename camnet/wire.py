@@ -26,6 +26,7 @@ from typing import ClassVar, Protocol
 import numpy as np
 
 from camnet.errors import WireError
+from camnet.geometry import se3, so3
 
 WIRE_VERSION = 1
 HEADER_BYTES = 2
@@ -108,6 +109,10 @@ def _exact(fmt: struct.Struct, body: bytes, name: str) -> tuple:
 
 
 def _finite(values, name: str) -> None:
+    # a sum with an inf or a NaN in it is not finite; a finite sum settles it in one pass (f32 values cannot
+    # overflow it), and only a non-finite one needs the check value by value
+    if math.isfinite(sum(values)):
+        return
     if not all(math.isfinite(v) for v in values):
         raise WireError(f"{name} carries a non-finite number")
 
@@ -128,14 +133,10 @@ def _px_value(c: int) -> float:
 
 def pack_pose(T: np.ndarray) -> tuple[float, ...]:
     """4x4 -> (t, rotation vector): a full rotation parameterisation (angles up to π)."""
-    from camnet.geometry import so3
-
     return (*map(float, T[:3, 3]), *map(float, so3.log(T[:3, :3])))
 
 
 def unpack_pose(v) -> np.ndarray:
-    from camnet.geometry import se3, so3
-
     return se3.make(so3.exp(np.asarray(v[3:6], dtype=float)), np.asarray(v[0:3], dtype=float))
 
 
@@ -160,10 +161,13 @@ def _vec6(v, what: str) -> np.ndarray:
     return np.clip(v, -_COV_MAX, _COV_MAX)
 
 
+_SYM_FROM_TRIU = np.zeros((6, 6), dtype=np.intp)  # entry (i, j) of the symmetric matrix: its upper-triangle index
+_SYM_FROM_TRIU[_TRIU] = np.arange(21)
+_SYM_FROM_TRIU.T[_TRIU] = np.arange(21)
+
+
 def unpack_cov(v) -> np.ndarray:
-    S = np.zeros((6, 6))
-    S[_TRIU] = v
-    return S + np.triu(S, 1).T
+    return np.array(v, dtype=float)[_SYM_FROM_TRIU] + 0.0  # + 0.0: each entry as a sum with the zero triangle
 
 
 # --------------------------------------------------------------------------------------------
