@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 _SMALL = 1e-8
+_I3 = np.eye(3)  # read only: every use adds to it into a new array
 
 
 def hat(phi: np.ndarray) -> np.ndarray:
@@ -60,7 +61,7 @@ def _exp_one(phi: np.ndarray) -> np.ndarray:
         a, b = 1.0 - theta * theta / 6.0, 0.5 - theta * theta / 24.0
     else:
         a, b = math.sin(theta) / theta, (1.0 - math.cos(theta)) / (theta * theta)
-    return np.eye(3) + a * K + b * (K @ K)
+    return _I3 + a * K + b * (K @ K)
 
 
 def log(R: np.ndarray) -> np.ndarray:
@@ -106,10 +107,10 @@ def left_jacobian(phi: np.ndarray) -> np.ndarray:
     theta = math.sqrt(phi.dot(phi))  # np.linalg.norm of a vector
     K = hat(phi)
     if theta < 1e-6:
-        return np.eye(3) + 0.5 * K + K @ K / 6.0
+        return _I3 + 0.5 * K + K @ K / 6.0
     # 1 - cos θ = 2 sin²(θ/2) without the cancellation that costs ~1e-16/θ² relative error for small θ
     return (
-        np.eye(3)
+        _I3
         + 2.0 * math.sin(0.5 * theta) ** 2 / theta**2 * K
         + (theta - math.sin(theta)) / theta**3 * (K @ K)
     )
@@ -120,10 +121,10 @@ def left_jacobian_inv(phi: np.ndarray) -> np.ndarray:
     theta = math.sqrt(phi.dot(phi))  # np.linalg.norm of a vector
     K = hat(phi)
     if theta < 1e-6:
-        return np.eye(3) - 0.5 * K + K @ K / 12.0
+        return _I3 - 0.5 * K + K @ K / 12.0
     half = 0.5 * theta
     coef = (1.0 - half * math.cos(half) / math.sin(half)) / theta**2
-    return np.eye(3) - 0.5 * K + coef * (K @ K)
+    return _I3 - 0.5 * K + coef * (K @ K)
 
 
 def right_jacobian(phi: np.ndarray) -> np.ndarray:

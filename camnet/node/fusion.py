@@ -6,11 +6,14 @@ Pure numpy; no state.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from camnet.geometry import se3, so3
 
 _EPS_INFO = 1e-12
+_EPS_INFO_I6 = _EPS_INFO * np.eye(6)
 
 
 def _sym(S: np.ndarray) -> np.ndarray:
@@ -59,9 +62,9 @@ def fuse_se3(
             JtW = Jinv.T @ W
             H += JtW @ Jinv
             g += JtW @ e
-        delta = np.linalg.solve(H + _EPS_INFO * np.eye(6), g)
+        delta = np.linalg.solve(H + _EPS_INFO_I6, g)
         T = se3.exp(delta) @ T
-        if float(np.linalg.norm(delta)) < tol:
+        if math.sqrt(delta.dot(delta)) < tol:  # np.linalg.norm of a vector
             break
     return T, safe_inv(W_sum)
 
