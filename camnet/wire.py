@@ -195,6 +195,11 @@ class Measurement:
     @classmethod
     def unpack_body(cls, body: bytes) -> Measurement:
         sender, t_ms, target, mask, *codes = _exact(cls._FMT, body, "Measurement")
+        if mask == 3:  # both LEDs, the common case: _px_value of each code
+            c0, c1, c2, c3 = codes
+            uv = (c0 / PX_SCALE - PX_OFFSET, c1 / PX_SCALE - PX_OFFSET, c2 / PX_SCALE - PX_OFFSET,
+                  c3 / PX_SCALE - PX_OFFSET)
+            return cls(sender, t_ms, uv, target)
         if mask & ~3 or mask == 0:
             raise WireError(f"Measurement LED mask must be 1, 2 or 3, found {mask}")
         uv = tuple(_px_value(c) if (mask & (1 if i < 2 else 2)) else math.nan for i, c in enumerate(codes))

@@ -10,6 +10,7 @@ holds a uniform sample of its history.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import Counter
 
@@ -39,6 +40,11 @@ def crowded_victim(cells: list[int], c: int, rng: np.random.Generator) -> int:
     return j
 
 
+@functools.cache
+def _offsets(tol_ms: int) -> tuple[int, ...]:
+    return tuple(s * k for k in range(1, tol_ms + 1) for s in (-1, 1))
+
+
 class MeasurementWindow:
     """Recent measurements by capture time (ms): a measurement waits here for its partners, then expires."""
 
@@ -52,7 +58,10 @@ class MeasurementWindow:
         self.by_t[t_ms] = np.asarray(uv, dtype=float).reshape(2, 2)
 
     def get(self, t_ms: int, tol_ms: int = 0) -> tuple[int, np.ndarray] | None:
-        for d in (0, *(s * k for k in range(1, tol_ms + 1) for s in (-1, 1))):
+        v = self.by_t.get(t_ms)
+        if v is not None:
+            return t_ms, v
+        for d in _offsets(tol_ms):  # then −1, +1, −2, +2, … ms
             v = self.by_t.get(t_ms + d)
             if v is not None:
                 return t_ms + d, v

@@ -302,3 +302,26 @@ def test_frame_observations_match_row_loop(world):
     empty = lb.frame_observations([], index)
     for a, b in zip((empty.cam, empty.frame, empty.led, empty.uv), ref_frame_observations([], index), strict=True):
         assert a.shape == b.shape and a.dtype == b.dtype
+
+
+def test_measurement_window_probes_in_the_same_order():
+    from camnet.node.correspondences import MeasurementWindow
+
+    w = MeasurementWindow()
+    rng = np.random.default_rng(2)
+    for t in rng.choice(200, 60, replace=False):
+        w.add(int(t), rng.normal(size=(2, 2)))
+
+    def ref_get(t_ms, tol_ms):
+        for d in (0, *(s * k for k in range(1, tol_ms + 1) for s in (-1, 1))):
+            v = w.by_t.get(t_ms + d)
+            if v is not None:
+                return t_ms + d, v
+        return None
+
+    for t in range(-5, 205):
+        for tol in (0, 1, 3):
+            a, b = w.get(t, tol), ref_get(t, tol)
+            assert (a is None) == (b is None)
+            if a is not None:
+                assert a[0] == b[0] and a[1] is b[1]
