@@ -91,8 +91,10 @@ def tangent_basis(u: np.ndarray) -> np.ndarray:
 
 class _Segments:
     """Sum rows of an array by group id, exactly as np.add.reduceat does over the groups made contiguous by
-    `order` (the first row plus numpy's pairwise sum of the rest). Many short groups are summed a group length
-    at a time, one gather and add per row position, in place of reduceat's per-group inner loops."""
+    `order`: the group's first row plus numpy's pairwise sum of the rest (a running sum below 8 rows; from 8 to
+    128, eight running sums over the rows' positions mod 8, added as a tree, then the leftover rows). Many
+    groups of up to 129 rows are summed a group length at a time, one gather and add per row position, in place
+    of reduceat's per-group inner loops; few or longer groups go to reduceat."""
 
     def __init__(self, ids: np.ndarray, n: int, order: np.ndarray | None) -> None:
         self.order = order
@@ -108,7 +110,7 @@ class _Segments:
         self.present = sorted_ids[change]
         lengths = np.diff(np.r_[change, len(sorted_ids)])
         self.plan = None
-        if len(change) >= 32 and lengths.max() <= 8:  # pairwise_sum of < 8 rows is a plain running sum
+        if len(change) >= 32 and lengths.max() <= 129:
             pos = np.arange(len(sorted_ids)) if order is None else np.asarray(order)
             self.plan = []
             for m in np.unique(lengths):
@@ -121,15 +123,32 @@ class _Segments:
             for dest, idx in self.plan:
                 head = rows[idx[0]]
                 if len(idx) > 1:
-                    tail = rows[idx[1]]
-                    for j in idx[2:]:
-                        tail += rows[j]
-                    head += tail
+                    head += _pairwise_sum(rows, idx[1:])
                 out[dest] = head
         elif len(self.starts):
             src = rows if self.order is None else rows[self.order]
             out[self.present] = np.add.reduceat(src, self.starts, axis=0)
         return out
+
+
+def _pairwise_sum(rows: np.ndarray, idx: list[np.ndarray]) -> np.ndarray:
+    """numpy's pairwise sum of rows[idx[0]], rows[idx[1]], ... (at most 128 terms), term by term for a batch of
+    groups: the order of its additions, hence its bits."""
+    n = len(idx)
+    if n < 8:
+        res = rows[idx[0]]
+        for j in idx[1:]:
+            res += rows[j]
+        return res
+    r = [rows[idx[j]] for j in range(8)]
+    n8 = n - n % 8
+    for i in range(8, n8, 8):
+        for j in range(8):
+            r[j] += rows[idx[i + j]]
+    res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+    for i in range(n8, n):
+        res += rows[idx[i]]
+    return res
 
 
 def _syrk_plan(pc: np.ndarray, pf: np.ndarray, F: int, N: int) -> list:

@@ -123,10 +123,11 @@ def test_tangent_basis_matches_cross_products():
     np.testing.assert_array_equal(tangent_basis(u), ref_tangent_basis(u))
 
 
-@pytest.mark.parametrize("max_len, order", [(2, False), (8, True), (8, False), (40, True)])
+@pytest.mark.parametrize("max_len, order", [(2, False), (8, True), (9, False), (17, True), (40, True),
+                                            (129, False), (300, True)])
 def test_segment_sums_are_reduceat(max_len, order):
-    """Short groups summed a group length at a time give np.add.reduceat's numbers exactly (its first row plus
-    numpy's pairwise sum of the rest); long groups go to reduceat itself."""
+    """Groups of up to 129 rows summed a group length at a time give np.add.reduceat's numbers exactly (its first
+    row plus numpy's pairwise sum of the rest); longer groups go to reduceat itself."""
     rng = np.random.default_rng(max_len)
     lengths = rng.integers(1, max_len + 1, 300)
     ids = np.repeat(rng.permutation(400)[:300], lengths)
