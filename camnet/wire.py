@@ -453,7 +453,7 @@ def _head_and_entries(head: struct.Struct, entry: struct.Struct, body: bytes, na
 class FrameCensusMsg:
     """How many cameras took part in each of the sender's recent multi-view frames (its own sighting and every
     neighbour's of one capture): the frame's sightings are counted once, by the observer that holds most of them
-    (docs/p2p.md, "Belief propagation"). Entries are (capture time t_ms, count), within 65.5 s after `t0_ms`."""
+    (docs/p2p.md, "The factor solve"). Entries are (capture time t_ms, count), within 65.5 s after `t0_ms`."""
 
     TYPE_ID: ClassVar[int] = 0x08
     _HEAD: ClassVar[struct.Struct] = struct.Struct("<HIH")
@@ -492,8 +492,9 @@ class FactorEntry:
 @register
 @dataclass(frozen=True)
 class FactorMsg:
-    """Gaussian belief propagation (docs/p2p.md, "Belief propagation"): the sender's factor's messages to its
-    neighbours' poses, in the frame of camera `reference`."""
+    """The factor solve's first message of an epoch (docs/p2p.md, "The factor solve"): the sender's factor's
+    diagonal block on each target's pose (`info`) and its gradient there at the epoch's start (`eta`), linearised
+    at the pose the target broadcast with `seq`, in the frame of camera `reference`."""
 
     TYPE_ID: ClassVar[int] = 0x09
     _HEAD: ClassVar[struct.Struct] = struct.Struct("<HHB")
@@ -527,17 +528,8 @@ class FactorMsg:
 
 @register
 @dataclass(frozen=True)
-class VariableMsg(FactorMsg):
-    """Gaussian belief propagation, the other direction: the sender's pose belief without the `target` factor's
-    own message (entry.target = the factor's node), linearised at the sender's broadcast pose `seq`."""
-
-    TYPE_ID: ClassVar[int] = 0x0A
-
-
-@register
-@dataclass(frozen=True)
 class SolveStepMsg:
-    """The Chebyshev solve of the factors (docs/p2p.md, "The Chebyshev solve"): iteration `iteration` of the
+    """The factor solve's iterations (docs/p2p.md, "The factor solve"): iteration `iteration` of the
     epoch, one 6-vector on `target`'s pose T_cam_world (left perturbation [ρ, φ]), at the pose `target` broadcast
     with sequence number `seq`. From a pose to a factor (`kind` 0): the pose's trial point, displaced by `vec` from
     that broadcast pose. From a factor to a pose (`kind` 1): the factor's gradient (information vector) there at
@@ -575,7 +567,7 @@ class SolveStepMsg:
 @register
 @dataclass(frozen=True)
 class GaugeMsg:
-    """The Chebyshev solve with a free gauge (docs/p2p.md, "The gauge"): at the end of Chebyshev epoch `epoch`
+    """The factor solve's free gauge (docs/p2p.md, "The factor solve"): at the end of epoch `epoch`
     (its index on the shared clock, mod 2¹⁶), the rigid motion of the world that takes the reference camera
     `reference` back to where it was, as the 6-vector w ([ρ, φ]) of W = exp(w): every pose's new T_cam_world is
     right-multiplied by W. Sent by the reference to its links of the solve and relayed once

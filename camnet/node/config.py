@@ -80,17 +80,15 @@ class FramesConfig:
 @dataclass(frozen=True)
 class FactorsConfig:
     """The factor solve: the network's bundle adjustment split into one factor per node (its owned multi-view
-    frames, the wand eliminated), solved in epochs that alternate belief propagation and Chebyshev iteration."""
+    frames, the wand eliminated), solved in epochs of Chebyshev iteration, each an inexact Gauss-Newton step."""
 
     enabled: bool = _doc("the factor solve runs (otherwise the pose graph of edges gives every pose)",
                          default=True)
-    epoch_s: float = _doc("one epoch: factors relinearised at its start, poses moved at its end; belief "
-                          "propagation's and Chebyshev's epochs alternate on the shared clock. A cluster's epochs "
-                          "are twice as long so its factor bits stay within its budget", default=30.0)
-    bp_rounds: int = _doc("rounds of belief propagation in its epochs (factors' messages at a round's start, "
-                          "poses' at its middle)", default=6)
-    cheb_iterations: int = _doc("iterations in a Chebyshev epoch (one 6-vector each way between a factor and a "
-                                "pose per iteration)", default=20)
+    epoch_s: float = _doc("one epoch on the shared clock: factors relinearised at its start, poses moved at its "
+                          "end. A cluster's epochs are twice as long so its factor bits stay within its budget",
+                          default=30.0)
+    cheb_iterations: int = _doc("iterations in an epoch (one 6-vector each way between a factor and a pose per "
+                                "iteration)", default=20)
     min_frames: int = _doc("owned frames a node needs for a factor (low on purpose: a camera that is rarely the "
                            "best observer still owns a few frames, and their other sightings count only there)",
                            default=5)
@@ -102,15 +100,13 @@ class FactorsConfig:
     lambda_max: float = _doc("its top; above the true top the iteration diverges, hence the margin", default=4.0)
     max_missing: float = _doc("a Chebyshev step is not taken if the pose missed more than this share of its "
                               "factors' gradients (lost messages leave the residuals stale)", default=0.05)
-    step_max_m: float = _doc("an epoch's step that moves a camera further than this is refused", default=0.3)
-    step_max_deg: float = _doc("... or turns it by more than this", default=2.0)
+    step_max_m: float = _doc("an epoch's step that would move a camera further than this is shortened to it (a "
+                             "trust region: a step from a linearisation far from the optimum is the least "
+                             "reliable)", default=0.3)
+    step_max_deg: float = _doc("... or turn it by more than this", default=2.0)
     min_headroom: float = _doc("below this fraction of its radio budget left, a node leaves the factor solve and "
                                "its pose comes from the pose graph until the budget is back above 1.5x it",
                                default=0.5)
-
-    @property
-    def bp_round_s(self) -> float:
-        return self.epoch_s / self.bp_rounds
 
     @property
     def cheb_interval_s(self) -> float:
@@ -118,7 +114,6 @@ class FactorsConfig:
 
     def validate(self) -> None:
         _check(self.epoch_s > 0, "factors.epoch_s must be > 0", self.epoch_s)
-        _check(self.bp_rounds >= 2, "factors.bp_rounds must be ≥ 2", self.bp_rounds)
         _check(2 <= self.cheb_iterations <= 255, "factors.cheb_iterations must be in 2..255", self.cheb_iterations)
         _check(self.min_frames >= 1, "factors.min_frames must be ≥ 1", self.min_frames)
         _check(self.census_interval_s > 0, "factors.census_interval_s must be > 0", self.census_interval_s)

@@ -3,27 +3,24 @@
 **Factors.** A node owns the multi-view frames in which it holds more sightings than any observing neighbour
 (p2p: agreed by a census of view counts, `Census`; cluster: a head owns the frames it collected), so each sighting
 counts once. Its owned frames, with the wand fitted to the current poses and eliminated, are one Gaussian factor
-over its own and its neighbours' poses (`gbp.linearize_factor`). To first order the factors sum to the central
+over its own and its neighbours' poses (`factor_math.linearize_factor`). To first order the factors sum to the central
 solve's reduced camera system, restricted to what one-hop radio can gather.
 
-**Epochs** of `factors.epoch_s` on the shared clock alternate between two solvers of the same linearisation
-(relinearised at each epoch's start, at the poses the neighbours broadcast):
-
-* even epochs, **belief propagation** in `factors.bp_rounds` rounds: at a round's start each factor sends each
-  pose in its scope its message (`FactorMsg`), at its middle each pose sends each factor its belief less that
-  factor's message (`VariableMsg`), expressed at the pose the factor is linearised at; at the last middle an
-  anchored pose moves to its belief's mean. It moves the poses fast where one-hop information dominates;
-* odd epochs, **Chebyshev iteration**, `factors.cheb_iterations` iterations of the Gauss-Newton system H δ = g
-  (H, g the sums of the factors' Λ, η) preconditioned by each pose's own block of H: at an iteration's start each
-  factor sends each pose its gradient at the poses' latest trial points (`SolveStepMsg`; with the diagonal block
-  at iteration 0, `FactorMsg`), at its middle each pose takes its Chebyshev step and sends its trial point. The
-  factors' optimum is its fixed point (truncated belief propagation's is elsewhere). Every pose iterates, the
-  reference's too (a **free gauge**: the system is singular only along the network's rigid motions, which the
-  iteration does not excite, and the mode "the network turning about a fixed reference" is gone); at the epoch's
-  end the reference sends the rigid motion W that takes it back (`GaugeMsg`), relayed once by every node over its
-  links of the solve, and every pose moves to T_new W. A step is refused when the pose missed more than
-  `factors.max_missing` of its gradients, or when it is too large. The pose is published after each Chebyshev
-  epoch.
+**Epochs** of `factors.epoch_s` on the shared clock. At an epoch's start each node relinearises its factor at its
+own pose and the poses its neighbours broadcast; in the epoch, `factors.cheb_iterations` iterations of the
+**Chebyshev semi-iteration** solve the Gauss-Newton system H δ = g (H, g the sums of the factors' Λ, η)
+preconditioned by each pose's own block of H: at an iteration's start each factor sends each pose its gradient at
+the poses' latest trial points (`SolveStepMsg`; with the diagonal block at iteration 0, `FactorMsg`), at its middle
+each pose takes its Chebyshev step and sends its trial point. The factors' optimum is the iteration's fixed point,
+so an epoch is one inexact Gauss-Newton step of the network's bundle adjustment and the epochs converge to it.
+Every pose iterates, the reference's too (a **free gauge**: the system is singular only along the network's rigid
+motions, which the iteration does not excite, and the mode "the network turning about a fixed reference" is gone);
+at the epoch's end the reference sends the rigid motion W that takes it back (`GaugeMsg`), relayed once by every
+node over its links of the solve, and every pose moves to T_new W. A step is not taken when the pose missed more
+than `factors.max_missing` of its gradients; a step longer than `factors.step_max_m` or `factors.step_max_deg` is
+shortened to that length (a trust region: the step of a pose far from the optimum, from a linearisation far from
+it, is least reliable, and a refused step would leave the pose where it is for good). The pose is published after
+each epoch.
 
 Every message crosses one hop. The part reads the node's pose, neighbours and frames, and writes the pose only
 through `pose.GlobalPose.take_factor_pose`.
@@ -40,7 +37,7 @@ import numpy as np
 from camnet import wire
 from camnet.brain import Output, Unicast
 from camnet.geometry import se3
-from camnet.node import gbp
+from camnet.node import factor_math
 from camnet.node.base import Counters, broadcast
 from camnet.node.cameras import PeerCameras
 from camnet.node.config import NodeConfig
@@ -48,8 +45,8 @@ from camnet.node.frames import MultiView
 from camnet.node.pose import GlobalPose
 from camnet.state import F32Array
 
-# the solve's state as an embedded node stores it, in the wire's float32: a message is Λ (21 numbers) and η (6)
-# and the pose it is linearised at (6), a pose 6 numbers, the factor its upper triangle and η
+# the solve's state as an embedded node stores it, in the wire's float32: a diagonal block (21 numbers) with its
+# gradient (6) and the pose it is linearised at (6), a pose 6 numbers, the factor its upper triangle and η
 MSG_BYTES = (27 + 6) * 4
 POSE_BYTES = 6 * 4
 CENSUS_LIVE_MS = 120_000  # view counts of frames older than this behind the horizon are stored or gone
@@ -133,25 +130,6 @@ class Factor:
 
 
 @dataclass
-class FromFactor:
-    """A factor's message to this node's pose, linearised at T_lin (the own broadcast pose `seq`)."""
-
-    info: np.ndarray
-    eta: np.ndarray
-    T_lin: np.ndarray
-    seq: int
-
-
-@dataclass
-class FromPose:
-    """A neighbour pose's message to this node's factor, at the pose it broadcast with `seq`."""
-
-    info: np.ndarray
-    eta: np.ndarray
-    seq: int
-
-
-@dataclass
 class Gradient:
     iteration: int
     g: np.ndarray
@@ -175,11 +153,9 @@ class FactorsState:
     factor: Factor | None = None
     t_factor_s: float = -math.inf  # the last factor step
     t_pose_s: float = -math.inf  # the last pose step
-    inbox: dict[int, FromFactor] = field(default_factory=dict)  # to the own pose, this epoch
-    from_poses: dict[int, FromPose] = field(default_factory=dict)  # to the own factor, this epoch
     lin_hist: dict[int, np.ndarray] = field(default_factory=dict)  # own broadcast seq -> T_cam_world then
-    # Chebyshev: as a factor, the scope's latest trial displacements (pose -> (iteration, ξ)); as a pose, the
-    # factors' diagonal blocks and latest gradients, the epoch's base pose, iterate, last increment and ρ
+    # as a factor, the scope's latest trial displacements (pose -> (iteration, ξ)); as a pose, the factors'
+    # diagonal blocks and latest gradients, the epoch's base pose, iterate, last increment and ρ
     trial: dict[int, tuple[int, np.ndarray]] = field(default_factory=dict)
     diag: dict[int, np.ndarray] = field(default_factory=dict)
     grads: dict[int, Gradient] = field(default_factory=dict)
@@ -221,31 +197,27 @@ class FactorSolve:
         e = math.floor(t_s / self.fc.epoch_s + 1e-9)
         return e, e * self.fc.epoch_s
 
-    def solver(self, t_s: float) -> str:
-        """Belief propagation in even epochs, Chebyshev in odd ones."""
-        return "chebyshev" if self.epoch(t_s)[0] % 2 else "bp"
-
-    def _in_phase(self, t_step_s: float, t_s: float) -> bool:
-        """A step is due only if its time on the clock is in the epoch t_s is in (the other solver's schedule
-        ran before it)."""
-        return t_step_s >= self.epoch(t_s)[1] - 1e-9
-
     def tick(self, t_s: float) -> list[Output]:
         if not self.state.active:
             return []
-        if self.solver(t_s) == "chebyshev":
-            return self._cheb_tick(t_s)
         st = self.state
-        dt, m = self.fc.bp_round_s, self.fc.bp_rounds
         out: list[Output] = []
-        r = _round(t_s, dt)
-        if r > _round(st.t_factor_s, dt):
-            st.t_factor_s = t_s
-            out += self._bp_factor_step(r % m == 0)
-        r = _round(t_s, dt, 0.5)
-        if r > _round(st.t_pose_s, dt, 0.5) and self._in_phase((r + 0.5) * dt, t_s):
+        dt, m = self.fc.cheb_interval_s, self.fc.cheb_iterations
+        r_f, r_v = _round(t_s, dt), _round(t_s, dt, 0.5)
+        due_f = r_f > _round(st.t_factor_s, dt)
+        due_v = r_v > _round(st.t_pose_s, dt, 0.5)
+        # in their order on the clock, when one tick is late for both (a pose's step at an epoch's end comes
+        # before the factors' relinearisation that starts the next)
+        if due_v and (not due_f or r_v + 0.5 < r_f):
             st.t_pose_s = t_s
-            out += self._bp_pose_step(r % m == m - 1)
+            out += self._pose_step(int(r_v % m), t_s)
+            due_v = False
+        if due_f:
+            st.t_factor_s = t_s
+            out += self._factor_step(int(r_f % m))
+        if due_v:
+            st.t_pose_s = t_s
+            out += self._pose_step(int(r_v % m), t_s)
         return out
 
     # -- participation --------------------------------------------------------------------------------
@@ -260,21 +232,21 @@ class FactorSolve:
             self.count("factors_left_for_budget")
 
     def reset(self) -> None:
-        """The reference changed: messages and beliefs are in the old reference's frame."""
+        """The reference changed: the solve's messages and poses are in the old reference's frame."""
         st = self.state
-        for d in (st.inbox, st.from_poses, st.lin_hist, st.trial, st.gauges):
+        for d in (st.lin_hist, st.trial, st.gauges):
             d.clear()
-        self._cheb_end()
+        self._epoch_end()
         st.pending = None
         st.factor = None
 
     def forget_pose(self, k: int) -> None:
-        """Neighbour k's pose moved to another reference: its messages to this factor start afresh."""
-        self.state.from_poses.pop(k, None)
+        """Neighbour k's pose moved to another reference: its trial points are in the old one."""
+        self.state.trial.pop(k, None)
 
     def drop_neighbour(self, k: int) -> None:
         st = self.state
-        for d in (st.inbox, st.from_poses, st.trial, st.diag, st.grads):
+        for d in (st.trial, st.diag, st.grads):
             d.pop(k, None)
 
     def note_published(self, seq: int, T_world_cam: np.ndarray) -> None:
@@ -314,107 +286,21 @@ class FactorSolve:
         cams = {k: self.cameras.get(k) for k in posed}
         cams[self.node_id] = self.cam
         try:
-            scope, L, eta, _ = gbp.linearize_factor(cams, frames, {k: v[0] for k, v in lin.items()},
+            scope, L, eta, _ = factor_math.linearize_factor(cams, frames, {k: v[0] for k, v in lin.items()},
                                                     self.config.wand_length_m, self.config.sigma_px)
-        except (gbp.FactorError, np.linalg.LinAlgError):
-            self.count("gbp_factor_failures")
+        except (factor_math.FactorError, np.linalg.LinAlgError):
+            self.count("factor_failures")
             return None
-        self.count("gbp_factors")
+        self.count("factors_made")
         # stored as it is counted (memory_bytes), in float32; the messages are computed in float64
         return Factor(scope, L.astype(np.float32), eta.astype(np.float32), {k: lin[k] for k in scope})
-
-    # -- belief propagation ---------------------------------------------------------------------------
-    def _incoming(self, k: int, T_cw_k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Variable k's message to this node's factor, at T_cw_k: the reference is held fixed; the own pose
-        sends its belief without this factor's message; a neighbour what it sent this epoch (nothing yet: free)."""
-        st = self.state
-        if k == self.pose.reference:
-            return gbp.FIXED_INFO * np.eye(6), np.zeros(6)
-        if k == self.node_id:
-            others = [m for f, m in st.inbox.items() if f != self.node_id]
-            L = sum((m.info for m in others), np.zeros((6, 6)))
-            e = sum((gbp.reexpress(m.info, m.eta, m.T_lin, T_cw_k) for m in others), np.zeros(6))
-            return L, e
-        # a pose answers a factor at the pose that factor is linearised at (the sequence number it cited)
-        got = st.from_poses.get(k)
-        at = st.factor.lin.get(k) if st.factor is not None else None
-        if got is None or at is None or at[1] != got.seq:
-            return np.zeros((6, 6)), np.zeros(6)
-        return got.info, got.eta
-
-    def _bp_factor_step(self, relinearise: bool) -> list[Output]:
-        """The factor's messages of this round, one unicast per neighbour in its scope; at an epoch's first round
-        the factor is relinearised first and the poses' messages of the last epoch forgotten."""
-        st = self.state
-        if relinearise:
-            self._expire_pending()
-            st.factor = self.linearize()
-            st.from_poses.clear()
-        if st.factor is None:
-            return []
-        f = st.factor
-        try:
-            msgs = gbp.factor_messages(f.info.astype(float), f.eta.astype(float),
-                                       [self._incoming(k, f.lin[k][0]) for k in f.scope])
-        except np.linalg.LinAlgError:
-            self.count("gbp_factor_failures")
-            return []
-        out: list[Output] = []
-        ref = self.pose.reference
-        for k, (mL, me) in zip(f.scope, msgs, strict=True):
-            if k == self.node_id:
-                st.inbox[self.node_id] = FromFactor(mL, me, f.lin[k][0], -1)
-            elif k != ref:  # the reference does not move
-                entry = wire.FactorEntry(k, f.lin[k][1], mL, me)
-                out.append(Unicast(k, wire.encode(wire.FactorMsg(self.node_id, ref, (entry,))), "factor"))
-        return out
-
-    def _bp_pose_step(self, last: bool) -> list[Output]:
-        """The own pose's part of a round: its belief (the sum of the factors' messages) less each factor's own
-        message, to that factor; at an epoch's last round the pose moves to the belief's mean instead, if the
-        belief is anchored to the reference (one Newton step of the network's adjustment as the factors see it)."""
-        st = self.state
-        if self.pose.is_reference or not st.inbox:
-            if last:
-                st.inbox.clear()
-            return []
-        T_now = se3.inverse(self.pose.state.T_world_cam)
-        L = sum(m.info for m in st.inbox.values()) + 1e-6 * np.eye(6)
-        e = sum((gbp.reexpress(m.info, m.eta, m.T_lin, T_now) for m in st.inbox.values()), np.zeros(6))
-        if last:
-            st.inbox.clear()
-            self._bp_move(L, e, T_now)
-            return []
-        # to each factor: the belief without that factor's message, at the pose that factor is linearised at (its
-        # node knows it by the sequence number it cited; it may have missed the broadcasts since, e.g. a cluster
-        # member's receiver is off)
-        out: list[Output] = []
-        ref = self.pose.reference
-        for f, m in st.inbox.items():
-            if f != self.node_id:
-                entry = wire.FactorEntry(f, m.seq, L - m.info, gbp.reexpress(L, e, T_now, m.T_lin) - m.eta)
-                out.append(Unicast(f, wire.encode(wire.VariableMsg(self.node_id, ref, (entry,))), "factor"))
-        return out
-
-    def _bp_move(self, L: np.ndarray, e: np.ndarray, T_now: np.ndarray) -> None:
-        """The pose to the mean of the belief (Λ, η at T_now), if it is anchored to the reference."""
-        try:
-            delta = np.linalg.solve(L, e)
-            cov_cw = np.linalg.inv(L)
-        except np.linalg.LinAlgError:
-            return
-        if not (np.isfinite(delta).all() and np.trace(cov_cw[:3, :3]) < 0.1**2
-                and np.trace(cov_cw[3:, 3:]) < np.radians(1.0) ** 2):
-            return  # not anchored to the reference yet: the pose graph's pose stands
-        self._take(se3.exp(delta) @ T_now, L)
 
     def _take(self, T_cw: np.ndarray, info_cw: np.ndarray) -> None:
         self.pose.take_factor_pose(T_cw, info_cw)
         self.on_moved()
 
-    def on_factor(self, msg: wire.FactorMsg, t_s: float) -> None:
-        """A factor's message to this node's pose (FactorMsg), or a neighbour pose's message to this node's
-        factor (VariableMsg)."""
+    def on_factor(self, msg: wire.FactorMsg) -> None:
+        """A factor's diagonal block for this node's pose and its gradient at the epoch's start."""
         st = self.state
         if not st.active:
             return
@@ -424,48 +310,21 @@ class FactorSolve:
         for e in msg.entries:
             if e.target != self.node_id:
                 continue
-            if isinstance(msg, wire.VariableMsg):
-                st.from_poses[msg.sender] = FromPose(e.info, e.eta, e.seq)
-                continue
             T_lin = st.lin_hist.get(e.seq)
             if T_lin is None:
                 self.count("factor_unknown_pose")  # linearised at a pose this node no longer remembers
                 continue
-            if self.solver(t_s) == "chebyshev":  # iteration 0: the diagonal block and the gradient
-                st.diag[msg.sender] = e.info
-                st.grads[msg.sender] = Gradient(0, e.eta, T_lin, e.seq)
-                continue
-            st.inbox[msg.sender] = FromFactor(e.info, e.eta, T_lin, e.seq)
+            st.diag[msg.sender] = e.info
+            st.grads[msg.sender] = Gradient(0, e.eta, T_lin, e.seq)
 
-    # -- Chebyshev ------------------------------------------------------------------------------------
-    def _cheb_tick(self, t_s: float) -> list[Output]:
-        st = self.state
-        out: list[Output] = []
-        dt, m = self.fc.cheb_interval_s, self.fc.cheb_iterations
-        r_f, r_v = _round(t_s, dt), _round(t_s, dt, 0.5)
-        due_f = r_f > _round(st.t_factor_s, dt)
-        due_v = r_v > _round(st.t_pose_s, dt, 0.5) and self._in_phase((r_v + 0.5) * dt, t_s)
-        # in their order on the clock, when one tick is late for both (a pose's step at an epoch's end comes
-        # before the factors' relinearisation that starts the next)
-        if due_v and (not due_f or r_v + 0.5 < r_f):
-            st.t_pose_s = t_s
-            out += self._cheb_pose_step(int(r_v % m), t_s)
-            due_v = False
-        if due_f:
-            st.t_factor_s = t_s
-            out += self._cheb_factor_step(int(r_f % m))
-        if due_v:
-            st.t_pose_s = t_s
-            out += self._cheb_pose_step(int(r_v % m), t_s)
-        return out
-
+    # -- the iteration ------------------------------------------------------------------------------------
     def _trial(self, T_lin: np.ndarray) -> np.ndarray:
         """This pose's trial point as a displacement from T_lin (T_cam_world; left perturbation)."""
         st = self.state
         T_now = se3.inverse(self.pose.state.T_world_cam) if st.base is None else se3.exp(st.x) @ st.base
         return se3.log(T_now @ se3.inverse(T_lin))
 
-    def _cheb_factor_step(self, k: int) -> list[Output]:
+    def _factor_step(self, k: int) -> list[Output]:
         """Iteration k's start: the factor's gradient on each pose of its scope, at their trial points (the
         factor relinearised first, at iteration 0)."""
         st = self.state
@@ -521,7 +380,7 @@ class FactorSolve:
         elif msg.sender in st.diag and (got is None or msg.iteration >= got.iteration):
             st.grads[msg.sender] = Gradient(msg.iteration, msg.vec, T_lin, msg.seq)
 
-    def _cheb_pose_step(self, k: int, t_s: float) -> list[Output]:
+    def _pose_step(self, k: int, t_s: float) -> list[Output]:
         """Iteration k's middle: the pose's Chebyshev step on the summed gradient, then its trial point to each
         factor; at the epoch's last iteration the pose moves there instead, once the reference's world motion has
         come (the reference sends it)."""
@@ -529,15 +388,15 @@ class FactorSolve:
         last = k == self.fc.cheb_iterations - 1
         if not st.diag or (k > 0 and st.base is None):
             if last:
-                self._cheb_end()
+                self._epoch_end()
             return []
         D = sum(st.diag.values()) + 1e-6 * np.eye(6)
         r = sum((v.g for v in st.grads.values()), np.zeros(6))
         try:
             z = np.linalg.solve(D, r)
         except np.linalg.LinAlgError:
-            self.count("gbp_factor_failures")
-            self._cheb_end()
+            self.count("factor_failures")
+            self._epoch_end()
             return []
         if k == 0:
             st.base = se3.inverse(self.pose.state.T_world_cam)
@@ -545,7 +404,7 @@ class FactorSolve:
             st.heard = [0, 0]
         st.heard[0] += sum(1 for f in st.diag if (g := st.grads.get(f)) is not None and g.iteration == k)
         st.heard[1] += len(st.diag)
-        st.d, st.rho = gbp.chebyshev_step(k, z, st.d, st.rho, self.fc.lambda_min, self.fc.lambda_max)
+        st.d, st.rho = factor_math.chebyshev_step(k, z, st.d, st.rho, self.fc.lambda_min, self.fc.lambda_max)
         st.x = st.x + st.d
         if last:
             T_new = se3.exp(st.x) @ st.base
@@ -559,12 +418,12 @@ class FactorSolve:
                 if np.isfinite(w).all():
                     out = self.on_gauge(wire.GaugeMsg(self.node_id, self.node_id, epoch, w))
             elif heard < (1.0 - self.fc.max_missing) * expected:
-                self._cheb_move(T_new, st.base, D, True)
+                self._move(T_new, st.base, D, True)
             else:
                 st.pending = PendingStep(epoch, T_new, st.base, D)
                 if epoch in st.gauges:  # the gauge came first (a body whose ticks lag)
                     self._apply_gauge(epoch)
-            self._cheb_end()
+            self._epoch_end()
             return out
         out = []
         ref = self.pose.reference
@@ -574,23 +433,27 @@ class FactorSolve:
                 out.append(Unicast(f, wire.encode(msg), "factor"))
         return out
 
-    def _cheb_end(self) -> None:
+    def _epoch_end(self) -> None:
         """The pose's epoch ends: its preconditioner, gradients and iterate are forgotten."""
         st = self.state
         st.diag.clear()
         st.grads.clear()
         st.base = None
 
-    def _cheb_move(self, T_new: np.ndarray, T_base: np.ndarray, D: np.ndarray, incomplete: bool) -> None:
-        """The epoch's step: the pose moves from T_base to T_new (T_cam_world), unless it missed gradients or
-        the step is not finite or too large."""
-        moved_m, moved_rad = se3.distance(se3.inverse(T_new), se3.inverse(T_base))
+    def _move(self, T_new: np.ndarray, T_base: np.ndarray, D: np.ndarray, incomplete: bool) -> None:
+        """The epoch's step: the pose moves from T_base to T_new (T_cam_world), shortened to the trust region,
+        unless it missed gradients or the step is not finite."""
         if incomplete:
-            self.count("gbp_steps_incomplete")  # lost messages: the residuals were stale
-        elif not np.isfinite(T_new).all() or moved_m > self.fc.step_max_m or (
-                moved_rad > np.radians(self.fc.step_max_deg)):
-            self.count("gbp_steps_refused")
+            self.count("factor_steps_incomplete")  # lost messages: the residuals were stale
+        elif not np.isfinite(T_new).all():
+            self.count("factor_steps_refused")
         else:
+            moved_m, moved_rad = se3.distance(se3.inverse(T_new), se3.inverse(T_base))
+            a = min(1.0, self.fc.step_max_m / max(moved_m, 1e-12),
+                    math.radians(self.fc.step_max_deg) / max(moved_rad, 1e-12))
+            if a < 1.0:
+                self.count("factor_steps_shortened")
+                T_new = se3.exp(a * se3.log(T_new @ se3.inverse(T_base))) @ T_base
             self._take(T_new, D)
         self.pose.publish_factor_pose()
 
@@ -621,19 +484,19 @@ class FactorSolve:
     def _apply_gauge(self, epoch: int) -> None:
         p = self.state.pending
         self.state.pending = None
-        self._cheb_move(p.T_new @ se3.exp(self.state.gauges[epoch]), p.T_base, p.D, False)
+        self._move(p.T_new @ se3.exp(self.state.gauges[epoch]), p.T_base, p.D, False)
 
     def _expire_pending(self) -> None:
         """A new epoch starts: a step still waiting for its gauge is dropped (the pose stays)."""
         if self.state.pending is not None:
-            self.count("gbp_gauge_missing")
+            self.count("factor_gauge_missing")
             self.state.pending = None
 
     # -- reporting ------------------------------------------------------------------------------------
     def memory_bytes(self) -> int:
         st = self.state
-        # a Chebyshev diagonal block with its gradient is counted as a message, a trial point as a pose
-        msgs = len(st.inbox) + len(st.from_poses) + len(st.diag)
+        # a diagonal block with its gradient is counted as a message, a trial point as a pose
+        msgs = len(st.diag)
         poses = len(st.lin_hist) + len(st.trial) + len(st.gauges)
         if st.pending is not None:  # a step waiting for its gauge: two poses and a block, as a message
             poses, msgs = poses + 2, msgs + 1

@@ -172,8 +172,8 @@ class OnlineNode(CalibrationBrain):
         elif isinstance(msg, (wire.FactorMsg, wire.SolveStepMsg, wire.GaugeMsg)):
             if self.factors is None:
                 self.counters("factors_off_ignored")
-            elif isinstance(msg, wire.FactorMsg):  # and VariableMsg
-                self.factors.on_factor(msg, t_s)
+            elif isinstance(msg, wire.FactorMsg):
+                self.factors.on_factor(msg)
             elif isinstance(msg, wire.SolveStepMsg):
                 self.factors.on_solve_step(msg)
             else:

@@ -27,7 +27,7 @@ import numpy as np
 
 from camnet import wire
 from camnet.geometry import se3
-from camnet.node import fusion, gbp
+from camnet.node import factor_math, fusion
 from camnet.node.base import Counters, PoseEstimate
 from camnet.node.cameras import PeerCameras
 from camnet.node.edges import EdgeTable, seq_newer
@@ -135,7 +135,7 @@ class GlobalPose:
             if lower and self._resect(t_s, min(lower)):
                 new_ref = st.reference
         if new_ref != old_ref:
-            self.on_reference_change()  # its messages and beliefs are in the old reference's frame
+            self.on_reference_change()  # the solve's messages are in the old reference's frame
             if st.source == FACTORS:
                 st.source = GRAPH
             st.published = None
@@ -238,16 +238,16 @@ class GlobalPose:
         threshold)."""
         st = self.state
         st.T_world_cam = se3.inverse(T_cw)
-        # loopy beliefs are overconfident (mean NEES/6 up to 170 on cube50): the pose reports the pose graph's
-        # covariance (the covariance intersection of its candidates), which bounds the error
-        st.cov_info = gbp.cov_wc_from_info_cw(st.T_world_cam, info_cw)
+        # the solve's block of H treats the neighbours' poses as known and is overconfident: the pose reports the
+        # pose graph's covariance (the covariance intersection of its candidates), which bounds the error
+        st.cov_info = factor_math.cov_wc_from_info_cw(st.T_world_cam, info_cw)
         fulls = [fusion.candidate_from_neighbour(g.T_world, g.cov, e.T_i_k, e.cov)[2]
                  for k in self.edges
                  if (e := self.edges.get(k)) is not None and (g := st.neighbours.get(k)) is not None
                  and g.reference == st.reference]
         st.cov = fusion.covariance_intersection(fulls) if fulls else st.cov_info
         if st.source != FACTORS:
-            self.count("gbp_takeovers")
+            self.count("factor_takeovers")
         st.source = FACTORS
 
     def publish_factor_pose(self) -> None:

@@ -22,7 +22,7 @@ import numpy as np
 from camnet import wire
 from camnet.calib.twoview import estimate_pair
 from camnet.geometry import se3, so3
-from camnet.node import fusion, gbp
+from camnet.node import factor_math, fusion
 from camnet.node.correspondences import PairSet
 from camnet.node.local_ba import neighbourhood_edges, refine_own_pose, resect_own_pose
 from camnet.node.marginal import evicted_information
@@ -153,17 +153,8 @@ def k_resect(x: Inputs):
 
 
 def k_linearize(x: Inputs):
-    scope, L, eta, s = gbp.linearize_factor(x.cams, x.factor_frames, x.factor_T_cw, x.L, None)
+    scope, L, eta, s = factor_math.linearize_factor(x.cams, x.factor_frames, x.factor_T_cw, x.L, None)
     return [scope, L, eta, s]
-
-
-def k_factor_messages(x: Inputs):
-    scope, L, eta, _ = gbp.linearize_factor(x.cams, x.factor_frames[:60], x.factor_T_cw, x.L, None)
-    incoming = [(np.eye(6) * (1e3 + j), np.full(6, 0.1 * j)) for j in range(len(scope))]
-    t, c = time.perf_counter(), time.process_time()
-    out = gbp.factor_messages(L, eta, incoming)
-    k_factor_messages.inner = (time.perf_counter() - t, time.process_time() - c)
-    return [v for pair in out for v in pair]
 
 
 def k_evicted(x: Inputs):
@@ -227,7 +218,6 @@ KERNELS: dict[str, Callable] = {
     "refine": k_refine,
     "resect": k_resect,
     "linearize": k_linearize,
-    "factor_messages": k_factor_messages,
     "evicted": k_evicted,
     "fusion": k_fusion,
     "geometry": k_geometry,

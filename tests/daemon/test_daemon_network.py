@@ -244,7 +244,7 @@ def test_the_factor_solve_runs_between_daemons_over_zenoh(tmp_path):
     n = LocalNetwork(tmp_path, "ring6", 0, network=f"g{os.getpid()}", node_params=params)
 
     def took(s: dict) -> list[int]:  # nodes whose pose the factor solve has taken over
-        return [k for k, st in s["nodes"].items() if st["counters"].get("gbp_takeovers", 0)]
+        return [k for k, st in s["nodes"].items() if st["counters"].get("factor_takeovers", 0)]
 
     snap = _snapshot_after(n, lambda s: network_calibrated(s, 6) and len(took(s)) >= 3,
                            "six daemons calibrated, three of them by the factor solve", 150.0,
@@ -255,7 +255,7 @@ def test_the_factor_solve_runs_between_daemons_over_zenoh(tmp_path):
     counters = {k: s["counters"] for k, s in snap["nodes"].items()}
     print(f"factor bits sent per node: {factor_bits}; belief takeovers: {took(snap)}")
     assert sum(v > 0 for v in factor_bits.values()) >= 3
-    assert sum(c.get("gbp_factors", 0) for c in counters.values()) > 0
+    assert sum(c.get("factors_made", 0) for c in counters.values()) > 0
     # a message cites the pose it is linearised at; one the receiver does not remember is rare, not the rule
     unknown = sum(c.get("factor_unknown_pose", 0) for c in counters.values())
     assert unknown <= 0.1 * sum(c.get("received", 0) for c in counters.values()), counters

@@ -17,14 +17,14 @@ def test_node_params_and_budgets_round_trip_through_toml(tmp_path):
     from camnet.daemon import load_daemon_config
 
     params = {"factors.enabled": False, "frames.member_edges": False, "pairs.capacity": 600,
-              "factors.bp_rounds": 8, "match_window_s": 1.5}
+              "factors.cheb_iterations": 30, "match_window_s": 1.5}
     net = LocalNetwork(tmp_path, "ring6", 0, network="cfgtest", node_params=params,
                        budgets={1: {"energy_j_per_hour": 0.6, "burst_s": 10.0}})
     net.prepare()
     for i in net.ids:
         d = tomllib.loads(net.config_path(i).read_text())
         assert d["calibration"] == {"approach": "p2p", "wand_length_m": net.wand_length_m, "match_window_s": 1.5,
-                                    "factors": {"enabled": False, "bp_rounds": 8},
+                                    "factors": {"enabled": False, "cheb_iterations": 30},
                                     "frames": {"member_edges": False}, "pairs": {"capacity": 600}}
         assert ("budget" in d) == (i == 1)
         cfg = load_daemon_config(net.config_path(i)).calibration

@@ -1,6 +1,6 @@
-"""The factor solve (camnet.node.factors, camnet.node.gbp): the message algebra against exact marginals, a factor
-against the scenario's ground truth, the census, the epochs of belief propagation and Chebyshev iteration with the
-free gauge against a central solver's iteration, and snapshots in the middle of either."""
+"""The factor solve (camnet.node.factors, camnet.node.factor_math): a factor against the scenario's ground truth,
+the census, the epochs of Chebyshev iteration with the free gauge against a central solver's iteration, the
+trust region, the schedule on the shared clock, and snapshots in the middle of an epoch."""
 
 from __future__ import annotations
 
@@ -15,10 +15,10 @@ from camnet.brain import Broadcast, MessageReceived, Tick, Unicast
 from camnet.errors import ConfigError
 from camnet.geometry import se3
 from camnet.geometry.camera import PinholeCamera
-from camnet.node import gbp, make_node, restore_node
+from camnet.node import factor_math, make_node, restore_node
 from camnet.node.base import WandSighting
 from camnet.node.config import NodeConfig
-from camnet.node.factors import Factor, FromFactor, FromPose, PendingStep
+from camnet.node.factors import Factor, PendingStep
 from camnet.node.pose import FACTORS
 from camnet.sim.network import Observer, RunOptions, dataset_from_scenario, run_network
 from camnet.transport.memory import RadioConfig
@@ -32,52 +32,19 @@ def _spd(rng, n):
     return A @ A.T + n * np.eye(n)
 
 
-def test_messages_on_a_tree_give_the_exact_marginals():
-    """A chain x0 — x1 — x2 of 6-dof variables with a prior on x0: belief propagation is exact on a tree."""
-    rng = np.random.default_rng(3)
-    factors = {"p": ([0], _spd(rng, 6), rng.normal(size=6)), "a": ([0, 1], _spd(rng, 12), rng.normal(size=12)),
-               "b": ([1, 2], _spd(rng, 12), rng.normal(size=12))}
-    Lj = np.zeros((18, 18))
-    ej = np.zeros(18)
-    for scope, L, e in factors.values():
-        idx = np.concatenate([np.arange(6 * v, 6 * v + 6) for v in scope])
-        Lj[np.ix_(idx, idx)] += L
-        ej[idx] += e
-    mean = np.linalg.solve(Lj, ej)
-    cov = np.linalg.inv(Lj)
-    msg = {(f, v): (np.zeros((6, 6)), np.zeros(6)) for f, (scope, _, _) in factors.items() for v in scope}
-    for _ in range(4):
-        belief = {v: [np.zeros((6, 6)), np.zeros(6)] for v in range(3)}
-        for (_, v), (L, e) in msg.items():
-            belief[v][0] = belief[v][0] + L
-            belief[v][1] = belief[v][1] + e
-        new = {}
-        for f, (scope, L, e) in factors.items():
-            inc = [(belief[v][0] - msg[(f, v)][0], belief[v][1] - msg[(f, v)][1]) for v in scope]
-            for v, m in zip(scope, gbp.factor_messages(L, e, inc), strict=True):
-                new[(f, v)] = m
-        msg = new
-    for v in range(3):
-        L = sum(m[0] for (_, w), m in msg.items() if w == v)
-        e = sum(m[1] for (_, w), m in msg.items() if w == v)
-        s = slice(6 * v, 6 * v + 6)
-        np.testing.assert_allclose(np.linalg.solve(L, e), mean[s], atol=1e-9)
-        np.testing.assert_allclose(np.linalg.inv(L), cov[s, s], atol=1e-9)
-
-
 def test_covariance_conversion_is_the_first_order_map_of_the_inverse_pose():
     rng = np.random.default_rng(1)
     T_wc = se3.exp(rng.normal(size=6))
     cov = np.linalg.inv(_spd(rng, 6)) * 1e-4
-    info = gbp.info_cw_from_cov_wc(T_wc, cov)
-    np.testing.assert_allclose(gbp.cov_wc_from_info_cw(T_wc, info), cov, rtol=1e-8, atol=1e-16)
+    info = factor_math.info_cw_from_cov_wc(T_wc, cov)
+    np.testing.assert_allclose(factor_math.cov_wc_from_info_cw(T_wc, info), cov, rtol=1e-8, atol=1e-16)
     # T_wc = exp(ξ) T̄_wc  ⇒  T_cw = exp(ξ') T̄_cw with ξ' = −Ad(T̄_cw) ξ, so Λ_cw = (Ad Σ Adᵀ)⁻¹
     xi = 1e-6 * rng.normal(size=6)
     xi_cw = se3.log(se3.inverse(se3.exp(xi) @ T_wc) @ T_wc)
     A = se3.adjoint(se3.inverse(T_wc))
     np.testing.assert_allclose(xi_cw, -A @ xi, rtol=1e-4, atol=1e-12)
     np.testing.assert_allclose(np.linalg.inv(info), A @ cov @ A.T, rtol=1e-8, atol=1e-16)
-    assert np.allclose(gbp.info_cw_from_cov_wc(T_wc, np.zeros((6, 6))), gbp.FIXED_INFO * np.eye(6))
+    assert np.allclose(factor_math.info_cw_from_cov_wc(T_wc, np.zeros((6, 6))), factor_math.FIXED_INFO * np.eye(6))
 
 
 @pytest.fixture(scope="module")
@@ -102,11 +69,11 @@ def test_a_factor_pulls_a_displaced_pose_to_the_bundle_adjustment_optimum(world)
     T = dict(truth)
     T[3] = se3.exp(np.array([0.02, -0.015, 0.015, 0.006, -0.004, 0.005])) @ truth[3]
     for _ in range(3):
-        scope, L, eta, sigma = gbp.linearize_factor(cams, frames, T, sc.wand_length_m, None)
+        scope, L, eta, sigma = factor_math.linearize_factor(cams, frames, T, sc.wand_length_m, None)
         assert scope == ids
         held = L.copy()
         for j in range(3):
-            held[6 * j:6 * j + 6, 6 * j:6 * j + 6] += gbp.FIXED_INFO * np.eye(6)
+            held[6 * j:6 * j + 6, 6 * j:6 * j + 6] += factor_math.FIXED_INFO * np.eye(6)
         T[3] = se3.exp(np.linalg.solve(held, eta)[18:24]) @ T[3]
     assert abs(sigma - sc.config.sigma_px) < 0.2 * sc.config.sigma_px  # σ estimated at the last linearisation
     # the same problem solved by the central engine
@@ -159,7 +126,7 @@ def test_factor_messages_are_used_only_at_a_pose_the_node_broadcast():
     assert node.counters.get("factor_other_reference") == 1  # node 1 is not in camera 0's frame
     other = wire.FactorEntry(5, 7, np.eye(6), np.zeros(6))
     node.handle(MessageReceived(1.2, 2, wire.encode(wire.FactorMsg(2, 1, (other,)))))
-    assert node.factors.state.inbox == {}
+    assert node.factors.state.diag == {} and node.factors.state.grads == {}
 
 
 def test_malformed_census_and_factor_messages_are_counted_and_dropped():
@@ -182,23 +149,23 @@ def _assert_twins(node, twin, events):
     assert state.equal(node.state, twin.state)
 
 
-def test_a_node_in_the_middle_of_belief_propagation_restores_from_its_snapshot():
-    """A daemon restarted in the middle of a belief propagation epoch (60-90 s) resumes the messages, censuses and
-    remembered poses exactly."""
+def test_a_p2p_node_in_the_middle_of_an_epoch_restores_from_its_snapshot():
+    """A daemon restarted 17 s into an epoch (60-90 s) resumes its preconditioner, gradients, trial points,
+    censuses and remembered poses exactly."""
     import json
 
     res = run_network(dataset_from_scenario("tiny8", 0, {"wand.duration_s": 72.0}),
                       RunOptions(approach="p2p", settle_s=5.0))
-    node = max(res.nodes.values(), key=lambda n: len(n.factors.state.inbox) + len(n.factors.state.from_poses))
+    node = max(res.nodes.values(), key=lambda n: len(n.factors.state.diag) + len(n.factors.state.trial))
     st = node.factors.state
-    assert st.inbox and st.from_poses and node.census.state.best and st.lin_hist
+    assert st.diag and st.grads and st.trial and st.base is not None and node.census.state.best and st.lin_hist
     twin = restore_node(json.loads(json.dumps(node.snapshot())))
     t = res.summary["simulated_s"]
     _assert_twins(node, twin, (Tick(t + 0.5), Tick(t + 30.0)))
 
 
-def test_a_node_in_the_middle_of_a_chebyshev_epoch_restores_from_its_snapshot():
-    """Stopped 15 s into a Chebyshev epoch (the cluster approach's are 60 s), a node resumes its preconditioner,
+def test_a_cluster_node_in_the_middle_of_an_epoch_restores_from_its_snapshot():
+    """Stopped 15 s into an epoch (the cluster approach's are 60 s), a node resumes its preconditioner,
     gradients, iterate and published pose exactly."""
     import json
 
@@ -214,12 +181,13 @@ def test_a_node_in_the_middle_of_a_chebyshev_epoch_restores_from_its_snapshot():
 
 
 @pytest.mark.parametrize(("bad", "match"), [
-    ({"factors.bp_rounds": 1}, "bp_rounds"), ({"factors.epoch_s": 0.0}, "epoch_s"),
+    ({"factors.epoch_s": 0.0}, "epoch_s"),
     ({"factors.census_interval_s": -1.0}, "census_interval_s"), ({"factors.min_frames": 0}, "min_frames"),
     ({"factors.lambda_min": 2.0, "factors.lambda_max": 1.0}, "lambda_min"),
     ({"factors.cheb_iterations": 1}, "cheb_iterations"), ({"factors.step_max_deg": 0.0}, "step_max"),
     ({"factors.max_missing": 1.0}, "max_missing"), ({"factors.min_headroom": 1.0}, "min_headroom"),
     ({"factors.enabled": 1}, "must be bool"), ({"factors.solver": "bp"}, "unknown node parameter"),
+    ({"factors.bp_rounds": 6}, "unknown node parameter"),
 ])
 def test_factor_parameters_are_checked(bad, match):
     with pytest.raises(ConfigError, match=match):
@@ -242,44 +210,67 @@ class _FactorLog(Observer):
                 self.published.setdefault(i, []).append((t_s, e.T_world_cam, (n.pose.state.source, e.reference)))
 
 
-def test_belief_propagation_runs_in_rounds_on_the_shared_clock():
-    """Factors send at the start of a round, poses at its middle; in an epoch's last round the poses move instead
-    of sending (docs/p2p.md, "The factor solve"). Observed at the radio."""
+def test_the_solve_runs_in_iterations_on_the_shared_clock():
+    """Factors send at an iteration's start (the diagonal blocks and gradients at iteration 0, gradients after),
+    poses their trial points at its middle; the pose moves at an epoch's last middle instead of sending
+    (docs/p2p.md, "The factor solve"). Observed at the radio."""
     log = _FactorLog()
     fc = NodeConfig.build("p2p").factors
-    dt, m = fc.bp_round_s, fc.bp_rounds
+    dt, m = fc.cheb_interval_s, fc.cheb_iterations
     res = run_network(dataset_from_scenario("tiny8", 0, {"wand.duration_s": 85.0}),  # to the end of epoch 2
                       RunOptions(approach="p2p", settle_s=5.0, tick_s=0.5), observer=log)
-    factor_t = [t for t, k in log.msgs if type(k) is wire.FactorMsg]
-    var_t = [t for t, k in log.msgs if type(k) is wire.VariableMsg]
-    assert factor_t and var_t
+    blocks = [t for t, k in log.msgs if type(k) is wire.FactorMsg]
+    grads = [(t, k.iteration) for t, k in log.msgs if type(k) is wire.SolveStepMsg and k.kind == 1]
+    trials = [(t, k.iteration) for t, k in log.msgs if type(k) is wire.SolveStepMsg and k.kind == 0]
+    assert blocks and grads and trials
     # each within one tick (0.5 s) of its phase of the clock
-    assert all(t % dt < 0.5 + 1e-9 for t in factor_t)
-    assert all(0.5 * dt - 1e-9 <= t % dt < 0.5 * dt + 0.5 + 1e-9 for t in var_t)
-    rounds = {math.floor(t / dt - 0.5) % m for t in var_t}
-    assert m - 1 not in rounds and len(rounds) == m - 1
-    assert sum(n.counters.get("gbp_takeovers", 0) for n in res.nodes.values()) >= 1
+    assert all(t % fc.epoch_s < 0.5 + 1e-9 for t in blocks)  # iteration 0: the epoch's start
+    assert all(t % dt < 0.5 + 1e-9 and math.floor(t / dt + 1e-9) % m == k for t, k in grads)
+    assert all(0.5 * dt - 1e-9 <= t % dt < 0.5 * dt + 0.5 + 1e-9 for t, _ in trials)
+    assert {k for _, k in trials} == set(range(m - 1))  # no trial point at the last middle: the pose moves
+    assert sum(n.counters.get("factor_takeovers", 0) for n in res.nodes.values()) >= 1
 
 
-def test_belief_propagation_starts_every_epoch_from_empty_messages():
-    """At an epoch's first round the factor is relinearised and the poses' messages of the last epoch are
-    forgotten; at its last middle the pose moves to its belief's mean and forgets the factors' messages."""
+def test_every_epoch_starts_from_a_new_linearisation():
+    """At an epoch's first iteration the factor is relinearised and the last epoch's trial points are forgotten;
+    at its last middle the pose's preconditioner and gradients are."""
     node = _node(1)
     f = node.factors
-    ps = node.pose.state
-    ps.reference = 0
+    node.pose.state.reference = 0
+    calls = []
     scope = [0, 1, 2]
     lin = {0: (np.eye(4), 3), 1: (np.eye(4), -1), 2: (np.eye(4), 4)}
-    f.linearize = lambda: Factor(scope, np.eye(18, dtype=np.float32), np.zeros(18, dtype=np.float32), lin)
-    Lm = _spd(np.random.default_rng(1), 6)
-    f.state.from_poses[2] = FromPose(Lm, np.arange(6.0), 4)
+
+    def linearize():
+        calls.append(1)
+        return Factor(scope, np.eye(18, dtype=np.float32), np.zeros(18, dtype=np.float32), lin)
+
+    f.linearize = linearize
+    f.state.trial[2] = (5, np.ones(6))
     epoch_s = node.config.factors.epoch_s
-    node.handle(Tick(2 * epoch_s))  # a belief propagation epoch's first round
-    assert f.state.factor is not None and f.state.from_poses == {}
-    f.state.inbox[2] = FromFactor(np.eye(6) * 1e6, np.full(6, 1e-3) * 1e6, np.eye(4), -1)
-    node.handle(Tick(3 * epoch_s - 0.5 * node.config.factors.bp_round_s))  # its last middle
-    assert f.state.inbox == {} and ps.source == FACTORS
-    assert np.allclose(se3.inverse(ps.T_world_cam), se3.exp(np.full(6, 1e-3)), atol=1e-6)
+    node.handle(Tick(2 * epoch_s))  # an epoch's first iteration
+    assert calls == [1] and f.state.factor is not None and f.state.trial == {}
+    assert f.state.diag  # the own factor's block on the own pose
+    node.handle(Tick(3 * epoch_s - 0.5 * node.config.factors.cheb_interval_s))  # its last middle
+    assert f.state.diag == {} and f.state.grads == {} and f.state.base is None
+
+
+def test_a_long_step_is_shortened_to_the_trust_region():
+    """An epoch's step that would move the camera 1 m is taken for step_max_m (0.3 m) along the same twist, and
+    counted; a smaller one is taken whole."""
+    node = _node(2)
+    ps = node.pose.state
+    ps.reference, ps.T_world_cam = 0, np.eye(4)
+    T_cw = np.eye(4)
+    node.factors.state.pending = PendingStep(9, se3.exp(np.r_[1.0, 0.0, 0.0, 0.0, 0.0, 0.0]) @ T_cw, T_cw, np.eye(6))
+    node.handle(MessageReceived(2.0, 1, wire.encode(wire.GaugeMsg(1, 0, 9, np.zeros(6)))))
+    moved_m, _ = se3.distance(ps.T_world_cam, np.eye(4))
+    assert moved_m == pytest.approx(node.config.factors.step_max_m) and node.counters["factor_steps_shortened"] == 1
+    assert ps.source == FACTORS and np.allclose(ps.T_world_cam[:3, :3], np.eye(3))
+    node.factors.state.pending = PendingStep(10, se3.exp(np.r_[0.0, 0.1, 0.0, 0.0, 0.0, 0.0]) @ T_cw, T_cw, np.eye(6))
+    node.handle(MessageReceived(3.0, 1, wire.encode(wire.GaugeMsg(1, 0, 10, np.zeros(6)))))
+    assert np.allclose(se3.inverse(ps.T_world_cam)[:3, 3], [0.0, 0.1, 0.0])
+    assert node.counters["factor_steps_shortened"] == 1
 
 
 def _chebyshev_network(m: int, lam: tuple[float, float]):
@@ -290,7 +281,7 @@ def _chebyshev_network(m: int, lam: tuple[float, float]):
     nodes, their poses before, the factors and the poses seen during the epoch."""
     rng = np.random.default_rng(5)
     cfg = NodeConfig.build("p2p", **{"factors.cheb_iterations": m, "factors.epoch_s": float(m),
-                                     "factors.bp_rounds": 2, "factors.lambda_min": lam[0],
+                                     "factors.lambda_min": lam[0],
                                      "factors.lambda_max": lam[1]})
     nodes = {i: make_node(i, CAM, cfg, np.random.default_rng(i)) for i in range(4)}
     T_cw = {i: se3.exp(np.r_[rng.normal(0, 1.0, 3), rng.normal(0, 0.3, 3)]) for i in range(4)}
@@ -308,7 +299,7 @@ def _chebyshev_network(m: int, lam: tuple[float, float]):
         factors[i] = Factor(scopes[i], L, eta, lin)
         node.factors.linearize = lambda f=factors[i]: f
     during = []
-    t = float(m)  # epoch 1: a Chebyshev one
+    t = float(m)  # epoch 1
     while t < 2 * m - 0.1:
         queue = [(i, o) for i, node in nodes.items() for o in node.handle(Tick(t))]
         while queue:
@@ -344,7 +335,7 @@ def test_the_chebyshev_solve_is_the_preconditioned_iteration_of_the_summed_facto
     D = _block_diagonal(H)
     x, d, rho = np.zeros(len(g)), np.zeros(len(g)), 0.0
     for k in range(m):
-        d, rho = gbp.chebyshev_step(k, np.linalg.solve(D, g - H @ x), d, rho, *lam)
+        d, rho = factor_math.chebyshev_step(k, np.linalg.solve(D, g - H @ x), d, rho, *lam)
         x = x + d
     W = se3.inverse(T_cw[0]) @ se3.exp(-x[:6]) @ T_cw[0]
     assert all(np.allclose(p[i], se3.inverse(T_cw[i])) for p in during[:-2] for i in nodes)
@@ -354,7 +345,7 @@ def test_the_chebyshev_solve_is_the_preconditioned_iteration_of_the_summed_facto
         assert nodes[i].pose.state.source == FACTORS
         expected = se3.exp(x[6 * i:6 * i + 6]) @ T_cw[i] @ W
         assert np.allclose(se3.inverse(nodes[i].pose.state.T_world_cam), expected, rtol=1e-5, atol=1e-9), i
-        assert not nodes[i].counters.get("gbp_gauge_missing")
+        assert not nodes[i].counters.get("factor_gauge_missing")
 
 
 def test_the_chebyshev_solve_converges_to_the_gauss_newton_step():
@@ -389,7 +380,7 @@ def test_a_pose_that_misses_the_gauge_stays():
     node = _node(2)
     before = _waiting(node, 7)
     node.handle(Tick(2 * node.config.factors.epoch_s))  # the next epoch starts
-    assert node.factors.state.pending is None and node.counters["gbp_gauge_missing"] == 1
+    assert node.factors.state.pending is None and node.counters["factor_gauge_missing"] == 1
     assert np.array_equal(node.pose.state.T_world_cam, before)
     before = _waiting(node, 8)
     out = node.handle(MessageReceived(61.0, 1, wire.encode(wire.GaugeMsg(1, 1, 8, np.zeros(6)))))
@@ -420,28 +411,20 @@ def test_a_step_waiting_for_its_gauge_survives_a_restart():
     assert twin.factors.state.pending is None
 
 
-def test_the_solve_takes_belief_propagation_and_chebyshev_epochs_in_turn():
-    """Even epochs of the shared clock run belief propagation (factor and pose messages), odd ones the Chebyshev
-    solve (its diagonal blocks at iteration 0, then 6-vectors); the estimate a node publishes changes only when a
-    Chebyshev epoch ends. Observed at the radio and at the node, in the cluster approach."""
+def test_poses_move_only_when_an_epoch_ends():
+    """Every epoch runs the Chebyshev solve (its diagonal blocks at iteration 0, then 6-vectors each way); the
+    estimate a node publishes changes only when an epoch ends (its last middle). Observed at the radio and at the
+    node, in the cluster approach."""
     log = _FactorLog()
     fc = NodeConfig.build("cluster").factors
     epoch_s = fc.epoch_s
-    res = run_network(dataset_from_scenario("tiny8", 0, {"wand.duration_s": 400.0}),
-                      RunOptions(approach="cluster", radio=RadioConfig(range_m=6.0), settle_s=20.0, sample_s=1.0),
-                      observer=log)
-    phase = {type(m): set() for _, m in log.msgs}
-    for t, m in log.msgs:
-        phase[type(m)].add(math.floor(t / epoch_s) % 2)
-    assert phase[wire.VariableMsg] == {0} and phase[wire.SolveStepMsg] == {1}
-    assert phase[wire.FactorMsg] == {0, 1}  # belief propagation's messages; the Chebyshev diagonal blocks
+    run_network(dataset_from_scenario("tiny8", 0, {"wand.duration_s": 400.0}),
+                RunOptions(approach="cluster", radio=RadioConfig(range_m=6.0), settle_s=20.0, sample_s=1.0),
+                observer=log)
+    assert {type(m) for _, m in log.msgs} == {wire.FactorMsg, wire.SolveStepMsg}
     assert {m.kind for _, m in log.msgs if isinstance(m, wire.SolveStepMsg)} == {0, 1}
-    # once a pose is the solve's, what it publishes changes only when a Chebyshev epoch ends (its last middle);
-    # the point it is linearised at moves at belief propagation's epoch ends too
-    moved_at = 2 * epoch_s - 0.5 * fc.cheb_interval_s
-    changes = [t % (2 * epoch_s) for seq in log.published.values()
+    moved_at = epoch_s - 0.5 * fc.cheb_interval_s
+    changes = [t % epoch_s for seq in log.published.values()
                for (_, a, ok), (t, b, now) in itertools.pairwise(seq)
                if ok[0] == FACTORS and now == ok and not np.array_equal(a, b)]  # (a new reference starts afresh)
     assert changes and all(moved_at - 1e-6 <= u <= moved_at + 1.0 for u in changes), sorted(changes)
-    assert any(not np.array_equal(n.pose.state.T_world_cam, n.estimates()[i].T_world_cam)
-               for i, n in res.nodes.items() if i != min(res.nodes))

@@ -125,7 +125,7 @@ def test_imports_point_one_way(folder, forbidden):
 
 def test_every_error_the_node_raises_on_purpose_derives_from_the_root():
     from camnet.calib.twoview import PairFailure
-    from camnet.node.gbp import FactorError
+    from camnet.node.factor_math import FactorError
     from camnet.node.local_ba import LocalBAFailure
 
     for cls in (PairFailure, FactorError, LocalBAFailure):

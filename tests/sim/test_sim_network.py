@@ -40,19 +40,12 @@ def _vision_reachable(ds, radio, min_frames: int) -> set[str]:
     return seen
 
 
-SETTLE_S = 70.0  # the factor solve publishes after each Chebyshev epoch (every 60 s): two after the last frame
+SETTLE_S = 70.0  # the factor solve publishes after each epoch (every 30 s): two after the last frame
 
 
 @pytest.fixture(scope="module")
 def p2p(ds):
     return run_network(ds, RunOptions(approach="p2p", radio=RadioConfig(range_m=RANGE_M), settle_s=SETTLE_S))
-
-
-@pytest.fixture(scope="module")
-def p2p_graph(ds):
-    """The same run with the pose graph alone (the factor solve off)."""
-    return run_network(ds, RunOptions(approach="p2p", radio=RadioConfig(range_m=RANGE_M), settle_s=SETTLE_S,
-                                      node={"factors.enabled": False}))
 
 
 def test_p2p_calibrates_every_camera_with_a_vision_path(ds, p2p):
@@ -65,18 +58,23 @@ def test_p2p_calibrates_every_camera_with_a_vision_path(ds, p2p):
     assert 0.1 < s["mean_nees"] / 6.0 < 6.0  # covariance intersection: consistent, on the conservative side
 
 
-def test_the_factor_solve_beats_the_pose_graph_within_its_bits_budget(p2p, p2p_graph):
-    """p2p's default, the factor solve, against the pose graph alone on the same run (docs/p2p.md): more accurate
-    (tiny8: measured 15.7 against 22.4 mm, 0.169 against 0.224°), its bits received at most 1.5x the pose graph's
-    (measured 1.37x)."""
-    s, s0 = p2p.summary, p2p_graph.summary
-    assert s["cameras_calibrated"] == s0["cameras_calibrated"]
+def test_the_factor_solve_beats_the_pose_graph_within_its_bits_budget():
+    """p2p's default, the factor solve, against the pose graph alone on the same 300 s of tiny8 (docs/p2p.md): more
+    accurate (measured 3.36 against 4.86 mm, 0.039 against 0.054°), its bits received at most 1.5x the pose
+    graph's (measured 1.43x). Shorter runs of this small world are dominated by when an edge or camera joins."""
+    ds = dataset_from_scenario("tiny8", 0, {"wand.duration_s": 300.0})
+    radio = RadioConfig(range_m=RANGE_M)
+    p2p = run_network(ds, RunOptions(approach="p2p", radio=radio, settle_s=SETTLE_S))
+    graph = run_network(ds, RunOptions(approach="p2p", radio=radio, settle_s=SETTLE_S,
+                                       node={"factors.enabled": False}))
+    s, s0 = p2p.summary, graph.summary
+    assert s["cameras_calibrated"] == s0["cameras_calibrated"] == 8
     assert s["translation_rmse_m"] < 0.85 * s0["translation_rmse_m"]
     assert s["rotation_rmse_deg"] < 0.85 * s0["rotation_rmse_deg"]
     assert s["bits_received"] <= 1.5 * s0["bits_received"]
     k = s["bits_sent_by_kind"]
     assert k["factor"] > 0 and k["census"] > 0
-    assert sum(n.counters.get("gbp_takeovers", 0) for n in p2p.nodes.values()) >= s["cameras_calibrated"] - 1
+    assert sum(n.counters.get("factor_takeovers", 0) for n in p2p.nodes.values()) >= s["cameras_calibrated"] - 1
 
 
 @pytest.mark.slow
@@ -212,7 +210,7 @@ def test_cli_sets_node_parameters_and_refuses_bad_ones(tmp_path):
     assert summary["node_config"]["broadcast"]["min_interval_s"] == 3.0
     for bad, says in (("factors.enabled", "KEY=VALUE"), ("factors.enabeld=true", "unknown node parameter"),
                       ("factors.enabled=yes", "must be bool"), ("pairs.capacity=2.5", "must be int"),
-                      ("factors.bp_rounds=1", "bp_rounds must be ≥ 2"), ("approach=cluster", "set by --approach"),
-                      ("baseline.sink=x", "baseline.sink must be int")):
+                      ("factors.cheb_iterations=1", "cheb_iterations must be in 2..255"),
+                      ("approach=cluster", "set by --approach"), ("baseline.sink=x", "baseline.sink must be int")):
         r = runner.invoke(app, [*args, "--node-param", bad])
         assert r.exit_code != 0 and says in str(r.exception or r.output), (bad, r.output)

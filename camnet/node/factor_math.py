@@ -1,4 +1,5 @@
-"""Gaussian belief propagation over neighbourhood factors (docs/p2p.md, "Belief propagation"). Pure numerics.
+"""The numerics of the factor solve (camnet/node/factors.py, docs/p2p.md "The factor solve"): factors, the
+Chebyshev step, and information in the poses' tangent spaces. Pure numerics.
 
 The network's bundle adjustment is a sum of factors, one per node: the node's *owned* multi-view frames (those
 in which it holds more of the sightings than any observing neighbour, so every sighting counts once) with the
@@ -6,9 +7,8 @@ wand structure eliminated, a Gaussian over the poses of the node and the neighbo
 order their sum is the central solve's reduced camera system restricted to what one-hop radio can gather.
 
 Variables are the cameras' poses T_cam_world with left perturbations ξ = [ρ, φ] (the bundle adjuster's
-convention), beliefs and messages in information form (Λ, η) in the tangent space at a linearisation point:
-the Gaussian exp(−½ ξᵀΛξ + ηᵀξ), mean Λ⁻¹η. When the point moves by δ (T ← exp(δ) T) a message is carried
-along to first order: η ← η − Λδ.
+convention), factors in information form (Λ, η) in the tangent space at a linearisation point: the Gaussian
+exp(−½ ξᵀΛξ + ηᵀξ), whose gradient at a displacement ξ from that point is η − Λξ.
 """
 
 from __future__ import annotations
@@ -61,35 +61,6 @@ def linearize_factor(
     return scope, 0.5 * (S + S.T) / s2, rhs / s2, float(st.sigma_px)
 
 
-def factor_messages(
-    info: np.ndarray, eta: np.ndarray, incoming: list[tuple[np.ndarray, np.ndarray]]
-) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The factor's message to each of its n variables: the factor times every other variable's incoming message,
-    marginalised onto that variable (Schur complement)."""
-    n = len(incoming)
-    L = info.copy()
-    e = eta.copy()
-    for j, (Lj, ej) in enumerate(incoming):
-        s = slice(6 * j, 6 * j + 6)
-        L[s, s] += Lj
-        e[s] += ej
-    out = []
-    for j, (Lj, ej) in enumerate(incoming):
-        s = slice(6 * j, 6 * j + 6)
-        a = np.arange(6 * j, 6 * j + 6)
-        r = np.r_[0:6 * j, 6 * j + 6:6 * n]
-        Laa = L[s, s] - Lj
-        ea = e[s] - ej
-        if not len(r):
-            out.append((_sym(Laa), ea))
-            continue
-        Lrr = L[np.ix_(r, r)] + 1e-12 * max(float(np.abs(np.diag(L)).max()), 1.0) * np.eye(len(r))
-        Lar = L[np.ix_(a, r)]
-        X = np.linalg.solve(Lrr, np.c_[Lar.T, e[r]])
-        out.append((_sym(Laa - Lar @ X[:, :6]), ea - Lar @ X[:, 6]))
-    return out
-
-
 def chebyshev_step(k: int, z: np.ndarray, d_prev: np.ndarray, rho_prev: float, lam_min: float,
                    lam_max: float) -> tuple[np.ndarray, float]:
     """Iteration k (from 0) of the Chebyshev semi-iteration for H x = b, x_0 = 0, preconditioned by M with the
@@ -102,18 +73,6 @@ def chebyshev_step(k: int, z: np.ndarray, d_prev: np.ndarray, rho_prev: float, l
         return z / theta, half / theta
     rho = 1.0 / (2.0 * theta / half - rho_prev)
     return rho * rho_prev * d_prev + (2.0 * rho / half) * z, rho
-
-
-def reexpress(info: np.ndarray, eta: np.ndarray, T_from: np.ndarray, T_to: np.ndarray) -> np.ndarray:
-    """η of a message linearised at T_from, carried to T_to (first order)."""
-    delta = se3.log(T_to @ se3.inverse(T_from))
-    return eta - info @ delta
-
-
-def psd(L: np.ndarray) -> np.ndarray:
-    """The positive semi-definite part (an incoming message that is a difference of two may not be)."""
-    w, V = np.linalg.eigh(_sym(L))
-    return _sym((V * np.maximum(w, 0.0)) @ V.T)
 
 
 def info_cw_from_cov_wc(T_world_cam: np.ndarray, cov_wc: np.ndarray) -> np.ndarray:
