@@ -54,7 +54,7 @@ def list_cmd() -> None:
 
 
 # --------------------------------------------------------------------------------------------
-# Simulated networks running the pure node (issue 3): `run` and `compare`.
+# Simulated networks running the pure node: `run` and `compare`.
 # --------------------------------------------------------------------------------------------
 _APPROACH_HELP = ("p2p (online peer-to-peer, statistically sound), faithful (the paper's Alg. 1-3 as written), "
                   "centralized (base station solves), offline (collect all, then calibrate), cluster (cluster-based: "

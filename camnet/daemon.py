@@ -114,15 +114,16 @@ def daemon_config_from_dict(raw: dict, where: str = "node config", base_dir: Pat
                 raise ConfigError(f"[{sec}] must be a table", where=where)
             continue
         if sec == "node_params":
-            raise ConfigError("[node_params] is now [calibration] with tables by part ([calibration.pairs], "
-                              "[calibration.factors], ...; docs/node_parameters.md)", where=where)
+            raise ConfigError("unknown section [node_params]: the calibration brain's parameters go in [calibration] "
+                              "and its tables by part ([calibration.pairs], [calibration.factors], ...; "
+                              "docs/node_parameters.md)", where=where)
         if sec not in _SECTIONS or not isinstance(body, dict):
             known = [*_SECTIONS, "budget", "discovery", "calibration"]
             raise ConfigError(f"unknown section [{sec}]; expected one of {', '.join(known)}", where=where)
         for k, v in body.items():
             if sec == "node" and k in ("approach", "wand_length_m"):
-                raise ConfigError(f"node.{k} is now calibration.{k} (the calibration brain's [calibration] table)",
-                                  where=where)
+                raise ConfigError(f"unknown key node.{k}: it is the calibration brain's, calibration.{k} in its "
+                                  "[calibration] table", where=where)
             if k not in _SECTIONS[sec]:
                 raise ConfigError(f"unknown key {sec}.{k}; expected one of {', '.join(_SECTIONS[sec])}",
                                   where=where)
@@ -546,6 +547,8 @@ class Daemon:
             self.discovery.own(t_cap)
         self.coverage.add(uv)
         self.budget.update(self.clock.now_s(), self._spent())
+        if self.budget.config.enabled and not self.zenoh.neighbours():
+            return  # nobody to hear it (neighbours not yet discovered): keep the energy for when they are
         if not self.budget.may_publish(self._msg_cost_j):
             return  # fewer measurements published: the budget would be exceeded
         ev = WandSighting(self.clock.now_s(), t_cap, uv)

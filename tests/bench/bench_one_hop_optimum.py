@@ -17,8 +17,10 @@ The baseline in the same process is the central solve (`camnet.calib.solve`) on 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -92,6 +94,7 @@ def main() -> None:
     ap.add_argument("--capacity", type=int, default=1000)
     ap.add_argument("--selections", type=int, default=5)
     ap.add_argument("--ownership", choices=("census", "partition"), default="census")
+    ap.add_argument("--json", type=Path, help="also write the figures here")
     args = ap.parse_args()
     sc = build_scenario(args.scenario, args.seed)
     obs = sc.observations()[0]
@@ -116,10 +119,16 @@ def main() -> None:
         print(f"  {args.ownership} (selection {s}): {len(frames)} frames, {sum(len(x) for x in frames)} sightings: "
               f"optimum {t_m * 1e3:.2f} mm / {r_deg:.4f}° ({t_m / sc_c['translation_rmse_m']:.2f}x, "
               f"{r_deg / sc_c['rotation_rmse_deg']:.2f}x central)", flush=True)
+    ts, rs = [r[0] * 1e3 for r in rows], [r[1] for r in rows]
     if len(rows) > 1:
-        ts, rs = [r[0] * 1e3 for r in rows], [r[1] for r in rows]
         print(f"  median {statistics.median(ts):.2f} mm / {statistics.median(rs):.4f}° (range {min(ts):.2f}-"
               f"{max(ts):.2f} mm, {min(rs):.4f}-{max(rs):.4f}°) over {len(rows)} selections")
+    if args.json:
+        args.json.write_text(json.dumps({
+            "scenario": args.scenario, "seed": args.seed, "range_m": args.range_m, "ownership": args.ownership,
+            "central_mm_deg": [sc_c["translation_rmse_m"] * 1e3, sc_c["rotation_rmse_deg"]],
+            "optimum_mm_deg": [[t, r] for t, r in zip(ts, rs, strict=True)],
+            "median_mm_deg": [statistics.median(ts), statistics.median(rs)]}, indent=1))
 
 
 if __name__ == "__main__":

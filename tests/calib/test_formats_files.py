@@ -151,7 +151,7 @@ def test_obs_row_with_neither_led(tmp_path):
 
 @pytest.mark.parametrize("row", ["1,0.0,1,2,3\n", "1,0.0,1,2,3,4,5\n"])
 def test_obs_wrong_column_count(tmp_path, row):
-    # too many cells was silently accepted before: the values would no longer line up with the header
+    # too many cells is an error as too few are: the values would not line up with the header
     p = _write(tmp_path, "cols.csv", HEADER + "1,0.0,1,2,3,4\n" + row)
     msg = _error(read_observations, p)
     assert f"{p}:3" in msg and "expected 6 columns" in msg and f"found {row.count(',') + 1}" in msg

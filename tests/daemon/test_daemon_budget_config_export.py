@@ -69,11 +69,11 @@ def test_example_config_loads(tmp_path):
     ({"node": {"id": "one", "camera": "x"}}, "node.id must be int"),
     ({"node": {"id": 1, "camera": "x"}, "zenoh": {"listen": "tcp/1.2.3.4:1"}}, "zenoh.listen must be a list"),
     ({"node": {"id": 1, "camera": "x", "neighbours": [1, 2]}}, "must not list the node itself"),
-    ({"node": {"id": 1, "camera": "x", "approach": "p2p"}}, r"node.approach is now calibration.approach"),
+    ({"node": {"id": 1, "camera": "x", "approach": "p2p"}}, r"node\.approach: it is the calibration brain.s"),
     ({"node": {"id": 1, "camera": "x"}, "calibration": {"approach": "magic"}}, "approach must be one of"),
     ({"node": {"id": 1, "camera": "x"}, "calibration": {"factors": {"epoch": 3}}}, "unknown node parameter"),
     ({"node": {"id": 1, "camera": "x"}, "budget": {"watts": 1}}, "unknown key budget.watts"),
-    ({"node": {"id": 1, "camera": "x"}, "node_params": {"min_frames": 1}}, r"is now \[calibration\]"),
+    ({"node": {"id": 1, "camera": "x"}, "node_params": {"min_frames": 1}}, r"\[node_params\]: the calibration brain"),
     ({"node": {"id": 1, "camera": "x"}, "nodes": {}}, r"unknown section \[nodes\]"),
     ({"node": {"id": 1, "camera": "x", "network": "a/b"}}, "network name"),
 ])

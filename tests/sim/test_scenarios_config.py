@@ -56,7 +56,8 @@ def test_bad_key_type(key, value, section, expect):
 
 
 def test_unknown_distortion_coefficient():
-    # a nested override used to be written to a top-level key "cameras.distortion" and silently ignored
+    # a nested override reaches its nested table: an unknown coefficient there is an error, not a silently
+    # ignored top-level key "cameras.distortion"
     msg = _err(overrides={"cameras.distortion.k4": [0.0, 0.1]})
     assert "cube50.toml" in msg and "[cameras.distortion]" in msg
     assert "unknown distortion coefficient 'k4'" in msg
