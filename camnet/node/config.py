@@ -58,7 +58,8 @@ class FramesConfig:
     """Multi-view frames: a node's own and its neighbours' sightings of one capture, the neighbourhood bundle
     adjustment of the edges it owns, and resection of a pose no edge gives."""
 
-    capacity: int = _doc("multi-view frames kept (well spread over the own image and the depth range)",
+    capacity: int = _doc("multi-view frames kept (well spread over the own image and the depth range; a full set "
+                         "gives up the frames another node counts in the factor solve first)",
                          default=1000)
     min_frames: int = _doc("frames shared with neighbours before a neighbourhood adjustment or a resection; an "
                            "edge of the adjustment needs as many frames with that neighbour", default=30)
@@ -98,8 +99,10 @@ class FactorsConfig:
                              "preconditioned system (cube50: 0.0014-2.35 with the free gauge); set high, it only "
                              "slows the slowest modes", default=0.003)
     lambda_max: float = _doc("its top; above the true top the iteration diverges, hence the margin", default=4.0)
-    max_missing: float = _doc("a Chebyshev step is not taken if the pose missed more than this share of its "
-                              "factors' gradients (lost messages leave the residuals stale)", default=0.05)
+    max_missing: float = _doc("an epoch's step is not taken if the pose missed more than this share of its "
+                              "factors' gradients in it (a missed one counts as it was an iteration before; "
+                              "Chebyshev's recurrence amplifies the inconsistency: tiny8 with 20 % loss ends "
+                              "0.28 m off at 0.1)", default=0.05)
     step_max_m: float = _doc("an epoch's step that would move a camera further than this is shortened to it (a "
                              "trust region: a step from a linearisation far from the optimum is the least "
                              "reliable)", default=0.3)

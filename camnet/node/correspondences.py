@@ -13,6 +13,7 @@ from __future__ import annotations
 import functools
 import math
 from collections import Counter
+from collections.abc import Callable
 
 import numpy as np
 
@@ -26,13 +27,20 @@ def wand_px(uv: np.ndarray) -> float:
     return float(np.linalg.norm(uv[0] - uv[1]))
 
 
-def crowded_victim(cells: list[int], c: int, rng: np.random.Generator) -> int:
+def crowded_victim(cells: list[int], c: int, rng: np.random.Generator,
+                   keep: Callable[[int], bool] | None = None) -> int:
     """Index of the frame a full, cell-balanced set gives up for a new frame in cell `c`: a uniformly random frame
-    of the most crowded cell, or of `c` itself when adding the new frame would make `c` the most crowded."""
+    of the most crowded cell, or of `c` itself when adding the new frame would make `c` the most crowded; with
+    `keep`, a random one of that cell's frames `keep(index)` does not ask to keep, if there is one."""
     counts = Counter(cells)
     c_max = max(counts.values())
     # the most crowded cell, ties to the highest cell id ((count, cell) pairs are distinct)
     victim_cell = c if counts.get(c, 0) + 1 > c_max else max((n, x) for x, n in counts.items())[1]
+    if keep is not None:
+        members = [j for j, x in enumerate(cells) if x == victim_cell]
+        spare = [j for j in members if not keep(j)]
+        pick = spare or members
+        return pick[int(rng.integers(len(pick)))]
     k = int(rng.integers(counts[victim_cell]))  # the k-th member of the cell, in index order
     j = -1
     for _ in range(k + 1):

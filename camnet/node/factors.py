@@ -53,6 +53,16 @@ CENSUS_LIVE_MS = 120_000  # view counts of frames older than this behind the hor
 LIN_HISTORY = 32  # own broadcast poses remembered, for messages linearised at them
 
 
+def tie_rank(t_ms: int, node_id: int) -> int:
+    """Who wins a tie for frame t_ms among nodes holding as many of its sightings: a hash of (t_ms, id) both ends
+    compute, so tied frames spread over the tied nodes (the lower id would own them all, and could keep only its
+    `frames.capacity` of them: in a network where everyone hears everyone, most frames)."""
+    x = ((t_ms & 0xFFFFFFFF) * 0x9E3779B1 ^ (node_id + 1) * 0x85EBCA77) & 0xFFFFFFFF
+    x ^= x >> 15
+    x = (x * 0x2C1B3C6D) & 0xFFFFFFFF
+    return x ^ (x >> 12)
+
+
 def _round(t_s: float, period_s: float, phase: float = 0.0) -> float:
     """The index of the round (of `period_s`, starting at `phase` of a period) that t_s falls in."""
     return math.floor(t_s / period_s - phase) if math.isfinite(t_s) else -math.inf
@@ -63,7 +73,7 @@ def _round(t_s: float, period_s: float, phase: float = 0.0) -> float:
 # ------------------------------------------------------------------------------------------------
 @dataclass
 class CensusState:
-    best: dict[int, tuple[int, int]] = field(default_factory=dict)  # t_ms -> (count, -id) of the best other
+    best: dict[int, tuple[int, int]] = field(default_factory=dict)  # t_ms -> (count, tie rank) of the best other
     outbox: list[tuple[int, int]] = field(default_factory=list)  # own frames' (t_ms, count) to announce
     t_sent_s: float = -math.inf
 
@@ -71,7 +81,7 @@ class CensusState:
 class Census:
     """p2p's ownership of multi-view frames: each node announces how many cameras saw each of its frames
     (`FrameCensusMsg`, 3 bytes a frame, every `factors.census_interval_s`); a frame is owned by the node that
-    holds most of its sightings (ties: the lower id)."""
+    holds most of its sightings (ties: `tie_rank`)."""
 
     def __init__(self, node_id: int, interval_s: float, state: CensusState | None = None) -> None:
         self.node_id = node_id
@@ -86,8 +96,9 @@ class Census:
         best = self.state.best
         for t, n in msg.entries:
             cur = best.get(t)
-            if t >= live and (cur is None or (n, -msg.sender) > cur):
-                best[t] = (n, -msg.sender)
+            key = (n, tie_rank(t, msg.sender))
+            if t >= live and (cur is None or key > cur):
+                best[t] = key
 
     def tick(self, t_s: float, horizon_ms: int, kept_t_ms: list[int]) -> list[Output]:
         st = self.state
@@ -109,7 +120,7 @@ class Census:
 
     def owns(self, t_ms: int, n_views: int) -> bool:
         best = self.state.best.get(t_ms)
-        return best is None or best <= (n_views, -self.node_id)
+        return best is None or best <= (n_views, tie_rank(t_ms, self.node_id))
 
     def memory_bytes(self) -> int:
         return (len(self.state.best) + len(self.state.outbox)) * 16
@@ -360,25 +371,42 @@ class FactorSolve:
                 out.append(Unicast(g, wire.encode(msg), "factor"))
         return out
 
-    def on_solve_step(self, msg: wire.SolveStepMsg) -> None:
+    def on_solve_step(self, msg: wire.SolveStepMsg, t_s: float) -> list[Output]:
         st = self.state
         if not st.active or msg.target != self.node_id:
-            return
+            return []
         if msg.reference != self.pose.reference:
             self.count("factor_other_reference")
-            return
+            return []
         if msg.kind == 0:  # a pose's trial point, for this node's factor
             lin = st.factor.lin.get(msg.sender) if st.factor is not None else None
             got = st.trial.get(msg.sender)
             if lin is not None and lin[1] == msg.seq and (got is None or msg.iteration >= got[0]):
                 st.trial[msg.sender] = (msg.iteration, msg.vec)
-            return
+            return []
         got = st.grads.get(msg.sender)
         T_lin = st.lin_hist.get(msg.seq)
         if T_lin is None:
             self.count("factor_unknown_pose")
         elif msg.sender in st.diag and (got is None or msg.iteration >= got.iteration):
             st.grads[msg.sender] = Gradient(msg.iteration, msg.vec, T_lin, msg.seq)
+            return self._pose_step_when_heard(t_s)
+        return []
+
+    def _pose_step_when_heard(self, t_s: float) -> list[Output]:
+        """The pose's step of this iteration as soon as every factor's gradient for it is in, not at its half-round:
+        its trial points then have the most time to reach the factors before their next step (on a busy daemon a
+        message can take a good part of the half-round). Iteration 0 waits for its half-round: which factors take
+        part is known only then."""
+        st = self.state
+        dt = self.fc.cheb_interval_s
+        r = _round(t_s, dt)
+        k = int(r % self.fc.cheb_iterations)
+        if (k == 0 or _round(st.t_factor_s, dt) != r or _round(st.t_pose_s, dt, 0.5) >= r or st.base is None
+                or any((g := st.grads.get(f)) is None or g.iteration != k for f in st.diag)):
+            return []
+        st.t_pose_s = (r + 0.75) * dt  # within pose round r: the tick at its half-round finds it done
+        return self._pose_step(k, t_s)
 
     def _pose_step(self, k: int, t_s: float) -> list[Output]:
         """Iteration k's middle: the pose's Chebyshev step on the summed gradient, then its trial point to each

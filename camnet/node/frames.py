@@ -17,6 +17,7 @@ The one writer of the frames and of its own rate limits.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -61,6 +62,9 @@ class MultiView:
         self.rng = rng
         self.count = counters
         self.state = state or FramesState()
+        # frames to give up last when the set is full (t_ms, views -> bool): the node's own in the factor solve,
+        # which no other node counts (p2p: the census's; None: every frame alike)
+        self.keep: Callable[[int, int], bool] | None = None
         if self.state.local is None:
             self.state.local = LocalFrames(self.fc.capacity, (cam.width, cam.height))
 
@@ -86,7 +90,7 @@ class MultiView:
             d = self.state.pending.pop(key)
             own = d.pop(self.node_id, None)
             if own is not None and d:
-                self.local.add(t, own, d, self.rng)
+                self.local.add(t, own, d, self.rng, self.keep)
                 joined.append((t, 1 + len(d)))
         return joined
 

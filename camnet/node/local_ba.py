@@ -19,6 +19,7 @@ uncertainty again at every round and grow without bound.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,7 +62,10 @@ class LocalFrames:
         depth_bin = int(wand_px(uv) > 0.08 * max(self.size))
         return (gx * _GRID + gy) * 2 + depth_bin
 
-    def add(self, t_ms: int, uv_own: np.ndarray, uv_nbr: dict[int, np.ndarray], rng: np.random.Generator) -> None:
+    def add(self, t_ms: int, uv_own: np.ndarray, uv_nbr: dict[int, np.ndarray], rng: np.random.Generator,
+            keep: Callable[[int, int], bool] | None = None) -> None:
+        """Add a frame; when full, `keep(t_ms, n_views)` marks frames to give up last within their cell (the
+        frames the node owns in the factor solve, counted by no one else)."""
         uv_own = np.asarray(uv_own, dtype=float).reshape(2, 2)
         uv_nbr = {int(k): np.asarray(v, dtype=float).reshape(2, 2) for k, v in uv_nbr.items()}
         c = self._cell(uv_own)
@@ -72,7 +76,8 @@ class LocalFrames:
             self.nbr.append(uv_nbr)
             self.cells.append(c)
             return
-        j = crowded_victim(self.cells, c, rng)
+        spare = None if keep is None else (lambda j: keep(self.t_ms[j], 1 + len(self.nbr[j])))
+        j = crowded_victim(self.cells, c, rng, spare)
         self.t_ms[j], self.own[j], self.nbr[j], self.cells[j] = t_ms, uv_own, uv_nbr, c
 
     def frames_with(self, peers: set[int]) -> tuple[list[np.ndarray], list[dict[int, np.ndarray]]]:

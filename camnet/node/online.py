@@ -115,6 +115,8 @@ class OnlineNode(CalibrationBrain):
         self.census = Census(node_id, config.factors.census_interval_s, st.census) if self.uses_census else None
         self.factors = (FactorSolve(node_id, camera, config, c, self.pose, self.cameras, self.frames, self.census,
                                     self._factor_moved, st.factors) if config.factors.enabled else None)
+        if self.census is not None and self.factors is not None:
+            self.frames.keep = self.census.owns  # a full set gives up the frames others count first
         self.publisher = Publisher(node_id, config.broadcast, self.edges, self.pose, st.publish)
 
     @property
@@ -175,7 +177,7 @@ class OnlineNode(CalibrationBrain):
             elif isinstance(msg, wire.FactorMsg):
                 self.factors.on_factor(msg)
             elif isinstance(msg, wire.SolveStepMsg):
-                self.factors.on_solve_step(msg)
+                return self.factors.on_solve_step(msg, t_s)
             else:
                 return self.factors.on_gauge(msg)
         else:

@@ -1,8 +1,9 @@
 """Benchmark: the exact optimum of the information one-hop nodes own, against the central solve on every frame.
 
 For a scenario and a radio range, each node keeps its multi-view frames as the node does (its own sighting and every
-radio neighbour's of a capture, in a `LocalFrames` of `--capacity`, fed in time order) and owns those in which it
-holds more of the capture's sightings than any observing neighbour (ties: the lower id): the node's census. The
+radio neighbour's of a capture, in a `LocalFrames` of `--capacity`, fed in time order, giving up the frames it does
+not own first) and owns those in which it holds more of the capture's sightings than any observing neighbour (ties:
+`factors.tie_rank`): the node's census, with the ownership known at once. The
 owned frames of all nodes are then solved jointly by one bundle adjustment (the central solve's engine, camera 0
 fixed, from the truth): the best any solver of those factors can do, what the online factor solve is measured
 against. The selection of kept frames is random (eviction within the most crowded cell), so the optimum is given
@@ -28,6 +29,7 @@ from camnet.calib.bundle import BAState, WandBundleAdjuster
 from camnet.calib.score import score
 from camnet.calib.solve import solve
 from camnet.geometry import se3
+from camnet.node.factors import tie_rank
 from camnet.node.local_ba import LocalFrames, frame_observations, wand_start
 from camnet.world.scenarios import build_scenario
 
@@ -42,8 +44,11 @@ def neighbours(sc, range_m: float) -> dict[int, list[int]]:
 def census_owned(sc, f, nbrs, capacity: int, rng) -> list[dict]:
     ids = sc.camera_ids
 
-    def cover(k, t):
-        return sum(1 for j in [k, *nbrs[k]] if t in f[ids[j]])
+    def rank(k, t):  # the census's order: sightings held, then the tie rank
+        return (sum(1 for j in [k, *nbrs[k]] if t in f[ids[j]]), tie_rank(t, k))
+
+    def owns(i, t):
+        return rank(i, t) > max(rank(k, t) for k in nbrs[i] if t in f[ids[k]])
 
     frames = []
     for i, c in enumerate(ids):
@@ -51,9 +56,9 @@ def census_owned(sc, f, nbrs, capacity: int, rng) -> list[dict]:
         for t in sorted(f[c]):
             views = {j: f[ids[j]][t] for j in nbrs[i] if t in f[ids[j]]}
             if views:
-                lf.add(t, f[c][t], views, rng)
+                lf.add(t, f[c][t], views, rng, keep=lambda t_ms, _n, i=i: owns(i, t_ms))
         for t, u, views in zip(lf.t_ms, lf.own, lf.nbr, strict=True):
-            if (cover(i, t), -i) > max((cover(k, t), -k) for k in views):
+            if owns(i, t):
                 frames.append({**views, i: u})
     return frames
 

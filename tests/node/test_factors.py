@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -18,7 +19,7 @@ from camnet.geometry.camera import PinholeCamera
 from camnet.node import factor_math, make_node, restore_node
 from camnet.node.base import WandSighting
 from camnet.node.config import NodeConfig
-from camnet.node.factors import Factor, PendingStep
+from camnet.node.factors import Factor, PendingStep, tie_rank
 from camnet.node.pose import FACTORS
 from camnet.sim.network import Observer, RunOptions, dataset_from_scenario, run_network
 from camnet.transport.memory import RadioConfig
@@ -112,9 +113,15 @@ def test_the_census_decides_which_node_counts_a_frame():
     node.handle(MessageReceived(9.5, 3, wire.encode(wire.FrameCensusMsg(3, 1100, ((1100, 3),)))))
     owned = node.factors.owned_frames({2})
     assert len(owned) == 1 and np.allclose(owned[0][1], np.array(_uv(0)).reshape(2, 2))
-    # a tie goes to the lower id: node 0's count of 2 takes frame 1000 from node 1
-    node.handle(MessageReceived(9.6, 0, wire.encode(wire.FrameCensusMsg(0, 1000, ((1000, 2),)))))
+    # a tie goes to the node of the higher tie rank, a hash of (frame, id) that spreads tied frames over the nodes
+    loser = next(p for p in (0, 3, 4, 5, 6, 7) if tie_rank(1000, p) < tie_rank(1000, 1))
+    winner = next(p for p in (0, 3, 4, 5, 6, 7) if tie_rank(1000, p) > tie_rank(1000, 1))
+    node.handle(MessageReceived(9.6, loser, wire.encode(wire.FrameCensusMsg(loser, 1000, ((1000, 2),)))))
+    assert len(node.factors.owned_frames({2})) == 1
+    node.handle(MessageReceived(9.7, winner, wire.encode(wire.FrameCensusMsg(winner, 1000, ((1000, 2),)))))
     assert node.factors.owned_frames({2}) == []
+    spread = Counter(max(range(6), key=lambda i: tie_rank(t, i)) for t in range(0, 600_000, 100))
+    assert min(spread.values()) > 0.9 * 6000 / 6  # 6000 tied frames: about 1000 each
 
 
 def test_factor_messages_are_used_only_at_a_pose_the_node_broadcast():
@@ -212,8 +219,9 @@ class _FactorLog(Observer):
 
 def test_the_solve_runs_in_iterations_on_the_shared_clock():
     """Factors send at an iteration's start (the diagonal blocks and gradients at iteration 0, gradients after),
-    poses their trial points at its middle; the pose moves at an epoch's last middle instead of sending
-    (docs/p2p.md, "The factor solve"). Observed at the radio."""
+    poses their trial points once they heard every factor's gradient, at the latest at its middle (iteration 0's at
+    its middle); the pose moves at an epoch's last step instead of sending (docs/p2p.md, "The factor solve").
+    Observed at the radio."""
     log = _FactorLog()
     fc = NodeConfig.build("p2p").factors
     dt, m = fc.cheb_interval_s, fc.cheb_iterations
@@ -226,7 +234,11 @@ def test_the_solve_runs_in_iterations_on_the_shared_clock():
     # each within one tick (0.5 s) of its phase of the clock
     assert all(t % fc.epoch_s < 0.5 + 1e-9 for t in blocks)  # iteration 0: the epoch's start
     assert all(t % dt < 0.5 + 1e-9 and math.floor(t / dt + 1e-9) % m == k for t, k in grads)
-    assert all(0.5 * dt - 1e-9 <= t % dt < 0.5 * dt + 0.5 + 1e-9 for t, _ in trials)
+    assert all(t % dt < 0.5 * dt + 0.5 + 1e-9 for t, _ in trials)
+    assert all(0.5 * dt - 1e-9 <= t % dt for t, k in trials if k == 0)
+    # the radio delivers within 15 ms: the later iterations' steps do not wait for the middle
+    later = [t % dt for t, k in trials if k > 0]
+    assert sum(t < 0.5 * dt - 1e-9 for t in later) > 0.9 * len(later)
     assert {k for _, k in trials} == set(range(m - 1))  # no trial point at the last middle: the pose moves
     assert sum(n.counters.get("factor_takeovers", 0) for n in res.nodes.values()) >= 1
 
@@ -327,7 +339,7 @@ def _block_diagonal(H):
 def test_the_chebyshev_solve_is_the_preconditioned_iteration_of_the_summed_factors():
     """Each pose takes the block of the Chebyshev iteration of H δ = g (H, g the sums of the factors),
     preconditioned by its own block of H, that a central solver would compute, the reference's pose too (the
-    free gauge); it moves only at the epoch's end, by its step followed by the world motion that takes the
+    free gauge); it moves only in the epoch's last iteration, by its step followed by the world motion that takes the
     reference back, and the reference does not move."""
     m, lam = 7, (0.05, 3.0)
     nodes, T_cw, factors, during = _chebyshev_network(m, lam)
@@ -338,7 +350,8 @@ def test_the_chebyshev_solve_is_the_preconditioned_iteration_of_the_summed_facto
         d, rho = factor_math.chebyshev_step(k, np.linalg.solve(D, g - H @ x), d, rho, *lam)
         x = x + d
     W = se3.inverse(T_cw[0]) @ se3.exp(-x[:6]) @ T_cw[0]
-    assert all(np.allclose(p[i], se3.inverse(T_cw[i])) for p in during[:-2] for i in nodes)
+    # sampled every 0.25 s: still where they were before the last iteration's start (1 s before the epoch's end)
+    assert all(np.allclose(p[i], se3.inverse(T_cw[i])) for p in during[:-4] for i in nodes)
     assert np.allclose(nodes[0].pose.state.T_world_cam, se3.inverse(T_cw[0]))
     assert np.abs(x[:6]).max() > 1e-6  # the reference's own step is not nil
     for i in (1, 2, 3):
@@ -413,7 +426,7 @@ def test_a_step_waiting_for_its_gauge_survives_a_restart():
 
 def test_poses_move_only_when_an_epoch_ends():
     """Every epoch runs the Chebyshev solve (its diagonal blocks at iteration 0, then 6-vectors each way); the
-    estimate a node publishes changes only when an epoch ends (its last middle). Observed at the radio and at the
+    estimate a node publishes changes only when an epoch ends (in its last iteration). Observed at the radio and at the
     node, in the cluster approach."""
     log = _FactorLog()
     fc = NodeConfig.build("cluster").factors
@@ -423,8 +436,8 @@ def test_poses_move_only_when_an_epoch_ends():
                 observer=log)
     assert {type(m) for _, m in log.msgs} == {wire.FactorMsg, wire.SolveStepMsg}
     assert {m.kind for _, m in log.msgs if isinstance(m, wire.SolveStepMsg)} == {0, 1}
-    moved_at = epoch_s - 0.5 * fc.cheb_interval_s
+    last = epoch_s - fc.cheb_interval_s  # the last iteration's start: its step comes once its gradients are in
     changes = [t % epoch_s for seq in log.published.values()
                for (_, a, ok), (t, b, now) in itertools.pairwise(seq)
                if ok[0] == FACTORS and now == ok and not np.array_equal(a, b)]  # (a new reference starts afresh)
-    assert changes and all(moved_at - 1e-6 <= u <= moved_at + 1.0 for u in changes), sorted(changes)
+    assert changes and all(last - 1e-6 <= u <= last + 0.5 * fc.cheb_interval_s + 1.0 for u in changes), sorted(changes)

@@ -111,6 +111,19 @@ def test_local_frames_stay_bounded_and_spread():
     assert twin.to_json() == lf.to_json()
 
 
+def test_a_full_set_gives_up_the_frames_others_count_first():
+    """With `keep` (the node's frames in the factor solve), a full set evicts, within the crowded cell, frames it
+    does not own while it has any: of 400 frames in one cell, the even-numbered ones owned, the 40 kept are owned
+    but the newest."""
+    lf = LocalFrames(40, (640, 480))
+    rng = np.random.default_rng(0)
+    c = np.array([50.0, 50.0])
+    uv = np.stack([c, c + np.array([10.0, 0.0])])
+    for t in range(400):
+        lf.add(t, uv, {1: uv}, rng, keep=lambda t_ms, n_views: t_ms % 2 == 0)
+    assert len(lf) == 40 and all(t % 2 == 0 or t == 399 for t in lf.t_ms)
+
+
 def test_p2p_node_takes_its_pose_from_posed_neighbours_by_events(world):
     """A node that has no pair edge of its own (here: it is the highest id, so every edge's owner is a neighbour
     that never reports) hears its neighbours' sightings and global poses and calibrates itself by resection."""

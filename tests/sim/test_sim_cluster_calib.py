@@ -44,13 +44,14 @@ def test_cluster_accuracy_close_to_p2p(runs):
 
 def test_cluster_receives_far_fewer_bits_than_p2p(runs):
     """The paper's data path within 40 % of p2p's bits received (both without the factor solve; tiny8: 38.8 %);
-    the factor solve adds only unicast factor, pose and Chebyshev messages, each heard by its addressee even with
-    its receiver off (tiny8: 3.7 % of p2p's bits; cube50: docs/results.md)."""
+    the factor solve adds its unicasts, each heard by its addressee even with its receiver off (tiny8: 5.3 % of
+    p2p's bits), and the broadcasts of the poses it moves: with it, cluster stays within half of p2p's pose graph
+    (tiny8: 45.5 %; cube50: docs/results.md)."""
     c, p = runs["cluster"].summary, runs["p2p_pose_graph"].summary
     assert runs["cluster_pose_graph"].summary["bits_received"] <= 0.4 * p["bits_received"]
     gbp_bits = c["bits_received_by_kind"]["factor"]
     assert gbp_bits == c["bits_sent_by_kind"]["factor"] > 0  # unicasts: every one heard, by one node
-    assert c["bits_received"] - gbp_bits <= 0.4 * p["bits_received"]
+    assert c["bits_received"] <= 0.5 * p["bits_received"]
     assert gbp_bits <= 0.1 * p["bits_received"]
     assert c["bits_received_data"] + c["bits_received_protocol"] == c["bits_received"]
     assert c["bits_received_protocol"] > 0 and p["bits_received_protocol"] == 0
