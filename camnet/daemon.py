@@ -55,7 +55,7 @@ class DaemonConfig:
     # clock
     epoch_unix_s: float = 0.0  # the network's time origin: shared clock = CLOCK_REALTIME - epoch
     frame_slot_s: float | None = None  # quantise capture times to this grid (free-running cameras)
-    tick_s: float = 0.5
+    tick_s: float = 0.1  # the brains' timer at most this coarse: the factor solve's half-rounds (0.75 s) land within it
     neighbour_grace_s: float = 10.0  # a neighbour back within this is a restart, not a departure
     save_interval_s: float = 2.0
     status_interval_s: float = 0.5

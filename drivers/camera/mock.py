@@ -117,7 +117,8 @@ class MockWandCamera(CameraSource):
         self.camera = scale_camera(cam, s.width, s.height) if s.width else cam
         self.T_world_cam = self.scenario.T_world_cam[s.camera]
         self.fps = float(s.fps or self.scenario.config.rate_hz)
-        span = self.scenario.config.duration_s - s.t0
+        end_s = self.scenario.config.duration_s if s.end_s is None else min(s.end_s, self.scenario.config.duration_s)
+        span = end_s - s.t0
         self.frame_count = s.frames if s.frames is not None else max(int(math.floor(span * self.fps)), 0)
         self.led_colours: tuple[LedColour, LedColour] = (parse_colour(s.led1, where=f"{url} led1"),
                                                          parse_colour(s.led2, where=f"{url} led2"))

@@ -110,6 +110,7 @@ class MockWandSettings:
     fps: float | None = None  # default: the scenario's wand.rate_hz
     t0: float = 0.0  # scenario time of frame 0, seconds
     frames: int | None = None  # end the stream after this many frames (default: the scenario's duration)
+    end_s: float | None = None  # scenario time at which the stream ends, if before the scenario's end
     width: int | None = None  # render at another size (intrinsics scaled to it)
     height: int | None = None
     exposure: float = 2000.0  # microseconds; motion blur integrates the wand over it
@@ -142,6 +143,8 @@ class MockWandSettings:
             raise ValueError(f"led_radius_m must be > 0, found {self.led_radius_m}")
         if self.frames is not None and self.frames < 0:
             raise ValueError(f"frames must be ≥ 0, found {self.frames}")
+        if self.end_s is not None and self.end_s < 0:  # before t0 is an empty stream (a daemon started late)
+            raise ValueError(f"end_s must be ≥ 0, found {self.end_s}")
 
 
 @dataclass(frozen=True)

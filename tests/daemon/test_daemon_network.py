@@ -1,10 +1,10 @@
 """Six `camnet daemon` processes on real Zenoh over loopback (each a router on a free port, multicast scouting
-off), mock cameras of one world (configs/scenarios/ring6.toml): all calibrate; the result is compared with the
-central solve on the very observations the daemons detected; `camnet calibrate status --json` from another
-process lists every node; a daemon killed mid-run (SIGKILL) and restarted resumes from its state; a node with a
-radio-power budget below what p2p needs stays within it, still calibrates, and its status says so.
-The factor solve's messages travel over Zenoh in rounds of the daemons' shared clock. Every process is killed by
-process group in the finalizer."""
+off), mock cameras of one world (configs/scenarios/ring6.toml): all calibrate; the result, read two factor epochs
+after the wand session ends, is compared with the central solve on the very observations the daemons detected;
+`camnet calibrate status --json` from another process lists every node; a daemon killed mid-run (SIGKILL) and
+restarted resumes from its state; a node with a radio-power budget below what p2p needs stays within it, still
+calibrates, and its status says so. The factor solve's messages travel over Zenoh in rounds of the daemons' shared
+clock. Every process is killed by process group in the finalizer."""
 
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from camnet.cli_daemon import LocalNetwork, wait_for_session
+from camnet.node.config import FactorsConfig
 from camnet.status import network_calibrated, query_status
 
 BUDGET_NODE = 5
@@ -28,6 +29,12 @@ KILLED_NODE = 3
 # it: the budget binds (the test checks it did: throttled > 0).
 BUDGET = {"energy_j_per_hour": 0.6, "burst_s": 10.0}
 
+
+# a six-camera room, each camera seeing every other: the neighbourhood adjustment every 5 s (the run is short), and
+# the factor solve's Chebyshev interval at the room's spectrum, whose slowest mode is far above cube50's 0.0014 (the
+# default's bound): 0.05 converges in two epochs after the data stops, 0.003 in four, overshooting on the way
+ROOM_PARAMS = {"pairs.capacity": 600, "frames.adjust_interval_s": 5.0, "factors.lambda_min": 0.05}
+WAND_END_S = 120.0  # the wand session ends at this time of the shared clock (every daemon's mock camera stops)
 
 _P2P_RX_BITS_PER_S: dict[int, float] = {}  # from the p2p run, for the cluster run's comparison
 
@@ -70,7 +77,7 @@ def _snapshot_after(n: LocalNetwork, ready, what: str, timeout_s: float, settle_
 def net(tmp_path_factory):
     n = LocalNetwork(tmp_path_factory.mktemp("daemons"), "ring6", 0, network=f"t{os.getpid()}",
                      budgets={BUDGET_NODE: BUDGET},
-                     node_params={"pairs.capacity": 600, "frames.adjust_interval_s": 5.0})
+                     node_params=ROOM_PARAMS, extra_url=f"&end_s={WAND_END_S}")
     n.prepare()
     n.start_all()
     try:
@@ -131,12 +138,15 @@ def test_six_daemons_calibrate_resume_and_report(net: LocalNetwork):
         # -- keep waving a little, then the final state ------------------------------------------------
         snap = _wait(lambda: (s := query_status(session, net.network, 2.0)) and network_calibrated(s, 6) and s,
                      60.0, "the network to be calibrated again after the restart")
-        time.sleep(20.0)  # a few more neighbourhood adjustments (every 5 s here) before the final state
+        _P2P_RX_BITS_PER_S.update(_rx_rates(snap))  # while the wand moves, as in the cluster run
+        # the operator stops waving; the factor solve moves a pose at an epoch's end by what the factors made at
+        # its start know, so the result is read two epochs after the data stops
+        time.sleep(max(0.0, net.epoch_unix_s + WAND_END_S - time.time()))
+        time.sleep(2 * FactorsConfig().epoch_s)
         snap = query_status(session, net.network, 2.0)
         assert network_calibrated(snap, 6)
         for k, s in snap["nodes"].items():  # every calibrated pose has an age, within the daemon's uptime
             assert s["pose_age_s"] is not None and 0.0 <= s["pose_age_s"] <= s["uptime_s"] + 1e-6, (k, s["pose_age_s"])
-        _P2P_RX_BITS_PER_S.update(_rx_rates(snap))
     finally:
         session.close()
 
@@ -181,8 +191,9 @@ def test_six_daemons_calibrate_resume_and_report(net: LocalNetwork):
     from camnet.transport.memory import RadioConfig
 
     replay = run_network(Dataset("daemon-logs", obs, intr_logged, truth, net.wand_length_m),
-                         RunOptions(approach="p2p", radio=RadioConfig(range_m=100.0), settle_s=20.0,
-                                    node={"pairs.capacity": 600}))
+                         RunOptions(approach="p2p", radio=RadioConfig(range_m=100.0),
+                                    settle_s=2 * FactorsConfig().epoch_s,
+                                    node=ROOM_PARAMS))
 
     # the budget node published only part of what it detected (and its log has all): compare the others
     def rmse(c):
@@ -199,12 +210,9 @@ def test_six_daemons_calibrate_resume_and_report(net: LocalNetwork):
     Path(net.out_dir / "figures.json").write_text(json.dumps(figures, default=str))
     print(f"cameras 0-4 (m, deg RMSE): daemons {s_d}, central solve on the same {len(obs)} observations {s_c} "
           f"(ratios {ratio_t:.2f}, {ratio_r:.2f}), p2p in the simulator on the same observations {s_r}")
-    # (the replay sees every frame and ends with EndOfData; the daemons are measured mid-stream, still converging)
-    # Issue 7: within 2x of the central solve on the same observations. Measured (session 2, multi-view
-    # frames by capture time, neighbourhood-adjusted edges every 5 s, full-information fusion): ratios 0.84/0.92,
-    # 0.97/0.95, 1.04/0.89 (translation/rotation) over three runs, the daemons at 0.17-0.34 mm against the central
-    # solve's 0.21-0.33 mm. Also on the ground truth: 5 % of the wand length in position, 1° in rotation (a broken
-    # chain — mismatched capture times, wrong intrinsics, lost messages — gives decimetres or no calibration).
+    # within 2x of the central solve on the same observations (the full-range target). Also on the ground truth: 5 % of
+    # the wand length in position, 1° in rotation (a broken chain — mismatched capture times, wrong intrinsics, lost
+    # messages — gives decimetres or no calibration).
     assert ratio_t <= 2.0 and ratio_r <= 2.0, figures
     assert s_d[0] <= 0.05 * net.wand_length_m and s_d[1] <= 1.0, s_d
 
@@ -253,7 +261,7 @@ def test_the_factor_solve_runs_between_daemons_over_zenoh(tmp_path):
     assert network_calibrated(snap, 6) and len(took(snap)) >= 3, {k: s["counters"] for k, s in snap["nodes"].items()}
     factor_bits = {k: s["traffic"]["by_kind_bits_sent"].get("factor", 0) for k, s in snap["nodes"].items()}
     counters = {k: s["counters"] for k, s in snap["nodes"].items()}
-    print(f"factor bits sent per node: {factor_bits}; belief takeovers: {took(snap)}")
+    print(f"factor bits sent per node: {factor_bits}; factor takeovers: {took(snap)}")
     assert sum(v > 0 for v in factor_bits.values()) >= 3
     assert sum(c.get("factors_made", 0) for c in counters.values()) > 0
     # a message cites the pose it is linearised at; one the receiver does not remember is rare, not the rule
