@@ -150,10 +150,10 @@ def optimum_jobs(r: Runner) -> list[Job]:
 
 
 def graph_jobs(r: Runner) -> list[Job]:
-    """The pose graph alone (the factor solve off): the yardstick of the bits cap."""
-    return [Job(f"accuracy/new-graph-{name}-s{seed}", sim_run("p2p", *r.replay_args(name, seed), "--node-param",
-                                                             "factors.enabled=false"), needs=[(name, seed)])
-            for name, seed in [("cube50", 0)] + [(p, 0) for p in PATHS]]
+    """The pose graph alone (the factor solve off), per approach: the yardstick of the bits cap."""
+    return [Job(f"accuracy/new-{a}_graph-{name}-s{seed}", sim_run(a, *r.replay_args(name, seed), "--node-param",
+                                                                 "factors.enabled=false"), needs=[(name, seed)])
+            for a in APPROACHES for name, seed in [("cube50", 0)] + [(p, 0) for p in PATHS]]
 
 
 def range_jobs(r: Runner) -> list[Job]:
@@ -195,6 +195,8 @@ def _row(s: dict) -> list[str]:
 
 
 def _table(head: list[str], rows: list[list[str]]) -> str:
+    if not rows:
+        return "_No run of this table in the cache: the command above runs it._"
     out = ["| " + " | ".join(head) + " |", "|" + "|".join(" --- " for _ in head) + "|"]
     out += ["| " + " | ".join(r) + " |" for r in rows]
     return "\n".join(out)
@@ -232,16 +234,18 @@ def accuracy_md(res: dict[str, dict], old_commit: str) -> str:
             n = get("new", a, name, seed)
             if n is None:
                 continue
-            opt = res.get(f"optimum/{name}-s{seed}", {}).get("optimum", {}).get("median_mm_deg")
-            g = get("new", "graph", name, seed)
+            # the optimum is of the frames p2p's census gives the nodes: the 10 m target is p2p's
+            opt = res.get(f"optimum/{name}-s{seed}", {}).get("optimum", {}).get("median_mm_deg") if a == "p2p" else None
+            g = get("new", f"{a}_graph", name, seed)
             ratio = (f"{n['translation_rmse_m'] * 1e3 / opt[0]:.2f} / {n['rotation_rmse_deg'] / opt[1]:.2f}"
                      if opt and n.get("cameras_calibrated") else "")
             rows.append([f"{name} s{seed}" + (" (held out)" if seed else ""), *_row(n)[:3],
                          f"{opt[0]:.2f} / {opt[1]:.4f}" if opt else "", ratio, _row(n)[3],
                          f"{n['bits_received'] / g['bits_received']:.2f}" if g else ""])
         parts.append(f"### {a}, new defaults on every wand path\n\n"
-                     "Optimum: the exact optimum of the frames one-hop nodes own (`optimum` section: median of 3 "
-                     "frame selections); the target is ≤ 1.25× it. Bits ÷ pose graph: against p2p with "
+                     + ("Optimum: the exact optimum of the frames one-hop nodes own (`optimum` section: median of 3 "
+                        "frame selections); the target is ≤ 1.25× it. " if a == "p2p" else "")
+                     + "Bits ÷ pose graph: against the same approach with "
                      "`factors.enabled=false` on the same data (the cap is 1.5×).\n\n" + _table(
                          ["data", "calibrated", "mm", "°", "optimum mm / °", "÷ optimum (t / r)", "Mbit",
                           "÷ pose graph"], rows))
@@ -305,7 +309,10 @@ def lan_md(res: dict[str, dict]) -> str:
              f"{x['neighbours_median']:.0f}"] for x in r["rows"]]
     return ("`tests/bench/bench_lan_neighbours.py`: real daemons on loopback Zenoh, mock cameras, corridors where "
             "each camera shares the wand with a few others; neighbours discovered from sightings (the default) "
-            "against every present daemon a neighbour, each size run the same way.\n\n" + _table(
+            "against every present daemon a neighbour, each size run the same way. Every daemon decodes and "
+            "searches its camera's 10 Hz video, so on a small machine a large network falls behind its cameras "
+            "and shares too few sightings for discovery to find its neighbours: a discovered median far below the "
+            "corridor's few is that, not the protocol.\n\n" + _table(
         ["daemons", "neighbours", "subscriptions (median)", "(max)", "kbit/s received (median)", "(max)",
          "neighbours (median)"], rows))
 
@@ -364,7 +371,10 @@ def main() -> None:
         old_commit = (a.out / "old_commit.txt").read_text().strip()
     (a.out / "old_commit.txt").write_text(old_commit)
     central = central_solve(r) if ("range" in only or res.get("range/p2p")) else None
-    cmd = "`.venv/bin/python scripts/results.py --old PATH --jobs 2 --only {}`"
+    def cmd(section: str, jobs: int = 2) -> str:
+        old_arg = "--old PATH " if section in ("accuracy", "speed") else ""
+        return f"`.venv/bin/python scripts/results.py {old_arg}--jobs {jobs} --only {section}`"
+
     opt_rows = []
     for j in optimum_jobs(r):
         o = res.get(j.key, {}).get("optimum")
@@ -376,18 +386,19 @@ def main() -> None:
                              f"{1.25 * o['median_mm_deg'][0]:.2f} / {1.25 * o['median_mm_deg'][1]:.4f}"])
     md = ["# Measured results",
           "Written by `scripts/results.py` from its runs (cached in `out/results/`); every table says the command "
-          "that reruns it. The simulator's figures are for the defaults in docs/node_parameters.md.",
-          "## The 10 m target: the optimum of what one-hop nodes own\n\n" + cmd.format("optimum").replace(
-              "--old PATH ", "") + "\n\n`tests/bench/bench_one_hop_optimum.py` per data set, radio 10 m: the node's "
-          "frame policy (its multi-view frames, 1000 kept, owned by the census) replayed offline and all owned frames "
+          "that reruns it. The simulator's figures are for the defaults in docs/node_parameters.md. A table lists "
+          "the runs in the cache; one missing is not yet run.",
+          "## The 10 m target: the optimum of what one-hop nodes own\n\n" + cmd("optimum")
+          + "\n\n`tests/bench/bench_one_hop_optimum.py` per data set, radio 10 m: the node's frame policy (its "
+          "multi-view frames, 1000 kept, owned by the census) replayed offline and all owned frames "
           "solved by one bundle adjustment.\n\n" + _table(["data", "central solve mm / °", "optimum per selection",
                                                             "median", "target (1.25×)"], opt_rows),
-          "## Accuracy, bits and memory at 10 m: old and new code on the same data\n\n" + cmd.format("accuracy")
+          "## Accuracy, bits and memory at 10 m: old and new code on the same data\n\n" + cmd("accuracy")
           + "\n\n" + accuracy_md(res, old_commit),
-          "## A radio that reaches every camera\n\n" + cmd.format("range") + "\n\n" + range_md(res, central),
-          "## Simulator speed\n\n" + cmd.format("speed").replace("--jobs 2", "--jobs 1") + "\n\n" + speed_md(res),
-          "## Scale\n\n" + cmd.format("scale").replace("--jobs 2", "--jobs 1") + "\n\n" + scale_md(res),
-          "## Daemons on a LAN without a neighbour list\n\n" + cmd.format("lan") + "\n\n" + lan_md(res)]
+          "## A radio that reaches every camera\n\n" + cmd("range") + "\n\n" + range_md(res, central),
+          "## Simulator speed\n\n" + cmd("speed", 1) + "\n\n" + speed_md(res),
+          "## Scale\n\n" + cmd("scale", 1) + "\n\n" + scale_md(res),
+          "## Daemons on a LAN without a neighbour list\n\n" + cmd("lan", 1) + "\n\n" + lan_md(res)]
     a.write.write_text("\n\n".join(md) + "\n")
     print(f"wrote {a.write}")
 

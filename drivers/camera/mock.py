@@ -119,7 +119,8 @@ class MockWandCamera(CameraSource):
         self.fps = float(s.fps or self.scenario.config.rate_hz)
         end_s = self.scenario.config.duration_s if s.end_s is None else min(s.end_s, self.scenario.config.duration_s)
         span = end_s - s.t0
-        self.frame_count = s.frames if s.frames is not None else max(int(math.floor(span * self.fps)), 0)
+        # the frames at t0 + k/fps before the end (1e-9: span·fps of a whole count of frames lands either side)
+        self.frame_count = s.frames if s.frames is not None else max(int(math.ceil(span * self.fps - 1e-9)), 0)
         self.led_colours: tuple[LedColour, LedColour] = (parse_colour(s.led1, where=f"{url} led1"),
                                                          parse_colour(s.led2, where=f"{url} led2"))
         self._bg: np.ndarray | None = None

@@ -38,6 +38,17 @@ def test_mock_is_deterministic_and_truth_is_the_scenario_projection(mock_frames)
     assert cam.read() is None  # frames=12 ends the stream
 
 
+def test_a_mock_stream_ends_at_end_s_whenever_it_started():
+    """end_s is scenario time: a camera opened later (a restarted daemon) ends with the others; one opened after it
+    is an empty stream, not an error."""
+    base = "mock://wand?scenario=room12&camera=0&seed=1&width=64&height=36&noise=0&clutter=0&lights=0&end_s=20.2"
+    for t0, n in ((20.0, 6), (20.1, 3), (21.0, 0)):  # room12 runs at 30 Hz
+        with open_camera(f"{base}&t0={t0}") as cam:
+            frames = list(iter(cam.read, None))
+        assert len(frames) == n, (t0, len(frames))
+        assert all(f.t_capture_ns < 20.2e9 for f in frames)
+
+
 def test_mock_motion_blur_integrates_the_exposure():
     url = "mock://wand?scenario=room12&camera=0&seed=1&t0=20&frames=1&noise=0&clutter=0&lights=0"
     with open_camera(url + "&exposure=100") as a, open_camera(url + "&exposure=30000") as b:
