@@ -128,7 +128,7 @@ def test_cube50_wand(cube):
     P1, P2 = cube.wand_at(t)
     np.testing.assert_allclose(np.linalg.norm(P1 - P2, axis=1), 1.0, atol=1e-12)
     centre = 0.5 * (P1 + P2)
-    # ≥ 1.5 m from every wall at every instant (the spline used to overshoot clipped samples by 0.5 mm)
+    # ≥ 1.5 m from every wall at every instant (a spline through clipped samples would overshoot them by 0.5 mm)
     assert centre.min() >= 1.5 and centre.max() <= 20.0 - 1.5
     speed = np.linalg.norm(np.diff(centre, axis=0), axis=1) / np.diff(t)
     assert abs(np.median(speed) - 1.5) < 0.01
