@@ -95,9 +95,11 @@ class Census:
         live = horizon_ms - CENSUS_LIVE_MS
         best = self.state.best
         for t, n in msg.entries:
-            cur = best.get(t)
+            if t < live:
+                continue
             key = (n, tie_rank(t, msg.sender))
-            if t >= live and (cur is None or key > cur):
+            cur = best.get(t)
+            if cur is None or key > cur:
                 best[t] = key
 
     def tick(self, t_s: float, horizon_ms: int, kept_t_ms: list[int]) -> list[Output]:
