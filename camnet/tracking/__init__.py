@@ -1,2 +1,2 @@
-"""Tracking with PTZ cameras: the PTZ camera model (ptz_model), and later the Kalman-consensus filter and the
-PTZ value function of papers/002."""
+"""Tracking with PTZ cameras (papers/002): the PTZ camera model, target motion and measurements, the consensus
+filter, the value of camera settings and the cameras' turns at choosing them (docs/tracking.md)."""

@@ -1,0 +1,131 @@
+"""The value of a network's camera settings (papers/002, Sec. IV): posterior Fisher information (Eq. 14), the
+tracking utility and its gate (Eqs. 15-18), the imaging utility (Eq. 25, or pixels on target) and the Bayesian
+value over the predicted target positions (Eq. 19).
+
+Choices the paper leaves open (docs/tracking.md has the reasons):
+
+* **Field of view in the expectation.** A target's image counts with the probability that it falls in the frame:
+  the predicted position's Gaussian projected to the image (``H P⁻ Hᵀ``) and integrated over the frame, axis by
+  axis (``in_view_probability``). This keeps the value smooth in pan, tilt and zoom, so a one-dimensional search
+  climbs towards a target it does not yet see, and it is the reward-versus-risk trade the paper names: zooming
+  in raises the information ∝ F² but narrows the frame around an uncertain target.
+* **Information where the target is predicted.** ``H`` at the predicted mean; the probability carries the spread.
+* **The tracking specification in information units.** The paper gates on θ against P̄ (a length); the
+  information that meets a standard deviation P̄ is 1/P̄², which is what ``g`` compares θ with.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import ndtr
+
+from camnet.tracking.filters import Gaussian
+from camnet.tracking.motion import POS
+from camnet.tracking.views import Projection, PtzSetting, TargetCamera
+
+
+@dataclass(frozen=True)
+class ValueParams:
+    """The value function's parameters (docs/tracking.md, "Value function")."""
+
+    P_bar_m: float = 1.0  # tracking specification: every target's horizontal standard deviation below this
+    gate_steepness_m2: float = 20.0  # λ of g(θ) = 1 / (1 + exp(λ (1/P̄² − θ))), per unit of information (1/m²)
+    imaging: str = "information"  # "information" (Eq. 25 as the paper has it) or "pixels" (pixels on target)
+    r_bar: float = 25.0  # Eq. 25: the information (1/m²) of a good image of the target
+    sigma_r: float = 10.0  # Eq. 25: the width of the acceptable band around r_bar
+    target_size_m: float = 1.7  # pixels version: the target's height (a person)
+    r_bar_px: float = 240.0  # pixels version: the target's height in pixels of a good image
+    sigma_r_px: float = 80.0
+    margin_px: float = 0.0  # the frame's border that does not count as in view
+
+    def __post_init__(self) -> None:
+        if self.imaging not in ("information", "pixels"):
+            raise ValueError(f"imaging must be 'information' or 'pixels', got {self.imaging!r}")
+
+
+@dataclass(frozen=True)
+class Target:
+    """A target's predicted state at the next image and the weight of imaging it (the paper's w^j)."""
+
+    prior: Gaussian
+    weight: float = 1.0
+
+
+def in_view_probability(proj: Projection, P: np.ndarray, margin_px: float = 0.0) -> np.ndarray:
+    """Pr[the target is in the frame] per target (N,), from its position covariance ``P`` (N, 4, 4) projected to
+    the image (first order), the two image axes taken as independent."""
+    S = np.einsum("nki,nij,nlj->nkl", proj.H, P, proj.H)
+    sd = np.sqrt(np.maximum(np.stack([S[:, 0, 0], S[:, 1, 1]], axis=1), 1e-12))
+    lo = -0.5 + margin_px
+    hi = np.array([proj.camera.width, proj.camera.height]) - 0.5 - margin_px
+    p = ndtr((hi - proj.uv_px) / sd) - ndtr((lo - proj.uv_px) / sd)
+    return np.where(proj.in_front, p[:, 0] * p[:, 1], 0.0)
+
+
+@dataclass(frozen=True)
+class CameraTerm:
+    """What one camera's setting adds for every target: the expected information and the imaging quality."""
+
+    info: np.ndarray  # (N, 4, 4): Pr[in view] · Hᵀ C⁻¹ H
+    p_view: np.ndarray  # (N,)
+    pixels: np.ndarray  # (N,) target height in pixels (0 where behind the camera)
+    proj: Projection
+
+
+class ValueModel:
+    """V(a) for a set of targets and cameras; each camera's term is computed once per setting it tries."""
+
+    def __init__(self, cameras: list[TargetCamera], targets: list[Target], params: ValueParams) -> None:
+        self.cameras = cameras
+        self.targets = targets
+        self.params = params
+        self.x = np.array([t.prior.x for t in targets]).reshape(-1, 4)
+        self.P = np.array([t.prior.P for t in targets]).reshape(-1, 4, 4)
+        self.J_prior = np.linalg.inv(self.P) if len(targets) else np.zeros((0, 4, 4))
+        self.w = np.array([t.weight for t in targets], float)
+
+    def term(self, i: int, setting: PtzSetting) -> CameraTerm:
+        cam = self.cameras[i]
+        proj = cam.project(setting, self.x)
+        p_view = in_view_probability(proj, self.P, self.params.margin_px)
+        info = p_view[:, None, None] * cam.information(proj)
+        pixels = np.where(proj.in_front, proj.camera.fy * self.params.target_size_m / np.maximum(proj.depth_m, 1e-6),
+                          0.0)
+        return CameraTerm(info, p_view, pixels, proj)
+
+    def posterior_information(self, terms: list[CameraTerm]) -> np.ndarray:
+        """Eq. 14 in expectation: J⁺ (N, 4, 4)."""
+        return self.J_prior + sum(t.info for t in terms)
+
+    def tracking_utility(self, J_post: np.ndarray) -> np.ndarray:
+        """Eq. 15: the information about each target's least-known horizontal coordinate (N,)."""
+        return np.min(np.diagonal(J_post[:, POS, POS], axis1=1, axis2=2), axis=1)
+
+    def gate(self, theta: float) -> float:
+        """g(θ): near 0 until the worst-tracked coordinate has the information 1/P̄², then near 1."""
+        z = self.params.gate_steepness_m2 * (1.0 / self.params.P_bar_m**2 - theta)
+        return float(0.5 * (1.0 - np.tanh(0.5 * z)))  # the logistic 1/(1+e^z), without overflow
+
+    def imaging_utility(self, U_T: np.ndarray, terms: list[CameraTerm]) -> np.ndarray:
+        p = self.params
+        if p.imaging == "information":
+            return np.exp(-(((U_T - p.r_bar) / p.sigma_r) ** 2))
+        # pixels on target: the probability that at least one camera gets a good image of it
+        miss = np.ones(len(self.targets))
+        for t in terms:
+            miss *= 1.0 - t.p_view * np.exp(-(((t.pixels - p.r_bar_px) / p.sigma_r_px) ** 2))
+        return 1.0 - miss
+
+    def value(self, terms: list[CameraTerm]) -> float:
+        """Eq. 18 with Eq. 14 in expectation: Σ_j U_T^j + g(θ) w^j U_I^j."""
+        if not len(self.targets):
+            return 0.0
+        U_T = self.tracking_utility(self.posterior_information(terms))
+        g = self.gate(float(U_T.min()))
+        return float(np.sum(U_T + g * self.w * self.imaging_utility(U_T, terms)))
+
+    def worst_target(self, terms: list[CameraTerm]) -> int:
+        """Eq. 17: the target whose least-known coordinate has the least information."""
+        return int(np.argmin(self.tracking_utility(self.posterior_information(terms))))

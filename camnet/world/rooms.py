@@ -1,0 +1,70 @@
+"""Rooms to track in: the paper's three cameras over a 12 m × 12 m floor (papers/002, Sec. VI-C) and target
+walks, for the tracking tests and benchmarks.
+
+The paper states the camera positions and the area only; the camera itself (a 1" sensor, 640 × 480 pixels of
+20 µm, 5-50 mm zoom) and its mounting (5 m up, level, facing the middle of the floor) are camnet's choices, so
+focal lengths can be quoted in millimetres beside the paper's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from camnet.tracking.ptz_model import PtzCameraModel
+from camnet.tracking.views import TargetCamera
+
+PIXEL_PITCH_MM = 0.02
+UCR3_CAMERAS_M = ((6.0, 0.0, 5.0), (0.0, 6.0, 5.0), (12.0, 6.0, 5.0))
+UCR3_FLOOR_M = (0.0, 12.0)
+
+
+def T_world_base(position_m, facing) -> np.ndarray:
+    """A level head at ``position_m`` whose zero pan faces the horizontal direction ``facing`` (world z up)."""
+    z = np.array([facing[0], facing[1], 0.0], float)
+    z /= np.linalg.norm(z)
+    y = np.array([0.0, 0.0, -1.0])
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = np.cross(y, z), y, z, position_m
+    return T
+
+
+def ucr3_cameras(sigma_px: float = 4.0, target_height_m: float = 0.0) -> list[TargetCamera]:
+    """The paper's three cameras, each facing the floor's middle; zoom is the focal length in pixels."""
+    mid = np.array([6.0, 6.0])
+    return [TargetCamera(PtzCameraModel(T_world_base(p, mid - np.array(p[:2])), 640, 480, lambda f: float(f)),
+                         sigma_px=sigma_px, target_height_m=target_height_m) for p in UCR3_CAMERAS_M]
+
+
+def waypoint_walk(rng: np.random.Generator, steps: int, dt_s: float, speed_m_s: float = 1.0,
+                  floor_m: tuple[float, float] = (1.0, 11.0)) -> np.ndarray:
+    """A person walking at constant speed from one random waypoint to the next: states (steps, 4)."""
+    p, goal = rng.uniform(*floor_m, 2), rng.uniform(*floor_m, 2)
+    out = np.zeros((steps, 4))
+    for k in range(steps):
+        d = goal - p
+        while np.linalg.norm(d) < speed_m_s * dt_s:
+            goal = rng.uniform(*floor_m, 2)
+            d = goal - p
+        v = d / np.linalg.norm(d) * speed_m_s
+        p = p + v * dt_s
+        out[k] = np.r_[p, v]
+    return out
+
+
+def wandering_walk(rng: np.random.Generator, steps: int, dt_s: float, speed_m_s: float = 1.0,
+                   turn_rad_s: float = 0.6, floor_m: tuple[float, float] = (1.0, 11.0)) -> np.ndarray:
+    """A second generator: a walker whose heading drifts as a random walk and who turns back at the walls."""
+    p = rng.uniform(*floor_m, 2)
+    heading = rng.uniform(0, 2 * np.pi)
+    out = np.zeros((steps, 4))
+    for k in range(steps):
+        heading += rng.normal(0.0, turn_rad_s * np.sqrt(dt_s))
+        v = speed_m_s * np.array([np.cos(heading), np.sin(heading)])
+        q = p + v * dt_s
+        for a in range(2):
+            if not floor_m[0] <= q[a] <= floor_m[1]:
+                v[a] = -v[a]
+                heading = np.arctan2(v[1], v[0])
+        p = np.clip(p + v * dt_s, *floor_m)
+        out[k] = np.r_[p, v]
+    return out

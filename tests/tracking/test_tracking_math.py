@@ -1,0 +1,219 @@
+"""The tracking layer's numerics against independent computations: the discretised motion model against the matrix
+exponential, the pixel Jacobian against finite differences, the in-view probability against sampling, the
+information update against the covariance-form Kalman filter, the consensus filter against the centralised one,
+and the camera-setting search against the value it maximises."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from camnet.tracking.control import (
+    PtzLimits,
+    SearchParams,
+    alignment_weights,
+    best_response,
+    biased_order,
+    optimise_settings,
+)
+from camnet.tracking.filters import (
+    Gaussian,
+    InfoPair,
+    consensus_estimate,
+    consensus_round,
+    consensus_start,
+    information_update,
+    pixel_information,
+)
+from camnet.tracking.motion import ConstantVelocity
+from camnet.tracking.value import Target, ValueModel, ValueParams, in_view_probability
+from camnet.tracking.views import PtzSetting
+from camnet.world.rooms import ucr3_cameras, waypoint_walk
+
+WIDE = PtzSetting(0.0, np.radians(-30.0), 600.0)
+LIMITS = PtzLimits((-np.pi / 2, np.pi / 2), (np.radians(-80.0), 0.0), (250.0, 2500.0))
+
+
+def test_discrete_motion_model_is_the_exact_discretisation():
+    """Van Loan's method: expm of [[-F, GQGᵀ], [0, Fᵀ]]·T holds Φ and Q_d."""
+    q, T = 0.7, 0.4
+    F = np.zeros((4, 4))
+    F[0, 2] = F[1, 3] = 1.0
+    GQG = np.diag([0.0, 0.0, q, q])
+    E = expm(np.block([[-F, GQG], [np.zeros((4, 4)), F.T]]) * T)
+    Phi = E[4:, 4:].T
+    m = ConstantVelocity(q)
+    assert np.allclose(m.phi(T), Phi)
+    assert np.allclose(m.q(T), Phi @ E[:4, 4:], atol=1e-14)
+
+
+def test_pixel_jacobian_matches_finite_differences_and_information_grows_with_focal_squared():
+    cam = ucr3_cameras(sigma_px=3.0, target_height_m=0.9)[1]
+    x = np.array([4.0, 5.0, 0.5, -0.2])
+    proj = cam.project(WIDE, x[None])
+    assert proj.in_front[0] and proj.camera.in_image(proj.uv_px)[0]
+    d = 1e-6
+    for a in range(4):
+        xp = x.copy()
+        xp[a] += d
+        fd = (cam.project(WIDE, xp[None]).uv_px[0] - proj.uv_px[0]) / d
+        assert np.allclose(proj.H[0][:, a], fd, rtol=1e-5, atol=1e-6)
+    zoomed = PtzSetting(WIDE.pan_rad, WIDE.tilt_rad, 2 * WIDE.zoom)
+    info_wide = cam.information(proj)[0]
+    info_zoom = cam.information(cam.project(zoomed, x[None]))[0]
+    assert np.allclose(info_zoom, 4 * info_wide)
+
+
+def test_in_view_probability_matches_sampling_of_the_predicted_position():
+    cam = ucr3_cameras()[0]
+    rng = np.random.default_rng(3)
+    for x_xy, sd in (((6.0, 7.0), 0.3), ((9.5, 8.0), 0.8), ((2.0, 9.0), 0.5)):
+        P = np.diag([sd**2, sd**2, 0.1, 0.1])
+        x = np.array([*x_xy, 0.0, 0.0])
+        p = in_view_probability(cam.project(WIDE, x[None]), P[None])[0]
+        samples = x[:2] + rng.normal(0, sd, (20000, 2))
+        sp = cam.project(WIDE, np.column_stack([samples, np.zeros((20000, 2))]))
+        frac = np.mean(sp.in_front & sp.camera.in_image(sp.uv_px))
+        assert p == pytest.approx(frac, abs=0.04), (x_xy, sd)
+
+
+def test_information_update_is_the_kalman_filter_for_a_linear_measurement():
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(4, 4))
+    prior = Gaussian(rng.normal(size=4), A @ A.T + np.eye(4))
+    H = rng.normal(size=(2, 4))
+    R = np.diag([0.5, 2.0])
+    z = rng.normal(size=2)
+    post = information_update(prior, InfoPair(H.T @ np.linalg.solve(R, z), H.T @ np.linalg.solve(R, H)))
+    K = prior.P @ H.T @ np.linalg.inv(H @ prior.P @ H.T + R)
+    assert np.allclose(post.x, prior.x + K @ (z - H @ prior.x))
+    assert np.allclose(post.P, (np.eye(4) - K @ H) @ prior.P)
+
+
+def test_pixel_information_of_a_camera_pointing_elsewhere_is_the_same_pair_as_a_first_order_model():
+    """The pseudo-measurement makes (u, U) exact to first order: updating at x_lin with z = h(x_true) moves the
+    estimate to x_true when x_lin is already close and the prior is flat."""
+    cams = ucr3_cameras(sigma_px=1.0)
+    x_true = np.array([6.0, 6.5, 0.0, 0.0])
+    x_lin = x_true + np.array([0.01, -0.01, 0.0, 0.0])
+    info = InfoPair.zero()
+    for cam in cams:
+        z = cam.project(WIDE, x_true[None]).uv_px[0]
+        info = info + pixel_information(cam, WIDE, z, x_lin)
+    post = information_update(Gaussian(x_lin, np.diag([1e6, 1e6, 1.0, 1.0])), info)
+    assert np.allclose(post.x[:2], x_true[:2], atol=1e-4)
+
+
+def test_consensus_on_a_line_of_cameras_approaches_the_centralised_filter_with_naive_nodes():
+    """One image: only the end camera sees the target; after enough rounds every node, the naive ones
+    included, holds the centralised posterior."""
+    cams = ucr3_cameras()
+    x = np.array([10.0, 7.0, 0.0, 0.0])
+    prior = Gaussian(x + np.array([0.3, -0.2, 0.0, 0.0]), np.diag([1.0, 1.0, 0.5, 0.5]))
+    own = [InfoPair.zero(), InfoPair.zero(), pixel_information(cams[2], WIDE, cams[2].project(WIDE, x[None]).uv_px[0],
+                                                                prior.x)]
+    central = information_update(prior, own[2])
+    neighbours = {0: [1], 1: [0, 2], 2: [1]}  # a line; only node 2 sees it
+    shares = [consensus_start(prior, own[i], 3) for i in range(3)]
+    for _ in range(200):
+        shares = [consensus_round(shares[i], [shares[j] for j in neighbours[i]], 0.4) for i in range(3)]
+    for s in shares:
+        est = consensus_estimate(s, 3)
+        assert np.allclose(est.x, central.x, atol=1e-6)
+        assert np.allclose(est.P, central.P, rtol=1e-6)
+
+
+def test_consensus_tracker_stays_within_the_centralised_error_on_a_walk_with_losses():
+    """A walking target over 120 images, 20 % of the consensus messages lost: the nodes' position RMSE within
+    1.2× the centralised filter's on the same measurements (the issue's bound)."""
+    rng = np.random.default_rng(5)
+    cams = ucr3_cameras(sigma_px=4.0)
+    motion = ConstantVelocity(0.5)
+    truth = waypoint_walk(rng, 120, 1.0)
+    P0 = np.diag([4.0, 4.0, 1.0, 1.0])
+    nodes = [Gaussian(truth[0] + [0.5, -0.5, 0.0, 0.0], P0) for _ in cams]
+    central = Gaussian(truth[0] + [0.5, -0.5, 0.0, 0.0], P0)
+    neighbours = {0: [1, 2], 1: [0], 2: [0]}
+    err_n, err_c = [], []
+    for k, x in enumerate(truth):
+        own, total = [], InfoPair.zero()
+        for i, cam in enumerate(cams):
+            proj = cam.project(WIDE, x[None])
+            if proj.in_front[0] and proj.camera.in_image(proj.uv_px)[0]:
+                z = proj.uv_px[0] + rng.normal(0, cam.sigma_px, 2)
+                own.append(pixel_information(cam, WIDE, z, nodes[i].x))
+                total = total + pixel_information(cam, WIDE, z, central.x)
+            else:
+                own.append(InfoPair.zero())
+        shares = [consensus_start(nodes[i], own[i], 3) for i in range(3)]
+        for _ in range(10):
+            heard = [[shares[j] for j in neighbours[i] if rng.random() >= 0.2] for i in range(3)]
+            shares = [consensus_round(shares[i], heard[i], 0.3) for i in range(3)]
+        post = [consensus_estimate(s, 3) for s in shares]
+        central = information_update(central, total)
+        if k >= 20:
+            err_n += [np.sum((p.x[:2] - x[:2]) ** 2) for p in post]
+            err_c.append(np.sum((central.x[:2] - x[:2]) ** 2))
+        nodes = [p.predict(motion, 1.0) for p in post]
+        central = central.predict(motion, 1.0)
+    rmse_n, rmse_c = np.sqrt(np.mean(err_n)), np.sqrt(np.mean(err_c))
+    assert rmse_c < 0.3  # the cameras do track it
+    assert rmse_n <= 1.2 * rmse_c
+
+
+def _scene(weights=(1.0, 1.0, 1.0, 1.0, 1.0), sd_m=1.2):
+    pos = [(2.5, 6.5), (4.2, 6.2), (3.5, 8.5), (3.0, 9.5), (7.0, 3.0)]  # the paper's scene 4
+    P = np.diag([sd_m**2, sd_m**2, 0.25, 0.25])
+    return [Target(Gaussian(np.array([x, y, 0.0, 0.0]), P), w) for (x, y), w in zip(pos, weights, strict=True)]
+
+
+def test_gate_switches_on_at_the_tracking_specification():
+    m = ValueModel(ucr3_cameras(), _scene(), ValueParams(P_bar_m=0.5, gate_steepness_m2=5.0))
+    assert m.gate(4.0 - 2.0) < 0.01 and m.gate(4.0 + 2.0) > 0.99 and m.gate(4.0) == pytest.approx(0.5)
+    assert m.gate(1e9) == pytest.approx(1.0) and m.gate(-1e9) == pytest.approx(0.0)
+
+
+def test_best_response_never_lowers_the_value_and_the_turns_stop_at_an_optimum():
+    cams = ucr3_cameras()
+    m = ValueModel(cams, _scene(), ValueParams())
+    settings = [WIDE] * 3
+    terms = [m.term(i, s) for i, s in enumerate(settings)]
+    v0 = m.value(terms)
+    _, t1, v1, n, _ = best_response(m, 0, settings, terms, LIMITS, SearchParams())
+    assert v1 >= v0 and n > 10
+    assert v1 == pytest.approx(m.value([t1, *terms[1:]]))
+    res = optimise_settings(m, settings, [LIMITS] * 3, SearchParams(max_turns=40), np.random.default_rng(1))
+    assert res.stopped == "optimum" and res.value >= v1
+    # every camera at the optimum is its own best response (no single-parameter move improves V)
+    final = [m.term(i, s) for i, s in enumerate(res.settings)]
+    for i in range(3):
+        *_, v, _, moved = best_response(m, i, res.settings, final, LIMITS, SearchParams())
+        assert not moved and res.value <= v <= res.value * (1 + 1e-3)
+
+
+def test_the_turns_respect_the_time_budget_of_an_injected_clock():
+    m = ValueModel(ucr3_cameras(), _scene(), ValueParams())
+    ticks = iter(range(100))
+    res = optimise_settings(m, [WIDE] * 3, [LIMITS] * 3, SearchParams(), np.random.default_rng(0),
+                            clock=lambda: float(next(ticks)), deadline_s=2.0)
+    assert res.stopped == "deadline" and res.turns == 2
+
+
+def test_ordering_favours_the_camera_that_sees_the_worst_target_across_its_weak_direction():
+    """One target at (6, 9) whose prior is sharp along x and poor along y, seen only by camera 0 (south, its image
+    rows along x); cameras 1 and 2 (west and east, zoomed in on the middle) do not see it, but their image rows
+    run across its weak direction: they get the turn."""
+    cams = ucr3_cameras()
+    prior = Gaussian(np.array([6.0, 9.0, 0.0, 0.0]), np.diag([0.01, 4.0, 0.25, 0.25]))
+    m = ValueModel(cams, [Target(prior)], ValueParams())
+    tele = PtzSetting(0.0, np.radians(-30.0), 2500.0)
+    settings = [WIDE, tele, tele]
+    terms = [m.term(i, s) for i, s in enumerate(settings)]
+    assert terms[0].p_view[0] > 0.9 and terms[1].p_view[0] < 0.01 and terms[2].p_view[0] < 0.01
+    beta = alignment_weights(m, terms, settings, exclude=None)
+    assert beta.sum() == pytest.approx(1.0)
+    assert beta[0] < 0.05 and beta[1] > 0.45 and beta[2] > 0.45
+    rng = np.random.default_rng(0)
+    picks = [biased_order(m, terms, settings, 1, rng) for _ in range(50)]
+    assert 1 not in picks and picks.count(2) > 40
