@@ -54,7 +54,7 @@ def pixel_information(cam: TargetCamera, setting: PtzSetting, z_px: np.ndarray, 
     proj = cam.project(setting, x_lin[None])
     H, h = proj.H[0], proj.uv_px[0]
     z_tilde = np.asarray(z_px, float) - h + H @ x_lin
-    w = 1.0 / cam.sigma_px**2
+    w = 1.0 / float(cam.noise_px(proj)[0]) ** 2
     return InfoPair(w * H.T @ z_tilde, w * H.T @ H)
 
 

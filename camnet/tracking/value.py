@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import ndtr
 
+from camnet.errors import ConfigError
 from camnet.tracking.filters import Gaussian
 from camnet.tracking.motion import POS
 from camnet.tracking.views import Projection, PtzSetting, TargetCamera
@@ -35,14 +36,13 @@ class ValueParams:
     imaging: str = "information"  # "information" (Eq. 25 as the paper has it) or "pixels" (pixels on target)
     r_bar: float = 25.0  # Eq. 25: the information (1/m²) of a good image of the target
     sigma_r: float = 10.0  # Eq. 25: the width of the acceptable band around r_bar
-    target_size_m: float = 1.7  # pixels version: the target's height (a person)
     r_bar_px: float = 240.0  # pixels version: the target's height in pixels of a good image
     sigma_r_px: float = 80.0
     margin_px: float = 0.0  # the frame's border that does not count as in view
 
     def __post_init__(self) -> None:
         if self.imaging not in ("information", "pixels"):
-            raise ValueError(f"imaging must be 'information' or 'pixels', got {self.imaging!r}")
+            raise ConfigError(f"imaging must be 'information' or 'pixels', got {self.imaging!r}", where="imaging")
 
 
 @dataclass(frozen=True)
@@ -91,9 +91,7 @@ class ValueModel:
         proj = cam.project(setting, self.x)
         p_view = in_view_probability(proj, self.P, self.params.margin_px)
         info = p_view[:, None, None] * cam.information(proj)
-        pixels = np.where(proj.in_front, proj.camera.fy * self.params.target_size_m / np.maximum(proj.depth_m, 1e-6),
-                          0.0)
-        return CameraTerm(info, p_view, pixels, proj)
+        return CameraTerm(info, p_view, cam.size_px(proj), proj)
 
     def posterior_information(self, terms: list[CameraTerm]) -> np.ndarray:
         """Eq. 14 in expectation: J⁺ (N, 4, 4)."""

@@ -2,9 +2,11 @@
 (papers/002, Sec. III-C/D and Eq. 14).
 
 A target is the point ``(x, y, target_height_m)`` of its ground state (the marker's or the person's tracked
-point). ``H = ∂uv/∂x`` is 2×4 (zero in the velocity columns); the pixel noise is isotropic with ``sigma_px`` in
-the image, so the same pixel noise carries less ground-plane information the farther the target is and more the
-longer the focal length (``H ∝ F/z``, the paper's Eq. 13). All functions are vectorised over targets.
+point). ``H = ∂uv/∂x`` is 2×4 (zero in the velocity columns). The detector's pixel noise is isotropic with
+``σ² = sigma_px² + (size_fraction · r)²``, r the target's height in pixels (``f · target_size_m / depth``): a
+floor (pixel quantisation, a small marker's centroid) plus a part that grows with the target's image (a person's
+box jitters by a fraction of its size). On the ground the noise is ``σ · depth / f``: it grows with distance and
+shrinks with zoom, down to ``size_fraction · target_size_m``. All functions are vectorised over targets.
 """
 
 from __future__ import annotations
@@ -44,7 +46,9 @@ class TargetCamera:
 
     model: PtzCameraModel
     sigma_px: float = 2.0
-    target_height_m: float = 0.0
+    target_height_m: float = 0.0  # the height of the detected point above the floor
+    size_fraction: float = 0.0  # the noise part that scales with the target's image, as a fraction of its height
+    target_size_m: float = 1.7  # the target's height (a person), for its size in pixels
 
     def points(self, x: np.ndarray) -> np.ndarray:
         """World points (N, 3) of states or ground positions (N, ≥2)."""
@@ -63,6 +67,14 @@ class TargetCamera:
         H[:, :, :2] = (J_cam @ R_cam_world)[:, :, :2]
         return Projection(uv, H, p_cam[:, 2], in_front, cam)
 
+    def size_px(self, proj: Projection) -> np.ndarray:
+        """The targets' height in pixels (N,); 0 behind the camera."""
+        return np.where(proj.in_front, proj.camera.fy * self.target_size_m / np.maximum(proj.depth_m, 1e-6), 0.0)
+
+    def noise_px(self, proj: Projection) -> np.ndarray:
+        """The pixel noise standard deviation of each target's detection (N,)."""
+        return np.sqrt(self.sigma_px**2 + (self.size_fraction * self.size_px(proj)) ** 2)
+
     def information(self, proj: Projection) -> np.ndarray:
         """Hᵀ C⁻¹ H (N, 4, 4) of one image of each target (C = σ²I), whether or not it is in view."""
-        return np.einsum("nki,nkj->nij", proj.H, proj.H) / self.sigma_px**2
+        return np.einsum("nki,nkj->nij", proj.H, proj.H) / self.noise_px(proj)[:, None, None] ** 2

@@ -28,11 +28,13 @@ def T_world_base(position_m, facing) -> np.ndarray:
     return T
 
 
-def ucr3_cameras(sigma_px: float = 4.0, target_height_m: float = 0.0) -> list[TargetCamera]:
+def ucr3_cameras(sigma_px: float = 4.0, target_height_m: float = 0.0, size_fraction: float = 0.0
+                 ) -> list[TargetCamera]:
     """The paper's three cameras, each facing the floor's middle; zoom is the focal length in pixels."""
     mid = np.array([6.0, 6.0])
     return [TargetCamera(PtzCameraModel(T_world_base(p, mid - np.array(p[:2])), 640, 480, lambda f: float(f)),
-                         sigma_px=sigma_px, target_height_m=target_height_m) for p in UCR3_CAMERAS_M]
+                         sigma_px=sigma_px, target_height_m=target_height_m, size_fraction=size_fraction)
+            for p in UCR3_CAMERAS_M]
 
 
 def waypoint_walk(rng: np.random.Generator, steps: int, dt_s: float, speed_m_s: float = 1.0,

@@ -48,7 +48,7 @@ def run(walk, loss: float, seed: int, steps: int, rounds: int, epsilon: float, d
         for i, cam in enumerate(cams):
             proj = cam.project(settings[i], x[None])
             if proj.in_front[0] and proj.camera.in_image(proj.uv_px)[0]:
-                z = proj.uv_px[0] + rng.normal(0.0, cam.sigma_px, 2)
+                z = proj.uv_px[0] + rng.normal(0.0, cam.noise_px(proj)[0], 2)
                 own.append(pixel_information(cam, settings[i], z, nodes[i].x))
                 all_info = all_info + pixel_information(cam, settings[i], z, central.x)
                 seen += 1

@@ -141,7 +141,7 @@ def test_consensus_tracker_stays_within_the_centralised_error_on_a_walk_with_los
         for i, cam in enumerate(cams):
             proj = cam.project(WIDE, x[None])
             if proj.in_front[0] and proj.camera.in_image(proj.uv_px)[0]:
-                z = proj.uv_px[0] + rng.normal(0, cam.sigma_px, 2)
+                z = proj.uv_px[0] + rng.normal(0, cam.noise_px(proj)[0], 2)
                 own.append(pixel_information(cam, WIDE, z, nodes[i].x))
                 total = total + pixel_information(cam, WIDE, z, central.x)
             else:
@@ -217,3 +217,21 @@ def test_ordering_favours_the_camera_that_sees_the_worst_target_across_its_weak_
     rng = np.random.default_rng(0)
     picks = [biased_order(m, terms, settings, 1, rng) for _ in range(50)]
     assert 1 not in picks and picks.count(2) > 40
+
+
+def test_size_proportional_noise_makes_zoom_buy_no_tracking_information_beyond_its_floor():
+    """σ² = σ₀² + (κ r)²: with σ₀ = 0 the information of an image is 1/(κ·size)² whatever the zoom and distance;
+    with a floor, zooming in raises it towards that bound."""
+    x = np.array([[6.0, 5.0, 0.0, 0.0], [6.0, 9.0, 0.0, 0.0]])  # straight ahead of camera 0, near and far
+    pure = ucr3_cameras(sigma_px=0.0, size_fraction=0.1)[0]
+    floor = ucr3_cameras(sigma_px=4.0, size_fraction=0.1)[0]
+    bound = 1.0 / (0.1 * pure.target_size_m) ** 2
+    for f in (400.0, 800.0, 1600.0):
+        s = PtzSetting(0.0, np.radians(-30.0), f)
+        info = pure.information(pure.project(s, x))
+        # across the line of sight (the image row) the information is the bound: H's row scales with f/depth as
+        # the target's size in pixels does
+        assert np.allclose(info[:, 0, 0], bound, rtol=1e-9) and np.all(info[:, 1, 1] < bound)
+    wide, tele = (floor.information(floor.project(PtzSetting(0.0, np.radians(-30.0), f), x))[:, :2, :2]
+                  for f in (400.0, 1600.0))
+    assert np.all(np.trace(tele, axis1=1, axis2=2) > np.trace(wide, axis1=1, axis2=2))
