@@ -109,6 +109,8 @@ def _imports(path: Path) -> set[str]:
 @pytest.mark.parametrize(("folder", "forbidden"), [
     ("camnet/node", ("camnet.sim", "camnet.daemon", "camnet.status", "camnet.transport", "camnet.drivers")),
     ("camnet/world", ("camnet.sim", "camnet.node", "camnet.daemon", "camnet.drivers")),
+    ("camnet/tracking", ("camnet.sim", "camnet.node", "camnet.world", "camnet.daemon", "camnet.status",
+                         "camnet.transport", "camnet.drivers")),
     ("camnet/daemon.py", ("camnet.sim",)),
     ("camnet/status.py", ("camnet.sim",)),
     ("camnet/transport", ("camnet.node", "camnet.sim", "camnet.daemon")),
