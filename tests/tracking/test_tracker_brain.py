@@ -1,0 +1,182 @@
+"""The tracker brain, driven by a small body in the test: three cameras of the paper's room on a line of
+neighbours, images at 1 Hz of targets walking on known paths, the neighbours' broadcasts delivered (some lost).
+Asserted against the targets' true positions and against the centralised filter on the same detections."""
+
+from __future__ import annotations
+
+import contextlib
+from collections import deque
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import linear_sum_assignment
+
+from camnet import wire
+from camnet.brain import Broadcast, EndOfData, MessageReceived, NeighbourUp, Tick
+from camnet.errors import ConfigError, WireError
+from camnet.tracking.filters import Gaussian, InfoPair, information_update, pixel_information
+from camnet.tracking.messages import ShareEntry, TrackShareMsg
+from camnet.tracking.motion import ConstantVelocity
+from camnet.tracking.tracker import TargetDetections, TrackerConfig, TrackerNode
+from camnet.tracking.views import PtzSetting
+from camnet.world.rooms import ucr3_cameras, waypoint_walk
+
+WIDE = PtzSetting(0.0, np.radians(-30.0), 600.0)
+LINE = {0: [1, 2], 1: [0], 2: [0]}
+
+
+class Body:
+    """Runs the nodes through images: each image's detections, then the broadcasts until the rounds end."""
+
+    def __init__(self, cfg: TrackerConfig, loss: float = 0.0, seed: int = 0) -> None:
+        self.cams = ucr3_cameras(sigma_px=4.0)
+        self.nodes = [TrackerNode(i, c, len(self.cams), cfg) for i, c in enumerate(self.cams)]
+        self.rng = np.random.default_rng(seed)
+        self.loss = loss
+        self.sent_bits = 0
+        for i, n in enumerate(self.nodes):
+            for j in LINE[i]:
+                n.handle(NeighbourUp(0.0, j))
+
+    def detections(self, truth: np.ndarray) -> list[np.ndarray]:
+        out = []
+        for cam in self.cams:
+            proj = cam.project(WIDE, truth)
+            ok = proj.in_front & proj.camera.in_image(proj.uv_px)
+            uv = proj.uv_px[ok] + self.rng.normal(0.0, 1.0, (int(ok.sum()), 2)) * cam.noise_px(proj)[ok, None]
+            out.append(uv)
+        return out
+
+    def image(self, t_s: float, dets: list[np.ndarray]) -> None:
+        queue: deque = deque()
+        for i, n in enumerate(self.nodes):
+            queue += [(i, o) for o in n.handle(TargetDetections(t_s, t_s, WIDE, dets[i]))]
+        t = t_s
+        while True:
+            while queue:
+                src, out = queue.popleft()
+                assert isinstance(out, Broadcast)
+                self.sent_bits += 8 * len(out.payload)
+                t += 1e-4
+                for j in LINE[src]:
+                    if self.rng.random() < self.loss:
+                        continue
+                    queue += [(j, o) for o in self.nodes[j].handle(MessageReceived(t, src, out.payload))]
+            if all(n.cycle is None for n in self.nodes):
+                return
+            t += 0.06  # past the round timeout: the nodes go on with what they heard
+            for i, n in enumerate(self.nodes):
+                queue += [(i, o) for o in n.handle(Tick(t))]
+
+
+def _central(cams, truth_seq, dets_seq, P0):
+    """The centralised filter on the same detections (one target, every camera's detection of it)."""
+    motion = ConstantVelocity(TrackerConfig().accel_psd_m2_s3)
+    est, out = None, []
+    for dets in dets_seq:
+        if est is None:
+            est = Gaussian(out_init := np.r_[truth_seq[0][:2] + 0.5, 0.0, 0.0], P0)
+            del out_init
+        info = InfoPair.zero()
+        for cam, uv in zip(cams, dets, strict=True):
+            for z in uv:
+                info = info + pixel_information(cam, WIDE, z, est.x)
+        est = information_update(est, info)
+        out.append(est.x.copy())
+        est = Gaussian(*motion.predict(est.x, est.P, 1.0))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("loss", [0.0, 0.2])
+def test_three_cameras_track_one_walker_as_well_as_the_centralised_filter(loss):
+    rng = np.random.default_rng(11)
+    truth = waypoint_walk(rng, 80, 1.0)
+    body = Body(TrackerConfig(), loss=loss, seed=3)
+    dets_seq, errs = [], []
+    for k, x in enumerate(truth):
+        dets = body.detections(x[None])
+        dets_seq.append(dets)
+        body.image(float(k), dets)
+        if k >= 10:
+            for n in body.nodes:
+                assert len(n.tracks) == 1, (k, n.node_id, n.tracks.keys())
+                (t,) = n.tracks.values()
+                errs.append(np.sum((t.est.x[:2] - x[:2]) ** 2))
+    rmse = np.sqrt(np.mean(errs))
+    c = _central(body.cams, truth, dets_seq, np.diag([1.0, 1.0, 2.25, 2.25]))
+    rmse_c = np.sqrt(np.mean(np.sum((c[10:, :2] - truth[10:, :2]) ** 2, axis=1)))
+    assert rmse < 0.3
+    assert rmse <= 1.2 * rmse_c
+    # every node holds the same track id: one birth, the others joined it (or merged into it)
+    assert len({next(iter(n.tracks)) for n in body.nodes}) == 1
+
+
+def test_two_walkers_keep_two_tracks_and_a_target_that_leaves_every_view_ends():
+    """Two walkers who pass each other twice (images 18 and 38, 0.8 and 0.4 m apart, one of them seen by one
+    camera only): two tracks throughout, both within 0.5 m of a target in at least 85 % of the images after the
+    start (each pass may swap the tracks or put one off for up to three images), then nothing seen: the tracks
+    end."""
+    rng = np.random.default_rng(2)
+    a, b = waypoint_walk(rng, 40, 1.0), waypoint_walk(rng, 40, 1.0)
+    body = Body(TrackerConfig())
+    good = []
+    for k in range(40):
+        truth = np.array([a[k], b[k]])
+        body.image(float(k), body.detections(truth))
+        if k >= 8:
+            for n in body.nodes:
+                ests = np.array([t.est.x[:2] for t in n.tracks.values()])
+                assert len(ests) == 2, (k, n.node_id)
+                d = np.linalg.norm(ests[:, None, :] - truth[None, :, :2], axis=2)
+                r, c = linear_sum_assignment(d)
+                good.append(d[r, c].max() < 0.5)
+    assert np.mean(good) >= 0.85
+    for k in range(40, 80):  # nobody sees anything any more: the tracks' uncertainty grows until they end
+        body.image(float(k), [np.zeros((0, 2))] * 3)
+    assert all(not n.tracks for n in body.nodes)
+    assert all(n.counters["tracks_ended"] >= 2 for n in body.nodes)
+
+
+def test_a_restored_tracker_equals_the_original_and_bad_bytes_are_counted():
+    rng = np.random.default_rng(4)
+    truth = waypoint_walk(rng, 6, 1.0)
+    body = Body(TrackerConfig())
+    for k, x in enumerate(truth):
+        body.image(float(k), body.detections(x[None]))
+    n = body.nodes[0]
+    r = TrackerNode.restore(n.snapshot(), n.camera)
+    assert r.snapshot() == n.snapshot()
+    assert r.tracks.keys() == n.tracks.keys()
+    for tid, t in n.tracks.items():
+        assert np.array_equal(r.tracks[tid].est.x, t.est.x) and np.array_equal(r.tracks[tid].est.P, t.est.P)
+    assert n.handle(MessageReceived(10.0, 1, b"\x01\x40garbage")) == []
+    assert n.counters["malformed"] == 1
+    n.handle(EndOfData(11.0))
+    assert n.status().tracks and n.status().cycle == 5
+
+
+def test_bad_tracker_parameters_are_refused_with_the_key():
+    with pytest.raises(ConfigError, match=r"tracker\.rounds"):
+        TrackerConfig(rounds=0)
+    with pytest.raises(ConfigError, match="birth_chi2"):
+        TrackerConfig(gate_chi2=20.0, birth_chi2=10.0)
+    with pytest.raises(ConfigError, match="network_size"):
+        TrackerNode(0, ucr3_cameras()[0], 0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=200))
+def test_share_messages_round_trip_and_random_bodies_raise_only_wire_error(body):
+    rng = np.random.default_rng(len(body))
+    A = rng.normal(size=(4, 4))
+    V = (A + A.T).astype(np.float32).astype(float)  # what float32 carries exactly
+    msg = TrackShareMsg(3, 123456, 7, (ShareEntry(65536, rng.normal(size=4).astype(np.float32).astype(float), V),))
+    back = wire.decode(wire.encode(msg))
+    assert back.sender == 3 and back.cycle == 123456 and back.round == 7
+    assert back.entries[0].track_id == 65536 and np.array_equal(back.entries[0].V, V)
+    assert np.array_equal(back.entries[0].v, msg.entries[0].v)
+    assert len(wire.encode(msg)) == 10 + 60  # docs/wire.md: 10 + 60 n bytes with the header
+    with contextlib.suppress(WireError):
+        wire.decode(bytes((wire.WIRE_VERSION, TrackShareMsg.TYPE_ID)) + body)
