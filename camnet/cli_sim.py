@@ -258,3 +258,56 @@ def compare_cmd(
     results = _run_many(approaches, ds, radio, node, steps, settle_s, 10.0, seed, out, progress, workers)
     typer.echo(_table(results))
     typer.echo(f"wrote {out}")
+
+
+# --------------------------------------------------------------------------------------------
+# Tracking with PTZ cameras: `track`.
+# --------------------------------------------------------------------------------------------
+@app.command("track")
+def track_cmd(
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="Directory for metrics.json (per image and "
+                                             "summary, one entry per control).")] = None,
+    control: Annotated[str, typer.Option(
+        "--control", help="cooperative (biased camera ordering, papers/002), sequential (turns in id order), "
+        "best (always the best-aligned camera), fixed (wide cameras, no control); comma-separate several, or "
+        "all.")] = "cooperative,fixed",
+    targets: Annotated[int, typer.Option("--targets", min=1, help="Walking targets.")] = 5,
+    weights: Annotated[str | None, typer.Option(
+        "--weights", help="Imaging weight per target, comma-separated (default 1 each), e.g. 1,1,1,1,10.")] = None,
+    walk: Annotated[str, typer.Option("--walk", help="waypoints or wandering.")] = "waypoints",
+    steps: Annotated[int, typer.Option("--steps", min=2, help="Images (1 per second).")] = 120,
+    seed: Annotated[int, typer.Option("--seed", "-s", help="Seed of the walks, the noise and the radio.")] = 0,
+    loss: Annotated[float, typer.Option("--loss", help="Consensus message loss per link, e.g. 0.2.")] = 0.0,
+    size_fraction: Annotated[float, typer.Option(
+        "--size-fraction", help="Detection noise as a fraction of the target's height in pixels.")] = 0.1,
+) -> None:
+    """Track walking targets with the paper's three PTZ cameras over a 12 m × 12 m floor (papers/002, Sec. VI-C):
+    the tracker brains on the simulated radio, the cameras choosing their settings each image, the heads moving.
+
+    Example: camnet sim track --control all --weights 1,1,1,1,10 --steps 120 --out out/track
+    """
+    import json
+
+    from camnet.errors import InputError
+    from camnet.sim.track import CONTROLS, TrackOptions, run_tracking
+
+    controls = list(CONTROLS) if control == "all" else [c.strip() for c in control.split(",") if c.strip()]
+    try:
+        w = tuple(float(x) for x in weights.split(",")) if weights else ()
+    except ValueError as e:
+        raise InputError(f"weights must be numbers, comma-separated: {weights!r}", where="--weights") from e
+    runs = {}
+    for c in controls:
+        r = run_tracking(TrackOptions(control=c, targets=targets, weights=w, walk=walk, steps=steps, seed=seed,
+                                      loss=loss, size_fraction=size_fraction))
+        runs[c] = {"summary": r.summary, "rows": r.rows}
+        s = r.summary
+        typer.echo(f"{c:12s} RMSE {s['rmse_m']:.3f} m, every target tracked {s['all_tracked_fraction']:.0%} of "
+                   f"the images (worst target {s['worst_target_tracked_fraction']:.0%}), imaging utility "
+                   f"{s['imaging_utility_mean']:.2f}, high-weight target {s['pixels_on_high_weight_median']:.0f} px "
+                   f"tall (median), {s['bits_per_target_per_image']:.0f} bits per target per image per node, "
+                   f"planning {s['plan_s_median'] * 1e3:.0f} ms (median)")
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "metrics.json").write_text(json.dumps(runs, indent=1))
+        typer.echo(f"wrote {out / 'metrics.json'}")

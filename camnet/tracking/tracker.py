@@ -10,8 +10,8 @@ Per image (a *cycle*, numbered by the capture time over the image period):
 3. the node's share of each track's information (the consensus filter of filters.py) goes to its neighbours,
    and K rounds of averaging follow, each round when every neighbour's share of the round is in or after
    `round_timeout_s`;
-4. after the last round each track's posterior is the node's; a young track indistinguishable from another is
-   a second birth of it and merges (the lower id stays); a track nobody has measured for long enough to exceed
+4. after the last round each track's posterior is the node's; two young tracks that are indistinguishable are
+   one target born twice and merge (the lower id stays); a track nobody has measured for long enough to exceed
    `drop_sd_m` ends.
 
 A node that does not see a target still takes part (a naive node): its share is its prior's. A track first heard
@@ -77,11 +77,12 @@ class TrackerConfig:
     epsilon: float = 0.3
     accel_psd_m2_s3: float = 2.0  # a walking person: turns change the velocity by ~1.4 m/s within a second
     gate_chi2: float = 13.8  # χ²(2) at 99.9 %: a detection farther from a track's predicted pixel is not it
-    birth_chi2: float = 100.0  # a detection no track takes starts a new one only this far from every track
+    birth_chi2: float = 30.0  # a detection no track takes starts a new one only this far from every track
     birth_sd_m: float = 1.0  # a new track's position σ around where its first ray meets the floor
     birth_speed_sd_m_s: float = 1.5
-    merge_chi2: float = 9.2  # χ²(2) at 99 %: a young track this close to another (in their joint covariance) is it
-    merge_age_cycles: int = 3  # a track this young may be a second birth of a target: it merges; older ones never
+    merge_chi2: float = 9.2  # χ²(2) at 99 %: two young tracks this close (in their joint covariance) ...
+    merge_distance_m: float = 0.5  # ... and this close on the floor are one
+    merge_age_cycles: int = 3  # tracks this young may be two births of one target; older ones never merge
     drop_sd_m: float = 3.0  # a track whose position σ exceeds this has ended
     round_timeout_s: float = 0.05
 
@@ -92,6 +93,7 @@ class TrackerConfig:
                   ("birth_chi2", self.birth_chi2 >= self.gate_chi2),
                   ("birth_sd_m", self.birth_sd_m > 0), ("birth_speed_sd_m_s", self.birth_speed_sd_m_s > 0),
                   ("merge_chi2", self.merge_chi2 >= 0), ("merge_age_cycles", self.merge_age_cycles >= 0),
+                  ("merge_distance_m", self.merge_distance_m >= 0),
                   ("drop_sd_m", self.drop_sd_m > 0),
                   ("round_timeout_s", self.round_timeout_s > 0)]
         bad = [k for k, ok in checks if not ok]
@@ -383,8 +385,9 @@ class TrackerNode(Brain):
         self.cycle = None
 
     def _merge_and_drop(self, tracks: dict[int, Track], k_now: int) -> dict[int, Track]:
-        """Tracks in id order: one that has ended goes; a young one indistinguishable from a kept one is the same
-        target born twice (two cameras saw it first at once) and goes into the lower id."""
+        """Tracks in id order: one that has ended goes; two young ones that are indistinguishable are the same
+        target born twice (two cameras saw it first at once): the higher id goes. A young track next to an old one
+        is a new target (its detection was not the old track's)."""
         keep: dict[int, Track] = {}
         for tid in sorted(tracks):
             t = tracks[tid]
@@ -393,10 +396,11 @@ class TrackerNode(Brain):
                 continue
             same = None
             for k in keep.values():
-                if min(k_now - t.first_cycle, k_now - k.first_cycle) > self.cfg.merge_age_cycles:
+                if max(k_now - t.first_cycle, k_now - k.first_cycle) > self.cfg.merge_age_cycles:
                     continue
                 d = t.est.x[POS] - k.est.x[POS]
-                if d @ np.linalg.solve(t.est.P[POS, POS] + k.est.P[POS, POS], d) < self.cfg.merge_chi2:
+                if (np.linalg.norm(d) < self.cfg.merge_distance_m
+                        and d @ np.linalg.solve(t.est.P[POS, POS] + k.est.P[POS, POS], d) < self.cfg.merge_chi2):
                     same = k
                     break
             if same is None:

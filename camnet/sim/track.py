@@ -1,0 +1,240 @@
+"""The tracking simulator: PTZ cameras of a room, walking targets, the tracker brains on the simulated radio, and
+the choice of every head's next setting (papers/002's loop, Fig. 2: image, estimate, choose, move).
+
+Per image k (period T): every camera detects the targets in its frame at the setting its head *reached*
+(pixels with the camera's noise model); the tracker brains run their consensus rounds over the radio; from the
+tracks' priors at the next image the cameras take their turns at choosing the settings (camnet/tracking/control.py,
+all turns in this process, as the paper's simulation has them, with ``max_turns`` as the optimisation interval
+of Fig. 2); each head then moves towards its new setting at its pan, tilt and zoom rates for the rest of the
+period.
+
+Controls: ``cooperative`` (the biased ordering of Eqs. 20-24), ``sequential`` (the cameras in turn, no bias),
+``best`` (always the camera with the largest β), ``fixed`` (every camera at its wide start setting, no control).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from camnet.brain import MessageReceived, NeighbourUp, Tick
+from camnet.errors import InputError
+from camnet.tracking.control import PARAMS, PtzLimits, SearchParams, alignment_weights, biased_order, optimise_settings
+from camnet.tracking.filters import Gaussian
+from camnet.tracking.tracker import TargetDetections, TrackerConfig, TrackerNode
+from camnet.tracking.value import Target, ValueModel, ValueParams
+from camnet.tracking.views import PtzSetting, TargetCamera
+from camnet.transport.base import send
+from camnet.transport.memory import MemoryTransport, RadioConfig, SimRadio
+from camnet.world.rooms import PIXEL_PITCH_MM, ucr3_cameras, wandering_walk, waypoint_walk
+
+CONTROLS = ("cooperative", "sequential", "best", "fixed")
+WALKS = {"waypoints": waypoint_walk, "wandering": wandering_walk}
+
+
+def sequential_order(model, terms, settings, last, rng) -> int:
+    """Baseline: the cameras take turns in id order, without the bias."""
+    return 0 if last is None else (last + 1) % len(model.cameras)
+
+
+def best_camera_order(model, terms, settings, last, rng) -> int:
+    """Baseline: always the camera with the largest β (the paper's 'best-camera' approach)."""
+    return int(np.argmax(alignment_weights(model, terms, settings, last)))
+
+
+ORDERS = {"cooperative": biased_order, "sequential": sequential_order, "best": best_camera_order}
+
+
+@dataclass(frozen=True)
+class HeadRates:
+    """How fast a head reaches a new setting: pan and tilt in rad/s, zoom in the zoom unit per second."""
+
+    pan_rad_s: float = math.radians(100.0)
+    tilt_rad_s: float = math.radians(100.0)
+    zoom_per_s: float = 1200.0  # focal pixels per second: 5 → 50 mm in about two seconds
+
+    def move(self, reached: PtzSetting, commanded: PtzSetting, dt_s: float) -> PtzSetting:
+        rates = {"pan_rad": self.pan_rad_s, "tilt_rad": self.tilt_rad_s, "zoom": self.zoom_per_s}
+        out = {}
+        for k in PARAMS:
+            a, b = getattr(reached, k), getattr(commanded, k)
+            step = rates[k] * dt_s
+            out[k] = b if abs(b - a) <= step else a + math.copysign(step, b - a)
+        return PtzSetting(**out)
+
+
+@dataclass(frozen=True)
+class TrackOptions:
+    control: str = "cooperative"
+    targets: int = 5
+    weights: tuple[float, ...] = ()  # per target (default 1 each)
+    walk: str = "waypoints"
+    steps: int = 120
+    seed: int = 0
+    loss: float = 0.0
+    sigma_px: float = 2.0
+    size_fraction: float = 0.1
+    max_turns: int = 9  # the optimisation interval of Fig. 2, in turns (three per camera)
+    value: ValueParams = field(default_factory=lambda: ValueParams(imaging="pixels"))
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    rates: HeadRates = field(default_factory=HeadRates)
+
+    def __post_init__(self) -> None:
+        if self.control not in CONTROLS:
+            raise InputError(f"control must be one of {', '.join(CONTROLS)}, got {self.control!r}", where="--control")
+        if self.walk not in WALKS:
+            raise InputError(f"walk must be one of {', '.join(WALKS)}, got {self.walk!r}", where="--walk")
+        if self.targets < 1 or self.steps < 2:
+            raise InputError("a run needs at least one target and two images", where="--targets/--steps")
+        if self.weights and len(self.weights) != self.targets:
+            raise InputError(f"{len(self.weights)} weights for {self.targets} targets", where="--weights")
+
+
+def ucr3_limits() -> list[PtzLimits]:
+    """Heads that pan ±90° from facing the floor's middle, tilt from level to 80° down, zoom 5-50 mm."""
+    return [PtzLimits((-math.pi / 2, math.pi / 2), (math.radians(-80.0), 0.0),
+                      (5.0 / PIXEL_PITCH_MM, 50.0 / PIXEL_PITCH_MM))] * 3
+
+
+def ucr3_wide() -> list[PtzSetting]:
+    """The fixed cameras' setting: widest zoom, 35° down, facing the floor's middle."""
+    return [PtzSetting(0.0, math.radians(-35.0), 5.0 / PIXEL_PITCH_MM)] * 3
+
+
+@dataclass
+class TrackRun:
+    rows: list[dict]
+    summary: dict
+
+
+def run_tracking(opts: TrackOptions) -> TrackRun:
+    rng = np.random.default_rng([opts.seed, 1])
+    cams: list[TargetCamera] = ucr3_cameras(opts.sigma_px, size_fraction=opts.size_fraction)
+    limits, wide = ucr3_limits(), ucr3_wide()
+    C, T_s = len(cams), opts.tracker.image_period_s
+    weights = np.asarray(opts.weights or (1.0,) * opts.targets, float)
+    walk = WALKS[opts.walk]
+    truth = np.stack([walk(np.random.default_rng([opts.seed, 2, j]), opts.steps, T_s) for j in range(opts.targets)],
+                     axis=1)  # (steps, targets, 4)
+    radio = SimRadio({i: np.asarray(cams[i].model.T_world_base[:3, 3]) for i in range(C)},
+                     RadioConfig(range_m=100.0, loss=opts.loss), np.random.default_rng([opts.seed, 3]))
+    nodes = [TrackerNode(i, cams[i], C, opts.tracker) for i in range(C)]
+    transports = [MemoryTransport(i, radio.neighbours(i)) for i in range(C)]
+    for i, n in enumerate(nodes):
+        transports[i].set_interest(n.wants)
+        for up, k in transports[i].presence_changes():
+            if up:
+                n.handle(NeighbourUp(0.0, k))
+    reached, commanded = list(wide), list(wide)
+    order = ORDERS.get(opts.control)
+    search = SearchParams(max_turns=opts.max_turns)
+    rows, plan_s = [], []
+
+    def drive(i: int, ev) -> None:
+        transports[i].set_time(ev.t_s)
+        send(transports[i], nodes[i].handle(ev))
+        for t_sent, out in transports[i].take_outbox():
+            radio.broadcast(i, out.payload, t_sent, out.kind, out.channel)
+
+    for k in range(opts.steps):
+        t = k * T_s
+        x_true = truth[k]
+        for i, cam in enumerate(cams):
+            proj = cam.project(reached[i], x_true)
+            seen = proj.in_front & proj.camera.in_image(proj.uv_px)
+            uv = proj.uv_px[seen] + rng.normal(0.0, 1.0, (int(seen.sum()), 2)) * cam.noise_px(proj)[seen, None]
+            drive(i, TargetDetections(t, t, reached[i], uv))
+        t_now = t
+        while any(n.cycle is not None for n in nodes) and t_now < t + 0.5 * T_s:
+            nxt = radio.next_arrival_s()
+            tick = t_now + opts.tracker.round_timeout_s
+            if nxt is not None and nxt <= tick:
+                for d in radio.due_until(nxt):
+                    ok = transports[d.dst].deliver(d.src, d.payload, d.t_rx_s, d.channel)
+                    radio.heard(d, ok)
+                    for r in transports[d.dst].receive():
+                        drive(d.dst, MessageReceived(r.t_rx_s, r.src, r.payload))
+                t_now = nxt
+            else:
+                t_now = tick
+                for i in range(C):
+                    drive(i, Tick(t_now))
+        rows.append(_score(k, t, x_true, weights, nodes, cams, reached, opts))
+        if order is not None:
+            targets = _targets_for_planning(nodes[0], x_true, weights, t + T_s)
+            if targets:
+                w0 = time.perf_counter()
+                res = optimise_settings(ValueModel(cams, targets, opts.value), commanded, limits, search, rng, order)
+                plan_s.append(time.perf_counter() - w0)
+                commanded = res.settings
+        reached = [opts.rates.move(reached[i], commanded[i], T_s) for i in range(C)]
+    return TrackRun(rows, _summary(rows, opts, radio, plan_s, nodes))
+
+
+def _targets_for_planning(node: TrackerNode, x_true: np.ndarray, weights: np.ndarray, t_next_s: float) -> list:
+    """The tracks' priors at the next image, each with the weight of the target it follows (the nearest: an
+    operator's weights belong to targets, not to track ids)."""
+    out = []
+    for tr in node.tracks.values():
+        prior = Gaussian(*node.motion.predict(tr.est.x, tr.est.P, t_next_s - tr.t_s))
+        j = int(np.argmin(np.linalg.norm(x_true[:, :2] - tr.est.x[:2], axis=1)))
+        out.append(Target(prior, float(weights[j])))
+    return out
+
+
+def _score(k, t, x_true, weights, nodes, cams, reached, opts) -> dict:
+    """Per image: each target's error to its track (node 0's, matched by least total distance), its σ, whether it
+    is tracked to the specification, and its height in pixels in the camera that sees it largest."""
+    P_bar = opts.value.P_bar_m
+    tracks = list(nodes[0].tracks.values())
+    n_t = len(x_true)
+    err, sd = np.full(n_t, np.inf), np.full(n_t, np.inf)
+    if tracks:
+        D = np.linalg.norm(x_true[:, None, :2] - np.array([tr.est.x[:2] for tr in tracks])[None], axis=2)
+        r, c = linear_sum_assignment(D)
+        err[r], sd[r] = D[r, c], [tracks[j].sd_m() for j in c]
+    pixels = np.zeros(n_t)
+    for i, cam in enumerate(cams):
+        proj = cam.project(reached[i], x_true)
+        seen = proj.in_front & proj.camera.in_image(proj.uv_px)
+        pixels = np.maximum(pixels, np.where(seen, cam.size_px(proj), 0.0))
+    p = opts.value
+    quality = np.exp(-(((pixels - p.r_bar_px) / p.sigma_r_px) ** 2)) * (pixels > 0)
+    def listed(a):  # JSON: a target without a track has no error
+        return [float(v) if np.isfinite(v) else None for v in a]
+
+    return {"k": k, "t_s": t, "error_m": listed(err), "sd_m": listed(sd),
+            "tracked": ((sd <= P_bar) & (err <= P_bar)).tolist(), "pixels": pixels.tolist(),
+            "imaging": float(np.sum(weights * quality)), "tracks": len(tracks),
+            "settings": [[s.pan_rad, s.tilt_rad, s.zoom] for s in reached]}
+
+
+def _summary(rows, opts, radio, plan_s, nodes) -> dict:
+    burn = min(10, len(rows) // 4)  # the start: tracks are born
+    rs = rows[burn:]
+    err = np.array([[np.inf if v is None else v for v in r["error_m"]] for r in rs])
+    tracked = np.array([r["tracked"] for r in rs])
+    finite = np.isfinite(err)
+    w = np.asarray(opts.weights or (1.0,) * opts.targets, float)
+    high = w >= w.max() if w.max() > w.min() else np.ones_like(w, bool)
+    return {
+        "control": opts.control, "targets": opts.targets, "images": len(rows), "seed": opts.seed,
+        "loss": opts.loss, "walk": opts.walk,
+        "rmse_m": float(np.sqrt(np.mean(err[finite] ** 2))) if finite.any() else None,
+        "all_tracked_fraction": float(np.mean(tracked.all(axis=1))),
+        "target_tracked_fraction": float(np.mean(tracked)),
+        "worst_target_tracked_fraction": float(tracked.mean(axis=0).min()),
+        "imaging_utility_mean": float(np.mean([r["imaging"] for r in rs])),
+        "pixels_on_high_weight_median": float(np.median(np.array([r["pixels"] for r in rs])[:, high])),
+        "bits_sent_per_node_per_image": float(np.mean([s.bits_sent for s in radio.stats.values()]) / len(rows)),
+        "bits_per_target_per_image": float(np.mean([s.bits_sent for s in radio.stats.values()])
+                                           / len(rows) / opts.targets),
+        "plan_s_median": float(np.median(plan_s)) if plan_s else 0.0,
+        "plan_s_max": float(np.max(plan_s)) if plan_s else 0.0,
+        "counters": {k: int(np.sum([n.counters.get(k, 0) for n in nodes]))
+                     for k in sorted({k for n in nodes for k in n.counters})},
+    }
