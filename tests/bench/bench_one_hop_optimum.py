@@ -103,7 +103,8 @@ def main() -> None:
     args = ap.parse_args()
     sc = build_scenario(args.scenario, args.seed)
     obs = sc.observations()[0]
-    f = obs.wand_frames()
+    f = {c: {} for c in sc.camera_ids}  # a camera that never sees the wand has no frames
+    f.update(obs.wand_frames())
     t0 = time.perf_counter()
     central = solve(obs, dict(sc.intrinsics), sc.wand_length_m)
     from camnet.calib.formats import Calibration, CameraPose
