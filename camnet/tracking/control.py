@@ -2,11 +2,13 @@
 the camera whose turn it is maximises the value V(a) over its own setting with the others' held fixed, one
 parameter at a time, then hands the turn to a camera drawn with the biased probabilities of Eqs. 20-24.
 
-The one-dimensional search is the paper's golden-section search: V is multimodal in pan (a peak per group of
-targets), so the search first brackets the best of ``grid`` evenly spaced values over the parameter's range, then
-refines inside that bracket with SciPy's bounded Brent method (golden-section steps, parabolic ones where the
-function allows; `scipy.optimize.minimize_scalar`). A camera keeps its current value of a parameter unless the
-search finds a better one, so every turn raises V or leaves it.
+V is multimodal in a camera's setting (a peak per group of targets, and pan, tilt and zoom interact: a wider
+view at another pan may see more), so a turn starts from the best of a grid over the camera's whole range of pan,
+tilt and zoom (``grid_pan`` × ``grid_tilt`` × ``grid_zoom`` settings, evaluated at once), then refines one
+parameter at a time with the paper's golden-section search: SciPy's bounded Brent method (golden-section steps,
+parabolic ones where the function allows; `scipy.optimize.minimize_scalar`) inside the bracket of the best of
+``grid`` values along that parameter. A camera keeps its current setting unless the search finds a better one,
+so every turn raises V or leaves it.
 
 The turns stop when the optimum is reached (every camera has had a turn since the last one that changed a setting
 by more than its tolerance, and none changed anything), after ``max_turns``, or when the time budget of the
@@ -45,8 +47,11 @@ class SearchParams:
     tol_pan_rad: float = np.radians(1.0)  # the paper's ρ̃ = 1°
     tol_tilt_rad: float = np.radians(1.0)
     tol_zoom: float = 1.0  # in the model's zoom unit (focal pixels for a focal-length zoom)
-    sweeps: int = 2  # passes over (pan, tilt, zoom) in one turn
+    sweeps: int = 1  # passes over (pan, tilt, zoom) in one turn, after the joint grid
     grid: int = 16  # values per parameter that bracket the golden-section search
+    grid_pan: int = 25  # the joint grid a turn starts from
+    grid_tilt: int = 9
+    grid_zoom: int = 8  # spaced evenly in log zoom
     max_turns: int = 60
     optimise: tuple[str, ...] = PARAMS  # the parameters a camera searches (e.g. pan and zoom at a fixed tilt)
 
@@ -109,6 +114,17 @@ def best_response(model: ValueModel, i: int, settings: list[PtzSetting], terms: 
     others = terms[:i] + terms[i + 1:]
     best_v = model.value([*others, term])
     n_eval, moved = 1, False
+    start = current
+    P, T, Z = np.meshgrid(np.linspace(*limits.pan_rad, params.grid_pan),
+                          np.linspace(*limits.tilt_rad, params.grid_tilt),
+                          np.geomspace(*limits.zoom, params.grid_zoom), indexing="ij")
+    v_grid = model.values_many(others, model.terms_many(i, P.ravel(), T.ravel(), Z.ravel()))
+    n_eval += v_grid.size
+    k = int(np.argmax(v_grid))
+    if v_grid[k] > best_v:
+        current = PtzSetting(float(P.ravel()[k]), float(T.ravel()[k]), float(Z.ravel()[k]))
+        term = model.term(i, current)
+        best_v = model.value([*others, term])
     for _ in range(params.sweeps):
         swept = False
         for name in params.optimise:
@@ -118,7 +134,10 @@ def best_response(model: ValueModel, i: int, settings: list[PtzSetting], terms: 
                 return -model.value([*others, model.term(i, replace(base, **{name: float(v)}))])
 
             xs = np.linspace(lo, hi, params.grid)
-            k = int(np.argmin([neg_value(x) for x in xs]))
+            cols = {n: np.full(len(xs), getattr(current, n)) for n in PARAMS}
+            cols[name] = xs
+            k = int(np.argmax(model.values_many(others, model.terms_many(i, cols["pan_rad"], cols["tilt_rad"],
+                                                                          cols["zoom"]))))
             a, b = xs[max(k - 1, 0)], xs[min(k + 1, len(xs) - 1)]
             res = minimize_scalar(neg_value, bounds=(a, b), method="bounded",
                                   options={"xatol": 0.25 * params.tol(name)})
@@ -130,9 +149,9 @@ def best_response(model: ValueModel, i: int, settings: list[PtzSetting], terms: 
                 best_v = model.value([*others, term])
                 n_eval += 1
                 swept = swept or changed
-        moved = moved or swept
         if not swept:
             break
+    moved = any(abs(getattr(current, k) - getattr(start, k)) > params.tol(k) for k in PARAMS)
     return current, term, best_v, n_eval, moved
 
 

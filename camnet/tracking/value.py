@@ -24,7 +24,7 @@ from scipy.special import ndtr
 from camnet.errors import ConfigError
 from camnet.tracking.filters import Gaussian
 from camnet.tracking.motion import POS
-from camnet.tracking.views import Projection, PtzSetting, TargetCamera
+from camnet.tracking.views import Projection, Projections, PtzSetting, TargetCamera
 
 
 @dataclass(frozen=True)
@@ -64,6 +64,16 @@ def in_view_probability(proj: Projection, P: np.ndarray, margin_px: float = 0.0)
     return np.where(proj.in_front, p[:, 0] * p[:, 1], 0.0)
 
 
+def in_view_probability_many(proj: Projections, P: np.ndarray, margin_px: float = 0.0) -> np.ndarray:
+    """`in_view_probability` for S settings at once: (S, N)."""
+    S = np.einsum("snki,nij,snlj->snkl", proj.H, P, proj.H)
+    sd = np.sqrt(np.maximum(np.stack([S[..., 0, 0], S[..., 1, 1]], axis=-1), 1e-12))
+    lo = -0.5 + margin_px
+    hi = np.array([proj.width, proj.height]) - 0.5 - margin_px
+    p = ndtr((hi - proj.uv_px) / sd) - ndtr((lo - proj.uv_px) / sd)
+    return np.where(proj.in_front, p[..., 0] * p[..., 1], 0.0)
+
+
 @dataclass(frozen=True)
 class CameraTerm:
     """What one camera's setting adds for every target: the expected information and the imaging quality."""
@@ -72,6 +82,15 @@ class CameraTerm:
     p_view: np.ndarray  # (N,)
     pixels: np.ndarray  # (N,) target height in pixels (0 where behind the camera)
     proj: Projection
+
+
+@dataclass(frozen=True)
+class CameraTerms:
+    """`CameraTerm`s of S candidate settings of one camera (leading axis S)."""
+
+    info: np.ndarray  # (S, N, 4, 4)
+    p_view: np.ndarray  # (S, N)
+    pixels: np.ndarray  # (S, N)
 
 
 class ValueModel:
@@ -92,6 +111,37 @@ class ValueModel:
         p_view = in_view_probability(proj, self.P, self.params.margin_px)
         info = p_view[:, None, None] * cam.information(proj)
         return CameraTerm(info, p_view, cam.size_px(proj), proj)
+
+    def terms_many(self, i: int, pan_rad: np.ndarray, tilt_rad: np.ndarray, zoom: np.ndarray) -> CameraTerms:
+        """Camera i's terms for S candidate settings at once."""
+        cam = self.cameras[i]
+        proj = cam.project_many(pan_rad, tilt_rad, zoom, self.x)
+        pixels = np.where(proj.in_front, proj.focal_px[:, None] * cam.target_size_m
+                          / np.maximum(proj.depth_m, 1e-6), 0.0)
+        noise2 = cam.sigma_px**2 + (cam.size_fraction * pixels) ** 2
+        p_view = in_view_probability_many(proj, self.P, self.params.margin_px)
+        info = np.einsum("snki,snkj->snij", proj.H, proj.H) * (p_view / noise2)[..., None, None]
+        return CameraTerms(info, p_view, pixels)
+
+    def values_many(self, others: list[CameraTerm], cand: CameraTerms) -> np.ndarray:
+        """V (S,) with one camera at each candidate setting and the others' terms fixed (Eq. 18)."""
+        if not len(self.targets):
+            return np.zeros(len(cand.p_view))
+        J = self.J_prior + sum((t.info for t in others), np.zeros_like(self.J_prior))
+        J = J[None] + cand.info
+        U_T = np.min(np.diagonal(J[:, :, POS, POS], axis1=-2, axis2=-1), axis=-1)  # (S, N)
+        theta = U_T.min(axis=1)
+        g = 0.5 * (1.0 - np.tanh(0.5 * self.params.gate_steepness_m2 * (1.0 / self.params.P_bar_m**2 - theta)))
+        p = self.params
+        if p.imaging == "information":
+            U_I = np.exp(-(((U_T - p.r_bar) / p.sigma_r) ** 2))
+        else:
+            miss = np.ones(len(self.targets))
+            for t in others:
+                miss = miss * (1.0 - t.p_view * np.exp(-(((t.pixels - p.r_bar_px) / p.sigma_r_px) ** 2)))
+            miss = miss[None] * (1.0 - cand.p_view * np.exp(-(((cand.pixels - p.r_bar_px) / p.sigma_r_px) ** 2)))
+            U_I = 1.0 - miss
+        return np.sum(U_T + g[:, None] * self.w[None] * U_I, axis=1)
 
     def posterior_information(self, terms: list[CameraTerm]) -> np.ndarray:
         """Eq. 14 in expectation: J⁺ (N, 4, 4)."""

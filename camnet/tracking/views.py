@@ -41,6 +41,33 @@ class Projection:
 
 
 @dataclass(frozen=True)
+class Projections:
+    """Targets (N) seen through each of S settings of one camera: the arrays of `Projection` with a leading S."""
+
+    uv_px: np.ndarray  # (S, N, 2)
+    H: np.ndarray  # (S, N, 2, 4)
+    depth_m: np.ndarray  # (S, N)
+    in_front: np.ndarray  # (S, N)
+    focal_px: np.ndarray  # (S,)
+    width: int
+    height: int
+
+
+def _rot_y(a: np.ndarray) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    R = np.zeros((len(a), 3, 3))
+    R[:, 0, 0], R[:, 0, 2], R[:, 1, 1], R[:, 2, 0], R[:, 2, 2] = c, s, 1.0, -s, c
+    return R
+
+
+def _rot_x(a: np.ndarray) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    R = np.zeros((len(a), 3, 3))
+    R[:, 0, 0], R[:, 1, 1], R[:, 1, 2], R[:, 2, 1], R[:, 2, 2] = 1.0, c, -s, s, c
+    return R
+
+
+@dataclass(frozen=True)
 class TargetCamera:
     """One camera of the network for tracking: its head model and its detector's pixel noise."""
 
@@ -66,6 +93,39 @@ class TargetCamera:
         H = np.zeros((len(p_cam), 2, 4))
         H[:, :, :2] = (J_cam @ R_cam_world)[:, :, :2]
         return Projection(uv, H, p_cam[:, 2], in_front, cam)
+
+    def project_many(self, pan_rad: np.ndarray, tilt_rad: np.ndarray, zoom: np.ndarray, x: np.ndarray
+                     ) -> Projections:
+        """`project` for S settings at once (the same model: T_world_base · R_y(pan) · offset · R_x(tilt) ·
+        T_tilt_cam), for searches that try many."""
+        pan, tilt, zoom = (np.atleast_1d(np.asarray(v, float)) for v in (pan_rad, tilt_rad, zoom))
+        m = self.model
+        T_wb, T_tc = np.asarray(m.T_world_base, float), np.asarray(m.T_tilt_cam, float)
+        R_wp = T_wb[:3, :3] @ _rot_y(pan)  # (S, 3, 3)
+        t_wt = T_wb[:3, 3] + R_wp @ np.asarray(m.t_pan_tilt_m, float)
+        R_wt = R_wp @ _rot_x(tilt)
+        R_wc = R_wt @ T_tc[:3, :3]
+        t_wc = t_wt + R_wt @ T_tc[:3, 3]
+        R_cw = np.swapaxes(R_wc, 1, 2)
+        p_cam = np.einsum("sij,snj->sni", R_cw, self.points(x)[None] - t_wc[:, None, :])
+        in_front = p_cam[..., 2] > 1e-6
+        safe = np.where(in_front[..., None], p_cam, np.array([0.0, 0.0, 1.0]))
+        cam0 = m.camera(float(zoom[0]))
+        inv_z = 1.0 / safe[..., 2]
+        xy = safe[..., :2] * inv_z[..., None]
+        dxy = np.zeros((*safe.shape[:-1], 2, 3))
+        dxy[..., 0, 0] = dxy[..., 1, 1] = inv_z
+        dxy[..., 0, 2] = -xy[..., 0] * inv_z
+        dxy[..., 1, 2] = -xy[..., 1] * inv_z
+        if cam0.has_distortion:
+            dxy = cam0.distort_jacobian(xy) @ dxy
+            xy = cam0.distort(xy)
+        f = np.array([m.focal_px(z) for z in zoom])
+        uv = f[:, None, None] * xy + np.array([cam0.cx, cam0.cy])
+        J = f[:, None, None, None] * dxy @ R_cw[:, None]  # (S, N, 2, 3)
+        H = np.zeros((*J.shape[:-1], 4))
+        H[..., :2] = J[..., :2]
+        return Projections(uv, H, p_cam[..., 2], in_front, f, cam0.width, cam0.height)
 
     def size_px(self, proj: Projection) -> np.ndarray:
         """The targets' height in pixels (N,); 0 behind the camera."""

@@ -235,3 +235,29 @@ def test_size_proportional_noise_makes_zoom_buy_no_tracking_information_beyond_i
     wide, tele = (floor.information(floor.project(PtzSetting(0.0, np.radians(-30.0), f), x))[:, :2, :2]
                   for f in (400.0, 1600.0))
     assert np.all(np.trace(tele, axis1=1, axis2=2) > np.trace(wide, axis1=1, axis2=2))
+
+
+def test_many_settings_project_as_each_one_does():
+    cam = ucr3_cameras(sigma_px=2.0, target_height_m=0.9)[2]
+    x = np.array([[6.0, 7.0, 0.0, 0.0], [9.5, 3.0, 0.0, 0.0], [1.0, 11.0, 0.0, 0.0]])
+    rng = np.random.default_rng(0)
+    pans, tilts, zooms = rng.uniform(-1.2, 1.2, 7), rng.uniform(-1.3, 0.0, 7), rng.uniform(250.0, 2500.0, 7)
+    many = cam.project_many(pans, tilts, zooms, x)
+    for s in range(7):
+        one = cam.project(PtzSetting(pans[s], tilts[s], zooms[s]), x)
+        front = one.in_front
+        assert np.array_equal(many.in_front[s], front)
+        assert np.allclose(many.uv_px[s][front], one.uv_px[front]) and np.allclose(many.H[s][front], one.H[front])
+        assert np.allclose(many.depth_m[s], one.depth_m)
+
+
+@pytest.mark.parametrize("imaging", ["information", "pixels"])
+def test_the_value_of_many_candidate_settings_is_each_one_s_value(imaging):
+    cams = ucr3_cameras(sigma_px=2.0, size_fraction=0.2)
+    m = ValueModel(cams, _scene((1.0, 2.0, 1.0, 1.0, 5.0)), ValueParams(imaging=imaging))
+    others = [m.term(0, WIDE), m.term(2, PtzSetting(0.3, -0.5, 900.0))]
+    rng = np.random.default_rng(1)
+    pans, tilts, zooms = rng.uniform(-1.5, 1.5, 9), rng.uniform(-1.3, 0.0, 9), rng.uniform(250.0, 2500.0, 9)
+    many = m.values_many(others, m.terms_many(1, pans, tilts, zooms))
+    one = [m.value([*others, m.term(1, PtzSetting(p, t, z))]) for p, t, z in zip(pans, tilts, zooms, strict=True)]
+    assert np.allclose(many, one, rtol=1e-10)
