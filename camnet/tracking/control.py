@@ -115,9 +115,11 @@ def best_response(model: ValueModel, i: int, settings: list[PtzSetting], terms: 
     best_v = model.value([*others, term])
     n_eval, moved = 1, False
     start = current
-    P, T, Z = np.meshgrid(np.linspace(*limits.pan_rad, params.grid_pan),
-                          np.linspace(*limits.tilt_rad, params.grid_tilt),
-                          np.geomspace(*limits.zoom, params.grid_zoom), indexing="ij")
+    axes = {"pan_rad": np.linspace(*limits.pan_rad, params.grid_pan),
+            "tilt_rad": np.linspace(*limits.tilt_rad, params.grid_tilt),
+            "zoom": np.geomspace(*limits.zoom, params.grid_zoom)}
+    P, T, Z = np.meshgrid(*(axes[k] if k in params.optimise else [getattr(current, k)] for k in PARAMS),
+                          indexing="ij")
     v_grid = model.values_many(others, model.terms_many(i, P.ravel(), T.ravel(), Z.ravel()))
     n_eval += v_grid.size
     k = int(np.argmax(v_grid))

@@ -261,3 +261,11 @@ def test_the_value_of_many_candidate_settings_is_each_one_s_value(imaging):
     many = m.values_many(others, m.terms_many(1, pans, tilts, zooms))
     one = [m.value([*others, m.term(1, PtzSetting(p, t, z))]) for p, t, z in zip(pans, tilts, zooms, strict=True)]
     assert np.allclose(many, one, rtol=1e-10)
+
+
+def test_a_parameter_left_out_of_the_search_keeps_its_value():
+    m = ValueModel(ucr3_cameras(), _scene(), ValueParams())
+    settings = [WIDE] * 3
+    terms = [m.term(i, s) for i, s in enumerate(settings)]
+    s, *_ = best_response(m, 1, settings, terms, LIMITS, SearchParams(optimise=("pan_rad", "zoom")))
+    assert s.tilt_rad == WIDE.tilt_rad
