@@ -113,7 +113,7 @@ def best_response(model: ValueModel, i: int, settings: list[PtzSetting], terms: 
     current, term = settings[i], terms[i]
     others = terms[:i] + terms[i + 1:]
     best_v = model.value([*others, term])
-    n_eval, moved = 1, False
+    n_eval = 1
     start = current
     axes = {"pan_rad": np.linspace(*limits.pan_rad, params.grid_pan),
             "tilt_rad": np.linspace(*limits.tilt_rad, params.grid_tilt),

@@ -151,7 +151,6 @@ class _Cycle:
     n_nodes: int
     round: int = 0
     shares: dict[int, ConsensusShare] = field(default_factory=dict)
-    priors: dict[int, Gaussian] = field(default_factory=dict)
     deadline_s: float = 0.0
     heard: dict[int, dict[int, dict[int, ConsensusShare]]] = field(default_factory=dict)  # round → src → tid
 
@@ -249,7 +248,7 @@ class TrackerNode(Brain):
         priors = {tid: self._predicted(t, ev.t_capture_s) for tid, t in self.tracks.items()}
         own = self._own_information(ev, priors)
         n = self.network_size
-        cyc = _Cycle(k, ev.t_capture_s, n, priors=priors, deadline_s=ev.t_s + self.cfg.round_timeout_s)
+        cyc = _Cycle(k, ev.t_capture_s, n, deadline_s=ev.t_s + self.cfg.round_timeout_s)
         cyc.shares = {tid: consensus_start(priors[tid], own.get(tid, InfoPair.zero()), n) for tid in priors}
         self.cycle = cyc
         for msg in self.early.pop(k, []):

@@ -128,42 +128,33 @@ class ValueModel:
         if not len(self.targets):
             return np.zeros(len(cand.p_view))
         J = self.J_prior + sum((t.info for t in others), np.zeros_like(self.J_prior))
-        J = J[None] + cand.info
-        U_T = np.min(np.diagonal(J[:, :, POS, POS], axis1=-2, axis2=-1), axis=-1)  # (S, N)
-        theta = U_T.min(axis=1)
-        g = 0.5 * (1.0 - np.tanh(0.5 * self.params.gate_steepness_m2 * (1.0 / self.params.P_bar_m**2 - theta)))
-        p = self.params
-        if p.imaging == "information":
-            U_I = np.exp(-(((U_T - p.r_bar) / p.sigma_r) ** 2))
-        else:
-            miss = np.ones(len(self.targets))
-            for t in others:
-                miss = miss * (1.0 - t.p_view * np.exp(-(((t.pixels - p.r_bar_px) / p.sigma_r_px) ** 2)))
-            miss = miss[None] * (1.0 - cand.p_view * np.exp(-(((cand.pixels - p.r_bar_px) / p.sigma_r_px) ** 2)))
-            U_I = 1.0 - miss
-        return np.sum(U_T + g[:, None] * self.w[None] * U_I, axis=1)
+        U_T = self.tracking_utility(J[None] + cand.info)  # (S, N)
+        g = self.gate(U_T.min(axis=1))
+        return np.sum(U_T + g[:, None] * self.w[None] * self.imaging_utility(U_T, [*others, cand]), axis=1)
 
     def posterior_information(self, terms: list[CameraTerm]) -> np.ndarray:
         """Eq. 14 in expectation: J⁺ (N, 4, 4)."""
         return self.J_prior + sum(t.info for t in terms)
 
     def tracking_utility(self, J_post: np.ndarray) -> np.ndarray:
-        """Eq. 15: the information about each target's least-known horizontal coordinate (N,)."""
-        return np.min(np.diagonal(J_post[:, POS, POS], axis1=1, axis2=2), axis=1)
+        """Eq. 15: the information about each target's least-known horizontal coordinate (..., N)."""
+        return np.min(np.diagonal(J_post[..., POS, POS], axis1=-2, axis2=-1), axis=-1)
 
-    def gate(self, theta: float) -> float:
+    def gate(self, theta):
         """g(θ): near 0 until the worst-tracked coordinate has the information 1/P̄², then near 1."""
-        z = self.params.gate_steepness_m2 * (1.0 / self.params.P_bar_m**2 - theta)
-        return float(0.5 * (1.0 - np.tanh(0.5 * z)))  # the logistic 1/(1+e^z), without overflow
+        z = self.params.gate_steepness_m2 * (1.0 / self.params.P_bar_m**2 - np.asarray(theta, float))
+        g = 0.5 * (1.0 - np.tanh(0.5 * z))  # the logistic 1/(1+e^z), without overflow
+        return float(g) if g.ndim == 0 else g
 
-    def imaging_utility(self, U_T: np.ndarray, terms: list[CameraTerm]) -> np.ndarray:
+    def imaging_utility(self, U_T: np.ndarray, terms: list[CameraTerm | CameraTerms]) -> np.ndarray:
+        """Eq. 25, or the pixels version, per target (..., N); terms of one setting or of S at once broadcast."""
         p = self.params
         if p.imaging == "information":
             return np.exp(-(((U_T - p.r_bar) / p.sigma_r) ** 2))
         # pixels on target: the probability that at least one camera gets a good image of it
         miss = np.ones(len(self.targets))
         for t in terms:
-            miss *= 1.0 - t.p_view * np.exp(-(((t.pixels - p.r_bar_px) / p.sigma_r_px) ** 2))
+            miss = miss * (1.0 - t.p_view * np.exp(-(((t.pixels - p.r_bar_px) / p.sigma_r_px) ** 2)))
         return 1.0 - miss
 
     def value(self, terms: list[CameraTerm]) -> float:
