@@ -24,13 +24,22 @@ from scipy.optimize import linear_sum_assignment
 from camnet.brain import MessageReceived, NeighbourUp, Tick
 from camnet.errors import InputError
 from camnet.tracking.control import PARAMS, PtzLimits, SearchParams, alignment_weights, biased_order, optimise_settings
-from camnet.tracking.filters import Gaussian
+from camnet.tracking.filters import (
+    Gaussian,
+    InfoPair,
+    consensus_estimate,
+    consensus_round,
+    consensus_start,
+    information_update,
+    pixel_information,
+)
+from camnet.tracking.motion import ConstantVelocity
 from camnet.tracking.tracker import TargetDetections, TrackerConfig, TrackerNode
 from camnet.tracking.value import Target, ValueModel, ValueParams
 from camnet.tracking.views import PtzSetting, TargetCamera
 from camnet.transport.base import send
 from camnet.transport.memory import MemoryTransport, RadioConfig, SimRadio
-from camnet.world.rooms import PIXEL_PITCH_MM, ucr3_cameras, wandering_walk, waypoint_walk
+from camnet.world.rooms import PIXEL_PITCH_MM, detect, ucr3_cameras, wandering_walk, waypoint_walk
 
 CONTROLS = ("cooperative", "sequential", "best", "fixed")
 WALKS = {"waypoints": waypoint_walk, "wandering": wandering_walk}
@@ -144,10 +153,7 @@ def run_tracking(opts: TrackOptions) -> TrackRun:
         t = k * T_s
         x_true = truth[k]
         for i, cam in enumerate(cams):
-            proj = cam.project(reached[i], x_true)
-            seen = proj.in_front & proj.camera.in_image(proj.uv_px)
-            uv = proj.uv_px[seen] + rng.normal(0.0, 1.0, (int(seen.sum()), 2)) * cam.noise_px(proj)[seen, None]
-            drive(i, TargetDetections(t, t, reached[i], uv))
+            drive(i, TargetDetections(t, t, reached[i], detect(cam, reached[i], x_true, rng)[0]))
         t_now = t
         while any(n.cycle is not None for n in nodes) and t_now < t + 0.5 * T_s:
             nxt = radio.next_arrival_s()
@@ -238,3 +244,38 @@ def _summary(rows, opts, radio, plan_s, nodes) -> dict:
         "counters": {k: int(np.sum([n.counters.get(k, 0) for n in nodes]))
                      for k in sorted({k for n in nodes for k in n.counters})},
     }
+
+
+def consensus_against_central(cams: list[TargetCamera], setting: PtzSetting, neighbours: dict[int, list[int]],
+                              truth: np.ndarray, x0: np.ndarray, P0: np.ndarray, motion: ConstantVelocity,
+                              rng: np.random.Generator, rounds: int = 10, epsilon: float = 0.3, loss: float = 0.0,
+                              dt_s: float = 1.0, burn: int = 20) -> tuple[float, float, float]:
+    """One target walking `truth` (steps, 4) past fixed cameras: the nodes' consensus filter (each share of a round
+    lost with probability `loss`) and the centralised filter on the same detections. The position RMSE of the
+    nodes and of the centralised filter after `burn` images, and the fraction of (image, camera) that saw it."""
+    n = len(cams)
+    nodes = [Gaussian(x0.copy(), P0) for _ in range(n)]
+    central = Gaussian(x0.copy(), P0)
+    sq_nodes, sq_central, seen = [], [], 0
+    for k, x in enumerate(truth):
+        own, all_info = [], InfoPair.zero()
+        for i, cam in enumerate(cams):
+            uv, in_view = detect(cam, setting, x[None], rng)
+            if in_view[0]:
+                own.append(pixel_information(cam, setting, uv[0], nodes[i].x))
+                all_info = all_info + pixel_information(cam, setting, uv[0], central.x)
+                seen += 1
+            else:
+                own.append(InfoPair.zero())
+        shares = [consensus_start(nodes[i], own[i], n) for i in range(n)]
+        for _ in range(rounds):
+            heard = [[shares[j] for j in neighbours[i] if rng.random() >= loss] for i in range(n)]
+            shares = [consensus_round(shares[i], heard[i], epsilon) for i in range(n)]
+        post = [consensus_estimate(s, n) for s in shares]
+        central = information_update(central, all_info)
+        if k >= burn:  # past the start-up transient
+            sq_nodes += [float(np.sum((p.x[:2] - x[:2]) ** 2)) for p in post]
+            sq_central.append(float(np.sum((central.x[:2] - x[:2]) ** 2)))
+        nodes = [p.predict(motion, dt_s) for p in post]
+        central = central.predict(motion, dt_s)
+    return float(np.sqrt(np.mean(sq_nodes))), float(np.sqrt(np.mean(sq_central))), seen / (len(truth) * n)

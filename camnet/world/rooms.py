@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from camnet.tracking.ptz_model import PtzCameraModel
-from camnet.tracking.views import TargetCamera
+from camnet.tracking.views import PtzSetting, TargetCamera
 
 PIXEL_PITCH_MM = 0.02
 UCR3_CAMERAS_M = ((6.0, 0.0, 5.0), (0.0, 6.0, 5.0), (12.0, 6.0, 5.0))
@@ -35,6 +35,16 @@ def ucr3_cameras(sigma_px: float = 4.0, target_height_m: float = 0.0, size_fract
     return [TargetCamera(PtzCameraModel(T_world_base(p, mid - np.array(p[:2])), 640, 480, lambda f: float(f)),
                          sigma_px=sigma_px, target_height_m=target_height_m, size_fraction=size_fraction)
             for p in UCR3_CAMERAS_M]
+
+
+def detect(cam: TargetCamera, setting: PtzSetting, x: np.ndarray, rng: np.random.Generator
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """What the camera's detector reports of targets at states x (N, ≥2): the pixels (n, 2) of those in its frame,
+    with the camera's noise, and which targets they are (N,) bool."""
+    proj = cam.project(setting, x)
+    seen = proj.in_front & proj.camera.in_image(proj.uv_px)
+    uv = proj.uv_px[seen] + rng.normal(0.0, 1.0, (int(seen.sum()), 2)) * cam.noise_px(proj)[seen, None]
+    return uv, seen
 
 
 def waypoint_walk(rng: np.random.Generator, steps: int, dt_s: float, speed_m_s: float = 1.0,

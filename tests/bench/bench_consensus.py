@@ -13,15 +13,7 @@ import argparse
 
 import numpy as np
 
-from camnet.tracking.filters import (
-    Gaussian,
-    InfoPair,
-    consensus_estimate,
-    consensus_round,
-    consensus_start,
-    information_update,
-    pixel_information,
-)
+from camnet.sim.track import consensus_against_central
 from camnet.tracking.motion import ConstantVelocity
 from camnet.tracking.views import PtzSetting
 from camnet.world.rooms import ucr3_cameras, wandering_walk, waypoint_walk
@@ -32,40 +24,11 @@ SHARE_BITS = 14 * 32  # v (4) and the upper triangle of V (10) as float32
 
 def run(walk, loss: float, seed: int, steps: int, rounds: int, epsilon: float, dt_s: float = 1.0):
     rng = np.random.default_rng(seed)
-    cams = ucr3_cameras(sigma_px=4.0)
-    settings = [PtzSetting(0.0, np.radians(-30.0), 600.0)] * len(cams)
-    n = len(cams)
-    motion = ConstantVelocity(accel_psd_m2_s3=0.5)
     truth = walk(rng, steps, dt_s)
-    P0 = np.diag([4.0, 4.0, 1.0, 1.0])
     x0 = truth[0] + rng.normal(0.0, 1.0, 4) * [1.0, 1.0, 0.3, 0.3]
-    nodes = [Gaussian(x0.copy(), P0) for _ in range(n)]
-    central = Gaussian(x0.copy(), P0)
-    sq_nodes, sq_central, seen = [], [], 0
-    for k in range(steps):
-        x = truth[k]
-        own, all_info = [], InfoPair.zero()
-        for i, cam in enumerate(cams):
-            proj = cam.project(settings[i], x[None])
-            if proj.in_front[0] and proj.camera.in_image(proj.uv_px)[0]:
-                z = proj.uv_px[0] + rng.normal(0.0, cam.noise_px(proj)[0], 2)
-                own.append(pixel_information(cam, settings[i], z, nodes[i].x))
-                all_info = all_info + pixel_information(cam, settings[i], z, central.x)
-                seen += 1
-            else:
-                own.append(InfoPair.zero())
-        shares = [consensus_start(nodes[i], own[i], n) for i in range(n)]
-        for _ in range(rounds):
-            heard = [[shares[j] for j in NEIGHBOURS[i] if rng.random() >= loss] for i in range(n)]
-            shares = [consensus_round(shares[i], heard[i], epsilon) for i in range(n)]
-        post = [consensus_estimate(s, n) for s in shares]
-        central = information_update(central, all_info)
-        if k >= 20:  # past the start-up transient
-            sq_nodes += [float(np.sum((p.x[:2] - x[:2]) ** 2)) for p in post]
-            sq_central.append(float(np.sum((central.x[:2] - x[:2]) ** 2)))
-        nodes = [p.predict(motion, dt_s) for p in post]
-        central = central.predict(motion, dt_s)
-    return np.sqrt(np.mean(sq_nodes)), np.sqrt(np.mean(sq_central)), seen / (steps * n)
+    return consensus_against_central(ucr3_cameras(sigma_px=4.0), PtzSetting(0.0, np.radians(-30.0), 600.0),
+                                     NEIGHBOURS, truth, x0, np.diag([4.0, 4.0, 1.0, 1.0]),
+                                     ConstantVelocity(accel_psd_m2_s3=0.5), rng, rounds, epsilon, loss, dt_s)
 
 
 def main() -> None:

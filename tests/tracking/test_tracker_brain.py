@@ -21,7 +21,7 @@ from camnet.tracking.messages import ShareEntry, TrackShareMsg
 from camnet.tracking.motion import ConstantVelocity
 from camnet.tracking.tracker import TargetDetections, TrackerConfig, TrackerNode
 from camnet.tracking.views import PtzSetting
-from camnet.world.rooms import ucr3_cameras, waypoint_walk
+from camnet.world.rooms import detect, ucr3_cameras, waypoint_walk
 
 WIDE = PtzSetting(0.0, np.radians(-30.0), 600.0)
 LINE = {0: [1, 2], 1: [0], 2: [0]}
@@ -41,13 +41,7 @@ class Body:
                 n.handle(NeighbourUp(0.0, j))
 
     def detections(self, truth: np.ndarray) -> list[np.ndarray]:
-        out = []
-        for cam in self.cams:
-            proj = cam.project(WIDE, truth)
-            ok = proj.in_front & proj.camera.in_image(proj.uv_px)
-            uv = proj.uv_px[ok] + self.rng.normal(0.0, 1.0, (int(ok.sum()), 2)) * cam.noise_px(proj)[ok, None]
-            out.append(uv)
-        return out
+        return [detect(cam, WIDE, truth, self.rng)[0] for cam in self.cams]
 
     def image(self, t_s: float, dets: list[np.ndarray]) -> None:
         queue: deque = deque()

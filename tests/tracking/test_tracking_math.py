@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
+from camnet.sim.track import consensus_against_central
 from camnet.tracking.control import (
     PtzLimits,
     SearchParams,
@@ -128,36 +129,10 @@ def test_consensus_tracker_stays_within_the_centralised_error_on_a_walk_with_los
     """A walking target over 120 images, 20 % of the consensus messages lost: the nodes' position RMSE within
     1.2× the centralised filter's on the same measurements (the issue's bound)."""
     rng = np.random.default_rng(5)
-    cams = ucr3_cameras(sigma_px=4.0)
-    motion = ConstantVelocity(0.5)
     truth = waypoint_walk(rng, 120, 1.0)
-    P0 = np.diag([4.0, 4.0, 1.0, 1.0])
-    nodes = [Gaussian(truth[0] + [0.5, -0.5, 0.0, 0.0], P0) for _ in cams]
-    central = Gaussian(truth[0] + [0.5, -0.5, 0.0, 0.0], P0)
-    neighbours = {0: [1, 2], 1: [0], 2: [0]}
-    err_n, err_c = [], []
-    for k, x in enumerate(truth):
-        own, total = [], InfoPair.zero()
-        for i, cam in enumerate(cams):
-            proj = cam.project(WIDE, x[None])
-            if proj.in_front[0] and proj.camera.in_image(proj.uv_px)[0]:
-                z = proj.uv_px[0] + rng.normal(0, cam.noise_px(proj)[0], 2)
-                own.append(pixel_information(cam, WIDE, z, nodes[i].x))
-                total = total + pixel_information(cam, WIDE, z, central.x)
-            else:
-                own.append(InfoPair.zero())
-        shares = [consensus_start(nodes[i], own[i], 3) for i in range(3)]
-        for _ in range(10):
-            heard = [[shares[j] for j in neighbours[i] if rng.random() >= 0.2] for i in range(3)]
-            shares = [consensus_round(shares[i], heard[i], 0.3) for i in range(3)]
-        post = [consensus_estimate(s, 3) for s in shares]
-        central = information_update(central, total)
-        if k >= 20:
-            err_n += [np.sum((p.x[:2] - x[:2]) ** 2) for p in post]
-            err_c.append(np.sum((central.x[:2] - x[:2]) ** 2))
-        nodes = [p.predict(motion, 1.0) for p in post]
-        central = central.predict(motion, 1.0)
-    rmse_n, rmse_c = np.sqrt(np.mean(err_n)), np.sqrt(np.mean(err_c))
+    rmse_n, rmse_c, _ = consensus_against_central(
+        ucr3_cameras(sigma_px=4.0), WIDE, {0: [1, 2], 1: [0], 2: [0]}, truth, truth[0] + [0.5, -0.5, 0.0, 0.0],
+        np.diag([4.0, 4.0, 1.0, 1.0]), ConstantVelocity(0.5), rng, rounds=10, epsilon=0.3, loss=0.2)
     assert rmse_c < 0.3  # the cameras do track it
     assert rmse_n <= 1.2 * rmse_c
 
