@@ -472,15 +472,20 @@ class FactorSolve:
 
     def _move(self, T_new: np.ndarray, T_base: np.ndarray, D: np.ndarray, incomplete: bool) -> None:
         """The epoch's step: the pose moves from T_base to T_new (T_cam_world), shortened to the trust region,
-        unless it missed gradients or the step is not finite."""
+        unless it missed gradients, the step is not finite, or another source moved the pose farther from T_base
+        than one step could in the epoch (a resection replaced by the pose graph): the step was computed at a
+        pose the node no longer holds, and taking it would put that pose back."""
+        step_max_rad = math.radians(self.fc.step_max_deg)
+        held_m, held_rad = se3.distance(self.pose.state.T_world_cam, se3.inverse(T_base))
         if incomplete:
             self.count("factor_steps_incomplete")  # lost messages: the residuals were stale
         elif not np.isfinite(T_new).all():
             self.count("factor_steps_refused")
+        elif held_m > self.fc.step_max_m or held_rad > step_max_rad:
+            self.count("factor_steps_stale")
         else:
             moved_m, moved_rad = se3.distance(se3.inverse(T_new), se3.inverse(T_base))
-            a = min(1.0, self.fc.step_max_m / max(moved_m, 1e-12),
-                    math.radians(self.fc.step_max_deg) / max(moved_rad, 1e-12))
+            a = min(1.0, self.fc.step_max_m / max(moved_m, 1e-12), step_max_rad / max(moved_rad, 1e-12))
             if a < 1.0:
                 self.count("factor_steps_shortened")
                 T_new = se3.exp(a * se3.log(T_new @ se3.inverse(T_base))) @ T_base

@@ -285,6 +285,28 @@ def test_a_long_step_is_shortened_to_the_trust_region():
     assert node.counters["factor_steps_shortened"] == 1
 
 
+def test_a_step_from_a_pose_another_source_replaced_is_not_taken():
+    """An epoch's step starts from the pose the node held at the epoch's start. When another source moved the pose
+    farther than one step could in the meantime (the pose graph replacing a wrong resection, 6 m away on cube50
+    seed 4), the step would put the old pose back: it is dropped and counted, and the pose stays."""
+    node = _node(2)
+    ps = node.pose.state
+    ps.reference, ps.T_world_cam = 0, np.eye(4)
+    T_base = np.eye(4)
+    node.factors.state.pending = PendingStep(9, se3.exp(np.r_[0.1, 0.0, 0.0, 0.0, 0.0, 0.0]) @ T_base, T_base,
+                                             np.eye(6))
+    replaced = se3.make(np.eye(3), np.array([6.0, 0.0, 0.0]))
+    ps.T_world_cam = replaced.copy()
+    node.handle(MessageReceived(2.0, 1, wire.encode(wire.GaugeMsg(1, 0, 9, np.zeros(6)))))
+    assert np.array_equal(ps.T_world_cam, replaced) and ps.source != FACTORS
+    assert node.counters["factor_steps_stale"] == 1
+    ps.T_world_cam = np.eye(4)
+    node.factors.state.pending = PendingStep(10, se3.exp(np.r_[0.1, 0.0, 0.0, 0.0, 0.0, 0.0]) @ T_base, T_base,
+                                             np.eye(6))
+    node.handle(MessageReceived(3.0, 1, wire.encode(wire.GaugeMsg(1, 0, 10, np.zeros(6)))))
+    assert np.allclose(se3.inverse(ps.T_world_cam)[:3, 3], [0.1, 0.0, 0.0]) and ps.source == FACTORS
+
+
 def _chebyshev_network(m: int, lam: tuple[float, float]):
     """Nodes 0 (the reference) to 3, each with one factor over three of the poses, linearised at the poses they
     broadcast; one Chebyshev epoch of m iterations (1 s each) driven by ticks, every unicast (and what it sets
