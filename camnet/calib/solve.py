@@ -21,7 +21,6 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from camnet.calib.bundle import BAResult, BAState, WandBundleAdjuster, WandObservations
@@ -37,7 +36,7 @@ from camnet.calib.formats import (
 )
 from camnet.calib.twoview import OUTLIER_CHI2_2DOF, PairFailure, estimate_pair
 from camnet.errors import CalibrationError, InputError
-from camnet.geometry import se3, so3
+from camnet.geometry import resection, se3
 from camnet.geometry.camera import PinholeCamera
 from camnet.geometry.triangulation import triangulate_dlt
 
@@ -170,14 +169,15 @@ def solve(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_length_m
     uncalibrated: dict[str, str] = {}
     notes: list[str] = []
     with _Progress(opts.progress) as prog:
-        T_world_cam, ref, pair_failures = _initial_network(ids, cams, uv, xy, both, shared, wand_length_m,
-                                                           opts, prog, uncalibrated)
+        T_world_cam, ref, root, pair_failures = _initial_network(ids, cams, uv, xy, both, shared, wand_length_m,
+                                                                 opts, prog, uncalibrated)
         _resect_remaining(ids, cams, uv, xy, T_world_cam, uncalibrated, notes)
         if len(T_world_cam) < 2:
             reasons = "; ".join(f"{cid}: {r}" for cid, r in uncalibrated.items())
             raise CalibrationError(f"no two cameras could be linked ({reasons})")
+        ref = _frame_camera(ids, ref, T_world_cam, uncalibrated, notes, opts)
         result, inlier, frames_used, cam_list, frame_list = _bundle(
-            ids, cams, uv, xy, T_world_cam, ref, wand_length_m, opts, prog)
+            ids, cams, uv, xy, T_world_cam, root, ref, wand_length_m, opts, prog)
     # --- outputs ---------------------------------------------------------------------------------
     per_camera: dict[str, CameraReport] = {cid: CameraReport() for cid in ids}
     for c in range(C):
@@ -242,7 +242,8 @@ def _spread(frames: np.ndarray, k: int) -> np.ndarray:
 
 
 def _initial_network(ids, cams, uv, xy, both, shared, wand_length_m, opts, prog, uncalibrated):
-    """Prim's maximum spanning tree by shared frames from the reference, estimating each edge when used."""
+    """Prim's maximum spanning tree by shared frames from the best-linked camera, estimating each edge when
+    used. Returns the poses in its frame, the reference, that root and the pairs that failed."""
     C = len(ids)
     adj = shared >= opts.min_shared_frames
     # groups of linkable cameras
@@ -268,8 +269,13 @@ def _initial_network(ids, cams, uv, xy, both, shared, wand_length_m, opts, prog,
         best = max(sizes.values())
         # lowest ID among the largest groups (ids are sorted, so the first member)
         ref = min(c for c in range(C) if sizes[comp[c]] == best)
+    # the tree grows from the camera best linked in the reference's group, and the adjustment holds it fixed: a
+    # reference that shares few frames (cube50-waypoints seed 1: camera 0 in 84 sightings) would enter from one
+    # weak pair, and a wrong pose held fixed leaves the whole network consistent but in a wrong frame
+    group = np.flatnonzero(comp == comp[ref])
+    root = int(group[np.argmax((shared[group][:, group] * adj[group][:, group]).sum(axis=1))])
     rng = np.random.default_rng(opts.seed)
-    T_world_cam = {ref: np.eye(4)}
+    T_world_cam = {root: np.eye(4)}
     failures: dict[str, str] = {}
     heap: list[tuple[int, int, int]] = []
 
@@ -278,8 +284,8 @@ def _initial_network(ids, cams, uv, xy, both, shared, wand_length_m, opts, prog,
             if b not in T_world_cam:
                 heapq.heappush(heap, (-int(shared[a, b]), a, int(b)))
 
-    push(ref)
-    prog.stage("pairwise poses (spanning tree)", int(np.sum(comp == comp[ref])) - 1)
+    push(root)
+    prog.stage("pairwise poses (spanning tree)", len(group) - 1)
     tried: set[tuple[int, int]] = set()
     while heap:
         _, a, b = heapq.heappop(heap)
@@ -312,7 +318,7 @@ def _initial_network(ids, cams, uv, xy, both, shared, wand_length_m, opts, prog,
             reasons = [r for k, r in failures.items() if ids[c] in k.split("-")]
             uncalibrated[ids[c]] = "every pairwise pose with a linked camera failed" + (
                 f" ({reasons[0]})" if reasons else "")
-    return T_world_cam, ref, failures
+    return T_world_cam, ref, root, failures
 
 
 def _resect_remaining(ids, cams, uv, xy, T_world_cam, uncalibrated, notes, min_points: int = 6) -> None:
@@ -334,22 +340,29 @@ def _resect_remaining(ids, cams, uv, xy, T_world_cam, uncalibrated, notes, min_p
             continue
         obj = X[f_idx, led].astype(np.float64)
         img = xy[c, f_idx, led].astype(np.float64)
-        thr = 2.0 / cams[c].fx
-        ok, rvec_cam_world, t_cam_world, inl = cv2.solvePnPRansac(
-            obj, img, np.eye(3), None, reprojectionError=thr, iterationsCount=500, confidence=0.999,
-            flags=cv2.SOLVEPNP_EPNP)
-        n_inl = 0 if inl is None else len(inl)
-        if not ok or n_inl < min_points:
+        found = resection.resect(obj, img, 2.0 / cams[c].fx, min_points, iterations=500)
+        if found is None:
             uncalibrated[ids[c]] += f"; resection from {len(f_idx)} triangulated LED sightings failed"
             continue
-        inl = inl.ravel()
-        ok, rvec_cam_world, t_cam_world = cv2.solvePnP(obj[inl], img[inl], np.eye(3), None, rvec_cam_world,
-                                                       t_cam_world, useExtrinsicGuess=True,
-                                                       flags=cv2.SOLVEPNP_ITERATIVE)
-        T = se3.make(so3.exp(rvec_cam_world.ravel()), t_cam_world.ravel())
+        T, inl = found
+        n_inl = int(inl.sum())
         T_world_cam[c] = se3.inverse(T)
         notes.append(f"camera {ids[c]} placed by resection from {n_inl} of {len(f_idx)} triangulated LED "
                      f"sightings ({uncalibrated.pop(ids[c])})")
+
+
+def _frame_camera(ids, ref: int, T_world_cam: dict, uncalibrated: dict, notes: list[str], opts) -> int:
+    """The camera whose frame the result is in: the reference, or (it is not placed and none was asked for)
+    the lowest placed ID."""
+    if ref in T_world_cam:
+        return ref
+    why = uncalibrated.get(ids[ref], "not placed")
+    if opts.reference is not None:
+        raise CalibrationError(f"reference camera {ids[ref]} could not be calibrated ({why}); choose another "
+                               f"with --reference")
+    new = min(T_world_cam)
+    notes.append(f"camera {ids[ref]} could not be calibrated ({why}): the result is in camera {ids[new]}'s frame")
+    return new
 
 
 def _triangulate_frames(cam_list, T_cam_world, xy, frame_list):
@@ -367,7 +380,10 @@ def _triangulate_frames(cam_list, T_cam_world, xy, frame_list):
     return X
 
 
-def _bundle(ids, cams, uv, xy, T_world_cam, ref, wand_length_m, opts, prog):
+def _bundle(ids, cams, uv, xy, T_world_cam, gauge, ref, wand_length_m, opts, prog):
+    """The adjustment with camera `gauge` held fixed, rounds of outlier rejection, then the solution moved into
+    camera `ref`'s frame and its covariance computed there (the optimum does not depend on the fixed camera; the
+    covariance is of each pose relative to the reference)."""
     cam_list = sorted(T_world_cam)  # camera indices taking part
     li_of = {c: i for i, c in enumerate(cam_list)}
     T_cam_world = np.stack([se3.inverse(T_world_cam[c]) for c in cam_list])
@@ -385,7 +401,7 @@ def _bundle(ids, cams, uv, xy, T_world_cam, ref, wand_length_m, opts, prog):
     cl, fl, led = np.nonzero(seen[:, frame_list])
     obs_all = WandObservations(cl, fl, led, sub_uv[:, frame_list][cl, fl, led])
     cams_l = [cams[c] for c in cam_list]
-    fixed = {li_of[ref]}
+    fixed = {li_of[gauge]}
     keep = np.ones(len(obs_all), dtype=bool)
     state = BAState(T_cam_world, m, u)
     result = None
@@ -423,6 +439,15 @@ def _bundle(ids, cams, uv, xy, T_world_cam, ref, wand_length_m, opts, prog):
         # move the solution measurably and would otherwise cost another full adjustment
         if changed <= max(2, int(2e-4 * len(keep))):
             break
+    if fixed != {li_of[ref]}:
+        state = _in_frame_of(state, li_of[ref])
+        fixed = {li_of[ref]}
+        adj = WandBundleAdjuster(cams_l, o, int(good_frames.sum()), wand_length_m, fixed)
+        result = adj.solve(BAState(state.T_cam_world, state.m[good_frames], state.u[good_frames]),
+                           sigma_px=opts.sigma_px, compute_covariance=False)  # at the optimum: to evaluate it
+        state.T_cam_world = result.state.T_cam_world
+        state.m[good_frames] = result.state.m
+        state.u[good_frames] = result.state.u
     # final covariance (and residuals for every sighting) on the last inlier set
     adj.covariance(result, sigma_px=opts.sigma_px)
     full = WandBundleAdjuster(cams_l, obs_all, len(frame_list), wand_length_m, fixed)
@@ -432,6 +457,14 @@ def _bundle(ids, cams, uv, xy, T_world_cam, ref, wand_length_m, opts, prog):
     # the covariance's camera order is cam_list; expose the solved state on the result
     result.state = BAState(state.T_cam_world, state.m, state.u)
     return result, inlier, int(good_frames.sum()), cam_list, frame_list
+
+
+def _in_frame_of(state: BAState, li: int) -> BAState:
+    """The same solution with camera li's frame as the world."""
+    T_li_world = state.T_cam_world[li].copy()
+    T_world_li = se3.inverse(T_li_world)
+    R = T_li_world[:3, :3]
+    return BAState(state.T_cam_world @ T_world_li, state.m @ R.T + T_li_world[:3, 3], state.u @ R.T)
 
 
 def _wand_score(cams, cam_list, state, obs_all, keep, frame_list, wand_length_m) -> float:

@@ -27,7 +27,7 @@ from scipy import sparse
 
 from camnet.calib.bundle import tangent_basis
 from camnet.errors import CalibrationError
-from camnet.geometry import se3, so3
+from camnet.geometry import resection, se3, so3
 from camnet.geometry.camera import CameraRows, PinholeCamera
 from camnet.node import fusion
 from camnet.node.correspondences import crowded_victim, wand_px
@@ -436,22 +436,14 @@ def resect_own_pose(
 ) -> np.ndarray:
     """An initial own pose T_world_cam for a node with no usable pair edge (PnP on the LEDs triangulated by the
     neighbours that already have poses; frames seen by two or more of them). Raises LocalBAFailure."""
-    import cv2
-
     Xs, xs = _neighbour_points(cam_own, own_uv, nbr_uv, nbr_cams, nbr_T_world)
     if len(Xs) < min_points:
         raise LocalBAFailure(f"{len(Xs)} LEDs triangulated by the neighbours, need {min_points}")
-    X = np.asarray(Xs, dtype=np.float64)
-    x = np.asarray(xs, dtype=np.float64)
     f = 0.5 * (cam_own.fx + cam_own.fy)
-    ok, rvec, tvec, inliers = cv2.solvePnPRansac(
-        X, x, np.eye(3), None, reprojectionError=reproj_px / f, iterationsCount=200, confidence=0.999,
-        flags=cv2.SOLVEPNP_EPNP,
-    )
-    if not ok or inliers is None or len(inliers) < min_points:
+    found = resection.resect(np.asarray(Xs), np.asarray(xs), reproj_px / f, min_points)
+    if found is None:
         raise LocalBAFailure("PnP found no consistent pose")
-    R_cw, _ = cv2.Rodrigues(rvec)
-    T_cw = se3.make(R_cw, tvec.ravel())
+    T_cw = found[0]
     return se3.inverse(T_cw)
 
 

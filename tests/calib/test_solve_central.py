@@ -136,3 +136,21 @@ def test_nothing_linkable_is_a_clear_error():
     one = obs.subset(obs.camera_id == "0")
     with pytest.raises(CalibrationError, match="no two cameras"):
         solve(one, sc.intrinsics, sc.wand_length_m)
+
+
+@pytest.mark.slow
+def test_a_reference_seen_in_few_frames_does_not_hold_the_network_in_a_wrong_frame():
+    """cube50-waypoints seed 1: camera 0 (the reference) sees the wand in 50 frames of 6000. Held fixed at a pose
+    from one weak pair, it left the network consistent but turned 86° and rejected its own sightings; the
+    adjustment holds the best-linked camera instead and gives the result in camera 0's frame. Tolerances: the
+    shape (fitted) within 2× the full cube50 solve's 6 mm / 0.03°; camera 0's sightings used; the errors in its
+    frame, dominated by camera 0's own pose, consistent with the reported covariances (NEES ratio 0.3-3)."""
+    sc = build_scenario("cube50-waypoints", seed=1)
+    obs, _ = sc.observations()
+    res = solve(obs, sc.intrinsics, sc.wand_length_m, SolveOptions())
+    s = score(_truth(sc), res.calibration)
+    assert res.calibration.reference_camera == "0" and len(res.calibration.cameras) == 50
+    assert s["fitted_translation_rmse_m"] < 0.012 and s["fitted_rotation_rmse_deg"] < 0.06
+    cam0 = res.per_camera["0"]
+    assert cam0.outliers_rejected < 0.1 * cam0.observations_used
+    assert 0.3 < s["nees_ratio"] < 3.0
