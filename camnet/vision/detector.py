@@ -225,73 +225,12 @@ class WandDetector:
                 bx, by, bw, bh = cv2.boundingRect(c)
                 boxes.append((bx + x0, by + y0, bw, bh))
                 owners.append((g, x0, y0))
-        blobs = [self._analyse(image, box, boxes, j, *owners[j]) for j, box in enumerate(boxes)]
+        colours = (cfg.led1, cfg.led2)
+        blobs = [analyse_blob(image, box, boxes, j, cfg, colours, *owners[j]) for j, box in enumerate(boxes)]
         # while warming up, "still at last frame's place" is all the evidence there is
         warming = cfg.warmup and self._frames < cfg.static_frames
         static = self._update_static(blobs, windows, 2 if warming else cfg.static_frames)
         return self._pair(blobs, mode, static)
-
-    def _analyse(self, image: np.ndarray, box, boxes, j: int, g=None, ox: int = 0, oy: int = 0) -> Blob:
-        cfg = self.config
-        bx, by, bw, bh = box
-        if bw * bh > 4 * cfg.max_area_px:  # far too large to be an LED: skip the analysis
-            return Blob(np.array([bx + bw / 2, by + bh / 2]), bw * bh, 255, 0, 0, 0.0, 0.0, 1.0, reject="size")
-        if g is not None:  # cheap early out: grey of the 3-channel mask is 255 where all channels clip (white)
-            gb = g[by - oy:by - oy + bh, bx - ox:bx - ox + bw]
-            n_white = cv2.countNonZero(cv2.inRange(gb, 255, 255))
-            if n_white > cfg.max_white_fraction * cv2.countNonZero(gb) and n_white >= 4:
-                return Blob(np.array([bx + bw / 2, by + bh / 2]), bw * bh, 255, n_white, n_white, 0.0, 0.0, 1.0,
-                            reject="saturation")
-        h, w = image.shape[:2]
-        pad = 3  # the half-maximum region reaches ~1 px beyond the bright-threshold box
-        x0, y0 = max(bx - pad, 0), max(by - pad, 0)
-        x1, y1 = min(bx + bw + pad, w), min(by + bh + pad, h)
-        hsv = cv2.cvtColor(image[y0:y1, x0:x1], cv2.COLOR_BGR2HSV)
-        V = cv2.extractChannel(hsv, 2)
-        for k, (ox, oy, ow, oh) in enumerate(boxes if len(boxes) > 1 else ()):  # keep neighbours' light out
-            if k != j and ox < x1 and ox + ow > x0 and oy < y1 and oy + oh > y0:
-                V[max(oy - y0, 0):max(oy + oh - y0, 0), max(ox - x0, 0):max(ox + ow - x0, 0)] = 0
-        vmin, vmax, _, _ = cv2.minMaxLoc(V)
-        half = int(vmin + cfg.half_max_fraction * (vmax - vmin))
-        W = cv2.subtract(V, half)
-        m = cv2.moments(W)
-        if m["m00"] <= 0:
-            return Blob(np.array([bx + bw / 2, by + bh / 2]), 0, int(vmax), 0, 0, 0.0, 0.0, 1.0, reject="size")
-        u = m["m10"] / m["m00"] + x0
-        v = m["m01"] / m["m00"] + y0
-        mu20, mu02, mu11 = m["mu20"] / m["m00"], m["mu02"] / m["m00"], m["mu11"] / m["m00"]
-        tr, det = mu20 + mu02, mu20 * mu02 - mu11 * mu11
-        disc = math.sqrt(max(tr * tr / 4 - det, 0.0))
-        elong = math.sqrt((tr / 2 + disc) / max(tr / 2 - disc, 1e-6))
-        area = cv2.countNonZero(W)
-        # the blob's colour is the light it adds to its surroundings (mean inside minus mean around), so a
-        # green LED in front of a red poster is still green; a white-clipped core carries no colour
-        patch = image[y0:y1, x0:x1]
-        inside = cv2.mean(patch, mask=W)
-        around = cv2.mean(patch, mask=cv2.compare(W, 0, cv2.CMP_EQ)) if area < W.size else (0.0, 0.0, 0.0)
-        eb, eg, er = (max(inside[c] - around[c], 0.0) for c in range(3))
-        hue_deg, excess_sat, _ = _hsv_deg(er, eg, eb)
-        d1 = abs(hue_deg - cfg.led1.hue_deg) % 360.0
-        d1 = min(d1, 360.0 - d1)
-        d2 = abs(hue_deg - cfg.led2.hue_deg) % 360.0
-        d2 = min(d2, 360.0 - d2)
-        blob = Blob(np.array([u, v]), area, int(vmax), 0, 0, hue_deg, excess_sat, elong)
-        if area < cfg.min_area_px or area > cfg.max_area_px:
-            blob.reject = "size"
-        elif elong > cfg.max_elongation:
-            blob.reject = "shape"
-        elif excess_sat < cfg.min_excess_saturation:
-            blob.reject = "saturation"
-        elif min(d1, d2) > cfg.hue_tolerance_deg:
-            blob.reject = "colour"
-        else:
-            blob.white_px = cv2.countNonZero(cv2.inRange(hsv, (0, 0, 250), (179, 60, 255)))
-            if blob.white_px > cfg.max_white_fraction * area:
-                blob.reject = "saturation"
-            else:
-                blob.led = 1 if d1 <= d2 else 2
-                blob.saturated_px = cv2.countNonZero(cv2.inRange(V, 250, 255))
-        return blob
 
     def _pair(self, blobs: list[Blob], mode: str, static: set[int]) -> Detection:
         cfg = self.config
@@ -344,6 +283,70 @@ class WandDetector:
         if not c1 and not c2:
             return Detection(None, None, "none", mode, blobs)
         return Detection(None, None, "ambiguous", mode, blobs)
+
+
+def analyse_blob(image: np.ndarray, box, boxes, j: int, cfg, colours, g=None, ox: int = 0, oy: int = 0) -> Blob:
+    """Candidate `box` (x, y, w, h; j-th of `boxes`, whose light is kept out of it) of a BGR image: its sub-pixel
+    centroid, size, shape and the colour of the light it adds, classified as the nearest of `colours` (Blob.led =
+    its index + 1) or rejected. `cfg` carries the thresholds (DetectorConfig's names); `g` is the grey of the
+    3-channel threshold mask the box was found in (origin ox, oy), for the white-core early out."""
+    bx, by, bw, bh = box
+    if bw * bh > 4 * cfg.max_area_px:  # far too large to be an LED: skip the analysis
+        return Blob(np.array([bx + bw / 2, by + bh / 2]), bw * bh, 255, 0, 0, 0.0, 0.0, 1.0, reject="size")
+    if g is not None:  # cheap early out: grey of the 3-channel mask is 255 where all channels clip (white)
+        gb = g[by - oy:by - oy + bh, bx - ox:bx - ox + bw]
+        n_white = cv2.countNonZero(cv2.inRange(gb, 255, 255))
+        if n_white > cfg.max_white_fraction * cv2.countNonZero(gb) and n_white >= 4:
+            return Blob(np.array([bx + bw / 2, by + bh / 2]), bw * bh, 255, n_white, n_white, 0.0, 0.0, 1.0,
+                        reject="saturation")
+    h, w = image.shape[:2]
+    pad = 3  # the half-maximum region reaches ~1 px beyond the bright-threshold box
+    x0, y0 = max(bx - pad, 0), max(by - pad, 0)
+    x1, y1 = min(bx + bw + pad, w), min(by + bh + pad, h)
+    hsv = cv2.cvtColor(image[y0:y1, x0:x1], cv2.COLOR_BGR2HSV)
+    V = cv2.extractChannel(hsv, 2)
+    for k, (qx, qy, qw, qh) in enumerate(boxes if len(boxes) > 1 else ()):  # keep neighbours' light out
+        if k != j and qx < x1 and qx + qw > x0 and qy < y1 and qy + qh > y0:
+            V[max(qy - y0, 0):max(qy + qh - y0, 0), max(qx - x0, 0):max(qx + qw - x0, 0)] = 0
+    vmin, vmax, _, _ = cv2.minMaxLoc(V)
+    half = int(vmin + cfg.half_max_fraction * (vmax - vmin))
+    W = cv2.subtract(V, half)
+    m = cv2.moments(W)
+    if m["m00"] <= 0:
+        return Blob(np.array([bx + bw / 2, by + bh / 2]), 0, int(vmax), 0, 0, 0.0, 0.0, 1.0, reject="size")
+    u = m["m10"] / m["m00"] + x0
+    v = m["m01"] / m["m00"] + y0
+    mu20, mu02, mu11 = m["mu20"] / m["m00"], m["mu02"] / m["m00"], m["mu11"] / m["m00"]
+    tr, det = mu20 + mu02, mu20 * mu02 - mu11 * mu11
+    disc = math.sqrt(max(tr * tr / 4 - det, 0.0))
+    elong = math.sqrt((tr / 2 + disc) / max(tr / 2 - disc, 1e-6))
+    area = cv2.countNonZero(W)
+    # the blob's colour is the light it adds to its surroundings (mean inside minus mean around), so a
+    # green LED in front of a red poster is still green; a white-clipped core carries no colour
+    patch = image[y0:y1, x0:x1]
+    inside = cv2.mean(patch, mask=W)
+    around = cv2.mean(patch, mask=cv2.compare(W, 0, cv2.CMP_EQ)) if area < W.size else (0.0, 0.0, 0.0)
+    eb, eg, er = (max(inside[c] - around[c], 0.0) for c in range(3))
+    hue_deg, excess_sat, _ = _hsv_deg(er, eg, eb)
+    dists = [hue_distance_deg(hue_deg, c.hue_deg) for c in colours]
+    nearest = int(np.argmin(dists))
+    blob = Blob(np.array([u, v]), area, int(vmax), 0, 0, hue_deg, excess_sat, elong)
+    if area < cfg.min_area_px or area > cfg.max_area_px:
+        blob.reject = "size"
+    elif elong > cfg.max_elongation:
+        blob.reject = "shape"
+    elif excess_sat < cfg.min_excess_saturation:
+        blob.reject = "saturation"
+    elif dists[nearest] > cfg.hue_tolerance_deg:
+        blob.reject = "colour"
+    else:
+        blob.white_px = cv2.countNonZero(cv2.inRange(hsv, (0, 0, 250), (179, 60, 255)))
+        if blob.white_px > cfg.max_white_fraction * area:
+            blob.reject = "saturation"
+        else:
+            blob.led = nearest + 1
+            blob.saturated_px = cv2.countNonZero(cv2.inRange(V, 250, 255))
+    return blob
 
 
 def _hsv_deg(r: float, g: float, b: float) -> tuple[float, float, float]:

@@ -80,3 +80,34 @@ def wandering_walk(rng: np.random.Generator, steps: int, dt_s: float, speed_m_s:
         p = np.clip(p + v * dt_s, *floor_m)
         out[k] = np.r_[p, v]
     return out
+
+
+WALKS = {"waypoint": waypoint_walk, "wandering": wandering_walk}
+
+
+class Walkers:
+    """`count` targets walking over the floor for `duration_s`, each its own walk of kind `walk` (WALKS), seeded;
+    states sampled every `dt_s` and interpolated linearly between samples (`at`)."""
+
+    def __init__(self, count: int, duration_s: float, seed: int = 0, walk: str = "waypoint",
+                 speed_m_s: float = 1.0, dt_s: float = 0.1) -> None:
+        if walk not in WALKS:
+            raise ValueError(f"walk must be one of {', '.join(WALKS)}, found {walk!r}")
+        if count < 0 or duration_s < 0 or dt_s <= 0:
+            raise ValueError("count and duration_s must be ≥ 0 and dt_s > 0")
+        self.dt_s = dt_s
+        steps = int(np.ceil(duration_s / dt_s)) + 2
+        rng = np.random.default_rng([seed, 31])
+        self.states = (np.stack([WALKS[walk](rng, steps, dt_s, speed_m_s) for _ in range(count)], axis=1)
+                       if count else np.zeros((steps, 0, 4)))  # (steps, count, 4): x, y, vx, vy
+
+    @property
+    def count(self) -> int:
+        return self.states.shape[1]
+
+    def at(self, t_s: float) -> np.ndarray:
+        """The targets' states (count, 4) at time t_s (held at the ends)."""
+        k = float(np.clip(t_s / self.dt_s, 0.0, len(self.states) - 1.0))
+        i = min(int(k), len(self.states) - 2)
+        a = k - i
+        return (1.0 - a) * self.states[i] + a * self.states[i + 1]

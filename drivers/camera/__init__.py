@@ -39,6 +39,10 @@ def open_camera(url: str) -> CameraSource:
         from camnet.drivers.camera.mock import MockWandCamera
 
         return MockWandCamera(s, url)
+    if isinstance(s, u.MockTargetsSettings):
+        from camnet.drivers.camera.mock_targets import MockTargetCamera
+
+        return MockTargetCamera(s, url)
     from camnet.drivers.camera.mock import MockBoardCamera
 
     return MockBoardCamera(s, url)

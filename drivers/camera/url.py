@@ -8,6 +8,8 @@ Grammar (every option is optional; an unknown scheme or option is an InputError 
     mock://wand?scenario=&camera=&seed=&fps=&t0=&frames=&width=&height=&exposure=&noise=&clutter=
                &lights=&same_colour_lights=&occlusion=&led1=&led2=&led_radius_m=&bloom=&psf=&realtime=
     mock://board?pattern=&cols=&rows=&square_m=&width=&height=&fx=&k1=&k2=&views=&seed=&noise=
+    mock://targets?room=&camera=&seed=&targets=&walk=&speed=&duration_s=&fps=&t0=&frames=&width=&height=
+                  &profile=&noise=&marker_radius_m=&marker_height_m=&realtime=
 """
 
 from __future__ import annotations
@@ -173,7 +175,50 @@ class MockBoardSettings:
             raise ValueError("square_m, fx and views must be > 0 and noise ≥ 0")
 
 
-Settings = V4l2Settings | DepthaiSettings | FileSettings | MockWandSettings | MockBoardSettings
+@dataclass(frozen=True)
+class MockTargetsSettings:
+    """`mock://targets?room=ucr3&camera=0&targets=5`: a PTZ camera of a room watching people walk, each with a
+    glowing marker of its own colour; the view follows the head (`MockTargetCamera.follow`)."""
+
+    room: str = "ucr3"  # the paper's three cameras over a 12 m × 12 m floor (camnet.world.rooms)
+    camera: int = 0  # which of the room's cameras
+    seed: int = 0
+    targets: int = 5
+    walk: str = "waypoint"  # waypoint | wandering (camnet.world.rooms.WALKS)
+    speed: float = 1.0  # walking speed, m/s
+    duration_s: float = 600.0  # the walks' length; the stream ends there
+    fps: float = 2.0
+    t0: float = 0.0  # room time of frame 0, seconds
+    frames: int | None = None  # end the stream after this many frames
+    width: int = 640
+    height: int = 480
+    profile: str = "evi-d70"  # the head's PTZ profile: its zoom gives the focal length (configs/ptz)
+    noise: float = 2.0  # sensor noise, standard deviation in grey levels
+    marker_radius_m: float = 0.08
+    marker_height_m: float = 1.8  # a cap light
+    realtime: bool = False  # pace frames at fps on the wall clock
+
+    def validate(self) -> None:
+        if self.room != "ucr3":
+            raise ValueError(f"room must be ucr3 (the only room so far), found {self.room!r}")
+        if not 0 <= self.camera < 3:
+            raise ValueError(f"camera must be 0, 1 or 2 in room ucr3, found {self.camera}")
+        if self.walk not in ("waypoint", "wandering"):
+            raise ValueError(f"walk must be waypoint or wandering, found {self.walk!r}")
+        if self.targets < 0 or self.targets > 64:
+            raise ValueError(f"targets must be in 0..64, found {self.targets}")
+        for name in ("speed", "duration_s", "fps", "marker_radius_m"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be > 0, found {getattr(self, name)}")
+        if self.width < 16 or self.height < 16:
+            raise ValueError(f"width and height must be ≥ 16, found {self.width}x{self.height}")
+        if self.noise < 0 or self.marker_height_m < 0:
+            raise ValueError("noise and marker_height_m must be ≥ 0")
+        if self.frames is not None and self.frames < 0:
+            raise ValueError(f"frames must be ≥ 0, found {self.frames}")
+
+
+Settings = V4l2Settings | DepthaiSettings | FileSettings | MockWandSettings | MockBoardSettings | MockTargetsSettings
 
 
 def _convert(text: str, typ: typing.Any, name: str) -> typing.Any:
@@ -245,7 +290,10 @@ def parse_camera_url(url: str) -> Settings:
             return _build(MockWandSettings, url, {}, parts.query)
         if kind == "board":
             return _build(MockBoardSettings, url, {}, parts.query)
-        raise InputError(f"unknown mock source {kind!r}; expected mock://wand or mock://board\n{GRAMMAR}",
+        if kind == "targets":
+            return _build(MockTargetsSettings, url, {}, parts.query)
+        raise InputError(f"unknown mock source {kind!r}; expected mock://wand, mock://board or mock://targets\n"
+                         f"{GRAMMAR}",
                          where=url)
     raise InputError(f"unknown camera scheme {parts.scheme!r}; expected v4l2, depthai, file or mock\n{GRAMMAR}",
                      where=url)

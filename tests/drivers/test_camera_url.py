@@ -48,6 +48,9 @@ def test_depthai_file_mock():
     ("mock://wand?occlusion=1.5", "occlusion must be in [0, 1)"),
     ("mock://wand?width=640", "give both width and height"),
     ("mock://teapot", "unknown mock source 'teapot'"),
+    ("mock://targets?camera=3", "camera must be 0, 1 or 2"),
+    ("mock://targets?walk=run", "walk must be waypoint or wandering"),
+    ("mock://targets?fps=0", "fps must be > 0"),
     ("/dev/video0", "expected a camera URL"),
 ])
 def test_bad_urls_name_the_problem_and_restate_the_grammar(url, fragment):

@@ -1,0 +1,223 @@
+"""`mock://targets`: a PTZ camera of a room watching people walk, rendered through its head's current pan, tilt and
+zoom. Deterministic by seed and time.
+
+* The room is `camnet.world.rooms`' (ucr3: three heads 5 m up around a 12 m × 12 m floor); the people are its
+  `Walkers`, each carrying a glowing marker (a diffused LED, `marker_radius_m`, at `marker_height_m`) of its own
+  colour, six colours 60° apart, repeating beyond six people.
+* The view follows a head: `follow(reading)` takes a function that returns the head's `HeadReading` (pan and tilt
+  in degrees, +pan right, +tilt up, and zoom in the profile's raw units), called once per frame at its capture.
+  `emulator_head` reads a VISCA emulator's state, `driver_head` a real head's position and zoom inquiries, so the
+  loop detector → tracker → controller → VISCA → head → camera closes with the head's real motion time. Without a
+  head the view rests on the floor's middle at the widest zoom.
+* The image: a ray-cast floor (1 m checker squares, darker beyond the tracked area), walls above the horizon, the
+  markers as discs through a Gaussian PSF with a bloom halo (the wand mock's `splat`), Gaussian sensor noise.
+  `Frame.truth` is a `TargetTruth`; `Frame.meta["head"]` the reading the frame was rendered at.
+
+Not rendered: people's bodies (for the HOG detector), motion blur of a moving head, occlusion between people.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from camnet.drivers.camera.base import CameraSource, Frame
+from camnet.drivers.camera.mock import splat
+from camnet.drivers.camera.url import MockTargetsSettings
+
+from camnet.geometry.camera import PinholeCamera
+
+_NOISE_PAD = 64
+
+
+class HeadReading(NamedTuple):
+    pan_deg: float  # +pan turns the view right
+    tilt_deg: float  # +tilt turns the view up
+    zoom_units: float  # the profile's raw zoom position
+
+
+def emulator_head(emulator) -> Callable[[], HeadReading]:
+    """The head of a `ViscaEmulator` (or the state dict of a `ViscaCameraModel` via its `state()`)."""
+
+    def read() -> HeadReading:
+        st = emulator.state()
+        return HeadReading(float(st["pan_deg"]), float(st["tilt_deg"]), float(st["zoom_units"]))
+
+    return read
+
+
+def driver_head(ptz) -> Callable[[], HeadReading]:
+    """A head read through its driver (`ViscaPtz`): a position and a zoom inquiry per frame."""
+
+    def read() -> HeadReading:
+        p = ptz.position()
+        return HeadReading(float(p.pan_deg), float(p.tilt_deg), float(ptz.zoom_units()))
+
+    return read
+
+
+@dataclass(frozen=True)
+class TargetTruth:
+    """Ground truth of one frame. Index i is walker i (`MockTargetCamera.walkers`)."""
+
+    p_world: np.ndarray  # (N, 3) the markers' centres, world (m)
+    uv: np.ndarray  # (N, 2) their projections (pixels), NaN where not visible
+    visible: np.ndarray  # (N,) bool: in front of the camera and inside the image
+    colour: np.ndarray  # (N,) index into camnet.vision.markers.MARKER_COLOURS
+    radius_px: np.ndarray  # (N,) rendered marker radius
+    head: HeadReading
+    focal_px: float
+    T_world_cam: np.ndarray
+
+
+class MockTargetCamera(CameraSource):
+    def __init__(self, settings: MockTargetsSettings, url: str = "") -> None:
+        from camnet.drivers.ptz.profiles import load_profile
+
+        from camnet.tracking.ptz_model import PtzCameraModel
+        from camnet.vision.colours import parse_colour
+        from camnet.vision.markers import MARKER_COLOURS
+        from camnet.world.rooms import UCR3_CAMERAS_M, UCR3_FLOOR_M, T_world_base, Walkers
+
+        super().__init__()
+        self.settings = s = settings
+        self.url = url
+        self.camera_id = str(s.camera)
+        self.profile = load_profile(s.profile)
+        position = np.array(UCR3_CAMERAS_M[s.camera])
+        middle = np.full(2, 0.5 * sum(UCR3_FLOOR_M))
+        zoom = self.profile.zoom
+        self.model = PtzCameraModel(T_world_base(position, middle - position[:2]), s.width, s.height,
+                                    lambda z: zoom.focal_px(z, s.width))
+        self.floor_m = UCR3_FLOOR_M
+        self.walkers = Walkers(s.targets, s.duration_s, s.seed, s.walk, s.speed)
+        self.colours = [parse_colour(MARKER_COLOURS[i % len(MARKER_COLOURS)]) for i in range(s.targets)]
+        self.fps = float(s.fps)
+        span = s.duration_s - s.t0
+        self.frame_count = s.frames if s.frames is not None else max(int(math.ceil(span * self.fps - 1e-9)), 0)
+        pan, tilt = self.model.look_at(np.r_[middle, 0.0])
+        self._rest = HeadReading(math.degrees(pan), math.degrees(tilt), float(zoom.min_units))
+        self._head: Callable[[], HeadReading] | None = None
+        self._bg_key: HeadReading | None = None
+        self._bg: np.ndarray | None = None
+        self._noise: np.ndarray | None = None
+        self._next = 0
+        self._wall_start: float | None = None
+
+    # -- the head ---------------------------------------------------------------------------------
+    def follow(self, reading: Callable[[], HeadReading] | None) -> None:
+        """Render through the head `reading()` reports at each frame (None: rest on the floor's middle)."""
+        self._head = reading
+
+    def head(self) -> HeadReading:
+        return self._head() if self._head is not None else self._rest
+
+    def camera(self, head: HeadReading) -> PinholeCamera:
+        return self.model.camera(head.zoom_units)
+
+    def T_world_cam(self, head: HeadReading) -> np.ndarray:
+        return self.model.T_world_cam(math.radians(head.pan_deg), math.radians(head.tilt_deg))
+
+    @property
+    def resolution(self) -> tuple[int, int]:
+        return (self.settings.width, self.settings.height)
+
+    @property
+    def nominal_fps(self) -> float:
+        return self.fps
+
+    def time_of(self, k: int) -> float:
+        return self.settings.t0 + k / self.fps
+
+    # -- rendering --------------------------------------------------------------------------------
+    def markers_at(self, t_s: float) -> np.ndarray:
+        """The markers' centres (N, 3) at room time t_s."""
+        x = self.walkers.at(t_s)
+        return np.column_stack([x[:, 0], x[:, 1], np.full(len(x), self.settings.marker_height_m)])
+
+    def _background(self, head: HeadReading) -> np.ndarray:
+        """The room through `head`: floor checker, the area beyond the floor darker, walls above the horizon."""
+        if self._bg is not None and self._bg_key == head:
+            return self._bg
+        s = self.settings
+        cam = self.camera(head)
+        T = self.T_world_cam(head)
+        u, v = np.meshgrid(np.arange(s.width, dtype=np.float32), np.arange(s.height, dtype=np.float32))
+        rays = np.stack([(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, np.ones_like(u)], axis=-1)
+        d = rays @ T[:3, :3].T.astype(np.float32)  # world directions
+        c = T[:3, 3].astype(np.float32)
+        down = d[..., 2] < -1e-4
+        t = np.where(down, -c[2] / np.where(down, d[..., 2], -1.0), 0.0)
+        x, y = c[0] + t * d[..., 0], c[1] + t * d[..., 1]
+        lo, hi = self.floor_m
+        inside = (x >= lo) & (x <= hi) & (y >= lo) & (y <= hi)
+        checker = (np.floor(x) + np.floor(y)) % 2
+        grey = np.where(inside, 70.0 + 25.0 * checker, 45.0 + 8.0 * checker)
+        wall = 55.0 + 30.0 * np.clip(d[..., 2] / np.linalg.norm(d, axis=-1), 0.0, 1.0)
+        img = np.where(down, grey, wall).astype(np.float32)
+        self._bg = np.repeat(img[..., None], 3, axis=2) * np.array([1.0, 0.97, 0.92], np.float32)
+        self._bg_key = head
+        return self._bg
+
+    def _noise_bank(self) -> np.ndarray:
+        if self._noise is None:
+            s = self.settings
+            rng = np.random.default_rng([s.seed, 19, s.camera])
+            self._noise = (rng.standard_normal((s.height + _NOISE_PAD, s.width + _NOISE_PAD, 3), dtype=np.float32)
+                           * np.float32(s.noise))
+        return self._noise
+
+    def render_at(self, t_s: float, head: HeadReading) -> tuple[np.ndarray, TargetTruth]:
+        """The view at room time t_s through `head`: BGR uint8 image and its truth."""
+        import cv2
+
+        s = self.settings
+        img = self._background(head).copy()
+        cam = self.camera(head)
+        T = self.T_world_cam(head)
+        P = self.markers_at(t_s)
+        p_cam = (P - T[:3, 3]) @ T[:3, :3]
+        z = p_cam[:, 2]
+        safe = np.where(z[:, None] > 1e-6, p_cam, np.array([0.0, 0.0, 1.0]))
+        uv = cam.project(safe) if len(P) else np.zeros((0, 2))
+        radius = np.maximum(s.marker_radius_m * cam.fx / np.maximum(z, 1e-3), 0.7)
+        visible = (z > 0.05) & cam.in_image(uv) if len(P) else np.zeros(0, bool)
+        for i in np.argsort(-z):  # far to near: a near marker's light over a far one's
+            if visible[i]:
+                splat(img, uv[i:i + 1], float(radius[i]), self.colours[i].emission_bgr, 700.0, 110.0,
+                      max(1.0, 1.2 * float(radius[i])))
+        if s.noise > 0:
+            rng = np.random.default_rng([s.seed, 23, s.camera, int(round(t_s * 1e6)) & 0x7FFFFFFFFFFF])
+            dy, dx = (int(q) for q in rng.integers(0, _NOISE_PAD, 2))
+            img += self._noise_bank()[dy:dy + s.height, dx:dx + s.width]
+        np.maximum(img, 0.0, out=img)
+        from camnet.vision.markers import MARKER_COLOURS
+
+        truth = TargetTruth(P, np.where(visible[:, None], uv, np.nan), visible,
+                            np.arange(len(P)) % len(MARKER_COLOURS), radius, head, float(cam.fx), T)
+        return cv2.convertScaleAbs(img), truth
+
+    # -- CameraSource -----------------------------------------------------------------------------
+    def read(self, timeout_s: float = 2.0) -> Frame | None:
+        if self._next >= self.frame_count:
+            return None
+        if self.settings.realtime:
+            now = time.monotonic()
+            if self._wall_start is None:
+                self._wall_start = now
+            due = self._wall_start + self._next / self.fps
+            if now > due + 1.0 / self.fps:  # fell behind: skip to the frame that is due now
+                self._next = min(int((now - self._wall_start) * self.fps), self.frame_count - 1)
+            else:
+                time.sleep(max(0.0, due - now))
+        k = self._next
+        self._next += 1
+        head = self.head()  # where the head is at the capture
+        image, truth = self.render_at(self.time_of(k), head)
+        self._account(k)
+        return Frame(image, int(round(self.time_of(k) * 1e9)), k, clock="scenario", truth=truth,
+                     meta={"camera_id": self.camera_id, "head": head})
