@@ -304,17 +304,18 @@ def lan_md(res: dict[str, dict]) -> str:
     r = res.get("lan/bench")
     if r is None:
         return ""
-    rows = [[str(x["size"]), x["mode"], f"{x['subscriptions_median']:.0f}", f"{x['subscriptions_max']:.0f}",
-             f"{x['rx_bits_per_s_median'] / 1e3:.1f}", f"{x['rx_bits_per_s_max'] / 1e3:.1f}",
-             f"{x['neighbours_median']:.0f}"] for x in r["rows"]]
+    rows = [[str(x["size"]), x["mode"], f"{x.get('saw_wand', '?')}", f"{x['subscriptions_median']:.0f}",
+             f"{x['subscriptions_max']:.0f}", f"{x['rx_bits_per_s_median'] / 1e3:.1f}",
+             f"{x['rx_bits_per_s_max'] / 1e3:.1f}", f"{x['neighbours_median']:.0f}", f"{x['neighbours_max']:.0f}"]
+            for x in r["rows"]]
     return ("`tests/bench/bench_lan_neighbours.py`: real daemons on loopback Zenoh, mock cameras, corridors where "
             "each camera shares the wand with a few others; neighbours discovered from sightings (the default) "
-            "against every present daemon a neighbour, each size run the same way. Every daemon decodes and "
-            "searches its camera's 10 Hz video, so on a small machine a large network falls behind its cameras "
-            "and shares too few sightings for discovery to find its neighbours: a discovered median far below the "
-            "corridor's few is that, not the protocol.\n\n" + _table(
-        ["daemons", "neighbours", "subscriptions (median)", "(max)", "kbit/s received (median)", "(max)",
-         "neighbours (median)"], rows))
+            "against every present daemon a neighbour, each size run the same way. One wand walks the corridor, so "
+            "in a long one a camera sees it for part of the session only: the figures are over the whole wand "
+            "session (300 s, from the moment every daemon answers), received bits per node averaged over it, "
+            "subscriptions at its end, neighbours over the cameras that saw the wand.\n\n" + _table(
+        ["daemons", "neighbours", "saw the wand", "subscriptions (median)", "(max)", "kbit/s received (median)",
+         "(max)", "neighbours (median)", "(max)"], rows))
 
 
 def central_solve(r: Runner) -> dict:
