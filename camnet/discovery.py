@@ -5,7 +5,9 @@ would subscribe to everyone's sightings. Instead each daemon publishes, every `d
 sees the wand, a digest of the capture slots in which it saw it (`wire.SightingDigestMsg`, 100 ms slots, a few
 bytes), and hears everyone's digests on one wildcard subscription. Only cameras that see the wand publish, so
 what a daemon hears grows with how many cameras see the wand at once, not with the network. A peer's score is the
-number of slots both saw, decayed with `half_life_s` so that the neighbours follow where the wand goes; the
+number of slots both saw, counted when the later of the two is known here (the own sighting, or the peer's digest,
+which a busy peer may publish seconds late), within `KEEP_S`, and decayed with `half_life_s` so that the neighbours
+follow where the wand goes; the
 neighbours are the present peers with score ≥ `min_shared`, at most `max_neighbours` of them, with hysteresis (a
 neighbour leaves below half the threshold or beyond `max_neighbours` + `HYSTERESIS_RANKS` in rank). Pure: times come
 in, the digest to publish and the neighbour set come out.
@@ -20,8 +22,7 @@ from camnet import wire
 from camnet.errors import ConfigError
 
 HYSTERESIS_RANKS = 2
-MATURE_S = 5.0  # an own slot is compared with the peers' digests once this old (theirs have come by then)
-KEEP_S = 30.0  # peers' slots are kept this long
+KEEP_S = 30.0  # own and peers' slots are kept this long: a digest later than this counts nothing
 
 
 @dataclass(frozen=True)
@@ -42,7 +43,7 @@ class DiscoveryConfig:
 @dataclass
 class DiscoveryState:
     own_pending: list[int] = field(default_factory=list)  # own slots not yet in a digest
-    own_recent: list[int] = field(default_factory=list)  # own slots not yet compared with the peers'
+    own_recent: list[int] = field(default_factory=list)  # own slots of the last KEEP_S
     peer_slots: dict[int, list[int]] = field(default_factory=dict)  # recent slots of each peer
     scores: dict[int, float] = field(default_factory=dict)
     neighbours: list[int] = field(default_factory=list)
@@ -64,33 +65,35 @@ class Discovery:
         """The own camera saw the wand at this capture time."""
         s = slot_of(t_capture_s)
         st = self.state
-        if not st.own_pending or st.own_pending[-1] != s:
-            st.own_pending.append(s)
-            st.own_recent.append(s)
+        if st.own_recent and st.own_recent[-1] >= s:
+            return  # this slot is counted already
+        st.own_pending.append(s)
+        st.own_recent.append(s)
+        for k, slots in st.peer_slots.items():  # peers whose digest of this slot came first
+            if s in slots:
+                st.scores[k] = st.scores.get(k, 0.0) + 1.0
 
     def heard(self, msg: wire.SightingDigestMsg) -> None:
         if msg.sender == self.node_id:
             return
-        self.state.peer_slots.setdefault(msg.sender, []).extend(msg.slots())
+        st = self.state
+        slots = msg.slots()
+        mine = set(st.own_recent)
+        shared = sum(1 for s in slots if s in mine)  # own sightings of these slots that came first
+        if shared:
+            st.scores[msg.sender] = st.scores.get(msg.sender, 0.0) + shared
+        st.peer_slots.setdefault(msg.sender, []).extend(slots)
 
     def tick(self, t_s: float) -> wire.SightingDigestMsg | None:
-        """Decay and update the scores; the digest to publish now, if one is due."""
+        """Decay the scores, forget old slots; the digest to publish now, if one is due."""
         st = self.state
         c = self.config
         if math.isfinite(st.t_scores_s):
             f = 0.5 ** ((t_s - st.t_scores_s) / c.half_life_s)
             st.scores = {k: v * f for k, v in st.scores.items() if v * f > 1e-3}
         st.t_scores_s = t_s
-        now_slot = slot_of(t_s)
-        mature = [s for s in st.own_recent if s <= now_slot - MATURE_S * 10]
-        if mature:
-            mine = set(mature)
-            for k, slots in st.peer_slots.items():
-                shared = len(mine & set(slots))
-                if shared:
-                    st.scores[k] = st.scores.get(k, 0.0) + shared
-            st.own_recent = [s for s in st.own_recent if s > now_slot - MATURE_S * 10]
-        oldest = now_slot - KEEP_S * 10
+        oldest = slot_of(t_s) - KEEP_S * 10
+        st.own_recent = [s for s in st.own_recent if s >= oldest]
         st.peer_slots = {k: kept for k, v in st.peer_slots.items() if (kept := [s for s in v if s >= oldest])}
         if st.own_pending and t_s - st.t_sent_s >= c.digest_interval_s:
             st.t_sent_s = t_s

@@ -33,21 +33,26 @@ def _sightings(name: str):
     return sc, by_cam
 
 
-def _run(by_cam, t_end_s: float, config: DiscoveryConfig):
-    """Every camera's discovery fed its own sightings, digests delivered to all, ticks every 0.5 s."""
+def _run(by_cam, t_end_s: float, config: DiscoveryConfig, late_s: dict[int, float] | None = None):
+    """Every camera's discovery fed its own sightings, digests delivered to all (those of the cameras in `late_s`
+    that much later, as from a daemon that lags its camera), ticks every 0.5 s."""
     nodes = {i: Discovery(i, config) for i in by_cam}
     cursor = {i: 0 for i in by_cam}
+    late_s = late_s or {}
+    queue: list[tuple[float, bytes]] = []
     t = 0.0
     while t <= t_end_s:
         for i, ts in by_cam.items():
             while cursor[i] < len(ts) and ts[cursor[i]] <= t:
                 nodes[i].own(ts[cursor[i]])
                 cursor[i] += 1
-        digests = [d for d in (n.tick(t) for n in nodes.values()) if d is not None]
-        for d in digests:
-            back = wire.decode(wire.encode(d))
+        queue += [(t + late_s.get(d.sender, 0.0), wire.encode(d)) for d in (n.tick(t) for n in nodes.values())
+                  if d is not None]
+        for _, payload in [q for q in queue if q[0] <= t]:
+            back = wire.decode(payload)
             for n in nodes.values():
                 n.heard(back)
+        queue = [q for q in queue if q[0] > t]
         t += 0.5
     present = set(by_cam)
     return nodes, {i: n.neighbours(present - {i}) for i, n in nodes.items()}
@@ -69,6 +74,17 @@ def test_neighbours_are_the_cameras_that_share_the_wand():
     # neighbourhood is symmetric as it comes from the same shared slots (up to the decayed threshold)
     asym = sum(1 for i, ns in nbrs.items() for k in ns if i not in nbrs[k])
     assert asym <= 0.1 * sum(sizes)
+
+
+def test_a_peer_whose_digests_come_late_is_still_a_neighbour_both_ways():
+    """A daemon that lags its camera publishes its digests seconds late (corridor24 on a small machine: 10 s and
+    more); a shared slot counts when the later of the two sightings is known, so both ends of a pair see the same
+    score: the neighbourhoods with three cameras' digests 12 s late are those with none late."""
+    _sc, by_cam = _sightings("corridor24")
+    _n, on_time = _run(by_cam, 240.0, DiscoveryConfig())
+    _n, late = _run(by_cam, 240.0, DiscoveryConfig(), late_s={3: 12.0, 9: 12.0, 15: 12.0})
+    assert late == on_time
+    assert all(late[i] for i in (3, 9, 15))
 
 
 def test_the_count_is_bounded_and_the_set_follows_the_wand():
