@@ -94,6 +94,33 @@ def splat(img: np.ndarray, centres_px: np.ndarray, radius_px: float, colour_bgr,
     img[y0:y1, x0:x1] += prof[:, :, None] * np.asarray(colour_bgr, np.float32)[None, None, :]
 
 
+class FramePacer:
+    """The frame indices 0 … count−1 of a mock stream at `fps`; with `realtime`, paced on the wall clock, and a
+    reader that fell behind skips to the frame due now (the source's sequence gap counts the skipped as dropped)."""
+
+    def __init__(self, count: int, fps: float, realtime: bool) -> None:
+        self.count, self.fps, self.realtime = count, fps, realtime
+        self._next = 0
+        self._wall_start: float | None = None
+
+    def next(self) -> int | None:
+        """The next frame's index (after waiting for it, in real time), or None at the stream's end."""
+        if self._next >= self.count:
+            return None
+        if self.realtime:
+            now = time.monotonic()
+            if self._wall_start is None:
+                self._wall_start = now
+            due = self._wall_start + self._next / self.fps
+            if now > due + 1.0 / self.fps:  # fell behind: skip to the frame that is due now
+                self._next = min(int((now - self._wall_start) * self.fps), self.count - 1)
+            else:
+                time.sleep(max(0.0, due - now))
+        k = self._next
+        self._next += 1
+        return k
+
+
 @functools.lru_cache(maxsize=4)
 def _scenario(name: str, seed: int):
     # building a scenario's trajectory takes seconds; cameras of one scenario share it (read-only)
@@ -125,8 +152,7 @@ class MockWandCamera(CameraSource):
                                                          parse_colour(s.led2, where=f"{url} led2"))
         self._bg: np.ndarray | None = None
         self._noise: np.ndarray | None = None
-        self._next = 0
-        self._wall_start: float | None = None
+        self._pacer = FramePacer(self.frame_count, self.fps, s.realtime)
 
     @property
     def resolution(self) -> tuple[int, int]:
@@ -260,19 +286,9 @@ class MockWandCamera(CameraSource):
 
     # -- CameraSource ----------------------------------------------------------------------------
     def read(self, timeout_s: float = 2.0) -> Frame | None:
-        if self._next >= self.frame_count:
+        k = self._pacer.next()
+        if k is None:
             return None
-        if self.settings.realtime:
-            now = time.monotonic()
-            if self._wall_start is None:
-                self._wall_start = now
-            due = self._wall_start + self._next / self.fps
-            if now > due + 1.0 / self.fps:  # fell behind: skip to the frame that is due now
-                self._next = min(int((now - self._wall_start) * self.fps), self.frame_count - 1)
-            else:
-                time.sleep(max(0.0, due - now))
-        k = self._next
-        self._next += 1
         image, truth = self.render(k)
         self._account(k)
         return Frame(image, int(round(self.time_of(k) * 1e9)), k, clock="scenario", truth=truth,

@@ -19,14 +19,13 @@ Not rendered: people's bodies (for the HOG detector), motion blur of a moving he
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 from camnet.drivers.camera.base import CameraSource, Frame
-from camnet.drivers.camera.mock import splat
+from camnet.drivers.camera.mock import FramePacer, splat
 from camnet.drivers.camera.url import MockTargetsSettings
 
 from camnet.geometry.camera import PinholeCamera
@@ -105,8 +104,7 @@ class MockTargetCamera(CameraSource):
         self._bg_key: HeadReading | None = None
         self._bg: np.ndarray | None = None
         self._noise: np.ndarray | None = None
-        self._next = 0
-        self._wall_start: float | None = None
+        self._pacer = FramePacer(self.frame_count, self.fps, s.realtime)
 
     # -- the head ---------------------------------------------------------------------------------
     def follow(self, reading: Callable[[], HeadReading] | None) -> None:
@@ -203,19 +201,9 @@ class MockTargetCamera(CameraSource):
 
     # -- CameraSource -----------------------------------------------------------------------------
     def read(self, timeout_s: float = 2.0) -> Frame | None:
-        if self._next >= self.frame_count:
+        k = self._pacer.next()
+        if k is None:
             return None
-        if self.settings.realtime:
-            now = time.monotonic()
-            if self._wall_start is None:
-                self._wall_start = now
-            due = self._wall_start + self._next / self.fps
-            if now > due + 1.0 / self.fps:  # fell behind: skip to the frame that is due now
-                self._next = min(int((now - self._wall_start) * self.fps), self.frame_count - 1)
-            else:
-                time.sleep(max(0.0, due - now))
-        k = self._next
-        self._next += 1
         head = self.head()  # where the head is at the capture
         image, truth = self.render_at(self.time_of(k), head)
         self._account(k)
