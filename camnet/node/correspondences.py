@@ -10,9 +10,9 @@ holds a uniform sample of its history.
 
 from __future__ import annotations
 
+import bisect
 import functools
 import math
-from collections import Counter
 from collections.abc import Callable
 
 import numpy as np
@@ -27,25 +27,51 @@ def wand_px(uv: np.ndarray) -> float:
     return float(np.linalg.norm(uv[0] - uv[1]))
 
 
-def crowded_victim(cells: list[int], c: int, rng: np.random.Generator,
-                   keep: Callable[[int], bool] | None = None) -> int:
-    """Index of the frame a full, cell-balanced set gives up for a new frame in cell `c`: a uniformly random frame
-    of the most crowded cell, or of `c` itself when adding the new frame would make `c` the most crowded; with
-    `keep`, a random one of that cell's frames `keep(index)` does not ask to keep, if there is one."""
-    counts = Counter(cells)
-    c_max = max(counts.values())
-    # the most crowded cell, ties to the highest cell id ((count, cell) pairs are distinct)
-    victim_cell = c if counts.get(c, 0) + 1 > c_max else max((n, x) for x, n in counts.items())[1]
-    if keep is not None:
-        members = [j for j, x in enumerate(cells) if x == victim_cell]
-        spare = [j for j in members if not keep(j)]
-        pick = spare or members
-        return pick[int(rng.integers(len(pick)))]
-    k = int(rng.integers(counts[victim_cell]))  # the k-th member of the cell, in index order
-    j = -1
-    for _ in range(k + 1):
-        j = cells.index(victim_cell, j + 1)
-    return j
+class Cells:
+    """The cell of each slot of a full-or-filling, cell-balanced set, and the slots of each cell (in slot order),
+    kept as slots are filled and replaced, so choosing a victim looks at the cells' sizes, not at every slot."""
+
+    def __init__(self, cells: list[int] | None = None) -> None:
+        self.of_slot: list[int] = []
+        self.members: dict[int, list[int]] = {}
+        for c in cells or ():
+            self.append(c)
+
+    def __len__(self) -> int:
+        return len(self.of_slot)
+
+    def append(self, c: int) -> None:
+        self.members.setdefault(c, []).append(len(self.of_slot))  # the new slot is the highest: order kept
+        self.of_slot.append(c)
+
+    def replace(self, j: int, c: int) -> None:
+        old = self.of_slot[j]
+        if old == c:
+            return
+        slots = self.members[old]
+        slots.remove(j)
+        if not slots:
+            del self.members[old]
+        bisect.insort(self.members.setdefault(c, []), j)
+        self.of_slot[j] = c
+
+    def distinct(self) -> int:
+        return len(self.members)
+
+    def victim(self, c: int, rng: np.random.Generator, keep: Callable[[int], bool] | None = None) -> int:
+        """The slot a full set gives up for a new frame in cell `c`: a uniformly random slot of the most crowded
+        cell (ties to the highest cell id), or of `c` itself when adding the new frame would make `c` the most
+        crowded; with `keep`, a random one of that cell's slots `keep(slot)` does not ask to keep, if there is
+        one."""
+        c_max = max(len(v) for v in self.members.values())
+        own = len(self.members.get(c, ()))
+        victim_cell = c if own + 1 > c_max else max((len(v), x) for x, v in self.members.items())[1]
+        slots = self.members[victim_cell]
+        if keep is not None:
+            spare = [j for j in slots if not keep(j)]
+            pick = spare or slots
+            return pick[int(rng.integers(len(pick)))]
+        return slots[int(rng.integers(len(slots)))]
 
 
 @functools.cache
@@ -103,7 +129,7 @@ class PairSet:
         self.uv_i: list[np.ndarray] = []
         self.uv_k: list[np.ndarray] = []
         self.t_ms: list[int] = []
-        self.cells: list[int] = []
+        self.cells = Cells()
         self.total_seen = 0
         self.new_since_estimate = 0
         self.n_at_estimate = 0  # frames held at the last estimate
@@ -139,9 +165,10 @@ class PairSet:
             self.t_ms.append(t_ms)
             self.cells.append(c)
             return None
-        j = crowded_victim(self.cells, c, rng)
+        j = self.cells.victim(c, rng)
         evicted = (self.uv_i[j], self.uv_k[j])
-        self.uv_i[j], self.uv_k[j], self.t_ms[j], self.cells[j] = uv_i, uv_k, t_ms, c
+        self.uv_i[j], self.uv_k[j], self.t_ms[j] = uv_i, uv_k, t_ms
+        self.cells.replace(j, c)
         return evicted
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
@@ -155,7 +182,7 @@ class PairSet:
             "uv_i": [u.ravel().tolist() for u in self.uv_i],
             "uv_k": [u.ravel().tolist() for u in self.uv_k],
             "t_ms": list(self.t_ms),
-            "cells": list(self.cells),
+            "cells": list(self.cells.of_slot),
             "total_seen": self.total_seen,
             "new_since_estimate": self.new_since_estimate,
             "n_at_estimate": self.n_at_estimate,
@@ -167,7 +194,7 @@ class PairSet:
         s.uv_i = [np.asarray(u, dtype=float).reshape(2, 2) for u in d["uv_i"]]
         s.uv_k = [np.asarray(u, dtype=float).reshape(2, 2) for u in d["uv_k"]]
         s.t_ms = [int(t) for t in d["t_ms"]]
-        s.cells = [int(c) for c in d["cells"]]
+        s.cells = Cells([int(c) for c in d["cells"]])
         s.total_seen = int(d["total_seen"])
         s.new_since_estimate = int(d["new_since_estimate"])
         s.n_at_estimate = int(d.get("n_at_estimate", 0))

@@ -30,7 +30,7 @@ from camnet.errors import CalibrationError
 from camnet.geometry import resection, se3, so3
 from camnet.geometry.camera import CameraRows, PinholeCamera
 from camnet.node import fusion
-from camnet.node.correspondences import crowded_victim, wand_px
+from camnet.node.correspondences import Cells, wand_px
 
 _GRID = 4
 
@@ -46,7 +46,7 @@ class LocalFrames:
         self.t_ms: list[int] = []
         self.own: list[np.ndarray] = []
         self.nbr: list[dict[int, np.ndarray]] = []
-        self.cells: list[int] = []
+        self.cells = Cells()
         self.total_seen = 0
 
     def __len__(self) -> int:
@@ -77,8 +77,9 @@ class LocalFrames:
             self.cells.append(c)
             return
         spare = None if keep is None else (lambda j: keep(self.t_ms[j], 1 + len(self.nbr[j])))
-        j = crowded_victim(self.cells, c, rng, spare)
-        self.t_ms[j], self.own[j], self.nbr[j], self.cells[j] = t_ms, uv_own, uv_nbr, c
+        j = self.cells.victim(c, rng, spare)
+        self.t_ms[j], self.own[j], self.nbr[j] = t_ms, uv_own, uv_nbr
+        self.cells.replace(j, c)
 
     def frames_with(self, peers: set[int]) -> tuple[list[np.ndarray], list[dict[int, np.ndarray]]]:
         """The frames that at least one of `peers` saw, restricted to those peers."""
@@ -97,7 +98,7 @@ class LocalFrames:
             "t_ms": list(self.t_ms),
             "own": [u.ravel().tolist() for u in self.own],
             "nbr": [{str(k): v.ravel().tolist() for k, v in d.items()} for d in self.nbr],
-            "cells": list(self.cells),
+            "cells": list(self.cells.of_slot),
             "total_seen": self.total_seen,
         }
 
@@ -107,7 +108,7 @@ class LocalFrames:
         s.t_ms = [int(t) for t in d["t_ms"]]
         s.own = [np.asarray(u, dtype=float).reshape(2, 2) for u in d["own"]]
         s.nbr = [{int(k): np.asarray(v, dtype=float).reshape(2, 2) for k, v in f.items()} for f in d["nbr"]]
-        s.cells = [int(c) for c in d["cells"]]
+        s.cells = Cells([int(c) for c in d["cells"]])
         s.total_seen = int(d["total_seen"])
         return s
 

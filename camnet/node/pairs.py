@@ -148,7 +148,7 @@ class EdgeEstimator:
         ps = st.sets.get(k)
         if ps is None or len(ps) < self.pc.min_frames:
             return None
-        if len(set(ps.cells)) < self.pc.min_cells:
+        if ps.cells.distinct() < self.pc.min_cells:
             return None  # frames from a short stretch of waving: two-view geometry is ambiguous there
         uv_i, uv_k = ps.arrays()
         ps.new_since_estimate = 0

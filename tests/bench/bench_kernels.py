@@ -208,7 +208,7 @@ def k_pairset(x: Inputs):
         r = s.add(t, a, b, rng)
         if r is not None:
             ev.append(r[0][0, 0])
-    return [s.cells, s.t_ms, np.stack(s.uv_i), ev]
+    return [s.cells.of_slot, s.t_ms, np.stack(s.uv_i), ev]
 
 
 KERNELS: dict[str, Callable] = {

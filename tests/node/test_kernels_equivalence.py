@@ -18,7 +18,7 @@ from camnet.errors import WireError
 from camnet.geometry import se3, so3
 from camnet.node import fusion
 from camnet.node import local_ba as lb
-from camnet.node.correspondences import PairSet, crowded_victim
+from camnet.node.correspondences import Cells, PairSet
 from camnet.world.scenarios import build_scenario
 
 
@@ -248,14 +248,31 @@ def ref_crowded_victim(cells, c, rng):
     return members[int(rng.integers(len(members)))]
 
 
-def test_crowded_victim_draws_as_reference():
+def test_the_victim_is_drawn_as_the_reference_draws_it_while_slots_are_replaced():
     rng = np.random.default_rng(5)
-    for trial in range(300):
-        cells = [int(x) for x in rng.integers(0, 1 + trial % 40, 1 + trial % 150)]
-        c = int(rng.integers(0, 45))
-        a, b = np.random.default_rng(trial), np.random.default_rng(trial)
-        assert crowded_victim(cells, c, a) == ref_crowded_victim(cells, c, b)
-        assert a.integers(1 << 30) == b.integers(1 << 30)  # the same draws consumed
+    for trial in range(60):
+        n_cells = 1 + trial % 40
+        cells = [int(x) for x in rng.integers(0, n_cells, 1 + trial % 150)]
+        index = Cells(cells)
+        for _ in range(20):  # replace the victim of each new frame, as a full set does
+            c = int(rng.integers(0, n_cells + 5))
+            a, b = np.random.default_rng(trial), np.random.default_rng(trial)
+            j = index.victim(c, a)
+            assert j == ref_crowded_victim(cells, c, b)
+            assert a.integers(1 << 30) == b.integers(1 << 30)  # the same draws consumed
+            cells[j] = c
+            index.replace(j, c)
+            assert index.of_slot == cells
+            assert index.members == {x: [i for i, y in enumerate(cells) if y == x] for x in set(cells)}
+
+
+def test_the_victim_spares_the_slots_asked_for_and_draws_among_the_others():
+    index = Cells([0, 1, 1, 1, 2])
+    kept = {1, 3}
+    picks = {index.victim(5, np.random.default_rng(s), lambda j: j in kept) for s in range(20)}
+    assert picks == {2}  # cell 1 is the most crowded; of its slots 1-3 only slot 2 is not kept
+    picks = {index.victim(5, np.random.default_rng(s), lambda j: True) for s in range(40)}
+    assert picks == {1, 2, 3}  # every slot asks to be kept: any of the cell's
 
 
 def ref_cell(ps: PairSet, uv_i, uv_k):

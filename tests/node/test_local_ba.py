@@ -106,7 +106,7 @@ def test_local_frames_stay_bounded_and_spread():
         uv = np.stack([c, c + np.array([10.0, 0.0])])
         lf.add(t, uv, {1: uv}, rng)
     assert len(lf) == 40 and lf.total_seen == 400
-    assert len(set(lf.cells)) >= 8  # the late spread frames displaced the corner's crowd
+    assert lf.cells.distinct() >= 8  # the late spread frames displaced the corner's crowd
     twin = LocalFrames.from_json(lf.to_json())
     assert twin.to_json() == lf.to_json()
 
