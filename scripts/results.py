@@ -202,7 +202,32 @@ def _table(head: list[str], rows: list[list[str]]) -> str:
     return "\n".join(out)
 
 
-def accuracy_md(res: dict[str, dict], old_commit: str) -> str:
+def optimum_as_run(r: Runner, res: dict[str, dict], key: str, name: str, seed: int) -> tuple[float, float] | None:
+    """The optimum of a data set (median over its frame selections, mm / °) scored as the online run `key` on the
+    same data is: in the frame of the run's reference camera, over the cameras it calibrated."""
+    import numpy as np
+
+    from camnet.calib.formats import Calibration, CameraPose, read_ground_truth
+    from camnet.calib.score import score
+
+    o = res.get(f"optimum/{name}-s{seed}", {}).get("optimum")
+    run = r.out / "runs" / key / "metrics.json"
+    if not o or "T_world_cam" not in o or not run.exists():
+        return None
+    sc = json.loads(run.read_text())["score"]
+    truth = read_ground_truth(r.data_dir(name, seed) / "ground_truth.json")
+    ts, qs = [], []
+    for sol in o["T_world_cam"]:
+        T = {c: np.asarray(v, dtype=float) for c, v in sol.items()}
+        cal = Calibration(sc["reference_camera"], truth.wand_length_m,
+                          {c: CameraPose(T[c][:3, :3], T[c][:3, 3]) for c in sc["per_camera"] if c in T})
+        s = score(truth, cal)
+        ts.append(s["translation_rmse_m"] * 1e3)
+        qs.append(s["rotation_rmse_deg"])
+    return statistics.median(ts), statistics.median(qs)
+
+
+def accuracy_md(r: Runner, res: dict[str, dict], old_commit: str) -> str:
     def get(code, a, name, seed):
         return res.get(f"accuracy/{code}-{a}-{name}-s{seed}", {}).get("summary")
 
@@ -235,7 +260,7 @@ def accuracy_md(res: dict[str, dict], old_commit: str) -> str:
             if n is None:
                 continue
             # the optimum is of the frames p2p's census gives the nodes: the 10 m target is p2p's
-            opt = res.get(f"optimum/{name}-s{seed}", {}).get("optimum", {}).get("median_mm_deg") if a == "p2p" else None
+            opt = optimum_as_run(r, res, f"accuracy/new-{a}-{name}-s{seed}", name, seed) if a == "p2p" else None
             g = get("new", f"{a}_graph", name, seed)
             ratio = (f"{n['translation_rmse_m'] * 1e3 / opt[0]:.2f} / {n['rotation_rmse_deg'] / opt[1]:.2f}"
                      if opt and n.get("cameras_calibrated") else "")
@@ -244,7 +269,8 @@ def accuracy_md(res: dict[str, dict], old_commit: str) -> str:
                          f"{n['bits_received'] / g['bits_received']:.2f}" if g else ""])
         parts.append(f"### {a}, new defaults on every wand path\n\n"
                      + ("Optimum: the exact optimum of the frames one-hop nodes own (`optimum` section: median of 3 "
-                        "frame selections); the target is ≤ 1.25× it. " if a == "p2p" else "")
+                        "frame selections), scored as the run beside it is (in its reference camera's frame, over the "
+                        "cameras it calibrated); the target is ≤ 1.25× it. " if a == "p2p" else "")
                      + "Bits ÷ pose graph: against the same approach with "
                      "`factors.enabled=false` on the same data (the cap is 1.5×).\n\n" + _table(
                          ["data", "calibrated", "mm", "°", "optimum mm / °", "÷ optimum (t / r)", "Mbit",
@@ -395,7 +421,7 @@ def main() -> None:
           "solved by one bundle adjustment.\n\n" + _table(["data", "central solve mm / °", "optimum per selection",
                                                             "median", "target (1.25×)"], opt_rows),
           "## Accuracy, bits and memory at 10 m: old and new code on the same data\n\n" + cmd("accuracy")
-          + "\n\n" + accuracy_md(res, old_commit),
+          + "\n\n" + accuracy_md(r, res, old_commit),
           "## A radio that reaches every camera\n\n" + cmd("range") + "\n\n" + range_md(res, central),
           "## Simulator speed\n\n" + cmd("speed", 1) + "\n\n" + speed_md(res),
           "## Scale\n\n" + cmd("scale", 1) + "\n\n" + scale_md(res),

@@ -9,7 +9,10 @@ fixed, from the truth): the best any solver of those factors can do, what the on
 against. The selection of kept frames is random (eviction within the most crowded cell), so the optimum is given
 for `--selections` draws; `--ownership partition` instead splits every capture's sightings greedily into disjoint
 pieces of ≥ 2 held by one node each, observer or not (a bound that needs two-hop knowledge, not a protocol).
-The baseline in the same process is the central solve (`camnet.calib.solve`) on every frame.
+The baseline in the same process is the central solve (`camnet.calib.solve`) on every frame. The errors printed
+are in camera 0's frame; `--json` also holds each selection's poses (`T_world_cam`), which `scripts/results.py`
+scores in the frame of the reference and over the cameras of the online run it compares with (a weak camera 0 would
+otherwise make the yardstick its own uncertainty).
 
     .venv/bin/python tests/bench/bench_one_hop_optimum.py --scenario cube50 --seed 0 --selections 5
     .venv/bin/python tests/bench/bench_one_hop_optimum.py --scenario cube50 --range-m 40   # every camera a neighbour
@@ -80,7 +83,9 @@ def partition_owned(sc, f, nbrs) -> list[dict]:
     return frames
 
 
-def optimum(sc, frames) -> tuple[float, float]:
+def optimum(sc, frames) -> tuple[float, float, dict[str, np.ndarray]]:
+    """The bundle adjustment of the owned frames (camera 0 held at the truth): its error in camera 0's frame
+    (translation m, rotation °) and every camera's T_world_cam, to score in another camera's frame."""
     ids = sc.camera_ids
     truth_cw = np.stack([se3.inverse(sc.T_world_cam[c]) for c in ids])
     cams = [sc.intrinsics[c] for c in ids]
@@ -88,7 +93,9 @@ def optimum(sc, frames) -> tuple[float, float]:
     ba = WandBundleAdjuster(cams, obs, len(frames), sc.wand_length_m, {0})
     res = ba.solve(BAState(truth_cw.copy(), *wand_start(obs, cams, truth_cw, len(frames))), max_iterations=30)
     e = [se3.distance(se3.inverse(res.state.T_cam_world[j]), se3.inverse(truth_cw[j])) for j in range(1, len(ids))]
-    return float(np.sqrt(np.mean([a**2 for a, _ in e]))), float(np.degrees(np.sqrt(np.mean([b**2 for _, b in e]))))
+    poses = {c: se3.inverse(res.state.T_cam_world[j]) for j, c in enumerate(ids)}
+    return (float(np.sqrt(np.mean([a**2 for a, _ in e]))), float(np.degrees(np.sqrt(np.mean([b**2 for _, b in e])))),
+            poses)
 
 
 def main() -> None:
@@ -115,13 +122,14 @@ def main() -> None:
     print(f"{args.scenario} seed {args.seed}: central solve on every frame {sc_c['translation_rmse_m'] * 1e3:.2f} mm "
           f"/ {sc_c['rotation_rmse_deg']:.4f}° ({time.perf_counter() - t0:.0f} s)")
     nbrs = neighbours(sc, args.range_m)
-    rows = []
+    rows, solutions = [], []
     draws = range(args.selections) if args.ownership == "census" else [0]
     for s in draws:
         frames = (census_owned(sc, f, nbrs, args.capacity, np.random.default_rng(s)) if args.ownership == "census"
                   else partition_owned(sc, f, nbrs))
-        t_m, r_deg = optimum(sc, frames)
+        t_m, r_deg, poses = optimum(sc, frames)
         rows.append((t_m, r_deg))
+        solutions.append({c: T.tolist() for c, T in poses.items()})
         print(f"  {args.ownership} (selection {s}): {len(frames)} frames, {sum(len(x) for x in frames)} sightings: "
               f"optimum {t_m * 1e3:.2f} mm / {r_deg:.4f}° ({t_m / sc_c['translation_rmse_m']:.2f}x, "
               f"{r_deg / sc_c['rotation_rmse_deg']:.2f}x central)", flush=True)
@@ -134,7 +142,8 @@ def main() -> None:
             "scenario": args.scenario, "seed": args.seed, "range_m": args.range_m, "ownership": args.ownership,
             "central_mm_deg": [sc_c["translation_rmse_m"] * 1e3, sc_c["rotation_rmse_deg"]],
             "optimum_mm_deg": [[t, r] for t, r in zip(ts, rs, strict=True)],
-            "median_mm_deg": [statistics.median(ts), statistics.median(rs)]}, indent=1))
+            "median_mm_deg": [statistics.median(ts), statistics.median(rs)],
+            "T_world_cam": solutions}, indent=1))
 
 
 if __name__ == "__main__":
