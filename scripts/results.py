@@ -170,8 +170,12 @@ def speed_jobs(r: Runner) -> list[Job]:
             Job("speed/new-w2", sim_run("p2p", *args, "--workers", "2"), needs=need)]
 
 
+SCALE_DURATION_S = 300.0  # of wand per scale run: cube500's 600 s would take hours on 2 cores
+
+
 def scale_jobs(r: Runner) -> list[Job]:
     return [Job(f"scale/{name}-w{w}", sim_run("p2p", "--scenario", name, "--seed", "0", "--workers", str(w),
+                                              "--duration-s", repr(SCALE_DURATION_S),
                                               "--radio-config", str(ROOT / "configs" / "radio.toml")))
             for name in ("cube50", "cube200", "cube500") for w in (1, 2)]
 
@@ -322,7 +326,8 @@ def scale_md(res: dict[str, dict]) -> str:
                          f"{s['steps_per_s']:.2f}", f"{s['bits_received_per_node'] / 1e6:.2f}",
                          f"{s['cameras_calibrated']}/{s['cameras']}", _fmt_mm(s), _fmt_deg(s)])
     return ("p2p at 10 m on cube50 scaled at equal camera density (configs/scenarios/cube200.toml, cube500.toml), "
-            "600 s of wand each.\n\n" + _table(["scenario", "workers", "wall s", "wall s / camera", "steps/s",
+            f"{SCALE_DURATION_S:.0f} s of wand each (the one wand visits a smaller part of the larger cubes in it: "
+            "the calibrated count says how much).\n\n" + _table(["scenario", "workers", "wall s", "wall s / camera", "steps/s",
                                                 "Mbit received / node", "calibrated", "mm", "°"], rows))
 
 
