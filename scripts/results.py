@@ -263,8 +263,9 @@ def accuracy_md(r: Runner, res: dict[str, dict], old_commit: str) -> str:
             n = get("new", a, name, seed)
             if n is None:
                 continue
-            # the optimum is of the frames p2p's census gives the nodes: the 10 m target is p2p's
-            opt = optimum_as_run(r, res, f"accuracy/new-{a}-{name}-s{seed}", name, seed) if a == "p2p" else None
+            # the optimum is of the frames p2p's census gives the nodes (the 10 m target's yardstick); the cluster
+            # row is scored against the same information
+            opt = optimum_as_run(r, res, f"accuracy/new-{a}-{name}-s{seed}", name, seed)
             g = get("new", f"{a}_graph", name, seed)
             ratio = (f"{n['translation_rmse_m'] * 1e3 / opt[0]:.2f} / {n['rotation_rmse_deg'] / opt[1]:.2f}"
                      if opt and n.get("cameras_calibrated") else "")
@@ -272,9 +273,9 @@ def accuracy_md(r: Runner, res: dict[str, dict], old_commit: str) -> str:
                          f"{opt[0]:.2f} / {opt[1]:.4f}" if opt else "", ratio, _row(n)[3],
                          f"{n['bits_received'] / g['bits_received']:.2f}" if g else ""])
         parts.append(f"### {a}, new defaults on every wand path\n\n"
-                     + ("Optimum: the exact optimum of the frames one-hop nodes own (`optimum` section: median of 3 "
-                        "frame selections), scored as the run beside it is (in its reference camera's frame, over the "
-                        "cameras it calibrated); the target is ≤ 1.25× it. " if a == "p2p" else "")
+                     + "Optimum: the exact optimum of the frames one-hop nodes own under p2p's census (`optimum` "
+                     "section: median of 3 frame selections), scored as the run beside it is (in its reference "
+                     "camera's frame, over the cameras it calibrated); the target is ≤ 1.25× it. "
                      + "Bits ÷ pose graph: against the same approach with "
                      "`factors.enabled=false` on the same data (the cap is 1.5×).\n\n" + _table(
                          ["data", "calibrated", "mm", "°", "optimum mm / °", "÷ optimum (t / r)", "Mbit",
@@ -423,7 +424,8 @@ def main() -> None:
           "## The 10 m target: the optimum of what one-hop nodes own\n\n" + cmd("optimum")
           + "\n\n`tests/bench/bench_one_hop_optimum.py` per data set, radio 10 m: the node's frame policy (its "
           "multi-view frames, 1000 kept, owned by the census) replayed offline and all owned frames "
-          "solved by one bundle adjustment.\n\n" + _table(["data", "central solve mm / °", "optimum per selection",
+          "solved by one bundle adjustment. Errors here are in camera 0's frame over every camera; the accuracy "
+          "tables score the same solutions as the run beside them is scored.\n\n" + _table(["data", "central solve mm / °", "optimum per selection",
                                                             "median", "target (1.25×)"], opt_rows),
           "## Accuracy, bits and memory at 10 m: old and new code on the same data\n\n" + cmd("accuracy")
           + "\n\n" + accuracy_md(r, res, old_commit),
