@@ -206,9 +206,10 @@ def _table(head: list[str], rows: list[list[str]]) -> str:
     return "\n".join(out)
 
 
-def optimum_as_run(r: Runner, res: dict[str, dict], key: str, name: str, seed: int) -> tuple[float, float] | None:
-    """The optimum of a data set (median over its frame selections, mm / °) scored as the online run `key` on the
-    same data is: in the frame of the run's reference camera, over the cameras it calibrated."""
+def optimum_as_run(r: Runner, res: dict[str, dict], key: str, name: str, seed: int) -> dict | None:
+    """The optimum of a data set scored as the online run `key` on the same data is: in the frame of the run's
+    reference camera, over the cameras it calibrated (medians over the frame selections, mm and °), raw and after
+    the best rigid fit; with the run's own fitted figures beside them."""
     import numpy as np
 
     from camnet.calib.formats import Calibration, CameraPose, read_ground_truth
@@ -220,15 +221,16 @@ def optimum_as_run(r: Runner, res: dict[str, dict], key: str, name: str, seed: i
         return None
     sc = json.loads(run.read_text())["score"]
     truth = read_ground_truth(r.data_dir(name, seed) / "ground_truth.json")
-    ts, qs = [], []
+    keys = ("translation_rmse_m", "rotation_rmse_deg", "fitted_translation_rmse_m", "fitted_rotation_rmse_deg")
+    scores = []
     for sol in o["T_world_cam"]:
         T = {c: np.asarray(v, dtype=float) for c, v in sol.items()}
         cal = Calibration(sc["reference_camera"], truth.wand_length_m,
                           {c: CameraPose(T[c][:3, :3], T[c][:3, 3]) for c in sc["per_camera"] if c in T})
-        s = score(truth, cal)
-        ts.append(s["translation_rmse_m"] * 1e3)
-        qs.append(s["rotation_rmse_deg"])
-    return statistics.median(ts), statistics.median(qs)
+        scores.append(score(truth, cal))
+    out = {k: statistics.median(x[k] for x in scores) for k in keys}
+    out["run_fitted"] = (sc["fitted_translation_rmse_m"], sc["fitted_rotation_rmse_deg"])
+    return out
 
 
 def accuracy_md(r: Runner, res: dict[str, dict], old_commit: str) -> str:
@@ -267,19 +269,25 @@ def accuracy_md(r: Runner, res: dict[str, dict], old_commit: str) -> str:
             # row is scored against the same information
             opt = optimum_as_run(r, res, f"accuracy/new-{a}-{name}-s{seed}", name, seed)
             g = get("new", f"{a}_graph", name, seed)
-            ratio = (f"{n['translation_rmse_m'] * 1e3 / opt[0]:.2f} / {n['rotation_rmse_deg'] / opt[1]:.2f}"
-                     if opt and n.get("cameras_calibrated") else "")
+            ok = opt is not None and n.get("cameras_calibrated")
+            ratio = (f"{n['translation_rmse_m'] / opt['translation_rmse_m']:.2f} / "
+                     f"{n['rotation_rmse_deg'] / opt['rotation_rmse_deg']:.2f}" if ok else "")
+            fitted = (f"{opt['run_fitted'][0] / opt['fitted_translation_rmse_m']:.2f} / "
+                      f"{opt['run_fitted'][1] / opt['fitted_rotation_rmse_deg']:.2f}" if ok else "")
             rows.append([f"{name} s{seed}" + (" (held out)" if seed else ""), *_row(n)[:3],
-                         f"{opt[0]:.2f} / {opt[1]:.4f}" if opt else "", ratio, _row(n)[3],
+                         f"{opt['translation_rmse_m'] * 1e3:.2f} / {opt['rotation_rmse_deg']:.4f}" if ok else "",
+                         ratio, fitted, _row(n)[3],
                          f"{n['bits_received'] / g['bits_received']:.2f}" if g else ""])
         parts.append(f"### {a}, new defaults on every wand path\n\n"
                      + "Optimum: the exact optimum of the frames one-hop nodes own under p2p's census (`optimum` "
                      "section: median of 3 frame selections), scored as the run beside it is (in its reference "
-                     "camera's frame, over the cameras it calibrated); the target is ≤ 1.25× it. "
+                     "camera's frame, over the cameras it calibrated); the target is ≤ 1.25× it. Fitted: both after "
+                     "their best rigid fit to the truth (what is left is the network's shape; the difference is how "
+                     "well the reference camera is placed in it). "
                      + "Bits ÷ pose graph: against the same approach with "
                      "`factors.enabled=false` on the same data (the cap is 1.5×).\n\n" + _table(
-                         ["data", "calibrated", "mm", "°", "optimum mm / °", "÷ optimum (t / r)", "Mbit",
-                          "÷ pose graph"], rows))
+                         ["data", "calibrated", "mm", "°", "optimum mm / °", "÷ optimum (t / r)",
+                          "fitted ÷ optimum fitted", "Mbit", "÷ pose graph"], rows))
     return "\n\n".join(parts)
 
 
