@@ -28,8 +28,8 @@ def wand_px(uv: np.ndarray) -> float:
 
 
 class Cells:
-    """The cell of each slot of a full-or-filling, cell-balanced set, and the slots of each cell (in slot order),
-    kept as slots are filled and replaced, so choosing a victim looks at the cells' sizes, not at every slot."""
+    """The cell of each slot of a cell-balanced set and the slots of each cell (in slot order), kept as slots are
+    filled and replaced, so choosing a victim looks at the cells' sizes, not at every slot."""
 
     def __init__(self, cells: list[int] | None = None) -> None:
         self.of_slot: list[int] = []
