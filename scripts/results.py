@@ -336,8 +336,9 @@ def scale_md(res: dict[str, dict]) -> str:
                          f"{s['cameras_calibrated']}/{s['cameras']}", _fmt_mm(s), _fmt_deg(s)])
     return ("p2p at 10 m on cube50 scaled at equal camera density (configs/scenarios/cube200.toml, cube500.toml), "
             f"{SCALE_DURATION_S:.0f} s of wand each (the one wand visits a smaller part of the larger cubes in it: "
-            "the calibrated count says how much).\n\n" + _table(["scenario", "workers", "wall s", "wall s / camera", "steps/s",
-                                                "Mbit received / node", "calibrated", "mm", "°"], rows))
+            "the calibrated count says how much).\n\n"
+            + _table(["scenario", "workers", "wall s", "wall s / camera", "steps/s", "Mbit received / node",
+                      "calibrated", "mm", "°"], rows))
 
 
 def lan_md(res: dict[str, dict]) -> str:
@@ -433,8 +434,8 @@ def main() -> None:
           + "\n\n`tests/bench/bench_one_hop_optimum.py` per data set, radio 10 m: the node's frame policy (its "
           "multi-view frames, 1000 kept, owned by the census) replayed offline and all owned frames "
           "solved by one bundle adjustment. Errors here are in camera 0's frame over every camera; the accuracy "
-          "tables score the same solutions as the run beside them is scored.\n\n" + _table(["data", "central solve mm / °", "optimum per selection",
-                                                            "median", "target (1.25×)"], opt_rows),
+          "tables score the same solutions as the run beside them is scored.\n\n"
+          + _table(["data", "central solve mm / °", "optimum per selection", "median", "target (1.25×)"], opt_rows),
           "## Accuracy, bits and memory at 10 m: old and new code on the same data\n\n" + cmd("accuracy")
           + "\n\n" + accuracy_md(r, res, old_commit),
           "## A radio that reaches every camera\n\n" + cmd("range") + "\n\n" + range_md(res, central),
