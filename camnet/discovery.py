@@ -7,10 +7,10 @@ bytes), and hears everyone's digests on one wildcard subscription. Only cameras 
 what a daemon hears grows with how many cameras see the wand at once, not with the network. A peer's score is the
 number of slots both saw, counted when the later of the two is known here (the own sighting, or the peer's digest,
 which a busy peer may publish seconds late), within `KEEP_S`, and decayed with `half_life_s` so that the neighbours
-follow where the wand goes; the
-neighbours are the present peers with score ≥ `min_shared`, at most `max_neighbours` of them, with hysteresis (a
-neighbour leaves below half the threshold or beyond `max_neighbours` + `HYSTERESIS_RANKS` in rank). Pure: times come
-in, the digest to publish and the neighbour set come out.
+follow where the wand goes; the neighbours are the present peers with score ≥ `min_shared`, at most
+`max_neighbours` of them, with hysteresis (a neighbour leaves below half the threshold or beyond
+`max_neighbours` + `HYSTERESIS_RANKS` in rank). Pure: times come in, the digest to publish and the neighbour set
+come out.
 """
 
 from __future__ import annotations
