@@ -37,9 +37,6 @@ class Cells:
         for c in cells or ():
             self.append(c)
 
-    def __len__(self) -> int:
-        return len(self.of_slot)
-
     def append(self, c: int) -> None:
         self.members.setdefault(c, []).append(len(self.of_slot))  # the new slot is the highest: order kept
         self.of_slot.append(c)
