@@ -5,12 +5,14 @@
   be holding it through me, and two such nodes would keep each other in a reference they are no longer connected
   to, their hop counts growing (count-to-infinity, as in distance-vector routing). A node that loses its
   reference this way takes it back only from a neighbour closer than it was, or after `LOST_REF_HOLD_S`.
-* **Pose graph.** Each neighbour k with an edge and a pose in the reference gives a candidate
-  T_world_i = T_world_k T_cam_k_cam_i with covariance Σ_edge ⊕ Σ_k. The pose minimises Σ ‖log(C_k T⁻¹)‖²
-  weighted by each candidate's full information, after a χ² gate that drops a candidate disagreeing with the
-  others. Its reported covariance is the covariance intersection of the candidates (consistent for any
-  correlation between neighbours' poses, which share paths); the information sum (`cov_info`) sets only the
-  broadcast threshold.
+* **Pose graph.** Each neighbour k with an edge and a pose in the reference, among those closest to the reference
+  (the fewest hops), gives a candidate T_world_i = T_world_k T_cam_k_cam_i with covariance Σ_edge ⊕ Σ_k. Only
+  those: with every neighbour a candidate, a group of nodes sharing an error (from an early edge or a resection)
+  outvotes its one correct neighbour in the gate and keeps the error for good. The pose minimises
+  Σ ‖log(C_k T⁻¹)‖² weighted by each candidate's full information, after a χ² gate that drops a candidate
+  disagreeing with the others. Its reported covariance is the covariance intersection of the candidates
+  (consistent for any correlation between neighbours' poses, which share paths); the information sum
+  (`cov_info`) sets only the broadcast threshold.
 * **Sources.** The pose comes from the pose graph unless a source that knows more holds it: the factor solve
   (`factors.FactorSolve`, which writes through `take_factor_pose`), or a resection for a node with no edge into a
   reference its neighbours are posed in (`frames.MultiView`), refined while no edge gives a candidate.
@@ -160,9 +162,13 @@ class GlobalPose:
     def _pose_graph(self, linked: list[int], new_ref: int, old_ref: int) -> None:
         st = self.state
         Cs, fulls, hops = [], [], []
-        for k in linked:
+        # candidates from the neighbours closest to the reference only: the pose flows one way from it, so a group
+        # of nodes that share an error (taken before their edges were good) cannot outvote a correct parent
+        in_ref = [k for k in linked if st.neighbours[k].reference == new_ref]
+        h_parent = min(st.neighbours[k].hops for k in in_ref)
+        for k in in_ref:
             g = st.neighbours[k]
-            if g.reference != new_ref:
+            if g.hops != h_parent:
                 continue
             e = self.edges.get(k)
             C, _, cov_full = fusion.candidate_from_neighbour(g.T_world, g.cov, e.T_i_k, e.cov)

@@ -146,6 +146,29 @@ def test_the_global_pose_solves_the_local_pose_graph_and_gates_a_wrong_edge():
     assert fusion.mahalanobis2(ps.T_world_cam, T_w9, ps.cov) < 22.5
 
 
+def test_a_group_sharing_an_error_does_not_outvote_the_neighbour_closer_to_the_reference():
+    # node 9 is posed through 4 and 5 (2 hops from reference 0), which share an error of 0.5 m and 1° (they took it
+    # from an early edge); then 3, one hop from the reference and right, is heard: its candidate alone counts
+    node = _node(9)
+    T_w9 = _T(7)
+    err = se3.exp(np.array([0.5, 0.0, 0.0, 0.0, 0.0, np.radians(1.0)]))
+    S = _cov(0.01, 0.002)
+    poses = {3: (1, _T(8)), 4: (2, err @ _T(9)), 5: (2, err @ _T(10))}
+    for k, (_, T_wk) in poses.items():
+        T_true_wk = T_wk if k == 3 else se3.inverse(err) @ T_wk
+        node.handle(_msg(0.0, k, wire.PairEstimateMsg(k, 9, 0, 100, se3.inverse(T_true_wk) @ T_w9, S)))
+    for t, k in ((0.1, 4), (0.1, 5), (2.1, 3)):
+        hops, T_wk = poses[k]
+        node.handle(_msg(t, k, wire.GlobalPoseMsg(k, 0, 1, hops, T_wk, _cov(0.005, 0.001))))
+        node.handle(Tick(t + 0.9))
+        if k == 5:
+            assert se3.distance(_pose(node).T_world_cam, err @ T_w9)[0] < 1e-6  # the group's error, for now
+    ps = _pose(node)
+    dt, dr = se3.distance(ps.T_world_cam, T_w9)
+    assert node.pose.reference == 0 and ps.hops == 2
+    assert dt < 1e-6 and dr < 1e-6
+
+
 def test_a_malformed_message_is_counted_and_dropped():
     node = _node(3)
     node.handle(Tick(0.0))
