@@ -5,8 +5,11 @@
     .venv/bin/python scripts/results.py --only accuracy,range --jobs 2  # some sections
     .venv/bin/python scripts/results.py --render                        # docs/results.md from the cache only
 
-Every figure is a `camnet sim run` (or a benchmark) in a subprocess; its output is cached under
-`out/results/` and reused until `--rerun`. `--old PATH` is a checkout of the code to compare against (e.g.
+Every figure is a `camnet sim run` (or a benchmark) in a subprocess, in `out/results/runs/`; what the tables need
+of it (its summary and score, and the commit of the code that ran it) is kept in `docs/results/` beside this page,
+one JSON per run, and reused until `--rerun`. A section can so be rerun on its own, in any later checkout:
+`--only SECTION` reruns and rewrites that section and keeps the others as the page has them; each section says the
+commits its runs were made at. `--old PATH` is a checkout of the code to compare against (e.g.
 `git worktree add ../camnet-old <commit>`): the same replay files go through its `camnet sim run`, so the
 before/after tables compare the two codes on identical observations and radio seeds. Wall times are only
 comparable within one section run on an otherwise idle machine (`--jobs 1` for `speed` and `scale`).
@@ -35,6 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+STORE = ROOT / "docs" / "results"  # one JSON per run: what the tables need, and the commit that ran it
 SECTIONS = ("optimum", "accuracy", "range", "speed", "scale", "lan")
 CUBE50_SEEDS = tuple(range(8))
 PATHS = ("cube50-waypoints", "cube50-sweeps", "cube50-regions", "cube50-dense")
@@ -84,8 +88,11 @@ class Runner:
                 "--wand-length", repr(load_scenario_config(name).wand_length_m), "--seed", str(seed),
                 "--radio-config", str(ROOT / "configs" / "radio.toml")]
 
+    def stored(self, key: str) -> Path:
+        return STORE / f"{key}.json"
+
     def run(self, jobs: list[Job]) -> None:
-        todo = [j for j in jobs if self.rerun or not (self.out / "runs" / j.key / "result.json").exists()]
+        todo = [j for j in jobs if self.rerun or not self.stored(j.key).exists()]
         if any(j.code == "old" for j in todo) and self.old is None:
             raise SystemExit("these figures need the code to compare against: --old PATH (a checkout)")
         self.total, self.done = len(todo), 0
@@ -109,17 +116,29 @@ class Runner:
         wall = time.perf_counter() - t0
         if r.returncode != 0:
             raise SystemExit(f"{job.key} failed (exit {r.returncode}); see {d / 'log.txt'}")
-        res: dict = {"argv": job.argv, "code": job.code, "process_wall_s": wall}
+        res: dict = {"argv": job.argv, "code": job.code, "commit": commit_of(cwd), "process_wall_s": wall}
         if (d / "metrics.json").exists():
-            res["summary"] = json.loads((d / "metrics.json").read_text())["summary"]
+            metrics = json.loads((d / "metrics.json").read_text())
+            res["summary"], res["score"] = metrics["summary"], metrics["score"]
         elif (d / "optimum.json").exists():
             res["optimum"] = json.loads((d / "optimum.json").read_text())
         else:
             res["rows"] = json.loads((d / "rows.json").read_text())
-        (d / "result.json").write_text(json.dumps(res, indent=1))
+        f = self.stored(job.key)
+        f.parent.mkdir(parents=True, exist_ok=True)
+        f.write_text(json.dumps(res, indent=1) + "\n")
         with self.lock:
             self.done += 1
             print(f"  [{self.done}/{self.total}] {job.key}: {wall:.0f} s", flush=True)
+
+
+def commit_of(checkout: Path) -> str:
+    """The short commit of a checkout, with `+changes` when its code differs from that commit."""
+    def git(*args: str) -> str:
+        return subprocess.run(["git", "-C", str(checkout), *args], capture_output=True, text=True).stdout.strip()
+
+    head = git("rev-parse", "--short", "HEAD") or "?"
+    return head + ("+changes" if git("status", "--porcelain", "--", "camnet", "tests/bench") else "")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -200,7 +219,7 @@ def _row(s: dict) -> list[str]:
 
 def _table(head: list[str], rows: list[list[str]]) -> str:
     if not rows:
-        return "_No run of this table in the cache: the command above runs it._"
+        return "_No run of this table is stored: the command above runs it._"
     out = ["| " + " | ".join(head) + " |", "|" + "|".join(" --- " for _ in head) + "|"]
     out += ["| " + " | ".join(r) + " |" for r in rows]
     return "\n".join(out)
@@ -216,11 +235,10 @@ def optimum_as_run(r: Runner, res: dict[str, dict], key: str, name: str, seed: i
     from camnet.calib.score import score
 
     o = res.get(f"optimum/{name}-s{seed}", {}).get("optimum")
-    run = r.out / "runs" / key / "metrics.json"
-    if not o or "T_world_cam" not in o or not run.exists():
+    sc = res.get(key, {}).get("score")
+    if not o or "T_world_cam" not in o or not sc:
         return None
-    sc = json.loads(run.read_text())["score"]
-    truth = read_ground_truth(r.data_dir(name, seed) / "ground_truth.json")
+    truth = read_ground_truth(r.dataset(name, seed) / "ground_truth.json")
     keys = ("translation_rmse_m", "rotation_rmse_deg", "fitted_translation_rmse_m", "fitted_rotation_rmse_deg")
     scores = []
     for sol in o["T_world_cam"]:
@@ -360,7 +378,7 @@ def lan_md(res: dict[str, dict]) -> str:
 
 
 def central_solve(r: Runner) -> dict:
-    f = r.out / "runs" / "range" / "central.json"
+    f = r.stored("range/central")
     if f.exists() and not r.rerun:
         return json.loads(f.read_text())
     from camnet.calib.score import score
@@ -369,9 +387,10 @@ def central_solve(r: Runner) -> dict:
 
     ds = dataset_from_scenario("cube50", 0)
     s = score(ds.truth, solve(ds.obs, ds.intrinsics, ds.wand_length_m).calibration)
-    out = {"translation_rmse_m": s["translation_rmse_m"], "rotation_rmse_deg": s["rotation_rmse_deg"]}
+    out = {"translation_rmse_m": s["translation_rmse_m"], "rotation_rmse_deg": s["rotation_rmse_deg"],
+           "commit": commit_of(ROOT)}
     f.parent.mkdir(parents=True, exist_ok=True)
-    f.write_text(json.dumps(out))
+    f.write_text(json.dumps(out, indent=1) + "\n")
     return out
 
 
@@ -384,7 +403,8 @@ def main() -> None:
     ap.add_argument("--match", default="", help="run only the jobs whose key contains one of these "
                     "(comma-separated, e.g. 'new-p2p-cube50-s0,optimum/cube50')")
     ap.add_argument("--rerun", action="store_true", help="ignore cached runs")
-    ap.add_argument("--render", action="store_true", help="only rewrite docs/results.md from the cache")
+    ap.add_argument("--render", action="store_true", help="run nothing: rewrite the sections of --only from "
+                    "the stored runs")
     ap.add_argument("--out", type=Path, default=ROOT / "out" / "results")
     ap.add_argument("--write", type=Path, default=ROOT / "docs" / "results.md")
     a = ap.parse_args()
@@ -396,6 +416,7 @@ def main() -> None:
     makers = {"optimum": optimum_jobs, "accuracy": accuracy_jobs, "range": range_jobs, "speed": speed_jobs,
               "scale": scale_jobs, "lan": lan_jobs}
     res: dict[str, dict] = {}
+    commits: dict[str, list[str]] = {}
     for sec in SECTIONS:
         jobs = makers[sec](r)
         if sec in only and not a.render:
@@ -403,19 +424,25 @@ def main() -> None:
             codes = a.codes.split(",")
             match = [m for m in a.match.split(",") if m]
             r.run([j for j in jobs if j.code in codes and (not match or any(m in j.key for m in match))])
-        res.update({j.key: json.loads(p.read_text()) for j in jobs
-                    if (p := r.out / "runs" / j.key / "result.json").exists()})
+        got = {j.key: json.loads(p.read_text()) for j in jobs if (p := r.stored(j.key)).exists()}
+        res.update(got)
+        commits[sec] = sorted({v.get("commit", "?") for k, v in got.items() if not k.startswith("accuracy/old-")
+                               and not k.startswith("speed/old")})
     old_commit = "?"
     if a.old:
         old_commit = subprocess.run(["git", "-C", str(a.old), "rev-parse", "--short", "HEAD"], capture_output=True,
                                     text=True).stdout.strip() or "?"
-    elif (a.out / "old_commit.txt").exists():
-        old_commit = (a.out / "old_commit.txt").read_text().strip()
-    (a.out / "old_commit.txt").write_text(old_commit)
+        STORE.mkdir(parents=True, exist_ok=True)
+        (STORE / "old_commit.txt").write_text(old_commit + "\n")
+    elif (STORE / "old_commit.txt").exists():
+        old_commit = (STORE / "old_commit.txt").read_text().strip()
     central = central_solve(r) if ("range" in only or res.get("range/p2p")) else None
+
     def cmd(section: str, jobs: int = 2) -> str:
         old_arg = "--old PATH " if section in ("accuracy", "speed") else ""
-        return f"`.venv/bin/python scripts/results.py {old_arg}--jobs {jobs} --only {section}`"
+        made = ", ".join(f"`{c}`" for c in commits[section])
+        return (f"`.venv/bin/python scripts/results.py {old_arg}--jobs {jobs} --only {section}` "
+                + (f"(runs made at {made})" if made else "(no run stored)"))
 
     opt_rows = []
     for j in optimum_jobs(r):
@@ -426,24 +453,37 @@ def main() -> None:
                              ", ".join(f"{t:.2f} / {q:.4f}" for t, q in o["optimum_mm_deg"]),
                              f"{o['median_mm_deg'][0]:.2f} / {o['median_mm_deg'][1]:.4f}",
                              f"{1.25 * o['median_mm_deg'][0]:.2f} / {1.25 * o['median_mm_deg'][1]:.4f}"])
-    md = ["# Measured results",
-          "Written by `scripts/results.py` from its runs (cached in `out/results/`); every table says the command "
-          "that reruns it. The simulator's figures are for the defaults in docs/node_parameters.md. A table lists "
-          "the runs in the cache; one missing is not yet run.",
-          "## The 10 m target: the optimum of what one-hop nodes own\n\n" + cmd("optimum")
-          + "\n\n`tests/bench/bench_one_hop_optimum.py` per data set, radio 10 m: the node's frame policy (its "
-          "multi-view frames, 1000 kept, owned by the census) replayed offline and all owned frames "
-          "solved by one bundle adjustment. Errors here are in camera 0's frame over every camera; the accuracy "
-          "tables score the same solutions as the run beside them is scored.\n\n"
-          + _table(["data", "central solve mm / °", "optimum per selection", "median", "target (1.25×)"], opt_rows),
-          "## Accuracy, bits and memory at 10 m: old and new code on the same data\n\n" + cmd("accuracy")
-          + "\n\n" + accuracy_md(r, res, old_commit),
-          "## A radio that reaches every camera\n\n" + cmd("range") + "\n\n" + range_md(res, central),
-          "## Simulator speed\n\n" + cmd("speed", 1) + "\n\n" + speed_md(res),
-          "## Scale\n\n" + cmd("scale", 1) + "\n\n" + scale_md(res),
-          "## Daemons on a LAN without a neighbour list\n\n" + cmd("lan", 1) + "\n\n" + lan_md(res)]
+    intro = ("Written by `scripts/results.py` from its runs (stored in `docs/results/`); every section says the "
+             "command that reruns it and the commits its runs were made at. The simulator's figures are for the "
+             "defaults in docs/node_parameters.md. A table lists the stored runs; one missing is not yet run.")
+    sections = {  # heading, and the body made only for the sections asked for
+        "optimum": ("## The 10 m target: the optimum of what one-hop nodes own", lambda: cmd("optimum")
+                    + "\n\n`tests/bench/bench_one_hop_optimum.py` per data set, radio 10 m: the node's frame policy "
+                    "(its multi-view frames, 1000 kept, owned by the census) replayed offline and all owned frames "
+                    "solved by one bundle adjustment. Errors here are in camera 0's frame over every camera; the "
+                    "accuracy tables score the same solutions as the run beside them is scored.\n\n"
+                    + _table(["data", "central solve mm / °", "optimum per selection", "median", "target (1.25×)"],
+                             opt_rows)),
+        "accuracy": ("## Accuracy, bits and memory at 10 m: old and new code on the same data",
+                     lambda: cmd("accuracy") + "\n\n" + accuracy_md(r, res, old_commit)),
+        "range": ("## A radio that reaches every camera", lambda: cmd("range") + "\n\n" + range_md(res, central)),
+        "speed": ("## Simulator speed", lambda: cmd("speed", 1) + "\n\n" + speed_md(res)),
+        "scale": ("## Scale", lambda: cmd("scale", 1) + "\n\n" + scale_md(res)),
+        "lan": ("## Daemons on a LAN without a neighbour list", lambda: cmd("lan", 1) + "\n\n" + lan_md(res)),
+    }
+    kept = _sections(a.write.read_text()) if a.write.exists() else {}
+    md = ["# Measured results", intro]
+    for sec in SECTIONS:  # the sections not asked for stay as the page has them
+        heading, body = sections[sec]
+        md.append(kept[heading] if sec not in only and heading in kept else heading + "\n\n" + body())
     a.write.write_text("\n\n".join(md) + "\n")
     print(f"wrote {a.write}")
+
+
+def _sections(text: str) -> dict[str, str]:
+    """A page's `## ` sections by their heading line, each with its heading."""
+    parts = text.split("\n## ")
+    return {("## " + p).split("\n", 1)[0]: ("## " + p).rstrip("\n") for p in parts[1:]}
 
 
 if __name__ == "__main__":
