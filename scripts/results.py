@@ -3,7 +3,7 @@
 
     .venv/bin/python scripts/results.py --old ../camnet-old --jobs 2     # every section (hours on 2 cores)
     .venv/bin/python scripts/results.py --only accuracy,range --jobs 2  # some sections
-    .venv/bin/python scripts/results.py --render                        # docs/results.md from the cache only
+    .venv/bin/python scripts/results.py --render                        # the page from the stored runs only
 
 Every figure is a `camnet sim run` (or a benchmark) in a subprocess, in `out/results/runs/`; what the tables need
 of it (its summary and score, and the commit of the code that ran it) is kept in `docs/results/` beside this page,
@@ -49,7 +49,7 @@ APPROACHES = ("p2p", "cluster")
 
 @dataclass
 class Job:
-    key: str  # cache directory under out/results/runs
+    key: str  # its directory under out/results/runs/ and its file under docs/results/
     argv: list[str]  # after `python`; `{out}` is replaced by the job's cache directory
     code: str = "new"  # "new" (this checkout) or "old" (--old)
     needs: list[tuple[str, int]] = field(default_factory=list)  # the (scenario, seed) data sets it replays

@@ -5,14 +5,15 @@
   be holding it through me, and two such nodes would keep each other in a reference they are no longer connected
   to, their hop counts growing (count-to-infinity, as in distance-vector routing). A node that loses its
   reference this way takes it back only from a neighbour closer than it was, or after `LOST_REF_HOLD_S`.
-* **Pose graph.** Each neighbour k with an edge and a pose in the reference, among those closest to the reference
-  (the fewest hops), gives a candidate T_world_i = T_world_k T_cam_k_cam_i with covariance Σ_edge ⊕ Σ_k. Only
-  those: with every neighbour a candidate, a group of nodes sharing an error (from an early edge or a resection)
-  outvotes its one correct neighbour in the gate and keeps the error for good. The pose minimises
-  Σ ‖log(C_k T⁻¹)‖² weighted by each candidate's full information, after a χ² gate that drops a candidate
-  disagreeing with the others. Its reported covariance is the covariance intersection of the candidates
-  (consistent for any correlation between neighbours' poses, which share paths); the information sum
-  (`cov_info`) sets only the broadcast threshold.
+* **Pose graph.** Each neighbour k with an edge and a pose in the reference gives a candidate
+  T_world_i = T_world_k T_cam_k_cam_i with covariance Σ_edge ⊕ Σ_k. The parents (the neighbours closest to the
+  reference) decide: their candidates are fused after a χ² gate that drops one disagreeing with the others; every
+  other candidate joins only if it agrees with that fusion (χ² 99.9 %). With every candidate equal in the gate, a
+  group of nodes sharing an error (from an early edge or a resection) outvotes its one correct parent and keeps
+  the error for good. The pose minimises Σ ‖log(C_k T⁻¹)‖² over the kept candidates, weighted by each one's full
+  information. Its reported covariance is the covariance intersection of the kept candidates (consistent for any
+  correlation between neighbours' poses, which share paths); the information sum (`cov_info`) sets only the
+  broadcast threshold.
 * **Sources.** The pose comes from the pose graph unless a source that knows more holds it: the factor solve
   (`factors.FactorSolve`, which writes through `take_factor_pose`), or a resection for a node with no edge into a
   reference its neighbours are posed in (`frames.MultiView`), refined while no edge gives a candidate.
@@ -162,28 +163,27 @@ class GlobalPose:
     def _pose_graph(self, linked: list[int], new_ref: int, old_ref: int) -> None:
         st = self.state
         Cs, fulls, hops = [], [], []
-        # candidates from the neighbours closest to the reference only: the pose flows one way from it, so a group
-        # of nodes that share an error (taken before their edges were good) cannot outvote a correct parent
-        in_ref = [k for k in linked if st.neighbours[k].reference == new_ref]
-        h_parent = min(st.neighbours[k].hops for k in in_ref)
-        for k in in_ref:
+        for k in linked:
             g = st.neighbours[k]
-            if g.hops != h_parent:
+            if g.reference != new_ref:
                 continue
             e = self.edges.get(k)
             C, _, cov_full = fusion.candidate_from_neighbour(g.T_world, g.cov, e.T_i_k, e.cov)
             Cs.append(C)
             fulls.append(cov_full)
             hops.append(g.hops)
-        if old_ref == new_ref:
-            T0 = st.T_world_cam
-        else:  # a change of reference: start from the best single path into the new frame
-            T0 = Cs[int(np.argmin([np.trace(S) for S in fulls]))]
-        keep = fusion.gate_candidates(Cs, fulls, T0)
+        # the neighbours closest to the reference (the parents) decide; the others refine the pose only where they
+        # agree with the parents: a group of nodes that share an error cannot outvote a correct parent
+        h_parent = min(hops)
+        parents = [j for j in range(len(Cs)) if hops[j] == h_parent]
+        T_first = Cs[parents[int(np.argmin([np.trace(fulls[j]) for j in parents]))]]
+        keep = [parents[j] for j in fusion.gate_candidates([Cs[j] for j in parents], [fulls[j] for j in parents],
+                                                           T_first)]
+        T0, cov_parents = fusion.fuse_se3([Cs[j] for j in keep], [fusion.safe_inv(fulls[j]) for j in keep], T_first)
+        keep += [j for j in range(len(Cs)) if hops[j] != h_parent
+                 and fusion.mahalanobis2(Cs[j], T0, fulls[j] + cov_parents) <= fusion.CHI2_6DOF_999]
         Cs, fulls = [Cs[j] for j in keep], [fulls[j] for j in keep]
         hops = [hops[j] for j in keep]
-        if old_ref != new_ref:
-            T0 = Cs[int(np.argmin([np.trace(S) for S in fulls]))]
         # weights: each candidate's full information (edge ⊕ the neighbour's own uncertainty), so a neighbour close
         # to the reference outweighs one far from it; weighting by the edge alone is the Jacobi iteration of the
         # pose graph, whose slow modes (the network bending about the reference) outlive a run

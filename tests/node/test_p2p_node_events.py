@@ -169,6 +169,22 @@ def test_a_group_sharing_an_error_does_not_outvote_the_neighbour_closer_to_the_r
     assert dt < 1e-6 and dr < 1e-6
 
 
+def test_neighbours_farther_from_the_reference_refine_the_pose_where_they_agree():
+    node = _node(9)
+    T_w9 = _T(7)
+    S = _cov(0.01, 0.002)
+    for k, hops, seed in ((3, 1, 8), (4, 2, 9), (5, 2, 10)):
+        T_wk = _T(seed)
+        node.handle(_msg(0.0, k, wire.PairEstimateMsg(k, 9, 0, 100, se3.inverse(T_wk) @ T_w9, S)))
+        node.handle(_msg(0.1, k, wire.GlobalPoseMsg(k, 0, 1, hops, T_wk, _cov(0.005, 0.001))))
+    node.handle(Tick(1.0))
+    ps = _pose(node)
+    assert ps.hops == 2 and se3.distance(ps.T_world_cam, T_w9)[0] < 1e-6
+    # all three candidates count: the information sum is about three times one candidate's
+    one = fusion.candidate_from_neighbour(_T(8), _cov(0.005, 0.001), se3.inverse(_T(8)) @ T_w9, S)[2]
+    assert np.trace(ps.cov_info) < 0.5 * np.trace(one)
+
+
 def test_a_malformed_message_is_counted_and_dropped():
     node = _node(3)
     node.handle(Tick(0.0))
