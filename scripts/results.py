@@ -110,13 +110,14 @@ class Runner:
             env["PYTHONPATH"] = str(self.old)
             cwd = self.old
         argv = [sys.executable, *(a.replace("{out}", str(d)) for a in job.argv)]
+        commit = commit_of(cwd)  # the code the run starts with
         t0 = time.perf_counter()
         with (d / "log.txt").open("w") as log:
             r = subprocess.run(argv, cwd=cwd, env=env, stdout=log, stderr=subprocess.STDOUT)
         wall = time.perf_counter() - t0
         if r.returncode != 0:
             raise SystemExit(f"{job.key} failed (exit {r.returncode}); see {d / 'log.txt'}")
-        res: dict = {"argv": job.argv, "code": job.code, "commit": commit_of(cwd), "process_wall_s": wall}
+        res: dict = {"argv": job.argv, "code": job.code, "commit": commit, "process_wall_s": wall}
         if (d / "metrics.json").exists():
             metrics = json.loads((d / "metrics.json").read_text())
             res["summary"], res["score"] = metrics["summary"], metrics["score"]
