@@ -149,7 +149,7 @@ class GlobalPose:
             st.cov_info = np.zeros((6, 6))
         elif new_ref != st.reference or (st.source != FACTORS and (
                 st.source != RESECTION or any(st.neighbours[k].reference == new_ref for k in linked))):
-            self._pose_graph(linked, new_ref, old_ref)
+            self._pose_graph(linked, new_ref)
         if self.frames is not None and st.reference != self.node_id and st.source == RESECTION:
             self._refine(t_s)  # a resected pose, while no edge gives a candidate
         if st.reference != old_ref:
@@ -160,7 +160,7 @@ class GlobalPose:
             elif st.lost_ref is not None and st.reference <= st.lost_ref[0]:
                 st.lost_ref = None
 
-    def _pose_graph(self, linked: list[int], new_ref: int, old_ref: int) -> None:
+    def _pose_graph(self, linked: list[int], new_ref: int) -> None:
         st = self.state
         Cs, fulls, hops = [], [], []
         for k in linked:
