@@ -179,19 +179,18 @@ class GlobalPose:
         T_first = Cs[parents[int(np.argmin([np.trace(fulls[j]) for j in parents]))]]
         keep = [parents[j] for j in fusion.gate_candidates([Cs[j] for j in parents], [fulls[j] for j in parents],
                                                            T_first)]
-        T0, cov_parents = fusion.fuse_se3([Cs[j] for j in keep], [fusion.safe_inv(fulls[j]) for j in keep], T_first)
+        infos = [fusion.safe_inv(F) for F in fulls]
+        T0, cov_parents = fusion.fuse_se3([Cs[j] for j in keep], [infos[j] for j in keep], T_first)
         keep += [j for j in range(len(Cs)) if hops[j] != h_parent
                  and fusion.mahalanobis2(Cs[j], T0, fulls[j] + cov_parents) <= fusion.CHI2_6DOF_999]
-        Cs, fulls = [Cs[j] for j in keep], [fulls[j] for j in keep]
-        hops = [hops[j] for j in keep]
         # weights: each candidate's full information (edge ⊕ the neighbour's own uncertainty), so a neighbour close
         # to the reference outweighs one far from it; weighting by the edge alone is the Jacobi iteration of the
         # pose graph, whose slow modes (the network bending about the reference) outlive a run
-        st.T_world_cam, st.cov_info = fusion.fuse_se3(Cs, [fusion.safe_inv(F) for F in fulls], T0)
-        st.cov = fusion.covariance_intersection(fulls)
+        st.T_world_cam, st.cov_info = fusion.fuse_se3([Cs[j] for j in keep], [infos[j] for j in keep], T0)
+        st.cov = fusion.covariance_intersection([fulls[j] for j in keep])
         st.source = GRAPH
         st.reference = new_ref
-        st.hops = 1 + min(hops)
+        st.hops = 1 + h_parent  # a parent is always kept
 
     def _supports(self, k: int) -> bool:
         """May neighbour k's pose carry its reference to me (loop freedom, module docstring)?"""
