@@ -69,9 +69,9 @@ class Diagnosis:
 
 
 def _error(T_est: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
-    """Position and rotation error of T_est (a camera pose or an edge) against T_true."""
-    dphi = se3.log(T_est @ se3.inverse(T_true))[3:]
-    return float(np.linalg.norm(T_est[:3, 3] - T_true[:3, 3])), float(np.degrees(np.linalg.norm(dphi)))
+    """Position (m) and rotation (°) error of T_est (a camera pose or an edge) against T_true."""
+    dt_m, dr_rad = se3.distance(T_est, T_true)
+    return dt_m, float(np.degrees(dr_rad))
 
 
 def diagnose(nodes: dict, T_world_true: dict[int, np.ndarray]) -> Diagnosis:
