@@ -35,7 +35,7 @@ from camnet.status import PoseAge
 
 log = logging.getLogger("camnet.daemon")
 
-STATE_FORMAT = "camnet.daemon_state/2"
+STATE_FORMAT = "camnet.daemon_state/3"
 COVERAGE_GRID = (8, 6)  # image cells (columns, rows) for the "where to wave" guidance
 CALIBRATION = "calib"  # the calibration brain's name
 

@@ -244,15 +244,18 @@ class PairEstimateMsg:
 @dataclass(frozen=True)
 class GlobalPoseMsg:
     """A node's global pose T_world_sender in the frame of camera `reference`, covariance left-perturbation
-    [ρ, φ]. `hops` is the sender's distance (in pose-graph edges) from the reference."""
+    [ρ, φ]. `hops` is the sender's distance (in pose-graph edges) from the reference; `ref_seq` the newest number
+    of the reference's own messages the sender has heard (the reference: its count), which keeps the reference
+    loop-free (camnet/node/pose.py)."""
 
     TYPE_ID: ClassVar[int] = 0x03
-    _FMT: ClassVar[struct.Struct] = struct.Struct("<HHHB6f21f")
+    _FMT: ClassVar[struct.Struct] = struct.Struct("<HHHBH6f21f")
 
     sender: int
     reference: int
     seq: int
     hops: int
+    ref_seq: int
     T_world_sender: np.ndarray = field(compare=False)
     cov: np.ndarray = field(compare=False)
 
@@ -262,6 +265,7 @@ class GlobalPoseMsg:
             self.reference,
             self.seq & 0xFFFF,
             min(self.hops, 255),
+            self.ref_seq & 0xFFFF,
             *pack_pose(self.T_world_sender),
             *pack_cov(self.cov),
         )
@@ -269,8 +273,8 @@ class GlobalPoseMsg:
     @classmethod
     def unpack_body(cls, body: bytes) -> GlobalPoseMsg:
         v = _exact(cls._FMT, body, "GlobalPoseMsg")
-        _finite(v[4:], "GlobalPoseMsg")
-        return cls(v[0], v[1], v[2], v[3], unpack_pose(v[4:10]), unpack_cov(v[10:31]))
+        _finite(v[5:], "GlobalPoseMsg")
+        return cls(v[0], v[1], v[2], v[3], v[4], unpack_pose(v[5:11]), unpack_cov(v[11:32]))
 
 
 @register

@@ -111,7 +111,8 @@ class OnlineNode(CalibrationBrain):
         self.pairs = EdgeEstimator(camera, config, rng, c, st.pairs)
         self.edges = EdgeTable(node_id, c, self._edge_changed, st.edges)
         self.frames = MultiView(node_id, camera, config, rng, c, st.frames)
-        self.pose = GlobalPose(node_id, c, self.edges, self.cameras, self.frames, self._reference_changed, st.pose)
+        self.pose = GlobalPose(node_id, c, self.edges, self.cameras, self.frames, self._reference_changed,
+                               config.broadcast.heartbeat_s, st.pose)
         self.census = Census(node_id, config.factors.census_interval_s, st.census) if self.uses_census else None
         self.factors = (FactorSolve(node_id, camera, config, c, self.pose, self.cameras, self.frames, self.census,
                                     self._factor_moved, st.factors) if config.factors.enabled else None)
@@ -166,7 +167,7 @@ class OnlineNode(CalibrationBrain):
         if isinstance(msg, wire.PairEstimateMsg):
             self._on_pair(msg)
         elif isinstance(msg, wire.GlobalPoseMsg):
-            if self.pose.on_neighbour_pose(msg) and self.factors is not None:
+            if self.pose.on_neighbour_pose(msg, t_s) and self.factors is not None:
                 self.factors.forget_pose(msg.sender)  # its messages start afresh in its new reference
         elif isinstance(msg, wire.FrameCensusMsg):
             if self.census is not None and self.factors is not None:

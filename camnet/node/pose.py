@@ -1,10 +1,15 @@
 """The global pose: the reference frame (a min-id flood with loop freedom) and the node's pose in it.
 
-* **Reference.** The lowest id reachable over edges is the reference (the paper's reference index, Alg. 2). A
-  neighbour in my reference carries it to me only if it is closer to it than I am (fewer hops): one no closer may
-  be holding it through me, and two such nodes would keep each other in a reference they are no longer connected
-  to, their hop counts growing (count-to-infinity, as in distance-vector routing). A node that loses its
-  reference this way takes it back only from a neighbour closer than it was, or after `LOST_REF_HOLD_S`.
+* **Reference.** The lowest id reachable over edges is the reference (the paper's reference index, Alg. 2). The
+  reference numbers its pose messages (`ref_seq`), and every node's pose messages carry the newest number it
+  heard from a neighbour in its reference. A node keeps its reference while a neighbour in it remains and what they
+  say carries a newer number within `REF_EXPIRY_HEARTBEATS` heartbeats (silence keeps it: a cluster member's
+  receiver is off most of the time); otherwise it has lost it, and takes it back only with a number newer than
+  the one it lost it at. Numbers start only at the reference and travel only
+  over real paths to it, so nodes cut off from it cannot hold each other in it past the expiry (count-to-infinity,
+  as in distance-vector routing, is what destination sequence numbers prevent in DSDV and Babel). Why numbers
+  rather than hop counts alone: a rule "only a neighbour closer than me carries my reference" drops a whole
+  subtree whenever one path high in it grows longer, and in a large network paths change all the time.
 * **Pose graph.** Each neighbour k with an edge and a pose in the reference gives a candidate
   T_world_i = T_world_k T_cam_k_cam_i with covariance Σ_edge ⊕ Σ_k. The parents (the neighbours closest to the
   reference) decide: their candidates are fused after a χ² gate that drops one disagreeing with the others; every
@@ -36,7 +41,8 @@ from camnet.node.cameras import PeerCameras
 from camnet.node.edges import EdgeTable, seq_newer
 from camnet.node.frames import MultiView
 
-LOST_REF_HOLD_S = 60.0  # a reference lost for want of a closer neighbour is refused from others this long
+REF_EXPIRY_HEARTBEATS = 3  # a reference whose number has not advanced for this many heartbeats is lost:
+#                             two of its messages may be lost on the way
 GRAPH, RESECTION, FACTORS = "pose graph", "resection", "factors"
 
 
@@ -47,6 +53,8 @@ class NeighbourPose:
     cov: np.ndarray
     hops: int
     seq: int
+    ref_seq: int
+    t_heard_s: float
 
 
 @dataclass
@@ -58,7 +66,10 @@ class PoseState:
     hops: int = 0
     source: str = GRAPH
     neighbours: dict[int, NeighbourPose] = field(default_factory=dict)
-    lost_ref: tuple[int, int, float] | None = None  # (reference, my hops then, t_s) when support was lost
+    ref_seq: int = 0  # the reference's newest message number heard (the reference: its own count)
+    t_ref_seq_s: float = 0.0  # when ref_seq last advanced
+    own_ref_seq: int = 0  # this node's count of its messages while it is the reference (never restarts)
+    lost_ref: tuple[int, int, float] | None = None  # (reference, its ref_seq, t_s) when it was lost
     dirty: bool = False  # inputs changed since the last recomputation
     published: tuple[np.ndarray, np.ndarray] | None = None  # the factor solve's pose as last published
 
@@ -67,9 +78,10 @@ class GlobalPose:
     """`on_reference_change()` is called when the reference changes (the factor solve starts afresh)."""
 
     def __init__(self, node_id: int, counters: Counters, edges: EdgeTable, cameras: PeerCameras,
-                 frames: MultiView | None, on_reference_change: Callable[[], None],
+                 frames: MultiView | None, on_reference_change: Callable[[], None], heartbeat_s: float,
                  state: PoseState | None = None) -> None:
         self.node_id = node_id
+        self.ref_expiry_s = REF_EXPIRY_HEARTBEATS * heartbeat_s
         self.count = counters
         self.edges = edges
         self.cameras = cameras
@@ -104,14 +116,14 @@ class GlobalPose:
         return {k: g for k, g in self.state.neighbours.items() if g.reference == ref and k in self.cameras}
 
     # -- inputs -----------------------------------------------------------------------------------------
-    def on_neighbour_pose(self, msg: wire.GlobalPoseMsg) -> bool:
+    def on_neighbour_pose(self, msg: wire.GlobalPoseMsg, t_s: float) -> bool:
         """A neighbour's pose. Returns True when it moved to another reference than the one it had."""
         cur = self.state.neighbours.get(msg.sender)
         if cur is not None and cur.reference == msg.reference and not seq_newer(msg.seq, cur.seq):
             self.count("stale_global")
             return False
         self.state.neighbours[msg.sender] = NeighbourPose(msg.reference, msg.T_world_sender, msg.cov, msg.hops,
-                                                          msg.seq)
+                                                          msg.seq, msg.ref_seq, t_s)
         self.state.dirty = True  # the resection and the refinement use every posed neighbour
         return cur is not None and cur.reference != msg.reference
 
@@ -125,16 +137,23 @@ class GlobalPose:
     def recompute(self, t_s: float) -> None:
         st = self.state
         st.dirty = False
+        if st.lost_ref is not None and t_s - st.lost_ref[2] > 2.0 * self.ref_expiry_s:
+            st.lost_ref = None  # every node that held it at that number has lost it too by now
         linked = [k for k in self.edges if k in st.neighbours]
-        held = [st.reference] if st.source != GRAPH else []  # a held pose keeps its reference by itself
-        if st.lost_ref is not None and t_s - st.lost_ref[2] > LOST_REF_HOLD_S:
-            st.lost_ref = None
-        new_ref = min([self.node_id] + held + [st.neighbours[k].reference for k in linked if self._supports(k)])
-        old_ref, old_hops = st.reference, st.hops
+        old_ref = st.reference
+        kept, lost_now = [], False
+        if st.reference != self.node_id:
+            if not self._reference_alive(t_s):
+                st.lost_ref, lost_now = (st.reference, st.ref_seq, t_s), True
+                self.count("reference_lost")
+            elif st.source != GRAPH or any(st.neighbours[k].reference == st.reference for k in linked):
+                kept = [st.reference]
+            # else alive, but no edge into it: a resection (below) may keep the node in it
+        new_ref = min([self.node_id] + kept + [st.neighbours[k].reference for k in linked if self._may_join(k)])
         if self.frames is not None:
             # posed neighbours in a lower reference than any edge reaches: resect into it
             lower = [g.reference for k, g in st.neighbours.items()
-                     if k in self.cameras and g.reference < new_ref and self._supports(k)]
+                     if k in self.cameras and g.reference < new_ref and self._may_join(k)]
             if lower and self._resect(t_s, min(lower)):
                 new_ref = st.reference
         if new_ref != old_ref:
@@ -154,11 +173,52 @@ class GlobalPose:
             self._refine(t_s)  # a resected pose, while no edge gives a candidate
         if st.reference != old_ref:
             self.count("reference_changes")
-            if old_ref != self.node_id and st.reference > old_ref:  # support lost: do not take it back from a loop
-                st.lost_ref = (old_ref, old_hops, t_s)
-                self.count("reference_lost")
-            elif st.lost_ref is not None and st.reference <= st.lost_ref[0]:
-                st.lost_ref = None
+        if st.reference != self.node_id and (st.reference != old_ref or lost_now):
+            st.ref_seq = self._newest_ref_seq(self._in_reference())  # joined, or resected back with a newer one
+            st.t_ref_seq_s = t_s
+        if st.lost_ref is not None and st.reference <= st.lost_ref[0]:
+            st.lost_ref = None
+        if st.reference != self.node_id and st.source != GRAPH:
+            # a held pose's distance from the reference follows its neighbours' (the pose graph sets its own)
+            hops = [st.neighbours[k].hops for k in self._in_reference()]
+            if hops:
+                st.hops = 1 + min(hops)
+
+    def _in_reference(self) -> list[int]:
+        """The neighbours posed in my reference."""
+        return [k for k, g in self.state.neighbours.items() if g.reference == self.state.reference]
+
+    def _newest_ref_seq(self, ks: list[int]) -> int:
+        """The newest of the reference's numbers neighbours `ks` carry (the current one if none)."""
+        newest = None
+        for k in ks:
+            s = self.state.neighbours[k].ref_seq
+            if newest is None or seq_newer(s, newest):
+                newest = s
+        return self.state.ref_seq if newest is None else newest
+
+    def _reference_alive(self, t_s: float) -> bool:
+        """Advance the reference's number from the neighbours in it; False when none remains or what they said
+        more than the expiry after the number last advanced still has no newer one (the reference is cut off from
+        me). A node that hears nothing (a cluster member with its receiver off) keeps its reference. Any neighbour
+        in the reference may carry its number, whether or not this node has an edge to it: the number proves a
+        path to the reference."""
+        st = self.state
+        ks = self._in_reference()
+        if not ks:
+            return False
+        newest = self._newest_ref_seq(ks)
+        if seq_newer(newest, st.ref_seq):
+            st.ref_seq, st.t_ref_seq_s = newest, t_s
+        return max(st.neighbours[k].t_heard_s for k in ks) - st.t_ref_seq_s <= self.ref_expiry_s
+
+    def stamp_ref_seq(self) -> int:
+        """The reference's number for a pose message going out: the reference counts its own messages."""
+        st = self.state
+        if self.is_reference:
+            st.own_ref_seq = (st.own_ref_seq + 1) & 0xFFFF
+            return st.own_ref_seq
+        return st.ref_seq
 
     def _pose_graph(self, linked: list[int], new_ref: int) -> None:
         st = self.state
@@ -192,14 +252,11 @@ class GlobalPose:
         st.reference = new_ref
         st.hops = 1 + h_parent  # a parent is always kept
 
-    def _supports(self, k: int) -> bool:
-        """May neighbour k's pose carry its reference to me (loop freedom, module docstring)?"""
-        st = self.state
-        g = st.neighbours[k]
-        if g.reference == st.reference and st.reference != self.node_id:
-            return g.hops < st.hops
-        lost = st.lost_ref
-        return lost is None or g.reference != lost[0] or g.hops < lost[1]
+    def _may_join(self, k: int) -> bool:
+        """May neighbour k bring me into its reference? Not into one I lost, unless with a newer number."""
+        g = self.state.neighbours[k]
+        lost = self.state.lost_ref
+        return lost is None or g.reference != lost[0] or seq_newer(g.ref_seq, lost[1])
 
     def _resect(self, t_s: float, ref: int) -> bool:
         """A pose in reference `ref` from the neighbours posed in it, then refined. True when this node now holds

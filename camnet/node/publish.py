@@ -4,6 +4,8 @@ An edge estimate is due when it moved by more than `broadcast.edge_kappa` σ sin
 covariance trace shrank 4x; a pose when it moved by more than `broadcast.global_kappa` σ of what its inputs
 resolve (`cov_info`) or its covariance trace halved, and at once when its reference changed. Each goes out at
 most every `broadcast.min_interval_s` and at least every `broadcast.heartbeat_s` (which repairs lost messages).
+A pose message carries the newest number of the reference's own messages (`ref_seq`, camnet/node/pose.py) the
+node has heard: the heartbeat carries it on without a message of its own.
 The one writer of what was sent and what is due.
 """
 
@@ -95,10 +97,11 @@ class Publisher:
             st.edges_sent[k] = Sent(e.T_i_k, e.cov, t_s)
         pose = None
         ps = self.pose.state
-        if st.pose_due and (st.pose_sent is None or st.pose_sent.reference != ps.reference
-                            or t_s - st.pose_sent.t_s >= gap):
+        sent = st.pose_sent
+        if st.pose_due and (sent is None or sent.reference != ps.reference or t_s - sent.t_s >= gap):
             st.pose_seq = (st.pose_seq + 1) & 0xFFFF
-            pose = wire.GlobalPoseMsg(self.node_id, ps.reference, st.pose_seq, ps.hops, ps.T_world_cam, ps.cov)
+            pose = wire.GlobalPoseMsg(self.node_id, ps.reference, st.pose_seq, ps.hops, self.pose.stamp_ref_seq(),
+                                      ps.T_world_cam, ps.cov)
             st.pose_sent = Sent(ps.T_world_cam, ps.cov, t_s, ps.reference)
             st.pose_due = False
         return edges, pose

@@ -105,7 +105,7 @@ class Inputs:
         self.msgs = {
             "Measurement": wire.Measurement(3, 123456, (100.25, 200.5, 300.75, 400.0)),
             "PairEstimateMsg": wire.PairEstimateMsg(3, 4, 17, 150, self.cands[0], self.cand_covs[0]),
-            "GlobalPoseMsg": wire.GlobalPoseMsg(3, 0, 9, 2, self.cands[1], self.cand_covs[1]),
+            "GlobalPoseMsg": wire.GlobalPoseMsg(3, 0, 9, 2, 1, self.cands[1], self.cand_covs[1]),
             "FactorMsg": wire.FactorMsg(3, 0, tuple(wire.FactorEntry(k, 5, self.cand_covs[k % 6], rng.normal(size=6))
                                                     for k in range(4))),
             "SolveStepMsg": wire.SolveStepMsg(3, 0, 4, 7, 2, 1, rng.normal(size=6)),

@@ -177,7 +177,7 @@ def test_six_daemons_calibrate_resume_and_report(net: LocalNetwork):
     assert codes == {i: 0 for i in net.ids}, codes
     for i in net.ids:
         st = json.loads((net.state_dir(i) / "state.json").read_text())
-        assert st["format"] == "camnet.daemon_state/2"
+        assert st["format"] == "camnet.daemon_state/3"
 
     # -- accuracy against the central solve on the same observations ------------------------------------
     from camnet.calib.score import score

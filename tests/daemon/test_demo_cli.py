@@ -18,4 +18,4 @@ def test_demo_runs_and_reports_against_ground_truth(tmp_path):
     cal = json.loads((out / "calibration.json").read_text())
     assert cal["format"] == "camnet.calibration/1" and sorted(cal["cameras"]) == [str(i) for i in range(6)]
     for i in range(6):
-        assert json.loads((out / f"state{i}" / "state.json").read_text())["format"] == "camnet.daemon_state/2"
+        assert json.loads((out / f"state{i}" / "state.json").read_text())["format"] == "camnet.daemon_state/3"

@@ -235,7 +235,7 @@ def test_a_head_resects_a_member_without_an_edge_into_its_adjustment():
     dt, dr = se3.distance(out[5], T_head[5])
     assert dt < 0.05 and np.degrees(dr) < 0.5, (dt, np.degrees(dr))  # m, deg: 0.5 px noise, 1 m wand
     # a member whose pose the head has heard (in its reference) is left to the edges
-    node.handle(MessageReceived(1.0, 5, wire.encode(wire.GlobalPoseMsg(5, head, 1, 1, T_head[5], np.eye(6) * 1e-4))))
+    node.handle(MessageReceived(1.0, 5, wire.encode(wire.GlobalPoseMsg(5, head, 1, 1, 1, T_head[5], np.eye(6) * 1e-4))))
     assert node.pose.state.neighbours[5].reference == node.pose.reference == head
     exclude = {k for k, g in node.pose.state.neighbours.items() if g.reference == node.pose.reference}
     assert set(node.frames.resect_members(starts, exclude, cams)) == set(starts)

@@ -140,7 +140,7 @@ def test_p2p_node_takes_its_pose_from_posed_neighbours_by_events(world):
 
     for j in range(me):
         node.handle(msg(0.0, j, wire.IntrinsicsMsg.from_camera(j, sc.intrinsics[ids[j]])))
-        node.handle(msg(0.0, j, wire.GlobalPoseMsg(j, 0, 1, 1 if j else 0, T0 @ sc.T_world_cam[ids[j]],
+        node.handle(msg(0.0, j, wire.GlobalPoseMsg(j, 0, 1, 1 if j else 0, 1, T0 @ sc.T_world_cam[ids[j]],
                                                    np.diag([1e-6] * 3 + [1e-8] * 3))))
     for t_ms in sorted(f[ids[me]])[:900]:
         t = t_ms / 1000.0
@@ -149,8 +149,8 @@ def test_p2p_node_takes_its_pose_from_posed_neighbours_by_events(world):
             if t_ms in f[ids[j]]:
                 node.handle(msg(t + 0.005, j, wire.Measurement(j, t_ms, tuple(f[ids[j]][t_ms].ravel()))))
         node.handle(Tick(t + 0.01))
-        if t_ms % 2000 < 40:  # neighbours re-broadcast now and then: the node re-adjusts
-            node.handle(msg(t + 0.02, 1, wire.GlobalPoseMsg(1, 0, 2 + t_ms // 2000, 1,
+        if t_ms % 2000 < 40:  # neighbours re-broadcast (with the reference's newer numbers): the node re-adjusts
+            node.handle(msg(t + 0.02, 1, wire.GlobalPoseMsg(1, 0, 2 + t_ms // 2000, 1, 2 + t_ms // 2000,
                                                             T0 @ sc.T_world_cam[ids[1]],
                                                             np.diag([1e-6] * 3 + [1e-8] * 3))))
     assert not node.edges.fused

@@ -1,4 +1,4 @@
-"""The pure p2p node driven by events alone (no simulator): reference change, adopting the owner's edge instead
+"""The pure p2p node driven by events alone (no simulator): reference change and loss, adopting the owner's edge instead
 of fusing it with its inverse, the local pose-graph solve, a malformed message, snapshots, and a local
 calibration from sighting events."""
 
@@ -14,12 +14,13 @@ from camnet.brain import MessageReceived, Tick
 from camnet.errors import ConfigError
 from camnet.geometry import se3, so3
 from camnet.geometry.camera import PinholeCamera
-from camnet.node import fusion, make_node, restore_node
+from camnet.node import fusion, make_node, pose, restore_node
 from camnet.node.base import WandSighting
 from camnet.node.config import NodeConfig
 from camnet.node.p2p import P2PNode
 
 CAM = PinholeCamera(640, 480, 500.0, 500.0, 319.5, 239.5)
+HEARTBEAT_S = NodeConfig.build("p2p", wand_length_m=1.0).broadcast.heartbeat_s
 
 
 def _T(seed: int, scale: float = 4.0) -> np.ndarray:
@@ -51,7 +52,7 @@ def test_reference_change_re_expresses_the_global_pose():
     node = _node(5)
     T_3_5, S_35 = _T(1), _cov()
     node.handle(_msg(0.0, 3, wire.PairEstimateMsg(3, 5, 0, 120, T_3_5, S_35)))
-    node.handle(_msg(0.1, 3, wire.GlobalPoseMsg(3, 3, 1, 0, np.eye(4), np.zeros((6, 6)))))
+    node.handle(_msg(0.1, 3, wire.GlobalPoseMsg(3, 3, 1, 0, 1, np.eye(4), np.zeros((6, 6)))))
     out = node.handle(Tick(1.0))
     (g,) = _sent(out, wire.GlobalPoseMsg)
     assert g.reference == 3 and node.pose.reference == 3
@@ -59,7 +60,7 @@ def test_reference_change_re_expresses_the_global_pose():
 
     # camera 3 joins camera 1's frame: camera 5 follows at once (a reference change is never rate-limited)
     T_1_3, S_13 = _T(2), _cov(0.01, 0.002)
-    node.handle(_msg(1.2, 3, wire.GlobalPoseMsg(3, 1, 2, 1, T_1_3, S_13)))
+    node.handle(_msg(1.2, 3, wire.GlobalPoseMsg(3, 1, 2, 1, 1, T_1_3, S_13)))
     out = node.handle(Tick(1.5))
     (g,) = _sent(out, wire.GlobalPoseMsg)
     assert g.reference == 1 and g.hops == 2
@@ -71,33 +72,104 @@ def test_reference_change_re_expresses_the_global_pose():
 
     # a neighbour still in a higher reference does not pull the node back
     node.handle(_msg(1.6, 4, wire.PairEstimateMsg(4, 5, 0, 80, _T(3), _cov())))
-    node.handle(_msg(1.7, 4, wire.GlobalPoseMsg(4, 4, 1, 0, np.eye(4), np.zeros((6, 6)))))
+    node.handle(_msg(1.7, 4, wire.GlobalPoseMsg(4, 4, 1, 0, 1, np.eye(4), np.zeros((6, 6)))))
     node.handle(Tick(2.0))
     assert node.pose.reference == 1
 
 
-def test_a_reference_is_not_kept_through_a_loop_of_neighbours():
-    """Count-to-infinity: two nodes that lost their path to the reference would keep each other in it, their hop
-    counts growing. A neighbour no closer to the reference than this node does not carry it, and a reference lost
-    that way is taken back only from a neighbour closer than this node was."""
+def _pose_msg(k: int, ref: int, seq: int, hops: int, ref_seq: int, T: np.ndarray) -> wire.GlobalPoseMsg:
+    return wire.GlobalPoseMsg(k, ref, seq, hops, ref_seq, T, _cov() if hops else np.zeros((6, 6)))
+
+
+def test_a_reference_is_kept_while_its_numbers_advance_and_lost_when_they_stop():
+    """A path that grows longer keeps the reference (its newer numbers still arrive); neighbours cut off from it
+    cannot hold each other in it once its numbers stop (count-to-infinity), nor bring it back with a number the
+    node has already seen; a newer number brings it back."""
     node = _node(5)
     for k in (2, 3, 4):
         node.handle(_msg(0.0, k, wire.PairEstimateMsg(k, 5, 0, 120, _T(k), _cov())))
-    node.handle(_msg(0.1, 3, wire.GlobalPoseMsg(3, 1, 1, 1, _T(7), _cov())))
-    node.handle(_msg(0.2, 4, wire.GlobalPoseMsg(4, 1, 1, 3, _T(8), _cov())))
-    node.handle(Tick(1.0))
-    assert (node.pose.reference, _pose(node).hops) == (1, 2)  # through 3; 4 (3 hops) is no closer than this node
-    node.handle(_msg(1.1, 3, wire.GlobalPoseMsg(3, 3, 2, 0, np.eye(4), np.zeros((6, 6)))))  # 3 lost reference 1
-    node.handle(Tick(2.0))
-    assert node.pose.reference == 3 and node.counters["reference_lost"] == 1  # 4 alone may not hold reference 1
-    node.handle(_msg(2.1, 4, wire.GlobalPoseMsg(4, 1, 2, 4, _T(8), _cov())))  # 4 counting up through others
-    node.handle(Tick(3.0))
+    node.handle(_msg(0.1, 3, _pose_msg(3, 1, 1, 1, 10, _T(7))))
+    node.handle(_msg(0.2, 4, _pose_msg(4, 1, 1, 3, 10, _T(8))))
+    out = node.handle(Tick(1.0))
+    assert (node.pose.reference, _pose(node).hops) == (1, 2)
+    (g,) = _sent(out, wire.GlobalPoseMsg)
+    assert (g.reference, g.ref_seq) == (1, 10)
+    # 3's path grew longer, with the reference's next number: kept, and the number goes out with the next pose
+    node.handle(_msg(2.0, 3, _pose_msg(3, 1, 2, 4, 11, _T(7))))
+    sent = [g for t in np.arange(2.5, 2.0 + HEARTBEAT_S, 0.5) for g in _sent(node.handle(Tick(t)), wire.GlobalPoseMsg)]
+    assert (sent[0].reference, sent[0].ref_seq, sent[0].hops) == (1, 11, 4)
+    assert node.counters.get("reference_lost", 0) == 0
+    # 3 leaves the reference; 4 still says it is in it, but no newer number comes: lost after the expiry
+    node.handle(_msg(2.0 + HEARTBEAT_S, 3, _pose_msg(3, 3, 3, 0, 1, np.eye(4))))
+    for t in np.arange(3.0 + HEARTBEAT_S, 2.5 + pose.REF_EXPIRY_HEARTBEATS * HEARTBEAT_S, 5.0):
+        node.handle(_msg(t - 0.5, 4, _pose_msg(4, 1, int(t), 5, 11, _T(8))))
+        node.handle(Tick(t))
+        assert node.pose.reference == 1
+    t_lost = 3.0 + pose.REF_EXPIRY_HEARTBEATS * HEARTBEAT_S
+    node.handle(_msg(t_lost, 4, _pose_msg(4, 1, 90, 5, 11, _T(8))))
+    node.handle(Tick(t_lost))
+    assert node.pose.reference == 3 and node.counters["reference_lost"] == 1
+    node.handle(_msg(t_lost + 1, 4, _pose_msg(4, 1, 91, 6, 11, _T(8))))  # the number it lost the reference at
+    node.handle(Tick(t_lost + 2))
     assert node.pose.reference == 3
-    node.handle(_msg(3.1, 2, wire.GlobalPoseMsg(2, 1, 1, 1, _T(9), _cov())))  # a neighbour closer than it was
-    node.handle(Tick(4.0))
-    assert (node.pose.reference, _pose(node).hops) == (1, 2) and _pose(node).lost_ref is None
+    node.handle(_msg(t_lost + 3, 2, _pose_msg(2, 1, 1, 1, 12, _T(9))))  # a newer one
+    out = node.handle(Tick(t_lost + 4))
+    assert (node.pose.reference, _pose(node).hops, _pose(node).lost_ref) == (1, 2, None)
+    (g,) = _sent(out, wire.GlobalPoseMsg)
+    assert (g.reference, g.ref_seq) == (1, 12)
     restored = restore_node(json.loads(json.dumps(node.snapshot())))
     assert restored.snapshot() == node.snapshot()
+
+
+def test_the_reference_number_may_come_from_a_neighbour_without_an_edge():
+    """A node whose edges all lead to neighbours that reached the reference through it (they repeat its number)
+    still keeps the reference while a neighbour it has no edge to carries newer numbers."""
+    node = _node(5)
+    node.handle(_msg(0.0, 3, wire.PairEstimateMsg(3, 5, 0, 120, _T(3), _cov())))
+    node.handle(_msg(0.1, 3, _pose_msg(3, 1, 1, 2, 10, _T(7))))
+    node.handle(_msg(0.2, 2, _pose_msg(2, 1, 1, 1, 10, _T(9))))  # no edge: not a candidate for the pose
+    node.handle(Tick(1.0))
+    assert node.pose.reference == 1
+    for j, t in enumerate(np.arange(HEARTBEAT_S, 5 * pose.REF_EXPIRY_HEARTBEATS * HEARTBEAT_S, HEARTBEAT_S)):
+        node.handle(_msg(t - 0.3, 3, _pose_msg(3, 1, 2 + j, 2, 10, _T(7))))
+        node.handle(_msg(t - 0.2, 2, _pose_msg(2, 1, 2 + j, 1, 11 + j, _T(9))))
+        node.handle(Tick(t))
+        assert node.pose.reference == 1 and _pose(node).ref_seq == 11 + j
+    assert node.counters.get("reference_lost", 0) == 0
+
+
+def test_a_node_that_hears_nothing_keeps_its_reference():
+    """A cluster member's receiver is off most of the time: silence is not a stale number."""
+    node = _node(5)
+    node.handle(_msg(0.0, 3, wire.PairEstimateMsg(3, 5, 0, 120, _T(3), _cov())))
+    node.handle(_msg(0.1, 3, _pose_msg(3, 1, 1, 1, 10, _T(7))))
+    for t in np.arange(1.0, 4 * pose.REF_EXPIRY_HEARTBEATS * HEARTBEAT_S, 1.0):
+        node.handle(Tick(t))
+    assert node.pose.reference == 1
+    node.handle(_msg(t + 1, 3, _pose_msg(3, 1, 2, 1, 10, _T(7))))  # heard again, its number no newer
+    node.handle(Tick(t + 2))
+    assert node.pose.reference == 5 and node.counters["reference_lost"] == 1
+
+
+def test_a_reference_that_loses_its_last_neighbour_in_it_is_lost_at_once():
+    node = _node(5)
+    node.handle(_msg(0.0, 3, wire.PairEstimateMsg(3, 5, 0, 120, _T(3), _cov())))
+    node.handle(_msg(0.1, 3, _pose_msg(3, 1, 1, 1, 10, _T(7))))
+    node.handle(Tick(1.0))
+    assert node.pose.reference == 1
+    node.handle(_msg(1.1, 3, _pose_msg(3, 3, 2, 0, 1, np.eye(4))))
+    node.handle(Tick(2.0))
+    assert node.pose.reference == 3 and node.counters["reference_lost"] == 1
+
+
+def test_the_reference_numbers_its_own_messages():
+    node = _node(1)
+    node.edges.set_two_view(3, _T(3), _cov(), 120)  # its own estimate of the edge to 3, as its pair set gives it
+    out = node.handle(_msg(0.1, 3, _pose_msg(3, 1, 1, 1, 0, _T(3))))
+    seqs = [g.ref_seq for g in _sent(out, wire.GlobalPoseMsg)]
+    for t in np.arange(1.0, 4 * HEARTBEAT_S, 1.0):
+        seqs += [g.ref_seq for g in _sent(node.handle(Tick(t)), wire.GlobalPoseMsg)]
+    assert node.pose.is_reference and len(seqs) >= 3 and seqs == list(range(seqs[0], seqs[0] + len(seqs)))
 
 
 def test_p2p_adopts_the_owners_edge_instead_of_fusing_it_with_its_inverse():
@@ -135,7 +207,7 @@ def test_the_global_pose_solves_the_local_pose_graph_and_gates_a_wrong_edge():
         else:
             T_k9 = se3.exp(rng.normal(0, [0.01] * 3 + [0.002] * 3)) @ T_k9
         node.handle(_msg(0.0, k, wire.PairEstimateMsg(k, 9, 0, 100, T_k9, S)))
-        node.handle(_msg(0.0, k, wire.GlobalPoseMsg(k, 0, 1, 2, T_wk, _cov(0.005, 0.001))))
+        node.handle(_msg(0.0, k, wire.GlobalPoseMsg(k, 0, 1, 2, 1, T_wk, _cov(0.005, 0.001))))
     node.handle(Tick(1.0))
     ps = _pose(node)
     dt, dr = se3.distance(ps.T_world_cam, T_w9)
@@ -159,7 +231,7 @@ def test_a_group_sharing_an_error_does_not_outvote_the_neighbour_closer_to_the_r
         node.handle(_msg(0.0, k, wire.PairEstimateMsg(k, 9, 0, 100, se3.inverse(T_true_wk) @ T_w9, S)))
     for t, k in ((0.1, 4), (0.1, 5), (2.1, 3)):
         hops, T_wk = poses[k]
-        node.handle(_msg(t, k, wire.GlobalPoseMsg(k, 0, 1, hops, T_wk, _cov(0.005, 0.001))))
+        node.handle(_msg(t, k, wire.GlobalPoseMsg(k, 0, 1, hops, 1, T_wk, _cov(0.005, 0.001))))
         node.handle(Tick(t + 0.9))
         if k == 5:
             assert se3.distance(_pose(node).T_world_cam, err @ T_w9)[0] < 1e-6  # the group's error, for now
@@ -176,7 +248,7 @@ def test_neighbours_farther_from_the_reference_refine_the_pose_where_they_agree(
     for k, hops, seed in ((3, 1, 8), (4, 2, 9), (5, 2, 10)):
         T_wk = _T(seed)
         node.handle(_msg(0.0, k, wire.PairEstimateMsg(k, 9, 0, 100, se3.inverse(T_wk) @ T_w9, S)))
-        node.handle(_msg(0.1, k, wire.GlobalPoseMsg(k, 0, 1, hops, T_wk, _cov(0.005, 0.001))))
+        node.handle(_msg(0.1, k, wire.GlobalPoseMsg(k, 0, 1, hops, 1, T_wk, _cov(0.005, 0.001))))
     node.handle(Tick(1.0))
     ps = _pose(node)
     assert ps.hops == 2 and se3.distance(ps.T_world_cam, T_w9)[0] < 1e-6
@@ -192,7 +264,7 @@ def test_a_malformed_message_is_counted_and_dropped():
         assert node.handle(MessageReceived(0.5, 8, payload)) == []
     assert node.counters["malformed"] == 4
     # a message whose sender field lies about the radio source is dropped too
-    assert node.handle(_msg(0.6, 8, wire.GlobalPoseMsg(2, 0, 1, 1, np.eye(4), _cov()))) == []
+    assert node.handle(_msg(0.6, 8, wire.GlobalPoseMsg(2, 0, 1, 1, 1, np.eye(4), _cov()))) == []
     assert node.counters["inconsistent_sender"] == 1
     assert node.pose.reference == 3 and not _pose(node).neighbours
 

@@ -54,7 +54,7 @@ def test_pixels_outside_the_wire_range_are_refused():
 def test_pose_messages_round_trip_any_rotation_including_half_turns(angle):
     T = _pose(1, angle)
     S = _cov(2)
-    for msg in (wire.PairEstimateMsg(3, 9, 65535, 250, T, S), wire.GlobalPoseMsg(3, 0, 17, 4, T, S)):
+    for msg in (wire.PairEstimateMsg(3, 9, 65535, 250, T, S), wire.GlobalPoseMsg(3, 0, 17, 4, 1, T, S)):
         d = wire.decode(wire.encode(msg))
         T2 = d.T_sender_peer if isinstance(d, wire.PairEstimateMsg) else d.T_world_sender
         dt, dr = se3.distance(T, T2)
@@ -97,7 +97,7 @@ def test_other_messages_round_trip():
         (b"\x01\xee" + bytes(16), "unknown message type id 0xee"),
         (b"\x01\x01" + bytes(15), "must be 16 bytes"),
         (b"\x01\x01" + bytes(16), "LED mask"),
-        (b"\x01\x03" + struct.pack("<HHHB6f21f", 1, 0, 0, 0, *([math.nan] * 27)), "non-finite"),
+        (b"\x01\x03" + struct.pack("<HHHBH6f21f", 1, 0, 0, 0, 0, *([math.nan] * 27)), "non-finite"),
         (b"\x01\x06" + bytes(5), "at least"),
         (b"\x01\x0b" + bytes(33), "expected 34"),
         (b"\x01\x0b" + struct.pack("<HHHHBB6f", 1, 0, 2, 0, 0, 2, *([0.0] * 6)), "kind 2"),
@@ -158,7 +158,7 @@ def test_registry_lets_other_modules_add_types_and_refuses_a_taken_id():
 
 def test_a_huge_covariance_saturates_and_a_nan_one_is_refused():
     big = np.diag([1e40] * 3 + [1.0] * 3)
-    msg = wire.decode(wire.encode(wire.GlobalPoseMsg(1, 0, 1, 1, np.eye(4), big)))
+    msg = wire.decode(wire.encode(wire.GlobalPoseMsg(1, 0, 1, 1, 1, np.eye(4), big)))
     assert np.isfinite(msg.cov).all() and msg.cov[0, 0] >= 1e29 and msg.cov[5, 5] == 1.0
     with pytest.raises(WireError):
-        wire.encode(wire.GlobalPoseMsg(1, 0, 1, 1, np.eye(4), np.full((6, 6), np.nan)))
+        wire.encode(wire.GlobalPoseMsg(1, 0, 1, 1, 1, np.eye(4), np.full((6, 6), np.nan)))

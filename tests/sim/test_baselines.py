@@ -71,7 +71,7 @@ def test_a_baseline_restores_from_its_snapshot(approach):
     node.handle(Tick(0.0))
     node.handle(WandSighting(0.1, 0.1, np.array([[100.0, 120.0], [150.0, 160.0]])))
     node.handle(_msg(0.2, 3, wire.PairEstimateMsg(3, 5, 0, 120, _T(1), _cov())))
-    node.handle(_msg(0.3, 3, wire.GlobalPoseMsg(3, 0, 1, 1, _T(2), _cov())))
+    node.handle(_msg(0.3, 3, wire.GlobalPoseMsg(3, 0, 1, 1, 1, _T(2), _cov())))
     node.handle(Tick(0.9))  # (cluster-faithful: the wand lost, the clustering idle: it is not saved)
     twin = type(node).restore(json.loads(json.dumps(node.snapshot())))
     assert state.equal(node.state, twin.state)

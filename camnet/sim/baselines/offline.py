@@ -64,7 +64,8 @@ class OfflineNode(CalibrationBrain):
         self.windows = SightingWindows(st.windows, keep=True)
         self.pairs = EdgeEstimator(camera, config, rng, c, st.pairs, unbounded=True)
         self.edges = EdgeTable(node_id, c, lambda k: self.pose.mark_dirty(), st.edges)
-        self.pose = GlobalPose(node_id, c, self.edges, self.cameras, None, lambda: None, st.pose)
+        self.pose = GlobalPose(node_id, c, self.edges, self.cameras, None, lambda: None,
+                               config.broadcast.heartbeat_s, st.pose)
         self.publisher = Publisher(node_id, config.broadcast, self.edges, self.pose, st.publish)
 
     def handle(self, event) -> list[Output]:
@@ -134,7 +135,7 @@ class OfflineNode(CalibrationBrain):
                 else:
                     self.edges.set_peer(msg.sender, msg.seq, msg.n_frames, msg.T_sender_peer, msg.cov)
         elif isinstance(msg, wire.GlobalPoseMsg):
-            self.pose.on_neighbour_pose(msg)
+            self.pose.on_neighbour_pose(msg, t_s)
         else:
             self.counters("ignored_type")
         return []
