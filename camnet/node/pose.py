@@ -2,14 +2,14 @@
 
 * **Reference.** The lowest id reachable over edges is the reference (the paper's reference index, Alg. 2). The
   reference numbers its pose messages (`ref_seq`), and every node's pose messages carry the newest number it
-  heard from a neighbour in its reference. A node keeps its reference while a neighbour in it remains and what they
-  say carries a newer number within `REF_EXPIRY_HEARTBEATS` heartbeats (silence keeps it: a cluster member's
-  receiver is off most of the time); otherwise it has lost it, and takes it back only with a number newer than
-  the one it lost it at. Numbers start only at the reference and travel only
-  over real paths to it, so nodes cut off from it cannot hold each other in it past the expiry (count-to-infinity,
-  as in distance-vector routing, is what destination sequence numbers prevent in DSDV and Babel). Why numbers
-  rather than hop counts alone: a rule "only a neighbour closer than me carries my reference" drops a whole
-  subtree whenever one path high in it grows longer, and in a large network paths change all the time.
+  heard from a neighbour in its reference. A node keeps its reference while a neighbour in it remains and what
+  they say carries a newer number within `REF_EXPIRY_HEARTBEATS` heartbeats (silence keeps it: a cluster
+  member's receiver is off most of the time); otherwise it has lost it, and takes it back only with a number
+  newer than the one it lost it at. Numbers start only at the reference and travel only over real paths to it,
+  so nodes cut off from it cannot hold each other in it past the expiry (count-to-infinity, as in
+  distance-vector routing, is what destination sequence numbers prevent in DSDV and Babel). Why numbers rather
+  than hop counts alone: a rule "only a neighbour closer than me carries my reference" drops a whole subtree
+  whenever one path high in it grows longer, and in a large network paths change all the time.
 * **Pose graph.** Each neighbour k with an edge and a pose in the reference gives a candidate
   T_world_i = T_world_k T_cam_k_cam_i with covariance Σ_edge ⊕ Σ_k. The parents (the neighbours closest to the
   reference) decide: their candidates are fused after a χ² gate that drops one disagreeing with the others; every
@@ -41,8 +41,8 @@ from camnet.node.cameras import PeerCameras
 from camnet.node.edges import EdgeTable, seq_newer
 from camnet.node.frames import MultiView
 
-REF_EXPIRY_HEARTBEATS = 3  # a reference whose number has not advanced for this many heartbeats is lost:
-#                             two of its messages may be lost on the way
+REF_EXPIRY_HEARTBEATS = 3  # neighbours still without a newer number this many heartbeats after it last
+#                             advanced: the reference is lost (two of its messages may be lost on the way)
 GRAPH, RESECTION, FACTORS = "pose graph", "resection", "factors"
 
 
