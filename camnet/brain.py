@@ -97,7 +97,19 @@ class Unicast:
     kind: str
 
 
-Output = Broadcast | Unicast
+@dataclass(frozen=True)
+class HeadCommand:
+    """Move this node's PTZ head to a setting (radians; zoom in the camera model's unit) for the image at
+    ``for_capture_s``; the body's head driver carries it out, and the setting the head *reached* comes back with
+    the next image."""
+
+    pan_rad: float
+    tilt_rad: float
+    zoom: float
+    for_capture_s: float
+
+
+Output = Broadcast | Unicast | HeadCommand
 
 
 # ------------------------------------------------------------------------------------------------

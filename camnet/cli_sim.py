@@ -306,7 +306,8 @@ def track_cmd(
                    f"the images (worst target {s['worst_target_tracked_fraction']:.0%}), imaging utility "
                    f"{s['imaging_utility_mean']:.2f}, high-weight target {s['pixels_on_high_weight_median']:.0f} px "
                    f"tall (median), {s['bits_per_target_per_image']:.0f} bits per target per image per node, "
-                   f"planning {s['plan_s_median'] * 1e3:.0f} ms (median)")
+                   f"{s['turns_per_image']:.1f} turns per image ({s['turn_bits_per_node_per_image']:.0f} bits per "
+                   f"node), busiest node's compute {s['compute_s_median'] * 1e3:.0f} ms per image (median)")
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "metrics.json").write_text(json.dumps(runs, indent=1))

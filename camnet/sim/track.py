@@ -21,9 +21,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from camnet.brain import MessageReceived, NeighbourUp, Tick
+from camnet.brain import HeadCommand, MessageReceived, NeighbourUp, Tick
 from camnet.errors import InputError
-from camnet.tracking.control import PARAMS, PtzLimits, SearchParams, alignment_weights, biased_order, optimise_settings
+from camnet.tracking.control import PARAMS, PtzLimits, SearchParams, alignment_weights, biased_order
 from camnet.tracking.filters import (
     Gaussian,
     InfoPair,
@@ -34,8 +34,9 @@ from camnet.tracking.filters import (
     pixel_information,
 )
 from camnet.tracking.motion import ConstantVelocity
-from camnet.tracking.tracker import TargetDetections, TrackerConfig, TrackerNode
-from camnet.tracking.value import Target, ValueModel, ValueParams
+from camnet.tracking.tracker import TargetDetections, TrackerConfig, TrackerNode, TrackWeights
+from camnet.tracking.turns import ControlSetup, TurnConfig
+from camnet.tracking.value import ValueParams
 from camnet.tracking.views import PtzSetting, TargetCamera
 from camnet.transport.base import send
 from camnet.transport.memory import MemoryTransport, RadioConfig, SimRadio
@@ -87,7 +88,8 @@ class TrackOptions:
     loss: float = 0.0
     sigma_px: float = 2.0
     size_fraction: float = 0.1
-    max_turns: int = 9  # the optimisation interval of Fig. 2, in turns (three per camera)
+    max_turns: int = 9  # turns per image at most (three per camera)
+    plan_s: float = TurnConfig.plan_s  # the turns end this long after the image (Fig. 2's t_ε); the heads then move
     value: ValueParams = field(default_factory=lambda: ValueParams(imaging="pixels"))
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     rates: HeadRates = field(default_factory=HeadRates)
@@ -131,7 +133,11 @@ def run_tracking(opts: TrackOptions) -> TrackRun:
                      axis=1)  # (steps, targets, 4)
     radio = SimRadio({i: np.asarray(cams[i].model.T_world_base[:3, 3]) for i in range(C)},
                      RadioConfig(range_m=100.0, loss=opts.loss), np.random.default_rng([opts.seed, 3]))
-    nodes = [TrackerNode(i, cams[i], C, opts.tracker) for i in range(C)]
+    control = None
+    if opts.control != "fixed":
+        control = ControlSetup(dict(enumerate(cams)), dict(enumerate(limits)), dict(enumerate(wide)), opts.value,
+                               SearchParams(), TurnConfig(plan_s=opts.plan_s, max_turns=opts.max_turns))
+    nodes = [TrackerNode(i, cams[i], C, opts.tracker, control, ORDERS.get(opts.control)) for i in range(C)]
     transports = [MemoryTransport(i, radio.neighbours(i)) for i in range(C)]
     for i, n in enumerate(nodes):
         transports[i].set_interest(n.wants)
@@ -139,26 +145,32 @@ def run_tracking(opts: TrackOptions) -> TrackRun:
             if up:
                 n.handle(NeighbourUp(0.0, k))
     reached, commanded = list(wide), list(wide)
-    order = ORDERS.get(opts.control)
-    search = SearchParams(max_turns=opts.max_turns)
-    rows, plan_s = [], []
+    rows, compute_s = [], []
 
     def drive(i: int, ev) -> None:
         transports[i].set_time(ev.t_s)
-        send(transports[i], nodes[i].handle(ev))
-        for t_sent, out in transports[i].take_outbox():
-            radio.broadcast(i, out.payload, t_sent, out.kind, out.channel)
+        w0 = time.perf_counter()
+        out = nodes[i].handle(ev)
+        busy[i] += time.perf_counter() - w0
+        send(transports[i], out)
+        for o in out:
+            if isinstance(o, HeadCommand):
+                commanded[i] = limits[i].clip(PtzSetting(o.pan_rad, o.tilt_rad, o.zoom))
+        for t_sent, msg in transports[i].take_outbox():
+            radio.broadcast(i, msg.payload, t_sent, msg.kind, msg.channel)
 
+    tick_s = min(n.tick_s for n in nodes)
     for k in range(opts.steps):
         t = k * T_s
         x_true = truth[k]
+        busy = [0.0] * C
         for i, cam in enumerate(cams):
+            drive(i, TrackWeights(t, _weights_of_tracks(nodes[i], x_true, weights)))
             drive(i, TargetDetections(t, t, reached[i], detect(cam, reached[i], x_true, rng)[0]))
-        t_now = t
-        while any(n.cycle is not None for n in nodes) and t_now < t + 0.5 * T_s:
+        t_now, t_tick = t, t + tick_s
+        while t_now < t + T_s - 1e-9:  # the period: the rounds, the turns until the deadline, the heads' commands
             nxt = radio.next_arrival_s()
-            tick = t_now + opts.tracker.round_timeout_s
-            if nxt is not None and nxt <= tick:
+            if nxt is not None and nxt <= t_tick:
                 for d in radio.due_until(nxt):
                     ok = transports[d.dst].deliver(d.src, d.payload, d.t_rx_s, d.channel)
                     radio.heard(d, ok)
@@ -166,30 +178,21 @@ def run_tracking(opts: TrackOptions) -> TrackRun:
                         drive(d.dst, MessageReceived(r.t_rx_s, r.src, r.payload))
                 t_now = nxt
             else:
-                t_now = tick
+                t_now, t_tick = t_tick, t_tick + tick_s
                 for i in range(C):
                     drive(i, Tick(t_now))
+        compute_s.append(max(busy))
         rows.append(_score(k, t, x_true, weights, nodes, cams, reached, opts))
-        if order is not None:
-            targets = _targets_for_planning(nodes[0], x_true, weights, t + T_s)
-            if targets:
-                w0 = time.perf_counter()
-                res = optimise_settings(ValueModel(cams, targets, opts.value), commanded, limits, search, rng, order)
-                plan_s.append(time.perf_counter() - w0)
-                commanded = res.settings
-        reached = [opts.rates.move(reached[i], commanded[i], T_s) for i in range(C)]
-    return TrackRun(rows, _summary(rows, opts, radio, plan_s, nodes))
+        # the heads move from the deadline to the next image
+        reached = [opts.rates.move(reached[i], commanded[i], T_s - opts.plan_s) for i in range(C)]
+    return TrackRun(rows, _summary(rows, opts, radio, compute_s, nodes))
 
 
-def _targets_for_planning(node: TrackerNode, x_true: np.ndarray, weights: np.ndarray, t_next_s: float) -> list:
-    """The tracks' priors at the next image, each with the weight of the target it follows (the nearest: an
-    operator's weights belong to targets, not to track ids)."""
-    out = []
-    for tr in node.tracks.values():
-        prior = Gaussian(*node.motion.predict(tr.est.x, tr.est.P, t_next_s - tr.t_s))
-        j = int(np.argmin(np.linalg.norm(x_true[:, :2] - tr.est.x[:2], axis=1)))
-        out.append(Target(prior, float(weights[j])))
-    return out
+def _weights_of_tracks(node: TrackerNode, x_true: np.ndarray, weights: np.ndarray) -> dict[int, float]:
+    """Each track's imaging weight: the weight of the target it follows (the nearest; an operator's weights
+    belong to targets, not to track ids)."""
+    return {tid: float(weights[int(np.argmin(np.linalg.norm(x_true[:, :2] - tr.est.x[:2], axis=1)))])
+            for tid, tr in node.tracks.items()}
 
 
 def _score(k, t, x_true, weights, nodes, cams, reached, opts) -> dict:
@@ -219,7 +222,7 @@ def _score(k, t, x_true, weights, nodes, cams, reached, opts) -> dict:
             "settings": [[s.pan_rad, s.tilt_rad, s.zoom] for s in reached]}
 
 
-def _summary(rows, opts, radio, plan_s, nodes) -> dict:
+def _summary(rows, opts, radio, compute_s, nodes) -> dict:
     burn = min(10, len(rows) // 4)  # the start: tracks are born
     rs = rows[burn:]
     err = np.array([[np.inf if v is None else v for v in r["error_m"]] for r in rs])
@@ -237,10 +240,13 @@ def _summary(rows, opts, radio, plan_s, nodes) -> dict:
         "imaging_utility_mean": float(np.mean([r["imaging"] for r in rs])),
         "pixels_on_high_weight_median": float(np.median(np.array([r["pixels"] for r in rs])[:, high])),
         "bits_sent_per_node_per_image": float(np.mean([s.bits_sent for s in radio.stats.values()]) / len(rows)),
-        "bits_per_target_per_image": float(np.mean([s.bits_sent for s in radio.stats.values()])
-                                           / len(rows) / opts.targets),
-        "plan_s_median": float(np.median(plan_s)) if plan_s else 0.0,
-        "plan_s_max": float(np.max(plan_s)) if plan_s else 0.0,
+        "bits_per_target_per_image": float(np.mean([s.by_kind_bits_sent.get("track_share", 0)
+                                                    for s in radio.stats.values()]) / len(rows) / opts.targets),
+        "turn_bits_per_node_per_image": float(np.mean([s.by_kind_bits_sent.get("turn", 0)
+                                                       for s in radio.stats.values()]) / len(rows)),
+        "turns_per_image": float(sum(n.counters.get("turns", 0) for n in nodes) / len(rows)),
+        "compute_s_median": float(np.median(compute_s)),
+        "compute_s_max": float(np.max(compute_s)),
         "counters": {k: int(np.sum([n.counters.get(k, 0) for n in nodes]))
                      for k in sorted({k for n in nodes for k in n.counters})},
     }

@@ -1,4 +1,4 @@
-"""The tracker's wire message (type ids 0x40-0x4F; docs/wire.md has the layout)."""
+"""The tracker's wire messages (type ids 0x40-0x4F; docs/wire.md has the layouts)."""
 
 from __future__ import annotations
 
@@ -67,3 +67,65 @@ class TrackShareMsg:
             V = V + np.triu(V, 1).T
             entries.append(ShareEntry(tid, vals[:4], V))
         return cls(sender, cycle, rnd, tuple(entries))
+
+
+@dataclass(frozen=True)
+class TurnEntry:
+    """One camera's setting for the next image as the token's holder knows it, and whether its last turn of this
+    image found nothing to change."""
+
+    camera: int
+    pan_rad: float
+    tilt_rad: float
+    zoom: float
+    settled: bool
+
+
+@register
+@dataclass(frozen=True)
+class TurnMsg:
+    """The turn token of the cameras' choice of settings (docs/tracking.md, "Turns over the network"): sender u16,
+    seq u32 (the token's number, one per turn over the whole run), cycle u32 (the image whose posteriors the turn
+    planned from), turn u8 (turns of that image so far), next u16 (the camera whose turn is next), value f32 (V
+    after the turn), count u8, then per camera: id u16, pan f32, tilt f32, zoom f32, settled u8 (15 bytes)."""
+
+    TYPE_ID: ClassVar[int] = 0x41
+    _HEAD: ClassVar[struct.Struct] = struct.Struct("<HIIBHfB")
+    _ENTRY: ClassVar[struct.Struct] = struct.Struct("<H3fB")
+    MAX_CAMERAS: ClassVar[int] = 255
+
+    sender: int
+    seq: int
+    cycle: int
+    turn: int
+    next: int
+    value: float
+    entries: tuple[TurnEntry, ...]
+
+    def pack_body(self) -> bytes:
+        if len(self.entries) > self.MAX_CAMERAS:
+            raise WireError(f"TurnMsg carries at most {self.MAX_CAMERAS} cameras, found {len(self.entries)}")
+        out = [self._HEAD.pack(self.sender, self.seq, self.cycle, self.turn, self.next, self.value,
+                               len(self.entries))]
+        out += [self._ENTRY.pack(e.camera, e.pan_rad, e.tilt_rad, e.zoom, int(e.settled)) for e in self.entries]
+        return b"".join(out)
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> TurnMsg:
+        if len(body) < cls._HEAD.size:
+            raise WireError(f"TurnMsg body must be at least {cls._HEAD.size} bytes, found {len(body)}")
+        sender, seq, cycle, turn, nxt, value, n = cls._HEAD.unpack_from(body)
+        if not np.isfinite(value):
+            raise WireError("TurnMsg: non-finite value")
+        if len(body) != cls._HEAD.size + n * cls._ENTRY.size:
+            raise WireError(f"TurnMsg with {n} cameras must be {cls._HEAD.size + n * cls._ENTRY.size} bytes, "
+                            f"found {len(body)}")
+        entries = []
+        for j in range(n):
+            cam, pan, tilt, zoom, settled = cls._ENTRY.unpack_from(body, cls._HEAD.size + j * cls._ENTRY.size)
+            if not np.isfinite([pan, tilt, zoom]).all() or settled > 1:
+                raise WireError(f"TurnMsg camera {cam}: non-finite setting or settled flag {settled}")
+            entries.append(TurnEntry(cam, pan, tilt, zoom, bool(settled)))
+        if len({e.camera for e in entries}) != len(entries):
+            raise WireError("TurnMsg lists a camera twice")
+        return cls(sender, seq, cycle, turn, nxt, value, tuple(entries))

@@ -15,7 +15,10 @@ Per image (a *cycle*, numbered by the capture time over the image period):
    `drop_sd_m` ends.
 
 A node that does not see a target still takes part (a naive node): its share is its prior's. A track first heard
-from a neighbour joins with a zero share. Events in, broadcasts out; the brain reads no clock.
+from a neighbour joins with a zero share. With a `ControlSetup` the node also takes its camera's turns at choosing
+the next settings (turns.py) from its tracks' priors at the next image, each weighted as the body last said
+(`TrackWeights`), and commands its head at the image's deadline. Events in, broadcasts and head commands out; the
+brain reads no clock.
 """
 
 from __future__ import annotations
@@ -48,11 +51,13 @@ from camnet.tracking.filters import (
     consensus_start,
     pixel_information,
 )
-from camnet.tracking.messages import ShareEntry, TrackShareMsg
+from camnet.tracking.messages import ShareEntry, TrackShareMsg, TurnMsg
 from camnet.tracking.motion import POS, ConstantVelocity
+from camnet.tracking.turns import TURNS, ControlSetup, Ordering, Turns
+from camnet.tracking.value import Target
 from camnet.tracking.views import PtzSetting, TargetCamera
 
-SNAPSHOT_FORMAT = "camnet.tracker/1"
+SNAPSHOT_FORMAT = "camnet.tracker/2"
 SHARES = "s"
 
 
@@ -66,6 +71,16 @@ class TargetDetections:
     t_capture_s: float
     setting: PtzSetting
     uv_px: np.ndarray
+
+
+@dataclass(frozen=True)
+class TrackWeights:
+    """The imaging weight of each track (the paper's w^j) from the operator or the body; a track not listed
+    weighs ``default``."""
+
+    t_s: float
+    weights: dict[int, float]
+    default: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -140,6 +155,8 @@ class TrackerStatus(BrainStatus):
     cycle: int = -1
     peers: list[int] = field(default_factory=list)
     tracks: dict[int, TrackStatus] = field(default_factory=dict)
+    setting: list[float] | None = None  # this camera's pan, tilt (rad) and zoom for the next image (with control)
+    token: dict | None = None  # the newest turn token heard: sender, seq, cycle, turn, next, value
 
 
 @dataclass
@@ -157,13 +174,16 @@ class _Cycle:
 
 class TrackerNode(Brain):
     name: ClassVar[str] = "track"
-    channels: ClassVar[tuple[str, ...]] = (SHARES,)
+    channels: ClassVar[tuple[str, ...]] = (SHARES, TURNS)
     senses: ClassVar[tuple[type, ...]] = (TargetDetections,)
 
     def __init__(self, node_id: int, camera: TargetCamera, network_size: int,
-                 config: TrackerConfig | None = None) -> None:
+                 config: TrackerConfig | None = None, control: ControlSetup | None = None,
+                 order: Ordering | None = None) -> None:
         """``network_size``: the number of tracking nodes (the body knows it: the daemons present, the simulated
-        network); every node must use the same, it weighs each node's prior in the consensus."""
+        network); every node must use the same, it weighs each node's prior in the consensus. ``control``: the
+        cameras that take turns at choosing their settings, this one among them (None: the head is not steered);
+        ``order`` draws the next camera (default the biased ordering)."""
         if not 0 <= node_id < wire.NO_NODE:
             raise ConfigError(f"node id must be in 0..{wire.NO_NODE - 1}, found {node_id}")
         if network_size < 1:
@@ -180,6 +200,13 @@ class TrackerNode(Brain):
         self.cycle: _Cycle | None = None
         self.last_cycle = -1
         self.early: dict[int, list[TrackShareMsg]] = {}  # cycle → shares heard before this node's own image
+        self.weights = TrackWeights(0.0, {})
+        self.control = control
+        self.turns = None
+        if control is not None:
+            kw = {} if order is None else {"order": order}
+            self.turns = Turns(self.node_id, control, np.random.default_rng([self.node_id, 2]),
+                               counters=self.counters, **kw)
 
     # --- the contract ---------------------------------------------------------------------------
     @property
@@ -187,9 +214,15 @@ class TrackerNode(Brain):
         return self.cfg.round_timeout_s
 
     def status(self) -> TrackerStatus:
-        return TrackerStatus(self.name, self.node_id, dict(self.counters), self.memory_bytes(), self.last_cycle,
-                             sorted(self.peers),
-                             {t.track_id: TrackStatus(*map(float, t.est.x), t.sd_m()) for t in self.tracks.values()})
+        st = TrackerStatus(self.name, self.node_id, dict(self.counters), self.memory_bytes(), self.last_cycle,
+                           sorted(self.peers),
+                           {t.track_id: TrackStatus(*map(float, t.est.x), t.sd_m()) for t in self.tracks.values()})
+        if self.turns is not None:
+            s, t = self.turns.settings[self.node_id], self.turns.token
+            st.setting = [s.pan_rad, s.tilt_rad, s.zoom]
+            st.token = {"sender": t.sender, "seq": t.seq, "cycle": t.cycle, "turn": t.turn, "next": t.next,
+                        "value": t.value}
+        return st
 
     def memory_bytes(self) -> int:
         return 8 * 20 * len(self.tracks)
@@ -198,17 +231,28 @@ class TrackerNode(Brain):
         return {"format": SNAPSHOT_FORMAT, "node_id": self.node_id, "network_size": self.network_size,
                 "config": asdict(self.cfg),
                 "tracks": [t.to_json() for t in self.tracks.values()], "next_serial": self.next_serial,
-                "last_cycle": self.last_cycle, "counters": dict(self.counters)}
+                "last_cycle": self.last_cycle, "counters": dict(self.counters),
+                "weights": {"weights": {str(k): v for k, v in self.weights.weights.items()},
+                            "default": self.weights.default},
+                "turns": None if self.turns is None else self.turns.to_json()}
 
     @classmethod
-    def restore(cls, snap: dict, camera: TargetCamera) -> TrackerNode:
+    def restore(cls, snap: dict, camera: TargetCamera, control: ControlSetup | None = None,
+                order: Ordering | None = None) -> TrackerNode:
+        """A node from its snapshot; ``control`` and ``order`` as given to the constructor (they are the body's
+        configuration, not the node's state)."""
         if snap.get("format") != SNAPSHOT_FORMAT:
             raise ConfigError(f"not a tracker snapshot: format {snap.get('format')!r}, expected {SNAPSHOT_FORMAT}")
-        node = cls(int(snap["node_id"]), camera, int(snap["network_size"]), TrackerConfig(**snap["config"]))
+        node = cls(int(snap["node_id"]), camera, int(snap["network_size"]), TrackerConfig(**snap["config"]),
+                   control, order)
         node.tracks = {t.track_id: t for t in map(Track.from_json, snap["tracks"])}
         node.next_serial = int(snap["next_serial"])
         node.last_cycle = int(snap["last_cycle"])
-        node.counters = {str(k): int(v) for k, v in snap["counters"].items()}
+        node.counters.update({str(k): int(v) for k, v in snap["counters"].items()})
+        w = snap["weights"]
+        node.weights = TrackWeights(0.0, {int(k): float(v) for k, v in w["weights"].items()}, float(w["default"]))
+        if node.turns is not None and snap.get("turns") is not None:
+            node.turns.restore(snap["turns"])
         return node
 
     def handle(self, event) -> list[Output]:
@@ -217,9 +261,15 @@ class TrackerNode(Brain):
         if isinstance(event, MessageReceived):
             return self._on_message(event)
         if isinstance(event, Tick):
+            out = []
             if self.cycle is not None and event.t_s >= self.cycle.deadline_s:
                 self._count("round_timeouts")
-                return self._advance(event.t_s)
+                out += self._advance(event.t_s)
+            if self.turns is not None:
+                out += self.turns.tick(event.t_s, self.peers)
+            return out
+        if isinstance(event, TrackWeights):
+            self.weights = event
             return []
         if isinstance(event, NeighbourUp):
             self.peers.add(event.peer)
@@ -324,11 +374,14 @@ class TrackerNode(Brain):
         except WireError:
             self._count("malformed")
             return []
-        if not isinstance(msg, TrackShareMsg) or msg.sender != ev.src:
+        if not isinstance(msg, (TrackShareMsg, TurnMsg)) or msg.sender != ev.src or (
+                isinstance(msg, TurnMsg) and self.turns is None):
             self._count("unexpected_messages")
             return []
         self._count("received")
         self.peers.add(ev.src)
+        if isinstance(msg, TurnMsg):
+            return self.turns.on_token(msg, ev.t_s, self.peers)
         if self.cycle is None or msg.cycle > self.cycle.k:
             if msg.cycle > self.last_cycle:
                 self.early.setdefault(msg.cycle, []).append(msg)
@@ -368,7 +421,16 @@ class TrackerNode(Brain):
         if cyc.round < self.cfg.rounds:
             return [self._broadcast()] if broadcast else []
         self._finish()
-        return []
+        if self.turns is None:
+            return []
+        return self.turns.plan(t_s, cyc.k, cyc.t_capture_s, self.cfg.image_period_s,
+                               self.planning_targets(cyc.t_capture_s + self.cfg.image_period_s), self.peers)
+
+    def planning_targets(self, t_next_s: float) -> list[Target]:
+        """Every track's prior at the next image with its imaging weight: what the turns plan for."""
+        w = self.weights
+        return [Target(self._predicted(t, t_next_s), float(w.weights.get(tid, w.default)))
+                for tid, t in sorted(self.tracks.items())]
 
     def _finish(self) -> None:
         cyc = self.cycle

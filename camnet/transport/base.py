@@ -94,7 +94,7 @@ class Transport(ABC):
 
 
 def send(transport: Transport, outputs: Iterable[Output]) -> None:
-    """Carry out a brain's outputs on its transport."""
+    """Carry out a brain's messages on its transport (its commands are for the body's devices: `HeadCommand`)."""
     for o in outputs:
         if isinstance(o, Broadcast):
             transport.broadcast(o.payload, kind=o.kind, channel=o.channel)

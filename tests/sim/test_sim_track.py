@@ -21,7 +21,7 @@ def test_fixed_wide_cameras_track_three_walkers_and_the_cooperative_control_keep
     coop = run_tracking(TrackOptions(control="cooperative", targets=3, steps=24, seed=1)).summary
     assert fixed["target_tracked_fraction"] >= 0.95 and fixed["rmse_m"] < 0.4
     assert coop["target_tracked_fraction"] >= 0.9 and coop["rmse_m"] < 0.4
-    assert coop["plan_s_median"] > 0 and fixed["plan_s_median"] == 0
+    assert coop["turns_per_image"] >= 3 and fixed["turns_per_image"] == 0 and fixed["turn_bits_per_node_per_image"] == 0
     # every node sends its shares: 10 rounds of 60 bytes a track plus the header
     assert 10 * 8 * 60 <= coop["bits_per_target_per_image"] <= 10 * 8 * (60 + 10)
 
