@@ -332,6 +332,51 @@ class LocalNetwork:
         return obs.sorted_by_time(), intr
 
 
+@dataclass
+class TrackingNetwork(LocalNetwork):
+    """The tracking daemons of the paper's room on loopback: one per camera of ucr3, each a mock PTZ camera
+    (`mock://targets`) whose view follows its own emulated VISCA head (`viscaemu://`), the tracker brain taking
+    its turns and steering the head (docs/tracking.md, "The daemon")."""
+
+    targets: int = 3
+    fps: float = 2.0
+    profile: str = "evi-d70"
+    tracking: dict = field(default_factory=dict)  # extra [tracking] keys
+
+    def prepare(self) -> None:
+        self.ids = [0, 1, 2]
+        self.ports = dict(zip(self.ids, free_ports(len(self.ids)), strict=True))
+        self.epoch_unix_s = time.time()
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        for i in self.ids:
+            self.write_config(i)
+
+    def camera_url(self, i: int) -> str:
+        return (f"mock://targets?room=ucr3&camera={i}&targets={self.targets}&seed={self.seed}&fps={self.fps}"
+                f"&profile={self.profile}{self.extra_url}")
+
+    def write_config(self, i: int) -> None:
+        lines = [
+            "[node]", f"id = {i}", f'camera = "{self.camera_url(i)}"', f'network = "{self.network}"',
+            f'state_dir = "{self.state_dir(i)}"', 'brains = ["track"]', "",
+            "[clock]", f"epoch_unix_s = {self.epoch_unix_s!r}", "",
+            "[zenoh]", 'mode = "router"', f'listen = ["{self.endpoint(i)}"]',
+            "connect = [" + ", ".join(f'"{self.endpoint(j)}"' for j in self.ids if j < i) + "]",
+            "lease_ms = 3000", "",
+            "[tracking]", 'cameras = "ucr3"', f'head = "viscaemu://{self.profile}"', f'profile = "{self.profile}"',
+            *(f"{k} = {_toml_value(v)}" for k, v in self.tracking.items()), "",
+        ]
+        self.config_path(i).write_text("\n".join(lines))
+
+    def walkers(self):
+        """The people the mock cameras render (camnet.world.rooms.Walkers), for the truth."""
+        from camnet.drivers.camera.url import MockTargetsSettings
+        from camnet.world.rooms import Walkers
+
+        s = MockTargetsSettings(targets=self.targets, seed=self.seed)
+        return Walkers(s.targets, s.duration_s, s.seed, s.walk, s.speed)
+
+
 def wait_for_session(net: LocalNetwork, timeout_s: float):
     """An operator client session to daemon 0, once it listens (its interpreter and imports take a while)."""
     from camnet.errors import ConfigError

@@ -24,8 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from camnet.brain import Brain, EndOfData, MessageReceived, NeighbourDown, NeighbourUp, RadioBudget, Tick
+from camnet.brain import Brain, EndOfData, HeadCommand, MessageReceived, NeighbourDown, NeighbourUp, RadioBudget, Tick
 from camnet.budget import Budget, BudgetConfig
+from camnet.daemon_track import TrackingConfig
 from camnet.discovery import Discovery, DiscoveryConfig, DiscoveryState
 from camnet.errors import CamnetError, ConfigError
 from camnet.geometry.camera import PinholeCamera
@@ -38,6 +39,8 @@ log = logging.getLogger("camnet.daemon")
 STATE_FORMAT = "camnet.daemon_state/3"
 COVERAGE_GRID = (8, 6)  # image cells (columns, rows) for the "where to wave" guidance
 CALIBRATION = "calib"  # the calibration brain's name
+TRACKING = "track"  # the tracker brain's name
+BRAINS = (CALIBRATION, TRACKING)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -48,6 +51,7 @@ class DaemonConfig:
     node_id: int
     camera: str
     network: str = "camnet"
+    brains: tuple[str, ...] = (CALIBRATION,)  # the brains this daemon hosts: calib (the wand), track (PTZ tracking)
     neighbours: tuple[int, ...] | None = None  # configured one-hop neighbours (None: every present node)
     state_dir: str = "state"
     intrinsics: str | None = None  # intrinsics JSON (the shared format); mock:// cameras bring their own
@@ -75,12 +79,13 @@ class DaemonConfig:
     calibration: NodeConfig = field(default_factory=NodeConfig)  # the calibration brain ([calibration])
     budget: BudgetConfig = field(default_factory=BudgetConfig)
     discovery: DiscoveryConfig = field(default_factory=DiscoveryConfig)  # without node.neighbours
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)  # the tracker brain's body ([tracking])
     log_observations: bool = True  # state_dir/observations.csv in the shared format
 
 
 _SECTIONS = {
     "node": {"id": "node_id", "camera": "camera", "network": "network", "neighbours": "neighbours",
-             "state_dir": "state_dir",
+             "brains": "brains", "state_dir": "state_dir",
              "intrinsics": "intrinsics", "intrinsics_camera": "intrinsics_camera",
              "log_observations": "log_observations"},
     "clock": {"epoch_unix_s": "epoch_unix_s", "frame_slot_s": "frame_slot_s", "tick_s": "tick_s",
@@ -109,7 +114,7 @@ def _typed(key: str, value, typ, where: str):
 def daemon_config_from_dict(raw: dict, where: str = "node config", base_dir: Path | None = None) -> DaemonConfig:
     kw: dict = {}
     for sec, body in raw.items():
-        if sec in ("calibration", "budget", "discovery"):
+        if sec in ("calibration", "budget", "discovery", "tracking"):
             if not isinstance(body, dict):
                 raise ConfigError(f"[{sec}] must be a table", where=where)
             continue
@@ -118,7 +123,7 @@ def daemon_config_from_dict(raw: dict, where: str = "node config", base_dir: Pat
                               "and its tables by part ([calibration.pairs], [calibration.factors], ...; "
                               "docs/node_parameters.md)", where=where)
         if sec not in _SECTIONS or not isinstance(body, dict):
-            known = [*_SECTIONS, "budget", "discovery", "calibration"]
+            known = [*_SECTIONS, "budget", "discovery", "calibration", "tracking"]
             raise ConfigError(f"unknown section [{sec}]; expected one of {', '.join(known)}", where=where)
         for k, v in body.items():
             if sec == "node" and k in ("approach", "wand_length_m"):
@@ -131,6 +136,11 @@ def daemon_config_from_dict(raw: dict, where: str = "node config", base_dir: Pat
             if name in ("neighbours",):
                 if not isinstance(v, list) or not all(isinstance(x, int) and not isinstance(x, bool) for x in v):
                     raise ConfigError(f"{sec}.{k} must be a list of node ids (integers), found {v!r}", where=where)
+                v = tuple(v)
+            elif name == "brains":
+                if not isinstance(v, list) or not v or any(b not in BRAINS for b in v) or len(set(v)) != len(v):
+                    raise ConfigError(f"node.brains must list some of {', '.join(BRAINS)} (each once), found {v!r}",
+                                      where=where)
                 v = tuple(v)
             elif name in ("listen", "connect"):
                 if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
@@ -160,6 +170,21 @@ def daemon_config_from_dict(raw: dict, where: str = "node config", base_dir: Pat
             raise ConfigError(f"unknown key discovery.{k}; expected one of {', '.join(sorted(known_d))}", where=where)
         disc[k] = _typed(f"discovery.{k}", v, int if known_d[k] in ("int", int) else float, where)
     kw["discovery"] = DiscoveryConfig(**disc)
+    trk = dict(raw.get("tracking", {}))
+    known_t = {f.name: f.type for f in fields(TrackingConfig)}
+    for k, v in trk.items():
+        if k not in known_t:
+            raise ConfigError(f"unknown key tracking.{k}; expected one of {', '.join(sorted(known_t))}", where=where)
+        typ = {"str": str, "str | None": str, "bool": bool, "int": int, "float": float}[known_t[k]]
+        trk[k] = _typed(f"tracking.{k}", v, typ, where)
+    cams = trk.get("cameras")
+    if base_dir is not None and cams is not None and cams != "ucr3" and not Path(cams).is_absolute():
+        trk["cameras"] = str(base_dir / cams)
+    kw["tracking"] = TrackingConfig(**trk)
+    if TRACKING in kw.get("brains", ()):
+        kw["tracking"].validate(where)
+    elif trk:
+        raise ConfigError("a [tracking] table, but node.brains does not list \"track\"", where=where)
     cal = dict(raw.get("calibration", {}))
     try:
         kw["calibration"] = NodeConfig.build(cal.pop("approach", "p2p"), **cal)
@@ -234,9 +259,10 @@ class SharedClock:
 
 
 def align_mock_url(url: str, clock: SharedClock) -> str:
-    """A mock:// wand camera starts at the shared clock's "now", on its frame grid (so every daemon's frames
-    share capture instants) and paced on the wall clock, unless the URL says otherwise."""
-    if not url.startswith("mock://wand"):
+    """A mock:// wand or PTZ camera starts at the shared clock's "now", on its frame grid (so every daemon's
+    frames share capture instants; scenario and room time are the shared clock) and paced on that clock (a frame
+    comes when the clock reaches its capture time), unless the URL says otherwise."""
+    if not url.startswith(("mock://wand", "mock://targets")):
         return url
     from camnet.drivers.camera.url import parse_camera_url
 
@@ -249,9 +275,15 @@ def align_mock_url(url: str, clock: SharedClock) -> str:
 
             fps = float(build_scenario(s.scenario, s.seed).config.rate_hz)
         t0 = math.ceil(max(0.0, clock.now_s()) * fps) / fps
+        if url.startswith("mock://targets") and t0 >= s.duration_s:
+            raise ConfigError(f"the shared clock is at {t0:.0f} s, past the end of mock://targets' walks "
+                              f"(duration_s = {s.duration_s:g}): set clock.epoch_unix_s to the network's start, "
+                              "or a longer duration_s", where="node.camera")
         extra.append(f"t0={t0!r}")
     if "realtime=" not in url:
         extra.append("realtime=1")
+    if "epoch=" not in url:
+        extra.append(f"epoch={clock.epoch_unix_s!r}")  # capture stamps on the shared clock, not ahead of it
     if not extra:
         return url
     return url + ("&" if "?" in url else "?") + "&".join(extra)
@@ -295,6 +327,61 @@ class Coverage:
 BrainFactory = Callable[[PinholeCamera, dict | None], Brain]
 
 
+class _FrameReader:
+    """The camera on its own thread: a read blocks until the next frame (half a second at 2 frames/s), and the
+    brains' timers (the tracker's rounds and deadlines) must not wait for it. At most two frames wait, so a slow
+    loop slows the reads as a direct read would."""
+
+    def __init__(self, camera) -> None:
+        import queue
+
+        self._camera = camera
+        self._q: queue.Queue = queue.Queue(maxsize=2)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="camnet-camera", daemon=True)
+        self._thread.start()
+
+    def _put(self, item: tuple) -> None:
+        import queue
+
+        while not self._stop.is_set():
+            try:
+                self._q.put(item, timeout=0.2)
+                return
+            except queue.Full:
+                continue
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                frame = self._camera.read(timeout_s=1.0)
+            except CamnetError as e:
+                self._put(("error", e))
+                self._stop.wait(0.2)
+                continue
+            except Exception as e:  # a driver's bug is the camera's error, not the daemon's end
+                self._put(("error", e))
+                self._stop.wait(0.2)
+                continue
+            if frame is None:
+                self._put(("end", None))
+                return
+            self._put(("frame", frame))
+
+    def get(self, timeout_s: float) -> tuple[str, object]:
+        """("frame", frame), ("end", None), ("error", exception), or ("none", None) after timeout_s."""
+        import queue
+
+        try:
+            return self._q.get(timeout=timeout_s)
+        except queue.Empty:
+            return ("none", None)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+
+
 class Daemon:
     """One camera's body. `brain_factory(camera, saved)` makes the calibration brain (a fresh one for
     `saved=None`, else restored from its snapshot); the default is camnet.node's, a test may pass its own."""
@@ -307,6 +394,9 @@ class Daemon:
         self.session = session  # None: opened by run()
         self.brain_factory = brain_factory or self._calibration_brain
         self.brains: dict[str, Brain] = {}
+        self.factories: dict[str, Callable[[dict | None], Brain]] = {}  # name → brain from a snapshot (None: new)
+        self.tracking = None  # the tracker brain's body part (camnet.daemon_track), when it is hosted
+        self.cam_model: PinholeCamera | None = None
         self.transports: dict[str, object] = {}
         self.zenoh = None
         self.camera = None
@@ -397,15 +487,27 @@ class Daemon:
         cfg = self.cfg
         self.state_dir.mkdir(parents=True, exist_ok=True)
         radio = load_radio_config(cfg.radio_config)
-        self.detector = WandDetector(DetectorConfig(led1=parse_colour(cfg.led1, where="detector.led1"),
-                                                    led2=parse_colour(cfg.led2, where="detector.led2")))
+        calibrates = CALIBRATION in cfg.brains
+        if calibrates:
+            self.detector = WandDetector(DetectorConfig(led1=parse_colour(cfg.led1, where="detector.led1"),
+                                                        led2=parse_colour(cfg.led2, where="detector.led2")))
         self.camera_url = align_mock_url(cfg.camera, self.clock)
         self.camera = open_camera(self.camera_url)
-        cam_model = self._intrinsics()
         restored = self._load_state()
         saved = {} if restored is None else restored.get("brains", {})
-        brain = self.brain_factory(cam_model, saved.get(CALIBRATION))
-        self.cam_model = cam_model
+        brains = []
+        if calibrates:
+            cam_model = self._intrinsics()
+            brains.append(self.brain_factory(cam_model, saved.get(CALIBRATION)))
+            self.cam_model = cam_model
+            self.factories[CALIBRATION] = lambda snap: self.brain_factory(self.cam_model, snap)
+        if TRACKING in cfg.brains:
+            from camnet.daemon_track import TrackingPart
+
+            self.tracking = TrackingPart(cfg.node_id, cfg.tracking, self.camera, self.state_dir)
+            self.tracking.open()
+            brains.append(self.tracking.brain(saved.get(TRACKING)))
+            self.factories[TRACKING] = self.tracking.brain
         stats = TransportStats()
         if restored is not None:
             st = restored.get("stats", {})
@@ -419,8 +521,9 @@ class Daemon:
             self.errors = int(restored.get("errors", 0))
             self.brain_errors = {str(k): int(v) for k, v in restored.get("brain_errors", {}).items()}
             self.last_error = restored.get("last_error")
-        self.coverage = Coverage(cam_model.width, cam_model.height,
-                                 None if restored is None else restored.get("coverage"))
+        if calibrates:
+            self.coverage = Coverage(self.cam_model.width, self.cam_model.height,
+                                     None if restored is None else restored.get("coverage"))
         if self.session is None:
             zc = zenoh_config(config_file=cfg.zenoh_config, mode=cfg.zenoh_mode,
                               listen=None if cfg.listen is None else list(cfg.listen),
@@ -430,7 +533,7 @@ class Daemon:
         self.zenoh = ZenohNode(self.session, cfg.network, cfg.node_id, clock=self.clock.now_s,
                                allowed=None if cfg.neighbours is None else set(cfg.neighbours),
                                overhead_bytes=cfg.overhead_bytes, radio=radio, range_m=cfg.range_m, stats=stats)
-        if cfg.neighbours is None:
+        if cfg.neighbours is None and calibrates:  # neighbours from wand sightings (tracking: every present node)
             from camnet.state import from_json
 
             saved_d = None if restored is None else restored.get("discovery")
@@ -438,14 +541,15 @@ class Daemon:
                                        None if saved_d is None else from_json(DiscoveryState, saved_d))
             self.zenoh.share_sightings()
             self.zenoh.set_allowed(set(self.discovery.state.neighbours))
-        self._host(brain)
+        for brain in brains:
+            self._host(brain)
         now = self.clock.now_s()
         self.budget = Budget(cfg.budget, now, stats.energy_tx_j + stats.energy_rx_j)
         if restored is not None and restored.get("budget"):
             self.budget.restore(restored["budget"], now, stats.energy_tx_j + stats.energy_rx_j)
         self._msg_cost_j = self._measurement_cost_j(radio)
         self.queryable = self.session.declare_queryable(self.zenoh.keys.status(cfg.node_id), self._on_query)
-        if cfg.log_observations:
+        if cfg.log_observations and calibrates:
             p = self.state_dir / "observations.csv"
             new = not p.exists() or p.stat().st_size == 0
             self._obs_file = open(p, "a", buffering=1)  # noqa: SIM115 - kept open for the daemon's life
@@ -453,8 +557,9 @@ class Daemon:
                 self._obs_file.write("camera_id,timestamp,u1,v1,u2,v2\n")
             from camnet.calib.formats import write_intrinsics
 
-            write_intrinsics(self.state_dir / "intrinsics.json", {str(cfg.node_id): cam_model})
-        log.info("node %d up: camera %s, network %s, %s", cfg.node_id, self.camera_url, cfg.network,
+            write_intrinsics(self.state_dir / "intrinsics.json", {str(cfg.node_id): self.cam_model})
+        log.info("node %d up: camera %s, network %s, brains %s, %s", cfg.node_id, self.camera_url, cfg.network,
+                 ", ".join(cfg.brains),
                  f"resumed from {self.restored_from} (start {self.starts})" if self.restored_from else "fresh state")
 
     def _host(self, brain: Brain) -> None:
@@ -479,6 +584,12 @@ class Daemon:
 
         tr = self.transports[name]
         for o in outputs:
+            if isinstance(o, HeadCommand):
+                try:
+                    self.tracking.command(o)
+                except CamnetError as e:
+                    self._error(str(e))
+                continue
             try:
                 send(tr, (o,))
             except Exception as e:
@@ -526,11 +637,27 @@ class Daemon:
             log.error("brain %s could not be restored from its last good state: %s", name, e2)
 
     def _restore(self, name: str) -> Brain:
-        return self.brain_factory(self.cam_model, self._good[name])
+        return self.factories[name](self._good[name])
 
     def _on_frame(self, frame) -> None:
-        t_perf = time.perf_counter()
         self.frames += 1
+        if self.tracking is not None:
+            self._on_tracking_frame(frame)
+        if CALIBRATION in self.brains:
+            self._on_wand_frame(frame)
+
+    def _on_tracking_frame(self, frame) -> None:
+        t_cap = self.clock.capture_s(frame.t_capture_ns, frame.clock)
+        try:
+            ev = self.tracking.image(frame, t_cap, self.clock.now_s(), len(self.brains[TRACKING].tracks))
+        except CamnetError as e:
+            self._error(str(e))
+            return
+        if ev is not None:
+            self.handle(ev, only=TRACKING)
+
+    def _on_wand_frame(self, frame) -> None:
+        t_perf = time.perf_counter()
         det = self.detector.detect(frame.image)
         if det.found == 0:
             return
@@ -636,27 +763,27 @@ class Daemon:
             for tr in self.transports.values():
                 tr.refresh_interest()
             n = 0
-            while not self.stop_event.is_set():
-                if not self.end_of_stream:
-                    try:
-                        frame = self.camera.read(timeout_s=1.0)
-                    except CamnetError as e:
-                        self._error(f"camera: {e}")
-                        frame = None
-                        time.sleep(0.2)
-                    else:
-                        if frame is None:
-                            self.end_of_stream = True
-                            log.info("camera stream ended after %d frames; serving estimates", self.frames)
-                            self.handle(EndOfData(self.clock.now_s()))  # the wand session is over
-                        else:
-                            self._on_frame(frame)
-                            n += 1
-                            if max_frames is not None and n >= max_frames:
-                                break
+            reader = _FrameReader(self.camera)
+            try:
+                while not self.stop_event.is_set():
+                    if self.end_of_stream:
+                        self.step(0.05)
+                        continue
+                    kind, item = reader.get(self._tick_s)
+                    if kind == "error":
+                        self._error(f"camera: {item}")
+                    elif kind == "end":
+                        self.end_of_stream = True
+                        log.info("camera stream ended after %d frames; serving estimates", self.frames)
+                        self.handle(EndOfData(self.clock.now_s()))  # the wand session is over
+                    elif kind == "frame":
+                        self._on_frame(item)
+                        n += 1
+                        if max_frames is not None and n >= max_frames:
+                            break
                     self.step(0.0)
-                else:
-                    self.step(0.05)
+            finally:
+                reader.stop()
         finally:
             self.close()
 
@@ -726,6 +853,8 @@ class Daemon:
             if self._obs_file is not None:
                 self._obs_file.close()
                 self._obs_file = None
+            if self.tracking is not None:
+                self.tracking.close()
             if self.camera is not None:
                 self.camera.close()
             if self.zenoh is not None:

@@ -40,12 +40,53 @@ class PoseAge:
 
 
 def node_status(d) -> dict:
-    """The status of a running camnet.daemon.Daemon (called on the daemon's own thread): the body's figures and,
-    from the calibration brain's typed status, its pose, edges and counters (docs/daemon.md, "Status")."""
+    """The status of a running camnet.daemon.Daemon (called on the daemon's own thread): the body's figures, the
+    calibration brain's pose, edges and counters when it hosts one (else those keys say nothing is calibrated),
+    and the tracker's targets and head when it hosts that (docs/daemon.md, "Status")."""
+    now = d.clock.now_s()
+    st = d.zenoh.stats
+    lat = sorted(d.latencies_s)
+    out = {
+        "format": STATUS_FORMAT,
+        "node": d.cfg.node_id,
+        "network": d.cfg.network,
+        "brains": sorted(d.brains),
+        "alive": True,
+        "t_s": now,
+        "uptime_s": now - d._t_started,
+        "starts": d.starts,
+        "restored": d.restored_from is not None,
+        "camera": d.camera_url,
+        "end_of_stream": d.end_of_stream,
+        "present": sorted(d.zenoh.present()),
+        "subscriptions": sorted(k for t in d.transports.values() for k in t.subscriptions()),
+        "frames": d.frames,
+        "traffic": {"bits_sent": st.bits_sent, "bits_received": st.bits_received,
+                    "messages_sent": st.messages_sent, "messages_received": st.messages_received,
+                    "energy_tx_j": st.energy_tx_j, "energy_rx_j": st.energy_rx_j,
+                    "energy_j": st.energy_tx_j + st.energy_rx_j, "overhead_bytes": d.zenoh.overhead_bytes,
+                    "by_kind_bits_sent": dict(st.by_kind_bits_sent)},
+        "budget": d.budget.status(now),
+        "latency_ms": {"n": len(lat), "median": _pct(lat, 50) * 1e3, "p99": _pct(lat, 99) * 1e3},
+        "errors": d.errors,
+        "brain_errors": dict(d.brain_errors),
+        "last_error": d.last_error,
+        "tracking": _tracking_status(d),
+    }
+    out.update(_calibration_status(d, now) if d.node is not None else _NOT_CALIBRATING)
+    return out
+
+
+_NOT_CALIBRATING = {"approach": None, "wand_length_m": None, "role": None, "calibrated": False, "reference": None,
+                    "pose": None, "pose_source": None, "solver": None, "pose_age_s": None, "intrinsics": None,
+                    "neighbours": [], "discovery": None, "measurements": 0, "counters": {}, "pairs": {},
+                    "pairs_lacking": [], "coverage": None, "memory_bytes": 0}
+
+
+def _calibration_status(d, now: float) -> dict:
     from camnet.geometry import se3, so3
 
     cs = d.node.status()
-    now = d.clock.now_s()
     own = cs.pose
     pose = None
     if own is not None:
@@ -63,8 +104,7 @@ def node_status(d) -> dict:
             "sigma_rotation_deg": float(np.degrees(np.linalg.norm(sd[3:]))),
             "hops": int(own.hops),
         }
-    tr = d.transport
-    nbrs = sorted(tr.neighbours())
+    nbrs = sorted(d.transport.neighbours())
     pairs = {}
     for k in nbrs:
         e = cs.edges.get(k)
@@ -73,18 +113,8 @@ def node_status(d) -> dict:
                          "calibrated": e is not None and e.calibrated,
                          "frames": None if e is None else e.frames}
     lacking = [int(k) for k, p in pairs.items() if not p["calibrated"]]
-    st = d.zenoh.stats
     cov = d.coverage
-    lat = sorted(d.latencies_s)
     return {
-        "format": STATUS_FORMAT,
-        "node": cs.node,
-        "network": d.cfg.network,
-        "alive": True,
-        "t_s": now,
-        "uptime_s": now - d._t_started,
-        "starts": d.starts,
-        "restored": d.restored_from is not None,
         "approach": cs.approach,
         "wand_length_m": cs.wand_length_m,
         "role": cs.role,
@@ -96,33 +126,30 @@ def node_status(d) -> dict:
         "pose_age_s": d.pose_age.update(None if own is None else own.reference,
                                         None if own is None else own.T_world_cam, now),
         "intrinsics": d.cam_model.to_dict(),
-        "camera": d.camera_url,
-        "end_of_stream": d.end_of_stream,
         "neighbours": nbrs,
-        "present": sorted(d.zenoh.present()),
         "discovery": None if d.discovery is None else {
             "neighbours": list(d.discovery.state.neighbours),
             "shared_slots": {str(k): round(v, 1) for k, v in sorted(d.discovery.state.scores.items())},
             "max_neighbours": d.discovery.config.max_neighbours},
-        "subscriptions": sorted(k for t in d.transports.values() for k in t.subscriptions()),
-        "frames": d.frames,
         "measurements": d.detections,
         "counters": dict(cs.counters),
         "pairs": pairs,
         "pairs_lacking": lacking,
         "coverage": {"fraction": cov.fraction, "counts": cov.counts.tolist(), "empty": cov.empty_cells()},
-        "traffic": {"bits_sent": st.bits_sent, "bits_received": st.bits_received,
-                    "messages_sent": st.messages_sent, "messages_received": st.messages_received,
-                    "energy_tx_j": st.energy_tx_j, "energy_rx_j": st.energy_rx_j,
-                    "energy_j": st.energy_tx_j + st.energy_rx_j, "overhead_bytes": d.zenoh.overhead_bytes,
-                    "by_kind_bits_sent": dict(st.by_kind_bits_sent)},
-        "budget": d.budget.status(now),
-        "latency_ms": {"n": len(lat), "median": _pct(lat, 50) * 1e3, "p99": _pct(lat, 99) * 1e3},
         "memory_bytes": cs.memory_bytes,
-        "errors": d.errors,
-        "brain_errors": dict(d.brain_errors),
-        "last_error": d.last_error,
     }
+
+
+def _tracking_status(d) -> dict | None:
+    """The tracker's targets (world x, y, velocity, σ), its turn token and counters, and the head: what it was
+    last commanded and what it had reached at the last image."""
+    if d.tracking is None or "track" not in d.brains:
+        return None
+    brain = d.brains["track"]
+    ts = brain.status().to_json()
+    return {**d.tracking.status(), **d.tracking.serving(brain.tracks), "cycle": ts["cycle"], "peers": ts["peers"],
+            "targets": ts["tracks"], "targets_t_s": ts["cycle"] * d.tracking.cfg.image_period_s,
+            "setting": ts["setting"], "token": ts["token"], "counters": ts["counters"]}
 
 
 def _pct(v: list, p: float) -> float:
@@ -235,7 +262,7 @@ def render_table(snapshot: dict) -> object:
         else:
             budget = "-"
         age = s.get("pose_age_s")  # (absent from older daemons' replies)
-        t.add_row(str(nid), "yes", s["role"], "yes" if s["calibrated"] else "no",
+        t.add_row(str(nid), "yes", s["role"] or "-", "yes" if s["calibrated"] else "no",
                   "-" if s["reference"] is None else str(s["reference"]), pos, rot, sp, sr,
                   "-" if age is None else f"{age:.0f}", ",".join(str(k) for k in s["neighbours"]),
                   str(s["measurements"]),
@@ -244,6 +271,40 @@ def render_table(snapshot: dict) -> object:
     for nid in snapshot["silent"]:
         t.add_row(str(nid), "yes", "?", "?", "", "", "", "", "", "", "", "", "", "", "", "", "no status reply")
     return t
+
+
+def render_track_tables(snapshot: dict) -> list:
+    """Rich Tables of the tracking nodes: one row per camera (its head reached and commanded, what it serves),
+    and one per target as the lowest-id camera holds it (every camera holds the same after consensus)."""
+    from rich.table import Table
+
+    nodes = {nid: s for nid, s in snapshot["nodes"].items() if s.get("tracking")}
+    cams = Table(title=f"tracking network {snapshot['network']!r}: {len(nodes)} camera(s) answering",
+                 title_justify="left")
+    for col in ("node", "image", "reached pan/tilt °, f px", "commanded", "serving", "in view (px)", "turn token",
+                "head errors", "last error"):
+        cams.add_column(col, overflow="fold")
+
+    def setting(x):
+        return "-" if x is None else f"{x['pan_deg']:+.1f} {x['tilt_deg']:+.1f}, {x['focal_px']:.0f}"
+
+    for nid, s in sorted(nodes.items(), key=lambda kv: int(kv[0])):
+        tr = s["tracking"]
+        tok = tr.get("token")
+        serving = tr["serving"] if tr.get("imaging") is None else f"imaging {tr['imaging']:#x}"
+        cams.add_row(str(nid), str(tr["cycle"]), setting(tr["reached"]), setting(tr["commanded"]), serving,
+                     " ".join(f"{int(k):#x}:{v:.0f}" for k, v in tr["in_view"].items()) or "-",
+                     "-" if tok is None else f"#{tok['seq']} next {tok['next']}", str(tr["head_errors"]),
+                     s.get("last_error") or "")
+    targets = Table(title="targets", title_justify="left")
+    for col in ("track", "x m", "y m", "vx m/s", "vy m/s", "σ m"):
+        targets.add_column(col)
+    if nodes:
+        first = min(nodes, key=int)
+        for tid, t in sorted(nodes[first]["tracking"]["targets"].items(), key=lambda kv: int(kv[0])):
+            targets.add_row(f"{int(tid):#x}", f"{t['x_m']:.2f}", f"{t['y_m']:.2f}", f"{t['vx_m_s']:+.2f}",
+                            f"{t['vy_m_s']:+.2f}", f"{t['sd_m']:.2f}")
+    return [cams, targets]
 
 
 def print_status(snapshot: dict, console) -> None:

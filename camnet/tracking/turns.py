@@ -114,10 +114,11 @@ class Turns:
     def plan(self, t_s: float, cycle: int, t_capture_s: float, period_s: float, targets: list[Target],
              present: set[int]) -> list[Output]:
         """The posteriors of image ``cycle`` are in: ``targets`` are the tracks' priors at the next image."""
+        out = self._command(t_s, force=True)  # a previous image's command not yet out (no tick since its deadline)
         self.plan_ = _Plan(cycle, targets, t_capture_s + self.setup.turns.plan_s, t_capture_s + period_s)
         if self.t_token_s is None:
             self.t_token_s = t_s
-        return self._maybe_turn(t_s, present)
+        return out + self._maybe_turn(t_s, present)
 
     def on_token(self, msg: TurnMsg, t_s: float, present: set[int]) -> list[Output]:
         if (msg.seq, -msg.sender) <= (self.token.seq, -self.token.sender):
@@ -127,12 +128,7 @@ class Turns:
         return self._maybe_turn(t_s, present)
 
     def tick(self, t_s: float, present: set[int]) -> list[Output]:
-        out: list[Output] = []
-        p = self.plan_
-        if p is not None and not p.commanded and t_s >= p.deadline_s:
-            p.commanded = True
-            s = self.settings[self.node_id]
-            out.append(HeadCommand(s.pan_rad, s.tilt_rad, s.zoom, p.for_capture_s))
+        out = self._command(t_s)
         if self.t_token_s is None:
             return out
         t = self.token
@@ -151,6 +147,15 @@ class Turns:
                 self.t_token_s = t_s
                 out += self._maybe_turn(t_s, present)
         return out
+
+    def _command(self, t_s: float, force: bool = False) -> list[Output]:
+        """The head's command for the planned image, once its deadline has passed (or now, with ``force``)."""
+        p = self.plan_
+        if p is None or p.commanded or not (force or t_s >= p.deadline_s):
+            return []
+        p.commanded = True
+        s = self.settings[self.node_id]
+        return [HeadCommand(s.pan_rad, s.tilt_rad, s.zoom, p.for_capture_s)]
 
     # --- the token ------------------------------------------------------------------------------------
     def _take_token(self, msg: TurnMsg, t_s: float) -> None:

@@ -18,14 +18,30 @@ UCR3_CAMERAS_M = ((6.0, 0.0, 5.0), (0.0, 6.0, 5.0), (12.0, 6.0, 5.0))
 UCR3_FLOOR_M = (0.0, 12.0)
 
 
-def T_world_base(position_m, facing) -> np.ndarray:
-    """A level head at ``position_m`` whose zero pan faces the horizontal direction ``facing`` (world z up)."""
+def T_world_base(position_m, facing, pitch_down_deg: float = 0.0) -> np.ndarray:
+    """A head at ``position_m`` whose zero pan faces the horizontal direction ``facing`` (world z up), level or
+    on a wedge mount that pitches its base ``pitch_down_deg`` down (its pan axis leans back by as much)."""
     z = np.array([facing[0], facing[1], 0.0], float)
     z /= np.linalg.norm(z)
     y = np.array([0.0, 0.0, -1.0])
+    x = np.cross(y, z)
+    a = np.radians(pitch_down_deg)
+    y, z = np.cos(a) * y - np.sin(a) * z, np.cos(a) * z + np.sin(a) * y  # about x: the optical axis goes down
     T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = np.cross(y, z), y, z, position_m
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, position_m
     return T
+
+
+UCR3_VISCA_PITCH_DEG = 45.0  # a VISCA head tilts -30..+90 deg: on a 45 deg wedge it sees the floor below it
+
+
+def ucr3_ptz_models(focal_px_of_zoom, width_px: int, height_px: int, pitch_down_deg: float = UCR3_VISCA_PITCH_DEG
+                    ) -> list[PtzCameraModel]:
+    """The paper's three positions with heads on wedge mounts facing the floor's middle (the room of
+    `mock://targets` and of a tracking daemon's `cameras = "ucr3"`); ``focal_px_of_zoom`` as in PtzCameraModel."""
+    mid = np.array([6.0, 6.0])
+    return [PtzCameraModel(T_world_base(p, mid - np.array(p[:2]), pitch_down_deg), width_px, height_px,
+                           focal_px_of_zoom) for p in UCR3_CAMERAS_M]
 
 
 def ucr3_cameras(sigma_px: float = 4.0, target_height_m: float = 0.0, size_fraction: float = 0.0

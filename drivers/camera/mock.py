@@ -96,24 +96,27 @@ def splat(img: np.ndarray, centres_px: np.ndarray, radius_px: float, colour_bgr,
 
 class FramePacer:
     """The frame indices 0 … count−1 of a mock stream at `fps`; with `realtime`, paced on the wall clock, and a
-    reader that fell behind skips to the frame due now (the source's sequence gap counts the skipped as dropped)."""
+    reader that fell behind skips to the frame due now (the source's sequence gap counts the skipped as dropped).
+    With `t0_unix_s` frame k is due when the Unix time reaches t0_unix_s + k/fps (a stream on a shared clock: its
+    capture stamps are the clock's), else k/fps after the first read."""
 
-    def __init__(self, count: int, fps: float, realtime: bool) -> None:
+    def __init__(self, count: int, fps: float, realtime: bool, t0_unix_s: float | None = None) -> None:
         self.count, self.fps, self.realtime = count, fps, realtime
         self._next = 0
-        self._wall_start: float | None = None
+        self._start = t0_unix_s
+        self._clock = time.time if t0_unix_s is not None else time.monotonic
 
     def next(self) -> int | None:
         """The next frame's index (after waiting for it, in real time), or None at the stream's end."""
         if self._next >= self.count:
             return None
         if self.realtime:
-            now = time.monotonic()
-            if self._wall_start is None:
-                self._wall_start = now
-            due = self._wall_start + self._next / self.fps
+            now = self._clock()
+            if self._start is None:
+                self._start = now
+            due = self._start + self._next / self.fps
             if now > due + 1.0 / self.fps:  # fell behind: skip to the frame that is due now
-                self._next = min(int((now - self._wall_start) * self.fps), self.count - 1)
+                self._next = min(int((now - self._start) * self.fps), self.count - 1)
             else:
                 time.sleep(max(0.0, due - now))
         k = self._next
@@ -152,7 +155,8 @@ class MockWandCamera(CameraSource):
                                                          parse_colour(s.led2, where=f"{url} led2"))
         self._bg: np.ndarray | None = None
         self._noise: np.ndarray | None = None
-        self._pacer = FramePacer(self.frame_count, self.fps, s.realtime)
+        self._pacer = FramePacer(self.frame_count, self.fps, s.realtime,
+                                 None if s.epoch is None else s.epoch + s.t0)
 
     @property
     def resolution(self) -> tuple[int, int]:

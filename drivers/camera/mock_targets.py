@@ -1,7 +1,8 @@
 """`mock://targets`: a PTZ camera of a room watching people walk, rendered through its head's current pan, tilt and
 zoom. Deterministic by seed and time.
 
-* The room is `camnet.world.rooms`' (ucr3: three heads 5 m up around a 12 m × 12 m floor); the people are its
+* The room is `camnet.world.rooms`' (ucr3: three heads 5 m up around a 12 m × 12 m floor, on 45° wedge mounts so a
+  VISCA head's -30..+90° of tilt sees the floor; `ucr3_ptz_models`); the people are its
   `Walkers`, each carrying a glowing marker (a diffused LED, `marker_radius_m`, at `marker_height_m`) of its own
   colour, six colours 60° apart, repeating beyond six people.
 * The view follows a head: `follow(reading)` takes a function that returns the head's `HeadReading` (pan and tilt
@@ -77,21 +78,18 @@ class MockTargetCamera(CameraSource):
     def __init__(self, settings: MockTargetsSettings, url: str = "") -> None:
         from camnet.drivers.ptz.profiles import load_profile
 
-        from camnet.tracking.ptz_model import PtzCameraModel
         from camnet.vision.colours import parse_colour
         from camnet.vision.markers import MARKER_COLOURS
-        from camnet.world.rooms import UCR3_CAMERAS_M, UCR3_FLOOR_M, T_world_base, Walkers
+        from camnet.world.rooms import UCR3_FLOOR_M, Walkers, ucr3_ptz_models
 
         super().__init__()
         self.settings = s = settings
         self.url = url
         self.camera_id = str(s.camera)
         self.profile = load_profile(s.profile)
-        position = np.array(UCR3_CAMERAS_M[s.camera])
         middle = np.full(2, 0.5 * sum(UCR3_FLOOR_M))
         zoom = self.profile.zoom
-        self.model = PtzCameraModel(T_world_base(position, middle - position[:2]), s.width, s.height,
-                                    lambda z: zoom.focal_px(z, s.width))
+        self.model = ucr3_ptz_models(lambda z: zoom.focal_px(z, s.width), s.width, s.height)[s.camera]
         self.floor_m = UCR3_FLOOR_M
         self.walkers = Walkers(s.targets, s.duration_s, s.seed, s.walk, s.speed)
         self.colours = [parse_colour(MARKER_COLOURS[i % len(MARKER_COLOURS)]) for i in range(s.targets)]
@@ -104,7 +102,8 @@ class MockTargetCamera(CameraSource):
         self._bg_key: HeadReading | None = None
         self._bg: np.ndarray | None = None
         self._noise: np.ndarray | None = None
-        self._pacer = FramePacer(self.frame_count, self.fps, s.realtime)
+        self._pacer = FramePacer(self.frame_count, self.fps, s.realtime,
+                                 None if s.epoch is None else s.epoch + s.t0)
 
     # -- the head ---------------------------------------------------------------------------------
     def follow(self, reading: Callable[[], HeadReading] | None) -> None:

@@ -127,6 +127,7 @@ class MockWandSettings:
     bloom: float = 1.0  # halo strength, 0 = none
     psf: float = 0.8  # lens point-spread function, Gaussian sigma in pixels
     realtime: bool = False  # pace frames at fps on the wall clock (frames that cannot keep up are dropped)
+    epoch: float | None = None  # with realtime: frame k is due at Unix time epoch + t0 + k/fps (a shared clock)
 
     def validate(self) -> None:
         if self.fps is not None and self.fps <= 0:
@@ -197,6 +198,7 @@ class MockTargetsSettings:
     marker_radius_m: float = 0.08
     marker_height_m: float = 1.8  # a cap light
     realtime: bool = False  # pace frames at fps on the wall clock
+    epoch: float | None = None  # with realtime: frame k is due at Unix time epoch + t0 + k/fps (a shared clock)
 
     def validate(self) -> None:
         if self.room != "ucr3":

@@ -3,6 +3,9 @@ the shared clock, coverage guidance, and the export formats read back by OpenCV 
 
 from __future__ import annotations
 
+import json
+import time
+
 import numpy as np
 import pytest
 
@@ -61,6 +64,8 @@ def test_example_config_loads(tmp_path):
 
     cfg = load_daemon_config(Path(__file__).resolve().parents[2] / "configs" / "node.example.toml")
     assert cfg.node_id == 3 and cfg.neighbours == (2, 4) and cfg.budget.energy_j_per_hour == 2.0
+    trk = load_daemon_config(Path(__file__).resolve().parents[2] / "configs" / "track.example.toml")
+    assert trk.brains == ("track",) and trk.tracking.head == "viscaemu://evi-d70" and trk.tracking.plan_s == 0.5
 
 
 @pytest.mark.parametrize(("raw", "match"), [
@@ -76,6 +81,14 @@ def test_example_config_loads(tmp_path):
     ({"node": {"id": 1, "camera": "x"}, "node_params": {"min_frames": 1}}, r"\[node_params\]: the calibration brain"),
     ({"node": {"id": 1, "camera": "x"}, "nodes": {}}, r"unknown section \[nodes\]"),
     ({"node": {"id": 1, "camera": "x", "network": "a/b"}}, "network name"),
+    ({"node": {"id": 1, "camera": "x", "brains": ["calib", "magic"]}}, "node.brains must list some of"),
+    ({"node": {"id": 1, "camera": "x"}, "tracking": {"head": "viscaemu://evi-d70"}}, "does not list .track."),
+    ({"node": {"id": 1, "camera": "x", "brains": ["track"]}}, "tracking.steer = true needs tracking.head"),
+    ({"node": {"id": 1, "camera": "x", "brains": ["track"]}, "tracking": {"steer": False, "plan_s": 2.0}},
+     "tracking.plan_s out of range"),
+    ({"node": {"id": 1, "camera": "x", "brains": ["track"]}, "tracking": {"zoom": 3}}, "unknown key tracking.zoom"),
+    ({"node": {"id": 1, "camera": "x", "brains": ["track"]}, "tracking": {"steer": "yes"}},
+     "tracking.steer must be bool"),
 ])
 def test_bad_config_names_the_key(raw, match):
     with pytest.raises(ConfigError, match=match):
@@ -103,6 +116,34 @@ def test_shared_clock_and_mock_alignment():
     assert abs(t0 * 10 - round(t0 * 10)) < 1e-6  # on the frame grid: every daemon's frames share instants
     with pytest.raises(ConfigError, match="media"):
         c.capture_s(0, "media")
+    # a mock PTZ camera is paced on the shared clock, and its walks must not be over already
+    url = align_mock_url("mock://targets?camera=1&fps=2", SharedClock(epoch_unix_s=time.time() - 100.0))
+    assert "epoch=" in url and 100.0 <= float(url.split("t0=")[1].split("&")[0]) < 102.0
+    with pytest.raises(ConfigError, match="past the end of mock://targets"):
+        align_mock_url("mock://targets?camera=1", SharedClock(epoch_unix_s=0.0))
+
+
+def test_tracking_cameras_come_from_the_room_or_a_file(tmp_path):
+    from camnet.daemon_track import CAMERAS_FORMAT, load_cameras
+    from camnet.world.rooms import ucr3_ptz_models
+
+    room = load_cameras("ucr3", "evi-d70", 640, 480)
+    assert sorted(room) == [0, 1, 2] and room[1].profile.name == "evi-d70"
+    np.testing.assert_allclose(room[2].T_world_base, ucr3_ptz_models(float, 640, 480)[2].T_world_base)
+    f = tmp_path / "cams.json"
+    f.write_text(json.dumps({"format": CAMERAS_FORMAT, "cameras": {
+        "7": {"T_world_base": np.eye(4).tolist(), "width_px": 1280, "height_px": 720, "profile": "brc-h700"}}}))
+    cams = load_cameras(str(f), "evi-d70", 640, 480)
+    assert list(cams) == [7] and cams[7].width_px == 1280 and cams[7].profile.name == "brc-h700"
+    f.write_text(json.dumps({"format": CAMERAS_FORMAT, "cameras": {"7": {"T_world_base": np.ones((4, 4)).tolist(),
+                                                                        "width_px": 1, "height_px": 1}}}))
+    with pytest.raises(ConfigError, match="rigid transform"):
+        load_cameras(str(f), "evi-d70", 640, 480)
+    f.write_text(json.dumps({"cameras": {}}))
+    with pytest.raises(ConfigError, match=r"not a camnet\.ptz_cameras/1 file"):
+        load_cameras(str(f), "evi-d70", 640, 480)
+    with pytest.raises(ConfigError, match="no such file"):
+        load_cameras(str(tmp_path / "none.json"), "evi-d70", 640, 480)
 
 
 def test_coverage_names_empty_regions():
