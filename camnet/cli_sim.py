@@ -280,6 +280,11 @@ def track_cmd(
     loss: Annotated[float, typer.Option("--loss", help="Consensus message loss per link, e.g. 0.2.")] = 0.0,
     size_fraction: Annotated[float, typer.Option(
         "--size-fraction", help="Detection noise as a fraction of the target's height in pixels.")] = 0.1,
+    identified: Annotated[bool, typer.Option(
+        "--identified", help="The targets carry markers of distinct colours: a detection shows its target.")] = False,
+    zoom_px: Annotated[str | None, typer.Option(
+        "--zoom-px", help="The lens: widest and longest focal length in pixels of the 640-pixel-wide image, e.g. "
+        "719,12937 for an EVI-D70's 48°-wide 18x zoom (default the room's 5-50 mm lens, 104° wide).")] = None,
 ) -> None:
     """Track walking targets with the paper's three PTZ cameras over a 12 m × 12 m floor (papers/002, Sec. VI-C):
     the tracker brains on the simulated radio, the cameras choosing their settings each image, the heads moving.
@@ -296,10 +301,18 @@ def track_cmd(
         w = tuple(float(x) for x in weights.split(",")) if weights else ()
     except ValueError as e:
         raise InputError(f"weights must be numbers, comma-separated: {weights!r}", where="--weights") from e
+    extra = {}
+    if zoom_px:
+        try:
+            extra["zoom_px"] = tuple(float(x) for x in zoom_px.split(","))
+        except ValueError as e:
+            raise InputError(f"--zoom-px must be two numbers, comma-separated: {zoom_px!r}", where="--zoom-px") from e
+        if len(extra["zoom_px"]) != 2:
+            raise InputError(f"--zoom-px must be two numbers, widest first: {zoom_px!r}", where="--zoom-px")
     runs = {}
     for c in controls:
         r = run_tracking(TrackOptions(control=c, targets=targets, weights=w, walk=walk, steps=steps, seed=seed,
-                                      loss=loss, size_fraction=size_fraction))
+                                      loss=loss, size_fraction=size_fraction, identified=identified, **extra))
         runs[c] = {"summary": r.summary, "rows": r.rows}
         s = r.summary
         typer.echo(f"{c:12s} RMSE {s['rmse_m']:.3f} m, every target tracked {s['all_tracked_fraction']:.0%} of "

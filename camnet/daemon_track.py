@@ -1,7 +1,8 @@
 """The daemon's tracking part (docs/daemon.md, "Tracking"): the tracking cameras' models, the camera's PTZ head
 over VISCA, and per image the frame → marker detections → the tracker brain, the brain's head commands → the head.
 
-Glue only: the tracker brain (camnet.tracking.tracker) decides everything. Every tracking daemon builds the same
+Glue only: the tracker brain (camnet.tracking.tracker) decides everything; each detection carries its marker's
+colour as the target's identity. Every tracking daemon builds the same
 `ControlSetup` from the same cameras description (`cameras = "ucr3"`, the room `mock://targets` renders, or a
 `camnet.ptz_cameras/1` JSON file), so their turns plan with the same models. Inside camnet a head's zoom is the
 focal length in pixels (the value's search spaces zoom geometrically); the head's profile converts it to and from
@@ -208,7 +209,7 @@ class TrackingPart:
             self._log.write(f"{t_capture_s:.6f},{k},{math.degrees(reached.pan_rad):.4f},"
                             f"{math.degrees(reached.tilt_rad):.4f},{reached.zoom:.2f},{','.join(c)},{len(uv)},"
                             f"{tracks}\n")
-        return TargetDetections(now_s, t_capture_s, reached, uv)
+        return TargetDetections(now_s, t_capture_s, reached, uv, np.asarray(det.colour, int).reshape(-1))
 
     def _reached(self, frame) -> PtzSetting:
         """The head's setting when the frame was taken: the mock camera's reading at its render, else the head's

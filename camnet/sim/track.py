@@ -43,6 +43,7 @@ from camnet.transport.memory import MemoryTransport, RadioConfig, SimRadio
 from camnet.world.rooms import PIXEL_PITCH_MM, detect, ucr3_cameras, wandering_walk, waypoint_walk
 
 CONTROLS = ("cooperative", "sequential", "best", "fixed")
+UCR3_ZOOM_PX = (5.0 / PIXEL_PITCH_MM, 50.0 / PIXEL_PITCH_MM)  # the simulated room's 5-50 mm lens: 104° wide
 WALKS = {"waypoints": waypoint_walk, "wandering": wandering_walk}
 
 
@@ -90,6 +91,8 @@ class TrackOptions:
     size_fraction: float = 0.1
     max_turns: int = 9  # turns per image at most (three per camera)
     plan_s: float = TurnConfig.plan_s  # the turns end this long after the image (Fig. 2's t_ε); the heads then move
+    identified: bool = False  # the targets carry markers of distinct colours: each detection shows its target's
+    zoom_px: tuple[float, float] = UCR3_ZOOM_PX  # the lens's focal lengths (pixels), widest and longest
     value: ValueParams = field(default_factory=lambda: ValueParams(imaging="pixels"))
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     rates: HeadRates = field(default_factory=HeadRates)
@@ -101,19 +104,21 @@ class TrackOptions:
             raise InputError(f"walk must be one of {', '.join(WALKS)}, got {self.walk!r}", where="--walk")
         if self.targets < 1 or self.steps < 2:
             raise InputError("a run needs at least one target and two images", where="--targets/--steps")
+        if not 0 < self.zoom_px[0] <= self.zoom_px[1]:
+            raise InputError(f"zoom must be two focal lengths, widest first, found {self.zoom_px}", where="--zoom-px")
         if self.weights and len(self.weights) != self.targets:
             raise InputError(f"{len(self.weights)} weights for {self.targets} targets", where="--weights")
 
 
-def ucr3_limits() -> list[PtzLimits]:
-    """Heads that pan ±90° from facing the floor's middle, tilt from level to 80° down, zoom 5-50 mm."""
-    return [PtzLimits((-math.pi / 2, math.pi / 2), (math.radians(-80.0), 0.0),
-                      (5.0 / PIXEL_PITCH_MM, 50.0 / PIXEL_PITCH_MM))] * 3
+def ucr3_limits(zoom_px: tuple[float, float] = UCR3_ZOOM_PX) -> list[PtzLimits]:
+    """Heads that pan ±90° from facing the floor's middle, tilt from level to 80° down, zoom over ``zoom_px``
+    (focal lengths in pixels, widest and longest)."""
+    return [PtzLimits((-math.pi / 2, math.pi / 2), (math.radians(-80.0), 0.0), tuple(zoom_px))] * 3
 
 
-def ucr3_wide() -> list[PtzSetting]:
+def ucr3_wide(zoom_px: tuple[float, float] = UCR3_ZOOM_PX) -> list[PtzSetting]:
     """The fixed cameras' setting: widest zoom, 35° down, facing the floor's middle."""
-    return [PtzSetting(0.0, math.radians(-35.0), 5.0 / PIXEL_PITCH_MM)] * 3
+    return [PtzSetting(0.0, math.radians(-35.0), zoom_px[0])] * 3
 
 
 @dataclass
@@ -125,7 +130,7 @@ class TrackRun:
 def run_tracking(opts: TrackOptions) -> TrackRun:
     rng = np.random.default_rng([opts.seed, 1])
     cams: list[TargetCamera] = ucr3_cameras(opts.sigma_px, size_fraction=opts.size_fraction)
-    limits, wide = ucr3_limits(), ucr3_wide()
+    limits, wide = ucr3_limits(opts.zoom_px), ucr3_wide(opts.zoom_px)
     C, T_s = len(cams), opts.tracker.image_period_s
     weights = np.asarray(opts.weights or (1.0,) * opts.targets, float)
     walk = WALKS[opts.walk]
@@ -160,13 +165,16 @@ def run_tracking(opts: TrackOptions) -> TrackRun:
             radio.broadcast(i, msg.payload, t_sent, msg.kind, msg.channel)
 
     tick_s = min(n.tick_s for n in nodes)
+    n_colours = 6  # mock://targets' marker colours (camnet.vision.markers.MARKER_COLOURS), one per walker in turn
     for k in range(opts.steps):
         t = k * T_s
         x_true = truth[k]
         busy = [0.0] * C
         for i, cam in enumerate(cams):
             drive(i, TrackWeights(t, _weights_of_tracks(nodes[i], x_true, weights)))
-            drive(i, TargetDetections(t, t, reached[i], detect(cam, reached[i], x_true, rng)[0]))
+            uv, seen = detect(cam, reached[i], x_true, rng)
+            labels = np.flatnonzero(seen) % n_colours if opts.identified else None
+            drive(i, TargetDetections(t, t, reached[i], uv, labels))
         t_now, t_tick = t, t + tick_s
         while t_now < t + T_s - 1e-9:  # the period: the rounds, the turns until the deadline, the heads' commands
             nxt = radio.next_arrival_s()

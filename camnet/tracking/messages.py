@@ -14,25 +14,30 @@ from camnet.wire import register
 _UPPER = np.triu_indices(4)
 
 
+NO_LABEL = 255  # a track whose target carries no identity (or none seen yet) on the wire
+
+
 @dataclass(frozen=True)
 class ShareEntry:
-    """One track's consensus share: ``v`` (4,) and ``V`` (4, 4) symmetric (its upper triangle travels)."""
+    """One track's consensus share: ``v`` (4,) and ``V`` (4, 4) symmetric (its upper triangle travels), and its
+    target's identity (``label``: a marker colour's index, -1 none)."""
 
     track_id: int
     v: np.ndarray
     V: np.ndarray
+    label: int = -1
 
 
 @register
 @dataclass(frozen=True)
 class TrackShareMsg:
     """A node's shares of every track it holds, for round ``round`` of the consensus on image ``cycle``:
-    sender u16, cycle u32, round u8, count u8, then per track: track id u32, v 4×f32, upper triangle of V 10×f32
-    (60 bytes a track)."""
+    sender u16, cycle u32, round u8, count u8, then per track: track id u32, label u8 (255: none), v 4×f32, upper
+    triangle of V 10×f32 (61 bytes a track)."""
 
     TYPE_ID: ClassVar[int] = 0x40
     _HEAD: ClassVar[struct.Struct] = struct.Struct("<HIBB")
-    _ENTRY: ClassVar[struct.Struct] = struct.Struct("<I14f")
+    _ENTRY: ClassVar[struct.Struct] = struct.Struct("<IB14f")
     MAX_TRACKS: ClassVar[int] = 255
 
     sender: int
@@ -45,7 +50,10 @@ class TrackShareMsg:
             raise WireError(f"TrackShareMsg carries at most {self.MAX_TRACKS} tracks, found {len(self.entries)}")
         out = [self._HEAD.pack(self.sender, self.cycle, self.round, len(self.entries))]
         for e in self.entries:
-            out.append(self._ENTRY.pack(e.track_id, *np.asarray(e.v, float), *np.asarray(e.V, float)[_UPPER]))
+            if not -1 <= e.label < NO_LABEL:
+                raise WireError(f"TrackShareMsg track {e.track_id}: label {e.label} outside -1..{NO_LABEL - 1}")
+            out.append(self._ENTRY.pack(e.track_id, NO_LABEL if e.label < 0 else e.label, *np.asarray(e.v, float),
+                                        *np.asarray(e.V, float)[_UPPER]))
         return b"".join(out)
 
     @classmethod
@@ -58,14 +66,14 @@ class TrackShareMsg:
                             f"found {len(body)}")
         entries = []
         for j in range(n):
-            tid, *vals = cls._ENTRY.unpack_from(body, cls._HEAD.size + j * cls._ENTRY.size)
+            tid, label, *vals = cls._ENTRY.unpack_from(body, cls._HEAD.size + j * cls._ENTRY.size)
             vals = np.asarray(vals, float)
             if not np.isfinite(vals).all():
                 raise WireError(f"TrackShareMsg track {tid}: non-finite share")
             V = np.zeros((4, 4))
             V[_UPPER] = vals[4:]
             V = V + np.triu(V, 1).T
-            entries.append(ShareEntry(tid, vals[:4], V))
+            entries.append(ShareEntry(tid, vals[:4], V, -1 if label == NO_LABEL else label))
         return cls(sender, cycle, rnd, tuple(entries))
 
 

@@ -65,12 +65,15 @@ SHARES = "s"
 class TargetDetections:
     """The node's camera took an image: the targets it detected, ``uv_px`` (n, 2) in distorted pixels, at the
     head's setting when the image was taken (what the head reached, not what was commanded); ``t_capture_s`` on
-    the clock the cameras share. An image with no detection is still an event: the node takes part in the round."""
+    the clock the cameras share. ``labels`` (n,): each detection's identity where the target shows one (a marker's
+    colour index), -1 where not; None: no detection has one. An image with no detection is still an event: the
+    node takes part in the round."""
 
     t_s: float
     t_capture_s: float
     setting: PtzSetting
     uv_px: np.ndarray
+    labels: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -120,12 +123,13 @@ class TrackerConfig:
 @dataclass
 class Track:
     """A target as this node holds it: its estimate at ``t_s`` (capture time); ``first_cycle`` the image at
-    which this node first held it."""
+    which this node first held it; ``label`` its target's identity (-1: none seen)."""
 
     track_id: int
     est: Gaussian
     t_s: float
     first_cycle: int
+    label: int = -1
 
     def sd_m(self) -> float:
         """The position's largest standard deviation."""
@@ -133,12 +137,12 @@ class Track:
 
     def to_json(self) -> dict:
         return {"track_id": self.track_id, "x": self.est.x.tolist(), "P": self.est.P.tolist(), "t_s": self.t_s,
-                "first_cycle": self.first_cycle}
+                "first_cycle": self.first_cycle, "label": self.label}
 
     @classmethod
     def from_json(cls, d: dict) -> Track:
         return cls(int(d["track_id"]), Gaussian(np.asarray(d["x"], float), np.asarray(d["P"], float)),
-                   float(d["t_s"]), int(d["first_cycle"]))
+                   float(d["t_s"]), int(d["first_cycle"]), int(d["label"]))
 
 
 @dataclass
@@ -168,6 +172,7 @@ class _Cycle:
     n_nodes: int
     round: int = 0
     shares: dict[int, ConsensusShare] = field(default_factory=dict)
+    labels: dict[int, int] = field(default_factory=dict)  # track id → its target's identity, where known
     deadline_s: float = 0.0
     heard: dict[int, dict[int, dict[int, ConsensusShare]]] = field(default_factory=dict)  # round → src → tid
 
@@ -296,9 +301,10 @@ class TrackerNode(Brain):
             self._count("rounds_cut")
             self._advance(ev.t_s, broadcast=False)
         priors = {tid: self._predicted(t, ev.t_capture_s) for tid, t in self.tracks.items()}
-        own = self._own_information(ev, priors)
+        labels = {tid: t.label for tid, t in self.tracks.items() if t.label >= 0}
+        own = self._own_information(ev, priors, labels)
         n = self.network_size
-        cyc = _Cycle(k, ev.t_capture_s, n, deadline_s=ev.t_s + self.cfg.round_timeout_s)
+        cyc = _Cycle(k, ev.t_capture_s, n, deadline_s=ev.t_s + self.cfg.round_timeout_s, labels=labels)
         cyc.shares = {tid: consensus_start(priors[tid], own.get(tid, InfoPair.zero()), n) for tid in priors}
         self.cycle = cyc
         for msg in self.early.pop(k, []):
@@ -310,10 +316,15 @@ class TrackerNode(Brain):
     def _predicted(self, t: Track, t_s: float) -> Gaussian:
         return Gaussian(*self.motion.predict(t.est.x, t.est.P, max(t_s - t.t_s, 0.0)))
 
-    def _own_information(self, ev: TargetDetections, priors: dict[int, Gaussian]) -> dict[int, InfoPair]:
-        """Associate the detections with the tracks; new tracks for the rest. The information pair per track."""
+    def _own_information(self, ev: TargetDetections, priors: dict[int, Gaussian], labels: dict[int, int]
+                         ) -> dict[int, InfoPair]:
+        """Associate the detections with the tracks (a detection and a track whose targets show different
+        identities never); new tracks for the rest. The information pair per track; ``labels`` (track id →
+        identity) gains the identities the detections show."""
         uv = np.asarray(ev.uv_px, float).reshape(-1, 2)
-        uv = uv[np.isfinite(uv).all(axis=1)]
+        det_labels = (np.full(len(uv), -1) if ev.labels is None else np.asarray(ev.labels, int).reshape(-1))
+        keep = np.isfinite(uv).all(axis=1)
+        uv, det_labels = uv[keep], det_labels[keep]
         tids = list(priors)
         taken: dict[int, int] = {}
         m2 = np.full((len(tids), len(uv)), np.inf)
@@ -326,10 +337,17 @@ class TrackerNode(Brain):
             d = uv[None, :, :] - proj.uv_px[:, None, :]  # (tracks, detections, 2)
             m2 = np.einsum("tdi,tij,tdj->td", d, np.linalg.inv(S), d)
             m2[~proj.in_front] = np.inf
+            track_labels = np.array([labels.get(t, -1) for t in tids])
+            other = (track_labels[:, None] >= 0) & (det_labels[None, :] >= 0) & (track_labels[:, None]
+                                                                                   != det_labels[None, :])
+            m2[other] = np.inf  # another target's detection, however close
             cost = np.where(m2 <= self.cfg.gate_chi2, m2, 1e12)
             rows, cols = linear_sum_assignment(cost)
             taken = {tids[r]: c for r, c in zip(rows, cols, strict=True) if cost[r, c] < 1e12}
         own = {tid: pixel_information(self.camera, ev.setting, uv[c], priors[tid].x) for tid, c in taken.items()}
+        for tid, c in taken.items():
+            if det_labels[c] >= 0:
+                labels.setdefault(tid, int(det_labels[c]))
         self._count("detections", len(uv))
         self._count("associated", len(taken))
         for c in sorted(set(range(len(uv))) - set(taken.values())):
@@ -344,6 +362,8 @@ class TrackerNode(Brain):
             self.next_serial += 1
             priors[tid] = prior
             own[tid] = pixel_information(self.camera, ev.setting, uv[c], prior.x)
+            if det_labels[c] >= 0:
+                labels[tid] = int(det_labels[c])
             self._count("tracks_born")
         return own
 
@@ -364,7 +384,7 @@ class TrackerNode(Brain):
     # --- the rounds ----------------------------------------------------------------------------
     def _broadcast(self) -> Broadcast:
         cyc = self.cycle
-        entries = tuple(ShareEntry(tid, s.v, s.V) for tid, s in sorted(cyc.shares.items()))
+        entries = tuple(ShareEntry(tid, s.v, s.V, cyc.labels.get(tid, -1)) for tid, s in sorted(cyc.shares.items()))
         msg = TrackShareMsg(self.node_id, cyc.k & 0xFFFFFFFF, cyc.round, entries[: TrackShareMsg.MAX_TRACKS])
         return Broadcast(wire.encode(msg), "track_share", SHARES)
 
@@ -397,6 +417,9 @@ class TrackerNode(Brain):
     def _store(self, msg: TrackShareMsg) -> None:
         self.cycle.heard.setdefault(msg.round, {})[msg.sender] = {e.track_id: ConsensusShare(e.v, e.V)
                                                                   for e in msg.entries}
+        for e in msg.entries:  # an identity a neighbour saw; this node's own sighting of one stays
+            if e.label >= 0:
+                self.cycle.labels.setdefault(e.track_id, e.label)
 
     def _maybe_advance(self, t_s: float) -> list[Output]:
         out = []
@@ -440,7 +463,7 @@ class TrackerNode(Brain):
                 continue  # no information yet (a track joined in the last round)
             old = self.tracks.get(tid)
             tracks[tid] = Track(tid, consensus_estimate(s, cyc.n_nodes), cyc.t_capture_s,
-                                cyc.k if old is None else old.first_cycle)
+                                cyc.k if old is None else old.first_cycle, cyc.labels.get(tid, -1))
         self.tracks = self._merge_and_drop(tracks, cyc.k)
         self.last_cycle = cyc.k
         self.cycle = None
@@ -459,6 +482,8 @@ class TrackerNode(Brain):
             for k in keep.values():
                 if max(k_now - t.first_cycle, k_now - k.first_cycle) > self.cfg.merge_age_cycles:
                     continue
+                if t.label >= 0 and k.label >= 0 and t.label != k.label:
+                    continue  # two targets that show different identities
                 d = t.est.x[POS] - k.est.x[POS]
                 if (np.linalg.norm(d) < self.cfg.merge_distance_m
                         and d @ np.linalg.solve(t.est.P[POS, POS] + k.est.P[POS, POS], d) < self.cfg.merge_chi2):

@@ -43,10 +43,16 @@ class Body:
     def detections(self, truth: np.ndarray) -> list[np.ndarray]:
         return [detect(cam, WIDE, truth, self.rng)[0] for cam in self.cams]
 
-    def image(self, t_s: float, dets: list[np.ndarray]) -> None:
+    def labelled(self, truth: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """The detections and their targets' identities (each target its index, as distinct marker colours)."""
+        out = [detect(cam, WIDE, truth, self.rng) for cam in self.cams]
+        return [uv for uv, _ in out], [np.flatnonzero(seen) for _, seen in out]
+
+    def image(self, t_s: float, dets: list[np.ndarray], labels: list[np.ndarray] | None = None) -> None:
         queue: deque = deque()
         for i, n in enumerate(self.nodes):
-            queue += [(i, o) for o in n.handle(TargetDetections(t_s, t_s, WIDE, dets[i]))]
+            ev = TargetDetections(t_s, t_s, WIDE, dets[i], None if labels is None else labels[i])
+            queue += [(i, o) for o in n.handle(ev)]
         t = t_s
         while True:
             while queue:
@@ -133,6 +139,24 @@ def test_two_walkers_keep_two_tracks_and_a_target_that_leaves_every_view_ends():
     assert all(n.counters["tracks_ended"] >= 2 for n in body.nodes)
 
 
+def test_targets_that_show_their_identity_keep_their_tracks_through_the_passes():
+    """The same two walkers, each detection labelled with its walker (a marker colour): every node holds two
+    tracks, each labelled, each within 0.5 m of the walker of its label in every image after the start, and the
+    labels travel in the shares (a track a node joined has its label too)."""
+    rng = np.random.default_rng(2)
+    a, b = waypoint_walk(rng, 40, 1.0), waypoint_walk(rng, 40, 1.0)
+    body = Body(TrackerConfig())
+    for k in range(40):
+        truth = np.array([a[k], b[k]])
+        body.image(float(k), *body.labelled(truth))
+        if k >= 8:
+            for n in body.nodes:
+                assert sorted(t.label for t in n.tracks.values()) == [0, 1], (k, n.node_id)
+                for t in n.tracks.values():
+                    assert np.linalg.norm(t.est.x[:2] - truth[t.label, :2]) < 0.5, (k, n.node_id, t.label)
+    assert sum(n.counters.get("tracks_joined", 0) for n in body.nodes) >= 2
+
+
 def test_a_restored_tracker_equals_the_original_and_bad_bytes_are_counted():
     rng = np.random.default_rng(4)
     truth = waypoint_walk(rng, 6, 1.0)
@@ -171,6 +195,9 @@ def test_share_messages_round_trip_and_random_bodies_raise_only_wire_error(body)
     assert back.sender == 3 and back.cycle == 123456 and back.round == 7
     assert back.entries[0].track_id == 65536 and np.array_equal(back.entries[0].V, V)
     assert np.array_equal(back.entries[0].v, msg.entries[0].v)
-    assert len(wire.encode(msg)) == 10 + 60  # docs/wire.md: 10 + 60 n bytes with the header
+    assert len(wire.encode(msg)) == 10 + 61  # docs/wire.md: 10 + 61 n bytes with the header
+    assert back.entries[0].label == -1
+    labelled = TrackShareMsg(3, 1, 0, (ShareEntry(7, msg.entries[0].v, V, 5),))
+    assert wire.decode(wire.encode(labelled)).entries[0].label == 5
     with contextlib.suppress(WireError):
         wire.decode(bytes((wire.WIRE_VERSION, TrackShareMsg.TYPE_ID)) + body)
