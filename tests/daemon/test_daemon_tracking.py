@@ -3,11 +3,11 @@ over loopback (routers on free ports, multicast scouting off), each a mock PTZ c
 through its own emulated VISCA head (`viscaemu://evi-d70`, the real driver on a pty) — camera → marker detector →
 tracker brain (consensus over Zenoh) → the turns → VISCA → head → camera, with the head's own motion time.
 Asserted against the walkers the mock cameras render and the heads' own readings: the heads reach what the turns
-commanded before the image it was commanded for, every walker is tracked for a part of the run, and a track that
-follows a walker is on it to a few centimetres. The EVI-D70's 48° lens on these heads sees a band of the floor a
-few metres deep, and the value of a setting counts only the targets that have tracks, so nobody looks for a walker
-that no camera sees: the share of the time every walker is tracked stays far below the tracking issue's 95 %
-(docs/tracking.md, "The daemon"); the bounds here guard the loop. Every process is killed by process group in the
+commanded before the image it was commanded for, every walker is tracked (within P̄ = 1 m and sure of it) for at
+least half of the run, and a track that follows a walker is on it to centimetres. The EVI-D70's 48° lens on these
+heads sees a band of the floor a few metres deep, and the value of a setting counts only the targets that have
+tracks, so nobody looks for a walker that no camera sees: the share of the time every walker is tracked is below
+the tracking issue's 95 % (docs/tracking.md, "The daemon"). Every process is killed by process group in the
 finalizer."""
 
 from __future__ import annotations
@@ -69,8 +69,8 @@ def test_three_tracking_daemons_track_every_walker_and_their_heads_reach_the_com
             tracked[r[on]] += 1
             errors += D[r, c][on].tolist()
     assert n >= 60
-    assert np.all(tracked / n >= 0.25), f"each walker tracked in {np.round(tracked / n, 2)} of the samples"
-    assert np.median(errors) < 0.3
+    assert np.all(tracked / n >= 0.5), f"each walker tracked in {np.round(tracked / n, 2)} of the samples"
+    assert np.median(errors) < 0.1
 
     # the heads reach what the turns commanded, before the image it was commanded for
     diffs, moved = [], 0
