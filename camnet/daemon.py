@@ -355,11 +355,7 @@ class _FrameReader:
         while not self._stop.is_set():
             try:
                 frame = self._camera.read(timeout_s=1.0)
-            except CamnetError as e:
-                self._put(("error", e))
-                self._stop.wait(0.2)
-                continue
-            except Exception as e:  # a driver's bug is the camera's error, not the daemon's end
+            except Exception as e:  # a driver's error or bug is the camera's, reported; the daemon carries on
                 self._put(("error", e))
                 self._stop.wait(0.2)
                 continue
