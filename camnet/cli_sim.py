@@ -282,6 +282,9 @@ def track_cmd(
         "--size-fraction", help="Detection noise as a fraction of the target's height in pixels.")] = 0.1,
     identified: Annotated[bool, typer.Option(
         "--identified", help="The targets carry markers of distinct colours: a detection shows its target.")] = False,
+    room: Annotated[str, typer.Option(
+        "--room", help="ucr3 (the paper's three cameras over 12 m × 12 m) or hall10 (ten cameras along the long "
+        "walls of a 30 m × 12 m hall).")] = "ucr3",
     zoom_px: Annotated[str | None, typer.Option(
         "--zoom-px", help="The lens: widest and longest focal length in pixels of the 640-pixel-wide image, e.g. "
         "719,12937 for an EVI-D70's 48°-wide 18x zoom (default the room's 5-50 mm lens, 104° wide).")] = None,
@@ -312,7 +315,8 @@ def track_cmd(
     runs = {}
     for c in controls:
         r = run_tracking(TrackOptions(control=c, targets=targets, weights=w, walk=walk, steps=steps, seed=seed,
-                                      loss=loss, size_fraction=size_fraction, identified=identified, **extra))
+                                      loss=loss, size_fraction=size_fraction, identified=identified, room=room,
+                                      **extra))
         runs[c] = {"summary": r.summary, "rows": r.rows}
         s = r.summary
         typer.echo(f"{c:12s} RMSE {s['rmse_m']:.3f} m, every target tracked {s['all_tracked_fraction']:.0%} of "

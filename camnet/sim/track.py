@@ -40,7 +40,7 @@ from camnet.tracking.value import ValueParams
 from camnet.tracking.views import PtzSetting, TargetCamera
 from camnet.transport.base import send
 from camnet.transport.memory import MemoryTransport, RadioConfig, SimRadio
-from camnet.world.rooms import PIXEL_PITCH_MM, detect, ucr3_cameras, wandering_walk, waypoint_walk
+from camnet.world.rooms import PIXEL_PITCH_MM, ROOMS, detect, room_cameras, wandering_walk, waypoint_walk
 
 CONTROLS = ("cooperative", "sequential", "best", "fixed")
 UCR3_ZOOM_PX = (5.0 / PIXEL_PITCH_MM, 50.0 / PIXEL_PITCH_MM)  # the simulated room's 5-50 mm lens: 104° wide
@@ -93,6 +93,7 @@ class TrackOptions:
     plan_s: float = TurnConfig.plan_s  # the turns end this long after the image (Fig. 2's t_ε); the heads then move
     identified: bool = False  # the targets carry markers of distinct colours: each detection shows its target's
     zoom_px: tuple[float, float] = UCR3_ZOOM_PX  # the lens's focal lengths (pixels), widest and longest
+    room: str = "ucr3"  # camnet.world.rooms.ROOMS: ucr3 (the paper's three cameras), hall10 (ten)
     value: ValueParams = field(default_factory=lambda: ValueParams(imaging="pixels"))
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     rates: HeadRates = field(default_factory=HeadRates)
@@ -100,6 +101,8 @@ class TrackOptions:
     def __post_init__(self) -> None:
         if self.control not in CONTROLS:
             raise InputError(f"control must be one of {', '.join(CONTROLS)}, got {self.control!r}", where="--control")
+        if self.room not in ROOMS:
+            raise InputError(f"room must be one of {', '.join(ROOMS)}, got {self.room!r}", where="--room")
         if self.walk not in WALKS:
             raise InputError(f"walk must be one of {', '.join(WALKS)}, got {self.walk!r}", where="--walk")
         if self.targets < 1 or self.steps < 2:
@@ -110,15 +113,15 @@ class TrackOptions:
             raise InputError(f"{len(self.weights)} weights for {self.targets} targets", where="--weights")
 
 
-def ucr3_limits(zoom_px: tuple[float, float] = UCR3_ZOOM_PX) -> list[PtzLimits]:
-    """Heads that pan ±90° from facing the floor's middle, tilt from level to 80° down, zoom over ``zoom_px``
-    (focal lengths in pixels, widest and longest)."""
-    return [PtzLimits((-math.pi / 2, math.pi / 2), (math.radians(-80.0), 0.0), tuple(zoom_px))] * 3
+def room_limits(n: int, zoom_px: tuple[float, float] = UCR3_ZOOM_PX) -> list[PtzLimits]:
+    """Heads that pan ±90° from facing their aim, tilt from level to 80° down, zoom over ``zoom_px`` (focal
+    lengths in pixels, widest and longest)."""
+    return [PtzLimits((-math.pi / 2, math.pi / 2), (math.radians(-80.0), 0.0), tuple(zoom_px))] * n
 
 
-def ucr3_wide(zoom_px: tuple[float, float] = UCR3_ZOOM_PX) -> list[PtzSetting]:
-    """The fixed cameras' setting: widest zoom, 35° down, facing the floor's middle."""
-    return [PtzSetting(0.0, math.radians(-35.0), zoom_px[0])] * 3
+def room_wide(n: int, zoom_px: tuple[float, float] = UCR3_ZOOM_PX) -> list[PtzSetting]:
+    """The fixed cameras' setting: widest zoom, 35° down, facing their aim."""
+    return [PtzSetting(0.0, math.radians(-35.0), zoom_px[0])] * n
 
 
 @dataclass
@@ -129,13 +132,14 @@ class TrackRun:
 
 def run_tracking(opts: TrackOptions) -> TrackRun:
     rng = np.random.default_rng([opts.seed, 1])
-    cams: list[TargetCamera] = ucr3_cameras(opts.sigma_px, size_fraction=opts.size_fraction)
-    limits, wide = ucr3_limits(opts.zoom_px), ucr3_wide(opts.zoom_px)
+    cams: list[TargetCamera] = room_cameras(opts.room, opts.sigma_px, size_fraction=opts.size_fraction)
+    limits, wide = room_limits(len(cams), opts.zoom_px), room_wide(len(cams), opts.zoom_px)
+    area = ROOMS[opts.room].walk_area_m()
     C, T_s = len(cams), opts.tracker.image_period_s
     weights = np.asarray(opts.weights or (1.0,) * opts.targets, float)
     walk = WALKS[opts.walk]
-    truth = np.stack([walk(np.random.default_rng([opts.seed, 2, j]), opts.steps, T_s) for j in range(opts.targets)],
-                     axis=1)  # (steps, targets, 4)
+    truth = np.stack([walk(np.random.default_rng([opts.seed, 2, j]), opts.steps, T_s, floor_m=area)
+                      for j in range(opts.targets)], axis=1)  # (steps, targets, 4)
     radio = SimRadio({i: np.asarray(cams[i].model.T_world_base[:3, 3]) for i in range(C)},
                      RadioConfig(range_m=100.0, loss=opts.loss), np.random.default_rng([opts.seed, 3]))
     control = None

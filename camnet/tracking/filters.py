@@ -79,13 +79,21 @@ def consensus_start(prior: Gaussian, own: InfoPair, n_nodes: int) -> ConsensusSh
     return ConsensusShare(J @ prior.x / n_nodes + own.u, J / n_nodes + own.U)
 
 
-def consensus_round(mine: ConsensusShare, heard: list[ConsensusShare], epsilon: float) -> ConsensusShare:
-    """One round of average consensus with the neighbours heard in it; stable for ε < 1/(max degree)."""
+def consensus_round(mine: ConsensusShare, heard: list[ConsensusShare], epsilon) -> ConsensusShare:
+    """One round of average consensus with the neighbours heard in it, ``epsilon`` the step on every link or one
+    per neighbour heard (`link_weight`); stable when each node's steps sum to less than 1."""
     if not heard:
         return mine
-    dv = np.sum([h.v - mine.v for h in heard], axis=0)
-    dV = np.sum([h.V - mine.V for h in heard], axis=0)
-    return ConsensusShare(mine.v + epsilon * dv, mine.V + epsilon * dV)
+    w = np.broadcast_to(np.asarray(epsilon, float), (len(heard),))
+    dv = np.sum([wi * (h.v - mine.v) for wi, h in zip(w, heard, strict=True)], axis=0)
+    dV = np.sum([wi * (h.V - mine.V) for wi, h in zip(w, heard, strict=True)], axis=0)
+    return ConsensusShare(mine.v + dv, mine.V + dV)
+
+
+def link_weight(epsilon: float, degree_i: int, degree_j: int) -> float:
+    """The step on the link between nodes of these degrees: ε, at most the Metropolis weight 1/(1 + max degree),
+    so the steps of a node with many neighbours still sum to less than 1, and both ends use the same."""
+    return min(epsilon, 1.0 / (1.0 + max(degree_i, degree_j)))
 
 
 def consensus_estimate(share: ConsensusShare, n_nodes: int) -> Gaussian:

@@ -32,11 +32,12 @@ class ShareEntry:
 @dataclass(frozen=True)
 class TrackShareMsg:
     """A node's shares of every track it holds, for round ``round`` of the consensus on image ``cycle``:
-    sender u16, cycle u32, round u8, count u8, then per track: track id u32, label u8 (255: none), v 4×f32, upper
+    sender u16, cycle u32, round u8, degree u8 (the sender's neighbours, for the links' steps), count u8, then per
+    track: track id u32, label u8 (255: none), v 4×f32, upper
     triangle of V 10×f32 (61 bytes a track)."""
 
     TYPE_ID: ClassVar[int] = 0x40
-    _HEAD: ClassVar[struct.Struct] = struct.Struct("<HIBB")
+    _HEAD: ClassVar[struct.Struct] = struct.Struct("<HIBBB")
     _ENTRY: ClassVar[struct.Struct] = struct.Struct("<IB14f")
     MAX_TRACKS: ClassVar[int] = 255
 
@@ -44,11 +45,12 @@ class TrackShareMsg:
     cycle: int
     round: int
     entries: tuple[ShareEntry, ...]
+    degree: int = 0
 
     def pack_body(self) -> bytes:
         if len(self.entries) > self.MAX_TRACKS:
             raise WireError(f"TrackShareMsg carries at most {self.MAX_TRACKS} tracks, found {len(self.entries)}")
-        out = [self._HEAD.pack(self.sender, self.cycle, self.round, len(self.entries))]
+        out = [self._HEAD.pack(self.sender, self.cycle, self.round, min(self.degree, 255), len(self.entries))]
         for e in self.entries:
             if not -1 <= e.label < NO_LABEL:
                 raise WireError(f"TrackShareMsg track {e.track_id}: label {e.label} outside -1..{NO_LABEL - 1}")
@@ -60,7 +62,7 @@ class TrackShareMsg:
     def unpack_body(cls, body: bytes) -> TrackShareMsg:
         if len(body) < cls._HEAD.size:
             raise WireError(f"TrackShareMsg body must be at least {cls._HEAD.size} bytes, found {len(body)}")
-        sender, cycle, rnd, n = cls._HEAD.unpack_from(body)
+        sender, cycle, rnd, degree, n = cls._HEAD.unpack_from(body)
         if len(body) != cls._HEAD.size + n * cls._ENTRY.size:
             raise WireError(f"TrackShareMsg with {n} tracks must be {cls._HEAD.size + n * cls._ENTRY.size} bytes, "
                             f"found {len(body)}")
@@ -74,7 +76,7 @@ class TrackShareMsg:
             V[_UPPER] = vals[4:]
             V = V + np.triu(V, 1).T
             entries.append(ShareEntry(tid, vals[:4], V, -1 if label == NO_LABEL else label))
-        return cls(sender, cycle, rnd, tuple(entries))
+        return cls(sender, cycle, rnd, tuple(entries), degree)
 
 
 @dataclass(frozen=True)

@@ -49,6 +49,7 @@ from camnet.tracking.filters import (
     consensus_estimate,
     consensus_round,
     consensus_start,
+    link_weight,
     pixel_information,
 )
 from camnet.tracking.messages import ShareEntry, TrackShareMsg, TurnMsg
@@ -175,6 +176,7 @@ class _Cycle:
     labels: dict[int, int] = field(default_factory=dict)  # track id → its target's identity, where known
     deadline_s: float = 0.0
     heard: dict[int, dict[int, dict[int, ConsensusShare]]] = field(default_factory=dict)  # round → src → tid
+    degrees: dict[int, int] = field(default_factory=dict)  # src → its neighbours, as its shares say
 
 
 class TrackerNode(Brain):
@@ -385,7 +387,8 @@ class TrackerNode(Brain):
     def _broadcast(self) -> Broadcast:
         cyc = self.cycle
         entries = tuple(ShareEntry(tid, s.v, s.V, cyc.labels.get(tid, -1)) for tid, s in sorted(cyc.shares.items()))
-        msg = TrackShareMsg(self.node_id, cyc.k & 0xFFFFFFFF, cyc.round, entries[: TrackShareMsg.MAX_TRACKS])
+        msg = TrackShareMsg(self.node_id, cyc.k & 0xFFFFFFFF, cyc.round, entries[: TrackShareMsg.MAX_TRACKS],
+                            len(self.peers))
         return Broadcast(wire.encode(msg), "track_share", SHARES)
 
     def _on_message(self, ev: MessageReceived) -> list[Output]:
@@ -417,6 +420,7 @@ class TrackerNode(Brain):
     def _store(self, msg: TrackShareMsg) -> None:
         self.cycle.heard.setdefault(msg.round, {})[msg.sender] = {e.track_id: ConsensusShare(e.v, e.V)
                                                                   for e in msg.entries}
+        self.cycle.degrees[msg.sender] = msg.degree
         for e in msg.entries:  # an identity a neighbour saw; this node's own sighting of one stays
             if e.label >= 0:
                 self.cycle.labels.setdefault(e.track_id, e.label)
@@ -437,7 +441,8 @@ class TrackerNode(Brain):
                     cyc.shares[tid] = ConsensusShare(np.zeros(4), np.zeros((4, 4)))
                     self._count("tracks_joined")
         zero = ConsensusShare(np.zeros(4), np.zeros((4, 4)))
-        cyc.shares = {tid: consensus_round(s, [h.get(tid, zero) for h in heard.values()], self.cfg.epsilon)
+        steps = [link_weight(self.cfg.epsilon, len(self.peers), cyc.degrees.get(src, 0)) for src in heard]
+        cyc.shares = {tid: consensus_round(s, [h.get(tid, zero) for h in heard.values()], steps)
                       for tid, s in cyc.shares.items()}
         cyc.round += 1
         cyc.deadline_s = t_s + self.cfg.round_timeout_s

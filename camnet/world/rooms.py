@@ -1,12 +1,16 @@
-"""Rooms to track in: the paper's three cameras over a 12 m × 12 m floor (papers/002, Sec. VI-C) and target
-walks, for the tracking tests and benchmarks.
+"""Rooms to track in, and target walks, for the tracking tests and benchmarks: the paper's three cameras over a
+12 m × 12 m floor (papers/002, Sec. VI-C; `ucr3`) and a larger network of camnet's, ten cameras along the long
+walls of a 30 m × 12 m hall (`hall10`).
 
 The paper states the camera positions and the area only; the camera itself (a 1" sensor, 640 × 480 pixels of
 20 µm, 5-50 mm zoom) and its mounting (5 m up, level, facing the middle of the floor) are camnet's choices, so
-focal lengths can be quoted in millimetres beside the paper's.
+focal lengths can be quoted in millimetres beside the paper's. The hall's cameras are the same, each facing
+straight across the hall.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -44,13 +48,41 @@ def ucr3_ptz_models(focal_px_of_zoom, width_px: int, height_px: int, pitch_down_
                            focal_px_of_zoom) for p in UCR3_CAMERAS_M]
 
 
+@dataclass(frozen=True)
+class Room:
+    """Cameras (positions, m) over a floor (x and y ranges, m), each facing its aim point on the floor."""
+
+    cameras_m: tuple[tuple[float, float, float], ...]
+    aims_m: tuple[tuple[float, float], ...]
+    floor_m: tuple[tuple[float, float], tuple[float, float]]
+
+    def walk_area_m(self, margin_m: float = 1.0) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Where people walk: the floor less a margin along the walls."""
+        return tuple((lo + margin_m, hi - margin_m) for lo, hi in self.floor_m)
+
+
+_HALL_X_M = (3.0, 9.0, 15.0, 21.0, 27.0)
+ROOMS = {
+    "ucr3": Room(UCR3_CAMERAS_M, ((6.0, 6.0),) * 3, (UCR3_FLOOR_M, UCR3_FLOOR_M)),
+    "hall10": Room(tuple((x, y, 5.0) for y in (0.0, 12.0) for x in _HALL_X_M),
+                   tuple((x, 6.0) for _ in (0, 1) for x in _HALL_X_M), ((0.0, 30.0), (0.0, 12.0))),
+}
+
+
+def room_cameras(room: str, sigma_px: float = 4.0, target_height_m: float = 0.0, size_fraction: float = 0.0
+                 ) -> list[TargetCamera]:
+    """A room's cameras (`ROOMS`), level heads facing their aims; zoom is the focal length in pixels."""
+    r = ROOMS[room]
+    return [TargetCamera(PtzCameraModel(T_world_base(p, np.array(a) - np.array(p[:2])), 640, 480,
+                                        lambda f: float(f)),
+                         sigma_px=sigma_px, target_height_m=target_height_m, size_fraction=size_fraction)
+            for p, a in zip(r.cameras_m, r.aims_m, strict=True)]
+
+
 def ucr3_cameras(sigma_px: float = 4.0, target_height_m: float = 0.0, size_fraction: float = 0.0
                  ) -> list[TargetCamera]:
     """The paper's three cameras, each facing the floor's middle; zoom is the focal length in pixels."""
-    mid = np.array([6.0, 6.0])
-    return [TargetCamera(PtzCameraModel(T_world_base(p, mid - np.array(p[:2])), 640, 480, lambda f: float(f)),
-                         sigma_px=sigma_px, target_height_m=target_height_m, size_fraction=size_fraction)
-            for p in UCR3_CAMERAS_M]
+    return room_cameras("ucr3", sigma_px, target_height_m, size_fraction)
 
 
 def detect(cam: TargetCamera, setting: PtzSetting, x: np.ndarray, rng: np.random.Generator
@@ -63,15 +95,23 @@ def detect(cam: TargetCamera, setting: PtzSetting, x: np.ndarray, rng: np.random
     return uv, seen
 
 
+def _bounds(floor_m) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) per axis of a square floor's range (lo, hi) or of a floor's x and y ranges."""
+    f = np.asarray(floor_m, float)
+    return (np.full(2, f[0]), np.full(2, f[1])) if f.ndim == 1 else (f[:, 0], f[:, 1])
+
+
 def waypoint_walk(rng: np.random.Generator, steps: int, dt_s: float, speed_m_s: float = 1.0,
-                  floor_m: tuple[float, float] = (1.0, 11.0)) -> np.ndarray:
-    """A person walking at constant speed from one random waypoint to the next: states (steps, 4)."""
-    p, goal = rng.uniform(*floor_m, 2), rng.uniform(*floor_m, 2)
+                  floor_m=(1.0, 11.0)) -> np.ndarray:
+    """A person walking at constant speed from one random waypoint to the next: states (steps, 4). ``floor_m``:
+    where, as one range for both axes or as (x range, y range)."""
+    lo, hi = _bounds(floor_m)
+    p, goal = rng.uniform(lo, hi), rng.uniform(lo, hi)
     out = np.zeros((steps, 4))
     for k in range(steps):
         d = goal - p
         while np.linalg.norm(d) < speed_m_s * dt_s:
-            goal = rng.uniform(*floor_m, 2)
+            goal = rng.uniform(lo, hi)
             d = goal - p
         v = d / np.linalg.norm(d) * speed_m_s
         p = p + v * dt_s
@@ -80,9 +120,10 @@ def waypoint_walk(rng: np.random.Generator, steps: int, dt_s: float, speed_m_s: 
 
 
 def wandering_walk(rng: np.random.Generator, steps: int, dt_s: float, speed_m_s: float = 1.0,
-                   turn_rad_s: float = 0.6, floor_m: tuple[float, float] = (1.0, 11.0)) -> np.ndarray:
+                   turn_rad_s: float = 0.6, floor_m=(1.0, 11.0)) -> np.ndarray:
     """A second generator: a walker whose heading drifts as a random walk and who turns back at the walls."""
-    p = rng.uniform(*floor_m, 2)
+    lo, hi = _bounds(floor_m)
+    p = rng.uniform(lo, hi)
     heading = rng.uniform(0, 2 * np.pi)
     out = np.zeros((steps, 4))
     for k in range(steps):
@@ -90,10 +131,10 @@ def wandering_walk(rng: np.random.Generator, steps: int, dt_s: float, speed_m_s:
         v = speed_m_s * np.array([np.cos(heading), np.sin(heading)])
         q = p + v * dt_s
         for a in range(2):
-            if not floor_m[0] <= q[a] <= floor_m[1]:
+            if not lo[a] <= q[a] <= hi[a]:
                 v[a] = -v[a]
                 heading = np.arctan2(v[1], v[0])
-        p = np.clip(p + v * dt_s, *floor_m)
+        p = np.clip(p + v * dt_s, lo, hi)
         out[k] = np.r_[p, v]
     return out
 

@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from camnet.sim.track import ucr3_limits
+from camnet.sim.track import room_limits
 from camnet.tracking.control import SearchParams, optimise_settings
 from camnet.tracking.filters import Gaussian
 from camnet.tracking.value import Target, ValueModel, ValueParams
@@ -65,7 +65,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
     cams = ucr3_cameras(a.sigma_px, size_fraction=a.size_fraction)
-    limits = ucr3_limits()
+    limits = room_limits(3)
     params = ValueParams(imaging=a.imaging)
     rng = np.random.default_rng(a.seed)
     print(f"detector noise σ² = {a.sigma_px}² + ({a.size_fraction} · height px)², imaging {a.imaging}, "

@@ -195,7 +195,7 @@ def test_share_messages_round_trip_and_random_bodies_raise_only_wire_error(body)
     assert back.sender == 3 and back.cycle == 123456 and back.round == 7
     assert back.entries[0].track_id == 65536 and np.array_equal(back.entries[0].V, V)
     assert np.array_equal(back.entries[0].v, msg.entries[0].v)
-    assert len(wire.encode(msg)) == 10 + 61  # docs/wire.md: 10 + 61 n bytes with the header
+    assert len(wire.encode(msg)) == 11 + 61  # docs/wire.md: 11 + 61 n bytes with the header
     assert back.entries[0].label == -1
     labelled = TrackShareMsg(3, 1, 0, (ShareEntry(7, msg.entries[0].v, V, 5),))
     assert wire.decode(wire.encode(labelled)).entries[0].label == 5

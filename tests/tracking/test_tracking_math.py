@@ -19,12 +19,14 @@ from camnet.tracking.control import (
     optimise_settings,
 )
 from camnet.tracking.filters import (
+    ConsensusShare,
     Gaussian,
     InfoPair,
     consensus_estimate,
     consensus_round,
     consensus_start,
     information_update,
+    link_weight,
     pixel_information,
 )
 from camnet.tracking.motion import ConstantVelocity
@@ -123,6 +125,26 @@ def test_consensus_on_a_line_of_cameras_approaches_the_centralised_filter_with_n
         est = consensus_estimate(s, 3)
         assert np.allclose(est.x, central.x, atol=1e-6)
         assert np.allclose(est.P, central.P, rtol=1e-6)
+
+
+def test_link_weights_keep_the_consensus_of_ten_cameras_that_all_hear_each_other_stable():
+    """Ten nodes on a complete graph (degree 9): the step 0.3 on every link makes a node's steps sum to 2.7 and
+    the rounds diverge; the links' Metropolis cap (1/10) converges to the average, each node's own value kept
+    in the sum (the rounds preserve it)."""
+    rng = np.random.default_rng(0)
+    shares = [ConsensusShare(rng.normal(size=4), np.diag(rng.uniform(1, 2, 4))) for _ in range(10)]
+    mean_v = np.mean([s.v for s in shares], axis=0)
+
+    def run(step):
+        out = list(shares)
+        for _ in range(30):
+            out = [consensus_round(out[i], [out[j] for j in range(10) if j != i], step(9, 9)) for i in range(10)]
+        return out
+
+    assert np.abs(run(lambda a, b: 0.3)[0].v).max() > 1e6
+    for s in run(lambda a, b: [link_weight(0.3, a, b)] * 9):
+        assert np.allclose(s.v, mean_v, atol=1e-9)
+    assert link_weight(0.3, 2, 1) == 0.3 and link_weight(0.3, 9, 2) == pytest.approx(0.1)
 
 
 def test_consensus_tracker_stays_within_the_centralised_error_on_a_walk_with_losses():
