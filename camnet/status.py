@@ -224,7 +224,7 @@ def guidance(snapshot: dict) -> list[str]:
         if s.get("end_of_stream"):
             continue
         cov = s["coverage"]
-        if cov["fraction"] < 0.6 and cov["empty"]:
+        if cov is not None and cov["fraction"] < 0.6 and cov["empty"]:  # (None: the node does not calibrate)
             out.append(f"camera {nid}: {cov['fraction']:.0%} of its image covered; wave towards its "
                        f"{', '.join(cov['empty'][:4])}")
         lacking = s.get("pairs_lacking") or []
@@ -245,6 +245,8 @@ def render_table(snapshot: dict) -> object:
                 "nbrs", "meas", "pairs", "tx/rx kbit", "mJ", "budget", "last error"):
         t.add_column(col, overflow="fold")
     for nid, s in snapshot["nodes"].items():
+        if "calib" not in s.get("brains", ["calib"]):
+            continue  # a tracking-only camera: `camnet track status`
         p = s.get("pose")
         pos = rot = sp = sr = "-"
         if p is not None:

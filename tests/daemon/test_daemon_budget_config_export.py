@@ -234,3 +234,25 @@ def test_status_without_an_endpoint_says_how_to_connect():
     r = subprocess.run([sys.executable, "-m", "camnet", "calibrate", "status", "--network", "lab"],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "--connect" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_tracking_only_node_is_listed_by_track_status_and_left_out_of_the_calibration_view():
+    from rich.console import Console
+
+    from camnet.status import guidance, render_table, render_track_tables
+
+    track = {"cycle": 7, "reached": {"pan_deg": 10.0, "tilt_deg": -5.0, "focal_px": 719.0},
+             "commanded": {"pan_deg": 10.5, "tilt_deg": -5.0, "focal_px": 719.0}, "serving": "imaging",
+             "imaging": 65536, "in_view": {"65536": 250.0}, "token": {"seq": 12, "next": 1}, "head_errors": 0,
+             "targets": {"65536": {"x_m": 3.0, "y_m": 4.0, "vx_m_s": 1.0, "vy_m_s": 0.0, "sd_m": 0.2}}}
+    snap = {"network": "lab", "silent": [], "nodes": {"0": {"brains": ["track"], "coverage": None, "pairs": {},
+                                                         "pairs_lacking": [], "end_of_stream": False,
+                                                         "tracking": track, "last_error": None}}}
+    assert guidance(snap) == []
+    console = Console(width=160, record=True)
+    console.print(render_table(snap))
+    assert "imaging" not in console.export_text()
+    for t in render_track_tables(snap):
+        console.print(t)
+    text = console.export_text()
+    assert "imaging 0x10000" in text and "+10.0 -5.0, 719" in text and "#12 next 1" in text and "0.20" in text
