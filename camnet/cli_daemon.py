@@ -97,11 +97,23 @@ def status_cmd(
 
     Example: camnet calibrate status --network lab --connect tcp/192.0.2.10:7447 --watch
     """
-    from rich.console import Console
+    from camnet.status import calibration_view, guidance
+
+    def as_doc(snap: dict) -> dict:
+        return {**snap, "guidance": guidance(snap)}
+
+    status_view(network, connect, zenoh_config, as_json, watch, interval_s, timeout_s, as_doc, calibration_view)
+
+
+def status_view(network: str, connect: list[str], zenoh_config: Path | None, as_json: bool, watch: bool,
+                interval_s: float, timeout_s: float, as_doc, view) -> None:
+    """The operator's status commands: every node's reply over Zenoh, as one JSON document (``as_doc`` of the
+    snapshot) or the rich renderables ``view`` makes of it, once or every ``interval_s`` until Ctrl-C."""
+    from rich.console import Console, Group
     from rich.live import Live
 
     from camnet.daemon import _jsonable
-    from camnet.status import guidance, operator_session, print_status, query_status, render_table
+    from camnet.status import operator_session, query_status
 
     if interval_s <= 0 or timeout_s <= 0:
         raise InputError("--interval and --timeout must be > 0", where="--interval/--timeout")
@@ -109,24 +121,18 @@ def status_cmd(
     try:
         if as_json:
             while True:
-                snap = query_status(session, network, timeout_s)
-                snap["guidance"] = guidance(snap)
-                typer.echo(json.dumps(_jsonable(snap)))
+                typer.echo(json.dumps(_jsonable(as_doc(query_status(session, network, timeout_s)))))
                 if not watch:
                     return
                 time.sleep(interval_s)
         console = Console()
         if not watch:
-            print_status(query_status(session, network, timeout_s), console)
+            for r in view(query_status(session, network, timeout_s)):
+                console.print(r)
             return
         with Live(console=console, refresh_per_second=2) as live:
             while True:
-                snap = query_status(session, network, timeout_s)
-                from rich.console import Group
-                from rich.text import Text
-
-                lines = [Text(f"• {g}") for g in guidance(snap)]
-                live.update(Group(render_table(snap), *lines))
+                live.update(Group(*view(query_status(session, network, timeout_s))))
                 time.sleep(interval_s)
     except KeyboardInterrupt:
         pass

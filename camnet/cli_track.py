@@ -2,13 +2,9 @@
 
 from __future__ import annotations
 
-import json
-import time
 from pathlib import Path
 
 import typer
-
-from camnet.errors import InputError
 
 NAME = "track"
 app = typer.Typer(help="Cooperative tracking with PTZ cameras: the status of a tracking network.",
@@ -34,36 +30,11 @@ def status_cmd(
 
     Example: camnet track status --network lab --connect tcp/192.0.2.10:7447 --watch
     """
-    from rich.console import Console, Group
-    from rich.live import Live
-
-    from camnet.daemon import _jsonable
-    from camnet.status import operator_session, query_status, render_track_tables
-
-    if interval_s <= 0 or timeout_s <= 0:
-        raise InputError("--interval and --timeout must be > 0", where="--interval/--timeout")
-    session = operator_session(list(connect) or None, str(zenoh_config) if zenoh_config else None)
+    from camnet.cli_daemon import status_view
+    from camnet.status import render_track_tables
 
     def tracking_only(snap: dict) -> dict:
         return {**snap, "nodes": {n: s for n, s in snap["nodes"].items() if s.get("tracking")}}
 
-    try:
-        if as_json:
-            while True:
-                typer.echo(json.dumps(_jsonable(tracking_only(query_status(session, network, timeout_s)))))
-                if not watch:
-                    return
-                time.sleep(interval_s)
-        console = Console()
-        if not watch:
-            for t in render_track_tables(query_status(session, network, timeout_s)):
-                console.print(t)
-            return
-        with Live(console=console, refresh_per_second=2) as live:
-            while True:
-                live.update(Group(*render_track_tables(query_status(session, network, timeout_s))))
-                time.sleep(interval_s)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        session.close()
+    status_view(network, connect, zenoh_config, as_json, watch, interval_s, timeout_s, tracking_only,
+                render_track_tables)

@@ -309,12 +309,14 @@ def render_track_tables(snapshot: dict) -> list:
     return [cams, targets]
 
 
-def print_status(snapshot: dict, console) -> None:
-    console.print(render_table(snapshot))
+def calibration_view(snapshot: dict) -> list:
+    """`camnet calibrate status`'s renderables: the table, where to wave next, the query's errors."""
+    from rich.text import Text
+
+    out = [render_table(snapshot)]
     g = guidance(snapshot)
     if g:
-        console.print("[bold]Where to wave next:[/bold]")
-        for line in g:
-            console.print(f"  • {line}")
-    for e in snapshot["errors"]:
-        console.print(f"[yellow]{e}[/yellow]")
+        out.append(Text("Where to wave next:", style="bold"))
+        out += [Text(f"  • {line}") for line in g]
+    out += [Text(str(e), style="yellow") for e in snapshot.get("errors", [])]
+    return out
