@@ -42,6 +42,7 @@ from camnet.brain import (
     Tick,
 )
 from camnet.errors import ConfigError, WireError
+from camnet.tracking.control import Ordering
 from camnet.tracking.filters import (
     ConsensusShare,
     Gaussian,
@@ -54,7 +55,7 @@ from camnet.tracking.filters import (
 )
 from camnet.tracking.messages import ShareEntry, TrackShareMsg, TurnMsg
 from camnet.tracking.motion import POS, ConstantVelocity
-from camnet.tracking.turns import TURNS, ControlSetup, Ordering, Turns
+from camnet.tracking.turns import TURNS, ControlSetup, Turns
 from camnet.tracking.value import Target
 from camnet.tracking.views import PtzSetting, TargetCamera
 

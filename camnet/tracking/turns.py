@@ -22,7 +22,6 @@ gone or has no images to plan from), the lowest-id present camera other than tha
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -30,13 +29,12 @@ import numpy as np
 from camnet import wire
 from camnet.brain import Broadcast, HeadCommand, Output
 from camnet.errors import ConfigError
-from camnet.tracking.control import PtzLimits, SearchParams, best_response, biased_order
+from camnet.tracking.control import Ordering, PtzLimits, SearchParams, best_response, biased_order
 from camnet.tracking.messages import TurnEntry, TurnMsg
 from camnet.tracking.value import Target, ValueModel, ValueParams
 from camnet.tracking.views import PtzSetting, TargetCamera
 
 TURNS = "t"
-Ordering = Callable[..., int]
 
 
 @dataclass(frozen=True)
@@ -108,7 +106,6 @@ class Turns:
         self.t_token_s: float | None = None  # when the newest token was heard or sent
         self.t_resent_s = 0.0
         self.plan_: _Plan | None = None
-        self.last_cycle_planned = -1
 
     # --- events -------------------------------------------------------------------------------------
     def plan(self, t_s: float, cycle: int, t_capture_s: float, period_s: float, targets: list[Target],
