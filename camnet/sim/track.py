@@ -40,6 +40,7 @@ from camnet.tracking.value import ValueParams
 from camnet.tracking.views import PtzSetting, TargetCamera
 from camnet.transport.base import send
 from camnet.transport.memory import MemoryTransport, RadioConfig, SimRadio
+from camnet.vision.colours import MARKER_COLOURS
 from camnet.world.rooms import PIXEL_PITCH_MM, ROOMS, detect, room_cameras, wandering_walk, waypoint_walk
 
 CONTROLS = ("cooperative", "sequential", "best", "fixed")
@@ -169,7 +170,6 @@ def run_tracking(opts: TrackOptions) -> TrackRun:
             radio.broadcast(i, msg.payload, t_sent, msg.kind, msg.channel)
 
     tick_s = min(n.tick_s for n in nodes)
-    n_colours = 6  # mock://targets' marker colours (camnet.vision.markers.MARKER_COLOURS), one per walker in turn
     for k in range(opts.steps):
         t = k * T_s
         x_true = truth[k]
@@ -177,7 +177,7 @@ def run_tracking(opts: TrackOptions) -> TrackRun:
         for i, cam in enumerate(cams):
             drive(i, TrackWeights(t, _weights_of_tracks(nodes[i], x_true, weights)))
             uv, seen = detect(cam, reached[i], x_true, rng)
-            labels = np.flatnonzero(seen) % n_colours if opts.identified else None
+            labels = np.flatnonzero(seen) % len(MARKER_COLOURS) if opts.identified else None
             drive(i, TargetDetections(t, t, reached[i], uv, labels))
         t_now, t_tick = t, t + tick_s
         while t_now < t + T_s - 1e-9:  # the period: the rounds, the turns until the deadline, the heads' commands

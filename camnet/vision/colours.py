@@ -14,6 +14,8 @@ NAMED_HUES_DEG = {
     "red": 0.0, "orange": 30.0, "yellow": 60.0, "green": 120.0, "cyan": 180.0, "blue": 240.0,
     "violet": 270.0, "magenta": 300.0,
 }
+# target markers (camnet.vision.markers, mock://targets): 60° apart on the hue circle, one per target in turn
+MARKER_COLOURS = ("red", "yellow", "green", "cyan", "blue", "magenta")
 
 
 @dataclass(frozen=True)

@@ -17,10 +17,8 @@ import cv2
 import numpy as np
 
 from camnet.errors import InputError
-from camnet.vision.colours import LedColour, hue_distance_deg, parse_colour
+from camnet.vision.colours import MARKER_COLOURS, LedColour, hue_distance_deg, parse_colour
 from camnet.vision.detector import Blob, analyse_blob
-
-MARKER_COLOURS = ("red", "yellow", "green", "cyan", "blue", "magenta")  # 60° apart on the hue circle
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,7 @@ from camnet.drivers.camera.mock import FramePacer, splat
 from camnet.drivers.camera.url import MockTargetsSettings
 
 from camnet.geometry.camera import PinholeCamera
+from camnet.vision.colours import MARKER_COLOURS, parse_colour
 
 _NOISE_PAD = 64
 
@@ -67,7 +68,7 @@ class TargetTruth:
     p_world: np.ndarray  # (N, 3) the markers' centres, world (m)
     uv: np.ndarray  # (N, 2) their projections (pixels), NaN where not visible
     visible: np.ndarray  # (N,) bool: in front of the camera and inside the image
-    colour: np.ndarray  # (N,) index into camnet.vision.markers.MARKER_COLOURS
+    colour: np.ndarray  # (N,) index into camnet.vision.colours.MARKER_COLOURS
     radius_px: np.ndarray  # (N,) rendered marker radius
     head: HeadReading
     focal_px: float
@@ -78,8 +79,6 @@ class MockTargetCamera(CameraSource):
     def __init__(self, settings: MockTargetsSettings, url: str = "") -> None:
         from camnet.drivers.ptz.profiles import load_profile
 
-        from camnet.vision.colours import parse_colour
-        from camnet.vision.markers import MARKER_COLOURS
         from camnet.world.rooms import UCR3_FLOOR_M, Walkers, ucr3_ptz_models
 
         super().__init__()
@@ -192,8 +191,6 @@ class MockTargetCamera(CameraSource):
             dy, dx = (int(q) for q in rng.integers(0, _NOISE_PAD, 2))
             img += self._noise_bank()[dy:dy + s.height, dx:dx + s.width]
         np.maximum(img, 0.0, out=img)
-        from camnet.vision.markers import MARKER_COLOURS
-
         truth = TargetTruth(P, np.where(visible[:, None], uv, np.nan), visible,
                             np.arange(len(P)) % len(MARKER_COLOURS), radius, head, float(cam.fx), T)
         return cv2.convertScaleAbs(img), truth
