@@ -13,6 +13,7 @@ import json
 import logging
 import math
 import os
+import queue
 import signal
 import threading
 import time
@@ -111,6 +112,20 @@ def _typed(key: str, value, typ, where: str):
     return value
 
 
+_FIELD_TYPES = {"str": str, "str | None": str, "bool": bool, "int": int, "float": float}
+
+
+def _typed_table(section: str, body: dict, cls, where: str) -> dict:
+    """A config table's keys checked against the dataclass `cls` and each value against its field's type."""
+    known = {f.name: f.type for f in fields(cls)}
+    out = {}
+    for k, v in body.items():
+        if k not in known:
+            raise ConfigError(f"unknown key {section}.{k}; expected one of {', '.join(sorted(known))}", where=where)
+        out[k] = _typed(f"{section}.{k}", v, _FIELD_TYPES[known[k]], where)
+    return out
+
+
 def daemon_config_from_dict(raw: dict, where: str = "node config", base_dir: Path | None = None) -> DaemonConfig:
     kw: dict = {}
     for sec, body in raw.items():
@@ -163,20 +178,8 @@ def daemon_config_from_dict(raw: dict, where: str = "node config", base_dir: Pat
         if k not in known_b:
             raise ConfigError(f"unknown key budget.{k}; expected one of {', '.join(sorted(known_b))}", where=where)
     kw["budget"] = BudgetConfig(**b)
-    disc = raw.get("discovery", {})
-    known_d = {f.name: f.type for f in fields(DiscoveryConfig)}
-    for k, v in disc.items():
-        if k not in known_d:
-            raise ConfigError(f"unknown key discovery.{k}; expected one of {', '.join(sorted(known_d))}", where=where)
-        disc[k] = _typed(f"discovery.{k}", v, int if known_d[k] in ("int", int) else float, where)
-    kw["discovery"] = DiscoveryConfig(**disc)
-    trk = dict(raw.get("tracking", {}))
-    known_t = {f.name: f.type for f in fields(TrackingConfig)}
-    for k, v in trk.items():
-        if k not in known_t:
-            raise ConfigError(f"unknown key tracking.{k}; expected one of {', '.join(sorted(known_t))}", where=where)
-        typ = {"str": str, "str | None": str, "bool": bool, "int": int, "float": float}[known_t[k]]
-        trk[k] = _typed(f"tracking.{k}", v, typ, where)
+    kw["discovery"] = DiscoveryConfig(**_typed_table("discovery", raw.get("discovery", {}), DiscoveryConfig, where))
+    trk = _typed_table("tracking", raw.get("tracking", {}), TrackingConfig, where)
     cams = trk.get("cameras")
     if base_dir is not None and cams is not None and cams != "ucr3" and not Path(cams).is_absolute():
         trk["cameras"] = str(base_dir / cams)
@@ -333,8 +336,6 @@ class _FrameReader:
     loop slows the reads as a direct read would."""
 
     def __init__(self, camera) -> None:
-        import queue
-
         self._camera = camera
         self._q: queue.Queue = queue.Queue(maxsize=2)
         self._stop = threading.Event()
@@ -342,8 +343,6 @@ class _FrameReader:
         self._thread.start()
 
     def _put(self, item: tuple) -> None:
-        import queue
-
         while not self._stop.is_set():
             try:
                 self._q.put(item, timeout=0.2)
@@ -366,8 +365,6 @@ class _FrameReader:
 
     def get(self, timeout_s: float) -> tuple[str, object]:
         """("frame", frame), ("end", None), ("error", exception), or ("none", None) after timeout_s."""
-        import queue
-
         try:
             return self._q.get(timeout=timeout_s)
         except queue.Empty:
