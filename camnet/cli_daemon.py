@@ -229,12 +229,23 @@ class LocalNetwork:
         sc = build_scenario(self.scenario, self.seed)
         self.cam_ids = sc.camera_ids
         self.wand_length_m = sc.wand_length_m
-        self.ids = list(range(len(self.cam_ids)))
+        self._write_configs(list(range(len(self.cam_ids))))
+
+    def _write_configs(self, ids: list[int]) -> None:
+        """Ports, the network's epoch (now) and every daemon's config file."""
+        self.ids = ids
         self.ports = dict(zip(self.ids, free_ports(len(self.ids)), strict=True))
         self.epoch_unix_s = time.time()
         self.out_dir.mkdir(parents=True, exist_ok=True)
         for i in self.ids:
             self.write_config(i)
+
+    def _shared_lines(self, i: int) -> list[str]:
+        """The [clock] and [zenoh] tables: the shared epoch, a router on its port linked to the lower ids."""
+        return ["[clock]", f"epoch_unix_s = {self.epoch_unix_s!r}", "",
+                "[zenoh]", 'mode = "router"', f'listen = ["{self.endpoint(i)}"]',
+                "connect = [" + ", ".join(f'"{self.endpoint(j)}"' for j in self.ids if j < i) + "]",
+                "lease_ms = 3000", ""]
 
     def endpoint(self, i: int) -> str:
         return f"tcp/127.0.0.1:{self.ports[i]}"
@@ -252,10 +263,7 @@ class LocalNetwork:
             "[node]", f"id = {i}", f'camera = "{url}"', f'network = "{self.network}"',
             f'state_dir = "{self.state_dir(i)}"',
             *([f"neighbours = {[j for j in self.ids if j != i]}"] if self.all_neighbours else []), "",
-            "[clock]", f"epoch_unix_s = {self.epoch_unix_s!r}", "",
-            "[zenoh]", 'mode = "router"', f'listen = ["{self.endpoint(i)}"]',
-            "connect = [" + ", ".join(f'"{self.endpoint(j)}"' for j in self.ids if j < i) + "]",
-            "lease_ms = 3000", "",
+            *self._shared_lines(i),
             "[radio]", f"overhead_bytes = {self.overhead_bytes}", "",
         ]
         lines += ["[calibration]", f'approach = "{self.approach}"', f"wand_length_m = {self.wand_length_m!r}"]
@@ -350,12 +358,7 @@ class TrackingNetwork(LocalNetwork):
     tracking: dict = field(default_factory=dict)  # extra [tracking] keys
 
     def prepare(self) -> None:
-        self.ids = [0, 1, 2]
-        self.ports = dict(zip(self.ids, free_ports(len(self.ids)), strict=True))
-        self.epoch_unix_s = time.time()
-        self.out_dir.mkdir(parents=True, exist_ok=True)
-        for i in self.ids:
-            self.write_config(i)
+        self._write_configs([0, 1, 2])
 
     def camera_url(self, i: int) -> str:
         return (f"mock://targets?room=ucr3&camera={i}&targets={self.targets}&seed={self.seed}&fps={self.fps}"
@@ -365,10 +368,7 @@ class TrackingNetwork(LocalNetwork):
         lines = [
             "[node]", f"id = {i}", f'camera = "{self.camera_url(i)}"', f'network = "{self.network}"',
             f'state_dir = "{self.state_dir(i)}"', 'brains = ["track"]', "",
-            "[clock]", f"epoch_unix_s = {self.epoch_unix_s!r}", "",
-            "[zenoh]", 'mode = "router"', f'listen = ["{self.endpoint(i)}"]',
-            "connect = [" + ", ".join(f'"{self.endpoint(j)}"' for j in self.ids if j < i) + "]",
-            "lease_ms = 3000", "",
+            *self._shared_lines(i),
             "[tracking]", 'cameras = "ucr3"', f'head = "viscaemu://{self.profile}"', f'profile = "{self.profile}"',
             *(f"{k} = {_toml_value(v)}" for k, v in self.tracking.items()), "",
         ]

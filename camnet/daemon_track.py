@@ -141,9 +141,10 @@ class TrackingPart:
         self.limits = {i: _limits(s.profile, s.width_px) for i, s in self.specs.items()}
         widest = {i: PtzSetting(0.0, 0.0, lim.zoom[0]) for i, lim in self.limits.items()}
         self.start = {i: self.limits[i].clip(s) for i, s in widest.items()}
+        self.value = ValueParams(imaging="pixels")
         self.control = None
         if config.steer:
-            self.control = ControlSetup(self.cameras, self.limits, self.start, ValueParams(imaging="pixels"),
+            self.control = ControlSetup(self.cameras, self.limits, self.start, self.value,
                                         SearchParams(), TurnConfig(plan_s=config.plan_s, max_turns=config.max_turns))
         self.tracker_config = TrackerConfig(image_period_s=config.image_period_s)
         self.profile = self.specs[node_id].profile
@@ -257,7 +258,7 @@ class TrackingPart:
         seen = proj.in_front & proj.camera.in_image(proj.uv_px)
         px = cam.size_px(proj)
         in_view = {int(t): float(p) for t, p, ok in zip(ids, px, seen, strict=True) if ok}
-        v = ValueParams(imaging="pixels")
+        v = self.value
         best = max(in_view, key=in_view.get, default=None)
         imaging = best if best is not None and in_view[best] >= v.r_bar_px - v.sigma_r_px else None
         return {"in_view": in_view, "serving": "tracking" if imaging is None else "imaging", "imaging": imaging}
