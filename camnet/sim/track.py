@@ -44,7 +44,7 @@ from camnet.vision.colours import MARKER_COLOURS
 from camnet.world.rooms import PIXEL_PITCH_MM, ROOMS, detect, room_cameras, wandering_walk, waypoint_walk
 
 CONTROLS = ("cooperative", "sequential", "best", "fixed")
-UCR3_ZOOM_PX = (5.0 / PIXEL_PITCH_MM, 50.0 / PIXEL_PITCH_MM)  # the simulated room's 5-50 mm lens: 104° wide
+ROOM_ZOOM_PX = (5.0 / PIXEL_PITCH_MM, 50.0 / PIXEL_PITCH_MM)  # the simulated rooms' 5-50 mm lens: 104° wide
 WALKS = {"waypoints": waypoint_walk, "wandering": wandering_walk}
 
 
@@ -93,7 +93,7 @@ class TrackOptions:
     max_turns: int = 9  # turns per image at most (three per camera)
     plan_s: float = TurnConfig.plan_s  # the turns end this long after the image (Fig. 2's t_ε); the heads then move
     identified: bool = False  # the targets carry markers of distinct colours: each detection shows its target's
-    zoom_px: tuple[float, float] = UCR3_ZOOM_PX  # the lens's focal lengths (pixels), widest and longest
+    zoom_px: tuple[float, float] = ROOM_ZOOM_PX  # the lens's focal lengths (pixels), widest and longest
     room: str = "ucr3"  # camnet.world.rooms.ROOMS: ucr3 (the paper's three cameras), hall10 (ten)
     value: ValueParams = field(default_factory=lambda: ValueParams(imaging="pixels"))
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
@@ -114,13 +114,13 @@ class TrackOptions:
             raise InputError(f"{len(self.weights)} weights for {self.targets} targets", where="--weights")
 
 
-def room_limits(n: int, zoom_px: tuple[float, float] = UCR3_ZOOM_PX) -> list[PtzLimits]:
+def room_limits(n: int, zoom_px: tuple[float, float] = ROOM_ZOOM_PX) -> list[PtzLimits]:
     """Heads that pan ±90° from facing their aim, tilt from level to 80° down, zoom over ``zoom_px`` (focal
     lengths in pixels, widest and longest)."""
     return [PtzLimits((-math.pi / 2, math.pi / 2), (math.radians(-80.0), 0.0), tuple(zoom_px))] * n
 
 
-def room_wide(n: int, zoom_px: tuple[float, float] = UCR3_ZOOM_PX) -> list[PtzSetting]:
+def room_wide(n: int, zoom_px: tuple[float, float] = ROOM_ZOOM_PX) -> list[PtzSetting]:
     """The fixed cameras' setting: widest zoom, 35° down, facing their aim."""
     return [PtzSetting(0.0, math.radians(-35.0), zoom_px[0])] * n
 
@@ -156,6 +156,7 @@ def run_tracking(opts: TrackOptions) -> TrackRun:
                 n.handle(NeighbourUp(0.0, k))
     reached, commanded = list(wide), list(wide)
     rows, compute_s = [], []
+    busy = [0.0] * C  # each node's wall time in its handlers this image
 
     def drive(i: int, ev) -> None:
         transports[i].set_time(ev.t_s)
@@ -173,7 +174,7 @@ def run_tracking(opts: TrackOptions) -> TrackRun:
     for k in range(opts.steps):
         t = k * T_s
         x_true = truth[k]
-        busy = [0.0] * C
+        busy[:] = [0.0] * C
         for i, cam in enumerate(cams):
             drive(i, TrackWeights(t, _weights_of_tracks(nodes[i], x_true, weights)))
             uv, seen = detect(cam, reached[i], x_true, rng)
