@@ -1,8 +1,9 @@
 """The daemon's tracking part (docs/daemon.md, "Tracking"): the tracking cameras' models, the camera's PTZ head
-over VISCA, and per image the frame → marker detections → the tracker brain, the brain's head commands → the head.
+over VISCA, and per image the frame → detections (coloured markers, or people) → the tracker brain, the brain's
+head commands → the head.
 
-Glue only: the tracker brain (camnet.tracking.tracker) decides everything; each detection carries its marker's
-colour as the target's identity. Every tracking daemon builds the same
+Glue only: the tracker brain (camnet.tracking.tracker) decides everything; a marker detection carries its
+colour as the target's identity, a person's has none (the tracker associates). Every tracking daemon builds the same
 `ControlSetup` from the same cameras description (`cameras = "ucr3"`, the room `mock://targets` renders, or a
 `camnet.ptz_cameras/1` JSON file), so their turns plan with the same models. Inside camnet a head's zoom is the
 focal length in pixels (the value's search spaces zoom geometrically); the head's profile converts it to and from
@@ -31,6 +32,7 @@ from camnet.tracking.views import PtzSetting, TargetCamera
 log = logging.getLogger("camnet.daemon")
 
 CAMERAS_FORMAT = "camnet.ptz_cameras/1"
+DETECTORS = ("markers", "people")
 TRACK_LOG_HEADER = ("t_capture_s,cycle,reached_pan_deg,reached_tilt_deg,reached_focal_px,"
                     "commanded_pan_deg,commanded_tilt_deg,commanded_focal_px,detections,tracks\n")
 
@@ -48,6 +50,7 @@ class TrackingConfig:
     sigma_px: float = 2.0  # the marker detector's pixel noise floor
     size_fraction: float = 0.1  # and its part proportional to the target's image (docs/tracking.md)
     marker_height_m: float = 1.8  # the markers' height above the floor (mock://targets' cap lights)
+    detect: str = "markers"  # "markers" (coloured lights: each colour a target's identity) or "people" (HOG)
     plan_s: float = TurnConfig.plan_s
     max_turns: int = TurnConfig.max_turns
 
@@ -55,10 +58,12 @@ class TrackingConfig:
         checks = [("image_period_s", self.image_period_s > 0), ("sigma_px", self.sigma_px > 0),
                   ("size_fraction", self.size_fraction >= 0), ("plan_s", 0 < self.plan_s < self.image_period_s),
                   ("max_turns", self.max_turns >= 1), ("address", 1 <= self.address <= 7)]
+        checks.append(("detect", self.detect in DETECTORS))
         bad = [k for k, ok in checks if not ok]
         if bad:
             raise ConfigError(f"tracking.{bad[0]} out of range: {getattr(self, bad[0])!r}"
-                              + (" (must be below tracking.image_period_s)" if bad[0] == "plan_s" else ""),
+                              + (" (must be below tracking.image_period_s)" if bad[0] == "plan_s" else "")
+                              + (f" (one of {', '.join(DETECTORS)})" if bad[0] == "detect" else ""),
                               where=where)
         if self.steer and self.head is None:
             raise ConfigError("tracking.steer = true needs tracking.head (the VISCA port URL, e.g. /dev/ttyUSB0 or "
@@ -135,7 +140,8 @@ class TrackingPart:
             raise ConfigError(f"node {node_id} is not one of the tracking cameras ({sorted(self.specs)})",
                               where="tracking.cameras")
         self.cameras = {i: TargetCamera(PtzCameraModel(s.T_world_base, s.width_px, s.height_px, lambda f: float(f)),
-                                        sigma_px=config.sigma_px, target_height_m=config.marker_height_m,
+                                        sigma_px=config.sigma_px,
+                                        target_height_m=0.0 if config.detect == "people" else config.marker_height_m,
                                         size_fraction=config.size_fraction)
                         for i, s in self.specs.items()}
         self.limits = {i: _limits(s.profile, s.width_px) for i, s in self.specs.items()}
@@ -156,9 +162,14 @@ class TrackingPart:
         self.head_errors = 0
         self.last_reached: PtzSetting | None = None
         self.last_command: HeadCommand | None = None
-        from camnet.vision.markers import MarkerDetector
+        if config.detect == "people":
+            from camnet.vision.people import PeopleDetector
 
-        self.detector = MarkerDetector()
+            self.detector = PeopleDetector()
+        else:
+            from camnet.vision.markers import MarkerDetector
+
+            self.detector = MarkerDetector()
         self._log_path = state_dir / "track.csv"
         self._log = None
 
@@ -210,7 +221,8 @@ class TrackingPart:
             self._log.write(f"{t_capture_s:.6f},{k},{math.degrees(reached.pan_rad):.4f},"
                             f"{math.degrees(reached.tilt_rad):.4f},{reached.zoom:.2f},{','.join(c)},{len(uv)},"
                             f"{tracks}\n")
-        return TargetDetections(now_s, t_capture_s, reached, uv, np.asarray(det.colour, int).reshape(-1))
+        labels = np.asarray(det.colour, int).reshape(-1) if self.cfg.detect == "markers" else None
+        return TargetDetections(now_s, t_capture_s, reached, uv, labels)
 
     def _reached(self, frame) -> PtzSetting:
         """The head's setting when the frame was taken: the mock camera's reading at its render, else the head's

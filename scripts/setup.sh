@@ -8,6 +8,10 @@ PY=${PYTHON:-python3}
 stamp=$(cat requirements.lock pyproject.toml | sha256sum | cut -d' ' -f1)
 if [ "$(cat .venv/.camnet-installed 2>/dev/null)" != "$stamp" ] || [ ! -x .venv/bin/camnet ]; then
     echo "setting up .venv (requirements.lock + editable camnet) ..." >&2
+    # opencv-contrib-python-headless replaces opencv-python-headless: both install cv2, one must go
+    if .venv/bin/python -m pip show -q opencv-python-headless >/dev/null 2>&1; then
+        .venv/bin/python -m pip uninstall -y -q opencv-python-headless
+    fi
     .venv/bin/python -m pip install -q --disable-pip-version-check -r requirements.lock
     .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e . 2>/dev/null \
         || .venv/bin/python -m pip install --disable-pip-version-check --no-deps --no-build-isolation -e .

@@ -12,9 +12,12 @@ zoom. Deterministic by seed and time.
   head the view rests on the floor's middle at the widest zoom.
 * The image: a ray-cast floor (1 m checker squares, darker beyond the tracked area), walls above the horizon, the
   markers as discs through a Gaussian PSF with a bloom halo (the wand mock's `splat`), Gaussian sensor noise.
-  `Frame.truth` is a `TargetTruth`; `Frame.meta["head"]` the reading the frame was rendered at.
+  With `bodies=true` each walker is also drawn as a person 1.7 m tall (`BODY`: head, torso, arms and legs as
+  world points across the line of sight, projected through the camera, so they shrink with distance, grow with
+  zoom and foreshorten under a tilted head), far to near so that nearer people hide farther ones; the marker
+  sits on the head. `Frame.truth` is a `TargetTruth`; `Frame.meta["head"]` the reading the frame was rendered at.
 
-Not rendered: people's bodies (for the HOG detector), motion blur of a moving head, occlusion between people.
+Not rendered: motion blur of a moving head, walking people's leg swing (the figures stand).
 """
 
 from __future__ import annotations
@@ -33,6 +36,14 @@ from camnet.geometry.camera import PinholeCamera
 from camnet.vision.colours import MARKER_COLOURS, parse_colour
 
 _NOISE_PAD = 64
+# A standing person (m): (height above the floor, offset across the line of sight) of each part's ends, and each
+# part's width. Shirts take the walker's marker colour, pale; trousers and skin are the same for all.
+BODY_HEAD = (1.60, 0.11)  # centre height, radius
+BODY_TOP_M = BODY_HEAD[0] + BODY_HEAD[1]  # the figure's height
+BODY_TORSO = ((1.46, 0.20), (0.92, 0.16))  # shoulders and hips: height, half-width
+BODY_ARMS = ((1.42, 0.24), (0.86, 0.28), 0.08)  # shoulder, hand, thickness
+BODY_LEGS = ((0.92, 0.09), (0.04, 0.12), 0.13)  # hip, foot, thickness
+SKIN_BGR, TROUSERS_BGR = (120.0, 150.0, 190.0), (55.0, 45.0, 40.0)
 
 
 class HeadReading(NamedTuple):
@@ -70,6 +81,8 @@ class TargetTruth:
     visible: np.ndarray  # (N,) bool: in front of the camera and inside the image
     colour: np.ndarray  # (N,) index into camnet.vision.colours.MARKER_COLOURS
     radius_px: np.ndarray  # (N,) rendered marker radius
+    foot_uv: np.ndarray  # (N, 2) the floor point under each walker (pixels), NaN where it is not in the image
+    body_height_px: np.ndarray  # (N,) the figure's height in the image (0 behind the camera)
     head: HeadReading
     focal_px: float
     T_world_cam: np.ndarray
@@ -182,7 +195,14 @@ class MockTargetCamera(CameraSource):
         uv = cam.project(safe) if len(P) else np.zeros((0, 2))
         radius = np.maximum(s.marker_radius_m * cam.fx / np.maximum(z, 1e-3), 0.7)
         visible = (z > 0.05) & cam.in_image(uv) if len(P) else np.zeros(0, bool)
-        for i in np.argsort(-z):  # far to near: a near marker's light over a far one's
+        foot = np.column_stack([P[:, :2], np.zeros(len(P))])
+        foot_uv, foot_z = self.project_world(cam, T, foot)
+        foot_seen = (foot_z > 0.05) & cam.in_image(foot_uv) if len(P) else np.zeros(0, bool)
+        head_uv, _ = self.project_world(cam, T, np.column_stack([P[:, :2], np.full(len(P), BODY_TOP_M)]))
+        body_px = np.where(foot_z > 0.05, np.linalg.norm(head_uv - foot_uv, axis=1), 0.0)
+        for i in np.argsort(-z):  # far to near: a nearer person and marker over a farther one's
+            if s.bodies and foot_z[i] > 0.3:
+                self._draw_body(img, cam, T, P[i], i)
             if visible[i]:
                 splat(img, uv[i:i + 1], float(radius[i]), self.colours[i].emission_bgr, 700.0, 110.0,
                       max(1.0, 1.2 * float(radius[i])))
@@ -192,8 +212,59 @@ class MockTargetCamera(CameraSource):
             img += self._noise_bank()[dy:dy + s.height, dx:dx + s.width]
         np.maximum(img, 0.0, out=img)
         truth = TargetTruth(P, np.where(visible[:, None], uv, np.nan), visible,
-                            np.arange(len(P)) % len(MARKER_COLOURS), radius, head, float(cam.fx), T)
+                            np.arange(len(P)) % len(MARKER_COLOURS), radius,
+                            np.where(foot_seen[:, None], foot_uv, np.nan), body_px, head, float(cam.fx), T)
         return cv2.convertScaleAbs(img), truth
+
+    @staticmethod
+    def project_world(cam: PinholeCamera, T: np.ndarray, p_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels (N, 2) and depths (N,) of world points; points behind the camera get the centre's pixel."""
+        p_cam = (np.asarray(p_world, float).reshape(-1, 3) - T[:3, 3]) @ T[:3, :3]
+        z = p_cam[:, 2]
+        safe = np.where(z[:, None] > 1e-6, p_cam, np.array([0.0, 0.0, 1.0]))
+        return (cam.project(safe) if len(z) else np.zeros((0, 2))), z
+
+    def _draw_body(self, img: np.ndarray, cam: PinholeCamera, T: np.ndarray, p_marker: np.ndarray, i: int) -> None:
+        """Walker i as a standing figure: every part's ends are world points across the line of sight."""
+        import cv2
+
+        base = np.array([p_marker[0], p_marker[1], 0.0])
+        sight = base[:2] - T[:2, 3]
+        n = np.linalg.norm(sight)
+        across = np.array([-sight[1], sight[0], 0.0]) / n if n > 1e-6 else np.array([1.0, 0.0, 0.0])
+
+        def at(height_m: float, offset_m: float) -> np.ndarray:
+            return base + np.array([0.0, 0.0, height_m]) + offset_m * across
+
+        def px(points) -> tuple[np.ndarray, np.ndarray]:
+            return self.project_world(cam, T, np.array(points))
+
+        def width_px(width_m: float, z: float) -> int:
+            return max(1, int(round(width_m * cam.fx / max(z, 1e-3))))
+
+        shirt = tuple(60.0 + 120.0 * np.asarray(self.colours[i].emission_bgr, float))
+
+        def limbs(part, colour) -> None:
+            (top_m, top_off), (end_m, end_off), thick_m = part
+            for side in (-1.0, 1.0):
+                uv, z = px([at(top_m, side * top_off), at(end_m, side * end_off)])
+                if np.all(z > 0.05):
+                    ends = np.round(uv).astype(int)
+                    cv2.line(img, tuple(ends[0]), tuple(ends[1]), colour, width_px(thick_m, float(z.mean())),
+                             cv2.LINE_AA)
+
+        limbs(BODY_LEGS, TROUSERS_BGR)
+        (shoulder_m, shoulder_off), (hip_m, hip_off) = BODY_TORSO
+        uv, z = px([at(shoulder_m, -shoulder_off), at(shoulder_m, shoulder_off), at(hip_m, hip_off),
+                    at(hip_m, -hip_off)])
+        if np.all(z > 0.05):
+            cv2.fillConvexPoly(img, np.round(uv).astype(np.int32), shirt, cv2.LINE_AA)
+        limbs(BODY_ARMS, shirt)
+        head_m, head_r = BODY_HEAD
+        uv, z = px([at(head_m, 0.0)])
+        if z[0] > 0.05:
+            cv2.circle(img, tuple(np.round(uv[0]).astype(int)), width_px(head_r, float(z[0])), SKIN_BGR, -1,
+                       cv2.LINE_AA)
 
     # -- CameraSource -----------------------------------------------------------------------------
     def read(self, timeout_s: float = 2.0) -> Frame | None:

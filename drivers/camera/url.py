@@ -197,6 +197,7 @@ class MockTargetsSettings:
     noise: float = 2.0  # sensor noise, standard deviation in grey levels
     marker_radius_m: float = 0.08
     marker_height_m: float = 1.8  # a cap light
+    bodies: bool = False  # render each walker's body (a figure 1.7 m tall), for the people detector
     realtime: bool = False  # pace frames at fps on the wall clock
     epoch: float | None = None  # with realtime: frame k is due at Unix time epoch + t0 + k/fps (a shared clock)
 

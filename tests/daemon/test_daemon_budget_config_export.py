@@ -89,6 +89,8 @@ def test_example_config_loads(tmp_path):
     ({"node": {"id": 1, "camera": "x", "brains": ["track"]}, "tracking": {"zoom": 3}}, "unknown key tracking.zoom"),
     ({"node": {"id": 1, "camera": "x", "brains": ["track"]}, "tracking": {"steer": "yes"}},
      "tracking.steer must be bool"),
+    ({"node": {"id": 1, "camera": "x", "brains": ["track"]}, "tracking": {"steer": False, "detect": "faces"}},
+     r"tracking.detect out of range: 'faces' \(one of markers, people\)"),
 ])
 def test_bad_config_names_the_key(raw, match):
     with pytest.raises(ConfigError, match=match):
@@ -256,3 +258,30 @@ def test_a_tracking_only_node_is_listed_by_track_status_and_left_out_of_the_cali
         console.print(t)
     text = console.export_text()
     assert "imaging 0x10000" in text and "+10.0 -5.0, 719" in text and "#12 next 1" in text and "0.20" in text
+
+
+def test_a_people_tracking_camera_gives_the_tracker_each_person_s_feet_without_identity(tmp_path):
+    """`detect = "people"`: the frame of an image period goes through the HOG detector; the tracker gets the feet
+    (the floor point, height 0 in the camera model) and no labels."""
+    from camnet.drivers.camera import open_camera
+
+    from camnet.daemon_track import TrackingConfig, TrackingPart
+
+    cam = open_camera("mock://targets?camera=0&targets=4&bodies=true&seed=4&fps=1&frames=6")
+    part = TrackingPart(0, TrackingConfig(steer=False, detect="people"), cam, tmp_path)
+    assert part.cameras[0].target_height_m == 0.0
+    part.open()
+    try:
+        near = far = 0
+        for f in cam:
+            ev = part.image(f, f.t_capture_ns * 1e-9, f.t_capture_ns * 1e-9, 0)
+            assert ev is not None and ev.labels is None
+            seen = ~np.isnan(f.truth.foot_uv[:, 0])
+            for uv in ev.uv_px:  # a person's feet: within a quarter of the person's height
+                d = np.linalg.norm(f.truth.foot_uv[seen] - uv, axis=1)
+                ok = d.min() < 0.25 * f.truth.body_height_px[seen][np.argmin(d)]
+                near, far = near + ok, far + (not ok)
+        assert near >= 3 and far <= 1, (near, far)
+    finally:
+        part.close()
+    assert (tmp_path / "track.csv").read_text().count("\n") == 7
