@@ -9,7 +9,7 @@ Grammar (every option is optional; an unknown scheme or option is an InputError 
                &lights=&same_colour_lights=&occlusion=&led1=&led2=&led_radius_m=&bloom=&psf=&realtime=
     mock://board?pattern=&cols=&rows=&square_m=&width=&height=&fx=&k1=&k2=&views=&seed=&noise=
     mock://targets?room=&camera=&seed=&targets=&walk=&speed=&duration_s=&fps=&t0=&frames=&width=&height=
-                  &profile=&noise=&marker_radius_m=&marker_height_m=&realtime=
+                  &profile=&noise=&marker_radius_m=&marker_height_m=&bodies=&realtime=
 """
 
 from __future__ import annotations
