@@ -288,9 +288,16 @@ def track_cmd(
     zoom_px: Annotated[str | None, typer.Option(
         "--zoom-px", help="The lens: widest and longest focal length in pixels of the 640-pixel-wide image, e.g. "
         "719,12937 for an EVI-D70's 48°-wide 18x zoom (default the room's 5-50 mm lens, 104° wide).")] = None,
+    saturation_sd_m: Annotated[float, typer.Option(
+        "--saturation-sd-m", min=0.0, help="Tracking better than this standard deviation (m) is worth little in "
+        "the value, so imaging can compete with it; 0 for the paper's Eq. 18 (information summed).")] = 0.2,
 ) -> None:
     """Track walking targets with the paper's three PTZ cameras over a 12 m × 12 m floor (papers/002, Sec. VI-C):
     the tracker brains on the simulated radio, the cameras choosing their settings each image, the heads moving.
+
+    With --out: metrics.json, and per control a top view of the fields of view, the targets and their 2σ
+    ellipses at three instants (topview_<control>.png) and the heads' settings over time (settings_<control>.png);
+    every target's σ over time against P̄ (uncertainty.png).
 
     Example: camnet sim track --control all --weights 1,1,1,1,10 --steps 120 --out out/track
     """
@@ -298,6 +305,7 @@ def track_cmd(
 
     from camnet.errors import InputError
     from camnet.sim.track import CONTROLS, TrackOptions, run_tracking
+    from camnet.tracking.value import ValueParams
 
     controls = list(CONTROLS) if control == "all" else [c.strip() for c in control.split(",") if c.strip()]
     try:
@@ -316,8 +324,8 @@ def track_cmd(
     for c in controls:
         r = run_tracking(TrackOptions(control=c, targets=targets, weights=w, walk=walk, steps=steps, seed=seed,
                                       loss=loss, size_fraction=size_fraction, identified=identified, room=room,
-                                      **extra))
-        runs[c] = {"summary": r.summary, "rows": r.rows}
+                                      value=ValueParams(saturation_sd_m=saturation_sd_m), **extra))
+        runs[c] = r
         s = r.summary
         typer.echo(f"{c:12s} RMSE {s['rmse_m']:.3f} m, every target tracked {s['all_tracked_fraction']:.0%} of "
                    f"the images (worst target {s['worst_target_tracked_fraction']:.0%}), imaging utility "
@@ -327,5 +335,9 @@ def track_cmd(
                    f"node), busiest node's compute {s['compute_s_median'] * 1e3:.0f} ms per image (median)")
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        (out / "metrics.json").write_text(json.dumps(runs, indent=1))
-        typer.echo(f"wrote {out / 'metrics.json'}")
+        from camnet.sim.track_plots import write_track_figures
+
+        (out / "metrics.json").write_text(json.dumps({c: {"summary": r.summary, "rows": r.rows}
+                                                      for c, r in runs.items()}, indent=1))
+        figures = write_track_figures(runs, out)
+        typer.echo(f"wrote {out / 'metrics.json'} and {len(figures)} figures")

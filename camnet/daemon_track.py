@@ -147,7 +147,7 @@ class TrackingPart:
         self.limits = {i: _limits(s.profile, s.width_px) for i, s in self.specs.items()}
         widest = {i: PtzSetting(0.0, 0.0, lim.zoom[0]) for i, lim in self.limits.items()}
         self.start = {i: self.limits[i].clip(s) for i, s in widest.items()}
-        self.value = ValueParams(imaging="pixels")
+        self.value = ValueParams()
         self.control = None
         if config.steer:
             self.control = ControlSetup(self.cameras, self.limits, self.start, self.value,

@@ -95,7 +95,7 @@ class TrackOptions:
     identified: bool = False  # the targets carry markers of distinct colours: each detection shows its target's
     zoom_px: tuple[float, float] = ROOM_ZOOM_PX  # the lens's focal lengths (pixels), widest and longest
     room: str = "ucr3"  # camnet.world.rooms.ROOMS: ucr3 (the paper's three cameras), hall10 (ten)
-    value: ValueParams = field(default_factory=lambda: ValueParams(imaging="pixels"))
+    value: ValueParams = field(default_factory=ValueParams)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     rates: HeadRates = field(default_factory=HeadRates)
 
@@ -129,6 +129,9 @@ def room_wide(n: int, zoom_px: tuple[float, float] = ROOM_ZOOM_PX) -> list[PtzSe
 class TrackRun:
     rows: list[dict]
     summary: dict
+    cameras: list[TargetCamera]  # for the figures (camnet.sim.track_plots)
+    floor_m: tuple[tuple[float, float], tuple[float, float]]
+    weights: np.ndarray
 
 
 def run_tracking(opts: TrackOptions) -> TrackRun:
@@ -198,7 +201,7 @@ def run_tracking(opts: TrackOptions) -> TrackRun:
         rows.append(_score(k, t, x_true, weights, nodes, cams, reached, opts))
         # the heads move from the deadline to the next image
         reached = [opts.rates.move(reached[i], commanded[i], T_s - opts.plan_s) for i in range(C)]
-    return TrackRun(rows, _summary(rows, opts, radio, compute_s, nodes))
+    return TrackRun(rows, _summary(rows, opts, radio, compute_s, nodes), cams, ROOMS[opts.room].floor_m, weights)
 
 
 def _weights_of_tracks(node: TrackerNode, x_true: np.ndarray, weights: np.ndarray) -> dict[int, float]:
@@ -215,10 +218,15 @@ def _score(k, t, x_true, weights, nodes, cams, reached, opts) -> dict:
     tracks = list(nodes[0].tracks.values())
     n_t = len(x_true)
     err, sd = np.full(n_t, np.inf), np.full(n_t, np.inf)
+    track_m, cov_m2 = [None] * n_t, [None] * n_t
     if tracks:
         D = np.linalg.norm(x_true[:, None, :2] - np.array([tr.est.x[:2] for tr in tracks])[None], axis=2)
         r, c = linear_sum_assignment(D)
         err[r], sd[r] = D[r, c], [tracks[j].sd_m() for j in c]
+        for j, ti in zip(r, c, strict=True):
+            est = tracks[ti].est
+            track_m[j] = est.x[:2].tolist()
+            cov_m2[j] = [float(est.P[0, 0]), float(est.P[0, 1]), float(est.P[1, 1])]
     pixels = np.zeros(n_t)
     for i, cam in enumerate(cams):
         proj = cam.project(reached[i], x_true)
@@ -229,7 +237,8 @@ def _score(k, t, x_true, weights, nodes, cams, reached, opts) -> dict:
     def listed(a):  # JSON: a target without a track has no error
         return [float(v) if np.isfinite(v) else None for v in a]
 
-    return {"k": k, "t_s": t, "error_m": listed(err), "sd_m": listed(sd),
+    return {"k": k, "t_s": t, "truth_m": x_true[:, :2].tolist(), "track_m": track_m, "cov_m2": cov_m2,
+            "error_m": listed(err), "sd_m": listed(sd),
             "tracked": ((sd <= P_bar) & (err <= P_bar)).tolist(), "pixels": pixels.tolist(),
             "imaging": float(np.sum(weights * quality)), "tracks": len(tracks),
             "settings": [[s.pan_rad, s.tilt_rad, s.zoom] for s in reached]}
@@ -250,6 +259,7 @@ def _summary(rows, opts, radio, compute_s, nodes) -> dict:
         "all_tracked_fraction": float(np.mean(tracked.all(axis=1))),
         "target_tracked_fraction": float(np.mean(tracked)),
         "worst_target_tracked_fraction": float(tracked.mean(axis=0).min()),
+        "worst_target_rmse_m": _worst_rmse(err),
         "imaging_utility_mean": float(np.mean([r["imaging"] for r in rs])),
         "pixels_on_high_weight_median": float(np.median(np.array([r["pixels"] for r in rs])[:, high])),
         "bits_sent_per_node_per_image": float(np.mean([s.bits_sent for s in radio.stats.values()]) / len(rows)),
@@ -263,6 +273,12 @@ def _summary(rows, opts, radio, compute_s, nodes) -> dict:
         "counters": {k: int(np.sum([n.counters.get(k, 0) for n in nodes]))
                      for k in sorted({k for n in nodes for k in n.counters})},
     }
+
+
+def _worst_rmse(err: np.ndarray) -> float | None:
+    """The largest of the targets' RMSEs (images × targets errors; images a target has no track in left out)."""
+    per = [float(np.sqrt(np.mean(e[np.isfinite(e)] ** 2))) for e in err.T if np.isfinite(e).any()]
+    return max(per) if per else None
 
 
 def consensus_against_central(cams: list[TargetCamera], setting: PtzSetting, neighbours: dict[int, list[int]],

@@ -33,7 +33,8 @@ class ValueParams:
 
     P_bar_m: float = 1.0  # tracking specification: every target's horizontal standard deviation below this
     gate_steepness_m2: float = 20.0  # λ of g(θ) = 1 / (1 + exp(λ (1/P̄² − θ))), per unit of information (1/m²)
-    imaging: str = "information"  # "information" (Eq. 25 as the paper has it) or "pixels" (pixels on target)
+    imaging: str = "pixels"  # "pixels" (pixels on target) or "information" (Eq. 25 as the paper has it)
+    saturation_sd_m: float = 0.2  # tracking better than this standard deviation is worth little; 0: Eq. 18's Σ U_T
     r_bar: float = 25.0  # Eq. 25: the information (1/m²) of a good image of the target
     sigma_r: float = 10.0  # Eq. 25: the width of the acceptable band around r_bar
     r_bar_px: float = 240.0  # pixels version: the target's height in pixels of a good image
@@ -43,6 +44,8 @@ class ValueParams:
     def __post_init__(self) -> None:
         if self.imaging not in ("information", "pixels"):
             raise ConfigError(f"imaging must be 'information' or 'pixels', got {self.imaging!r}", where="imaging")
+        if not self.saturation_sd_m >= 0:
+            raise ConfigError(f"saturation_sd_m must be ≥ 0, got {self.saturation_sd_m!r}", where="saturation_sd_m")
 
 
 @dataclass(frozen=True)
@@ -130,7 +133,8 @@ class ValueModel:
         J = self.J_prior + sum((t.info for t in others), np.zeros_like(self.J_prior))
         U_T = self.tracking_utility(J[None] + cand.info)  # (S, N)
         g = self.gate(U_T.min(axis=1))
-        return np.sum(U_T + g[:, None] * self.w[None] * self.imaging_utility(U_T, [*others, cand]), axis=1)
+        return np.sum(self.tracking_term(U_T) + g[:, None] * self.w[None] * self.imaging_utility(U_T, [*others, cand]),
+                      axis=1)
 
     def posterior_information(self, terms: list[CameraTerm]) -> np.ndarray:
         """Eq. 14 in expectation: J⁺ (N, 4, 4)."""
@@ -139,6 +143,15 @@ class ValueModel:
     def tracking_utility(self, J_post: np.ndarray) -> np.ndarray:
         """Eq. 15: the information about each target's least-known horizontal coordinate (..., N)."""
         return np.min(np.diagonal(J_post[..., POS, POS], axis1=-2, axis2=-1), axis=-1)
+
+    def tracking_term(self, U_T: np.ndarray) -> np.ndarray:
+        """Each target's tracking share of V (..., N): U_T (Eq. 18) when ``saturation_sd_m`` is 0, else
+        ``u (1 − exp(−U_T / u))`` with u = 1/saturation_sd_m²: U_T where it is small, u at most, so that
+        information a target does not need no longer outweighs imaging it."""
+        if self.params.saturation_sd_m <= 0:
+            return U_T
+        u = 1.0 / self.params.saturation_sd_m**2
+        return u * -np.expm1(-np.maximum(U_T, 0.0) / u)
 
     def gate(self, theta):
         """g(θ): near 0 until the worst-tracked coordinate has the information 1/P̄², then near 1."""
@@ -163,7 +176,7 @@ class ValueModel:
             return 0.0
         U_T = self.tracking_utility(self.posterior_information(terms))
         g = self.gate(float(U_T.min()))
-        return float(np.sum(U_T + g * self.w * self.imaging_utility(U_T, terms)))
+        return float(np.sum(self.tracking_term(U_T) + g * self.w * self.imaging_utility(U_T, terms)))
 
     def worst_target(self, terms: list[CameraTerm]) -> int:
         """Eq. 17: the target whose least-known coordinate has the least information."""

@@ -127,6 +127,26 @@ class TargetCamera:
         H[..., :2] = J[..., :2]
         return Projections(uv, H, p_cam[..., 2], in_front, f, cam0.width, cam0.height)
 
+    def floor_footprint(self, setting: PtzSetting, far_m: float = 30.0, per_side: int = 16) -> np.ndarray:
+        """The frame's border on the targets' plane (z = target_height_m) at ``setting``: a closed polygon (M, 2)
+        in world x, y. Rays that do not meet the plane within ``far_m`` (above the horizon) end at ``far_m``."""
+        cam = self.model.camera(setting.zoom)
+        w, h = cam.width, cam.height
+        s = np.linspace(0.0, 1.0, per_side, endpoint=False)
+        zero, one = np.zeros_like(s), np.ones_like(s)
+        border = np.concatenate([np.column_stack([s, zero]), np.column_stack([one, s]),
+                                 np.column_stack([1.0 - s, one]), np.column_stack([zero, 1.0 - s])]) * [w, h]
+        xy = cam.undistort_pixels(border)
+        T = self.model.T_world_cam(setting.pan_rad, setting.tilt_rad)
+        rays = np.column_stack([xy, np.ones(len(xy))]) @ T[:3, :3].T
+        rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+        c = T[:3, 3]
+        down = rays[:, 2] < -1e-9
+        reach = np.where(down, (self.target_height_m - c[2]) / np.where(down, rays[:, 2], -1.0), far_m)
+        reach = np.minimum(reach, far_m)
+        pts = c[:2] + rays[:, :2] * reach[:, None]
+        return np.vstack([pts, pts[:1]])
+
     def size_px(self, proj: Projection) -> np.ndarray:
         """The targets' height in pixels (N,); 0 behind the camera."""
         return np.where(proj.in_front, proj.camera.fy * self.target_size_m / np.maximum(proj.depth_m, 1e-6), 0.0)

@@ -7,13 +7,16 @@ high-resolution view (the paper's Figs. 3-4). Also the optimisation time per ima
 The paper gives scene 4's targets only; scenes 1-3 follow its words (1: close together, 2: two bunches,
 3: isolated) with positions of camnet's choosing. Pan is quoted from each camera's facing of the floor's middle.
 
-    .venv/bin/python tests/bench/bench_ptz_value.py [--starts 100] [--size-fraction 0.1] [--imaging pixels]
+    .venv/bin/python tests/bench/bench_ptz_value.py [--starts 100] [--figures docs/results/tracking]
+    The paper's own model (information ∝ F², Eq. 25, Eq. 18's linear tracking term):
+    .venv/bin/python tests/bench/bench_ptz_value.py --size-fraction 0 --imaging information --saturation-sd-m 0
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -56,19 +59,45 @@ def worst_sd(model, settings) -> float:
     return max(float(np.sqrt(np.linalg.eigvalsh(np.linalg.inv(j[:2, :2])).max())) for j in J)
 
 
+def write_weights_figure(model, settings, w, out: Path) -> Path:
+    """The paper's Figs. 3-4: a top view of the fields of view after the optimisation, each target's posterior
+    2σ ellipse."""
+    from camnet.sim.plots import _plt
+    from camnet.sim.track_plots import top_view
+    from camnet.world.rooms import ROOMS
+
+    plt = _plt()
+    J = model.posterior_information([model.term(i, s) for i, s in enumerate(settings)])
+    tracks = [(x[:2], np.linalg.inv(j[:2, :2])) for x, j in zip(model.x, J, strict=True)]
+    fig, ax = plt.subplots(figsize=(5.0, 5.0))
+    top_view(ax, model.cameras, settings, ROOMS["ucr3"].floor_m, model.x[:, :2], tracks, np.asarray(w),
+             title=f"scene 4, w = {[int(x) if x == int(x) else x for x in w]}")
+    fig.tight_layout()
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"weights_{'-'.join(f'{x:g}' for x in w)}.png"
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    print(f"wrote {path}")
+    return path
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--starts", type=int, default=100)
     ap.add_argument("--size-fraction", type=float, default=0.1)
     ap.add_argument("--sigma-px", type=float, default=2.0)
     ap.add_argument("--imaging", default="pixels")
+    ap.add_argument("--saturation-sd-m", type=float, default=ValueParams.saturation_sd_m,
+                    help="0 for the paper's Eq. 18 (Σ U_T)")
+    ap.add_argument("--figures", type=Path, help="write the weights experiment's top views (PNG) here")
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
     cams = ucr3_cameras(a.sigma_px, size_fraction=a.size_fraction)
     limits = room_limits(3)
-    params = ValueParams(imaging=a.imaging)
+    params = ValueParams(imaging=a.imaging, saturation_sd_m=a.saturation_sd_m)
     rng = np.random.default_rng(a.seed)
     print(f"detector noise σ² = {a.sigma_px}² + ({a.size_fraction} · height px)², imaging {a.imaging}, "
+          f"tracking saturates at σ {a.saturation_sd_m} m (0: Eq. 18), "
           f"P̄ = {params.P_bar_m} m, prior σ {PRIOR_SD_M} m; {a.starts} random starts per scene")
     times = []
     for scene in SCENES:
@@ -79,13 +108,15 @@ def main() -> None:
         f_mm = np.array([[s.zoom * PIXEL_PITCH_MM for s in r.settings] for r, _ in runs])
         ok = np.mean([worst_sd(model, r.settings) <= params.P_bar_m for r, _ in runs])
         stops = [r.stopped for r, _ in runs]
+        v = np.array([r.value for r, _ in runs])
         cells = []
         for i in range(3):
             pp, pf = PAPER_PAN[scene][i], PAPER_F[scene][i]
             cells.append(f"C{i + 1} pan {pan[:, i].mean():6.1f} ± {pan[:, i].std():5.1f}° (paper {pp[0]} ± {pp[1]}), "
                          f"F {f_mm[:, i].mean():5.1f} ± {f_mm[:, i].std():4.1f} mm (paper {pf[0]} ± {pf[1]})")
         print(f"scene {scene}: " + "; ".join(cells) + f"; every target under P̄ in {ok:.0%} of the starts; "
-              f"stopped at the optimum {stops.count('optimum')}/{len(stops)}", flush=True)
+              f"stopped at the optimum {stops.count('optimum')}/{len(stops)}; V within 1 % of the best start's in "
+              f"{np.mean(v >= v.max() - 0.01 * abs(v.max())):.0%}", flush=True)
     print(f"optimisation time per image: median {np.median(times):.2f} s, max {np.max(times):.2f} s "
           f"(the paper's timeline at 1 image/s leaves under 1 s)")
     for w in ([2.0, 2.0, 2.0, 2.0, 1.0], [1.0, 1.0, 1.0, 1.0, 10.0]):
@@ -95,8 +126,12 @@ def main() -> None:
         terms = [model.term(i, s) for i, s in enumerate(best.settings)]
         U = model.imaging_utility(model.tracking_utility(model.posterior_information(terms)), terms)
         who = [f"C{i + 1} {s.zoom * PIXEL_PITCH_MM:.1f} mm" for i, s in enumerate(best.settings)]
+        px = np.max([t.pixels * (t.p_view > 0.5) for t in terms], axis=0)
         print(f"weights {w}: imaging utility per target {np.round(U, 2).tolist()} (target 5: {U[4]:.2f}); "
+              f"largest image of each target {np.round(px).astype(int).tolist()} px; "
               f"worst σ {worst_sd(model, best.settings):.2f} m; {', '.join(who)} (best of {len(runs)} starts)")
+        if a.figures is not None:
+            write_weights_figure(model, best.settings, w, a.figures)
 
 
 if __name__ == "__main__":

@@ -47,5 +47,20 @@ def test_the_cli_writes_every_control_s_metrics(tmp_path):
     data = json.loads((tmp_path / "metrics.json").read_text())
     assert set(data) == {"fixed", "best"}
     assert len(data["best"]["rows"]) == 5 and np.isfinite(data["best"]["summary"]["rmse_m"])
+    row = data["best"]["rows"][-1]
+    assert len(row["truth_m"]) == 2 and all(m is None or len(m) == 2 for m in row["track_m"])
+    figures = {"topview_fixed.png", "topview_best.png", "settings_fixed.png", "settings_best.png", "uncertainty.png"}
+    assert figures <= {p.name for p in tmp_path.iterdir()}
+    for name in figures:
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     bad = CliRunner().invoke(app, ["sim", "track", "--weights", "a,b", "--steps", "2"])
     assert isinstance(bad.exception, InputError) and "--weights" in str(bad.exception)
+
+
+def test_the_ellipse_is_the_covariance_s_two_sigma_contour():
+    from camnet.sim.track_plots import ellipse_xy
+
+    cov = np.array([[4.0, 1.0], [1.0, 1.0]])
+    e = ellipse_xy(cov, np.array([3.0, -1.0]), sigmas=2.0)
+    d = e - [3.0, -1.0]
+    assert np.allclose(np.einsum("ni,ij,nj->n", d, np.linalg.inv(cov), d), 4.0)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
+from camnet.errors import ConfigError
 from camnet.sim.track import consensus_against_central
 from camnet.tracking.control import (
     PtzLimits,
@@ -248,10 +249,11 @@ def test_many_settings_project_as_each_one_does():
         assert np.allclose(many.depth_m[s], one.depth_m)
 
 
-@pytest.mark.parametrize("imaging", ["information", "pixels"])
-def test_the_value_of_many_candidate_settings_is_each_one_s_value(imaging):
+@pytest.mark.parametrize(("imaging", "saturation_sd_m"), [("information", 0.0), ("pixels", 0.0), ("pixels", 0.2)])
+def test_the_value_of_many_candidate_settings_is_each_one_s_value(imaging, saturation_sd_m):
     cams = ucr3_cameras(sigma_px=2.0, size_fraction=0.2)
-    m = ValueModel(cams, _scene((1.0, 2.0, 1.0, 1.0, 5.0)), ValueParams(imaging=imaging))
+    m = ValueModel(cams, _scene((1.0, 2.0, 1.0, 1.0, 5.0)), ValueParams(imaging=imaging,
+                                                                         saturation_sd_m=saturation_sd_m))
     others = [m.term(0, WIDE), m.term(2, PtzSetting(0.3, -0.5, 900.0))]
     rng = np.random.default_rng(1)
     pans, tilts, zooms = rng.uniform(-1.5, 1.5, 9), rng.uniform(-1.3, 0.0, 9), rng.uniform(250.0, 2500.0, 9)
@@ -266,3 +268,61 @@ def test_a_parameter_left_out_of_the_search_keeps_its_value():
     terms = [m.term(i, s) for i, s in enumerate(settings)]
     s, *_ = best_response(m, 1, settings, terms, LIMITS, SearchParams(optimise=("pan_rad", "zoom")))
     assert s.tilt_rad == WIDE.tilt_rad
+
+
+def test_the_tracking_term_is_the_information_where_it_is_small_and_saturates_where_a_target_needs_no_more():
+    U_T = np.array([0.0, 0.5, 1.0, 25.0, 100.0, 1e4])
+    linear = ValueModel(ucr3_cameras(), _scene(), ValueParams(saturation_sd_m=0.0))
+    assert np.array_equal(linear.tracking_term(U_T), U_T)
+    m = ValueModel(ucr3_cameras(), _scene(), ValueParams(saturation_sd_m=0.2))  # saturates at 1/0.2² = 25
+    t = m.tracking_term(U_T)
+    assert np.all(np.diff(t) > 0) and t[0] == 0.0 and t[-1] == pytest.approx(25.0)
+    assert t[2] == pytest.approx(1.0, rel=0.03) and t[3] == pytest.approx(25.0 * (1 - np.exp(-1.0)))
+    with pytest.raises(ConfigError, match="saturation_sd_m"):
+        ValueParams(saturation_sd_m=-1.0)
+
+
+def _best_of_starts(model, starts: int, seed: int):
+    rng = np.random.default_rng(seed)
+    limits = [LIMITS] * 3
+    runs = [optimise_settings(model, [PtzSetting(rng.uniform(*lim.pan_rad), rng.uniform(*lim.tilt_rad),
+                                                 rng.uniform(*lim.zoom)) for lim in limits], limits,
+                              SearchParams(), rng) for _ in range(starts)]
+    best = max(runs, key=lambda r: r.value)
+    terms = [model.term(i, s) for i, s in enumerate(best.settings)]
+    largest_px = np.max([t.pixels * (t.p_view > 0.5) for t in terms], axis=0)
+    J = model.posterior_information(terms)
+    worst_sd_m = max(float(np.sqrt(np.linalg.eigvalsh(np.linalg.inv(j[:2, :2])).max())) for j in J)
+    return largest_px, worst_sd_m
+
+
+def test_the_weights_decide_which_target_gets_the_high_resolution_view():
+    """The paper's weights experiment (Sec. VI-C, Figs. 3-4) on its scene 4: with w = [1, 1, 1, 1, 10] a camera
+    images target 5 within the pixels band (r̄_px ± σ_r_px), with w = [2, 2, 2, 2, 1] the bunch of targets 1-4
+    gets the close views instead; every target stays well under P̄ in both."""
+    cams = ucr3_cameras(sigma_px=2.0, size_fraction=0.1)
+    params = ValueParams()
+    band = params.r_bar_px - params.sigma_r_px
+    px5, sd5 = _best_of_starts(ValueModel(cams, _scene((1.0, 1.0, 1.0, 1.0, 10.0)), params), 3, 0)
+    px_bunch, sd_bunch = _best_of_starts(ValueModel(cams, _scene((2.0, 2.0, 2.0, 2.0, 1.0)), params), 3, 0)
+    assert px5[4] >= band and np.all(px5[:4] < band)
+    assert px_bunch[4] < band and np.sum(px_bunch[:4] >= band) >= 3
+    assert sd5 < 0.5 * params.P_bar_m and sd_bunch < 0.5 * params.P_bar_m
+
+
+def test_the_floor_footprint_is_where_the_frame_s_border_meets_the_floor():
+    cam = ucr3_cameras(sigma_px=2.0, target_height_m=0.9)[0]
+    s = PtzSetting(0.2, np.radians(-40.0), 700.0)
+    poly = cam.floor_footprint(s, per_side=8)
+    assert poly.shape == (33, 2) and np.array_equal(poly[0], poly[-1])
+    proj = cam.project(s, poly[:-1])
+    uv = proj.uv_px
+    w, h = proj.camera.width, proj.camera.height
+    on_border = (np.isclose(uv[:, 0], 0.0, atol=1e-6) | np.isclose(uv[:, 0], w, atol=1e-6)
+                 | np.isclose(uv[:, 1], 0.0, atol=1e-6) | np.isclose(uv[:, 1], h, atol=1e-6))
+    assert np.all(proj.in_front) and np.all(on_border)
+    # a frame whose top edge is above the horizon ends at far_m
+    level = cam.floor_footprint(PtzSetting(0.0, 0.0, 300.0), far_m=30.0)
+    c = cam.model.T_world_base[:3, 3]
+    assert np.max(np.linalg.norm(level - c[:2], axis=1)) <= 30.0 + 1e-9
+    assert np.isclose(np.max(np.linalg.norm(level - c[:2], axis=1)), 30.0, atol=1.0)
