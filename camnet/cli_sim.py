@@ -288,16 +288,17 @@ def track_cmd(
     zoom_px: Annotated[str | None, typer.Option(
         "--zoom-px", help="The lens: widest and longest focal length in pixels of the 640-pixel-wide image, e.g. "
         "719,12937 for an EVI-D70's 48°-wide 18x zoom (default the room's 5-50 mm lens, 104° wide).")] = None,
-    saturation_sd_m: Annotated[float, typer.Option(
+    saturation_sd_m: Annotated[float | None, typer.Option(
         "--saturation-sd-m", min=0.0, help="Tracking better than this standard deviation (m) is worth little in "
-        "the value, so imaging can compete with it; 0 for the paper's Eq. 18 (information summed).")] = 0.2,
+        "the value, so imaging can compete with it (default 0.2, docs/tracking.md); 0 for the paper's Eq. 18 "
+        "(information summed).")] = None,
 ) -> None:
     """Track walking targets with the paper's three PTZ cameras over a 12 m × 12 m floor (papers/002, Sec. VI-C):
     the tracker brains on the simulated radio, the cameras choosing their settings each image, the heads moving.
 
     With --out: metrics.json, and per control a top view of the fields of view, the targets and their 2σ
     ellipses at three instants (topview_<control>.png) and the heads' settings over time (settings_<control>.png);
-    every target's σ over time against P̄ (uncertainty.png).
+    each target's track σ and error over time against P̄ (uncertainty.png).
 
     Example: camnet sim track --control all --weights 1,1,1,1,10 --steps 120 --out out/track
     """
@@ -324,7 +325,8 @@ def track_cmd(
     for c in controls:
         r = run_tracking(TrackOptions(control=c, targets=targets, weights=w, walk=walk, steps=steps, seed=seed,
                                       loss=loss, size_fraction=size_fraction, identified=identified, room=room,
-                                      value=ValueParams(saturation_sd_m=saturation_sd_m), **extra))
+                                      value=ValueParams() if saturation_sd_m is None
+                                      else ValueParams(saturation_sd_m=saturation_sd_m), **extra))
         runs[c] = r
         s = r.summary
         typer.echo(f"{c:12s} RMSE {s['rmse_m']:.3f} m, every target tracked {s['all_tracked_fraction']:.0%} of "
