@@ -12,6 +12,9 @@ Choices the paper leaves open (docs/tracking.md has the reasons):
 * **Information where the target is predicted.** ``H`` at the predicted mean; the probability carries the spread.
 * **The tracking specification in information units.** The paper gates on θ against P̄ (a length); the
   information that meets a standard deviation P̄ is 1/P̄², which is what ``g`` compares θ with.
+* **Tracking information a target does not need is worth little.** Eq. 18 sums U_T (1/m², unbounded) with
+  w U_I (at most w): three wide cameras give each target U_T ≈ 50-100, so no imaging weight could pay for a
+  close view. The tracking term saturates at 1/saturation_sd_m² (``tracking_term``); 0 keeps Eq. 18.
 """
 
 from __future__ import annotations

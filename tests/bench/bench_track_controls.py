@@ -1,6 +1,7 @@
 """Benchmark: the moving-targets comparison of the tracking issue, over seeds and both walk generators.
 
-The same runs (`camnet sim track`: the paper's room, five walkers, w = [1, 1, 1, 1, 10], 120 images) with each
+The same runs (`camnet sim track`: the paper's room, five walkers, w = [1, 1, 1, 1, 10], 120 images; or
+`--room hall10 --targets N`, the last target weighing 10) with each
 control: camnet's cooperative control (biased ordering), sequential turns without the bias, best camera only,
 and fixed wide cameras. Per run the tracking RMSE, the share of images in which every target is tracked (σ and
 error ≤ P̄), the worst target's share and its RMSE, the imaging utility and the high-weight target's pixels;
@@ -10,7 +11,8 @@ its RMSE). The value's defaults were chosen looking at waypoint seeds 0-3 and wa
 the checks are also counted over the seeds after those.
 
     .venv/bin/python tests/bench/bench_track_controls.py [--seeds 0-5] [--walks waypoints,wandering]
-        [--lens room|evi-d70] [--identified] [--saturation-sd-m 0.2] [--jobs 2] [--json out.json]
+        [--lens room|evi-d70] [--identified] [--saturation-sd-m 0.2] [--room hall10 --targets 10]
+        [--steps 120] [--jobs 2] [--json out.json]
 
 `--lens evi-d70` is a real PTZ's 48° lens (719-12937 focal pixels), always with marker identities; `--identified`
 gives the room's lens the identities too (each detection shows its target, as distinct marker colours do).
@@ -28,16 +30,20 @@ from camnet.sim.track import CONTROLS, TrackOptions, run_tracking
 from camnet.tracking.value import ValueParams
 
 LENSES = {"room": {}, "evi-d70": {"zoom_px": (719.0, 12937.0), "identified": True}}
-WEIGHTS = (1.0, 1.0, 1.0, 1.0, 10.0)
+HIGH_WEIGHT = 10.0  # the last target's imaging weight; the others' 1
 LOOKED_AT = {"waypoints": 4, "wandering": 2}  # seeds below these were looked at when the defaults were chosen
 KEYS = ("rmse_m", "all_tracked_fraction", "worst_target_tracked_fraction", "worst_target_rmse_m",
         "imaging_utility_mean", "pixels_on_high_weight_median")
 
 
-def one(args: tuple[str, str, int, str, int, bool, float]) -> tuple[tuple[str, int, str], dict]:
-    control, walk, seed, lens, steps, identified, saturation_sd_m = args
-    opts = TrackOptions(control=control, targets=len(WEIGHTS), weights=WEIGHTS, walk=walk, steps=steps, seed=seed,
-                        value=ValueParams(saturation_sd_m=saturation_sd_m),
+def weights(targets: int) -> tuple[float, ...]:
+    return (1.0,) * (targets - 1) + (HIGH_WEIGHT,)
+
+
+def one(args: tuple) -> tuple[tuple[str, int, str], dict]:
+    control, walk, seed, lens, steps, identified, saturation_sd_m, room, targets = args
+    opts = TrackOptions(control=control, targets=targets, weights=weights(targets), walk=walk, steps=steps,
+                        seed=seed, room=room, value=ValueParams(saturation_sd_m=saturation_sd_m),
                         **{"identified": identified, **LENSES[lens]})
     s = run_tracking(opts).summary
     return (walk, seed, control), {k: s[k] for k in KEYS}
@@ -57,6 +63,8 @@ def main() -> None:
     ap.add_argument("--controls", default=",".join(CONTROLS))
     ap.add_argument("--lens", choices=sorted(LENSES), default="room")
     ap.add_argument("--steps", type=int, default=120)
+    ap.add_argument("--room", default="ucr3", help="ucr3 or hall10 (camnet.world.rooms)")
+    ap.add_argument("--targets", type=int, default=5)
     ap.add_argument("--identified", action="store_true", help="the targets carry markers of distinct colours")
     ap.add_argument("--saturation-sd-m", type=float, default=ValueParams.saturation_sd_m,
                     help="the value's tracking saturation (0: the paper's Eq. 18)")
@@ -64,12 +72,12 @@ def main() -> None:
     ap.add_argument("--json", help="write every run's figures here")
     a = ap.parse_args()
     controls = a.controls.split(",")
-    jobs = [(c, w, s, a.lens, a.steps, a.identified, a.saturation_sd_m)
+    jobs = [(c, w, s, a.lens, a.steps, a.identified, a.saturation_sd_m, a.room, a.targets)
             for w in a.walks.split(",") for s in seeds_of(a.seeds) for c in controls]
     with ProcessPoolExecutor(a.jobs) as pool:
         res = dict(pool.map(one, jobs))
-    print(f"lens {a.lens}{', identified' if a.identified else ''}, tracking saturates at σ {a.saturation_sd_m} m, "
-          f"w = {list(WEIGHTS)}, {a.steps} images; "
+    print(f"room {a.room}, lens {a.lens}{', identified' if a.identified else ''}, tracking saturates at σ "
+          f"{a.saturation_sd_m} m, w = {list(weights(a.targets))}, {a.steps} images; "
           f"defaults chosen looking at seeds below "
           f"{LOOKED_AT}")
     print(f"{'walk':10s} {'seed':>4s} {'control':12s} {'RMSE m':>7s} {'all':>5s} {'worst':>6s} {'worst m':>8s} "
