@@ -14,6 +14,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated
 
 import typer
 
@@ -80,17 +81,25 @@ def router_cmd(
 # ------------------------------------------------------------------------------------------------
 _CONNECT_HELP = ("Zenoh endpoint of any daemon or router of the network (repeat for several), e.g. "
                  "tcp/127.0.0.1:7447 (or give --zenoh-config).")
+# the options every operator status command takes (camnet calibrate status, camnet track status)
+NetworkOption = Annotated[str, typer.Option("--network", "-n", help="Network name (node.network in the configs).")]
+ConnectOption = Annotated[list[str], typer.Option("--connect", help=_CONNECT_HELP)]
+ZenohConfigOption = Annotated[Path | None, typer.Option("--zenoh-config",
+                                                        help="Zenoh JSON5 config for the operator session.")]
+WatchOption = Annotated[bool, typer.Option("--watch", "-w", help="Refresh every --interval seconds until Ctrl-C.")]
+IntervalOption = Annotated[float, typer.Option("--interval", help="Seconds between refreshes with --watch.")]
+TimeoutOption = Annotated[float, typer.Option("--timeout", help="Seconds to wait for the nodes' replies.")]
 
 
 @cli_calibrate.app.command("status")
 def status_cmd(
-    network: str = typer.Option("camnet", "--network", "-n", help="Network name (node.network in the configs)."),
-    connect: list[str] = typer.Option([], "--connect", help=_CONNECT_HELP),
-    zenoh_config: Path = typer.Option(None, "--zenoh-config", help="Zenoh JSON5 config for the operator session."),
-    as_json: bool = typer.Option(False, "--json", help="Print the status replies as one JSON document."),
-    watch: bool = typer.Option(False, "--watch", "-w", help="Refresh every --interval seconds until Ctrl-C."),
-    interval_s: float = typer.Option(1.0, "--interval", help="Seconds between refreshes with --watch."),
-    timeout_s: float = typer.Option(2.0, "--timeout", help="Seconds to wait for the nodes' replies."),
+    network: NetworkOption = "camnet",
+    connect: ConnectOption = [],  # noqa: B006 - typer copies the default
+    zenoh_config: ZenohConfigOption = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the status replies as one JSON document.")] = False,
+    watch: WatchOption = False,
+    interval_s: IntervalOption = 1.0,
+    timeout_s: TimeoutOption = 2.0,
 ) -> None:
     """Every node of a network: alive, role, calibrated, reference, pose and 1-σ uncertainty, neighbours,
     measurements and pairs, bits and energy, budget, last error — and where to wave next.

@@ -2,27 +2,34 @@
 
 from __future__ import annotations
 
-from pathlib import Path
+from typing import Annotated
 
 import typer
+
+from camnet.cli_daemon import (
+    ConnectOption,
+    IntervalOption,
+    NetworkOption,
+    TimeoutOption,
+    WatchOption,
+    ZenohConfigOption,
+)
 
 NAME = "track"
 app = typer.Typer(help="Cooperative tracking with PTZ cameras: the status of a tracking network.",
                   no_args_is_help=True)
 
-_CONNECT_HELP = ("Zenoh endpoint of any daemon or router of the network (repeat for several), e.g. "
-                 "tcp/127.0.0.1:7447 (or give --zenoh-config).")
-
 
 @app.command("status")
 def status_cmd(
-    network: str = typer.Option("camnet", "--network", "-n", help="Network name (node.network in the configs)."),
-    connect: list[str] = typer.Option([], "--connect", help=_CONNECT_HELP),
-    zenoh_config: Path = typer.Option(None, "--zenoh-config", help="Zenoh JSON5 config for the operator session."),
-    as_json: bool = typer.Option(False, "--json", help="Print every tracking node's status as one JSON document."),
-    watch: bool = typer.Option(False, "--watch", "-w", help="Refresh every --interval seconds until Ctrl-C."),
-    interval_s: float = typer.Option(1.0, "--interval", help="Seconds between refreshes with --watch."),
-    timeout_s: float = typer.Option(2.0, "--timeout", help="Seconds to wait for the nodes' replies."),
+    network: NetworkOption = "camnet",
+    connect: ConnectOption = [],  # noqa: B006 - typer copies the default
+    zenoh_config: ZenohConfigOption = None,
+    as_json: Annotated[bool, typer.Option(
+        "--json", help="Print every tracking node's status as one JSON document.")] = False,
+    watch: WatchOption = False,
+    interval_s: IntervalOption = 1.0,
+    timeout_s: TimeoutOption = 2.0,
 ) -> None:
     """Every tracking camera of a network: the image it is at, its head's setting reached and commanded, what it
     serves (tracking, or imaging which target) and the targets in its view; then the targets with their position,
