@@ -162,7 +162,7 @@ class TrackerStatus(BrainStatus):
     peers: list[int] = field(default_factory=list)
     tracks: dict[int, TrackStatus] = field(default_factory=dict)
     setting: list[float] | None = None  # this camera's pan, tilt (rad) and zoom for the next image (with control)
-    token: dict | None = None  # the newest turn token heard: sender, seq, cycle, turn, next, value
+    token: dict | None = None  # the newest turn token heard: sender, seq, cycle, turn, next, value, settled
 
 
 @dataclass
@@ -226,10 +226,9 @@ class TrackerNode(Brain):
                            sorted(self.peers),
                            {t.track_id: TrackStatus(*map(float, t.est.x), t.sd_m()) for t in self.tracks.values()})
         if self.turns is not None:
-            s, t = self.turns.settings[self.node_id], self.turns.token
+            s = self.turns.settings[self.node_id]
             st.setting = [s.pan_rad, s.tilt_rad, s.zoom]
-            st.token = {"sender": t.sender, "seq": t.seq, "cycle": t.cycle, "turn": t.turn, "next": t.next,
-                        "value": t.value}
+            st.token = self.turns.to_json()["token"]
         return st
 
     def memory_bytes(self) -> int:
