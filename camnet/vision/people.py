@@ -33,7 +33,7 @@ from camnet.errors import InputError
 
 @dataclass(frozen=True)
 class PeopleConfig:
-    hit_threshold: float = -0.3  # the SVM margin a window needs (seed 1: 0 found 46 % of the people, -0.3 57 %)
+    hit_threshold: float = -0.3  # the SVM margin a window needs (OpenCV's 0 finds 48 % / 41 %, seeds 1 / 2)
     min_score: float = 0.25  # a grouped detection's score below this is dropped (it held most wrong ones)
     win_stride_px: int = 8
     padding_px: int = 8

@@ -12,7 +12,7 @@ zoom. Deterministic by seed and time.
   head the view rests on the floor's middle at the widest zoom.
 * The image: a ray-cast floor (1 m checker squares, darker beyond the tracked area), walls above the horizon, the
   markers as discs through a Gaussian PSF with a bloom halo (the wand mock's `splat`), Gaussian sensor noise.
-  With `bodies=true` each walker is also drawn as a person 1.7 m tall (`BODY`: head, torso, arms and legs as
+  With `bodies=true` each walker is also drawn as a person 1.7 m tall (`BODY_*`: head, torso, arms and legs as
   world points across the line of sight, projected through the camera, so they shrink with distance, grow with
   zoom and foreshorten under a tilted head), far to near so that nearer people hide farther ones; the marker
   sits on the head. `Frame.truth` is a `TargetTruth`; `Frame.meta["head"]` the reading the frame was rendered at.
