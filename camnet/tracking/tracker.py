@@ -5,8 +5,8 @@ Per image (a *cycle*, numbered by the capture time over the image period):
 
 1. the tracks' priors are predicted to the capture time;
 2. the camera's detections are associated with the tracks (pixel-space Mahalanobis gate, one detection per track,
-   the assignment of least total distance); a detection no track takes and far from every track (`birth_chi2`)
-   starts a new track where its ray meets the floor;
+   the assignment of least total distance); a detection no track takes, far from every track that took none and
+   from the detections the others took (`birth_chi2`), starts a new track where its ray meets the floor;
 3. the node's share of each track's information (the consensus filter of filters.py) goes to its neighbours,
    and K rounds of averaging follow, each round when every neighbour's share of the round is in or after
    `round_timeout_s`;
@@ -97,7 +97,8 @@ class TrackerConfig:
     epsilon: float = 0.3
     accel_psd_m2_s3: float = 2.0  # a walking person: turns change the velocity by ~1.4 m/s within a second
     gate_chi2: float = 13.8  # χ²(2) at 99.9 %: a detection farther from a track's predicted pixel is not it
-    birth_chi2: float = 30.0  # a detection no track takes starts a new one only this far from every track
+    birth_chi2: float = 30.0  # a detection no track takes starts a new one only this far from every free track
+    # and from the other detections (in twice the detector's noise): `_ambiguous`
     birth_sd_m: float = 1.0  # a new track's position σ around where its first ray meets the floor
     birth_speed_sd_m_s: float = 1.5
     merge_chi2: float = 9.2  # χ²(2) at 99 %: two young tracks this close (in their joint covariance) ...
@@ -330,6 +331,7 @@ class TrackerNode(Brain):
         tids = list(priors)
         taken: dict[int, int] = {}
         m2 = np.full((len(tids), len(uv)), np.inf)
+        noise2 = np.zeros(len(tids))
         if len(uv) and tids:
             x = np.array([priors[t].x for t in tids])
             P = np.array([priors[t].P for t in tids])
@@ -352,9 +354,10 @@ class TrackerNode(Brain):
                 labels.setdefault(tid, int(det_labels[c]))
         self._count("detections", len(uv))
         self._count("associated", len(taken))
+        by_det = {c: tids.index(t) for t, c in taken.items()}
         for c in sorted(set(range(len(uv))) - set(taken.values())):
-            if len(tids) and m2[:, c].min() < self.cfg.birth_chi2:
-                self._count("detections_ambiguous")  # near a track that took another detection, or a turn
+            if len(tids) and self._ambiguous(c, m2, by_det, uv, noise2, det_labels):
+                self._count("detections_ambiguous")
                 continue
             prior = self._birth(ev, uv[c])
             if prior is None:
@@ -368,6 +371,21 @@ class TrackerNode(Brain):
                 labels[tid] = int(det_labels[c])
             self._count("tracks_born")
         return own
+
+    def _ambiguous(self, c: int, m2: np.ndarray, by_det: dict[int, int], uv: np.ndarray, noise2: np.ndarray,
+                   det_labels: np.ndarray) -> bool:
+        """Whether detection c, which no track took, may still be a tracked target's rather than a new one: it is
+        within ``birth_chi2`` of a track that took no detection, or so close to another detection that a track took
+        that the two may be one target seen twice (their difference within ``birth_chi2`` of twice the detector's
+        noise, unless their labels differ). A track that took another, distinct detection has its target: c is not
+        it, however uncertain the track's prediction (a second's walk spreads it over metres)."""
+        free = np.ones(len(m2), bool)
+        free[list(by_det.values())] = False
+        if np.any(m2[free, c] < self.cfg.birth_chi2):
+            return True
+        return any(np.sum((uv[c] - uv[d]) ** 2) / (2.0 * noise2[t]) < self.cfg.birth_chi2
+                   and not (det_labels[c] >= 0 and det_labels[d] >= 0 and det_labels[c] != det_labels[d])
+                   for d, t in by_det.items())
 
     def _birth(self, ev: TargetDetections, uv: np.ndarray) -> Gaussian | None:
         """A new track where the detection's ray meets the plane of the detected point, or None (it does not)."""

@@ -139,6 +139,31 @@ def test_two_walkers_keep_two_tracks_and_a_target_that_leaves_every_view_ends():
     assert all(n.counters["tracks_ended"] >= 2 for n in body.nodes)
 
 
+def test_a_walker_who_appears_beside_a_tracked_one_gets_a_track_and_a_duplicate_detection_does_not():
+    """A walker tracked for 6 images; a second appears 2 m from it (well inside the first track's one-second
+    prediction, σ ≈ 0.8 m): within two images every node holds two tracks, each within 0.5 m of a walker. The
+    same walker detected twice, 1 px apart (a detector's double hit), stays one track."""
+    a = np.array([[4.0 + 0.5 * k, 6.0, 0.5, 0.0] for k in range(12)])
+    b = a + np.array([0.0, 2.0, 0.0, 0.0])
+    body = Body(TrackerConfig(), seed=3)
+    for k in range(12):
+        truth = a[k:k + 1] if k < 6 else np.array([a[k], b[k]])
+        body.image(float(k), body.detections(truth))
+        if k >= 7:
+            for n in body.nodes:
+                ests = np.array([t.est.x[:2] for t in n.tracks.values()])
+                assert len(ests) == 2, (k, n.node_id)
+                d = np.linalg.norm(ests[:, None, :] - truth[None, :, :2], axis=2)
+                r, c = linear_sum_assignment(d)
+                assert d[r, c].max() < 0.5, (k, n.node_id)
+    twice = Body(TrackerConfig(), seed=3)
+    for k in range(8):
+        dets = [np.vstack([uv, uv + 1.0]) for uv in twice.detections(a[k:k + 1])]
+        twice.image(float(k), dets)
+    assert all(len(n.tracks) == 1 for n in twice.nodes)
+    assert all(n.counters["detections_ambiguous"] >= 5 for n in twice.nodes)
+
+
 def test_targets_that_show_their_identity_keep_their_tracks_through_the_passes():
     """The same two walkers, each detection labelled with its walker (a marker colour): every node holds two
     tracks, each labelled, each within 0.5 m of the walker of its label in every image after the start, and the
