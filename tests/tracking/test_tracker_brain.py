@@ -71,6 +71,14 @@ class Body:
                 queue += [(i, o) for o in n.handle(Tick(t))]
 
 
+def _worst_matched_m(node: TrackerNode, truth: np.ndarray) -> float:
+    """The largest distance between a target and its track, tracks matched to targets by least total distance."""
+    ests = np.array([t.est.x[:2] for t in node.tracks.values()])
+    d = np.linalg.norm(ests[:, None, :] - truth[None, :, :2], axis=2)
+    r, c = linear_sum_assignment(d)
+    return float(d[r, c].max())
+
+
 def _central(cams, truth_seq, dets_seq, P0):
     """The centralised filter on the same detections (one target, every camera's detection of it)."""
     motion = ConstantVelocity(TrackerConfig().accel_psd_m2_s3)
@@ -127,11 +135,8 @@ def test_two_walkers_keep_two_tracks_and_a_target_that_leaves_every_view_ends():
         body.image(float(k), body.detections(truth))
         if k >= 8:
             for n in body.nodes:
-                ests = np.array([t.est.x[:2] for t in n.tracks.values()])
-                assert len(ests) == 2, (k, n.node_id)
-                d = np.linalg.norm(ests[:, None, :] - truth[None, :, :2], axis=2)
-                r, c = linear_sum_assignment(d)
-                good.append(d[r, c].max() < 0.5)
+                assert len(n.tracks) == 2, (k, n.node_id)
+                good.append(_worst_matched_m(n, truth) < 0.5)
     assert np.mean(good) >= 0.85
     for k in range(40, 80):  # nobody sees anything any more: the tracks' uncertainty grows until they end
         body.image(float(k), [np.zeros((0, 2))] * 3)
@@ -151,11 +156,8 @@ def test_a_walker_who_appears_beside_a_tracked_one_gets_a_track_and_a_duplicate_
         body.image(float(k), body.detections(truth))
         if k >= 7:
             for n in body.nodes:
-                ests = np.array([t.est.x[:2] for t in n.tracks.values()])
-                assert len(ests) == 2, (k, n.node_id)
-                d = np.linalg.norm(ests[:, None, :] - truth[None, :, :2], axis=2)
-                r, c = linear_sum_assignment(d)
-                assert d[r, c].max() < 0.5, (k, n.node_id)
+                assert len(n.tracks) == 2, (k, n.node_id)
+                assert _worst_matched_m(n, truth) < 0.5, (k, n.node_id)
     twice = Body(TrackerConfig(), seed=3)
     for k in range(8):
         dets = [np.vstack([uv, uv + 1.0]) for uv in twice.detections(a[k:k + 1])]
