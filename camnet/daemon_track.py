@@ -57,8 +57,8 @@ class TrackingConfig:
     def validate(self, where: str) -> None:
         checks = [("image_period_s", self.image_period_s > 0), ("sigma_px", self.sigma_px > 0),
                   ("size_fraction", self.size_fraction >= 0), ("plan_s", 0 < self.plan_s < self.image_period_s),
-                  ("max_turns", self.max_turns >= 1), ("address", 1 <= self.address <= 7)]
-        checks.append(("detect", self.detect in DETECTORS))
+                  ("max_turns", self.max_turns >= 1), ("address", 1 <= self.address <= 7),
+                  ("detect", self.detect in DETECTORS)]
         bad = [k for k, ok in checks if not ok]
         if bad:
             raise ConfigError(f"tracking.{bad[0]} out of range: {getattr(self, bad[0])!r}"
