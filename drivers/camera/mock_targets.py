@@ -83,6 +83,7 @@ class TargetTruth:
     radius_px: np.ndarray  # (N,) rendered marker radius
     foot_uv: np.ndarray  # (N, 2) the floor point under each walker (pixels), NaN where it is not in the image
     body_height_px: np.ndarray  # (N,) the figure's height in the image (0 behind the camera)
+    body_in_frame: np.ndarray  # (N,) bool: the figure's feet and the top of its head are both in the image
     head: HeadReading
     focal_px: float
     T_world_cam: np.ndarray
@@ -198,7 +199,8 @@ class MockTargetCamera(CameraSource):
         foot = np.column_stack([P[:, :2], np.zeros(len(P))])
         foot_uv, foot_z = self.project_world(cam, T, foot)
         foot_seen = (foot_z > 0.05) & cam.in_image(foot_uv) if len(P) else np.zeros(0, bool)
-        head_uv, _ = self.project_world(cam, T, np.column_stack([P[:, :2], np.full(len(P), BODY_TOP_M)]))
+        head_uv, head_z = self.project_world(cam, T, np.column_stack([P[:, :2], np.full(len(P), BODY_TOP_M)]))
+        body_in_frame = foot_seen & (head_z > 0.05) & cam.in_image(head_uv) if len(P) else np.zeros(0, bool)
         body_px = np.where(foot_z > 0.05, np.linalg.norm(head_uv - foot_uv, axis=1), 0.0)
         for i in np.argsort(-z):  # far to near: a nearer person and marker over a farther one's
             if s.bodies and foot_z[i] > 0.3:
@@ -213,7 +215,8 @@ class MockTargetCamera(CameraSource):
         np.maximum(img, 0.0, out=img)
         truth = TargetTruth(P, np.where(visible[:, None], uv, np.nan), visible,
                             np.arange(len(P)) % len(MARKER_COLOURS), radius,
-                            np.where(foot_seen[:, None], foot_uv, np.nan), body_px, head, float(cam.fx), T)
+                            np.where(foot_seen[:, None], foot_uv, np.nan), body_px, body_in_frame, head,
+                            float(cam.fx), T)
         return cv2.convertScaleAbs(img), truth
 
     @staticmethod

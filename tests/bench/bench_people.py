@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 from camnet.drivers.camera import open_camera
-from camnet.drivers.camera.mock_targets import BODY_TOP_M, HeadReading
+from camnet.drivers.camera.mock_targets import HeadReading
 
 from camnet.vision.people import PeopleConfig, PeopleDetector
 
@@ -41,10 +41,7 @@ def views(seed: int, count: int):
             head = (HeadReading(math.degrees(pan) + rng.normal(0.0, 5.0), math.degrees(tilt) + rng.normal(0.0, 3.0),
                                 units) if k % 2 else cam.head())
             image, truth = cam.render_at(t_s, head)
-            c, T = cam.camera(head), cam.T_world_cam(head)
-            top_uv, top_z = cam.project_world(c, T, np.column_stack([P[:, :2], np.full(len(P), BODY_TOP_M)]))
-            whole = ~np.isnan(truth.foot_uv[:, 0]) & (top_z > 0.05) & c.in_image(top_uv)
-            yield image, truth.foot_uv, truth.body_height_px, whole
+            yield image, truth.foot_uv, truth.body_height_px, truth.body_in_frame
 
 
 def score(detector: PeopleDetector, seed: int, count: int) -> dict:

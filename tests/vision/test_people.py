@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 from camnet.drivers.camera import open_camera
-from camnet.drivers.camera.mock_targets import BODY_TOP_M, HeadReading
+from camnet.drivers.camera.mock_targets import HeadReading
 
 from camnet.errors import InputError
 from camnet.vision.people import PeopleConfig, PeopleDetector, hog_people_detector
@@ -24,10 +24,7 @@ def _views(seed: int, count: int):
             pan, tilt = cam.model.look_at(np.r_[P[rng.integers(len(P)), :2], 0.9])
             head = HeadReading(math.degrees(pan), math.degrees(tilt), 0.0) if k % 2 else cam.head()
             image, truth = cam.render_at(t_s, head)
-            c, T = cam.camera(head), cam.T_world_cam(head)
-            top_uv, top_z = cam.project_world(c, T, np.column_stack([P[:, :2], np.full(len(P), BODY_TOP_M)]))
-            whole = ~np.isnan(truth.foot_uv[:, 0]) & (top_z > 0.05) & c.in_image(top_uv)
-            yield image, truth, whole
+            yield image, truth, truth.body_in_frame
 
 
 def test_people_are_found_at_their_feet_and_nearly_every_detection_is_a_person():
