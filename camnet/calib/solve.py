@@ -137,31 +137,8 @@ def solve(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_length_m
     opts = options or SolveOptions()
     t_start = time.perf_counter()
     _validate(obs, intrinsics, wand_length_m, source)
-    ids = obs.camera_ids
-    C = len(ids)
-    cindex = {cid: i for i, cid in enumerate(ids)}
-    cams = [intrinsics[cid] for cid in ids]
-    frame = group_frames(obs.timestamp, opts.sync_tolerance_s)
-    F = int(frame.max()) + 1
-    cam_of_row = np.array([cindex[c] for c in obs.camera_id])
-    # one row per camera per frame
-    key = cam_of_row.astype(np.int64) * F + frame
-    uniq, counts = np.unique(key, return_counts=True)
-    if np.any(counts > 1):
-        dup_key = uniq[np.flatnonzero(counts > 1)[0]]
-        rows = np.flatnonzero(key == dup_key)[:2]
-        lines = [int(obs.line[r]) for r in rows] if obs.line is not None else list(rows)
-        t0, t1 = obs.timestamp[rows[0]], obs.timestamp[rows[1]]
-        raise InputError(f"camera {obs.camera_id[rows[0]]} has two rows in one frame (lines {lines[0]} and "
-                         f"{lines[1]}): timestamps {t0:.6f} and {t1:.6f} are within "
-                         f"--sync-tolerance-s={opts.sync_tolerance_s}", where=source)
-    uv = np.full((C, F, 2, 2), np.nan)
-    uv[cam_of_row, frame, 0] = obs.uv1
-    uv[cam_of_row, frame, 1] = obs.uv2
-    xy = np.full_like(uv, np.nan)
-    for c in range(C):
-        seen = np.isfinite(uv[c, :, :, 0])
-        xy[c][seen] = cams[c].undistort_pixels(uv[c][seen])
+    ids, cams, frame, cam_of_row, uv, xy = _sightings(obs, intrinsics, opts, source)
+    C, F = uv.shape[:2]
     both = np.isfinite(uv).all(axis=(2, 3))  # (C, F)
     shared = both.astype(np.int32) @ both.T.astype(np.int32)
     np.fill_diagonal(shared, 0)
@@ -192,7 +169,7 @@ def solve(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_length_m
         rep.observations_used = int(np.sum(sel & keep))
         rep.outliers_rejected = int(np.sum(sel & ~keep))
         if rep.observations_used:
-            rep.reprojection_rms_px = float(np.sqrt(np.mean(e[sel & keep] ** 2)))
+            rep.reprojection_rms_px = _rms_px(e[sel & keep])
     cameras_out: dict[str, CameraPose] = {}
     for li, c in enumerate(cam_list):
         T_cam_world = result.state.T_cam_world[li]
@@ -211,7 +188,7 @@ def solve(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_length_m
             uncalibrated[ids[c]] = ("all its observations were rejected or its frames could not be "
                                     "triangulated")
     wand_score = _wand_score(cams, cam_list, result.state, o_all, keep, frame_list, wand_length_m)
-    rms_all = float(np.sqrt(np.mean(e[keep] ** 2)))
+    rms_all = _rms_px(e[keep])
     for cid, reason in pair_failures.items():
         notes.append(f"pair {cid}: {reason}")
     summary = {
@@ -233,6 +210,92 @@ def solve(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_length_m
     return SolveResult(calib, per_camera, wand_score, sig, rms_all, frames_used, int(np.sum(~keep)),
                        time.perf_counter() - t_start, ba=result, notes=notes,
                        camera_index={cid: i for i, cid in enumerate(ids)}, led_status=led_status)
+
+
+def _rms_px(e: np.ndarray) -> float:
+    """Per-coordinate RMS of (n, 2) pixel residuals: the figure the report and calibration.json give."""
+    return float(np.sqrt(np.mean(e**2)))
+
+
+@dataclass
+class WandFit:
+    """A calibration checked against observations: each frame's wand fitted with every pose held where the
+    calibration puts it (the solve's own adjustment and outlier gate), and the residual of every LED sighting."""
+
+    camera_ids: list[str]  # the calibrated cameras that have observations; `camera` indexes this list
+    camera: np.ndarray  # (n,) per LED sighting
+    residual_px: np.ndarray  # (n, 2) reprojected minus observed, distorted pixels
+    inlier: np.ndarray  # (n,) bool: kept by the outlier gate, in a frame with two inlier views of each LED
+    led_world_m: np.ndarray  # (frames, 2, 3) the fitted LED 1 and LED 2 positions, world frame
+    sigma_px: float  # the pixel noise the fit estimated
+    missing: list[str] = field(default_factory=list)  # calibrated cameras without observations
+
+    def per_camera(self) -> dict[str, dict]:
+        """camera id -> inliers, outliers, `rms_px` (per coordinate, as `reprojection_rms_px` in the file) and
+        `median_px` (median length of the inliers' residual vectors)."""
+        out = {}
+        for i, cid in enumerate(self.camera_ids):
+            sel = self.camera == i
+            e = self.residual_px[sel & self.inlier]
+            out[cid] = {"inliers": len(e), "outliers": int(np.sum(sel & ~self.inlier)),
+                        "rms_px": _rms_px(e) if len(e) else math.nan,
+                        "median_px": float(np.median(np.linalg.norm(e, axis=1))) if len(e) else math.nan}
+        return out
+
+
+def fit_wand(obs: Observations, intrinsics: dict[str, PinholeCamera], calibration: Calibration,
+             options: SolveOptions | None = None, *, source: str = "observations") -> WandFit:
+    """Fit each frame's wand to the observations with the calibration's poses held, gate outliers as the solve
+    does, and return every sighting's residual and the wand's LED positions in the world frame. On the
+    observations a calibration was solved from, the per-camera RMS agrees with its `reprojection_rms_px`."""
+    opts = options or SolveOptions()
+    _validate(obs, intrinsics, calibration.wand_length_m, source)
+    ids, cams, _, _, uv, xy = _sightings(obs, intrinsics, opts, source)
+    T_world_cam = {ids.index(cid): pose.T_world_camera for cid, pose in calibration.cameras.items() if cid in ids}
+    if len(T_world_cam) < 2:
+        raise InputError(f"at most one camera of the calibration ({', '.join(sorted_ids(calibration.cameras))}) "
+                         f"has observations (cameras there: {', '.join(ids)}); the wand needs two views",
+                         where=source)
+    first = min(T_world_cam)
+    with _Progress(False) as prog:
+        result, inlier, _, cam_list, _ = _bundle(ids, cams, uv, xy, T_world_cam, first, first,
+                                                 calibration.wand_length_m, opts, prog, poses_fixed=True)
+    o = inlier["obs"]
+    half = 0.5 * calibration.wand_length_m * result.state.u
+    led_world_m = np.stack([result.state.m + half, result.state.m - half], axis=1)
+    return WandFit([ids[c] for c in cam_list], o.cam, inlier["residuals"], inlier["mask"], led_world_m,
+                   float(result.sigma_px), sorted_ids(c for c in calibration.cameras if c not in ids))
+
+
+def _sightings(obs: Observations, intrinsics: dict[str, PinholeCamera], opts: SolveOptions, source: str):
+    """The observations as a (camera, frame, LED, uv) grid: distorted pixels `uv` and undistorted normalised
+    coordinates `xy`, NaN where not seen; with the sorted camera ids, their models, each row's frame and camera."""
+    ids = obs.camera_ids
+    C = len(ids)
+    cindex = {cid: i for i, cid in enumerate(ids)}
+    cams = [intrinsics[cid] for cid in ids]
+    frame = group_frames(obs.timestamp, opts.sync_tolerance_s)
+    F = int(frame.max()) + 1
+    cam_of_row = np.array([cindex[c] for c in obs.camera_id])
+    # one row per camera per frame
+    key = cam_of_row.astype(np.int64) * F + frame
+    uniq, counts = np.unique(key, return_counts=True)
+    if np.any(counts > 1):
+        dup_key = uniq[np.flatnonzero(counts > 1)[0]]
+        rows = np.flatnonzero(key == dup_key)[:2]
+        lines = [int(obs.line[r]) for r in rows] if obs.line is not None else list(rows)
+        t0, t1 = obs.timestamp[rows[0]], obs.timestamp[rows[1]]
+        raise InputError(f"camera {obs.camera_id[rows[0]]} has two rows in one frame (lines {lines[0]} and "
+                         f"{lines[1]}): timestamps {t0:.6f} and {t1:.6f} are within "
+                         f"--sync-tolerance-s={opts.sync_tolerance_s}", where=source)
+    uv = np.full((C, F, 2, 2), np.nan)
+    uv[cam_of_row, frame, 0] = obs.uv1
+    uv[cam_of_row, frame, 1] = obs.uv2
+    xy = np.full_like(uv, np.nan)
+    for c in range(C):
+        seen = np.isfinite(uv[c, :, :, 0])
+        xy[c][seen] = cams[c].undistort_pixels(uv[c][seen])
+    return ids, cams, frame, cam_of_row, uv, xy
 
 
 def _spread(frames: np.ndarray, k: int) -> np.ndarray:
@@ -380,10 +443,11 @@ def _triangulate_frames(cam_list, T_cam_world, xy, frame_list):
     return X
 
 
-def _bundle(ids, cams, uv, xy, T_world_cam, gauge, ref, wand_length_m, opts, prog):
+def _bundle(ids, cams, uv, xy, T_world_cam, gauge, ref, wand_length_m, opts, prog, poses_fixed: bool = False):
     """The adjustment with camera `gauge` held fixed, rounds of outlier rejection, then the solution moved into
     camera `ref`'s frame and its covariance computed there (the optimum does not depend on the fixed camera; the
-    covariance is of each pose relative to the reference)."""
+    covariance is of each pose relative to the reference). With `poses_fixed` every pose is held and only the
+    wand of each frame is fitted (`fit_wand`)."""
     cam_list = sorted(T_world_cam)  # camera indices taking part
     li_of = {c: i for i, c in enumerate(cam_list)}
     T_cam_world = np.stack([se3.inverse(T_world_cam[c]) for c in cam_list])
@@ -401,7 +465,7 @@ def _bundle(ids, cams, uv, xy, T_world_cam, gauge, ref, wand_length_m, opts, pro
     cl, fl, led = np.nonzero(seen[:, frame_list])
     obs_all = WandObservations(cl, fl, led, sub_uv[:, frame_list][cl, fl, led])
     cams_l = [cams[c] for c in cam_list]
-    fixed = {li_of[gauge]}
+    fixed = set(range(len(cam_list))) if poses_fixed else {li_of[gauge]}
     keep = np.ones(len(obs_all), dtype=bool)
     state = BAState(T_cam_world, m, u)
     result = None
@@ -439,7 +503,7 @@ def _bundle(ids, cams, uv, xy, T_world_cam, gauge, ref, wand_length_m, opts, pro
         # move the solution measurably and would otherwise cost another full adjustment
         if changed <= max(2, int(2e-4 * len(keep))):
             break
-    if fixed != {li_of[ref]}:
+    if not poses_fixed and fixed != {li_of[ref]}:
         state = _in_frame_of(state, li_of[ref])
         fixed = {li_of[ref]}
         adj = WandBundleAdjuster(cams_l, o, int(good_frames.sum()), wand_length_m, fixed)
