@@ -1,4 +1,5 @@
-"""`camnet calibrate ...`: the central wand solve and scoring against ground truth."""
+"""`camnet calibrate ...`: the central wand solve, scoring against ground truth and the picture of a calibration
+(`status` and `export`, which talk to the live network, are registered from camnet/cli_daemon.py)."""
 
 from __future__ import annotations
 
@@ -7,8 +8,8 @@ from pathlib import Path
 import typer
 
 NAME = "calibrate"
-app = typer.Typer(help="Wand calibration: solve a network's poses from observations, score against ground truth.",
-                  no_args_is_help=True)
+app = typer.Typer(help="Wand calibration: solve a network's poses from observations, score them against ground "
+                  "truth, draw them; the live network's status and export.", no_args_is_help=True)
 
 
 @app.command("solve")
@@ -53,3 +54,44 @@ def score_cmd(
     from camnet.calib.score import run_score
 
     typer.echo(run_score(ground_truth, estimate, json_out))
+
+
+@app.command("plot")
+def plot_cmd(
+    calibration: Path = typer.Argument(..., help="calibration.json (written by `camnet calibrate solve` or "
+                                       "`camnet calibrate export`)."),
+    output: Path = typer.Option(None, "--output", "-o", help="Picture to write: .png, .pdf or .svg "
+                                "(default: the calibration's name with .png)."),
+    observations: Path = typer.Option(None, "--observations", help="Observations CSV: adds the wand's points "
+                                      "and measures each camera's residuals on them (needs --intrinsics)."),
+    intrinsics: Path = typer.Option(None, "--intrinsics", help="Intrinsics JSON: frusta of the real fields of "
+                                    "view; needed with --observations."),
+    sync_tolerance_s: float = typer.Option(1e-3, "--sync-tolerance-s",
+                                           help="With --observations: rows this close in time are one frame "
+                                           "(as in `solve`)."),
+    title: str = typer.Option(None, "--title", help="Heading of the picture (default: the file and camera "
+                              "count)."),
+    dpi: int = typer.Option(100, "--dpi", help="Resolution: the picture is 13 × 7 in, 1300 × 700 px at 100."),
+) -> None:
+    """Draw a calibration for a report or an issue, from files only (no network).
+
+    Left: every camera in the world frame (the reference camera's, black) as
+    a frustum with its id and its 2σ position ellipsoid, magnified by the
+    factor in the title and coloured by its 1σ position error. Right: each
+    camera's reprojection residuals and its 1σ position and rotation errors.
+
+    From the calibration alone the residuals are the file's per-camera
+    reprojection_rms_px. With --observations and --intrinsics each frame's
+    wand is fitted with the poses held (the solve's adjustment and outlier
+    gate): the LED positions show the volume the wand covered, and each
+    camera gets its RMS per coordinate (the figure `solve` reports) and its
+    median residual length, measured on those observations.
+
+    Example: camnet calibrate plot out/cube50/calibration.json
+    --observations out/cube50/observations.csv
+    --intrinsics out/cube50/intrinsics.json -o cube50_layout.png
+    """
+    from camnet.calib.plot import run_plot
+
+    _, report = run_plot(calibration, output, observations, intrinsics, sync_tolerance_s, title, dpi)
+    typer.echo(report)
