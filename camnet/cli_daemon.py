@@ -91,33 +91,53 @@ IntervalOption = Annotated[float, typer.Option("--interval", help="Seconds betwe
 TimeoutOption = Annotated[float, typer.Option("--timeout", help="Seconds to wait for the nodes' replies.")]
 
 
+WIDE_PLAIN_WIDTH = 1000  # `status --wide` into a file: lines as long as the table, never folded
+
+
 @cli_calibrate.app.command("status")
 def status_cmd(
     network: NetworkOption = "camnet",
     connect: ConnectOption = [],  # noqa: B006 - typer copies the default
     zenoh_config: ZenohConfigOption = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the status replies as one JSON document.")] = False,
-    watch: WatchOption = False,
+    watch: Annotated[bool, typer.Option("--watch", "-w", help="Refresh every --interval seconds until Ctrl-C, "
+                                        "marking with * (and reversed) the cells that changed since the previous "
+                                        "refresh.")] = False,
+    wide: Annotated[bool, typer.Option("--wide", help="Every column (role, position, rotation, neighbours, "
+                                       "bits, the budget and the error in full); wider than a terminal.")] = False,
     interval_s: IntervalOption = 1.0,
     timeout_s: TimeoutOption = 2.0,
 ) -> None:
-    """Every node of a network: alive, role, calibrated, reference, pose and 1-σ uncertainty, neighbours,
-    measurements and pairs, bits and energy, budget, last error — and where to wave next.
+    """Every node of a network, one line each within 100 columns, then where to wave next.
+
+    The columns: calibrated, its reference, the 1σ position and rotation
+    uncertainty, the pose's age, pairs with a pose of its neighbours' pairs,
+    measurements, the radio energy (or the share of its budget spent) and the
+    last error. --wide adds role, position, rotation vector, neighbours and
+    bits, with the budget and the error in full; --json gives every figure.
+
+    With --watch a counter that grows by itself (age, measurements, bits,
+    energy) is marked only when it drops: a new pose, a restarted daemon.
 
     Example: camnet calibrate status --network lab --connect tcp/192.0.2.10:7447 --watch
     """
-    from camnet.status import calibration_view, guidance
+    from camnet.status import DEFAULT_WIDTH, WatchView, calibration_view, guidance
 
     def as_doc(snap: dict) -> dict:
         return {**snap, "guidance": guidance(snap)}
 
-    status_view(network, connect, zenoh_config, as_json, watch, interval_s, timeout_s, as_doc, calibration_view)
+    def once(snap: dict) -> list:
+        return calibration_view(snap, wide=wide)
+
+    status_view(network, connect, zenoh_config, as_json, watch, interval_s, timeout_s, as_doc,
+                WatchView(wide) if watch else once, plain_width=WIDE_PLAIN_WIDTH if wide else DEFAULT_WIDTH)
 
 
 def status_view(network: str, connect: list[str], zenoh_config: Path | None, as_json: bool, watch: bool,
-                interval_s: float, timeout_s: float, as_doc, view) -> None:
+                interval_s: float, timeout_s: float, as_doc, view, plain_width: int | None = None) -> None:
     """The operator's status commands: every node's reply over Zenoh, as one JSON document (``as_doc`` of the
-    snapshot) or the rich renderables ``view`` makes of it, once or every ``interval_s`` until Ctrl-C."""
+    snapshot) or the rich renderables ``view`` makes of it, once or every ``interval_s`` until Ctrl-C. Into a
+    file or a pipe the lines are ``plain_width`` characters (rich's own 80 would squeeze a 100-column table)."""
     from rich.console import Console, Group
     from rich.live import Live
 
@@ -134,7 +154,7 @@ def status_view(network: str, connect: list[str], zenoh_config: Path | None, as_
                 if not watch:
                     return
                 time.sleep(interval_s)
-        console = Console()
+        console = Console() if sys.stdout.isatty() or plain_width is None else Console(width=plain_width)
         if not watch:
             for r in view(query_status(session, network, timeout_s)):
                 console.print(r)

@@ -10,7 +10,10 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -235,43 +238,190 @@ def guidance(snapshot: dict) -> list[str]:
     return out
 
 
-def render_table(snapshot: dict) -> object:
-    """A rich Table: one row per node."""
-    from rich.table import Table
+# --- the calibration table: one row per node, the cells as text first (the watch diff compares text) ----------
+@dataclass(frozen=True)
+class Column:
+    """A column of `camnet calibrate status`: its header, a node's cell text (``cell(node_id, status)``), its
+    width in the default view (the change mark included; None: as wide as its cells), the text of a silent node's
+    cell, and which change `--watch` marks: ``any`` difference of the text, a ``drop`` of its first number (the
+    cell counts up by itself: a new pose resets the age, a restart the counters) or a change of its ``words``
+    (the digits ignored)."""
 
-    t = Table(title=f"camnet network {snapshot['network']!r}: {len(snapshot['nodes'])} node(s) answering",
-              title_justify="left")
-    for col in ("node", "alive", "role", "calib", "ref", "position m", "rotvec °", "σpos mm", "σrot °", "pose age s",
-                "nbrs", "meas", "pairs", "tx/rx kbit", "mJ", "budget", "last error"):
-        t.add_column(col, overflow="fold")
+    header: str
+    cell: Callable[[str, dict], str]
+    width: int | None = None
+    silent: str = ""
+    marks: str = "any"
+
+
+CHANGE_MARK = "*"  # after a changed cell's text: readable without colour (the cell is also shown reversed)
+
+
+def _pose(s: dict, key: str, fmt) -> str:
+    p = s.get("pose")
+    return "-" if p is None else fmt(p[key])
+
+
+def _age(s: dict) -> str:
+    age = s.get("pose_age_s")  # (absent from the replies of daemons that do not count it)
+    return "-" if age is None else f"{age:.0f}"
+
+
+def _pairs(s: dict) -> str:
+    pairs = s.get("pairs", {})
+    return f"{sum(1 for v in pairs.values() if v['calibrated'])}/{len(pairs)}"
+
+
+def _budget_long(s: dict) -> str:
+    b = s["budget"]
+    if not b.get("enabled"):
+        return "-"
+    return (f"{b['spent_j'] * 1e3:.1f} of {b['allowed_j'] * 1e3:.1f} mJ"
+            f"{', limiting' if b.get('limiting') else ''}{'' if b.get('within') else ', OVER'}")
+
+
+def _energy_short(s: dict) -> str:
+    """With a budget the share of it spent (`lim`: it is limiting the node, `OVER`: spent more than allowed),
+    else the energy spent."""
+    b = s["budget"]
+    if not b.get("enabled"):
+        return f"{s['traffic']['energy_j'] * 1e3:.1f} mJ"
+    pct = 100.0 * b["spent_j"] / b["allowed_j"] if b["allowed_j"] > 0 else math.inf
+    flag = "" if b.get("within") else " OVER"
+    flag = flag or (" lim" if b.get("limiting") else "")
+    return f"{pct:.0f}%{flag}"
+
+
+_UTC_STAMP = re.compile(r"^\d{4}-\d\d-\d\dT(\d\d:\d\d:\d\d)Z ")
+
+
+def _error_short(s: dict) -> str:
+    """The last error with its UTC time of day only (the date is in --wide and --json)."""
+    e = s.get("last_error") or ""
+    return _UTC_STAMP.sub(r"\1 ", e)
+
+
+def _tx_rx(s: dict) -> str:
+    tr = s["traffic"]
+    return f"{tr['bits_sent'] / 1e3:.0f}/{tr['bits_received'] / 1e3:.0f}"
+
+
+def _ref(s: dict) -> str:
+    return "-" if s["reference"] is None else str(s["reference"])
+
+
+WIDE_COLUMNS = (
+    Column("node", lambda n, s: n),
+    Column("alive", lambda n, s: "yes", silent="yes"),
+    Column("role", lambda n, s: s["role"] or "-", silent="?"),
+    Column("calib", lambda n, s: "yes" if s["calibrated"] else "no", silent="?"),
+    Column("ref", lambda n, s: _ref(s)),
+    Column("position m", lambda n, s: _pose(s, "t_world_camera", lambda v: " ".join(f"{x:+.2f}" for x in v))),
+    Column("rotvec °", lambda n, s: _pose(s, "rotvec_world_camera_rad",
+                                          lambda v: " ".join(f"{math.degrees(x):+.0f}" for x in v))),
+    Column("σpos mm", lambda n, s: _pose(s, "sigma_position_m", lambda v: f"{v * 1e3:.1f}")),
+    Column("σrot °", lambda n, s: _pose(s, "sigma_rotation_deg", lambda v: f"{v:.2f}")),
+    Column("pose age s", lambda n, s: _age(s), marks="drop"),
+    Column("nbrs", lambda n, s: ",".join(str(k) for k in s["neighbours"])),
+    Column("meas", lambda n, s: str(s["measurements"]), marks="drop"),
+    Column("pairs", lambda n, s: _pairs(s)),
+    Column("tx/rx kbit", lambda n, s: _tx_rx(s), marks="drop"),
+    Column("mJ", lambda n, s: f"{s['traffic']['energy_j'] * 1e3:.1f}", marks="drop"),
+    Column("budget", lambda n, s: _budget_long(s), marks="words"),
+    Column("last error", lambda n, s: s.get("last_error") or "", silent="no status reply"),
+)
+# The default view, within 100 characters (docs/daemon.md, "The operator's view"): calibrated and in whose frame,
+# how well (σ), whether the pose has settled (its age), the pairs, the wand seen (meas), the radio's cost, errors.
+DEFAULT_COLUMNS = (
+    Column("node", lambda n, s: n, 5),
+    Column("calib", lambda n, s: "yes" if s["calibrated"] else "no", 5, silent="?"),
+    Column("ref", lambda n, s: _ref(s), 4),
+    Column("σpos mm", lambda n, s: _pose(s, "sigma_position_m", lambda v: f"{v * 1e3:.1f}"), 7),
+    Column("σrot °", lambda n, s: _pose(s, "sigma_rotation_deg", lambda v: f"{v:.2f}"), 6),
+    Column("age s", lambda n, s: _age(s), 6, marks="drop"),
+    Column("pairs", lambda n, s: _pairs(s), 6),
+    Column("meas", lambda n, s: str(s["measurements"]), 7, marks="drop"),
+    Column("energy", lambda n, s: _energy_short(s), 10, marks="words"),
+    Column("last error (UTC)", lambda n, s: _error_short(s), 26, silent="no status reply"),
+)
+DEFAULT_WIDTH = 100  # characters per line of the default table
+
+
+def table_cells(snapshot: dict, wide: bool = False) -> dict[str, dict[str, str]]:
+    """The table as text: node id -> column header -> cell, nodes in the snapshot's order, silent nodes last.
+    Tracking-only nodes are left out (`camnet track status` shows them)."""
+    cols = WIDE_COLUMNS if wide else DEFAULT_COLUMNS
+    rows: dict[str, dict[str, str]] = {}
     for nid, s in snapshot["nodes"].items():
         if "calib" not in s.get("brains", ["calib"]):
-            continue  # a tracking-only camera: `camnet track status`
-        p = s.get("pose")
-        pos = rot = sp = sr = "-"
-        if p is not None:
-            pos = " ".join(f"{v:+.2f}" for v in p["t_world_camera"])
-            rot = " ".join(f"{math.degrees(v):+.0f}" for v in p["rotvec_world_camera_rad"])
-            sp = f"{p['sigma_position_m'] * 1e3:.1f}"
-            sr = f"{p['sigma_rotation_deg']:.2f}"
-        pairs = s.get("pairs", {})
-        n_cal = sum(1 for v in pairs.values() if v["calibrated"])
-        tr = s["traffic"]
-        b = s["budget"]
-        if b.get("enabled"):
-            budget = (f"{b['spent_j'] * 1e3:.1f} of {b['allowed_j'] * 1e3:.1f} mJ"
-                      f"{', limiting' if b.get('limiting') else ''}{'' if b.get('within') else ', OVER'}")
-        else:
-            budget = "-"
-        age = s.get("pose_age_s")  # (absent from older daemons' replies)
-        t.add_row(str(nid), "yes", s["role"] or "-", "yes" if s["calibrated"] else "no",
-                  "-" if s["reference"] is None else str(s["reference"]), pos, rot, sp, sr,
-                  "-" if age is None else f"{age:.0f}", ",".join(str(k) for k in s["neighbours"]),
-                  str(s["measurements"]),
-                  f"{n_cal}/{len(pairs)}", f"{tr['bits_sent'] / 1e3:.0f}/{tr['bits_received'] / 1e3:.0f}",
-                  f"{tr['energy_j'] * 1e3:.1f}", budget, s.get("last_error") or "")
+            continue
+        rows[str(nid)] = {c.header: c.cell(str(nid), s) for c in cols}
     for nid in snapshot["silent"]:
-        t.add_row(str(nid), "yes", "?", "?", "", "", "", "", "", "", "", "", "", "", "", "", "no status reply")
+        rows[str(nid)] = {c.header: str(nid) if c.header == "node" else c.silent for c in cols}
+    return rows
+
+
+def _first_number(text: str) -> float | None:
+    m = re.search(r"[-+]?\d+(?:\.\d+)?", text)
+    return None if m is None else float(m.group())
+
+
+def changed_cells(previous: dict[str, dict[str, str]] | None, current: dict[str, dict[str, str]],
+                  wide: bool = False) -> set[tuple[str, str]]:
+    """(node, column) of each cell of `current` that changed since `previous`, by each column's rule; every cell of
+    a node that `previous` lacks; nothing on the first refresh (`previous` None)."""
+    if previous is None:
+        return set()
+    rule = {c.header: c.marks for c in (WIDE_COLUMNS if wide else DEFAULT_COLUMNS)}
+    out = set()
+    for nid, row in current.items():
+        old = previous.get(nid)
+        for col, text in row.items():
+            if old is None:
+                out.add((nid, col))
+                continue
+            was = old.get(col, "")
+            if rule.get(col, "any") == "drop":
+                a, b = _first_number(was), _first_number(text)
+                hit = (a is None) != (b is None) or (a is not None and b is not None and b < a)
+            elif rule.get(col) == "words":
+                hit = re.sub(r"[\d.]+", "", was) != re.sub(r"[\d.]+", "", text)
+            else:
+                hit = was != text
+            if hit:
+                out.add((nid, col))
+    return out
+
+
+def render_table(snapshot: dict, *, wide: bool = False, changed: set[tuple[str, str]] | None = None,
+                 cells: dict[str, dict[str, str]] | None = None) -> object:
+    """A rich Table, one row per node: the default columns within 100 characters, or every column (`wide`);
+    cells in `changed` get the change mark."""
+    from rich import box
+    from rich.table import Table
+    from rich.text import Text
+
+    cols = WIDE_COLUMNS if wide else DEFAULT_COLUMNS
+    rows = table_cells(snapshot, wide) if cells is None else cells
+    changed = changed or set()
+    title = f"camnet network {snapshot['network']!r}: {len(snapshot['nodes'])} node(s) answering"
+    if wide:
+        t = Table(title=title, title_justify="left")
+        for c in cols:
+            t.add_column(c.header, overflow="fold")
+    else:  # fixed widths: a refresh does not move the columns; long cells end in "…" rather than wrap
+        t = Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, show_edge=False, pad_edge=False,
+                  padding=(0, 1), collapse_padding=True)
+        for c in cols:
+            t.add_column(c.header, width=c.width, no_wrap=True, overflow="ellipsis")
+    for nid, row in rows.items():
+        cells = []
+        for c in cols:
+            text = row[c.header]
+            if c.width is not None and len(text) > c.width - len(CHANGE_MARK):  # cut here: the mark must show
+                text = text[:c.width - len(CHANGE_MARK) - 1] + "…"
+            cells.append(Text(text + CHANGE_MARK, style="reverse") if (nid, c.header) in changed else Text(text))
+        t.add_row(*cells)
     return t
 
 
@@ -309,14 +459,41 @@ def render_track_tables(snapshot: dict) -> list:
     return [cams, targets]
 
 
-def calibration_view(snapshot: dict) -> list:
+def calibration_view(snapshot: dict, *, wide: bool = False, changed: set[tuple[str, str]] | None = None,
+                     cells: dict[str, dict[str, str]] | None = None, legend: str | None = None) -> list:
     """`camnet calibrate status`'s renderables: the table, where to wave next, the query's errors."""
     from rich.text import Text
 
-    out = [render_table(snapshot)]
+    out = [render_table(snapshot, wide=wide, changed=changed, cells=cells)]
+    if legend:
+        out.append(Text(legend, style="dim"))
     g = guidance(snapshot)
     if g:
         out.append(Text("Where to wave next:", style="bold"))
         out += [Text(f"  • {line}") for line in g]
     out += [Text(str(e), style="yellow") for e in snapshot.get("errors", [])]
     return out
+
+
+class WatchView:
+    """`camnet calibrate status --watch`: each refresh's view, with the cells that changed since the previous
+    refresh marked (`changed_cells`) and the nodes that went away named."""
+
+    def __init__(self, wide: bool = False) -> None:
+        self.wide = wide
+        self._cells: dict[str, dict[str, str]] | None = None
+        self._t_unix_s: float | None = None
+
+    def __call__(self, snapshot: dict) -> list:
+        cells = table_cells(snapshot, self.wide)
+        changed = changed_cells(self._cells, cells, self.wide)
+        gone = [] if self._cells is None else [n for n in self._cells if n not in cells]
+        t = snapshot.get("t_unix_s")
+        if self._cells is None:
+            legend = f"{CHANGE_MARK} will mark the cells that change from one refresh to the next"
+        else:
+            ago = "" if t is None or self._t_unix_s is None else f", {t - self._t_unix_s:.0f} s ago"
+            legend = (f"{CHANGE_MARK} marks {len(changed)} cell(s) changed since the previous refresh{ago}"
+                      + (f"; gone since then: node(s) {', '.join(gone)}" if gone else ""))
+        self._cells, self._t_unix_s = cells, t
+        return calibration_view(snapshot, wide=self.wide, changed=changed, cells=cells, legend=legend)
