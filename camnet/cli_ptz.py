@@ -76,7 +76,10 @@ def info_cmd(
     """
     with _open(port, model, address, baud) as ptz:
         v = ptz.boot() if boot else ptz.version()
-        typer.echo(f"{v}; power {'on' if ptz.power_on() else 'standby'}; profile {ptz.profile.name}")
+        typer.echo(
+            f"camera {ptz.address} on {ptz.url}: {v}; power {'on' if ptz.power_on() else 'standby'}; "
+            f"profile {ptz.profile.name}"
+        )
 
 
 @app.command("where")

@@ -437,10 +437,28 @@ class ViscaPtz:
 
     # ------------------------------------------------------------------ interface / system
     def address_set(self) -> int:
-        """Broadcast AddressSet; returns the number of cameras on the chain (this one takes address 1)."""
-        r = self._request(codec.address_set(), "address_set", what="AddressSet", idempotent=True, reply_bytes=4)
-        self.address = 1
-        return r.data[0] - 1
+        """Broadcast AddressSet: the cameras of the chain take addresses 1, 2, ... in wiring order. Returns their
+        number. The driver keeps its ``address``; PtzError if no camera answered (the command came back as
+        sent: an echo) or the chain has no camera at that address."""
+        sent = codec.address_set()
+        r = self._request(sent, "address_set", what="AddressSet", idempotent=True, reply_bytes=4)
+        if r.raw == sent:  # a camera would have answered 88 30 0w FF with w = its address + 1
+            raise PtzError(
+                f"AddressSet on {self.url}: the reply is the command itself [{r.raw.hex(' ')}]: echo, no camera on "
+                f"the line (a loopback, or an adapter that echoes what it sends)"
+            )
+        n = r.data[0] - 1  # w = last address + 1
+        if not 1 <= n <= 7:
+            raise PtzProtocolError(
+                f"AddressSet on {self.url}: reply [{r.raw.hex(' ')}] counts {n} cameras (expected 88 30 0w ff, "
+                f"w = 2..8 for 1..7 cameras)"
+            )
+        if self.address > n:
+            raise PtzError(
+                f"no camera {self.address} on {self.url}: AddressSet found {n} camera{'s' if n > 1 else ''} "
+                f"(reply [{r.raw.hex(' ')}]), at address{'es 1..' if n > 1 else ' '}{n}"
+            )
+        return n
 
     def if_clear(self, broadcast: bool = True) -> None:
         """IF_Clear: empties both sockets and stops motion; pending moves end with an error."""

@@ -107,3 +107,25 @@ def test_cli_bad_input_is_one_line_errors(capsys, tmp_path):
 def test_cli_models(capsys):
     code, out, _ = run(["ptz", "models"], capsys)
     assert code == 0 and "evi-d70" in out and "brc-h700" in out and "ptzoptics-g2" in out
+
+
+def test_info_with_an_address_queries_and_prints_that_camera_of_the_chain(make_chain, capsys):
+    port = make_chain("evi-d70", "ptzoptics-g2")  # camera 1 reports vendor 0020, camera 2 vendor 0001
+    code, out, err = run(["ptz", "info", "--port", port, "--model", "ptzoptics-g2", "--address", "2"], capsys)
+    assert code == 0, err
+    assert "vendor 0001 model 0513" in out and "camera 2" in out
+    code, out, err = run(["ptz", "info", "--port", port, "--address", "1"], capsys)
+    assert code == 0 and "vendor 0020 model 040E" in out and "camera 1" in out, err
+
+
+def test_info_for_an_address_beyond_the_chain_names_the_cameras_found(make_head, capsys):
+    emu, _ = make_head("evi-d70", driver=False)
+    code, _, err = run(["ptz", "info", "--port", emu.port, "--address", "2"], capsys)
+    assert code == 2
+    assert f"no camera 2 on {emu.port}" in err and "1 camera" in err and "88 30 02 ff" in err
+
+
+def test_an_echoed_address_set_says_echo_no_camera_on_the_line(echo_adapter, capsys):
+    code, _, err = run(["ptz", "info", "--port", echo_adapter], capsys)
+    assert code == 2
+    assert "echo, no camera on the line" in err and "88 30 01 ff" in err and echo_adapter in err
