@@ -101,6 +101,7 @@ class _Request:
     cancel_socket: int | None = None
     reply: Reply | None = None
     event: threading.Event = field(default_factory=threading.Event)
+    unanswered: list[Reply] = field(default_factory=list)  # what arrived while it waited and did not answer it
 
 
 @dataclass
@@ -227,12 +228,13 @@ class ViscaPtz:
             k = r.kind
             if k is ReplyKind.GARBAGE:
                 self.stats.garbage_bytes += len(r.raw)
+                self._stray(req, r, count=False)
                 return
             if k is ReplyKind.NETWORK_CHANGE:
                 self.stats.network_changes += 1
                 return
             if r.address is not None and r.address != self.address:
-                self.stats.stray += 1
+                self._stray(req, r)
                 return
             if k is ReplyKind.ACK:
                 if req is not None and req.kind == "command" and req.move is not None:
@@ -240,7 +242,7 @@ class ViscaPtz:
                     self._pending[r.socket] = req.move
                     self._answer(req, r)
                 else:
-                    self.stats.stray += 1
+                    self._stray(req, r)
                 return
             if k is ReplyKind.COMPLETION and r.socket != 0:
                 move = self._pending.pop(r.socket, None)
@@ -253,7 +255,7 @@ class ViscaPtz:
                     req.move._finish()
                     self._answer(req, r)
                 else:
-                    self.stats.stray += 1
+                    self._stray(req, r)
                 return
             if k is ReplyKind.COMPLETION:  # socket 0: inquiry answer, IF_Clear(x) or a device-setting command
                 if req is not None and req.kind in ("inquiry", "if_clear"):
@@ -262,7 +264,7 @@ class ViscaPtz:
                     req.move._finish()
                     self._answer(req, r)
                 else:
-                    self.stats.stray += 1
+                    self._stray(req, r)
                 return
             if k is ReplyKind.ERROR:
                 y = r.socket
@@ -286,7 +288,7 @@ class ViscaPtz:
                 elif req is not None:
                     self._answer(req, r)
                 else:
-                    self.stats.stray += 1
+                    self._stray(req, r)
                 return
             if req is not None and (
                 (k is ReplyKind.ADDRESS_SET and req.kind == "address_set")
@@ -294,7 +296,14 @@ class ViscaPtz:
             ):
                 self._answer(req, r)
             else:
-                self.stats.stray += 1
+                self._stray(req, r)
+
+    def _stray(self, req: _Request | None, r: Reply, *, count: bool = True) -> None:
+        """A reply (or garbage) that answers nothing: counted, and kept for the error of the request in flight."""
+        if count:
+            self.stats.stray += 1
+        if req is not None:
+            req.unanswered.append(r)
 
     @staticmethod
     def _answer(req: _Request, r: Reply) -> None:
@@ -357,10 +366,12 @@ class ViscaPtz:
         bf_deadline = time.monotonic() + (
             self.buffer_full_timeout_s if buffer_full_timeout_s is None else buffer_full_timeout_s
         )
+        unanswered: list[Reply] = []  # over all attempts
         while True:
             req = _Request(packet, kind, move=move, cancel_socket=cancel_socket)
             with self._tx_lock:
                 r = self._attempt(req, reply_bytes)
+                unanswered += req.unanswered
                 if r is None:
                     self.stats.timeouts += 1
                     if attempts_left > 0:
@@ -369,9 +380,7 @@ class ViscaPtz:
                         # let a late or partial reply drain so it is not taken for the retry's answer
                         time.sleep(self._wire_s(16) + 0.01)
                         continue
-                    raise PtzTimeoutError(
-                        f"{what}: no reply from camera {self.address} on {self.url} (sent {packet.hex(' ')})"
-                    )
+                    raise PtzTimeoutError(self._no_reply_message(what, packet, unanswered))
                 if r.kind is ReplyKind.ERROR and r.error_code == ERR_BUFFER_FULL and kind == "command":
                     self.stats.buffer_full += 1
                     err = self._error_for(r, what)
@@ -394,6 +403,35 @@ class ViscaPtz:
                 raise err
             with self._state:
                 self._socket_freed.wait(timeout=0.05)
+
+    def _no_reply_message(self, what: str, packet: bytes, unanswered: list[Reply]) -> str:
+        """'No reply', and what did arrive instead: garbage, replies to nothing, an unfinished packet."""
+        head = f"{what}: no reply from camera {self.address} on {self.url} (sent {packet.hex(' ')})"
+        seen: dict[bytes, list] = {}  # raw bytes -> [description, times], in order of arrival
+        for r in unanswered:
+            if r.kind is ReplyKind.GARBAGE:
+                desc = "not a VISCA reply"
+            elif r.address is not None and r.address != self.address:
+                desc = f"{r.kind.value} from camera {r.address}"
+            else:
+                desc = f"{r.kind.value}, not an answer to this request"
+            seen.setdefault(r.raw, [desc, 0])[1] += 1
+        pending = self._parser.pending
+        if pending:
+            seen.setdefault(pending, ["incomplete: no FF", 0])[1] += 1
+        if not seen:
+            return f"{head}; nothing arrived"
+        if packet in seen:
+            n = seen[packet][1]
+            return (
+                f"{head}; received {packet.hex(' ')}{f' ({n} times)' if n > 1 else ''}: echo, no camera on the "
+                f"line (a loopback, or an adapter that echoes what it sends)"
+            )
+        shown = [
+            f"{raw.hex(' ')} ({desc}{f', {n} times' if n > 1 else ''})" for raw, (desc, n) in list(seen.items())[:4]
+        ]
+        more = f" and {len(seen) - 4} more" if len(seen) > 4 else ""
+        return f"{head}; received {', '.join(shown)}{more}"
 
     def _command(
         self,

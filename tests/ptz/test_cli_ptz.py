@@ -129,3 +129,9 @@ def test_an_echoed_address_set_says_echo_no_camera_on_the_line(echo_adapter, cap
     code, _, err = run(["ptz", "info", "--port", echo_adapter], capsys)
     assert code == 2
     assert "echo, no camera on the line" in err and "88 30 01 ff" in err and echo_adapter in err
+
+
+def test_an_echoed_inquiry_reports_the_bytes_that_arrived(echo_adapter, capsys):
+    code, _, err = run(["ptz", "info", "--port", echo_adapter, "--no-boot"], capsys)
+    assert code == 2
+    assert "CAM_VersionInq" in err and "received 81 09 00 02 ff" in err and "echo, no camera on the line" in err

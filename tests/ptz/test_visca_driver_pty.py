@@ -324,3 +324,14 @@ def test_viscaemu_url_runs_the_driver_against_a_private_emulator(no_leaks):
         ViscaPtz("viscaemu://evi-d99", "evi-d70")
     with pytest.raises(DeviceError, match="option 'speed' unknown"):
         ViscaPtz("viscaemu://evi-d70?speed=3", "evi-d70")
+
+
+def test_a_truncated_answer_is_reported_with_the_bytes_that_arrived(make_head):
+    emu, ptz = make_head("evi-d70", driver_kw={"retries": 0})
+    emu.inject_fault("truncate")  # 90 50 00 00 00 00 FF loses its last nibble and the FF
+    with pytest.raises(PtzTimeoutError) as e:
+        ptz.zoom_units()
+    msg = str(e.value)
+    assert "CAM_ZoomPosInq" in msg and ptz.url in msg and "sent 81 09 04 47 ff" in msg
+    assert "received 90 50 00 00 00 (incomplete: no FF)" in msg
+    assert ptz.zoom_units() == 0  # the next answer's header ends the fragment; the parser is in step again
