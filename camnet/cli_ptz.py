@@ -80,6 +80,11 @@ def info_cmd(
             f"camera {ptz.address} on {ptz.url}: {v}; power {'on' if ptz.power_on() else 'standby'}; "
             f"profile {ptz.profile.name}"
         )
+        check = ptz.check_profile()
+        if not check.fits:
+            typer.echo(f"warning: {check.mismatch()}", err=True)
+        if check.unknown_ids:
+            typer.echo(f"note: {check.unknown_ids}; profile {ptz.profile.name} is taken from --model", err=True)
 
 
 @app.command("where")

@@ -19,6 +19,24 @@ from camnet.errors import ConfigError
 
 PROFILE_DIR = Path(__file__).resolve().parents[2] / "configs" / "ptz"
 
+# CAM_VersionInq ids with a source (visca.md §1.1): Sony FCB manuals give vendor 0020 (FCB-EV7500 = 0467);
+# obs-ptz maps vendor 0001 to Sony (BRC-300 = 0001:040F, SRG-120DH = 0001:0511) and lists BirdDog and AVer.
+VENDOR_NAMES: dict[int, str] = {0x0001: "Sony", 0x0020: "Sony", 0x0109: "BirdDog", 0x2574: "AVer"}
+MODEL_NAMES: dict[tuple[int, int], str] = {
+    (0x0001, 0x040F): "BRC-300",
+    (0x0001, 0x0511): "SRG-120DH",
+    (0x0020, 0x0467): "FCB-EV7500",
+}
+
+
+def describe_ids(vendor_id: int, model_id: int) -> str:
+    """``vendor 0001 (Sony) model 040F (BRC-300)``; names only where a source gives them."""
+    vendor = VENDOR_NAMES.get(vendor_id)
+    model = MODEL_NAMES.get((vendor_id, model_id))
+    return (
+        f"vendor {vendor_id:04X}{f' ({vendor})' if vendor else ''} model {model_id:04X}{f' ({model})' if model else ''}"
+    )
+
 
 @dataclass(frozen=True)
 class AxisProfile:
@@ -144,6 +162,10 @@ class PtzProfile:
     focus_min_units: int
     focus_max_units: int
     source: str = ""
+    # version-inquiry ids a source gives for this model (empty: none known); vendor_id/model_id above are what
+    # the emulator answers and may be estimates
+    known_vendor_ids: tuple[int, ...] = ()
+    known_model_ids: tuple[tuple[int, int], ...] = ()
 
     def move_time_s(self, dpan_deg: float, dtilt_deg: float, pan_speed_byte: int, tilt_speed_byte: int) -> float:
         """Time of a trapezoidal move (ideal, ignoring the camera's own latency): the slower axis."""
@@ -169,6 +191,19 @@ def _get(d: dict[str, Any], key: str, typ: type | tuple[type, ...], where: str) 
         return float(v)
     if not isinstance(v, typ) or (isinstance(v, bool) and typ is not bool):
         raise ConfigError(f"key '{key}' must be {typ}, got {v!r}", where=where)
+    return v
+
+
+def _list(v: Any, where: str) -> list:
+    if not isinstance(v, list):
+        raise ConfigError(f"expected a list, got {v!r}", where=where)
+    return v
+
+
+def _ints(v: Any, where: str, length: int | None = None) -> list[int]:
+    v = _list(v, where)
+    if any(not isinstance(x, int) or isinstance(x, bool) for x in v) or (length is not None and len(v) != length):
+        raise ConfigError(f"expected a list of {length or 'any number of'} integers, got {v!r}", where=where)
     return v
 
 
@@ -263,7 +298,46 @@ def load_profile(name_or_path: str | Path) -> PtzProfile:
         focus_min_units=_get(f, "min_units", int, f"{w}:focus"),
         focus_max_units=_get(f, "max_units", int, w),
         source=w,
+        known_vendor_ids=tuple(_ints(v.get("known_vendor_ids", []), f"{w}:visca.known_vendor_ids")),
+        known_model_ids=tuple(
+            tuple(_ints(pair, f"{w}:visca.known_model_ids", length=2))
+            for pair in _list(v.get("known_model_ids", []), f"{w}:visca.known_model_ids")
+        ),
     )
     if p.pan_nibbles not in (4, 5):
         raise ConfigError(f"visca.pan_nibbles must be 4 or 5, got {p.pan_nibbles}", where=f"{w}:visca")
     return p
+
+
+@dataclass(frozen=True)
+class VersionFit:
+    """What a CAM_VersionInq answer says about a profile, from ids with a source only."""
+
+    fits: tuple[str, ...]  # profiles a source gives these ids for
+    conflict: str | None  # why the ids contradict the profile; None: no contradiction known
+    unknown: str | None  # "no profile known for vendor .. model .." when no source ties them to a profile
+
+
+def version_fit(profile: PtzProfile, vendor_id: int, model_id: int, profiles: list[PtzProfile]) -> VersionFit:
+    """Compare a camera's vendor and model ids with ``profile`` and the other ``profiles``."""
+    ids = describe_ids(vendor_id, model_id)
+    fits = tuple(p.name for p in profiles if (vendor_id, model_id) in p.known_model_ids)
+    unknown = None if fits else f"no profile known for {ids}"
+    if profile.name in fits:
+        return VersionFit(fits, None, None)
+    if fits:
+        return VersionFit(fits, f"the camera reports {ids}, the ids of {', '.join(fits)}", None)
+    if profile.known_vendor_ids and vendor_id not in profile.known_vendor_ids:
+        vendors = "/".join(f"{v:04X}" for v in profile.known_vendor_ids)
+        names = sorted({VENDOR_NAMES[v] for v in profile.known_vendor_ids if v in VENDOR_NAMES})
+        vendor = f"vendor {vendors}{f' ({names[0]})' if len(names) == 1 else ''}"
+        return VersionFit(fits, f"the camera reports {ids}, an {profile.name} reports {vendor}", unknown)
+    return VersionFit(fits, None, unknown)
+
+
+def all_profiles(extra: PtzProfile | None = None) -> list[PtzProfile]:
+    """The profiles in configs/ptz/, plus ``extra`` (a profile loaded from elsewhere) if its name is new."""
+    profiles = [load_profile(n) for n in profile_names()]
+    if extra is not None and extra.name not in {p.name for p in profiles}:
+        profiles.append(extra)
+    return profiles

@@ -30,7 +30,7 @@ from camnet.drivers.ptz.codec import (
     ReplyKind,
     VersionInfo,
 )
-from camnet.drivers.ptz.profiles import PtzProfile, load_profile
+from camnet.drivers.ptz.profiles import PtzProfile, all_profiles, load_profile, version_fit
 
 from camnet.errors import DeviceError, InputError
 
@@ -91,6 +91,30 @@ class ZoomState:
     magnification: float
     hfov_deg: float
     focal_px: float
+
+
+@dataclass(frozen=True)
+class ProfileCheck:
+    """Whether the camera's answers fit the driver's profile (:meth:`ViscaPtz.check_profile`)."""
+
+    camera: str  # "camera 1 on /dev/ttyUSB0"
+    profile: str
+    version: VersionInfo
+    problems: tuple[str, ...]  # how the camera's answers contradict the profile; empty: no contradiction
+    fitting: tuple[str, ...]  # profiles that fit every answer
+    unknown_ids: str | None  # "no profile known for vendor .. model ..", or None when a source ties the ids
+
+    @property
+    def fits(self) -> bool:
+        return not self.problems
+
+    def mismatch(self, subject: str | None = None) -> str:
+        """One sentence: the contradiction and the profiles that fit (for a warning or an error)."""
+        if self.fitting:
+            fit = f"profiles that fit its answers: {', '.join(self.fitting)} (--model {self.fitting[0]})"
+        else:
+            fit = "no profile in configs/ptz/ fits its answers"
+        return f"{subject or self.camera} does not fit profile {self.profile}: {'; '.join(self.problems)}; {fit}"
 
 
 @dataclass
@@ -519,6 +543,50 @@ class ViscaPtz:
     def version(self) -> VersionInfo:
         return self._inquiry(codec.version_inquiry(self.address), "CAM_VersionInq", codec.decode_version_answer, 10)
 
+    def check_profile(self) -> ProfileCheck:
+        """Compare the camera with the profile: the version inquiry's vendor/model ids (those a source gives,
+        profiles.VENDOR_NAMES), and the pan nibble count of its Pan-tiltPosInq answer (8 or 9 data bytes)."""
+        p = self.profile
+        v = self.version()
+        data = self._inquiry(codec.pan_tilt_position_inquiry(self.address), "Pan-tiltPosInq", bytes, 12)
+        nibbles = len(data) - 4 if len(data) in (8, 9) and all(b <= 0x0F for b in data) else None
+        profiles = all_profiles(p)
+        fit = version_fit(p, v.vendor_id, v.model_id, profiles)
+        problems = [fit.conflict] if fit.conflict else []
+        if nibbles is None:
+            problems.append(f"its Pan-tiltPosInq answer [{data.hex(' ')}] is neither the 4- nor the 5-nibble form")
+        elif nibbles != p.pan_nibbles:
+            problems.append(
+                f"its Pan-tiltPosInq answer has {nibbles}-nibble pan [{data.hex(' ')}], an {p.name} answers "
+                f"{p.pan_nibbles}-nibble"
+            )
+        fitting = tuple(
+            q.name
+            for q in profiles
+            if (nibbles is None or q.pan_nibbles == nibbles)
+            and version_fit(q, v.vendor_id, v.model_id, profiles).conflict is None
+        )
+        return ProfileCheck(f"camera {self.address} on {self.url}", p.name, v, tuple(problems), fitting, fit.unknown)
+
+    def _explain_refusal(self, e: PtzError) -> PtzError:
+        """A syntax error to a command the profile encodes (position, speed bytes): say whether the camera fits
+        the profile, and which profile does."""
+        if e.code != codec.ERR_SYNTAX:
+            return e
+        try:
+            check = self.check_profile()
+        except PtzError:
+            return e  # the camera does not answer the inquiries either: the syntax error is all there is
+        if not check.fits:
+            return PtzError(f"{e}: {check.mismatch('the camera')}", code=e.code, socket=e.socket)
+        if check.unknown_ids:
+            return PtzError(
+                f"{e}; profile {check.profile} (--model) is not confirmed by the camera: {check.unknown_ids}",
+                code=e.code,
+                socket=e.socket,
+            )
+        return e
+
     def power(self, on: bool, *, wait: bool = True) -> Move:
         m = self._command(codec.power(self.address, on), f"CAM_Power {'On' if on else 'Off'}", timeout_s=15.0)
         return m.wait() if wait else m
@@ -635,13 +703,16 @@ class ViscaPtz:
             if timeout_s is not None
             else self._move_timeout(p.pan.max_deg - p.pan.min_deg, p.tilt.max_deg - p.tilt.min_deg, vv, ww)
         )
-        m = self._command(
-            pkt,
-            f"AbsolutePosition pan {pan_deg:g} tilt {tilt_deg:g}",
-            axes=frozenset({"pan", "tilt"}),
-            idempotent=True,
-            timeout_s=t,
-        )
+        try:
+            m = self._command(
+                pkt,
+                f"AbsolutePosition pan {pan_deg:g} tilt {tilt_deg:g}",
+                axes=frozenset({"pan", "tilt"}),
+                idempotent=True,
+                timeout_s=t,
+            )
+        except PtzError as e:
+            raise self._explain_refusal(e) from None
         return m.wait() if wait else m
 
     def move_by(
@@ -669,13 +740,16 @@ class ViscaPtz:
             max_tilt_speed=p.tilt.speed_max,
         )
         t = timeout_s if timeout_s is not None else self._move_timeout(dpan_deg, dtilt_deg, vv, ww)
-        m = self._command(
-            pkt,
-            f"RelativePosition pan {dpan_deg:+g} tilt {dtilt_deg:+g}",
-            axes=frozenset({"pan", "tilt"}),
-            idempotent=False,
-            timeout_s=t,
-        )
+        try:
+            m = self._command(
+                pkt,
+                f"RelativePosition pan {dpan_deg:+g} tilt {dtilt_deg:+g}",
+                axes=frozenset({"pan", "tilt"}),
+                idempotent=False,
+                timeout_s=t,
+            )
+        except PtzError as e:
+            raise self._explain_refusal(e) from None
         return m.wait() if wait else m
 
     def drive(self, pan_deg_s: float, tilt_deg_s: float) -> Move:

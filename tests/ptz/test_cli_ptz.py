@@ -135,3 +135,33 @@ def test_an_echoed_inquiry_reports_the_bytes_that_arrived(echo_adapter, capsys):
     code, _, err = run(["ptz", "info", "--port", echo_adapter, "--no-boot"], capsys)
     assert code == 2
     assert "CAM_VersionInq" in err and "received 81 09 00 02 ff" in err and "echo, no camera on the line" in err
+
+
+def test_info_warns_when_the_camera_does_not_fit_the_profile_and_names_the_one_that_does(make_head, capsys):
+    emu, _ = make_head("brc-h700", driver=False)  # the default --model is evi-d70
+    code, out, err = run(["ptz", "info", "--port", emu.port], capsys)
+    assert code == 0 and "vendor 0001 model 0410" in out
+    assert "warning: camera 1" in err and "does not fit profile evi-d70" in err
+    assert "5-nibble pan" in err and "fit its answers: brc-h700" in err
+    assert "no profile known for vendor 0001 (Sony) model 0410" in err
+
+
+def test_info_warns_when_the_vendor_id_contradicts_the_profile(make_head, tmp_path, capsys):
+    from camnet.drivers.ptz.profiles import PROFILE_DIR
+
+    # an EVI-D70-like head that reports BirdDog's vendor id (visca.md §1.1)
+    text = (PROFILE_DIR / "evi-d70.toml").read_text().replace("vendor_id = 0x0020", "vendor_id = 0x0109")
+    (tmp_path / "birddog.toml").write_text(text.replace('name = "evi-d70"', 'name = "birddog-like"'))
+    emu, _ = make_head(str(tmp_path / "birddog.toml"), driver=False)
+    code, out, err = run(["ptz", "info", "--port", emu.port, "--model", "evi-d70"], capsys)
+    assert code == 0 and "vendor 0109 model 040E" in out
+    assert "vendor 0109 (BirdDog)" in err and "does not fit profile evi-d70" in err
+    assert "no profile known for vendor 0109 (BirdDog) model 040E" in err
+
+
+def test_goto_with_the_wrong_model_names_the_model_and_the_profile_that_fits(make_head, capsys):
+    emu, _ = make_head("brc-h700", driver=False)
+    code, _, err = run(["ptz", "goto", "--port", emu.port, "--pan-deg", "10", "--tilt-deg", "5"], capsys)
+    assert code == 2 and "Traceback" not in err
+    assert "syntax error" in err and "90 60 02 ff" in err
+    assert "does not fit profile evi-d70" in err and "fit its answers: brc-h700" in err and "--model brc-h700" in err

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from pathlib import Path
 
 import pytest
-from camnet.drivers.ptz.profiles import load_profile, profile_names
+from camnet.drivers.ptz.profiles import PROFILE_DIR, VersionFit, load_profile, profile_names, version_fit
 
 from camnet.errors import ConfigError
 
@@ -82,4 +83,26 @@ def test_bad_profiles_name_the_key(tmp_path):
         load_profile(bad)
     bad.write_text("name = ")
     with pytest.raises(ConfigError, match="cannot read"):
+        load_profile(bad)
+
+
+def test_version_fit_uses_only_ids_with_a_source():
+    evi, ptzo = load_profile("evi-d70"), load_profile("ptzoptics-g2")
+    # the emulator's estimated ids are no evidence: no profile is known for them
+    fit = version_fit(evi, evi.vendor_id, evi.model_id, [evi, ptzo])
+    assert fit.conflict is None and fit.unknown == "no profile known for vendor 0020 (Sony) model 040E"
+    aver = version_fit(evi, 0x2574, 0x0001, [evi, ptzo])
+    assert "vendor 2574 (AVer)" in aver.conflict and "an evi-d70 reports vendor 0001/0020 (Sony)" in aver.conflict
+    assert version_fit(ptzo, 0x2574, 0x0001, [evi, ptzo]).conflict is None  # no vendor known for this profile
+    brc300 = dataclasses.replace(evi, name="brc-300", known_model_ids=((0x0001, 0x040F),))
+    other = version_fit(evi, 0x0001, 0x040F, [evi, brc300])
+    assert other.fits == ("brc-300",) and "model 040F (BRC-300), the ids of brc-300" in other.conflict
+    assert version_fit(brc300, 0x0001, 0x040F, [evi, brc300]) == VersionFit(("brc-300",), None, None)
+
+
+def test_known_ids_must_be_integers(tmp_path):
+    text = (PROFILE_DIR / "evi-d70.toml").read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("known_vendor_ids = [0x0001, 0x0020]", "known_model_ids = [[1, 2, 3]]"))
+    with pytest.raises(ConfigError, match="known_model_ids: expected a list of 2 integers"):
         load_profile(bad)
