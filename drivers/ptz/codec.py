@@ -153,9 +153,21 @@ def pan_tilt_drive(
     )
 
 
-def pan_tilt_stop(address: int, pan_speed: int = 0x01, tilt_speed: int = 0x01) -> bytes:
-    # Non-zero speed bytes: BRC-300 answers a syntax error to a stop with speed 00 (obs-ptz #40).
-    return pan_tilt_drive(address, PAN_STOP, TILT_STOP, pan_speed, tilt_speed)
+def pan_tilt_stop(
+    address: int,
+    pan_speed: int = 0x01,
+    tilt_speed: int = 0x01,
+    *,
+    max_pan_speed: int = 0x18,
+    max_tilt_speed: int = 0x17,
+) -> bytes:
+    """Pan-tiltDrive Stop. A stop is never refused: its speed bytes are clamped to 01..max (non-zero, as BRC-300
+    answers a syntax error to a stop with speed 00, obs-ptz #40)."""
+    vv = min(max(pan_speed, 0x01), max_pan_speed)
+    ww = min(max(tilt_speed, 0x01), max_tilt_speed)
+    return pan_tilt_drive(
+        address, PAN_STOP, TILT_STOP, vv, ww, max_pan_speed=max_pan_speed, max_tilt_speed=max_tilt_speed
+    )
 
 
 def _pan_tilt_position(

@@ -13,6 +13,10 @@ Behaviours not documented in the sources (visca.md §6) are choices, stated here
   command gets its Completion at that moment;
 * an absolute position outside the travel limits is a syntax error (60 02); relative moves clamp at the
   limits;
+* a stop (Pan-tiltDrive 03 03) is accepted whatever its speed bytes, which it clamps to the model's range: the
+  manuals in visca.md do not say a model refuses one (BRC-300's refusal of speed 00, obs-ptz #40, is modelled by
+  no profile); other drives with a speed byte above the maximum (or 00 on a reject_zero_speed profile) are a
+  syntax error;
 * continuous drive and stop commands take a socket only for an instant (ACK then Completion), so with both
   sockets held by moves they get "buffer full" — a controller must cancel a socket to stop (the driver does).
 """
@@ -167,6 +171,9 @@ class ViscaCameraModel:
     def _pan_tilt_speeds(self, cmd: Command) -> tuple[float, float]:
         p = self.profile
         vv, ww = cmd.args["pan_speed"], cmd.args["tilt_speed"]
+        if cmd.name == "pan_tilt_drive" and cmd.args["pan_dir"] == cmd.args["tilt_dir"] == codec.PAN_STOP:
+            # a stop is never refused for its speed bytes (no manual in visca.md says a model does): clamped
+            return p.pan.speed_for_byte(vv) / p.pan.deg_per_unit, p.tilt.speed_for_byte(ww) / p.tilt.deg_per_unit
         if p.reject_zero_speed and (vv == 0 or ww == 0):
             raise ViscaSyntaxError("speed byte 00 rejected by this model")
         if vv > p.pan.speed_max or ww > p.tilt.speed_max:

@@ -781,7 +781,13 @@ class ViscaPtz:
         """Stop pan and tilt now, even with a move pending. If both sockets are busy (buffer full), cancel the
         socket holding the pan-tilt move, then send the stop."""
         p = self.profile
-        pkt = codec.pan_tilt_stop(self.address, p.pan.speed_min, p.tilt.speed_min)
+        pkt = codec.pan_tilt_stop(
+            self.address,
+            p.pan.speed_min,
+            p.tilt.speed_min,
+            max_pan_speed=p.pan.speed_max,
+            max_tilt_speed=p.tilt.speed_max,
+        )
         with self._state:
             for m in self._pending.values():
                 if m.axes & {"pan", "tilt"}:

@@ -98,7 +98,8 @@ def test_error_replies(d70):
     cam = ViscaCameraModel(d70)
     assert raws(cam.handle(bytes(range(0x01, 0x12)) + b"\xff", 0.0)) == [h("90 60 01 FF")]  # 18 bytes
     assert raws(cam.handle(h("81 01 7E 01 FF"), 0.0)) == [h("90 60 02 FF")]
-    assert raws(cam.handle(h("81 01 06 01 19 01 03 03 FF"), 0.0)) == [h("90 60 02 FF")]  # speed > 18h
+    assert raws(cam.handle(h("81 01 06 01 19 01 01 03 FF"), 0.0)) == [h("90 60 02 FF")]  # speed > 18h
+    assert raws(cam.handle(h("81 01 06 01 19 18 03 03 FF"), 0.0)) == [h("90 41 FF"), h("90 51 FF")]  # a stop
     assert raws(cam.handle(codec.focus_direct(1, 0x5000), 0.0)) == [h("90 61 41 FF")]  # AF on: not executable
     cam.handle(codec.power(1, False), 0.0)
     assert raws(cam.handle(codec.pan_tilt_home(1), 0.1)) == [h("90 61 41 FF")]
@@ -106,10 +107,11 @@ def test_error_replies(d70):
     assert raws(cam.handle(h("82 09 06 12 FF"), 0.1)) == []  # another camera's packet: no reply
 
 
-def test_strict_brc_rejects_zero_speed_and_answers_5_nibbles():
+def test_strict_brc_rejects_zero_speed_drives_accepts_any_stop_and_answers_5_nibbles():
     p = load_profile("brc-h700")
     cam = ViscaCameraModel(p)
-    assert raws(cam.handle(h("81 01 06 01 00 00 03 03 FF"), 0.0)) == [h("90 60 02 FF")]  # obs-ptz #40
+    assert raws(cam.handle(h("81 01 06 01 0C 00 02 03 FF"), 0.0)) == [h("90 60 02 FF")]  # obs-ptz #40
+    assert raws(cam.handle(h("81 01 06 01 00 00 03 03 FF"), 0.0)) == [h("90 41 FF"), h("90 51 FF")]
     assert raws(cam.handle(h("81 01 06 01 18 14 03 03 FF"), 0.0)) == [h("90 41 FF"), h("90 51 FF")]
     cam.handle(codec.pan_tilt_absolute(1, -35416, 18749, 0x18, 0, pan_nibbles=5, single_speed=True), 0.0)
     cam.advance(30.0)

@@ -105,6 +105,13 @@ def test_encode_rejects_out_of_range_values():
         codec.pan_tilt_absolute(1, 0, 0, 0x19, 1)
 
 
+def test_the_stop_encoder_clamps_speed_bytes_instead_of_refusing():
+    assert codec.pan_tilt_stop(1, 0x00, 0x30) == h("81 01 06 01 01 17 03 03 FF")
+    assert codec.pan_tilt_stop(1, 0x20, 0x20, max_pan_speed=0x18, max_tilt_speed=0x14) == h(
+        "81 01 06 01 18 14 03 03 FF"
+    )
+
+
 ALL_COMMANDS = [
     (
         codec.pan_tilt_absolute(1, -2267, 1200, 0x18, 0x17),

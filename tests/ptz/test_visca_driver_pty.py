@@ -335,3 +335,27 @@ def test_a_truncated_answer_is_reported_with_the_bytes_that_arrived(make_head):
     assert "CAM_ZoomPosInq" in msg and ptz.url in msg and "sent 81 09 04 47 ff" in msg
     assert "received 90 50 00 00 00 (incomplete: no FF)" in msg
     assert ptz.zoom_units() == 0  # the next answer's header ends the fragment; the parser is in step again
+
+
+@pytest.mark.parametrize(
+    "model,stop",
+    [
+        ("evi-d70", "81 01 06 01 18 18 03 03 FF"),  # WW 18 is above the EVI-D70 tilt maximum 17
+        ("evi-d70", "81 01 06 01 7F 00 03 03 FF"),
+        ("brc-h700", "81 01 06 01 00 00 03 03 FF"),  # obs-ptz's stop template (visca.md §1.2)
+    ],
+)
+def test_a_stop_is_accepted_whatever_its_speed_bytes(make_head, model, stop):
+    emu, ptz = make_head(model)
+    ptz.drive(30.0, 0.0).wait()
+    time.sleep(0.05)
+    assert ptz.send_raw(h(stop)).kind is codec.ReplyKind.ACK
+    time.sleep(0.3)
+    assert not emu.state()["moving"]["pan"]
+
+
+def test_a_brc_drive_with_a_zero_speed_byte_is_still_a_syntax_error(make_head):
+    """BRC-300 answers 60 02 to a single-axis drive with speed 00 (visca.md §4); only the full stop is exempt."""
+    _emu, ptz = make_head("brc-h700")
+    with pytest.raises(PtzError, match="syntax error"):
+        ptz.send_raw(h("81 01 06 01 0C 00 02 03 FF"))
