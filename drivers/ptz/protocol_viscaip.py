@@ -5,7 +5,8 @@ Registered by ``camnet.drivers.ptz.visca_serial`` (it appends ``camnet.drivers.p
 written is sent as one datagram: payload type ``01 10`` for inquiries (byte 1 = 09), ``01 00`` for commands,
 then the payload length and a 32-bit sequence number. A packet written again before any reply arrived is a
 retry and keeps its sequence number (Sony: "on a timeout, resend with the same sequence number", so the camera
-does not execute it twice). Replies (``01 11``) are unwrapped into the read stream. On open the sequence is
+does not execute it twice). Replies (``01 11``) are unwrapped into the read stream; other datagrams (a malformed
+header, a type the port does not read) are dropped and counted in ``dropped_datagrams``. On open the sequence is
 reset with the control command RESET (``02 00``, payload ``01``). Query options: ``reset=0`` skips the reset.
 """
 
@@ -46,6 +47,7 @@ class Serial(SerialBase):
         self._seq = 0
         self._last_packet: bytes | None = None
         self._replied = True
+        self.dropped_datagrams = 0
         self.is_open = True
         if reset:
             self._sock.send(wrap(TYPE_CONTROL, 0, b"\x01"))
@@ -94,7 +96,8 @@ class Serial(SerialBase):
             except (BlockingIOError, ConnectionRefusedError):
                 return got
             msg = unwrap(d)
-            if msg is None:
+            if msg is None:  # length field outside 1..16 or not the payload's
+                self.dropped_datagrams += 1
                 continue
             ptype, _seq, payload = msg
             if ptype == TYPE_REPLY:
@@ -104,6 +107,8 @@ class Serial(SerialBase):
                     got = True
             elif ptype == TYPE_CONTROL_REPLY and want_control:
                 got = True
+            else:
+                self.dropped_datagrams += 1
 
     @property
     def in_waiting(self) -> int:
