@@ -76,7 +76,15 @@ def info_cmd(
     """
     with _open(port, model, address, baud) as ptz:
         v = ptz.boot() if boot else ptz.version()
-        typer.echo(f"{v}; power {'on' if ptz.power_on() else 'standby'}; profile {ptz.profile.name}")
+        typer.echo(
+            f"camera {ptz.address} on {ptz.url}: {v}; power {'on' if ptz.power_on() else 'standby'}; "
+            f"profile {ptz.profile.name}"
+        )
+        check = ptz.check_profile()
+        if not check.fits:
+            typer.echo(f"warning: {check.mismatch()}", err=True)
+        if check.unknown_ids:
+            typer.echo(f"note: {check.unknown_ids}; profile {ptz.profile.name} is taken from --model", err=True)
 
 
 @app.command("where")

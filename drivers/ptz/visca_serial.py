@@ -30,7 +30,7 @@ from camnet.drivers.ptz.codec import (
     ReplyKind,
     VersionInfo,
 )
-from camnet.drivers.ptz.profiles import PtzProfile, load_profile
+from camnet.drivers.ptz.profiles import PtzProfile, all_profiles, load_profile, version_fit
 
 from camnet.errors import DeviceError, InputError
 
@@ -93,6 +93,30 @@ class ZoomState:
     focal_px: float
 
 
+@dataclass(frozen=True)
+class ProfileCheck:
+    """Whether the camera's answers fit the driver's profile (:meth:`ViscaPtz.check_profile`)."""
+
+    camera: str  # "camera 1 on /dev/ttyUSB0"
+    profile: str
+    version: VersionInfo
+    problems: tuple[str, ...]  # how the camera's answers contradict the profile; empty: no contradiction
+    fitting: tuple[str, ...]  # profiles that fit every answer
+    unknown_ids: str | None  # "no profile known for vendor .. model ..", or None when a source ties the ids
+
+    @property
+    def fits(self) -> bool:
+        return not self.problems
+
+    def mismatch(self, subject: str | None = None) -> str:
+        """One sentence: the contradiction and the profiles that fit (for a warning or an error)."""
+        if self.fitting:
+            fit = f"profiles that fit its answers: {', '.join(self.fitting)} (--model {self.fitting[0]})"
+        else:
+            fit = "no profile in configs/ptz/ fits its answers"
+        return f"{subject or self.camera} does not fit profile {self.profile}: {'; '.join(self.problems)}; {fit}"
+
+
 @dataclass
 class _Request:
     packet: bytes
@@ -101,6 +125,7 @@ class _Request:
     cancel_socket: int | None = None
     reply: Reply | None = None
     event: threading.Event = field(default_factory=threading.Event)
+    unanswered: list[Reply] = field(default_factory=list)  # what arrived while it waited and did not answer it
 
 
 @dataclass
@@ -227,12 +252,13 @@ class ViscaPtz:
             k = r.kind
             if k is ReplyKind.GARBAGE:
                 self.stats.garbage_bytes += len(r.raw)
+                self._stray(req, r, count=False)
                 return
             if k is ReplyKind.NETWORK_CHANGE:
                 self.stats.network_changes += 1
                 return
             if r.address is not None and r.address != self.address:
-                self.stats.stray += 1
+                self._stray(req, r)
                 return
             if k is ReplyKind.ACK:
                 if req is not None and req.kind == "command" and req.move is not None:
@@ -240,7 +266,7 @@ class ViscaPtz:
                     self._pending[r.socket] = req.move
                     self._answer(req, r)
                 else:
-                    self.stats.stray += 1
+                    self._stray(req, r)
                 return
             if k is ReplyKind.COMPLETION and r.socket != 0:
                 move = self._pending.pop(r.socket, None)
@@ -253,7 +279,7 @@ class ViscaPtz:
                     req.move._finish()
                     self._answer(req, r)
                 else:
-                    self.stats.stray += 1
+                    self._stray(req, r)
                 return
             if k is ReplyKind.COMPLETION:  # socket 0: inquiry answer, IF_Clear(x) or a device-setting command
                 if req is not None and req.kind in ("inquiry", "if_clear"):
@@ -262,7 +288,7 @@ class ViscaPtz:
                     req.move._finish()
                     self._answer(req, r)
                 else:
-                    self.stats.stray += 1
+                    self._stray(req, r)
                 return
             if k is ReplyKind.ERROR:
                 y = r.socket
@@ -286,7 +312,7 @@ class ViscaPtz:
                 elif req is not None:
                     self._answer(req, r)
                 else:
-                    self.stats.stray += 1
+                    self._stray(req, r)
                 return
             if req is not None and (
                 (k is ReplyKind.ADDRESS_SET and req.kind == "address_set")
@@ -294,7 +320,14 @@ class ViscaPtz:
             ):
                 self._answer(req, r)
             else:
-                self.stats.stray += 1
+                self._stray(req, r)
+
+    def _stray(self, req: _Request | None, r: Reply, *, count: bool = True) -> None:
+        """A reply (or garbage) that answers nothing: counted, and kept for the error of the request in flight."""
+        if count:
+            self.stats.stray += 1
+        if req is not None:
+            req.unanswered.append(r)
 
     @staticmethod
     def _answer(req: _Request, r: Reply) -> None:
@@ -357,10 +390,12 @@ class ViscaPtz:
         bf_deadline = time.monotonic() + (
             self.buffer_full_timeout_s if buffer_full_timeout_s is None else buffer_full_timeout_s
         )
+        unanswered: list[Reply] = []  # over all attempts
         while True:
             req = _Request(packet, kind, move=move, cancel_socket=cancel_socket)
             with self._tx_lock:
                 r = self._attempt(req, reply_bytes)
+                unanswered += req.unanswered
                 if r is None:
                     self.stats.timeouts += 1
                     if attempts_left > 0:
@@ -369,9 +404,7 @@ class ViscaPtz:
                         # let a late or partial reply drain so it is not taken for the retry's answer
                         time.sleep(self._wire_s(16) + 0.01)
                         continue
-                    raise PtzTimeoutError(
-                        f"{what}: no reply from camera {self.address} on {self.url} (sent {packet.hex(' ')})"
-                    )
+                    raise PtzTimeoutError(self._no_reply_message(what, packet, unanswered))
                 if r.kind is ReplyKind.ERROR and r.error_code == ERR_BUFFER_FULL and kind == "command":
                     self.stats.buffer_full += 1
                     err = self._error_for(r, what)
@@ -394,6 +427,35 @@ class ViscaPtz:
                 raise err
             with self._state:
                 self._socket_freed.wait(timeout=0.05)
+
+    def _no_reply_message(self, what: str, packet: bytes, unanswered: list[Reply]) -> str:
+        """'No reply', and what did arrive instead: garbage, replies to nothing, an unfinished packet."""
+        head = f"{what}: no reply from camera {self.address} on {self.url} (sent {packet.hex(' ')})"
+        seen: dict[bytes, list] = {}  # raw bytes -> [description, times], in order of arrival
+        for r in unanswered:
+            if r.kind is ReplyKind.GARBAGE:
+                desc = "not a VISCA reply"
+            elif r.address is not None and r.address != self.address:
+                desc = f"{r.kind.value} from camera {r.address}"
+            else:
+                desc = f"{r.kind.value}, not an answer to this request"
+            seen.setdefault(r.raw, [desc, 0])[1] += 1
+        pending = self._parser.pending
+        if pending:
+            seen.setdefault(pending, ["incomplete: no FF", 0])[1] += 1
+        if not seen:
+            return f"{head}; nothing arrived"
+        if packet in seen:
+            n = seen[packet][1]
+            return (
+                f"{head}; received {packet.hex(' ')}{f' ({n} times)' if n > 1 else ''}: echo, no camera on the "
+                f"line (a loopback, or an adapter that echoes what it sends)"
+            )
+        shown = [
+            f"{raw.hex(' ')} ({desc}{f', {n} times' if n > 1 else ''})" for raw, (desc, n) in list(seen.items())[:4]
+        ]
+        more = f" and {len(seen) - 4} more" if len(seen) > 4 else ""
+        return f"{head}; received {', '.join(shown)}{more}"
 
     def _command(
         self,
@@ -437,10 +499,28 @@ class ViscaPtz:
 
     # ------------------------------------------------------------------ interface / system
     def address_set(self) -> int:
-        """Broadcast AddressSet; returns the number of cameras on the chain (this one takes address 1)."""
-        r = self._request(codec.address_set(), "address_set", what="AddressSet", idempotent=True, reply_bytes=4)
-        self.address = 1
-        return r.data[0] - 1
+        """Broadcast AddressSet: the cameras of the chain take addresses 1, 2, ... in wiring order. Returns their
+        number. The driver keeps its ``address``; PtzError if no camera answered (the command came back as
+        sent: an echo) or the chain has no camera at that address."""
+        sent = codec.address_set()
+        r = self._request(sent, "address_set", what="AddressSet", idempotent=True, reply_bytes=4)
+        if r.raw == sent:  # a camera would have answered 88 30 0w FF with w = its address + 1
+            raise PtzError(
+                f"AddressSet on {self.url}: the reply is the command itself [{r.raw.hex(' ')}]: echo, no camera on "
+                f"the line (a loopback, or an adapter that echoes what it sends)"
+            )
+        n = r.data[0] - 1  # w = last address + 1
+        if not 1 <= n <= 7:
+            raise PtzProtocolError(
+                f"AddressSet on {self.url}: reply [{r.raw.hex(' ')}] counts {n} cameras (expected 88 30 0w ff, "
+                f"w = 2..8 for 1..7 cameras)"
+            )
+        if self.address > n:
+            raise PtzError(
+                f"no camera {self.address} on {self.url}: AddressSet found {n} camera{'s' if n > 1 else ''} "
+                f"(reply [{r.raw.hex(' ')}]), at address{'es 1..' if n > 1 else ' '}{n}"
+            )
+        return n
 
     def if_clear(self, broadcast: bool = True) -> None:
         """IF_Clear: empties both sockets and stops motion; pending moves end with an error."""
@@ -462,6 +542,50 @@ class ViscaPtz:
 
     def version(self) -> VersionInfo:
         return self._inquiry(codec.version_inquiry(self.address), "CAM_VersionInq", codec.decode_version_answer, 10)
+
+    def check_profile(self) -> ProfileCheck:
+        """Compare the camera with the profile: the version inquiry's vendor/model ids (those a source gives,
+        profiles.VENDOR_NAMES), and the pan nibble count of its Pan-tiltPosInq answer (8 or 9 data bytes)."""
+        p = self.profile
+        v = self.version()
+        data = self._inquiry(codec.pan_tilt_position_inquiry(self.address), "Pan-tiltPosInq", bytes, 12)
+        nibbles = len(data) - 4 if len(data) in (8, 9) and all(b <= 0x0F for b in data) else None
+        profiles = all_profiles(p)
+        fit = version_fit(p, v.vendor_id, v.model_id, profiles)
+        problems = [fit.conflict] if fit.conflict else []
+        if nibbles is None:
+            problems.append(f"its Pan-tiltPosInq answer [{data.hex(' ')}] is neither the 4- nor the 5-nibble form")
+        elif nibbles != p.pan_nibbles:
+            problems.append(
+                f"its Pan-tiltPosInq answer has {nibbles}-nibble pan [{data.hex(' ')}], an {p.name} answers "
+                f"{p.pan_nibbles}-nibble"
+            )
+        fitting = tuple(
+            q.name
+            for q in profiles
+            if (nibbles is None or q.pan_nibbles == nibbles)
+            and version_fit(q, v.vendor_id, v.model_id, profiles).conflict is None
+        )
+        return ProfileCheck(f"camera {self.address} on {self.url}", p.name, v, tuple(problems), fitting, fit.unknown)
+
+    def _explain_refusal(self, e: PtzError) -> PtzError:
+        """A syntax error to a command the profile encodes (position, speed bytes): say whether the camera fits
+        the profile, and which profile does."""
+        if e.code != codec.ERR_SYNTAX:
+            return e
+        try:
+            check = self.check_profile()
+        except PtzError:
+            return e  # the camera does not answer the inquiries either: the syntax error is all there is
+        if not check.fits:
+            return PtzError(f"{e}: {check.mismatch('the camera')}", code=e.code, socket=e.socket)
+        if check.unknown_ids:
+            return PtzError(
+                f"{e}; profile {check.profile} (--model) is not confirmed by the camera: {check.unknown_ids}",
+                code=e.code,
+                socket=e.socket,
+            )
+        return e
 
     def power(self, on: bool, *, wait: bool = True) -> Move:
         m = self._command(codec.power(self.address, on), f"CAM_Power {'On' if on else 'Off'}", timeout_s=15.0)
@@ -579,13 +703,16 @@ class ViscaPtz:
             if timeout_s is not None
             else self._move_timeout(p.pan.max_deg - p.pan.min_deg, p.tilt.max_deg - p.tilt.min_deg, vv, ww)
         )
-        m = self._command(
-            pkt,
-            f"AbsolutePosition pan {pan_deg:g} tilt {tilt_deg:g}",
-            axes=frozenset({"pan", "tilt"}),
-            idempotent=True,
-            timeout_s=t,
-        )
+        try:
+            m = self._command(
+                pkt,
+                f"AbsolutePosition pan {pan_deg:g} tilt {tilt_deg:g}",
+                axes=frozenset({"pan", "tilt"}),
+                idempotent=True,
+                timeout_s=t,
+            )
+        except PtzError as e:
+            raise self._explain_refusal(e) from None
         return m.wait() if wait else m
 
     def move_by(
@@ -613,13 +740,16 @@ class ViscaPtz:
             max_tilt_speed=p.tilt.speed_max,
         )
         t = timeout_s if timeout_s is not None else self._move_timeout(dpan_deg, dtilt_deg, vv, ww)
-        m = self._command(
-            pkt,
-            f"RelativePosition pan {dpan_deg:+g} tilt {dtilt_deg:+g}",
-            axes=frozenset({"pan", "tilt"}),
-            idempotent=False,
-            timeout_s=t,
-        )
+        try:
+            m = self._command(
+                pkt,
+                f"RelativePosition pan {dpan_deg:+g} tilt {dtilt_deg:+g}",
+                axes=frozenset({"pan", "tilt"}),
+                idempotent=False,
+                timeout_s=t,
+            )
+        except PtzError as e:
+            raise self._explain_refusal(e) from None
         return m.wait() if wait else m
 
     def drive(self, pan_deg_s: float, tilt_deg_s: float) -> Move:
@@ -651,7 +781,13 @@ class ViscaPtz:
         """Stop pan and tilt now, even with a move pending. If both sockets are busy (buffer full), cancel the
         socket holding the pan-tilt move, then send the stop."""
         p = self.profile
-        pkt = codec.pan_tilt_stop(self.address, p.pan.speed_min, p.tilt.speed_min)
+        pkt = codec.pan_tilt_stop(
+            self.address,
+            p.pan.speed_min,
+            p.tilt.speed_min,
+            max_pan_speed=p.pan.speed_max,
+            max_tilt_speed=p.tilt.speed_max,
+        )
         with self._state:
             for m in self._pending.values():
                 if m.axes & {"pan", "tilt"}:
