@@ -15,9 +15,12 @@ change (the optimum); at the deadline every camera commands its head (`HeadComma
 newest token it heard, and the head moves for the rest of the period.
 
 Loss. The sender repeats its token every ``resend_s`` until it hears a newer one (the next holder's token is the
-acknowledgement). When the token has not moved for ``lost_s`` (longer than an image period: its named holder is
-gone or has no images to plan from), the lowest-id present camera other than that holder takes it up. Two tokens
-(a slow one and a taken-up one) meet at some node: the larger ``seq`` wins, then the lower sender.
+acknowledgement), but only while the holder can take a turn with it: while the sender's own image's turns are open
+(from its posteriors to the deadline, the repeat clock starting at their opening) and, for a token of that image,
+not over (``max_turns`` taken, or every present camera settled). Other repeats would reach nobody who can act.
+When the token has not moved for ``lost_s`` (longer than an image period: its named holder is gone or has no
+images to plan from), the lowest-id present camera other than that holder takes it up. Two tokens (a slow one and
+a taken-up one) meet at some node: the larger ``seq`` wins, then the lower sender.
 """
 
 from __future__ import annotations
@@ -113,6 +116,7 @@ class Turns:
         """The posteriors of image ``cycle`` are in: ``targets`` are the tracks' priors at the next image."""
         out = self._command(t_s, force=True)  # a previous image's command not yet out (no tick since its deadline)
         self.plan_ = _Plan(cycle, targets, t_capture_s + self.setup.turns.plan_s, t_capture_s + period_s)
+        self.t_resent_s = max(self.t_resent_s, t_s)  # the holder plans now too: give it a repeat interval to answer
         if self.t_token_s is None:
             self.t_token_s = t_s
         return out + self._maybe_turn(t_s, present)
@@ -129,7 +133,7 @@ class Turns:
         if self.t_token_s is None:
             return out
         t = self.token
-        if (t.sender == self.node_id and t.next != self.node_id and t.seq > 0
+        if (t.sender == self.node_id and t.next != self.node_id and t.seq > 0 and self._holder_can_turn(t_s, present)
                 and t_s - self.t_resent_s >= self.setup.turns.resend_s):
             self.t_resent_s = t_s
             self._count("turn_tokens_resent")
@@ -144,6 +148,16 @@ class Turns:
                 self.t_token_s = t_s
                 out += self._maybe_turn(t_s, present)
         return out
+
+    def _holder_can_turn(self, t_s: float, present: set[int]) -> bool:
+        """The token's holder could take a turn with it now, as far as this node knows: this node's image's turns
+        are open, and the token is of an earlier image (its holder starts this one) or of this image with its
+        turns not over."""
+        p, t = self.plan_, self.token
+        if p is None or t_s >= p.deadline_s:
+            return False
+        alive = ({self.node_id} | present) & set(self.setup.cameras)
+        return t.cycle < p.cycle or (t.turn < self.setup.turns.max_turns and not alive <= self.settled)
 
     def _command(self, t_s: float, force: bool = False) -> list[Output]:
         """The head's command for the planned image, once its deadline has passed (or now, with ``force``)."""

@@ -135,6 +135,18 @@ def test_the_biased_turns_raise_the_value_and_every_camera_ends_with_the_same_se
     assert all(t.counters.get("turns", 0) >= 1 for t in net.turns)
 
 
+def test_without_loss_no_token_is_repeated_once_its_image_turns_are_over():
+    """A token whose image's turns ran out (max_turns or all settled) or whose deadline passed cannot be acted on
+    until the next image's posteriors; the next holder then answers within a repeat interval, so a lossless network
+    repeats nothing, however long the gap between images."""
+    net = Net(_setup(max_turns=4))
+    for k in range(4):
+        net.image(k, _targets(), t_end_s=k + 0.99)
+    assert sum(t.counters.get("turns", 0) for t in net.turns) == 4 * 4
+    assert sum(t.counters.get("turn_tokens_resent", 0) for t in net.turns) == 0
+    assert net.sent == 4 * 4
+
+
 def test_lost_tokens_are_resent_and_every_camera_still_commands_its_chosen_setting():
     net = Net(_setup(), loss=0.3, seed=4)
     for k in range(6):
