@@ -46,8 +46,8 @@ def daemon_cmd(
 
 @app.command("router")
 def router_cmd(
-    listen: list[str] = typer.Option(["tcp/0.0.0.0:7447"], "--listen", "-l",
-                                     help="Endpoint(s) to listen on (repeat the option for several)."),
+    listen: list[str] = typer.Option(None, "--listen", "-l", help="Endpoint(s) to listen on (repeat the option "
+                                     "for several; default tcp/0.0.0.0:7447, or the --zenoh-config's)."),
     connect: list[str] = typer.Option([], "--connect", help="Other routers to link to (repeat the option)."),
     zenoh_config: Path = typer.Option(None, "--zenoh-config", help="Zenoh JSON5 config passed through "
                                       "(e.g. configs/zenoh/router-tls.json5); --listen/--connect override it."),
@@ -56,20 +56,25 @@ def router_cmd(
     link to each other and route multi-hop). Runs until SIGINT/SIGTERM. Zenoh's own `zenohd` works the same.
 
     Example: camnet router --listen tcp/0.0.0.0:7447
+    (enrolled: camnet router --zenoh-config pki/lab/zenoh/router-hub.json5, docs/security.md)
     """
     import threading
 
     from camnet.transport.zenoh_transport import open_session
     from camnet.transport.zenoh_transport import zenoh_config as zc
 
-    cfg = zc(config_file=str(zenoh_config) if zenoh_config else None, mode="router", listen=listen,
+    if not listen and not zenoh_config:
+        listen = ["tcp/0.0.0.0:7447"]
+    cfg = zc(config_file=str(zenoh_config) if zenoh_config else None, mode="router", listen=listen or None,
              connect=connect or None, where="--zenoh-config" if zenoh_config else "--listen")
+    listening = json.loads(cfg.get_json("listen/endpoints"))
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    session = open_session(cfg, where="--listen")
+    session = open_session(cfg, where="--zenoh-config" if zenoh_config else "--listen")
     try:
-        typer.echo(f"camnet router {session.info.zid()} listening on {', '.join(listen)}", err=True)
+        eps = listening.get("router", []) if isinstance(listening, dict) else listening  # per-mode or a list
+        typer.echo(f"camnet router {session.info.zid()} listening on {', '.join(eps)}", err=True)
         while not stop.wait(0.5):
             pass
     finally:

@@ -66,7 +66,7 @@ class DaemonConfig:
     status_interval_s: float = 0.5
     # zenoh
     zenoh_config: str | None = None
-    zenoh_mode: str | None = "router"
+    zenoh_mode: str | None = None  # None: the config_file's mode (an enrolled client stays one), else router
     listen: tuple[str, ...] | None = None
     connect: tuple[str, ...] | None = None
     lease_ms: int = 3000
@@ -219,6 +219,17 @@ def validate_daemon_config(cfg: DaemonConfig, where: str) -> None:
         raise ConfigError(f"zenoh.lease_ms must be ≥ 100, found {cfg.lease_ms}", where=where)
     if cfg.neighbours is not None and cfg.node_id in cfg.neighbours:
         raise ConfigError(f"node.neighbours must not list the node itself ({cfg.node_id})", where=where)
+
+
+def daemon_zenoh_config(cfg: DaemonConfig):
+    """The daemon's zenoh.Config: `[zenoh] config_file` with the table's overrides. Without `mode` the file's
+    mode holds (an enrolled client stays a client, docs/security.md); without a file the daemon is a router."""
+    from camnet.transport.zenoh_transport import zenoh_config
+
+    return zenoh_config(config_file=cfg.zenoh_config, mode=cfg.zenoh_mode or (None if cfg.zenoh_config else "router"),
+                        listen=None if cfg.listen is None else list(cfg.listen),
+                        connect=None if cfg.connect is None else list(cfg.connect),
+                        lease_ms=cfg.lease_ms, where="[zenoh]")
 
 
 def load_daemon_config(path: str | Path) -> DaemonConfig:
@@ -473,7 +484,7 @@ class Daemon:
         from camnet.drivers.camera import open_camera
         from camnet.transport.base import TransportStats
         from camnet.transport.memory import load_radio_config
-        from camnet.transport.zenoh_transport import ZenohNode, open_session, zenoh_config
+        from camnet.transport.zenoh_transport import ZenohNode, open_session
         from camnet.vision.colours import parse_colour
         from camnet.vision.detector import DetectorConfig, WandDetector
 
@@ -518,11 +529,7 @@ class Daemon:
             self.coverage = Coverage(self.cam_model.width, self.cam_model.height,
                                      None if restored is None else restored.get("coverage"))
         if self.session is None:
-            zc = zenoh_config(config_file=cfg.zenoh_config, mode=cfg.zenoh_mode,
-                              listen=None if cfg.listen is None else list(cfg.listen),
-                              connect=None if cfg.connect is None else list(cfg.connect),
-                              lease_ms=cfg.lease_ms, where="[zenoh]")
-            self.session = open_session(zc, where="[zenoh]")
+            self.session = open_session(daemon_zenoh_config(cfg), where="[zenoh]")
         self.zenoh = ZenohNode(self.session, cfg.network, cfg.node_id, clock=self.clock.now_s,
                                allowed=None if cfg.neighbours is None else set(cfg.neighbours),
                                overhead_bytes=cfg.overhead_bytes, radio=radio, range_m=cfg.range_m, stats=stats)

@@ -89,7 +89,31 @@ def zenoh_config(*, config_file: str | None = None, mode: str | None = None, lis
     put("scouting/multicast/enabled", False)
     put("scouting/gossip/enabled", False)
     put("scouting/delay", 0)
+    _check_enrolled(cfg, where)
     return cfg
+
+
+def _check_enrolled(cfg, where: str) -> None:
+    """A config with mutual TLS on (an enrolled node, docs/security.md) links over tls/ only: a tcp/ connect
+    would reach a router nobody authenticated, a tcp/ listener would accept anyone (the ACL denies them, but a
+    client runs no ACL)."""
+    def get(key: str):
+        try:
+            return json.loads(cfg.get_json(key))
+        except Exception:  # an unset key
+            return None
+
+    if get("transport/link/tls/enable_mtls") is not True:
+        return
+    mode = get("mode") or "peer"
+    for key in ("listen/endpoints", "connect/endpoints"):
+        eps = get(key) or []
+        if isinstance(eps, dict):  # Zenoh's per-mode form: {router: [...], peer: [...], client: [...]}
+            eps = eps.get(mode) or []
+        bad = [e for e in eps if not str(e).startswith(("tls/", "quic/"))]
+        if bad:
+            raise ConfigError(f"mutual TLS is on (transport/link/tls/enable_mtls), so {key.split('/')[0]} takes "
+                              f"tls/ endpoints only, found {', '.join(map(str, bad))}", where=where)
 
 
 def open_session(cfg, where: str = "zenoh"):
