@@ -172,33 +172,65 @@ def status_view(network: str, connect: list[str], zenoh_config: Path | None, as_
 @cli_calibrate.app.command("export")
 def export_cmd(
     output: Path = typer.Option(..., "--output", "-o", help="File to write (a directory for --format colmap)."),
-    fmt: str = typer.Option("json", "--format", "-f", help="json (camnet.calibration/1), opencv (FileStorage "
-                            "YAML) or colmap (cameras.txt, images.txt, points3D.txt)."),
+    fmt: str = typer.Option("json", "--format", "-f", help="json: camnet.calibration/1. opencv: FileStorage YAML "
+                            "(camera_<id> maps; K, distortion, both pose directions). colmap: a directory with "
+                            "cameras.txt, images.txt, points3D.txt. anipose or pose2sim: calibration.toml, the same "
+                            "file for both (world to camera, Rodrigues rotation, metres). blender: a .py that builds "
+                            "the cameras in Blender. docs/formats.md has each convention and how to load it."),
+    source: Path = typer.Option(None, "--from", help="Convert this calibration file instead of asking the network: "
+                                "calibration.json (camnet), calibration.toml (anipose/Pose2Sim) or .yaml/.yml/.xml "
+                                "(OpenCV FileStorage)."),
+    intrinsics: Path = typer.Option(None, "--intrinsics", help="With --from: intrinsics JSON for the cameras (needed "
+                                    "for a calibration.json, which has none; replaces a file's own per camera)."),
+    sensor_width_mm: float = typer.Option(36.0, "--sensor-width-mm", help="--format blender: the camera's sensor "
+                                          "width; the lens is fx·width/W mm (Blender's default 36 mm film)."),
     network: str = typer.Option("camnet", "--network", "-n", help="Network name."),
     connect: list[str] = typer.Option([], "--connect", help=_CONNECT_HELP),
     zenoh_config: Path = typer.Option(None, "--zenoh-config", help="Zenoh JSON5 config for the operator session."),
     timeout_s: float = typer.Option(2.0, "--timeout", help="Seconds to wait for the nodes' replies."),
 ) -> None:
-    """Collect the network's calibration from the running daemons into one file, in the frame of the lowest
-    reference camera (nodes not linked to it are listed as uncalibrated).
+    """Write a calibration for another tool: the running network's, or a
+    file's with --from.
 
-    Example: camnet calibrate export --network lab --connect tcp/192.0.2.10:7447 --format opencv -o lab.yaml
+    From the network: the daemons' poses in the frame of the lowest
+    reference camera (nodes not linked to it are listed as uncalibrated),
+    with the intrinsics they report. With --from: the file's poses in its
+    own world frame, with the intrinsics it carries or --intrinsics.
+
+    Every format but json stores the pose world to camera, OpenCV's
+    x_cam = R x_world + t; lengths are metres.
+
+    Examples:
+
+    camnet calibrate export -n lab --connect tcp/192.0.2.10:7447 -f opencv -o lab.yaml
+
+    camnet calibrate export --from calibration.json --intrinsics intr.json -f anipose -o calibration.toml
+
+    camnet calibrate export --from calibration.toml -f blender -o cameras.py; blender --python cameras.py
     """
-    from camnet.export import FORMATS, calibration_from_status, write_export
-    from camnet.status import operator_session, query_status
+    from camnet.export import FORMATS, calibration_from_files, calibration_from_status, write_export
 
     if fmt not in FORMATS:
         raise InputError(f"must be one of {', '.join(FORMATS)}, found {fmt!r}", where="--format")
-    session = operator_session(list(connect) or None, str(zenoh_config) if zenoh_config else None)
-    try:
-        snap = query_status(session, network, timeout_s)
-    finally:
-        session.close()
-    if not snap["nodes"]:
-        raise InputError(f"no node of network {network!r} answered within {timeout_s:g} s", where="--network")
-    cal, intr = calibration_from_status(snap)
-    paths = write_export(cal, intr, fmt, output)
-    typer.echo(f"{len(cal.cameras)} camera(s) in the frame of camera {cal.reference_camera}"
+    if source is not None:
+        cal, intr = calibration_from_files(source, intrinsics)
+        origin = f"from {source}"
+    else:
+        if intrinsics is not None:
+            raise InputError("--intrinsics goes with --from (the network reports its own)", where="--intrinsics")
+        from camnet.status import operator_session, query_status
+
+        session = operator_session(list(connect) or None, str(zenoh_config) if zenoh_config else None)
+        try:
+            snap = query_status(session, network, timeout_s)
+        finally:
+            session.close()
+        if not snap["nodes"]:
+            raise InputError(f"no node of network {network!r} answered within {timeout_s:g} s", where="--network")
+        cal, intr = calibration_from_status(snap)
+        origin = f"in the frame of camera {cal.reference_camera}"
+    paths = write_export(cal, intr, fmt, output, sensor_width_mm=sensor_width_mm)
+    typer.echo(f"{len(cal.cameras)} camera(s) {origin}"
                f"{'' if not cal.uncalibrated else f', {len(cal.uncalibrated)} uncalibrated'}: "
                + ", ".join(str(p) for p in paths))
 

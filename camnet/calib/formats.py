@@ -297,6 +297,17 @@ def write_calibration(path: str | Path, calib: Calibration) -> None:
     _atomic_write_json(path, data)
 
 
+def check_rotation(R: np.ndarray, name: str, *, where: str) -> None:
+    """A proper rotation (det 1, orthonormal to 1e-3) of finite numbers, or an InputError naming `name`."""
+    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
+        raise InputError(f"{name} must be a 3x3 matrix of finite numbers, found shape {R.shape}", where=where)
+    orth_err = float(np.abs(R.T @ R - np.eye(3)).max())
+    det = float(np.linalg.det(R))
+    if abs(det - 1.0) > 1e-3 or orth_err > 1e-3:
+        raise InputError(f"{name} is not a rotation matrix (det {det:.6g}, expected 1; "
+                         f"max |RᵀR - I| {orth_err:.3g}, expected < 1e-3)", where=where)
+
+
 def _read_pose(entry: Any, *, where: str, need_cov: bool = False) -> CameraPose:
     if not isinstance(entry, dict):
         raise InputError("expected an object with R_world_camera and t_world_camera", where=where)
@@ -313,11 +324,7 @@ def _read_pose(entry: Any, *, where: str, need_cov: bool = False) -> CameraPose:
     # NaN compares False with everything: check finiteness first or a NaN matrix passes the rotation test
     if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
         raise InputError("R_world_camera / t_world_camera contain non-finite values", where=where)
-    orth_err = float(np.abs(R.T @ R - np.eye(3)).max())
-    det = float(np.linalg.det(R))
-    if abs(det - 1.0) > 1e-3 or orth_err > 1e-3:
-        raise InputError(f"R_world_camera is not a rotation matrix (det {det:.6g}, expected 1; "
-                         f"max |RᵀR - I| {orth_err:.3g}, expected < 1e-3)", where=where)
+    check_rotation(R, "R_world_camera", where=where)
     cov = None
     if "covariance" in entry:
         try:
@@ -407,3 +414,8 @@ def _atomic_write_json(path: str | Path, data: Any) -> None:
 
 def atomic_write_json(path: str | Path, data: Any) -> None:
     _atomic_write_json(path, data)
+
+
+def atomic_text(path: str | Path) -> _AtomicText:
+    """A text file opened for writing that appears at `path` only when the `with` block ends without error."""
+    return _AtomicText(path)
