@@ -16,7 +16,8 @@ app = typer.Typer(help="Wand calibration: solve a network's poses from observati
 def solve_cmd(
     observations: Path = typer.Option(..., "--observations",
                                       help="Observations CSV (camera_id,timestamp,u1,v1,u2,v2)."),
-    intrinsics: Path = typer.Option(..., "--intrinsics", help="Intrinsics JSON ({\"cameras\": {id: {...}}})."),
+    intrinsics: Path = typer.Option(None, "--intrinsics", help="Intrinsics JSON ({\"cameras\": {id: {...}}}); "
+                                    "optional with an --initial file that carries the intrinsics (TOML, OpenCV)."),
     wand_length_m: float = typer.Option(..., "--wand-length", help="Distance between the wand's LEDs, metres."),
     output: Path = typer.Option(Path("calibration.json"), "--output", "-o", help="Calibration JSON to write."),
     sync_tolerance_s: float = typer.Option(1e-3, "--sync-tolerance-s",
@@ -24,6 +25,12 @@ def solve_cmd(
     min_shared_frames: int = typer.Option(8, "--min-shared-frames",
                                           help="Frames with both LEDs two cameras must share to be linked."),
     reference: str = typer.Option(None, "--reference", help="Reference camera (default: the lowest ID)."),
+    initial: Path = typer.Option(None, "--initial", help="A previous calibration to start from: calibration.json "
+                                 "(camnet), calibration.toml (anipose / Pose2Sim) or .yaml/.yml/.xml (OpenCV "
+                                 "FileStorage). Cameras are matched by id; any world frame and length unit."),
+    initial_gate_deg: float = typer.Option(5.0, "--initial-gate-deg", help="With --initial: a camera whose "
+                                           "previous pose misses its LED sightings by more than this angle "
+                                           "(median residual / fx) is initialised from its pairs instead."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display."),
 ) -> None:
     """Solve every camera's pose in one metric frame from LED-wand observations.
@@ -33,13 +40,20 @@ def solve_cmd(
     and a robust loss, then rejects outliers and re-solves. Reports per-camera observations used,
     reprojection RMS and outliers, the wand score, and writes 6×6 pose covariances.
 
+    With --initial the previous poses that still fit the observations
+    (checked camera by camera, scaled to the wand) start the adjustment in
+    place of the pairwise estimates; cameras that moved, or were not in the
+    previous file, are placed from their pairs. The notes say which.
+
     Example: camnet calibrate solve --observations obs.csv --intrinsics intr.json --wand-length 1.0 -o calib.json
+
+    Example: camnet calibrate solve --observations obs.csv --initial calibration.toml --wand-length 1.0
     """
     from camnet.calib.solve import SolveOptions, run_solve
 
     opts = SolveOptions(sync_tolerance_s=sync_tolerance_s, min_shared_frames=min_shared_frames,
-                        reference=reference, progress=not quiet)
-    report = run_solve(observations, intrinsics, wand_length_m, output, opts)
+                        reference=reference, progress=not quiet, initial_gate_deg=initial_gate_deg)
+    report = run_solve(observations, intrinsics, wand_length_m, output, opts, initial)
     typer.echo(report)
 
 

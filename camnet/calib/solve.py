@@ -3,7 +3,9 @@
 1. frames from timestamps (rows within `sync_tolerance_s` are one frame);
 2. a maximum spanning tree of cameras by shared two-LED frames, grown from the reference (Prim), each edge's
    relative pose from `twoview.estimate_pair` (5-point RANSAC, cheirality, wand-length scale, two-view
-   adjustment); an edge whose pair fails is skipped and the next best taken;
+   adjustment); an edge whose pair fails is skipped and the next best taken. Given a previous calibration
+   (`initial`), the cameras whose previous pose agrees with the observations start there, scaled to the wand
+   length, and the tree grows from all of them;
 3. the initial wand positions by N-view triangulation;
 4. a sparse bundle adjustment over all poses and wand positions (wand length exact, Huber loss), then
    outlier rejection (leverage-standardised residuals beyond the 99.9 % χ²(2) gate) and re-solve until stable;
@@ -53,6 +55,10 @@ class SolveOptions:
     outlier_rounds: int = 5
     progress: bool = False
     seed: int = 0
+    # a previous pose whose median reprojection residual (its LEDs triangulated by the other previous poses),
+    # as an angle (px / fx), exceeds this does not seed the solve: the camera is initialised from its pairs. The
+    # adjustment converges from much further (20° tried on room12); the gate only keeps out cameras that moved
+    initial_gate_deg: float = 5.0
 
 
 @dataclass
@@ -133,7 +139,11 @@ def _validate(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_leng
 
 
 def solve(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_length_m: float,
-          options: SolveOptions | None = None, *, source: str = "observations") -> SolveResult:
+          options: SolveOptions | None = None, *, source: str = "observations", initial: Calibration | None = None,
+          initial_source: str = "--initial") -> SolveResult:
+    """The network's poses from the observations. `initial`: a previous calibration (any world frame and unit;
+    cameras matched by id) whose poses, where they agree with the observations, replace the pairwise
+    initialisation; `initial_source` names it in errors and notes."""
     opts = options or SolveOptions()
     t_start = time.perf_counter()
     _validate(obs, intrinsics, wand_length_m, source)
@@ -145,9 +155,11 @@ def solve(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_length_m
 
     uncalibrated: dict[str, str] = {}
     notes: list[str] = []
+    seed = {} if initial is None else _previous_poses(ids, cams, uv, xy, initial, wand_length_m, opts, notes,
+                                                       initial_source)
     with _Progress(opts.progress) as prog:
         T_world_cam, ref, root, pair_failures = _initial_network(ids, cams, uv, xy, both, shared, wand_length_m,
-                                                                 opts, prog, uncalibrated)
+                                                                 opts, prog, uncalibrated, seed)
         _resect_remaining(ids, cams, uv, xy, T_world_cam, uncalibrated, notes)
         if len(T_world_cam) < 2:
             reasons = "; ".join(f"{cid}: {r}" for cid, r in uncalibrated.items())
@@ -304,12 +316,20 @@ def _spread(frames: np.ndarray, k: int) -> np.ndarray:
     return frames[np.linspace(0, len(frames) - 1, k).round().astype(int)]
 
 
-def _initial_network(ids, cams, uv, xy, both, shared, wand_length_m, opts, prog, uncalibrated):
+def _initial_network(ids, cams, uv, xy, both, shared, wand_length_m, opts, prog, uncalibrated, seed=None):
     """Prim's maximum spanning tree by shared frames from the best-linked camera, estimating each edge when
-    used. Returns the poses in its frame, the reference, that root and the pairs that failed."""
+    used; with `seed` (camera index -> T_world_cam from a previous calibration) the tree starts from all the
+    seeded cameras of the reference's group. Returns the poses in its frame, the reference, the root (the
+    camera the adjustment holds fixed) and the pairs that failed."""
     C = len(ids)
+    seed = seed or {}
     adj = shared >= opts.min_shared_frames
-    # groups of linkable cameras
+    # groups of linkable cameras; seeded cameras are linked to each other through their previous poses
+    linked = adj.copy()
+    seeded = np.array(sorted(seed), dtype=int)
+    if len(seeded) > 1:
+        linked[np.ix_(seeded, seeded)] = True
+        linked[seeded, seeded] = False
     comp = -np.ones(C, dtype=int)
     for s in range(C):
         if comp[s] >= 0:
@@ -318,7 +338,7 @@ def _initial_network(ids, cams, uv, xy, both, shared, wand_length_m, opts, prog,
         comp[s] = s
         while stack:
             a = stack.pop()
-            for b in np.flatnonzero(adj[a]):
+            for b in np.flatnonzero(linked[a]):
                 if comp[b] < 0:
                     comp[b] = s
                     stack.append(b)
@@ -336,9 +356,17 @@ def _initial_network(ids, cams, uv, xy, both, shared, wand_length_m, opts, prog,
     # reference that shares few frames (cube50-waypoints seed 1: camera 0 in 84 sightings) would enter from one
     # weak pair, and a wrong pose held fixed leaves the whole network consistent but in a wrong frame
     group = np.flatnonzero(comp == comp[ref])
-    root = int(group[np.argmax((shared[group][:, group] * adj[group][:, group]).sum(axis=1))])
+    link_strength = (shared[group][:, group] * adj[group][:, group]).sum(axis=1)
+    start = [int(c) for c in group if int(c) in seed]
+    if len(start) >= 2:
+        root = max(start, key=lambda c: link_strength[int(np.flatnonzero(group == c)[0])])
+        # in the root's frame, as the pairwise tree is: the adjustment holds the root and leaves the world there
+        T_root_world = se3.inverse(np.asarray(seed[root], dtype=float))
+        T_world_cam = {c: T_root_world @ np.asarray(seed[c], dtype=float) for c in start}
+    else:
+        root = int(group[np.argmax(link_strength)])
+        T_world_cam = {root: np.eye(4)}
     rng = np.random.default_rng(opts.seed)
-    T_world_cam = {root: np.eye(4)}
     failures: dict[str, str] = {}
     heap: list[tuple[int, int, int]] = []
 
@@ -347,8 +375,9 @@ def _initial_network(ids, cams, uv, xy, both, shared, wand_length_m, opts, prog,
             if b not in T_world_cam:
                 heapq.heappush(heap, (-int(shared[a, b]), a, int(b)))
 
-    push(root)
-    prog.stage("pairwise poses (spanning tree)", len(group) - 1)
+    for a in sorted(T_world_cam):
+        push(a)
+    prog.stage("pairwise poses (spanning tree)", len(group) - len(T_world_cam))
     tried: set[tuple[int, int]] = set()
     while heap:
         _, a, b = heapq.heappop(heap)
@@ -382,6 +411,132 @@ def _initial_network(ids, cams, uv, xy, both, shared, wand_length_m, opts, prog,
             uncalibrated[ids[c]] = "every pairwise pose with a linked camera failed" + (
                 f" ({reasons[0]})" if reasons else "")
     return T_world_cam, ref, root, failures
+
+
+INITIAL_MAX_FRAMES = 300  # frames checked against a previous calibration (spread over time)
+INITIAL_MIN_SIGHTINGS = 8  # LED sightings a previous pose is checked on; fewer: not used as a starting point
+INITIAL_MIN_CAMERAS = 3  # each checked against two others: two cameras alone agree with almost any data
+INITIAL_MAX_WAND_SPREAD = 0.1  # std/mean of the wand length the previous poses triangulate
+
+
+def _previous_poses(ids, cams, uv, xy, previous: Calibration, wand_length_m: float, opts: SolveOptions,
+                    notes: list[str], source: str) -> dict[int, np.ndarray]:
+    """The previous calibration's poses (camera index -> T_world_cam, scaled to the wand length) that agree with
+    the observations: each camera's LED sightings against the LEDs triangulated by the other previous poses
+    (leave one out, so a moved camera cannot vouch for itself), median residual within `initial_gate_deg`. The
+    worst camera beyond the gate is dropped and the rest checked again; fewer than INITIAL_MIN_CAMERAS left, or
+    a wand whose triangulated length varies by more than INITIAL_MAX_WAND_SPREAD: no starting point."""
+    if not (isinstance(opts.initial_gate_deg, (int, float)) and opts.initial_gate_deg > 0):
+        raise InputError(f"must be > 0 degrees, found {opts.initial_gate_deg!r}", where="--initial-gate-deg")
+    gate_rad = math.radians(opts.initial_gate_deg)
+    covered = [c for c, cid in enumerate(ids) if cid in previous.cameras]
+    if not covered:
+        raise InputError(f"none of its cameras ({', '.join(sorted_ids(previous.cameras))}) has observations "
+                         f"(cameras observed: {', '.join(ids)}); cameras are matched by id (anipose: name)",
+                         where=source)
+    absent = [cid for cid in sorted_ids(previous.cameras) if cid not in ids]
+    if absent:
+        notes.append(f"initial: camera(s) {', '.join(absent)} of {source} have no observations")
+    if len(covered) < INITIAL_MIN_CAMERAS:
+        notes.append(f"initial: only camera(s) {', '.join(ids[c] for c in covered)} of {source} have observations, "
+                     f"a starting point needs {INITIAL_MIN_CAMERAS}: normal initialisation")
+        return {}
+    # a similarity that centres the previous cameras and gives them unit RMS spread: the DLT below loses digits
+    # when the translations dwarf the rotations (a file in millimetres), and residuals do not change under it
+    centres = np.stack([np.asarray(previous.cameras[ids[c]].t_world_camera, dtype=float) for c in covered])
+    centroid = centres.mean(axis=0)
+    spread = float(np.sqrt(np.mean(np.sum((centres - centroid) ** 2, axis=1)))) or 1.0
+    T_world_cam = {}
+    for c in covered:
+        T = np.asarray(previous.cameras[ids[c]].T_world_camera, dtype=float).copy()
+        T[:3, 3] = (T[:3, 3] - centroid) / spread
+        T_world_cam[c] = T
+    frames = _spread(np.flatnonzero((np.isfinite(uv[covered, :, :, 0]).sum(axis=0) >= 2).any(axis=1)),
+                     INITIAL_MAX_FRAMES)
+    kept = list(covered)
+    dropped: dict[int, float] = {}
+    median_px: dict[int, float] = {}
+    while len(kept) >= INITIAL_MIN_CAMERAS:
+        median_px = {c: _leave_one_out_median_px(c, kept, T_world_cam, cams, uv, xy, frames) for c in kept}
+        over = {c: m for c, m in median_px.items() if not m / cams[c].fx <= gate_rad}  # NaN: too few to check
+        if not over:
+            break
+        worst = max(over, key=lambda c: over[c] / cams[c].fx if math.isfinite(over[c]) else math.inf)
+        dropped[worst] = over[worst]
+        kept.remove(worst)
+
+    def why(c: int) -> str:
+        m = dropped[c]
+        return (f"{ids[c]} (median {m:.1f} px, {math.degrees(m / cams[c].fx):.1f}°)" if math.isfinite(m) else
+                f"{ids[c]} (fewer than {INITIAL_MIN_SIGHTINGS} sightings to check)")
+
+    if len(kept) < INITIAL_MIN_CAMERAS:
+        notes.append(f"initial: the poses of {source} disagree with the observations (median reprojection beyond "
+                     f"{opts.initial_gate_deg:g}°: {', '.join(why(c) for c in sorted(dropped))}): normal "
+                     "initialisation")
+        return {}
+    X = _triangulate_batch(np.stack([se3.inverse(T_world_cam[c]) for c in kept]), xy[kept][:, frames])
+    length = np.linalg.norm(X[:, 0] - X[:, 1], axis=1)
+    length = length[np.isfinite(length)]
+    if len(length) == 0 or not np.median(length) > 0:
+        notes.append(f"initial: no frame has both LEDs triangulated by the poses of {source} (the scale cannot be "
+                     "set): normal initialisation")
+        return {}
+    wand_spread = float(np.std(length) / np.mean(length))
+    if wand_spread > INITIAL_MAX_WAND_SPREAD:
+        notes.append(f"initial: the poses of {source} triangulate the wand with a length spread of "
+                     f"{100 * wand_spread:.0f} % (std/mean, limit {100 * INITIAL_MAX_WAND_SPREAD:.0f} %): normal "
+                     "initialisation")
+        return {}
+    scale = wand_length_m / float(np.median(length))  # another unit (anipose: the board's) or a drifted scale
+    for c in kept:
+        T_world_cam[c][:3, 3] *= scale
+    worst_px = max(median_px[c] for c in kept)
+    worst_deg = max(math.degrees(median_px[c] / cams[c].fx) for c in kept)
+    notes.append(f"initial: {len(kept)} camera(s) start from {source} (median reprojection ≤ {worst_px:.1f} px, "
+                 f"{worst_deg:.2f}°; lengths scaled ×{scale / spread:.6g} to the wand)")
+    if dropped:
+        notes.append(f"initial: the pose in {source} of camera(s) {', '.join(why(c) for c in sorted(dropped))} "
+                     f"disagrees with the observations (gate {opts.initial_gate_deg:g}°): initialised from the "
+                     "pairs")
+    return {c: T_world_cam[c] for c in kept}
+
+
+def _leave_one_out_median_px(c: int, kept: list[int], T_world_cam: dict, cams, uv, xy, frames) -> float:
+    """Median distance (px) between camera c's LED sightings and the LEDs the other kept cameras triangulate,
+    projected by c's pose; NaN with too few sightings."""
+    others = [k for k in kept if k != c]
+    X = _triangulate_batch(np.stack([se3.inverse(T_world_cam[k]) for k in others]), xy[others][:, frames])
+    T_c_world = se3.inverse(T_world_cam[c])
+    p_cam = X @ T_c_world[:3, :3].T + T_c_world[:3, 3]  # (F, 2, 3)
+    seen = np.isfinite(uv[c, frames, :, 0]) & np.isfinite(p_cam[..., 0])
+    if int(seen.sum()) < INITIAL_MIN_SIGHTINGS:
+        return math.nan
+    p = p_cam[seen]
+    err = np.full(len(p), np.inf)  # an LED behind the camera: as far off as it gets
+    front = p[:, 2] > 1e-9
+    err[front] = np.linalg.norm(cams[c].project(p[front]) - uv[c, frames][seen][front], axis=1)
+    return float(np.median(err))
+
+
+def _triangulate_batch(T_cams_world: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Every LED of every frame at once by N-view DLT: xy (n_views, F, 2, 2) normalised coordinates, NaN where not
+    seen. Returns (F, 2, 3), NaN where fewer than two views see the LED (an unseen view contributes zero rows)."""
+    P = T_cams_world[:, :3, :]  # (n, 3, 4)
+    seen = np.isfinite(xy[..., 0])  # (n, F, 2)
+    x = np.where(seen, xy[..., 0], 0.0)[..., None]
+    y = np.where(seen, xy[..., 1], 0.0)[..., None]
+    rows_x = x * P[:, None, None, 2] - P[:, None, None, 0]  # (n, F, 2, 4)
+    rows_y = y * P[:, None, None, 2] - P[:, None, None, 1]
+    A = np.concatenate([rows_x, rows_y], axis=0) * np.concatenate([seen, seen], axis=0)[..., None]
+    norm = np.linalg.norm(A, axis=-1, keepdims=True)
+    A = np.divide(A, norm, out=np.zeros_like(A), where=norm > 0)  # row-normalised for conditioning
+    _, _, Vt = np.linalg.svd(np.moveaxis(A, 0, 2), full_matrices=False)  # of (F, 2, 2n, 4)
+    Xh = Vt[..., -1, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        X = Xh[..., :3] / Xh[..., 3:4]
+    X[seen.sum(axis=0) < 2] = np.nan
+    return X
 
 
 def _resect_remaining(ids, cams, uv, xy, T_world_cam, uncalibrated, notes, min_points: int = 6) -> None:
@@ -566,15 +721,31 @@ def format_report(res: SolveResult) -> str:
     lines.append(f"wand score {res.wand_score_pct:.3f} % (std/mean of the freely triangulated wand length); "
                  f"σ̂ {res.sigma_px:.3f} px; residual RMS {res.residual_rms_px:.3f} px; "
                  f"{res.frames_used} frames; {res.outliers_rejected} outliers rejected; {res.time_s:.1f} s")
+    lines += [f"note: {n}" for n in res.notes]
     return "\n".join(lines)
 
 
-def run_solve(observations: str | Path, intrinsics: str | Path, wand_length_m: float, output: str | Path,
-              options: SolveOptions | None = None) -> str:
+def run_solve(observations: str | Path, intrinsics: str | Path | None, wand_length_m: float, output: str | Path,
+              options: SolveOptions | None = None, initial: str | Path | None = None) -> str:
+    """`camnet calibrate solve`. `initial`: a previous calibration of any format camnet reads (its poses start the
+    solve; its intrinsics serve the cameras `intrinsics` does not list, or all of them without `intrinsics`)."""
     if not (math.isfinite(wand_length_m) and wand_length_m > 0):
         raise InputError(f"the wand length must be > 0 metres, got {wand_length_m}", where="--wand-length")
     obs = read_observations(observations)
-    intr = read_intrinsics(intrinsics)
-    res = solve(obs, intr, wand_length_m, options, source=str(observations))
+    given = {} if intrinsics is None else read_intrinsics(intrinsics)
+    previous = None
+    if initial is not None:
+        from camnet.calib.interop import read_any_calibration
+
+        previous = read_any_calibration(initial)
+    intr = {**(previous.intrinsics if previous else {}), **given}
+    if not intr:
+        raise InputError("give the cameras' intrinsics (an intrinsics JSON)"
+                         + (f"; {initial} carries none" if initial is not None else ""), where="--intrinsics")
+    res = solve(obs, intr, wand_length_m, options, source=str(observations),
+                initial=None if previous is None else previous.calibration, initial_source=str(initial))
+    taken = [cid for cid in obs.camera_ids if cid not in given]
+    if previous is not None and taken:
+        res.notes.append(f"initial: intrinsics of camera(s) {', '.join(taken)} from {initial}")
     write_calibration(output, res.calibration)
     return format_report(res) + f"\nwrote {output}"
