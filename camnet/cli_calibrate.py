@@ -30,15 +30,17 @@ def solve_cmd(
                                  "FileStorage). Cameras are matched by id; any world frame and length unit."),
     initial_gate_deg: float = typer.Option(5.0, "--initial-gate-deg", help="With --initial: a camera whose "
                                            "previous pose misses its LED sightings by more than this angle "
-                                           "(median residual / fx) is initialised from its pairs instead."),
+                                           "(atan of the median residual / fx) is initialised from its pairs instead."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display."),
 ) -> None:
     """Solve every camera's pose in one metric frame from LED-wand observations.
 
-    Pairwise essential matrices (RANSAC, cheirality, wand-length scale) seed a spanning tree of
-    cameras; a sparse bundle adjustment over all poses and wand positions, with the wand length exact
-    and a robust loss, then rejects outliers and re-solves. Reports per-camera observations used,
-    reprojection RMS and outliers, the wand score, and writes 6×6 pose covariances.
+    Pairwise essential matrices (RANSAC, cheirality, wand-length scale)
+    seed a spanning tree of cameras; a sparse bundle adjustment over all
+    poses and wand positions, with the wand length exact and a robust loss,
+    then rejects outliers and re-solves. Reports per-camera observations
+    used, reprojection RMS and outliers, the wand score, and writes 6×6 pose
+    covariances.
 
     With --initial the previous poses that still fit the observations
     (checked camera by camera, scaled to the wand) start the adjustment in

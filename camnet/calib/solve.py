@@ -56,7 +56,7 @@ class SolveOptions:
     progress: bool = False
     seed: int = 0
     # a previous pose whose median reprojection residual (its LEDs triangulated by the other previous poses),
-    # as an angle (px / fx), exceeds this does not seed the solve: the camera is initialised from its pairs. The
+    # as an angle (atan(px / fx)), exceeds this does not seed the solve: the camera is initialised from its pairs. The
     # adjustment converges from much further (20° tried on room12); the gate only keeps out cameras that moved
     initial_gate_deg: float = 5.0
 
@@ -458,17 +458,20 @@ def _previous_poses(ids, cams, uv, xy, previous: Calibration, wand_length_m: flo
     median_px: dict[int, float] = {}
     while len(kept) >= INITIAL_MIN_CAMERAS:
         median_px = {c: _leave_one_out_median_px(c, kept, T_world_cam, cams, uv, xy, frames) for c in kept}
-        over = {c: m for c, m in median_px.items() if not m / cams[c].fx <= gate_rad}  # NaN: too few to check
+        over = {c: m for c, m in median_px.items() if not math.atan(m / cams[c].fx) <= gate_rad}  # NaN: too few
         if not over:
             break
-        worst = max(over, key=lambda c: over[c] / cams[c].fx if math.isfinite(over[c]) else math.inf)
+        worst = max(over, key=lambda c: math.inf if math.isnan(over[c]) else over[c] / cams[c].fx)
         dropped[worst] = over[worst]
         kept.remove(worst)
 
     def why(c: int) -> str:
         m = dropped[c]
-        return (f"{ids[c]} (median {m:.1f} px, {math.degrees(m / cams[c].fx):.1f}°)" if math.isfinite(m) else
-                f"{ids[c]} (fewer than {INITIAL_MIN_SIGHTINGS} sightings to check)")
+        if math.isnan(m):
+            return f"{ids[c]} (fewer than {INITIAL_MIN_SIGHTINGS} sightings to check)"
+        if math.isinf(m):
+            return f"{ids[c]} (most LEDs it saw lie behind it)"
+        return f"{ids[c]} (median {m:.1f} px, {math.degrees(math.atan(m / cams[c].fx)):.1f}°)"
 
     if len(kept) < INITIAL_MIN_CAMERAS:
         notes.append(f"initial: the poses of {source} disagree with the observations (median reprojection beyond "
@@ -492,7 +495,7 @@ def _previous_poses(ids, cams, uv, xy, previous: Calibration, wand_length_m: flo
     for c in kept:
         T_world_cam[c][:3, 3] *= scale
     worst_px = max(median_px[c] for c in kept)
-    worst_deg = max(math.degrees(median_px[c] / cams[c].fx) for c in kept)
+    worst_deg = max(math.degrees(math.atan(median_px[c] / cams[c].fx)) for c in kept)
     notes.append(f"initial: {len(kept)} camera(s) start from {source} (median reprojection ≤ {worst_px:.1f} px, "
                  f"{worst_deg:.2f}°; lengths scaled ×{scale / spread:.6g} to the wand)")
     if dropped:
@@ -513,9 +516,11 @@ def _leave_one_out_median_px(c: int, kept: list[int], T_world_cam: dict, cams, u
     if int(seen.sum()) < INITIAL_MIN_SIGHTINGS:
         return math.nan
     p = p_cam[seen]
-    err = np.full(len(p), np.inf)  # an LED behind the camera: as far off as it gets
+    err = np.full(len(p), np.inf)  # an LED behind the camera (or projecting to no finite pixel): as far off as it gets
     front = p[:, 2] > 1e-9
-    err[front] = np.linalg.norm(cams[c].project(p[front]) - uv[c, frames][seen][front], axis=1)
+    with np.errstate(over="ignore", invalid="ignore"):  # the distortion polynomial far outside the image
+        err[front] = np.linalg.norm(cams[c].project(p[front]) - uv[c, frames][seen][front], axis=1)
+    err[~np.isfinite(err)] = np.inf
     return float(np.median(err))
 
 
