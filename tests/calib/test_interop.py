@@ -170,8 +170,9 @@ def _re(text: str) -> str:
 
 
 def test_aniposelib_parser_reads_the_export(tmp_path):
-    """aniposelib reads with the `toml` package (TOML 0.5); only when it is installed."""
-    toml = pytest.importorskip("toml")
+    """aniposelib reads with the `toml` package (TOML 0.5): it reads the export as Python's own TOML parser does."""
+    import toml
+
     cal, intr = _network()
     write_export(cal, intr, "anipose", tmp_path / "c.toml")
     assert toml.loads((tmp_path / "c.toml").read_text()) == tomllib.loads((tmp_path / "c.toml").read_text())
