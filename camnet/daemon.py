@@ -317,14 +317,20 @@ class Coverage:
     def empty_cells(self) -> list[str]:
         """Names of the image regions never covered, as a person points: 'top-left', 'centre', ..."""
         gy, gx = self.counts.shape
-        out = []
-        for r, rn in ((slice(0, gy // 3), "top"), (slice(gy // 3, gy - gy // 3), "middle"),
-                      (slice(gy - gy // 3, gy), "bottom")):
-            for c, cn in ((slice(0, gx // 3), "left"), (slice(gx // 3, gx - gx // 3), "centre"),
-                          (slice(gx - gx // 3, gx), "right")):
-                if (self.counts[r, c] == 0).mean() > 0.5:
-                    out.append("centre" if (rn, cn) == ("middle", "centre") else f"{rn}-{cn}")
-        return out
+        return [name for name, r, c in coverage_regions(gy, gx) if (self.counts[r, c] == 0).mean() > 0.5]
+
+
+def coverage_regions(rows: int, cols: int) -> list[tuple[str, slice, slice]]:
+    """The nine named regions of a coverage grid, as a person points ('top-left', 'centre', ...): (name, rows,
+    columns) with the grid's cells as slices (the status' `coverage.empty` names them; the operator's page
+    outlines them)."""
+    out = []
+    for r, rn in ((slice(0, rows // 3), "top"), (slice(rows // 3, rows - rows // 3), "middle"),
+                  (slice(rows - rows // 3, rows), "bottom")):
+        for c, cn in ((slice(0, cols // 3), "left"), (slice(cols // 3, cols - cols // 3), "centre"),
+                      (slice(cols - cols // 3, cols), "right")):
+            out.append(("centre" if (rn, cn) == ("middle", "centre") else f"{rn}-{cn}", r, c))
+    return out
 
 
 BrainFactory = Callable[[PinholeCamera, dict | None], Brain]
