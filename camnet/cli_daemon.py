@@ -427,6 +427,19 @@ def wait_for_session(net: LocalNetwork, timeout_s: float):
             time.sleep(0.3)
 
 
+def _start_demo_ui(net: LocalNetwork, port: int):
+    """`camnet ui` on the demo's network, on its own operator session; on any free port if `port` is taken."""
+    from camnet.ui.server import OperatorUi
+
+    try:
+        page = OperatorUi(net.network, wait_for_session(net, 30.0), port=port)
+    except CamnetError:
+        if port == 0:
+            raise
+        page = OperatorUi(net.network, wait_for_session(net, 30.0), port=0)
+    return page.start()
+
+
 @app.command("demo")
 def demo_cmd(
     nodes_scenario: str = typer.Option("ring6", "--scenario", help="Scenario of the mock cameras' shared world "
@@ -442,11 +455,15 @@ def demo_cmd(
                                    "(estimates improve)."),
     budget_j_per_hour: float = typer.Option(None, "--budget-j-per-hour",
                                             help="Give every node this radio-power budget."),
+    ui: bool = typer.Option(False, "--ui", help="Also serve the operator's web page (camnet ui) and print its "
+                            "address; in a terminal the demo then waits for Enter before it stops the daemons."),
+    ui_port: int = typer.Option(8470, "--ui-port", help="Port of the page with --ui (taken: any free port)."),
 ) -> None:
     """A small network of daemons as separate processes, mock cameras of one shared world, real Zenoh on
     loopback: shows the live status while they calibrate, then the result against the ground truth.
+    With --ui the same network is shown live in a web page on this machine (docs/ui.md).
 
-    Example: camnet demo --scenario ring6 --out out/demo
+    Example: camnet demo --scenario ring6 --out out/demo --ui
     """
     import tempfile
 
@@ -472,8 +489,12 @@ def demo_cmd(
     net.start_all()
     session = None
     snap = None
+    page = None
     try:
         session = wait_for_session(net, 30.0)
+        if ui:
+            page = _start_demo_ui(net, ui_port)
+            console.print(f"[bold]operator page[/bold]: {page.url}")
         t0 = time.monotonic()
         t_all = None
         with Live(console=console, refresh_per_second=2) as live:
@@ -483,7 +504,7 @@ def demo_cmd(
                 done = network_calibrated(snap, len(net.ids))
                 elapsed = time.monotonic() - t0
                 head = Text(f"t = {elapsed:5.1f} s: {len(snap['nodes'])}/{len(net.ids)} answering, "
-                            f"{n_cal} calibrated")
+                            f"{n_cal} calibrated" + ("" if page is None else f"; page {page.url}"))
                 live.update(Group(head, render_table(snap), *[Text(f"• {g}") for g in guidance(snap)]))
                 if done and t_all is None:
                     t_all = elapsed
@@ -512,7 +533,13 @@ def demo_cmd(
             tot = sum(s["traffic"]["bits_received"] for s in snap["nodes"].values())
             console.print(f"traffic: {tot / len(snap['nodes']) / 8e3:.1f} kB received per node "
                           f"(payload + {net.overhead_bytes} B/message overhead)")
+        if page is not None and sys.stdin.isatty():
+            console.print(f"the daemons keep running for the page at {page.url}: press Enter to stop them")
+            with contextlib.suppress(EOFError):
+                input()
     finally:
+        if page is not None:
+            page.close()
         if session is not None:
             session.close()
         codes = net.stop_all()

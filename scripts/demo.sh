@@ -3,4 +3,4 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-exec .venv/bin/camnet demo --scenario ring6 --out out/demo "$@"
+exec .venv/bin/camnet demo --scenario ring6 --out out/demo --ui "$@"
