@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from camnet.cli_daemon import ConnectOption, IntervalOption, NetworkOption, TimeoutOption, ZenohConfigOption
+from camnet.cli_daemon import ConnectOption, NetworkOption, TimeoutOption, ZenohConfigOption
 
 NAME = None
 app = typer.Typer()
@@ -26,7 +26,8 @@ def ui_cmd(
                                       "login).")] = "127.0.0.1",
     port: Annotated[int, typer.Option("--port", "-p", help="TCP port of the page (0: any free port).")
                     ] = DEFAULT_PORT,
-    interval_s: IntervalOption = 1.0,
+    interval_s: Annotated[float, typer.Option("--interval", help="Seconds between status polls (the page is "
+                                              "pushed each one).")] = 1.0,
     timeout_s: TimeoutOption = 2.0,
     gone_after_s: Annotated[float, typer.Option("--gone-after", help="Seconds without a status reply after which "
                                                 "a node is shown gone (a daemon whose liveliness token goes is "

@@ -392,15 +392,29 @@ function renderTracking(doc) {
 }
 
 // ------------------------------------------------------------------------------------------------
+// A panel is drawn again only when its part of the document changed: most polls change the table's counters
+// and nothing else, and a WebGL scene redrawn for nothing holds the page's main thread longest.
+const drawnKeys = {};
+function changed(panel, ...parts) {
+  const key = JSON.stringify(parts);
+  if (drawnKeys[panel] === key) return false;
+  drawnKeys[panel] = key;
+  return true;
+}
+
 async function render(doc) {
   ui.doc = doc;
   renderSummary(doc);
   renderTable(doc);
-  renderCoverage(doc);
-  renderGraphs(doc);
-  await Promise.all([renderScene(doc), renderHistory(doc), renderTracking(doc)]);
+  if (changed("coverage", doc.coverage, doc.guidance)) renderCoverage(doc);
+  if (changed("graphs", doc.graphs)) renderGraphs(doc);
+  const scale = document.getElementById("ellipsoid-scale").value;
+  await Promise.all([changed("scene", doc.scene, scale) ? renderScene(doc) : null, renderHistory(doc),
+    changed("tracking", doc.tracking) ? renderTracking(doc) : null]);
   for (const p of document.querySelectorAll("section.panel")) p.dataset.version = doc.version;
 }
 
-document.getElementById("ellipsoid-scale").addEventListener("change", () => { if (ui.doc) renderScene(ui.doc); });
+document.getElementById("ellipsoid-scale").addEventListener("change", () => {
+  if (ui.doc && changed("scene", ui.doc.scene, document.getElementById("ellipsoid-scale").value)) renderScene(ui.doc);
+});
 connect();
