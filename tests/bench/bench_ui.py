@@ -72,6 +72,7 @@ def _pct(v: list[float], p: float) -> float:
 def measure_page(url: str, size: int, loads: int, window_s: float) -> dict:
     """Load the page `loads` times, then follow its live updates for `window_s` with a timer probing its main
     thread every 50 ms."""
+    load_avg = [os.getloadavg()[0]]  # the machine is shared: its load says how far to trust the timings
     with HeadlessChromium(1400, 1800) as browser:
         load_ms = []
         for _ in range(loads):
@@ -82,6 +83,7 @@ def measure_page(url: str, size: int, loads: int, window_s: float) -> dict:
             load_ms.append(browser.js("return camnetUi.firstRenderMs"))
         start = browser.js(LAG_PROBE_JS)
         time.sleep(window_s)
+        load_avg.append(os.getloadavg()[0])
         got = browser.js("clearInterval(lagTimer); return {push: camnetUi.pushToRenderMs, "
                          "poll: camnetUi.pollToRenderMs, render: camnetUi.renderMs, lag: lagMs, "
                          "error: camnetUi.lastError,"
@@ -94,7 +96,7 @@ def measure_page(url: str, size: int, loads: int, window_s: float) -> dict:
             "push_to_draw_median_ms": statistics.median(push), "poll_to_draw_median_ms": statistics.median(poll),
             "draw_median_ms": statistics.median(render), "draw_max_ms": max(render),
             "timer_lag_p99_ms": _pct(got["lag"], 99), "timer_lag_max_ms": max(got["lag"]),
-            "state_kB": state_bytes / 1e3, "page_error": got["error"]}
+            "state_kB": state_bytes / 1e3, "page_error": got["error"], "loadavg_1min": max(load_avg)}
 
 
 def measure_daemons(size: int, loads: int, window_s: float, fps: float, settle_s: float, root: Path) -> dict:
@@ -222,14 +224,15 @@ def main() -> None:
             print(json.dumps(rows[-1]), flush=True)
     print()
     print("| nodes | source | calibrated | load, first (ms) | load, cached (median ms) | poll → drawn (median ms) | "
-          "push → drawn (median ms) | draw (median / max ms) | timer lag (p99 / max ms) | state kB | updates |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "push → drawn (median ms) | draw (median / max ms) | timer lag (p99 / max ms) | state kB | updates | "
+          "load avg |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['daemons']} | {r['source']} | {r['calibrated']} | {r['load_first_ms']:.0f} | "
               f"{r['load_median_ms']:.0f} | "
               f"{r['poll_to_draw_median_ms']:.0f} | {r['push_to_draw_median_ms']:.0f} | {r['draw_median_ms']:.0f} / "
               f"{r['draw_max_ms']:.0f} | {r['timer_lag_p99_ms']:.0f} / {r['timer_lag_max_ms']:.0f} | "
-              f"{r['state_kB']:.0f} | {r['updates']} |")
+              f"{r['state_kB']:.0f} | {r['updates']} | {r.get('loadavg_1min', float('nan')):.1f} |")
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
 

@@ -116,8 +116,8 @@ function sphere(nLat = 8, nLon = 14) {
   return {pts, tri};
 }
 
-// Millimetre ellipsoids are invisible among metre-sized frusta: "auto" magnifies by the power of ten that makes the
-// largest about a third of a frustum's depth (the legend says by how much).
+// Millimetre ellipsoids are invisible among metre-sized frusta: "auto" magnifies by the largest of 1, 2, 5, 10, 20,
+// ... that keeps the largest semi-axis within half a frustum's depth (the legend says by how much).
 function ellipsoidScale(sc) {
   const v = document.getElementById("ellipsoid-scale").value;
   if (v !== "auto") return Number(v);
@@ -127,8 +127,10 @@ function ellipsoidScale(sc) {
     if (!A || c.state !== "up") continue;
     for (let j = 0; j < 3; j++) big = Math.max(big, Math.hypot(A[0][j], A[1][j], A[2][j]));
   }
-  if (!(big > 0)) return 1;
-  return Math.max(1, 10 ** Math.round(Math.log10(sc.frustum_depth_m / 3 / big)));
+  const limit = sc.frustum_depth_m / 2 / big;
+  if (!(limit > 1)) return 1;
+  const decade = 10 ** Math.floor(Math.log10(limit));
+  return [5, 2, 1].map((m) => m * decade).find((f) => f <= limit);
 }
 
 function renderScene(doc) {
@@ -170,7 +172,7 @@ function renderScene(doc) {
     {type: "scatter3d", mode: "lines", name: "gone", x: lines.gone.x, y: lines.gone.y, z: lines.gone.z,
      line: {color: "#9aa0a6", width: 2, dash: "dash"}, hoverinfo: "skip", visible: lines.gone.x.length ? true : "legendonly"},
     {type: "mesh3d", name: `2σ position ×${scale}`, x: mesh.x, y: mesh.y, z: mesh.z, i: mesh.i, j: mesh.j, k: mesh.k,
-     color: "#ff7f0e", opacity: 0.35, hoverinfo: "skip", showlegend: true},
+     color: "#ff7f0e", opacity: 0.6, flatshading: true, hoverinfo: "skip", showlegend: true},
     {type: "scatter3d", mode: "markers+text", name: "cameras", x: centres.x, y: centres.y, z: centres.z,
      text: centres.text, hovertext: centres.hover, hoverinfo: "text", textposition: "top center",
      marker: {size: 5, color: centres.color, symbol: centres.symbol}},
@@ -313,6 +315,10 @@ function renderGraphs(doc) {
 
 // ------------------------------------------------------------------------------------------------ σ over time
 let historyIds = null;
+let historyDrawnMs = 0;
+// σ over time is redrawn at most this often (its samples are kept at every update): with thirty cameras its
+// 600-point lines cost as much as the 3-D scene
+const HISTORY_REDRAW_MS = 3000;
 
 function renderHistory(doc) {
   const div = document.getElementById("history");
@@ -320,6 +326,8 @@ function renderHistory(doc) {
   const key = ids.join(",");
   div.dataset.traces = ids.length;
   if (historyIds === key && !ui.historyFull && ui.newSamples) {  // the same cameras: append the new samples only
+    if (performance.now() - historyDrawnMs < HISTORY_REDRAW_MS) return Promise.resolve();
+    historyDrawnMs = performance.now();
     const upd = {x: [], y: []}, idx = [];
     ids.forEach((id, i) => {
       const n = ui.newSamples[id] || 0;
@@ -333,6 +341,7 @@ function renderHistory(doc) {
   ui.newSamples = {};
   ui.historyFull = false;
   historyIds = key;
+  historyDrawnMs = performance.now();
   const traces = ids.map((id) => ({type: "scatter", mode: "lines", name: `camera ${id}`, x: ui.history[id].t.slice(),
     y: ui.history[id].s.slice(), line: {color: colourOf(Number(id)), width: 1.5}, connectgaps: false}));
   const layout = {uirevision: "history", margin: {l: 55, r: 10, t: 10, b: 40},
@@ -402,15 +411,25 @@ function changed(panel, ...parts) {
   return true;
 }
 
+// each panel's last draw time (ms, the synchronous part), for the benchmark
+ui.panelMs = {};
+async function timed(name, f) {
+  const t0 = performance.now();
+  const r = f();
+  ui.panelMs[name] = performance.now() - t0;
+  return r;
+}
+
 async function render(doc) {
   ui.doc = doc;
-  renderSummary(doc);
-  renderTable(doc);
-  if (changed("coverage", doc.coverage, doc.guidance)) renderCoverage(doc);
-  if (changed("graphs", doc.graphs)) renderGraphs(doc);
+  timed("summary", () => renderSummary(doc));
+  timed("table", () => renderTable(doc));
+  if (changed("coverage", doc.coverage, doc.guidance)) timed("coverage", () => renderCoverage(doc));
+  if (changed("graphs", doc.graphs)) timed("graphs", () => renderGraphs(doc));
   const scale = document.getElementById("ellipsoid-scale").value;
-  await Promise.all([changed("scene", doc.scene, scale) ? renderScene(doc) : null, renderHistory(doc),
-    changed("tracking", doc.tracking) ? renderTracking(doc) : null]);
+  await Promise.all([changed("scene", doc.scene, scale) ? timed("scene", () => renderScene(doc)) : null,
+    timed("history", () => renderHistory(doc)),
+    changed("tracking", doc.tracking) ? timed("tracking", () => renderTracking(doc)) : null]);
   for (const p of document.querySelectorAll("section.panel")) p.dataset.version = doc.version;
 }
 
