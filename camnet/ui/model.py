@@ -60,7 +60,9 @@ class NetworkModel:
 
     # -- writers ---------------------------------------------------------------------------------------
     def update(self, snapshot: dict, now_s: float, duration_s: float | None = None) -> None:
-        """One poll's snapshot (query_status), received at `now_s` (monotonic)."""
+        """One poll's snapshot (query_status), its query sent at `now_s` (monotonic). The replies are stamped with
+        the query's time, not the answer's: a reply that left a daemon just before it died must not outdate the
+        liveliness DELETE heard while the query was still collecting."""
         from camnet.status import changed_cells
 
         cells = table_cells(snapshot)

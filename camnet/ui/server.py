@@ -87,8 +87,7 @@ class Poller:
 
         t0 = time.monotonic()
         snap = query_status(self.session, self.model.network, self.timeout_s)
-        t1 = time.monotonic()
-        self.model.update(snap, t1, t1 - t0)
+        self.model.update(snap, t0, time.monotonic() - t0)
 
     def _run(self) -> None:
         while not self._stop.is_set():

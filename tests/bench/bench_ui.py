@@ -211,7 +211,7 @@ def main() -> None:
     ap.add_argument("--window-s", type=float, default=20.0, help="seconds of live updates measured per size")
     ap.add_argument("--fps", type=float, default=2.0, help="the mock cameras' frame rate")
     ap.add_argument("--settle-s", type=float, default=120.0,
-                    help="at most this long, wait for half the cameras to calibrate before measuring")
+                    help="at most this long, wait for half the cameras to calibrate; then measure")
     ap.add_argument("--json", type=Path, help="also write the figures here")
     args = ap.parse_args()
     rows = []

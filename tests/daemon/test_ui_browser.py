@@ -85,7 +85,7 @@ def test_page_renders_every_panel_and_follows_calibration_and_a_killed_daemon(tm
         assert s["scene_gl"] >= 1 and s["scene_traces"] == 5, "plotly's 3-D scene (WebGL) is drawn"
         assert s["tracking_hidden"], "no node tracks: the top view stays hidden"
 
-        # -- a sixth daemon, started now: it appears uncalibrated, then calibrated ------------------------------
+        # -- a sixth daemon, started late: it appears uncalibrated, then calibrated -----------------------------
         net.start(LATE_NODE)
         seen_uncalibrated = _wait(lambda: any(r[0] == LATE_NODE and r[2] == "no" for r in page()["rows"]), 30.0,
                                   f"camera {LATE_NODE} to appear uncalibrated")
@@ -104,12 +104,15 @@ def test_page_renders_every_panel_and_follows_calibration_and_a_killed_daemon(tm
         net.kill(KILLED_NODE)
         s = _wait(lambda: (p := page())["gone"] == 1 and p, GONE_WITHIN_S, f"camera {KILLED_NODE} to show as gone")
         t_gone = time.monotonic() - t_kill
+        lost = ui.model.nodes[KILLED_NODE].token_lost_s
+        t_token = float("nan") if lost is None else lost - t_kill
         assert dict((r[0], r[1]) for r in s["rows"])[KILLED_NODE] == "gone"
         assert dict((n, st) for n, st, _ in s["coverage"])[KILLED_NODE] == "gone"
         assert dict(s["radio"])[KILLED_NODE] == "gone"
         assert s["answering"] == 5 and s["scene_up"] == 5
         print(f"page: five nodes {t_five - t_start:.1f} s after start; camera {LATE_NODE} calibrated "
-              f"{t_calibrated - t_appeared:.1f} s after it appeared; killed camera gone after {t_gone:.2f} s; "
+              f"{t_calibrated - t_appeared:.1f} s after it appeared; killed camera gone after {t_gone:.2f} s "
+              f"(its token went after {t_token:.2f} s); "
               f"renders {s['renders']}; test {time.monotonic() - t_start:.1f} s")
     finally:
         browser.close()

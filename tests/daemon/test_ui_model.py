@@ -98,6 +98,8 @@ def test_a_node_is_gone_when_its_token_goes_or_it_stops_answering_and_back_when_
     assert m.states(0.5) == {0: UP, 1: UP, 2: UP, 3: UP}
     m.liveliness(1, False, 0.6)  # SIGKILL: the token goes at once
     assert m.states(0.7)[1] == GONE
+    m.update(_snap(st), now_s=0.55)  # a poll asked before the death brings 1's last reply after it
+    assert m.states(0.8)[1] == GONE
     m.update(_snap({k: v for k, v in st.items() if k != 1}), now_s=1.0)
     assert m.states(3.9)[2] == UP and m.states(4.1)[2] == SILENT  # no reply for more than 3 s, its token held
     m.update(_snap({0: st[0], 3: st[3]}, silent=[2]), now_s=2.0)  # 2 holds its token but does not answer
