@@ -153,6 +153,39 @@ def pack_cov(S: np.ndarray) -> tuple[float, ...]:
     return tuple(float(x) for x in np.clip(v, -_COV_MAX, _COV_MAX))
 
 
+# The factor solve's iterations carry 6-vectors [ρ, φ] as two halves, each a power-of-two exponent and three
+# signed 8-bit mantissas (block floating point): every entry within 1/127 of its half's largest (or 2⁻¹²⁸). The
+# halves are scaled apart because translation and rotation differ by orders of magnitude. The iteration tolerates
+# the error (each epoch relinearises at full precision; docs/p2p.md, "The factor solve"): 8 bytes instead of 24.
+_Q6_FMT = "b3bb3b"
+_Q6 = struct.Struct("<" + _Q6_FMT)
+_Q6_MAX = 127
+
+
+def _q6_codes(v: np.ndarray) -> tuple[int, ...]:
+    """A finite 6-vector's 8 codes (exponent, mantissas of [ρ], then of [φ])."""
+    codes: list[int] = []
+    for half in (v[:3], v[3:]):
+        a = float(np.max(np.abs(half)))
+        e = -128 if a == 0.0 else min(127, max(-128, math.ceil(math.log2(a / _Q6_MAX))))
+        codes.append(e)
+        codes += [int(m) for m in np.clip(np.round(half / 2.0 ** e), -_Q6_MAX, _Q6_MAX)]
+    return tuple(codes)
+
+
+def _q6_vector(c) -> np.ndarray:
+    return np.array([m * 2.0 ** c[0] for m in c[1:4]] + [m * 2.0 ** c[4] for m in c[5:8]])
+
+
+def pack_q6(v: np.ndarray) -> bytes:
+    """A finite 6-vector as 8 bytes (see _Q6)."""
+    return _Q6.pack(*_q6_codes(v))
+
+
+def unpack_q6(b: bytes) -> np.ndarray:
+    return _q6_vector(_Q6.unpack(b))
+
+
 def _vec6(v, what: str) -> np.ndarray:
     """A 6-vector to pack: finite, saturated as covariances are."""
     v = np.asarray(v, dtype=float)
@@ -497,12 +530,13 @@ class FactorEntry:
 @dataclass(frozen=True)
 class FactorMsg:
     """The factor solve's first message of an epoch (docs/p2p.md, "The factor solve"): the sender's factor's
-    diagonal block on each target's pose (`info`) and its gradient there at the epoch's start (`eta`), linearised
-    at the pose the target broadcast with `seq`, in the frame of camera `reference`."""
+    diagonal block on each target's pose (`info`, float32) and its gradient there at the epoch's start (`eta`, in
+    8 bytes as `SolveStepMsg`'s vectors), linearised at the pose the target broadcast with `seq`, in the frame of
+    camera `reference`."""
 
     TYPE_ID: ClassVar[int] = 0x09
     _HEAD: ClassVar[struct.Struct] = struct.Struct("<HHB")
-    _ENTRY: ClassVar[struct.Struct] = struct.Struct("<HH21f6f")
+    _ENTRY: ClassVar[struct.Struct] = struct.Struct("<HH21f" + _Q6_FMT)
 
     sender: int
     reference: int
@@ -516,8 +550,7 @@ class FactorMsg:
             eta = np.asarray(e.eta, dtype=float)
             if not np.isfinite(eta).all():
                 raise WireError("FactorMsg entry has a non-finite information vector")
-            parts.append(self._ENTRY.pack(e.target, e.seq & 0xFFFF, *pack_cov(e.info),
-                                          *np.clip(eta, -_COV_MAX, _COV_MAX)))
+            parts.append(self._ENTRY.pack(e.target, e.seq & 0xFFFF, *pack_cov(e.info), *_q6_codes(eta)))
         return b"".join(parts)
 
     @classmethod
@@ -525,8 +558,8 @@ class FactorMsg:
         (sender, ref, _), rows = _head_and_entries(cls._HEAD, cls._ENTRY, body, cls.__name__)
         entries = []
         for v in rows:
-            _finite(v[2:], "FactorMsg")
-            entries.append(FactorEntry(v[0], v[1], unpack_cov(v[2:23]), np.asarray(v[23:29], dtype=float)))
+            _finite(v[2:23], "FactorMsg")
+            entries.append(FactorEntry(v[0], v[1], unpack_cov(v[2:23]), _q6_vector(v[23:31])))
         return cls(sender, ref, tuple(entries))
 
 
@@ -537,10 +570,10 @@ class SolveStepMsg:
     epoch, one 6-vector on `target`'s pose T_cam_world (left perturbation [ρ, φ]), at the pose `target` broadcast
     with sequence number `seq`. From a pose to a factor (`kind` 0): the pose's trial point, displaced by `vec` from
     that broadcast pose. From a factor to a pose (`kind` 1): the factor's gradient (information vector) there at
-    the trial points of its scope."""
+    the trial points of its scope. `vec` travels in 8 bytes (`pack_q6`)."""
 
     TYPE_ID: ClassVar[int] = 0x0B
-    _FMT: ClassVar[struct.Struct] = struct.Struct("<HHHHBB6f")
+    _FMT: ClassVar[struct.Struct] = struct.Struct("<HHHHBB")
 
     sender: int
     reference: int
@@ -555,17 +588,16 @@ class SolveStepMsg:
         if self.kind not in (0, 1) or not 0 <= self.iteration <= 255:
             raise WireError(f"SolveStepMsg kind {self.kind} / iteration {self.iteration} out of range")
         return self._FMT.pack(self.sender, self.reference, self.target, self.seq & 0xFFFF, self.iteration,
-                              self.kind, *v)
+                              self.kind) + pack_q6(v)
 
     @classmethod
     def unpack_body(cls, body: bytes) -> SolveStepMsg:
-        if len(body) != cls._FMT.size:
-            raise WireError(f"SolveStepMsg body is {len(body)} bytes, expected {cls._FMT.size}")
-        v = cls._FMT.unpack(body)
-        _finite(v[6:], "SolveStepMsg")
+        if len(body) != cls._FMT.size + _Q6.size:
+            raise WireError(f"SolveStepMsg body is {len(body)} bytes, expected {cls._FMT.size + _Q6.size}")
+        v = cls._FMT.unpack(body[:cls._FMT.size])
         if v[5] not in (0, 1):
             raise WireError(f"SolveStepMsg kind {v[5]} is not 0 or 1")
-        return cls(*v[:6], np.asarray(v[6:], dtype=float))
+        return cls(*v, unpack_q6(body[cls._FMT.size:]))
 
 
 @register

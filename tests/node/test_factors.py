@@ -358,11 +358,18 @@ def _block_diagonal(H):
     return np.kron(np.eye(len(H) // 6), np.ones((6, 6))) * H + 1e-6 * np.eye(len(H))
 
 
+def _within_per_half(got: np.ndarray, want: np.ndarray, frac: float) -> bool:
+    """6-vectors [ρ, φ] that agree within `frac` of each half's largest entry of `want` (the wire's 8-bit halves,
+    wire.pack_q6, keep each message's vector within 1/127 of its half's largest; an iteration sums and
+    recurs on them)."""
+    return all(np.abs(got[h] - want[h]).max() <= frac * np.abs(want[h]).max() for h in (slice(0, 3), slice(3, 6)))
+
+
 def test_the_chebyshev_solve_is_the_preconditioned_iteration_of_the_summed_factors():
     """Each pose takes the block of the Chebyshev iteration of H δ = g (H, g the sums of the factors),
     preconditioned by its own block of H, that a central solver would compute, the reference's pose too (the
-    free gauge); it moves only in the epoch's last iteration, by its step followed by the world motion that takes the
-    reference back, and the reference does not move."""
+    free gauge), up to the messages' rounding (2 % of the step); it moves only in the epoch's last iteration, by its
+    step followed by the world motion that takes the reference back, and the reference does not move."""
     m, lam = 7, (0.05, 3.0)
     nodes, T_cw, factors, during = _chebyshev_network(m, lam)
     H, g = _summed_system(factors)
@@ -379,15 +386,17 @@ def test_the_chebyshev_solve_is_the_preconditioned_iteration_of_the_summed_facto
     for i in (1, 2, 3):
         assert nodes[i].pose.state.source == FACTORS
         expected = se3.exp(x[6 * i:6 * i + 6]) @ T_cw[i] @ W
-        assert np.allclose(se3.inverse(nodes[i].pose.state.T_world_cam), expected, rtol=1e-5, atol=1e-9), i
+        got = se3.inverse(nodes[i].pose.state.T_world_cam)
+        assert _within_per_half(se3.log(got @ se3.inverse(T_cw[i])), se3.log(expected @ se3.inverse(T_cw[i])),
+                                0.02), i
         assert not nodes[i].counters.get("factor_gauge_missing")
 
 
 def test_the_chebyshev_solve_converges_to_the_gauss_newton_step():
     """With the interval holding the non-zero part of the preconditioned spectrum, 40 iterations reach the
-    Gauss-Newton step with the reference fixed, H⁻¹g on the other poses: the factors' optimum is the fixed point,
-    whatever each factor's share of the gradient, and the gauge only removes the rigid motion the free iteration
-    leaves."""
+    Gauss-Newton step with the reference fixed, H⁻¹g on the other poses (within 1 % of the step: the messages'
+    rounding): the factors' optimum is the fixed point, whatever each factor's share of the gradient, and the gauge
+    only removes the rigid motion the free iteration leaves."""
     _, _, factors0, _ = _chebyshev_network(2, (0.05, 3.0))
     H, g = _summed_system(factors0)
     ev = np.linalg.eigvals(np.linalg.solve(_block_diagonal(H), H)).real
@@ -397,7 +406,7 @@ def test_the_chebyshev_solve_converges_to_the_gauss_newton_step():
     x = np.linalg.solve(H[6:, 6:], g[6:])
     for i in (1, 2, 3):
         step = se3.log(se3.inverse(nodes[i].pose.state.T_world_cam) @ se3.inverse(T_cw[i]))
-        assert np.allclose(step, x[6 * (i - 1):6 * i], rtol=1e-3, atol=1e-9), i
+        assert _within_per_half(step, x[6 * (i - 1):6 * i], 0.01), i
 
 
 def _waiting(node, epoch: int):

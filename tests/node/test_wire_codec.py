@@ -82,7 +82,15 @@ def test_other_messages_round_trip():
     assert np.allclose(d.camera().K, cam.K, atol=1e-4)
     step = wire.SolveStepMsg(3, 0, 7, 65535, 19, 1, np.array([1e-3, -2.0, 0.5, 0.0, 1e-7, 3.0]))
     back = wire.decode(wire.encode(step))
-    assert back == step and np.allclose(back.vec, step.vec, rtol=1e-6) and len(wire.encode(step)) == 36
+    assert back == step and len(wire.encode(step)) == 20
+    assert np.abs(back.vec - step.vec).max() <= 3.0 / 127
+    info = _cov(3)
+    fac = wire.FactorMsg(3, 0, (wire.FactorEntry(7, 65535, info, np.array([2e4, -3e3, 1.0, 5e-2, 0.0, -7e-3])),))
+    back = wire.decode(wire.encode(fac))
+    assert len(wire.encode(fac)) == 2 + 5 + 96 and back.entries[0].target == 7 and back.entries[0].seq == 65535
+    np.testing.assert_allclose(back.entries[0].info, info, rtol=1e-6)  # the preconditioner's block: float32
+    assert np.abs(back.entries[0].eta[:3] - fac.entries[0].eta[:3]).max() <= 2e4 / 127
+    assert np.abs(back.entries[0].eta[3:] - fac.entries[0].eta[3:]).max() <= 5e-2 / 127
     gauge = wire.GaugeMsg(9, 0, 65535, np.array([-1e-4, 2e-3, 0.0, 5e-6, -7e-5, 1e-3]))
     back = wire.decode(wire.encode(gauge))
     assert back == gauge and np.allclose(back.w, gauge.w, rtol=1e-6) and len(wire.encode(gauge)) == 32
@@ -99,9 +107,8 @@ def test_other_messages_round_trip():
         (b"\x01\x01" + bytes(16), "LED mask"),
         (b"\x01\x03" + struct.pack("<HHHBH6f21f", 1, 0, 0, 0, 0, *([math.nan] * 27)), "non-finite"),
         (b"\x01\x06" + bytes(5), "at least"),
-        (b"\x01\x0b" + bytes(33), "expected 34"),
-        (b"\x01\x0b" + struct.pack("<HHHHBB6f", 1, 0, 2, 0, 0, 2, *([0.0] * 6)), "kind 2"),
-        (b"\x01\x0b" + struct.pack("<HHHHBB6f", 1, 0, 2, 0, 0, 0, math.inf, *([0.0] * 5)), "non-finite"),
+        (b"\x01\x0b" + bytes(17), "expected 18"),
+        (b"\x01\x0b" + struct.pack("<HHHHBB", 1, 0, 2, 0, 0, 2) + bytes(8), "kind 2"),
         (b"\x01\x0c" + bytes(29), "expected 30"),
         (b"\x01\x0c" + struct.pack("<HHH6f", 1, 0, 2, math.nan, *([0.0] * 5)), "non-finite"),
     ],
@@ -109,6 +116,17 @@ def test_other_messages_round_trip():
 def test_malformed_bytes_raise_wire_error(data, match):
     with pytest.raises(WireError, match=match):
         wire.decode(data)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=6), st.integers(-60, 60), st.integers(-60, 60))
+def test_a_solve_step_vector_keeps_each_half_within_one_127th_of_its_largest_entry(x, e_rho, e_phi):
+    """The halves [ρ, φ] are scaled on their own: a rotation 2⁻¹²⁰ times the translation keeps its precision
+    (entries below 2⁻¹²⁸ · 127, the smallest scale, are kept to 2⁻¹²⁸)."""
+    v = np.concatenate([np.array(x[:3]) * 2.0**e_rho, np.array(x[3:]) * 2.0**e_phi])
+    back = wire.unpack_q6(wire.pack_q6(v))
+    for s in (slice(0, 3), slice(3, 6)):
+        assert np.all(np.abs(back[s] - v[s]) <= max(np.abs(v[s]).max() / 127 * (1 + 1e-12), 2.0**-128))
 
 
 @settings(max_examples=300, deadline=None)
