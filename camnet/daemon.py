@@ -482,9 +482,8 @@ class Daemon:
 
     def open(self) -> None:
         from camnet.drivers.camera import open_camera
-        from camnet.transport.base import TransportStats
         from camnet.transport.memory import load_radio_config
-        from camnet.transport.zenoh_transport import ZenohNode, open_session
+        from camnet.transport.zenoh_transport import ZenohNode, ZenohStats, open_session
         from camnet.vision.colours import parse_colour
         from camnet.vision.detector import DetectorConfig, WandDetector
 
@@ -512,14 +511,9 @@ class Daemon:
             self.tracking.open()
             brains.append(self.tracking.brain(saved.get(TRACKING)))
             self.factories[TRACKING] = self.tracking.brain
-        stats = TransportStats()
+        stats = ZenohStats()
         if restored is not None:
-            st = restored.get("stats", {})
-            for k in ("bits_sent", "bits_received", "messages_sent", "messages_received"):
-                setattr(stats, k, int(st.get(k, 0)))
-            for k in ("energy_tx_j", "energy_rx_j"):
-                setattr(stats, k, float(st.get(k, 0.0)))
-            stats.by_kind_bits_sent = dict(st.get("by_kind_bits_sent", {}))
+            stats = ZenohStats.from_dict(restored.get("stats", {}))
             self.frames = int(restored.get("frames", 0))
             self.detections = int(restored.get("detections", 0))
             self.errors = int(restored.get("errors", 0))

@@ -68,7 +68,7 @@ def node_status(d) -> dict:
                     "messages_sent": st.messages_sent, "messages_received": st.messages_received,
                     "energy_tx_j": st.energy_tx_j, "energy_rx_j": st.energy_rx_j,
                     "energy_j": st.energy_tx_j + st.energy_rx_j, "overhead_bytes": d.zenoh.overhead_bytes,
-                    "by_kind_bits_sent": dict(st.by_kind_bits_sent)},
+                    "by_kind_bits_sent": dict(st.by_kind_bits_sent), "duplicates_dropped": st.duplicates_dropped},
         "budget": d.budget.status(now),
         "latency_ms": {"n": len(lat), "median": _pct(lat, 50) * 1e3, "p99": _pct(lat, 99) * 1e3},
         "errors": d.errors,

@@ -9,6 +9,12 @@ is not delivered at all. Neighbours are the nodes present, optionally restricted
 Bytes are counted on both sides as payload + a configurable per-message overhead, and converted to energy with
 the simulator's first-order radio model (camnet.transport.memory.tx_energy_j / rx_energy_j).
 
+Zenoh routers linked in a graph with cycles deliver a sample more than once while their link state converges (a
+router joining, restarting or leaving; docs/daemon.md, "Topology"). Every put carries an 8-byte attachment, the
+sender's incarnation (random per process start) and a sequence number per key; the receiver drops a (key,
+incarnation, sequence) it has seen (`Dedupe`) and counts it in `duplicates_dropped`, not in the bits, messages
+and energy. A sample without that attachment (an outside client's) is taken as it comes.
+
 Zenoh's callback subscribers run on Zenoh's threads: they only append to queues that `receive()` drains on the
 daemon's thread. A process holding callback subscribers never exits unless the session is closed, so the owner
 must call `close()` in a `finally` (docs/daemon.md).
@@ -18,10 +24,12 @@ from __future__ import annotations
 
 import contextlib
 import json
+import secrets
+import struct
 import threading
-from collections import deque
+from collections import OrderedDict, deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from camnet.errors import ConfigError
 from camnet.transport.base import Interest, Received, Transport, TransportStats
@@ -57,6 +65,94 @@ class KeySpace:
 
     def status(self, node: int | str) -> str:
         return f"{self.root}/{node}/status"
+
+
+# the attachment of every put: the sender's incarnation (u32, random per process start) and the sequence number of
+# the put on its key (u32, from 0), little-endian
+TAG = struct.Struct("<II")
+SEQ_WINDOW = 256  # sequence numbers behind the newest one that a receiver remembers per (key, incarnation)
+INCARNATIONS_KEPT = 4  # per key: a restarted sender's late duplicates of its previous runs are still recognised
+_U32 = 0xFFFFFFFF
+
+
+@dataclass
+class ZenohStats(TransportStats):
+    """The transport's counts plus what only Zenoh has: duplicates dropped, and messages by key (relative to the
+    network's root, e.g. `3/calib/m`, `0/calib/u/3`: sent on this node's keys, received after the duplicates are
+    dropped), which `tests/bench/bench_demo_delivery.py` compares across the nodes."""
+
+    duplicates_dropped: int = 0
+    messages_sent_by_key: dict[str, int] = field(default_factory=dict)
+    messages_received_by_key: dict[str, int] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {**super().to_dict(), "duplicates_dropped": self.duplicates_dropped,
+                "messages_sent_by_key": dict(self.messages_sent_by_key),
+                "messages_received_by_key": dict(self.messages_received_by_key)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ZenohStats:
+        """What `to_dict` wrote (a missing key counts from zero)."""
+        s = cls()
+        for k in ("bits_sent", "bits_received", "messages_sent", "messages_received", "duplicates_dropped"):
+            setattr(s, k, int(d.get(k, 0)))
+        for k in ("energy_tx_j", "energy_rx_j"):
+            setattr(s, k, float(d.get(k, 0.0)))
+        for k in ("by_kind_bits_sent", "by_kind_bits_received", "messages_sent_by_key", "messages_received_by_key"):
+            setattr(s, k, {str(a): int(b) for a, b in d.get(k, {}).items()})
+        return s
+
+
+class SeqWindow:
+    """The sequence numbers seen of one sender's incarnation on one key: the newest, and a bit for each of the
+    SEQ_WINDOW before it (bit b: newest − b seen), so samples that overtake each other on two routes are each taken
+    once. A number older than the window cannot be told from a duplicate and is dropped (as IPsec's anti-replay
+    window does); routes reorder by milliseconds, the window spans SEQ_WINDOW messages of one key."""
+
+    __slots__ = ("mask", "newest")
+
+    def __init__(self, seq: int) -> None:
+        self.newest = seq
+        self.mask = 1
+
+    def take(self, seq: int) -> bool:
+        """True the first time `seq` is seen (and remember it); False for a duplicate."""
+        ahead = (seq - self.newest) & _U32
+        if 0 < ahead < 1 << 31:  # newer (modulo 2^32: a sequence wraps after 4·10⁹ puts)
+            self.mask = ((self.mask << ahead) | 1) & ((1 << SEQ_WINDOW) - 1) if ahead < SEQ_WINDOW else 1
+            self.newest = seq
+            return True
+        behind = (self.newest - seq) & _U32
+        if behind >= SEQ_WINDOW:
+            return False
+        bit = 1 << behind
+        if self.mask & bit:
+            return False
+        self.mask |= bit
+        return True
+
+
+class Dedupe:
+    """Which tagged samples were seen, per key and sender incarnation (the INCARNATIONS_KEPT latest of each key).
+    Keys are bounded by the network: its nodes × brains × channels, and the unicast keys between neighbours."""
+
+    def __init__(self) -> None:
+        self._seen: dict[str, OrderedDict[int, SeqWindow]] = {}
+
+    def take(self, key: str, attachment: bytes | None) -> bool:
+        """True to deliver: first sight of (key, incarnation, sequence), or a sample without camnet's tag."""
+        if attachment is None or len(attachment) != TAG.size:
+            return True
+        incarnation, seq = TAG.unpack(attachment)
+        runs = self._seen.setdefault(key, OrderedDict())
+        w = runs.get(incarnation)
+        if w is None:
+            runs[incarnation] = SeqWindow(seq)
+            while len(runs) > INCARNATIONS_KEPT:
+                runs.popitem(last=False)
+            return True
+        runs.move_to_end(incarnation)
+        return w.take(seq)
 
 
 def zenoh_config(*, config_file: str | None = None, mode: str | None = None, listen: list[str] | None = None,
@@ -135,7 +231,7 @@ class ZenohNode:
 
     def __init__(self, session, network: str, node_id: int, *, clock: Callable[[], float],
                  allowed: set[int] | None = None, overhead_bytes: int = 0, radio: RadioConfig | None = None,
-                 range_m: float | None = None, stats: TransportStats | None = None) -> None:
+                 range_m: float | None = None, stats: ZenohStats | None = None) -> None:
         if overhead_bytes < 0:
             raise ConfigError(f"overhead_bytes must be ≥ 0, found {overhead_bytes}", where="radio.overhead_bytes")
         self.session = session
@@ -146,8 +242,11 @@ class ZenohNode:
         self.overhead_bytes = int(overhead_bytes)
         self.radio = radio or RadioConfig()
         self.range_m = float(range_m if range_m is not None else self.radio.range_m)
-        self.stats = stats or TransportStats()
+        self.stats = stats if stats is not None else ZenohStats()
         self.lock = threading.Lock()
+        self.incarnation = secrets.randbits(32)  # a restarted sender is a new run, not duplicates of the old one
+        self._seq: dict[str, int] = {}  # next sequence number per key this node puts on
+        self._dedupe = Dedupe()
         self.arrived = threading.Event()  # set on every arrival: the body can wait on it
         self._present: set[int] = set()
         self._endpoints: list[ZenohTransport] = []
@@ -165,18 +264,49 @@ class ZenohNode:
             self._seen_sub = self.session.declare_subscriber(self.keys.seen("*"), self._on_digest)
 
     def _on_digest(self, sample) -> None:
-        key = str(sample.key_expr).rsplit("/", 2)
+        key_expr = str(sample.key_expr)
+        key = key_expr.rsplit("/", 2)
         if len(key) == 3 and key[1] == str(self.node_id):
             return
         payload = sample.payload.to_bytes()
         with self.lock:
-            self.count_rx(len(payload))
+            if not self.accept(key_expr, sample, len(payload)):
+                return
             self._digests.append(payload)
         self.arrived.set()
 
     def publish_digest(self, payload: bytes) -> None:
-        self._seen_pub.put(payload)
-        self.count_tx(len(payload), "sighting_digest")
+        self.put(self._seen_pub, self.keys.seen(self.node_id), payload, "sighting_digest")
+
+    # -- tagging and counting -----------------------------------------------------------------------
+    def _rel(self, key: str) -> str:
+        return key[len(self.keys.root) + 1:] if key.startswith(self.keys.root + "/") else key
+
+    def put(self, publisher, key: str, payload: bytes, kind: str) -> None:
+        """Put `payload` on `key` (through `publisher`, or the session's put when None) with the tag, and count it.
+        The tag's 8 bytes are not counted: `radio.overhead_bytes` stands for a radio frame's header, which carries
+        a sequence number of its own (docs/daemon.md, "Radio-power budget")."""
+        rel = self._rel(key)
+        with self.lock:
+            seq = self._seq.get(rel, 0)
+            self._seq[rel] = (seq + 1) & _U32
+        tag = TAG.pack(self.incarnation, seq)
+        if publisher is None:
+            self.session.put(key, payload, attachment=tag)
+        else:
+            publisher.put(payload, attachment=tag)
+        self.count_tx(len(payload), kind, rel)
+
+    def accept(self, key: str, sample, nbytes: int) -> bool:
+        """(holding the lock) Count an arrival and say whether to deliver it: a duplicate is counted in
+        `duplicates_dropped` only."""
+        att = sample.attachment
+        rel = self._rel(key)
+        if not self._dedupe.take(rel, None if att is None else att.to_bytes()):
+            self.stats.duplicates_dropped += 1
+            return False
+        self.count_rx(nbytes, rel)
+        return True
 
     def digests(self) -> list[bytes]:
         with self.lock:
@@ -226,20 +356,24 @@ class ZenohNode:
                     ep._presence.append((up, peer))
         self.arrived.set()
 
-    def count_rx(self, nbytes: int) -> None:
+    def count_rx(self, nbytes: int, rel_key: str = "") -> None:
         """(holding the lock)"""
         nbits = 8 * (nbytes + self.overhead_bytes)
         s = self.stats
         s.bits_received += nbits
         s.messages_received += 1
         s.energy_rx_j += rx_energy_j(self.radio, nbits)
+        if rel_key:
+            s.messages_received_by_key[rel_key] = s.messages_received_by_key.get(rel_key, 0) + 1
 
-    def count_tx(self, nbytes: int, kind: str) -> None:
+    def count_tx(self, nbytes: int, kind: str, rel_key: str = "") -> None:
         nbits = 8 * (nbytes + self.overhead_bytes)
         s = self.stats
         with self.lock:
             s.bits_sent += nbits
             s.messages_sent += 1
+            if rel_key:
+                s.messages_sent_by_key[rel_key] = s.messages_sent_by_key.get(rel_key, 0) + 1
             # a broadcast is sent at the power that reaches the configured range; so is a unicast (on a LAN the
             # distance to the receiver is unknown, so the range is the bound)
             s.energy_tx_j += tx_energy_j(self.radio, nbits, self.range_m)
@@ -280,18 +414,20 @@ class ZenohTransport(Transport):
                 self._pubs[ch] = self.node.session.declare_publisher(self.keys.bcast(self.node_id, self.brain, ch))
 
     # -- Zenoh threads: only queue ------------------------------------------------------------------
-    def _on_data(self, src: int, sample) -> None:
+    def _on_data(self, src: int, sample, key: str) -> None:
         payload = sample.payload.to_bytes()
         with self.node.lock:
-            self.node.count_rx(len(payload))
+            if not self.node.accept(key, sample, len(payload)):
+                return
             self._inbox.append(Received(src, payload, self.node.clock()))
         self.node.arrived.set()
 
     def _on_ucast(self, sample) -> None:
-        src = _last_int(str(sample.key_expr))
+        key = str(sample.key_expr)
+        src = _last_int(key)
         if src is None or src == self.node_id:
             return
-        self._on_data(src, sample)
+        self._on_data(src, sample, key)
 
     # -- Transport ----------------------------------------------------------------------------------
     def broadcast(self, payload: bytes, *, kind: str = "", channel: str = "") -> None:
@@ -299,12 +435,10 @@ class ZenohTransport(Transport):
         if pub is None:
             raise ConfigError(f"brain {self.brain!r} has no broadcast channel {channel!r} (declared: "
                               f"{', '.join(self.channels) or 'none'})")
-        pub.put(payload)
-        self.node.count_tx(len(payload), kind)
+        self.node.put(pub, self.keys.bcast(self.node_id, self.brain, channel), payload, kind)
 
     def unicast(self, dst: int, payload: bytes, *, kind: str = "") -> None:
-        self.node.session.put(self.keys.ucast(int(dst), self.brain, self.node_id), payload)
-        self.node.count_tx(len(payload), kind)
+        self.node.put(None, self.keys.ucast(int(dst), self.brain, self.node_id), payload, kind)
 
     def receive(self) -> list[Received]:
         with self.node.lock:
@@ -334,8 +468,9 @@ class ZenohTransport(Transport):
         for key in [k for k in self._subs if k not in want]:
             self._subs.pop(key).undeclare()
         for p, ch in sorted(want - set(self._subs)):
+            key = self.keys.bcast(p, self.brain, ch)
             self._subs[(p, ch)] = self.node.session.declare_subscriber(
-                self.keys.bcast(p, self.brain, ch), lambda s, p=p: self._on_data(p, s))
+                key, lambda s, p=p, key=key: self._on_data(p, s, key))
 
     def close(self) -> None:
         self.node.close()
