@@ -235,10 +235,16 @@ def _toml_value(v) -> str:
     raise InputError(f"cannot write {v!r} ({type(v).__name__}) as a TOML value")
 
 
+TOPOLOGIES = ("star", "mesh")
+
+
 @dataclass
 class LocalNetwork:
-    """Daemons as separate processes on loopback: each a Zenoh router listening on its own port and linked to
-    the lower-ID ones (router links route multi-hop; docs/daemon.md), mock cameras of one scenario."""
+    """Daemons as separate processes on loopback, mock cameras of one scenario. Each daemon is a Zenoh router
+    listening on its own port; `topology` says how they are linked (docs/daemon.md, "Topology"): ``star``, each
+    linked to one hub, a `camnet router` process started first (a tree: one route between any two daemons, so
+    nothing is delivered twice, and a daemon killed takes no one else's route with it); ``mesh``, each linked to
+    every lower id (cycles: routers deliver samples more than once while their link state converges)."""
 
     out_dir: Path
     scenario: str = "ring6"
@@ -252,10 +258,17 @@ class LocalNetwork:
     node_params: dict = field(default_factory=dict)
     extra_url: str = ""
     all_neighbours: bool = False  # node.neighbours = every other daemon (no discovery from sightings)
+    topology: str = "star"
     ids: list[int] = field(default_factory=list)
     ports: dict[int, int] = field(default_factory=dict)
+    hub_port: int = 0
     procs: dict[int, subprocess.Popen] = field(default_factory=dict)
+    hub: subprocess.Popen | None = None
     epoch_unix_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.topology not in TOPOLOGIES:
+            raise InputError(f"topology must be one of {', '.join(TOPOLOGIES)}, found {self.topology!r}")
 
     def prepare(self) -> None:
         from camnet.world.scenarios import build_scenario
@@ -268,21 +281,27 @@ class LocalNetwork:
     def _write_configs(self, ids: list[int]) -> None:
         """Ports, the network's epoch (now) and every daemon's config file."""
         self.ids = ids
-        self.ports = dict(zip(self.ids, free_ports(len(self.ids)), strict=True))
+        *ports, self.hub_port = free_ports(len(self.ids) + 1)
+        self.ports = dict(zip(self.ids, ports, strict=True))
         self.epoch_unix_s = time.time()
         self.out_dir.mkdir(parents=True, exist_ok=True)
         for i in self.ids:
             self.write_config(i)
 
     def _shared_lines(self, i: int) -> list[str]:
-        """The [clock] and [zenoh] tables: the shared epoch, a router on its port linked to the lower ids."""
+        """The [clock] and [zenoh] tables: the shared epoch, a router on its port linked to the hub (star) or to
+        the lower ids (mesh)."""
+        links = [self.hub_endpoint()] if self.topology == "star" else [self.endpoint(j) for j in self.ids if j < i]
         return ["[clock]", f"epoch_unix_s = {self.epoch_unix_s!r}", "",
                 "[zenoh]", 'mode = "router"', f'listen = ["{self.endpoint(i)}"]',
-                "connect = [" + ", ".join(f'"{self.endpoint(j)}"' for j in self.ids if j < i) + "]",
+                "connect = [" + ", ".join(f'"{e}"' for e in links) + "]",
                 "lease_ms = 3000", ""]
 
     def endpoint(self, i: int) -> str:
         return f"tcp/127.0.0.1:{self.ports[i]}"
+
+    def hub_endpoint(self) -> str:
+        return f"tcp/127.0.0.1:{self.hub_port}"
 
     def config_path(self, i: int) -> Path:
         return self.out_dir / f"node{i}.toml"
@@ -325,7 +344,25 @@ class LocalNetwork:
         self.procs[i] = p
         return p
 
+    def start_hub(self, timeout_s: float = 30.0) -> None:
+        """The star's hub, a `camnet router` process, once it listens (the daemons link to it)."""
+        log_path = self.out_dir / "router.log"
+        log = open(log_path, "ab")  # noqa: SIM115 - owned by the child
+        start = log.tell()  # the log is appended to: only this run's lines say it listens
+        self.hub = subprocess.Popen([sys.executable, "-m", "camnet", "router", "--listen", self.hub_endpoint()],
+                                    stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                    start_new_session=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        log.close()
+        deadline = time.monotonic() + timeout_s
+        while b"listening on" not in log_path.read_bytes()[start:]:
+            if self.hub.poll() is not None or time.monotonic() > deadline:
+                self._stop_hub()
+                raise CamnetError(f"the hub router did not come up; see {log_path}")
+            time.sleep(0.1)
+
     def start_all(self) -> None:
+        if self.topology == "star" and (self.hub is None or self.hub.poll() is not None):
+            self.start_hub()
         for i in self.ids:
             self.start(i)
 
@@ -352,7 +389,22 @@ class LocalNetwork:
                 with contextlib.suppress(ProcessLookupError):
                     os.killpg(p.pid, signal.SIGKILL)
                 p.wait(timeout=10)
+        self._stop_hub()
         return codes
+
+    def _stop_hub(self) -> None:
+        """The hub goes after the daemons (their last saves and goodbyes still route)."""
+        h = self.hub
+        if h is None or h.poll() is not None:
+            return
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(h.pid, signal.SIGTERM)
+        try:
+            h.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(h.pid, signal.SIGKILL)
+            h.wait(timeout=10)
 
     def truth(self):
         from camnet.calib.formats import Calibration, CameraPose
@@ -447,6 +499,9 @@ def demo_cmd(
                                    "(estimates improve)."),
     budget_j_per_hour: float = typer.Option(None, "--budget-j-per-hour",
                                             help="Give every node this radio-power budget."),
+    topology: str = typer.Option("star", "--topology", help="star: every daemon linked to one hub router (a "
+                                 "tree, nothing delivered twice); mesh: every daemon linked to every lower id "
+                                 "(cycles: duplicates while routes converge, dropped by the daemons)."),
 ) -> None:
     """A small network of daemons as separate processes, mock cameras of one shared world, real Zenoh on
     loopback: shows the live status while they calibrate, then the result against the ground truth.
@@ -465,7 +520,7 @@ def demo_cmd(
 
     out = out or Path(tempfile.mkdtemp(prefix="camnet-demo-"))
     net = LocalNetwork(out, nodes_scenario, seed, network=f"demo{os.getpid()}", approach=approach,
-                       budgets={})
+                       budgets={}, topology=topology)
     net.prepare()
     if budget_j_per_hour is not None:
         net.budgets = {i: {"energy_j_per_hour": budget_j_per_hour} for i in net.ids}
@@ -473,11 +528,11 @@ def demo_cmd(
             net.write_config(i)
     console = Console() if sys.stdout.isatty() else Console(width=170)
     console.print(f"[bold]camnet demo[/bold]: {len(net.ids)} daemons on scenario {nodes_scenario!r}, "
-                  f"network {net.network!r}, files in {out}")
-    net.start_all()
+                  f"network {net.network!r}, linked as a {topology}, files in {out}")
     session = None
     snap = None
     try:
+        net.start_all()
         session = wait_for_session(net, 30.0)
         t0 = time.monotonic()
         t_all = None
@@ -515,8 +570,9 @@ def demo_cmd(
                           + (f", mean NEES {s['mean_nees']:.2f}" if s.get("mean_nees") is not None else "")
                           + f" over {len(cal.cameras)} cameras; calibration in {out / 'calibration.json'}")
             tot = sum(s["traffic"]["bits_received"] for s in snap["nodes"].values())
+            dup = sum(s["traffic"]["duplicates_dropped"] for s in snap["nodes"].values())
             console.print(f"traffic: {tot / len(snap['nodes']) / 8e3:.1f} kB received per node "
-                          f"(payload + {net.overhead_bytes} B/message overhead)")
+                          f"(payload + {net.overhead_bytes} B/message overhead), {dup} duplicates dropped")
     finally:
         if session is not None:
             session.close()

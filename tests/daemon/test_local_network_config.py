@@ -36,3 +36,43 @@ def test_a_value_toml_cannot_hold_is_refused(tmp_path):
     net = LocalNetwork(tmp_path, "ring6", 0, network="cfgtest", node_params={"sigma_px": None})
     with pytest.raises(InputError, match="TOML"):
         net.prepare()
+
+
+def _links(net: LocalNetwork) -> set[frozenset[str]]:
+    """The Zenoh links the written configs make: {listener endpoint, connector endpoint} per connect entry."""
+    out = set()
+    for i in net.ids:
+        z = tomllib.loads(net.config_path(i).read_text())["zenoh"]
+        assert z["mode"] == "router" and z["listen"] == [net.endpoint(i)]
+        out |= {frozenset((net.endpoint(i), c)) for c in z["connect"]}
+    return out
+
+
+def _connected(nodes: set[str], links: set[frozenset[str]]) -> bool:
+    seen, todo = set(), [next(iter(nodes))]
+    while todo:
+        n = todo.pop()
+        if n not in seen:
+            seen.add(n)
+            todo += [m for link in links if n in link for m in link if m in nodes]
+    return seen == nodes
+
+
+def test_the_demo_links_its_routers_as_a_tree_that_survives_a_daemon_killed(tmp_path):
+    """Routers linked with cycles deliver samples more than once while their routes converge (docs/daemon.md,
+    "Topology"): the demo's daemons are linked to one hub router only, a tree (one route between any two), in
+    which any daemon killed leaves the others linked."""
+    net = LocalNetwork(tmp_path, "ring6", 0, network="topo")
+    net.prepare()
+    links = _links(net)
+    nodes = {net.endpoint(i) for i in net.ids} | {net.hub_endpoint()}
+    assert links == {frozenset((net.endpoint(i), net.hub_endpoint())) for i in net.ids}
+    assert len(links) == len(nodes) - 1 and _connected(nodes, links)  # a tree
+    for i in net.ids:
+        rest = nodes - {net.endpoint(i)}
+        assert _connected(rest, {link for link in links if link <= rest})
+    mesh = LocalNetwork(tmp_path / "mesh", "ring6", 0, network="topo", topology="mesh")
+    mesh.prepare()
+    assert len(_links(mesh)) == 15  # every pair of the six: cycles
+    with pytest.raises(InputError, match="topology"):
+        LocalNetwork(tmp_path, "ring6", 0, topology="ring")
