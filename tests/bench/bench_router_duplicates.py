@@ -1,11 +1,11 @@
-"""Benchmark: do Zenoh routers deliver a sample more than once, and when? `--nodes` router sessions in one process
-on 127.0.0.1 (free ports, multicast scouting off, as the daemons open theirs), opened in a random order 0.1–0.6 s
-apart (as daemon processes come up), linked as `--topology`: ``mesh`` (each to every lower id: the demo's links
-when it had no hub), ``star`` (each to a hub router opened first, as `LocalNetwork` links them), ``chain`` (each to
-the previous id). Every node subscribes to every other's key from its start and each publishes `--rate` samples/s
-(a u32 sequence in the attachment), from the first router's opening to `--stable-s` after the last one's. Per run:
-the samples delivered more than once (a (receiver, key, sequence) seen before) and the seconds after the last
-router opened in which they came.
+"""Benchmark: do Zenoh routers deliver a sample more than once, and when? `--nodes` router sessions in one process on
+127.0.0.1 (free ports, multicast scouting off, as the daemons open theirs), opened in a random order 0.1–0.6 s apart
+(as daemon processes come up), linked as `--topology`: ``mesh`` (each to every lower id, as
+`LocalNetwork(topology="mesh")` links them), ``star`` (each to a hub router opened first, as `LocalNetwork` links
+them by default), ``chain`` (each to the previous id). Every node subscribes to every other's key from its start and
+each publishes `--rate` samples/s (a u32 sequence in the attachment), from the first router's opening to
+`--stable-s` after the last one's. Per run: the samples delivered more than once (a (receiver, key, sequence) seen
+before) and the seconds after the last router opened in which they came.
 
     .venv/bin/python tests/bench/bench_router_duplicates.py --runs 5 --topology mesh
 """

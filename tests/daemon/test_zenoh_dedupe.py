@@ -12,16 +12,8 @@ import time
 import pytest
 
 from camnet.cli_daemon import free_ports
-from camnet.transport.zenoh_transport import (
-    SEQ_WINDOW,
-    TAG,
-    Dedupe,
-    KeySpace,
-    SeqWindow,
-    ZenohNode,
-    open_session,
-    zenoh_config,
-)
+from camnet.transport import zenoh_transport
+from camnet.transport.zenoh_transport import KeySpace, ZenohNode, open_session, zenoh_config
 
 NET = "dedupe"
 OVERHEAD_BYTES = 10
@@ -104,12 +96,12 @@ def test_a_sample_delivered_twice_reaches_the_brain_once_and_is_counted_once(ses
     t0.broadcast(b"meas", kind="measurement", channel="m")
     t0.unicast(1, b"est", kind="pair_estimate")
     assert _until(lambda: len(route.heard) >= 2 and len(t1._inbox) >= 2)
-    assert all(att is not None and len(att) == TAG.size for _, _, att in route.heard)
     route.repeat(2)  # the second route's copies
     assert _until(lambda: getattr(t1.stats, "duplicates_dropped", 0) >= 2 or len(t1._inbox) > 2)
     time.sleep(0.2)
     got = sorted((r.src, r.payload) for r in t1.receive())
     assert got == [(0, b"est"), (0, b"meas")]  # each once
+    assert all(att is not None and len(att) == 8 for _, _, att in route.heard)  # incarnation, sequence
     s = t1.stats
     assert s.messages_received == 2 and s.bits_received == 8 * (4 + 3 + 2 * OVERHEAD_BYTES)
     assert s.duplicates_dropped == 2
@@ -138,15 +130,16 @@ def test_a_sample_delivered_twice_reaches_the_brain_once_and_is_counted_once(ses
 
 
 def test_the_window_takes_reordered_samples_once_and_tells_incarnations_apart():
-    w = SeqWindow(10)
+    zt = zenoh_transport
+    w = zt.SeqWindow(10)
     assert [w.take(s) for s in (12, 11, 11, 12, 10, 13)] == [True, True, False, False, False, True]
-    assert w.take(13 + SEQ_WINDOW - 1) and w.take(14)  # 14 is the oldest the window still holds
+    assert w.take(13 + zt.SEQ_WINDOW - 1) and w.take(14)  # 14 is the oldest the window still holds
     assert not w.take(13)  # behind the window: cannot be told from a duplicate
-    wrap = SeqWindow(0xFFFFFFFE)
+    wrap = zt.SeqWindow(0xFFFFFFFE)
     assert [wrap.take(s) for s in (0xFFFFFFFF, 0, 1, 0xFFFFFFFF)] == [True, True, True, False]
 
-    d = Dedupe()
-    tag = TAG.pack
+    d = zt.Dedupe()
+    tag = zt.TAG.pack
     assert d.take("0/calib/m", tag(7, 0)) and d.take("0/calib/m", tag(7, 1))
     assert not d.take("0/calib/m", tag(7, 0))
     assert d.take("0/calib/e", tag(7, 0))  # another key, its own sequence
