@@ -367,6 +367,9 @@ class LocalNetwork:
         self.config_path(i).write_text("\n".join(lines))
 
     def start(self, i: int) -> subprocess.Popen:
+        """Daemon i as a process (the star's hub first, if it is not running: the daemon links only to it)."""
+        if self.topology == "star" and (self.hub is None or self.hub.poll() is not None):
+            self.start_hub()
         log = open(self.out_dir / f"node{i}.log", "ab")  # noqa: SIM115 - owned by the child
         env = dict(os.environ, PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
         p = subprocess.Popen([sys.executable, "-m", "camnet", "-v", "daemon", "--config", str(self.config_path(i))],
@@ -393,8 +396,6 @@ class LocalNetwork:
             time.sleep(0.1)
 
     def start_all(self) -> None:
-        if self.topology == "star" and (self.hub is None or self.hub.poll() is not None):
-            self.start_hub()
         for i in self.ids:
             self.start(i)
 
