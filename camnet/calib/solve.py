@@ -57,7 +57,7 @@ class SolveOptions:
     seed: int = 0
     # a previous pose whose median reprojection residual (its LEDs triangulated by the other previous poses),
     # as an angle (atan(px / fx)), exceeds this does not seed the solve: the camera is initialised from its pairs. The
-    # adjustment converges from much further (20° tried on room12); the gate only keeps out cameras that moved
+    # adjustment converges from much further (from 20° off on room12); the gate only keeps out cameras that moved
     initial_gate_deg: float = 5.0
 
 
