@@ -18,16 +18,6 @@ from camnet.cli import main
 MAX_PNG_BYTES = 300_000
 
 
-def run(argv: list[str], capsys) -> tuple[int, str, str]:
-    code = 0
-    try:
-        main(argv)
-    except SystemExit as e:
-        code = int(e.code or 0)
-    out = capsys.readouterr()
-    return code, out.out, out.err
-
-
 @pytest.fixture(scope="module")
 def solved(tmp_path_factory):
     """room12, 4 s of wand (the calibration tests' small world): its files and the solve's result."""
@@ -51,12 +41,11 @@ def _png(path: Path) -> tuple[int, int]:
         return im.size
 
 
-def test_plot_with_observations_shows_the_solve_s_residuals(solved, capsys, tmp_path):
+def test_plot_with_observations_shows_the_solve_s_residuals(solved, tmp_path, cli):
     d, res = solved
     out = tmp_path / "layout.png"
-    code, text, err = run(["calibrate", "plot", str(d / "calibration.json"), "--observations",
-                           str(d / "observations.csv"), "--intrinsics", str(d / "intrinsics.json"), "-o", str(out)],
-                          capsys)
+    code, text, err = cli(["calibrate", "plot", str(d / "calibration.json"), "--observations",
+                           str(d / "observations.csv"), "--intrinsics", str(d / "intrinsics.json"), "-o", str(out)])
     assert code == 0, err
     assert _png(out) == (1300, 700)
     assert f"wrote {out} (1300×700 px): 12 camera(s)" in text and "wand LED positions" in text
@@ -81,10 +70,10 @@ def test_plot_with_observations_shows_the_solve_s_residuals(solved, capsys, tmp_
     assert np.linalg.norm(fit.led_world_m[:, 0] - fit.led_world_m[:, 1], axis=1) == pytest.approx(0.5)
 
 
-def test_plot_from_the_file_alone_uses_its_residuals_and_the_dpi(solved, capsys, tmp_path):
+def test_plot_from_the_file_alone_uses_its_residuals_and_the_dpi(solved, tmp_path, cli):
     d, res = solved
-    code, text, err = run(["calibrate", "plot", str(d / "calibration.json"), "-o", str(tmp_path / "c.png"),
-                           "--dpi", "50", "--title", "room12 seed 2"], capsys)
+    code, text, err = cli(["calibrate", "plot", str(d / "calibration.json"), "-o", str(tmp_path / "c.png"),
+                           "--dpi", "50", "--title", "room12 seed 2"])
     assert code == 0, err
     assert _png(tmp_path / "c.png") == (650, 350) and "from the calibration file" in text
     figs = plot_calibration(res.calibration, tmp_path / "c.svg")
@@ -97,18 +86,18 @@ def test_plot_from_the_file_alone_uses_its_residuals_and_the_dpi(solved, capsys,
     assert figs.ellipsoid_scale in (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000)
 
 
-def test_plot_default_output_is_the_calibration_s_name_with_png(solved, capsys, tmp_path):
+def test_plot_default_output_is_the_calibration_s_name_with_png(solved, tmp_path, cli):
     d, _ = solved
     cal = tmp_path / "lab.json"
     cal.write_text((d / "calibration.json").read_text())
-    code, text, err = run(["calibrate", "plot", str(cal)], capsys)
+    code, text, err = cli(["calibrate", "plot", str(cal)])
     assert code == 0, err
     assert (tmp_path / "lab.png").is_file() and f"wrote {tmp_path / 'lab.png'}" in text
 
 
 @pytest.mark.parametrize("case", ["missing", "bad json", "not a rotation", "observations without intrinsics",
                                   "suffix", "camera ids"])
-def test_plot_bad_input_is_one_line_exit_2(solved, capsys, tmp_path, case):
+def test_plot_bad_input_is_one_line_exit_2(solved, tmp_path, case, cli):
     d, _ = solved
     cal = d / "calibration.json"
     extra: list[str] = []
@@ -135,6 +124,6 @@ def test_plot_bad_input_is_one_line_exit_2(solved, capsys, tmp_path, case):
         obs.write_text("\n".join([lines[0]] + [x for x in lines[1:] if x.startswith("3,")]) + "\n")
         extra = ["--observations", str(obs), "--intrinsics", str(d / "intrinsics.json")]
         expect = "at most one camera of the calibration"
-    code, _, err = run(["calibrate", "plot", str(cal), "-o", str(out), *extra], capsys)
+    code, _, err = cli(["calibrate", "plot", str(cal), "-o", str(out), *extra])
     assert code == 2 and expect in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
     assert not out.exists()

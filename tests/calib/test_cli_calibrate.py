@@ -10,18 +10,6 @@ from pathlib import Path
 
 import pytest
 
-from camnet.cli import main
-
-
-def run(argv: list[str], capsys) -> tuple[int, str, str]:
-    code = 0
-    try:
-        main(argv)
-    except SystemExit as e:
-        code = int(e.code or 0)
-    out = capsys.readouterr()
-    return code, out.out, out.err
-
 
 @pytest.fixture(scope="module")
 def room(tmp_path_factory) -> Path:
@@ -31,63 +19,63 @@ def room(tmp_path_factory) -> Path:
     return d
 
 
-def test_solve_and_score_end_to_end(room, capsys, tmp_path):
+def test_solve_and_score_end_to_end(room, tmp_path, cli):
     calib = tmp_path / "calibration.json"
-    code, out, err = run(["calibrate", "solve", "--observations", str(room / "observations.csv"), "--intrinsics",
-                          str(room / "intrinsics.json"), "--wand-length", "0.5", "-o", str(calib), "-q"], capsys)
+    code, out, err = cli(["calibrate", "solve", "--observations", str(room / "observations.csv"), "--intrinsics",
+                          str(room / "intrinsics.json"), "--wand-length", "0.5", "-o", str(calib), "-q"])
     assert code == 0, err
     assert "wand score" in out and "reference camera 0" in out
     data = json.loads(calib.read_text())
     assert data["format"] == "camnet.calibration/1" and data["reference_camera"] == "0"
     assert len(data["cameras"]) == 12
     assert all(len(c["covariance"]) == 6 for c in data["cameras"].values())
-    code, out, err = run(["calibrate", "score", str(room / "ground_truth.json"), str(calib), "--json",
-                          str(tmp_path / "score.json")], capsys)
+    code, out, err = cli(["calibrate", "score", str(room / "ground_truth.json"), str(calib), "--json",
+                          str(tmp_path / "score.json")])
     assert code == 0, err
     s = json.loads((tmp_path / "score.json").read_text())
     assert s["cameras_scored"] == 12 and s["translation_rmse_m"] < 0.01  # 8 s of data: cm-level at worst
     assert "translation RMSE" in out
 
 
-def _solve(room, capsys, obs: Path, intr: Path | None = None, length: str = "0.5"):
-    return run(["calibrate", "solve", "--observations", str(obs), "--intrinsics", str(intr or room / "intrinsics.json"),
-                "--wand-length", length, "-o", str(obs.parent / "c.json"), "-q"], capsys)
+def _solve(cli, room, obs: Path, intr: Path | None = None, length: str = "0.5"):
+    return cli(["calibrate", "solve", "--observations", str(obs), "--intrinsics", str(intr or room / "intrinsics.json"),
+                "--wand-length", length, "-o", str(obs.parent / "c.json"), "-q"])
 
 
-def test_missing_column(room, capsys, tmp_path):
+def test_missing_column(room, cli, tmp_path):
     lines = (room / "observations.csv").read_text().splitlines()
     bad = tmp_path / "obs.csv"
     bad.write_text("\n".join([lines[0].replace(",v2", "")] + [r.rsplit(",", 1)[0] for r in lines[1:20]]) + "\n")
-    code, _, err = _solve(room, capsys, bad)
+    code, _, err = _solve(cli, room, bad)
     assert code == 2 and f"{bad}:1" in err and "v2" in err and "Traceback" not in err
 
 
-def test_non_numeric_value(room, capsys, tmp_path):
+def test_non_numeric_value(room, cli, tmp_path):
     lines = (room / "observations.csv").read_text().splitlines()
     cells = lines[5].split(",")
     cells[2] = "12,5px".replace(",", "")
     lines[5] = ",".join(cells)
     bad = tmp_path / "obs.csv"
     bad.write_text("\n".join(lines[:30]) + "\n")
-    code, _, err = _solve(room, capsys, bad)
+    code, _, err = _solve(cli, room, bad)
     assert code == 2 and f"{bad}:6" in err and "u1" in err and "not a number" in err
 
 
-def test_camera_absent_from_intrinsics(room, capsys, tmp_path):
+def test_camera_absent_from_intrinsics(room, cli, tmp_path):
     intr = json.loads((room / "intrinsics.json").read_text())
     del intr["cameras"]["3"]
     p = tmp_path / "intr.json"
     p.write_text(json.dumps(intr))
-    code, _, err = _solve(room, capsys, room / "observations.csv", p)
+    code, _, err = _solve(cli, room, room / "observations.csv", p)
     assert code == 2 and "observations.csv:" in err and "3" in err and "intrinsics" in err
 
 
 @pytest.mark.parametrize("length", ["0", "-1"])
-def test_wand_length_not_positive(room, capsys, length):
-    code, _, err = _solve(room, capsys, room / "observations.csv", length=length)
+def test_wand_length_not_positive(room, cli, length):
+    code, _, err = _solve(cli, room, room / "observations.csv", length=length)
     assert code == 2 and "--wand-length" in err and "> 0" in err
 
 
-def test_missing_file(room, capsys, tmp_path):
-    code, _, err = _solve(room, capsys, tmp_path / "nope.csv")
+def test_missing_file(room, cli, tmp_path):
+    code, _, err = _solve(cli, room, tmp_path / "nope.csv")
     assert code == 2 and "nope.csv" in err and "not found" in err

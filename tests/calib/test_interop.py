@@ -16,7 +16,6 @@ import pytest
 
 from camnet.calib.formats import Calibration, CameraPose, write_calibration, write_intrinsics
 from camnet.calib.interop import read_anipose_toml, read_any_calibration, read_opencv_yaml
-from camnet.cli import main
 from camnet.errors import InputError
 from camnet.export import write_export
 from camnet.geometry import so3
@@ -252,33 +251,23 @@ def test_bad_opencv_files(tmp_path):
 
 
 # -- the CLI ---------------------------------------------------------------------------------------
-def _run(argv, capsys) -> tuple[int, str, str]:
-    code = 0
-    try:
-        main(argv)
-    except SystemExit as e:
-        code = int(e.code or 0)
-    out = capsys.readouterr()
-    return code, out.out, out.err
-
-
-def test_export_converts_files(tmp_path, capsys):
+def test_export_converts_files(tmp_path, cli):
     cal, intr = _network()
     write_calibration(tmp_path / "calibration.json", cal)
     write_intrinsics(tmp_path / "intrinsics.json", intr)
-    code, out, err = _run(["calibrate", "export", "--from", str(tmp_path / "calibration.json"), "--intrinsics",
-                           str(tmp_path / "intrinsics.json"), "-f", "pose2sim", "-o", str(tmp_path / "c.toml")], capsys)
+    code, out, err = cli(["calibrate", "export", "--from", str(tmp_path / "calibration.json"), "--intrinsics",
+                           str(tmp_path / "intrinsics.json"), "-f", "pose2sim", "-o", str(tmp_path / "c.toml")])
     assert code == 0, err
     assert "4 camera(s) from" in out and "1 uncalibrated" in out
     # and on: the TOML carries its intrinsics, so no --intrinsics
-    code, out, err = _run(["calibrate", "export", "--from", str(tmp_path / "c.toml"), "-f", "colmap", "-o",
-                           str(tmp_path / "colmap")], capsys)
+    code, out, err = cli(["calibrate", "export", "--from", str(tmp_path / "c.toml"), "-f", "colmap", "-o",
+                           str(tmp_path / "colmap")])
     assert code == 0, err
     assert (tmp_path / "colmap" / "cameras.txt").read_text().count("OPENCV") == 4
-    code, _, err = _run(["calibrate", "export", "--from", str(tmp_path / "calibration.json"), "-f", "anipose", "-o",
-                         str(tmp_path / "x.toml")], capsys)
+    code, _, err = cli(["calibrate", "export", "--from", str(tmp_path / "calibration.json"), "-f", "anipose", "-o",
+                         str(tmp_path / "x.toml")])
     assert code == 2 and "--intrinsics" in err and "camera(s) 0, 1, 2, 3" in err and "Traceback" not in err
-    code, _, err = _run(["calibrate", "export", "--from", str(tmp_path / "c.toml"), "-f", "ply", "-o", "x"], capsys)
+    code, _, err = cli(["calibrate", "export", "--from", str(tmp_path / "c.toml"), "-f", "ply", "-o", "x"])
     assert code == 2 and "--format" in err and "anipose" in err
 
 

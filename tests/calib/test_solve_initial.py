@@ -17,7 +17,6 @@ from camnet.calib.formats import (
 )
 from camnet.calib.interop import write_anipose_toml
 from camnet.calib.solve import SolveOptions, solve
-from camnet.cli import main
 from camnet.errors import InputError
 from camnet.geometry import se3, so3
 from camnet.world.scenarios import build_scenario
@@ -69,22 +68,18 @@ def _assert_same_solution(cal: Calibration, base: Calibration, *, sigma_estimate
             assert dt_m < POSITION_TOL_M and np.degrees(dr_rad) < ROTATION_TOL_DEG, cid
 
 
-def test_initial_from_an_anipose_file_in_millimetres_gives_the_normal_solution(room, tmp_path, capsys):
+def test_initial_from_an_anipose_file_in_millimetres_gives_the_normal_solution(room, tmp_path, cli):
     sc, obs, base = room
     prev = _previous(sc, scale=1000.0)  # anipose in the board's unit: mm
     write_anipose_toml(prev, sc.intrinsics, tmp_path / "previous.toml")
     write_observations(tmp_path / "obs.csv", obs)
-    code = 0
-    try:  # no --intrinsics: the TOML carries them
-        main(["calibrate", "solve", "--observations", str(tmp_path / "obs.csv"), "--initial",
-              str(tmp_path / "previous.toml"), "--wand-length", str(sc.wand_length_m), "-o", str(tmp_path / "c.json"),
-              "-q"])
-    except SystemExit as e:
-        code = int(e.code or 0)
-    out = capsys.readouterr()
-    assert code == 0, out.err
-    assert "note: initial: 12 camera(s) start from" in out.out and "lengths scaled ×0.000" in out.out  # mm to m
-    assert "intrinsics of camera(s) 0, 1," in out.out
+    # no --intrinsics: the TOML carries them
+    code, out, err = cli(["calibrate", "solve", "--observations", str(tmp_path / "obs.csv"), "--initial",
+                          str(tmp_path / "previous.toml"), "--wand-length", str(sc.wand_length_m), "-o",
+                          str(tmp_path / "c.json"), "-q"])
+    assert code == 0, err
+    assert "note: initial: 12 camera(s) start from" in out and "lengths scaled ×0.000" in out  # mm to m
+    assert "intrinsics of camera(s) 0, 1," in out
     _assert_same_solution(read_calibration(tmp_path / "c.json"), base.calibration, sigma_estimated=True)
 
 
@@ -117,7 +112,7 @@ def test_unmatched_previous_calibrations_and_a_bad_gate(room):
         solve(obs, sc.intrinsics, sc.wand_length_m, SolveOptions(initial_gate_deg=0.0), initial=prev)
 
 
-def test_a_camnet_initial_file_needs_intrinsics_and_two_of_its_cameras_are_too_few(room, tmp_path, capsys):
+def test_a_camnet_initial_file_needs_intrinsics_and_two_of_its_cameras_are_too_few(room, tmp_path, cli):
     sc, obs, base = room
     prev = _previous(sc)
     write_calibration(tmp_path / "prev.json", Calibration("0", 0.5, {"4": prev.cameras["4"], "5": prev.cameras["5"],
@@ -126,18 +121,10 @@ def test_a_camnet_initial_file_needs_intrinsics_and_two_of_its_cameras_are_too_f
     write_intrinsics(tmp_path / "intr.json", sc.intrinsics)
     argv = ["calibrate", "solve", "--observations", str(tmp_path / "obs.csv"), "--initial", str(tmp_path / "prev.json"),
             "--wand-length", str(sc.wand_length_m), "-o", str(tmp_path / "c.json"), "-q"]
-    code = 0
-    try:
-        main(argv)
-    except SystemExit as e:
-        code = int(e.code or 0)
-    err = capsys.readouterr().err
+    code, _, err = cli(argv)
     assert code == 2 and "--intrinsics" in err and "carries none" in err and "Traceback" not in err
-    try:  # with them, it solves: normally, as two cameras are too few to check each against the others
-        main([*argv, "--intrinsics", str(tmp_path / "intr.json")])
-    except SystemExit as e:
-        code = int(e.code or 0)
-    out = capsys.readouterr().out
+    # with them, it solves: normally, as two cameras are too few to check each against the others
+    code, out, _ = cli([*argv, "--intrinsics", str(tmp_path / "intr.json")])
     assert code == 0 and "intrinsics of camera(s)" not in out
     assert "note: initial: camera(s) 99 of" in out and "have no observations" in out
     assert "only camera(s) 4, 5 of" in out and "normal initialisation" in out

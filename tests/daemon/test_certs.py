@@ -16,7 +16,6 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from camnet.certs import Pki, identity
-from camnet.cli import main
 from camnet.daemon import daemon_config_from_dict, daemon_zenoh_config
 from camnet.errors import ConfigError, InputError
 from camnet.transport.zenoh_transport import zenoh_config
@@ -190,32 +189,28 @@ def test_daemon_keeps_the_mode_of_its_enrolled_config(lab, tmp_path):
         daemon_zenoh_config(tcp)
 
 
-def _run(argv: list[str]) -> int:
-    try:
-        main(argv)
-    except SystemExit as e:
-        return int(e.code or 0)
-    return 0
-
-
-def test_cli_round_trip(tmp_path, capsys):
+def test_cli_round_trip(tmp_path, cli):
     d = str(tmp_path / "pki")
+    outs = []
     for argv in (["init", "--dir", d, "--network", "lab"],
                  ["issue", "--dir", d, "--node", "3", "--host", "cam03.lab.example"],
                  ["issue", "--dir", d, "--operator", "alice"],
                  ["config", "--dir", d, "--operator", "alice", "--connect", "tls/127.0.0.1:7448"],
                  ["revoke", "--dir", d, "--node", "3"],
                  ["list", "--dir", d]):
-        assert _run(["certs", *argv]) == 0, capsys.readouterr().err
-    out = capsys.readouterr().out
+        code, out, err = cli(["certs", *argv])
+        assert code == 0, err
+        outs.append(out)
+    out = "".join(outs)
     assert "camnet-lab-node-3" in out and "revoked" in out and "key_compromise" in out
     assert (tmp_path / "pki" / "zenoh" / "operator-alice.json5").is_file()
     for argv, msg in ((["certs", "issue", "--dir", str(tmp_path / "none"), "--node", "1"], "no network CA"),
                       (["certs", "issue", "--dir", d, "--node", "70000"], "0..65534"),
                       (["certs", "issue", "--dir", d, "--operator", "alice"], "--force"),
                       (["certs", "init", "--dir", d, "--network", "lab"], "--force")):
-        assert _run(argv) == 2
-        assert msg in capsys.readouterr().err
+        code, _, err = cli(argv)
+        assert code == 2
+        assert msg in err
 
 
 def _examples(tmp_path) -> dict[str, dict]:
