@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -379,7 +378,7 @@ def test_user_password_refuses_a_wrong_password(tmp_path):
 
 
 @pytest.mark.slow
-def test_camnet_router_process_with_its_enrolled_config(pkis, tmp_path):
+def test_camnet_router_process_with_its_enrolled_config(pkis, tmp_path, terminate):
     """`camnet router --zenoh-config` on the file `certs config` wrote: enrolled clients exchange through it."""
     lab = pkis[0]
     ep = f"tls/127.0.0.1:{free_ports(1)[0]}"
@@ -408,12 +407,5 @@ def test_camnet_router_process_with_its_enrolled_config(pkis, tmp_path):
     finally:
         for s in sessions:
             s.close()
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGTERM)
-        try:
-            code = p.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait(timeout=10)
-            code = None
+        code = terminate(p)
     assert code == 0, p.stderr.read().decode()

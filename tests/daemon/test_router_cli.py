@@ -3,8 +3,6 @@ presence through it (client -> router -> client routes); SIGTERM ends it with ex
 
 from __future__ import annotations
 
-import os
-import signal
 import subprocess
 import sys
 import time
@@ -13,7 +11,7 @@ from camnet.cli_daemon import free_ports
 from camnet.transport.zenoh_transport import ZenohNode, open_session, zenoh_config
 
 
-def test_router_process_routes_clients_and_stops_cleanly():
+def test_router_process_routes_clients_and_stops_cleanly(terminate):
     port = free_ports(1)[0]
     ep = f"tcp/127.0.0.1:{port}"
     p = subprocess.Popen([sys.executable, "-m", "camnet", "router", "--listen", ep], stdout=subprocess.PIPE,
@@ -51,12 +49,5 @@ def test_router_process_routes_clients_and_stops_cleanly():
     finally:
         for s in sessions:
             s.close()
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGTERM)
-        try:
-            code = p.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait(timeout=10)
-            code = None
+        code = terminate(p)
     assert code == 0
