@@ -568,6 +568,15 @@ class ViscaPtz:
         )
         return ProfileCheck(f"camera {self.address} on {self.url}", p.name, v, tuple(problems), fitting, fit.unknown)
 
+    def _profiled_move(self, pkt: bytes, what: str, *, idempotent: bool, timeout_s: float) -> Move:
+        """A pan-tilt move the profile encoded (position and speed bytes); a syntax error says whether the camera
+        fits the profile (`_explain_refusal`)."""
+        try:
+            return self._command(pkt, what, axes=frozenset({"pan", "tilt"}), idempotent=idempotent,
+                                 timeout_s=timeout_s)
+        except PtzError as e:
+            raise self._explain_refusal(e) from None
+
     def _explain_refusal(self, e: PtzError) -> PtzError:
         """A syntax error to a command the profile encodes (position, speed bytes): say whether the camera fits
         the profile, and which profile does."""
@@ -703,16 +712,8 @@ class ViscaPtz:
             if timeout_s is not None
             else self._move_timeout(p.pan.max_deg - p.pan.min_deg, p.tilt.max_deg - p.tilt.min_deg, vv, ww)
         )
-        try:
-            m = self._command(
-                pkt,
-                f"AbsolutePosition pan {pan_deg:g} tilt {tilt_deg:g}",
-                axes=frozenset({"pan", "tilt"}),
-                idempotent=True,
-                timeout_s=t,
-            )
-        except PtzError as e:
-            raise self._explain_refusal(e) from None
+        m = self._profiled_move(pkt, f"AbsolutePosition pan {pan_deg:g} tilt {tilt_deg:g}", idempotent=True,
+                                timeout_s=t)
         return m.wait() if wait else m
 
     def move_by(
@@ -740,16 +741,8 @@ class ViscaPtz:
             max_tilt_speed=p.tilt.speed_max,
         )
         t = timeout_s if timeout_s is not None else self._move_timeout(dpan_deg, dtilt_deg, vv, ww)
-        try:
-            m = self._command(
-                pkt,
-                f"RelativePosition pan {dpan_deg:+g} tilt {dtilt_deg:+g}",
-                axes=frozenset({"pan", "tilt"}),
-                idempotent=False,
-                timeout_s=t,
-            )
-        except PtzError as e:
-            raise self._explain_refusal(e) from None
+        m = self._profiled_move(pkt, f"RelativePosition pan {dpan_deg:+g} tilt {dtilt_deg:+g}", idempotent=False,
+                                timeout_s=t)
         return m.wait() if wait else m
 
     def drive(self, pan_deg_s: float, tilt_deg_s: float) -> Move:
