@@ -33,8 +33,9 @@ def test_router_process_routes_clients_and_stops_cleanly(terminate):
         tb = ZenohNode(b, "rt", 1, clock=time.monotonic).endpoint("calib")
         ta.declare_channels(("e",))
         tb.declare_channels(("e",))
-        deadline = time.monotonic() + 5
-        while time.monotonic() < deadline and tb.neighbours() != {0}:
+        # Each side learns of the other from the router's liveliness replay, in either order.
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and (tb.neighbours() != {0} or ta.neighbours() != {1}):
             time.sleep(0.02)
         assert tb.neighbours() == {0} and ta.neighbours() == {1}
         tb.refresh_interest()
