@@ -4,7 +4,7 @@ after the wand session ends, is compared with the central solve on the very obse
 `camnet calibrate status --json` from another process lists every node; a daemon killed mid-run (SIGKILL) and
 restarted resumes from its state; a node with a radio-power budget below what p2p needs stays within it, still
 calibrates, and its status says so. The factor solve's messages travel over Zenoh in rounds of the daemons' shared
-clock. Every process is killed by process group in the finalizer."""
+clock and it takes the poses over. Every process is killed by process group in the finalizer."""
 
 from __future__ import annotations
 
@@ -217,6 +217,22 @@ def test_six_daemons_calibrate_resume_and_report(net: LocalNetwork):
     # calibration).
     assert ratio_t <= 2.5 and ratio_r <= 2.5, figures
     assert s_d[0] <= 0.05 * net.wand_length_m and s_d[1] <= 1.0, s_d
+    per = score(truth, cal)["per_camera"]
+    assert all(v["translation_error_m"] <= 0.05 * net.wand_length_m and v["rotation_error_deg"] <= 1.0
+               for v in per.values()), per
+
+    # -- the factor solve ran between the daemons: its messages travelled as Zenoh unicasts in rounds of the
+    # shared clock and it took the poses over ----------------------------------------------------------------
+    assert all(s["solver"] == "factors" for s in snap["nodes"].values())
+    counters = {k: s["counters"] for k, s in snap["nodes"].items()}
+    took = [k for k, c in counters.items() if c.get("factor_takeovers", 0)]
+    factor_bits = {k: s["traffic"]["by_kind_bits_sent"].get("factor", 0) for k, s in snap["nodes"].items()}
+    print(f"factor bits sent per node: {factor_bits}; factor takeovers: {took}")
+    assert len(took) >= 3 and sum(v > 0 for v in factor_bits.values()) >= 3, counters
+    assert sum(c.get("factors_made", 0) for c in counters.values()) > 0
+    # a message cites the pose it is linearised at; one the receiver does not remember is rare, not the rule
+    unknown = sum(c.get("factor_unknown_pose", 0) for c in counters.values())
+    assert unknown <= 0.1 * sum(c.get("received", 0) for c in counters.values()), counters
 
 
 def test_cluster_mode_receives_fewer_bytes_per_node(tmp_path):
@@ -241,36 +257,3 @@ def test_cluster_mode_receives_fewer_bytes_per_node(tmp_path):
     print(f"mean received per node: cluster {mean_cl:.0f} bit/s, p2p {mean_p2p:.0f} bit/s "
           f"(ratio {mean_cl / mean_p2p:.2f})")
     assert mean_cl < mean_p2p
-
-
-def test_the_factor_solve_runs_between_daemons_over_zenoh(tmp_path):
-    """Six daemons (epochs of 20 s here): the factors' and poses' messages travel as Zenoh unicasts in rounds of
-    the daemons' shared clock, the solve takes the poses over, and the network stays within 5 % of the wand length
-    and 1° of the ground truth (the p2p run's bound)."""
-    from camnet.calib.score import score
-    from camnet.export import calibration_from_status
-
-    params = {"factors.epoch_s": 20.0, "frames.adjust_interval_s": 5.0, "pairs.capacity": 600}
-    n = LocalNetwork(tmp_path, "ring6", 0, network=f"g{os.getpid()}", node_params=params)
-
-    def took(s: dict) -> list[int]:  # nodes whose pose the factor solve has taken over
-        return [k for k, st in s["nodes"].items() if st["counters"].get("factor_takeovers", 0)]
-
-    snap = _snapshot_after(n, lambda s: network_calibrated(s, 6) and len(took(s)) >= 3,
-                           "six daemons calibrated, three of them by the factor solve", 150.0,
-                           2 * 2 * params["factors.epoch_s"])  # then two more cycles of epochs
-    assert all(s["solver"] == "factors" for s in snap["nodes"].values())
-    assert network_calibrated(snap, 6) and len(took(snap)) >= 3, {k: s["counters"] for k, s in snap["nodes"].items()}
-    factor_bits = {k: s["traffic"]["by_kind_bits_sent"].get("factor", 0) for k, s in snap["nodes"].items()}
-    counters = {k: s["counters"] for k, s in snap["nodes"].items()}
-    print(f"factor bits sent per node: {factor_bits}; factor takeovers: {took(snap)}")
-    assert sum(v > 0 for v in factor_bits.values()) >= 3
-    assert sum(c.get("factors_made", 0) for c in counters.values()) > 0
-    # a message cites the pose it is linearised at; one the receiver does not remember is rare, not the rule
-    unknown = sum(c.get("factor_unknown_pose", 0) for c in counters.values())
-    assert unknown <= 0.1 * sum(c.get("received", 0) for c in counters.values()), counters
-    cal, _ = calibration_from_status(snap, n.wand_length_m)
-    per = score(n.truth(), cal)["per_camera"]
-    print({k: (round(v["translation_error_m"] * 1e3, 2), round(v["rotation_error_deg"], 3)) for k, v in per.items()})
-    assert all(v["translation_error_m"] <= 0.05 * n.wand_length_m and v["rotation_error_deg"] <= 1.0
-               for v in per.values()), per
