@@ -567,17 +567,19 @@ class FactorMsg:
 @dataclass(frozen=True)
 class SolveStepMsg:
     """The factor solve's iterations (docs/p2p.md, "The factor solve"): iteration `iteration` of the
-    epoch, one 6-vector on `target`'s pose T_cam_world (left perturbation [ρ, φ]), at the pose `target` broadcast
-    with sequence number `seq`. From a pose to a factor (`kind` 0): the pose's trial point, displaced by `vec` from
-    that broadcast pose. From a factor to a pose (`kind` 1): the factor's gradient (information vector) there at
-    the trial points of its scope. `vec` travels in 8 bytes (`pack_q6`)."""
+    epoch, one 6-vector on a pose T_cam_world (left perturbation [ρ, φ]) at that pose's broadcast with sequence
+    number `seq`. Unicast only: the link's two ends are the sender and the receiver (the transport's source and
+    destination: the radio's addresses, the Zenoh key's segments), so neither travels in the body. From a pose to
+    a factor (`kind` 0): the sender's trial point, displaced by `vec` from its broadcast pose `seq`. From a factor
+    to a pose (`kind` 1): the factor's gradient (information vector) on the receiver's pose `seq`, at the trial
+    points of its scope. `iteration` (7 bits) and `kind` (1 bit) share a byte; `vec` travels in 8 bytes
+    (`pack_q6`)."""
 
     TYPE_ID: ClassVar[int] = 0x0B
-    _FMT: ClassVar[struct.Struct] = struct.Struct("<HHHHBB")
+    _FMT: ClassVar[struct.Struct] = struct.Struct("<HHB")
+    MAX_ITERATION: ClassVar[int] = 127
 
-    sender: int
     reference: int
-    target: int
     seq: int
     iteration: int
     kind: int  # 0: the pose's trial displacement, 1: the factor's gradient
@@ -585,19 +587,16 @@ class SolveStepMsg:
 
     def pack_body(self) -> bytes:
         v = _vec6(self.vec, "SolveStepMsg")
-        if self.kind not in (0, 1) or not 0 <= self.iteration <= 255:
+        if self.kind not in (0, 1) or not 0 <= self.iteration <= self.MAX_ITERATION:
             raise WireError(f"SolveStepMsg kind {self.kind} / iteration {self.iteration} out of range")
-        return self._FMT.pack(self.sender, self.reference, self.target, self.seq & 0xFFFF, self.iteration,
-                              self.kind) + pack_q6(v)
+        return self._FMT.pack(self.reference, self.seq & 0xFFFF, self.iteration | self.kind << 7) + pack_q6(v)
 
     @classmethod
     def unpack_body(cls, body: bytes) -> SolveStepMsg:
         if len(body) != cls._FMT.size + _Q6.size:
             raise WireError(f"SolveStepMsg body is {len(body)} bytes, expected {cls._FMT.size + _Q6.size}")
-        v = cls._FMT.unpack(body[:cls._FMT.size])
-        if v[5] not in (0, 1):
-            raise WireError(f"SolveStepMsg kind {v[5]} is not 0 or 1")
-        return cls(*v, unpack_q6(body[cls._FMT.size:]))
+        ref, seq, step = cls._FMT.unpack(body[:cls._FMT.size])
+        return cls(ref, seq, step & 0x7F, step >> 7, unpack_q6(body[cls._FMT.size:]))
 
 
 @register

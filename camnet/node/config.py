@@ -117,7 +117,8 @@ class FactorsConfig:
 
     def validate(self) -> None:
         _check(self.epoch_s > 0, "factors.epoch_s must be > 0", self.epoch_s)
-        _check(2 <= self.cheb_iterations <= 255, "factors.cheb_iterations must be in 2..255", self.cheb_iterations)
+        _check(2 <= self.cheb_iterations <= 128,
+               "factors.cheb_iterations must be in 2..128 (an iteration travels in 7 bits)", self.cheb_iterations)
         _check(self.min_frames >= 1, "factors.min_frames must be ≥ 1", self.min_frames)
         _check(self.census_interval_s > 0, "factors.census_interval_s must be > 0", self.census_interval_s)
         _check(0 < self.lambda_min < self.lambda_max, "factors.lambda_min must be in (0, factors.lambda_max)",

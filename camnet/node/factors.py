@@ -369,29 +369,30 @@ class FactorSolve:
                 if k == 0:
                     msg = wire.FactorMsg(self.node_id, ref, (wire.FactorEntry(g, f.lin[g][1], f.info[s, s], grad[s]),))
                 else:
-                    msg = wire.SolveStepMsg(self.node_id, ref, g, f.lin[g][1], k, 1, grad[s])
+                    msg = wire.SolveStepMsg(ref, f.lin[g][1], k, 1, grad[s])
                 out.append(Unicast(g, wire.encode(msg), "factor"))
         return out
 
-    def on_solve_step(self, msg: wire.SolveStepMsg, t_s: float) -> list[Output]:
+    def on_solve_step(self, msg: wire.SolveStepMsg, src: int, t_s: float) -> list[Output]:
+        """A step from neighbour `src` (the link's source: the message is a unicast to this node)."""
         st = self.state
-        if not st.active or msg.target != self.node_id:
+        if not st.active:
             return []
         if msg.reference != self.pose.reference:
             self.count("factor_other_reference")
             return []
         if msg.kind == 0:  # a pose's trial point, for this node's factor
-            lin = st.factor.lin.get(msg.sender) if st.factor is not None else None
-            got = st.trial.get(msg.sender)
+            lin = st.factor.lin.get(src) if st.factor is not None else None
+            got = st.trial.get(src)
             if lin is not None and lin[1] == msg.seq and (got is None or msg.iteration >= got[0]):
-                st.trial[msg.sender] = (msg.iteration, msg.vec)
+                st.trial[src] = (msg.iteration, msg.vec)
             return []
-        got = st.grads.get(msg.sender)
+        got = st.grads.get(src)
         T_lin = st.lin_hist.get(msg.seq)
         if T_lin is None:
             self.count("factor_unknown_pose")
-        elif msg.sender in st.diag and (got is None or msg.iteration >= got.iteration):
-            st.grads[msg.sender] = Gradient(msg.iteration, msg.vec, T_lin, msg.seq)
+        elif src in st.diag and (got is None or msg.iteration >= got.iteration):
+            st.grads[src] = Gradient(msg.iteration, msg.vec, T_lin, msg.seq)
             return self._pose_step_when_heard(t_s)
         return []
 
@@ -459,7 +460,7 @@ class FactorSolve:
         ref = self.pose.reference
         for f, g in st.grads.items():
             if f != self.node_id:
-                msg = wire.SolveStepMsg(self.node_id, ref, f, g.seq, k, 0, self._trial(g.T_lin))
+                msg = wire.SolveStepMsg(ref, g.seq, k, 0, self._trial(g.T_lin))
                 out.append(Unicast(f, wire.encode(msg), "factor"))
         return out
 

@@ -144,7 +144,7 @@ class OnlineNode(CalibrationBrain):
         elif isinstance(event, MessageReceived):
             msg = self.decode(event)
             if msg is not None:
-                out += self._on_message(msg, event.t_s)
+                out += self._on_message(msg, event.src, event.t_s)
         elif isinstance(event, Tick):
             out += self._on_tick(event.t_s)
         elif isinstance(event, NeighbourUp):
@@ -158,7 +158,7 @@ class OnlineNode(CalibrationBrain):
             self._on_budget(event)
         return out + self._flush(event.t_s)
 
-    def _on_message(self, msg, t_s: float) -> list[Output]:
+    def _on_message(self, msg, src: int, t_s: float) -> list[Output]:
         out = self._on_collection(msg, t_s)
         if out is not None:
             return out
@@ -178,7 +178,7 @@ class OnlineNode(CalibrationBrain):
             elif isinstance(msg, wire.FactorMsg):
                 self.factors.on_factor(msg)
             elif isinstance(msg, wire.SolveStepMsg):
-                return self.factors.on_solve_step(msg, t_s)
+                return self.factors.on_solve_step(msg, src, t_s)
             else:
                 return self.factors.on_gauge(msg)
         else:

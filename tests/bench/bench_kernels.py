@@ -108,7 +108,7 @@ class Inputs:
             "GlobalPoseMsg": wire.GlobalPoseMsg(3, 0, 9, 2, 1, self.cands[1], self.cand_covs[1]),
             "FactorMsg": wire.FactorMsg(3, 0, tuple(wire.FactorEntry(k, 5, self.cand_covs[k % 6], rng.normal(size=6))
                                                     for k in range(4))),
-            "SolveStepMsg": wire.SolveStepMsg(3, 0, 4, 7, 2, 1, rng.normal(size=6)),
+            "SolveStepMsg": wire.SolveStepMsg(0, 7, 2, 1, rng.normal(size=6)),
         }
         self.encoded = {name: wire.encode(m) for name, m in self.msgs.items()}
         # PairSet adds: 3000 frames of the pair, capacity 150

@@ -80,9 +80,14 @@ def test_other_messages_round_trip():
     d = wire.decode(wire.encode(wire.IntrinsicsMsg.from_camera(5, cam)))
     assert d.request == wire.NO_NODE and d.camera().width == 640
     assert np.allclose(d.camera().K, cam.K, atol=1e-4)
-    step = wire.SolveStepMsg(3, 0, 7, 65535, 19, 1, np.array([1e-3, -2.0, 0.5, 0.0, 1e-7, 3.0]))
+    step = wire.SolveStepMsg(0, 65535, 19, 1, np.array([1e-3, -2.0, 0.5, 0.0, 1e-7, 3.0]))
     back = wire.decode(wire.encode(step))
-    assert back == step and len(wire.encode(step)) == 20
+    assert back == step and len(wire.encode(step)) == 15
+    for it, kind in ((0, 0), (127, 0), (127, 1), (0, 1)):  # iteration and kind share a byte
+        m = wire.decode(wire.encode(wire.SolveStepMsg(2, 5, it, kind, np.ones(6))))
+        assert (m.iteration, m.kind) == (it, kind)
+    with pytest.raises(WireError):
+        wire.encode(wire.SolveStepMsg(2, 5, 128, 0, np.ones(6)))
     assert np.abs(back.vec - step.vec).max() <= 3.0 / 127
     info = _cov(3)
     fac = wire.FactorMsg(3, 0, (wire.FactorEntry(7, 65535, info, np.array([2e4, -3e3, 1.0, 5e-2, 0.0, -7e-3])),))
@@ -107,8 +112,7 @@ def test_other_messages_round_trip():
         (b"\x01\x01" + bytes(16), "LED mask"),
         (b"\x01\x03" + struct.pack("<HHHBH6f21f", 1, 0, 0, 0, 0, *([math.nan] * 27)), "non-finite"),
         (b"\x01\x06" + bytes(5), "at least"),
-        (b"\x01\x0b" + bytes(17), "expected 18"),
-        (b"\x01\x0b" + struct.pack("<HHHHBB", 1, 0, 2, 0, 0, 2) + bytes(8), "kind 2"),
+        (b"\x01\x0b" + bytes(12), "expected 13"),
         (b"\x01\x0c" + bytes(29), "expected 30"),
         (b"\x01\x0c" + struct.pack("<HHH6f", 1, 0, 2, math.nan, *([0.0] * 5)), "non-finite"),
     ],
