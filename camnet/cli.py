@@ -47,7 +47,7 @@ def _register() -> None:
     for mod in (cli_sim, cli_calibrate):
         app.add_typer(mod.app, name=mod.NAME)
     for optional in ("camnet.cli_ptz", "camnet.cli_vision", "camnet.cli_track", "camnet.cli_daemon",
-                     "camnet.cli_certs", "camnet.cli_ui"):
+                     "camnet.cli_certs", "camnet.cli_ui", "camnet.cli_graph"):
         try:
             mod = __import__(optional, fromlist=["app"])
         except ModuleNotFoundError as e:
