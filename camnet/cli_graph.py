@@ -35,9 +35,11 @@ def run_digest(image: Path, output: Path | None, *, n_features: int = DEFAULT_FE
     from camnet.errors import InputError
     from camnet.vision.digest import DigestOptions, build_digest, extract_features
 
+    for flag, value, lo, hi in (("--features", n_features, 1, 0xFFFF), ("--dims", n_dims, 1, 128),
+                                ("--cells", n_cells, 1, n_features), ("--sender", sender, 0, 0xFFFF)):
+        if not lo <= value <= hi:
+            raise InputError(f"{flag} must be in {lo}..{hi}, found {value}")
     options = DigestOptions(n_features=n_features, n_dims=n_dims, n_cells=n_cells, max_detected=max_detected)
-    if not 0 <= sender <= 0xFFFF:
-        raise InputError(f"--sender must be a node id in 0..65535, found {sender}")
     if not image.is_file():
         raise InputError(f"image {image} does not exist" if not image.exists() else f"{image} is not a file")
     grey = cv2.imread(str(image), cv2.IMREAD_GRAYSCALE)

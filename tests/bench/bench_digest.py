@@ -1,10 +1,11 @@
 """Feature digests and matching on synthetic corner pairs: digest length L, time per digest and per match, and the
 edge score on related pairs (two views of one textured corner, baselines 0.5–2.5 m) against unrelated ones (two
-independent textures), for several (M, K), both descriptor spaces and a few ratios.
+independent textures), for several (M, K, c), both descriptor spaces, a few ratios and both strengths.
 
-    PYTHONPATH=. python tests/bench/bench_digest.py [--pairs 6]
+    OMP_NUM_THREADS=1 PYTHONPATH=. python tests/bench/bench_digest.py [--pairs 8]
 
-Prints figures; it asserts nothing. Around a minute on one core.
+Prints figures; it asserts nothing. About a minute on one core (OMP_NUM_THREADS=1: NumPy's BLAS threads only
+compete for the cores on small matrices).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from camnet.vision.matching import match_digest
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--pairs", type=int, default=6, help="related and unrelated pairs each")
+    ap.add_argument("--pairs", type=int, default=8, help="related and unrelated pairs each")
     args = ap.parse_args()
 
     print("L in bytes, 143 + 132 K + M (K + 4):")
@@ -52,7 +53,8 @@ def main() -> None:
                 for s in ("project", "reconstruct") if (r, s) != (0.7, "project")]
     configs += [DigestOptions(grow_ratio=g) for g in (0.8, 0.95)]
     configs += [DigestOptions(n_features=m, n_dims=k, n_cells=c) for m, k, c in
-                ((50, 32, 8), (100, 16, 16), (200, 8, 16), (128, 16, 16), (100, 32, 16), (400, 8, 16))]
+                ((256, 24, 1), (256, 24, 64), (50, 32, 8), (100, 16, 16), (200, 8, 16), (128, 16, 16), (100, 32, 16),
+                 (400, 8, 16))]
     print("\n M   K   c  ratio space        L      build ms match ms  related scores (by baseline)        "
           "unrelated max  correct")
     for opt in configs:
@@ -74,6 +76,14 @@ def main() -> None:
               f"{digest_length_bytes(opt.n_features, opt.n_dims):6d}  {1e3 * np.median(t_build):6.1f}   "
               f"{1e3 * np.median(t_match):6.1f}   {' '.join(f'{s:4d}' for s in pos):34s}  {max(neg):4d}   "
               f"{np.mean(correct) if correct else float('nan'):.3f}  grow {opt.grow_ratio}")
+
+    # the selection's strength: the gradient matrix's (default) against SIFT's DoG response, same images
+    opt = DigestOptions(strength="response")
+    pos, neg = [], []
+    for related, _, p, _, f1 in images:
+        r = match_digest(build_digest(extract_features(p.image0, strength="response"), opt), f1, opt)
+        (pos if related else neg).append(r.score)
+    print(f"strength=response (M, K, c defaults): related {' '.join(f'{s:4d}' for s in pos)}, unrelated max {max(neg)}")
 
 
 if __name__ == "__main__":

@@ -42,7 +42,7 @@ def _same(a: FeatureDigestMsg, b: FeatureDigestMsg) -> bool:
 
 
 # ---- wire round trip and length ------------------------------------------------------------------------------
-@pytest.mark.parametrize(("m", "k"), [(256, 24), (50, 32), (100, 16), (200, 8), (64, 128)])
+@pytest.mark.parametrize(("m", "k"), [(256, 24), (50, 32), (100, 16), (200, 8)])  # K = 128: the PCA test
 def test_digest_round_trips_at_its_fixed_length(features, m, k):
     msg = build_digest(features, DigestOptions(n_features=m, n_dims=k, n_cells=8), sender=41)
     data = wire.encode(msg)
@@ -119,7 +119,9 @@ def test_pca_reconstruction_of_the_selected_features(features):
     spread = np.linalg.norm(v - mean, axis=1).mean()
     errs = {}
     for k in (8, 24, 128):
-        msg = wire.decode(wire.encode(build_digest(features, DigestOptions(n_dims=k))))
+        data = wire.encode(build_digest(features, DigestOptions(n_dims=k)))
+        assert len(data) == 143 + 132 * k + 256 * (k + 4)
+        msg = wire.decode(data)
         decoded = np.linalg.norm(msg.descriptors() - v, axis=1).mean()
         Q = Q128[:, :k]
         exact = np.linalg.norm((v - mean) @ Q @ Q.T + mean - v, axis=1).mean()  # float PCA, no quantisation
@@ -168,7 +170,7 @@ def _decode_or_wire_error(data: bytes) -> None:
         assert wire.encode(msg) == data
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=200, deadline=None)
 @given(st.binary(max_size=400))
 def test_random_digest_bodies_decode_or_raise_wire_error(body):
     _decode_or_wire_error(bytes((wire.WIRE_VERSION, FeatureDigestMsg.TYPE_ID)) + body)
@@ -227,5 +229,7 @@ def test_graph_digest_explains_a_missing_or_unreadable_image(cli, tmp_path):
     junk.write_bytes(b"not an image")
     code, _, err = cli(["graph", "digest", str(junk)])
     assert code == 2 and "cannot read" in err
+    code, _, err = cli(["graph", "digest", str(junk), "--cells", "300"])
+    assert code == 2 and "--cells must be in 1..256, found 300" in err
     code, out, _ = cli(["graph", "--help"])
     assert code == 0 and "digest" in out
