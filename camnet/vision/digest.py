@@ -23,9 +23,10 @@ Quantisation and length. Eq. (1) gives L = b(128(K + 1) + M(K + 2)) bytes for b 
 the descriptor part and 2 for positions: v̄ as u8 (SIFT descriptors from OpenCV are integers 0..255), Q and the
 p_j as int8 codes with one float16 scale per principal component (each component's entries are within its
 largest by 1/127; the components' ranges differ by an order of magnitude, so one scale each), positions as the
-wire codec's u16 pixel codes (1/16 px). On dead-leaves textures this adds ≈ 3 (of ≈ 400, the norm of v − v̄)
-to the descriptor error, against ≈ 170–280 from truncating to K = 32..8 components, so one byte a number costs
-nothing measurable while halving float16's length. With the 15-byte header (wire header included):
+wire codec's u16 pixel codes (1/16 px). On dead-leaves textures this moves a decoded descriptor by ≈ 2–3 (of
+≈ 400, the norm of v − v̄), which adds ≈ 0.1 to the mean error of ≈ 200–290 from truncating to K = 24..8
+components, so one byte a number costs nothing measurable while halving float16's length. With the 15-byte
+header (wire header included):
 
     L(M, K) = 143 + 132 K + M (K + 4) bytes      (`digest_length_bytes`)
 
