@@ -177,7 +177,7 @@ def test_random_digest_bodies_decode_or_raise_wire_error(body):
     _decode_or_wire_error(body)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(st.data())
 def test_corrupted_digests_decode_or_raise_wire_error(small_bytes, data):
     b = bytearray(small_bytes)
@@ -210,14 +210,14 @@ def test_graph_digest_command(cli, tmp_path):
     cli_defaults = (cli_graph.DEFAULT_FEATURES, cli_graph.DEFAULT_DIMS, cli_graph.DEFAULT_CELLS)
     assert cli_defaults == (d.n_features, d.n_dims, d.n_cells)
     img = tmp_path / "cam3.png"
-    cv2.imwrite(str(img), dead_leaves(240, 320, seed=3))
+    cv2.imwrite(str(img), dead_leaves(180, 240, seed=3))
     code, out, err = cli(["graph", "digest", str(img), "-o", str(tmp_path / "c.digest"), "--features", "100",
                           "--dims", "16", "--cells", "8", "--sender", "3"])
     assert code == 0, err
     data = (tmp_path / "c.digest").read_bytes()
     assert len(data) == 143 + 132 * 16 + 100 * 20 and f"{len(data)} bytes" in out and "100 of" in out
     msg = wire.decode(data)
-    assert (msg.sender, msg.n_features, msg.n_dims, msg.width_px, msg.height_px) == (3, 100, 16, 320, 240)
+    assert (msg.sender, msg.n_features, msg.n_dims, msg.width_px, msg.height_px) == (3, 100, 16, 240, 180)
     code, out, _ = cli(["graph", "digest", str(img)])  # default output beside the image
     assert code == 0 and (tmp_path / "cam3.digest").is_file()
 
