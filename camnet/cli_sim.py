@@ -42,6 +42,41 @@ def scenario_cmd(
     typer.echo(summary)
 
 
+@app.command("scene")
+def scene_cmd(
+    kind: Annotated[str, typer.Argument(
+        help="building (two to four blocks seen from a ring around them and close in front of their facades), "
+             "room (a hall with furniture seen from cameras along its walls) or courtyard (facades around an open "
+             "square, cameras in the square and at its edges).")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Directory to write view_XX.png, intrinsics.json and "
+                                      "ground_truth.json into (created).")],
+    views: Annotated[int, typer.Option("--views", "-n", help="Cameras (images); 20-60 give a connected, far from "
+                                       "complete vision graph.")] = 24,
+    seed: Annotated[int, typer.Option("--seed", "-s", help="Random seed: the same seed gives the same files.")] = 0,
+    width: Annotated[int, typer.Option("--width", help="Image width (px).")] = 640,
+    height: Annotated[int, typer.Option("--height", help="Image height (px).")] = 480,
+    noise_sigma: Annotated[float, typer.Option("--noise-sigma", help="Sensor noise (grey levels, 1σ).")] = 2.0,
+) -> None:
+    """Write a textured multi-view scene: the cameras' images, their intrinsics (each its own focal length,
+    principal point and distortion) and the ground truth (poses, the true vision graph), as docs/scenes.md says.
+
+    Example: camnet sim scene courtyard --views 30 --seed 1 --out out/courtyard
+
+    Then score a calibration of the images against the truth:
+    camnet calibrate score out/courtyard/ground_truth.json calibration.json
+    """
+    import time
+
+    from camnet.world.textured import graph_summary, image_name, make_scene, true_vision_graph, write_scene
+
+    t0 = time.perf_counter()
+    scene = make_scene(kind, views, seed, width=width, height=height)
+    write_scene(scene, out, noise_sigma=noise_sigma)
+    typer.echo(f"wrote {out}: {views} views ({image_name(0, views)} … {image_name(views - 1, views)}, "
+               f"{width}×{height}), intrinsics.json, ground_truth.json in {time.perf_counter() - t0:.1f} s; true "
+               f"vision graph: {graph_summary(views, true_vision_graph(scene))}")
+
+
 @app.command("list")
 def list_cmd() -> None:
     """List the scenarios in configs/scenarios/."""
