@@ -63,9 +63,9 @@ PRINCIPAL_JITTER_PX = 3.0
 K1_RANGE = (-0.12, 0.02)
 K2_RANGE = (-0.02, 0.04)
 MIN_OVERLAP = 0.10  # true_vision_graph: the share of each image both views must see alike (see there)
-MAX_RAY_ANGLE_DEG = 60.0  # view_overlap: "alike" (see there)
-MAX_INCIDENCE_DEG = 80.0
+MAX_TILT = 2.5  # view_overlap: "alike" (see there)
 MAX_SCALE_RATIO = 4.0
+MAX_INCIDENCE_DEG = 80.0
 OVERLAP_GRID = (32, 24)  # rays per view (columns, rows) sampling what it images
 _KIND_CODE = {"building": 1, "room": 2, "courtyard": 3}
 _CONNECT_ROUNDS = 50
@@ -319,17 +319,35 @@ def _grid_pixels(cam: PinholeCamera, grid: tuple[int, int]) -> np.ndarray:
     return np.stack(np.meshgrid(u, v), -1).reshape(-1, 2)
 
 
+def _surface_jacobians(view: SceneView, X: np.ndarray, e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
+    """(m, 2, 2): d(ideal pixel)/d(α, β) at X + α e1 + β e2 (e1, e2 orthonormal in the point's plane): how the view
+    images a small patch of surface there (distortion left out: it changes the patch by a few per cent)."""
+    R_wc, C = view.T_world_cam[:3, :3], view.T_world_cam[:3, 3]
+    p = (X - C) @ R_wc
+    z = p[:, 2]
+    cam = view.camera
+    d1, d2 = e1 @ R_wc, e2 @ R_wc  # the surface axes in the camera frame
+    J = np.empty((len(X), 2, 2))
+    for k, d in enumerate((d1, d2)):
+        J[:, 0, k] = cam.fx * (d[:, 0] - p[:, 0] / z * d[:, 2]) / z
+        J[:, 1, k] = cam.fy * (d[:, 1] - p[:, 1] / z * d[:, 2]) / z
+    return J
+
+
 def view_overlap(scene: TexturedScene, *, grid: tuple[int, int] = OVERLAP_GRID, alike: bool = True,
                  rows: list[int] | None = None, cols: list[int] | None = None) -> np.ndarray:
     """O[i, j] (n × n): the share of view i's image whose surface view j images too, and (with `alike`) alike.
 
     View i's image is sampled by a `grid` of rays (columns × rows, at cell centres); a ray's first surface point
-    counts for j when `visible` in j and, with `alike`, seen alike by both views:
-    * the two rays to it differ by at most MAX_RAY_ANGLE_DEG (60°): beyond that a surface looks too different
-      from the two sides for local features (SIFT tolerates about 40-60° on a plane) to match;
+    counts for j when `visible` in j and, with `alike`, imaged alike by both views. Alike is about the local affine
+    map A between the two images of the surface around the point (A = J_j J_i⁻¹, J the image of a small surface
+    patch), whose singular values s1 ≥ s2 are what local features must be invariant to:
+    * the transition tilt s1 / s2 ≤ MAX_TILT (2.5): SIFT matches across tilts up to about 2-2.5 (Morel and Yu,
+      ASIFT, 2009); a surface seen from two directions at similar obliquity (the same facade from its two ends)
+      has a small transition tilt and does match, two very different obliquities do not;
+    * the scale change √(s1 s2) within MAX_SCALE_RATIO (4×) either way;
     * neither view sees the surface more obliquely than MAX_INCIDENCE_DEG (80°) from its normal: at grazing angles
-      a wall fills pixels but shows nothing (a foreshortening beyond 6×);
-    * the two views' pixel footprints there (distance / focal length) differ by at most MAX_SCALE_RATIO (4×).
+      a wall fills pixels but shows nothing, and perspective varies within a feature's patch.
     O[i, i] is the share of view i covered by any plane. O is asymmetric: a wide view containing a narrow one has
     a small O[wide, narrow] and a large O[narrow, wide]. `rows`, `cols`: only those entries (the rest NaN)."""
     n = len(scene.views)
@@ -342,31 +360,35 @@ def view_overlap(scene: TexturedScene, *, grid: tuple[int, int] = OVERLAP_GRID, 
     overlap = np.full((n, n), np.nan)
     m = grid[0] * grid[1]
     g = scene._geometry
-    hits, owner, planes = [], [], []
+    hits, owner, planes, jac = [], [], [], []
+    e1_all = g.e_u / np.linalg.norm(g.e_u, axis=1, keepdims=True)
+    e2_all = np.cross(g.normal, e1_all)
     for i in rows:
         X, plane = backproject(scene, i, _grid_pixels(scene.views[i].camera, grid))
-        hits.append(X[plane >= 0])
-        planes.append(plane[plane >= 0])
-        owner.append(np.full(int((plane >= 0).sum()), i))
+        hit = plane >= 0
+        hits.append(X[hit])
+        planes.append(plane[hit])
+        owner.append(np.full(int(hit.sum()), i))
+        jac.append(_surface_jacobians(scene.views[i], X[hit], e1_all[plane[hit]], e2_all[plane[hit]]))
     H, own, pl = np.concatenate(hits), np.concatenate(owner), np.concatenate(planes)
+    J_own_inv = np.linalg.inv(np.concatenate(jac))
     centres = np.array([v.T_world_cam[:3, 3] for v in scene.views])
-    focal = np.array([math.sqrt(v.camera.fx * v.camera.fy) for v in scene.views])
-    ray_i = H - centres[own]
-    dist_i = np.linalg.norm(ray_i, axis=1)
-    ray_i /= dist_i[:, None]
     nrm = g.normal[pl]
-    cos_inc_i = -(ray_i * nrm).sum(1)
-    cos_inc = math.cos(math.radians(MAX_INCIDENCE_DEG))
-    cos_ray = math.cos(math.radians(MAX_RAY_ANGLE_DEG))
+    ray = H - centres[own]
+    cos_min = math.cos(math.radians(MAX_INCIDENCE_DEG))
+    ok_own = -(ray * nrm).sum(1) >= cos_min * np.linalg.norm(ray, axis=1)
     for j in cols:
         ok = visible(scene, j, H)
         if alike:
-            ray_j = H - centres[j]
-            dist_j = np.linalg.norm(ray_j, axis=1)
-            ray_j /= dist_j[:, None]
-            ratio = (dist_i / focal[own]) / (dist_j / focal[j])
-            ok &= ((cos_inc_i >= cos_inc) & (-(ray_j * nrm).sum(1) >= cos_inc) & ((ray_i * ray_j).sum(1) >= cos_ray)
-                   & (ratio <= MAX_SCALE_RATIO) & (ratio >= 1 / MAX_SCALE_RATIO))
+            ray = H - centres[j]
+            ok &= ok_own & (-(ray * nrm).sum(1) >= cos_min * np.linalg.norm(ray, axis=1))
+            A = _surface_jacobians(scene.views[j], H, e1_all[pl], e2_all[pl]) @ J_own_inv
+            frob2 = (A * A).sum((1, 2))
+            det = np.abs(A[:, 0, 0] * A[:, 1, 1] - A[:, 0, 1] * A[:, 1, 0])
+            s1 = np.sqrt(0.5 * (frob2 + np.sqrt(np.maximum(frob2 * frob2 - 4 * det * det, 0.0))))
+            s2 = det / np.maximum(s1, 1e-300)
+            scale = np.sqrt(det)
+            ok &= (s1 <= MAX_TILT * s2) & (scale <= MAX_SCALE_RATIO) & (scale >= 1 / MAX_SCALE_RATIO)
         counts = np.bincount(own[ok], minlength=n)
         overlap[rows, j] = counts[rows] / m
     for i in rows:
@@ -381,7 +403,7 @@ def true_vision_graph(scene: TexturedScene, *, min_overlap: float = MIN_OVERLAP,
                       grid: tuple[int, int] = OVERLAP_GRID) -> set[tuple[int, int]]:
     """Edges (i, j), i < j, between views that share enough imaged surface: min(O[i, j], O[j, i]) ≥ `min_overlap`
     with O = view_overlap(scene) — at least that share of *each* image shows surface the other view images too,
-    from a similar direction, obliquity and scale (`view_overlap` says what "alike" means).
+    with a local affine change that features survive (`view_overlap` says what "alike" means).
 
     Why this rule: an edge means two cameras can be calibrated together from features they both see, which needs
     the shared surface to fill a real part of both images (a pair where one view's shared part is a few pixels
@@ -931,9 +953,10 @@ def write_scene(scene: TexturedScene, out_dir: str | Path, *, noise_sigma: float
         "cameras": {cid: cams[cid] for cid in sorted_ids(names)},
         "vision_graph": {
             "rule": "edge when min(O[i,j], O[j,i]) >= min_overlap; O[i,j] = share of view i's ray grid whose surface "
-                    "view j images alike (visible, rays within max_ray_angle_deg, incidence within "
-                    "max_incidence_deg, pixel footprints within max_scale_ratio)",
-            "min_overlap": MIN_OVERLAP, "grid": list(OVERLAP_GRID), "max_ray_angle_deg": MAX_RAY_ANGLE_DEG,
+                    "view j images alike (visible; the local affine map between the two images of the surface "
+                    "with a transition tilt <= max_tilt and a scale change within max_scale_ratio; incidence "
+                    "within max_incidence_deg in both)",
+            "min_overlap": MIN_OVERLAP, "grid": list(OVERLAP_GRID), "max_tilt": MAX_TILT,
             "max_incidence_deg": MAX_INCIDENCE_DEG, "max_scale_ratio": MAX_SCALE_RATIO,
             "edges": [[names[a], names[b]] for a, b in edges],
             "overlap": {"cameras": names, "O": np.round(overlap, 4).tolist()},

@@ -63,10 +63,18 @@ def _noise(rng: np.random.Generator, h: int, w: int, cell_px: float, aspect: flo
 def add_noise(c: _Canvas, scales_m: list[tuple[float, float]], aspect: float = 1.0) -> None:
     """Add octaves of noise: (feature size in metres, amplitude in grey levels); sizes below 2 texels are skipped
     (they would alias at the texture's own resolution)."""
+    coarse = None
+    ch, cw = -(-c.h // 4), -(-c.w // 4)
     for size_m, amp in scales_m:
         cell = c.px(size_m)
-        if cell >= 2.0:
+        if cell >= 8.0 * max(1.0, 1.0 / aspect):  # drawn at a quarter of the resolution, upsampled once
+            if coarse is None:
+                coarse = np.zeros((ch, cw), np.float32)
+            coarse += amp * _noise(c.rng, ch, cw, cell / 4, aspect)
+        elif cell >= 2.0:
             c.img += amp * _noise(c.rng, c.h, c.w, cell, aspect)
+    if coarse is not None:
+        c.img += cv2.resize(coarse, (cw * 4, ch * 4), interpolation=cv2.INTER_CUBIC)[:c.h, :c.w]
     c.img += scales_m[-1][1] * 0.5 * c.rng.standard_normal((c.h, c.w)).astype(np.float32)  # texel grain
 
 
