@@ -22,11 +22,12 @@ Rendering (`render_view`):
    same homography's coordinates are sampled with cv2.remap, level by level, at the pixels that need each level.
 3. The canvas is the ideal (undistorted) image with the camera's K, sized to hold every ideal pixel the distorted
    image needs. The distorted image samples it by cv2.remap at, for each distorted pixel, its undistorted location
-   under camnet's own distortion model (PinholeCamera.distort inverted by Newton steps to < 1e-9 of a
-   normalised unit, i.e. < 1e-6 px), so `PinholeCamera.project` of a surface point lands on that point's texel.
+   under camnet's own distortion model (PinholeCamera.distort inverted by Newton steps; < 1e-4 px with the float32
+   maps remap takes), so `PinholeCamera.project` of a surface point lands on that point's texel.
 4. A Gaussian blur of σ = `BLUR_SIGMA_PX` (the optics) and Gaussian sensor noise of `noise_sigma` grey levels.
 
-A 640 × 480 view renders in about 0.1 s (docs/scenes.md gives measured times).
+A 640 × 480 view renders in 0.04-0.09 s once the textures it sees are drawn; its first render, which draws them
+(textures are drawn on first use) and its camera's distortion map, takes 0.1-0.3 s (docs/scenes.md).
 
 Defaults and why: focal lengths 0.85 × width ± 20 % (a 60° webcam-like field of view, varied as the paper's
 autofocus camera set), square pixels, principal point at the centre ± 3 px, k1 ∈ [-0.12, 0.02] and k2 ∈ [-0.02,
