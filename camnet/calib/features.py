@@ -22,19 +22,27 @@ The incremental start is the default because it is robust where the factorisatio
 matches before anything is fitted, whereas one wrong nucleus track corrupts the SVD of every camera; it never needs
 the linear self-calibration, which is ill-conditioned when the cameras' optical axes nearly meet in one point (the
 usual case for a cluster looking at one scene, and a critical motion for focal-length self-calibration); and it
-uses every track, not only the nucleus. The factorisation is kept (and tested) as the paper's method and as a
-second opinion.
+uses every track, not only the nucleus. Measured (tests/bench/bench_cluster_features.py, 5 % outlier tracks): the
+incremental start ends within 0.33 % of the scene size in camera centre, the factorisation start 6–33 % off. The
+factorisation is kept (and tested) as the paper's method and as a second opinion on clean tracks.
 
-Adjustment. `scipy.optimize.least_squares` (``method="trf"``, a robust ``loss``, ``x_scale="jac"``) with an
-analytic sparse Jacobian and the LSMR trust-region solver. Residuals are distorted-pixel reprojection errors; the
-projection is the OpenCV model of docs/conventions.md with fx = f, fy = f · (fy/fx of the prior) (square pixels
-for an unknown camera). Optional unknowns per unknown-intrinsics camera: the principal point and k1 (off by
-default: with a few cameras they are weakly observable and trade against the focal length and the pose). The
-owner's pose is held at the origin during the solve (six of the seven gauge freedoms); the scale is free and set
-afterwards. Defaults and why:
+Adjustment. Levenberg–Marquardt with the points' 3×3 blocks eliminated by the Schur complement (the shape of
+camnet/calib/bundle.py's wand adjuster), an analytic Jacobian, IRLS weights of SciPy's robust losses and
+Marquardt's scale-invariant damping. Not `scipy.optimize.least_squares`: on a sparse Jacobian its trust region is
+solved inexactly by LSMR, and in the long, curved valley that unknown focal lengths make (optical axes that nearly
+meet), it stalled — 3 cameras, 400 points, focal guesses 25 % off: stopped on `xtol` at cost 6.4e4 where the
+exact solution is at 1.8e2 — while its exact (dense) solver reached the minimum but took about 40 s on that
+cluster. Each LM step here solves the reduced camera system exactly (a 6-camera, 2000-point cluster, start
+included, takes 2–4 s on one core). Residuals are distorted-pixel reprojection errors; the projection is the OpenCV
+model of docs/conventions.md with fx = f, fy = f · (fy/fx of the prior) (square pixels for an unknown camera).
+Optional unknowns per unknown-intrinsics camera: the principal point and k1 (off by default: with a few cameras
+the principal point trades against the rotations — 10 px is 0.8° at f = 700 px — and k1 is usually known or
+small). The owner's pose is held at the origin during the solve (six of the seven gauge freedoms; Marquardt's
+damping takes care of the seventh, the scale), which is set afterwards. Defaults and why:
 
-* loss "huber" with its knee at 2 σ̂ (σ̂ the residuals' robust spread, re-estimated between rounds): quadratic for
-  the inliers, so the covariance stays the Gaussian one, linear for outliers;
+* loss "huber" with its knee at 2 σ̂ (σ̂ the image noise estimated from the residuals' median, corrected for the
+  degrees of freedom the fit absorbs, re-estimated between rounds): quadratic for the inliers, so the covariance
+  stays the Gaussian one, linear for outliers;
 * after the robust rounds, sightings beyond 4 σ̂ (a 2-D Gaussian exceeds that with probability 3e-4) are dropped
   and the last round runs on the rest;
 * a point enters the adjustment when ≥ 2 cameras see it (as the paper triangulates non-nucleus points).
@@ -440,7 +448,7 @@ def _camera_columns(prob: _Problem, opt: ClusterOptions, free_cams: np.ndarray, 
 
 
 def _adjust(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarray, free_cams: np.ndarray,
-            loss_scale_px: float, max_iterations: int, f_free_ok: bool = True) -> _State:
+            loss_scale_px: float, max_iterations: int, f_free_ok: bool = True, rel_tol: float = 1e-10) -> _State:
     """Robust Levenberg–Marquardt on the cameras `free_cams` (the owner's pose fixed) and the points seen in
     `use`: IRLS weights of the loss, the points' 3×3 blocks eliminated by the Schur complement so each step solves
     the (exact) reduced camera system, Marquardt's multiplicative damping (scale invariant)."""
@@ -465,7 +473,7 @@ def _adjust(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarray, fre
                 lam = max(lam / 3.0, 1e-9)
                 break
             lam *= 10.0
-        if not improved or rel < 1e-10:
+        if not improved or rel < rel_tol:
             break
     return s
 
@@ -483,30 +491,41 @@ class _Normal:
 
 
 def _normal_equations(prob: _Problem, s: _State, use: np.ndarray, cols: np.ndarray, loss: str, c: float) -> _Normal:
+    """Gauss–Newton blocks with IRLS weights. A sighting touches its camera's 10 columns and its point's 3, and a
+    camera sees a point once, so the camera–point blocks are assigned, not summed."""
     uv, Jc, Jp = _project(prob, s, use, True)
     e = uv - prob.uv[use]
     w = _loss_weights(e, loss, c)
-    nc = int(cols.max(initial=-1)) + 1
-    n = len(use)
+    m = prob.m
     cam = prob.cam[use]
-    # dense camera rows: each sighting's 10 columns scattered to its camera's unknowns (column nc = not estimated)
-    Jcd = np.zeros((n, 2, nc + 1))
-    dest = np.where(cols[cam] >= 0, cols[cam], nc)  # (n, 10)
-    np.add.at(Jcd, (np.arange(n)[:, None, None], np.arange(2)[None, :, None], dest[:, None, :]), Jc)
-    Jcd = Jcd[:, :, :nc]
-    wJc = Jcd * w[:, :, None]
+    free = np.flatnonzero(cols.ravel() >= 0)  # full index k·10 + j of each unknown, in unknown order
+    free = free[np.argsort(cols.ravel()[free])]
+    wJc = Jc * w[:, :, None]
     wJp = Jp * w[:, :, None]
+    Ufull = np.zeros((m * _NCOL, m * _NCOL))
+    gfull = np.zeros(m * _NCOL)
+    for k in range(m):
+        sel = cam == k
+        blk = slice(k * _NCOL, (k + 1) * _NCOL)
+        Ufull[blk, blk] = np.einsum("nri,nrj->ij", wJc[sel], Jc[sel])  # einsum: see _schur
+        gfull[blk] = -np.einsum("nri,nr->i", wJc[sel], e[sel])
     pts, inv = np.unique(prob.pt[use], return_inverse=True)
     q = len(pts)
-    U = np.einsum("nri,nrj->ij", wJc, Jcd)
-    V = np.zeros((q, 3, 3))
-    np.add.at(V, inv, np.einsum("nri,nrj->nij", wJp, Jp))
-    Wp = np.zeros((q, nc, 3))
-    np.add.at(Wp, inv, np.einsum("nri,nrj->nij", wJc, Jp))
-    gc = -np.einsum("nri,nr->i", wJc, e)
-    gp = np.zeros((q, 3))
-    np.add.at(gp, inv, -np.einsum("nri,nr->ni", wJp, e))
-    return _Normal(U, V, Wp, gc, gp, pts, e, w)
+    order = np.argsort(inv, kind="stable")
+    starts = np.flatnonzero(np.r_[True, inv[order][1:] != inv[order][:-1]])
+    V = np.add.reduceat((np.swapaxes(wJp, 1, 2) @ Jp)[order], starts, axis=0)
+    gp = -np.add.reduceat((np.swapaxes(wJp, 1, 2) @ e[:, :, None])[order, :, 0], starts, axis=0)
+    Wfull = np.zeros((q, m, _NCOL, 3))
+    Wfull[inv, cam] = np.swapaxes(wJc, 1, 2) @ Jp
+    Wp = np.ascontiguousarray(Wfull.reshape(q, m * _NCOL, 3)[:, free, :])
+    return _Normal(Ufull[np.ix_(free, free)], V, Wp, gfull[free], gp, pts, e, w)
+
+
+def _schur(ne: _Normal, Vinv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Σ_q W_q V_q⁻¹ W_qᵀ and Σ_q W_q V_q⁻¹ g_q. By einsum's own loops, not BLAS: these products are thin
+    (a few dozen rows, thousands of columns), where a threaded BLAS on a busy machine is 50× slower than one core."""
+    Y = ne.Wp @ Vinv
+    return np.einsum("qik,qjk->ij", Y, ne.Wp), np.einsum("qik,qk->i", Y, ne.gp)
 
 
 def _lm_step(ne: _Normal, lam: float):
@@ -517,15 +536,14 @@ def _lm_step(ne: _Normal, lam: float):
         Vinv = np.linalg.inv(Vd)
     except np.linalg.LinAlgError:
         return None
-    Y = ne.Wp @ Vinv  # (q, nc, 3)
-    S = ne.U - np.einsum("qik,qjk->ij", Y, ne.Wp)
+    WVW, WVg = _schur(ne, Vinv)
+    S = ne.U - WVW
     S[np.diag_indices(nc)] += lam * np.diag(ne.U) + 1e-12
-    rhs = ne.gc - np.einsum("qik,qk->i", Y, ne.gp)
     try:
-        dc = scipy.linalg.cho_solve(scipy.linalg.cho_factor(S), rhs) if nc else np.zeros(0)
+        dc = scipy.linalg.cho_solve(scipy.linalg.cho_factor(S), ne.gc - WVg) if nc else np.zeros(0)
     except np.linalg.LinAlgError:
         return None
-    dp = np.einsum("qij,qj->qi", Vinv, ne.gp - np.einsum("qik,i->qk", ne.Wp, dc))
+    dp = (Vinv @ (ne.gp - np.swapaxes(ne.Wp, 1, 2) @ dc)[:, :, None])[:, :, 0]
     return dc, dp
 
 
@@ -558,15 +576,16 @@ def _robust_cost(e: np.ndarray, loss: str, c: float) -> float:
 def _refine(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarray):
     """Robust rounds, outlier culling, the last round; returns the state, the sightings used and σ̂."""
     free = np.ones(prob.m, dtype=bool)
-    for _ in range(2):
+    for _ in range(2):  # σ̂ and the loss's knee settle as the model does
         sig = _noise_sigma(prob, opt, s, use)
-        s = _adjust(prob, opt, s, use, free, opt.loss_knee_sigma * sig, opt.max_iterations)
-    for _ in range(2):
+        s = _adjust(prob, opt, s, use, free, opt.loss_knee_sigma * sig, opt.max_iterations, rel_tol=1e-6)
+    for last in (False, True):
         sig = opt.sigma_px or _noise_sigma(prob, opt, s, use)
         e = _residuals(prob, s, use)
         good = np.linalg.norm(e, axis=1) <= opt.outlier_sigma * sig
         use = _enough_views(prob, use[good], opt.min_views)
-        s = _adjust(prob, opt, s, use, free, opt.loss_knee_sigma * sig, opt.max_iterations)
+        s = _adjust(prob, opt, s, use, free, opt.loss_knee_sigma * sig, opt.max_iterations,
+                    rel_tol=1e-12 if last else 1e-6)
     return s, use, sig
 
 
@@ -620,8 +639,7 @@ def _information(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarray
     nc = int(cols.max()) + 1
     ne = _normal_equations(prob, s, use, cols, opt.loss, opt.loss_knee_sigma * sigma_robust)
     e, w, pts, n = ne.e, ne.w, ne.pts, len(use)
-    Vinv = np.linalg.inv(ne.V + 1e-12 * np.eye(3))
-    S = ne.U - np.einsum("qik,qjk->ij", ne.Wp @ Vinv, ne.Wp)
+    S = ne.U - _schur(ne, np.linalg.inv(ne.V + 1e-12 * np.eye(3)))[0]
     # σ̂ from the weighted residuals with the degrees of freedom (the 7 gauge directions are not parameters)
     if opt.sigma_px is not None:
         sigma = float(opt.sigma_px)
@@ -774,8 +792,8 @@ def _init_incremental(prob: _Problem, opt: ClusterOptions):
         registered[c] = True
         use = _triangulate(prob, s, np.flatnonzero(registered[prob.cam]), loose, 2)
         sig = _robust_sigma(_residuals(prob, s, use))
-        s = _adjust(prob, opt, s, use, registered, opt.loss_knee_sigma * max(sig, opt.ransac_px), 30,
-                    f_free_ok=registered.sum() >= 3)
+        s = _adjust(prob, opt, s, use, registered, opt.loss_knee_sigma * max(sig, opt.ransac_px), 15,
+                    f_free_ok=registered.sum() >= 3, rel_tol=1e-5)
     use = _triangulate(prob, s, np.arange(len(prob.cam)), loose, opt.min_views)
     return s, use
 

@@ -39,10 +39,12 @@ class Cluster:
 
 
 def make_cluster(n_cams: int, n_points: int, seed: int, *, planar: bool = False, noise_px: float = 0.5,
-                 outlier_frac: float = 0.0, f_range=(480.0, 900.0)) -> Cluster:
+                 outlier_frac: float = 0.0, f_range=(480.0, 900.0), k1: float = 0.0,
+                 pp_offset_px: float = 0.0) -> Cluster:
     """Cameras 6–8 m from the origin within ±70° of azimuth, each looking at a point jittered ~0.5 m around the
     origin (so the optical axes do not all meet: that is critical for focal-length self-calibration); points in a
-    4 × 3 × 3 m box, or planar-ish: a floor and a wall with ±5 cm relief."""
+    4 × 3 × 3 m box, or planar-ish: a floor and a wall with ±5 cm relief. Optional radial distortion k1 and
+    principal points off the image centre by up to `pp_offset_px`."""
     rng = np.random.default_rng(seed)
     if planar:
         half = n_points // 2
@@ -66,7 +68,8 @@ def make_cluster(n_cams: int, n_points: int, seed: int, *, planar: bool = False,
         f = rng.uniform(*f_range)
         Rs.append(R)
         Cs.append(C)
-        cams.append(PinholeCamera(W, H, f, f, (W - 1) / 2, (H - 1) / 2))
+        dc = rng.uniform(-pp_offset_px, pp_offset_px, 2)
+        cams.append(PinholeCamera(W, H, f, f, (W - 1) / 2 + dc[0], (H - 1) / 2 + dc[1], (k1, 0.0, 0.0, 0.0, 0.0)))
     cam_l, pt_l, uv_l = [], [], []
     for k, (R, C, cam) in enumerate(zip(Rs, Cs, cams, strict=True)):
         pc = (X - C) @ R.T
@@ -262,3 +265,23 @@ def test_refuses_small_nucleus():
     drop = np.isin(t.point, nuc[7:]) & (t.cam == 2)  # only 7 points left seen by all three
     with pytest.raises(CalibrationError, match=r"nucleus of 7 points seen by all 3 cameras \[0, 1, 2\], at least 8"):
         calibrate_cluster(t.subset(~drop), priors(cl), 0)
+
+
+def test_k1_and_principal_point_options():
+    """Radial distortion the prior does not know: with k1 estimated the fit is back at the noise and the focal
+    lengths within 1 %; the principal point as an unknown too is marginalised out of the information."""
+    cl = make_cluster(5, 400, 21, k1=-0.08)
+    plain = solve_cluster(cl.tracks, priors(cl, seed=1), 0)
+    assert plain.sigma_px > 0.55  # the unmodelled distortion shows in the residuals
+    sol = solve_cluster(cl.tracks, priors(cl, seed=1), 0, options=ClusterOptions(refine_k1=True))
+    assert 0.45 < sol.sigma_px < 0.55
+    assert errors(cl, sol)["f_pct"] < 1.0 and errors(cl, sol)["centre_pct"] < 1.0
+    np.testing.assert_allclose([c.dist[0] for c in sol.cameras.values()], -0.08, atol=0.02)
+    both = solve_cluster(cl.tracks, priors(cl, seed=1), 0,
+                         options=ClusterOptions(refine_k1=True, refine_principal_point=True))
+    assert 0.45 < both.sigma_px < 0.55
+    d = np.sqrt(np.diag(both.estimate.info))
+    ev = np.linalg.eigvalsh(both.estimate.info / np.outer(d, d))
+    assert np.all(np.abs(ev[:7]) < 1e-9) and np.all(ev[7:] > 1e-6)
+    # less information about θ than with the principal point known
+    assert np.trace(both.estimate.info[6::7, 6::7]) < np.trace(sol.estimate.info[6::7, 6::7])
