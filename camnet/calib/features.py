@@ -972,7 +972,7 @@ def _init_factorisation(prob: _Problem, opt: ClusterOptions, nuc: np.ndarray):
         s.omega[k] = so3.log(Rs[k])
         s.C[k] = Cs[k]
     s.X[nuc_idx] = Xe
-    for k in range(m):  # the owner first makes the gauge of the adjustment
+    for k in range(m):  # a known focal length is used as given, whatever the upgrade found
         if not prob.f_free[k]:
             s.f[k] = prob.start[k].fx
     s = _to_owner_frame(prob, s)
