@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
@@ -40,6 +41,11 @@ class LedTruth:
     radius_px: np.ndarray  # (2,) rendered diffuser radius
     blur_px: np.ndarray  # (2,) length of the motion streak over the exposure
     glare: np.ndarray  # (2,) bool: the LED overlaps another light's glow (value > 160 within r + 3 px)
+    # render=physical only (empty / False otherwise):
+    # the LED's core does not read as its colour (clipped to white, or a neighbouring hue after the colour matrix)
+    core_lost: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(2, bool))
+    glint_uv: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))  # (k, 2), NaN when not shown
+    glint_led: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, int))  # the LED index each mirrors
 
     @property
     def visible(self) -> np.ndarray:
@@ -155,6 +161,7 @@ class MockWandCamera(CameraSource):
                                                          parse_colour(s.led2, where=f"{url} led2"))
         self._bg: np.ndarray | None = None
         self._noise: np.ndarray | None = None
+        self._physical = None  # mock_physical.PhysicalScene, built on first use
         self._pacer = FramePacer(self.frame_count, self.fps, s.realtime,
                                  None if s.epoch is None else s.epoch + s.t0)
 
@@ -249,6 +256,8 @@ class MockWandCamera(CameraSource):
         import cv2
 
         s = self.settings
+        if s.render == "physical":
+            return self._render_physical(t_mid)
         bg = self._background()
         h, w = bg.shape[:2]
         # keyed by time (µs), not frame index: the same instant renders the same at any fps
@@ -286,6 +295,77 @@ class MockWandCamera(CameraSource):
                 glare[i] = win.size > 0 and float(win.max()) > 160.0  # clutter stays ≤ 150: this is a light
         truth = LedTruth(uv=np.where(vis_mid[:, None], uv_mid, np.nan), in_image=vis_mid, occluded=occluded,
                          radius_px=radius, blur_px=blur, glare=glare)
+        return out, truth
+
+    def _render_physical(self, t_mid: float) -> tuple[np.ndarray, LedTruth]:
+        """render=physical: drivers/camera/mock_physical.py (sensor, optics and room distractors)."""
+        from camnet.drivers.camera.mock_physical import PhysicalScene
+
+        s = self.settings
+        if self._physical is None:
+            self._physical = PhysicalScene(s, self.camera.width, self.camera.height, self.cam_index,
+                                           (self.led_colours[0].hue_deg, self.led_colours[1].hue_deg), s.psf)
+        sc = self._physical
+        exp_ms = sc.exposure_ms
+        key = int(round(t_mid * 1e6)) & 0x7FFFFFFFFFFF
+        rng = np.random.default_rng([s.seed, 11, self.cam_index, key])
+        occluded = rng.random(2) < s.occlusion
+        raw = sc.room * np.float32(exp_ms)
+        if sc.static_emit.any():
+            raw += sc.static_emit * np.float32(exp_ms)
+        sc.dynamic(raw, t_mid)
+        # sub-exposure samples over the exposure and (rolling shutter) the readout: < 0.25 px and < E/8 apart
+        exp_s, ro_s = exp_ms * 1e-3, s.rolling_shutter_us * 1e-6
+        span = exp_s + ro_s
+        probe = np.stack(self.scenario.wand_at(np.array([t_mid - span / 2, t_mid + span / 2])), axis=0)
+        uv_probe, _, _ = self.project(probe)
+        travel = float(np.nan_to_num(np.linalg.norm(uv_probe[:, 1] - uv_probe[:, 0], axis=1), nan=0.0).max())
+        n_sub = math.ceil(travel / 0.25) + 1
+        if ro_s > 0:
+            n_sub = max(n_sub, math.ceil(8 * span / max(exp_s, 1e-6)))
+        n_sub = int(np.clip(n_sub, 1, 4000)) if span > 0 else 1
+        ts = t_mid - span / 2 + span * (np.arange(n_sub) + 0.5) / n_sub if n_sub > 1 else np.array([t_mid])
+        Ps = np.stack(self.scenario.wand_at(ts), axis=0)  # (2, n_sub, 3)
+        uv_sub, vis_sub, z_sub = self.project(Ps)
+        # truth: the centre when its own row is mid-exposed (the frame's time under a global shutter)
+        t_led = np.full(2, t_mid)
+        for _ in range(4):
+            P = np.stack([self.scenario.wand_at(t_led[i])[i] for i in range(2)])
+            uv_mid, vis_mid, z_mid = self.project(P)
+            t_led = t_mid + sc.row_time_offset_s(np.nan_to_num(uv_mid[:, 1], nan=self.camera.height / 2))
+        radius = np.maximum(s.led_radius_m * self.camera.fx / np.maximum(z_mid, 1e-3), 0.7)
+        level = s.led_level * (0.8 + 0.2 * np.sin(2 * math.pi * t_mid / 2.9 + np.array([0.0, 1.7])))
+        for i in range(2):
+            if occluded[i] or not vis_mid[i] or not vis_sub[i].any():
+                continue
+            sel = vis_sub[i]
+            sc.splat_source(raw, uv_sub[i][sel], ts[sel], t_mid, float(radius[i]), sc.led_bgr[i], float(level[i]))
+        glint_uv = np.full((len(sc.glints), 2), np.nan)
+        for j, g in enumerate(sc.glints):
+            i = g.led
+            front = z_sub[i] > 0.05
+            if not front.any():
+                continue
+            gs = g.position(uv_sub[i][front])
+            g_mid = g.position(uv_mid[i]) if z_mid[i] > 0.05 else gs[len(gs) // 2]
+            if not g.inside(g_mid):
+                continue
+            glint_uv[j] = g_mid
+            sc.splat_source(raw, gs, ts[front], t_mid, 0.0, sc.led_bgr[i], float(level[i] * g.gain),
+                            elongated=(g.sigma_long_px, g.sigma_short_px, g.angle_rad), box=g.box)
+        out = sc.sensor(raw, t_mid, key)
+        blur = np.linalg.norm(uv_probe[:, 1] - uv_probe[:, 0], axis=1) * (exp_s / span if span > 0 else 0.0)
+        glare = np.zeros(2, bool)
+        for i in range(2):
+            if vis_mid[i] and sc.static_emit.any():
+                r = int(math.ceil(radius[i] + 3 + blur[i] / 2))
+                u, v = int(round(uv_mid[i, 0])), int(round(uv_mid[i, 1]))
+                win = sc.static_emit[max(v - r, 0):v + r + 1, max(u - r, 0):u + r + 1]
+                glare[i] = win.size > 0 and float(win.max()) * exp_ms > 0.3  # another light's glow
+        core_lost = vis_mid & np.array([sc.core_colour_lost(i, float(level[i])) for i in range(2)])
+        truth = LedTruth(uv=np.where(vis_mid[:, None], uv_mid, np.nan), in_image=vis_mid, occluded=occluded,
+                         radius_px=radius, blur_px=blur, glare=glare, core_lost=core_lost, glint_uv=glint_uv,
+                         glint_led=np.array([g.led for g in sc.glints], int))
         return out, truth
 
     # -- CameraSource ----------------------------------------------------------------------------

@@ -7,6 +7,8 @@ Grammar (every option is optional; an unknown scheme or option is an InputError 
     file:///path/clip.mp4?loop=&realtime=&fps=
     mock://wand?scenario=&camera=&seed=&fps=&t0=&frames=&width=&height=&exposure=&noise=&clutter=
                &lights=&same_colour_lights=&occlusion=&led1=&led2=&led_radius_m=&bloom=&psf=&realtime=
+               &render=&lighting=&led_level=&room_level=&crosstalk=&blooming=&bayer=&jpeg=&rolling_shutter_us=
+               &indicators=&blink=&glints=&exit_signs=&screens=&windows=
     mock://board?pattern=&cols=&rows=&square_m=&width=&height=&fx=&k1=&k2=&views=&seed=&noise=
     mock://targets?room=&camera=&seed=&targets=&walk=&speed=&duration_s=&fps=&t0=&frames=&width=&height=
                   &profile=&noise=&marker_radius_m=&marker_height_m=&bodies=&realtime=
@@ -128,10 +130,40 @@ class MockWandSettings:
     psf: float = 0.8  # lens point-spread function, Gaussian sigma in pixels
     realtime: bool = False  # pace frames at fps on the wall clock (frames that cannot keep up are dropped)
     epoch: float | None = None  # with realtime: frame k is due at Unix time epoch + t0 + k/fps (a shared clock)
+    # render=physical (drivers/camera/mock_physical.py): a colour sensor's view, distractors of real rooms
+    render: str = "basic"  # basic: LEDs saturate in their own channel | physical: cross-talk, clipping, ISP
+    lighting: str = "dark"  # physical: dark = exposure as given | lit = auto-exposed for the room
+    led_level: float = 6.0  # physical: an LED core's brightest channel, full wells per ms of exposure
+    room_level: float = 0.04  # physical: a white surface, full wells per ms
+    crosstalk: float = 1.0  # physical: scale of the LEDs' response in the other colour channels
+    blooming: float = 0.15  # physical: share of the charge above full well spilling to neighbours
+    bayer: bool = True  # physical: RGGB mosaic and demosaicing
+    jpeg: int = 0  # physical: JPEG quality of the delivered frame, 0 = lossless
+    rolling_shutter_us: float = 0.0  # physical: readout time from the first row to the last, 0 = global
+    indicators: int = 0  # physical: equipment indicator LEDs (red, green, blue, amber)
+    blink: float = 0.5  # physical: share of indicator lights that blink
+    glints: int = 0  # physical: reflections of the LEDs in glossy surfaces (elongated, moving)
+    exit_signs: int = 0  # physical
+    screens: int = 0  # physical
+    windows: int = 0  # physical
 
     def validate(self) -> None:
         if self.fps is not None and self.fps <= 0:
             raise ValueError(f"fps must be > 0, found {self.fps}")
+        if self.render not in ("basic", "physical"):
+            raise ValueError(f"render must be basic or physical, found {self.render!r}")
+        if self.lighting not in ("dark", "lit"):
+            raise ValueError(f"lighting must be dark or lit, found {self.lighting!r}")
+        if self.led_level <= 0 or self.room_level <= 0:
+            raise ValueError("led_level and room_level must be > 0")
+        if min(self.crosstalk, self.blooming, self.rolling_shutter_us) < 0:
+            raise ValueError("crosstalk, blooming and rolling_shutter_us must be ≥ 0")
+        if not 0 <= self.jpeg <= 100:
+            raise ValueError(f"jpeg must be a quality in 0..100 (0 = lossless), found {self.jpeg}")
+        if not 0 <= self.blink <= 1:
+            raise ValueError(f"blink must be in [0, 1], found {self.blink}")
+        if min(self.indicators, self.glints, self.exit_signs, self.screens, self.windows) < 0:
+            raise ValueError("indicators, glints, exit_signs, screens and windows must be ≥ 0")
         if (self.width is None) != (self.height is None):
             raise ValueError("give both width and height, or neither")
         if self.width is not None and (self.width < 16 or self.height < 16):
