@@ -86,8 +86,9 @@ class FactorsConfig:
     enabled: bool = _doc("the factor solve runs (otherwise the pose graph of edges gives every pose)",
                          default=True)
     epoch_s: float = _doc("one epoch on the shared clock: factors relinearised at its start, poses moved at its "
-                          "end. A cluster's are 40 s: the shortest whose bits stay within 1.5x its pose graph's "
-                          "(its heads' unicasts reach members that hear little else)", default=30.0)
+                          "end. Shorter epochs move the poses towards the optimum sooner but cost bits: at 30 s the "
+                          "cluster's bits stay within 1.4-1.5x its pose graph's on cube50 (its heads' unicasts "
+                          "reach members that hear little else)", default=30.0)
     cheb_iterations: int = _doc("iterations in an epoch (one 6-vector each way between a factor and a pose per "
                                 "iteration)", default=20)
     min_frames: int = _doc("owned frames a node needs for a factor (low on purpose: a camera that is rarely the "
@@ -154,7 +155,7 @@ SECTIONS: dict[str, type] = {"pairs": PairsConfig, "frames": FramesConfig, "fact
 # what differs between the approaches, by dotted key
 _APPROACH_DEFAULTS: dict[str, dict[str, object]] = {
     "p2p": {},
-    "cluster": {"factors.epoch_s": 40.0},
+    "cluster": {},
 }
 
 
