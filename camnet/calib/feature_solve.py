@@ -1,0 +1,507 @@
+"""The central feature solve: every camera's pose and focal length from the images alone (no wand), the baseline
+the distributed vision-graph calibration (paper 001 §IV) is compared with.
+
+Pipeline:
+
+1. `extract_features` (camnet/vision/digest.py): each image's full SIFT list.
+2. `match_pair`: for each pair of a given vision graph (or every pair), the two nearest neighbours of each feature
+   in the other image (OpenCV's brute-force L2 matcher), Lowe's ratio test (`ratio` 0.8), one-to-one (mutual
+   nearest), then the fundamental matrix by OpenCV's USAC MAGSAC++ (`ransac_px` 1.5) and its inliers; a pair with
+   fewer than `min_matches` (20) inliers is dropped (chance fundamental matrices fit 7-12 wrong matches).
+3. `build_tracks`: union-find over (camera, feature) nodes joined by the pairs' matches (SciPy's connected
+   components); a track holding two features of one camera is inconsistent and dropped whole.
+4. `solve_network`: an incremental start and a global robust bundle adjustment with focal length, on the
+   cluster solve's model (camnet/calib/features.py: its problem, projection and analytic Jacobians, robust losses,
+   triangulation and resection are reused). What differs from a cluster: no nucleus seen by every camera is
+   needed; the start pair is the pair sharing most tracks whose two-view reconstruction has a median
+   triangulation angle ≥ `min_start_angle_deg` (3°); cameras are resected in order of the triangulated points
+   they see and one that cannot be resected (fewer than `min_register_points`) is left out and reported; and the
+   adjustment's reduced camera system is built *sparsely* — a point touches a few of the network's cameras, so
+   the Schur complement W V⁻¹ Wᵀ is a product of sparse matrices (SciPy), not a dense sum over points of
+   all-camera blocks (features.py's form, fast for a 3-8 camera cluster, quadratic in the cameras here).
+5. `feature_calibration`: the camnet `Calibration` (reference = lowest camera id, its frame the world) with the
+   scale fixed by a stated rule (`scale_by`: a known distance between two camera centres; without it the
+   distance between the reference and the next registered camera is 1), and the estimated intrinsics.
+
+Gauge: the start pair's first camera is held during the adjustment (six freedoms), Marquardt's damping takes the
+scale's; the output frame is then re-expressed in the reference camera's frame. Focal lengths are unknown unless
+given (`CameraPrior.known`), starting from the field-of-view guess; the principal point is the image centre (or the
+given one) and distortion is taken as given (none by default).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse
+from scipy.sparse.csgraph import connected_components
+
+from camnet.calib.features import (
+    CameraPrior,
+    ClusterOptions,
+    _camera_columns,
+    _loss_weights,
+    _pair_rows,
+    _Problem,
+    _project,
+    _register,
+    _residuals,
+    _robust_cost,
+    _robust_sigma,
+    _State,
+    _triangulate,
+)
+from camnet.calib.formats import Calibration, CameraPose, sorted_ids
+from camnet.errors import CalibrationError, InputError
+from camnet.geometry import so3
+from camnet.geometry.camera import PinholeCamera
+from camnet.vision.cluster_types import PointTracks
+
+_NCOL = 10
+
+
+@dataclass(frozen=True)
+class FeatureSolveOptions:
+    ratio: float = 0.8  # Lowe's ratio for full-list matches
+    ransac_px: float = 1.5  # MAGSAC's threshold on the pairs' fundamental matrices
+    min_matches: int = 20  # epipolar inliers a pair needs to count
+    min_track_views: int = 2
+    min_start_angle_deg: float = 3.0
+    min_register_points: int = 10
+    local_iterations: int = 8  # LM iterations after each registration
+    global_every: int = 4  # a full adjustment (30 iterations) after every this many registrations
+    cluster: ClusterOptions = field(default_factory=ClusterOptions)  # loss, knee, outlier cut, iterations
+
+
+@dataclass(frozen=True)
+class PairMatches:
+    """Matches of image a's features (`idx_a`) with image b's (`idx_b`), epipolar inliers of `F_b_a`."""
+
+    a: int
+    b: int
+    idx_a: np.ndarray
+    idx_b: np.ndarray
+    F_b_a: np.ndarray | None
+
+
+@dataclass
+class NetworkSolution:
+    """The central solve's result. Cameras are indices 0..n-1 of the priors; `registered` those posed."""
+
+    T_world_cam: dict[int, np.ndarray]  # (4, 4), the solve's own frame and scale
+    cameras: dict[int, PinholeCamera]  # refined intrinsics
+    points_world: np.ndarray  # (p, 3)
+    point_ids: np.ndarray  # (p,) track ids
+    unregistered: dict[int, str]
+    rms_px: float
+    mean_px: float  # mean Euclidean reprojection error over the sightings used (the paper's figure)
+    n_sightings: int
+    sigma_px: float
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+    def theta(self) -> dict[int, np.ndarray]:
+        """camera → θ = (ω of R_cam_world, centre, f) as in camnet/vision/cluster_types.py."""
+        out = {}
+        for k, T in self.T_world_cam.items():
+            R_cw = T[:3, :3].T
+            out[k] = np.r_[so3.log(R_cw), T[:3, 3], self.cameras[k].fx]
+        return out
+
+
+# --------------------------------------------------------------------------------------------------------------
+# matching and tracks
+
+
+def match_pair(feats_a, feats_b, a: int, b: int, options: FeatureSolveOptions | None = None) -> PairMatches:
+    """Ratio-tested mutual nearest neighbours of two full SIFT lists, kept when consistent with a MAGSAC
+    fundamental matrix (module docstring). Returns no matches (not an error) for a pair that does not match."""
+    import cv2
+
+    opt = options or FeatureSolveOptions()
+    empty = PairMatches(a, b, np.zeros(0, np.intp), np.zeros(0, np.intp), None)
+    if len(feats_a) < 8 or len(feats_b) < 8:
+        return empty
+    bf = cv2.BFMatcher(cv2.NORM_L2)
+    da = np.ascontiguousarray(feats_a.descriptors, np.float32)
+    db = np.ascontiguousarray(feats_b.descriptors, np.float32)
+    ab = bf.knnMatch(da, db, k=2)
+    ba = bf.knnMatch(db, da, k=1)
+    back = np.array([m[0].trainIdx if m else -1 for m in ba])
+    ia, ib = [], []
+    for m in ab:
+        if len(m) == 2 and m[0].distance < opt.ratio * m[1].distance and back[m[0].trainIdx] == m[0].queryIdx:
+            ia.append(m[0].queryIdx)
+            ib.append(m[0].trainIdx)
+    if len(ia) < max(opt.min_matches, 8):
+        return empty
+    ia, ib = np.array(ia), np.array(ib)
+    try:
+        F, mask = cv2.findFundamentalMat(feats_a.xy_px[ia], feats_b.xy_px[ib], cv2.USAC_MAGSAC, opt.ransac_px,
+                                         0.999, 5000)
+    except cv2.error:  # a degenerate configuration: no model, not a crash
+        return empty
+    if F is None or mask is None or F.shape != (3, 3):
+        return empty
+    inl = mask.ravel().astype(bool)
+    if inl.sum() < opt.min_matches:
+        return empty
+    return PairMatches(a, b, ia[inl], ib[inl], F)
+
+
+def build_tracks(n_features: list[int], pairs: list[PairMatches], xy_px: list[np.ndarray], *,
+                 min_views: int = 2) -> PointTracks:
+    """Tracks by union-find over (camera, feature) joined by the pairs' matches; a track with two features of one
+    camera is dropped. `xy_px[k]` are camera k's feature positions."""
+    off = np.concatenate([[0], np.cumsum(n_features)])
+    if not pairs:
+        return PointTracks(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2)))
+    rows = np.concatenate([off[p.a] + p.idx_a for p in pairs])
+    cols = np.concatenate([off[p.b] + p.idx_b for p in pairs])
+    n = int(off[-1])
+    g = scipy.sparse.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+    _, label = connected_components(g, directed=False)
+    used = np.unique(np.concatenate([rows, cols]))
+    cam = np.searchsorted(off, used, side="right") - 1
+    lab = label[used]
+    # drop tracks with two features in one camera, and tracks too short
+    key = lab.astype(np.int64) * (len(n_features) + 1) + cam
+    _, kcount = np.unique(key, return_counts=True)
+    bad_lab = np.unique(np.unique(key)[kcount > 1] // (len(n_features) + 1))
+    keep = ~np.isin(lab, bad_lab)
+    cam, lab, used = cam[keep], lab[keep], used[keep]
+    cnt = np.bincount(lab, minlength=n)
+    keep = cnt[lab] >= min_views
+    cam, lab, used = cam[keep], lab[keep], used[keep]
+    _, point = np.unique(lab, return_inverse=True)
+    uv = np.array([xy_px[c][f - off[c]] for c, f in zip(cam, used, strict=True)]).reshape(-1, 2)
+    return PointTracks(cam.astype(np.int64), point.astype(np.int64), uv)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# the sparse adjustment
+
+
+def _sparse_adjust(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarray, free_cams: np.ndarray,
+                   loss_scale_px: float, max_iterations: int, f_free_ok: bool = True, rel_tol: float = 1e-8,
+                   fixed: int | None = None) -> _State:
+    """features._adjust's robust Levenberg–Marquardt with the reduced camera system assembled sparsely:
+    S = U − W V⁻¹ Wᵀ with W (cameras × 3 points) a sparse matrix of one 10×3 block per sighting."""
+    fix = prob.owner_k if fixed is None else fixed
+    f_free = prob.f_free & f_free_ok
+    cols = _camera_columns(prob, opt, free_cams, fix_owner=False, f_free=f_free)
+    cols[fix, 0:6] = -1
+    free = np.flatnonzero(cols.ravel() >= 0)
+    free = free[np.argsort(cols.ravel()[free])]
+    free_mask = (cols >= 0).astype(float)
+    m = prob.m
+    cam, pt = prob.cam[use], prob.pt[use]
+    pts, inv = np.unique(pt, return_inverse=True)
+    q = len(pts)
+    order = np.argsort(inv, kind="stable")
+    starts = np.flatnonzero(np.r_[True, inv[order][1:] != inv[order][:-1]])
+    n = len(use)
+    w_rows = (cam[:, None] * _NCOL + np.arange(_NCOL)[None, :])[:, :, None].repeat(3, axis=2)  # (n, 10, 3)
+    w_cols = (inv[:, None] * 3 + np.arange(3)[None, :])[:, None, :].repeat(_NCOL, axis=1)
+    c = loss_scale_px
+    cost = _robust_cost(_residuals(prob, s, use), opt.loss, c)
+    lam = 1e-3
+    for _ in range(max_iterations):
+        uv, Jc, Jp = _project(prob, s, use, True)
+        e = uv - prob.uv[use]
+        w = _loss_weights(e, opt.loss, c)
+        Jc = Jc * free_mask[cam][:, None, :]
+        wJc, wJp = Jc * w[:, :, None], Jp * w[:, :, None]
+        U = np.zeros((m, _NCOL, _NCOL))
+        gc = np.zeros((m, _NCOL))
+        for k in range(m):
+            sel = cam == k
+            if sel.any():
+                U[k] = np.einsum("nri,nrj->ij", wJc[sel], Jc[sel])
+                gc[k] = -np.einsum("nri,nr->i", wJc[sel], e[sel])
+        V = np.add.reduceat((np.swapaxes(wJp, 1, 2) @ Jp)[order], starts, axis=0)
+        gp = -np.add.reduceat((np.swapaxes(wJp, 1, 2) @ e[:, :, None])[order, :, 0], starts, axis=0)
+        Wr = np.swapaxes(wJc, 1, 2) @ Jp  # (n, 10, 3)
+        Wsp = scipy.sparse.csr_matrix((Wr.ravel(), (w_rows.ravel(), w_cols.ravel())), shape=(m * _NCOL, 3 * q))
+        Ud = scipy.linalg.block_diag(*U)
+        Ud_f = Ud[np.ix_(free, free)]
+        g_f = gc.ravel()[free]
+        improved = False
+        for _ in range(10):
+            Vd = V + (lam * np.einsum("qii->qi", V) + 1e-12)[:, :, None] * np.eye(3)
+            try:
+                Vinv = np.linalg.inv(Vd)
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            Vsp = scipy.sparse.bsr_matrix((Vinv, np.arange(q), np.arange(q + 1)), shape=(3 * q, 3 * q))
+            Y = (Wsp @ Vsp).tocsr()
+            WVW = (Y @ Wsp.T).toarray()[np.ix_(free, free)]
+            WVg = (Y @ gp.ravel())[free]
+            S = Ud_f - WVW
+            S[np.diag_indices(len(free))] += lam * np.diag(Ud_f) + 1e-12
+            try:
+                dc = scipy.linalg.cho_solve(scipy.linalg.cho_factor(S), g_f - WVg)
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            dfull = np.zeros(m * _NCOL)
+            dfull[free] = dc
+            dp = (Vinv @ (gp - (Wsp.T @ dfull).reshape(q, 3))[:, :, None])[:, :, 0]
+            trial = _apply(s, dfull.reshape(m, _NCOL), pts, dp)
+            new_cost = _robust_cost(_residuals(prob, trial, use), opt.loss, c)
+            if new_cost < cost:
+                rel = (cost - new_cost) / max(cost, 1e-300)
+                s, cost, improved = trial, new_cost, True
+                lam = max(lam / 3.0, 1e-9)
+                break
+            lam *= 10.0
+        if not improved or rel < rel_tol:
+            break
+    del n
+    return s
+
+
+def _apply(s: _State, d: np.ndarray, pts: np.ndarray, dp: np.ndarray) -> _State:
+    t = s.copy()
+    t.omega, t.C = t.omega + d[:, 0:3], t.C + d[:, 3:6]
+    t.f, t.cx, t.cy, t.k1 = t.f + d[:, 6], t.cx + d[:, 7], t.cy + d[:, 8], t.k1 + d[:, 9]
+    t.X[pts] += dp
+    return t
+
+
+def _sigma(prob: _Problem, s: _State, use: np.ndarray, n_free_cams: int) -> float:
+    """Image noise σ̂ from the residuals' robust spread, scaled by √(2n / dof) (features._noise_sigma's rule)."""
+    e = _residuals(prob, s, use)
+    n = len(use)
+    dof = 2 * n - 3 * len(np.unique(prob.pt[use])) - 7 * n_free_cams + 7
+    return _robust_sigma(e) * math.sqrt(2 * n / max(dof, 1))
+
+
+def _enough(prob: _Problem, use: np.ndarray, min_views: int) -> np.ndarray:
+    cnt = np.bincount(prob.pt[use], minlength=prob.p)
+    return use[cnt[prob.pt[use]] >= min_views]
+
+
+# --------------------------------------------------------------------------------------------------------------
+# the network solve
+
+
+def _start_pair(prob: _Problem, opt: FeatureSolveOptions, s: _State, a: int, b: int):
+    """Pose b relative to a (a at the origin) from the fundamental matrix with the focal guesses; returns the
+    median triangulation angle (deg) of the shared points, or None."""
+    import cv2
+
+    ra, rb = _pair_rows(prob, a, b)
+    if len(ra) < 12:
+        return None
+    xa, xb = prob.xy[ra], prob.xy[rb]
+    Ka, Kb = np.diag([s.f[a], s.f[a], 1.0]), np.diag([s.f[b], s.f[b], 1.0])
+    try:
+        F, mask = cv2.findFundamentalMat(xa * s.f[a], xb * s.f[b], cv2.USAC_MAGSAC, opt.ransac_px, 0.9999)
+    except cv2.error:
+        return None
+    if F is None or mask is None or int(mask.sum()) < 12:
+        return None
+    E = Kb.T @ F[:3] @ Ka
+    _, R, t, m2 = cv2.recoverPose(E, xa, xb, np.eye(3), mask=mask.copy())
+    s.omega[a], s.C[a] = 0.0, 0.0
+    s.omega[b] = so3.log(R)
+    s.C[b] = -R.T @ t.ravel()
+    good = m2.ravel() > 0
+    if good.sum() < 12:
+        return None
+    da = np.column_stack([xa[good], np.ones(good.sum())])
+    db = np.column_stack([xb[good], np.ones(good.sum())]) @ R  # b's rays in a's axes
+    cosang = np.sum(da * db, axis=1) / np.linalg.norm(da, axis=1) / np.linalg.norm(db, axis=1)
+    return float(np.degrees(np.median(np.arccos(np.clip(cosang, -1, 1)))))
+
+
+def solve_network(tracks: PointTracks, priors: dict[int, CameraPrior], *,
+                  options: FeatureSolveOptions | None = None) -> NetworkSolution:
+    """Incremental registration of every camera that can be posed and a global robust bundle adjustment with
+    focal length (module docstring). Raises CalibrationError when no start pair is found."""
+    opt = options or FeatureSolveOptions()
+    copt = opt.cluster
+    t0 = time.perf_counter()
+    seen = set(np.unique(tracks.cam).tolist())
+    unregistered = {int(k): "no tracks" for k in priors if k not in seen}
+    pri = {int(k): p for k, p in priors.items() if k in seen}
+    if len(pri) < 2:
+        raise CalibrationError(f"feature solve: {len(pri)} camera(s) share tracks with another; at least 2 needed")
+    cam_ids = sorted(pri)
+    # pairs ranked by shared tracks
+    by_cam = {c: set(tracks.point[tracks.cam == c].tolist()) for c in cam_ids}
+    cand = sorted(((len(by_cam[a] & by_cam[b]), a, b) for i, a in enumerate(cam_ids) for b in cam_ids[i + 1:]),
+                  reverse=True)
+    relaxed = ClusterOptions(**{**copt.__dict__, "min_cameras": 2, "min_nucleus": 0})
+    prob = None
+    s = None
+    for _n, a, b in cand[:10]:
+        if _n < 12:
+            break
+        prob = _Problem.build(tracks, pri, a, relaxed) if len(pri) >= 3 else None
+        if prob is None:
+            raise CalibrationError("feature solve: needs at least 3 cameras with tracks")
+        s = prob.initial_state()
+        ka, kb = int(np.searchsorted(prob.cam_ids, a)), int(np.searchsorted(prob.cam_ids, b))
+        ang = _start_pair(prob, opt, s, ka, kb)
+        if ang is not None and ang >= opt.min_start_angle_deg:
+            break
+        s = None
+    if s is None:
+        raise CalibrationError("feature solve: no pair of cameras with enough shared tracks and baseline to start")
+    m = prob.m
+    registered = np.zeros(m, dtype=bool)
+    registered[[ka, kb]] = True
+    failed = np.zeros(m, dtype=bool)
+    loose = 0.03 * max(math.hypot(c.width, c.height) for c in prob.start)
+    use = _triangulate(prob, s, np.flatnonzero(registered[prob.cam]), loose, 2)
+    s = _sparse_adjust(prob, copt, s, use, registered, 2.0 * max(opt.ransac_px, 1.0), opt.local_iterations,
+                       f_free_ok=False)
+    t_start = time.perf_counter()
+    since_global = 0
+    while True:
+        have = np.zeros(prob.p, dtype=bool)
+        have[prob.pt[use]] = True
+        counts = np.array([int(np.sum(have[prob.pt[prob.cam == k]])) if not (registered[k] or failed[k]) else -1
+                           for k in range(m)])
+        if counts.max() < opt.min_register_points:
+            for k in np.flatnonzero(~registered & ~failed):
+                unregistered[int(prob.cam_ids[k])] = (f"sees {max(counts[k], 0)} triangulated points, "
+                                                      f"{opt.min_register_points} needed")
+            break
+        c = int(np.argmax(counts))
+        rows = np.flatnonzero((prob.cam == c) & have[prob.pt])
+        try:
+            _register(prob, copt, s, c, rows, loose)
+        except CalibrationError:
+            failed[c] = True
+            unregistered[int(prob.cam_ids[c])] = f"could not be resected from {len(rows)} points"
+            continue
+        registered[c] = True
+        since_global += 1
+        use = _triangulate(prob, s, np.flatnonzero(registered[prob.cam]), loose, 2)
+        sig = _robust_sigma(_residuals(prob, s, use))
+        it = 30 if since_global >= opt.global_every else opt.local_iterations
+        if it == 30:
+            since_global = 0
+        s = _sparse_adjust(prob, copt, s, use, registered, copt.loss_knee_sigma * max(sig, opt.ransac_px), it,
+                           f_free_ok=registered.sum() >= 3, rel_tol=1e-5)
+    t_init = time.perf_counter()
+    # final: all sightings of the registered cameras, robust rounds, outlier cut, last round
+    use = _triangulate(prob, s, np.flatnonzero(registered[prob.cam]), loose, copt.min_views)
+    nf = int(registered.sum())
+    for _ in range(2):
+        sig = _sigma(prob, s, use, nf)
+        s = _sparse_adjust(prob, copt, s, use, registered, copt.loss_knee_sigma * sig, copt.max_iterations,
+                           rel_tol=1e-6)
+    for last in (False, True):
+        sig = copt.sigma_px or _sigma(prob, s, use, nf)
+        e = _residuals(prob, s, use)
+        use = _enough(prob, use[np.linalg.norm(e, axis=1) <= copt.outlier_sigma * sig], copt.min_views)
+        s = _sparse_adjust(prob, copt, s, use, registered, copt.loss_knee_sigma * sig, copt.max_iterations,
+                           rel_tol=1e-10 if last else 1e-6)
+    t_ba = time.perf_counter()
+    e = _residuals(prob, s, use)
+    r = np.linalg.norm(e, axis=1)
+    T, cams = {}, {}
+    for k in np.flatnonzero(registered):
+        cid = int(prob.cam_ids[k])
+        R_cw = so3.exp(s.omega[k])
+        Tk = np.eye(4)
+        Tk[:3, :3] = R_cw.T
+        Tk[:3, 3] = s.C[k]
+        T[cid] = Tk
+        b = prob.start[k]
+        cams[cid] = PinholeCamera(b.width, b.height, float(s.f[k]), float(s.f[k] * prob.aspect[k]), float(s.cx[k]),
+                                  float(s.cy[k]), (float(s.k1[k]), *b.dist[1:]))
+    pts_used = np.unique(prob.pt[use])
+    return NetworkSolution(T, cams, s.X[pts_used].copy(), prob.point_ids[pts_used], unregistered,
+                           float(np.sqrt(np.mean(r * r))), float(np.mean(r)), len(use), float(sig),
+                           {"start": t_start - t0, "register": t_init - t_start, "adjust": t_ba - t_init,
+                            "total": t_ba - t0})
+
+
+# --------------------------------------------------------------------------------------------------------------
+# images → calibration
+
+
+@dataclass
+class FeatureSolveResult:
+    solution: NetworkSolution
+    ids: list[str]  # camera id of each index
+    pairs: list[PairMatches]
+    tracks: PointTracks
+    timings_s: dict[str, float]
+
+
+def solve_images(images: list[np.ndarray], priors: list[CameraPrior], *, pairs: list[tuple[int, int]] | None = None,
+                 ids: list[str] | None = None, options: FeatureSolveOptions | None = None,
+                 features: list | None = None) -> FeatureSolveResult:
+    """Features, matching along `pairs` (default: every pair), tracks and `solve_network` (module docstring)."""
+    from camnet.vision.digest import extract_features
+
+    opt = options or FeatureSolveOptions()
+    n = len(images) if features is None else len(features)
+    if len(priors) != n:
+        raise InputError(f"feature solve: {n} images but {len(priors)} camera priors")
+    ids = ids or [str(k) for k in range(n)]
+    t0 = time.perf_counter()
+    feats = features if features is not None else [extract_features(im) for im in images]
+    t1 = time.perf_counter()
+    todo = pairs if pairs is not None else [(a, b) for a in range(n) for b in range(a + 1, n)]
+    matched = [pm for a, b in todo if len((pm := match_pair(feats[a], feats[b], a, b, opt)).idx_a)]
+    t2 = time.perf_counter()
+    tracks = build_tracks([len(f) for f in feats], matched, [f.xy_px for f in feats], min_views=opt.min_track_views)
+    sol = solve_network(tracks, dict(enumerate(priors)), options=opt)
+    t3 = time.perf_counter()
+    return FeatureSolveResult(sol, ids, matched, tracks,
+                              {"features": t1 - t0, "matching": t2 - t1, "solve": t3 - t2, "total": t3 - t0,
+                               **{f"solve_{k}": v for k, v in sol.timings_s.items()}})
+
+
+def feature_calibration(result: FeatureSolveResult, *, scale_by: tuple[str, str, float] | None = None,
+                        ) -> tuple[Calibration, dict[str, PinholeCamera], str]:
+    """The camnet calibration of a feature solve: world = the lowest registered camera id's frame; scale from
+    `scale_by` (camera a, camera b, their centres' distance in metres), else the distance from the reference to
+    the next registered camera is 1 (unit stated in the summary). Returns (calibration, intrinsics, scale rule)."""
+    sol = result.solution
+    names = {k: result.ids[k] for k in sol.T_world_cam}
+    ref_k = min(names, key=lambda k: sorted_ids(names.values()).index(names[k]))
+    T_ref_world = np.linalg.inv(sol.T_world_cam[ref_k])
+    T = {names[k]: T_ref_world @ Tk for k, Tk in sol.T_world_cam.items()}
+    if scale_by is not None:
+        a, b, d_m = scale_by
+        for c in (a, b):
+            if c not in T:
+                raise InputError(f"--scale-by names camera {c!r}, which is not registered "
+                                 f"(registered: {', '.join(sorted_ids(T))})", where="--scale-by")
+        if not d_m > 0:
+            raise InputError(f"--scale-by distance must be > 0 m, found {d_m}", where="--scale-by")
+        d = float(np.linalg.norm(T[a][:3, 3] - T[b][:3, 3]))
+        if not d > 0:
+            raise CalibrationError(f"cameras {a} and {b} have the same centre; they cannot fix the scale")
+        scale = d_m / d
+        rule = f"|C_{a} - C_{b}| = {d_m:g} m (--scale-by)"
+    else:
+        ids = sorted_ids(T)
+        scale = 1.0 / max(float(np.linalg.norm(T[ids[1]][:3, 3])), 1e-300)
+        rule = f"unit length = |C_{ids[0]} - C_{ids[1]}| (no metric scale given)"
+    cams = {names[k]: CameraPose(T[names[k]][:3, :3].copy(), scale * T[names[k]][:3, 3], None,
+                                 {"f_px": sol.cameras[k].fx}) for k in names}
+    ref = names[ref_k]
+    unc = {result.ids[k]: why for k, why in sol.unregistered.items()} or None
+    cal = Calibration(ref, math.nan, cams, unc,
+                      {"method": "central feature solve", "scale": rule, "mean_reprojection_px": sol.mean_px,
+                       "rms_reprojection_px": sol.rms_px, "sightings": sol.n_sightings,
+                       "points": len(sol.point_ids)})
+    intr = {names[k]: c for k, c in sol.cameras.items()}
+    return cal, intr, rule
+
+
+__all__ = ["FeatureSolveOptions", "FeatureSolveResult", "NetworkSolution", "PairMatches", "build_tracks",
+           "feature_calibration", "match_pair", "solve_images", "solve_network"]
