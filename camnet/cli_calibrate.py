@@ -14,11 +14,24 @@ app = typer.Typer(help="Wand calibration: solve a network's poses from observati
 
 @app.command("solve")
 def solve_cmd(
-    observations: Path = typer.Option(..., "--observations",
+    images: list[Path] = typer.Argument(None, help="With --features: the cameras' images (one per camera; the "
+                                        "camera id is the file name's trailing number, view_07.png -> 7)."),
+    features: bool = typer.Option(False, "--features", help="Calibrate from scene features in IMAGES instead of "
+                                  "a wand: poses and focal lengths, no observations or wand length."),
+    fov_deg: float = typer.Option(60.0, "--fov-deg", help="With --features: the horizontal field of view the "
+                                  "unknown focal lengths start from (deg)."),
+    estimate_focal: bool = typer.Option(False, "--estimate-focal", help="With --features and --intrinsics: use "
+                                        "their principal point and distortion but estimate the focal length."),
+    scale_by: str = typer.Option(None, "--scale-by", help="With --features: A,B,METRES, the known distance "
+                                 "between cameras A's and B's centres (else the unit is their first two's)."),
+    scale_from: Path = typer.Option(None, "--scale-from", help="With --features: a ground_truth.json whose "
+                                    "distance between the two lowest registered cameras fixes the scale "
+                                    "(simulated scenes)."),
+    observations: Path = typer.Option(None, "--observations",
                                       help="Observations CSV (camera_id,timestamp,u1,v1,u2,v2)."),
     intrinsics: Path = typer.Option(None, "--intrinsics", help="Intrinsics JSON ({\"cameras\": {id: {...}}}); "
                                     "optional with an --initial file that carries the intrinsics (TOML, OpenCV)."),
-    wand_length_m: float = typer.Option(..., "--wand-length", help="Distance between the wand's LEDs, metres."),
+    wand_length_m: float = typer.Option(None, "--wand-length", help="Distance between the wand's LEDs, metres."),
     output: Path = typer.Option(Path("calibration.json"), "--output", "-o", help="Calibration JSON to write."),
     sync_tolerance_s: float = typer.Option(1e-3, "--sync-tolerance-s",
                                            help="Rows whose timestamps differ by less than this are one frame."),
@@ -50,7 +63,35 @@ def solve_cmd(
     Example: camnet calibrate solve --observations obs.csv --intrinsics intr.json --wand-length 1.0 -o calib.json
 
     Example: camnet calibrate solve --observations obs.csv --initial calibration.toml --wand-length 1.0
+
+    With --features, no wand: SIFT features of every image, matches along
+    every pair, tracks, incremental registration and a robust bundle
+    adjustment with focal length (docs/feature_calibration.md); writes the
+    calibration and the estimated intrinsics beside it.
+
+    Example: camnet calibrate solve --features out/courtyard/view_*.png
+    --scale-from out/courtyard/ground_truth.json -o calib.json
     """
+    from camnet.errors import InputError
+
+    if features:
+        from camnet.calib.feature_solve import run_feature_solve
+
+        if observations is not None or wand_length_m is not None or initial is not None:
+            raise InputError("--features calibrates from images: --observations, --wand-length and --initial do "
+                             "not apply", where="--features")
+        if not images:
+            raise InputError("--features needs the images to calibrate from (IMAGES...)", where="--features")
+        typer.echo(run_feature_solve(list(images), output, intrinsics=intrinsics, fov_deg=fov_deg,
+                                     estimate_focal=estimate_focal, scale_by=scale_by, scale_from=scale_from))
+        return
+    if images:
+        raise InputError(f"images given ({images[0]} ...) without --features", where="IMAGES")
+    if observations is None:
+        raise InputError("--observations is required (or --features IMAGES... to calibrate without a wand)",
+                         where="--observations")
+    if wand_length_m is None:
+        raise InputError("--wand-length is required with --observations", where="--wand-length")
     from camnet.calib.solve import SolveOptions, run_solve
 
     opts = SolveOptions(sync_tolerance_s=sync_tolerance_s, min_shared_frames=min_shared_frames,

@@ -77,6 +77,58 @@ def scene_cmd(
                f"vision graph: {graph_summary(views, true_vision_graph(scene))}")
 
 
+@app.command("graph")
+def graph_cmd(
+    scene: Annotated[str, typer.Option("--scene", help="Textured scene kind: building, room or courtyard "
+                                       "(docs/scenes.md).")] = "courtyard",
+    views: Annotated[int, typer.Option("--views", "-n", help="Cameras (nodes).")] = 20,
+    seed: Annotated[int, typer.Option("--seed", "-s", help="Scene and radio seed.")] = 0,
+    range_m: Annotated[float | None, typer.Option("--range-m", help="Radio range (m); default: the whole "
+                                                  "scene, one hop between any two nodes.")] = None,
+    width: Annotated[int, typer.Option("--width", help="Image width (px).")] = 640,
+    height: Annotated[int, typer.Option("--height", help="Image height (px).")] = 480,
+    fov_deg: Annotated[float, typer.Option("--fov-deg", help="Field of view the unknown focal lengths start "
+                                           "from (deg).")] = 60.0,
+    variant: Annotated[str, typer.Option("--bp", help="Belief propagation: full or diagonal.")] = "full",
+    central: Annotated[bool, typer.Option("--central/--no-central", help="Also run the central feature solve "
+                                          "on the same images (the baseline).")] = True,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="Directory for graph.json (created).")] = None,
+) -> None:
+    """The distributed vision-graph calibration on the simulated radio: each camera broadcasts its feature
+    digest, decides its vision-graph edges, calibrates its cluster and refines it by belief propagation with the
+    clusters it overlaps (docs/feature_calibration.md); prints the graph's P_d / P_fa, bits per node by kind,
+    errors against the truth (distributed and central), reprojection, consistency before and after BP, and
+    run times; writes them as JSON with --out.
+
+    Example: camnet sim graph --scene courtyard --views 20 --seed 0 --out out/graph
+    """
+    import json
+
+    from camnet.calib.formats import atomic_write_json
+    from camnet.errors import InputError
+    from camnet.sim.graph import format_report, run_graph
+    from camnet.sim.network import _jsonable
+    from camnet.vision.bp import VARIANTS
+    from camnet.vision.graph_brain import GraphConfig
+
+    if variant not in VARIANTS:
+        raise InputError(f"expected one of {', '.join(VARIANTS)}, found {variant!r}", where="--bp")
+    if views < 3:
+        raise InputError(f"a vision-graph calibration needs at least 3 cameras, found {views}", where="--views")
+    if range_m is not None and not range_m > 0:
+        raise InputError(f"--range-m must be > 0, found {range_m}", where="--range-m")
+    r = run_graph(scene, views, seed, width=width, height=height, range_m=range_m, fov_deg=fov_deg,
+                  config=GraphConfig(fov_deg=fov_deg, bp_variant=variant), central=central,
+                  progress=lambda m: typer.echo(m, err=True))
+    typer.echo(format_report(r))
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        data = {"format": "camnet.sim_graph/1", "summary": r.summary, "per_camera": r.per_camera,
+                "bits_sent_per_node": r.per_node_bits}
+        atomic_write_json(out / "graph.json", json.loads(json.dumps(_jsonable(data))))
+        typer.echo(f"wrote {out / 'graph.json'}")
+
+
 @app.command("list")
 def list_cmd() -> None:
     """List the scenarios in configs/scenarios/."""

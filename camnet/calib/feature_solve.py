@@ -465,7 +465,7 @@ def solve_images(images: list[np.ndarray], priors: list[CameraPrior], *, pairs: 
 
 
 def feature_calibration(result: FeatureSolveResult, *, scale_by: tuple[str, str, float] | None = None,
-                        ) -> tuple[Calibration, dict[str, PinholeCamera], str]:
+                        scale_source: str = "--scale-by") -> tuple[Calibration, dict[str, PinholeCamera], str]:
     """The camnet calibration of a feature solve: world = the lowest registered camera id's frame; scale from
     `scale_by` (camera a, camera b, their centres' distance in metres), else the distance from the reference to
     the next registered camera is 1 (unit stated in the summary). Returns (calibration, intrinsics, scale rule)."""
@@ -486,7 +486,7 @@ def feature_calibration(result: FeatureSolveResult, *, scale_by: tuple[str, str,
         if not d > 0:
             raise CalibrationError(f"cameras {a} and {b} have the same centre; they cannot fix the scale")
         scale = d_m / d
-        rule = f"|C_{a} - C_{b}| = {d_m:g} m (--scale-by)"
+        rule = f"|C_{a} - C_{b}| = {d_m:g} m ({scale_source})"
     else:
         ids = sorted_ids(T)
         scale = 1.0 / max(float(np.linalg.norm(T[ids[1]][:3, 3])), 1e-300)
@@ -503,5 +503,101 @@ def feature_calibration(result: FeatureSolveResult, *, scale_by: tuple[str, str,
     return cal, intr, rule
 
 
+def camera_id_of(path) -> str:
+    """A camera id from an image file name: its stem's trailing integer (view_07.png → "7", as `camnet sim
+    scene` names them), else the stem."""
+    import re
+    from pathlib import Path
+
+    stem = Path(path).stem
+    m = re.search(r"(\d+)$", stem)
+    return str(int(m.group(1))) if m else stem
+
+
+def parse_scale_by(text: str) -> tuple[str, str, float]:
+    parts = [p.strip() for p in str(text).split(",")]
+    if len(parts) != 3:
+        raise InputError(f"expected CAMERA_A,CAMERA_B,METRES, found {text!r}", where="--scale-by")
+    try:
+        d = float(parts[2])
+    except ValueError:
+        raise InputError(f"the distance must be a number of metres, found {parts[2]!r}", where="--scale-by") from None
+    return parts[0], parts[1], d
+
+
+def run_feature_solve(images: list, output, *, intrinsics=None, fov_deg: float = 60.0, estimate_focal: bool = False,
+                      scale_by: str | None = None, scale_from=None) -> str:
+    """`camnet calibrate solve --features IMAGES...`: read the images, solve, write the calibration and the
+    estimated intrinsics (`<output stem>.intrinsics.json`); returns the report."""
+    from pathlib import Path
+
+    import cv2
+
+    from camnet.calib.formats import read_calibration, read_intrinsics, write_calibration, write_intrinsics
+
+    if len(images) < 3:
+        raise InputError(f"--features needs at least 3 images, found {len(images)}", where="--features")
+    if not 0.0 < fov_deg < 180.0:
+        raise InputError(f"--fov-deg must be in (0, 180), found {fov_deg}", where="--fov-deg")
+    if scale_by is not None and scale_from is not None:
+        raise InputError("give --scale-by or --scale-from, not both", where="--scale-by")
+    ids = [camera_id_of(p) for p in images]
+    if len(set(ids)) != len(ids):
+        raise InputError(f"two images give the same camera id: {ids}", where="--features")
+    ims = []
+    for p in images:
+        if not Path(p).is_file():
+            raise InputError("image file not found", where=str(p))
+        im = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+        if im is None:
+            raise InputError("not an image OpenCV can read", where=str(p))
+        ims.append(im)
+    known = read_intrinsics(intrinsics) if intrinsics is not None else {}
+    priors = []
+    for cid, im in zip(ids, ims, strict=True):
+        h, w = im.shape
+        cam = known.get(cid)
+        if intrinsics is not None and cam is None:
+            raise InputError(f"camera {cid} (from its image name) has no intrinsics", where=str(intrinsics))
+        if cam is not None and (cam.width, cam.height) != (w, h):
+            raise InputError(f"camera {cid}: intrinsics are for {cam.width}x{cam.height}, its image is {w}x{h}",
+                             where=str(intrinsics))
+        if cam is None:
+            priors.append(CameraPrior.from_fov(w, h, fov_deg))
+        elif estimate_focal:
+            priors.append(CameraPrior.from_fov(w, h, fov_deg, principal_point_px=(cam.cx, cam.cy),
+                                               dist=tuple(cam.dist)))
+        else:
+            priors.append(CameraPrior.known(cam))
+    res = solve_images(ims, priors, ids=ids)
+    rule = parse_scale_by(scale_by) if scale_by is not None else None
+    if scale_from is not None:
+        truth = read_calibration(scale_from)
+        reg = sorted_ids(res.ids[k] for k in res.solution.T_world_cam)
+        a, b = reg[0], reg[1]
+        for c in (a, b):
+            if c not in truth.cameras:
+                raise InputError(f"camera {c} is not in the file", where=str(scale_from))
+        rule = (a, b, float(np.linalg.norm(truth.cameras[a].t_world_camera - truth.cameras[b].t_world_camera)))
+    cal, intr, scale_rule = feature_calibration(res, scale_by=rule, scale_source="--scale-from the truth"
+                                                if scale_from is not None else "--scale-by")
+    out = Path(output)
+    write_calibration(out, cal)
+    intr_path = out.with_name(out.stem + ".intrinsics.json")
+    write_intrinsics(intr_path, intr)
+    sol = res.solution
+    lines = [f"feature solve: {len(res.ids)} images, {len(res.pairs)} pairs matched, {len(sol.point_ids)} points, "
+             f"{sol.n_sightings} sightings; {len(sol.T_world_cam)} cameras registered",
+             f"reprojection: mean {sol.mean_px:.3f} px, RMS {sol.rms_px:.3f} px; scale: {scale_rule}"]
+    for cid in sorted_ids(intr):
+        lines.append(f"  camera {cid}: f {intr[cid].fx:.1f} px")
+    for cid, why in (cal.uncalibrated or {}).items():
+        lines.append(f"  camera {cid}: not registered ({why})")
+    t = res.timings_s
+    lines.append(f"time: features {t['features']:.1f} s, matching {t['matching']:.1f} s, solve {t['solve']:.1f} s")
+    lines.append(f"wrote {out} and {intr_path}")
+    return "\n".join(lines)
+
+
 __all__ = ["FeatureSolveOptions", "FeatureSolveResult", "NetworkSolution", "PairMatches", "build_tracks",
-           "feature_calibration", "match_pair", "solve_images", "solve_network"]
+           "camera_id_of", "feature_calibration", "match_pair", "run_feature_solve", "solve_images", "solve_network"]

@@ -20,7 +20,10 @@ Phases, timed from the node's own image (`SceneImage`, the body's capture) on th
 4. **bp** (`bp_after_s`, then every `bp_period_s`): `ClusterBP` (camnet/vision/bp.py) with the clusters it heard
    that share ≥ 2 cameras with its own; each round it updates on what arrived and unicasts its messages
    (`BeliefMsg` 0x53, kind "bp"), until its shared centres move less than bp.TOL_SCENE for 3 rounds or
-   `bp_rounds` rounds.
+   `bp_rounds` rounds. A belief whose mean leaves the finite numbers, or moves a focal length by more than 1.5×
+   from the cluster's own estimate, is abandoned (`bp_diverged`): the node keeps its cluster's estimate. Loopy BP
+   over clusters that disagree grossly (a cluster solved into a wrong minimum) can run away; this keeps one
+   node's runaway from being its answer.
 
 A cluster solution with a focal length beyond `max_focal_ratio` (2) of its starting guess is refused
 (`cluster_implausible`): with 3-4 cameras seeing mostly one far facade, a focal length trades against depth and the
@@ -126,6 +129,7 @@ class GraphBrain(Brain):
         self.others: dict[int, ClusterEstimateMsg] = {}
         self.bp: bp.ClusterBP | None = None
         self.bp_round = 0
+        self.bp_diverged = False
         self._quiet = 0
         self._next_bp_s = 0.0
         self._got_since_update = False
@@ -186,7 +190,7 @@ class GraphBrain(Brain):
 
     def estimate(self) -> ClusterEstimate | None:
         """The refined estimate after BP (the initial one before, None without a cluster)."""
-        if self.bp is not None and self.bp_round > 0:
+        if self.bp is not None and self.bp_round > 0 and not self.bp_diverged:
             return self.bp.estimate()
         return self.initial
 
@@ -403,6 +407,12 @@ class GraphBrain(Brain):
                 return []
             self._quiet = self._quiet + 1 if move < bp.TOL_SCENE else 0
             self._got_since_update = False
+            f0, f1 = self.initial.theta[:, 6], node.mean[:, 6]
+            if not (np.all(np.isfinite(node.mean)) and np.all(np.abs(np.log(f1 / f0)) < np.log(1.5))):
+                self._count("bp_diverged")  # kept the cluster's own estimate
+                self.bp_diverged = True
+                self.phase = "done"
+                return []
         self.bp_round += 1
         if self._quiet >= 3 or self.bp_round > self.config.bp_rounds:
             self.phase = "done"

@@ -31,6 +31,7 @@ from camnet.vision.cluster_types import THETA_DIM
 from camnet.wire import HEADER_BYTES, register
 
 _U16 = 0xFFFF
+_F32_MAX = 3.0e38
 
 
 def _arr(a, dtype, shape, what: str) -> np.ndarray:
@@ -40,8 +41,8 @@ def _arr(a, dtype, shape, what: str) -> np.ndarray:
     if np.issubdtype(np.dtype(dtype), np.integer):
         if a.size and (not np.issubdtype(a.dtype, np.integer) or a.min() < 0 or a.max() > np.iinfo(dtype).max):
             raise WireError(f"{what} must hold integers in 0..{np.iinfo(dtype).max}")
-    elif a.size and not np.all(np.isfinite(a.astype(np.float64))):
-        raise WireError(f"{what} holds a non-finite number")
+    elif a.size and not np.all(np.abs(a.astype(np.float64)) < _F32_MAX):
+        raise WireError(f"{what} holds a non-finite number or one beyond f32's range")
     out = a.astype(dtype)
     out.setflags(write=False)
     return out
