@@ -233,7 +233,8 @@ class GraphBrain(Brain):
                 self._count("bp_early")
                 return []
             try:
-                with np.errstate(all="raise"):  # an alignment that degenerates is the sender's bad message
+                # an alignment that degenerates (a zero scale) is the sender's bad message; underflow is benign
+                with np.errstate(divide="raise", over="raise", invalid="raise"):
                     self.bp.take_message(msg.message)
                 self._got_since_update = True
             except (CamnetError, FloatingPointError, np.linalg.LinAlgError):

@@ -85,7 +85,7 @@ _EHEAD = struct.Struct("<HHH")  # peer, score, n
 class FeatureMatchesMsg:
     """Body: sender u16, f_px f32 (the focal guess, or the focal length when `f_known`), f_known u8, cx cy f32,
     dist k1 k2 p1 p2 k3 5 × f32, n_edges u8, then per edge: peer u16, score u16, n u16, n × (peer digest index
-    u16, own x, y u16 pixel codes). Length 2 + 38 + Σ (6 + 6 n) bytes."""
+    u16, own x, y u16 pixel codes). Length 2 + 36 + Σ (6 + 6 n) bytes."""
 
     TYPE_ID: ClassVar[int] = 0x51
 
