@@ -17,7 +17,8 @@ Scores (`GraphReport`): the vision graph against the scene's true graph (P_d, P_
 end decided it); bits per node by kind; per camera, its own cluster's estimate of it after a 7-dof alignment of
 that cluster to the truth (centre m, rotation deg, focal %), before and after BP; the RMS over every (cluster,
 camera) estimate (bp.compare_to_reference); the paper's consistency (spread of the clusters' estimates of a
-camera) before and after BP; mean reprojection errors; run times.
+camera) before and after BP, over the largest set of clusters linked by ≥ 2 shared cameras; mean reprojection
+errors; run times.
 """
 
 from __future__ import annotations
@@ -194,11 +195,14 @@ def run_graph(kind: str, views: int, seed: int, *, width: int = 640, height: int
         },
         "counters": _sum_counters(brains),
     }
-    if len(initial) >= 2:
+    comp = _largest_overlap_component(initial)
+    if len(comp) >= 2:
         try:
-            c0, c1 = bp.consistency(initial), bp.consistency(refined)
+            c0 = bp.consistency({o: initial[o] for o in comp})
+            c1 = bp.consistency({o: refined[o] for o in comp})
             red = bp.spread_reduction(c0, c1)
             dist["consistency"] = {
+                "clusters": len(comp),
                 "before": {"centre_rel": c0.centre_rel, "rotation_deg": math.degrees(c0.rotation_rad),
                            "focal_px": c0.focal_px},
                 "after": {"centre_rel": c1.centre_rel, "rotation_deg": math.degrees(c1.rotation_rad),
@@ -252,6 +256,29 @@ def run_graph(kind: str, views: int, seed: int, *, width: int = 640, height: int
     return GraphReport(summary, per_camera, per_node_bits, brains, cres)
 
 
+def _largest_overlap_component(ests: dict) -> list[int]:
+    """The owners of the largest set of clusters linked by sharing ≥ 2 cameras (where one common frame exists:
+    the consistency metric needs it)."""
+    owners = sorted(ests)
+    seen: set[int] = set()
+    best: list[int] = []
+    for o in owners:
+        if o in seen:
+            continue
+        comp, todo = [], [o]
+        seen.add(o)
+        while todo:
+            a = todo.pop()
+            comp.append(a)
+            for b in owners:
+                if b not in seen and len(set(ests[a].cameras) & set(ests[b].cameras)) >= 2:
+                    seen.add(b)
+                    todo.append(b)
+        if len(comp) > len(best):
+            best = sorted(comp)
+    return best
+
+
 def _sum_counters(brains) -> dict[str, int]:
     out: dict[str, int] = {}
     for b in brains.values():
@@ -289,7 +316,8 @@ def format_report(r: GraphReport) -> str:
     cons = d.get("consistency")
     if cons and "error" not in cons:
         b, a, red = cons["before"], cons["after"], cons["reduction"]
-        lines.append(f"consistency before → after BP: centre {b['centre_rel']:.4f} → {a['centre_rel']:.4f} "
+        lines.append(f"consistency ({cons['clusters']} linked clusters) before → after BP: centre "
+                     f"{b['centre_rel']:.4f} → {a['centre_rel']:.4f} "
                      f"(×{red['centre']:.1f}), rotation {b['rotation_deg']:.3f}° → {a['rotation_deg']:.3f}° "
                      f"(×{red['rotation']:.1f}), focal {b['focal_px']:.2f} → {a['focal_px']:.2f} px "
                      f"(×{red['focal']:.1f})")
