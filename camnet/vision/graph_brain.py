@@ -408,8 +408,8 @@ class GraphBrain(Brain):
                 return []
             self._quiet = self._quiet + 1 if move < bp.TOL_SCENE else 0
             self._got_since_update = False
-            f0, f1 = self.initial.theta[:, 6], node.mean[:, 6]
-            if not (np.all(np.isfinite(node.mean)) and np.all(np.abs(np.log(f1 / f0)) < np.log(1.5))):
+            ratio = node.mean[:, 6] / self.initial.theta[:, 6]  # focal lengths against the cluster's own
+            if not (np.all(np.isfinite(node.mean)) and np.all((ratio > 1 / 1.5) & (ratio < 1.5))):
                 self._count("bp_diverged")  # kept the cluster's own estimate
                 self.bp_diverged = True
                 self.phase = "done"
