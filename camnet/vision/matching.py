@@ -3,7 +3,8 @@
 
 1. Putative matches: for each of the sender's M digest features, the nearest and second-nearest receiver features
    in descriptor space, accepted when d1/d2 < `ratio` (Lowe) and, of several sender features taking one receiver
-   feature, only the closest kept (a correspondence is one-to-one).
+   position, only the closest kept (a correspondence is one-to-one; SIFT's orientation twins, two descriptors at
+   one position, count as one receiver feature, else two sender features could both land on one point).
    *Space*: the receiver's descriptors are projected into the sender's PCA space, q_i = Qᵀ(r_i − v̄), and compared
    with the digest's p_j in ℝᴷ (`descriptor_space="project"`). The paper instead reconstructs v̂_j = v̄ + Q p_j and
    compares in ℝ¹²⁸ (`"reconstruct"`, kept for the ROC study). The two differ by one term:
@@ -96,10 +97,17 @@ def _two_nearest(d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return j1, d1, d2
 
 
-def _one_to_one(send: np.ndarray, recv: np.ndarray, dist: np.ndarray) -> np.ndarray:
-    """Mask keeping, per receiver feature, only its closest sender feature."""
+def _position_ids(xy_px: np.ndarray) -> np.ndarray:
+    """(N,) one id per distinct position: SIFT's orientation twins (one keypoint, two descriptors) share theirs."""
+    if len(xy_px) == 0:
+        return np.zeros(0, np.intp)
+    return np.unique(xy_px, axis=0, return_inverse=True)[1].reshape(-1)
+
+
+def _one_to_one(send: np.ndarray, recv_key: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """Mask keeping, per receiver key (a receiver position id), only its closest sender feature."""
     order = np.argsort(dist, kind="stable")
-    _, first = np.unique(recv[order], return_index=True)
+    _, first = np.unique(recv_key[order], return_index=True)
     keep = np.zeros(len(send), bool)
     keep[order[first]] = True
     return keep
@@ -121,12 +129,17 @@ def epipolar_distances(F_recv_send: np.ndarray, xy_send: np.ndarray, xy_recv: np
 
 
 def fundamental_magsac(xy_send: np.ndarray, xy_recv: np.ndarray, options: DigestOptions) -> np.ndarray | None:
-    """F_recv_send by OpenCV's USAC MAGSAC++, or None when it finds no model."""
+    """F_recv_send by OpenCV's USAC MAGSAC++, or None when it finds no model (a degenerate set included)."""
     import cv2
 
-    F, _ = cv2.findFundamentalMat(np.ascontiguousarray(xy_send, np.float64), np.ascontiguousarray(xy_recv, np.float64),
-                                  cv2.USAC_MAGSAC, options.ransac_px, options.ransac_confidence,
-                                  options.ransac_max_iters)
+    try:
+        F, _ = cv2.findFundamentalMat(np.ascontiguousarray(xy_send, np.float64),
+                                      np.ascontiguousarray(xy_recv, np.float64), cv2.USAC_MAGSAC, options.ransac_px,
+                                      options.ransac_confidence, options.ransac_max_iters)
+    except cv2.error:
+        # USAC asserts (`!model.empty()`) instead of returning nothing on some degenerate sets: points on one plane
+        # with a repeated point (tests/vision/test_matching.py holds one from the textured world)
+        return None
     if F is None or F.shape != (3, 3) or not np.isfinite(F).all():
         return None
     return F
@@ -147,13 +160,14 @@ def match_digest(digest: FeatureDigestMsg, receiver: ImageFeatures, options: Dig
         return _empty(0)
     D = descriptor_distances(digest, receiver, options.descriptor_space)
     xy_s, xy_r = digest.xy_px, receiver.xy_px
+    pos_r = _position_ids(xy_r)  # one-to-one is per receiver *position* (orientation twins count once)
 
     # 1. ratio test, one-to-one
     j1, d1, d2 = _two_nearest(D)
     ok = d1 < options.ratio * d2
     send = np.flatnonzero(ok)
     recv = j1[ok]
-    keep = _one_to_one(send, recv, d1[ok])
+    keep = _one_to_one(send, pos_r[recv], d1[ok])
     send, recv = send[keep], recv[keep]
     n_put = len(send)
     if n_put < MIN_PUTATIVE:
@@ -172,13 +186,12 @@ def match_digest(digest: FeatureDigestMsg, receiver: ImageFeatures, options: Dig
     # epipolar line and passes the looser ratio
     matched_s = np.zeros(m, bool)
     matched_s[send] = True
-    matched_r = np.zeros(n, bool)
-    matched_r[recv] = True
+    matched_r = np.isin(pos_r, pos_r[recv])  # a receiver feature is taken when its position is
     g_send = np.flatnonzero(~matched_s & ~matched_r[j1] & (d1 < options.grow_ratio * d2))
     g_recv = j1[g_send]
     on_line = epipolar_distances(F, xy_s[g_send], xy_r[g_recv]) <= options.epipolar_px
     g_send, g_recv = g_send[on_line], g_recv[on_line]
-    keep = _one_to_one(g_send, g_recv, d1[g_send])
+    keep = _one_to_one(g_send, pos_r[g_recv], d1[g_send])
     g_send, g_recv = g_send[keep], g_recv[keep]
 
     pairs = np.column_stack([np.concatenate([send, g_send]), np.concatenate([recv, g_recv])]).astype(np.intp)

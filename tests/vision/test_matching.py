@@ -6,12 +6,20 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
 from camnet import wire
 from camnet.vision.digest import DigestOptions, build_digest, extract_features
-from camnet.vision.matching import MIN_PUTATIVE, epipolar_distances, match_digest
+from camnet.vision.matching import (
+    MIN_PUTATIVE,
+    _one_to_one,
+    _position_ids,
+    epipolar_distances,
+    fundamental_magsac,
+    match_digest,
+)
 
 sys.path.insert(0, str(Path(__file__).parent))
 from textured_pair import corner_pair
@@ -95,3 +103,55 @@ def test_nothing_to_match_gives_score_zero(related):
         r = match_digest(d, f)
         assert not r.edge and r.score == 0 and r.F_recv_send is None and r.pairs.shape == (0, 2)
     assert MIN_PUTATIVE == 8
+
+
+# Putative matches of make_scene("courtyard", 20, 0) view 2's digest in view 13 (in 1/16 px, the wire's pixel code):
+# 27 of the 29 lie on one facade (a homography) and two sender features take twins (one position, two orientations)
+# of one receiver feature (rows 4 and 6). OpenCV 5.1's USAC MAGSAC asserts `!model.empty()` on this set.
+_DEGENERATE_SEND_16 = [
+    [2215, 2362], [2294, 3058], [1690, 1710], [2307, 2207], [2234, 2063], [954, 3827], [2203, 3180], [2164, 3972],
+    [2523, 2285], [3681, 3243], [3638, 2558], [2903, 2479], [3062, 3226], [3371, 2536], [3715, 3082], [2924, 3840],
+    [3071, 2197], [2334, 4522], [964, 4842], [2085, 4771], [2971, 4792], [3750, 4516], [2917, 4039], [3480, 4620],
+    [3439, 4457], [3210, 4745], [3541, 4841], [4138, 4931], [3885, 5126]]
+_DEGENERATE_RECV_16 = [
+    [3456, 2745], [3511, 3217], [3089, 2344], [3506, 2643], [3858, 3931], [2685, 3777], [3858, 3931], [3443, 3844],
+    [3654, 2679], [4476, 3288], [4439, 2801], [3912, 2784], [4035, 3298], [4242, 2803], [4494, 3167], [3955, 3734],
+    [4016, 2579], [3564, 4214], [2708, 4436], [3406, 4386], [3998, 4393], [4540, 4200], [3945, 3874], [4355, 4273],
+    [4327, 4158], [4166, 4363], [4401, 4432], [4843, 4494], [4654, 4632]]
+
+
+def _is_model_or_none(F):
+    return F is None or (F.shape == (3, 3) and np.isfinite(F).all())
+
+
+def test_fundamental_magsac_gives_none_on_a_degenerate_set_instead_of_raising():
+    send, recv = np.array(_DEGENERATE_SEND_16) / 16.0, np.array(_DEGENERATE_RECV_16) / 16.0
+    assert _is_model_or_none(fundamental_magsac(send, recv, OPTIONS))
+    # other degenerate sets: a plane seen twice with one duplicated receiver point, all points on a line, one point
+    rng = np.random.default_rng(5)
+    H = np.array([[0.6, 0.05, 100.0], [0.02, 0.7, 40.0], [1e-4, 0.0, 1.0]])
+    for _ in range(40):
+        a = rng.uniform(50, 300, (29, 2))
+        b = cv2.perspectiveTransform(a[None], H)[0] + rng.normal(0, 0.2, a.shape)
+        b[1] = b[0]
+        assert _is_model_or_none(fundamental_magsac(a, b, OPTIONS))
+    t = np.linspace(0, 1, 12)[:, None]
+    line = np.hstack([600 * t, 400 * t])
+    for a, b in ((line, line + 5.0), (np.tile([[10.0, 20.0]], (12, 1)), np.tile([[30.0, 40.0]], (12, 1)))):
+        assert _is_model_or_none(fundamental_magsac(a, b, OPTIONS))
+
+
+def test_one_to_one_counts_a_receiver_position_once():
+    """SIFT gives one position two descriptors (two orientations); two sender features matched to the two twins
+    are one correspondence, not two."""
+    rng = np.random.default_rng(2)
+    recv_xy = rng.uniform(0, 600, (30, 2))
+    recv_xy = np.vstack([recv_xy, recv_xy[:5]])  # twins of the first five receiver features
+    send = np.arange(35)  # sender features 30-34 took the twins
+    recv = np.arange(35)
+    dist = rng.uniform(50, 100, 35)
+    keep = _one_to_one(send, _position_ids(recv_xy)[recv], dist)
+    assert keep.sum() == 30 and len(np.unique(recv_xy[recv[keep]], axis=0)) == 30
+    # of each pair of twins the closer one stays
+    for k in range(5):
+        assert keep[k] == (dist[k] <= dist[30 + k]) and keep[30 + k] != keep[k]
