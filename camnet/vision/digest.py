@@ -30,11 +30,15 @@ header (wire header included):
 
     L(M, K) = 143 + 132 K + M (K + 4) bytes      (`digest_length_bytes`)
 
-Defaults (`DigestOptions`): M = 256 features (the paper's Fig. 3 digest), K = 24 (73 % of the descriptor
-variance on textured scenes), c = 16 cells (16 features a cell; a 4×4-like partition of a 640×480 image keeps
-each cell ≈ 160×120 px, small enough that one textured patch cannot take the digest), giving L = 10 479 bytes;
-τ = 16 correspondences (see camnet/vision/matching.py). The operating point is chosen by an ROC study on the
-textured world; every knob lives in `DigestOptions`.
+Defaults (`DigestOptions`), the operating point of the ROC study on the textured world
+(tests/bench/bench_vision_graph_roc.py, docs/vision_graph.md "ROC"): M = 411 features, K = 16 components,
+L = 10 475 bytes (83 800 bits), the length of the paper's Fig. 3 digest (M = 256, K = 24) spent on more features
+and fewer components; τ = 20 correspondences in *both* directions (`edge_rule="min"`). Chosen on two seeds of each
+scene kind as the largest P_d at P_fa ≤ 0.05: P_d 0.88 at P_fa 0.049 there, P_d 0.80 at P_fa 0.034 on two held-out
+seeds; every (M, K) from K = 8 to 24 at this L lies within ±0.03 of it, sending every feature uncompressed
+(≈ 130 kB) gains nothing, and the ≈ 5 kB digests lose 0.03-0.1. c = 16 cells: ≈ 26 features a cell, a 4×4-like
+partition of a 640×480 image into cells of ≈ 160×120 px, small enough that one textured patch cannot take the
+digest. Every knob lives in `DigestOptions`.
 """
 
 from __future__ import annotations
@@ -57,10 +61,11 @@ class DigestOptions:
     """The feature digest's and its matching's parameters (the ROC study varies n_features, n_dims, n_cells and
     edge_threshold; docs/vision_graph.md says why each default)."""
 
-    n_features: int = 256  # M: features in the digest
-    n_dims: int = 24  # K: principal components per descriptor
+    n_features: int = 411  # M: features in the digest
+    n_dims: int = 16  # K: principal components per descriptor
     n_cells: int = 16  # c: k-d tree cells, ⌊M/c⌋ strongest features each
-    edge_threshold: int = 16  # τ: an edge when the epipolar-consistent correspondences ≥ τ
+    edge_threshold: int = 20  # τ: an edge when the epipolar-consistent correspondences ≥ τ
+    edge_rule: str = "min"  # the undirected edge from the two directed scores: "min" (both ≥ τ), "max" (either)
     strength: str = "harris"  # "harris" (the paper's gradient-matrix strength) or "response" (SIFT's DoG contrast)
     max_detected: int = 0  # cap on SIFT features per image (0: all); the receiver's full list uses the same cap
     descriptor_space: str = "project"  # where the ratio test compares: "project" (K-D) or "reconstruct" (128-D)
@@ -80,6 +85,8 @@ class DigestOptions:
             raise InputError(f"n_cells (c) must be in 1..M = {self.n_features}, found {self.n_cells}")
         if self.edge_threshold < 1:
             raise InputError(f"edge_threshold (τ) must be ≥ 1, found {self.edge_threshold}")
+        if self.edge_rule not in ("min", "max"):
+            raise InputError(f"edge_rule must be 'min' or 'max', found {self.edge_rule!r}")
         if self.strength not in ("harris", "response"):
             raise InputError(f"strength must be 'harris' or 'response', found {self.strength!r}")
         if self.descriptor_space not in ("project", "reconstruct"):

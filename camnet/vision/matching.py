@@ -28,9 +28,15 @@
    distances ≤ `epipolar_px`); an edge when score ≥ τ (`DigestOptions.edge_threshold`). The score is what an ROC
    study thresholds. Fewer than 8 putative matches give no F and score 0 (MAGSAC needs 7 and a little redundancy).
 
-Default τ = 16: on unrelated dead-leaves pairs (tests/bench/bench_digest.py) the default digest scores 0 and the
-K = 8 digests up to 12 (a fundamental matrix through 7–8 chance matches fits them), while overlapping 640×480 views
-score 26–167 at baselines of 0.5–2.5 m at 4 m; 16 leaves margin on both sides until the ROC study sets it.
+5. The undirected edge {i, j} from the two directed scores (i's digest in j, j's in i): `pair_score` takes their
+   minimum (`edge_rule="min"`: both directions reach τ) or maximum ("max": either does); `undirected_edge`
+   decides, `roc_curve` gives P_d and P_fa for every τ.
+
+Default τ = 20 with the rule "min", from the ROC study on the textured world (tests/bench/bench_vision_graph_roc.py,
+docs/vision_graph.md): the smallest τ keeping P_fa ≤ 0.05 on its tuning seeds. A pair sharing no co-visible surface
+scores at most 14 at the default digest (a fundamental matrix through 7–8 chance matches fits a few more), the
+rules min, max and one direction alone give the same ROC within ±0.03, and min is the one whose edges hold ≥ τ
+correspondences at *both* cameras, which is what each camera's cluster calibration uses.
 """
 
 from __future__ import annotations
@@ -202,5 +208,42 @@ def match_digest(digest: FeatureDigestMsg, receiver: ImageFeatures, options: Dig
                        epipolar_distances(F, a, b))
 
 
-__all__ = ["MIN_PUTATIVE", "DigestMatch", "descriptor_distances", "epipolar_distances", "fundamental_magsac",
-           "match_digest"]
+# --------------------------------------------------------------------------------------------
+# The undirected edge from the two directed scores, and the ROC
+# --------------------------------------------------------------------------------------------
+EDGE_RULES = ("min", "max")
+
+
+def pair_score(score_ij, score_ji, rule: str):
+    """The undirected pair's score from the two directed ones (i's digest in j, j's digest in i): their minimum
+    (an edge when *both* directions reach τ) or maximum (when *either* does). Works on arrays elementwise."""
+    if rule == "min":
+        return np.minimum(score_ij, score_ji)
+    if rule == "max":
+        return np.maximum(score_ij, score_ji)
+    raise InputError(f"edge rule must be one of {', '.join(EDGE_RULES)}, found {rule!r}")
+
+
+def undirected_edge(score_ij: int, score_ji: int, options: DigestOptions | None = None) -> bool:
+    """The vision-graph edge {i, j}: `pair_score` under `options.edge_rule` ≥ τ (`options.edge_threshold`)."""
+    options = options or DigestOptions()
+    return bool(pair_score(score_ij, score_ji, options.edge_rule) >= options.edge_threshold)
+
+
+def roc_curve(scores: np.ndarray, is_edge: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(τ, P_d, P_fa) for every threshold τ = 1 .. max score + 1: P_d the share of true edges with score ≥ τ, P_fa
+    the share of non-edges with score ≥ τ (NaN when there are no edges, or no non-edges)."""
+    s = np.asarray(scores).reshape(-1)
+    y = np.asarray(is_edge, bool).reshape(-1)
+    if s.shape != y.shape:
+        raise InputError(f"scores and labels differ in length: {s.shape[0]} and {y.shape[0]}")
+    tau = np.arange(1, int(s.max(initial=0)) + 2)
+    ge = s[None, :] >= tau[:, None]
+    with np.errstate(invalid="ignore"):
+        p_d = ge[:, y].mean(1) if y.any() else np.full(len(tau), np.nan)
+        p_fa = ge[:, ~y].mean(1) if (~y).any() else np.full(len(tau), np.nan)
+    return tau, p_d, p_fa
+
+
+__all__ = ["EDGE_RULES", "MIN_PUTATIVE", "DigestMatch", "descriptor_distances", "epipolar_distances",
+           "fundamental_magsac", "match_digest", "pair_score", "roc_curve", "undirected_edge"]

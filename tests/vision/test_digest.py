@@ -119,7 +119,7 @@ def test_pca_reconstruction_of_the_selected_features(features):
     spread = np.linalg.norm(v - mean, axis=1).mean()
     errs = {}
     for k in (8, 24, 128):
-        data = wire.encode(build_digest(features, DigestOptions(n_dims=k)))
+        data = wire.encode(build_digest(features, DigestOptions(n_features=256, n_dims=k)))
         assert len(data) == 143 + 132 * k + 256 * (k + 4)
         msg = wire.decode(data)
         decoded = np.linalg.norm(msg.descriptors() - v, axis=1).mean()
@@ -199,7 +199,8 @@ def test_bad_options_and_images_are_input_errors():
 
 def test_a_blank_image_gives_an_empty_digest():
     msg = wire.decode(wire.encode(build_digest(extract_features(np.full((120, 160), 90, np.uint8)))))
-    assert msg.n_features == 0 and msg.n_detected == 0 and msg.size_bits == 8 * (143 + 132 * 24)
+    k = DigestOptions().n_dims
+    assert msg.n_features == 0 and msg.n_detected == 0 and msg.size_bits == 8 * (143 + 132 * k)
 
 
 # ---- camnet graph digest ---------------------------------------------------------------------------------------
@@ -229,7 +230,8 @@ def test_graph_digest_explains_a_missing_or_unreadable_image(cli, tmp_path):
     junk.write_bytes(b"not an image")
     code, _, err = cli(["graph", "digest", str(junk)])
     assert code == 2 and "cannot read" in err
-    code, _, err = cli(["graph", "digest", str(junk), "--cells", "300"])
-    assert code == 2 and "--cells must be in 1..256, found 300" in err
+    m = DigestOptions().n_features
+    code, _, err = cli(["graph", "digest", str(junk), "--cells", str(m + 1)])
+    assert code == 2 and f"--cells must be in 1..{m}, found {m + 1}" in err
     code, out, _ = cli(["graph", "--help"])
     assert code == 0 and "digest" in out
