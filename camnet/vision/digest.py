@@ -31,14 +31,14 @@ header (wire header included):
     L(M, K) = 143 + 132 K + M (K + 4) bytes      (`digest_length_bytes`)
 
 Defaults (`DigestOptions`), the operating point of the ROC study on the textured world
-(tests/bench/bench_vision_graph_roc.py, docs/vision_graph.md "ROC"): M = 411 features, K = 16 components,
-L = 10 475 bytes (83 800 bits), the length of the paper's Fig. 3 digest (M = 256, K = 24) spent on more features
-and fewer components; τ = 20 correspondences in *both* directions (`edge_rule="min"`). Chosen on two seeds of each
-scene kind as the largest P_d at P_fa ≤ 0.05: P_d 0.88 at P_fa 0.049 there, P_d 0.80 at P_fa 0.034 on two held-out
-seeds; every (M, K) from K = 8 to 24 at this L lies within ±0.03 of it, sending every feature uncompressed
-(≈ 130 kB) gains nothing, and the ≈ 5 kB digests lose 0.03-0.1. c = 16 cells: ≈ 26 features a cell, a 4×4-like
-partition of a 640×480 image into cells of ≈ 160×120 px, small enough that one textured patch cannot take the
-digest. Every knob lives in `DigestOptions`.
+(tests/bench/bench_vision_graph_roc.py, docs/vision_graph.md "ROC"): M = 411 features, K = 16 components, L = 10 475
+bytes (83 800 bits), the length of the paper's Fig. 3 digest (M = 256, K = 24) spent on more features and fewer
+components; τ = 20 correspondences in *both* directions (`edge_rule="min"`). Chosen on two seeds of each scene kind
+as the largest P_d at P_fa ≤ 0.05: P_d 0.88 at P_fa 0.049 there, P_d 0.80 at P_fa 0.034 on two held-out seeds; every
+(M, K) from K = 8 to 24 at this L lies within 0.035 of it (within noise), sending every feature uncompressed (≈ 130
+kB) gains nothing, and the ≈ 5 kB digests lose 0.03 (the best, M = 317, K = 8) or more. c = 16 cells: ≈ 26 features
+a cell, a 4×4-like partition of a 640×480 image into cells of ≈ 160×120 px, small enough that one textured patch
+cannot take the digest. Every knob lives in `DigestOptions`.
 """
 
 from __future__ import annotations

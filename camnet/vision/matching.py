@@ -34,9 +34,9 @@
 
 Default τ = 20 with the rule "min", from the ROC study on the textured world (tests/bench/bench_vision_graph_roc.py,
 docs/vision_graph.md): the smallest τ keeping P_fa ≤ 0.05 on its tuning seeds. A pair sharing no co-visible surface
-scores at most 14 at the default digest (a fundamental matrix through 7–8 chance matches fits a few more), the
-rules min, max and one direction alone give the same ROC within ±0.03, and min is the one whose edges hold ≥ τ
-correspondences at *both* cameras, which is what each camera's cluster calibration uses.
+scores at most 14 at the default digest (a fundamental matrix through 7–8 chance matches fits a few more), the rules
+min, max and one direction alone give the same ROC within 0.03 at that digest, and min is the one whose edges hold ≥
+τ correspondences at *both* cameras, which is what each camera's cluster calibration uses.
 """
 
 from __future__ import annotations

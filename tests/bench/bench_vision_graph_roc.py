@@ -21,9 +21,9 @@ is the (M, K, rule) of the largest P_d at its τ*; the ≈ 5 kB group's best is 
 when its P_d is within 0.02 (half the bits for the same detection).
 
 Per-image SIFT and each configuration's score matrix are cached (--cache, default ~/.cache/camnet/vision_graph_roc),
-keyed by the scene, the options and the source of the code that computes them: a cold run takes ≈ 6-8 min on
-one shared core (`--kinds` splits it), a warm one seconds. It asserts nothing; it prints tables and writes
-roc_10kB.png, roc_5kB.png and roc_rules.png to --out.
+keyed by the scene, the options and the source of the code that computes them: a cold run takes ≈ 10 min on one
+shared core (`--kinds K --tune-seeds S --hold-seeds S'` runs of 1.3-2.8 min fill the cache), a warm one 15 s. It
+asserts nothing; it prints tables and writes roc_10kB.png, roc_5kB.png and roc_rules.png to --out.
 """
 
 from __future__ import annotations
