@@ -161,6 +161,9 @@ def _read_truth(path: Path, images: list[Path]):
     if missing:
         raise InputError(f"{len(missing)} images are not cameras of the ground truth (matched by file name): "
                          f"{', '.join(missing[:5])}{' ...' if len(missing) > 5 else ''}", where=str(path))
+    if len(set(ids)) != len(ids):
+        raise InputError("two of the images are the same camera of the ground truth (matched by file name)",
+                         where=str(path))
     index = {cid: k for k, cid in enumerate(ids)}
     edges = set()
     for e in graph["edges"]:
@@ -263,8 +266,14 @@ def _plot_roc(path: Path, score, is_edge, tau: int, rule: str, title: str) -> No
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    try:
+        fig.savefig(path, dpi=100)
+    except OSError as e:
+        from camnet.errors import InputError
+
+        raise InputError(f"cannot write {path}: {e.strerror or e}") from None
+    finally:
+        plt.close(fig)
 
 
 def run_build(images: list[Path], output: Path | None = None, *, png: Path | None = None, truth: Path | None = None,
@@ -298,6 +307,9 @@ def run_build(images: list[Path], output: Path | None = None, *, png: Path | Non
     options = DigestOptions(n_features=n_features, n_dims=n_dims, n_cells=n_cells, edge_threshold=threshold,
                             edge_rule=rule, max_detected=max_detected)
     truth_data = _read_truth(truth, images) if truth is not None else None
+    for out in (png, roc):
+        if out is not None:
+            out.parent.mkdir(parents=True, exist_ok=True)
     grey = _read_images(images)
     names = _node_names(images)
     n = len(images)
@@ -404,16 +416,21 @@ def build_cmd(
 ) -> None:
     """Find which cameras see the same scene: the vision graph of IMAGES from feature digests (paper 001 §III).
 
-    Each image's SIFT features are compressed into a digest (what a camera would send its neighbours); every
-    image's digest is matched against every other image's full feature list (N images: N(N-1) matches), each
-    match scored by the correspondences consistent with a robust fundamental matrix, and a pair is an edge when
-    its score reaches τ. docs/vision_graph.md has the ROC study behind the defaults.
+    Each image's SIFT features are compressed into a digest (what a camera
+    would send its neighbours). Every digest is matched against every other
+    image's full feature list (N images: N(N-1) matches, progress on stderr),
+    each match scored by its correspondences consistent with a robust
+    fundamental matrix; a pair is an edge when its score, the min (or max) of
+    its two directed scores, reaches τ. The defaults are the operating point
+    of the ROC study in docs/vision_graph.md (P_d 0.80 at P_fa 0.03 on
+    held-out textured scenes, 10 475-byte digests).
 
     Example, on a simulated scene with its truth:
 
-        camnet sim scene courtyard --views 20 --seed 1 --out scene
+    camnet sim scene courtyard --views 20 --seed 1 --out scene
 
-        camnet graph build scene/view_*.png -o graph.json --png graph.png --truth scene/ground_truth.json --roc roc.png
+    camnet graph build scene/view_*.png -o graph.json --png graph.png
+    --truth scene/ground_truth.json --roc roc.png
     """
     progress = None if quiet else (lambda msg: typer.echo(msg, err=True))
     typer.echo(run_build(images, output, png=png, truth=truth, roc=roc, n_features=features, n_dims=dims,
