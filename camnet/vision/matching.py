@@ -3,7 +3,8 @@
 
 1. Putative matches: for each of the sender's M digest features, the nearest and second-nearest receiver features
    in descriptor space, accepted when d1/d2 < `ratio` (Lowe) and, of several sender features taking one receiver
-   feature, only the closest kept (a correspondence is one-to-one).
+   position, only the closest kept (a correspondence is one-to-one; SIFT's orientation twins, two descriptors at
+   one position, count as one receiver feature, else two sender features could both land on one point).
    *Space*: the receiver's descriptors are projected into the sender's PCA space, q_i = Qᵀ(r_i − v̄), and compared
    with the digest's p_j in ℝᴷ (`descriptor_space="project"`). The paper instead reconstructs v̂_j = v̄ + Q p_j and
    compares in ℝ¹²⁸ (`"reconstruct"`, kept for the ROC study). The two differ by one term:
@@ -27,9 +28,15 @@
    distances ≤ `epipolar_px`); an edge when score ≥ τ (`DigestOptions.edge_threshold`). The score is what an ROC
    study thresholds. Fewer than 8 putative matches give no F and score 0 (MAGSAC needs 7 and a little redundancy).
 
-Default τ = 16: on unrelated dead-leaves pairs (tests/bench/bench_digest.py) the default digest scores 0 and the
-K = 8 digests up to 12 (a fundamental matrix through 7–8 chance matches fits them), while overlapping 640×480 views
-score 26–167 at baselines of 0.5–2.5 m at 4 m; 16 leaves margin on both sides until the ROC study sets it.
+5. The undirected edge {i, j} from the two directed scores (i's digest in j, j's in i): `pair_score` takes their
+   minimum (`edge_rule="min"`: both directions reach τ) or maximum ("max": either does); `undirected_edge`
+   decides, `roc_curve` gives P_d and P_fa for every τ.
+
+Default τ = 20 with the rule "min", from the ROC study on the textured world (tests/bench/bench_vision_graph_roc.py,
+docs/vision_graph.md): the smallest τ keeping P_fa ≤ 0.05 on its tuning seeds. A pair sharing no co-visible surface
+scores at most 14 at the default digest (a fundamental matrix through 7–8 chance matches fits a few more), the rules
+min, max and one direction alone give the same ROC within 0.03 at that digest, and min is the one whose edges hold ≥
+τ correspondences at *both* cameras, which is what each camera's cluster calibration uses.
 """
 
 from __future__ import annotations
@@ -96,10 +103,17 @@ def _two_nearest(d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return j1, d1, d2
 
 
-def _one_to_one(send: np.ndarray, recv: np.ndarray, dist: np.ndarray) -> np.ndarray:
-    """Mask keeping, per receiver feature, only its closest sender feature."""
+def _position_ids(xy_px: np.ndarray) -> np.ndarray:
+    """(N,) one id per distinct position: SIFT's orientation twins (one keypoint, two descriptors) share theirs."""
+    if len(xy_px) == 0:
+        return np.zeros(0, np.intp)
+    return np.unique(xy_px, axis=0, return_inverse=True)[1].reshape(-1)
+
+
+def _one_to_one(send: np.ndarray, recv_key: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """Mask keeping, per receiver key (a receiver position id), only its closest sender feature."""
     order = np.argsort(dist, kind="stable")
-    _, first = np.unique(recv[order], return_index=True)
+    _, first = np.unique(recv_key[order], return_index=True)
     keep = np.zeros(len(send), bool)
     keep[order[first]] = True
     return keep
@@ -121,12 +135,17 @@ def epipolar_distances(F_recv_send: np.ndarray, xy_send: np.ndarray, xy_recv: np
 
 
 def fundamental_magsac(xy_send: np.ndarray, xy_recv: np.ndarray, options: DigestOptions) -> np.ndarray | None:
-    """F_recv_send by OpenCV's USAC MAGSAC++, or None when it finds no model."""
+    """F_recv_send by OpenCV's USAC MAGSAC++, or None when it finds no model (a degenerate set included)."""
     import cv2
 
-    F, _ = cv2.findFundamentalMat(np.ascontiguousarray(xy_send, np.float64), np.ascontiguousarray(xy_recv, np.float64),
-                                  cv2.USAC_MAGSAC, options.ransac_px, options.ransac_confidence,
-                                  options.ransac_max_iters)
+    try:
+        F, _ = cv2.findFundamentalMat(np.ascontiguousarray(xy_send, np.float64),
+                                      np.ascontiguousarray(xy_recv, np.float64), cv2.USAC_MAGSAC, options.ransac_px,
+                                      options.ransac_confidence, options.ransac_max_iters)
+    except cv2.error:
+        # USAC asserts (`!model.empty()`) instead of returning nothing on some degenerate sets: points on one plane
+        # with a repeated point (tests/vision/test_matching.py holds one from the textured world)
+        return None
     if F is None or F.shape != (3, 3) or not np.isfinite(F).all():
         return None
     return F
@@ -147,13 +166,14 @@ def match_digest(digest: FeatureDigestMsg, receiver: ImageFeatures, options: Dig
         return _empty(0)
     D = descriptor_distances(digest, receiver, options.descriptor_space)
     xy_s, xy_r = digest.xy_px, receiver.xy_px
+    pos_r = _position_ids(xy_r)  # one-to-one is per receiver *position* (orientation twins count once)
 
     # 1. ratio test, one-to-one
     j1, d1, d2 = _two_nearest(D)
     ok = d1 < options.ratio * d2
     send = np.flatnonzero(ok)
     recv = j1[ok]
-    keep = _one_to_one(send, recv, d1[ok])
+    keep = _one_to_one(send, pos_r[recv], d1[ok])
     send, recv = send[keep], recv[keep]
     n_put = len(send)
     if n_put < MIN_PUTATIVE:
@@ -172,13 +192,12 @@ def match_digest(digest: FeatureDigestMsg, receiver: ImageFeatures, options: Dig
     # epipolar line and passes the looser ratio
     matched_s = np.zeros(m, bool)
     matched_s[send] = True
-    matched_r = np.zeros(n, bool)
-    matched_r[recv] = True
+    matched_r = np.isin(pos_r, pos_r[recv])  # a receiver feature is taken when its position is
     g_send = np.flatnonzero(~matched_s & ~matched_r[j1] & (d1 < options.grow_ratio * d2))
     g_recv = j1[g_send]
     on_line = epipolar_distances(F, xy_s[g_send], xy_r[g_recv]) <= options.epipolar_px
     g_send, g_recv = g_send[on_line], g_recv[on_line]
-    keep = _one_to_one(g_send, g_recv, d1[g_send])
+    keep = _one_to_one(g_send, pos_r[g_recv], d1[g_send])
     g_send, g_recv = g_send[keep], g_recv[keep]
 
     pairs = np.column_stack([np.concatenate([send, g_send]), np.concatenate([recv, g_recv])]).astype(np.intp)
@@ -189,5 +208,42 @@ def match_digest(digest: FeatureDigestMsg, receiver: ImageFeatures, options: Dig
                        epipolar_distances(F, a, b))
 
 
-__all__ = ["MIN_PUTATIVE", "DigestMatch", "descriptor_distances", "epipolar_distances", "fundamental_magsac",
-           "match_digest"]
+# --------------------------------------------------------------------------------------------
+# The undirected edge from the two directed scores, and the ROC
+# --------------------------------------------------------------------------------------------
+EDGE_RULES = ("min", "max")
+
+
+def pair_score(score_ij, score_ji, rule: str):
+    """The undirected pair's score from the two directed ones (i's digest in j, j's digest in i): their minimum
+    (an edge when *both* directions reach τ) or maximum (when *either* does). Works on arrays elementwise."""
+    if rule == "min":
+        return np.minimum(score_ij, score_ji)
+    if rule == "max":
+        return np.maximum(score_ij, score_ji)
+    raise InputError(f"edge rule must be one of {', '.join(EDGE_RULES)}, found {rule!r}")
+
+
+def undirected_edge(score_ij: int, score_ji: int, options: DigestOptions | None = None) -> bool:
+    """The vision-graph edge {i, j}: `pair_score` under `options.edge_rule` ≥ τ (`options.edge_threshold`)."""
+    options = options or DigestOptions()
+    return bool(pair_score(score_ij, score_ji, options.edge_rule) >= options.edge_threshold)
+
+
+def roc_curve(scores: np.ndarray, is_edge: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(τ, P_d, P_fa) for every threshold τ = 1 .. max score + 1: P_d the share of true edges with score ≥ τ, P_fa
+    the share of non-edges with score ≥ τ (NaN when there are no edges, or no non-edges)."""
+    s = np.asarray(scores).reshape(-1)
+    y = np.asarray(is_edge, bool).reshape(-1)
+    if s.shape != y.shape:
+        raise InputError(f"scores and labels differ in length: {s.shape[0]} and {y.shape[0]}")
+    tau = np.arange(1, int(s.max(initial=0)) + 2)
+    ge = s[None, :] >= tau[:, None]
+    with np.errstate(invalid="ignore"):
+        p_d = ge[:, y].mean(1) if y.any() else np.full(len(tau), np.nan)
+        p_fa = ge[:, ~y].mean(1) if (~y).any() else np.full(len(tau), np.nan)
+    return tau, p_d, p_fa
+
+
+__all__ = ["EDGE_RULES", "MIN_PUTATIVE", "DigestMatch", "descriptor_distances", "epipolar_distances",
+           "fundamental_magsac", "match_digest", "pair_score", "roc_curve", "undirected_edge"]
