@@ -45,10 +45,10 @@ from camnet.calib.features import (
     ClusterOptions,
     _camera_columns,
     _loss_weights,
+    _normalised,
     _pair_rows,
     _Problem,
     _project,
-    _register,
     _residuals,
     _robust_cost,
     _robust_sigma,
@@ -59,9 +59,11 @@ from camnet.calib.formats import Calibration, CameraPose, sorted_ids
 from camnet.errors import CalibrationError, InputError
 from camnet.geometry import so3
 from camnet.geometry.camera import PinholeCamera
+from camnet.geometry.resection import resect
 from camnet.vision.cluster_types import PointTracks
 
 _NCOL = 10
+_TRACE = None  # DIAG
 
 
 @dataclass(frozen=True)
@@ -71,9 +73,13 @@ class FeatureSolveOptions:
     min_matches: int = 20  # epipolar inliers a pair needs to count
     min_track_views: int = 2
     min_start_angle_deg: float = 3.0
-    min_register_points: int = 10
+    min_register_points: int = 15
     local_iterations: int = 8  # LM iterations after each registration
     global_every: int = 4  # a full adjustment (30 iterations) after every this many registrations
+    # σ of the Gaussian prior on each unknown focal length around its guess, relative to the guess (None: no prior)
+    focal_prior_rel_sigma: float | None = 0.25
+    track_px: float = 4.0  # a sighting's reprojection limit after each registration (loose for the start pair)
+    max_focal_jump: float = 3.0  # a resection whose focal length lands beyond this many prior σ is refused
     cluster: ClusterOptions = field(default_factory=ClusterOptions)  # loss, knee, outlier cut, iterations
 
 
@@ -187,9 +193,11 @@ def build_tracks(n_features: list[int], pairs: list[PairMatches], xy_px: list[np
 
 def _sparse_adjust(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarray, free_cams: np.ndarray,
                    loss_scale_px: float, max_iterations: int, f_free_ok: bool = True, rel_tol: float = 1e-8,
-                   fixed: int | None = None) -> _State:
+                   fixed: int | None = None, f_prior_w: np.ndarray | None = None) -> _State:
     """features._adjust's robust Levenberg–Marquardt with the reduced camera system assembled sparsely:
-    S = U − W V⁻¹ Wᵀ with W (cameras × 3 points) a sparse matrix of one 10×3 block per sighting."""
+    S = U − W V⁻¹ Wᵀ with W (cameras × 3 points) a sparse matrix of one 10×3 block per sighting. `f_prior_w`
+    (m,): the weight (1/px² of focal length, in the cost's px² units) of each focal length's Gaussian prior around
+    its starting value, ½ w (f − f₀)² added to the cost (0: none)."""
     fix = prob.owner_k if fixed is None else fixed
     f_free = prob.f_free & f_free_ok
     cols = _camera_columns(prob, opt, free_cams, fix_owner=False, f_free=f_free)
@@ -207,7 +215,13 @@ def _sparse_adjust(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarr
     w_rows = (cam[:, None] * _NCOL + np.arange(_NCOL)[None, :])[:, :, None].repeat(3, axis=2)  # (n, 10, 3)
     w_cols = (inv[:, None] * 3 + np.arange(3)[None, :])[:, None, :].repeat(_NCOL, axis=1)
     c = loss_scale_px
-    cost = _robust_cost(_residuals(prob, s, use), opt.loss, c)
+    f0 = np.array([b.fx for b in prob.start])
+    wf = np.zeros(m) if f_prior_w is None else np.where(f_free, f_prior_w, 0.0)
+
+    def total(st: _State) -> float:
+        return _robust_cost(_residuals(prob, st, use), opt.loss, c) + 0.5 * float(np.sum(wf * (st.f - f0) ** 2))
+
+    cost = total(s)
     lam = 1e-3
     for _ in range(max_iterations):
         uv, Jc, Jp = _project(prob, s, use, True)
@@ -222,6 +236,8 @@ def _sparse_adjust(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarr
             if sel.any():
                 U[k] = np.einsum("nri,nrj->ij", wJc[sel], Jc[sel])
                 gc[k] = -np.einsum("nri,nr->i", wJc[sel], e[sel])
+        U[:, 6, 6] += wf
+        gc[:, 6] -= wf * (s.f - f0)
         V = np.add.reduceat((np.swapaxes(wJp, 1, 2) @ Jp)[order], starts, axis=0)
         gp = -np.add.reduceat((np.swapaxes(wJp, 1, 2) @ e[:, :, None])[order, :, 0], starts, axis=0)
         Wr = np.swapaxes(wJc, 1, 2) @ Jp  # (n, 10, 3)
@@ -252,7 +268,7 @@ def _sparse_adjust(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarr
             dfull[free] = dc
             dp = (Vinv @ (gp - (Wsp.T @ dfull).reshape(q, 3))[:, :, None])[:, :, 0]
             trial = _apply(s, dfull.reshape(m, _NCOL), pts, dp)
-            new_cost = _robust_cost(_residuals(prob, trial, use), opt.loss, c)
+            new_cost = total(trial)
             if new_cost < cost:
                 rel = (cost - new_cost) / max(cost, 1e-300)
                 s, cost, improved = trial, new_cost, True
@@ -273,6 +289,14 @@ def _apply(s: _State, d: np.ndarray, pts: np.ndarray, dp: np.ndarray) -> _State:
     return t
 
 
+def _f_prior_w(prob: _Problem, opt: FeatureSolveOptions, sigma_px: float) -> np.ndarray | None:
+    """Weights of the focal priors in the cost's px² units: (σ_px / σ_f)², σ_f = rel σ × the guess."""
+    if opt.focal_prior_rel_sigma is None:
+        return None
+    f0 = np.array([b.fx for b in prob.start])
+    return (sigma_px / (opt.focal_prior_rel_sigma * f0)) ** 2
+
+
 def _sigma(prob: _Problem, s: _State, use: np.ndarray, n_free_cams: int) -> float:
     """Image noise σ̂ from the residuals' robust spread, scaled by √(2n / dof) (features._noise_sigma's rule)."""
     e = _residuals(prob, s, use)
@@ -288,6 +312,47 @@ def _enough(prob: _Problem, use: np.ndarray, min_views: int) -> np.ndarray:
 
 # --------------------------------------------------------------------------------------------------------------
 # the network solve
+
+
+def _register_camera(prob: _Problem, opt: FeatureSolveOptions, s: _State, c: int, rows: np.ndarray,
+                     loose_px: float, sigma_px: float) -> None:
+    """Resect camera c at its focal guess (SQPnP in RANSAC, `camnet.geometry.resection`), refine its pose on the
+    inliers with the points fixed, then pose and focal length with the focal prior as one more residual (a plane's
+    points leave focal length and distance trading off; the prior keeps f near the guess unless the pixels say
+    otherwise). Raises CalibrationError when it cannot be resected or the focal length lands beyond
+    `max_focal_jump` prior σ of its guess."""
+    from scipy.optimize import least_squares
+
+    f0 = prob.start[c].fx
+    s.f[c] = f0
+    xy = _normalised(prob, s, rows)
+    got = resect(s.X[prob.pt[rows]], xy, loose_px / f0, min_points=6)
+    if got is None:
+        raise CalibrationError(f"camera {prob.cam_ids[c]} could not be resected from {len(rows)} points")
+    T, inl = got
+    r = rows[inl]
+    free_f = bool(prob.f_free[c]) and opt.focal_prior_rel_sigma is not None
+    sd_f = (opt.focal_prior_rel_sigma or 1.0) * f0
+
+    def fun(v):
+        t = s.copy()
+        t.omega[c], t.C[c] = v[:3], v[3:6]
+        if len(v) > 6:
+            t.f[c] = v[6]
+        e = _residuals(prob, t, r).ravel()
+        return np.r_[e, sigma_px * (v[6] - f0) / sd_f] if len(v) > 6 else e
+
+    scale = max(opt.ransac_px, 1.0)
+    v = np.r_[so3.log(T[:3, :3]), -T[:3, :3].T @ T[:3, 3]]
+    v = least_squares(fun, v, method="trf", loss="cauchy", f_scale=scale, x_scale="jac", max_nfev=50).x
+    if free_f:
+        v = least_squares(fun, np.r_[v, f0], method="trf", loss="cauchy", f_scale=scale, x_scale="jac",
+                          max_nfev=50).x
+        if not abs(v[6] - f0) <= opt.max_focal_jump * sd_f:
+            raise CalibrationError(f"camera {prob.cam_ids[c]}: resection puts its focal length at {v[6]:.0f} px, "
+                                   f"{opt.max_focal_jump} prior σ from the guess {f0:.0f} px")
+        s.f[c] = v[6]
+    s.omega[c], s.C[c] = v[:3], v[3:6]
 
 
 def _start_pair(prob: _Problem, opt: FeatureSolveOptions, s: _State, a: int, b: int):
@@ -349,6 +414,8 @@ def solve_network(tracks: PointTracks, priors: dict[int, CameraPrior], *,
         s = prob.initial_state()
         ka, kb = int(np.searchsorted(prob.cam_ids, a)), int(np.searchsorted(prob.cam_ids, b))
         ang = _start_pair(prob, opt, s, ka, kb)
+        if _TRACE is not None:  # DIAG
+            _TRACE("start", prob, s, (a, b, _n, ang))
         if ang is not None and ang >= opt.min_start_angle_deg:
             break
         s = None
@@ -377,20 +444,29 @@ def solve_network(tracks: PointTracks, priors: dict[int, CameraPrior], *,
         c = int(np.argmax(counts))
         rows = np.flatnonzero((prob.cam == c) & have[prob.pt])
         try:
-            _register(prob, copt, s, c, rows, loose)
+            _register_camera(prob, opt, s, c, rows, loose, max(opt.ransac_px, 1.0))
         except CalibrationError:
             failed[c] = True
             unregistered[int(prob.cam_ids[c])] = f"could not be resected from {len(rows)} points"
             continue
         registered[c] = True
+        if _TRACE is not None:  # DIAG
+            _TRACE("resect", prob, s, (c, len(rows), registered))
         since_global += 1
         use = _triangulate(prob, s, np.flatnonzero(registered[prob.cam]), loose, 2)
+        sig = _robust_sigma(_residuals(prob, s, use))
+        # the loose threshold admitted what the focal guesses could not explain; once the new camera is refined,
+        # a sighting beyond track_px is a wrong match and leaves before it pulls the adjustment
+        use = _triangulate(prob, s, use, max(opt.track_px, copt.outlier_sigma * sig), 2)
         sig = _robust_sigma(_residuals(prob, s, use))
         it = 30 if since_global >= opt.global_every else opt.local_iterations
         if it == 30:
             since_global = 0
         s = _sparse_adjust(prob, copt, s, use, registered, copt.loss_knee_sigma * max(sig, opt.ransac_px), it,
-                           f_free_ok=registered.sum() >= 3, rel_tol=1e-5)
+                           f_free_ok=registered.sum() >= 3, rel_tol=1e-5,
+                           f_prior_w=_f_prior_w(prob, opt, max(sig, opt.ransac_px)))
+        if _TRACE is not None:  # DIAG
+            _TRACE("adjust", prob, s, (c, it, registered))
     t_init = time.perf_counter()
     # final: all sightings of the registered cameras, robust rounds, outlier cut, last round
     use = _triangulate(prob, s, np.flatnonzero(registered[prob.cam]), loose, copt.min_views)
@@ -398,13 +474,13 @@ def solve_network(tracks: PointTracks, priors: dict[int, CameraPrior], *,
     for _ in range(2):
         sig = _sigma(prob, s, use, nf)
         s = _sparse_adjust(prob, copt, s, use, registered, copt.loss_knee_sigma * sig, copt.max_iterations,
-                           rel_tol=1e-6)
+                           rel_tol=1e-6, f_prior_w=_f_prior_w(prob, opt, sig))
     for last in (False, True):
         sig = copt.sigma_px or _sigma(prob, s, use, nf)
         e = _residuals(prob, s, use)
         use = _enough(prob, use[np.linalg.norm(e, axis=1) <= copt.outlier_sigma * sig], copt.min_views)
         s = _sparse_adjust(prob, copt, s, use, registered, copt.loss_knee_sigma * sig, copt.max_iterations,
-                           rel_tol=1e-10 if last else 1e-6)
+                           rel_tol=1e-10 if last else 1e-6, f_prior_w=_f_prior_w(prob, opt, sig))
     t_ba = time.perf_counter()
     e = _residuals(prob, s, use)
     r = np.linalg.norm(e, axis=1)
