@@ -73,13 +73,20 @@ class FeatureSolveOptions:
     min_matches: int = 20  # epipolar inliers a pair needs to count
     min_track_views: int = 2
     min_start_angle_deg: float = 3.0
-    min_register_points: int = 15
+    min_register_points: int = 25
     local_iterations: int = 8  # LM iterations after each registration
-    global_every: int = 4  # a full adjustment (30 iterations) after every this many registrations
+    global_every: int = 1  # a full adjustment (30 iterations) after every this many registrations
     # σ of the Gaussian prior on each unknown focal length around its guess, relative to the guess (None: no prior)
     focal_prior_rel_sigma: float | None = 0.25
     track_px: float = 4.0  # a sighting's reprojection limit after each registration (loose for the start pair)
+    min_pair_tracks: int = 40  # tracks a camera shares with a registered one to be posed from their pair
+    min_scale_points: int = 3  # triangulated points that fix that pair's baseline length
+    max_scale_spread: float = 0.1  # their depth ratios' median absolute deviation (log) to trust it
+    resect_focal: bool = False  # estimate the focal length in the resection (else only in the adjustments)
+    min_kept_fraction: float = 0.5  # of a resection's points whose sightings must still fit after its adjustment
     max_focal_jump: float = 3.0  # a resection whose focal length lands beyond this many prior σ is refused
+    max_starts: int = 3  # models grown from different start pairs when one leaves cameras out; the largest is kept
+    max_start_attempts: int = 30  # candidate start pairs examined (by shared tracks)
     cluster: ClusterOptions = field(default_factory=ClusterOptions)  # loss, knee, outlier cut, iterations
 
 
@@ -331,7 +338,7 @@ def _register_camera(prob: _Problem, opt: FeatureSolveOptions, s: _State, c: int
         raise CalibrationError(f"camera {prob.cam_ids[c]} could not be resected from {len(rows)} points")
     T, inl = got
     r = rows[inl]
-    free_f = bool(prob.f_free[c]) and opt.focal_prior_rel_sigma is not None
+    free_f = bool(prob.f_free[c]) and opt.focal_prior_rel_sigma is not None and opt.resect_focal
     sd_f = (opt.focal_prior_rel_sigma or 1.0) * f0
 
     def fun(v):
@@ -353,6 +360,64 @@ def _register_camera(prob: _Problem, opt: FeatureSolveOptions, s: _State, c: int
                                    f"{opt.max_focal_jump} prior σ from the guess {f0:.0f} px")
         s.f[c] = v[6]
     s.omega[c], s.C[c] = v[:3], v[3:6]
+
+
+def _extend_by_pair(prob: _Problem, opt: FeatureSolveOptions, s: _State, registered: np.ndarray,
+                    failed: np.ndarray, have: np.ndarray) -> int | None:
+    """Pose an unregistered camera from its epipolar geometry with a registered one, when too few triangulated
+    points see it for a resection (a chain of views where tracks rarely span three cameras): the rotation and the
+    baseline's direction from the essential matrix at the focal guesses, the baseline's length from the points
+    the two share that are triangulated already (median ratio of their depths in the registered camera to the
+    two-view depths at unit baseline; at least `min_scale_points`, agreeing within `max_scale_spread`). Returns
+    the camera posed, or None."""
+    import cv2
+
+    best = []
+    for c in np.flatnonzero(~registered & ~failed):
+        pc = set(prob.pt[prob.cam == c].tolist())
+        for k in np.flatnonzero(registered):
+            n = len(pc & set(prob.pt[prob.cam == k].tolist()))
+            if n >= opt.min_pair_tracks:
+                best.append((n, int(c), int(k)))
+    for _n, c, k in sorted(best, reverse=True):
+        rk, rc = _pair_rows(prob, k, c)
+        xk = _normalised(prob, s, rk)
+        xc = prob.xy[rc]  # c's starting intrinsics: its focal guess
+        f = math.sqrt(s.f[k] * prob.start[c].fx)
+        try:
+            E, mask = cv2.findEssentialMat(xk, xc, np.eye(3), method=cv2.USAC_MAGSAC, prob=0.9999,
+                                           threshold=opt.ransac_px / f)
+        except cv2.error:
+            continue
+        if E is None or mask is None or E.shape != (3, 3) or int(mask.sum()) < opt.min_pair_tracks:
+            continue
+        _, R, t, m2 = cv2.recoverPose(E, xk, xc, np.eye(3), mask=mask.copy())
+        good = m2.ravel() > 0
+        tri = good & have[prob.pt[rk]]
+        if tri.sum() < opt.min_scale_points:
+            continue
+        # two-view depths in k at unit baseline: x_c ∝ R X_k + t
+        P1 = np.hstack([np.eye(3), np.zeros((3, 1))])
+        P2 = np.hstack([R, t.reshape(3, 1)])
+        Xh = cv2.triangulatePoints(P1, P2, xk[tri].T, xc[tri].T)
+        d_unit = Xh[2] / Xh[3]
+        R_k = so3.exp(s.omega[k])
+        d_model = ((s.X[prob.pt[rk[tri]]] - s.C[k]) @ R_k.T)[:, 2]
+        ok = (d_unit > 0) & (d_model > 0)
+        if ok.sum() < opt.min_scale_points:
+            continue
+        lr = np.log(d_model[ok] / d_unit[ok])
+        med = float(np.median(lr))
+        if float(np.median(np.abs(lr - med))) > opt.max_scale_spread:
+            continue
+        scale = math.exp(med)
+        R_c = R @ R_k
+        t_c = R @ (-R_k @ s.C[k]) + scale * t.ravel()
+        s.omega[c] = so3.log(R_c)
+        s.C[c] = -R_c.T @ t_c
+        s.f[c] = prob.start[c].fx
+        return c
+    return None
 
 
 def _start_pair(prob: _Problem, opt: FeatureSolveOptions, s: _State, a: int, b: int):
@@ -385,42 +450,13 @@ def _start_pair(prob: _Problem, opt: FeatureSolveOptions, s: _State, a: int, b: 
     return float(np.degrees(np.median(np.arccos(np.clip(cosang, -1, 1)))))
 
 
-def solve_network(tracks: PointTracks, priors: dict[int, CameraPrior], *,
-                  options: FeatureSolveOptions | None = None) -> NetworkSolution:
-    """Incremental registration of every camera that can be posed and a global robust bundle adjustment with
-    focal length (module docstring). Raises CalibrationError when no start pair is found."""
-    opt = options or FeatureSolveOptions()
+def _grow(prob: _Problem, opt: FeatureSolveOptions, s: _State, ka: int, kb: int):
+    """From the posed start pair (ka, kb), register every camera that can be: resection where it sees
+    `min_register_points` triangulated points, else its pair with a registered camera (`_extend_by_pair`); a short
+    adjustment after each, a longer one after every `global_every`. Returns (state, registered, sightings used,
+    camera id → why not registered)."""
     copt = opt.cluster
-    t0 = time.perf_counter()
-    seen = set(np.unique(tracks.cam).tolist())
-    unregistered = {int(k): "no tracks" for k in priors if k not in seen}
-    pri = {int(k): p for k, p in priors.items() if k in seen}
-    if len(pri) < 2:
-        raise CalibrationError(f"feature solve: {len(pri)} camera(s) share tracks with another; at least 2 needed")
-    cam_ids = sorted(pri)
-    # pairs ranked by shared tracks
-    by_cam = {c: set(tracks.point[tracks.cam == c].tolist()) for c in cam_ids}
-    cand = sorted(((len(by_cam[a] & by_cam[b]), a, b) for i, a in enumerate(cam_ids) for b in cam_ids[i + 1:]),
-                  reverse=True)
-    relaxed = ClusterOptions(**{**copt.__dict__, "min_cameras": 2, "min_nucleus": 0})
-    prob = None
-    s = None
-    for _n, a, b in cand[:10]:
-        if _n < 12:
-            break
-        prob = _Problem.build(tracks, pri, a, relaxed) if len(pri) >= 3 else None
-        if prob is None:
-            raise CalibrationError("feature solve: needs at least 3 cameras with tracks")
-        s = prob.initial_state()
-        ka, kb = int(np.searchsorted(prob.cam_ids, a)), int(np.searchsorted(prob.cam_ids, b))
-        ang = _start_pair(prob, opt, s, ka, kb)
-        if _TRACE is not None:  # DIAG
-            _TRACE("start", prob, s, (a, b, _n, ang))
-        if ang is not None and ang >= opt.min_start_angle_deg:
-            break
-        s = None
-    if s is None:
-        raise CalibrationError("feature solve: no pair of cameras with enough shared tracks and baseline to start")
+    unregistered: dict[int, str] = {}
     m = prob.m
     registered = np.zeros(m, dtype=bool)
     registered[[ka, kb]] = True
@@ -429,22 +465,26 @@ def solve_network(tracks: PointTracks, priors: dict[int, CameraPrior], *,
     use = _triangulate(prob, s, np.flatnonzero(registered[prob.cam]), loose, 2)
     s = _sparse_adjust(prob, copt, s, use, registered, 2.0 * max(opt.ransac_px, 1.0), opt.local_iterations,
                        f_free_ok=False)
-    t_start = time.perf_counter()
     since_global = 0
     while True:
         have = np.zeros(prob.p, dtype=bool)
         have[prob.pt[use]] = True
         counts = np.array([int(np.sum(have[prob.pt[prob.cam == k]])) if not (registered[k] or failed[k]) else -1
                            for k in range(m)])
-        if counts.max() < opt.min_register_points:
+        if counts.max() < opt.min_register_points and (
+                c := _extend_by_pair(prob, opt, s, registered, failed, have)) is not None:
+            counts[c] = -2  # posed by its pair: registered below without a resection
+        if counts.max() < opt.min_register_points and not (counts == -2).any():
             for k in np.flatnonzero(~registered & ~failed):
                 unregistered[int(prob.cam_ids[k])] = (f"sees {max(counts[k], 0)} triangulated points, "
                                                       f"{opt.min_register_points} needed")
             break
-        c = int(np.argmax(counts))
+        c = int(np.argmax(counts)) if not (counts == -2).any() else int(np.flatnonzero(counts == -2)[0])
         rows = np.flatnonzero((prob.cam == c) & have[prob.pt])
+        before = (s.copy(), use)
         try:
-            _register_camera(prob, opt, s, c, rows, loose, max(opt.ransac_px, 1.0))
+            if counts[c] != -2:
+                _register_camera(prob, opt, s, c, rows, loose, max(opt.ransac_px, 1.0))
         except CalibrationError:
             failed[c] = True
             unregistered[int(prob.cam_ids[c])] = f"could not be resected from {len(rows)} points"
@@ -465,8 +505,66 @@ def solve_network(tracks: PointTracks, priors: dict[int, CameraPrior], *,
         s = _sparse_adjust(prob, copt, s, use, registered, copt.loss_knee_sigma * max(sig, opt.ransac_px), it,
                            f_free_ok=registered.sum() >= 3, rel_tol=1e-5,
                            f_prior_w=_f_prior_w(prob, opt, max(sig, opt.ransac_px)))
+        kept = int(np.isin(rows, use).sum())
+        if counts[c] != -2 and kept < max(opt.min_register_points, opt.min_kept_fraction * len(rows)):
+            # a wrong resection: its points' sightings no longer fit once the structure is re-triangulated
+            s, use = before
+            registered[c], failed[c] = False, True
+            unregistered[int(prob.cam_ids[c])] = (f"resected from {len(rows)} points but {kept} fit after the "
+                                                  f"adjustment")
+            continue
         if _TRACE is not None:  # DIAG
             _TRACE("adjust", prob, s, (c, it, registered))
+    return s, registered, use, unregistered
+
+
+def solve_network(tracks: PointTracks, priors: dict[int, CameraPrior], *,
+                  options: FeatureSolveOptions | None = None) -> NetworkSolution:
+    """Incremental registration of every camera that can be posed and a global robust bundle adjustment with
+    focal length (module docstring). Raises CalibrationError when no start pair is found."""
+    opt = options or FeatureSolveOptions()
+    copt = opt.cluster
+    t0 = time.perf_counter()
+    seen = set(np.unique(tracks.cam).tolist())
+    unregistered = {int(k): "no tracks" for k in priors if k not in seen}
+    pri = {int(k): p for k, p in priors.items() if k in seen}
+    if len(pri) < 2:
+        raise CalibrationError(f"feature solve: {len(pri)} camera(s) share tracks with another; at least 2 needed")
+    cam_ids = sorted(pri)
+    # pairs ranked by shared tracks
+    by_cam = {c: set(tracks.point[tracks.cam == c].tolist()) for c in cam_ids}
+    cand = sorted(((len(by_cam[a] & by_cam[b]), a, b) for i, a in enumerate(cam_ids) for b in cam_ids[i + 1:]),
+                  reverse=True)
+    relaxed = ClusterOptions(**{**copt.__dict__, "min_cameras": 2, "min_nucleus": 0})
+    if len(pri) < 3:
+        raise CalibrationError("feature solve: needs at least 3 cameras with tracks")
+    best = None
+    starts = 0
+    for attempt, (_n, a, b) in enumerate(cand):
+        if _n < 12 or attempt >= opt.max_start_attempts or starts >= opt.max_starts:
+            break
+        if best is not None and (best[2][best[0].cam_ids == a].any() or best[2][best[0].cam_ids == b].any()):
+            continue  # this pair is in the model already grown
+        prob = _Problem.build(tracks, pri, a, relaxed)
+        s = prob.initial_state()
+        ka, kb = int(np.searchsorted(prob.cam_ids, a)), int(np.searchsorted(prob.cam_ids, b))
+        ang = _start_pair(prob, opt, s, ka, kb)
+        if _TRACE is not None:  # DIAG
+            _TRACE("start", prob, s, (a, b, _n, ang))
+        if ang is None or ang < opt.min_start_angle_deg:
+            continue
+        starts += 1
+        got = _grow(prob, opt, s, ka, kb)
+        if best is None or got[1].sum() > best[2].sum():
+            best = (prob, *got)
+        if best[2].all():
+            break
+    if best is None:
+        raise CalibrationError("feature solve: no pair of cameras with enough shared tracks and baseline to start")
+    t_start = time.perf_counter()
+    prob, s, registered, use, why = best
+    unregistered.update(why)
+    loose = 0.03 * max(math.hypot(c.width, c.height) for c in prob.start)
     t_init = time.perf_counter()
     # final: all sightings of the registered cameras, robust rounds, outlier cut, last round
     use = _triangulate(prob, s, np.flatnonzero(registered[prob.cam]), loose, copt.min_views)
