@@ -12,13 +12,29 @@ Pipeline:
    components); a track holding two features of one camera is inconsistent and dropped whole.
 4. `solve_network`: an incremental start and a global robust bundle adjustment with focal length, on the
    cluster solve's model (camnet/calib/features.py: its problem, projection and analytic Jacobians, robust losses,
-   triangulation and resection are reused). What differs from a cluster: no nucleus seen by every camera is
-   needed; the start pair is the pair sharing most tracks whose two-view reconstruction has a median
-   triangulation angle ≥ `min_start_angle_deg` (3°); cameras are resected in order of the triangulated points
-   they see and one that cannot be resected (fewer than `min_register_points`) is left out and reported; and the
-   adjustment's reduced camera system is built *sparsely* — a point touches a few of the network's cameras, so
-   the Schur complement W V⁻¹ Wᵀ is a product of sparse matrices (SciPy), not a dense sum over points of
-   all-camera blocks (features.py's form, fast for a 3-8 camera cluster, quadratic in the cameras here).
+   triangulation are reused). What differs from a cluster: no nucleus seen by every camera is needed; the start
+   pair is the pair sharing most tracks whose two-view reconstruction has a median triangulation angle ≥
+   `min_start_angle_deg` (3°); cameras are resected in order of the triangulated points they see (at least
+   `min_register_points`, 25: with 10-15, cameras resected from a few points on one wall were posed metres off
+   and pulled the rest after them); and the adjustment's reduced camera system is built *sparsely* — a point
+   touches a few of the network's cameras, so the Schur complement W V⁻¹ Wᵀ is a product of sparse matrices
+   (SciPy), not a dense sum over points of all-camera blocks (features.py's form, quadratic in the cameras here).
+
+   The scenes are mostly planar facades and walls, where focal length and distance trade off (two-view focal
+   estimation is degenerate on a plane, and so is a resection's), so a focal-length minimum that still fits the
+   pixels is near. Against it: each unknown focal length has a Gaussian prior around its guess,
+   σ = `focal_prior_rel_sigma` (25 %) of the guess, a residual of the adjustment weighted by the image noise
+   (a guess from a nominal field of view is within ±20 % for the cameras simulated); a camera is resected at its
+   focal guess (SQPnP in RANSAC, pose refined with the points fixed) and its focal length is refined only in the
+   adjustment that follows, with every registered camera; that adjustment is global (30 iterations) after every
+   registration (`global_every` 1: after every 4, errors of the first cameras carried into a wrong minimum); after
+   each registration the points are re-triangulated and sightings beyond `track_px` (4 px) dropped; a
+   registration is undone (the camera left out) when its adjustment moves a focal length beyond
+   `max_focal_jump` (3) prior σ from its guess or when fewer than half its resection points still fit
+   (`min_kept_fraction`). A camera too few triangulated points see is posed from its pair with a registered
+   camera (essential matrix at the focal guesses) when ≥ `min_scale_points` (3) triangulated points fix the
+   baseline's length consistently; otherwise it is left out and reported. When a model leaves cameras out, up to
+   `max_starts` (3) models are grown from start pairs outside it and the largest is kept.
 5. `feature_calibration`: the camnet `Calibration` (reference = lowest camera id, its frame the world) with the
    scale fixed by a stated rule (`scale_by`: a known distance between two camera centres; without it the
    distance between the reference and the next registered camera is 1), and the estimated intrinsics.
@@ -63,7 +79,6 @@ from camnet.geometry.resection import resect
 from camnet.vision.cluster_types import PointTracks
 
 _NCOL = 10
-_TRACE = None  # DIAG
 
 
 @dataclass(frozen=True)
@@ -84,7 +99,7 @@ class FeatureSolveOptions:
     max_scale_spread: float = 0.1  # their depth ratios' median absolute deviation (log) to trust it
     resect_focal: bool = False  # estimate the focal length in the resection (else only in the adjustments)
     min_kept_fraction: float = 0.5  # of a resection's points whose sightings must still fit after its adjustment
-    max_focal_jump: float = 3.0  # a resection whose focal length lands beyond this many prior σ is refused
+    max_focal_jump: float = 3.0  # a registration that moves a focal length beyond this many prior σ is refused
     max_starts: int = 3  # models grown from different start pairs when one leaves cameras out; the largest is kept
     max_start_attempts: int = 30  # candidate start pairs examined (by shared tracks)
     cluster: ClusterOptions = field(default_factory=ClusterOptions)  # loss, knee, outlier cut, iterations
@@ -454,7 +469,7 @@ def _grow(prob: _Problem, opt: FeatureSolveOptions, s: _State, ka: int, kb: int)
     """From the posed start pair (ka, kb), register every camera that can be: resection where it sees
     `min_register_points` triangulated points, else its pair with a registered camera (`_extend_by_pair`); a short
     adjustment after each, a longer one after every `global_every`. Returns (state, registered, sightings used,
-    camera id → why not registered)."""
+    camera id → why not registered), or None when the start pair triangulates fewer than `min_register_points`."""
     copt = opt.cluster
     unregistered: dict[int, str] = {}
     m = prob.m
@@ -463,6 +478,8 @@ def _grow(prob: _Problem, opt: FeatureSolveOptions, s: _State, ka: int, kb: int)
     failed = np.zeros(m, dtype=bool)
     loose = 0.03 * max(math.hypot(c.width, c.height) for c in prob.start)
     use = _triangulate(prob, s, np.flatnonzero(registered[prob.cam]), loose, 2)
+    if len(np.unique(prob.pt[use])) < opt.min_register_points:  # the pair's geometry explains too few tracks
+        return None
     s = _sparse_adjust(prob, copt, s, use, registered, 2.0 * max(opt.ransac_px, 1.0), opt.local_iterations,
                        f_free_ok=False)
     since_global = 0
@@ -490,8 +507,6 @@ def _grow(prob: _Problem, opt: FeatureSolveOptions, s: _State, ka: int, kb: int)
             unregistered[int(prob.cam_ids[c])] = f"could not be resected from {len(rows)} points"
             continue
         registered[c] = True
-        if _TRACE is not None:  # DIAG
-            _TRACE("resect", prob, s, (c, len(rows), registered))
         since_global += 1
         use = _triangulate(prob, s, np.flatnonzero(registered[prob.cam]), loose, 2)
         sig = _robust_sigma(_residuals(prob, s, use))
@@ -505,6 +520,16 @@ def _grow(prob: _Problem, opt: FeatureSolveOptions, s: _State, ka: int, kb: int)
         s = _sparse_adjust(prob, copt, s, use, registered, copt.loss_knee_sigma * max(sig, opt.ransac_px), it,
                            f_free_ok=registered.sum() >= 3, rel_tol=1e-5,
                            f_prior_w=_f_prior_w(prob, opt, max(sig, opt.ransac_px)))
+        f0 = np.array([b.fx for b in prob.start])
+        jump = registered & prob.f_free & (np.abs(s.f / f0 - 1.0) > opt.max_focal_jump * (opt.focal_prior_rel_sigma
+                                                                                          or np.inf))
+        if jump.any():
+            # the focal lengths ran off along a plane's focal–distance valley: this camera is not added
+            s, use = before
+            registered[c], failed[c] = False, True
+            unregistered[int(prob.cam_ids[c])] = (f"its adjustment moved camera {prob.cam_ids[np.argmax(jump)]}'s "
+                                                  f"focal length beyond {opt.max_focal_jump} prior σ of its guess")
+            continue
         kept = int(np.isin(rows, use).sum())
         if counts[c] != -2 and kept < max(opt.min_register_points, opt.min_kept_fraction * len(rows)):
             # a wrong resection: its points' sightings no longer fit once the structure is re-triangulated
@@ -513,8 +538,6 @@ def _grow(prob: _Problem, opt: FeatureSolveOptions, s: _State, ka: int, kb: int)
             unregistered[int(prob.cam_ids[c])] = (f"resected from {len(rows)} points but {kept} fit after the "
                                                   f"adjustment")
             continue
-        if _TRACE is not None:  # DIAG
-            _TRACE("adjust", prob, s, (c, it, registered))
     return s, registered, use, unregistered
 
 
@@ -549,12 +572,12 @@ def solve_network(tracks: PointTracks, priors: dict[int, CameraPrior], *,
         s = prob.initial_state()
         ka, kb = int(np.searchsorted(prob.cam_ids, a)), int(np.searchsorted(prob.cam_ids, b))
         ang = _start_pair(prob, opt, s, ka, kb)
-        if _TRACE is not None:  # DIAG
-            _TRACE("start", prob, s, (a, b, _n, ang))
         if ang is None or ang < opt.min_start_angle_deg:
             continue
-        starts += 1
         got = _grow(prob, opt, s, ka, kb)
+        if got is None:
+            continue
+        starts += 1
         if best is None or got[1].sum() > best[2].sum():
             best = (prob, *got)
         if best[2].all():
