@@ -639,7 +639,9 @@ def _information(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarray
     nc = int(cols.max()) + 1
     ne = _normal_equations(prob, s, use, cols, opt.loss, opt.loss_knee_sigma * sigma_robust)
     e, w, pts, n = ne.e, ne.w, ne.pts, len(use)
-    S = ne.U - _schur(ne, np.linalg.inv(ne.V + 1e-12 * np.eye(3)))[0]
+    # a point whose sightings were all cut (or that sits on a baseline) has a singular block: the pseudo-inverse
+    # marginalises what its sightings determine and nothing else
+    S = ne.U - _schur(ne, np.linalg.pinv(ne.V, hermitian=True))[0]
     # σ̂ from the weighted residuals with the degrees of freedom (the 7 gauge directions are not parameters)
     if opt.sigma_px is not None:
         sigma = float(opt.sigma_px)

@@ -350,7 +350,7 @@ class GraphBrain(Brain):
         tracks = tracks.subset(mset)
         try:
             sol = solve_cluster(tracks, self._priors(members), self.node_id, options=self.config.cluster)
-        except CamnetError:
+        except (CamnetError, np.linalg.LinAlgError):  # a numerically degenerate cluster is no cluster, not a crash
             self._count("cluster_failed")
             return []
         f_guess = {k: p.start_camera().fx for k, p in self._priors(members).items()}
