@@ -210,7 +210,7 @@ def test_cli_sets_node_parameters_and_refuses_bad_ones(tmp_path):
     assert summary["node_config"]["broadcast"]["min_interval_s"] == 3.0
     for bad, says in (("factors.enabled", "KEY=VALUE"), ("factors.enabeld=true", "unknown node parameter"),
                       ("factors.enabled=yes", "must be bool"), ("pairs.capacity=2.5", "must be int"),
-                      ("factors.cheb_iterations=1", "cheb_iterations must be in 2..255"),
+                      ("factors.cheb_iterations=1", "cheb_iterations must be in 2..128"),
                       ("approach=cluster", "set by --approach"), ("baseline.sink=x", "baseline.sink must be int")):
         r = runner.invoke(app, [*args, "--node-param", bad])
         assert r.exit_code != 0 and says in str(r.exception or r.output), (bad, r.output)

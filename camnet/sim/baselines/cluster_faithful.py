@@ -48,9 +48,9 @@ class ClusterFaithfulNode(FaithfulNode):
     def _on_sighting(self, ev: WandSighting) -> list[Output]:
         return self.collection.on_sighting(ev)
 
-    def _on_message(self, msg, src: int, t_s: float) -> list[Output]:
+    def _on_message(self, msg, t_s: float) -> list[Output]:
         res = self.collection.on_message(msg, t_s)
-        return super()._on_message(msg, src, t_s) if res is None else res
+        return super()._on_message(msg, t_s) if res is None else res
 
     # -- Collector ------------------------------------------------------------------------------------
     def captured(self, t_ms: int) -> None:
