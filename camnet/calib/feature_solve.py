@@ -70,6 +70,7 @@ from camnet.calib.features import (
     _robust_sigma,
     _State,
     _triangulate,
+    levenberg_marquardt,
 )
 from camnet.calib.formats import Calibration, CameraPose, sorted_ids
 from camnet.errors import CalibrationError, InputError
@@ -233,7 +234,6 @@ def _sparse_adjust(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarr
     q = len(pts)
     order = np.argsort(inv, kind="stable")
     starts = np.flatnonzero(np.r_[True, inv[order][1:] != inv[order][:-1]])
-    n = len(use)
     w_rows = (cam[:, None] * _NCOL + np.arange(_NCOL)[None, :])[:, :, None].repeat(3, axis=2)  # (n, 10, 3)
     w_cols = (inv[:, None] * 3 + np.arange(3)[None, :])[:, None, :].repeat(_NCOL, axis=1)
     c = loss_scale_px
@@ -243,10 +243,8 @@ def _sparse_adjust(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarr
     def total(st: _State) -> float:
         return _robust_cost(_residuals(prob, st, use), opt.loss, c) + 0.5 * float(np.sum(wf * (st.f - f0) ** 2))
 
-    cost = total(s)
-    lam = 1e-3
-    for _ in range(max_iterations):
-        uv, Jc, Jp = _project(prob, s, use, True)
+    def linearise(st: _State):
+        uv, Jc, Jp = _project(prob, st, use, True)
         e = uv - prob.uv[use]
         w = _loss_weights(e, opt.loss, c)
         Jc = Jc * free_mask[cam][:, None, :]
@@ -259,48 +257,37 @@ def _sparse_adjust(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarr
                 U[k] = np.einsum("nri,nrj->ij", wJc[sel], Jc[sel])
                 gc[k] = -np.einsum("nri,nr->i", wJc[sel], e[sel])
         U[:, 6, 6] += wf
-        gc[:, 6] -= wf * (s.f - f0)
+        gc[:, 6] -= wf * (st.f - f0)
         V = np.add.reduceat((np.swapaxes(wJp, 1, 2) @ Jp)[order], starts, axis=0)
         gp = -np.add.reduceat((np.swapaxes(wJp, 1, 2) @ e[:, :, None])[order, :, 0], starts, axis=0)
         Wr = np.swapaxes(wJc, 1, 2) @ Jp  # (n, 10, 3)
         Wsp = scipy.sparse.csr_matrix((Wr.ravel(), (w_rows.ravel(), w_cols.ravel())), shape=(m * _NCOL, 3 * q))
-        Ud = scipy.linalg.block_diag(*U)
-        Ud_f = Ud[np.ix_(free, free)]
-        g_f = gc.ravel()[free]
-        improved = False
-        for _ in range(10):
-            Vd = V + (lam * np.einsum("qii->qi", V) + 1e-12)[:, :, None] * np.eye(3)
-            try:
-                Vinv = np.linalg.inv(Vd)
-            except np.linalg.LinAlgError:
-                lam *= 10.0
-                continue
-            Vsp = scipy.sparse.bsr_matrix((Vinv, np.arange(q), np.arange(q + 1)), shape=(3 * q, 3 * q))
-            Y = (Wsp @ Vsp).tocsr()
-            WVW = (Y @ Wsp.T).toarray()[np.ix_(free, free)]
-            WVg = (Y @ gp.ravel())[free]
-            S = Ud_f - WVW
-            S[np.diag_indices(len(free))] += lam * np.diag(Ud_f) + 1e-12
-            try:
-                dc = scipy.linalg.cho_solve(scipy.linalg.cho_factor(S), g_f - WVg)
-            except np.linalg.LinAlgError:
-                lam *= 10.0
-                continue
-            dfull = np.zeros(m * _NCOL)
-            dfull[free] = dc
-            dp = (Vinv @ (gp - (Wsp.T @ dfull).reshape(q, 3))[:, :, None])[:, :, 0]
-            trial = _apply(s, dfull.reshape(m, _NCOL), pts, dp)
-            new_cost = total(trial)
-            if new_cost < cost:
-                rel = (cost - new_cost) / max(cost, 1e-300)
-                s, cost, improved = trial, new_cost, True
-                lam = max(lam / 3.0, 1e-9)
-                break
-            lam *= 10.0
-        if not improved or rel < rel_tol:
-            break
-    del n
-    return s
+        Ud_f = scipy.linalg.block_diag(*U)[np.ix_(free, free)]
+        return V, gp, Wsp, Ud_f, gc.ravel()[free]
+
+    def solve(system, st: _State, lam: float) -> _State | None:
+        V, gp, Wsp, Ud_f, g_f = system
+        Vd = V + (lam * np.einsum("qii->qi", V) + 1e-12)[:, :, None] * np.eye(3)
+        try:
+            Vinv = np.linalg.inv(Vd)
+        except np.linalg.LinAlgError:
+            return None
+        Vsp = scipy.sparse.bsr_matrix((Vinv, np.arange(q), np.arange(q + 1)), shape=(3 * q, 3 * q))
+        Y = (Wsp @ Vsp).tocsr()
+        WVW = (Y @ Wsp.T).toarray()[np.ix_(free, free)]
+        WVg = (Y @ gp.ravel())[free]
+        S = Ud_f - WVW
+        S[np.diag_indices(len(free))] += lam * np.diag(Ud_f) + 1e-12
+        try:
+            dc = scipy.linalg.cho_solve(scipy.linalg.cho_factor(S), g_f - WVg)
+        except np.linalg.LinAlgError:
+            return None
+        dfull = np.zeros(m * _NCOL)
+        dfull[free] = dc
+        dp = (Vinv @ (gp - (Wsp.T @ dfull).reshape(q, 3))[:, :, None])[:, :, 0]
+        return _apply(st, dfull.reshape(m, _NCOL), pts, dp)
+
+    return levenberg_marquardt(s, total, linearise, solve, max_iterations, rel_tol)
 
 
 def _apply(s: _State, d: np.ndarray, pts: np.ndarray, dp: np.ndarray) -> _State:

@@ -447,26 +447,23 @@ def _camera_columns(prob: _Problem, opt: ClusterOptions, free_cams: np.ndarray, 
     return cols
 
 
-def _adjust(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarray, free_cams: np.ndarray,
-            loss_scale_px: float, max_iterations: int, f_free_ok: bool = True, rel_tol: float = 1e-10) -> _State:
-    """Robust Levenberg–Marquardt on the cameras `free_cams` (the owner's pose fixed) and the points seen in
-    `use`: IRLS weights of the loss, the points' 3×3 blocks eliminated by the Schur complement so each step solves
-    the (exact) reduced camera system, Marquardt's multiplicative damping (scale invariant)."""
-    f_free = prob.f_free & f_free_ok
-    cols = _camera_columns(prob, opt, free_cams, fix_owner=True, f_free=f_free)
-    c = loss_scale_px
-    cost = _robust_cost(_residuals(prob, s, use), opt.loss, c)
+def levenberg_marquardt(s, total, linearise, solve, max_iterations: int, rel_tol: float):
+    """Marquardt's loop of the cluster's and the network's adjustments: `linearise(s)` the system at state s,
+    `solve(system, s, lam)` the trial state of damping lam (None when the damped system is not positive definite),
+    `total(state)` the cost. Multiplicative damping (scale invariant): ×10 on a failed or rejected step, ÷3 (down to
+    1e-9) on an accepted one; it stops when ten tries at one linearisation find no decrease, or the relative decrease
+    falls below rel_tol."""
+    cost = total(s)
     lam = 1e-3
     for _ in range(max_iterations):
-        ne = _normal_equations(prob, s, use, cols, opt.loss, c)
+        system = linearise(s)
         improved = False
         for _ in range(10):
-            step = _lm_step(ne, lam)
-            if step is None:
+            trial = solve(system, s, lam)
+            if trial is None:
                 lam *= 10.0
                 continue
-            trial = _apply_step(prob, s, cols, ne.pts, *step)
-            new_cost = _robust_cost(_residuals(prob, trial, use), opt.loss, c)
+            new_cost = total(trial)
             if new_cost < cost:
                 rel = (cost - new_cost) / max(cost, 1e-300)
                 s, cost, improved = trial, new_cost, True
@@ -476,6 +473,24 @@ def _adjust(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarray, fre
         if not improved or rel < rel_tol:
             break
     return s
+
+
+def _adjust(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarray, free_cams: np.ndarray,
+            loss_scale_px: float, max_iterations: int, f_free_ok: bool = True, rel_tol: float = 1e-10) -> _State:
+    """Robust Levenberg–Marquardt on the cameras `free_cams` (the owner's pose fixed) and the points seen in
+    `use`: IRLS weights of the loss, the points' 3×3 blocks eliminated by the Schur complement so each step solves
+    the (exact) reduced camera system."""
+    f_free = prob.f_free & f_free_ok
+    cols = _camera_columns(prob, opt, free_cams, fix_owner=True, f_free=f_free)
+    c = loss_scale_px
+
+    def solve(ne: _Normal, st: _State, lam: float) -> _State | None:
+        step = _lm_step(ne, lam)
+        return None if step is None else _apply_step(prob, st, cols, ne.pts, *step)
+
+    return levenberg_marquardt(s, lambda st: _robust_cost(_residuals(prob, st, use), opt.loss, c),
+                               lambda st: _normal_equations(prob, st, use, cols, opt.loss, c), solve,
+                               max_iterations, rel_tol)
 
 
 @dataclass
