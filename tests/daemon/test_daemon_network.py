@@ -24,10 +24,13 @@ from camnet.status import network_calibrated, query_status
 
 BUDGET_NODE = 5
 KILLED_NODE = 3
-# node 5's budget: 0.6 J/h with a 10 s bucket. A measurement broadcast costs 8·(17 + 30) bits at 60 nJ/bit
-# (E_elec + eps_amp·(10 m)²) = 22.6 µJ, so the bucket refills ~1.9 measurements/s against the ~6/s the wand gives
-# it: the budget binds (the test checks it did: throttled > 0).
-BUDGET = {"energy_j_per_hour": 0.6, "burst_s": 10.0}
+# node 5's budget: 1.0 J/h with a 10 s bucket, 278 µJ/s. Its receptions (five neighbours' sighting digests and
+# estimates, 3-4 kbit/s at 50 nJ/bit) take 150-200 µJ/s of it, and a measurement broadcast costs 8·(17 + 30) bits at
+# 60 nJ/bit (E_elec + eps_amp·(10 m)²) = 22.6 µJ, so 3-5 measurements/s are left against the ~6/s the wand gives
+# it: the budget binds (the test checks it did: throttled > 0), and the pairs with node 5, which the others
+# estimate from its measurements, reach their first fit's 40 frames in ~12 s. (At 0.6-0.8 J/h that takes 12 s to
+# over 120 s, the wand session's length: the receptions leave too little.)
+BUDGET = {"energy_j_per_hour": 1.0, "burst_s": 10.0}
 
 
 # a six-camera room, each camera seeing every other: the neighbourhood adjustment every 5 s (the run is short), and
@@ -43,15 +46,23 @@ def _rx_rates(snap: dict) -> dict[int, float]:
     return {n: s["traffic"]["bits_received"] / s["uptime_s"] for n, s in snap["nodes"].items()}
 
 
-def _wait(pred, timeout_s: float, what: str, poll_s: float = 1.0):
+def _wait(pred, timeout_s: float, what: str, poll_s: float = 1.0, detail=None):
+    """Poll pred until it returns something true; on timeout fail with `detail()` (what the network looked like)."""
     deadline = time.monotonic() + timeout_s
-    last = None
     while time.monotonic() < deadline:
         last = pred()
         if last:
             return last
         time.sleep(poll_s)
-    raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+    raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}" + (f": {detail()}" if detail else ""))
+
+
+def _calibration_state(snap: dict | None) -> str:
+    """Per node: calibrated, reference, and the neighbours it has no edge with yet (for a timeout's message)."""
+    if not snap:
+        return "no status"
+    return "; ".join(f"{k}: calibrated={s['calibrated']} reference={s['reference']} lacking={s.get('pairs_lacking')}"
+                     f" measurements={s['measurements']}" for k, s in sorted(snap["nodes"].items()))
 
 
 def _snapshot_after(n: LocalNetwork, ready, what: str, timeout_s: float, settle_s: float) -> dict:
@@ -93,15 +104,18 @@ def test_six_daemons_calibrate_resume_and_report(net: LocalNetwork):
     t0 = time.monotonic()
     first_in_ref0: dict[int, float] = {}  # node -> seconds until it first held a pose in camera 0's frame
 
+    seen: dict = {}
+
     def poll():
-        s = query_status(session, net.network, 2.0)
+        s = seen["last"] = query_status(session, net.network, 2.0)
         for k, st in s["nodes"].items():
             if st["calibrated"] and st["reference"] == 0:
                 first_in_ref0.setdefault(k, time.monotonic() - t0)
         return network_calibrated(s, 6) and s
 
     try:
-        snap = _wait(poll, 120.0, "all six daemons to calibrate in the frame of camera 0")
+        snap = _wait(poll, 120.0, "all six daemons to calibrate in the frame of camera 0",
+                     detail=lambda: _calibration_state(seen.get("last")))
         t_all_s = time.monotonic() - t0
         print(f"all 6 calibrated {t_all_s:.1f} s after the operator connected; first in camera 0's frame: "
               + ", ".join(f"{k}: {v:.1f} s" for k, v in sorted(first_in_ref0.items())))
