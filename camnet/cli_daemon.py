@@ -566,7 +566,7 @@ def demo_cmd(
 
     from camnet.calib.score import score
     from camnet.export import calibration_from_status, write_export
-    from camnet.status import guidance, network_calibrated, query_status, render_table
+    from camnet.status import guidance, network_calibrated, network_reference, query_status, render_table
 
     out = out or Path(tempfile.mkdtemp(prefix="camnet-demo-"))
     net = LocalNetwork(out, nodes_scenario, seed, network=f"demo{os.getpid()}", approach=approach,
@@ -613,7 +613,8 @@ def demo_cmd(
         if t_all is None:
             console.print(f"[yellow]not every node calibrated within {timeout_s:g} s[/yellow]")
         else:
-            console.print(f"all {len(net.ids)} nodes calibrated in the frame of camera 0, {t_all:.1f} s after start")
+            console.print(f"all {len(net.ids)} nodes calibrated in the frame of camera {network_reference(snap)}, "
+                          f"{t_all:.1f} s after start")
         cal, intr = calibration_from_status(snap, net.wand_length_m)
         write_export(cal, intr, "json", out / "calibration.json")
         if len(cal.cameras) > 1:

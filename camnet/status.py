@@ -212,12 +212,22 @@ def query_status(session, network: str, timeout_s: float = 2.0) -> dict:
 
 
 def network_calibrated(snapshot: dict, expected: int | None = None) -> bool:
-    """Every answering node (at least `expected`) holds a pose in the frame of the lowest node id."""
+    """Every answering node (at least `expected`) holds a pose in one frame, whose reference camera answers too
+    (docs/p2p.md, step 7: the lowest id among the cameras calibrated before the frame settled)."""
     nodes = snapshot["nodes"]
     if not nodes or (expected is not None and len(nodes) < expected):
         return False
-    ref = min(nodes)
-    return all(s["calibrated"] and s["reference"] == ref for n, s in nodes.items() if n != ref)
+    refs = {s["reference"] for s in nodes.values()}
+    if len(refs) != 1:
+        return False
+    (ref,) = refs
+    return ref in nodes and all(s["calibrated"] for n, s in nodes.items() if n != ref)
+
+
+def network_reference(snapshot: dict) -> int | None:
+    """The reference camera of the frame every answering node is in (None: they are not in one frame)."""
+    refs = {s["reference"] for s in snapshot["nodes"].values()}
+    return next(iter(refs)) if len(refs) == 1 else None
 
 
 def guidance(snapshot: dict) -> list[str]:

@@ -1,6 +1,11 @@
 """The global pose: the reference frame (a min-id flood with loop freedom) and the node's pose in it.
 
-* **Reference.** The lowest id reachable over edges is the reference (the paper's reference index, Alg. 2). The
+* **Reference.** The lowest id reachable over edges is the reference (the paper's reference index, Alg. 2), with
+  one exception: a camera that nobody is posed in the frame of yet, and that has edges into a settled frame (its
+  reference has numbered `SETTLED_REF_SEQ` messages), joins that frame instead of founding its own. A camera the
+  wand reaches late would otherwise move every camera into a frame whose only anchor is its few frames, and restart
+  the factor solve from the pose graph there; the network's frame is the lowest id's among the cameras that
+  calibrate before a frame has settled, and it does not move under its users afterwards. The
   reference numbers its pose messages (`ref_seq`), and every node's pose messages carry the newest number it
   heard from a neighbour in its reference. A node keeps its reference while a neighbour in it remains and what
   they say carries a newer number within `REF_EXPIRY_HEARTBEATS` heartbeats (silence keeps it: a cluster
@@ -44,6 +49,8 @@ from camnet.node.frames import MultiView
 REF_EXPIRY_HEARTBEATS = 3  # neighbours still without a newer number this many heartbeats after it last
 #                             advanced: the reference is lost (two of its messages may be lost on the way)
 GRAPH, RESECTION, FACTORS = "pose graph", "resection", "factors"
+SETTLED_REF_SEQ = 4  # a frame whose reference has numbered this many messages (≥ 4 heartbeats, a minute by default)
+#                      is settled: a camera arriving with no one in its own frame joins it instead of founding one
 
 
 @dataclass
@@ -150,6 +157,10 @@ class GlobalPose:
                 kept = [st.reference]
             # else alive, but no edge into it: a resection (below) may keep the node in it
         new_ref = min([self.node_id] + kept + [st.neighbours[k].reference for k in linked if self._may_join(k)])
+        if new_ref == self.node_id and not self._frame_in_use():
+            settled = self._settled_frames(linked)
+            if settled:  # a late camera joins the network's frame rather than move everyone into its own
+                new_ref = min(settled)
         if self.frames is not None:
             # posed neighbours in a lower reference than any edge reaches: resect into it
             lower = [g.reference for k, g in st.neighbours.items()
@@ -183,6 +194,17 @@ class GlobalPose:
             hops = [st.neighbours[k].hops for k in self._in_reference()]
             if hops:
                 st.hops = 1 + min(hops)
+
+    def _frame_in_use(self) -> bool:
+        """Is a neighbour posed in this node's own frame?"""
+        return any(g.reference == self.node_id for k, g in self.state.neighbours.items() if k != self.node_id)
+
+    def _settled_frames(self, linked: list[int]) -> list[int]:
+        """The other frames my linked neighbours are posed in whose reference has numbered at least
+        `SETTLED_REF_SEQ` messages (one per heartbeat at least: the frame has lived about a minute)."""
+        st = self.state
+        return [g.reference for k in linked if (g := st.neighbours[k]).reference != self.node_id
+                and self._may_join(k) and g.ref_seq >= SETTLED_REF_SEQ]
 
     def _in_reference(self) -> list[int]:
         """The neighbours posed in my reference."""

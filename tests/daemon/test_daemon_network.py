@@ -114,8 +114,10 @@ def test_six_daemons_calibrate_resume_and_report(net: LocalNetwork):
         return network_calibrated(s, 6) and s
 
     try:
-        snap = _wait(poll, 120.0, "all six daemons to calibrate in the frame of camera 0",
+        snap = _wait(poll, 120.0, "all six daemons to calibrate in one frame",
                      detail=lambda: _calibration_state(seen.get("last")))
+        # every camera sees the wand from the start: the lowest id founds the frame before any frame settles
+        assert all(st["reference"] == 0 for st in snap["nodes"].values()), _calibration_state(snap)
         t_all_s = time.monotonic() - t0
         print(f"all 6 calibrated {t_all_s:.1f} s after the operator connected; first in camera 0's frame: "
               + ", ".join(f"{k}: {v:.1f} s" for k, v in sorted(first_in_ref0.items())))

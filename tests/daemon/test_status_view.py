@@ -18,6 +18,8 @@ from camnet.status import (
     WatchView,
     calibration_view,
     changed_cells,
+    network_calibrated,
+    network_reference,
     render_table,
     table_cells,
 )
@@ -169,3 +171,17 @@ def test_watch_marks_cells_in_the_wide_table_too():
     wv(previous)
     text = "\n".join(_lines(wv(current), 300))
     assert "cluster head*" in text and "0,1,3*" in text and text.count(CHANGE_MARK) == 2 + 1  # and the legend's
+
+
+def test_the_network_is_calibrated_when_every_node_is_in_one_frame_whose_reference_answers():
+    def snap(*nodes):  # (id, calibrated, reference)
+        return {"nodes": {i: {"calibrated": c, "reference": r} for i, c, r in nodes}}
+
+    # a late camera 0 joined camera 2's frame (docs/p2p.md step 7): calibrated, in camera 2's frame
+    joined = snap((0, True, 2), (1, True, 2), (2, False, 2), (3, True, 2))
+    assert network_calibrated(joined, 4) and network_reference(joined) == 2
+    assert not network_calibrated(joined, 5)  # fewer answer than expected
+    assert not network_calibrated(snap((0, False, 0), (1, True, 2), (2, False, 2)))  # two frames
+    assert network_reference(snap((0, False, 0), (1, True, 2))) is None
+    assert not network_calibrated(snap((1, True, 2), (3, True, 2)))  # the frame's reference does not answer
+    assert not network_calibrated(snap((0, True, 2), (1, False, 2), (2, False, 2)))  # 1 holds no pose

@@ -172,6 +172,39 @@ def test_the_reference_numbers_its_own_messages():
     assert node.pose.is_reference and len(seqs) >= 3 and seqs == list(range(seqs[0], seqs[0] + len(seqs)))
 
 
+@pytest.mark.parametrize(("ref_seq", "settled"), [(pose.SETTLED_REF_SEQ, True), (pose.SETTLED_REF_SEQ - 1, False)])
+def test_a_late_camera_joins_a_settled_frame_instead_of_moving_everyone_into_its_own(ref_seq, settled):
+    """Camera 2 arrives with an edge to camera 3, which is posed in camera 5's frame: once that frame has settled
+    (its reference has numbered SETTLED_REF_SEQ messages) camera 2 joins it and stays; before, the lowest id founds
+    the frame as the paper's reference index has it."""
+    node = _node(2)
+    T_3_2, T_5_3 = _T(1), _T(2)
+    node.edges.set_two_view(3, se3.inverse(T_3_2), _cov(), 120)  # its own estimate (the lower id owns the edge)
+    node.handle(_msg(0.1, 3, _pose_msg(3, 5, 1, 1, ref_seq, T_5_3)))
+    out = node.handle(Tick(1.0))
+    (g,) = _sent(out, wire.GlobalPoseMsg)
+    if not settled:
+        assert node.pose.is_reference and g.reference == 2
+        return
+    assert (node.pose.reference, g.reference, g.hops) == (5, 5, 2)
+    assert np.allclose(_pose(node).T_world_cam, T_5_3 @ T_3_2, atol=1e-9)
+    for t in np.arange(2.0, 2.0 + 2 * HEARTBEAT_S, 1.0):  # the frame's numbers advance: it stays
+        node.handle(_msg(t - 0.5, 3, _pose_msg(3, 5, int(t), 1, ref_seq + int(t), T_5_3)))
+        node.handle(Tick(t))
+        assert node.pose.reference == 5
+
+
+def test_a_camera_whose_frame_is_in_use_keeps_it_against_a_settled_one():
+    """Two frames in use meet: the lower id wins, settled or not (the higher frame's cameras move)."""
+    node = _node(2)
+    node.edges.set_two_view(3, _T(1), _cov(), 120)
+    node.edges.set_two_view(4, _T(3), _cov(), 120)
+    node.handle(_msg(0.1, 4, _pose_msg(4, 2, 1, 1, 1, _T(4))))  # camera 4 is in camera 2's frame
+    node.handle(_msg(0.2, 3, _pose_msg(3, 5, 1, 1, 40, _T(2))))
+    node.handle(Tick(1.0))
+    assert node.pose.is_reference
+
+
 def test_p2p_adopts_the_owners_edge_instead_of_fusing_it_with_its_inverse():
     node = _node(6)
     node.handle(Tick(0.0))
