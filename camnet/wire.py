@@ -167,7 +167,8 @@ def _q6_codes(v: np.ndarray) -> tuple[int, ...]:
     codes: list[int] = []
     for half in (v[:3], v[3:]):
         a = float(np.max(np.abs(half)))
-        e = -128 if a == 0.0 else min(127, max(-128, math.ceil(math.log2(a / _Q6_MAX))))
+        # log2(a) - log2(127), not log2(a / 127): a subnormal a divides to 0
+        e = -128 if a == 0.0 else min(127, max(-128, math.ceil(math.log2(a) - math.log2(_Q6_MAX))))
         codes.append(e)
         codes += [int(m) for m in np.clip(np.round(half / 2.0 ** e), -_Q6_MAX, _Q6_MAX)]
     return tuple(codes)

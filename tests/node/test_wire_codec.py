@@ -10,7 +10,7 @@ from typing import ClassVar
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from camnet import wire
@@ -124,6 +124,7 @@ def test_malformed_bytes_raise_wire_error(data, match):
 
 @settings(max_examples=200, deadline=None)
 @given(st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=6), st.integers(-60, 60), st.integers(-60, 60))
+@example([0.0, 0.0, 0.0, 0.0, 0.0, 5e-324], 0, 0)  # a subnormal largest entry
 def test_a_solve_step_vector_keeps_each_half_within_one_127th_of_its_largest_entry(x, e_rho, e_phi):
     """The halves [ρ, φ] are scaled on their own: a rotation 2⁻¹²⁰ times the translation keeps its precision
     (entries below 2⁻¹²⁸ · 127, the smallest scale, are kept to 2⁻¹²⁸)."""
