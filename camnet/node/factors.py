@@ -444,8 +444,13 @@ class FactorSolve:
             epoch = self.epoch(t_s)[0] & 0xFFFF
             st.links = self._links()
             if self.pose.is_reference:
-                # the rigid motion of the world that takes the reference back: T_new · W = base
+                # the rigid motion of the world that takes the reference back: T_new · W = base; none when the
+                # reference itself missed gradients (its iterate, and so W, carries the stale residuals: it keeps
+                # its place, as a pose that missed them keeps its own)
                 w = se3.log(se3.inverse(st.base) @ se3.exp(-st.x) @ st.base)
+                if heard < (1.0 - self.fc.max_missing) * expected:
+                    self.count("factor_gauge_stale")
+                    w = np.zeros(6)
                 if np.isfinite(w).all():
                     out = self.on_gauge(wire.GaugeMsg(self.node_id, self.node_id, epoch, w))
             elif heard < (1.0 - self.fc.max_missing) * expected:

@@ -85,7 +85,7 @@ def test_the_factor_solve_takes_over_in_the_cluster_approach(long_runs):
     assert "census" not in s["bits_sent_by_kind"]
     assert s["bits_received_by_kind"]["factor"] == s["bits_sent_by_kind"]["factor"] > 0
     assert s["bits_unheard_receiver_off"] > 0
-    ref = min(r.nodes)
+    ref = int(r.score["reference_camera"])  # the network's frame (docs/p2p.md step 7)
     assert all(n.pose.state.source == FACTORS for i, n in r.nodes.items() if i != ref)
     assert s["cameras_calibrated"] == len(r.nodes)
     assert s["translation_rmse_m"] < 0.02 and s["rotation_rmse_deg"] < 0.3
