@@ -32,14 +32,18 @@ from camnet.vision.colours import LedColour, hue_distance_deg, parse_colour
 class DetectorConfig:
     led1: LedColour = field(default_factory=lambda: parse_colour("red"))
     led2: LedColour = field(default_factory=lambda: parse_colour("green"))
-    bright_threshold: int = 200  # a candidate pixel's brightest channel is at least this (0..255)
-    hue_tolerance_deg: float = 30.0  # a blob is of an LED's colour within this hue distance
+    bright_threshold: int = 200  # a candidate's peak (its brightest channel) reaches at least this (0..255)
+    min_contrast: int = 30  # a candidate pixel's grey is this far above the mean of its contrast window
+    contrast_window_px: int = 15  # side of that window: a few times an LED's blurred diameter
+    hue_tolerance_deg: float = 40.0  # a blob is of an LED's colour within this hue distance (a sensor's channel
+    # cross-talk pulls a saturated green's halo ~30° towards cyan; red, green, blue are 120° apart)
     min_excess_saturation: float = 0.4  # saturation (0..1) of the light a blob adds; below: a white light
     max_white_fraction: float = 0.5  # share of colourless clipped pixels above which a blob is a white light
     half_max_fraction: float = 0.5  # centroid weights: value above background + this × (peak − background)
     min_area_px: int = 2  # lit pixels (above half-maximum)
     max_area_px: int = 600
-    max_elongation: float = 5.0  # sqrt of the ratio of second-moment eigenvalues (motion blur stretches blobs)
+    max_elongation: float = 1.8  # sqrt of the ratio of second-moment eigenvalues: a blurred disc is round; glints
+    # and reflections are streaks (motion blur stretches an LED too: 1.8 leaves it a streak as long as its width)
     min_separation_px: float = 4.0
     max_separation_px: float = 1e9  # default: no limit
     max_candidates: int = 200  # more bright blobs than this: the frame is reported as too bright
@@ -50,6 +54,8 @@ class DetectorConfig:
     max_separation_change: float = 1.5  # ratio between consecutive frames' pair separation when tracking
     static_frames: int = 3  # a candidate at the same place (±static_px) in this many consecutive frames is
     static_px: float = 0.4  # static, and rejected: indicator LEDs, lamps (a wand held still is ignored)
+    min_track_travel_px: float = 10.0  # a tracked LED that has moved this far may slow down to a standstill
+    static_memory_frames: int = 900  # a light once known static stays known this long unseen (blinking lights)
 
     warmup: bool = True  # the first frame after start/reset only learns where lights are (see docs/detector.md)
 
@@ -63,6 +69,11 @@ class DetectorConfig:
                              where="detector")
         if self.min_area_px < 1 or self.max_area_px < self.min_area_px:
             raise InputError("need 1 ≤ min_area_px ≤ max_area_px", where="detector")
+        if not 1 <= self.min_contrast <= 255:
+            raise InputError(f"min_contrast must be in 1..255, found {self.min_contrast}", where="detector")
+        if self.contrast_window_px < 3 or self.contrast_window_px % 2 == 0:
+            raise InputError(f"contrast_window_px must be odd and ≥ 3, found {self.contrast_window_px}",
+                             where="detector")
 
 
 @dataclass(eq=False)
@@ -100,8 +111,8 @@ class WandDetector:
     def __init__(self, config: DetectorConfig | None = None) -> None:
         self.config = cfg = config or DetectorConfig()
         cfg.validate()
-        self._m3: np.ndarray | None = None
-        self._g: np.ndarray | None = None
+        self._bufs: list[np.ndarray] | None = None  # full-frame buffers of the local-contrast pass
+        self._travel = [0.0, 0.0]  # px each LED of the current track has moved since the track began
         self._prev: tuple[np.ndarray, np.ndarray] | None = None
         self._vel = (np.zeros(2), np.zeros(2))
         self._extent = 3.0
@@ -116,31 +127,42 @@ class WandDetector:
 
     def _update_static(self, blobs: list[Blob], windows, min_count: int) -> set[int]:
         """Match this pass's classified blobs to remembered positions; return the indices of static ones.
-        Remembered positions inside the searched windows that were not seen again are forgotten."""
+        An entry is [u, v, led (unused), consecutive passes seen, frame last seen, known]: once seen `min_count`
+        times in a row it is *known* and stays so for static_memory_frames frames unseen (a blinking indicator is static
+        the moment it lights again); an unknown one missed in a searched window decays."""
         cfg = self.config
         seen = [False] * len(self._static)
         static = set()
         for bi, b in enumerate(blobs):
-            if b.led is None:
-                continue
+            if b.area_px == 0 or b.reject == "size":
+                continue  # not analysed, or not a light's centre: no reliable position
+            # every light counts, whatever its classification: a lamp whose colour flickers across a threshold
+            # between frames is still one light at one place
+            tol = cfg.static_px
             for si, e in enumerate(self._static):
-                if e[2] == b.led and abs(e[0] - b.uv[0]) <= cfg.static_px and abs(e[1] - b.uv[1]) <= cfg.static_px:
+                if abs(e[0] - b.uv[0]) <= tol and abs(e[1] - b.uv[1]) <= tol:
                     e[3] += 1
+                    e[4] = self._frames
                     seen[si] = True
                     if e[3] >= min_count:
+                        e[5] = True
+                    if e[5]:
                         static.add(bi)
                     break
             else:
-                self._static.append([float(b.uv[0]), float(b.uv[1]), b.led, 1])
+                self._static.append([float(b.uv[0]), float(b.uv[1]), b.led, 1, self._frames, False])
                 seen.append(True)
 
         def searched(e) -> bool:
             return any(x0 <= e[0] < x1 and y0 <= e[1] < y1 for x0, y0, x1, y1 in windows)
 
         for e, s in zip(self._static, seen, strict=True):
-            if not s and searched(e):
+            if not s and not e[5] and searched(e):
                 e[3] //= 2  # hysteresis: a light missed once (noise, the wand passing over it) stays known
-        self._static = [e for e in self._static if e[3] > 0][-256:]
+        self._static = [e for e in self._static
+                        if (e[3] > 0 and not e[5]) or (e[5] and self._frames - e[4] <= cfg.static_memory_frames)]
+        if len(self._static) > 512:
+            self._static = [e for e in self._static if e[5]][-256:] + [e for e in self._static if not e[5]][-256:]
         return static
 
     # -- public -------------------------------------------------------------------------------
@@ -167,11 +189,17 @@ class WandDetector:
 
     # -- tracking -----------------------------------------------------------------------------
     def _update(self, det: Detection) -> None:
+        reported = [uv for uv in (det.uv1, det.uv2) if uv is not None]
+        if reported:  # where the wand's LEDs are is not a static light (a slow LED must not become one)
+            self._static = [e for e in self._static
+                            if all(math.hypot(e[0] - uv[0], e[1] - uv[1]) > 1.0 for uv in reported)]
         if det.status == "both":
             if self._prev is not None:
                 self._vel = (det.uv1 - self._prev[0], det.uv2 - self._prev[1])
+                self._travel = [self._travel[i] + float(np.hypot(*self._vel[i])) for i in range(2)]
             else:
                 self._vel = (np.zeros(2), np.zeros(2))
+                self._travel = [0.0, 0.0]
             self._prev = (det.uv1, det.uv2)
             self._extent = max(2.0, math.sqrt(max(det.blob1.area_px, det.blob2.area_px)))
         else:
@@ -202,34 +230,65 @@ class WandDetector:
         return self._detect_windows(image, wins, "roi")
 
     # -- the detector proper --------------------------------------------------------------------
+    def _local_contrast_mask(self, sub: np.ndarray, reuse: bool) -> np.ndarray:
+        """Pixels whose brightest channel exceeds the mean of their contrast window by min_contrast: lights small
+        against their surroundings, on a dark room or a bright wall alike (an absolute threshold alone finds the
+        wall), and at least bright_threshold (a dark room's clutter edges have contrast but no light). The
+        brightest channel, not grey: a red or blue LED is dim in grey."""
+        cfg = self.config
+        k = cfg.contrast_window_px
+        shape = sub.shape[:2]
+        if not reuse or self._bufs is None or self._bufs[0].shape != shape:
+            bufs = [np.empty(shape, np.uint8) for _ in range(5)]
+            if not reuse:
+                return self._contrast_into(sub, bufs, k)
+            self._bufs = bufs
+        return self._contrast_into(sub, self._bufs, k)
+
+    def _contrast_into(self, sub: np.ndarray, bufs: list[np.ndarray], k: int) -> np.ndarray:
+        b, g, r, vmax, mean = bufs
+        cv2.split(sub, [b, g, r])
+        cv2.max(b, g, dst=vmax)
+        cv2.max(vmax, r, dst=vmax)
+        cv2.boxFilter(vmax, -1, (k, k), dst=mean, borderType=cv2.BORDER_REPLICATE)
+        cv2.subtract(vmax, mean, dst=mean)
+        cv2.threshold(mean, self.config.min_contrast - 1, 255, cv2.THRESH_BINARY, dst=mean)
+        # and bright: an LED's core reaches bright_threshold in its brightest channel (edges of clutter do not)
+        cv2.threshold(vmax, self.config.bright_threshold - 1, 255, cv2.THRESH_BINARY, dst=vmax)
+        cv2.bitwise_and(mean, vmax, dst=mean)
+        return mean
+
     def _detect_windows(self, image: np.ndarray, windows, mode: str) -> Detection:
         cfg = self.config
         boxes: list[tuple[int, int, int, int]] = []
         owners = []  # (mask, window origin) each box was found in
+        big: list[Blob] = []
         for x0, y0, x1, y1 in windows:
             sub = image[y0:y1, x0:x1]
-            if mode == "full":
-                if self._m3 is None or self._m3.shape != sub.shape:
-                    self._m3 = np.empty_like(sub)
-                    self._g = np.empty(sub.shape[:2], np.uint8)
-                cv2.threshold(sub, cfg.bright_threshold - 1, 255, cv2.THRESH_BINARY, dst=self._m3)
-                cv2.cvtColor(self._m3, cv2.COLOR_BGR2GRAY, dst=self._g)
-                g = self._g
-            else:
-                _, m3 = cv2.threshold(sub, cfg.bright_threshold - 1, 255, cv2.THRESH_BINARY)
-                g = cv2.cvtColor(m3, cv2.COLOR_BGR2GRAY)
+            g = self._local_contrast_mask(sub, reuse=mode == "full")
             contours, _ = cv2.findContours(g, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
             if len(contours) > cfg.max_candidates:
                 return Detection(None, None, "too_bright", mode, [])
             for c in contours:
                 bx, by, bw, bh = cv2.boundingRect(c)
+                if bw * bh > 4 * cfg.max_area_px:  # the rim of a large light, a window's edge: not analysed
+                    big.append(Blob(np.array([bx + x0 + bw / 2, by + y0 + bh / 2]), bw * bh, 255, 0, 0, 0.0, 0.0,
+                                    1.0, reject="size"))
+                    continue
                 boxes.append((bx + x0, by + y0, bw, bh))
                 owners.append((g, x0, y0))
         colours = (cfg.led1, cfg.led2)
-        blobs = [analyse_blob(image, box, boxes, j, cfg, colours, *owners[j]) for j, box in enumerate(boxes)]
+        blobs = [analyse_led(image, box, boxes, j, cfg, colours) for j, box in enumerate(boxes)]
+        blobs = [b for b in blobs if b.reject != "dim"] + big  # "dim": not a light (texture, an edge)
         # while warming up, "still at last frame's place" is all the evidence there is
         warming = cfg.warmup and self._frames < cfg.static_frames
         static = self._update_static(blobs, windows, 2 if warming else cfg.static_frames)
+        known = [(e[0], e[1]) for e in self._static if e[5]]
+        for bi, b in enumerate(blobs):  # an LED passing over a known light merges with it: its centre is not the LED's
+            if b.led is not None and bi not in static and known:
+                r = math.sqrt(max(b.area_px, 1) / math.pi) + 1.0
+                if any(math.hypot(ku - b.uv[0], kv - b.uv[1]) <= r for ku, kv in known):
+                    b.led, b.reject = None, "merged"
         return self._pair(blobs, mode, static)
 
     def _pair(self, blobs: list[Blob], mode: str, static: set[int]) -> Detection:
@@ -247,7 +306,10 @@ class WandDetector:
             moving = [b for b in c if id(b) not in static_ids]
             # the wand is waved: moving candidates beat static ones; a static light is only an LED that
             # the tracker followed as it slowed down
-            c = moving or [b for b in c if pred is not None and dist(b, pred[led - 1]) <= gate[led - 1]]
+            # the wand is waved: moving candidates beat static ones; a static one is kept only where the tracker
+            # predicts an LED that has moved during the track (it slowed down) — never a track that began on a light
+            c = moving or [b for b in c if pred is not None and self._travel[led - 1] > cfg.min_track_travel_px
+                           and dist(b, pred[led - 1]) <= gate[led - 1]]
             for b in blobs:
                 if b.led == led and id(b) in static_ids and b not in c:
                     b.reject = "static"
@@ -346,6 +408,85 @@ def analyse_blob(image: np.ndarray, box, boxes, j: int, cfg, colours, g=None, ox
         else:
             blob.led = nearest + 1
             blob.saturated_px = cv2.countNonZero(cv2.inRange(V, 250, 255))
+    return blob
+
+
+def analyse_led(image: np.ndarray, box, boxes, j: int, cfg: DetectorConfig, colours) -> Blob:
+    """Candidate `box` (x, y, w, h; the j-th of `boxes`, whose neighbours' light is kept out) of a BGR image as an
+    LED: what is physically there, not what an ideal sensor would show.
+
+    * background: the per-channel median of the patch's border (the box + 4 px), so a bright wall is not light;
+    * weights: brightest channel − (background + half_max_fraction × (peak − background)), clipped at 0: the
+      centroid is their first moment (a clipped plateau is symmetric, so it stays unbiased), area and
+      elongation come from them;
+    * colour: the light the blob adds in its halo — an annulus from the clipped core's radius to the lit
+      region's + 1.5 px, without pixels where two channels clip — over the mean beyond it: a saturated core
+      reads white, cyan-white or yellow whatever the LED's colour;
+    * reject "dim" (peak below bright_threshold or less than min_contrast above the background: not a
+      light), size, shape (elongation: glints and reflections), saturation, colour."""
+    bx, by, bw, bh = box
+    h, w = image.shape[:2]
+    pad = 4
+    x0, y0 = max(bx - pad, 0), max(by - pad, 0)
+    x1, y1 = min(bx + bw + pad, w), min(by + bh + pad, h)
+    patch = image[y0:y1, x0:x1]
+    pf = patch.astype(np.float32)
+    border = np.concatenate([pf[0], pf[-1], pf[1:-1, 0], pf[1:-1, -1]])
+    bg = np.median(border, axis=0)  # (3,) B, G, R
+    V = patch.max(axis=2)
+    for k, (qx, qy, qw, qh) in enumerate(boxes if len(boxes) > 1 else ()):  # keep neighbours' light out
+        if k != j and qx < x1 and qx + qw > x0 and qy < y1 and qy + qh > y0:
+            V[max(qy - y0, 0):max(qy + qh - y0, 0), max(qx - x0, 0):max(qx + qw - x0, 0)] = 0
+    vmax = int(V.max())
+    vbg = float(bg.max())
+    centre = np.array([bx + bw / 2, by + bh / 2])
+    if vmax < cfg.bright_threshold or vmax - vbg < cfg.min_contrast:
+        return Blob(centre, 0, vmax, 0, 0, 0.0, 0.0, 1.0, reject="dim")
+    half = vbg + cfg.half_max_fraction * (vmax - vbg)
+    vb = np.concatenate([V[0], V[-1], V[1:-1, 0], V[1:-1, -1]])
+    if np.count_nonzero(vb > half) > 0.2 * vb.size:
+        return Blob(centre, 0, vmax, 0, 0, 0.0, 0.0, 1.0, reject="size")  # part of something larger: a corner, an edge
+    W = np.maximum(V.astype(np.float32) - np.float32(half), 0)
+    m = cv2.moments(W)
+    if m["m00"] <= 0:
+        return Blob(centre, 0, vmax, 0, 0, 0.0, 0.0, 1.0, reject="size")
+    u = m["m10"] / m["m00"] + x0
+    v = m["m01"] / m["m00"] + y0
+    mu20, mu02, mu11 = m["mu20"] / m["m00"], m["mu02"] / m["m00"], m["mu11"] / m["m00"]
+    tr, det = mu20 + mu02, mu20 * mu02 - mu11 * mu11
+    disc = math.sqrt(max(tr * tr / 4 - det, 0.0))
+    elong = math.sqrt((tr / 2 + disc) / max(tr / 2 - disc, 1e-6))
+    lit = W > 0
+    area = int(lit.sum())
+    clipped = V >= 250
+    # colour from an annulus about the centroid: outside the clipped core (where two or more channels clip the hue
+    # is lost), out to the lit region's edge + 1.5 px; minus the mean beyond it. Both are symmetric about the
+    # LED, so a background edge through it (a poster's rim) cancels out.
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    d = np.hypot(xx - u, yy - v)
+    r_lit = math.sqrt(area / math.pi)
+    r_clip = math.sqrt(np.count_nonzero(clipped) / math.pi)
+    lost = np.count_nonzero(patch >= 250, axis=2) >= 2
+    ring = (d >= r_clip) & (d <= r_lit + 1.5) & ~lost
+    if np.count_nonzero(ring) < 3:
+        ring = d <= r_lit + 1.5
+    around = d > r_lit + 3.0
+    ref = pf[around].mean(axis=0) if around.any() else bg
+    eb, eg, er = (max(float(x), 0.0) for x in pf[ring].mean(axis=0) - ref)
+    hue_deg, excess_sat, _ = _hsv_deg(er, eg, eb)
+    dists = [hue_distance_deg(hue_deg, c.hue_deg) for c in colours]
+    nearest = int(np.argmin(dists))
+    blob = Blob(np.array([u, v]), area, vmax, int(clipped.sum()), 0, hue_deg, excess_sat, elong)
+    if area < cfg.min_area_px or area > cfg.max_area_px:
+        blob.reject = "size"
+    elif elong > cfg.max_elongation:
+        blob.reject = "shape"
+    elif excess_sat < cfg.min_excess_saturation:
+        blob.reject = "saturation"
+    elif dists[nearest] > cfg.hue_tolerance_deg:
+        blob.reject = "colour"
+    else:
+        blob.led = nearest + 1
     return blob
 
 

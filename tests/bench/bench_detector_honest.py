@@ -12,8 +12,9 @@ to each detector in turn (fresh detector per clip, ROI tracking on, as `camnet c
 
 Per condition, pooled over both LEDs and all frames but the first (a detector may spend the first frame
 learning the static lights):
-- rate: reports within 2 px of the true centre / LED-frames where the LED is visible (in the image, not
-  occluded);
+- rate: reports within 2 px of the true centre / LED-frames where the LED is visible and clear (in the image,
+  not occluded, not in another light's glare: LedTruth.clear — an LED in front of a clipped window is not
+  there to find; "glare" counts those LED-frames);
 - med / p95: centroid error of those reports, px;
 - wrong: reports farther than 2 px from their LED's truth, or of an LED not visible, / all reports;
 - swaps: reports within 2 px of the *other* LED's truth;
@@ -57,13 +58,14 @@ def load_detector_at(ref: str) -> types.ModuleType:
 
 
 def score(dets, truths) -> dict:
-    errs, found, visible, reports, wrong, swaps, amb = [], 0, 0, 0, 0, 0, 0
+    errs, found, visible, glare, reports, wrong, swaps, amb = [], 0, 0, 0, 0, 0, 0, 0
     for k, (d, t) in enumerate(zip(dets, truths, strict=True)):
         if k == 0:
             continue
         amb += d.status == "ambiguous"
         for i, uv in enumerate((d.uv1, d.uv2)):
-            visible += bool(t.visible[i])
+            visible += bool(t.clear[i])
+            glare += bool(t.visible[i] and not t.clear[i])
             if uv is None:
                 continue
             reports += 1
@@ -72,7 +74,7 @@ def score(dets, truths) -> dict:
                 continue
             e = float(np.linalg.norm(uv - t.uv[i]))
             if e <= 2.0:
-                found += 1
+                found += t.clear[i]
                 errs.append(e)
             else:
                 wrong += 1
@@ -80,7 +82,8 @@ def score(dets, truths) -> dict:
                 swaps += bool(t.visible[j] and np.linalg.norm(uv - t.uv[j]) <= 2.0)
     e = np.array(errs) if errs else np.array([np.nan])
     return {"rate": found / max(visible, 1), "med": float(np.median(e)), "p95": float(np.percentile(e, 95)),
-            "wrong": wrong / max(reports, 1), "swaps": swaps, "amb": amb, "visible": visible, "reports": reports}
+            "wrong": wrong / max(reports, 1), "swaps": swaps, "amb": amb, "visible": visible, "glare": glare,
+            "reports": reports}
 
 
 def main() -> None:
@@ -94,7 +97,7 @@ def main() -> None:
     if args.baseline:
         m = load_detector_at(args.baseline)
         detectors.insert(0, ("ref", m.DetectorConfig, m.WandDetector))
-    print(f"{'condition':<34} {'det':>4} {'vis':>5} {'rate':>7} {'med px':>7} {'p95 px':>7} {'wrong':>7} "
+    print(f"{'condition':<34} {'det':>4} {'vis':>5} {'glare':>5} {'rate':>7} {'med px':>7} {'p95 px':>7} {'wrong':>7} "
           f"{'swaps':>5} {'amb':>4} {'ms':>6}")
     t_start = time.perf_counter()
     totals: dict[str, list] = {}
@@ -118,8 +121,9 @@ def main() -> None:
                         ms = (time.perf_counter() - a) / len(frames) * 1e3
                         r = score(dets, truths)
                         totals.setdefault(name, []).append(r)
-                        print(f"{label:<34} {name:>4} {r['visible']:5d} {r['rate']:7.1%} {r['med']:7.3f} "
-                              f"{r['p95']:7.3f} {r['wrong']:7.2%} {r['swaps']:5d} {r['amb']:4d} {ms:6.1f}",
+                        print(f"{label:<34} {name:>4} {r['visible']:5d} {r['glare']:5d} {r['rate']:7.1%} "
+                              f"{r['med']:7.3f} {r['p95']:7.3f} {r['wrong']:7.2%} {r['swaps']:5d} {r['amb']:4d} "
+                              f"{ms:6.1f}",
                               flush=True)
     for name, rs in totals.items():
         vis = sum(r["visible"] for r in rs)
