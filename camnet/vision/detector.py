@@ -2,18 +2,20 @@
 
 Pipeline (docs/detector.md):
 
-1. candidates: pixels whose brightest channel reaches `bright_threshold` (one 3-channel threshold, a grey
-   conversion of that mask as a per-pixel OR, external contours) — in the whole frame, or in ROI mode only
-   in windows around where the tracker predicts the LEDs;
-2. each candidate's small patch: HSV; background = the patch minimum, peak = its maximum; the centroid is
-   the first moment of (value − half-maximum) over the patch (sub-pixel, symmetric blobs are unbiased even
-   when the core is clipped); area, elongation from the second moments, the share of pixels of each
-   configured hue with enough saturation;
-3. rejection of implausible blobs (size, shape, saturation / colour, mixed colours of merged LEDs);
+1. candidates by local contrast: pixels whose brightest channel is `min_contrast` above its box mean and at
+   least `bright_threshold` — in the whole frame, or in ROI mode only in windows around where the tracker
+   predicts the LEDs (an absolute threshold alone finds a lit room's bright wall);
+2. each candidate's small patch (`analyse_led`): background = the border's median; the centroid is the first
+   moment of (brightest channel − half-maximum) (sub-pixel, unbiased on a clipped plateau); area and
+   elongation from the moments; the colour from the halo annulus outside the clipped core (a real sensor's
+   LED core clips to white, cyan-white or yellow; its colour lives in the halo);
+3. rejection of implausible blobs (size, shape: round as a blurred disc, not a glint's streak; saturation,
+   colour; static lights, remembered through blinking; an LED merged with a known light);
 4. pairing: one candidate per colour whose separation is plausible (and near the prediction when tracking);
    several plausible pairings → the frame is *ambiguous* and dropped, never guessed.
 
-Pure: no I/O; OpenCV and numpy only.
+Pure: no I/O; OpenCV and numpy only. `analyse_blob` (the brightness-threshold analysis) is kept for
+camnet.vision.markers.
 """
 
 from __future__ import annotations
