@@ -2,17 +2,25 @@
 
 Pipeline (docs/detector.md):
 
-1. candidates by local contrast: pixels whose brightest channel is `min_contrast` above its box mean and at
-   least `bright_threshold` — in the whole frame, or in ROI mode only in windows around where the tracker
-   predicts the LEDs (an absolute threshold alone finds a lit room's bright wall);
-2. each candidate's small patch (`analyse_led`): background = the border's median; the centroid is the first
-   moment of (brightest channel − half-maximum) (sub-pixel, unbiased on a clipped plateau); area and
-   elongation from the moments; the colour from the halo annulus outside the clipped core (a real sensor's
-   LED core clips to white, cyan-white or yellow; its colour lives in the halo);
+1. candidates by local contrast, at half resolution: each 2 × 2 block's brightest channel (its maximum, so a
+   one-pixel LED keeps its peak) at least `bright_threshold` and `min_contrast` above its box mean — in the
+   whole frame, or in ROI mode only in windows around where the tracker predicts the LEDs (an absolute
+   threshold alone finds a lit room's bright wall). Half resolution quarters the per-frame image work;
+2. each candidate measured at full resolution (`analyse_led`): background = the patch border's median; the
+   centroid is the first moment of (brightest channel − half-maximum) (sub-pixel, unbiased on a clipped
+   plateau); area and elongation from the moments; the colour is the LED's light where it outshines the
+   background (weighted by its excess over a ring just outside the blob, pixels where two channels clip left
+   out: a real sensor's core clips white, cyan-white or yellow and its colour lives in the halo; a small LED
+   over a poster's corner is compared with the corner's colours in proportion). A known static light found
+   again in the same candidate box is not measured again (lamps and screens cost nothing per frame);
 3. rejection of implausible blobs (size, shape: round as a blurred disc, not a glint's streak; saturation,
    colour; static lights, remembered through blinking; an LED merged with a known light);
 4. pairing: one candidate per colour whose separation is plausible (and near the prediction when tracking);
-   several plausible pairings → the frame is *ambiguous* and dropped, never guessed.
+   several plausible pairings → the frame is *ambiguous* and dropped, never guessed;
+5. confirmation over time: an LED is reported only where it continues its own track (found in the last
+   `max_gap_frames` frames, within the gate of its predicted position), a pair also once its pair track
+   (consistent separation) has `confirm_frames` frames; a pair one end of which stays still while the other
+   moves is a light paired with an LED and is dropped. What is not reported is `unconfirmed`.
 
 Pure: no I/O; OpenCV and numpy only. `analyse_blob` (the brightness-threshold analysis) is kept for
 camnet.vision.markers.
@@ -57,6 +65,9 @@ class DetectorConfig:
     static_frames: int = 3  # a candidate at the same place (±static_px) in this many consecutive frames is
     static_px: float = 0.4  # static, and rejected: indicator LEDs, lamps (a wand held still is ignored)
     min_track_travel_px: float = 10.0  # a tracked LED that has moved this far may slow down to a standstill
+    confirm_frames: int = 2  # a pair is reported once its track has this many consecutive consistent frames;
+    # 1: no confirmation, every frame's result is reported as found (single frames)
+    max_gap_frames: int = 3  # an LED's track continues over at most this many frames (occlusion, a missed frame)
     static_memory_frames: int = 900  # a light once known static stays known this long unseen (blinking lights)
 
     warmup: bool = True  # the first frame after start/reset only learns where lights are (see docs/detector.md)
@@ -96,7 +107,7 @@ class Blob:
 class Detection:
     uv1: np.ndarray | None
     uv2: np.ndarray | None
-    status: str  # "both" | "led1" | "led2" | "none" | "ambiguous" | "too_bright" | "warmup"
+    status: str  # "both" | "led1" | "led2" | "none" | "ambiguous" | "unconfirmed" | "too_bright" | "warmup"
     mode: str  # "full" | "roi" (the pass that produced the result)
     blobs: list[Blob]  # every analysed candidate, with its classification or rejection
     blob1: Blob | None = None
@@ -115,6 +126,8 @@ class WandDetector:
         cfg.validate()
         self._bufs: list[np.ndarray] | None = None  # full-frame buffers of the local-contrast pass
         self._travel = [0.0, 0.0]  # px each LED of the current track has moved since the track began
+        self._track = 0  # consecutive consistent pair frames of the current track
+        self._seen: list = [None, None]  # per LED: (uv, velocity px/frame, frame) where last found
         self._prev: tuple[np.ndarray, np.ndarray] | None = None
         self._vel = (np.zeros(2), np.zeros(2))
         self._extent = 3.0
@@ -124,18 +137,20 @@ class WandDetector:
 
     def reset(self) -> None:
         self._prev = None
+        self._track = 0
+        self._seen = [None, None]
         self._static = []
         self._frames = 0
 
-    def _update_static(self, blobs: list[Blob], windows, min_count: int) -> set[int]:
-        """Match this pass's classified blobs to remembered positions; return the indices of static ones.
-        An entry is [u, v, led (unused), consecutive passes seen, frame last seen, known]: once seen `min_count`
-        times in a row it is *known* and stays so for static_memory_frames frames unseen (a blinking indicator is static
-        the moment it lights again); an unknown one missed in a searched window decays."""
+    def _update_static(self, blobs: list[Blob], boxes, windows, min_count: int) -> set[int]:
+        """Match this pass's blobs to remembered positions; return the indices of static ones. An entry is
+        [u, v, led (unused), consecutive passes seen, frame last seen, known, candidate box, area]: once seen
+        `min_count` times in a row it is *known* and stays so for static_memory_frames frames unseen (a blinking
+        indicator is static the moment it lights again); an unknown one missed in a searched window decays."""
         cfg = self.config
         seen = [False] * len(self._static)
         static = set()
-        for bi, b in enumerate(blobs):
+        for bi, (b, box) in enumerate(zip(blobs, boxes, strict=True)):
             if b.area_px == 0 or b.reject == "size":
                 continue  # not analysed, or not a light's centre: no reliable position
             # every light counts, whatever its classification: a lamp whose colour flickers across a threshold
@@ -145,6 +160,7 @@ class WandDetector:
                 if abs(e[0] - b.uv[0]) <= tol and abs(e[1] - b.uv[1]) <= tol:
                     e[3] += 1
                     e[4] = self._frames
+                    e[6] = box
                     seen[si] = True
                     if e[3] >= min_count:
                         e[5] = True
@@ -152,7 +168,7 @@ class WandDetector:
                         static.add(bi)
                     break
             else:
-                self._static.append([float(b.uv[0]), float(b.uv[1]), b.led, 1, self._frames, False])
+                self._static.append([float(b.uv[0]), float(b.uv[1]), b.led, 1, self._frames, False, box, b.area_px])
                 seen.append(True)
 
         def searched(e) -> bool:
@@ -174,38 +190,100 @@ class WandDetector:
                              where="detector")
         cfg = self.config
         self._frames += 1
+        det = None
         if cfg.roi and self._prev is not None:
             det = self._detect_roi(image)
             if det is not None and det.status == "both":
                 self.stats["roi"] += 1
-                self._update(det)
-                return det
-            self.stats["roi_fallback"] += 1
-        det = self._detect_windows(image, [(0, 0, image.shape[1], image.shape[0])], "full")
-        self.stats["full"] += 1
-        if cfg.warmup and self._frames == 1 and det.found:
-            # a static indicator pair would pass every test on the very first frame: see it twice first
-            det = Detection(None, None, "warmup", "full", det.blobs)
-        self._update(det)
-        return det
+            else:
+                det = None
+                self.stats["roi_fallback"] += 1
+        if det is None:
+            det = self._detect_windows(image, [(0, 0, image.shape[1], image.shape[0])], "full")
+            self.stats["full"] += 1
+            if cfg.warmup and self._frames == 1 and det.found:
+                # a static indicator pair would pass every test on the very first frame: see it twice first
+                det = Detection(None, None, "warmup", "full", det.blobs)
+        return self._confirm(det)
 
     # -- tracking -----------------------------------------------------------------------------
-    def _update(self, det: Detection) -> None:
-        reported = [uv for uv in (det.uv1, det.uv2) if uv is not None]
-        if reported:  # where the wand's LEDs are is not a static light (a slow LED must not become one)
-            self._static = [e for e in self._static
-                            if all(math.hypot(e[0] - uv[0], e[1] - uv[1]) > 1.0 for uv in reported)]
+    def _consistent(self, det: Detection) -> bool:
+        """A pair continues the track: each LED within the gate of its prediction, the separation changed by at
+        most max_separation_change×."""
+        pred = self._predicted()
+        if pred is None:
+            return False
+        cfg = self.config
+        for i, uv in enumerate((det.uv1, det.uv2)):
+            if math.hypot(*(uv - pred[i])) > cfg.gate_px + math.hypot(*self._vel[i]):
+                return False
+        sep, prev_sep = math.hypot(*(det.uv1 - det.uv2)), math.hypot(*(self._prev[0] - self._prev[1]))
+        return prev_sep <= 0 or 1 / cfg.max_separation_change <= sep / prev_sep <= cfg.max_separation_change
+
+    def _confirm(self, det: Detection) -> Detection:
+        """Update the tracks with this frame's result and decide what is reported. Each LED has a track: where
+        it was last found (reported or not) and its motion. An LED is reported only where it continues its track
+        — found within the last max_gap_frames frames, and now within the gate of that position moved on at its
+        velocity — so a distractor seen for one frame is never reported, and a track is confirmed again after
+        every break. A pair is also reported once its pair track (consistent separation, both within the gate
+        of their predictions) has confirm_frames consecutive frames. A pair track whose one end stays still
+        (moved less than static_px in all) while the other travels 4 × static_px is a light paired with an LED
+        (a hand-held wand never pivots that exactly): it is dropped and the light remembered as static.
+        Everything not reported is `unconfirmed`: dropped and counted, never guessed."""
+        cfg = self.config
+        if cfg.confirm_frames <= 1:  # no confirmation: every result as found (single-frame use, tests)
+            self._prev = (det.uv1, det.uv2) if det.status == "both" else None
+            return det
+        found = (det.uv1, det.uv2) if det.status in ("both", "led1", "led2") else (None, None)
+        continues = [uv is not None and self._continues(i, uv) for i, uv in enumerate(found)]
+        for i, uv in enumerate(found):
+            if uv is not None:
+                last = self._seen[i]
+                gap = self._frames - last[2] if last is not None else 0
+                vel = (uv - last[0]) / gap if last is not None and 0 < gap <= cfg.max_gap_frames else np.zeros(2)
+                self._seen[i] = (uv, vel, self._frames)
         if det.status == "both":
-            if self._prev is not None:
+            if self._consistent(det):
                 self._vel = (det.uv1 - self._prev[0], det.uv2 - self._prev[1])
-                self._travel = [self._travel[i] + float(np.hypot(*self._vel[i])) for i in range(2)]
+                self._travel = [self._travel[i] + math.hypot(*self._vel[i]) for i in range(2)]
+                self._track += 1
             else:
                 self._vel = (np.zeros(2), np.zeros(2))
                 self._travel = [0.0, 0.0]
+                self._track = 1
             self._prev = (det.uv1, det.uv2)
             self._extent = max(2.0, math.sqrt(max(det.blob1.area_px, det.blob2.area_px)))
-        else:
-            self._prev = None
+            still = [i for i in range(2) if self._travel[i] < cfg.static_px]
+            if len(still) == 1 and self._travel[1 - still[0]] > 4 * cfg.static_px:
+                uv = self._prev[still[0]]
+                self._static.append([float(uv[0]), float(uv[1]), None, cfg.static_frames, self._frames, True, None, 1])
+                self._prev, self._track, self._seen = None, 0, [None, None]
+                return Detection(None, None, "unconfirmed", det.mode, det.blobs)
+            for i, uv in enumerate(self._prev):
+                if self._travel[i] > cfg.min_track_travel_px:  # a moving LED slowing down must not become a light
+                    self._static = [e for e in self._static if math.hypot(e[0] - uv[0], e[1] - uv[1]) > 1.0]
+            if self._track >= cfg.confirm_frames or all(continues):
+                return det
+            return Detection(None, None, "unconfirmed", det.mode, det.blobs)
+        self._prev, self._track = None, 0
+        if det.status in ("led1", "led2") and any(continues):
+            return det
+        if det.found:
+            return Detection(None, None, "unconfirmed", det.mode, det.blobs)
+        return det
+
+    def _continues(self, i: int, uv: np.ndarray) -> bool:
+        """LED i was found within the last max_gap_frames frames and uv is within the gate of that position
+        moved on at its velocity."""
+        last = self._seen[i]
+        if last is None:
+            return False
+        p, vel, frame = last
+        gap = self._frames - frame
+        if not 0 < gap <= self.config.max_gap_frames:
+            return False
+        return (math.hypot(uv[0] - p[0] - gap * vel[0], uv[1] - p[1] - gap * vel[1])
+                <= self.config.gate_px + gap * math.hypot(*vel))
 
     def _predicted(self) -> tuple[np.ndarray, np.ndarray] | None:
         if self._prev is None:
@@ -221,7 +299,7 @@ class WandDetector:
             speed = math.hypot(self._vel[i][0], self._vel[i][1])
             half = int(min(max(3 * self._extent + speed + 6, cfg.roi_min_half_px), cfg.roi_max_half_px))
             u, v = pred[i]
-            x0, y0 = max(int(u) - half, 0), max(int(v) - half, 0)
+            x0, y0 = max(int(u) - half, 0) & ~1, max(int(v) - half, 0) & ~1  # even: the full frame's half-res grid
             x1, y1 = min(int(u) + half + 1, w), min(int(v) + half + 1, h)
             if x1 - x0 < 3 or y1 - y0 < 3:
                 return None
@@ -232,59 +310,85 @@ class WandDetector:
         return self._detect_windows(image, wins, "roi")
 
     # -- the detector proper --------------------------------------------------------------------
-    def _local_contrast_mask(self, sub: np.ndarray, reuse: bool) -> np.ndarray:
-        """Pixels whose brightest channel exceeds the mean of their contrast window by min_contrast: lights small
-        against their surroundings, on a dark room or a bright wall alike (an absolute threshold alone finds the
-        wall), and at least bright_threshold (a dark room's clutter edges have contrast but no light). The
-        brightest channel, not grey: a red or blue LED is dim in grey."""
+    def _contrast_mask(self, sub: np.ndarray, full: bool) -> tuple[np.ndarray, np.ndarray]:
+        """The brightest channel V of `sub` (cv2.split + two cv2.max: a red or blue LED is dim in grey) and, at
+        half resolution, the mask of candidate pixels: each 2 × 2 block's maximum (cv2.dilate, every
+        second pixel: a one-pixel LED keeps its peak) at least bright_threshold and min_contrast above the mean of
+        its contrast_window_px box — lights small against their surroundings, on a dark room or a bright wall
+        alike (an absolute threshold alone finds the wall; a dark room's clutter edges have contrast but no
+        light). Half resolution quarters the cost of the box filter and contour pass, the per-frame part of
+        the detector; every candidate is then measured at full resolution. The full frame's go into reused
+        buffers."""
         cfg = self.config
-        k = cfg.contrast_window_px
-        shape = sub.shape[:2]
-        if not reuse or self._bufs is None or self._bufs[0].shape != shape:
-            bufs = [np.empty(shape, np.uint8) for _ in range(5)]
-            if not reuse:
-                return self._contrast_into(sub, bufs, k)
-            self._bufs = bufs
-        return self._contrast_into(sub, self._bufs, k)
+        h, w = sub.shape[:2]
+        hh, wh = (h + 1) // 2, (w + 1) // 2
+        if full:
+            if self._bufs is None or self._bufs[0].shape != (h, w):
+                self._bufs = [np.empty((h, w), np.uint8) for _ in range(4)] + [np.empty((hh, wh), np.uint8)
+                                                                               for _ in range(3)]
+            b, g, r, V, Vh, mean, mask = self._bufs
+            cv2.split(sub, [b, g, r])
+        else:
+            b, g, r = cv2.split(sub)
+            V = b
+            Vh, mean, mask = (np.empty((hh, wh), np.uint8) for _ in range(3))
+        cv2.max(b, g, dst=V)
+        cv2.max(V, r, dst=V)
+        cv2.dilate(V, _BLOCK2, dst=g, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
+        np.copyto(Vh, g[::2, ::2])  # Vh[i, j] = max V[2i:2i+2, 2j:2j+2]
+        k = max(3, cfg.contrast_window_px // 2 | 1)
+        cv2.boxFilter(Vh, -1, (k, k), dst=mean, borderType=cv2.BORDER_REPLICATE)
+        cv2.subtract(Vh, mean, dst=mean)
+        cv2.threshold(mean, cfg.min_contrast - 1, 255, cv2.THRESH_BINARY, dst=mean)
+        cv2.threshold(Vh, cfg.bright_threshold - 1, 255, cv2.THRESH_BINARY, dst=mask)
+        cv2.bitwise_and(mask, mean, dst=mask)
+        return V, mask
 
-    def _contrast_into(self, sub: np.ndarray, bufs: list[np.ndarray], k: int) -> np.ndarray:
-        b, g, r, vmax, mean = bufs
-        cv2.split(sub, [b, g, r])
-        cv2.max(b, g, dst=vmax)
-        cv2.max(vmax, r, dst=vmax)
-        cv2.boxFilter(vmax, -1, (k, k), dst=mean, borderType=cv2.BORDER_REPLICATE)
-        cv2.subtract(vmax, mean, dst=mean)
-        cv2.threshold(mean, self.config.min_contrast - 1, 255, cv2.THRESH_BINARY, dst=mean)
-        # and bright: an LED's core reaches bright_threshold in its brightest channel (edges of clutter do not)
-        cv2.threshold(vmax, self.config.bright_threshold - 1, 255, cv2.THRESH_BINARY, dst=vmax)
-        cv2.bitwise_and(mean, vmax, dst=mean)
-        return mean
+    def _candidates(self, mask: np.ndarray, x0: int, y0: int, boxes: list, big: list) -> None:
+        """Candidate boxes (frame pixels) of the half-resolution mask's external contours; the rims of large
+        lights (boxes over 4 × max_area_px: a window's edge, a screen) are only listed, as `size`."""
+        cfg = self.config
+        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        for c in contours:
+            bx, by, bw, bh = cv2.boundingRect(c)
+            bx, by, bw, bh = 2 * bx + x0, 2 * by + y0, 2 * bw, 2 * bh
+            if bw * bh > 4 * cfg.max_area_px:
+                big.append(Blob(np.array([bx + bw / 2, by + bh / 2]), bw * bh, 255, 0, 0, 0.0, 0.0, 1.0,
+                                reject="size"))
+            else:
+                boxes.append((bx, by, bw, bh))
 
     def _detect_windows(self, image: np.ndarray, windows, mode: str) -> Detection:
         cfg = self.config
         boxes: list[tuple[int, int, int, int]] = []
-        owners = []  # (mask, window origin) each box was found in
+        owners: list[tuple[np.ndarray, int, int]] = []  # (brightest channel, its origin) each box was found in
         big: list[Blob] = []
         for x0, y0, x1, y1 in windows:
-            sub = image[y0:y1, x0:x1]
-            g = self._local_contrast_mask(sub, reuse=mode == "full")
-            contours, _ = cv2.findContours(g, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-            if len(contours) > cfg.max_candidates:
-                return Detection(None, None, "too_bright", mode, [])
-            for c in contours:
-                bx, by, bw, bh = cv2.boundingRect(c)
-                if bw * bh > 4 * cfg.max_area_px:  # the rim of a large light, a window's edge: not analysed
-                    big.append(Blob(np.array([bx + x0 + bw / 2, by + y0 + bh / 2]), bw * bh, 255, 0, 0, 0.0, 0.0,
-                                    1.0, reject="size"))
-                    continue
-                boxes.append((bx + x0, by + y0, bw, bh))
-                owners.append((g, x0, y0))
+            V, mask = self._contrast_mask(image[y0:y1, x0:x1], full=mode == "full")
+            n = len(boxes)
+            self._candidates(mask, x0, y0, boxes, big)
+            owners += [(V, x0, y0)] * (len(boxes) - n)
         colours = (cfg.led1, cfg.led2)
-        blobs = [analyse_led(image, box, boxes, j, cfg, colours) for j, box in enumerate(boxes)]
-        blobs = [b for b in blobs if b.reject != "dim"] + big  # "dim": not a light (texture, an edge)
+        # a known static light's candidate box found again where it was: the same light, not analysed again
+        # (a lamp, a screen, an indicator cost nothing per frame; an LED over one changes its box)
+        cached = {e[6]: e for e in self._static if e[5] and e[6] is not None}
+        blobs, blob_boxes = [], []
+        for box, owner, others in zip(boxes, owners, _overlaps(boxes), strict=True):
+            e = cached.get(box)
+            if e is not None:
+                b = Blob(np.array([e[0], e[1]]), e[7], 255, 0, 0, 0.0, 0.0, 1.0, reject="static")
+            else:
+                b = analyse_led(image, box, cfg, colours, *owner, others=others)
+            if b.reject != "dim":  # "dim": not a light (texture, an edge, noise on a bright wall)
+                blobs.append(b)
+                blob_boxes.append(box)
+                if len(blobs) > cfg.max_candidates:
+                    return Detection(None, None, "too_bright", mode, [])
+        blobs += big
+        blob_boxes += [None] * len(big)
         # while warming up, "still at last frame's place" is all the evidence there is
         warming = cfg.warmup and self._frames < cfg.static_frames
-        static = self._update_static(blobs, windows, 2 if warming else cfg.static_frames)
+        static = self._update_static(blobs, blob_boxes, windows, 2 if warming else cfg.static_frames)
         known = [(e[0], e[1]) for e in self._static if e[5]]
         for bi, b in enumerate(blobs):  # an LED passing over a known light merges with it: its centre is not the LED's
             if b.led is not None and bi not in static and known:
@@ -413,82 +517,132 @@ def analyse_blob(image: np.ndarray, box, boxes, j: int, cfg, colours, g=None, ox
     return blob
 
 
-def analyse_led(image: np.ndarray, box, boxes, j: int, cfg: DetectorConfig, colours) -> Blob:
-    """Candidate `box` (x, y, w, h; the j-th of `boxes`, whose neighbours' light is kept out) of a BGR image as an
-    LED: what is physically there, not what an ideal sensor would show.
+_BLOCK2 = np.ones((2, 2), np.uint8)
+_DISC5 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
+_DISC9 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
+_SUM3 = np.ones((1, 3), np.float32)  # cv2.transform: a 3-channel pixel's channel sum
+_PAD = 5  # an analysed patch is the candidate's box + this: room for its half-maximum region, a ring, a border
 
-    * background: the per-channel median of the patch's border (the box + 4 px), so a bright wall is not light;
+
+def _overlaps(boxes: list[tuple[int, int, int, int]]) -> list[list[tuple[int, int, int, int]]]:
+    """For each box, the other boxes that reach into its padded patch (their light is kept out of it)."""
+    if len(boxes) < 2:
+        return [[] for _ in boxes]
+    a = np.array(boxes)
+    x0, y0, x1, y1 = a[:, 0] - _PAD, a[:, 1] - _PAD, a[:, 0] + a[:, 2] + _PAD, a[:, 1] + a[:, 3] + _PAD
+    hit = ((a[None, :, 0] < x1[:, None]) & (a[None, :, 0] + a[None, :, 2] > x0[:, None])
+           & (a[None, :, 1] < y1[:, None]) & (a[None, :, 1] + a[None, :, 3] > y0[:, None]))
+    np.fill_diagonal(hit, False)
+    out: list[list[tuple[int, int, int, int]]] = [[] for _ in boxes]
+    for i, k in zip(*np.nonzero(hit), strict=True):
+        out[i].append(boxes[k])
+    return out
+
+
+def analyse_led(image: np.ndarray, box, cfg: DetectorConfig, colours, V: np.ndarray | None = None,
+                ox: int = 0, oy: int = 0, others=()) -> Blob:
+    """Candidate `box` (x, y, w, h, frame pixels) of a BGR image as an LED: what is physically there, not what an
+    ideal sensor would show. `V` is the image's brightest channel, or a window of it at origin (ox, oy) that
+    the patch stays inside (None: computed); `others` are neighbouring candidates' boxes, whose light is kept
+    out. Classified as the nearest of `colours` (Blob.led = its index + 1) or rejected (Blob.reject).
+
+    * patch: the box + 4 px. Reject "dim" (peak below bright_threshold, or less than min_contrast above the
+      patch minimum — one OpenCV call, which drops noise specks on a bright wall before anything else — or
+      above the background, the median of the patch border's brightest channel: a bright wall is not light);
     * weights: brightest channel − (background + half_max_fraction × (peak − background)), clipped at 0: the
-      centroid is their first moment (a clipped plateau is symmetric, so it stays unbiased), area and
-      elongation come from them;
-    * colour: the light the blob adds in its halo — an annulus from the clipped core's radius to the lit
-      region's + 1.5 px, without pixels where two channels clip — over the mean beyond it: a saturated core
-      reads white, cyan-white or yellow whatever the LED's colour;
-    * reject "dim" (peak below bright_threshold or less than min_contrast above the background: not a
-      light), size, shape (elongation: glints and reflections), saturation, colour."""
+      centroid is their first moment (a clipped plateau is symmetric, so it stays unbiased), area (pixels
+      > 0) and elongation (√ of the second moments' eigenvalue ratio) come from them. A patch border more
+      than 20 % above half-maximum is part of something larger (`size`);
+    * colour: the weighted mean (the same weights) of the light the blob adds: pixel − the mean of a ring 1–2
+      px outside the lit region, leaving out pixels where two or more channels clip (a real sensor's
+      saturated core reads white, cyan-white or yellow there: its hue is lost). The ring surrounds the
+      centroid evenly, so an LED on a poster's corner is compared with the corner's colours in the
+      proportions it covers them (a patch border's median picks one of them: a small red LED over a
+      blue-and-green corner read 45° off); the weights put the colour where the LED's own light dominates:
+      the core where it keeps its hue, the inner halo where the core clipped to white;
+    * reject size, shape (glints and reflections are streaks), saturation (white lamps), colour."""
     bx, by, bw, bh = box
-    h, w = image.shape[:2]
-    pad = 4
-    x0, y0 = max(bx - pad, 0), max(by - pad, 0)
-    x1, y1 = min(bx + bw + pad, w), min(by + bh + pad, h)
+    if V is None:
+        V, ox, oy = image.max(axis=2), 0, 0
+    h, w = V.shape
+    x0, y0 = max(bx - _PAD, ox), max(by - _PAD, oy)
+    x1, y1 = min(bx + bw + _PAD, ox + w), min(by + bh + _PAD, oy + h)
     patch = image[y0:y1, x0:x1]
-    pf = patch.astype(np.float32)
-    border = np.concatenate([pf[0], pf[-1], pf[1:-1, 0], pf[1:-1, -1]])
-    bg = np.median(border, axis=0)  # (3,) B, G, R
-    V = patch.max(axis=2)
-    for k, (qx, qy, qw, qh) in enumerate(boxes if len(boxes) > 1 else ()):  # keep neighbours' light out
-        if k != j and qx < x1 and qx + qw > x0 and qy < y1 and qy + qh > y0:
-            V[max(qy - y0, 0):max(qy + qh - y0, 0), max(qx - x0, 0):max(qx + qw - x0, 0)] = 0
-    vmax = int(V.max())
-    vbg = float(bg.max())
-    centre = np.array([bx + bw / 2, by + bh / 2])
-    if vmax < cfg.bright_threshold or vmax - vbg < cfg.min_contrast:
-        return Blob(centre, 0, vmax, 0, 0, 0.0, 0.0, 1.0, reject="dim")
-    half = vbg + cfg.half_max_fraction * (vmax - vbg)
-    vb = np.concatenate([V[0], V[-1], V[1:-1, 0], V[1:-1, -1]])
-    if np.count_nonzero(vb > half) > 0.2 * vb.size:
-        return Blob(centre, 0, vmax, 0, 0, 0.0, 0.0, 1.0, reject="size")  # part of something larger: a corner, an edge
-    W = np.maximum(V.astype(np.float32) - np.float32(half), 0)
+    Vp = V[y0 - oy:y1 - oy, x0 - ox:x1 - ox]
+    vlow, vmax, _, _ = cv2.minMaxLoc(Vp)
+    if vmax < cfg.bright_threshold or vmax - vlow < cfg.min_contrast:
+        return Blob(np.array([bx + bw / 2, by + bh / 2]), 0, int(vmax), 0, 0, 0.0, 0.0, 1.0, reject="dim")
+    vb = np.concatenate((Vp[0], Vp[-1], Vp[1:-1, 0], Vp[1:-1, -1]))
+    mid = len(vb) // 2
+    vbg = float(np.partition(vb, mid)[mid])
+    if others:  # keep neighbours' light out (a copy: Vp is a view of the frame's brightest channel)
+        Vp = Vp.copy()
+        others = [(max(qx - x0, 0), max(qy - y0, 0), max(qx + qw - x0, 0), max(qy + qh - y0, 0))
+                  for qx, qy, qw, qh in others]
+        for ax0, ay0, ax1, ay1 in others:
+            Vp[ay0:ay1, ax0:ax1] = 0
+        vmax = cv2.minMaxLoc(Vp)[1]
+        vb = np.concatenate((Vp[0], Vp[-1], Vp[1:-1, 0], Vp[1:-1, -1]))
+    if vmax - vbg < cfg.min_contrast:
+        return Blob(np.array([bx + bw / 2, by + bh / 2]), 0, int(vmax), 0, 0, 0.0, 0.0, 1.0, reject="dim")
+    half = int(vbg + cfg.half_max_fraction * (vmax - vbg))
+    if np.count_nonzero(vb > half) > 0.2 * len(vb):  # part of something larger: a corner, an edge
+        return Blob(np.array([bx + bw / 2, by + bh / 2]), 0, int(vmax), 0, 0, 0.0, 0.0, 1.0, reject="size")
+    W = cv2.subtract(Vp, half)
     m = cv2.moments(W)
-    if m["m00"] <= 0:
-        return Blob(centre, 0, vmax, 0, 0, 0.0, 0.0, 1.0, reject="size")
-    u = m["m10"] / m["m00"] + x0
-    v = m["m01"] / m["m00"] + y0
-    mu20, mu02, mu11 = m["mu20"] / m["m00"], m["mu02"] / m["m00"], m["mu11"] / m["m00"]
+    m00 = m["m00"]
+    if m00 <= 0:
+        return Blob(np.array([bx + bw / 2, by + bh / 2]), 0, int(vmax), 0, 0, 0.0, 0.0, 1.0, reject="size")
+    mu20, mu02, mu11 = m["mu20"] / m00, m["mu02"] / m00, m["mu11"] / m00
     tr, det = mu20 + mu02, mu20 * mu02 - mu11 * mu11
     disc = math.sqrt(max(tr * tr / 4 - det, 0.0))
     elong = math.sqrt((tr / 2 + disc) / max(tr / 2 - disc, 1e-6))
-    lit = W > 0
-    area = int(lit.sum())
-    clipped = V >= 250
-    # colour from an annulus about the centroid: outside the clipped core (where two or more channels clip the hue
-    # is lost), out to the lit region's edge + 1.5 px; minus the mean beyond it. Both are symmetric about the
-    # LED, so a background edge through it (a poster's rim) cancels out.
-    yy, xx = np.mgrid[y0:y1, x0:x1]
-    d = np.hypot(xx - u, yy - v)
-    r_lit = math.sqrt(area / math.pi)
-    r_clip = math.sqrt(np.count_nonzero(clipped) / math.pi)
-    lost = np.count_nonzero(patch >= 250, axis=2) >= 2
-    ring = (d >= r_clip) & (d <= r_lit + 1.5) & ~lost
-    if np.count_nonzero(ring) < 3:
-        ring = d <= r_lit + 1.5
-    around = d > r_lit + 3.0
-    ref = pf[around].mean(axis=0) if around.any() else bg
-    eb, eg, er = (max(float(x), 0.0) for x in pf[ring].mean(axis=0) - ref)
-    hue_deg, excess_sat, _ = _hsv_deg(er, eg, eb)
-    dists = [hue_distance_deg(hue_deg, c.hue_deg) for c in colours]
-    nearest = int(np.argmin(dists))
-    blob = Blob(np.array([u, v]), area, vmax, int(clipped.sum()), 0, hue_deg, excess_sat, elong)
+    area = cv2.countNonZero(W)
+    blob = Blob(np.array([m["m10"] / m00 + x0, m["m01"] / m00 + y0]), area, int(vmax), 0, 0, 0.0, 0.0, elong)
     if area < cfg.min_area_px or area > cfg.max_area_px:
         blob.reject = "size"
-    elif elong > cfg.max_elongation:
+        return blob
+    if elong > cfg.max_elongation:
         blob.reject = "shape"
-    elif excess_sat < cfg.min_excess_saturation:
+        return blob
+    # colour: the LED's light, weighted by its excess over the ring, inside the lit region + 2 px (a clipped
+    # core's halo); the ring, 2-4 px outside the lit region, is the background under it
+    lit = cv2.threshold(W, 0, 255, cv2.THRESH_BINARY)[1]
+    inner = cv2.dilate(lit, _DISC5)
+    ring = cv2.subtract(cv2.dilate(lit, _DISC9), inner)
+    for ax0, ay0, ax1, ay1 in others:
+        ring[ay0:ay1, ax0:ax1] = 0
+    if cv2.countNonZero(ring) >= 4:
+        ref = cv2.mean(patch, mask=ring)
+        vref = max(ref[:3])
+    else:  # no room for a ring: the border's per-channel median
+        border = np.concatenate((patch[0], patch[-1], patch[1:-1, 0], patch[1:-1, -1]))
+        ref = np.partition(border, mid, axis=0)[mid].tolist()
+        vref = vbg
+    Wt = cv2.bitwise_and(cv2.subtract(Vp, int(vref)), inner)
+    n_clipped = None
+    if vmax >= 250:
+        n_clipped = cv2.transform(cv2.threshold(patch, 249, 1, cv2.THRESH_BINARY)[1], _SUM3)
+        Wt = cv2.subtract(Wt, cv2.compare(n_clipped, 2, cv2.CMP_GE))  # two or more channels clipped: no hue
+    wf = Wt.reshape(-1).astype(np.float32)
+    wsum = float(wf.sum())
+    if wsum <= 0:
+        blob.reject = "saturation"  # every lit pixel clipped in two or more channels: no colour left
+        return blob
+    sb, sg, sr = (wf @ patch.reshape(-1, 3).astype(np.float32)).tolist()
+    eb, eg, er = max(sb / wsum - ref[0], 0.0), max(sg / wsum - ref[1], 0.0), max(sr / wsum - ref[2], 0.0)
+    blob.hue_deg, blob.saturation, _ = _hsv_deg(er, eg, eb)
+    dists = [hue_distance_deg(blob.hue_deg, c.hue_deg) for c in colours]
+    nearest = min(range(len(dists)), key=dists.__getitem__)
+    if blob.saturation < cfg.min_excess_saturation:
         blob.reject = "saturation"
     elif dists[nearest] > cfg.hue_tolerance_deg:
         blob.reject = "colour"
     else:
         blob.led = nearest + 1
+        if n_clipped is not None:
+            blob.saturated_px = cv2.countNonZero(n_clipped)
+            blob.white_px = cv2.countNonZero(cv2.compare(n_clipped, 3, cv2.CMP_EQ))
     return blob
 
 

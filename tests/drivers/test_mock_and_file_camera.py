@@ -54,7 +54,7 @@ def test_mock_motion_blur_integrates_the_exposure():
     with open_camera(url + "&exposure=100") as a, open_camera(url + "&exposure=30000") as b:
         fa, fb = a.read(), b.read()
     assert fb.truth.blur_px[0] > 10 * fa.truth.blur_px[0] > 0
-    det = WandDetector(DetectorConfig(roi=False, max_elongation=50, warmup=False))
+    det = WandDetector(DetectorConfig(roi=False, max_elongation=50, warmup=False, confirm_frames=1))
     da, db = det.detect(fa.image), det.detect(fb.image)
     assert db.blob1.elongation > 1.3 * da.blob1.elongation  # a 2.5 px streak on a ~4 px disc
     assert db.blob1.area_px > da.blob1.area_px

@@ -12,7 +12,7 @@ from camnet.vision.colours import parse_colour
 from camnet.vision.detector import DetectorConfig, WandDetector
 
 RED = parse_colour("red").emission_bgr
-SINGLE = DetectorConfig(roi=False, warmup=False)  # one-frame tests: no tracking, no warm-up
+SINGLE = DetectorConfig(roi=False, warmup=False, confirm_frames=1)  # one-frame tests: no tracking, warm-up, track
 GREEN = parse_colour("green").emission_bgr
 
 
@@ -44,7 +44,7 @@ def test_a_streak_too_long_is_rejected_for_shape():
     img = np.full((240, 320, 3), 40, np.float32)
     # a long exposure of a fast LED: the light spreads over the streak, bright enough to clip
     splat(img, np.stack([np.linspace(60, 120, 120), np.full(120, 100.0)], axis=1), 1.5, RED, 20000.0, 3000.0, 1.5)
-    d = WandDetector(DetectorConfig(roi=False, warmup=False)).detect(cv2.convertScaleAbs(img))
+    d = WandDetector(SINGLE).detect(cv2.convertScaleAbs(img))
     assert [b.reject for b in d.blobs] == ["shape"]
 
 
@@ -54,14 +54,29 @@ def test_two_candidates_of_one_colour_make_the_frame_ambiguous_not_a_guess():
     assert d.status == "ambiguous" and d.uv1 is None and d.uv2 is None
 
 
-def test_roi_tracking_follows_and_falls_back_when_the_wand_jumps():
+def test_roi_tracking_follows_and_a_pair_is_reported_once_its_track_is_confirmed():
     det = WandDetector(DetectorConfig(roi=True, warmup=False))
+    statuses = []
     for k in range(5):
         d = det.detect(frame(((100.0 + 3 * k, 80.0), 2.0, RED), ((180.0 + 3 * k, 150.0), 2.0, GREEN)))
-        assert d.status == "both" and d.mode == ("full" if k == 0 else "roi")
-    d = det.detect(frame(((40.0, 200.0), 2.0, RED), ((90.0, 210.0), 2.0, GREEN)))  # far from the prediction
-    assert d.status == "both" and d.mode == "full" and det.stats["roi_fallback"] == 1
-    assert np.linalg.norm(d.uv1 - (40.0, 200.0)) < 0.1
+        statuses.append((d.status, d.mode))
+    # the first frame of a track is not reported (a distractor pairing seen once is never reported)
+    assert statuses == [("unconfirmed", "full")] + [("both", "roi")] * 4
+    assert np.linalg.norm(d.uv1 - (112.0, 80.0)) < 0.1
+    # a pair far from the prediction: the ROI falls back to the full frame; a jump is a new track, confirmed
+    # on its next consistent frame
+    d = det.detect(frame(((40.0, 200.0), 2.0, RED), ((90.0, 210.0), 2.0, GREEN)))
+    assert d.status == "unconfirmed" and d.mode == "full" and det.stats["roi_fallback"] == 1 and d.uv1 is None
+    d = det.detect(frame(((43.0, 200.0), 2.0, RED), ((93.0, 210.0), 2.0, GREEN)))
+    assert d.status == "both" and np.linalg.norm(d.uv1 - (43.0, 200.0)) < 0.1
+
+
+def test_a_light_paired_with_a_moving_led_is_never_reported():
+    # a red indicator stays still while the green LED moves: not the wand, however plausible the pair
+    det = WandDetector(DetectorConfig(roi=True, warmup=False))
+    reports = [det.detect(frame(((60.0, 60.0), 1.5, RED), ((150.0 + 4 * k, 120.0), 2.0, GREEN))).uv1
+               for k in range(8)]
+    assert all(uv is None for uv in reports)
 
 
 def test_config_errors():
@@ -83,7 +98,10 @@ def test_static_lights_are_learnt_during_warmup_then_ignored():
         img = frame(((60.0, 60.0), 1.5, RED), ((90.0, 70.0), 1.5, GREEN),
                     ((150.0 + 4 * k, 120.0), 2.0, RED), ((200.0 + 4 * k, 170.0), 2.0, GREEN))
         d = det.detect(img)
-        assert d.status == "both" and np.linalg.norm(d.uv1 - (150.0 + 4 * k, 120.0)) < 0.1
+        if k == 0:  # the first frame of the wand's track: not yet confirmed
+            assert d.status == "unconfirmed"
+        else:
+            assert d.status == "both" and np.linalg.norm(d.uv1 - (150.0 + 4 * k, 120.0)) < 0.1
 
 
 def test_led_colours_are_configurable_and_a_wrong_configuration_finds_nothing_rather_than_guessing():
