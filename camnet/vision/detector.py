@@ -19,8 +19,12 @@ Pipeline (docs/detector.md):
    several plausible pairings → the frame is *ambiguous* and dropped, never guessed;
 5. confirmation over time: an LED is reported only where it continues its own track (found in the last
    `max_gap_frames` frames, within the gate of its predicted position), a pair also once its pair track
-   (consistent separation) has `confirm_frames` frames; a pair one end of which stays still while the other
-   moves is a light paired with an LED and is dropped. What is not reported is `unconfirmed`.
+   (consistent separation) has `confirm_frames` frames, or in its first frame when it is unambiguous (the
+   frame's only two LED candidates, neither still since the last frame, each clear of other lights, at most
+   `max_length_ratio` lit diameters apart); a pair with an LED off its track whose length jumped from the last
+   frame's pair starts no track;
+   a pair one end of which stays still while the other moves is a light paired with an LED and is dropped.
+   What is not reported is `unconfirmed`.
 
 Pure: no I/O; OpenCV and numpy only. `analyse_blob` (the brightness-threshold analysis) is kept for
 camnet.vision.markers.
@@ -67,6 +71,9 @@ class DetectorConfig:
     min_track_travel_px: float = 10.0  # a tracked LED that has moved this far may slow down to a standstill
     confirm_frames: int = 2  # a pair is reported once its track has this many consecutive consistent frames;
     # 1: no confirmation, every frame's result is reported as found (single frames)
+    max_length_ratio: float = 30.0  # a new track's first frame is reported only with its LEDs at most this many
+    # lit diameters (the larger blob's) apart (a wand seen by a camera: ≤ 17.4 on both mocks; a light far from the
+    # LED of the other colour: often more)
     max_gap_frames: int = 3  # an LED's track continues over at most this many frames (occlusion, a missed frame)
     static_memory_frames: int = 900  # a light once known static stays known this long unseen (blinking lights)
 
@@ -133,6 +140,7 @@ class WandDetector:
         self._extent = 3.0
         self.stats = {"full": 0, "roi": 0, "roi_fallback": 0}
         self._static: list[list[float]] = []  # [u, v, led, consecutive full passes seen]
+        self._still: set[int] = set()  # ids of the last pass's blobs already at their place in the pass before
         self._frames = 0  # since start or reset()
 
     def reset(self) -> None:
@@ -150,6 +158,7 @@ class WandDetector:
         cfg = self.config
         seen = [False] * len(self._static)
         static = set()
+        self._still = set()  # ids of this pass's blobs that were at the same place in the previous pass
         for bi, (b, box) in enumerate(zip(blobs, boxes, strict=True)):
             if b.area_px == 0 or b.reject == "size":
                 continue  # not analysed, or not a light's centre: no reliable position
@@ -158,10 +167,13 @@ class WandDetector:
             tol = cfg.static_px
             for si, e in enumerate(self._static):
                 if abs(e[0] - b.uv[0]) <= tol and abs(e[1] - b.uv[1]) <= tol:
-                    e[3] += 1
-                    e[4] = self._frames
+                    if e[4] != self._frames:  # a frame counts once (an ROI pass and its full-frame fallback)
+                        e[3] += 1
+                        e[4] = self._frames
                     e[6] = box
                     seen[si] = True
+                    if e[3] >= 2:
+                        self._still.add(id(b))
                     if e[3] >= min_count:
                         e[5] = True
                     if e[5]:
@@ -207,9 +219,16 @@ class WandDetector:
         return self._confirm(det)
 
     # -- tracking -----------------------------------------------------------------------------
+    def _similar_separation(self, det: Detection) -> bool:
+        """The pair's separation is within max_separation_change× of the last frame's pair's, or differs from it by
+        at most two blob sizes (a wand seen nearly end-on changes its short image length fast in ratio)."""
+        sep, prev_sep = math.hypot(*(det.uv1 - det.uv2)), math.hypot(*(self._prev[0] - self._prev[1]))
+        k = self.config.max_separation_change
+        return abs(sep - prev_sep) <= 2 * self._extent or prev_sep / k <= sep <= prev_sep * k
+
     def _consistent(self, det: Detection) -> bool:
-        """A pair continues the track: each LED within the gate of its prediction, the separation changed by at
-        most max_separation_change×."""
+        """A pair continues the track: each LED within the gate of its prediction, the separation similar
+        (`_similar_separation`)."""
         pred = self._predicted()
         if pred is None:
             return False
@@ -217,16 +236,18 @@ class WandDetector:
         for i, uv in enumerate((det.uv1, det.uv2)):
             if math.hypot(*(uv - pred[i])) > cfg.gate_px + math.hypot(*self._vel[i]):
                 return False
-        sep, prev_sep = math.hypot(*(det.uv1 - det.uv2)), math.hypot(*(self._prev[0] - self._prev[1]))
-        return prev_sep <= 0 or 1 / cfg.max_separation_change <= sep / prev_sep <= cfg.max_separation_change
+        return self._similar_separation(det)
 
     def _confirm(self, det: Detection) -> Detection:
         """Update the tracks with this frame's result and decide what is reported. Each LED has a track: where
         it was last found (reported or not) and its motion. An LED is reported only where it continues its track
         — found within the last max_gap_frames frames, and now within the gate of that position moved on at its
-        velocity — so a distractor seen for one frame is never reported, and a track is confirmed again after
-        every break. A pair is also reported once its pair track (consistent separation, both within the gate
-        of their predictions) has confirm_frames consecutive frames. A pair track whose one end stays still
+        velocity. A pair is also reported once its pair track (consistent separation, both within the gate of
+        their predictions) has confirm_frames consecutive frames, or in the first frame of its track when the
+        pair is unambiguous (`_unambiguous`). A pair that does not continue the last frame's pair, one LED of
+        which left its own track, and whose separation jumped from the last pair's (`_similar_separation`) starts
+        no track: a wand's image length changes little in a frame, so one of the two is not the wand. A pair
+        track whose one end stays still
         (moved less than static_px in all) while the other travels 4 × static_px is a light paired with an LED
         (a hand-held wand never pivots that exactly): it is dropped and the light remembered as static.
         Everything not reported is `unconfirmed`: dropped and counted, never guessed."""
@@ -248,6 +269,11 @@ class WandDetector:
                 self._travel = [self._travel[i] + math.hypot(*self._vel[i]) for i in range(2)]
                 self._track += 1
             else:
+                if self._prev is not None and not all(continues) and not self._similar_separation(det):
+                    # an LED left its track and the pair's length jumped from the last frame's pair: a wand's image
+                    # length changes little in a frame, so one of them is not the wand — neither starts a track
+                    self._prev, self._track = None, 0
+                    return Detection(None, None, "unconfirmed", det.mode, det.blobs)
                 self._vel = (np.zeros(2), np.zeros(2))
                 self._travel = [0.0, 0.0]
                 self._track = 1
@@ -262,7 +288,7 @@ class WandDetector:
             for i, uv in enumerate(self._prev):
                 if self._travel[i] > cfg.min_track_travel_px:  # a moving LED slowing down must not become a light
                     self._static = [e for e in self._static if math.hypot(e[0] - uv[0], e[1] - uv[1]) > 1.0]
-            if self._track >= cfg.confirm_frames or all(continues):
+            if self._track >= cfg.confirm_frames or all(continues) or self._unambiguous(det):
                 return det
             return Detection(None, None, "unconfirmed", det.mode, det.blobs)
         self._prev, self._track = None, 0
@@ -271,6 +297,25 @@ class WandDetector:
         if det.found:
             return Detection(None, None, "unconfirmed", det.mode, det.blobs)
         return det
+
+    def _unambiguous(self, det: Detection) -> bool:
+        """The whole frame was searched, its only LED candidates are the pair's two blobs, neither was already at
+        its place in the previous frame (a light, not a waved LED), and each is clear of every other light
+        (the gap between their lit regions at least the LED's own lit radius: its glow reaches about that far)."""
+        if det.mode != "full" or sum(b.led is not None and b.reject is None for b in det.blobs) != 2:
+            return False
+        if id(det.blob1) in self._still or id(det.blob2) in self._still:
+            return False
+        diameter = 2 * math.sqrt(max(det.blob1.area_px, det.blob2.area_px) / math.pi)
+        if math.hypot(*(det.uv1 - det.uv2)) > self.config.max_length_ratio * diameter:
+            return False
+        for a in (det.blob1, det.blob2):
+            ra = math.sqrt(a.area_px / math.pi)
+            for b in det.blobs:
+                if b is not det.blob1 and b is not det.blob2 and (
+                        math.hypot(a.uv[0] - b.uv[0], a.uv[1] - b.uv[1]) < 2 * ra + math.sqrt(b.area_px / math.pi)):
+                    return False
+        return True
 
     def _continues(self, i: int, uv: np.ndarray) -> bool:
         """LED i was found within the last max_gap_frames frames and uv is within the gate of that position

@@ -54,26 +54,65 @@ def test_two_candidates_of_one_colour_make_the_frame_ambiguous_not_a_guess():
     assert d.status == "ambiguous" and d.uv1 is None and d.uv2 is None
 
 
-def test_roi_tracking_follows_and_a_pair_is_reported_once_its_track_is_confirmed():
+def test_roi_tracking_follows_and_an_unambiguous_pair_is_reported_from_its_first_frame():
     det = WandDetector(DetectorConfig(roi=True, warmup=False))
     statuses = []
     for k in range(5):
         d = det.detect(frame(((100.0 + 3 * k, 80.0), 2.0, RED), ((180.0 + 3 * k, 150.0), 2.0, GREEN)))
         statuses.append((d.status, d.mode))
-    # the first frame of a track is not reported (a distractor pairing seen once is never reported)
-    assert statuses == [("unconfirmed", "full")] + [("both", "roi")] * 4
+    # the only two candidates of the LED colours, far from any other light: reported in the first frame
+    assert statuses == [("both", "full")] + [("both", "roi")] * 4
     assert np.linalg.norm(d.uv1 - (112.0, 80.0)) < 0.1
-    # a pair far from the prediction: the ROI falls back to the full frame; a jump is a new track, confirmed
-    # on its next consistent frame
+    # a pair far from the prediction whose length jumped (120 → 51 px): the ROI falls back to the full frame, and
+    # the pair starts no track in this frame; the next frame begins a new one
     d = det.detect(frame(((40.0, 200.0), 2.0, RED), ((90.0, 210.0), 2.0, GREEN)))
     assert d.status == "unconfirmed" and d.mode == "full" and det.stats["roi_fallback"] == 1 and d.uv1 is None
     d = det.detect(frame(((43.0, 200.0), 2.0, RED), ((93.0, 210.0), 2.0, GREEN)))
     assert d.status == "both" and np.linalg.norm(d.uv1 - (43.0, 200.0)) < 0.1
 
 
-def test_a_light_paired_with_a_moving_led_is_never_reported():
-    # a red indicator stays still while the green LED moves: not the wand, however plausible the pair
+def test_a_new_track_next_to_another_light_waits_for_its_second_frame():
+    # a white lamp 10 px from the red LED: its glow could pull the centroid, so the track is confirmed over time
     det = WandDetector(DetectorConfig(roi=True, warmup=False))
+    lamp = ((110.0, 80.0), 3.0, (1.0, 1.0, 1.0))
+    d = det.detect(frame(((100.0, 80.0), 2.0, RED), ((180.0, 150.0), 2.0, GREEN), lamp))
+    assert d.status == "unconfirmed" and d.uv1 is None
+    d = det.detect(frame(((97.0, 80.0), 2.0, RED), ((177.0, 150.0), 2.0, GREEN), lamp))
+    assert d.status == "both" and np.linalg.norm(d.uv1 - (97.0, 80.0)) < 0.2
+
+
+def test_a_new_track_whose_leds_are_implausibly_far_apart_waits_for_its_second_frame():
+    # 340 px between LEDs ~5 px wide: more than max_length_ratio (30) lit diameters apart, which a wand rarely is
+    def wide(k: int) -> np.ndarray:
+        img = np.full((240, 480, 3), 40, np.float32)
+        for u, v, colour in ((60.0 + 2 * k, 100.0, RED), (400.0 + 2 * k, 120.0, GREEN)):
+            splat(img, np.array([(u, v)]), 1.0, colour, 700.0, 130.0, 1.2)
+        return cv2.convertScaleAbs(img)
+
+    det = WandDetector(DetectorConfig(roi=True, warmup=False))
+    d = det.detect(wide(0))
+    assert d.status == "unconfirmed"
+    assert 2 * np.sqrt(max(b.area_px for b in d.blobs) / np.pi) * 30 < 340  # the limit really applies
+    d = det.detect(wide(1))
+    assert d.status == "both" and np.linalg.norm(d.uv2 - (402.0, 120.0)) < 0.1
+
+
+def test_an_roi_pass_and_its_full_frame_fallback_count_as_one_frame_for_static_lights():
+    # the red LED jumps beyond its ROI window: the green one is found in the ROI pass and again in the full-frame
+    # fallback of the same frame; it has not been still for two frames, so the new track is reported at once
+    det = WandDetector(DetectorConfig(roi=True, warmup=False))
+    for k in range(3):
+        assert det.detect(frame(((100.0 + 3 * k, 80.0), 2.0, RED), ((180.0 + 3 * k, 150.0), 2.0, GREEN))).status \
+            == "both"
+    d = det.detect(frame(((136.0, 80.0), 2.0, RED), ((189.0, 150.0), 2.0, GREEN)))
+    assert det.stats["roi_fallback"] == 1
+    assert d.status == "both" and d.mode == "full" and np.linalg.norm(d.uv1 - (136.0, 80.0)) < 0.1
+
+
+def test_a_light_paired_with_a_moving_led_is_never_reported():
+    # a red indicator stays still while the green LED moves: not the wand, however plausible the pair (the first
+    # frame is the warm-up; from the second on the indicator has been still, so no pair with it is taken at once)
+    det = WandDetector(DetectorConfig(roi=True))
     reports = [det.detect(frame(((60.0, 60.0), 1.5, RED), ((150.0 + 4 * k, 120.0), 2.0, GREEN))).uv1
                for k in range(8)]
     assert all(uv is None for uv in reports)
@@ -98,10 +137,7 @@ def test_static_lights_are_learnt_during_warmup_then_ignored():
         img = frame(((60.0, 60.0), 1.5, RED), ((90.0, 70.0), 1.5, GREEN),
                     ((150.0 + 4 * k, 120.0), 2.0, RED), ((200.0 + 4 * k, 170.0), 2.0, GREEN))
         d = det.detect(img)
-        if k == 0:  # the first frame of the wand's track: not yet confirmed
-            assert d.status == "unconfirmed"
-        else:
-            assert d.status == "both" and np.linalg.norm(d.uv1 - (150.0 + 4 * k, 120.0)) < 0.1
+        assert d.status == "both" and np.linalg.norm(d.uv1 - (150.0 + 4 * k, 120.0)) < 0.1
 
 
 def test_led_colours_are_configurable_and_a_wrong_configuration_finds_nothing_rather_than_guessing():
