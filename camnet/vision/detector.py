@@ -14,7 +14,8 @@ Pipeline (docs/detector.md):
    over a poster's corner is compared with the corner's colours in proportion). A known static light found
    again in the same candidate box is not measured again (lamps and screens cost nothing per frame);
 3. rejection of implausible blobs (size, shape: round as a blurred disc, not a glint's streak; saturation,
-   colour; static lights, remembered through blinking; an LED merged with a known light);
+   colour — around each LED's hue as learned from confirmed frames, once known; static lights, remembered
+   through blinking; an LED merged with a known light);
 4. pairing: one candidate per colour whose separation is plausible (and near the prediction when tracking);
    several plausible pairings → the frame is *ambiguous* and dropped, never guessed;
 5. confirmation over time: an LED is reported only where it continues its own track (found in the last
@@ -74,6 +75,8 @@ class DetectorConfig:
     max_length_ratio: float = 30.0  # a new track's first frame is reported only with its LEDs at most this many
     # lit diameters (the larger blob's) apart (a wand seen by a camera: ≤ 17.4 on both mocks; a light far from the
     # LED of the other colour: often more)
+    colour_learn_frames: int = 10  # confirmed pair frames after which each LED's hue, as this camera sees it
+    # (learned online), replaces the configured one as the centre of its hue_tolerance_deg window
     max_gap_frames: int = 3  # an LED's track continues over at most this many frames (occlusion, a missed frame)
     static_memory_frames: int = 900  # a light once known static stays known this long unseen (blinking lights)
 
@@ -126,7 +129,8 @@ class Detection:
 
 
 class WandDetector:
-    """Stateful only for ROI tracking; `reset()` forgets the track. Not thread-safe (reuses buffers)."""
+    """Stateful: the tracks, the static lights and the LEDs' learned hues; `reset()` forgets them. Not thread-safe
+    (reuses buffers)."""
 
     def __init__(self, config: DetectorConfig | None = None) -> None:
         self.config = cfg = config or DetectorConfig()
@@ -142,6 +146,7 @@ class WandDetector:
         self._static: list[list[float]] = []  # [u, v, led, consecutive full passes seen]
         self._still: set[int] = set()  # ids of the last pass's blobs already at their place in the pass before
         self._frames = 0  # since start or reset()
+        self._hue = [[0, 0.0, 0.0], [0, 0.0, 0.0]]  # per LED: [confirmed samples, mean cos, mean sin] of its hue
 
     def reset(self) -> None:
         self._prev = None
@@ -149,6 +154,36 @@ class WandDetector:
         self._seen = [None, None]
         self._static = []
         self._frames = 0
+        self._hue = [[0, 0.0, 0.0], [0, 0.0, 0.0]]
+
+    def _learn_colours(self, det: Detection) -> None:
+        """A confirmed pair's blob hues update each LED's hue model, an exponentially weighted circular mean
+        (weights 1/n for the first colour_learn_frames samples, then 1/colour_learn_frames)."""
+        for m, b in zip(self._hue, (det.blob1, det.blob2), strict=True):
+            m[0] += 1
+            a = 1.0 / min(m[0], self.config.colour_learn_frames)
+            h = math.radians(b.hue_deg)
+            m[1] += a * (math.cos(h) - m[1])
+            m[2] += a * (math.sin(h) - m[2])
+
+    def _classify(self, blobs: list[Blob]) -> None:
+        """Classify the analysed blobs again around each LED's learned hue (the configured one while not yet
+        learned): a candidate is the LED whose hue is nearest, within hue_tolerance_deg; otherwise `colour`.
+        A real sensor shifts an LED's hue (cross-talk pulls a green LED's halo ~30° towards cyan, a blue one's
+        towards cyan too), while a dim indicator of the nominal colour keeps it: centred on what this camera
+        sees, the window keeps the LED and leaves out more of those."""
+        cfg = self.config
+        hues = [math.degrees(math.atan2(m[2], m[1])) % 360.0 if m[0] >= cfg.colour_learn_frames else c.hue_deg
+                for m, c in zip(self._hue, (cfg.led1, cfg.led2), strict=True)]
+        for b in blobs:
+            if b.reject not in (None, "colour") or b.saturation < cfg.min_excess_saturation:
+                continue
+            d = [hue_distance_deg(b.hue_deg, h) for h in hues]
+            k = 0 if d[0] <= d[1] else 1
+            if d[k] <= cfg.hue_tolerance_deg:
+                b.led, b.reject = k + 1, None
+            else:
+                b.led, b.reject = None, "colour"
 
     def _update_static(self, blobs: list[Blob], boxes, windows, min_count: int) -> set[int]:
         """Match this pass's blobs to remembered positions; return the indices of static ones. An entry is
@@ -288,7 +323,10 @@ class WandDetector:
             for i, uv in enumerate(self._prev):
                 if self._travel[i] > cfg.min_track_travel_px:  # a moving LED slowing down must not become a light
                     self._static = [e for e in self._static if math.hypot(e[0] - uv[0], e[1] - uv[1]) > 1.0]
-            if self._track >= cfg.confirm_frames or all(continues) or self._unambiguous(det):
+            if self._track >= cfg.confirm_frames:
+                self._learn_colours(det)
+                return det
+            if all(continues) or self._unambiguous(det):
                 return det
             return Detection(None, None, "unconfirmed", det.mode, det.blobs)
         self._prev, self._track = None, 0
@@ -429,6 +467,8 @@ class WandDetector:
                 blob_boxes.append(box)
                 if len(blobs) > cfg.max_candidates:
                     return Detection(None, None, "too_bright", mode, [])
+        if any(m[0] >= cfg.colour_learn_frames for m in self._hue):
+            self._classify(blobs)
         blobs += big
         blob_boxes += [None] * len(big)
         # while warming up, "still at last frame's place" is all the evidence there is

@@ -8,7 +8,7 @@ import pytest
 from camnet.drivers.camera.mock import splat
 
 from camnet.errors import InputError
-from camnet.vision.colours import parse_colour
+from camnet.vision.colours import LedColour, parse_colour
 from camnet.vision.detector import DetectorConfig, WandDetector
 
 RED = parse_colour("red").emission_bgr
@@ -155,3 +155,25 @@ def test_led_colours_are_configurable_and_a_wrong_configuration_finds_nothing_ra
                 assert np.linalg.norm(d.uv1 - f.truth.uv[0]) < 0.5 and np.linalg.norm(d.uv2 - f.truth.uv[1]) < 0.5
             n_wrong += wrong.detect(f.image).found
     assert n_right >= 18 and n_wrong == 0
+
+
+def test_each_leds_hue_is_learnt_from_confirmed_frames_and_centres_its_colour_window():
+    # the "green" LED reads 149° (as a real sensor's cross-talk shifts green towards cyan), a dim green light 89°:
+    # both within 40° of green's 120°, so the light is a second green candidate until the LED's hue is learnt;
+    # then it lies 60° from it and is rejected for its colour
+    led2 = LedColour("as-seen", 135.0).emission_bgr
+    light = ((260.0, 200.0), 2.0, LedColour("dim-green", 100.0).emission_bgr)
+
+    def wand(k: int, *extra) -> np.ndarray:
+        return frame(((60.0 + 3 * k, 80.0), 2.0, RED), ((140.0 + 3 * k, 150.0), 2.0, led2), *extra)
+
+    for learn, led, reject in ((10, None, "colour"), (10**9, 2, None)):
+        det = WandDetector(DetectorConfig(roi=False, colour_learn_frames=learn))
+        for k in range(14):
+            d = det.detect(wand(k))
+        assert abs(d.blob2.hue_deg - 149.0) < 3
+        d = det.detect(wand(14, light))
+        [b] = [b for b in d.blobs if np.linalg.norm(b.uv - light[0]) < 3]
+        assert abs(b.hue_deg - 89.0) < 3 and (b.led, b.reject) == (led, reject)
+        if learn == 10:
+            assert d.status == "both" and np.linalg.norm(d.uv2 - (182.0, 150.0)) < 0.1
