@@ -613,6 +613,10 @@ def _overlaps(boxes: list[tuple[int, int, int, int]]) -> list[list[tuple[int, in
     """For each box, the other boxes that reach into its padded patch (their light is kept out of it)."""
     if len(boxes) < 2:
         return [[] for _ in boxes]
+    if len(boxes) <= 8:  # the ROI windows' few candidates: plain loops beat the array set-up
+        pads = [(x - _PAD, y - _PAD, x + w + _PAD, y + h + _PAD) for x, y, w, h in boxes]
+        return [[q for k, q in enumerate(boxes) if k != i and q[0] < x1 and q[0] + q[2] > x0 and q[1] < y1
+                 and q[1] + q[3] > y0] for i, (x0, y0, x1, y1) in enumerate(pads)]
     a = np.array(boxes)
     x0, y0, x1, y1 = a[:, 0] - _PAD, a[:, 1] - _PAD, a[:, 0] + a[:, 2] + _PAD, a[:, 1] + a[:, 3] + _PAD
     hit = ((a[None, :, 0] < x1[:, None]) & (a[None, :, 0] + a[None, :, 2] > x0[:, None])
