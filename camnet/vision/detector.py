@@ -75,6 +75,8 @@ class DetectorConfig:
     max_length_ratio: float = 30.0  # a new track's first frame is reported only with its LEDs at most this many
     # lit diameters (the larger blob's) apart (a wand seen by a camera: ≤ 17.4 on both mocks; a light far from the
     # LED of the other colour: often more)
+    max_area_growth: float = 2.0  # an LED blob more than this × its track's recent lit area has merged with another
+    # light (a glint, a lamp's glow): its centroid is the mixture's (motion blur within max_elongation grows less)
     colour_learn_frames: int = 10  # confirmed pair frames after which each LED's hue, as this camera sees it
     # (learned online), replaces the configured one as the centre of its hue_tolerance_deg window
     max_gap_frames: int = 3  # an LED's track continues over at most this many frames (occlusion, a missed frame)
@@ -147,6 +149,7 @@ class WandDetector:
         self._still: set[int] = set()  # ids of the last pass's blobs already at their place in the pass before
         self._frames = 0  # since start or reset()
         self._hue = [[0, 0.0, 0.0], [0, 0.0, 0.0]]  # per LED: [confirmed samples, mean cos, mean sin] of its hue
+        self._area: list[float | None] = [None, None]  # per LED: its track's recent lit area (px, smoothed)
 
     def reset(self) -> None:
         self._prev = None
@@ -155,6 +158,7 @@ class WandDetector:
         self._static = []
         self._frames = 0
         self._hue = [[0, 0.0, 0.0], [0, 0.0, 0.0]]
+        self._area = [None, None]
 
     def _learn_colours(self, det: Detection) -> None:
         """A confirmed pair's blob hues update each LED's hue model, an exponentially weighted circular mean
@@ -294,6 +298,9 @@ class WandDetector:
         continues = [uv is not None and self._continues(i, uv) for i, uv in enumerate(found)]
         for i, uv in enumerate(found):
             if uv is not None:
+                area = (det.blob1, det.blob2)[i].area_px
+                a = self._area[i]
+                self._area[i] = a + 0.3 * (area - a) if continues[i] and a is not None else float(area)
                 last = self._seen[i]
                 gap = self._frames - last[2] if last is not None else 0
                 vel = (uv - last[0]) / gap if last is not None and 0 < gap <= cfg.max_gap_frames else np.zeros(2)
@@ -479,6 +486,11 @@ class WandDetector:
             if b.led is not None and bi not in static and known:
                 r = math.sqrt(max(b.area_px, 1) / math.pi) + 1.0
                 if any(math.hypot(ku - b.uv[0], kv - b.uv[1]) <= r for ku, kv in known):
+                    b.led, b.reject = None, "merged"
+        for b in blobs:  # an LED that suddenly grew where its track continues has merged with another light
+            if b.led is not None and b.reject is None:
+                a = self._area[b.led - 1]
+                if a is not None and b.area_px > cfg.max_area_growth * a and self._continues(b.led - 1, b.uv):
                     b.led, b.reject = None, "merged"
         return self._pair(blobs, mode, static)
 

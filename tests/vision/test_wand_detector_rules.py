@@ -109,6 +109,19 @@ def test_an_roi_pass_and_its_full_frame_fallback_count_as_one_frame_for_static_l
     assert d.status == "both" and d.mode == "full" and np.linalg.norm(d.uv1 - (136.0, 80.0)) < 0.1
 
 
+def test_an_led_that_merges_with_another_light_mid_track_is_not_reported():
+    # a green glint touches the moving green LED: one blob of 72 px where the LED's track had 29 px, its centroid
+    # 2.4 px off the LED: more than max_area_growth (2) × the track's area, so it is `merged`, not an LED
+    det = WandDetector(DetectorConfig(roi=True, warmup=False))
+    for k in range(5):
+        assert det.detect(frame(((100.0 + 3 * k, 80.0), 2.0, RED), ((180.0 + 3 * k, 150.0), 2.0, GREEN))).status \
+            == "both"
+    glint = ((199.0, 152.0), 2.5, GREEN)
+    d = det.detect(frame(((115.0, 80.0), 2.0, RED), ((195.0, 150.0), 2.0, GREEN), glint))
+    assert d.uv2 is None and d.status == "led1"
+    assert [b.reject for b in d.blobs if np.linalg.norm(b.uv - (195.0, 150.0)) < 5] == ["merged"]
+
+
 def test_a_light_paired_with_a_moving_led_is_never_reported():
     # a red indicator stays still while the green LED moves: not the wand, however plausible the pair (the first
     # frame is the warm-up; from the second on the indicator has been still, so no pair with it is taken at once)
