@@ -20,12 +20,12 @@ Pipeline (docs/detector.md):
    several plausible pairings → the frame is *ambiguous* and dropped, never guessed;
 5. confirmation over time: an LED is reported only where it continues its own track (found in the last
    `max_gap_frames` frames, within the gate of its predicted position), a pair also once its pair track
-   (consistent separation) has `confirm_frames` frames, or in its first frame when it is unambiguous (the
-   frame's only two LED candidates, neither still since the last frame, each clear of other lights, at most
-   `max_length_ratio` lit diameters apart); a pair with an LED off its track whose length jumped from the last
-   frame's pair starts no track;
-   a pair one end of which stays still while the other moves is a light paired with an LED and is dropped.
-   What is not reported is `unconfirmed`.
+   (consistent separation) has `confirm_frames` frames, or in its first frame when its LEDs are at most
+   `max_length_ratio` lit diameters apart and both continue their tracks or the pair is unambiguous (the
+   frame's only two LED candidates, neither still since the last frame, each clear of other lights); a pair
+   with an LED off its track whose length jumped from the last frame's pair starts no track; a pair one end of
+   which stays still while the other moves is a light paired with an LED and is dropped. What is not reported
+   is `unconfirmed`.
 
 Pure: no I/O; OpenCV and numpy only. `analyse_blob` (the brightness-threshold analysis) is kept for
 camnet.vision.markers.
@@ -72,7 +72,7 @@ class DetectorConfig:
     min_track_travel_px: float = 10.0  # a tracked LED that has moved this far may slow down to a standstill
     confirm_frames: int = 2  # a pair is reported once its track has this many consecutive consistent frames;
     # 1: no confirmation, every frame's result is reported as found (single frames)
-    max_length_ratio: float = 30.0  # a new track's first frame is reported only with its LEDs at most this many
+    max_length_ratio: float = 30.0  # a new pair track's first frame is reported only with its LEDs at most this many
     # lit diameters (the larger blob's) apart (a wand seen by a camera: ≤ 17.4 on both mocks; a light far from the
     # LED of the other colour: often more)
     max_area_growth: float = 2.0  # an LED blob more than this × its track's recent lit area has merged with another
@@ -282,8 +282,9 @@ class WandDetector:
         it was last found (reported or not) and its motion. An LED is reported only where it continues its track
         — found within the last max_gap_frames frames, and now within the gate of that position moved on at its
         velocity. A pair is also reported once its pair track (consistent separation, both within the gate of
-        their predictions) has confirm_frames consecutive frames, or in the first frame of its track when the
-        pair is unambiguous (`_unambiguous`). A pair that does not continue the last frame's pair, one LED of
+        their predictions) has confirm_frames consecutive frames, or in the first frame of its track when its
+        length is plausible (`_plausible_length`) and both LEDs continue their tracks or the pair is unambiguous
+        (`_unambiguous`). A pair that does not continue the last frame's pair, one LED of
         which left its own track, and whose separation jumped from the last pair's (`_similar_separation`) starts
         no track: a wand's image length changes little in a frame, so one of the two is not the wand. A pair
         track whose one end stays still
@@ -333,7 +334,7 @@ class WandDetector:
             if self._track >= cfg.confirm_frames:
                 self._learn_colours(det)
                 return det
-            if all(continues) or self._unambiguous(det):
+            if self._plausible_length(det) and (all(continues) or self._unambiguous(det)):
                 return det
             return Detection(None, None, "unconfirmed", det.mode, det.blobs)
         self._prev, self._track = None, 0
@@ -343,6 +344,11 @@ class WandDetector:
             return Detection(None, None, "unconfirmed", det.mode, det.blobs)
         return det
 
+    def _plausible_length(self, det: Detection) -> bool:
+        """The LEDs are at most max_length_ratio of the larger blob's lit diameters apart."""
+        diameter = 2 * math.sqrt(max(det.blob1.area_px, det.blob2.area_px) / math.pi)
+        return math.hypot(*(det.uv1 - det.uv2)) <= self.config.max_length_ratio * diameter
+
     def _unambiguous(self, det: Detection) -> bool:
         """The whole frame was searched, its only LED candidates are the pair's two blobs, neither was already at
         its place in the previous frame (a light, not a waved LED), and each is clear of every other light
@@ -350,9 +356,6 @@ class WandDetector:
         if det.mode != "full" or sum(b.led is not None and b.reject is None for b in det.blobs) != 2:
             return False
         if id(det.blob1) in self._still or id(det.blob2) in self._still:
-            return False
-        diameter = 2 * math.sqrt(max(det.blob1.area_px, det.blob2.area_px) / math.pi)
-        if math.hypot(*(det.uv1 - det.uv2)) > self.config.max_length_ratio * diameter:
             return False
         for a in (det.blob1, det.blob2):
             ra = math.sqrt(a.area_px / math.pi)
