@@ -13,8 +13,27 @@ import numpy as np
 
 from camnet.errors import CalibrationError, InputError
 
+WRONG_PX = 2.0  # a reported LED farther than this from the truth is a wrong report
+
 
 # ---- devices -------------------------------------------------------------------------------------
+def errors_against_truth(uv_pair, truth, wrong_px: float = WRONG_PX) -> tuple[list[float], bool]:
+    """A detection's LED positions (uv1, uv2; None where not reported) against a mock frame's truth: the pixel
+    errors of the reported LEDs that are visible, and whether the frame holds a wrong report (an LED reported
+    where it is not visible, or more than `wrong_px` from where it is)."""
+    errors, wrong = [], False
+    for i, uv in enumerate(uv_pair):
+        if uv is None:
+            continue
+        if not truth.visible[i]:
+            wrong = True
+            continue
+        e = float(np.linalg.norm(uv - truth.uv[i]))
+        errors.append(e)
+        wrong |= e > wrong_px
+    return errors, wrong
+
+
 def run_devices(*, depthai: bool = True, as_json: bool = False) -> str:
     from camnet.drivers.camera import detect_devices
 
@@ -150,16 +169,8 @@ def run_wand_check(url: str, detector_config, *, loop: LoopOptions | None = None
             truth = f.truth
             if truth is not None and hasattr(truth, "uv"):
                 truth_frames += 1
-                bad = False
-                for i, uv in enumerate((d.uv1, d.uv2)):
-                    if uv is None:
-                        continue
-                    if not truth.visible[i]:
-                        bad = True
-                        continue
-                    e = float(np.linalg.norm(uv - truth.uv[i]))
-                    errors.append(e)
-                    bad |= e > 2.0
+                errs, bad = errors_against_truth((d.uv1, d.uv2), truth)
+                errors += errs
                 wrong += bad
             if snapshots is not None:
                 fail = d.status in ("none", "ambiguous", "too_bright")

@@ -29,6 +29,7 @@ import numpy as np
 from bench_detector_honest import load_detector_at
 from camnet.drivers.camera import open_camera
 
+from camnet.vision.commands import errors_against_truth
 from camnet.vision.detector import DetectorConfig, WandDetector
 
 
@@ -56,16 +57,8 @@ def score_accuracy(clips, cfg_cls, det_cls) -> str:
         for image, t in clip:
             n += 1
             d = det.detect(image)
-            bad = False
-            for i, uv in enumerate((d.uv1, d.uv2)):
-                if uv is None:
-                    continue
-                if not t.visible[i]:
-                    bad = True
-                    continue
-                e = float(np.linalg.norm(uv - t.uv[i]))
-                errors.append(e)
-                bad |= e > 2.0
+            errs, bad = errors_against_truth((d.uv1, d.uv2), t)
+            errors += errs
             wrong += bad
             if t.visible.all() and t.separation_px > 4 * float(t.radius_px.max()) + 6:
                 visible += 1

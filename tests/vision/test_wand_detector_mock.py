@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from camnet.drivers.camera import open_camera
 
+from camnet.vision.commands import errors_against_truth
 from camnet.vision.detector import DetectorConfig, WandDetector
 
 
@@ -24,16 +25,8 @@ def _run(url: str, n: int, roi: bool = True):
             frames += 1
             d = det.detect(f.image)
             t = f.truth
-            bad = False
-            for i, uv in enumerate((d.uv1, d.uv2)):
-                if uv is None:
-                    continue
-                if not t.visible[i]:
-                    bad = True
-                    continue
-                e = float(np.linalg.norm(uv - t.uv[i]))
-                errors.append(e)
-                bad |= e > 2.0
+            errs, bad = errors_against_truth((d.uv1, d.uv2), t)
+            errors += errs
             wrong += bad
             if t.clear.all() and t.separation_px > 4 * float(t.radius_px.max()) + 6:
                 eligible += 1
