@@ -5,8 +5,10 @@ Per image (a *cycle*, numbered by the capture time over the image period):
 
 1. the tracks' priors are predicted to the capture time;
 2. the camera's detections are associated with the tracks (pixel-space Mahalanobis gate, one detection per track,
-   the assignment of least total distance); a detection no track takes, far from every track that took none and
-   from the detections the others took (`birth_chi2`), starts a new track where its ray meets the floor;
+   the assignment of least total distance, each track's less a bonus that grows with the probability that it is
+   in the camera's frame: the detections go to the tracks the camera expects to see); a detection no track
+   takes, far from every track that took none and from the detections the others took (`birth_chi2`), starts a
+   new track where its ray meets the floor;
 3. the node's share of each track's information (the consensus filter of filters.py) goes to its neighbours,
    and K rounds of averaging follow, each round when every neighbour's share of the round is in or after
    `round_timeout_s`;
@@ -56,7 +58,7 @@ from camnet.tracking.filters import (
 from camnet.tracking.messages import ShareEntry, TrackShareMsg, TurnMsg
 from camnet.tracking.motion import POS, ConstantVelocity
 from camnet.tracking.turns import TURNS, ControlSetup, Turns
-from camnet.tracking.value import Target
+from camnet.tracking.value import Target, in_view_probability
 from camnet.tracking.views import PtzSetting, TargetCamera
 
 SNAPSHOT_FORMAT = "camnet.tracker/2"
@@ -345,7 +347,11 @@ class TrackerNode(Brain):
             other = (track_labels[:, None] >= 0) & (det_labels[None, :] >= 0) & (track_labels[:, None]
                                                                                    != det_labels[None, :])
             m2[other] = np.inf  # another target's detection, however close
-            cost = np.where(m2 <= self.cfg.gate_chi2, m2, 1e12)
+            # a track this camera expects in its frame is the likelier to have a detection: when fewer detections
+            # than tracks are in the gates, the pairings go to the tracks most likely in view
+            p_det = -np.expm1(-0.5 * self.cfg.gate_chi2)
+            bonus = -2.0 * np.log1p(-p_det * in_view_probability(proj, P))
+            cost = np.where(m2 <= self.cfg.gate_chi2, m2 - bonus[:, None], 1e12)
             rows, cols = linear_sum_assignment(cost)
             taken = {tids[r]: c for r, c in zip(rows, cols, strict=True) if cost[r, c] < 1e12}
         own = {tid: pixel_information(self.camera, ev.setting, uv[c], priors[tid].x) for tid, c in taken.items()}

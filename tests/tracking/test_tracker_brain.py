@@ -19,7 +19,8 @@ from camnet.errors import ConfigError, WireError
 from camnet.tracking.filters import Gaussian, InfoPair, information_update, pixel_information
 from camnet.tracking.messages import ShareEntry, TrackShareMsg
 from camnet.tracking.motion import ConstantVelocity
-from camnet.tracking.tracker import TargetDetections, TrackerConfig, TrackerNode
+from camnet.tracking.tracker import TargetDetections, Track, TrackerConfig, TrackerNode
+from camnet.tracking.value import in_view_probability
 from camnet.tracking.views import PtzSetting
 from camnet.world.rooms import detect, ucr3_cameras, waypoint_walk
 
@@ -164,6 +165,38 @@ def test_a_walker_who_appears_beside_a_tracked_one_gets_a_track_and_a_duplicate_
         twice.image(float(k), dets)
     assert all(len(n.tracks) == 1 for n in twice.nodes)
     assert all(n.counters["detections_ambiguous"] >= 5 for n in twice.nodes)
+
+
+def test_a_zoomed_camera_gives_its_one_detection_to_the_track_it_expects_in_its_frame():
+    """One camera zoomed onto walker A (x = 6, y = 7.1) sees A only; walker B (x = 8.8) is outside its frame. A's
+    track was predicted 1.1 m short of A (σ 0.9 m) and B's, more uncertain (σ 1.9 m), 1.2 m from A at the frame's
+    edge, so the detection is nearer B's track in the gates; it goes to A's track, which the camera expects in its
+    frame (0.8 against 0.46): A's track ends within 0.2 m of A (one linearisation at its prior), B's stays where it
+    was predicted."""
+    cam = ucr3_cameras(sigma_px=4.0)[0]
+    zoomed = PtzSetting(0.0, np.radians(-35.0), 1500.0)
+    a, b = np.array([6.0, 7.1, 0.0, 0.0]), np.array([8.8, 7.1, 0.0, 0.0])
+    uv, seen = detect(cam, zoomed, np.array([a, b]), np.random.default_rng(0))
+    assert seen.tolist() == [True, False]
+    node = TrackerNode(0, cam, 1, TrackerConfig())
+    x_a, x_b = np.array([6.0, 6.0, 0.0, 0.0]), np.array([7.2, 7.1, 0.0, 0.0])
+    node.tracks = {1: Track(1, Gaussian(x_a, 0.05 * np.eye(4)), 0.0, 0),
+                   2: Track(2, Gaussian(x_b, 1.5 * np.eye(4)), 0.0, 0)}
+    node.last_cycle = 0
+    # the set-up: at the image, the detection is nearer B's track, and A's track is likelier in the frame
+    priors = [node._predicted(node.tracks[t], 1.0) for t in (1, 2)]
+    proj = cam.project(zoomed, np.array([p.x for p in priors]))
+    P = np.array([p.P for p in priors])
+    S = np.einsum("nki,nij,nlj->nkl", proj.H, P, proj.H) + (cam.noise_px(proj) ** 2)[:, None, None] * np.eye(2)
+    d = uv[0] - proj.uv_px
+    m2 = np.einsum("ni,nij,nj->n", d, np.linalg.inv(S), d)
+    assert m2[1] + 0.5 < m2[0] < TrackerConfig().gate_chi2
+    p_view = in_view_probability(proj, P)
+    assert p_view[0] > p_view[1] + 0.3
+    node.handle(TargetDetections(1.0, 1.0, zoomed, uv))
+    assert node.cycle is None and sorted(node.tracks) == [1, 2]
+    assert np.linalg.norm(node.tracks[1].est.x[:2] - a[:2]) < 0.2
+    assert np.linalg.norm(node.tracks[2].est.x[:2] - x_b[:2]) < 0.05
 
 
 def test_targets_that_show_their_identity_keep_their_tracks_through_the_passes():
