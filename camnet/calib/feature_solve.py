@@ -60,6 +60,7 @@ from camnet.calib.features import (
     CameraPrior,
     ClusterOptions,
     _camera_columns,
+    _enough_views,
     _loss_weights,
     _normalised,
     _pair_rows,
@@ -71,6 +72,7 @@ from camnet.calib.features import (
     _State,
     _triangulate,
     levenberg_marquardt,
+    noise_sigma_for,
 )
 from camnet.calib.formats import Calibration, CameraPose, sorted_ids
 from camnet.errors import CalibrationError, InputError
@@ -304,19 +306,6 @@ def _f_prior_w(prob: _Problem, opt: FeatureSolveOptions, sigma_px: float) -> np.
         return None
     f0 = np.array([b.fx for b in prob.start])
     return (sigma_px / (opt.focal_prior_rel_sigma * f0)) ** 2
-
-
-def _sigma(prob: _Problem, s: _State, use: np.ndarray, n_free_cams: int) -> float:
-    """Image noise σ̂ from the residuals' robust spread, scaled by √(2n / dof) (features._noise_sigma's rule)."""
-    e = _residuals(prob, s, use)
-    n = len(use)
-    dof = 2 * n - 3 * len(np.unique(prob.pt[use])) - 7 * n_free_cams + 7
-    return _robust_sigma(e) * math.sqrt(2 * n / max(dof, 1))
-
-
-def _enough(prob: _Problem, use: np.ndarray, min_views: int) -> np.ndarray:
-    cnt = np.bincount(prob.pt[use], minlength=prob.p)
-    return use[cnt[prob.pt[use]] >= min_views]
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -580,13 +569,13 @@ def solve_network(tracks: PointTracks, priors: dict[int, CameraPrior], *,
     use = _triangulate(prob, s, np.flatnonzero(registered[prob.cam]), loose, copt.min_views)
     nf = int(registered.sum())
     for _ in range(2):
-        sig = _sigma(prob, s, use, nf)
+        sig = noise_sigma_for(prob, s, use, 7 * nf)
         s = _sparse_adjust(prob, copt, s, use, registered, copt.loss_knee_sigma * sig, copt.max_iterations,
                            rel_tol=1e-6, f_prior_w=_f_prior_w(prob, opt, sig))
     for last in (False, True):
-        sig = copt.sigma_px or _sigma(prob, s, use, nf)
+        sig = copt.sigma_px or noise_sigma_for(prob, s, use, 7 * nf)
         e = _residuals(prob, s, use)
-        use = _enough(prob, use[np.linalg.norm(e, axis=1) <= copt.outlier_sigma * sig], copt.min_views)
+        use = _enough_views(prob, use[np.linalg.norm(e, axis=1) <= copt.outlier_sigma * sig], copt.min_views)
         s = _sparse_adjust(prob, copt, s, use, registered, copt.loss_knee_sigma * sig, copt.max_iterations,
                            rel_tol=1e-10 if last else 1e-6, f_prior_w=_f_prior_w(prob, opt, sig))
     t_ba = time.perf_counter()

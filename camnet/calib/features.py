@@ -609,10 +609,16 @@ def _noise_sigma(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarray
     √(2n / dof), since a fit leaves residuals smaller than the noise by the parameters it absorbs (a point seen
     twice keeps a quarter of the variance). Every residual's own spread is at most this σ, so a cut at 4 σ drops
     an inlier with probability ≤ e⁻⁸."""
+    n_cam = int(_camera_columns(prob, opt, np.ones(prob.m, dtype=bool), fix_owner=False).max()) + 1
+    return noise_sigma_for(prob, s, use, n_cam)
+
+
+def noise_sigma_for(prob: _Problem, s: _State, use: np.ndarray, n_camera_params: int) -> float:
+    """`_noise_sigma`'s rule for a fit with `n_camera_params` free camera parameters (the 7 of the gauge given
+    back), the points' 3 each."""
     e = _residuals(prob, s, use)
     n = len(use)
-    n_cam = int(_camera_columns(prob, opt, np.ones(prob.m, dtype=bool), fix_owner=False).max()) + 1
-    dof = 2 * n - 3 * len(np.unique(prob.pt[use])) - n_cam + 7
+    dof = 2 * n - 3 * len(np.unique(prob.pt[use])) - n_camera_params + 7
     return _robust_sigma(e) * math.sqrt(2 * n / max(dof, 1))
 
 
