@@ -165,12 +165,14 @@ _Q6_MAX = 127
 def _q6_codes(v: np.ndarray) -> tuple[int, ...]:
     """A finite 6-vector's 8 codes (exponent, mantissas of [ρ], then of [φ])."""
     codes: list[int] = []
-    for half in (v[:3], v[3:]):
-        a = float(np.max(np.abs(half)))
+    x = [float(c) for c in v]  # three numbers a half: plain floats cost less than NumPy's per-call overhead
+    for half in (x[:3], x[3:]):
+        a = max(abs(c) for c in half)
         # log2(a) - log2(127), not log2(a / 127): a subnormal a divides to 0
         e = -128 if a == 0.0 else min(127, max(-128, math.ceil(math.log2(a) - math.log2(_Q6_MAX))))
         codes.append(e)
-        codes += [int(m) for m in np.clip(np.round(half / 2.0 ** e), -_Q6_MAX, _Q6_MAX)]
+        scale = 2.0 ** e
+        codes += [min(_Q6_MAX, max(-_Q6_MAX, round(c / scale))) for c in half]  # round half to even, as np.round
     return tuple(codes)
 
 
