@@ -55,17 +55,18 @@ class Cells:
     def distinct(self) -> int:
         return len(self.members)
 
-    def victim(self, c: int, rng: np.random.Generator, keep: Callable[[int], bool] | None = None) -> int:
+    def victim(self, c: int, rng: np.random.Generator,
+               keep: Callable[[list[int]], list[bool]] | None = None) -> int:
         """The slot a full set gives up for a new frame in cell `c`: a uniformly random slot of the most crowded
         cell (ties to the highest cell id), or of `c` itself when adding the new frame would make `c` the most
-        crowded; with `keep`, a random one of that cell's slots `keep(slot)` does not ask to keep, if there is
-        one."""
-        c_max = max(len(v) for v in self.members.values())
+        crowded; with `keep` (for a list of slots, whether each asks to be kept), a random one of that cell's
+        slots that does not, if there is one."""
+        crowded = max((len(v), x) for x, v in self.members.items())
         own = len(self.members.get(c, ()))
-        victim_cell = c if own + 1 > c_max else max((len(v), x) for x, v in self.members.items())[1]
+        victim_cell = c if own + 1 > crowded[0] else crowded[1]
         slots = self.members[victim_cell]
         if keep is not None:
-            spare = [j for j in slots if not keep(j)]
+            spare = [j for j, kept in zip(slots, keep(slots), strict=True) if not kept]
             pick = spare or slots
             return pick[int(rng.integers(len(pick)))]
         return slots[int(rng.integers(len(slots)))]

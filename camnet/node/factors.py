@@ -124,6 +124,11 @@ class Census:
         best = self.state.best.get(t_ms)
         return best is None or best <= (n_views, tie_rank(t_ms, self.node_id))
 
+    def owns_each(self, frames: list[tuple[int, int]]) -> list[bool]:
+        """`owns` of each (t_ms, n_views), in one call (a full frame set asks for a cell's frames at a time)."""
+        best, me = self.state.best, self.node_id
+        return [(b := best.get(t)) is None or b <= (n, tie_rank(t, me)) for t, n in frames]
+
     def memory_bytes(self) -> int:
         return (len(self.state.best) + len(self.state.outbox)) * 16
 

@@ -62,9 +62,9 @@ class MultiView:
         self.rng = rng
         self.count = counters
         self.state = state or FramesState()
-        # frames to give up last when the set is full (t_ms, views -> bool): the node's own in the factor solve,
-        # which no other node counts (p2p: the census's; None: every frame alike)
-        self.keep: Callable[[int, int], bool] | None = None
+        # frames to give up last when the set is full ([(t_ms, views)] -> [bool]): the node's own in the factor
+        # solve, which no other node counts (p2p: the census's; None: every frame alike)
+        self.keep: Callable[[list[tuple[int, int]]], list[bool]] | None = None
         if self.state.local is None:
             self.state.local = LocalFrames(self.fc.capacity, (cam.width, cam.height))
 

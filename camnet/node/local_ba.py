@@ -63,9 +63,10 @@ class LocalFrames:
         return (gx * _GRID + gy) * 2 + depth_bin
 
     def add(self, t_ms: int, uv_own: np.ndarray, uv_nbr: dict[int, np.ndarray], rng: np.random.Generator,
-            keep: Callable[[int, int], bool] | None = None) -> None:
-        """Add a frame; when full, `keep(t_ms, n_views)` marks frames to give up last within their cell (the
-        frames the node owns in the factor solve, counted by no one else)."""
+            keep: Callable[[list[tuple[int, int]]], list[bool]] | None = None) -> None:
+        """Add a frame; when full, `keep` marks frames to give up last within their cell (the frames the node
+        owns in the factor solve, counted by no one else): for a list of frames (t_ms, n_views), whether each is
+        such a frame."""
         uv_own = np.asarray(uv_own, dtype=float).reshape(2, 2)
         uv_nbr = {int(k): np.asarray(v, dtype=float).reshape(2, 2) for k, v in uv_nbr.items()}
         c = self._cell(uv_own)
@@ -76,7 +77,7 @@ class LocalFrames:
             self.nbr.append(uv_nbr)
             self.cells.append(c)
             return
-        spare = None if keep is None else (lambda j: keep(self.t_ms[j], 1 + len(self.nbr[j])))
+        spare = None if keep is None else (lambda slots: keep([(self.t_ms[j], 1 + len(self.nbr[j])) for j in slots]))
         j = self.cells.victim(c, rng, spare)
         self.t_ms[j], self.own[j], self.nbr[j] = t_ms, uv_own, uv_nbr
         self.cells.replace(j, c)

@@ -117,7 +117,7 @@ class OnlineNode(CalibrationBrain):
         self.factors = (FactorSolve(node_id, camera, config, c, self.pose, self.cameras, self.frames, self.census,
                                     self._factor_moved, st.factors) if config.factors.enabled else None)
         if self.census is not None and self.factors is not None:
-            self.frames.keep = self.census.owns  # a full set gives up the frames others count first
+            self.frames.keep = self.census.owns_each  # a full set gives up the frames others count first
         self.publisher = Publisher(node_id, config.broadcast, self.edges, self.pose, st.publish)
 
     @property

@@ -59,7 +59,7 @@ def census_owned(sc, f, nbrs, capacity: int, rng) -> list[dict]:
         for t in sorted(f[c]):
             views = {j: f[ids[j]][t] for j in nbrs[i] if t in f[ids[j]]}
             if views:
-                lf.add(t, f[c][t], views, rng, keep=lambda t_ms, _n, i=i: owns(i, t_ms))
+                lf.add(t, f[c][t], views, rng, keep=lambda fr, i=i: [owns(i, t_ms) for t_ms, _ in fr])
         for t, u, views in zip(lf.t_ms, lf.own, lf.nbr, strict=True):
             if owns(i, t):
                 frames.append({**views, i: u})

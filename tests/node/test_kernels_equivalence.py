@@ -269,9 +269,9 @@ def test_the_victim_is_drawn_as_the_reference_draws_it_while_slots_are_replaced(
 def test_the_victim_spares_the_slots_asked_for_and_draws_among_the_others():
     index = Cells([0, 1, 1, 1, 2])
     kept = {1, 3}
-    picks = {index.victim(5, np.random.default_rng(s), lambda j: j in kept) for s in range(20)}
+    picks = {index.victim(5, np.random.default_rng(s), lambda slots: [j in kept for j in slots]) for s in range(20)}
     assert picks == {2}  # cell 1 is the most crowded; of its slots 1-3, slot 2 alone is outside `kept`
-    picks = {index.victim(5, np.random.default_rng(s), lambda j: True) for s in range(40)}
+    picks = {index.victim(5, np.random.default_rng(s), lambda slots: [True] * len(slots)) for s in range(40)}
     assert picks == {1, 2, 3}  # every slot asks to be kept: any of the cell's
 
 

@@ -120,7 +120,7 @@ def test_a_full_set_gives_up_the_frames_others_count_first():
     c = np.array([50.0, 50.0])
     uv = np.stack([c, c + np.array([10.0, 0.0])])
     for t in range(400):
-        lf.add(t, uv, {1: uv}, rng, keep=lambda t_ms, n_views: t_ms % 2 == 0)
+        lf.add(t, uv, {1: uv}, rng, keep=lambda frames: [t_ms % 2 == 0 for t_ms, _ in frames])
     assert len(lf) == 40 and all(t % 2 == 0 or t == 399 for t in lf.t_ms)
 
 
