@@ -15,5 +15,7 @@ if [ "$(cat .venv/.camnet-installed 2>/dev/null)" != "$stamp" ] || [ ! -x .venv/
     .venv/bin/python -m pip install -q --disable-pip-version-check -r requirements.lock
     .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e . 2>/dev/null \
         || .venv/bin/python -m pip install --disable-pip-version-check --no-deps --no-build-isolation -e .
+    # the bundle adjuster's compiled kernels, once (numba caches them next to camnet/calib/ba_kernels.py)
+    .venv/bin/python -c "from camnet.calib.bundle import compile_kernels; compile_kernels()"
     echo "$stamp" > .venv/.camnet-installed
 fi

@@ -7,23 +7,24 @@ Unknowns:
 
 Residuals are distorted-pixel reprojection errors (the noise lives there). Levenberg-Marquardt on the normal
 equations with the frames eliminated by the Schur complement (frame blocks are 5×5 and independent), so the
-reduced camera system is 6C×6C; the coupling between cameras is assembled as a sparse product. A Huber loss
+reduced camera system is 6C×6C, assembled frame by frame from the pairs of cameras that share it (the
+per-observation passes are compiled loops, `ba_kernels`). A Huber loss
 (IRLS weights) limits outliers' pull. The pose covariance is σ² × the inverse reduced camera matrix at the
 solution (undamped), i.e. the marginal covariance with the wand positions eliminated.
 """
 
 from __future__ import annotations
 
-import itertools
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import blas, cho_factor, cho_solve
+from scipy.linalg import cho_factor, cho_solve
 
-from camnet.geometry import se3, so3
-from camnet.geometry.camera import CameraRows, PinholeCamera
+from camnet.calib import ba_kernels
+from camnet.geometry import se3
+from camnet.geometry.camera import PinholeCamera
 
 log = logging.getLogger(__name__)
 
@@ -89,93 +90,6 @@ def tangent_basis(u: np.ndarray) -> np.ndarray:
     return out
 
 
-class _Segments:
-    """Sum rows of an array by group id, exactly as np.add.reduceat does over the groups made contiguous by
-    `order`: the group's first row plus numpy's pairwise sum of the rest (a running sum below 8 rows; from 8 to
-    128, eight running sums over the rows' positions mod 8, added as a tree, then the leftover rows). Many
-    groups of up to 129 rows are summed a group length at a time, one gather and add per row position, in place
-    of reduceat's per-group inner loops; few or longer groups go to reduceat."""
-
-    def __init__(self, ids: np.ndarray, n: int, order: np.ndarray | None) -> None:
-        self.order = order
-        sorted_ids = ids if order is None else ids[order]
-        self.n = n
-        if len(sorted_ids) == 0:
-            self.starts = np.zeros(0, dtype=np.int64)
-            self.present = np.zeros(0, dtype=np.int64)
-            self.plan = None
-            return
-        change = np.flatnonzero(np.r_[True, sorted_ids[1:] != sorted_ids[:-1]])
-        self.starts = change
-        self.present = sorted_ids[change]
-        lengths = np.diff(np.r_[change, len(sorted_ids)])
-        self.plan = None
-        if len(change) >= 32 and lengths.max() <= 129:
-            pos = np.arange(len(sorted_ids)) if order is None else np.asarray(order)
-            self.plan = []
-            for m in np.unique(lengths):
-                g = np.flatnonzero(lengths == m)
-                self.plan.append((self.present[g], [pos[change[g] + j] for j in range(m)]))
-
-    def sum(self, rows: np.ndarray) -> np.ndarray:
-        out = np.zeros((self.n, *rows.shape[1:]))
-        if self.plan is not None:
-            for dest, idx in self.plan:
-                head = rows[idx[0]]
-                if len(idx) > 1:
-                    head += _pairwise_sum(rows, idx[1:])
-                out[dest] = head
-        elif len(self.starts):
-            src = rows if self.order is None else rows[self.order]
-            out[self.present] = np.add.reduceat(src, self.starts, axis=0)
-        return out
-
-
-def _pairwise_sum(rows: np.ndarray, idx: list[np.ndarray]) -> np.ndarray:
-    """numpy's pairwise sum of rows[idx[0]], rows[idx[1]], ... (at most 128 terms), term by term for a batch of
-    groups: the order of its additions, hence its bits."""
-    n = len(idx)
-    if n < 8:
-        res = rows[idx[0]]
-        for j in idx[1:]:
-            res += rows[j]
-        return res
-    r = [rows[idx[j]] for j in range(8)]
-    n8 = n - n % 8
-    for i in range(8, n8, 8):
-        for j in range(8):
-            r[j] += rows[idx[i + j]]
-    res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
-    for i in range(n8, n):
-        res += rows[idx[i]]
-    return res
-
-
-def _syrk_plan(pc: np.ndarray, pf: np.ndarray, F: int, N: int) -> list:
-    """Where each pair's 6×5 block of Z goes in the dense (N × 5·frames) operand of each chunk of frames."""
-    order = np.argsort(pf, kind="stable")
-    chunk_frames = max(1, int(8_000_000 // max(N * 5, 1)))  # ≤ 64 MB per dense operand
-    bounds = np.searchsorted(pf[order], np.arange(0, F + chunk_frames, chunk_frames))
-    zeros = np.zeros((1, 6, 5), dtype=np.int64)
-    plan = []
-    for a, b in itertools.pairwise(bounds):
-        if a == b:
-            continue
-        sel = order[a:b]
-        f0 = pf[sel].min()
-        r = pc[sel][:, None, None] * 6 + np.arange(6)[None, :, None] + zeros
-        c = (pf[sel] - f0)[:, None, None] * 5 + np.arange(5)[None, None, :] + zeros
-        plan.append((sel, r, c, 5 * (pf[sel].max() - f0 + 1)))
-    return plan
-
-
-def _block_sum(index: np.ndarray, blocks: np.ndarray, n: int) -> np.ndarray:
-    """Sum blocks (k, r, c) into (n, r, c) by index, via one bincount."""
-    k, r, c = blocks.shape
-    flat = (index[:, None] * (r * c) + np.arange(r * c)[None, :]).ravel()
-    return np.bincount(flat, weights=blocks.reshape(k, r * c).ravel(), minlength=n * r * c).reshape(n, r, c)
-
-
 class WandBundleAdjuster:
     """Holds the fixed structure of a problem (who sees what) so iterations only redo the numbers."""
 
@@ -201,21 +115,23 @@ class WandBundleAdjuster:
         self.pair_cam = self.pair_keys // self.F
         self.pair_frame = self.pair_keys % self.F
         self.pair_free = self.free_index[self.pair_cam]
-        # segment-sum plans: observations are sorted by camera then frame, so camera and pair groups are
-        # contiguous runs; frame groups need one gather
-        self._by_cam = _Segments(self.obs.cam, self.C, None)
-        self._by_pair = _Segments(self.pair_of_obs, len(self.pair_keys), None)
-        self._by_frame = _Segments(self.obs.frame, self.F, np.argsort(self.obs.frame, kind="stable"))
-        self._rows = CameraRows(cameras, self.obs.cam)  # every observation projected in one pass
         self._sh = self.sign * self.half_L
-        self._free_keep = self.pair_free >= 0
-        self._free_pc, self._free_pf = self.pair_free[self._free_keep], self.pair_frame[self._free_keep]
-        nf = len(self.free)
-        self._syrk_cache = {6 * nf: _syrk_plan(self._free_pc, self._free_pf, self.F, 6 * nf)} if nf <= 150 else {}
+        self._intr = np.array([[c.fx, c.fy, c.cx, c.cy, *c.dist] for c in cameras], dtype=float).reshape(-1, 9)
+        self._cam = np.ascontiguousarray(self.obs.cam, dtype=np.int64)
+        self._frame = np.ascontiguousarray(self.obs.frame, dtype=np.int64)
+        self._pair = np.ascontiguousarray(self.pair_of_obs, dtype=np.int64)
+        self._uv = np.ascontiguousarray(self.obs.uv, dtype=float)
+        # the pairs of a free camera, grouped by frame (the Schur complement's terms)
+        free_pairs = np.flatnonzero(self.pair_free >= 0)
+        self._free_pairs = free_pairs[np.argsort(self.pair_frame[free_pairs], kind="stable")]
+        self._frame_ptr = np.searchsorted(self.pair_frame[self._free_pairs], np.arange(self.F + 1)).astype(np.int64)
+        self._pair_slot = np.ascontiguousarray(self.pair_free, dtype=np.int64)
+        self._pair_frame = np.ascontiguousarray(self.pair_frame, dtype=np.int64)
+        self._free = np.asarray(self.free, dtype=np.int64)
 
-    # --- within solve(): a state's projection, tangent bases and normal equations are computed once ----------
-    # (robust_sigma and the next linearisation project the same state; the trial steps from one state share its
-    # tangent bases; covariance() linearises where the last iteration did). States there are never modified.
+    # --- within solve(): a state's tangent bases and normal equations are computed once ---------------------
+    # (the trial steps from one state share its tangent bases; covariance() linearises where the last iteration
+    # did). States there are never modified.
     _memo: dict | None = None
 
     def _memo_get(self, key: str, *objs):
@@ -233,145 +149,44 @@ class WandBundleAdjuster:
         hit = self._memo_get("tb", state)
         return hit if hit is not None else self._memo_put("tb", (state,), tangent_basis(state.u))
 
+    @staticmethod
+    def _arrays(state: BAState):
+        return (np.ascontiguousarray(state.T_cam_world, dtype=float), np.ascontiguousarray(state.m, dtype=float),
+                np.ascontiguousarray(state.u, dtype=float))
+
     # --- model ----------------------------------------------------------------------------------
-    def _project(self, state: BAState, with_jac: bool):
-        hit = self._memo_get(f"project{int(with_jac)}", state)
-        if hit is not None:
-            return hit
-        return self._memo_put(f"project{int(with_jac)}", (state,), self._project_now(state, with_jac))
-
-    def _project_now(self, state: BAState, with_jac: bool):
-        o = self.obs
-        X_w = state.m[o.frame] + self._sh[:, None] * state.u[o.frame]
-        R = state.T_cam_world[o.cam, :3, :3]
-        t = state.T_cam_world[o.cam, :3, 3]
-        X_c = np.einsum("nij,nj->ni", R, X_w) + t
-        Xc = X_c
-        bad = Xc[:, 2] < 1e-6
-        any_bad = bool(bad.any())
-        if any_bad:  # behind the camera: project a harmless point, then flag a huge residual
-            Xc = Xc.copy()
-            Xc[bad] = (0.0, 0.0, 1.0)
-        if with_jac:
-            uv, Jp = self._rows.project_with_jacobian(Xc)
-        else:
-            uv, Jp = self._rows.project(Xc), None
-        if any_bad:
-            uv[bad] = 1e6
-        return uv, X_c, R, Jp
-
     def residuals(self, state: BAState) -> np.ndarray:
-        uv, *_ = self._project(state, False)
-        return uv - self.obs.uv
+        """Reprojection residuals (n, 2) in pixels, in the adjuster's (camera, frame) order; a point behind its
+        camera reads (1e6, 1e6) minus the observation."""
+        T, m, u = self._arrays(state)
+        return ba_kernels.residuals(T, m, u, self._cam, self._frame, self._sh, self._intr, self._uv)
 
     # --- one linearisation ------------------------------------------------------------------------
     def _normal_equations(self, state: BAState, w: np.ndarray):
+        """U (C, 6, 6), V (F, 5, 5), W (pairs, 6, 5), gc (C, 6), gf (F, 5) at `state` with IRLS weights w."""
         hit = self._memo_get("normal", state, w)
         if hit is not None:
             return hit
-        return self._memo_put("normal", (state, w), self._normal_equations_now(state, w))
-
-    def _normal_equations_now(self, state: BAState, w: np.ndarray):
-        uv, X_c, R, Jp = self._project(state, True)
-        e = uv - self.obs.uv
-        n = len(e)
-        # camera block: d X_c / d[ρ, φ] = [I, -X_c^]
-        dXc_dcam = np.concatenate([np.broadcast_to(np.eye(3), (n, 3, 3)), -so3.hat(X_c)], axis=2)
-        A = Jp @ dXc_dcam  # (n, 2, 6)
-        Bu = self._tangent_basis(state)[self.obs.frame]  # (n, 3, 2)
-        dXw = np.concatenate([np.broadcast_to(np.eye(3), (n, 3, 3)), self._sh[:, None, None] * Bu], axis=2)  # (n, 3, 5)
-        B = Jp @ (R @ dXw)  # (n, 2, 5)
-        wA = A * w[:, None, None]
-        wB = B * w[:, None, None]
-        U = self._by_cam.sum(np.swapaxes(wA, 1, 2) @ A)
-        V = self._by_frame.sum(np.swapaxes(wB, 1, 2) @ B)
-        Wp = self._by_pair.sum(np.swapaxes(wA, 1, 2) @ B)
-        gc = -self._by_cam.sum(np.einsum("nki,nk->ni", wA, e))
-        gf = -self._by_frame.sum(np.einsum("nki,nk->ni", wB, e))
-        return U, V, Wp, gc, gf
+        T, m, u = self._arrays(state)
+        _, U, V, Wp, gc, gf = ba_kernels.normal_equations(
+            T, m, u, self._tangent_basis(state), self._cam, self._frame, self._pair, self._sh, self._intr, self._uv,
+            np.ascontiguousarray(w, dtype=float), len(self.pair_keys))
+        return self._memo_put("normal", (state, w), (U, V, Wp, gc, gf))
 
     def _reduced_system(self, U, V, Wp, gc, gf):
-        """Schur complement on the frames: S = U − Σ_f W_f V_f⁻¹ W_fᵀ over the free cameras, and its
-        right-hand side (a dense GEMM for up to 150 cameras, frames batched by camera count beyond)."""
+        """Schur complement on the frames: S = U − Σ_f W_f V_f⁻¹ W_fᵀ over the free cameras, its right-hand side,
+        and V⁻¹."""
         hit = self._memo_get("reduced", U, V, Wp, gc, gf)
         if hit is not None:
             return hit
-        return self._memo_put("reduced", (U, V, Wp, gc, gf), self._reduced_system_now(U, V, Wp, gc, gf))
+        S, rhs, Vinv = ba_kernels.reduced_system(U, V, Wp, gc, gf, self._pair_slot, self._frame_ptr,
+                                                 self._free_pairs, self._free)
+        return self._memo_put("reduced", (U, V, Wp, gc, gf), (S, rhs, Vinv))
 
-    def _reduced_system_now(self, U, V, Wp, gc, gf):
-        nf = len(self.free)
-        V = V.copy()
-        V[:, np.arange(5), np.arange(5)] += 1e-12
-        Vinv = np.linalg.inv(V)
-        pc, pf, Wk = self._free_pairs(Wp)
-        Y = np.einsum("pij,pjk->pik", Wk, Vinv[pf])  # (P, 6, 5)
-        N = 6 * nf
-        S = -(self._schur_syrk(V, Wk, pc, pf, N) if nf <= 150 else self._schur_grouped(Y, Wk, pc, N))
-        for i, cam in enumerate(self.free):
-            S[6 * i:6 * i + 6, 6 * i:6 * i + 6] += U[cam]
-        corr = np.einsum("pik,pk->pi", Y, gf[pf])
-        rhs = gc[self.free].ravel() - _block_sum(pc, corr[:, :, None], nf)[:, :, 0].ravel()
-        return S, rhs, (pc, pf, Wk), Vinv
-
-    def _schur_syrk(self, V, Wk, pc, pf, N):
-        """Σ_f W_f V_f⁻¹ W_fᵀ = Z Zᵀ with Z_f = W_f L_f⁻ᵀ (V_f = L_f L_fᵀ): one dense symmetric rank-k update
-        (BLAS syrk, half a GEMM) per chunk of frames — fast while the camera count is modest."""
-        try:
-            Linv = np.linalg.inv(np.linalg.cholesky(V))
-        except np.linalg.LinAlgError:  # a frame block not positive definite: take the general path
-            Vinv = np.linalg.inv(V)
-            return self._schur_grouped(np.einsum("pij,pjk->pik", Wk, Vinv[pf]), Wk, pc, N)
-        Z = np.einsum("pij,pkj->pik", Wk, Linv[pf])  # (P, 6, 5)
-        plan = self._syrk_cache.get(N) if (pc is self._free_pc and pf is self._free_pf) else None
-        if plan is None:  # where each block goes depends on the structure alone: made once per problem
-            plan = _syrk_plan(pc, pf, self.F, N)
-        out = np.zeros((N, N), order="F")
-        for sel, r, c, width in plan:
-            Zd = np.zeros((N, width), order="F")
-            Zd[r, c] = Z[sel]
-            out = blas.dsyrk(1.0, Zd, beta=1.0, c=out, overwrite_c=True)  # upper triangle
-        upper = np.triu(out)
-        return upper + np.triu(out, 1).T
-
-    def _schur_grouped(self, Y, Wk, pc, N):
-        """Σ_f Y_f W_fᵀ with frames batched by their camera count: cost Σ_f k_f², for many cameras."""
-        nf = N // 6
-        acc = np.zeros(nf * nf * 36)
-        for idx in self._frame_groups:
-            blocks = np.einsum("gaij,gbkj->gabik", Y[idx], Wk[idx])  # (G, k, k, 6, 6)
-            key = pc[idx][:, :, None] * nf + pc[idx][:, None, :]
-            flat = (key[..., None] * 36 + np.arange(36)).ravel()
-            acc += np.bincount(flat, weights=blocks.ravel(), minlength=nf * nf * 36)
-        return acc.reshape(nf, nf, 6, 6).transpose(0, 2, 1, 3).reshape(N, N)
-
-    def _free_pairs(self, Wp):
-        return self._free_pc, self._free_pf, Wp[self._free_keep]
-
-    def _Wt_times(self, Wparts, dc: np.ndarray) -> np.ndarray:
-        """Σ_{c∈f} W_cfᵀ δc_c per frame, (F, 5)."""
-        pc, pf, Wk = Wparts
-        if len(pc) == 0:
-            return np.zeros((self.F, 5))
-        contrib = np.einsum("pij,pi->pj", Wk, dc.reshape(-1, 6)[pc])
-        return _block_sum(pf, contrib[:, :, None], self.F)[:, :, 0]
-
-    @property
-    def _frame_groups(self) -> list[np.ndarray]:
-        """Free-pair indices grouped by frame, frames batched by their number of free cameras."""
-        if getattr(self, "_groups_cache", None) is None:
-            keep = self.pair_free >= 0
-            pf = self.pair_frame[keep]
-            order = np.argsort(pf, kind="stable")
-            counts = np.bincount(pf, minlength=self.F)
-            starts = np.concatenate([[0], np.cumsum(counts)])
-            groups = []
-            for k in np.unique(counts[counts > 0]):
-                frames = np.flatnonzero(counts == k)
-                idx = order[starts[frames][:, None] + np.arange(k)[None, :]]  # (G, k)
-                step = max(1, int(2_000_000 // (k * k * 36)))  # bound the (G, k, k, 6, 6) temporary
-                groups.extend(idx[i:i + step] for i in range(0, len(idx), step))
-            self._groups_cache = groups
-        return self._groups_cache
+    def _frame_steps(self, Vinv, gf, Wp, dc: np.ndarray) -> np.ndarray:
+        """Each frame's step for the cameras' step dc, (F, 5)."""
+        return ba_kernels.frame_steps(Vinv, gf, Wp, self._pair_slot, self._pair_frame, self._free_pairs,
+                                      np.ascontiguousarray(dc, dtype=float))
 
     # --- the solve --------------------------------------------------------------------------------
     def robust_sigma(self, state: BAState) -> float:
@@ -384,21 +199,10 @@ class WandBundleAdjuster:
     def standardized_r2(self, state: BAState, sigma_px: float) -> np.ndarray:
         """Per point eᵀ (σ² (I − H))⁻¹ e with H = B V⁻¹ Bᵀ the point's leverage in its frame's wand fit;
         ~ χ²(2) for an inlier (camera uncertainty neglected). In the order of the observations given."""
-        uv, _, R, Jp = self._project(state, True)
-        e = uv - self.obs.uv
-        n = len(e)
-        Bu = self._tangent_basis(state)[self.obs.frame]
-        dXw = np.concatenate([np.broadcast_to(np.eye(3), (n, 3, 3)), self._sh[:, None, None] * Bu], axis=2)
-        B = Jp @ (R @ dXw)
-        V = self._by_frame.sum(np.swapaxes(B, 1, 2) @ B)
-        V[:, np.arange(5), np.arange(5)] += 1e-12
-        Vinv = np.linalg.inv(V)[self.obs.frame]
-        H = B @ Vinv @ np.swapaxes(B, 1, 2)
-        M = np.eye(2) - H
-        # leverage near 1 (a point that alone fixes its frame) carries no test power: cap it
-        M = M + np.eye(2) * 1e-3
-        r2 = np.einsum("ni,nij,nj->n", e, np.linalg.inv(M), e) / sigma_px**2
-        out = np.empty(n)
+        T, m, u = self._arrays(state)
+        r2 = ba_kernels.standardized_r2(T, m, u, self._tangent_basis(state), self._cam, self._frame, self._sh,
+                                        self._intr, self._uv, float(sigma_px))
+        out = np.empty(len(r2))
         out[self.order] = r2
         return out
 
@@ -425,7 +229,7 @@ class WandBundleAdjuster:
             U, V, Wp, gc, gf = self._normal_equations(state, w)
             # Damping on the reduced camera system only: the frames' 5×5 blocks are well conditioned (each
             # LED has ≥ 2 views), so each trial step re-solves a 6C×6C system, not the Schur complement.
-            S, rhs, W, Vinv = self._reduced_system(U, V, Wp, gc, gf)
+            S, rhs, Vinv = self._reduced_system(U, V, Wp, gc, gf)
             diag = np.diag(S).copy() if S.size else np.zeros(0)
             improved = False
             for _ in range(12):
@@ -436,7 +240,7 @@ class WandBundleAdjuster:
                 except np.linalg.LinAlgError:
                     lam *= 10.0
                     continue
-                df = np.einsum("fij,fj->fi", Vinv, gf - self._Wt_times(W, dc))
+                df = self._frame_steps(Vinv, gf, Wp, dc)
                 trial = self._apply(state, dc, df)
                 e_new = self.residuals(trial)
                 cost_new = _huber_cost(e_new, sig, huber_k)
@@ -470,14 +274,14 @@ class WandBundleAdjuster:
         (unscaled by σ²): S (6C_free × 6C_free) and the right-hand side r, so the cost is ≈ const − rᵀδ + ½ δᵀSδ
         in the cameras' left perturbations δ (its minimiser δ = S⁻¹r is the Gauss–Newton step)."""
         U, V, Wp, gc, gf = self._normal_equations(state, weights)
-        S, rhs, _, _ = self._reduced_system(U, V, Wp, gc, gf)
+        S, rhs, _ = self._reduced_system(U, V, Wp, gc, gf)
         return S, rhs
 
     def covariance(self, result: BAResult, sigma_px: float | None = None) -> None:
         """Fill result.cam_cov: σ² (reduced camera matrix)⁻¹ at the solution, λ = 0."""
         e, w = result.residuals, result.weights
         U, V, Wp, gc, gf = self._normal_equations(result.state, w)
-        S, _, _, _ = self._reduced_system(U, V, Wp, gc, gf)
+        S, _, _ = self._reduced_system(U, V, Wp, gc, gf)
         n_res = 2 * len(e)
         n_par = 6 * len(self.free) + 5 * self.F
         if sigma_px is None:
@@ -512,3 +316,21 @@ def _huber_weights(e: np.ndarray, sigma: float, k: float) -> np.ndarray:
 def _huber_cost(e: np.ndarray, sigma: float, k: float) -> float:
     r = np.linalg.norm(e, axis=1) / sigma
     return float(np.sum(np.where(r <= k, 0.5 * r**2, k * r - 0.5 * k * k)))
+
+
+def compile_kernels() -> None:
+    """Compile every kernel of the adjustment (numba; or load them from its cache) on a two-camera problem.
+    Without it the first adjustment of a fresh installation waits for the compilation (10-30 s on this project's
+    2-core machines); scripts/setup.sh calls it once after installing."""
+    cams = [PinholeCamera(640, 480, 500.0, 500.0, 320.0, 240.0, (-0.1, 0.01, 0.0, 0.0, 0.0))] * 2
+    T_cam_world = np.stack([np.eye(4), se3.exp(np.array([-1.0, 0.0, 0.0, 0.0, 0.1, 0.0]))])
+    m = np.array([[0.0, 0.0, 4.0], [0.3, 0.2, 5.0], [-0.3, 0.1, 4.5], [0.1, -0.2, 5.5], [0.2, 0.3, 4.2]])
+    u = np.array([[1.0, 0.2, 0.1], [0.1, 1.0, 0.3], [0.5, 0.5, 0.2], [1.0, -0.4, 0.2], [0.3, 0.9, -0.2]])
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    cam, frame, led = (a.ravel() for a in np.meshgrid(np.arange(2), np.arange(len(m)), np.arange(2), indexing="ij"))
+    X_world = m[frame] + np.where(led == 0, 0.25, -0.25)[:, None] * u[frame]
+    uv = np.array([cams[c].project(se3.transform_points(T_cam_world[c], X)) for c, X in zip(cam, X_world, strict=True)])
+    adj = WandBundleAdjuster(cams, WandObservations(cam, frame, led, uv + 0.3), len(m), 0.5, {0})
+    result = adj.solve(BAState(T_cam_world, m, u))
+    adj.standardized_r2(result.state, result.sigma_px)
+

@@ -1,9 +1,9 @@
-"""The bundle adjuster's vectorised kernels against straightforward reference computations (a camera, a point,
-a group at a time; dense matrices), on small hand-made problems.
+"""The bundle adjuster's kernels (vectorised NumPy and the compiled passes of `calib.ba_kernels`) against
+straightforward reference computations (a camera, a point, a group at a time; dense matrices), on small hand-made
+problems.
 
 Where a kernel does the reference's floating-point operations in the reference's order, the test asks for exact
-equality: the simulator's outcome hangs on comparisons (a step accepted, a frame gated) that a last-bit change can
-flip. Against the dense textbook forms, which sum in another order, relative 1e-9 of the largest entry.
+equality. Against the dense textbook forms, which sum in another order, relative 1e-9 of the largest entry.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from camnet.calib.bundle import BAState, WandBundleAdjuster, WandObservations, _Segments, tangent_basis
+from camnet.calib.bundle import BAState, WandBundleAdjuster, WandObservations, tangent_basis
 from camnet.geometry import se3, so3
 from camnet.geometry.camera import CameraRows, PinholeCamera
 
@@ -76,8 +76,8 @@ def ref_jacobians(cams, obs: WandObservations, state: BAState):
     return out
 
 
-def ref_reduced_system(cams, obs, state, w, fixed):
-    """The dense normal matrix of all unknowns, its frame block eliminated by a dense inverse."""
+def ref_dense_system(cams, obs, state, w, fixed):
+    """The dense normal matrix H and right-hand side g of all unknowns (free cameras' 6-blocks, then frames')."""
     C, F = len(cams), len(state.m)
     free = [c for c in range(C) if c not in fixed]
     nc = 6 * len(free)
@@ -91,7 +91,13 @@ def ref_reduced_system(cams, obs, state, w, fixed):
         J[:, nc + 5 * obs.frame[j]:nc + 5 * obs.frame[j] + 5] = B
         H += w[j] * J.T @ J
         g -= w[j] * J.T @ e
-    Hff = H[nc:, nc:] + 1e-12 * np.eye(5 * F)
+    return H, g, nc
+
+
+def ref_reduced_system(cams, obs, state, w, fixed):
+    """The dense normal matrix of all unknowns, its frame block eliminated by a dense inverse."""
+    H, g, nc = ref_dense_system(cams, obs, state, w, fixed)
+    Hff = H[nc:, nc:] + 1e-12 * np.eye(H.shape[0] - nc)
     X = np.linalg.solve(Hff, np.c_[H[nc:, :nc], g[nc:]])
     return H[:nc, :nc] - H[:nc, nc:] @ X[:, :nc], g[:nc] - H[:nc, nc:] @ X[:, nc]
 
@@ -123,26 +129,6 @@ def test_tangent_basis_matches_cross_products():
     np.testing.assert_array_equal(tangent_basis(u), ref_tangent_basis(u))
 
 
-@pytest.mark.parametrize("max_len, order", [(2, False), (8, True), (9, False), (17, True), (40, True),
-                                            (129, False), (300, True)])
-def test_segment_sums_are_reduceat(max_len, order):
-    """Groups of up to 129 rows summed a group length at a time give np.add.reduceat's numbers exactly (its first
-    row plus numpy's pairwise sum of the rest); longer groups go to reduceat itself."""
-    rng = np.random.default_rng(max_len)
-    lengths = rng.integers(1, max_len + 1, 300)
-    ids = np.repeat(rng.permutation(400)[:300], lengths)
-    ord_ = np.argsort(ids, kind="stable") if order else None
-    if not order:
-        ids = np.sort(ids)
-    X = rng.normal(size=(len(ids), 6, 5)) * rng.choice([1.0, 1e-9, 1e9], (len(ids), 1, 1))
-    seg = _Segments(ids, 400, ord_)
-    src, sid = (X, ids) if ord_ is None else (X[ord_], ids[ord_])
-    starts = np.flatnonzero(np.r_[True, sid[1:] != sid[:-1]])
-    ref = np.zeros((400, 6, 5))
-    ref[sid[starts]] = np.add.reduceat(src, starts, axis=0)
-    np.testing.assert_array_equal(seg.sum(X), ref)
-
-
 # --- the bundle adjuster ----------------------------------------------------------------------------------
 @pytest.mark.parametrize("seed, fixed", [(0, (0,)), (1, (0, 2)), (2, ())])
 def test_reduced_camera_system_matches_dense_elimination(seed, fixed):
@@ -152,6 +138,23 @@ def test_reduced_camera_system_matches_dense_elimination(seed, fixed):
     S_ref, rhs_ref = ref_reduced_system(cams, adj.obs, state, w[adj.order], fixed)
     np.testing.assert_allclose(S, S_ref, rtol=0, atol=1e-9 * np.abs(S_ref).max())
     np.testing.assert_allclose(rhs, rhs_ref, rtol=0, atol=1e-9 * np.abs(rhs_ref).max())
+
+
+@pytest.mark.parametrize("seed, fixed", [(0, (0,)), (3, ())])
+def test_reduced_system_is_symmetric_and_frame_steps_solve_the_frame_rows(seed, fixed):
+    """S is exactly symmetric (the Cholesky and the covariance's pseudo-inverse read one triangle), and the frames'
+    step for a camera step dc is the dense back-substitution Hff⁻¹ (g_f − H_fc dc)."""
+    cams, obs, state, fixed, w = _problem(seed, fixed=fixed)
+    adj = WandBundleAdjuster(cams, obs, len(state.m), L, fixed)
+    U, V, Wp, gc, gf = adj._normal_equations(state, w[adj.order])
+    S, rhs, Vinv = adj._reduced_system(U, V, Wp, gc, gf)
+    np.testing.assert_array_equal(S, S.T)
+    dc = np.random.default_rng(seed).normal(size=len(rhs))
+    df = adj._frame_steps(Vinv, gf, Wp, dc)
+    H, g, nc = ref_dense_system(cams, adj.obs, state, w[adj.order], fixed)
+    Hff = H[nc:, nc:] + 1e-12 * np.eye(H.shape[0] - nc)
+    ref = np.linalg.solve(Hff, g[nc:] - H[nc:, :nc] @ dc).reshape(-1, 5)
+    np.testing.assert_allclose(df, ref, rtol=0, atol=1e-9 * np.abs(ref).max())
 
 
 def test_standardized_r2_matches_per_point_leverage():
@@ -181,3 +184,17 @@ def test_residuals_flag_points_behind_a_camera():
         s = (1.0 if adj.obs.led[j] == 0 else -1.0) * 0.5 * L
         X = se3.transform_points(state.T_cam_world[c], state.m[f] + s * state.u[f])
         np.testing.assert_allclose(e[j], cams[c].project(X) - adj.obs.uv[j], rtol=1e-13, atol=1e-12)
+
+
+def test_small_inverse_is_numpys_and_refuses_a_singular_matrix():
+    from camnet.calib import ba_kernels
+
+    rng = np.random.default_rng(7)
+    for n in (2, 5, 6):
+        A = rng.normal(size=(n, n))
+        A[0] *= 1e-6  # a badly scaled row: the pivoting matters
+        out = np.empty((n, n))
+        ba_kernels._inverse(A, out)
+        np.testing.assert_allclose(out @ A, np.eye(n), rtol=0, atol=1e-8)
+    with pytest.raises(np.linalg.LinAlgError):
+        ba_kernels._inverse(np.zeros((5, 5)), np.empty((5, 5)))

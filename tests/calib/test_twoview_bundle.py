@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from camnet.calib.bundle import BAState, WandBundleAdjuster, WandObservations
 from camnet.calib.twoview import PairFailure, estimate_pair
 from camnet.geometry import se3, so3
 from camnet.geometry.camera import PinholeCamera
@@ -99,29 +98,3 @@ def test_too_few_frames_is_a_pair_failure():
     _, uv_i, uv_k = _pair(False, 3, rng)
     with pytest.raises(PairFailure, match="need at least 4"):
         estimate_pair(CAM, CAM, uv_i, uv_k, L)
-
-
-def test_schur_paths_agree():
-    """The dense symmetric (syrk) Schur complement and the frame-batched one are the same matrix."""
-    rng = np.random.default_rng(2)
-    C, F = 5, 60
-    cams = [CAM] * C
-    T_cam_world = np.stack([np.eye(4)] + [se3.exp(np.r_[rng.normal(0, 0.3, 3), rng.normal(0, 0.05, 3)])
-                                          for _ in range(C - 1)])
-    m = np.array([0.0, 0.0, 5.0]) + rng.uniform(-1, 1, (F, 3))
-    u = rng.normal(size=(F, 3))
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
-    cam, frame, led = np.meshgrid(np.arange(C), np.arange(F), np.arange(2), indexing="ij")
-    keep = rng.random(cam.shape) < 0.8
-    keep[:2] = True  # every LED seen by cameras 0 and 1
-    obs = WandObservations(cam[keep], frame[keep], led[keep], rng.normal(320, 50, (int(keep.sum()), 2)))
-    adj = WandBundleAdjuster(cams, obs, F, L, {0})
-    _, V, Wp, _, _ = adj._normal_equations(BAState(T_cam_world, m, u), np.ones(len(obs)))
-    V[:, np.arange(5), np.arange(5)] += 1e-12
-    pc, pf, Wk = adj._free_pairs(Wp)
-    Y = np.einsum("pij,pjk->pik", Wk, np.linalg.inv(V)[pf])
-    N = 6 * len(adj.free)
-    a = adj._schur_syrk(V, Wk, pc, pf, N)
-    b = adj._schur_grouped(Y, Wk, pc, N)
-    np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * np.abs(b).max())
-    np.testing.assert_allclose(a, a.T, rtol=0, atol=1e-9 * np.abs(a).max())
