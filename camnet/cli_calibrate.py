@@ -152,3 +152,64 @@ def plot_cmd(
 
     _, report = run_plot(calibration, output, observations, intrinsics, sync_tolerance_s, title, dpi)
     typer.echo(report)
+
+
+@app.command("frame")
+def frame_cmd(
+    calibration: Path = typer.Argument(..., help="The calibration to put in the world frame: calibration.json "
+                                       "(camnet), calibration.toml (anipose / Pose2Sim) or .yaml/.yml/.xml (OpenCV)."),
+    output: Path = typer.Option(..., "--output", "-o", help="Calibration JSON to write, in the world frame."),
+    intrinsics: Path = typer.Option(None, "--intrinsics", help="Intrinsics JSON (a calibration.json carries none; "
+                                    "replaces a TOML's or YAML's own per camera)."),
+    wand_on_floor: list[Path] = typer.Option(None, "--wand-on-floor", help="Observations CSV of the wand lying "
+                                             "still on the floor, one file per placement, two or more: the floor "
+                                             "is their LEDs' plane; the first file's LED 1 is the origin, its "
+                                             "LED 2 is on +x."),
+    origin: Path = typer.Option(None, "--origin", help="Observations CSV of LED 1 held on the origin mark (an "
+                                "L-frame's corner)."),
+    x_point: Path = typer.Option(None, "--x-point", help="Observations CSV of LED 1 on a mark of the +x axis."),
+    plane_point: Path = typer.Option(None, "--plane-point", help="Observations CSV of LED 1 on a mark of the xy "
+                                     "plane on the +y side (z = x × y)."),
+    lowest_wand: Path = typer.Option(None, "--lowest-wand", help="Observations CSV of a wanding session in which "
+                                     "the wand touched the floor in several places: the floor is the plane under "
+                                     "the lowest LED positions, up from the cameras' mean image-up."),
+    led_height_m: float = typer.Option(0.0, "--led-height-m", help="Height of the LED centres above the floor or "
+                                       "mark they touch (the LED's radius; a wand lying on the floor: its LEDs' "
+                                       "height), m."),
+    tolerance_m: float = typer.Option(0.02, "--tolerance-m", help="--wand-on-floor: the largest distance of a "
+                                      "placement's LED from the floor plane, m."),
+    floor_flatness_m: float = typer.Option(0.003, "--floor-flatness-m", help="--lowest-wand: the floor's "
+                                           "unevenness (RMS, m), added to each LED position's own uncertainty."),
+    axis_camera: str = typer.Option(None, "--axis-camera", help="--lowest-wand: the camera whose viewing "
+                                    "direction on the floor is +x and below which the origin is (default: the "
+                                    "reference camera)."),
+    place_frames: int = typer.Option(5, "--place-frames", help="--lowest-wand: frames the wand must stand still "
+                                     "on the floor (within 2 cm) for a place; three places are needed."),
+    sync_tolerance_s: float = typer.Option(1e-3, "--sync-tolerance-s", help="--lowest-wand: rows this close in "
+                                           "time are one frame (as in `solve`)."),
+) -> None:
+    """Put a calibration in a world frame on the floor: z up, x along an axis
+    on the floor, the origin on the floor. Every pose and covariance moves;
+    the file's world_frame says how the frame was set, and every export of
+    the file (`calibrate export --from`) is in it.
+
+    One of three ways (the observations in the CSV format of `solve`):
+
+    --wand-on-floor A.csv --wand-on-floor B.csv: the wand laid on the floor,
+    two or more placements not along one line.
+
+    --origin O.csv --x-point X.csv --plane-point Y.csv: three marks (an
+    L-frame), each touched by LED 1.
+
+    --lowest-wand session.csv: the lower envelope of a wanding session that
+    touched the floor; up from the cameras (mounted roughly level).
+
+    Example: camnet calibrate frame calib.json --intrinsics intr.json
+    --wand-on-floor floor1.csv --wand-on-floor floor2.csv -o calib_floor.json
+    """
+    from camnet.calib.world_frame import run_frame
+
+    typer.echo(run_frame(calibration, output, intrinsics=intrinsics, wand_on_floor=list(wand_on_floor or []),
+                         origin=origin, x_point=x_point, plane_point=plane_point, lowest_wand=lowest_wand,
+                         led_height_m=led_height_m, tolerance_m=tolerance_m, axis_camera=axis_camera,
+                         sync_tolerance_s=sync_tolerance_s, place_frames=place_frames, flatness_m=floor_flatness_m))

@@ -193,6 +193,9 @@ def export_cmd(
     connect: list[str] = typer.Option([], "--connect", help=_CONNECT_HELP),
     zenoh_config: Path = typer.Option(None, "--zenoh-config", help="Zenoh JSON5 config for the operator session."),
     timeout_s: float = typer.Option(2.0, "--timeout", help="Seconds to wait for the nodes' replies."),
+    world_frame: Path = typer.Option(None, "--world-frame", help="A calibration.json written by `camnet calibrate "
+                                     "frame`: its world frame (set in the frame of the same reference camera) is "
+                                     "applied to the poses exported, the network's or --from's."),
 ) -> None:
     """Write a calibration for another tool: the running network's, or a
     file's with --from.
@@ -200,7 +203,9 @@ def export_cmd(
     From the network: the daemons' poses in the frame of the lowest
     reference camera (nodes not linked to it are listed as uncalibrated),
     with the intrinsics they report. With --from: the file's poses in its
-    own world frame, with the intrinsics it carries or --intrinsics.
+    own world frame, with the intrinsics it carries or --intrinsics. With
+    --world-frame, in the world frame `camnet calibrate frame` set (the
+    floor) instead of the reference camera's.
 
     Every format but json stores the pose world to camera, OpenCV's
     x_cam = R x_world + t; lengths are metres.
@@ -234,6 +239,12 @@ def export_cmd(
             raise InputError(f"no node of network {network!r} answered within {timeout_s:g} s", where="--network")
         cal, intr = calibration_from_status(snap)
         origin = f"in the frame of camera {cal.reference_camera}"
+    if world_frame is not None:
+        from camnet.calib.world_frame import reframe, world_frame_of
+
+        block = world_frame_of(world_frame)
+        cal = reframe(cal, block, source=str(source) if source is not None else f"network {network}")
+        origin += f", moved to the world frame of {world_frame} ({block.get('method')})"
     paths = write_export(cal, intr, fmt, output, sensor_width_mm=sensor_width_mm)
     typer.echo(f"{len(cal.cameras)} camera(s) {origin}"
                f"{'' if not cal.uncalibrated else f', {len(cal.uncalibrated)} uncalibrated'}: "

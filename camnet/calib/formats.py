@@ -267,6 +267,9 @@ class Calibration:
     cameras: dict[str, CameraPose]
     uncalibrated: dict[str, str] | None = None  # camera -> reason
     summary: dict | None = None
+    # how the world frame was set (`camnet calibrate frame`, camnet/calib/world_frame.py): method, T_world_calib
+    # (the solve's frame, the reference camera's, to the world), the figures of its fit; None: the solve's frame
+    world_frame: dict | None = None
 
 
 def write_calibration(path: str | Path, calib: Calibration) -> None:
@@ -294,6 +297,8 @@ def write_calibration(path: str | Path, calib: Calibration) -> None:
         data["uncalibrated"] = {cid: calib.uncalibrated[cid] for cid in sorted_ids(calib.uncalibrated)}
     if calib.summary:
         data["summary"] = calib.summary
+    if calib.world_frame:
+        data["world_frame"] = calib.world_frame
     _atomic_write_json(path, data)
 
 
@@ -354,8 +359,26 @@ def read_calibration(path: str | Path) -> Calibration:
     wand = data.get("wand_length_m", math.nan)
     if isinstance(wand, bool) or not isinstance(wand, (int, float)):
         raise InputError(f"'wand_length_m' must be a number, found {wand!r}", where=str(path))
+    world_frame = data.get("world_frame")
+    if world_frame is not None:
+        _check_world_frame(world_frame, where=f"{path}: world_frame")
     return Calibration(ref, float(wand), cams,
-                       data.get("uncalibrated"), data.get("summary"))
+                       data.get("uncalibrated"), data.get("summary"), world_frame)
+
+
+def _check_world_frame(block: Any, *, where: str) -> None:
+    """`world_frame` is an object whose `T_world_calib` is a 4×4 rigid transform (rotation, translation, last row
+    0 0 0 1)."""
+    if not isinstance(block, dict) or "T_world_calib" not in block:
+        raise InputError("expected an object with 'T_world_calib' (4x4) and 'method'", where=where)
+    try:
+        T = np.asarray(block["T_world_calib"], dtype=float)
+    except (TypeError, ValueError):
+        raise InputError("T_world_calib must be a 4x4 numeric array", where=where) from None
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)) or np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-9:
+        raise InputError(f"T_world_calib must be a finite 4x4 rigid transform with last row 0 0 0 1, found "
+                         f"shape {T.shape}", where=where)
+    check_rotation(T[:3, :3], "T_world_calib[:3, :3]", where=where)
 
 
 def write_ground_truth(path: str | Path, *, cameras: dict[str, tuple[np.ndarray, np.ndarray]],

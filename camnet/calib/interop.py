@@ -155,6 +155,8 @@ def anipose_tables(cal: Calibration, intr: dict[str, PinholeCamera]) -> dict:
         meta["camnet_wand_length_m"] = float(cal.wand_length_m)
     if cal.uncalibrated:
         meta["camnet_uncalibrated"] = sorted_ids(cal.uncalibrated)
+    if cal.world_frame:
+        meta["camnet_world_frame"] = str(cal.world_frame.get("description", cal.world_frame.get("method", "")))
     doc["metadata"] = meta
     return doc
 
@@ -234,6 +236,9 @@ def write_opencv_yaml(cal: Calibration, intr: dict[str, PinholeCamera], path: Pa
         fs.write("reference_camera", cal.reference_camera)
         fs.write("wand_length_m", float(cal.wand_length_m))
         fs.write("camera_ids", ",".join(sorted_ids(cal.cameras)))
+        if cal.world_frame:
+            fs.write("world_frame", str(cal.world_frame.get("description", cal.world_frame.get("method", ""))))
+            fs.write("T_world_calib", np.asarray(cal.world_frame["T_world_calib"], float))
         for cid in sorted_ids(cal.cameras):
             c, k = cal.cameras[cid], intr[cid]
             R_cw, t_cw = _cam_world(c)

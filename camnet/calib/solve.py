@@ -241,6 +241,8 @@ class WandFit:
     led_world_m: np.ndarray  # (frames, 2, 3) the fitted LED 1 and LED 2 positions, world frame
     sigma_px: float  # the pixel noise the fit estimated
     missing: list[str] = field(default_factory=list)  # calibrated cameras without observations
+    frame: np.ndarray | None = None  # (n,) per LED sighting: its frame, the first index of `led_world_m`
+    led: np.ndarray | None = None  # (n,) per LED sighting: 0 = LED 1, 1 = LED 2
 
     def per_camera(self) -> dict[str, dict]:
         """camera id -> inliers, outliers, `rms_px` (per coordinate, as `reprojection_rms_px` in the file) and
@@ -276,7 +278,7 @@ def fit_wand(obs: Observations, intrinsics: dict[str, PinholeCamera], calibratio
     half = 0.5 * calibration.wand_length_m * result.state.u
     led_world_m = np.stack([result.state.m + half, result.state.m - half], axis=1)
     return WandFit([ids[c] for c in cam_list], o.cam, inlier["residuals"], inlier["mask"], led_world_m,
-                   float(result.sigma_px), sorted_ids(c for c in calibration.cameras if c not in ids))
+                   float(result.sigma_px), sorted_ids(c for c in calibration.cameras if c not in ids), o.frame, o.led)
 
 
 def _sightings(obs: Observations, intrinsics: dict[str, PinholeCamera], opts: SolveOptions, source: str):
