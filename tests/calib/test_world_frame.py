@@ -252,3 +252,17 @@ def test_cli_refuses_two_methods_and_a_point_one_camera_saw(world, tmp_path, cli
                         "--plane-point", str(tmp_path / "p1.csv")])
     assert code == 2 and f"{tmp_path / 'p1.csv'}: LED 1 is seen by 1 calibrated camera(s) ({first};" in err
     assert not (tmp_path / "w.json").exists()
+
+
+def test_cli_lowest_wand(world, tmp_path, cli):
+    sc, _, session, cal, _, _ = world
+    write_calibration(tmp_path / "calib.json", cal)
+    write_intrinsics(tmp_path / "intr.json", sc.intrinsics)
+    write_observations(tmp_path / "session.csv", session)
+    code, out, err = cli(["calibrate", "frame", str(tmp_path / "calib.json"), "--intrinsics",
+                          str(tmp_path / "intr.json"), "--lowest-wand", str(tmp_path / "session.csv"), "-o",
+                          str(tmp_path / "w.json")])
+    assert code == 0, err
+    assert "world frame (lowest_wand)" in out and "places 8" in out
+    framed = read_calibration(tmp_path / "w.json")
+    _within(floor.frame_errors(framed, sc, floor.camera_frame(sc, cal.reference_camera)))
