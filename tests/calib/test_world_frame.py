@@ -222,6 +222,16 @@ def test_cli_frame_then_export(world, tmp_path, cli):
         assert np.allclose(so3.exp(np.array(table["rotation"])), p.R_world_camera.T, atol=1e-9)
         assert np.allclose(table["translation"], -p.R_world_camera.T @ p.t_world_camera, atol=1e-9)
     assert "floor" in doc["metadata"]["camnet_world_frame"]
+    import cv2
+
+    code, _, err = cli(["calibrate", "export", "--from", str(tmp_path / "world.json"), "--intrinsics",
+                        str(tmp_path / "intr.json"), "-f", "opencv", "-o", str(tmp_path / "c.yaml")])
+    assert code == 0, err
+    fs = cv2.FileStorage(str(tmp_path / "c.yaml"), cv2.FILE_STORAGE_READ)
+    assert np.allclose(fs.getNode("T_world_calib").mat(), framed.world_frame["T_world_calib"])
+    assert np.allclose(fs.getNode("camera_3").getNode("t_world_camera").mat().ravel(),
+                       framed.cameras["3"].t_world_camera)
+    fs.release()
     code, _, err = cli(["calibrate", "export", "--from", str(tmp_path / "calib.json"), "--world-frame",
                         str(tmp_path / "world.json"), "-o", str(tmp_path / "again.json")])
     assert code == 0, err
