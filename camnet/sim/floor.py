@@ -106,18 +106,30 @@ def wand_on_floor_captures(sc: Scenario, T_frame_world: np.ndarray, rng, *, plac
                            frames: int = 10, led_height_m: float = 0.0, min_views: int = 3
                            ) -> tuple[list[Observations], list[tuple[np.ndarray, np.ndarray]]]:
     """Observations of the wand lying still on the floor (LED centres `led_height_m` above it), one set per
-    placement, and the true LED positions (world). Placement 1: LED 1 at the frame's origin, LED 2 along +x."""
+    placement, and the true LED positions (world). Placement 1: LED 1 at the frame's origin, LED 2 along +x; the
+    others at random, the last drawn again until all LEDs spread across as well as along (spread ratio ≥ 0.3)."""
     T_world_frame = se3.inverse(T_frame_world)
     o, x = T_world_frame[:3, 3], T_world_frame[:3, 0]
     L = sc.wand_length_m
     lift = np.array([0.0, 0.0, led_height_m])
     truth = [(o + lift, o + L * x + lift)]
-    while len(truth) < placements:
+    for _ in range(1000):
+        if len(truth) == placements:
+            break
         a = _floor_point(sc, rng, min_views)
         yaw = rng.uniform(0, 2 * math.pi)
         b = a + L * np.array([math.cos(yaw), math.sin(yaw), 0.0])
-        if views(sc, b) >= min_views:
-            truth.append((a + lift, b + lift))
+        if views(sc, b) < min_views:
+            continue
+        # a user spreads the placements over the floor: the LEDs' second principal spread at least 0.3 × the first
+        s = np.linalg.svd(np.array([p for pl in [*truth, (a, b)] for p in pl])[:, :2]
+                          - np.mean([p for pl in [*truth, (a, b)] for p in pl], axis=0)[:2], compute_uv=False)
+        if len(truth) + 1 == placements and s[1] < 0.3 * s[0]:
+            continue
+        truth.append((a + lift, b + lift))
+    if len(truth) < placements:
+        raise InputError(f"no {placements} spread placements of the wand on {sc.config.name}'s floor are seen by "
+                         f"{min_views} cameras")
     out = []
     for i, (a, b) in enumerate(truth):
         t = _times(sc, frames, 1000.0 + 100.0 * i)

@@ -58,23 +58,25 @@ def run(name: str, seed: int, duration_s: float | None) -> list[tuple[str, dict 
     cal = solve(session, sc.intrinsics, sc.wand_length_m).calibration
     T_fw = floor.true_frame(sc, rng)
     rows: list[tuple[str, dict | str]] = []
+
+    def attempt(label: str, set_frame, T_truth) -> None:
+        try:
+            rows.append((label, floor.frame_errors(apply_world_frame(cal, set_frame()), sc, T_truth)))
+        except InputError as e:
+            rows.append((label, "refused: " + str(e).split(": ", 1)[-1][:110]))
+
     caps, _ = floor.wand_on_floor_captures(sc, T_fw, rng, placements=3)
-    pl = [(triangulate_static(o, sc.intrinsics, cal, 1).position, triangulate_static(o, sc.intrinsics, cal, 2)
-           .position) for o in caps]
-    rows.append(("wand_on_floor", floor.frame_errors(apply_world_frame(cal, frame_from_wand_on_floor(pl, cal)),
-                                                     sc, T_fw)))
+    attempt("wand_on_floor", lambda: frame_from_wand_on_floor(
+        [(triangulate_static(o, sc.intrinsics, cal, 1).position, triangulate_static(o, sc.intrinsics, cal, 2)
+          .position) for o in caps], cal), T_fw)
     marks, _ = floor.marked_point_captures(sc, T_fw, rng)
-    pts = [triangulate_static(o, sc.intrinsics, cal, 1).position for o in marks]
-    rows.append(("marked_points", floor.frame_errors(apply_world_frame(cal, frame_from_marked_points(*pts, cal)),
-                                                     sc, T_fw)))
+    attempt("marked_points", lambda: frame_from_marked_points(
+        *(triangulate_static(o, sc.intrinsics, cal, 1).position for o in marks), cal), T_fw)
     T_cam = floor.camera_frame(sc, cal.reference_camera)
     for label, o in (("lowest_wand", session), ("lowest_wand, no touches", obs)):
         fit = fit_wand(o, sc.intrinsics, cal)
-        try:
-            fr = frame_from_lowest_wand(fit.led_world_m, led_covariances(fit, cal, sc.intrinsics), cal)
-            rows.append((label, floor.frame_errors(apply_world_frame(cal, fr), sc, T_cam)))
-        except InputError as e:
-            rows.append((label, "refused: " + str(e).split("floor: ", 1)[-1][:100]))
+        attempt(label, lambda fit=fit: frame_from_lowest_wand(fit.led_world_m, led_covariances(fit, cal, sc.intrinsics),
+                                                               cal), T_cam)
     return rows
 
 
