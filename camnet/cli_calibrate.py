@@ -171,8 +171,9 @@ def frame_cmd(
     plane_point: Path = typer.Option(None, "--plane-point", help="Observations CSV of LED 1 on a mark of the xy "
                                      "plane on the +y side (z = x × y)."),
     lowest_wand: Path = typer.Option(None, "--lowest-wand", help="Observations CSV of a wanding session in which "
-                                     "the wand touched the floor in several places: the floor is the plane under "
-                                     "the lowest LED positions, up from the cameras' mean image-up."),
+                                     "the wand stood on the floor, still for a moment, in three or more places off "
+                                     "one line: the floor is the plane of those places under all LED positions, up "
+                                     "from the cameras' mean image-up."),
     led_height_m: float = typer.Option(0.0, "--led-height-m", help="Height of the LED centres above the floor or "
                                        "mark they touch (the LED's radius; a wand lying on the floor: its LEDs' "
                                        "height), m."),
@@ -201,8 +202,9 @@ def frame_cmd(
     --origin O.csv --x-point X.csv --plane-point Y.csv: three marks (an
     L-frame), each touched by LED 1.
 
-    --lowest-wand session.csv: the lower envelope of a wanding session that
-    touched the floor; up from the cameras (mounted roughly level).
+    --lowest-wand session.csv: the lower envelope of a wanding session in
+    which the wand stood still on the floor in three or more places; up from
+    the cameras (mounted roughly level); x along the reference camera's view.
 
     Example: camnet calibrate frame calib.json --intrinsics intr.json
     --wand-on-floor floor1.csv --wand-on-floor floor2.csv -o calib_floor.json
