@@ -103,23 +103,27 @@ def _times(sc: Scenario, n: int, start_s: float) -> np.ndarray:
 
 
 def wand_on_floor_captures(sc: Scenario, T_frame_world: np.ndarray, rng, *, placements: int = 3,
-                           frames: int = 10, led_height_m: float = 0.0, min_views: int = 3
-                           ) -> tuple[list[Observations], list[tuple[np.ndarray, np.ndarray]]]:
+                           frames: int = 10, led_height_m: float = 0.0, min_views: int = 3,
+                           reach_wands: float = 4.0) -> tuple[list[Observations], list[tuple[np.ndarray, np.ndarray]]]:
     """Observations of the wand lying still on the floor (LED centres `led_height_m` above it), one set per
     placement, and the true LED positions (world). Placement 1: LED 1 at the frame's origin, LED 2 along +x; the
-    others at random, the last drawn again until all LEDs spread across as well as along (spread ratio ≥ 0.3)."""
+    others at random places within `reach_wands` wand lengths of the origin (where one lays a wand around a
+    mark, in a corridor as in a hall) and headings, the last drawn again until all LEDs spread across as well as
+    along (spread ratio ≥ 0.3)."""
     T_world_frame = se3.inverse(T_frame_world)
     o, x = T_world_frame[:3, 3], T_world_frame[:3, 0]
     L = sc.wand_length_m
+    reach_m = reach_wands * L
     lift = np.array([0.0, 0.0, led_height_m])
     truth = [(o + lift, o + L * x + lift)]
     for _ in range(1000):
         if len(truth) == placements:
             break
-        a = _floor_point(sc, rng, min_views)
+        r, az = reach_m * math.sqrt(rng.uniform()), rng.uniform(0, 2 * math.pi)
+        a = o + r * np.array([math.cos(az), math.sin(az), 0.0])
         yaw = rng.uniform(0, 2 * math.pi)
         b = a + L * np.array([math.cos(yaw), math.sin(yaw), 0.0])
-        if views(sc, b) < min_views:
+        if views(sc, a) < min_views or views(sc, b) < min_views:
             continue
         # a user spreads the placements over the floor: the LEDs' second principal spread at least 0.3 × the first
         s = np.linalg.svd(np.array([p for pl in [*truth, (a, b)] for p in pl])[:, :2]
