@@ -276,3 +276,31 @@ def test_cli_lowest_wand(world, tmp_path, cli):
     assert "world frame (lowest_wand)" in out and "places 8" in out
     framed = read_calibration(tmp_path / "w.json")
     _within(floor.frame_errors(framed, sc, floor.camera_frame(sc, cal.reference_camera)))
+
+
+def test_network_export_in_the_world_frame(world):
+    """The live network's poses (status replies, in the reference camera's frame) moved by the frame a central
+    solve's `calibrate frame` set: the framed poses of that solve."""
+    from camnet.calib.world_frame import reframe
+    from camnet.export import calibration_from_status
+
+    sc, _, _, cal, T_fw, rng = world
+    caps, _ = floor.wand_on_floor_captures(sc, T_fw, rng, placements=2)
+    framed = apply_world_frame(cal, frame_from_wand_on_floor(_static(caps, sc, cal), cal))
+    nodes = {}
+    for cid, p in cal.cameras.items():
+        k = sc.intrinsics[cid]
+        nodes[int(cid)] = {"intrinsics": {"width": k.width, "height": k.height, "fx": k.fx, "fy": k.fy, "cx": k.cx,
+                                          "cy": k.cy, "dist": list(k.dist)},
+                           "pose": {"reference": 0, "R_world_camera": p.R_world_camera.tolist(),
+                                    "t_world_camera": p.t_world_camera.tolist(),
+                                    "covariance": np.asarray(p.covariance).tolist(), "hops": 1},
+                           "wand_length_m": cal.wand_length_m}
+    live, _ = calibration_from_status({"network": "lab", "nodes": nodes})
+    moved = reframe(live, framed.world_frame, source="network lab")
+    for cid, p in framed.cameras.items():
+        assert np.allclose(moved.cameras[cid].T_world_camera, p.T_world_camera, atol=1e-12)
+        assert np.allclose(moved.cameras[cid].covariance, p.covariance, atol=1e-15)
+    other = Calibration("3", cal.wand_length_m, {c: p for c, p in live.cameras.items()})
+    with pytest.raises(InputError, match="set in the frame of camera 0, this calibration is in the frame of camera 3"):
+        reframe(other, framed.world_frame, source="network lab")
