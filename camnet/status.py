@@ -83,7 +83,8 @@ def node_status(d) -> dict:
 _NOT_CALIBRATING = {"approach": None, "wand_length_m": None, "role": None, "calibrated": False, "reference": None,
                     "pose": None, "pose_source": None, "solver": None, "pose_age_s": None, "intrinsics": None,
                     "neighbours": [], "discovery": None, "measurements": 0, "counters": {}, "pairs": {},
-                    "pairs_lacking": [], "coverage": None, "memory_bytes": 0}
+                    "pairs_lacking": [], "coverage": None, "memory_bytes": 0, "residual": None, "cluster_head": None,
+                    "clusters": {}}
 
 
 def _calibration_status(d, now: float) -> dict:
@@ -140,7 +141,17 @@ def _calibration_status(d, now: float) -> dict:
         "pairs_lacking": lacking,
         "coverage": {"fraction": cov.fraction, "counts": cov.counts.tolist(), "empty": cov.empty_cells()},
         "memory_bytes": cs.memory_bytes,
+        "residual": cs.residual,
+        "cluster_head": member_head(cs.node, cs.cluster_heads),
+        "clusters": {str(t): h for t, h in sorted(cs.cluster_heads.items())},
     }
+
+
+def member_head(node: int, cluster_heads: dict[int, int]) -> int | None:
+    """The head this node is a member of (the lowest id when it is a member of several clusters, one per wand);
+    None when it is a member of none (a head, a candidate, idle, or p2p)."""
+    heads = [h for h in cluster_heads.values() if h != node]
+    return min(heads) if heads else None
 
 
 def _tracking_status(d) -> dict | None:
@@ -316,6 +327,15 @@ def _tx_rx(s: dict) -> str:
     return f"{tr['bits_sent'] / 1e3:.0f}/{tr['bits_received'] / 1e3:.0f}"
 
 
+def _residual(s: dict) -> str:
+    """The own sightings' RMS residual (px): three significant digits up to 100 px."""
+    r = s.get("residual")  # (absent from the replies of daemons that do not report it)
+    v = None if r is None else r.get("rms_px")
+    if v is None or not math.isfinite(v):
+        return "-"
+    return f"{v:.2f}" if v < 10 else f"{v:.1f}" if v < 100 else f"{v:.0f}"
+
+
 def _ref(s: dict) -> str:
     return "-" if s["reference"] is None else str(s["reference"])
 
@@ -331,6 +351,7 @@ WIDE_COLUMNS = (
                                           lambda v: " ".join(f"{math.degrees(x):+.0f}" for x in v))),
     Column("σpos mm", lambda n, s: _pose(s, "sigma_position_m", lambda v: f"{v * 1e3:.1f}")),
     Column("σrot °", lambda n, s: _pose(s, "sigma_rotation_deg", lambda v: f"{v:.2f}")),
+    Column("resid px", lambda n, s: _residual(s)),
     Column("pose age s", lambda n, s: _age(s), marks="drop"),
     Column("nbrs", lambda n, s: ",".join(str(k) for k in s["neighbours"])),
     Column("meas", lambda n, s: str(s["measurements"]), marks="drop"),

@@ -504,6 +504,12 @@ class WandBundleAdjuster:
         return out
 
 
+def rms_px(e: np.ndarray) -> float:
+    """Per-coordinate RMS of (n, 2) pixel residuals: a camera's reprojection residual wherever camnet reports one
+    (calibration.json's `reprojection_rms_px`, `calibrate plot`, a node's status `residual`)."""
+    return float(np.sqrt(np.mean(e**2)))
+
+
 def _huber_weights(e: np.ndarray, sigma: float, k: float) -> np.ndarray:
     r = np.linalg.norm(e, axis=1) / sigma
     return np.where(r <= k, 1.0, k / np.maximum(r, 1e-300))

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from camnet.calib.bundle import BAResult, BAState, WandBundleAdjuster, WandObservations
+from camnet.calib.bundle import BAResult, BAState, WandBundleAdjuster, WandObservations, rms_px
 from camnet.calib.formats import (
     Calibration,
     CameraPose,
@@ -181,7 +181,7 @@ def solve(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_length_m
         rep.observations_used = int(np.sum(sel & keep))
         rep.outliers_rejected = int(np.sum(sel & ~keep))
         if rep.observations_used:
-            rep.reprojection_rms_px = _rms_px(e[sel & keep])
+            rep.reprojection_rms_px = rms_px(e[sel & keep])
     cameras_out: dict[str, CameraPose] = {}
     for li, c in enumerate(cam_list):
         T_cam_world = result.state.T_cam_world[li]
@@ -200,7 +200,7 @@ def solve(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_length_m
             uncalibrated[ids[c]] = ("all its observations were rejected or its frames could not be "
                                     "triangulated")
     wand_score = _wand_score(cams, cam_list, result.state, o_all, keep, frame_list, wand_length_m)
-    rms_all = _rms_px(e[keep])
+    rms_all = rms_px(e[keep])
     for cid, reason in pair_failures.items():
         notes.append(f"pair {cid}: {reason}")
     summary = {
@@ -224,11 +224,6 @@ def solve(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_length_m
                        camera_index={cid: i for i, cid in enumerate(ids)}, led_status=led_status)
 
 
-def _rms_px(e: np.ndarray) -> float:
-    """Per-coordinate RMS of (n, 2) pixel residuals: the figure the report and calibration.json give."""
-    return float(np.sqrt(np.mean(e**2)))
-
-
 @dataclass
 class WandFit:
     """A calibration checked against observations: each frame's wand fitted with every pose held where the
@@ -250,7 +245,7 @@ class WandFit:
             sel = self.camera == i
             e = self.residual_px[sel & self.inlier]
             out[cid] = {"inliers": len(e), "outliers": int(np.sum(sel & ~self.inlier)),
-                        "rms_px": _rms_px(e) if len(e) else math.nan,
+                        "rms_px": rms_px(e) if len(e) else math.nan,
                         "median_px": float(np.median(np.linalg.norm(e, axis=1))) if len(e) else math.nan}
         return out
 

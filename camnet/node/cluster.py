@@ -109,6 +109,17 @@ class ClusterCollection:
     def heads(self) -> int:
         return sum(1 for t in self.proto.targets() if self.proto.state(t) is State.HEAD)
 
+    def cluster_heads(self) -> dict[int, int]:
+        """wand -> the head of this node's cluster for it (its own id where it is the head), for each wand it is a
+        member or the head of (not while a candidate, joining or handing off: no cluster is settled then)."""
+        out = {}
+        for t in self.proto.targets():
+            if self.proto.state(t) in (State.HEAD, State.MEMBER):
+                h = self.proto.head_of(t)
+                if h is not None:
+                    out[int(t)] = int(h)
+        return out
+
     def sessions(self) -> list[tuple[int, set[int]]]:
         """(wand, members that contributed) of each cluster this node heads now."""
         return [(t, self.session.get(t, set())) for t in self.proto.targets() if self.proto.state(t) is State.HEAD]
@@ -248,7 +259,7 @@ class ClusterState(NodeState):
 class ClusterNode(OnlineNode):
     approach: ClassVar[str] = "cluster"
     state_class: ClassVar[type] = ClusterState
-    EPHEMERAL: ClassVar[tuple[str, ...]] = ("collection",)
+    EPHEMERAL: ClassVar[tuple[str, ...]] = (*OnlineNode.EPHEMERAL, "collection")
 
     def __init__(self, node_id, camera, config, rng, state: ClusterState | None = None) -> None:
         super().__init__(node_id, camera, config, rng, state)
@@ -398,6 +409,7 @@ class ClusterNode(OnlineNode):
     def status(self):
         st = super().status()
         st.clusters_headed = self.collection.heads()
+        st.cluster_heads = self.collection.cluster_heads()
         return st
 
     def _collection_measurements(self) -> int:

@@ -50,6 +50,7 @@ class Adjustment:
     edges: dict[int, NeighbourhoodEdge]  # to each neighbour with enough frames, T_own_k
     between: dict[tuple[int, int], NeighbourhoodEdge]  # between two neighbours (a < b), when asked for
     sigma_px: float
+    residual: dict  # the own camera's: rms_px, sightings, outliers (local_ba.neighbourhood_edges)
 
 
 class MultiView:
@@ -103,14 +104,15 @@ class MultiView:
         """The neighbourhood adjustment from the edges `starts` (T_own_k); None (counted) when it fails."""
         self.state.adjust_t_s = t_s
         between = {} if with_between else None
+        residual: dict = {}
         try:
             res, sigma = neighbourhood_edges(self.cam, self.local.own, self.local.nbr, cams, starts,
                                              self.config.wand_length_m, sigma_px=self.config.sigma_px,
-                                             min_frames=self.fc.min_frames, between=between)
+                                             min_frames=self.fc.min_frames, between=between, residual=residual)
         except LocalBAFailure:
             self.count("nbhd_ba_failures")
             return None
-        return Adjustment(res, between or {}, sigma)
+        return Adjustment(res, between or {}, sigma, residual)
 
     def started(self, t_s: float) -> None:
         """An adjustment was due but had nothing to adjust: wait for the next interval."""

@@ -539,6 +539,7 @@ def neighbourhood_edges(
     sigma_px: float | None = None,
     min_frames: int = 30,
     between: dict | None = None,
+    residual: dict | None = None,
 ) -> tuple[dict[int, NeighbourhoodEdge], float]:
     """Bundle adjustment of the node's radio neighbourhood on its multi-view frames: the own camera is the gauge,
     every neighbour with a starting edge T_own_k is free, the wand length exact (the central solve's engine,
@@ -547,12 +548,15 @@ def neighbourhood_edges(
     LocalBAFailure. With `between` (a dict, filled here), also the edges between two neighbours that saw
     ≥ `min_frames` of the same frames: `between[(a, b)]` (a < b) is T_cam_a_cam_b from the same adjustment,
     its covariance from the pair's joint block (a cluster head's estimate for two members, which do not listen
-    to each other).
+    to each other). With `residual` (a dict, filled here), the own camera's reprojection residual at the
+    adjustment's optimum: `rms_px` (per coordinate, `camnet.calib.bundle.rms_px`) of its sightings within the
+    central solve's outlier gate (|e|² < OUTLIER_CHI2_2DOF σ²), `sightings` (LED sightings in it), `outliers`.
 
     A frame seen by five cameras is triangulated once from all five, so each edge draws on the wand as the
     others see it: on cube50 a pose graph of these edges has its optimum at 10.5–16.5 mm (1000–300 frames per
     node) where the two-view edges' is at 24.7 mm (tests/bench/bench_pose_graph.py)."""
-    from camnet.calib.bundle import BAState, WandBundleAdjuster
+    from camnet.calib.bundle import BAState, WandBundleAdjuster, rms_px
+    from camnet.calib.twoview import OUTLIER_CHI2_2DOF
 
     counts: dict[int, int] = {}
     pair_counts: dict[tuple[int, int], int] = {}
@@ -590,6 +594,11 @@ def neighbourhood_edges(
         raise LocalBAFailure("singular neighbourhood adjustment") from exc
     if res.cam_cov is None or not np.isfinite(res.state.T_cam_world).all():
         raise LocalBAFailure("neighbourhood adjustment failed")
+    if residual is not None:
+        e = res.residuals[ba.obs.cam == 0]  # the own camera's LED sightings (the adjuster's row order)
+        inlier = np.sum(e**2, axis=1) < OUTLIER_CHI2_2DOF * float(res.sigma_px) ** 2
+        residual.update(rms_px=rms_px(e[inlier]) if inlier.any() else float("nan"), sightings=int(inlier.sum()),
+                        outliers=int((~inlier).sum()))
     out = {}
     Tc = res.state.T_cam_world
     for k, j in index.items():

@@ -92,7 +92,8 @@ class OnlineNode(CalibrationBrain):
 
     state_class: ClassVar[type] = NodeState
     uses_census: ClassVar[bool] = False
-    EPHEMERAL: ClassVar[tuple[str, ...]] = ()  # attributes a restored node starts afresh (not saved)
+    # attributes a restored node starts afresh (not saved): the residual is the next adjustment's (status only)
+    EPHEMERAL: ClassVar[tuple[str, ...]] = ("residual",)
 
     def __init__(self, node_id: int, camera: PinholeCamera, config: NodeConfig, rng: np.random.Generator,
                  state: NodeState | None = None) -> None:
@@ -119,6 +120,7 @@ class OnlineNode(CalibrationBrain):
         if self.census is not None and self.factors is not None:
             self.frames.keep = self.census.owns  # a full set gives up the frames others count first
         self.publisher = Publisher(node_id, config.broadcast, self.edges, self.pose, st.publish)
+        self.residual: dict | None = None  # the own camera's in the last adjustment taken (status)
 
     @property
     def tick_s(self) -> float:
@@ -258,6 +260,7 @@ class OnlineNode(CalibrationBrain):
             self.counters("nbhd_ba_rejected")  # the frames do not agree with the starting edges: keep the pairs
             return
         self.counters("nbhd_ba")
+        self.residual = {**res.residual, "neighbours": len(res.edges), "t_s": t_s}
         for k, e in res.edges.items():
             if self._owns_adjusted(k):
                 self.edges.set_adjusted(k, e.T_own_k, e.cov, e.n_frames)
@@ -355,7 +358,8 @@ class OnlineNode(CalibrationBrain):
             solver = "factors"
         return CalibrationStatus(self.name, self.id, dict(self.counters), self.memory_bytes(), self.approach,
                                  self._role(), est, "" if est is None else self.pose.state.source, solver, edges,
-                                 self.config.wand_length_m)
+                                 self.config.wand_length_m, residual=None if self.residual is None
+                                 else dict(self.residual))
 
     def _estimates_edge(self, k: int) -> bool:
         """Is this node the one that estimates the edge to k (status)?"""

@@ -22,7 +22,7 @@ from camnet.transport.zenoh_transport import open_session, zenoh_config
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "daemon.md"
 OPAQUE = {"counters", "brain_errors", "traffic.by_kind_bits_sent", "discovery.shared_slots", "tracking.in_view",
-          "tracking.counters"}  # maps of names or ids to numbers: their keys are data, not fields
+          "tracking.counters", "clusters"}  # maps of names or ids to numbers: their keys are data, not fields
 BY_ID = {"pairs": "<id>", "tracking.targets": "<track>"}  # maps of ids to objects: the objects' keys are fields
 
 
@@ -79,7 +79,10 @@ def replies(tmp_path_factory) -> dict[str, dict]:
     # a pose and a neighbour's edge, as a calibrated node reports them (one daemon alone holds neither)
     brain, real = d.node, d.node.status
     pose = PoseEstimate(0, np.eye(4), np.eye(6) * 1e-6, hops=0)
-    brain.status = lambda: dataclasses.replace(real(), pose=pose, edges={1: EdgeStatus(True, 40, True, 40)})
+    # (and a residual and a cluster membership, which need neighbours and the cluster approach)
+    residual = {"rms_px": 0.31, "sightings": 120, "outliers": 1, "neighbours": 1, "t_s": 12.0}
+    brain.status = lambda: dataclasses.replace(real(), pose=pose, edges={1: EdgeStatus(True, 40, True, 40)},
+                                               residual=residual, cluster_heads={7: 1})
     d.transports["calib"].neighbours = lambda: {1}
     out = {"calib": _reply(d)}
     d.budget = Budget(BudgetConfig(energy_j_per_hour=1.0), d.clock.now_s())

@@ -24,8 +24,8 @@ from camnet.status import (
     table_cells,
 )
 
-FULL_HEADERS = ["node", "alive", "role", "calib", "ref", "position m", "rotvec °", "σpos mm", "σrot °", "pose age s",
-                "nbrs", "meas", "pairs", "tx/rx kbit", "mJ", "budget", "last error"]
+FULL_HEADERS = ["node", "alive", "role", "calib", "ref", "position m", "rotvec °", "σpos mm", "σrot °", "resid px",
+                "pose age s", "nbrs", "meas", "pairs", "tx/rx kbit", "mJ", "budget", "last error"]
 
 
 def _node(i: int, n: int) -> dict:
@@ -46,7 +46,10 @@ def _node(i: int, n: int) -> dict:
     return {
         "node": i, "network": "lab", "brains": ["calib"], "alive": True, "role": "reference" if i == 0 else "peer",
         "calibrated": calibrated, "reference": 0 if calibrated else None, "pose": pose,
-        "pose_age_s": 1834.2 + i if calibrated else None, "neighbours": nbrs, "measurements": 12345 + 100 * i,
+        "pose_age_s": 1834.2 + i if calibrated else None,
+        "residual": {"rms_px": 12.345 if i == 1 else 0.3 + 0.0123 * i, "sightings": 1800, "outliers": 3,
+                     "neighbours": len(nbrs), "t_s": 3600.0} if calibrated else None,
+        "neighbours": nbrs, "measurements": 12345 + 100 * i,
         "pairs": pairs, "pairs_lacking": [int(k) for k, p in pairs.items() if not p["calibrated"]],
         "coverage": {"fraction": 0.4 if i % 5 == 0 else 0.9, "counts": [], "empty": ["top-left", "bottom-right"]},
         "traffic": {"bits_sent": 1_234_567 + 1000 * i, "bits_received": 9_876_543 + 1000 * i,
@@ -185,3 +188,20 @@ def test_the_network_is_calibrated_when_every_node_is_in_one_frame_whose_referen
     assert network_reference(snap((0, False, 0), (1, True, 2))) is None
     assert not network_calibrated(snap((1, True, 2), (3, True, 2)))  # the frame's reference does not answer
     assert not network_calibrated(snap((0, True, 2), (1, False, 2), (2, False, 2)))  # 1 holds no pose
+
+
+def test_the_residual_column_in_wide_shows_the_own_sightings_rms_and_marks_a_new_one():
+    previous = _snapshot(8, ())
+    current = copy.deepcopy(previous)
+    current["nodes"][3]["residual"]["rms_px"] = 0.512  # a new adjustment: its residual moved
+    current["nodes"][6]["residual"] = {"rms_px": 157.2, "sightings": 40, "outliers": 38, "neighbours": 1, "t_s": 9.0}
+    current["nodes"][4]["residual"] = {"rms_px": math.nan, "sightings": 0, "outliers": 12, "neighbours": 1,
+                                       "t_s": 9.0}  # every sighting beyond the gate: no figure
+    rows = table_cells(current, wide=True)
+    assert rows["3"]["resid px"] == "0.51" and rows["1"]["resid px"] == "12.3" and rows["2"]["resid px"] == "0.32"
+    assert rows["6"]["resid px"] == "157" and rows["4"]["resid px"] == "-" and rows["5"]["resid px"] == "0.36"
+    assert changed_cells(table_cells(previous, True), rows, wide=True) == {("3", "resid px"), ("6", "resid px"),
+                                                                         ("4", "resid px")}
+    assert "resid px" not in table_cells(current)["3"]  # the default's 100 columns have no room for it
+    text = "\n".join(_lines([render_table(current, wide=True)], 400))
+    assert "resid px" in text and " 157 " in text

@@ -89,6 +89,7 @@ class ClusterFaithfulNode(FaithfulNode):
     def status(self):
         st = super().status()
         st.clusters_headed = self.collection.heads()
+        st.cluster_heads = self.collection.cluster_heads()
         return st
 
     def memory_bytes(self) -> int:
