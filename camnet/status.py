@@ -376,12 +376,17 @@ DEFAULT_COLUMNS = (
     Column("last error (UTC)", lambda n, s: _error_short(s), 26, silent="no status reply"),
 )
 DEFAULT_WIDTH = 100  # characters per line of the default table
+# `camnet ui`'s cameras table: the default's columns and the residual (a browser has the width a terminal lacks)
+RESIDUAL_COLUMN = next(c for c in WIDE_COLUMNS if c.header == "resid px")
+PAGE_COLUMNS = (*DEFAULT_COLUMNS[:5], RESIDUAL_COLUMN, *DEFAULT_COLUMNS[5:])
 
 
-def table_cells(snapshot: dict, wide: bool = False) -> dict[str, dict[str, str]]:
+def table_cells(snapshot: dict, wide: bool = False, columns: tuple[Column, ...] | None = None
+                ) -> dict[str, dict[str, str]]:
     """The table as text: node id -> column header -> cell, nodes in the snapshot's order, silent nodes last.
-    Tracking-only nodes are left out (`camnet track status` shows them)."""
-    cols = WIDE_COLUMNS if wide else DEFAULT_COLUMNS
+    Tracking-only nodes are left out (`camnet track status` shows them). `columns` (e.g. PAGE_COLUMNS) instead of
+    the default's or the wide table's."""
+    cols = columns or (WIDE_COLUMNS if wide else DEFAULT_COLUMNS)
     rows: dict[str, dict[str, str]] = {}
     for nid, s in snapshot["nodes"].items():
         if "calib" not in s.get("brains", ["calib"]):
@@ -398,12 +403,12 @@ def _first_number(text: str) -> float | None:
 
 
 def changed_cells(previous: dict[str, dict[str, str]] | None, current: dict[str, dict[str, str]],
-                  wide: bool = False) -> set[tuple[str, str]]:
+                  wide: bool = False, columns: tuple[Column, ...] | None = None) -> set[tuple[str, str]]:
     """(node, column) of each cell of `current` that changed since `previous`, by each column's rule; every cell of
     a node that `previous` lacks; nothing on the first refresh (`previous` None)."""
     if previous is None:
         return set()
-    rule = {c.header: c.marks for c in (WIDE_COLUMNS if wide else DEFAULT_COLUMNS)}
+    rule = {c.header: c.marks for c in (columns or (WIDE_COLUMNS if wide else DEFAULT_COLUMNS))}
     out = set()
     for nid, row in current.items():
         old = previous.get(nid)

@@ -20,7 +20,7 @@ from urllib.parse import parse_qs, urlsplit
 
 import numpy as np
 
-from camnet.status import guidance, table_cells
+from camnet.status import PAGE_COLUMNS, guidance, table_cells
 
 UI_FORMAT = "camnet.ui/1"
 ELLIPSOID_SIGMAS = 2.0  # the position ellipsoids are 2σ (the camera centre is inside with probability 0.74)
@@ -65,7 +65,7 @@ class NetworkModel:
         liveliness DELETE heard while the query was still collecting."""
         from camnet.status import changed_cells
 
-        cells = table_cells(snapshot)
+        cells = table_cells(snapshot, columns=PAGE_COLUMNS)
         with self.changed:
             for nid, s in snapshot["nodes"].items():
                 rec = self.nodes.setdefault(int(nid), NodeRecord())
@@ -79,7 +79,7 @@ class NetworkModel:
                 rec.token = True
             current = {str(n): r.cells for n, r in self.nodes.items()
                        if r.cells is not None and self._state(r, now_s) == UP}
-            self._marked = changed_cells(self._prev_cells, current)
+            self._marked = changed_cells(self._prev_cells, current, columns=PAGE_COLUMNS)
             self._prev_cells = current
             self.poll = {"t_unix_s": snapshot["t_unix_s"], "duration_ms": None if duration_s is None
                          else duration_s * 1e3, "errors": list(snapshot.get("errors", [])),
@@ -178,9 +178,7 @@ class NetworkModel:
 
 
 def _default_headers() -> list[str]:
-    from camnet.status import DEFAULT_COLUMNS
-
-    return [c.header for c in DEFAULT_COLUMNS]
+    return [c.header for c in PAGE_COLUMNS]
 
 
 # ------------------------------------------------------------------------------------------------
@@ -228,7 +226,7 @@ def scene(last: dict[int, dict], states: dict[int, str]) -> dict:
                      "frustum_m": frustum_corners_m(np.asarray(p["R_world_camera"]), centres[n], s["intrinsics"],
                                                     depth_m).tolist(),
                      "ellipsoid_axes_m": None if A is None else A.tolist(),
-                     "sigma_position_m": p["sigma_position_m"]})
+                     "sigma_position_m": p["sigma_position_m"], "residual": _residual(s)})
     other = {}
     for n, s in posed.items():
         if n not in in_ref:
@@ -236,6 +234,14 @@ def scene(last: dict[int, dict], states: dict[int, str]) -> dict:
     return {"reference": ref, "frustum_depth_m": depth_m, "ellipsoid_sigmas": ELLIPSOID_SIGMAS, "cameras": cams,
             "other_frames": other,
             "not_placed": [n for n, s in last.items() if n not in posed and "calib" in s.get("brains", ["calib"])]}
+
+
+def _residual(s: dict) -> dict | None:
+    """The status `residual` the hover shows: RMS px of the own sightings, their count, when (None: none yet)."""
+    r = s.get("residual")
+    if not r or r.get("rms_px") is None or not math.isfinite(r["rms_px"]):
+        return None
+    return {"rms_px": float(r["rms_px"]), "sightings": r.get("sightings"), "neighbours": r.get("neighbours")}
 
 
 def _frustum_depth_m(centres: dict[int, np.ndarray], wand_length_m: float | None) -> float:
@@ -257,7 +263,9 @@ def graphs(last: dict[int, dict], states: dict[int, str]) -> dict:
     """Nodes on a circle by id (a layout that does not move as edges come and go) with their role (the cluster
     approach's head/member/candidate/idle; p2p's reference/peer); radio edges: one-hop neighbours (either end
     lists the other); vision edges: the wand sightings two cameras share (`discovery.shared_slots`, the larger
-    of the two ends' counts) or the correspondences of their pair, with whether the pair has a pose."""
+    of the two ends' counts) or the correspondences of their pair, with whether the pair has a pose; clusters
+    (the cluster approach): per wand and head the members answering that name it their head (status
+    `clusters`), the head among them when it answers and says it heads that wand."""
     ids = sorted(n for n, s in last.items() if "calib" in s.get("brains", ["calib"]))
     k = max(len(ids), 1)
     layout = {n: [math.cos(2 * math.pi * i / k - math.pi / 2), math.sin(2 * math.pi * i / k - math.pi / 2)]
@@ -284,7 +292,29 @@ def graphs(last: dict[int, dict], states: dict[int, str]) -> dict:
     return {"nodes": [{"id": n, "xy": layout[n], "state": states.get(n, GONE), "role": last[n].get("role"),
                        "calibrated": bool(last[n].get("calibrated"))} for n in ids],
             "radio": [list(e) for e in sorted(radio)],
-            "vision": [{"a": a, "b": b, **v} for (a, b), v in sorted(vision.items())]}
+            "vision": [{"a": a, "b": b, **v} for (a, b), v in sorted(vision.items())],
+            "clusters": clusters(last, states, set(ids))}
+
+
+def clusters(last: dict[int, dict], states: dict[int, str], ids: set[int]) -> list[dict]:
+    """The clusters the answering nodes report, one per (wand, head): its members (nodes up whose status
+    `clusters` names that head for that wand) and whether the head, up, confirms it (its own `clusters` names
+    itself for the wand; a member hears a head's stepping down a beacon late). Heads or members not in the
+    graph (tracking-only) are left out."""
+    out: dict[tuple[int, int], dict] = {}
+    for n in sorted(ids):
+        if states.get(n) != UP:
+            continue
+        for wand, h in sorted((last[n].get("clusters") or {}).items(), key=lambda kv: int(kv[0])):
+            h, wand = int(h), int(wand)
+            if h not in ids:
+                continue
+            c = out.setdefault((wand, h), {"wand": wand, "head": h, "members": [], "confirmed": False})
+            if h == n:
+                c["confirmed"] = True
+            else:
+                c["members"].append(n)
+    return [c for _, c in sorted(out.items()) if c["members"] or c["confirmed"]]
 
 
 # ------------------------------------------------------------------------------------------------

@@ -37,8 +37,10 @@ return {
   scene_ellipsoids: +(scene.dataset.ellipsoids || 0), scene_reference: scene.dataset.reference,
   scene_gl: q('#scene canvas').length, scene_traces: (scene.data || []).length,
   coverage: q('#coverage .cov').map(e => [+e.dataset.node, e.dataset.state, q('#coverage canvas').length]),
-  radio: q('#graphs svg[data-kind=radio] circle').map(c => [+c.dataset.node, c.dataset.state]),
-  vision: q('#graphs svg[data-kind=vision] circle').length,
+  radio: q('#graphs svg[data-kind=radio] circle[data-node]').map(c => [+c.dataset.node, c.dataset.state]),
+  vision: q('#graphs svg[data-kind=vision] circle[data-node]').length,
+  resid_cells: q('#state tbody td[data-col="resid px"]').length,
+  scene_residuals: scene.dataset.residuals, clusters: document.getElementById('graphs').dataset.clusters,
   vision_edges: q('#graphs svg[data-kind=vision] line').length,
   history: (document.getElementById('history').data || []).length,
   tracking_hidden: document.getElementById('panel-tracking').hidden,
@@ -84,6 +86,8 @@ def test_page_renders_every_panel_and_follows_calibration_and_a_killed_daemon(tm
         assert s["history"] == 5
         assert s["scene_gl"] >= 1 and s["scene_traces"] == 5, "plotly's 3-D scene (WebGL) is drawn"
         assert s["tracking_hidden"], "no node tracks: the top view stays hidden"
+        assert s["resid_cells"] == 5 and s["scene_residuals"] is not None, "the residual column and the hover's count"
+        assert s["clusters"] == "0", "p2p: the graphs panel draws no clusters"
 
         # -- a sixth daemon, started late: it appears uncalibrated, then calibrated -----------------------------
         net.start(LATE_NODE)

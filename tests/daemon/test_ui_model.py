@@ -138,6 +138,44 @@ def test_the_page_document_holds_every_panel():
     assert doc["tracking"] is None and any("camera 0" in g for g in doc["guidance"])
 
 
+def test_the_cameras_table_and_the_scene_show_each_cameras_residual():
+    st = {i: _status(i) for i in range(3)}
+    st[1]["residual"] = {"rms_px": 0.4137, "sightings": 412, "outliers": 2, "neighbours": 2, "t_s": 50.0}
+    st[2]["residual"] = None  # no neighbourhood adjustment yet
+    m = NetworkModel("lab")
+    m.update(_snap(st), now_s=0.0)
+    st2 = {**st, 1: {**st[1], "residual": {**st[1]["residual"], "rms_px": 0.3921}}}
+    m.update(_snap(st2), now_s=1.0)
+    doc = m.page_doc(1.0)
+    cols = doc["table"]["columns"]
+    assert cols.index("resid px") == cols.index("σrot °") + 1  # beside how good the pose is
+    rows = {r["id"]: r for r in doc["table"]["rows"]}
+    assert rows[1]["cells"]["resid px"] == "0.39" and rows[2]["cells"]["resid px"] == "-"
+    assert rows[0]["cells"]["resid px"] == "-"  # a reply without the key (an older daemon's)
+    assert rows[1]["changed"] == ["resid px"]  # a new adjustment's residual is marked
+    cams = {c["id"]: c for c in doc["scene"]["cameras"]}
+    assert cams[1]["residual"] == {"rms_px": 0.3921, "sightings": 412, "neighbours": 2}
+    assert cams[2]["residual"] is None and cams[0]["residual"] is None
+
+
+def test_the_graphs_carry_the_clusters_each_member_names_and_its_head_confirms():
+    st = {i: {**_status(i, n=6), "role": "cluster idle", "clusters": {}} for i in range(6)}
+    st[4].update(role="cluster head", clusters={"0": 4})
+    for k in (1, 5):
+        st[k].update(role="cluster member", clusters={"0": 4})
+    st[2].update(role="cluster member", clusters={"0": 3})  # 3 stepped down: it no longer says it heads wand 0
+    st[0].update(role="cluster member", clusters={"0": 4, "1": 0})  # wand 1's head, wand 0's member
+    m = NetworkModel("lab")
+    m.update(_snap(st), now_s=0.0)
+    m.liveliness(5, False, 0.5)  # a member gone: no longer drawn in its cluster
+    g = m.page_doc(1.0)["graphs"]
+    assert g["clusters"] == [{"wand": 0, "head": 3, "members": [2], "confirmed": False},
+                             {"wand": 0, "head": 4, "members": [0, 1], "confirmed": True},
+                             {"wand": 1, "head": 0, "members": [], "confirmed": True}]
+    m.update(_snap({i: _status(i, n=6) for i in range(6)}), now_s=2.0)  # p2p replies: no clusters drawn
+    assert m.page_doc(2.0)["graphs"]["clusters"] == []
+
+
 def test_the_tracking_top_view_draws_each_field_of_view_at_the_reached_setting():
     trk = {"reached": {"pan_deg": 10.0, "tilt_deg": -20.0, "focal_px": 600.0}, "serving": "tracking",
            "imaging": None, "in_view": {"1": 80.0}, "cycle": 12, "targets_t_s": 12.0,

@@ -154,6 +154,8 @@ function renderScene(doc) {
     centres.symbol.push(c.reference ? "diamond" : "circle");
     centres.hover.push(`camera ${c.id}${c.reference ? " (reference)" : ""} · ${c.state}<br>` +
       `σ position ${(c.sigma_position_m * 1e3).toFixed(1)} mm<br>` +
+      (c.residual ? `residual ${c.residual.rms_px.toFixed(2)} px RMS (${c.residual.sightings} own sightings, ` +
+        `last neighbourhood adjustment)<br>` : "residual: no neighbourhood adjustment yet<br>") +
       `centre ${c.centre_m.map((v) => v.toFixed(2)).join(", ")} m`);
     if (c.ellipsoid_axes_m && c.state === "up") {
       const A = c.ellipsoid_axes_m, base = mesh.x.length;
@@ -189,6 +191,7 @@ function renderScene(doc) {
   div.dataset.up = sc.cameras.filter((c) => c.state === "up").length;
   div.dataset.ellipsoids = mesh.x.length / unitSphere.pts.length;
   div.dataset.reference = sc.reference == null ? "" : sc.reference;
+  div.dataset.residuals = sc.cameras.filter((c) => c.residual).length;
   const other = Object.entries(sc.other_frames).map(([r, ids]) => `in camera ${r}'s frame: ${ids.join(", ")}`);
   const note = [sc.reference == null ? "no camera placed yet" : `frame of camera ${sc.reference}`, ...other];
   if (sc.not_placed.length) note.push(`not placed: ${sc.not_placed.join(", ")}`);
@@ -278,7 +281,8 @@ function el(name, attrs, text) {
 function graphSvg(kind, g, edges) {
   const svg = el("svg", {viewBox: "-1.35 -1.3 2.7 2.6", "data-kind": kind});
   svg.appendChild(el("text", {x: -1.3, y: -1.17, "font-size": 0.1, fill: "#6b7280"},
-    kind === "radio" ? "radio: one-hop neighbours" : "vision: shared wand sightings (green: pair pose)"));
+    kind === "radio" ? "radio: one-hop neighbours" + (g.clusters.length ? "; clusters: head → members" : "")
+      : "vision: shared wand sightings (green: pair pose)"));
   const xy = Object.fromEntries(g.nodes.map((n) => [n.id, n.xy]));
   const maxShared = Math.max(1, ...edges.map((e) => e.shared || 1));
   for (const e of edges) {
@@ -289,6 +293,21 @@ function graphSvg(kind, g, edges) {
       "data-a": e.a, "data-b": e.b}));
   }
   const r = g.nodes.length > 16 ? 0.06 : 0.09;
+  if (kind === "radio") {  // the clusters over the radio links: head → member in the head's colour, a ring round the head
+    for (const c of g.clusters) {
+      const col = colourOf(c.head), h = xy[c.head];
+      for (const m of c.members) {
+        const b = xy[m];
+        svg.appendChild(el("line", {x1: h[0], y1: h[1], x2: b[0], y2: b[1], stroke: col, "stroke-width": 0.035,
+          "stroke-opacity": 0.75, "stroke-dasharray": c.confirmed ? "none" : "0.06 0.04", "data-head": c.head,
+          "data-member": m, "data-wand": c.wand, class: "cluster-edge"}));
+      }
+      if (c.confirmed) {
+        svg.appendChild(el("circle", {cx: h[0], cy: h[1], r: r * 1.55, fill: "none", stroke: col, "stroke-width": 0.025,
+          "data-head": c.head, "data-wand": c.wand, class: "cluster-head"}));
+      }
+    }
+  }
   for (const n of g.nodes) {
     const gone = n.state !== "up";
     svg.appendChild(el("circle", {cx: n.xy[0], cy: n.xy[1], r, "data-node": n.id, "data-state": n.state,
@@ -307,10 +326,14 @@ function renderGraphs(doc) {
   div.dataset.nodes = g.nodes.length;
   div.dataset.radioEdges = g.radio.length;
   div.dataset.visionEdges = g.vision.length;
+  div.dataset.clusters = g.clusters.length;
+  div.dataset.clusterEdges = g.clusters.reduce((k, c) => k + c.members.length, 0);
   const roles = [...new Set(g.nodes.map((n) => n.role).filter((r) => r))].sort();
   document.getElementById("graph-legend").innerHTML = roles.map((r) =>
     `<i style="background:${ROLE_COLOURS[r] || "#7f7f7f"}"></i>${r}`).join("") +
-    " · a label with ? : not calibrated · hollow, dashed: gone or silent";
+    " · a label with ? : not calibrated · hollow, dashed: gone or silent" +
+    (g.clusters.length ? " · clusters (radio graph): a ring round each head and lines to its members in the head's " +
+      "colour (dashed: the head no longer says it heads that wand)" : "");
 }
 
 // ------------------------------------------------------------------------------------------------ σ over time
