@@ -64,8 +64,8 @@ class CalibrationStatus(BrainStatus):
     wand_length_m: float = 0.0
     clusters_headed: int = 0  # cluster approaches: the clusters (one per wand) this node heads now
     cluster_heads: dict[int, int] = field(default_factory=dict)  # cluster approaches: wand -> its cluster's head
-    # the own camera's reprojection residual in the last neighbourhood adjustment taken: rms_px, sightings,
-    # outliers, neighbours, t_s (None: none taken since the node started)
+    # the own camera's reprojection residual in the last neighbourhood adjustment: rms_px, sightings, outliers,
+    # neighbours, t_s, taken (its edges were used) (None: none since the node started)
     residual: dict | None = None
 
 

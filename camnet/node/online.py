@@ -120,7 +120,7 @@ class OnlineNode(CalibrationBrain):
         if self.census is not None and self.factors is not None:
             self.frames.keep = self.census.owns  # a full set gives up the frames others count first
         self.publisher = Publisher(node_id, config.broadcast, self.edges, self.pose, st.publish)
-        self.residual: dict | None = None  # the own camera's in the last adjustment taken (status)
+        self.residual: dict | None = None  # the own camera's in the last adjustment (status)
 
     @property
     def tick_s(self) -> float:
@@ -245,11 +245,18 @@ class OnlineNode(CalibrationBrain):
             self._two_view(k, self.pairs.maybe_estimate(k, cam_k, self.edges.T_now))
 
     def _adjust(self, t_s: float) -> None:
-        """The neighbourhood adjustment of the edges this node owns, from the current edges."""
+        """The neighbourhood adjustment of the edges this node owns, from the current edges. A node that owns none
+        of them (p2p: every neighbour's id is lower) adjusts for its residual alone (status), its edges unused."""
         cams = self.cameras.state.cameras
         starts = {k: self.edges.get(k).T_i_k for k in self.edges if k in cams}
-        if not any(self._owns_adjusted(k) for k in starts):
+        if not starts:
             self.frames.started(t_s)
+            return
+        if not any(self._owns_adjusted(k) for k in starts):
+            res = self.frames.adjust(t_s, starts, cams, False)
+            if res is not None:
+                self.counters("nbhd_ba_residual_only")
+                self._note_residual(res, t_s, False)
             return
         starts = self._adjust_starts(starts)
         res = self.frames.adjust(t_s, starts, cams, self._wants_between())
@@ -258,14 +265,18 @@ class OnlineNode(CalibrationBrain):
         sigmas = [f.sigma_px for f in self.pairs.state.fits.values()]
         if sigmas and res.sigma_px > NBHD_SIGMA_RATIO * float(np.median(sigmas)):
             self.counters("nbhd_ba_rejected")  # the frames do not agree with the starting edges: keep the pairs
+            self._note_residual(res, t_s, False)
             return
         self.counters("nbhd_ba")
-        self.residual = {**res.residual, "neighbours": len(res.edges), "t_s": t_s}
+        self._note_residual(res, t_s, True)
         for k, e in res.edges.items():
             if self._owns_adjusted(k):
                 self.edges.set_adjusted(k, e.T_own_k, e.cov, e.n_frames)
                 self.publisher.consider_edge(k)
         self._adjusted(res)
+
+    def _note_residual(self, res: Adjustment, t_s: float, taken: bool) -> None:
+        self.residual = {**res.residual, "neighbours": len(res.edges), "t_s": t_s, "taken": taken}
 
     # -- the tick -------------------------------------------------------------------------------------
     def _on_tick(self, t_s: float) -> list[Output]:

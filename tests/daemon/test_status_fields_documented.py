@@ -80,7 +80,7 @@ def replies(tmp_path_factory) -> dict[str, dict]:
     brain, real = d.node, d.node.status
     pose = PoseEstimate(0, np.eye(4), np.eye(6) * 1e-6, hops=0)
     # (and a residual and a cluster membership, which need neighbours and the cluster approach)
-    residual = {"rms_px": 0.31, "sightings": 120, "outliers": 1, "neighbours": 1, "t_s": 12.0}
+    residual = {"rms_px": 0.31, "sightings": 120, "outliers": 1, "neighbours": 1, "t_s": 12.0, "taken": True}
     brain.status = lambda: dataclasses.replace(real(), pose=pose, edges={1: EdgeStatus(True, 40, True, 40)},
                                                residual=residual, cluster_heads={7: 1})
     d.transports["calib"].neighbours = lambda: {1}
