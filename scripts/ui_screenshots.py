@@ -1,9 +1,10 @@
 """The operator page's screenshots in docs/results/ui/ (docs/ui.md): `camnet ui` against the demo's six daemons
 (ring6, mock cameras, Zenoh on loopback) in headless chromium, each panel once the cameras have calibrated and
-the page has followed them for a while, the camera table after one daemon is killed, and the tracking top view
-against the three tracking daemons of the paper's room.
+the page has followed them for a while, the camera table after one daemon is killed, the graphs with the clusters
+of six daemons of ring6 running the cluster approach, and the tracking top view against the three tracking
+daemons of the paper's room.
 
-    .venv/bin/python scripts/ui_screenshots.py --out docs/results/ui [--run-s 40]
+    .venv/bin/python scripts/ui_screenshots.py --out docs/results/ui [--run-s 40] [--only clusters]
 """
 
 from __future__ import annotations
@@ -89,6 +90,28 @@ def calibration_shots(out: Path, run_s: float, root: Path) -> None:
         net.stop_all(timeout_s=15.0)
 
 
+def clusters_shot(out: Path, root: Path) -> None:
+    """The graphs panel once the cluster approach's daemons have formed a cluster with two members or more."""
+    net = LocalNetwork(root / "clusters", "ring6", 0, network=f"shotc{os.getpid()}", approach="cluster")
+    net.prepare()
+    net.start_all()
+    ui = browser = None
+    try:
+        ui = OperatorUi(net.network, wait_for_session(net, 60.0), interval_s=1.0).start()
+        browser = HeadlessChromium(1400, 1800)
+        browser.driver.get(ui.url)
+        _wait(lambda: _answering(browser) == 6, 60.0, "six answering nodes")
+        _wait(lambda: browser.js("const g = document.getElementById('graphs').dataset;"
+                                 "return +(g.clusterEdges || 0) >= 2"), 120.0, "a cluster with two members")
+        _save(browser, "#panel-graphs", out / "clusters.png")
+    finally:
+        if browser is not None:
+            browser.close()
+        if ui is not None:
+            ui.close()
+        net.stop_all(timeout_s=15.0)
+
+
 def tracking_shot(out: Path, root: Path) -> None:
     net = TrackingNetwork(root / "track", network=f"shott{os.getpid()}", targets=3, seed=2)
     net.prepare()
@@ -115,12 +138,14 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", type=Path, default=Path("docs/results/ui"))
     ap.add_argument("--run-s", type=float, default=40.0, help="seconds the page follows the calibrated network")
-    ap.add_argument("--only", choices=("calibration", "tracking"), help="one of the two networks")
+    ap.add_argument("--only", choices=("calibration", "clusters", "tracking"), help="one of the three networks")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="ui-shots-") as tmp:
         if args.only in (None, "calibration"):
             calibration_shots(args.out, args.run_s, Path(tmp))
+        if args.only in (None, "clusters"):
+            clusters_shot(args.out, Path(tmp))
         if args.only in (None, "tracking"):
             tracking_shot(args.out, Path(tmp))
 

@@ -7,6 +7,10 @@ const ROLE_COLOURS = {"reference": "#d62728", "peer": "#1f77b4", "cluster head":
 const PALETTE = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f",
   "#bcbd22", "#17becf"];
 const colourOf = (id) => PALETTE[id % PALETTE.length];
+// a cluster's colour, by its head's id: none of the role colours (blue, red, orange, grey), so a cluster's lines
+// and ring do not read as a role
+const CLUSTER_PALETTE = ["#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf"];
+const clusterColour = (id) => CLUSTER_PALETTE[id % CLUSTER_PALETTE.length];
 
 // What the tests and the benchmark read: render counts, latencies, the first render after the page loaded.
 const ui = window.camnetUi = {
@@ -281,8 +285,7 @@ function el(name, attrs, text) {
 function graphSvg(kind, g, edges) {
   const svg = el("svg", {viewBox: "-1.35 -1.3 2.7 2.6", "data-kind": kind});
   svg.appendChild(el("text", {x: -1.3, y: -1.17, "font-size": 0.1, fill: "#6b7280"},
-    kind === "radio" ? "radio: one-hop neighbours" + (g.clusters.length ? "; clusters: head → members" : "")
-      : "vision: shared wand sightings (green: pair pose)"));
+    kind === "radio" ? "radio: one-hop neighbours" : "vision: shared wand sightings (green: pair pose)"));
   const xy = Object.fromEntries(g.nodes.map((n) => [n.id, n.xy]));
   const maxShared = Math.max(1, ...edges.map((e) => e.shared || 1));
   for (const e of edges) {
@@ -295,7 +298,7 @@ function graphSvg(kind, g, edges) {
   const r = g.nodes.length > 16 ? 0.06 : 0.09;
   if (kind === "radio") {  // the clusters over the radio links: head → member in the head's colour, a ring round the head
     for (const c of g.clusters) {
-      const col = colourOf(c.head), h = xy[c.head];
+      const col = clusterColour(c.head), h = xy[c.head];
       for (const m of c.members) {
         const b = xy[m];
         svg.appendChild(el("line", {x1: h[0], y1: h[1], x2: b[0], y2: b[1], stroke: col, "stroke-width": 0.035,
@@ -332,8 +335,8 @@ function renderGraphs(doc) {
   document.getElementById("graph-legend").innerHTML = roles.map((r) =>
     `<i style="background:${ROLE_COLOURS[r] || "#7f7f7f"}"></i>${r}`).join("") +
     " · a label with ? : not calibrated · hollow, dashed: gone or silent" +
-    (g.clusters.length ? " · clusters (radio graph): a ring round each head and lines to its members in the head's " +
-      "colour (dashed: the head no longer says it heads that wand)" : "");
+    (g.clusters.length ? " · clusters (radio graph): a ring round each head and lines to its members, one colour " +
+      "per head (dashed: the head no longer says it heads that wand)" : "");
 }
 
 // ------------------------------------------------------------------------------------------------ σ over time
