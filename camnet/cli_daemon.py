@@ -108,8 +108,9 @@ def status_cmd(
     watch: Annotated[bool, typer.Option("--watch", "-w", help="Refresh every --interval seconds until Ctrl-C, "
                                         "marking with * (and reversed) the cells that changed since the previous "
                                         "refresh.")] = False,
-    wide: Annotated[bool, typer.Option("--wide", help="Every column (role, position, rotation, neighbours, "
-                                       "bits, the budget and the error in full); wider than a terminal.")] = False,
+    wide: Annotated[bool, typer.Option("--wide", help="Every column (role, position, rotation, the residual, "
+                                       "neighbours, bits, the budget and the error in full); wider than a "
+                                       "terminal.")] = False,
     interval_s: IntervalOption = 1.0,
     timeout_s: TimeoutOption = 2.0,
 ) -> None:
@@ -118,8 +119,10 @@ def status_cmd(
     The columns: calibrated, its reference, the 1σ position and rotation
     uncertainty, the pose's age, pairs with a pose of its neighbours' pairs,
     measurements, the radio energy (or the share of its budget spent) and the
-    last error. --wide adds role, position, rotation vector, neighbours and
-    bits, with the budget and the error in full; --json gives every figure.
+    last error. --wide adds role, position, rotation vector, the residual
+    (RMS px of the camera's own sightings in its last neighbourhood
+    adjustment), neighbours and bits, with the budget and the error in full;
+    --json gives every figure.
 
     With --watch a counter that grows by itself (age, measurements, bits,
     energy) is marked only when it drops: a new pose, a restarted daemon.
