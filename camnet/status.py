@@ -83,7 +83,8 @@ def node_status(d) -> dict:
 _NOT_CALIBRATING = {"approach": None, "wand_length_m": None, "role": None, "calibrated": False, "reference": None,
                     "pose": None, "pose_source": None, "solver": None, "pose_age_s": None, "intrinsics": None,
                     "neighbours": [], "discovery": None, "measurements": 0, "counters": {}, "pairs": {},
-                    "pairs_lacking": [], "coverage": None, "memory_bytes": 0}
+                    "pairs_lacking": [], "coverage": None, "memory_bytes": 0, "residual": None, "cluster_head": None,
+                    "clusters": {}}
 
 
 def _calibration_status(d, now: float) -> dict:
@@ -140,7 +141,17 @@ def _calibration_status(d, now: float) -> dict:
         "pairs_lacking": lacking,
         "coverage": {"fraction": cov.fraction, "counts": cov.counts.tolist(), "empty": cov.empty_cells()},
         "memory_bytes": cs.memory_bytes,
+        "residual": cs.residual,
+        "cluster_head": member_head(cs.node, cs.cluster_heads),
+        "clusters": {str(t): h for t, h in sorted(cs.cluster_heads.items())},
     }
+
+
+def member_head(node: int, cluster_heads: dict[int, int]) -> int | None:
+    """The head this node is a member of (the lowest id when it is a member of several clusters, one per wand);
+    None when it is a member of none (a head, a candidate, idle, or p2p)."""
+    heads = [h for h in cluster_heads.values() if h != node]
+    return min(heads) if heads else None
 
 
 def _tracking_status(d) -> dict | None:
@@ -316,6 +327,15 @@ def _tx_rx(s: dict) -> str:
     return f"{tr['bits_sent'] / 1e3:.0f}/{tr['bits_received'] / 1e3:.0f}"
 
 
+def _residual(s: dict) -> str:
+    """The own sightings' RMS residual (px): three significant digits up to 100 px."""
+    r = s.get("residual")  # (absent from the replies of daemons that do not report it)
+    v = None if r is None else r.get("rms_px")
+    if v is None or not math.isfinite(v):
+        return "-"
+    return f"{v:.2f}" if v < 10 else f"{v:.1f}" if v < 100 else f"{v:.0f}"
+
+
 def _ref(s: dict) -> str:
     return "-" if s["reference"] is None else str(s["reference"])
 
@@ -331,6 +351,7 @@ WIDE_COLUMNS = (
                                           lambda v: " ".join(f"{math.degrees(x):+.0f}" for x in v))),
     Column("σpos mm", lambda n, s: _pose(s, "sigma_position_m", lambda v: f"{v * 1e3:.1f}")),
     Column("σrot °", lambda n, s: _pose(s, "sigma_rotation_deg", lambda v: f"{v:.2f}")),
+    Column("resid px", lambda n, s: _residual(s)),
     Column("pose age s", lambda n, s: _age(s), marks="drop"),
     Column("nbrs", lambda n, s: ",".join(str(k) for k in s["neighbours"])),
     Column("meas", lambda n, s: str(s["measurements"]), marks="drop"),
@@ -355,12 +376,17 @@ DEFAULT_COLUMNS = (
     Column("last error (UTC)", lambda n, s: _error_short(s), 26, silent="no status reply"),
 )
 DEFAULT_WIDTH = 100  # characters per line of the default table
+# `camnet ui`'s cameras table: the default's columns and the residual (a browser has the width a terminal lacks)
+RESIDUAL_COLUMN = next(c for c in WIDE_COLUMNS if c.header == "resid px")
+PAGE_COLUMNS = (*DEFAULT_COLUMNS[:5], RESIDUAL_COLUMN, *DEFAULT_COLUMNS[5:])
 
 
-def table_cells(snapshot: dict, wide: bool = False) -> dict[str, dict[str, str]]:
+def table_cells(snapshot: dict, wide: bool = False, columns: tuple[Column, ...] | None = None
+                ) -> dict[str, dict[str, str]]:
     """The table as text: node id -> column header -> cell, nodes in the snapshot's order, silent nodes last.
-    Tracking-only nodes are left out (`camnet track status` shows them)."""
-    cols = WIDE_COLUMNS if wide else DEFAULT_COLUMNS
+    Tracking-only nodes are left out (`camnet track status` shows them). `columns` (e.g. PAGE_COLUMNS) instead of
+    the default's or the wide table's."""
+    cols = columns or (WIDE_COLUMNS if wide else DEFAULT_COLUMNS)
     rows: dict[str, dict[str, str]] = {}
     for nid, s in snapshot["nodes"].items():
         if "calib" not in s.get("brains", ["calib"]):
@@ -377,12 +403,12 @@ def _first_number(text: str) -> float | None:
 
 
 def changed_cells(previous: dict[str, dict[str, str]] | None, current: dict[str, dict[str, str]],
-                  wide: bool = False) -> set[tuple[str, str]]:
+                  wide: bool = False, columns: tuple[Column, ...] | None = None) -> set[tuple[str, str]]:
     """(node, column) of each cell of `current` that changed since `previous`, by each column's rule; every cell of
     a node that `previous` lacks; nothing on the first refresh (`previous` None)."""
     if previous is None:
         return set()
-    rule = {c.header: c.marks for c in (WIDE_COLUMNS if wide else DEFAULT_COLUMNS)}
+    rule = {c.header: c.marks for c in (columns or (WIDE_COLUMNS if wide else DEFAULT_COLUMNS))}
     out = set()
     for nid, row in current.items():
         old = previous.get(nid)

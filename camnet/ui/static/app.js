@@ -7,6 +7,10 @@ const ROLE_COLOURS = {"reference": "#d62728", "peer": "#1f77b4", "cluster head":
 const PALETTE = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f",
   "#bcbd22", "#17becf"];
 const colourOf = (id) => PALETTE[id % PALETTE.length];
+// a cluster's colour, by its head's id: none of the role colours (blue, red, orange, grey), so a cluster's lines
+// and ring do not read as a role
+const CLUSTER_PALETTE = ["#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf"];
+const clusterColour = (id) => CLUSTER_PALETTE[id % CLUSTER_PALETTE.length];
 
 // What the tests and the benchmark read: render counts, latencies, the first render after the page loaded.
 const ui = window.camnetUi = {
@@ -154,6 +158,8 @@ function renderScene(doc) {
     centres.symbol.push(c.reference ? "diamond" : "circle");
     centres.hover.push(`camera ${c.id}${c.reference ? " (reference)" : ""} · ${c.state}<br>` +
       `σ position ${(c.sigma_position_m * 1e3).toFixed(1)} mm<br>` +
+      (c.residual ? `residual ${c.residual.rms_px.toFixed(2)} px RMS (${c.residual.sightings} own sightings, ` +
+        `last neighbourhood adjustment)<br>` : "residual: no neighbourhood adjustment yet<br>") +
       `centre ${c.centre_m.map((v) => v.toFixed(2)).join(", ")} m`);
     if (c.ellipsoid_axes_m && c.state === "up") {
       const A = c.ellipsoid_axes_m, base = mesh.x.length;
@@ -189,6 +195,7 @@ function renderScene(doc) {
   div.dataset.up = sc.cameras.filter((c) => c.state === "up").length;
   div.dataset.ellipsoids = mesh.x.length / unitSphere.pts.length;
   div.dataset.reference = sc.reference == null ? "" : sc.reference;
+  div.dataset.residuals = sc.cameras.filter((c) => c.residual).length;
   const other = Object.entries(sc.other_frames).map(([r, ids]) => `in camera ${r}'s frame: ${ids.join(", ")}`);
   const note = [sc.reference == null ? "no camera placed yet" : `frame of camera ${sc.reference}`, ...other];
   if (sc.not_placed.length) note.push(`not placed: ${sc.not_placed.join(", ")}`);
@@ -289,6 +296,21 @@ function graphSvg(kind, g, edges) {
       "data-a": e.a, "data-b": e.b}));
   }
   const r = g.nodes.length > 16 ? 0.06 : 0.09;
+  if (kind === "radio") {  // the clusters over the radio links: head → member in the head's colour, a ring round the head
+    for (const c of g.clusters) {
+      const col = clusterColour(c.head), h = xy[c.head];
+      for (const m of c.members) {
+        const b = xy[m];
+        svg.appendChild(el("line", {x1: h[0], y1: h[1], x2: b[0], y2: b[1], stroke: col, "stroke-width": 0.035,
+          "stroke-opacity": 0.75, "stroke-dasharray": c.confirmed ? "none" : "0.06 0.04", "data-head": c.head,
+          "data-member": m, "data-wand": c.wand, class: "cluster-edge"}));
+      }
+      if (c.confirmed) {
+        svg.appendChild(el("circle", {cx: h[0], cy: h[1], r: r * 1.55, fill: "none", stroke: col, "stroke-width": 0.025,
+          "data-head": c.head, "data-wand": c.wand, class: "cluster-head"}));
+      }
+    }
+  }
   for (const n of g.nodes) {
     const gone = n.state !== "up";
     svg.appendChild(el("circle", {cx: n.xy[0], cy: n.xy[1], r, "data-node": n.id, "data-state": n.state,
@@ -307,10 +329,14 @@ function renderGraphs(doc) {
   div.dataset.nodes = g.nodes.length;
   div.dataset.radioEdges = g.radio.length;
   div.dataset.visionEdges = g.vision.length;
+  div.dataset.clusters = g.clusters.length;
+  div.dataset.clusterEdges = g.clusters.reduce((k, c) => k + c.members.length, 0);
   const roles = [...new Set(g.nodes.map((n) => n.role).filter((r) => r))].sort();
   document.getElementById("graph-legend").innerHTML = roles.map((r) =>
     `<i style="background:${ROLE_COLOURS[r] || "#7f7f7f"}"></i>${r}`).join("") +
-    " · a label with ? : not calibrated · hollow, dashed: gone or silent";
+    " · a label with ? : not calibrated · hollow, dashed: gone or silent" +
+    (g.clusters.length ? " · clusters (radio graph): a ring round each head and lines to its members, one colour " +
+      "per head (dashed: the head no longer says it heads that wand)" : "");
 }
 
 // ------------------------------------------------------------------------------------------------ σ over time
