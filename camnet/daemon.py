@@ -13,7 +13,6 @@ import json
 import logging
 import math
 import os
-import queue
 import signal
 import threading
 import time
@@ -64,6 +63,11 @@ class DaemonConfig:
     neighbour_grace_s: float = 10.0  # a neighbour back within this is a restart, not a departure
     save_interval_s: float = 2.0
     status_interval_s: float = 0.5
+    wall_step_s: float = 0.5  # the wall clock moving this far from the shared clock is a step (reported, not followed)
+    # devices (docs/daemon.md, "Faults")
+    camera_stall_s: float = 5.0  # no frame for this long: the camera is closed and reopened
+    reconnect_min_s: float = 0.5  # first delay before reopening a failed camera or PTZ head, doubling ...
+    reconnect_max_s: float = 30.0  # ... up to this
     # zenoh
     zenoh_config: str | None = None
     zenoh_mode: str | None = None  # None: the config_file's mode (an enrolled client stays one), else router
@@ -91,7 +95,9 @@ _SECTIONS = {
              "log_observations": "log_observations"},
     "clock": {"epoch_unix_s": "epoch_unix_s", "frame_slot_s": "frame_slot_s", "tick_s": "tick_s",
               "neighbour_grace_s": "neighbour_grace_s", "save_interval_s": "save_interval_s",
-              "status_interval_s": "status_interval_s"},
+              "status_interval_s": "status_interval_s", "wall_step_s": "wall_step_s"},
+    "devices": {"camera_stall_s": "camera_stall_s", "reconnect_min_s": "reconnect_min_s",
+                "reconnect_max_s": "reconnect_max_s"},
     "zenoh": {"config_file": "zenoh_config", "mode": "zenoh_mode", "listen": "listen", "connect": "connect",
               "lease_ms": "lease_ms"},
     "radio": {"overhead_bytes": "overhead_bytes", "range_m": "range_m", "config": "radio_config"},
@@ -100,6 +106,7 @@ _SECTIONS = {
 _TYPES = {"node_id": int, "camera": str, "network": str, "state_dir": str, "intrinsics": str,
           "intrinsics_camera": str, "log_observations": bool, "epoch_unix_s": float, "frame_slot_s": float,
           "tick_s": float, "neighbour_grace_s": float, "save_interval_s": float, "status_interval_s": float,
+          "wall_step_s": float, "camera_stall_s": float, "reconnect_min_s": float, "reconnect_max_s": float,
           "zenoh_config": str, "zenoh_mode": str, "lease_ms": int,
           "overhead_bytes": int, "range_m": float, "radio_config": str, "led1": str, "led2": str}
 
@@ -204,9 +211,15 @@ def validate_daemon_config(cfg: DaemonConfig, where: str) -> None:
     if not 0 <= cfg.node_id < 0xFFFF:
         raise ConfigError(f"node.id must be in 0..65534, found {cfg.node_id}", where=where)
     KeySpace(cfg.network)
-    for k in ("tick_s", "save_interval_s", "status_interval_s"):
+    for k in ("tick_s", "save_interval_s", "status_interval_s", "wall_step_s"):
         if not getattr(cfg, k) > 0:
             raise ConfigError(f"clock.{k} must be > 0, found {getattr(cfg, k)}", where=where)
+    for k in ("camera_stall_s", "reconnect_min_s", "reconnect_max_s"):
+        if not getattr(cfg, k) > 0:
+            raise ConfigError(f"devices.{k} must be > 0, found {getattr(cfg, k)}", where=where)
+    if cfg.reconnect_max_s < cfg.reconnect_min_s:
+        raise ConfigError(f"devices.reconnect_max_s ({cfg.reconnect_max_s}) must be ≥ devices.reconnect_min_s "
+                          f"({cfg.reconnect_min_s})", where=where)
     if cfg.neighbour_grace_s < 0:
         raise ConfigError(f"clock.neighbour_grace_s must be ≥ 0, found {cfg.neighbour_grace_s}", where=where)
     if cfg.frame_slot_s is not None and not cfg.frame_slot_s > 0:
@@ -248,16 +261,28 @@ def load_daemon_config(path: str | Path) -> DaemonConfig:
 # ------------------------------------------------------------------------------------------------
 class SharedClock:
     """The clock shared by the cameras: CLOCK_REALTIME (NTP/PTP-disciplined on every node) minus the network's
-    epoch, in seconds. Capture stamps on this machine's CLOCK_MONOTONIC are moved onto it with the offset
-    measured at start; the wire carries them as u32 milliseconds, so the epoch must be less than 49 days ago."""
+    epoch, in seconds, without the wall clock's steps: CLOCK_MONOTONIC plus the realtime−monotonic offset measured
+    at start. On Linux the two clocks differ only by that offset, which changes only when the wall clock is set
+    (a step: `date -s`, an NTP step); NTP's slewing moves both. So the shared clock follows NTP's discipline, and a
+    step during the run is measured (`wall_step_s`, status `clock`) and not followed: timers, capture times and the
+    brains' times stay continuous. A restart adopts the wall clock. Capture stamps on CLOCK_MONOTONIC are moved
+    onto it with the same offset; the wire carries them as u32 milliseconds, so the epoch must be less than 49
+    days ago."""
 
-    def __init__(self, epoch_unix_s: float, frame_slot_s: float | None = None) -> None:
+    def __init__(self, epoch_unix_s: float, frame_slot_s: float | None = None, clocks=None) -> None:
+        from camnet.daemon_devices import TimeSource
+
         self.epoch_unix_s = float(epoch_unix_s)
         self.frame_slot_s = frame_slot_s
-        self.mono_to_real_s = time.time() - time.monotonic()
+        self.clocks = clocks or TimeSource()
+        self.mono_to_real_s = self.clocks.wall_s() - self.clocks.monotonic_s()
 
     def now_s(self) -> float:
-        return time.time() - self.epoch_unix_s
+        return self.clocks.monotonic_s() + self.mono_to_real_s - self.epoch_unix_s
+
+    def wall_step_s(self) -> float:
+        """How far the wall clock has been set away from the shared clock since start (s; + is ahead)."""
+        return self.clocks.wall_s() - self.clocks.monotonic_s() - self.mono_to_real_s
 
     def capture_s(self, t_capture_ns: int, clock: str) -> float:
         t = t_capture_ns * 1e-9
@@ -347,58 +372,14 @@ def coverage_regions(rows: int, cols: int) -> list[tuple[str, slice, slice]]:
 BrainFactory = Callable[[PinholeCamera, dict | None], Brain]
 
 
-class _FrameReader:
-    """The camera on its own thread: a read blocks until the next frame (half a second at 2 frames/s), and the
-    brains' timers (the tracker's rounds and deadlines) must not wait for it. At most two frames wait, so a slow
-    loop slows the reads as a direct read would."""
-
-    def __init__(self, camera) -> None:
-        self._camera = camera
-        self._q: queue.Queue = queue.Queue(maxsize=2)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="camnet-camera", daemon=True)
-        self._thread.start()
-
-    def _put(self, item: tuple) -> None:
-        while not self._stop.is_set():
-            try:
-                self._q.put(item, timeout=0.2)
-                return
-            except queue.Full:
-                continue
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                frame = self._camera.read(timeout_s=1.0)
-            except Exception as e:  # a driver's error or bug is the camera's, reported; the daemon carries on
-                self._put(("error", e))
-                self._stop.wait(0.2)
-                continue
-            if frame is None:
-                self._put(("end", None))
-                return
-            self._put(("frame", frame))
-
-    def get(self, timeout_s: float) -> tuple[str, object]:
-        """("frame", frame), ("end", None), ("error", exception), or ("none", None) after timeout_s."""
-        try:
-            return self._q.get(timeout=timeout_s)
-        except queue.Empty:
-            return ("none", None)
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2.0)
-
-
 class Daemon:
     """One camera's body. `brain_factory(camera, saved)` makes the calibration brain (a fresh one for
     `saved=None`, else restored from its snapshot); the default is camnet.node's, a test may pass its own."""
 
-    def __init__(self, config: DaemonConfig, *, session=None, brain_factory: BrainFactory | None = None) -> None:
+    def __init__(self, config: DaemonConfig, *, session=None, brain_factory: BrainFactory | None = None,
+                 clocks=None) -> None:
         self.cfg = config
-        self.clock = SharedClock(config.epoch_unix_s, config.frame_slot_s)
+        self.clock = SharedClock(config.epoch_unix_s, config.frame_slot_s, clocks)  # clocks: a TimeSource
         self.stop_event = threading.Event()
         self.state_dir = Path(config.state_dir)
         self.session = session  # None: opened by run()
@@ -410,6 +391,9 @@ class Daemon:
         self.transports: dict[str, object] = {}
         self.zenoh = None
         self.camera = None
+        self.camera_link = None  # the camera's thread and its reconnects (camnet.daemon_devices.CameraLink)
+        self.clock_steps = 0  # wall-clock steps seen (not followed: SharedClock)
+        self._wall_step_seen = 0.0
         self.budget = Budget(config.budget, self.clock.now_s())
         self.starts = 1
         self.restored_from: str | None = None
@@ -468,7 +452,12 @@ class Daemon:
                          np.random.default_rng([self.cfg.node_id, 20261212]))
 
     def _load_state(self) -> dict | None:
+        from camnet.calib.formats import atomic_leftovers
+
         path = self.state_dir / "state.json"
+        for tmp in atomic_leftovers(path):  # a save the process was killed in: state.json is the save before
+            log.info("removing %s, left by a save that did not finish", tmp.name)
+            tmp.unlink(missing_ok=True)
         if not path.is_file():
             return None
         try:
@@ -683,6 +672,31 @@ class Daemon:
             if WandSighting in brain.senses:
                 self.handle(ev, t_perf, only=name)
 
+    def _camera_link(self):
+        from camnet.daemon_devices import Backoff, CameraLink
+        from camnet.drivers.camera import open_camera
+
+        self.camera_link = CameraLink(self.camera_url, self.camera, open_camera, stall_s=self.cfg.camera_stall_s,
+                                      backoff=Backoff(self.cfg.reconnect_min_s, self.cfg.reconnect_max_s),
+                                      clocks=self.clock.clocks, on_open=self._camera_reopened)
+        return self.camera_link
+
+    def _camera_reopened(self, camera) -> None:
+        """A reopened camera (on the camera's thread, before its first read): the brains keep their state; the
+        tracking part renders and reads through it."""
+        self.camera = camera
+        if self.tracking is not None:
+            self.tracking.attach_camera(camera)
+
+    def _check_wall_clock(self) -> None:
+        """A step of the wall clock is reported, not followed (SharedClock)."""
+        ws = self.clock.wall_step_s()
+        if abs(ws - self._wall_step_seen) > self.cfg.wall_step_s:
+            self.clock_steps += 1
+            self._error(f"wall clock stepped by {ws - self._wall_step_seen:+.1f} s (now {ws:+.1f} s from the shared "
+                        "clock); the shared clock runs on without it (a restart adopts the wall clock)")
+            self._wall_step_seen = ws
+
     def _spent(self) -> float:
         s = self.zenoh.stats
         return s.energy_tx_j + s.energy_rx_j
@@ -736,6 +750,7 @@ class Daemon:
         if now >= self._next_tick:
             self._next_tick = now + self._tick_s
             self.handle(Tick(now))
+            self._check_wall_clock()
             self.budget.update(now, self._spent())
             self._tell_budget(now)
             if self.discovery is not None:
@@ -763,7 +778,7 @@ class Daemon:
             for tr in self.transports.values():
                 tr.refresh_interest()
             n = 0
-            reader = _FrameReader(self.camera)
+            reader = self._camera_link()
             try:
                 while not self.stop_event.is_set():
                     if self.end_of_stream:
@@ -771,7 +786,7 @@ class Daemon:
                         continue
                     kind, item = reader.get(self._tick_s)
                     if kind == "error":
-                        self._error(f"camera: {item}")
+                        self._error(str(item))
                     elif kind == "end":
                         self.end_of_stream = True
                         log.info("camera stream ended after %d frames; serving estimates", self.frames)

@@ -187,6 +187,14 @@ class TrackingPart:
         if new:
             self._log.write(TRACK_LOG_HEADER)
 
+    def attach_camera(self, camera) -> None:
+        """A reopened camera: a mock PTZ camera renders through the head again."""
+        self.camera = camera
+        if self.ptz is not None and hasattr(camera, "follow"):
+            from camnet.drivers.camera.mock_targets import driver_head
+
+            camera.follow(driver_head(self.ptz))
+
     def brain(self, saved: dict | None) -> TrackerNode:
         cam = self.cameras[self.node_id]
         if saved is not None:

@@ -61,6 +61,8 @@ def node_status(d) -> dict:
         "restored": d.restored_from is not None,
         "camera": d.camera_url,
         "end_of_stream": d.end_of_stream,
+        "camera_link": None if d.camera_link is None else d.camera_link.status(),
+        "clock": {"wall_step_s": d.clock.wall_step_s(), "steps": d.clock_steps},
         "present": sorted(d.zenoh.present()),
         "subscriptions": sorted(k for t in d.transports.values() for k in t.subscriptions()),
         "frames": d.frames,

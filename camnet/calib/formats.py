@@ -397,13 +397,34 @@ class _AtomicText:
 
     def __exit__(self, exc_type, exc, tb):
         self.f.flush()
-        os.fsync(self.f.fileno())
+        os.fsync(self.f.fileno())  # the content is on disk before the name points at it
         self.f.close()
         if exc_type is None:
             os.replace(self.tmp, self.path)
+            fsync_dir(self.path.parent)  # and the rename itself, so a power cut keeps the old file or the new
         else:
             os.unlink(self.tmp)
         return False
+
+
+def fsync_dir(path: str | Path) -> None:
+    """Make a directory's entries (a rename into it) durable; a no-op where directories cannot be opened."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass  # some filesystems refuse fsync on a directory: the rename is as durable as they make it
+    finally:
+        os.close(fd)
+
+
+def atomic_leftovers(path: str | Path) -> list[Path]:
+    """The temporary files an atomic write of `path` leaves when the process is killed inside it."""
+    p = Path(path)
+    return sorted(p.parent.glob(f".{p.name}.*")) if p.parent.is_dir() else []
 
 
 def _atomic_write_json(path: str | Path, data: Any) -> None:

@@ -100,6 +100,38 @@ def splat(img: np.ndarray, centres_px: np.ndarray, radius_px: float, colour_bgr,
     img[y0:y1, x0:x1] += prof[:, :, None] * np.asarray(colour_bgr, np.float32)[None, None, :]
 
 
+class DevicePlug:
+    """A mock camera's device boundary (`device=`, `stall_while=`): unplugged while the `device` file is missing
+    (opening and reading raise DeviceError, as a V4L2 node that vanished does), silent while the `stall_while` file
+    exists (a read waits its timeout and raises CaptureTimeoutError, as a hung camera's does)."""
+
+    def __init__(self, device: str | None, stall_while: str | None) -> None:
+        self.device, self.stall_while = device, stall_while
+        self.check_present()
+
+    def check_present(self) -> None:
+        import os
+
+        from camnet.errors import DeviceError
+
+        if self.device is not None and not os.path.exists(self.device):
+            raise DeviceError(f"mock camera unplugged (no {self.device})")
+
+    def check(self, timeout_s: float) -> None:
+        """Before a read: DeviceError while unplugged; CaptureTimeoutError after timeout_s while stalled."""
+        import os
+
+        from camnet.errors import CaptureTimeoutError
+
+        self.check_present()
+        if self.stall_while is None or not os.path.exists(self.stall_while):
+            return
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end and os.path.exists(self.stall_while):
+            time.sleep(min(0.05, max(0.0, t_end - time.monotonic())))
+        raise CaptureTimeoutError(f"mock camera stalled: no frame within {timeout_s:.1f} s")
+
+
 class FramePacer:
     """The frame indices 0 … count−1 of a mock stream at `fps`; with `realtime`, paced on the wall clock, and a
     reader that fell behind skips to the frame due now (the source's sequence gap counts the skipped as dropped).
@@ -164,6 +196,7 @@ class MockWandCamera(CameraSource):
         self._physical = None  # mock_physical.PhysicalScene, built on first use
         self._pacer = FramePacer(self.frame_count, self.fps, s.realtime,
                                  None if s.epoch is None else s.epoch + s.t0)
+        self._plug = DevicePlug(s.device, s.stall_while)
 
     @property
     def resolution(self) -> tuple[int, int]:
@@ -370,6 +403,7 @@ class MockWandCamera(CameraSource):
 
     # -- CameraSource ----------------------------------------------------------------------------
     def read(self, timeout_s: float = 2.0) -> Frame | None:
+        self._plug.check(timeout_s)
         k = self._pacer.next()
         if k is None:
             return None

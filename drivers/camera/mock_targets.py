@@ -29,7 +29,7 @@ from typing import NamedTuple
 
 import numpy as np
 from camnet.drivers.camera.base import CameraSource, Frame
-from camnet.drivers.camera.mock import FramePacer, splat
+from camnet.drivers.camera.mock import DevicePlug, FramePacer, splat
 from camnet.drivers.camera.url import MockTargetsSettings
 
 from camnet.geometry.camera import PinholeCamera
@@ -117,6 +117,7 @@ class MockTargetCamera(CameraSource):
         self._noise: np.ndarray | None = None
         self._pacer = FramePacer(self.frame_count, self.fps, s.realtime,
                                  None if s.epoch is None else s.epoch + s.t0)
+        self._plug = DevicePlug(s.device, s.stall_while)
 
     # -- the head ---------------------------------------------------------------------------------
     def follow(self, reading: Callable[[], HeadReading] | None) -> None:
@@ -271,6 +272,7 @@ class MockTargetCamera(CameraSource):
 
     # -- CameraSource -----------------------------------------------------------------------------
     def read(self, timeout_s: float = 2.0) -> Frame | None:
+        self._plug.check(timeout_s)
         k = self._pacer.next()
         if k is None:
             return None

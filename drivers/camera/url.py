@@ -8,10 +8,10 @@ Grammar (every option is optional; an unknown scheme or option is an InputError 
     mock://wand?scenario=&camera=&seed=&fps=&t0=&frames=&width=&height=&exposure=&noise=&clutter=
                &lights=&same_colour_lights=&occlusion=&led1=&led2=&led_radius_m=&bloom=&psf=&realtime=
                &render=&lighting=&led_level=&room_level=&crosstalk=&blooming=&bayer=&jpeg=&rolling_shutter_us=
-               &indicators=&blink=&glints=&exit_signs=&screens=&windows=
+               &indicators=&blink=&glints=&exit_signs=&screens=&windows=&device=&stall_while=
     mock://board?pattern=&cols=&rows=&square_m=&width=&height=&fx=&k1=&k2=&views=&seed=&noise=
     mock://targets?room=&camera=&seed=&targets=&walk=&speed=&duration_s=&fps=&t0=&frames=&width=&height=
-                  &profile=&noise=&marker_radius_m=&marker_height_m=&bodies=&realtime=
+                  &profile=&noise=&marker_radius_m=&marker_height_m=&bodies=&realtime=&device=&stall_while=
 """
 
 from __future__ import annotations
@@ -146,6 +146,9 @@ class MockWandSettings:
     exit_signs: int = 0  # physical
     screens: int = 0  # physical
     windows: int = 0  # physical
+    # faults at the device boundary (docs/drivers.md, "Faults"): files a test creates and removes
+    device: str | None = None  # the camera is plugged in while this file exists (a device node's stand-in)
+    stall_while: str | None = None  # while this file exists the camera is open but delivers no frame
 
     def validate(self) -> None:
         if self.fps is not None and self.fps <= 0:
@@ -232,6 +235,8 @@ class MockTargetsSettings:
     bodies: bool = False  # render each walker's body (a figure 1.7 m tall), for the people detector
     realtime: bool = False  # pace frames at fps on the wall clock
     epoch: float | None = None  # with realtime: frame k is due at Unix time epoch + t0 + k/fps (a shared clock)
+    device: str | None = None  # as mock://wand's
+    stall_while: str | None = None
 
     def validate(self) -> None:
         if self.room != "ucr3":
