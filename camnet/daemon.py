@@ -500,9 +500,12 @@ class Daemon:
             self.cam_model = cam_model
             self.factories[CALIBRATION] = lambda snap: self.brain_factory(self.cam_model, snap)
         if TRACKING in cfg.brains:
+            from camnet.daemon_devices import Backoff
             from camnet.daemon_track import TrackingPart
 
-            self.tracking = TrackingPart(cfg.node_id, cfg.tracking, self.camera, self.state_dir)
+            self.tracking = TrackingPart(cfg.node_id, cfg.tracking, self.camera, self.state_dir,
+                                         backoff=Backoff(cfg.reconnect_min_s, cfg.reconnect_max_s),
+                                         monotonic=self.clock.clocks.monotonic_s)
             self.tracking.open()
             brains.append(self.tracking.brain(saved.get(TRACKING)))
             self.factories[TRACKING] = self.tracking.brain
@@ -751,6 +754,8 @@ class Daemon:
             self._next_tick = now + self._tick_s
             self.handle(Tick(now))
             self._check_wall_clock()
+            if self.tracking is not None and (err := self.tracking.maintain()) is not None:
+                self._error(err)
             self.budget.update(now, self._spent())
             self._tell_budget(now)
             if self.discovery is not None:

@@ -33,6 +33,7 @@ log = logging.getLogger("camnet.daemon")
 
 CAMERAS_FORMAT = "camnet.ptz_cameras/1"
 DETECTORS = ("markers", "people")
+HEAD_FAILURES_TO_REOPEN = 2  # failed requests in a row that close the head's port (each already retried by the driver)
 TRACK_LOG_HEADER = ("t_capture_s,cycle,reached_pan_deg,reached_tilt_deg,reached_focal_px,"
                     "commanded_pan_deg,commanded_tilt_deg,commanded_focal_px,detections,tracks\n")
 
@@ -131,7 +132,12 @@ def _limits(prof, width_px: int) -> PtzLimits:
 class TrackingPart:
     """The tracking glue of one daemon: builds the brain, feeds it one image per period, steers the head."""
 
-    def __init__(self, node_id: int, config: TrackingConfig, camera, state_dir: Path) -> None:
+    def __init__(self, node_id: int, config: TrackingConfig, camera, state_dir: Path, *, backoff=None,
+                 monotonic=None) -> None:
+        import time
+
+        from camnet.daemon_devices import Backoff
+
         self.node_id = node_id
         self.cfg = config
         w, h = camera.resolution
@@ -160,6 +166,17 @@ class TrackingPart:
         self.last_cycle: int | None = None
         self.commanded: dict[float, PtzSetting] = {}  # for_capture_s → the setting commanded for that image
         self.head_errors = 0
+        # the head's link (docs/daemon.md, "Faults"): reopened after a port failure or HEAD_FAILURES_TO_REOPEN
+        # failed requests in a row, on the backoff's schedule
+        self.head_state: str | None = None if config.head is None else "ok"
+        self.head_reconnects = 0
+        self.head_open_failures = 0
+        self.head_last_error: str | None = None
+        self._head_failures = 0  # failed requests in a row
+        self._backoff = backoff or Backoff(0.5, 30.0)
+        self._monotonic = monotonic or time.monotonic
+        self._t_retry: float | None = None
+        self._last_head = None  # the head's last reading (a mock camera renders through it while the head is down)
         self.last_reached: PtzSetting | None = None
         self.last_command: HeadCommand | None = None
         if config.detect == "people":
@@ -176,12 +193,11 @@ class TrackingPart:
     # -- set-up ---------------------------------------------------------------------------------------
     def open(self) -> None:
         if self.cfg.head is not None:
-            from camnet.drivers.camera.mock_targets import driver_head
             from camnet.drivers.ptz.visca_serial import ViscaPtz
 
             self.ptz = ViscaPtz(self.cfg.head, self.profile, address=self.cfg.address)
             if hasattr(self.camera, "follow"):  # a mock PTZ camera renders through the head it is mounted on
-                self.camera.follow(driver_head(self.ptz))
+                self.camera.follow(self._head_reading)
         new = not self._log_path.exists() or self._log_path.stat().st_size == 0
         self._log = open(self._log_path, "a", buffering=1)  # noqa: SIM115 - kept open for the daemon's life
         if new:
@@ -190,10 +206,66 @@ class TrackingPart:
     def attach_camera(self, camera) -> None:
         """A reopened camera: a mock PTZ camera renders through the head again."""
         self.camera = camera
-        if self.ptz is not None and hasattr(camera, "follow"):
-            from camnet.drivers.camera.mock_targets import driver_head
+        if self.cfg.head is not None and hasattr(camera, "follow"):
+            camera.follow(self._head_reading)
 
-            camera.follow(driver_head(self.ptz))
+    # -- the head's link ------------------------------------------------------------------------------
+    def _head_reading(self):
+        """A mock PTZ camera's view of its head (on the camera's thread): read through the driver; while the
+        head's link is down or a read fails, the last reading (the head stays where it was)."""
+        from camnet.drivers.camera.mock_targets import driver_head
+
+        ptz = self.ptz
+        if ptz is not None:
+            try:
+                self._last_head = driver_head(ptz)()
+            except CamnetError:
+                if self._last_head is None:
+                    raise
+        if self._last_head is None:
+            raise DeviceError("the head has not been read yet")
+        return self._last_head
+
+    def _head_failed(self, e: CamnetError) -> None:
+        """A request failed: counted; the port failing, or HEAD_FAILURES_TO_REOPEN failures in a row (a silent
+        head, a garbled line), close the port, which `maintain` reopens on the backoff's schedule."""
+        self.head_errors += 1
+        self.head_last_error = str(e)
+        self._head_failures += 1
+        if self.ptz is None or not (isinstance(e, DeviceError) or self._head_failures >= HEAD_FAILURES_TO_REOPEN):
+            return
+        ptz, self.ptz = self.ptz, None
+        try:
+            ptz.close()
+        except Exception as e2:  # a vanished port may fail to close: it is gone either way
+            log.debug("head close after failure: %s", e2)
+        self.head_state = "reconnecting"
+        self._t_retry = self._monotonic() + self._backoff.next_s()
+        log.warning("PTZ head %s closed (%s); reopening with backoff", self.cfg.head, e)
+
+    def maintain(self) -> str | None:
+        """Reopen a closed head when its retry is due (at the daemon's ticks); the reopened port must answer a
+        position inquiry. Returns the error text of a failed reopen."""
+        if self.cfg.head is None or self.ptz is not None or self._monotonic() < (self._t_retry or 0.0):
+            return None
+        from camnet.drivers.ptz.visca_serial import ViscaPtz
+
+        ptz = None
+        try:
+            ptz = ViscaPtz(self.cfg.head, self.profile, address=self.cfg.address)
+            ptz.position()
+        except CamnetError as e:
+            if ptz is not None:
+                ptz.close()
+            self.head_open_failures += 1
+            self.head_last_error = f"reopen failed: {e}"
+            self._t_retry = self._monotonic() + self._backoff.next_s()
+            return f"head reopen failed: {e}"
+        self.ptz, self.head_state, self._t_retry, self._head_failures = ptz, "ok", None, 0
+        self.head_reconnects += 1
+        self._backoff.reset()
+        log.info("PTZ head %s reopened (reconnect %d)", self.cfg.head, self.head_reconnects)
+        return None
 
     def brain(self, saved: dict | None) -> TrackerNode:
         cam = self.cameras[self.node_id]
@@ -236,13 +308,16 @@ class TrackingPart:
         """The head's setting when the frame was taken: the mock camera's reading at its render, else the head's
         inquiries now (a real camera's frame is a few ms old), else the fixed start setting."""
         head = frame.meta.get("head") if frame.meta else None
-        if head is None and self.ptz is not None:
+        if head is None and self.cfg.head is not None:
+            if self.ptz is None:
+                raise DeviceError("head not connected (reconnecting): the image's setting is unknown")
             try:
                 p = self.ptz.position()
                 head = (p.pan_deg, p.tilt_deg, self.ptz.zoom_units())
             except CamnetError as e:
-                self.head_errors += 1
+                self._head_failed(e)
                 raise DeviceError(f"head inquiry failed: {e}") from None
+            self._head_failures = 0
         if head is None:
             return self.start[self.node_id]
         pan_deg, tilt_deg, units = head
@@ -256,13 +331,14 @@ class TrackingPart:
         self.last_command = cmd
         self.commanded[round(cmd.for_capture_s, 6)] = s
         if self.ptz is None:
-            return
+            return  # no head, or its link is down (head_state): the brain's setting is not applied
         try:
             self.ptz.goto(math.degrees(s.pan_rad), math.degrees(s.tilt_rad), wait=False)
             self.ptz.zoom_to(focal_px=s.zoom, image_width_px=self.width_px, wait=False)
         except CamnetError as e:
-            self.head_errors += 1
+            self._head_failed(e)
             raise DeviceError(f"head command failed: {e}") from None
+        self._head_failures = 0
 
     def serving(self, tracks: dict) -> dict:
         """What the camera serves at its last image's setting: the tracks in its view and their height in pixels;
@@ -293,4 +369,6 @@ class TrackingPart:
                 "image_period_s": self.cfg.image_period_s, "cameras": sorted(self.cameras),
                 "reached": deg(self.last_reached),
                 "commanded": None if c is None else deg(PtzSetting(c.pan_rad, c.tilt_rad, c.zoom)),
-                "head_errors": self.head_errors}
+                "head_errors": self.head_errors, "head_state": self.head_state,
+                "head_reconnects": self.head_reconnects, "head_open_failures": self.head_open_failures,
+                "head_last_error": self.head_last_error}

@@ -448,6 +448,7 @@ class ViscaEmulator:
         self._lock = threading.Lock()
         self._links: list[_Link] = []
         self._faults: deque[str] = deque()
+        self._line: str | None = None  # a lasting line fault: "silent" or "garbage" (set_line_fault)
         self.log: deque[tuple[float, str, bytes]] = deque(maxlen=log_limit)
         self._stop = threading.Event()
         self._wake_r, self._wake_w = os.pipe()
@@ -540,6 +541,15 @@ class ViscaEmulator:
         with self._lock:
             self._faults.append(kind)
 
+    def set_line_fault(self, kind: str | None) -> None:
+        """A lasting fault of the line until it is set to None: 'silent' (the camera hears but nothing comes
+        back, as with a broken RX wire or a head that hung) or 'garbage' (every reply arrives as bytes that are not
+        VISCA, as with a wrong baud rate or a noisy line)."""
+        if kind not in (None, "silent", "garbage"):
+            raise ValueError(f"line fault must be None, silent or garbage, got {kind!r}")
+        with self._lock:
+            self._line = kind
+
     def send_network_change(self) -> None:
         """Camera-issued Network Change (z0 38 FF): the controller must redo AddressSet."""
         with self._lock:
@@ -566,8 +576,10 @@ class ViscaEmulator:
 
     def _enqueue(self, link: _Link, data: bytes, now: float) -> None:
         fault = self._faults.popleft() if self._faults else None
-        if fault == "drop":
+        if fault == "drop" or self._line == "silent":
             return
+        if self._line == "garbage":  # no header byte (bit 7 clear): a VISCA parser finds no reply in it
+            data = bytes((b * 37 + 11) & 0x7F for b in data[:-1]) + b"\xff"
         if fault == "garble":
             b = bytearray(data)
             b[len(b) // 2 if len(b) > 3 else 1] = 0x1F if len(b) > 3 else 0x71

@@ -207,3 +207,80 @@ def test_a_wall_clock_step_is_reported_and_not_followed(tmp_path):
     gaps = [b - a for a, b in itertools.pairwise(times)]
     assert min(gaps) >= -1e-9, "the brain's event times went back"
     assert max(gaps) < 5.0, f"the brain's event times jumped by {max(gaps):.1f} s"
+
+
+@pytest.mark.slow
+def test_a_ptz_head_that_goes_silent_answers_garbage_or_disappears_is_reopened_and_the_daemon_survives(tmp_path):
+    """The tracking daemon's head is the VISCA emulator on a pty behind a symlink (as udev's /dev/serial/by-id
+    names a USB adapter): the line goes silent, then answers garbage, then the port vanishes and a new one appears
+    under the name. Each time the head is closed, reopened on the backoff, and status `tracking` says so."""
+    from camnet.drivers.ptz.emulator import ViscaEmulator
+    from camnet.drivers.ptz.profiles import load_profile
+
+    link = tmp_path / "ttyPTZ"
+    emus = [ViscaEmulator(load_profile("evi-d70"), baud=0, time_scale=20.0).start()]
+    link.symlink_to(emus[0].port)
+    ep = f"tcp/127.0.0.1:{free_ports(1)[0]}"
+    cfg = daemon_config_from_dict({
+        "node": {"id": 0, "camera": "mock://targets?camera=0&targets=2&width=320&height=240", "network": "faultptz",
+                 "state_dir": str(tmp_path / "state"), "brains": ["track"]},
+        "clock": {"epoch_unix_s": time.time() - 1.0, "status_interval_s": 0.2},
+        "devices": {"reconnect_min_s": 0.2, "reconnect_max_s": 0.8},
+        "tracking": {"cameras": "ucr3", "head": str(link), "image_period_s": 0.5, "plan_s": 0.25}})
+    d = Daemon(cfg, session=open_session(zenoh_config(mode="router", listen=[ep])))
+    th = threading.Thread(target=d.run, kwargs={"install_signals": False}, daemon=True)
+    th.start()
+    operator = _until(lambda: _client(ep), 20.0, "the daemon's router to listen")
+    last = {}
+
+    def wait(pred, what, timeout_s=15.0):
+        def get():
+            s = query_status(operator, "faultptz", 1.0)["nodes"].get(0)
+            last["s"] = s
+            return s is not None and pred(s["tracking"]) and s
+        return _until(get, timeout_s, what, detail=lambda: json.dumps((last.get("s") or {}).get("tracking"))[:1500])
+
+    try:
+        s = wait(lambda t: t["head_state"] == "ok" and t["commanded"] is not None and t["cycle"] >= 2,
+                 "the head commanded", 30.0)
+        assert s["tracking"]["head_errors"] == 0
+        for n, fault in enumerate(("silent", "garbage", "gone"), start=1):
+            if fault == "gone":  # the adapter unplugged: its pty closes, the name dangles, then a new one
+                emus[-1].close()
+                link.unlink()
+            else:
+                emus[-1].set_line_fault(fault)
+            t = wait(lambda t: t["head_state"] == "reconnecting" and t["head_open_failures"] >= 1,
+                     f"the {fault} head closed and its reopening failing")["tracking"]
+            assert t["head_errors"] >= 1 and t["head_last_error"], t
+            # what went wrong, said as the driver found it: no reply, or what arrived instead, or the port's error
+            assert {"silent": "no reply", "garbage": "received", "gone": "VISCA port"}[fault] in t["head_last_error"], t
+            if fault == "gone":
+                emus.append(ViscaEmulator(load_profile("evi-d70"), baud=0, time_scale=20.0).start())
+                link.symlink_to(emus[-1].port)
+            else:
+                emus[-1].set_line_fault(None)
+            cycle = t["cycle"]
+            t = wait(lambda t, n=n, c=cycle: t["head_state"] == "ok" and t["head_reconnects"] == n
+                     and t["cycle"] > c + 2, f"the head back after {fault}")["tracking"]
+        st = last["s"]
+        assert st["brain_errors"] == {} and st["starts"] == 1 and th.is_alive()
+        # the new head is commanded: it reaches the settings the brain sends it
+        _until(lambda: (q := query_status(operator, "faultptz", 1.0)["nodes"].get(0)) is not None
+               and q["tracking"]["commanded"] is not None
+               and abs(emus[-1].state()["pan_deg"] - q["tracking"]["commanded"]["pan_deg"]) < 1.0, 10.0,
+               "the new head at a commanded setting")
+    finally:
+        d.stop_event.set()
+        th.join(timeout=15.0)
+        operator.close()
+        for e in emus:
+            e.close()
+    assert not th.is_alive()
+
+
+def _client(ep):
+    try:
+        return open_session(zenoh_config(mode="client", connect=[ep]))
+    except Exception:
+        return None
