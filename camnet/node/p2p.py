@@ -83,7 +83,11 @@ class P2PNode(OnlineNode):
         self.windows.expire(self.horizon_ms())
 
     def _neighbour_up(self, peer: int) -> None:
+        """A new neighbour has heard none of this node's messages (it joined, or came back after a partition longer
+        than the grace): the pose, and the edge with it, go out at the next flush the rate limit allows, not at the
+        next heartbeat (broadcast.heartbeat_s)."""
         self.windows.add_neighbour(peer)
+        self.publisher.owe(peer)
 
     def _neighbour_down(self, k: int) -> None:
         self.windows.drop_neighbour(k)

@@ -70,6 +70,12 @@ class Publisher:
     def pose_moved(self) -> None:
         self.state.pose_due = True
 
+    def owe(self, k: int) -> None:
+        """Neighbour k has heard nothing yet: the pose is due (sent once there is one) and the own edge to k."""
+        self.state.pose_due = True
+        if self.edges.own(k) is not None:
+            self.state.edges_due.add(k)
+
     def heartbeat(self, t_s: float) -> None:
         hb = self.bc.heartbeat_s
         st = self.state
@@ -98,7 +104,8 @@ class Publisher:
         pose = None
         ps = self.pose.state
         sent = st.pose_sent
-        if st.pose_due and (sent is None or sent.reference != ps.reference or t_s - sent.t_s >= gap):
+        if st.pose_due and self.pose.has_pose() and (sent is None or sent.reference != ps.reference
+                                                     or t_s - sent.t_s >= gap):
             st.pose_seq = (st.pose_seq + 1) & 0xFFFF
             pose = wire.GlobalPoseMsg(self.node_id, ps.reference, st.pose_seq, ps.hops, self.pose.stamp_ref_seq(),
                                       ps.T_world_cam, ps.cov)
