@@ -141,3 +141,27 @@ def test_sigkill_at_random_and_inside_saves_never_tears_the_state_and_the_restar
             p.signal(signal.SIGKILL)
             if p.p is not None:
                 p.p.wait(timeout=10.0)
+
+
+def test_an_atomic_write_fsyncs_the_file_before_the_rename_and_the_directory_after(tmp_path, monkeypatch):
+    """The order that makes a save durable across a power cut: content on disk, then the name, then the directory
+    entry (os.fsync and os.replace observed through recording wrappers)."""
+    from camnet.calib.formats import atomic_write_json
+
+    calls = []
+    fsync, replace = os.fsync, os.replace
+
+    def rec_fsync(fd):
+        calls.append(("fsync", "dir" if os.path.isdir(f"/proc/self/fd/{fd}") else "file"))
+        return fsync(fd)
+
+    def rec_replace(a, b):
+        calls.append(("replace", Path(b).name))
+        return replace(a, b)
+
+    monkeypatch.setattr(os, "fsync", rec_fsync)
+    monkeypatch.setattr(os, "replace", rec_replace)
+    atomic_write_json(tmp_path / "state.json", {"a": 1})
+    assert calls == [("fsync", "file"), ("replace", "state.json"), ("fsync", "dir")]
+    assert json.loads((tmp_path / "state.json").read_text()) == {"a": 1}
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".state.json.")]
