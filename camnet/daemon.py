@@ -374,7 +374,9 @@ BrainFactory = Callable[[PinholeCamera, dict | None], Brain]
 
 class Daemon:
     """One camera's body. `brain_factory(camera, saved)` makes the calibration brain (a fresh one for
-    `saved=None`, else restored from its snapshot); the default is camnet.node's, a test may pass its own."""
+    `saved=None`, else restored from its snapshot); the default is camnet.node's, a test may pass its own.
+    `clocks` (camnet.daemon_devices.TimeSource) are the wall and monotonic clocks it reads; a test may pass its own
+    (a wall clock that is set ahead or back)."""
 
     def __init__(self, config: DaemonConfig, *, session=None, brain_factory: BrainFactory | None = None,
                  clocks=None) -> None:
