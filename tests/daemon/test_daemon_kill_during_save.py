@@ -110,7 +110,7 @@ def test_sigkill_at_random_and_inside_saves_never_tears_the_state_and_the_restar
                 how = "random instant"
             else:
                 time.sleep(float(rng.uniform(0.2, 0.8)))
-                _until(lambda: zero.leftovers(), 5.0, "a save in progress", zero, poll_s=0.0)
+                _until(lambda: zero.leftovers(), 5.0, "a save in progress", zero, poll_s=0.0005)
                 how = "inside a save"
             zero.signal(signal.SIGKILL)
             zero.p.wait(timeout=10.0)
