@@ -544,12 +544,10 @@ class Daemon:
         self._msg_cost_j = self._measurement_cost_j(radio)
         self.queryable = self.session.declare_queryable(self.zenoh.keys.status(cfg.node_id), self._on_query)
         if cfg.log_observations and calibrates:
-            p = self.state_dir / "observations.csv"
-            new = not p.exists() or p.stat().st_size == 0
-            self._obs_file = open(p, "a", buffering=1)  # noqa: SIM115 - kept open for the daemon's life
-            if new:
-                self._obs_file.write("camera_id,timestamp,u1,v1,u2,v2\n")
             from camnet.calib.formats import write_intrinsics
+            from camnet.daemon_devices import open_log
+
+            self._obs_file = open_log(self.state_dir / "observations.csv", "camera_id,timestamp,u1,v1,u2,v2\n")
 
             write_intrinsics(self.state_dir / "intrinsics.json", {str(cfg.node_id): self.cam_model})
         log.info("node %d up: camera %s, network %s, brains %s, %s", cfg.node_id, self.camera_url, cfg.network,

@@ -24,6 +24,30 @@ RECONNECTING = "reconnecting"  # closed; reopened on the backoff's schedule
 ENDED = "ended"  # a finite stream's end (a mock's end_s): not reopened
 
 
+def open_log(path, header: str):
+    """An append-only CSV log kept open for the daemon's life (line-buffered), with `header` when it is new. A
+    process killed inside a write leaves a partial last row: it is cut off here, so the next row starts on a line
+    of its own and every row of the file parses (the cut row's data was never whole)."""
+    import os
+    from pathlib import Path
+
+    p = Path(path)
+    if p.exists() and p.stat().st_size > 0:
+        with open(p, "rb+") as f:
+            data = f.read()
+            if not data.endswith(b"\n"):
+                keep = data.rfind(b"\n") + 1
+                log.warning("%s: dropping a partial last row (%d bytes) a killed process left", p, len(data) - keep)
+                f.truncate(keep)
+                f.flush()
+                os.fsync(f.fileno())
+    new = not p.exists() or p.stat().st_size == 0
+    f = open(p, "a", buffering=1)  # noqa: SIM115 - the caller keeps it open
+    if new:
+        f.write(header)
+    return f
+
+
 class TimeSource:
     """The two clocks a daemon reads: the wall clock (CLOCK_REALTIME, Unix seconds), which NTP may step, and
     CLOCK_MONOTONIC (seconds), which only slews. A test gives the daemon its own (one whose wall clock jumps)."""

@@ -198,10 +198,9 @@ class TrackingPart:
             self.ptz = ViscaPtz(self.cfg.head, self.profile, address=self.cfg.address)
             if hasattr(self.camera, "follow"):  # a mock PTZ camera renders through the head it is mounted on
                 self.camera.follow(self._head_reading)
-        new = not self._log_path.exists() or self._log_path.stat().st_size == 0
-        self._log = open(self._log_path, "a", buffering=1)  # noqa: SIM115 - kept open for the daemon's life
-        if new:
-            self._log.write(TRACK_LOG_HEADER)
+        from camnet.daemon_devices import open_log
+
+        self._log = open_log(self._log_path, TRACK_LOG_HEADER)
 
     def attach_camera(self, camera) -> None:
         """A reopened camera: a mock PTZ camera renders through the head again."""

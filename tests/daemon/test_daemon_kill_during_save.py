@@ -165,3 +165,26 @@ def test_an_atomic_write_fsyncs_the_file_before_the_rename_and_the_directory_aft
     assert calls == [("fsync", "file"), ("replace", "state.json"), ("fsync", "dir")]
     assert json.loads((tmp_path / "state.json").read_text()) == {"a": 1}
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".state.json.")]
+
+
+def test_a_log_row_cut_by_a_kill_is_dropped_at_the_restart_and_the_log_parses(tmp_path):
+    """observations.csv is appended line by line; a kill inside a write leaves a partial last row. The restarted
+    daemon (in-process here, a real Zenoh router on a free loopback port) cuts it off, so its own rows start on
+    lines of their own and the shared-format reader takes the whole file."""
+    from camnet.calib.formats import read_observations
+    from camnet.daemon import Daemon, daemon_config_from_dict
+    from camnet.transport.zenoh_transport import open_session, zenoh_config
+
+    state = tmp_path / "s"
+    state.mkdir()
+    log = state / "observations.csv"
+    log.write_text("camera_id,timestamp,u1,v1,u2,v2\n0,0.100000,10.000,20.000,30.000,40.000\n0,0.2000")
+    url = "mock://wand?scenario=ring6&camera=0&seed=0&width=320&height=240&t0=5.0&realtime=0"
+    cfg = daemon_config_from_dict({"node": {"id": 0, "camera": url, "network": "cut", "state_dir": str(state)},
+                                   "calibration": {"wand_length_m": 0.6}})
+    session = open_session(zenoh_config(mode="router", listen=[f"tcp/127.0.0.1:{free_ports(1)[0]}"]))
+    Daemon(cfg, session=session).run(max_frames=30, install_signals=False)
+    rows = log.read_text().splitlines()
+    assert rows[1] == "0,0.100000,10.000,20.000,30.000,40.000" and not any(r.startswith("0,0.2000,") for r in rows)
+    assert len(rows) > 2 and all(len(r.split(",")) == 6 for r in rows)
+    assert len(read_observations(log).timestamp) == len(rows) - 1
