@@ -432,3 +432,20 @@ def test_windows_expire_by_capture_time_so_late_frames_still_pair():
     assert len(node.frames.local) == 19  # all but the captures within the match window of the latest (2.9–3.9 s)
     own = node.windows.state.own
     assert len(own) == 0 or max(own.by_t) >= 3000  # old own sightings expired
+
+
+def test_a_neighbour_that_appears_is_sent_the_pose_without_waiting_for_the_heartbeat():
+    from camnet.brain import NeighbourUp
+
+    node = _node(5)
+    # no pose yet: nothing to send, and no message without a pose
+    assert not _sent(node.handle(NeighbourUp(0.0, 3)) + node.handle(Tick(0.05)), wire.GlobalPoseMsg)
+    node.handle(_msg(0.1, 3, wire.PairEstimateMsg(3, 5, 0, 120, _T(1), _cov())))
+    node.handle(_msg(0.2, 3, wire.GlobalPoseMsg(3, 3, 1, 0, 1, np.eye(4), np.zeros((6, 6)))))
+    assert len(_sent(node.handle(Tick(1.0)), wire.GlobalPoseMsg)) == 1
+    bc = node.config.broadcast
+    t = 1.0 + bc.min_interval_s + 0.5  # past the rate limit, long before the heartbeat: nothing changed, nothing sent
+    assert t < 1.0 + bc.heartbeat_s and not _sent(node.handle(Tick(t)), wire.GlobalPoseMsg)
+    # a new neighbour has heard nothing: the pose goes out with the event's own outputs
+    (g,) = _sent(node.handle(NeighbourUp(t + 0.1, 7)), wire.GlobalPoseMsg)
+    assert g.reference == 3
