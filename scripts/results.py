@@ -477,6 +477,8 @@ def main() -> None:
     for sec in SECTIONS:  # the sections not asked for stay as the page has them
         heading, body = sections[sec]
         md.append(kept[heading] if sec not in only and heading in kept else heading + "\n\n" + body())
+    ours = {heading for heading, _ in sections.values()}
+    md += [text for heading, text in kept.items() if heading not in ours]  # sections other scripts write, kept
     a.write.write_text("\n\n".join(md) + "\n")
     print(f"wrote {a.write}")
 
