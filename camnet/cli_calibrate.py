@@ -20,8 +20,16 @@ def solve_cmd(
                                   "a wand: poses and focal lengths, no observations or wand length."),
     fov_deg: float = typer.Option(60.0, "--fov-deg", help="With --features: the horizontal field of view the "
                                   "unknown focal lengths start from (deg)."),
-    estimate_focal: bool = typer.Option(False, "--estimate-focal", help="With --features and --intrinsics: use "
-                                        "their principal point and distortion but estimate the focal length."),
+    estimate_focal: bool = typer.Option(False, "--estimate-focal", help="Use the --intrinsics' principal point "
+                                        "and distortion but estimate every camera's focal length (with "
+                                        "--features: from the images; with --observations: from the wand, "
+                                        "starting from the file's fx). To choose cameras, mark their entries "
+                                        "in the intrinsics file instead (\"estimate\": [\"focal\"])."),
+    estimate_principal_point: bool = typer.Option(False, "--estimate-principal-point", help="With "
+                                                  "--observations: also estimate the principal point of each "
+                                                  "camera whose focal length is estimated."),
+    estimate_k1: bool = typer.Option(False, "--estimate-k1", help="With --observations: also estimate the radial "
+                                     "distortion k1 of each camera whose focal length is estimated."),
     scale_by: str = typer.Option(None, "--scale-by", help="With --features: A,B,METRES, the known distance "
                                  "between cameras A's and B's centres (else the unit is their first two's)."),
     scale_from: Path = typer.Option(None, "--scale-from", help="With --features: a ground_truth.json whose "
@@ -64,6 +72,18 @@ def solve_cmd(
 
     Example: camnet calibrate solve --observations obs.csv --initial calibration.toml --wand-length 1.0
 
+    Focal lengths not known (or only roughly): --estimate-focal for every
+    camera, or per camera in the intrinsics file ("estimate": ["focal"], or
+    "fov_deg" in place of fx and fy). They are estimated in the adjustment
+    with their σ in the report and calibration.json, the intrinsics at the
+    solution written to <output stem>.intrinsics.json. Each such camera
+    needs 30 frames with both LEDs seen by it and another camera (100 for
+    principal point or k1) and links to two cameras or to one whose focal
+    length is known; otherwise the solve says what is missing.
+
+    Example: camnet calibrate solve --observations obs.csv --intrinsics
+    intrinsics_guess.json --wand-length 1.0 --estimate-focal -o calib.json
+
     With --features, no wand: SIFT features of every image, matches along
     every pair, tracks, incremental registration and a robust bundle
     adjustment with focal length (docs/feature_calibration.md); writes the
@@ -87,6 +107,10 @@ def solve_cmd(
         return
     if images:
         raise InputError(f"images given ({images[0]} ...) without --features", where="IMAGES")
+    if estimate_focal and intrinsics is None:
+        raise InputError("--estimate-focal starts from the intrinsics file's focal lengths: give --intrinsics (or "
+                         "mark the entries there, or give \"fov_deg\" for a camera whose focal length is unknown)",
+                         where="--estimate-focal")
     if observations is None:
         raise InputError("--observations is required (or --features IMAGES... to calibrate without a wand)",
                          where="--observations")
@@ -96,7 +120,9 @@ def solve_cmd(
 
     opts = SolveOptions(sync_tolerance_s=sync_tolerance_s, min_shared_frames=min_shared_frames,
                         reference=reference, progress=not quiet, initial_gate_deg=initial_gate_deg)
-    report = run_solve(observations, intrinsics, wand_length_m, output, opts, initial)
+    extra = tuple(p for p, on in (("principal_point", estimate_principal_point), ("k1", estimate_k1)) if on)
+    report = run_solve(observations, intrinsics, wand_length_m, output, opts, initial,
+                       estimate_focal=estimate_focal, estimate_with_focal=extra)
     typer.echo(report)
 
 

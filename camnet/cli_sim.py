@@ -25,10 +25,15 @@ def scenario_cmd(
                                           help="Fraction of rows with one LED replaced by a stray blob nearby."),
     swap_rate: float = typer.Option(None, "--swap-rate",
                                     help="Fraction of rows with the two LEDs' identities swapped."),
+    focal_error_pct: float = typer.Option(None, "--focal-error-pct", help="Also write intrinsics_guess.json: "
+                                          "every focal length off by exactly ± this percentage (sign per camera "
+                                          "from the seed), marked for `calibrate solve` to estimate."),
 ) -> None:
     """Write a synthetic world's observations, intrinsics and ground truth.
 
     Example: camnet sim scenario cube50 --seed 0 --out out/cube50
+
+    Example (focal lengths to estimate): camnet sim scenario room12 --focal-error-pct 20 --out out/room12
     """
     from camnet.sim.run_scenario import run_scenario
 
@@ -38,7 +43,7 @@ def scenario_cmd(
     for key, v in (("drop_rate", drop_rate), ("reflection_rate", reflection_rate), ("swap_rate", swap_rate)):
         if v is not None:
             overrides[f"realism.{key}"] = v
-    summary = run_scenario(name, seed=seed, out_dir=out, overrides=overrides)
+    summary = run_scenario(name, seed=seed, out_dir=out, overrides=overrides, focal_error_pct=focal_error_pct)
     typer.echo(summary)
 
 

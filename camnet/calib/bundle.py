@@ -2,6 +2,10 @@
 
 Unknowns:
 * each free camera's pose T_cam_world (6 dof, left perturbation: T ← exp(ξ^) T, ξ = [ρ, φ]);
+* optionally, intrinsics of chosen cameras (`intrinsics_free`): the focal length f (fx = f, fy = f · fy/fx of the
+  start, so the aspect ratio is kept), the principal point (cx, cy) and the radial coefficient k1, in pixels
+  (k1 unitless), additive; they join the camera's block, so the reduced system is d·C × d·C with d = 6 + the
+  intrinsic slots in use (`INTRINSIC_SLOTS`), slots a camera does not estimate held by a unit diagonal;
 * each frame's wand: midpoint m (3) and unit direction u (2 dof on the sphere), so that
   LED1 = m + (L/2) u and LED2 = m − (L/2) u are exactly L apart.
 
@@ -44,14 +48,23 @@ class WandObservations:
         return WandObservations(self.cam[mask], self.frame[mask], self.led[mask], self.uv[mask])
 
 
+# the intrinsic parameters the adjustment can estimate, in the order of their slots in a camera's block
+INTRINSIC_SLOTS = ("focal", "principal_point", "k1")
+_SLOT_WIDTH = {"focal": 1, "principal_point": 2, "k1": 1}
+
+
 @dataclass
 class BAState:
     T_cam_world: np.ndarray  # (C, 4, 4)
     m: np.ndarray  # (F, 3) wand midpoints, world
     u: np.ndarray  # (F, 3) unit directions LED2 -> LED1, world
+    # (C, 4) [fx, cx, cy, k1] of every camera when intrinsics are estimated (fy = fx · the start's fy/fx); None:
+    # the adjuster's cameras as given
+    intr: np.ndarray | None = None
 
     def copy(self) -> BAState:
-        return BAState(self.T_cam_world.copy(), self.m.copy(), self.u.copy())
+        return BAState(self.T_cam_world.copy(), self.m.copy(), self.u.copy(),
+                       None if self.intr is None else self.intr.copy())
 
 
 @dataclass
@@ -64,6 +77,9 @@ class BAResult:
     iterations: int
     converged: bool
     cam_cov: np.ndarray | None = None  # (C, 6, 6) left-perturbation cov. of T_cam_world (zeros if fixed)
+    # (C, 4, 4) covariance of [fx, cx, cy, k1] (zeros where not estimated), marginal over poses and wands
+    intr_cov: np.ndarray | None = None
+    cameras: list[PinholeCamera] | None = None  # the cameras with the estimated intrinsics (set by the solve)
     S_inv: np.ndarray | None = None  # full inverse reduced camera matrix (free cameras), unscaled
     history: list[float] = field(default_factory=list)
 
@@ -151,19 +167,19 @@ def _pairwise_sum(rows: np.ndarray, idx: list[np.ndarray]) -> np.ndarray:
     return res
 
 
-def _syrk_plan(pc: np.ndarray, pf: np.ndarray, F: int, N: int) -> list:
-    """Where each pair's 6×5 block of Z goes in the dense (N × 5·frames) operand of each chunk of frames."""
+def _syrk_plan(pc: np.ndarray, pf: np.ndarray, F: int, N: int, d: int = 6) -> list:
+    """Where each pair's d×5 block of Z goes in the dense (N × 5·frames) operand of each chunk of frames."""
     order = np.argsort(pf, kind="stable")
     chunk_frames = max(1, int(8_000_000 // max(N * 5, 1)))  # ≤ 64 MB per dense operand
     bounds = np.searchsorted(pf[order], np.arange(0, F + chunk_frames, chunk_frames))
-    zeros = np.zeros((1, 6, 5), dtype=np.int64)
+    zeros = np.zeros((1, d, 5), dtype=np.int64)
     plan = []
     for a, b in itertools.pairwise(bounds):
         if a == b:
             continue
         sel = order[a:b]
         f0 = pf[sel].min()
-        r = pc[sel][:, None, None] * 6 + np.arange(6)[None, :, None] + zeros
+        r = pc[sel][:, None, None] * d + np.arange(d)[None, :, None] + zeros
         c = (pf[sel] - f0)[:, None, None] * 5 + np.arange(5)[None, None, :] + zeros
         plan.append((sel, r, c, 5 * (pf[sel].max() - f0 + 1)))
     return plan
@@ -180,7 +196,10 @@ class WandBundleAdjuster:
     """Holds the fixed structure of a problem (who sees what) so iterations only redo the numbers."""
 
     def __init__(self, cameras: list[PinholeCamera], obs: WandObservations, n_frames: int,
-                 wand_length_m: float, fixed: set[int] | frozenset[int]) -> None:
+                 wand_length_m: float, fixed: set[int] | frozenset[int],
+                 intrinsics_free: dict[int, tuple[str, ...]] | None = None) -> None:
+        """`fixed`: cameras whose pose is held. `intrinsics_free`: camera index -> the INTRINSIC_SLOTS it estimates
+        (its pose may still be held); the state then carries `intr` (`initial_intrinsics`)."""
         order = np.lexsort((obs.frame, obs.cam))
         self.obs = obs.subset(order)
         self.order = order  # self.obs = obs[order]
@@ -189,7 +208,23 @@ class WandBundleAdjuster:
         self.F = n_frames
         self.half_L = 0.5 * wand_length_m
         self.fixed = frozenset(fixed)
-        self.free = [c for c in range(self.C) if c not in self.fixed]
+        self.intrinsics_free = {c: tuple(v) for c, v in (intrinsics_free or {}).items() if v}
+        for c, v in self.intrinsics_free.items():
+            bad = [k for k in v if k not in INTRINSIC_SLOTS]
+            if bad or not 0 <= c < self.C:
+                raise ValueError(f"intrinsics_free: camera {c}, parameters {v} (known: {INTRINSIC_SLOTS})")
+        used = {k for v in self.intrinsics_free.values() for k in v}
+        self.slots = [k for k in INTRINSIC_SLOTS if k in used]
+        self.d = 6 + sum(_SLOT_WIDTH[k] for k in self.slots)  # a camera's block
+        # which of a camera's d unknowns are estimated: the pose unless held, and its own intrinsic slots
+        self.active = np.zeros((self.C, self.d), dtype=bool)
+        for c in range(self.C):
+            self.active[c, :6] = c not in self.fixed
+            col = 6
+            for k in self.slots:
+                self.active[c, col:col + _SLOT_WIDTH[k]] = k in self.intrinsics_free.get(c, ())
+                col += _SLOT_WIDTH[k]
+        self.free = [c for c in range(self.C) if self.active[c].any()]
         self.free_index = np.full(self.C, -1)
         self.free_index[self.free] = np.arange(len(self.free))
         self.sign = np.where(self.obs.led == 0, 1.0, -1.0)
@@ -207,11 +242,32 @@ class WandBundleAdjuster:
         self._by_pair = _Segments(self.pair_of_obs, len(self.pair_keys), None)
         self._by_frame = _Segments(self.obs.frame, self.F, np.argsort(self.obs.frame, kind="stable"))
         self._rows = CameraRows(cameras, self.obs.cam)  # every observation projected in one pass
+        self._aspect = np.array([c.fy / c.fx for c in cameras])
         self._sh = self.sign * self.half_L
         self._free_keep = self.pair_free >= 0
         self._free_pc, self._free_pf = self.pair_free[self._free_keep], self.pair_frame[self._free_keep]
         nf = len(self.free)
-        self._syrk_cache = {6 * nf: _syrk_plan(self._free_pc, self._free_pf, self.F, 6 * nf)} if nf <= 150 else {}
+        N = self.d * nf
+        self._syrk_cache = {N: _syrk_plan(self._free_pc, self._free_pf, self.F, N, self.d)} if nf <= 150 else {}
+
+    def initial_intrinsics(self) -> np.ndarray:
+        """(C, 4) [fx, cx, cy, k1] of the cameras given: the `intr` a state starts from."""
+        return np.array([[c.fx, c.cx, c.cy, c.dist[0]] for c in self.cameras], dtype=float)
+
+    def cameras_of(self, state: BAState) -> list[PinholeCamera]:
+        """The cameras with the state's intrinsics (the given ones when it carries none)."""
+        if state.intr is None:
+            return list(self.cameras)
+        out = []
+        for c, cam in enumerate(self.cameras):
+            fx, cx, cy, k1 = (float(v) for v in state.intr[c])
+            out.append(PinholeCamera(cam.width, cam.height, fx, fx * self._aspect[c], cx, cy, (k1, *cam.dist[1:])))
+        return out
+
+    def _rows_of(self, state: BAState) -> CameraRows:
+        if state.intr is None or not self.intrinsics_free:
+            return self._rows
+        return CameraRows(self.cameras_of(state), self.obs.cam)
 
     # --- within solve(): a state's projection, tangent bases and normal equations are computed once ----------
     # (robust_sigma and the next linearisation project the same state; the trial steps from one state share its
@@ -252,10 +308,11 @@ class WandBundleAdjuster:
         if any_bad:  # behind the camera: project a harmless point, then flag a huge residual
             Xc = Xc.copy()
             Xc[bad] = (0.0, 0.0, 1.0)
+        rows = self._rows_of(state)
         if with_jac:
-            uv, Jp = self._rows.project_with_jacobian(Xc)
+            uv, Jp = rows.project_with_jacobian(Xc)
         else:
-            uv, Jp = self._rows.project(Xc), None
+            uv, Jp = rows.project(Xc), None
         if any_bad:
             uv[bad] = 1e6
         return uv, X_c, R, Jp
@@ -278,6 +335,9 @@ class WandBundleAdjuster:
         # camera block: d X_c / d[ρ, φ] = [I, -X_c^]
         dXc_dcam = np.concatenate([np.broadcast_to(np.eye(3), (n, 3, 3)), -so3.hat(X_c)], axis=2)
         A = Jp @ dXc_dcam  # (n, 2, 6)
+        if self.d > 6:
+            A = np.concatenate([A, self._intrinsic_jacobian(state, uv, X_c)], axis=2)
+            A = A * self.active[self.obs.cam][:, None, :]  # held unknowns get no column
         Bu = self._tangent_basis(state)[self.obs.frame]  # (n, 3, 2)
         dXw = np.concatenate([np.broadcast_to(np.eye(3), (n, 3, 3)), self._sh[:, None, None] * Bu], axis=2)  # (n, 3, 5)
         B = Jp @ (R @ dXw)  # (n, 2, 5)
@@ -290,6 +350,29 @@ class WandBundleAdjuster:
         gf = -self._by_frame.sum(np.einsum("nki,nk->ni", wB, e))
         return U, V, Wp, gc, gf
 
+    def _intrinsic_jacobian(self, state: BAState, uv: np.ndarray, X_c: np.ndarray) -> np.ndarray:
+        """d(u, v)/d(the intrinsic slots) per observation, (n, 2, d − 6)."""
+        rows = self._rows_of(state)
+        n = len(uv)
+        J = np.zeros((n, 2, self.d - 6))
+        col = 0
+        for k in self.slots:
+            if k == "focal":  # u = fx x_d + cx, v = a fx y_d + cy
+                J[:, 0, col] = (uv[:, 0] - rows.cx) / rows.fx
+                J[:, 1, col] = (uv[:, 1] - rows.cy) / rows.fx
+            elif k == "principal_point":
+                J[:, 0, col] = 1.0
+                J[:, 1, col + 1] = 1.0
+            else:  # k1: x_d gains x r², y_d gains y r²
+                z = np.where(X_c[:, 2] > 1e-6, X_c[:, 2], 1.0)
+                x, y = X_c[:, 0] / z, X_c[:, 1] / z
+                r2 = x * x + y * y
+                J[:, 0, col] = rows.fx * x * r2
+                J[:, 1, col] = rows.fy * y * r2
+            col += _SLOT_WIDTH[k]
+        J[X_c[:, 2] < 1e-6] = 0.0  # behind the camera: flagged by its residual, no pull on the intrinsics
+        return J
+
     def _reduced_system(self, U, V, Wp, gc, gf):
         """Schur complement on the frames: S = U − Σ_f W_f V_f⁻¹ W_fᵀ over the free cameras, and its
         right-hand side (a dense GEMM for up to 150 cameras, frames batched by camera count beyond)."""
@@ -300,15 +383,19 @@ class WandBundleAdjuster:
 
     def _reduced_system_now(self, U, V, Wp, gc, gf):
         nf = len(self.free)
+        d = self.d
         V = V.copy()
         V[:, np.arange(5), np.arange(5)] += 1e-12
         Vinv = np.linalg.inv(V)
         pc, pf, Wk = self._free_pairs(Wp)
-        Y = np.einsum("pij,pjk->pik", Wk, Vinv[pf])  # (P, 6, 5)
-        N = 6 * nf
+        Y = np.einsum("pij,pjk->pik", Wk, Vinv[pf])  # (P, d, 5)
+        N = d * nf
         S = -(self._schur_syrk(V, Wk, pc, pf, N) if nf <= 150 else self._schur_grouped(Y, Wk, pc, N))
         for i, cam in enumerate(self.free):
-            S[6 * i:6 * i + 6, 6 * i:6 * i + 6] += U[cam]
+            S[d * i:d * i + d, d * i:d * i + d] += U[cam]
+        held = np.flatnonzero(~self.active[self.free].ravel())
+        if len(held):  # unknowns a free camera holds (its pose, or slots it does not estimate): zero rows and columns
+            S[held, held] += 1.0
         corr = np.einsum("pik,pk->pi", Y, gf[pf])
         rhs = gc[self.free].ravel() - _block_sum(pc, corr[:, :, None], nf)[:, :, 0].ravel()
         return S, rhs, (pc, pf, Wk), Vinv
@@ -321,10 +408,10 @@ class WandBundleAdjuster:
         except np.linalg.LinAlgError:  # a frame block not positive definite: take the general path
             Vinv = np.linalg.inv(V)
             return self._schur_grouped(np.einsum("pij,pjk->pik", Wk, Vinv[pf]), Wk, pc, N)
-        Z = np.einsum("pij,pkj->pik", Wk, Linv[pf])  # (P, 6, 5)
+        Z = np.einsum("pij,pkj->pik", Wk, Linv[pf])  # (P, d, 5)
         plan = self._syrk_cache.get(N) if (pc is self._free_pc and pf is self._free_pf) else None
         if plan is None:  # where each block goes depends on the structure alone: made once per problem
-            plan = _syrk_plan(pc, pf, self.F, N)
+            plan = _syrk_plan(pc, pf, self.F, N, self.d)
         out = np.zeros((N, N), order="F")
         for sel, r, c, width in plan:
             Zd = np.zeros((N, width), order="F")
@@ -335,14 +422,15 @@ class WandBundleAdjuster:
 
     def _schur_grouped(self, Y, Wk, pc, N):
         """Σ_f Y_f W_fᵀ with frames batched by their camera count: cost Σ_f k_f², for many cameras."""
-        nf = N // 6
-        acc = np.zeros(nf * nf * 36)
+        d = self.d
+        nf = N // d
+        acc = np.zeros(nf * nf * d * d)
         for idx in self._frame_groups:
-            blocks = np.einsum("gaij,gbkj->gabik", Y[idx], Wk[idx])  # (G, k, k, 6, 6)
+            blocks = np.einsum("gaij,gbkj->gabik", Y[idx], Wk[idx])  # (G, k, k, d, d)
             key = pc[idx][:, :, None] * nf + pc[idx][:, None, :]
-            flat = (key[..., None] * 36 + np.arange(36)).ravel()
-            acc += np.bincount(flat, weights=blocks.ravel(), minlength=nf * nf * 36)
-        return acc.reshape(nf, nf, 6, 6).transpose(0, 2, 1, 3).reshape(N, N)
+            flat = (key[..., None] * (d * d) + np.arange(d * d)).ravel()
+            acc += np.bincount(flat, weights=blocks.ravel(), minlength=nf * nf * d * d)
+        return acc.reshape(nf, nf, d, d).transpose(0, 2, 1, 3).reshape(N, N)
 
     def _free_pairs(self, Wp):
         return self._free_pc, self._free_pf, Wp[self._free_keep]
@@ -352,7 +440,7 @@ class WandBundleAdjuster:
         pc, pf, Wk = Wparts
         if len(pc) == 0:
             return np.zeros((self.F, 5))
-        contrib = np.einsum("pij,pi->pj", Wk, dc.reshape(-1, 6)[pc])
+        contrib = np.einsum("pij,pi->pj", Wk, dc.reshape(-1, self.d)[pc])
         return _block_sum(pf, contrib[:, :, None], self.F)[:, :, 0]
 
     @property
@@ -368,7 +456,7 @@ class WandBundleAdjuster:
             for k in np.unique(counts[counts > 0]):
                 frames = np.flatnonzero(counts == k)
                 idx = order[starts[frames][:, None] + np.arange(k)[None, :]]  # (G, k)
-                step = max(1, int(2_000_000 // (k * k * 36)))  # bound the (G, k, k, 6, 6) temporary
+                step = max(1, int(2_000_000 // (k * k * self.d * self.d)))  # bound the (G, k, k, d, d) temporary
                 groups.extend(idx[i:i + step] for i in range(0, len(idx), step))
             self._groups_cache = groups
         return self._groups_cache
@@ -413,6 +501,8 @@ class WandBundleAdjuster:
 
     def _solve(self, state, sigma_px, huber_k, max_iterations, rel_tol, compute_covariance, progress) -> BAResult:
         state = state.copy()
+        if self.intrinsics_free and state.intr is None:
+            state.intr = self.initial_intrinsics()
         e = self.residuals(state)
         sig = sigma_px if sigma_px is not None else self.robust_sigma(state)
         lam = 1e-4
@@ -479,7 +569,7 @@ class WandBundleAdjuster:
         U, V, Wp, gc, gf = self._normal_equations(result.state, w)
         S, _, _, _ = self._reduced_system(U, V, Wp, gc, gf)
         n_res = 2 * len(e)
-        n_par = 6 * len(self.free) + 5 * self.F
+        n_par = int(self.active.sum()) + 5 * self.F
         if sigma_px is None:
             dof = max(n_res - n_par, 1)
             sigma = float(np.sqrt(np.sum(w[:, None] * e**2) / dof))
@@ -488,15 +578,39 @@ class WandBundleAdjuster:
         result.sigma_px = sigma
         S_inv = np.linalg.pinv(S, hermitian=True) if S.size else S
         result.S_inv = S_inv
+        d = self.d
         cov = np.zeros((self.C, 6, 6))
+        intr_cov = np.zeros((self.C, 4, 4))
+        # where each slot's columns land in [fx, cx, cy, k1]
+        target = [t for k in self.slots for t in {"focal": (0,), "principal_point": (1, 2), "k1": (3,)}[k]]
         for i, c in enumerate(self.free):
-            cov[c] = sigma**2 * S_inv[6 * i:6 * i + 6, 6 * i:6 * i + 6]
+            block = sigma**2 * S_inv[d * i:d * i + d, d * i:d * i + d]
+            if c not in self.fixed:
+                cov[c] = block[:6, :6]
+            act = self.active[c, 6:]
+            for a, ta in enumerate(target):
+                for b, tb in enumerate(target):
+                    if act[a] and act[b]:
+                        intr_cov[c, ta, tb] = block[6 + a, 6 + b]
         result.cam_cov = cov
+        result.intr_cov = intr_cov
 
     def _apply(self, state: BAState, dc: np.ndarray, df: np.ndarray) -> BAState:
         out = state.copy()
+        d = self.d
         for i, c in enumerate(self.free):
-            out.T_cam_world[c] = se3.exp(dc[6 * i:6 * i + 6]) @ state.T_cam_world[c]
+            if c not in self.fixed:
+                out.T_cam_world[c] = se3.exp(dc[d * i:d * i + 6]) @ state.T_cam_world[c]
+            col = d * i + 6
+            for k in self.slots:
+                if k in self.intrinsics_free.get(c, ()):
+                    if k == "focal":
+                        out.intr[c, 0] += dc[col]
+                    elif k == "principal_point":
+                        out.intr[c, 1:3] += dc[col:col + 2]
+                    else:
+                        out.intr[c, 3] += dc[col]
+                col += _SLOT_WIDTH[k]
         out.m = state.m + df[:, :3]
         Bu = self._tangent_basis(state)
         u = state.u + np.einsum("fij,fj->fi", Bu, df[:, 3:])

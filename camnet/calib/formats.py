@@ -196,9 +196,39 @@ def _load_json(path: Path, what: str) -> Any:
         raise InputError(f"not a UTF-8 text file ({e.reason} at byte {e.start})", where=str(path)) from None
 
 
+# the intrinsics the central wand solve can estimate (the "estimate" key of an intrinsics entry)
+ESTIMABLE_INTRINSICS = ("focal", "principal_point", "k1")
+
+
 def parse_intrinsics_entry(entry: Any, *, where: str) -> PinholeCamera:
+    return parse_intrinsics_entry_marked(entry, where=where)[0]
+
+
+def parse_intrinsics_entry_marked(entry: Any, *, where: str) -> tuple[PinholeCamera, tuple[str, ...]]:
+    """The camera and what the entry asks the wand solve to estimate: its "estimate" list, with "focal" implied
+    when the entry gives "fov_deg" (a horizontal field of view) in place of fx and fy."""
     if not isinstance(entry, dict):
         raise InputError("expected an object with width, height, fx, fy, cx, cy, dist", where=where)
+    estimate = entry.get("estimate", [])
+    if not (isinstance(estimate, list) and all(isinstance(e, str) and e in ESTIMABLE_INTRINSICS for e in estimate)):
+        raise InputError(f"'estimate' must be a list of {', '.join(map(repr, ESTIMABLE_INTRINSICS))}, found "
+                         f"{estimate!r}", where=where)
+    entry = dict(entry)
+    if "fov_deg" in entry:
+        fov = entry["fov_deg"]
+        if not isinstance(fov, (int, float)) or isinstance(fov, bool) or not 0 < fov < 180:
+            raise InputError(f"'fov_deg' must be a number in (0, 180) degrees, found {fov!r}", where=where)
+        if "fx" in entry or "fy" in entry:
+            raise InputError("give 'fov_deg' (focal length unknown) or 'fx' and 'fy', not both", where=where)
+        for key in ("width", "height"):
+            if not isinstance(entry.get(key), (int, float)) or isinstance(entry.get(key), bool):
+                raise InputError(f"missing key '{key}' (a number of pixels)", where=where)
+        f = 0.5 * entry["width"] / math.tan(math.radians(0.5 * fov))
+        entry.update(fx=f, fy=f)
+        entry.setdefault("cx", 0.5 * (entry["width"] - 1))
+        entry.setdefault("cy", 0.5 * (entry["height"] - 1))
+        if "focal" not in estimate:
+            estimate = ["focal", *estimate]
     vals = {}
     for key in ("width", "height", "fx", "fy", "cx", "cy"):
         if key not in entry:
@@ -220,25 +250,38 @@ def parse_intrinsics_entry(entry: Any, *, where: str) -> PinholeCamera:
         raise InputError(f"'dist' must be a list of 5 finite numbers [k1, k2, p1, p2, k3] (or 4, or empty), "
                          f"found {dist!r}", where=where)
     dist = [float(d) for d in dist] + [0.0] * (5 - len(dist))
-    return PinholeCamera(int(vals["width"]), int(vals["height"]), float(vals["fx"]), float(vals["fy"]),
-                         float(vals["cx"]), float(vals["cy"]), tuple(dist))
+    cam = PinholeCamera(int(vals["width"]), int(vals["height"]), float(vals["fx"]), float(vals["fy"]),
+                        float(vals["cx"]), float(vals["cy"]), tuple(dist))
+    return cam, tuple(e for e in ESTIMABLE_INTRINSICS if e in estimate)
 
 
 def read_intrinsics(path: str | Path) -> dict[str, PinholeCamera]:
+    return read_intrinsics_marked(path)[0]
+
+
+def read_intrinsics_marked(path: str | Path) -> tuple[dict[str, PinholeCamera], dict[str, tuple[str, ...]]]:
+    """The cameras, and for those whose entry asks for it, what the wand solve is to estimate."""
     path = Path(path)
     data = _load_json(path, "intrinsics")
     if not isinstance(data, dict) or not isinstance(data.get("cameras"), dict):
         raise InputError('expected {"cameras": {"<id>": {...}}} at the top level', where=str(path))
-    out = {}
+    out, marks = {}, {}
     for cam_id, entry in data["cameras"].items():
-        out[str(cam_id)] = parse_intrinsics_entry(entry, where=f"{path}: cameras.{cam_id}")
+        cam, est = parse_intrinsics_entry_marked(entry, where=f"{path}: cameras.{cam_id}")
+        out[str(cam_id)] = cam
+        if est:
+            marks[str(cam_id)] = est
     if not out:
         raise InputError("'cameras' is empty", where=str(path))
-    return out
+    return out, marks
 
 
-def write_intrinsics(path: str | Path, cameras: dict[str, PinholeCamera]) -> None:
-    data = {"cameras": {cid: cameras[cid].to_dict() for cid in sorted_ids(cameras)}}
+def write_intrinsics(path: str | Path, cameras: dict[str, PinholeCamera],
+                     estimate: dict[str, tuple[str, ...]] | None = None) -> None:
+    """`estimate`: camera id -> the intrinsics its entry marks for the wand solve to estimate (key "estimate")."""
+    data = {"cameras": {cid: {**cameras[cid].to_dict(), **({"estimate": list(estimate[cid])}
+                                                           if estimate and estimate.get(cid) else {})}
+                        for cid in sorted_ids(cameras)}}
     _atomic_write_json(path, data)
 
 

@@ -20,21 +20,22 @@ import heapq
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from camnet.calib.bundle import BAResult, BAState, WandBundleAdjuster, WandObservations
+from camnet.calib.bundle import INTRINSIC_SLOTS, BAResult, BAState, WandBundleAdjuster, WandObservations
 from camnet.calib.formats import (
     Calibration,
     CameraPose,
     Observations,
     group_frames,
-    read_intrinsics,
+    read_intrinsics_marked,
     read_observations,
     sorted_ids,
     write_calibration,
+    write_intrinsics,
 )
 from camnet.calib.twoview import OUTLIER_CHI2_2DOF, PairFailure, estimate_pair
 from camnet.errors import CalibrationError, InputError
@@ -43,6 +44,10 @@ from camnet.geometry.camera import PinholeCamera
 from camnet.geometry.triangulation import triangulate_dlt
 
 log = logging.getLogger(__name__)
+
+
+# frames (both LEDs seen with at least one other camera) a camera needs for each intrinsic it estimates
+MIN_INTRINSICS_FRAMES = {"focal": 30, "principal_point": 100, "k1": 100}
 
 
 @dataclass
@@ -59,6 +64,13 @@ class SolveOptions:
     # as an angle (atan(px / fx)), exceeds this does not seed the solve: the camera is initialised from its pairs. The
     # adjustment converges from much further (from 20° off on room12); the gate only keeps out cameras that moved
     initial_gate_deg: float = 5.0
+    # camera id -> the intrinsics the adjustment estimates for it (of bundle.INTRINSIC_SLOTS: "focal",
+    # "principal_point", "k1"), from the given values as the start; docs/calibrate.md "Unknown intrinsics"
+    estimate: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    # frames in which a camera with estimated intrinsics sees both LEDs together with another camera, per slot
+    min_intrinsics_frames: dict[str, int] = field(default_factory=lambda: dict(MIN_INTRINSICS_FRAMES))
+    # an estimated focal length whose σ (from the covariance) exceeds this fraction of it is not determined
+    max_focal_sigma_rel: float = 0.01
 
 
 @dataclass
@@ -67,6 +79,8 @@ class CameraReport:
     outliers_rejected: int = 0
     reprojection_rms_px: float = math.nan  # per coordinate, inliers
     frames_seen: int = 0
+    # with estimated intrinsics: the start, the estimate, its σ, and the frames / other cameras that determine it
+    intrinsics: dict | None = None
 
 
 @dataclass
@@ -86,6 +100,8 @@ class SolveResult:
     led_status: np.ndarray | None = None
     # index maps for tests / reuse
     camera_index: dict[str, int] = field(default_factory=dict)
+    # the calibrated cameras' intrinsics: as given, or as estimated (SolveOptions.estimate)
+    intrinsics: dict[str, PinholeCamera] = field(default_factory=dict)
 
 
 class _Progress:
@@ -152,6 +168,7 @@ def solve(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_length_m
     both = np.isfinite(uv).all(axis=(2, 3))  # (C, F)
     shared = both.astype(np.int32) @ both.T.astype(np.int32)
     np.fill_diagonal(shared, 0)
+    estimate = _estimated_intrinsics(ids, both, shared, opts)
 
     uncalibrated: dict[str, str] = {}
     notes: list[str] = []
@@ -166,7 +183,12 @@ def solve(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_length_m
             raise CalibrationError(f"no two cameras could be linked ({reasons})")
         ref = _frame_camera(ids, ref, T_world_cam, uncalibrated, notes, opts)
         result, inlier, frames_used, cam_list, frame_list = _bundle(
-            ids, cams, uv, xy, T_world_cam, root, ref, wand_length_m, opts, prog)
+            ids, cams, uv, xy, T_world_cam, root, ref, wand_length_m, opts, prog, estimate=estimate)
+    start_cams = cams
+    cams = list(cams)
+    for li, c in enumerate(cam_list):
+        cams[c] = result.cameras[li]
+    intrinsics_report = _intrinsics_report(ids, estimate, start_cams, cams, cam_list, result, both, opts)
     # --- outputs ---------------------------------------------------------------------------------
     per_camera: dict[str, CameraReport] = {cid: CameraReport() for cid in ids}
     for c in range(C):
@@ -189,12 +211,14 @@ def solve(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_length_m
         cov_left = se3.inverse_cov(T_cam_world, result.cam_cov[li])
         cov = se3.cov_left_to_center_rot(T_world_cam, cov_left)
         rep = per_camera[ids[c]]
-        cameras_out[ids[c]] = CameraPose(
-            T_world_cam[:3, :3], T_world_cam[:3, 3], cov,
-            {"observations_used": rep.observations_used, "outliers_rejected": rep.outliers_rejected,
-             "reprojection_rms_px": round(rep.reprojection_rms_px, 4),
-             "sigma_position_m": float(np.sqrt(max(np.trace(cov[:3, :3]), 0.0))),
-             "sigma_rotation_deg": float(np.degrees(np.sqrt(max(np.trace(cov[3:, 3:]), 0.0))))})
+        extra = {"observations_used": rep.observations_used, "outliers_rejected": rep.outliers_rejected,
+                 "reprojection_rms_px": round(rep.reprojection_rms_px, 4),
+                 "sigma_position_m": float(np.sqrt(max(np.trace(cov[:3, :3]), 0.0))),
+                 "sigma_rotation_deg": float(np.degrees(np.sqrt(max(np.trace(cov[3:, 3:]), 0.0))))}
+        if ids[c] in intrinsics_report:
+            rep.intrinsics = intrinsics_report[ids[c]]
+            extra["intrinsics_estimated"] = rep.intrinsics
+        cameras_out[ids[c]] = CameraPose(T_world_cam[:3, :3], T_world_cam[:3, 3], cov, extra)
     for c in range(C):
         if ids[c] not in cameras_out and ids[c] not in uncalibrated:
             uncalibrated[ids[c]] = ("all its observations were rejected or its frames could not be "
@@ -221,7 +245,8 @@ def solve(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_length_m
     led_status[rows, o_all.led] = np.where(keep, 1, np.where(inlier["gated"], 3, 2))
     return SolveResult(calib, per_camera, wand_score, sig, rms_all, frames_used, int(np.sum(~keep)),
                        time.perf_counter() - t_start, ba=result, notes=notes,
-                       camera_index={cid: i for i, cid in enumerate(ids)}, led_status=led_status)
+                       camera_index={cid: i for i, cid in enumerate(ids)}, led_status=led_status,
+                       intrinsics={ids[c]: cams[c] for c in cam_list})
 
 
 def _rms_px(e: np.ndarray) -> float:
@@ -603,13 +628,99 @@ def _triangulate_frames(cam_list, T_cam_world, xy, frame_list):
     return X
 
 
-def _bundle(ids, cams, uv, xy, T_world_cam, gauge, ref, wand_length_m, opts, prog, poses_fixed: bool = False):
+_NAMES = {"focal": "focal length", "principal_point": "principal point", "k1": "radial distortion k1"}
+
+
+def _estimated_intrinsics(ids, both: np.ndarray, shared: np.ndarray, opts: SolveOptions) -> dict[int, tuple[str, ...]]:
+    """Camera index -> the intrinsics it estimates, once the data are checked to determine them: each such camera
+    sees both LEDs together with another camera in at least `min_intrinsics_frames` frames per parameter, and is
+    linked (≥ `min_shared_frames` two-LED frames) to two other cameras or to one whose focal length is known (two
+    views of a wand leave both focal lengths trading against depth when their axes meet, as aimed cameras' do)."""
+    out: dict[int, tuple[str, ...]] = {}
+    for cid, params in (opts.estimate or {}).items():
+        bad = [p for p in params if p not in INTRINSIC_SLOTS]
+        if bad:
+            raise InputError(f"camera {cid}: cannot estimate {', '.join(map(repr, bad))} (known: "
+                             f"{', '.join(INTRINSIC_SLOTS)})", where="estimate")
+        if cid in ids and params:
+            out[ids.index(cid)] = tuple(p for p in INTRINSIC_SLOTS if p in params)
+    if not out:
+        return out
+    C = len(ids)
+    for c, params in out.items():
+        others = np.ones(C, dtype=bool)
+        others[c] = False
+        n = int(np.sum(both[c] & both[others].any(axis=0)))
+        for p in params:
+            need = int(opts.min_intrinsics_frames.get(p, MIN_INTRINSICS_FRAMES[p]))
+            if n < need:
+                raise InputError(f"camera {ids[c]}: its {_NAMES[p]} is to be estimated from the wand, which needs the "
+                                 f"camera in at least {need} frames with both LEDs seen by it and another camera; it "
+                                 f"has {n}. Give its {_NAMES[p]}, or record the wand longer in its view",
+                                 where="intrinsics")
+        partners = [int(k) for k in np.flatnonzero(shared[c] >= opts.min_shared_frames)]
+        known = [k for k in partners if "focal" not in out.get(k, ())]
+        if len(partners) >= 2 or known:
+            continue
+        if not partners:
+            raise InputError(f"camera {ids[c]}: its intrinsics are to be estimated, but it shares at most "
+                             f"{int(shared[c].max()) if C > 1 else 0} two-LED frames with any camera (needs "
+                             f"{opts.min_shared_frames} with two cameras, or with one whose focal length is known)",
+                             where="intrinsics")
+        k = partners[0]
+        raise InputError(f"camera {ids[c]}: its intrinsics are to be estimated, but it is linked only to camera "
+                         f"{ids[k]}, whose focal length is estimated too; two views of the wand do not fix both focal "
+                         f"lengths. Give one of their focal lengths, or a third camera sharing at least "
+                         f"{opts.min_shared_frames} two-LED frames with camera {ids[c]}", where="intrinsics")
+    return out
+
+
+def _intrinsics_report(ids, estimate, start_cams, cams, cam_list, result: BAResult, both: np.ndarray,
+                       opts: SolveOptions) -> dict[str, dict]:
+    """Per camera with estimated intrinsics: the start, the estimate and its σ (the covariance's marginal), and
+    the frames and cameras it comes from. Raises CalibrationError for a focal length the data leave undetermined
+    (σ beyond `max_focal_sigma_rel` of it)."""
+    out: dict[str, dict] = {}
+    weak = []
+    C = len(ids)
+    for li, c in enumerate(cam_list):
+        if c not in estimate:
+            continue
+        cam, cam0 = cams[c], start_cams[c]
+        sd = np.sqrt(np.maximum(np.diag(result.intr_cov[li]), 0.0))
+        others = np.ones(C, dtype=bool)
+        others[c] = False
+        partners = sorted({int(k) for k in cam_list if k != c} & set(np.flatnonzero(
+            (both[c][None, :] & both).sum(axis=1) >= opts.min_shared_frames).tolist()))
+        rep = {"estimated": list(estimate[c]),
+               "start": {"fx": cam0.fx, "fy": cam0.fy, "cx": cam0.cx, "cy": cam0.cy, "k1": cam0.dist[0]},
+               "frames": int(np.sum(both[c] & both[others].any(axis=0))), "cameras_linked": len(partners)}
+        if "focal" in estimate[c]:
+            rep.update(fx_px=cam.fx, fy_px=cam.fy, sigma_fx_px=float(sd[0]))
+            if not sd[0] <= opts.max_focal_sigma_rel * cam.fx:
+                weak.append(f"{ids[c]} (f {cam.fx:.1f} ± {sd[0]:.1f} px, {100 * sd[0] / cam.fx:.2f} %)")
+        if "principal_point" in estimate[c]:
+            rep.update(cx_px=cam.cx, cy_px=cam.cy, sigma_cx_px=float(sd[1]), sigma_cy_px=float(sd[2]))
+        if "k1" in estimate[c]:
+            rep.update(k1=cam.dist[0], sigma_k1=float(sd[3]))
+        out[ids[c]] = rep
+    if weak:
+        raise CalibrationError(f"the wand does not determine the focal length of camera(s) {', '.join(weak)}: "
+                               f"σ beyond {100 * opts.max_focal_sigma_rel:g} % of it. Give their focal lengths, or "
+                               "wave the wand over more of their view and at more depths")
+    return out
+
+
+def _bundle(ids, cams, uv, xy, T_world_cam, gauge, ref, wand_length_m, opts, prog, poses_fixed: bool = False,
+            estimate: dict[int, tuple[str, ...]] | None = None):
     """The adjustment with camera `gauge` held fixed, rounds of outlier rejection, then the solution moved into
     camera `ref`'s frame and its covariance computed there (the optimum does not depend on the fixed camera; the
     covariance is of each pose relative to the reference). With `poses_fixed` every pose is held and only the
-    wand of each frame is fitted (`fit_wand`)."""
+    wand of each frame is fitted (`fit_wand`). `estimate`: camera index -> intrinsics the adjustment estimates
+    (each round starts from the last round's values); `result.cameras` are the cameras at the solution."""
     cam_list = sorted(T_world_cam)  # camera indices taking part
     li_of = {c: i for i, c in enumerate(cam_list)}
+    free_intr = {li_of[c]: v for c, v in (estimate or {}).items() if c in li_of}
     T_cam_world = np.stack([se3.inverse(T_world_cam[c]) for c in cam_list])
     sub_uv = uv[cam_list]  # (Cl, F, 2, 2)
     seen = np.isfinite(sub_uv[..., 0])
@@ -639,9 +750,10 @@ def _bundle(ids, cams, uv, xy, T_world_cam, gauge, ref, wand_length_m, opts, pro
         fmap = -np.ones(len(frame_list), dtype=int)
         fmap[good_frames] = np.arange(int(good_frames.sum()))
         o = WandObservations(obs_all.cam[use], fmap[obs_all.frame[use]], obs_all.led[use], obs_all.uv[use])
-        adj = WandBundleAdjuster(cams_l, o, int(good_frames.sum()), wand_length_m, fixed)
+        adj = WandBundleAdjuster(cams_l, o, int(good_frames.sum()), wand_length_m, fixed, free_intr)
         st = BAState(state.T_cam_world, state.m[good_frames], state.u[good_frames])
         result = adj.solve(st, sigma_px=opts.sigma_px, compute_covariance=False)
+        cams_l = adj.cameras_of(result.state)
         state.T_cam_world = result.state.T_cam_world
         state.m[good_frames] = result.state.m
         state.u[good_frames] = result.state.u
@@ -666,9 +778,10 @@ def _bundle(ids, cams, uv, xy, T_world_cam, gauge, ref, wand_length_m, opts, pro
     if not poses_fixed and fixed != {li_of[ref]}:
         state = _in_frame_of(state, li_of[ref])
         fixed = {li_of[ref]}
-        adj = WandBundleAdjuster(cams_l, o, int(good_frames.sum()), wand_length_m, fixed)
+        adj = WandBundleAdjuster(cams_l, o, int(good_frames.sum()), wand_length_m, fixed, free_intr)
         result = adj.solve(BAState(state.T_cam_world, state.m[good_frames], state.u[good_frames]),
                            sigma_px=opts.sigma_px, compute_covariance=False)  # at the optimum: to evaluate it
+        cams_l = adj.cameras_of(result.state)
         state.T_cam_world = result.state.T_cam_world
         state.m[good_frames] = result.state.m
         state.u[good_frames] = result.state.u
@@ -680,6 +793,7 @@ def _bundle(ids, cams, uv, xy, T_world_cam, gauge, ref, wand_length_m, opts, pro
     inlier = {"obs": obs_all, "residuals": e_all, "mask": keep_final, "gated": keep}
     # the covariance's camera order is cam_list; expose the solved state on the result
     result.state = BAState(state.T_cam_world, state.m, state.u)
+    result.cameras = cams_l
     return result, inlier, int(good_frames.sum()), cam_list, frame_list
 
 
@@ -726,18 +840,37 @@ def format_report(res: SolveResult) -> str:
     lines.append(f"wand score {res.wand_score_pct:.3f} % (std/mean of the freely triangulated wand length); "
                  f"σ̂ {res.sigma_px:.3f} px; residual RMS {res.residual_rms_px:.3f} px; "
                  f"{res.frames_used} frames; {res.outliers_rejected} outliers rejected; {res.time_s:.1f} s")
+    est = {cid: r.intrinsics for cid, r in res.per_camera.items() if r.intrinsics}
+    if est:
+        lines.append("estimated intrinsics (± 1σ, marginal over poses and wands; from frames with both LEDs seen "
+                     "by the camera and another, and the cameras linked to it):")
+    for cid in sorted_ids(est):
+        r = est[cid]
+        parts = []
+        if "fx_px" in r:
+            parts.append(f"f {r['fx_px']:.2f} ± {r['sigma_fx_px']:.2f} px (start {r['start']['fx']:.1f})")
+        if "cx_px" in r:
+            parts.append(f"cx, cy {r['cx_px']:.1f} ± {r['sigma_cx_px']:.1f}, {r['cy_px']:.1f} ± "
+                         f"{r['sigma_cy_px']:.1f} px")
+        if "k1" in r:
+            parts.append(f"k1 {r['k1']:.4f} ± {r['sigma_k1']:.4f} (start {r['start']['k1']:.4f})")
+        lines.append(f"{cid:>8} {'; '.join(parts)}; {r['frames']} frames, {r['cameras_linked']} cameras linked")
     lines += [f"note: {n}" for n in res.notes]
     return "\n".join(lines)
 
 
 def run_solve(observations: str | Path, intrinsics: str | Path | None, wand_length_m: float, output: str | Path,
-              options: SolveOptions | None = None, initial: str | Path | None = None) -> str:
+              options: SolveOptions | None = None, initial: str | Path | None = None, *,
+              estimate_focal: bool = False, estimate_with_focal: tuple[str, ...] = ()) -> str:
     """`camnet calibrate solve`. `initial`: a previous calibration of any format camnet reads (its poses start the
-    solve; its intrinsics serve the cameras `intrinsics` does not list, or all of them without `intrinsics`)."""
+    solve; its intrinsics serve the cameras `intrinsics` does not list, or all of them without `intrinsics`).
+    The cameras whose intrinsics entry has "estimate" (or "fov_deg"), and all with `estimate_focal`, get those
+    intrinsics estimated, `estimate_with_focal` ("principal_point", "k1") too for each whose focal length is;
+    then the intrinsics at the solution are written beside the output (`<stem>.intrinsics.json`)."""
     if not (math.isfinite(wand_length_m) and wand_length_m > 0):
         raise InputError(f"the wand length must be > 0 metres, got {wand_length_m}", where="--wand-length")
     obs = read_observations(observations)
-    given = {} if intrinsics is None else read_intrinsics(intrinsics)
+    given, marks = ({}, {}) if intrinsics is None else read_intrinsics_marked(intrinsics)
     previous = None
     if initial is not None:
         from camnet.calib.interop import read_any_calibration
@@ -747,10 +880,24 @@ def run_solve(observations: str | Path, intrinsics: str | Path | None, wand_leng
     if not intr:
         raise InputError("give the cameras' intrinsics (an intrinsics JSON)"
                          + (f"; {initial} carries none" if initial is not None else ""), where="--intrinsics")
-    res = solve(obs, intr, wand_length_m, options, source=str(observations),
+    estimate = {}
+    for cid in intr:
+        wanted = set(marks.get(cid, ())) | ({"focal"} if estimate_focal else set())
+        if "focal" in wanted:
+            wanted |= set(estimate_with_focal)
+        if wanted:
+            estimate[cid] = tuple(p for p in INTRINSIC_SLOTS if p in wanted)
+    opts = replace(options or SolveOptions(), estimate={**(options.estimate if options else {}), **estimate})
+    res = solve(obs, intr, wand_length_m, opts, source=str(observations),
                 initial=None if previous is None else previous.calibration, initial_source=str(initial))
     taken = [cid for cid in obs.camera_ids if cid not in given]
     if previous is not None and taken:
         res.notes.append(f"initial: intrinsics of camera(s) {', '.join(taken)} from {initial}")
     write_calibration(output, res.calibration)
-    return format_report(res) + f"\nwrote {output}"
+    wrote = f"\nwrote {output}"
+    if opts.estimate:
+        out = Path(output)
+        intr_path = out.with_name(out.stem + ".intrinsics.json")
+        write_intrinsics(intr_path, {**intr, **res.intrinsics})
+        wrote += f" and {intr_path} (the intrinsics at the solution)"
+    return format_report(res) + wrote

@@ -460,6 +460,19 @@ def build_scenario(name_or_path: str | Path = "cube50", seed: int = 0,
                     frame_times, CubicSpline(t_samples, centers, axis=0), t_samples, dirs)
 
 
+def focal_guesses(intrinsics: dict[str, PinholeCamera], error_rel: float, seed: int) -> dict[str, PinholeCamera]:
+    """The cameras with every focal length off by exactly ±error_rel (fx and fy alike; the sign per camera from
+    `default_rng([seed, 3])`, a stream the scenario's own draws do not use): the start of a solve that estimates
+    the focal lengths, the truth kept to score it."""
+    rng = np.random.default_rng([seed, 3])
+    out = {}
+    for cid in sorted_ids(intrinsics):
+        cam = intrinsics[cid]
+        k = 1.0 + error_rel * float(rng.choice([-1.0, 1.0]))
+        out[cid] = replace(cam, fx=cam.fx * k, fy=cam.fy * k)
+    return out
+
+
 def _draw_intrinsics(cfg: ScenarioConfig, rng) -> list[PinholeCamera]:
     out = []
     for _ in range(cfg.camera_count):
