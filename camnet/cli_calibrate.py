@@ -30,6 +30,10 @@ def solve_cmd(
                                                   "camera whose focal length is estimated."),
     estimate_k1: bool = typer.Option(False, "--estimate-k1", help="With --observations: also estimate the radial "
                                      "distortion k1 of each camera whose focal length is estimated."),
+    leave_out_undetermined: bool = typer.Option(False, "--leave-out-undetermined", help="A camera whose "
+                                                "intrinsics are to be estimated but the wand does not determine "
+                                                "(too few frames, too few links) is left uncalibrated, with the "
+                                                "reason, instead of refusing the solve."),
     scale_by: str = typer.Option(None, "--scale-by", help="With --features: A,B,METRES, the known distance "
                                  "between cameras A's and B's centres (else the unit is their first two's)."),
     scale_from: Path = typer.Option(None, "--scale-from", help="With --features: a ground_truth.json whose "
@@ -79,7 +83,8 @@ def solve_cmd(
     solution written to <output stem>.intrinsics.json. Each such camera
     needs 30 frames with both LEDs seen by it and another camera (100 for
     principal point or k1) and links to two cameras or to one whose focal
-    length is known; otherwise the solve says what is missing.
+    length is known; otherwise the solve says what is missing (or, with
+    --leave-out-undetermined, leaves that camera uncalibrated).
 
     Example: camnet calibrate solve --observations obs.csv --intrinsics
     intrinsics_guess.json --wand-length 1.0 --estimate-focal -o calib.json
@@ -119,7 +124,8 @@ def solve_cmd(
     from camnet.calib.solve import SolveOptions, run_solve
 
     opts = SolveOptions(sync_tolerance_s=sync_tolerance_s, min_shared_frames=min_shared_frames,
-                        reference=reference, progress=not quiet, initial_gate_deg=initial_gate_deg)
+                        reference=reference, progress=not quiet, initial_gate_deg=initial_gate_deg,
+                        leave_out_undetermined=leave_out_undetermined)
     extra = tuple(p for p, on in (("principal_point", estimate_principal_point), ("k1", estimate_k1)) if on)
     report = run_solve(observations, intrinsics, wand_length_m, output, opts, initial,
                        estimate_focal=estimate_focal, estimate_with_focal=extra)

@@ -71,6 +71,9 @@ class SolveOptions:
     min_intrinsics_frames: dict[str, int] = field(default_factory=lambda: dict(MIN_INTRINSICS_FRAMES))
     # an estimated focal length whose σ (from the covariance) exceeds this fraction of it is not determined
     max_focal_sigma_rel: float = 0.01
+    # a camera whose intrinsics the data do not determine: False refuses the solve (InputError), True leaves the
+    # camera out as uncalibrated with the reason
+    leave_out_undetermined: bool = False
 
 
 @dataclass
@@ -168,9 +171,11 @@ def solve(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_length_m
     both = np.isfinite(uv).all(axis=(2, 3))  # (C, F)
     shared = both.astype(np.int32) @ both.T.astype(np.int32)
     np.fill_diagonal(shared, 0)
-    estimate = _estimated_intrinsics(ids, both, shared, opts)
 
     uncalibrated: dict[str, str] = {}
+    estimate = _estimated_intrinsics(ids, opts)
+    if estimate:
+        shared = _check_determined(ids, estimate, uv, xy, both, shared, opts, uncalibrated)
     notes: list[str] = []
     seed = {} if initial is None else _previous_poses(ids, cams, uv, xy, initial, wand_length_m, opts, notes,
                                                        initial_source)
@@ -421,7 +426,7 @@ def _initial_network(ids, cams, uv, xy, both, shared, wand_length_m, opts, prog,
         prog.advance()
         push(b)
     for c in range(C):
-        if c in T_world_cam:
+        if c in T_world_cam or ids[c] in uncalibrated:  # placed, or left out before the tree
             continue
         best_share = int(shared[c].max()) if C > 1 else 0
         if comp[c] != comp[ref]:
@@ -631,11 +636,12 @@ def _triangulate_frames(cam_list, T_cam_world, xy, frame_list):
 _NAMES = {"focal": "focal length", "principal_point": "principal point", "k1": "radial distortion k1"}
 
 
-def _estimated_intrinsics(ids, both: np.ndarray, shared: np.ndarray, opts: SolveOptions) -> dict[int, tuple[str, ...]]:
-    """Camera index -> the intrinsics it estimates, once the data are checked to determine them: each such camera
-    sees both LEDs together with another camera in at least `min_intrinsics_frames` frames per parameter, and is
-    linked (≥ `min_shared_frames` two-LED frames) to two other cameras or to one whose focal length is known (two
-    views of a wand leave both focal lengths trading against depth when their axes meet, as aimed cameras' do)."""
+def _estimated_intrinsics(ids, opts: SolveOptions) -> dict[int, tuple[str, ...]]:
+    """Camera index -> the intrinsics it is to estimate (`opts.estimate`, cameras with observations). The data
+    determine them (`_undetermined`) when each such camera sees both LEDs together with another camera in at least
+    `min_intrinsics_frames` frames per parameter, and is linked (≥ `min_shared_frames` two-LED frames) to two other
+    cameras or to one whose focal length is known (two views of a wand leave both focal lengths trading against
+    depth when their axes meet, as aimed cameras' do)."""
     out: dict[int, tuple[str, ...]] = {}
     for cid, params in (opts.estimate or {}).items():
         bad = [p for p in params if p not in INTRINSIC_SLOTS]
@@ -646,33 +652,62 @@ def _estimated_intrinsics(ids, both: np.ndarray, shared: np.ndarray, opts: Solve
             out[ids.index(cid)] = tuple(p for p in INTRINSIC_SLOTS if p in params)
     if not out:
         return out
+    return out
+
+
+def _undetermined(ids, estimate: dict[int, tuple[str, ...]], both: np.ndarray, shared: np.ndarray,
+                  opts: SolveOptions) -> dict[int, str]:
+    """Camera index -> why the wand does not determine the intrinsics it is to estimate (the rule in
+    `_estimated_intrinsics`); empty when all are determined."""
     C = len(ids)
-    for c, params in out.items():
+    out: dict[int, str] = {}
+    for c, params in estimate.items():
         others = np.ones(C, dtype=bool)
         others[c] = False
         n = int(np.sum(both[c] & both[others].any(axis=0)))
-        for p in params:
-            need = int(opts.min_intrinsics_frames.get(p, MIN_INTRINSICS_FRAMES[p]))
-            if n < need:
-                raise InputError(f"camera {ids[c]}: its {_NAMES[p]} is to be estimated from the wand, which needs the "
-                                 f"camera in at least {need} frames with both LEDs seen by it and another camera; it "
-                                 f"has {n}. Give its {_NAMES[p]}, or record the wand longer in its view",
-                                 where="intrinsics")
+        short = [(p, int(opts.min_intrinsics_frames.get(p, MIN_INTRINSICS_FRAMES[p]))) for p in params]
+        short = [(p, need) for p, need in short if n < need]
+        if short:
+            p, need = max(short, key=lambda x: x[1])
+            out[c] = (f"its {_NAMES[p]} is to be estimated from the wand, which needs the camera in at least {need} "
+                      f"frames with both LEDs seen by it and another camera; it has {n}. Give its {_NAMES[p]}, or "
+                      "record the wand longer in its view")
+            continue
         partners = [int(k) for k in np.flatnonzero(shared[c] >= opts.min_shared_frames)]
-        known = [k for k in partners if "focal" not in out.get(k, ())]
+        known = [k for k in partners if "focal" not in estimate.get(k, ())]
         if len(partners) >= 2 or known:
             continue
         if not partners:
-            raise InputError(f"camera {ids[c]}: its intrinsics are to be estimated, but it shares at most "
-                             f"{int(shared[c].max()) if C > 1 else 0} two-LED frames with any camera (needs "
-                             f"{opts.min_shared_frames} with two cameras, or with one whose focal length is known)",
-                             where="intrinsics")
+            out[c] = (f"its intrinsics are to be estimated, but it shares at most "
+                      f"{int(shared[c].max()) if C > 1 else 0} two-LED frames with any camera (needs "
+                      f"{opts.min_shared_frames} with two cameras, or with one whose focal length is known)")
+            continue
         k = partners[0]
-        raise InputError(f"camera {ids[c]}: its intrinsics are to be estimated, but it is linked only to camera "
-                         f"{ids[k]}, whose focal length is estimated too; two views of the wand do not fix both focal "
-                         f"lengths. Give one of their focal lengths, or a third camera sharing at least "
-                         f"{opts.min_shared_frames} two-LED frames with camera {ids[c]}", where="intrinsics")
+        out[c] = (f"its intrinsics are to be estimated, but it is linked only to camera {ids[k]}, whose focal "
+                  f"length is estimated too; two views of the wand do not fix both focal lengths. Give one of "
+                  f"their focal lengths, or a third camera sharing at least {opts.min_shared_frames} two-LED frames "
+                  f"with camera {ids[c]}")
     return out
+
+
+def _check_determined(ids, estimate, uv, xy, both, shared, opts: SolveOptions, uncalibrated: dict[str, str]):
+    """Refuse (InputError) the cameras whose intrinsics the data do not determine, or with
+    `leave_out_undetermined` take them out of the solve as uncalibrated, until the rest are determined."""
+    while True:
+        bad = _undetermined(ids, estimate, both, shared, opts)
+        if not bad:
+            return shared
+        if not opts.leave_out_undetermined:
+            raise InputError("; ".join(f"camera {ids[c]}: {why}" for c, why in sorted(bad.items())),
+                             where="intrinsics")
+        for c, why in bad.items():
+            uncalibrated[ids[c]] = f"left out: {why}"
+            estimate.pop(c)
+            uv[c] = np.nan
+            xy[c] = np.nan
+            both[c] = False
+        shared = both.astype(np.int32) @ both.T.astype(np.int32)
+        np.fill_diagonal(shared, 0)
 
 
 def _intrinsics_report(ids, estimate, start_cams, cams, cam_list, result: BAResult, both: np.ndarray,

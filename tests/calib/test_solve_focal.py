@@ -135,3 +135,17 @@ def test_cli_scenario_guess_solve_and_intrinsics_written(tmp_path: Path, cli):
     code, out, err = cli(["calibrate", "solve", "--observations", str(d / "observations.csv"), "--wand-length", "0.8",
                           "--estimate-focal", "-q", "-o", str(tmp_path / "c.json")])
     assert code == 2 and "--estimate-focal" in err and "Traceback" not in err
+
+
+def test_undetermined_camera_left_out_on_request():
+    sc = build_scenario("tiny8", seed=1)
+    obs, _ = sc.observations()
+    guess = focal_guesses(sc.intrinsics, 0.2, seed=1)
+    est = {c: ("focal",) for c in sc.camera_ids}
+    with pytest.raises(InputError, match=r"camera 3: its focal length .* it has 18"):
+        solve(obs, guess, sc.wand_length_m, SolveOptions(estimate=est))
+    res = solve(obs, guess, sc.wand_length_m, SolveOptions(estimate=est, leave_out_undetermined=True))
+    left = {c: why for c, why in res.calibration.uncalibrated.items() if why.startswith("left out")}
+    assert "3" in left and "it has 18" in left["3"]
+    for cid in res.calibration.cameras:
+        assert abs(res.intrinsics[cid].fx / sc.intrinsics[cid].fx - 1) < 0.01

@@ -1,0 +1,130 @@
+"""Focal lengths from the wand: the central solve started from focal lengths off by ±E % against the solve
+with the true intrinsics, on the same observations (not collected by pytest).
+
+    OMP_NUM_THREADS=1 .venv/bin/python tests/bench/bench_focal_from_wand.py --scenario cube50 --seeds 0-1
+    OMP_NUM_THREADS=1 .venv/bin/python tests/bench/bench_focal_from_wand.py --scenario cube50 --seeds 2-5
+    OMP_NUM_THREADS=1 .venv/bin/python tests/bench/bench_focal_from_wand.py --scenario room12 --seeds 0-3
+
+Every camera's focal length starts exactly ±E % off (`camnet.world.scenarios.focal_guesses`: the sign per camera
+from the seed; `--error-pct`, default 20) and is estimated (`SolveOptions.estimate`); `--also principal_point,k1`
+estimates those too, from the true values. Per seed it prints the focal error (% of the true focal length: median
+and max over the calibrated cameras), the translation and rotation RMSE in the reference camera's frame (no fit,
+as `camnet calibrate score`) with the true intrinsics and with the estimated ones, and their ratio; the same after a
+rigid fit; the ratio the covariances predict (RMS over cameras of σ position, estimated / known); the largest
+|error| / σ of a focal length; and the solve times. Then the median and max of each over the seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from camnet.calib.formats import Calibration, CameraPose
+from camnet.calib.score import score
+from camnet.calib.solve import SolveOptions, solve
+from camnet.world.scenarios import build_scenario, focal_guesses
+
+
+def seeds_arg(text: str) -> list[int]:
+    out: list[int] = []
+    for part in text.split(","):
+        a, _, b = part.partition("-")
+        out += list(range(int(a), int(b or a) + 1))
+    return out
+
+
+def rms_sigma_position(cal: Calibration) -> float:
+    s = np.array([p.extra["sigma_position_m"] for cid, p in cal.cameras.items() if cid != cal.reference_camera])
+    return float(np.sqrt(np.mean(s**2)))
+
+
+def focal_axis_correlation(res, d: int) -> float:
+    """Median over the cameras whose pose is free of |corr(f, ρ_z)|: the focal length against the shift of the
+    world along the camera's optical axis (the left perturbation's ρ is in the camera frame), from the final
+    adjustment's inverse reduced camera matrix (blocks of d: the pose's 6, then f)."""
+    S_inv = res.ba.S_inv
+    out = []
+    for i in range(S_inv.shape[0] // d):
+        blk = S_inv[d * i:d * i + d, d * i:d * i + d]
+        if blk[2, 2] == 1.0 and not np.any(blk[2, [0, 1, 3, 4, 5, 6]]):  # pose held (the reference): unit diagonal
+            continue
+        out.append(abs(blk[2, 6]) / np.sqrt(blk[2, 2] * blk[6, 6]))
+    return float(np.median(out))
+
+
+def run(scenario: str, seed: int, error_rel: float, also: tuple[str, ...]) -> dict:
+    sc = build_scenario(scenario, seed=seed)
+    obs, _ = sc.observations()
+    truth = Calibration(sc.camera_ids[0], sc.wand_length_m,
+                        {c: CameraPose(T[:3, :3], T[:3, 3]) for c, T in sc.T_world_cam.items()})
+    guess = focal_guesses(sc.intrinsics, error_rel, seed)
+    estimate = {cid: ("focal", *also) for cid in sc.camera_ids}
+    t0 = time.perf_counter()
+    est = solve(obs, guess, sc.wand_length_m, SolveOptions(seed=seed, estimate=estimate,
+                                                            leave_out_undetermined=True))
+    t_est = time.perf_counter() - t0
+    # a camera the wand cannot determine the focal length of is left out of both solves
+    left_out = sorted(c for c, why in (est.calibration.uncalibrated or {}).items() if why.startswith("left out"))
+    obs_known = obs.subset(~np.isin(obs.camera_id, left_out))
+    t0 = time.perf_counter()
+    known = solve(obs_known, sc.intrinsics, sc.wand_length_m, SolveOptions(seed=seed))
+    t_known = time.perf_counter() - t0
+    s_k, s_e = score(truth, known.calibration), score(truth, est.calibration)
+    f_err = np.array([100 * abs(est.intrinsics[c].fx / sc.intrinsics[c].fx - 1) for c in est.calibration.cameras])
+    z = [abs(est.intrinsics[c].fx - sc.intrinsics[c].fx) / est.per_camera[c].intrinsics["sigma_fx_px"]
+         for c in est.calibration.cameras]
+    out = {"seed": seed, "cams": f"{len(est.calibration.cameras)}/{len(known.calibration.cameras)}",
+           "f_med": float(np.median(f_err)), "f_max": float(f_err.max()), "z_max": float(max(z)),
+           "t_k": 1000 * s_k["translation_rmse_m"], "t_e": 1000 * s_e["translation_rmse_m"],
+           "r_k": s_k["rotation_rmse_deg"], "r_e": s_e["rotation_rmse_deg"],
+           "ft_k": 1000 * s_k["fitted_translation_rmse_m"], "ft_e": 1000 * s_e["fitted_translation_rmse_m"],
+           "fr_k": s_k["fitted_rotation_rmse_deg"], "fr_e": s_e["fitted_rotation_rmse_deg"],
+           "pred": rms_sigma_position(est.calibration) / rms_sigma_position(known.calibration),
+           "time_k": t_known, "time_e": t_est, "left_out": left_out, "corr": focal_axis_correlation(
+               est, 7 + 2 * ("principal_point" in also) + ("k1" in also))}
+    for c in also:
+        if c == "principal_point":
+            out["pp_max_px"] = max(float(np.hypot(est.intrinsics[k].cx - sc.intrinsics[k].cx,
+                                                  est.intrinsics[k].cy - sc.intrinsics[k].cy))
+                                   for k in est.calibration.cameras)
+        if c == "k1":
+            out["k1_max"] = max(abs(est.intrinsics[k].dist[0] - sc.intrinsics[k].dist[0])
+                                for k in est.calibration.cameras)
+    out["t_ratio"], out["r_ratio"] = out["t_e"] / out["t_k"], out["r_e"] / out["r_k"]
+    out["ft_ratio"], out["fr_ratio"] = out["ft_e"] / out["ft_k"], out["fr_e"] / out["fr_k"]
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenario", default="cube50")
+    ap.add_argument("--seeds", type=seeds_arg, default=seeds_arg("2-5"))
+    ap.add_argument("--error-pct", type=float, default=20.0)
+    ap.add_argument("--also", default="", help="comma-separated: principal_point, k1")
+    a = ap.parse_args()
+    also = tuple(x for x in a.also.split(",") if x)
+    print(f"== {a.scenario}, seeds {a.seeds}: every focal length started ±{a.error_pct:g} % off, estimated"
+          + (f" with {', '.join(also)}" if also else ""))
+    print(f"{'seed':>4} {'cams':>6} {'f err % med':>11} {'max':>6} {'|e|/σ max':>9} | {'t mm known':>10} {'est':>7} "
+          f"{'ratio':>5} | {'R° known':>8} {'est':>7} {'ratio':>5} | {'fit t':>5} {'fit R':>5} | {'σ pred':>6} | "
+          f"{'time s':>11} {'corr f,z':>8}  left out" + ("  extra" if also else ""))
+    rows = []
+    for seed in a.seeds:
+        r = run(a.scenario, seed, a.error_pct / 100, also)
+        rows.append(r)
+        extra = "".join(f"  {k} {r[k]:.4g}" for k in ("pp_max_px", "k1_max") if k in r)
+        print(f"{seed:4d} {r['cams']:>6} {r['f_med']:11.4f} {r['f_max']:6.3f} {r['z_max']:9.2f} | {r['t_k']:10.3f} "
+              f"{r['t_e']:7.3f} {r['t_ratio']:5.2f} | {r['r_k']:8.5f} {r['r_e']:7.5f} {r['r_ratio']:5.2f} | "
+              f"{r['ft_ratio']:5.2f} {r['fr_ratio']:5.2f} | {r['pred']:6.2f} | {r['time_k']:5.1f} {r['time_e']:5.1f} "
+              f"{r['corr']:8.3f}  {','.join(r['left_out']) or '-'}" + extra, flush=True)
+    keys = ["f_med", "f_max", "t_ratio", "r_ratio", "ft_ratio", "fr_ratio", "pred", "corr"]
+    print("over seeds: " + "; ".join(f"{k} median {statistics.median(r[k] for r in rows):.3f} max "
+                                     f"{max(r[k] for r in rows):.3f}" for k in keys))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
