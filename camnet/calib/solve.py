@@ -167,6 +167,7 @@ def solve(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_length_m
     t_start = time.perf_counter()
     _validate(obs, intrinsics, wand_length_m, source)
     ids, cams, frame, cam_of_row, uv, xy = _sightings(obs, intrinsics, opts, source)
+    start_cams = list(cams)  # the tree's focal search (estimated focal lengths) updates `cams` and `xy`
     C, F = uv.shape[:2]
     both = np.isfinite(uv).all(axis=(2, 3))  # (C, F)
     shared = both.astype(np.int32) @ both.T.astype(np.int32)
@@ -181,7 +182,7 @@ def solve(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_length_m
                                                        initial_source)
     with _Progress(opts.progress) as prog:
         T_world_cam, ref, root, pair_failures = _initial_network(ids, cams, uv, xy, both, shared, wand_length_m,
-                                                                 opts, prog, uncalibrated, seed)
+                                                                 opts, prog, uncalibrated, seed, estimate)
         _resect_remaining(ids, cams, uv, xy, T_world_cam, uncalibrated, notes)
         if len(T_world_cam) < 2:
             reasons = "; ".join(f"{cid}: {r}" for cid, r in uncalibrated.items())
@@ -189,7 +190,6 @@ def solve(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_length_m
         ref = _frame_camera(ids, ref, T_world_cam, uncalibrated, notes, opts)
         result, inlier, frames_used, cam_list, frame_list = _bundle(
             ids, cams, uv, xy, T_world_cam, root, ref, wand_length_m, opts, prog, estimate=estimate)
-    start_cams = cams
     cams = list(cams)
     for li, c in enumerate(cam_list):
         cams[c] = result.cameras[li]
@@ -346,11 +346,13 @@ def _spread(frames: np.ndarray, k: int) -> np.ndarray:
     return frames[np.linspace(0, len(frames) - 1, k).round().astype(int)]
 
 
-def _initial_network(ids, cams, uv, xy, both, shared, wand_length_m, opts, prog, uncalibrated, seed=None):
+def _initial_network(ids, cams, uv, xy, both, shared, wand_length_m, opts, prog, uncalibrated, seed=None,
+                     estimate=None):
     """Prim's maximum spanning tree by shared frames from the best-linked camera, estimating each edge when
     used; with `seed` (camera index -> T_world_cam from a previous calibration) the tree starts from all the
-    seeded cameras of the reference's group. Returns the poses in its frame, the reference, the root (the
-    camera the adjustment holds fixed) and the pairs that failed."""
+    seeded cameras of the reference's group. A camera whose focal length is in `estimate` joins at the focal
+    length that fits its pair best (`_focal_search`; `cams` and `xy` updated in place). Returns the poses in its
+    frame, the reference, the root (the camera the adjustment holds fixed) and the pairs that failed."""
     C = len(ids)
     seed = seed or {}
     adj = shared >= opts.min_shared_frames
@@ -409,12 +411,17 @@ def _initial_network(ids, cams, uv, xy, both, shared, wand_length_m, opts, prog,
         push(a)
     prog.stage("pairwise poses (spanning tree)", len(group) - len(T_world_cam))
     tried: set[tuple[int, int]] = set()
+    searched: set[int] = set(T_world_cam) - {root} if len(T_world_cam) > 1 else set()  # seeded: kept as given
     while heap:
         _, a, b = heapq.heappop(heap)
         if b in T_world_cam or (a, b) in tried:
             continue
         tried.add((a, b))
         frames = _spread(np.flatnonzero(both[a] & both[b]), opts.max_pair_frames)
+        search = [c for c in (a, b) if "focal" in (estimate or {}).get(c, ()) and c not in searched]
+        if search:
+            _focal_search(a, b, search, cams, uv, xy, frames, wand_length_m, opts, rng)
+            searched.update(search)
         try:
             est = estimate_pair(cams[a], cams[b], uv[a, frames], uv[b, frames], wand_length_m,
                                 sigma_px=opts.sigma_px, rng=rng)
@@ -441,6 +448,60 @@ def _initial_network(ids, cams, uv, xy, both, shared, wand_length_m, opts, prog,
             uncalibrated[ids[c]] = "every pairwise pose with a linked camera failed" + (
                 f" ({reasons[0]})" if reasons else "")
     return T_world_cam, ref, root, failures
+
+
+FOCAL_SEARCH_FRAMES = 30  # frames of a pair the focal search fits (the pair is then estimated on all of its frames)
+FOCAL_SEARCH_STEPS = np.geomspace(0.7, 1 / 0.7, 7)  # × the current focal length, ~13 % apart, ±43 %
+
+
+def _focal_search(a: int, b: int, search: list[int], cams: list, uv, xy, frames, wand_length_m: float,
+                  opts: SolveOptions, rng) -> None:
+    """The focal lengths of `search` (of the pair a, b) that fit the pair best: the pair's two-view adjustment
+    (wand length exact) at each step of FOCAL_SEARCH_STEPS, the lowest reprojection RMS kept, refined by a
+    parabola through its neighbours in log f. Both unknown (the tree's first pair): two views fix their focal
+    lengths only weakly along a common scale, so the common scale is searched first, then their ratio. Starting
+    the network from focal lengths ±20 % off leaves poses 5-30° out, from which the adjustment can lose cameras;
+    from the searched ones it does not (docs/calibrate.md). Updates cams and xy of the searched cameras."""
+    sub = _spread(frames, FOCAL_SEARCH_FRAMES)
+
+    def scaled(c, k):
+        cam = cams[c]
+        return replace(cam, fx=cam.fx * k, fy=cam.fy * k)
+
+    def rms(ka: float, kb: float) -> float:
+        ca, cb = scaled(a, ka), scaled(b, kb)
+        try:
+            return estimate_pair(ca, cb, uv[a, sub], uv[b, sub], wand_length_m, sigma_px=opts.sigma_px,
+                                 rng=rng).rms_px
+        except PairFailure:
+            return math.inf
+
+    def line(direction) -> float:
+        ks = FOCAL_SEARCH_STEPS
+        r = np.array([rms(*direction(k)) for k in ks])
+        if not np.isfinite(r).any():
+            return 1.0
+        i = int(np.argmin(r))
+        if 0 < i < len(ks) - 1 and np.isfinite(r[i - 1 : i + 2]).all():
+            x = np.log(ks[i - 1 : i + 2])
+            y = r[i - 1 : i + 2]
+            den = y[0] - 2 * y[1] + y[2]
+            if den > 0:
+                return float(np.exp(x[1] + 0.5 * (x[1] - x[0]) * (y[0] - y[2]) / den))
+        return float(ks[i])
+
+    if len(search) == 2:
+        k = line(lambda k: (k, k))
+        cams[a], cams[b] = scaled(a, k), scaled(b, k)
+        k = line(lambda k: (k, 1.0 / k))
+        cams[a], cams[b] = scaled(a, k), scaled(b, 1.0 / k)
+    elif search == [a]:
+        cams[a] = scaled(a, line(lambda k: (k, 1.0)))
+    else:
+        cams[b] = scaled(b, line(lambda k: (1.0, k)))
+    for c in search:
+        seen = np.isfinite(uv[c, :, :, 0])
+        xy[c][seen] = cams[c].undistort_pixels(uv[c][seen])
 
 
 INITIAL_MAX_FRAMES = 300  # frames checked against a previous calibration (spread over time)
