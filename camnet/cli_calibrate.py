@@ -87,7 +87,7 @@ def solve_cmd(
     --leave-out-undetermined, leaves that camera uncalibrated).
 
     Example: camnet calibrate solve --observations obs.csv --intrinsics
-    intrinsics_guess.json --wand-length 1.0 --estimate-focal -o calib.json
+    rough_intrinsics.json --wand-length 1.0 --estimate-focal -o calib.json
 
     With --features, no wand: SIFT features of every image, matches along
     every pair, tracks, incremental registration and a robust bundle
