@@ -74,6 +74,9 @@ class SolveOptions:
     # a camera whose intrinsics the data do not determine: False refuses the solve (InputError), True leaves the
     # camera out as uncalibrated with the reason
     leave_out_undetermined: bool = False
+    # a camera whose focal length is estimated joins the tree at the focal length that fits its pair best
+    # (`_focal_search`); False: at its start (docs/calibrate.md says what that costs from ±20 %)
+    focal_search: bool = True
 
 
 @dataclass
@@ -419,7 +422,7 @@ def _initial_network(ids, cams, uv, xy, both, shared, wand_length_m, opts, prog,
         tried.add((a, b))
         frames = _spread(np.flatnonzero(both[a] & both[b]), opts.max_pair_frames)
         search = [c for c in (a, b) if "focal" in (estimate or {}).get(c, ()) and c not in searched]
-        if search:
+        if search and opts.focal_search:
             _focal_search(a, b, search, cams, uv, xy, frames, wand_length_m, opts, rng)
             searched.update(search)
         try:

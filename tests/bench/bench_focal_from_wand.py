@@ -6,21 +6,30 @@ with the true intrinsics, on the same observations (not collected by pytest).
     OMP_NUM_THREADS=1 .venv/bin/python tests/bench/bench_focal_from_wand.py --scenario room12 --seeds 0-3
     OMP_NUM_THREADS=1 .venv/bin/python tests/bench/bench_focal_from_wand.py --frames-study --scenario tiny8 \
         --seeds 0-3 --durations 6,10,16,24,40
+    OMP_NUM_THREADS=1 .venv/bin/python tests/bench/bench_focal_from_wand.py --same-optimum --scenario room12 --seeds 1
+    OMP_NUM_THREADS=1 .venv/bin/python tests/bench/bench_focal_from_wand.py --scenario cube50 --seeds 2 \
+        --no-focal-search
 
 Every camera's focal length (with `--unknown-fraction F`, a share F of the cameras', the others given their true
 intrinsics) starts exactly ±E % off (`camnet.world.scenarios.focal_guesses`: the sign per camera from the seed;
 `--error-pct`, default 20) and is estimated (`SolveOptions.estimate`); `--also principal_point,k1` estimates those
 too, from the true values. A camera whose focal length the wand does not determine (`leave_out_undetermined`) is
-left out of both solves and listed. Per seed it prints the focal error (% of the true focal length: median
+left out of both solves and listed. `--no-focal-search`: the tree at the starting focal lengths
+(`SolveOptions.focal_search`). Per seed it prints the focal error (% of the true focal length: median
 and max over the calibrated cameras), the translation and rotation RMSE in the reference camera's frame (no fit,
 as `camnet calibrate score`) with the true intrinsics and with the estimated ones, and their ratio; the same after a
 rigid fit; the ratio the covariances predict (RMS over cameras of σ position, estimated / known); the largest
 |error| / σ of a focal length; and the solve times. Then the median and max of each over the seeds.
 
 `--frames-study`: how many frames determine a focal length (and with `--also`, the principal point and k1). The
-scenario cut to each of `--durations` (s), every camera estimating from the ±E % start with no frame minimum; per
+scenario cut to each of `--durations` (s), every camera estimating from the ±E % start with no frame minimum (a
+camera without the links the solve asks for is left out); per
 camera the frames it sees both LEDs in with another camera and its σ_f / f. Printed: per bin of frames, the cameras,
 the median σ_f / f and |error| / f, and the share with σ_f / f ≤ 0.5 % (and the other parameters' median σ).
+
+`--same-optimum`: whether the solve from ±E % reaches the optimum the data define: the focal lengths estimated from
+the ±E % start and from the true values, with σ given (the scenario's) and with σ estimated; per pair of starts the
+largest difference over cameras of the centre (mm) and of the focal length (px), and each start's translation RMSE.
 """
 
 from __future__ import annotations
@@ -53,20 +62,23 @@ def rms_sigma_position(cal: Calibration) -> float:
 
 
 def focal_axis_correlation(res, d: int) -> float:
-    """Median over the cameras whose pose is free of |corr(f, ρ_z)|: the focal length against the shift of the
-    world along the camera's optical axis (the left perturbation's ρ is in the camera frame), from the final
-    adjustment's inverse reduced camera matrix (blocks of d: the pose's 6, then f)."""
+    """Median over the cameras whose pose and focal length are free of |corr(f, ρ_z)|: the focal length against
+    the shift of the world along the camera's optical axis (the left perturbation's ρ is in the camera frame),
+    from the final adjustment's inverse reduced camera matrix (blocks of d: the pose's 6, then f)."""
     S_inv = res.ba.S_inv
     out = []
     for i in range(S_inv.shape[0] // d):
         blk = S_inv[d * i:d * i + d, d * i:d * i + d]
         if blk[2, 2] == 1.0 and not np.any(blk[2, [0, 1, 3, 4, 5, 6]]):  # pose held (the reference): unit diagonal
             continue
+        if blk[6, 6] == 1.0 and not np.any(blk[6, :6]):  # focal length known (held): unit diagonal
+            continue
         out.append(abs(blk[2, 6]) / np.sqrt(blk[2, 2] * blk[6, 6]))
     return float(np.median(out))
 
 
-def run(scenario: str, seed: int, error_rel: float, also: tuple[str, ...], fraction: float = 1.0) -> dict:
+def run(scenario: str, seed: int, error_rel: float, also: tuple[str, ...], fraction: float = 1.0,
+        focal_search: bool = True) -> dict:
     sc = build_scenario(scenario, seed=seed)
     obs, _ = sc.observations()
     truth = Calibration(sc.camera_ids[0], sc.wand_length_m,
@@ -78,7 +90,7 @@ def run(scenario: str, seed: int, error_rel: float, also: tuple[str, ...], fract
     estimate = {cid: ("focal", *also) for cid in unknown}
     t0 = time.perf_counter()
     est = solve(obs, guess, sc.wand_length_m, SolveOptions(seed=seed, estimate=estimate,
-                                                            leave_out_undetermined=True))
+                                                            leave_out_undetermined=True, focal_search=focal_search))
     t_est = time.perf_counter() - t0
     # a camera the wand cannot determine the focal length of is left out of both solves
     left_out = sorted(c for c, why in (est.calibration.uncalibrated or {}).items() if why.startswith("left out"))
@@ -122,7 +134,7 @@ def frames_study(scenario: str, seeds: list[int], durations: list[float], error_
             obs, _ = sc.observations()
             estimate = {cid: ("focal", *also) for cid in sc.camera_ids}
             opts = SolveOptions(seed=seed, estimate=estimate, min_intrinsics_frames={k: 0 for k in estimate["0"]},
-                                max_focal_sigma_rel=float("inf"))
+                                max_focal_sigma_rel=float("inf"), leave_out_undetermined=True)
             try:
                 res = solve(obs, focal_guesses(sc.intrinsics, error_rel, seed), sc.wand_length_m, opts)
             except CamnetError as e:  # a cut too short to solve at all is reported and skipped
@@ -149,6 +161,28 @@ def frames_study(scenario: str, seeds: list[int], durations: list[float], error_
               + (f" {np.nanmedian(b[:, 3]):11.2f} {np.nanmedian(b[:, 4]):9.4f}" if also else ""))
 
 
+def same_optimum(scenario: str, seeds: list[int], error_rel: float) -> None:
+    for seed in seeds:
+        sc = build_scenario(scenario, seed=seed)
+        obs, _ = sc.observations()
+        truth = Calibration(sc.camera_ids[0], sc.wand_length_m,
+                            {c: CameraPose(T[:3, :3], T[:3, 3]) for c, T in sc.T_world_cam.items()})
+        estimate = {cid: ("focal",) for cid in sc.camera_ids}
+        for sigma in (sc.config.sigma_px, None):
+            res = [solve(obs, start, sc.wand_length_m, SolveOptions(seed=seed, estimate=estimate, sigma_px=sigma,
+                                                                    leave_out_undetermined=True))
+                   for start in (focal_guesses(sc.intrinsics, error_rel, seed), sc.intrinsics)]
+            a, b = (r.calibration.cameras for r in res)
+            common = [c for c in a if c in b]
+            dc = max(np.linalg.norm(a[c].t_world_camera - b[c].t_world_camera) for c in common)
+            df = max(abs(res[0].intrinsics[c].fx - res[1].intrinsics[c].fx) for c in common)
+            t = [1000 * score(truth, r.calibration)["translation_rmse_m"] for r in res]
+            print(f"{scenario} seed {seed}, σ {'given ' + str(sigma) if sigma else 'estimated'}: from ±"
+                  f"{100 * error_rel:g} % and from the truth, centres differ by ≤ {1000 * dc:.2e} mm, focal lengths "
+                  f"by ≤ {df:.2e} px; translation RMSE {t[0]:.4f} and {t[1]:.4f} mm; σ̂ {res[0].sigma_px:.4f} and "
+                  f"{res[1].sigma_px:.4f} px", flush=True)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenario", default="cube50")
@@ -158,9 +192,14 @@ def main() -> int:
     ap.add_argument("--unknown-fraction", type=float, default=1.0,
                     help="share of the cameras whose focal length is unknown (chosen by default_rng([seed, 4]))")
     ap.add_argument("--frames-study", action="store_true")
+    ap.add_argument("--same-optimum", action="store_true")
+    ap.add_argument("--no-focal-search", action="store_true")
     ap.add_argument("--durations", default="6,10,16,24,40")
     a = ap.parse_args()
     also = tuple(x for x in a.also.split(",") if x)
+    if a.same_optimum:
+        same_optimum(a.scenario, a.seeds, a.error_pct / 100)
+        return 0
     if a.frames_study:
         frames_study(a.scenario, a.seeds, [float(x) for x in a.durations.split(",")], a.error_pct / 100, also)
         return 0
@@ -172,7 +211,7 @@ def main() -> int:
           f"{'time s':>11} {'corr f,z':>8}  left out" + ("  extra" if also else ""))
     rows = []
     for seed in a.seeds:
-        r = run(a.scenario, seed, a.error_pct / 100, also, a.unknown_fraction)
+        r = run(a.scenario, seed, a.error_pct / 100, also, a.unknown_fraction, not a.no_focal_search)
         rows.append(r)
         extra = "".join(f"  {k} {r[k]:.4g}" for k in ("pp_max_px", "k1_max") if k in r)
         print(f"{seed:4d} {r['cams']:>6} {r['f_med']:11.4f} {r['f_max']:6.3f} {r['z_max']:9.2f} | {r['t_k']:10.3f} "
