@@ -74,8 +74,9 @@ def _camera_point(T, m, u, c, f, s):
 
 @njit(cache=True)
 def _blocks(T, Bu, intr, c, f, s, X0, X1, X2, J, A, B):
-    """Projection of camera point X (in front or not) with the camera block A (2×6, left perturbation [ρ, φ])
-    and the wand block B (2×5: midpoint, then the direction's two tangent coordinates). Returns (u, v)."""
+    """Projection of camera point X (in front or not) with the camera block's pose columns A[:, :6] (left
+    perturbation [ρ, φ]) and the wand block B (2×5: midpoint, then the direction's two tangent coordinates).
+    Returns (u, v)."""
     if X2 < MIN_DEPTH:
         J[0, 0], J[0, 1], J[0, 2] = intr[c, 0], 0.0, 0.0
         J[1, 0], J[1, 1], J[1, 2] = 0.0, intr[c, 1], 0.0
@@ -154,21 +155,25 @@ def residuals(T, m, u, cam, frame, sh, intr, uv):
 
 
 @njit(cache=True)
-def normal_equations(T, m, u, Bu, cam, frame, pair, sh, intr, uv, w, n_pairs):
-    """The weighted Gauss-Newton blocks: U (C, 6, 6) per camera, V (F, 5, 5) per frame, W (P, 6, 5) per
-    (camera, frame) pair, the gradients gc (C, 6) and gf (F, 5) (negated: the right-hand sides), and the
-    residuals e (n, 2)."""
+def normal_equations(T, m, u, Bu, cam, frame, pair, sh, intr, uv, w, n_pairs, active, col_focal, col_pp, col_k1):
+    """The weighted Gauss-Newton blocks: U (C, d, d) per camera, V (F, 5, 5) per frame, W (P, d, 5) per
+    (camera, frame) pair, the gradients gc (C, d) and gf (F, 5) (negated: the right-hand sides), and the
+    residuals e (n, 2). A camera's d unknowns are its pose's 6, then the intrinsic columns in use (`col_focal`,
+    `col_pp` (two), `col_k1`; −1 when not estimated): the focal length fx (fy = fx · the camera's fy/fx), the
+    principal point, k1. `active` (C, d) is 1 where a camera estimates the unknown, 0 where it holds it (no
+    column)."""
     n = cam.shape[0]
     C = T.shape[0]
     F = m.shape[0]
+    d = active.shape[1]
     e = np.empty((n, 2))
-    U = np.zeros((C, 6, 6))
+    U = np.zeros((C, d, d))
     V = np.zeros((F, 5, 5))
-    W = np.zeros((n_pairs, 6, 5))
-    gc = np.zeros((C, 6))
+    W = np.zeros((n_pairs, d, 5))
+    gc = np.zeros((C, d))
     gf = np.zeros((F, 5))
     J = np.empty((2, 3))
-    A = np.empty((2, 6))
+    A = np.zeros((2, d))
     B = np.empty((2, 5))
     for j in range(n):
         c = cam[j]
@@ -176,17 +181,37 @@ def normal_equations(T, m, u, Bu, cam, frame, pair, sh, intr, uv, w, n_pairs):
         s = sh[j]
         X0, X1, X2 = _camera_point(T, m, u, c, f, s)
         pu, pv = _blocks(T, Bu, intr, c, f, s, X0, X1, X2, J, A, B)
+        if d > 6:
+            for a in range(6, d):
+                A[0, a] = 0.0
+                A[1, a] = 0.0
+            if X2 >= MIN_DEPTH:  # a point behind the camera: flagged by its residual, no pull on the intrinsics
+                if col_focal >= 0:  # u = fx x_d + cx, v = (fy/fx) fx y_d + cy
+                    A[0, col_focal] = (pu - intr[c, 2]) / intr[c, 0]
+                    A[1, col_focal] = (pv - intr[c, 3]) / intr[c, 0]
+                if col_pp >= 0:
+                    A[0, col_pp] = 1.0
+                    A[1, col_pp + 1] = 1.0
+                if col_k1 >= 0:  # x_d gains x r², y_d gains y r²
+                    x = X0 / X2
+                    y = X1 / X2
+                    r2 = x * x + y * y
+                    A[0, col_k1] = intr[c, 0] * x * r2
+                    A[1, col_k1] = intr[c, 1] * y * r2
+        for a in range(d):
+            A[0, a] *= active[c, a]
+            A[1, a] *= active[c, a]
         e0 = pu - uv[j, 0]
         e1 = pv - uv[j, 1]
         e[j, 0] = e0
         e[j, 1] = e1
         wj = w[j]
         p = pair[j]
-        for a in range(6):
+        for a in range(d):
             wa0 = wj * A[0, a]
             wa1 = wj * A[1, a]
             gc[c, a] -= wa0 * e0 + wa1 * e1
-            for b in range(a, 6):
+            for b in range(a, d):
                 U[c, a, b] += wa0 * A[0, b] + wa1 * A[1, b]
             for b in range(5):
                 W[p, a, b] += wa0 * B[0, b] + wa1 * B[1, b]
@@ -197,8 +222,8 @@ def normal_equations(T, m, u, Bu, cam, frame, pair, sh, intr, uv, w, n_pairs):
             for b in range(a, 5):
                 V[f, a, b] += wb0 * B[0, b] + wb1 * B[1, b]
     for c in range(C):
-        for a in range(6):
-            for b in range(a + 1, 6):
+        for a in range(d):
+            for b in range(a + 1, d):
                 U[c, b, a] = U[c, a, b]
     for f in range(F):
         for a in range(5):
@@ -271,25 +296,27 @@ def standardized_r2(T, m, u, Bu, cam, frame, sh, intr, uv, sigma):
 
 @njit(cache=True)
 def reduced_system(U, V, W, gc, gf, pair_slot, frame_ptr, frame_pairs, free):
-    """Schur complement on the frames: S = U − Σ_f W_f V_f⁻¹ W_fᵀ over the free cameras (6·nf square) and its
-    right-hand side gc − Σ_f W_f V_f⁻¹ gf, with V⁻¹ (V + 10⁻¹² I inverted per frame). `frame_pairs[frame_ptr[f]:
-    frame_ptr[f + 1]]` are frame f's pairs with a free camera, `pair_slot[p]` that camera's block."""
+    """Schur complement on the frames: S = U − Σ_f W_f V_f⁻¹ W_fᵀ over the free cameras (d·nf square, d a camera's
+    unknowns) and its right-hand side gc − Σ_f W_f V_f⁻¹ gf, with V⁻¹ (V + 10⁻¹² I inverted per frame).
+    `frame_pairs[frame_ptr[f]:frame_ptr[f + 1]]` are frame f's pairs with a free camera, `pair_slot[p]` that
+    camera's block."""
     F = V.shape[0]
+    d = U.shape[1]
     nf = free.shape[0]
-    N = 6 * nf
+    N = d * nf
     S = np.zeros((N, N))
     rhs = np.zeros(N)
     for i in range(nf):
         c = free[i]
-        for a in range(6):
-            rhs[6 * i + a] = gc[c, a]
-            for b in range(6):
-                S[6 * i + a, 6 * i + b] = U[c, a, b]
+        for a in range(d):
+            rhs[d * i + a] = gc[c, a]
+            for b in range(d):
+                S[d * i + a, d * i + b] = U[c, a, b]
     Vinv = np.empty((F, 5, 5))
     kmax = 0
     for f in range(F):
         kmax = max(kmax, frame_ptr[f + 1] - frame_ptr[f])
-    Y = np.empty((kmax, 6, 5))
+    Y = np.empty((kmax, d, 5))
     Vf = np.empty((5, 5))
     for f in range(F):
         for a in range(5):
@@ -302,27 +329,27 @@ def reduced_system(U, V, W, gc, gf, pair_slot, frame_ptr, frame_pairs, free):
         k = frame_ptr[f + 1] - lo
         for q in range(k):
             p = frame_pairs[lo + q]
-            r0 = 6 * pair_slot[p]
-            for a in range(6):
+            r0 = d * pair_slot[p]
+            for a in range(d):
                 for b in range(5):
                     acc = 0.0
-                    for d in range(5):
-                        acc += W[p, a, d] * Vi[d, b]
+                    for t in range(5):
+                        acc += W[p, a, t] * Vi[t, b]
                     Y[q, a, b] = acc
                 acc = 0.0
                 for b in range(5):
                     acc += Y[q, a, b] * gf[f, b]
                 rhs[r0 + a] -= acc
         for q1 in range(k):
-            r1 = 6 * pair_slot[frame_pairs[lo + q1]]
+            r1 = d * pair_slot[frame_pairs[lo + q1]]
             for q2 in range(q1, k):
                 p2 = frame_pairs[lo + q2]
-                r2 = 6 * pair_slot[p2]
-                for a in range(6):
-                    for b in range(a if q1 == q2 else 0, 6):  # a diagonal block is symmetric: its upper half
+                r2 = d * pair_slot[p2]
+                for a in range(d):
+                    for b in range(a if q1 == q2 else 0, d):  # a diagonal block is symmetric: its upper half
                         acc = 0.0
-                        for d in range(5):
-                            acc += Y[q1, a, d] * W[p2, b, d]
+                        for t in range(5):
+                            acc += Y[q1, a, t] * W[p2, b, t]
                         S[r1 + a, r2 + b] -= acc
                         if q1 != q2 or a != b:
                             S[r2 + b, r1 + a] -= acc
@@ -331,16 +358,17 @@ def reduced_system(U, V, W, gc, gf, pair_slot, frame_ptr, frame_pairs, free):
 
 @njit(cache=True)
 def frame_steps(Vinv, gf, W, pair_slot, pair_frame, free_pairs, dc):
-    """Each frame's step given the cameras' step dc: V_f⁻¹ (gf_f − Σ_c W_cfᵀ dc_c), (F, 5)."""
+    """Each frame's step given the cameras' step dc (d per free camera): V_f⁻¹ (gf_f − Σ_c W_cfᵀ dc_c), (F, 5)."""
     F = Vinv.shape[0]
+    d = W.shape[1]
     t = gf.copy()
     for q in range(free_pairs.shape[0]):
         p = free_pairs[q]
         f = pair_frame[p]
-        r0 = 6 * pair_slot[p]
+        r0 = d * pair_slot[p]
         for b in range(5):
             acc = 0.0
-            for a in range(6):
+            for a in range(d):
                 acc += W[p, a, b] * dc[r0 + a]
             t[f, b] -= acc
     df = np.empty((F, 5))

@@ -2,12 +2,16 @@
 
 Unknowns:
 * each free camera's pose T_cam_world (6 dof, left perturbation: T ← exp(ξ^) T, ξ = [ρ, φ]);
+* optionally, intrinsics of chosen cameras (`intrinsics_free`): the focal length f (fx = f, fy = f · fy/fx of the
+  start, so the aspect ratio is kept), the principal point (cx, cy) and the radial coefficient k1, in pixels
+  (k1 unitless), additive; they join the camera's block, so the reduced system is d·C × d·C with d = 6 + the
+  intrinsic slots in use (`INTRINSIC_SLOTS`), slots a camera does not estimate held by a unit diagonal;
 * each frame's wand: midpoint m (3) and unit direction u (2 dof on the sphere), so that
   LED1 = m + (L/2) u and LED2 = m − (L/2) u are exactly L apart.
 
 Residuals are distorted-pixel reprojection errors (the noise lives there). Levenberg-Marquardt on the normal
 equations with the frames eliminated by the Schur complement (frame blocks are 5×5 and independent), so the
-reduced camera system is 6C×6C, assembled frame by frame from the pairs of cameras that share it (the
+reduced camera system is d·C × d·C, assembled frame by frame from the pairs of cameras that share it (the
 per-observation passes are compiled loops, `ba_kernels`). A Huber loss
 (IRLS weights) limits outliers' pull. The pose covariance is σ² × the inverse reduced camera matrix at the
 solution (undamped), i.e. the marginal covariance with the wand positions eliminated.
@@ -45,14 +49,23 @@ class WandObservations:
         return WandObservations(self.cam[mask], self.frame[mask], self.led[mask], self.uv[mask])
 
 
+# the intrinsic parameters the adjustment can estimate, in the order of their slots in a camera's block
+INTRINSIC_SLOTS = ("focal", "principal_point", "k1")
+_SLOT_WIDTH = {"focal": 1, "principal_point": 2, "k1": 1}
+
+
 @dataclass
 class BAState:
     T_cam_world: np.ndarray  # (C, 4, 4)
     m: np.ndarray  # (F, 3) wand midpoints, world
     u: np.ndarray  # (F, 3) unit directions LED2 -> LED1, world
+    # (C, 4) [fx, cx, cy, k1] of every camera when intrinsics are estimated (fy = fx · the start's fy/fx); None:
+    # the adjuster's cameras as given
+    intr: np.ndarray | None = None
 
     def copy(self) -> BAState:
-        return BAState(self.T_cam_world.copy(), self.m.copy(), self.u.copy())
+        return BAState(self.T_cam_world.copy(), self.m.copy(), self.u.copy(),
+                       None if self.intr is None else self.intr.copy())
 
 
 @dataclass
@@ -65,6 +78,9 @@ class BAResult:
     iterations: int
     converged: bool
     cam_cov: np.ndarray | None = None  # (C, 6, 6) left-perturbation cov. of T_cam_world (zeros if fixed)
+    # (C, 4, 4) covariance of [fx, cx, cy, k1] (zeros where not estimated), marginal over poses and wands
+    intr_cov: np.ndarray | None = None
+    cameras: list[PinholeCamera] | None = None  # the cameras with the estimated intrinsics (set by the solve)
     S_inv: np.ndarray | None = None  # full inverse reduced camera matrix (free cameras), unscaled
     history: list[float] = field(default_factory=list)
 
@@ -94,7 +110,10 @@ class WandBundleAdjuster:
     """Holds the fixed structure of a problem (who sees what) so iterations only redo the numbers."""
 
     def __init__(self, cameras: list[PinholeCamera], obs: WandObservations, n_frames: int,
-                 wand_length_m: float, fixed: set[int] | frozenset[int]) -> None:
+                 wand_length_m: float, fixed: set[int] | frozenset[int],
+                 intrinsics_free: dict[int, tuple[str, ...]] | None = None) -> None:
+        """`fixed`: cameras whose pose is held. `intrinsics_free`: camera index -> the INTRINSIC_SLOTS it estimates
+        (its pose may still be held); the state then carries `intr` (`initial_intrinsics`)."""
         order = np.lexsort((obs.frame, obs.cam))
         self.obs = obs.subset(order)
         self.order = order  # self.obs = obs[order]
@@ -103,7 +122,27 @@ class WandBundleAdjuster:
         self.F = n_frames
         self.half_L = 0.5 * wand_length_m
         self.fixed = frozenset(fixed)
-        self.free = [c for c in range(self.C) if c not in self.fixed]
+        self.intrinsics_free = {c: tuple(v) for c, v in (intrinsics_free or {}).items() if v}
+        for c, v in self.intrinsics_free.items():
+            bad = [k for k in v if k not in INTRINSIC_SLOTS]
+            if bad or not 0 <= c < self.C:
+                raise ValueError(f"intrinsics_free: camera {c}, parameters {v} (known: {INTRINSIC_SLOTS})")
+        used = {k for v in self.intrinsics_free.values() for k in v}
+        self.slots = [k for k in INTRINSIC_SLOTS if k in used]
+        self.d = 6 + sum(_SLOT_WIDTH[k] for k in self.slots)  # a camera's block
+        # which of a camera's d unknowns are estimated: the pose unless held, and its own intrinsic slots
+        self.active = np.zeros((self.C, self.d), dtype=bool)
+        cols = {}
+        for c in range(self.C):
+            self.active[c, :6] = c not in self.fixed
+            col = 6
+            for k in self.slots:
+                cols[k] = col
+                self.active[c, col:col + _SLOT_WIDTH[k]] = k in self.intrinsics_free.get(c, ())
+                col += _SLOT_WIDTH[k]
+        self._cols = tuple(cols.get(k, -1) for k in INTRINSIC_SLOTS)
+        self._active = self.active.astype(float)
+        self.free = [c for c in range(self.C) if self.active[c].any()]
         self.free_index = np.full(self.C, -1)
         self.free_index[self.free] = np.arange(len(self.free))
         self.sign = np.where(self.obs.led == 0, 1.0, -1.0)
@@ -117,6 +156,7 @@ class WandBundleAdjuster:
         self.pair_free = self.free_index[self.pair_cam]
         self._sh = self.sign * self.half_L
         self._intr = np.array([[c.fx, c.fy, c.cx, c.cy, *c.dist] for c in cameras], dtype=float).reshape(-1, 9)
+        self._aspect = np.array([c.fy / c.fx for c in cameras])
         self._cam = np.ascontiguousarray(self.obs.cam, dtype=np.int64)
         self._frame = np.ascontiguousarray(self.obs.frame, dtype=np.int64)
         self._pair = np.ascontiguousarray(self.pair_of_obs, dtype=np.int64)
@@ -128,6 +168,30 @@ class WandBundleAdjuster:
         self._pair_slot = np.ascontiguousarray(self.pair_free, dtype=np.int64)
         self._pair_frame = np.ascontiguousarray(self.pair_frame, dtype=np.int64)
         self._free = np.asarray(self.free, dtype=np.int64)
+
+    def initial_intrinsics(self) -> np.ndarray:
+        """(C, 4) [fx, cx, cy, k1] of the cameras given: the `intr` a state starts from."""
+        return np.array([[c.fx, c.cx, c.cy, c.dist[0]] for c in self.cameras], dtype=float)
+
+    def cameras_of(self, state: BAState) -> list[PinholeCamera]:
+        """The cameras with the state's intrinsics (the given ones when it carries none)."""
+        if state.intr is None:
+            return list(self.cameras)
+        out = []
+        for c, cam in enumerate(self.cameras):
+            fx, cx, cy, k1 = (float(v) for v in state.intr[c])
+            out.append(PinholeCamera(cam.width, cam.height, fx, fx * self._aspect[c], cx, cy, (k1, *cam.dist[1:])))
+        return out
+
+    def _intr_of(self, state: BAState) -> np.ndarray:
+        """(C, 9) fx, fy, cx, cy, k1, k2, p1, p2, k3 of the state's cameras, as the kernels take them."""
+        if state.intr is None or not self.intrinsics_free:
+            return self._intr
+        out = self._intr.copy()
+        out[:, 0] = state.intr[:, 0]
+        out[:, 1] = state.intr[:, 0] * self._aspect
+        out[:, 2:5] = state.intr[:, 1:4]
+        return out
 
     # --- within solve(): a state's tangent bases and normal equations are computed once ---------------------
     # (the trial steps from one state share its tangent bases; covariance() linearises where the last iteration
@@ -159,18 +223,18 @@ class WandBundleAdjuster:
         """Reprojection residuals (n, 2) in pixels, in the adjuster's (camera, frame) order; a point behind its
         camera reads (1e6, 1e6) minus the observation."""
         T, m, u = self._arrays(state)
-        return ba_kernels.residuals(T, m, u, self._cam, self._frame, self._sh, self._intr, self._uv)
+        return ba_kernels.residuals(T, m, u, self._cam, self._frame, self._sh, self._intr_of(state), self._uv)
 
     # --- one linearisation ------------------------------------------------------------------------
     def _normal_equations(self, state: BAState, w: np.ndarray):
-        """U (C, 6, 6), V (F, 5, 5), W (pairs, 6, 5), gc (C, 6), gf (F, 5) at `state` with IRLS weights w."""
+        """U (C, d, d), V (F, 5, 5), W (pairs, d, 5), gc (C, d), gf (F, 5) at `state` with IRLS weights w."""
         hit = self._memo_get("normal", state, w)
         if hit is not None:
             return hit
         T, m, u = self._arrays(state)
         _, U, V, Wp, gc, gf = ba_kernels.normal_equations(
-            T, m, u, self._tangent_basis(state), self._cam, self._frame, self._pair, self._sh, self._intr, self._uv,
-            np.ascontiguousarray(w, dtype=float), len(self.pair_keys))
+            T, m, u, self._tangent_basis(state), self._cam, self._frame, self._pair, self._sh, self._intr_of(state),
+            self._uv, np.ascontiguousarray(w, dtype=float), len(self.pair_keys), self._active, *self._cols)
         return self._memo_put("normal", (state, w), (U, V, Wp, gc, gf))
 
     def _reduced_system(self, U, V, Wp, gc, gf):
@@ -181,6 +245,9 @@ class WandBundleAdjuster:
             return hit
         S, rhs, Vinv = ba_kernels.reduced_system(U, V, Wp, gc, gf, self._pair_slot, self._frame_ptr,
                                                  self._free_pairs, self._free)
+        held = np.flatnonzero(~self.active[self.free].ravel())
+        if len(held):  # unknowns a free camera holds (its pose, or slots it does not estimate): zero rows and columns
+            S[held, held] += 1.0
         return self._memo_put("reduced", (U, V, Wp, gc, gf), (S, rhs, Vinv))
 
     def _frame_steps(self, Vinv, gf, Wp, dc: np.ndarray) -> np.ndarray:
@@ -201,7 +268,7 @@ class WandBundleAdjuster:
         ~ χ²(2) for an inlier (camera uncertainty neglected). In the order of the observations given."""
         T, m, u = self._arrays(state)
         r2 = ba_kernels.standardized_r2(T, m, u, self._tangent_basis(state), self._cam, self._frame, self._sh,
-                                        self._intr, self._uv, float(sigma_px))
+                                        self._intr_of(state), self._uv, float(sigma_px))
         out = np.empty(len(r2))
         out[self.order] = r2
         return out
@@ -217,6 +284,8 @@ class WandBundleAdjuster:
 
     def _solve(self, state, sigma_px, huber_k, max_iterations, rel_tol, compute_covariance, progress) -> BAResult:
         state = state.copy()
+        if self.intrinsics_free and state.intr is None:
+            state.intr = self.initial_intrinsics()
         e = self.residuals(state)
         sig = sigma_px if sigma_px is not None else self.robust_sigma(state)
         lam = 1e-4
@@ -283,7 +352,7 @@ class WandBundleAdjuster:
         U, V, Wp, gc, gf = self._normal_equations(result.state, w)
         S, _, _ = self._reduced_system(U, V, Wp, gc, gf)
         n_res = 2 * len(e)
-        n_par = 6 * len(self.free) + 5 * self.F
+        n_par = int(self.active.sum()) + 5 * self.F
         if sigma_px is None:
             dof = max(n_res - n_par, 1)
             sigma = float(np.sqrt(np.sum(w[:, None] * e**2) / dof))
@@ -292,15 +361,39 @@ class WandBundleAdjuster:
         result.sigma_px = sigma
         S_inv = np.linalg.pinv(S, hermitian=True) if S.size else S
         result.S_inv = S_inv
+        d = self.d
         cov = np.zeros((self.C, 6, 6))
+        intr_cov = np.zeros((self.C, 4, 4))
+        # where each slot's columns land in [fx, cx, cy, k1]
+        target = [t for k in self.slots for t in {"focal": (0,), "principal_point": (1, 2), "k1": (3,)}[k]]
         for i, c in enumerate(self.free):
-            cov[c] = sigma**2 * S_inv[6 * i:6 * i + 6, 6 * i:6 * i + 6]
+            block = sigma**2 * S_inv[d * i:d * i + d, d * i:d * i + d]
+            if c not in self.fixed:
+                cov[c] = block[:6, :6]
+            act = self.active[c, 6:]
+            for a, ta in enumerate(target):
+                for b, tb in enumerate(target):
+                    if act[a] and act[b]:
+                        intr_cov[c, ta, tb] = block[6 + a, 6 + b]
         result.cam_cov = cov
+        result.intr_cov = intr_cov
 
     def _apply(self, state: BAState, dc: np.ndarray, df: np.ndarray) -> BAState:
         out = state.copy()
+        d = self.d
         for i, c in enumerate(self.free):
-            out.T_cam_world[c] = se3.exp(dc[6 * i:6 * i + 6]) @ state.T_cam_world[c]
+            if c not in self.fixed:
+                out.T_cam_world[c] = se3.exp(dc[d * i:d * i + 6]) @ state.T_cam_world[c]
+            col = d * i + 6
+            for k in self.slots:
+                if k in self.intrinsics_free.get(c, ()):
+                    if k == "focal":
+                        out.intr[c, 0] += dc[col]
+                    elif k == "principal_point":
+                        out.intr[c, 1:3] += dc[col:col + 2]
+                    else:
+                        out.intr[c, 3] += dc[col]
+                col += _SLOT_WIDTH[k]
         out.m = state.m + df[:, :3]
         Bu = self._tangent_basis(state)
         u = state.u + np.einsum("fij,fj->fi", Bu, df[:, 3:])

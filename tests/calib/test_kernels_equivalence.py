@@ -198,3 +198,25 @@ def test_small_inverse_is_numpys_and_refuses_a_singular_matrix():
         np.testing.assert_allclose(out @ A, np.eye(n), rtol=0, atol=1e-8)
     with pytest.raises(np.linalg.LinAlgError):
         ba_kernels._inverse(np.zeros((5, 5)), np.empty((5, 5)))
+
+
+def test_intrinsic_columns_are_the_residuals_derivatives():
+    """The focal, principal-point and k1 columns of the compiled normal equations: the gradient's intrinsic entries
+    against central differences of the residuals (fy follows fx at the camera's aspect ratio)."""
+    cams, obs, state, fixed, w = _problem(6)
+    free = {1: ("focal", "principal_point", "k1"), 2: ("focal",)}
+    adj = WandBundleAdjuster(cams, obs, len(state.m), L, fixed, free)
+    st = BAState(state.T_cam_world, state.m, state.u, adj.initial_intrinsics())
+    wo = w[adj.order]
+    _, _, _, gc, _ = adj._normal_equations(st, wo)
+    e0 = adj.residuals(st)
+    for c, entries in ((1, ((0, 6), (1, 7), (2, 8), (3, 9))), (2, ((0, 6),))):
+        for k, col in entries:
+            h = 1e-5 * max(1.0, abs(st.intr[c, k]))
+            up, down = st.copy(), st.copy()
+            up.intr[c, k] += h
+            down.intr[c, k] -= h
+            J = (adj.residuals(up) - adj.residuals(down)) / (2 * h)
+            ref = -np.sum(wo[:, None] * J * e0)
+            np.testing.assert_allclose(gc[c, col], ref, rtol=1e-5, atol=1e-9 * np.abs(gc).max())
+    assert np.all(gc[2, 7:] == 0.0) and np.all(gc[0, 6:] == 0.0)  # slots a camera does not estimate
