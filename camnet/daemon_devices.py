@@ -34,10 +34,23 @@ def open_log(path, header: str):
     p = Path(path)
     if p.exists() and p.stat().st_size > 0:
         with open(p, "rb+") as f:
-            data = f.read()
-            if not data.endswith(b"\n"):
-                keep = data.rfind(b"\n") + 1
-                log.warning("%s: dropping a partial last row (%d bytes) a killed process left", p, len(data) - keep)
+            size = f.seek(0, os.SEEK_END)
+            # the last newline, read backwards a block at a time (a months-long log is not read whole)
+            end, keep = size, 0
+            while end > 0:
+                start = max(0, end - 65536)
+                f.seek(start)
+                block = f.read(end - start)
+                if end == size and block.endswith(b"\n"):
+                    keep = size
+                    break
+                i = block.rfind(b"\n")
+                if i >= 0:
+                    keep = start + i + 1
+                    break
+                end = start
+            if keep < size:
+                log.warning("%s: dropping a partial last row (%d bytes) a killed process left", p, size - keep)
                 f.truncate(keep)
                 f.flush()
                 os.fsync(f.fileno())
