@@ -66,7 +66,7 @@ class Cells:
         victim_cell = c if own + 1 > crowded[0] else crowded[1]
         slots = self.members[victim_cell]
         if keep is not None:
-            spare = [j for j, kept in zip(slots, keep(slots), strict=True) if not kept]
+            spare = [j for j, held in zip(slots, keep(slots), strict=True) if not held]
             pick = spare or slots
             return pick[int(rng.integers(len(pick)))]
         return slots[int(rng.integers(len(slots)))]
