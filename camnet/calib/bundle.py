@@ -168,6 +168,7 @@ class WandBundleAdjuster:
         self._pair_slot = np.ascontiguousarray(self.pair_free, dtype=np.int64)
         self._pair_frame = np.ascontiguousarray(self.pair_frame, dtype=np.int64)
         self._free = np.asarray(self.free, dtype=np.int64)
+        self._held = np.flatnonzero(~self.active[self.free].ravel())  # the reduced system's held unknowns
 
     def initial_intrinsics(self) -> np.ndarray:
         """(C, 4) [fx, cx, cy, k1] of the cameras given: the `intr` a state starts from."""
@@ -245,9 +246,8 @@ class WandBundleAdjuster:
             return hit
         S, rhs, Vinv = ba_kernels.reduced_system(U, V, Wp, gc, gf, self._pair_slot, self._frame_ptr,
                                                  self._free_pairs, self._free)
-        held = np.flatnonzero(~self.active[self.free].ravel())
-        if len(held):  # unknowns a free camera holds (its pose, or slots it does not estimate): zero rows and columns
-            S[held, held] += 1.0
+        if len(self._held):  # unknowns a free camera holds (its pose, or slots it does not estimate): no column
+            S[self._held, self._held] += 1.0
         return self._memo_put("reduced", (U, V, Wp, gc, gf), (S, rhs, Vinv))
 
     def _frame_steps(self, Vinv, gf, Wp, dc: np.ndarray) -> np.ndarray:
