@@ -121,8 +121,7 @@ class Census:
         return out
 
     def owns(self, t_ms: int, n_views: int) -> bool:
-        best = self.state.best.get(t_ms)
-        return best is None or best <= (n_views, tie_rank(t_ms, self.node_id))
+        return self.owns_each([(t_ms, n_views)])[0]
 
     def owns_each(self, frames: list[tuple[int, int]]) -> list[bool]:
         """`owns` of each (t_ms, n_views), in one call (a full frame set asks for a cell's frames at a time)."""
