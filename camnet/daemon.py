@@ -735,20 +735,26 @@ class Daemon:
 
     def step(self, t_wait_s: float) -> None:
         """Everything but the camera: presence, arrivals, tick, subscriptions, status, state."""
+        changed: set[str] = set()  # transports whose brain heard something: its role or neighbours may change
         for name, tr in list(self.transports.items()):
             for up, peer in tr.presence_changes():
                 if up:
                     if self._going.pop((name, peer), None) is None:  # back within the grace: it only restarted
                         self.handle(NeighbourUp(self.clock.now_s(), peer), only=name)
+                        changed.add(name)
                 else:
                     self._going[(name, peer)] = self.clock.now_s() + self.cfg.neighbour_grace_s
         for (name, peer), t_down in list(self._going.items()):
             if self.clock.now_s() >= t_down:
                 del self._going[(name, peer)]
                 self.handle(NeighbourDown(self.clock.now_s(), peer), only=name)
+                changed.add(name)
         for name, tr in list(self.transports.items()):
             for r in tr.receive():
                 self.handle(MessageReceived(self.clock.now_s(), r.src, r.payload), only=name)
+                changed.add(name)
+        for name in changed:  # subscriptions follow at once (a new cluster member drops its receivers)
+            self.transports[name].refresh_interest()
         now = self.clock.now_s()
         if now >= self._next_tick:
             self._next_tick = now + self._tick_s
@@ -761,7 +767,7 @@ class Daemon:
             if self.discovery is not None:
                 self._discover(now)
             for tr in self.transports.values():
-                tr.refresh_interest()  # the brains' roles and neighbours change between ticks
+                tr.refresh_interest()  # a tick may change a brain's role, and discovery its neighbours
         if now >= self._next_status:
             self._next_status = now + self.cfg.status_interval_s
             self.refresh_status()

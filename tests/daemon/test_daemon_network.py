@@ -65,10 +65,9 @@ def _calibration_state(snap: dict | None) -> str:
                      f" measurements={s['measurements']}" for k, s in sorted(snap["nodes"].items()))
 
 
-def _snapshot_after(n: LocalNetwork, ready, what: str, timeout_s: float, settle_s: float, consistent=None) -> dict:
-    """Start the network, wait until ready(status), let it run settle_s more, and return the status then (with
-    `consistent`, the first status within 10 s more that it accepts, else the last one); every daemon is stopped
-    (and must exit 0) whatever happens."""
+def _snapshot_after(n: LocalNetwork, ready, what: str, timeout_s: float, settle_s: float) -> dict:
+    """Start the network, wait until ready(status), let it run settle_s more, and return the status then; every
+    daemon is stopped (and must exit 0) whatever happens."""
     n.prepare()
     n.start_all()
     try:
@@ -77,10 +76,6 @@ def _snapshot_after(n: LocalNetwork, ready, what: str, timeout_s: float, settle_
             _wait(lambda: ready(query_status(session, n.network, 2.0)), timeout_s, what)
             time.sleep(settle_s)
             snap = query_status(session, n.network, 2.0)
-            deadline = time.monotonic() + 10.0
-            while consistent is not None and not consistent(snap) and time.monotonic() < deadline:
-                time.sleep(0.2)
-                snap = query_status(session, n.network, 2.0)
         finally:
             session.close()
     finally:
@@ -262,11 +257,7 @@ def test_cluster_mode_receives_fewer_bytes_per_node(tmp_path):
     if not _P2P_RX_BITS_PER_S:
         pytest.fail("run together with test_six_daemons_calibrate_resume_and_report (it measures the p2p rates)")
     n = LocalNetwork(tmp_path, "ring6", 0, network=f"c{os.getpid()}", approach="cluster")
-    # a daemon takes its brain's subscriptions at its ticks, while a role changes with the message that changes it:
-    # a status between the two shows a new member with the receivers it had before
-    snap = _snapshot_after(n, lambda s: len(s["nodes"]) == 6, "six cluster daemons", 30.0, 20.0,
-                           consistent=lambda s: all(len(v["subscriptions"]) <= 1 for v in s["nodes"].values()
-                                                    if v["role"] == "cluster member"))
+    snap = _snapshot_after(n, lambda s: len(s["nodes"]) == 6, "six cluster daemons", 30.0, 20.0)
     roles = {k: s["role"] for k, s in snap["nodes"].items()}
     subs = {k: len(s["subscriptions"]) for k, s in snap["nodes"].items()}
     cl = _rx_rates(snap)
