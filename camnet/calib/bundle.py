@@ -418,9 +418,13 @@ def _huber_cost(e: np.ndarray, sigma: float, k: float) -> float:
 
 
 def compile_kernels() -> None:
-    """Compile every kernel of the adjustment (numba; or load them from its cache) on a two-camera problem.
-    Without it the first adjustment of a fresh installation waits for the compilation (10-30 s on this project's
-    2-core machines); scripts/setup.sh calls it once after installing."""
+    """Compile every kernel of the adjustment and the single-pose SO(3)/SE(3) kernels (numba; or load them from
+    its cache), the adjustment's on a two-camera problem. Without it the first adjustment of a fresh installation
+    waits for the compilation (10-40 s on this project's 2-core machines); scripts/setup.sh calls it once after
+    installing."""
+    from camnet.geometry import lie_kernels
+
+    lie_kernels.compile_kernels()
     cams = [PinholeCamera(640, 480, 500.0, 500.0, 320.0, 240.0, (-0.1, 0.01, 0.0, 0.0, 0.0))] * 2
     T_cam_world = np.stack([np.eye(4), se3.exp(np.array([-1.0, 0.0, 0.0, 0.0, 0.1, 0.0]))])
     m = np.array([[0.0, 0.0, 4.0], [0.3, 0.2, 5.0], [-0.3, 0.1, 4.5], [0.1, -0.2, 5.5], [0.2, 0.3, 4.2]])

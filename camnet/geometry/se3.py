@@ -25,8 +25,7 @@ def identity() -> np.ndarray:
 
 
 def inverse(T: np.ndarray) -> np.ndarray:
-    R, t = T[:3, :3], T[:3, 3]
-    return make(R.T, -R.T @ t)
+    return so3._kernels().se3_inverse(np.asarray(T, dtype=float))
 
 
 def compose(*Ts: np.ndarray) -> np.ndarray:
@@ -49,74 +48,31 @@ def hat(xi: np.ndarray) -> np.ndarray:
 
 
 def exp(xi: np.ndarray) -> np.ndarray:
-    xi = np.asarray(xi, dtype=float)
-    rho, phi = xi[:3], xi[3:]
-    return make(so3.exp(phi), so3.left_jacobian(phi) @ rho)
+    return so3._kernels().se3_exp(np.asarray(xi, dtype=float))
 
 
 def log(T: np.ndarray) -> np.ndarray:
-    phi = so3.log(T[:3, :3])
-    rho = so3.left_jacobian_inv(phi) @ T[:3, 3]
-    return np.concatenate([rho, phi])
+    return so3._kernels().se3_log(np.asarray(T, dtype=float))
 
 
 def adjoint(T: np.ndarray) -> np.ndarray:
     """Ad(T) for ξ = [ρ, φ]: exp((Ad(T) ξ)^) = T exp(ξ^) T⁻¹."""
-    R, t = T[:3, :3], T[:3, 3]
-    A = np.zeros((6, 6))
-    A[:3, :3] = R
-    A[:3, 3:] = so3.hat(t) @ R
-    A[3:, 3:] = R
-    return A
-
-
-def _Q(xi: np.ndarray) -> np.ndarray:
-    """The off-diagonal block of the SE(3) left Jacobian (Barfoot & Furgale)."""
-    rho, phi = xi[:3], xi[3:]
-    th = float(np.linalg.norm(phi))
-    rx, px = so3.hat(rho), so3.hat(phi)
-    if th < 2e-2:
-        # Taylor series: the closed forms cancel catastrophically for small θ (b's error ~1e-16/θ⁴)
-        th2 = th * th
-        a = 1.0 / 6.0 - th2 / 120.0 + th2 * th2 / 5040.0
-        b = 1.0 / 24.0 - th2 / 720.0 + th2 * th2 / 40320.0
-        d = 1.0 / 120.0 - th2 / 2520.0 + th2 * th2 / 120960.0
-    else:
-        th2, th3, th4, th5 = th**2, th**3, th**4, th**5
-        s, c = np.sin(th), np.cos(th)
-        a = (th - s) / th3
-        b = (th2 + 2 * c - 2) / (2 * th4)
-        d = (2 * th - 3 * s + th * c) / (2 * th5)
-    # each product once, associated left to right as in the chained expressions
-    pr, rp, pp = px @ rx, rx @ px, px @ px
-    prp, ppr = pr @ px, pp @ rx
-    return (
-        0.5 * rx
-        + a * (pr + rp + prp)
-        + b * (ppr + rp @ px - (3 * px) @ rx @ px)
-        + d * (prp @ px + ppr @ px)
-    )
+    return so3._kernels().se3_adjoint(np.asarray(T, dtype=float))
 
 
 def left_jacobian(xi: np.ndarray) -> np.ndarray:
-    """𝒥_l(ξ): exp((ξ + δ)^) ≈ exp((𝒥_l δ)^) exp(ξ^)."""
-    xi = np.asarray(xi, dtype=float)
-    J = so3.left_jacobian(xi[3:])
-    out = np.zeros((6, 6))
-    out[:3, :3] = J
-    out[3:, 3:] = J
-    out[:3, 3:] = _Q(xi)
-    return out
+    """𝒥_l(ξ): exp((ξ + δ)^) ≈ exp((𝒥_l δ)^) exp(ξ^). Its off-diagonal block Q (Barfoot & Furgale) by its series
+    below 2e-2 rad, where the closed forms cancel catastrophically (lie_kernels.se3_Q)."""
+    return so3._kernels().se3_left_jacobian(np.asarray(xi, dtype=float))
 
 
 def left_jacobian_inv(xi: np.ndarray) -> np.ndarray:
-    xi = np.asarray(xi, dtype=float)
-    Ji = so3.left_jacobian_inv(xi[3:])
-    out = np.zeros((6, 6))
-    out[:3, :3] = Ji
-    out[3:, 3:] = Ji
-    out[:3, 3:] = -Ji @ _Q(xi) @ Ji
-    return out
+    return so3._kernels().se3_left_jacobian_inv(np.asarray(xi, dtype=float))
+
+
+def fuse_kernel():
+    """The compiled Gauss-Newton fusion of poses (lie_kernels.fuse_se3; camnet.node.fusion.fuse_se3 calls it)."""
+    return so3._kernels().fuse_se3
 
 
 def compound_cov(T1: np.ndarray, S1: np.ndarray, S2: np.ndarray) -> np.ndarray:

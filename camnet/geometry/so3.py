@@ -6,12 +6,9 @@ Rotation vectors φ = axis × angle (rad). Quaternions are unit, scalar first.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 _SMALL = 1e-8
-_I3 = np.eye(3)  # read only: every use adds to it into a new array
 
 
 def hat(phi: np.ndarray) -> np.ndarray:
@@ -36,11 +33,25 @@ def vee(M: np.ndarray) -> np.ndarray:
     )
 
 
+def _kernels():
+    """The compiled single-argument forms (camnet/geometry/lie_kernels.py), imported at the first call: numba's
+    import costs about a second, which a process that never composes a rotation should not pay."""
+    global _KERNELS
+    if _KERNELS is None:
+        from camnet.geometry import lie_kernels
+
+        _KERNELS = lie_kernels
+    return _KERNELS
+
+
+_KERNELS = None
+
+
 def exp(phi: np.ndarray) -> np.ndarray:
-    """Rodrigues: rotation vector -> rotation matrix."""
+    """Rodrigues: rotation vector -> rotation matrix (the series below 1e-8 rad)."""
     phi = np.asarray(phi, dtype=float)
     if phi.shape == (3,):
-        return _exp_one(phi)
+        return _kernels().so3_exp(phi)
     theta = np.linalg.norm(phi, axis=-1)[..., None, None]
     K = hat(phi)
     KK = K @ K
@@ -51,80 +62,29 @@ def exp(phi: np.ndarray) -> np.ndarray:
     return np.eye(3) + a * K + b * KK
 
 
-def _exp_one(phi: np.ndarray) -> np.ndarray:
-    """exp of one rotation vector: the batched arithmetic on Python floats (the norm's sum in its order, squares
-    as products, as numpy's power by 2 computes them)."""
-    x, y, z = phi.tolist()
-    theta = math.sqrt(x * x + y * y + z * z)
-    K = hat(phi)
-    if theta < _SMALL:
-        a, b = 1.0 - theta * theta / 6.0, 0.5 - theta * theta / 24.0
-    else:
-        a, b = math.sin(theta) / theta, (1.0 - math.cos(theta)) / (theta * theta)
-    return _I3 + a * K + b * (K @ K)
-
-
 def log(R: np.ndarray) -> np.ndarray:
-    """Rotation matrix -> rotation vector with angle in [0, π]; stable near 0 and near π."""
+    """Rotation matrix -> rotation vector with angle in [0, π]; stable near 0 and near π (atan2 for the angle, the
+    axis from the symmetric part within 0.1 rad of π)."""
     R = np.asarray(R, dtype=float)
+    log_one = _kernels().so3_log
     if R.shape == (3, 3):
-        return _log_one(R)
+        return log_one(R)
     single = R.ndim == 2
     Rb = R.reshape(-1, 3, 3)
     out = np.empty((Rb.shape[0], 3))
     for n, Rn in enumerate(Rb):
-        out[n] = _log_one(Rn)
+        out[n] = log_one(Rn)
     return out[0] if single else out.reshape(*R.shape[:-2], 3)
 
 
-def _log_one(R: np.ndarray) -> np.ndarray:
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()  # element access on Python floats
-    cos_theta = min(max((r00 + r11 + r22 - 1.0) * 0.5, -1.0), 1.0)
-    w = np.array([r21 - r12, r02 - r20, r10 - r01])
-    sin_theta = 0.5 * math.sqrt(w.dot(w))
-    # atan2, not arccos: arccos(cos θ) loses half the digits near 0 and near π (error ~1e-8 rad at π)
-    theta = float(np.arctan2(sin_theta, cos_theta))
-    if theta < 1e-6:
-        return 0.5 * w * (1.0 + theta**2 / 6.0)
-    # w = 2 sin θ a carries absolute error ~1e-16, i.e. relative ~1e-16 / sin θ: switch to the symmetric part
-    # well before π (at 1e-3 from π the error was 3e-13 rad)
-    if np.pi - theta > 0.1:
-        return theta / (2.0 * sin_theta) * w
-    # Near π: sin θ ~ 0, take the axis from the symmetric part R + Rᵀ = 2 cos θ I + 2 (1 - cos θ) a aᵀ.
-    B = (R + R.T) * 0.5 - cos_theta * np.eye(3)
-    i = int(np.argmax(np.diag(B)))
-    axis = B[:, i] / np.sqrt(max(B[i, i], 1e-300))
-    axis /= np.linalg.norm(axis)
-    # sign from the antisymmetric part (sin θ a); at exactly π either sign is the same rotation
-    if np.dot(axis, w) < 0:
-        axis = -axis
-    return theta * axis
-
-
 def left_jacobian(phi: np.ndarray) -> np.ndarray:
-    """J_l(φ) with exp(φ + δ) ≈ exp(J_l(φ) δ) exp(φ)."""
-    phi = np.asarray(phi, dtype=float)
-    theta = math.sqrt(phi.dot(phi))  # np.linalg.norm of a vector
-    K = hat(phi)
-    if theta < 1e-6:
-        return _I3 + 0.5 * K + K @ K / 6.0
-    # 1 - cos θ = 2 sin²(θ/2) without the cancellation that costs ~1e-16/θ² relative error for small θ
-    return (
-        _I3
-        + 2.0 * math.sin(0.5 * theta) ** 2 / theta**2 * K
-        + (theta - math.sin(theta)) / theta**3 * (K @ K)
-    )
+    """J_l(φ) with exp(φ + δ) ≈ exp(J_l(φ) δ) exp(φ). One vector."""
+    return _kernels().so3_left_jacobian(np.asarray(phi, dtype=float))
 
 
 def left_jacobian_inv(phi: np.ndarray) -> np.ndarray:
-    phi = np.asarray(phi, dtype=float)
-    theta = math.sqrt(phi.dot(phi))  # np.linalg.norm of a vector
-    K = hat(phi)
-    if theta < 1e-6:
-        return _I3 - 0.5 * K + K @ K / 12.0
-    half = 0.5 * theta
-    coef = (1.0 - half * math.cos(half) / math.sin(half)) / theta**2
-    return _I3 - 0.5 * K + coef * (K @ K)
+    """J_l(φ)⁻¹. One vector."""
+    return _kernels().so3_left_jacobian_inv(np.asarray(phi, dtype=float))
 
 
 def right_jacobian(phi: np.ndarray) -> np.ndarray:

@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from camnet.geometry import se3
 
 _EPS_INFO = 1e-12
-_EPS_INFO_I6 = _EPS_INFO * np.eye(6)
 
 
 def _sym(S: np.ndarray) -> np.ndarray:
@@ -45,24 +42,10 @@ def fuse_se3(
 ) -> tuple[np.ndarray, np.ndarray]:
     """argmin_T Σ_k ‖log(C_k T⁻¹)‖²_{W_k}: Gauss-Newton on SE(3) with left perturbations (Barfoot & Furgale
     2014, fusion of K pose measurements). Returns (T, Σ = (Σ W_k)⁻¹ to first order)."""
-    T = np.array(candidates[0] if T_start is None else T_start, dtype=float)
-    W_sum = np.sum(infos, axis=0)
-    for _ in range(iterations):
-        g = np.zeros(6)
-        H = np.zeros((6, 6))
-        T_inv = se3.inverse(T)
-        for C, W in zip(candidates, infos, strict=True):
-            e = se3.log(C @ T_inv)
-            # log(exp(e) exp(−δ)) ≈ e − J_r(e)⁻¹ δ for the update T ← exp(δ) T; J_r(e) = J_l(−e)
-            Jinv = se3.left_jacobian_inv(-e)
-            JtW = Jinv.T @ W
-            H += JtW @ Jinv
-            g += JtW @ e
-        delta = np.linalg.solve(H + _EPS_INFO_I6, g)
-        T = se3.exp(delta) @ T
-        if math.sqrt(delta.dot(delta)) < tol:  # np.linalg.norm of a vector
-            break
-    return T, safe_inv(W_sum)
+    T0 = np.array(candidates[0] if T_start is None else T_start, dtype=float)
+    W = np.array(infos, dtype=float)
+    T = se3.fuse_kernel()(np.array(candidates, dtype=float), W, T0, iterations, tol, _EPS_INFO)
+    return T, safe_inv(W.sum(axis=0))
 
 
 CHI2_6DOF_999 = 22.46  # 99.9 % of a 6-dof chi-square
