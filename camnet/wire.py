@@ -18,6 +18,8 @@ Sizes are in bits (`size_bits`) because the radio budget and the paper's Fig. 8 
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
 import struct
 from dataclasses import dataclass, field
@@ -76,10 +78,23 @@ def encode(msg) -> bytes:
 
 
 def decode(data: bytes):
-    """bytes -> message; raises WireError (only) for anything malformed."""
+    """bytes -> message; raises WireError (only) for anything malformed.
+
+    The small messages (sightings, estimates: up to `SHARED_DECODE_BYTES`) are decoded once for every receiver of
+    the same bytes (an LRU of recent payloads; the simulator hands one broadcast's payload to each of a node's
+    neighbours), and are then immutable: frozen dataclasses whose arrays are read-only."""
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise WireError(f"expected bytes, found {type(data).__name__}")
     data = bytes(data)
+    if len(data) <= SHARED_DECODE_BYTES:
+        return _decode_shared(data)
+    return _decode(data)
+
+
+SHARED_DECODE_BYTES = 1024  # larger messages (digests, beliefs) are rare and not worth holding
+
+
+def _decode(data: bytes):
     if len(data) < HEADER_BYTES:
         raise WireError(f"message of {len(data)} byte(s) is shorter than the {HEADER_BYTES}-byte header")
     if data[0] != WIRE_VERSION:
@@ -88,11 +103,32 @@ def decode(data: bytes):
     if cls is None:
         raise WireError(f"unknown message type id 0x{data[1]:02x}")
     try:
-        return cls.unpack_body(data[HEADER_BYTES:])
+        msg = cls.unpack_body(data[HEADER_BYTES:])
     except WireError:
         raise
     except (struct.error, ValueError, IndexError, OverflowError) as e:
         raise WireError(f"{cls.__name__} (type 0x{data[1]:02x}) did not decode: {e}") from None
+    return msg
+
+
+@functools.lru_cache(maxsize=512)  # an error is raised anew each time, never held
+def _decode_shared(data: bytes):
+    msg = _decode(data)
+    _read_only(msg)
+    return msg
+
+
+def _read_only(value) -> None:
+    """Make the arrays a decoded message holds read-only (in nested messages and tuples too): its receivers share
+    it, so one that changed it in place would change it for the others."""
+    if isinstance(value, np.ndarray):
+        value.setflags(write=False)
+    elif isinstance(value, tuple):
+        for v in value:
+            _read_only(v)
+    elif dataclasses.is_dataclass(value):
+        for f in dataclasses.fields(value):
+            _read_only(getattr(value, f.name))
 
 
 def size_bits(msg) -> int:
