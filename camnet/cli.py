@@ -42,9 +42,9 @@ def _root(
 
 def _register() -> None:
     # Sub-command groups live in their own modules (camnet/cli_*.py); each exposes `app` and `NAME`.
-    from camnet import cli_calibrate, cli_sim
+    from camnet import cli_calibrate, cli_configs, cli_sim
 
-    for mod in (cli_sim, cli_calibrate):
+    for mod in (cli_sim, cli_calibrate, cli_configs):
         app.add_typer(mod.app, name=mod.NAME)
     for optional in ("camnet.cli_ptz", "camnet.cli_vision", "camnet.cli_track", "camnet.cli_daemon",
                      "camnet.cli_certs", "camnet.cli_ui", "camnet.cli_graph"):

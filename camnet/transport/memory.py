@@ -20,9 +20,8 @@ import numpy as np
 
 from camnet.brain import Broadcast, Unicast
 from camnet.errors import ConfigError
+from camnet.packaged import packaged_file
 from camnet.transport.base import Interest, Received, Transport, TransportStats
-
-DEFAULT_RADIO_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "radio.toml"
 
 
 @dataclass(frozen=True)
@@ -61,7 +60,8 @@ def rx_energy_j(config: RadioConfig, nbits: int) -> float:
 
 
 def load_radio_config(path: str | Path | None = None) -> RadioConfig:
-    p = Path(path) if path is not None else DEFAULT_RADIO_CONFIG
+    """The radio model in ``path``, or the packaged configs/radio.toml."""
+    p = Path(path) if path is not None else packaged_file("radio.toml")
     if not p.is_file():
         raise ConfigError("radio config file not found", where=str(p))
     try:

@@ -1,6 +1,7 @@
 """Synthetic worlds: cameras at known poses and an LED wand moving through them.
 
-A scenario is defined by a TOML file in configs/scenarios/ (docs/scenarios.md says what each key means).
+A scenario is defined by a TOML file: one of configs/scenarios/ by name (packaged with camnet, docs/configs.md)
+or any path (docs/scenarios.md says what each key means).
 `build_scenario(name_or_path, seed)` gives a `Scenario`, deterministic by seed, that
 * knows every camera's intrinsics and true pose (`T_world_cam`),
 * gives the wand's two LED positions at any time (`wand_at(t)`, continuous, for the mock camera),
@@ -15,6 +16,7 @@ from __future__ import annotations
 import math
 import tomllib
 from dataclasses import dataclass, field, replace
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Any
 
@@ -25,8 +27,8 @@ from camnet.calib.formats import Observations, sorted_ids
 from camnet.errors import ConfigError
 from camnet.geometry import so3
 from camnet.geometry.camera import PinholeCamera
+from camnet.packaged import packaged_file, packaged_names
 
-SCENARIO_DIR = Path(__file__).resolve().parents[2] / "configs" / "scenarios"
 _TRAJ_RATE_HZ = 100.0  # internal sampling of the wand trajectory before spline interpolation
 
 
@@ -74,14 +76,15 @@ class ScenarioConfig:
 
 
 def scenario_names() -> list[str]:
-    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+    """The packaged scenarios (configs/scenarios/)."""
+    return packaged_names("scenarios")
 
 
-def _resolve(name_or_path: str | Path) -> Path:
+def _resolve(name_or_path: str | Path) -> Path | Traversable:
     p = Path(name_or_path)
     if p.suffix == ".toml" and p.is_file():
         return p
-    cand = SCENARIO_DIR / f"{name_or_path}.toml"
+    cand = packaged_file("scenarios", f"{name_or_path}.toml")
     if cand.is_file():
         return cand
     raise ConfigError(f"unknown scenario {str(name_or_path)!r}; known: {', '.join(scenario_names())} "
@@ -205,7 +208,7 @@ def load_scenario_config(name_or_path: str | Path, overrides: dict[str, Any] | N
         hr = _nums(wand, "height_range_m", f"{w} [wand]", 2)
     path_name = _wand_path_options(wand, f"{w} [wand]")
     cfg = ScenarioConfig(
-        name=str(raw.get("name", path.stem)),
+        name=str(raw.get("name", Path(path.name).stem)),
         description=str(raw.get("description", "")),
         layout=_get(world, "layout", str, f"{w} [world]"),
         size_m=_nums(world, "size_m", f"{w} [world]", 3, default=_get(world, "size_m", list, f"{w} [world]")),

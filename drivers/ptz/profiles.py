@@ -16,8 +16,7 @@ from typing import Any
 import numpy as np
 
 from camnet.errors import ConfigError
-
-PROFILE_DIR = Path(__file__).resolve().parents[2] / "configs" / "ptz"
+from camnet.packaged import packaged_file, packaged_names
 
 # CAM_VersionInq ids with a source (visca.md §1.1): Sony FCB manuals give vendor 0020 (FCB-EV7500 = 0467);
 # obs-ptz maps vendor 0001 to Sony (BRC-300 = 0001:040F, SRG-120DH = 0001:0511) and lists BirdDog and AVer.
@@ -180,7 +179,8 @@ class PtzProfile:
 
 
 def profile_names() -> list[str]:
-    return sorted(p.stem for p in PROFILE_DIR.glob("*.toml"))
+    """The packaged profiles (configs/ptz/)."""
+    return packaged_names("ptz")
 
 
 def _get(d: dict[str, Any], key: str, typ: type | tuple[type, ...], where: str) -> Any:
@@ -235,10 +235,10 @@ def _axis(d: dict[str, Any], where: str) -> AxisProfile:
 
 
 def load_profile(name_or_path: str | Path) -> PtzProfile:
-    """Load a profile by name (``evi-d70``) from configs/ptz/ or from a .toml path."""
+    """Load a profile by name (``evi-d70``), one of the packaged configs/ptz/, or from a .toml path."""
     path = Path(name_or_path)
     if path.suffix != ".toml":
-        path = PROFILE_DIR / f"{name_or_path}.toml"
+        path = packaged_file("ptz", f"{name_or_path}.toml")
         if not path.is_file():
             raise ConfigError(
                 f"unknown PTZ model '{name_or_path}'; expected one of {profile_names()} (configs/ptz/) or a .toml path",
@@ -278,7 +278,7 @@ def load_profile(name_or_path: str | Path) -> PtzProfile:
     if list(zoom.optical_units) != sorted(zoom.optical_units) or zoom.optical_units[-1] != zoom.max_optical_units:
         raise ConfigError("zoom.optical_units must increase and end at max_optical_units", where=f"{w}:zoom")
     p = PtzProfile(
-        name=str(raw.get("name", path.stem)),
+        name=str(raw.get("name", Path(path.name).stem)),
         description=str(raw.get("description", "")),
         pan_nibbles=_get(v, "pan_nibbles", int, f"{w}:visca"),
         single_speed=bool(v.get("single_speed", False)),

@@ -134,10 +134,10 @@ def test_info_warns_when_the_camera_does_not_fit_the_profile_and_names_the_one_t
 
 
 def test_info_warns_when_the_vendor_id_contradicts_the_profile(make_head, tmp_path, cli):
-    from camnet.drivers.ptz.profiles import PROFILE_DIR
+    from camnet.packaged import packaged_file
 
     # an EVI-D70-like head that reports BirdDog's vendor id (visca.md §1.1)
-    text = (PROFILE_DIR / "evi-d70.toml").read_text().replace("vendor_id = 0x0020", "vendor_id = 0x0109")
+    text = packaged_file("ptz", "evi-d70.toml").read_text().replace("vendor_id = 0x0020", "vendor_id = 0x0109")
     (tmp_path / "birddog.toml").write_text(text.replace('name = "evi-d70"', 'name = "birddog-like"'))
     emu, _ = make_head(str(tmp_path / "birddog.toml"), driver=False)
     code, out, err = cli(["ptz", "info", "--port", emu.port, "--model", "evi-d70"])

@@ -8,9 +8,10 @@ import math
 from pathlib import Path
 
 import pytest
-from camnet.drivers.ptz.profiles import PROFILE_DIR, VersionFit, load_profile, profile_names, version_fit
+from camnet.drivers.ptz.profiles import VersionFit, load_profile, profile_names, version_fit
 
 from camnet.errors import ConfigError
+from camnet.packaged import packaged_file
 
 
 def test_required_profiles_exist():
@@ -101,7 +102,7 @@ def test_version_fit_uses_only_ids_with_a_source():
 
 
 def test_known_ids_must_be_integers(tmp_path):
-    text = (PROFILE_DIR / "evi-d70.toml").read_text()
+    text = packaged_file("ptz", "evi-d70.toml").read_text()
     bad = tmp_path / "bad.toml"
     bad.write_text(text.replace("known_vendor_ids = [0x0001, 0x0020]", "known_model_ids = [[1, 2, 3]]"))
     with pytest.raises(ConfigError, match="known_model_ids: expected a list of 2 integers"):

@@ -10,8 +10,9 @@ import pytest
 
 from camnet.calib.formats import read_ground_truth, read_intrinsics, read_observations
 from camnet.errors import CamnetError, ConfigError
+from camnet.packaged import packaged_file
 from camnet.sim.run_scenario import run_scenario
-from camnet.world.scenarios import SCENARIO_DIR, build_scenario, load_scenario_config, scenario_names
+from camnet.world.scenarios import build_scenario, load_scenario_config, scenario_names
 
 
 def _err(name="cube50", overrides=None, build=False) -> str:
@@ -64,7 +65,7 @@ def test_unknown_distortion_coefficient():
 
 
 def test_unknown_distortion_coefficient_in_a_file(tmp_path):
-    text = (SCENARIO_DIR / "room12.toml").read_text().replace("p2 = [-0.001, 0.001]", "k7 = [0.0, 0.1]")
+    text = packaged_file("scenarios", "room12.toml").read_text().replace("p2 = [-0.001, 0.001]", "k7 = [0.0, 0.1]")
     p = tmp_path / "bad.toml"
     p.write_text(text)
     msg = _err(p)
@@ -102,7 +103,7 @@ def test_invalid_toml(tmp_path):
 
 
 def test_missing_required_key(tmp_path):
-    text = (SCENARIO_DIR / "cube50.toml").read_text().replace("sigma_px = 0.5", "")
+    text = packaged_file("scenarios", "cube50.toml").read_text().replace("sigma_px = 0.5", "")
     p = tmp_path / "nosigma.toml"
     p.write_text(text)
     msg = _err(p)

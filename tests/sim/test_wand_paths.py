@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from camnet.errors import ConfigError
-from camnet.world.scenarios import SCENARIO_DIR, _wand_box, _wand_trajectory, build_scenario, load_scenario_config
+from camnet.packaged import packaged_file
+from camnet.world.scenarios import _wand_box, _wand_trajectory, build_scenario, load_scenario_config
 
 PATHS = ("billiard", "waypoints", "sweeps", "regions")
 SHORT = {"wand.duration_s": 300.0}
@@ -210,7 +211,7 @@ _VARIANTS = {"cube50-waypoints": "waypoints", "cube50-sweeps": "sweeps", "cube50
 
 
 def _raw(name: str) -> dict:
-    return tomllib.loads((SCENARIO_DIR / f"{name}.toml").read_text())
+    return tomllib.loads(packaged_file("scenarios", f"{name}.toml").read_text())
 
 
 @pytest.mark.parametrize(("name", "path"), _VARIANTS.items())
