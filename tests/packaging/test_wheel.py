@@ -78,7 +78,7 @@ def installed(tmp_path_factory):
 
 
 @pytest.mark.slow
-def test_the_wheel_holds_every_packaged_config(installed):
+def test_the_wheel_holds_every_module_and_every_packaged_config(installed):
     import zipfile
 
     *_, wheel = installed
@@ -86,7 +86,11 @@ def test_the_wheel_holds_every_packaged_config(installed):
     prefix = "camnet/configs/"
     in_wheel = {n[len(prefix):] for n in names if n.startswith(prefix) and not n.endswith(".py")}
     assert in_wheel == _config_files()
-    assert "camnet/drivers/ptz/profiles.py" in names and "camnet/ui/static/index.html" in names
+    # every module of the checkout, at its installed name (drivers/ -> camnet/drivers/, configs/ -> camnet/configs/)
+    modules = {f"{'' if top == 'camnet' else 'camnet/'}{p.relative_to(REPO).as_posix()}"
+               for top in ("camnet", "drivers", "configs") for p in (REPO / top).rglob("*.py")}
+    assert modules - set(names) == set()
+    assert "camnet/ui/static/index.html" in names
 
 
 @pytest.mark.slow
