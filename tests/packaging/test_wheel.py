@@ -103,8 +103,11 @@ def test_camnet_is_imported_from_the_fresh_environment_not_the_checkout(installe
     got = json.loads(_run([str(py), "-c", probe], cwd, env))
     for key in ("camnet", "drivers", "configs"):
         assert Path(got[key]).resolve().is_relative_to(site.resolve()), (key, got[key])
+    # the dependencies' site-packages may be inside the checkout (scripts/setup.sh makes .venv there): it holds
+    # no camnet but the editable install's finder, which the .pth rule keeps unloaded (checked below)
     repo = REPO.resolve()
-    inside = [p for p in got["path"] if p and Path(p).resolve().is_relative_to(repo)]
+    deps = {Path(d).resolve() for d in (sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"])}
+    inside = [p for p in got["path"] if p and Path(p).resolve().is_relative_to(repo) and Path(p).resolve() not in deps]
     assert inside == [], inside
     assert not any("editable" in f.lower() for f in got["finders"]), got["finders"]
 
