@@ -198,10 +198,10 @@ _Q6 = struct.Struct("<" + _Q6_FMT)
 _Q6_MAX = 127
 
 
-def _q6_codes(v: np.ndarray) -> tuple[int, ...]:
+def _q6_codes(v) -> tuple[int, ...]:
     """A finite 6-vector's 8 codes (exponent, mantissas of [ρ], then of [φ])."""
     codes: list[int] = []
-    x = [float(c) for c in v]  # three numbers a half: plain floats cost less than NumPy's per-call overhead
+    x = v if isinstance(v, list) else [float(c) for c in v]  # plain floats cost less than NumPy's per-call overhead
     for half in (x[:3], x[3:]):
         a = max(abs(c) for c in half)
         # log2(a) - log2(127), not log2(a / 127): a subnormal a divides to 0
@@ -216,8 +216,8 @@ def _q6_vector(c) -> np.ndarray:
     return np.array([m * 2.0 ** c[0] for m in c[1:4]] + [m * 2.0 ** c[4] for m in c[5:8]])
 
 
-def pack_q6(v: np.ndarray) -> bytes:
-    """A finite 6-vector as 8 bytes (see _Q6)."""
+def pack_q6(v) -> bytes:
+    """A finite 6-vector (array or list of floats) as 8 bytes (see _Q6)."""
     return _Q6.pack(*_q6_codes(v))
 
 
@@ -225,12 +225,12 @@ def unpack_q6(b: bytes) -> np.ndarray:
     return _q6_vector(_Q6.unpack(b))
 
 
-def _vec6(v, what: str) -> np.ndarray:
-    """A 6-vector to pack: finite, saturated as covariances are."""
-    v = np.asarray(v, dtype=float)
-    if v.shape != (6,) or not np.isfinite(v).all():
+def _vec6(v, what: str) -> list[float]:
+    """A 6-vector to pack, as plain floats: finite, saturated as covariances are."""
+    x = np.asarray(v, dtype=float).tolist() if np.ndim(v) == 1 else []
+    if len(x) != 6 or not math.isfinite(sum(x)):  # a sum with an inf or a NaN in it is not finite
         raise WireError(f"{what} carries a 6-vector of finite numbers")
-    return np.clip(v, -_COV_MAX, _COV_MAX)
+    return [min(_COV_MAX, max(-_COV_MAX, c)) for c in x]
 
 
 _SYM_FROM_TRIU = np.zeros((6, 6), dtype=np.intp)  # entry (i, j) of the symmetric matrix: its upper-triangle index

@@ -10,6 +10,7 @@ and takes part in the factor solve. The parts and their flow are `online.OnlineN
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -64,13 +65,13 @@ class P2PNode(OnlineNode):
         if not isinstance(msg, wire.Measurement):
             return None
         k = msg.sender
-        uv_k = np.asarray(msg.uv_px, dtype=float).reshape(2, 2)
         # a neighbour's capture time moves the horizon too (a node that does not see the wand must still expire
         # what it holds), but never far past this node's clock (a garbled time stamp)
         self.note_capture(min(msg.t_ms, int(1000.0 * t_s) + FUTURE_CAPTURE_MS))
         out = self.cameras.request(k, t_s)
-        if not np.isfinite(uv_k).all():
+        if not math.isfinite(sum(msg.uv_px)):  # an LED not seen (NaN): the sum of four floats says so at once
             return out
+        uv_k = np.asarray(msg.uv_px, dtype=float).reshape(2, 2)
         if msg.t_ms >= self.horizon_ms():
             self.frames.add(msg.t_ms, 0, k, uv_k)
         if k > self.id:  # the lower id estimates the edge
