@@ -17,6 +17,8 @@ installation, not once per run.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -152,6 +154,27 @@ def residuals(T, m, u, cam, frame, sh, intr, uv):
             e[j, 0] = pu - uv[j, 0]
             e[j, 1] = pv - uv[j, 1]
     return e
+
+
+@njit(cache=True)
+def huber_cost(e, sigma, k):
+    """Σ ρ(|e_j| / σ) over the (n, 2) residuals, Huber's ρ: r²/2 within k, k r − k²/2 beyond."""
+    total = 0.0
+    for j in range(e.shape[0]):
+        r = math.sqrt(e[j, 0] * e[j, 0] + e[j, 1] * e[j, 1]) / sigma
+        total += 0.5 * r * r if r <= k else k * r - 0.5 * k * k
+    return total
+
+
+@njit(cache=True)
+def huber_weights(e, sigma, k):
+    """The IRLS weights of Huber's ρ: 1 within k, k / r beyond."""
+    n = e.shape[0]
+    w = np.empty(n)
+    for j in range(n):
+        r = math.sqrt(e[j, 0] * e[j, 0] + e[j, 1] * e[j, 1]) / sigma
+        w[j] = 1.0 if r <= k else k / max(r, 1e-300)
+    return w
 
 
 @njit(cache=True)

@@ -303,7 +303,7 @@ class WandBundleAdjuster:
             improved = False
             for _ in range(12):
                 Sd = S.copy()
-                Sd[np.diag_indices_from(Sd)] += lam * diag + 1e-12
+                Sd.flat[::len(S) + 1] += lam * diag + 1e-12  # the diagonal
                 try:
                     dc = cho_solve(cho_factor(Sd), rhs) if S.size else np.zeros(0)
                 except np.linalg.LinAlgError:
@@ -408,13 +408,11 @@ def rms_px(e: np.ndarray) -> float:
 
 
 def _huber_weights(e: np.ndarray, sigma: float, k: float) -> np.ndarray:
-    r = np.linalg.norm(e, axis=1) / sigma
-    return np.where(r <= k, 1.0, k / np.maximum(r, 1e-300))
+    return ba_kernels.huber_weights(e, float(sigma), float(k))
 
 
 def _huber_cost(e: np.ndarray, sigma: float, k: float) -> float:
-    r = np.linalg.norm(e, axis=1) / sigma
-    return float(np.sum(np.where(r <= k, 0.5 * r**2, k * r - 0.5 * k * k)))
+    return float(ba_kernels.huber_cost(e, float(sigma), float(k)))
 
 
 def compile_kernels() -> None:

@@ -235,8 +235,12 @@ def _ray_midpoints(n_frames: int, views) -> np.ndarray:
         d = np.concatenate([xy, np.ones((len(xy), 1))], axis=1) @ Tw[:3, :3].T
         d /= np.linalg.norm(d, axis=1, keepdims=True)
         Pm = np.eye(3) - d[:, :, None] * d[:, None, :]
-        np.add.at(M, frames, Pm)
-        np.add.at(b, frames, Pm @ Tw[:3, 3])
+        if len(frames) < 2 or (frames[1:] > frames[:-1]).all():  # each frame once (the usual case): no np.add.at
+            M[frames] += Pm
+            b[frames] += Pm @ Tw[:3, 3]
+        else:
+            np.add.at(M, frames, Pm)
+            np.add.at(b, frames, Pm @ Tw[:3, 3])
     return np.linalg.solve(M + 1e-12 * np.eye(3), b[..., None])[..., 0]
 
 

@@ -220,3 +220,18 @@ def test_intrinsic_columns_are_the_residuals_derivatives():
             ref = -np.sum(wo[:, None] * J * e0)
             np.testing.assert_allclose(gc[c, col], ref, rtol=1e-5, atol=1e-9 * np.abs(gc).max())
     assert np.all(gc[2, 7:] == 0.0) and np.all(gc[0, 6:] == 0.0)  # slots a camera does not estimate
+
+
+def test_huber_cost_and_weights_are_the_formulas():
+    from camnet.calib import ba_kernels
+
+    rng = np.random.default_rng(5)
+    e = rng.normal(size=(400, 2)) * np.where(rng.random((400, 1)) < 0.1, 20.0, 1.0)  # 10 % far beyond k
+    e[0] = 0.0
+    sigma, k = 1.3, 2.5
+    r = np.hypot(e[:, 0], e[:, 1]) / sigma
+    assert (r > k).sum() > 20
+    cost = np.sum(np.where(r <= k, 0.5 * r**2, k * r - 0.5 * k * k))
+    assert ba_kernels.huber_cost(e, sigma, k) == pytest.approx(cost, rel=1e-12)
+    np.testing.assert_allclose(ba_kernels.huber_weights(e, sigma, k), np.where(r <= k, 1.0, k / np.maximum(r, 1e-300)),
+                               rtol=1e-12)
