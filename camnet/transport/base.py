@@ -19,14 +19,14 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from camnet.brain import Broadcast, Output, Unicast
 
 Interest = Callable[[int, str], bool]
 
 
-@dataclass(frozen=True)
-class Received:
+class Received(NamedTuple):  # a tuple: one is made per message received, and a tuple is made fastest
     src: int  # sender's node id
     payload: bytes
     t_rx_s: float  # arrival time on the body's clock (simulated or wall)

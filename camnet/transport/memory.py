@@ -15,6 +15,7 @@ import heapq
 import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -89,8 +90,7 @@ def load_radio_config(path: str | Path | None = None) -> RadioConfig:
     return cfg
 
 
-@dataclass(frozen=True)
-class Delivery:
+class Delivery(NamedTuple):  # a tuple: one is made per receiver of every message, and a tuple is made fastest
     t_rx_s: float
     dst: int
     src: int
