@@ -100,15 +100,17 @@ class MultiView:
         return t_s - self.state.adjust_t_s >= self.fc.adjust_interval_s and len(self.local) >= self.fc.min_frames
 
     def adjust(self, t_s: float, starts: dict[int, np.ndarray], cams: dict[int, PinholeCamera],
-               with_between: bool) -> Adjustment | None:
-        """The neighbourhood adjustment from the edges `starts` (T_own_k); None (counted) when it fails."""
+               with_between: bool, held: bool = False) -> Adjustment | None:
+        """The neighbourhood adjustment from the edges `starts` (T_own_k); None (counted) when it fails. With
+        `held`, the poses stay at the edges and only the residual is of use (local_ba.neighbourhood_edges)."""
         self.state.adjust_t_s = t_s
         between = {} if with_between else None
         residual: dict = {}
         try:
             res, sigma = neighbourhood_edges(self.cam, self.local.own, self.local.nbr, cams, starts,
                                              self.config.wand_length_m, sigma_px=self.config.sigma_px,
-                                             min_frames=self.fc.min_frames, between=between, residual=residual)
+                                             min_frames=self.fc.min_frames, between=between, residual=residual,
+                                             held=held)
         except LocalBAFailure:
             self.count("nbhd_ba_failures")
             return None

@@ -545,6 +545,7 @@ def neighbourhood_edges(
     min_frames: int = 30,
     between: dict | None = None,
     residual: dict | None = None,
+    held: bool = False,
 ) -> tuple[dict[int, NeighbourhoodEdge], float]:
     """Bundle adjustment of the node's radio neighbourhood on its multi-view frames: the own camera is the gauge,
     every neighbour with a starting edge T_own_k is free, the wand length exact (the central solve's engine,
@@ -555,7 +556,11 @@ def neighbourhood_edges(
     its covariance from the pair's joint block (a cluster head's estimate for two members, which do not listen
     to each other). With `residual` (a dict, filled here), the own camera's reprojection residual at the
     adjustment's optimum: `rms_px` (per coordinate, `camnet.calib.bundle.rms_px`) of its sightings within the
-    central solve's outlier gate (|e|² < OUTLIER_CHI2_2DOF σ²), `sightings` (LED sightings in it), `outliers`.
+    central solve's outlier gate (|e|² < OUTLIER_CHI2_2DOF σ²), `sightings` (LED sightings in it), `outliers`,
+    `neighbours` (the cameras adjusted with it).
+    With `held`, every pose stays at its starting edge and only the wands are fitted: the own camera's residual
+    against the edges as they are, for a node that owns none of them (no edges are returned; a few iterations over
+    the frames alone, where the full adjustment also solves the cameras).
 
     A frame seen by five cameras is triangulated once from all five, so each edge draws on the wand as the
     others see it: on cube50 a pose graph of these edges has its optimum at 10.5–16.5 mm (1000–300 frames per
@@ -593,17 +598,19 @@ def neighbourhood_edges(
     if wand is None:
         raise LocalBAFailure("wands do not triangulate at the starting edges")
     try:
-        ba = WandBundleAdjuster(cams, obs, n_f, wand_length_m, {0})
-        res = ba.solve(BAState(T_cw, *wand), sigma_px=sigma_px, max_iterations=30)
+        ba = WandBundleAdjuster(cams, obs, n_f, wand_length_m, set(range(len(cams))) if held else {0})
+        res = ba.solve(BAState(T_cw, *wand), sigma_px=sigma_px, max_iterations=30, compute_covariance=not held)
     except np.linalg.LinAlgError as exc:
         raise LocalBAFailure("singular neighbourhood adjustment") from exc
-    if res.cam_cov is None or not np.isfinite(res.state.T_cam_world).all():
+    if (res.cam_cov is None and not held) or not np.isfinite(res.state.T_cam_world).all():
         raise LocalBAFailure("neighbourhood adjustment failed")
     if residual is not None:
         e = res.residuals[ba.obs.cam == 0]  # the own camera's LED sightings (the adjuster's row order)
         inlier = np.sum(e**2, axis=1) < OUTLIER_CHI2_2DOF * float(res.sigma_px) ** 2
         residual.update(rms_px=rms_px(e[inlier]) if inlier.any() else float("nan"), sightings=int(inlier.sum()),
-                        outliers=int((~inlier).sum()))
+                        outliers=int((~inlier).sum()), neighbours=len(peers))
+    if held:
+        return {}, float(res.sigma_px)
     out = {}
     Tc = res.state.T_cam_world
     for k, j in index.items():

@@ -246,14 +246,15 @@ class OnlineNode(CalibrationBrain):
 
     def _adjust(self, t_s: float) -> None:
         """The neighbourhood adjustment of the edges this node owns, from the current edges. A node that owns none
-        of them (p2p: every neighbour's id is lower) adjusts for its residual alone (status), its edges unused."""
+        of them (p2p: every neighbour's id is lower) fits the wands at its edges as they are, for its residual
+        alone (status)."""
         cams = self.cameras.state.cameras
         starts = {k: self.edges.get(k).T_i_k for k in self.edges if k in cams}
         if not starts:
             self.frames.started(t_s)
             return
         if not any(self._owns_adjusted(k) for k in starts):
-            res = self.frames.adjust(t_s, starts, cams, False)
+            res = self.frames.adjust(t_s, starts, cams, False, held=True)
             if res is not None:
                 self.counters("nbhd_ba_residual_only")
                 self._note_residual(res, t_s, False)
@@ -276,7 +277,7 @@ class OnlineNode(CalibrationBrain):
         self._adjusted(res)
 
     def _note_residual(self, res: Adjustment, t_s: float, taken: bool) -> None:
-        self.residual = {**res.residual, "neighbours": len(res.edges), "t_s": t_s, "taken": taken}
+        self.residual = {**res.residual, "t_s": t_s, "taken": taken}
 
     # -- the tick -------------------------------------------------------------------------------------
     def _on_tick(self, t_s: float) -> list[Output]:

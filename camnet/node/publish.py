@@ -89,6 +89,8 @@ class Publisher:
     def flush(self, t_s: float) -> tuple[list[wire.PairEstimateMsg], wire.GlobalPoseMsg | None]:
         """What is due and past its rate limit: the own edges' messages and the pose's."""
         st = self.state
+        if not st.edges_due and not st.pose_due:  # the common case: nothing is due
+            return [], None
         gap = self.bc.min_interval_s
         edges = []
         for k in sorted(st.edges_due):

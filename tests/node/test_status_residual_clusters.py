@@ -46,11 +46,11 @@ def p2p_residuals() -> dict[float, dict[int, dict]]:
 def test_the_residual_is_the_own_sightings_rms_and_follows_the_pixel_noise(p2p_residuals):
     for sigma, res in p2p_residuals.items():
         assert len(res) >= 4, f"σ {sigma}: residuals from {sorted(res)} only"
-        # p2p's highest ids own no edge: they adjust for the residual alone, their edges unused
+        # p2p's highest ids own no edge: they fit the wands at their edges as they are, for the residual alone
         assert not res[7]["taken"] and res[1]["taken"]
         for i, r in res.items():
-            # the adjustment fits each frame's wand (5 parameters) and the neighbours' poses to the views, so the
-            # own rows keep less than σ (0.54-0.70 σ here)
+            # the adjustment fits each frame's wand (5 parameters), and the neighbours' poses where the node owns
+            # edges, to the views, so the own rows keep less than σ
             assert 0.4 * sigma < r["rms_px"] < sigma, (sigma, i, r)
             assert r["sightings"] >= 100 and r["outliers"] <= 0.01 * r["sightings"]  # no outliers simulated
             assert r["neighbours"] >= 1 and 0.0 < r["t_s"] <= WAND_S + 5.0 and isinstance(r["taken"], bool)
