@@ -275,6 +275,32 @@ def fuse_se3(candidates, infos, T_start, iterations, tol, eps_info):
     return T
 
 
+@njit(cache=True)
+def safe_inv(S):
+    """Inverse of a symmetric (covariance) matrix that may be numerically rank-deficient: the symmetric part's
+    eigenvalues floored at 1e-12 of the largest (camnet.node.fusion.safe_inv)."""
+    n = S.shape[0]
+    A = 0.5 * (S + S.T)
+    w, V = np.linalg.eigh(A)
+    floor = max(w.max(), 1e-30) * 1e-12
+    out = np.zeros((n, n))
+    for k in range(n):
+        inv_w = 1.0 / max(w[k], floor)
+        for i in range(n):
+            vi = V[i, k] * inv_w
+            for j in range(n):
+                out[i, j] += vi * V[j, k]
+    return 0.5 * (out + out.T)
+
+
+@njit(cache=True)
+def mahalanobis2(T_a, T_b, cov):
+    """Squared Mahalanobis distance of log(T_a T_b⁻¹) under cov (left perturbation)."""
+    e = se3_log(se3_mul(T_a, se3_inverse(T_b)))
+    W = safe_inv(cov)
+    return e @ W @ e
+
+
 def compile_kernels() -> None:
     """Compile every kernel (or load it from numba's cache) for the argument layouts the callers pass: contiguous
     arrays and the strided blocks of a 4×4 pose."""
@@ -298,3 +324,5 @@ def compile_kernels() -> None:
     se3_mul(T, T)
     se3_make(T[:3, :3], T[:3, 3])
     fuse_se3(np.stack([T, T]), np.stack([np.eye(6), np.eye(6)]), T, 3, 1e-10, 1e-12)
+    safe_inv(np.eye(6))
+    mahalanobis2(T, T, np.eye(6))

@@ -70,9 +70,9 @@ def left_jacobian_inv(xi: np.ndarray) -> np.ndarray:
     return so3._kernels().se3_left_jacobian_inv(np.asarray(xi, dtype=float))
 
 
-def fuse_kernel():
-    """The compiled Gauss-Newton fusion of poses (lie_kernels.fuse_se3; camnet.node.fusion.fuse_se3 calls it)."""
-    return so3._kernels().fuse_se3
+def kernels():
+    """The compiled pose kernels (camnet/geometry/lie_kernels.py) for the pose fusion (camnet.node.fusion)."""
+    return so3._kernels()
 
 
 def compound_cov(T1: np.ndarray, S1: np.ndarray, S2: np.ndarray) -> np.ndarray:

@@ -1,4 +1,5 @@
-"""Pose fusion on SE(3) (left perturbations, tangent [ρ, φ], docs/conventions.md). Pure numpy; no state."""
+"""Pose fusion on SE(3) (left perturbations, tangent [ρ, φ], docs/conventions.md). Pure numerics, its 6×6
+kernels compiled (camnet/geometry/lie_kernels.py); no state."""
 
 from __future__ import annotations
 
@@ -14,11 +15,9 @@ def _sym(S: np.ndarray) -> np.ndarray:
 
 
 def safe_inv(S: np.ndarray) -> np.ndarray:
-    """Inverse of a covariance that may be (numerically) rank-deficient: eigenvalue-floored."""
-    S = _sym(np.asarray(S, dtype=float))
-    w, V = np.linalg.eigh(S)
-    floor = max(float(w.max()), 1e-30) * 1e-12
-    return _sym((V / np.maximum(w, floor)) @ V.T)
+    """Inverse of a covariance that may be (numerically) rank-deficient: eigenvalue-floored (compiled:
+    camnet/geometry/lie_kernels.py)."""
+    return se3.kernels().safe_inv(np.asarray(S, dtype=float))
 
 
 def candidate_from_neighbour(
@@ -44,7 +43,7 @@ def fuse_se3(
     2014, fusion of K pose measurements). Returns (T, Σ = (Σ W_k)⁻¹ to first order)."""
     T0 = np.array(candidates[0] if T_start is None else T_start, dtype=float)
     W = np.array(infos, dtype=float)
-    T = se3.fuse_kernel()(np.array(candidates, dtype=float), W, T0, iterations, tol, _EPS_INFO)
+    T = se3.kernels().fuse_se3(np.array(candidates, dtype=float), W, T0, iterations, tol, _EPS_INFO)
     return T, safe_inv(W.sum(axis=0))
 
 
@@ -90,5 +89,5 @@ def covariance_intersection(covs: list[np.ndarray]) -> np.ndarray:
 
 def mahalanobis2(T_a: np.ndarray, T_b: np.ndarray, cov: np.ndarray) -> float:
     """Squared Mahalanobis distance of log(T_a T_b⁻¹) under cov (left perturbation)."""
-    e = se3.log(T_a @ se3.inverse(T_b))
-    return float(e @ safe_inv(cov) @ e)
+    return float(se3.kernels().mahalanobis2(np.asarray(T_a, dtype=float), np.asarray(T_b, dtype=float),
+                                            np.asarray(cov, dtype=float)))
