@@ -43,6 +43,10 @@ def open_camera(url: str) -> CameraSource:
         from camnet.drivers.camera.mock_targets import MockTargetCamera
 
         return MockTargetCamera(s, url)
+    if isinstance(s, u.MockSceneSettings):
+        from camnet.drivers.camera.mock_scene import MockSceneCamera
+
+        return MockSceneCamera(s, url)
     from camnet.drivers.camera.mock import MockBoardCamera
 
     return MockBoardCamera(s, url)

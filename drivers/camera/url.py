@@ -12,6 +12,7 @@ Grammar (every option is optional; an unknown scheme or option is an InputError 
     mock://board?pattern=&cols=&rows=&square_m=&width=&height=&fx=&k1=&k2=&views=&seed=&noise=
     mock://targets?room=&camera=&seed=&targets=&walk=&speed=&duration_s=&fps=&t0=&frames=&width=&height=
                   &profile=&noise=&marker_radius_m=&marker_height_m=&bodies=&realtime=&device=&stall_while=
+    mock://scene?kind=&views=&camera=&seed=&width=&height=&noise=&fps=&t0=&frames=&realtime=&device=&stall_while=
 """
 
 from __future__ import annotations
@@ -258,7 +259,47 @@ class MockTargetsSettings:
             raise ValueError(f"frames must be ≥ 0, found {self.frames}")
 
 
-Settings = V4l2Settings | DepthaiSettings | FileSettings | MockWandSettings | MockBoardSettings | MockTargetsSettings
+@dataclass(frozen=True)
+class MockSceneSettings:
+    """`mock://scene?kind=building&views=6&camera=2&seed=0`: camera `camera` of a textured scene of `views` cameras
+    (camnet.world.textured), the scene the vision-graph brain calibrates from."""
+
+    kind: str = "building"  # building | room | courtyard (docs/scenes.md)
+    views: int = 6  # the scene's cameras (its layout draws them all: every camera of one network names the same)
+    camera: int = 0  # which of them this is
+    seed: int = 0
+    width: int = 640
+    height: int = 480
+    noise: float = 2.0  # sensor noise, standard deviation in grey levels (render_view's default)
+    fps: float = 1.0  # a static scene: the graph brain takes one image
+    t0: float = 0.0  # scenario time of frame 0, seconds
+    frames: int | None = None  # end the stream after this many frames (default: endless)
+    realtime: bool = False  # pace frames at fps on the wall clock
+    epoch: float | None = None  # with realtime: frame k is due at Unix time epoch + t0 + k/fps (a shared clock)
+    device: str | None = None  # as mock://wand's
+    stall_while: str | None = None
+
+    def validate(self) -> None:
+        if self.kind not in ("building", "room", "courtyard"):
+            raise ValueError(f"kind must be building, room or courtyard, found {self.kind!r}")
+        if self.views < 2:
+            raise ValueError(f"views must be ≥ 2, found {self.views}")
+        if not 0 <= self.camera < self.views:
+            raise ValueError(f"camera must be in 0..views-1 = 0..{self.views - 1}, found {self.camera}")
+        if self.seed < 0:
+            raise ValueError(f"seed must be ≥ 0, found {self.seed}")
+        if self.width < 32 or self.height < 32:
+            raise ValueError(f"width and height must be ≥ 32, found {self.width}x{self.height}")
+        if self.noise < 0:
+            raise ValueError(f"noise must be ≥ 0, found {self.noise}")
+        if self.fps <= 0:
+            raise ValueError(f"fps must be > 0, found {self.fps}")
+        if self.frames is not None and self.frames < 0:
+            raise ValueError(f"frames must be ≥ 0, found {self.frames}")
+
+
+Settings = (V4l2Settings | DepthaiSettings | FileSettings | MockWandSettings | MockBoardSettings | MockTargetsSettings
+            | MockSceneSettings)
 
 
 def _convert(text: str, typ: typing.Any, name: str) -> typing.Any:
@@ -332,8 +373,9 @@ def parse_camera_url(url: str) -> Settings:
             return _build(MockBoardSettings, url, {}, parts.query)
         if kind == "targets":
             return _build(MockTargetsSettings, url, {}, parts.query)
-        raise InputError(f"unknown mock source {kind!r}; expected mock://wand, mock://board or mock://targets\n"
-                         f"{GRAMMAR}",
-                         where=url)
+        if kind == "scene":
+            return _build(MockSceneSettings, url, {}, parts.query)
+        raise InputError(f"unknown mock source {kind!r}; expected mock://wand, mock://board, mock://targets or "
+                         f"mock://scene\n{GRAMMAR}", where=url)
     raise InputError(f"unknown camera scheme {parts.scheme!r}; expected v4l2, depthai, file or mock\n{GRAMMAR}",
                      where=url)
