@@ -26,6 +26,7 @@ import numpy as np
 
 from camnet.brain import Brain, EndOfData, HeadCommand, MessageReceived, NeighbourDown, NeighbourUp, RadioBudget, Tick
 from camnet.budget import Budget, BudgetConfig
+from camnet.daemon_graph import GraphDaemonConfig
 from camnet.daemon_track import TrackingConfig
 from camnet.discovery import Discovery, DiscoveryConfig, DiscoveryState
 from camnet.errors import CamnetError, ConfigError
@@ -40,7 +41,8 @@ STATE_FORMAT = "camnet.daemon_state/3"
 COVERAGE_GRID = (8, 6)  # image cells (columns, rows) for the "where to wave" guidance
 CALIBRATION = "calib"  # the calibration brain's name
 TRACKING = "track"  # the tracker brain's name
-BRAINS = (CALIBRATION, TRACKING)
+GRAPH = "graph"  # the vision-graph brain's name
+BRAINS = (CALIBRATION, TRACKING, GRAPH)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -51,7 +53,7 @@ class DaemonConfig:
     node_id: int
     camera: str
     network: str = "camnet"
-    brains: tuple[str, ...] = (CALIBRATION,)  # the brains this daemon hosts: calib (the wand), track (PTZ tracking)
+    brains: tuple[str, ...] = (CALIBRATION,)  # the brains it hosts: calib (the wand), track (PTZ tracking), graph
     neighbours: tuple[int, ...] | None = None  # configured one-hop neighbours (None: every present node)
     state_dir: str = "state"
     intrinsics: str | None = None  # intrinsics JSON (the shared format); mock:// cameras bring their own
@@ -85,6 +87,7 @@ class DaemonConfig:
     budget: BudgetConfig = field(default_factory=BudgetConfig)
     discovery: DiscoveryConfig = field(default_factory=DiscoveryConfig)  # without node.neighbours
     tracking: TrackingConfig = field(default_factory=TrackingConfig)  # the tracker brain's body ([tracking])
+    graph: GraphDaemonConfig = field(default_factory=GraphDaemonConfig)  # the vision-graph brain's ([graph])
     log_observations: bool = True  # state_dir/observations.csv in the shared format
 
 
@@ -119,7 +122,7 @@ def _typed(key: str, value, typ, where: str):
     return value
 
 
-_FIELD_TYPES = {"str": str, "str | None": str, "bool": bool, "int": int, "float": float}
+_FIELD_TYPES = {"str": str, "str | None": str, "bool": bool, "int": int, "float": float, "float | None": float}
 
 
 def _typed_table(section: str, body: dict, cls, where: str) -> dict:
@@ -136,7 +139,7 @@ def _typed_table(section: str, body: dict, cls, where: str) -> dict:
 def daemon_config_from_dict(raw: dict, where: str = "node config", base_dir: Path | None = None) -> DaemonConfig:
     kw: dict = {}
     for sec, body in raw.items():
-        if sec in ("calibration", "budget", "discovery", "tracking"):
+        if sec in ("calibration", "budget", "discovery", "tracking", "graph"):
             if not isinstance(body, dict):
                 raise ConfigError(f"[{sec}] must be a table", where=where)
             continue
@@ -145,7 +148,7 @@ def daemon_config_from_dict(raw: dict, where: str = "node config", base_dir: Pat
                               "and its tables by part ([calibration.pairs], [calibration.factors], ...; "
                               "docs/node_parameters.md)", where=where)
         if sec not in _SECTIONS or not isinstance(body, dict):
-            known = [*_SECTIONS, "budget", "discovery", "calibration", "tracking"]
+            known = [*_SECTIONS, "budget", "discovery", "calibration", "tracking", "graph"]
             raise ConfigError(f"unknown section [{sec}]; expected one of {', '.join(known)}", where=where)
         for k, v in body.items():
             if sec == "node" and k in ("approach", "wand_length_m"):
@@ -195,6 +198,12 @@ def daemon_config_from_dict(raw: dict, where: str = "node config", base_dir: Pat
         kw["tracking"].validate(where)
     elif trk:
         raise ConfigError("a [tracking] table, but node.brains does not list \"track\"", where=where)
+    gr = _typed_table("graph", raw.get("graph", {}), GraphDaemonConfig, where)
+    kw["graph"] = GraphDaemonConfig(**gr)
+    if GRAPH in kw.get("brains", ()):
+        kw["graph"].validate(where)
+    elif gr:
+        raise ConfigError("a [graph] table, but node.brains does not list \"graph\"", where=where)
     cal = dict(raw.get("calibration", {}))
     try:
         kw["calibration"] = NodeConfig.build(cal.pop("approach", "p2p"), **cal)
@@ -298,10 +307,10 @@ class SharedClock:
 
 
 def align_mock_url(url: str, clock: SharedClock) -> str:
-    """A mock:// wand or PTZ camera starts at the shared clock's "now", on its frame grid (so every daemon's
+    """A mock:// wand, PTZ or scene camera starts at the shared clock's "now", on its frame grid (so every daemon's
     frames share capture instants; scenario and room time are the shared clock) and paced on that clock (a frame
     comes when the clock reaches its capture time), unless the URL says otherwise."""
-    if not url.startswith(("mock://wand", "mock://targets")):
+    if not url.startswith(("mock://wand", "mock://targets", "mock://scene")):
         return url
     from camnet.drivers.camera.url import parse_camera_url
 
@@ -389,6 +398,7 @@ class Daemon:
         self.brains: dict[str, Brain] = {}
         self.factories: dict[str, Callable[[dict | None], Brain]] = {}  # name → brain from a snapshot (None: new)
         self.tracking = None  # the tracker brain's body part (camnet.daemon_track), when it is hosted
+        self.graph = None  # the vision-graph brain's body part (camnet.daemon_graph), when it is hosted
         self.cam_model: PinholeCamera | None = None
         self.transports: dict[str, object] = {}
         self.zenoh = None
@@ -511,6 +521,12 @@ class Daemon:
             self.tracking.open()
             brains.append(self.tracking.brain(saved.get(TRACKING)))
             self.factories[TRACKING] = self.tracking.brain
+        if GRAPH in cfg.brains:
+            from camnet.daemon_graph import GraphPart
+
+            self.graph = GraphPart(cfg.node_id, cfg.graph, self._intrinsics(), self.clock.now_s())
+            brains.append(self.graph.brain(saved.get(GRAPH)))
+            self.factories[GRAPH] = self.graph.brain
         stats = ZenohStats()
         if restored is not None:
             stats = ZenohStats.from_dict(restored.get("stats", {}))
@@ -637,6 +653,14 @@ class Daemon:
             self._on_tracking_frame(frame)
         if CALIBRATION in self.brains:
             self._on_wand_frame(frame)
+        if self.graph is not None and GRAPH in self.brains:
+            self._on_graph_frame(frame)
+
+    def _on_graph_frame(self, frame) -> None:
+        t_cap = self.clock.capture_s(frame.t_capture_ns, frame.clock)
+        ev = self.graph.image(frame, t_cap, self.brains[GRAPH])
+        if ev is not None:
+            self.handle(ev, only=GRAPH)
 
     def _on_tracking_frame(self, frame) -> None:
         t_cap = self.clock.capture_s(frame.t_capture_ns, frame.clock)

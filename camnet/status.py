@@ -45,7 +45,8 @@ class PoseAge:
 def node_status(d) -> dict:
     """The status of a running camnet.daemon.Daemon (called on the daemon's own thread): the body's figures, the
     calibration brain's pose, edges and counters when it hosts one (else those keys say nothing is calibrated),
-    and the tracker's targets and head when it hosts that (docs/daemon.md, "Status")."""
+    the tracker's targets and head when it hosts that, and the vision-graph brain's round when it hosts that
+    (docs/daemon.md, "Status")."""
     now = d.clock.now_s()
     st = d.zenoh.stats
     lat = sorted(d.latencies_s)
@@ -77,6 +78,7 @@ def node_status(d) -> dict:
         "brain_errors": dict(d.brain_errors),
         "last_error": d.last_error,
         "tracking": _tracking_status(d),
+        "graph": None if d.graph is None or "graph" not in d.brains else d.graph.status(d.brains["graph"]),
     }
     out.update(_calibration_status(d, now) if d.node is not None else _NOT_CALIBRATING)
     return out

@@ -1,7 +1,7 @@
 """The vision-graph brain (paper 001, whole pipeline): a camera that was never calibrated finds the cameras that see
 what it sees, calibrates itself and them as a cluster from scene features, and makes its estimate consistent with
 its neighbours' by Gaussian belief propagation. Pure (camnet/brain.py): events in, outputs out; run by the
-simulator (camnet/sim/graph.py) and ready for the daemon.
+simulator (camnet/sim/graph.py) and by the daemon (camnet/daemon_graph.py, `node.brains = ["graph"]`).
 
 Phases, timed from the node's own image (`SceneImage`, the body's capture) on the body's clock:
 
@@ -34,6 +34,11 @@ Defaults: the phase delays leave a radio of tens of milliseconds' latency ample 
 before it at every node: the images are taken together); the unknown focal length starts at a 60° horizontal
 field of view (`fov_deg`); BP's variant "full" (docs/belief_propagation.md). Messages from a neighbour that do not
 decode, or that BP refuses, are counted (`bad_messages`) and dropped.
+
+One image a round: a second `SceneImage` is ignored (`images_ignored`). `snapshot` / `restore` keep the round's
+results (`GraphState`); a round cannot resume after a restart (its features are not kept, its neighbours have
+moved on), so a brain restored after its image is "done" with what it had (`restored_mid_round` when it was not
+done yet).
 """
 
 from __future__ import annotations
@@ -95,6 +100,26 @@ class GraphStatus(BrainStatus):
     rms_px: float | None = None
     mean_px: float | None = None
     cluster_solve_s: float | None = None
+    bp_diverged: bool = False
+
+
+@dataclass
+class GraphState:
+    """What a graph brain keeps across a restart (`GraphBrain.snapshot` / `restore`): its round's results."""
+
+    node: int
+    phase: str
+    t_image_s: float | None
+    edges_decided: list[int]
+    vision_neighbours: list[int]
+    counters: dict[str, int]
+    initial: ClusterEstimate | None  # its cluster's own estimate
+    refined: ClusterEstimate | None  # after belief propagation (None: none ran, or it diverged)
+    mean_px: float | None
+    bp_rounds: int
+    bp_neighbours: list[int]
+    bp_diverged: bool
+    cluster_solve_s: float | None
 
 
 def _codes(xy_px: np.ndarray) -> np.ndarray:
@@ -133,6 +158,7 @@ class GraphBrain(Brain):
         self._quiet = 0
         self._next_bp_s = 0.0
         self._got_since_update = False
+        self._restored: GraphState | None = None  # the results of a round before a restart
 
     # -- the contract -------------------------------------------------------------------------------------------
     @property
@@ -156,19 +182,42 @@ class GraphBrain(Brain):
         return []
 
     def status(self) -> GraphStatus:
+        r = self._restored
+        shared = sorted(self.bp.shared) if self.bp else ([] if r is None else list(r.bp_neighbours))
+        solve_s = self.solution.timings_s.get("total") if self.solution else (None if r is None else r.cluster_solve_s)
         return GraphStatus(self.name, self.node_id, dict(self.counters), self.memory_bytes(), self.phase,
                            self.vision_neighbours(), list(self.initial.cameras) if self.initial else [],
-                           sorted(self.bp.shared) if self.bp else [], self.bp_round,
-                           None if self.initial is None else self.initial.rms_px, self.mean_px,
-                           None if self.solution is None else self.solution.timings_s.get("total"))
+                           shared, self.bp_round, None if self.initial is None else self.initial.rms_px,
+                           self.mean_px, solve_s, self.bp_diverged)
 
     def snapshot(self) -> dict:
-        """The phase, the graph it found and its estimates (θ by camera), JSON-able. Features and digests are not
-        kept: a restart takes a new image."""
-        est = self.estimate()
-        return {"node": self.node_id, "phase": self.phase, "vision_neighbours": self.vision_neighbours(),
-                "counters": dict(self.counters),
-                "estimate": None if est is None else {"cameras": list(est.cameras), "theta": est.theta.tolist()}}
+        """The round's results as typed state (`GraphState`), JSON-able. Features, digests and the belief
+        propagation's messages are not kept (a round cannot resume: its neighbours have moved on; `restore`)."""
+        from camnet.state import to_json
+
+        st = self.status()
+        refined = self.estimate()
+        return to_json(GraphState(self.node_id, self.phase, self.t_image, self.edges_decided(),
+                                  self.vision_neighbours(), dict(self.counters), self.initial,
+                                  None if refined is self.initial else refined, self.mean_px, self.bp_round,
+                                  st.bp_neighbours, self.bp_diverged, st.cluster_solve_s))
+
+    @classmethod
+    def restore(cls, snapshot: dict, prior: CameraPrior, config: GraphConfig | None = None) -> GraphBrain:
+        """A brain from `snapshot`: before its image (phase "wait") a fresh one; after it, its round's results
+        (phase "done": the graph it found, its cluster's estimate, refined or not) and no new round."""
+        from camnet.state import from_json
+
+        st = from_json(GraphState, snapshot)
+        b = cls(st.node, prior, config)
+        if st.phase == "wait":
+            return b
+        if st.phase != "done":
+            st.counters["restored_mid_round"] = st.counters.get("restored_mid_round", 0) + 1
+        b.phase, b.t_image, b.counters = "done", st.t_image_s, dict(st.counters)
+        b.initial, b.mean_px, b.bp_round, b.bp_diverged = st.initial, st.mean_px, st.bp_rounds, st.bp_diverged
+        b._restored = st
+        return b
 
     def memory_bytes(self) -> int:
         n = 0
@@ -180,22 +229,31 @@ class GraphBrain(Brain):
 
     # -- results --------------------------------------------------------------------------------------------------
     def vision_neighbours(self) -> list[int]:
+        if self._restored is not None:
+            return list(self._restored.vision_neighbours)
         mine = {p for p, m in self.matched.items() if m.edge}
         theirs = {p for p, r in self.reports.items() if any(e.peer == self.node_id for e in r.edges)}
         return sorted(mine | theirs)
 
     def edges_decided(self) -> list[int]:
         """The peers whose digest gave this node an edge (its own decisions)."""
+        if self._restored is not None:
+            return list(self._restored.edges_decided)
         return sorted(p for p, m in self.matched.items() if m.edge)
 
     def estimate(self) -> ClusterEstimate | None:
         """The refined estimate after BP (the initial one before, None without a cluster)."""
+        if self._restored is not None:
+            return self._restored.refined or self.initial
         if self.bp is not None and self.bp_round > 0 and not self.bp_diverged:
             return self.bp.estimate()
         return self.initial
 
     # -- phases ---------------------------------------------------------------------------------------------------
     def _on_image(self, ev: SceneImage) -> list:
+        if self.t_image is not None:  # one image a round
+            self._count("images_ignored")
+            return []
         opt = self.config.digest
         self.features = extract_features(ev.image, max_detected=opt.max_detected, strength=opt.strength)
         self.digest = build_digest(self.features, opt, sender=self.node_id)
@@ -449,4 +507,4 @@ def _mean_reprojection(tracks: PointTracks, sol: ClusterSolution) -> float:
     return float(np.mean(np.concatenate(err))) if err else float("nan")
 
 
-__all__ = ["CHANNEL", "GraphBrain", "GraphConfig", "GraphStatus", "SceneImage"]
+__all__ = ["CHANNEL", "GraphBrain", "GraphConfig", "GraphState", "GraphStatus", "SceneImage"]

@@ -1,7 +1,8 @@
 """docs/daemon.md's status table names every key of a status reply, and nothing else: real replies of in-process
-daemons (a calibration daemon without and with a radio budget, a tracking daemon; mock cameras off the clock, a
-Zenoh router on 127.0.0.1), flattened to dotted names, against the table's names; the keys the table marks "only
-with a budget" are exactly the ones a budget adds; every top-level key is in every reply."""
+daemons (a calibration daemon without and with a radio budget, a tracking daemon, a vision-graph daemon resuming
+a round's results; mock cameras off the clock, a Zenoh router on 127.0.0.1), flattened to dotted names, against the
+table's names; the keys the table marks "only with a budget" are exactly the ones a budget adds; every top-level key
+is in every reply."""
 
 from __future__ import annotations
 
@@ -21,9 +22,11 @@ from camnet.tracking.tracker import TrackStatus
 from camnet.transport.zenoh_transport import open_session, zenoh_config
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "daemon.md"
+# maps of names or ids to numbers: their keys are data, not fields
 OPAQUE = {"counters", "brain_errors", "traffic.by_kind_bits_sent", "discovery.shared_slots", "tracking.in_view",
-          "tracking.counters", "clusters"}  # maps of names or ids to numbers: their keys are data, not fields
-BY_ID = {"pairs": "<id>", "tracking.targets": "<track>"}  # maps of ids to objects: the objects' keys are fields
+          "tracking.counters", "clusters", "graph.counters"}
+# maps of ids to objects: the objects' keys are fields
+BY_ID = {"pairs": "<id>", "tracking.targets": "<track>", "graph.estimate.cameras": "<id>"}
 
 
 def documented() -> tuple[set[str], set[str]]:
@@ -93,6 +96,23 @@ def replies(tmp_path_factory) -> dict[str, dict]:
     tracker, treal = t.brains["track"], t.brains["track"].status
     tracker.status = lambda: dataclasses.replace(treal(), tracks={65536: TrackStatus(3.0, 4.0, 1.0, 0.0, 0.2)})
     out["track"] = _reply(t)
+    # a vision-graph daemon whose brain resumes a round's results (one daemon alone finds no cluster)
+    from camnet.calib.features import CameraPrior
+    from camnet.daemon import STATE_FORMAT
+    from camnet.state import to_json
+    from camnet.vision.cluster_types import ClusterEstimate
+    from camnet.vision.graph_brain import GraphBrain, GraphState
+
+    est = ClusterEstimate(0, (0, 1, 2), np.c_[np.zeros((3, 6)), np.full(3, 300.0)], np.eye(21), np.zeros((4, 3)),
+                          0.2, "owner-origin")
+    snap = to_json(GraphState(0, "done", 0.0, [1, 2], [1, 2], {}, est, None, 0.15, 0, [], False, 0.5))
+    assert GraphBrain.restore(snap, CameraPrior.from_fov(320, 240, 60.0)).estimate() is not None
+    (tmp / "graph").mkdir()
+    (tmp / "graph" / "state.json").write_text(json.dumps({"format": STATE_FORMAT, "node_id": 0, "starts": 1,
+                                                          "brains": {"graph": snap}}))
+    gurl = "mock://scene?kind=building&views=3&camera=0&seed=0&width=160&height=120&t0=0.0&realtime=0"
+    out["graph"] = _reply(_run({"node": {"id": 0, "camera": gurl, "network": "docs", "state_dir": str(tmp / "graph"),
+                                         "brains": ["graph"]}, "graph": {"image_at_s": 0.0}}, 2))
     return out
 
 
