@@ -35,6 +35,10 @@ before it at every node: the images are taken together); the unknown focal lengt
 field of view (`fov_deg`); BP's variant "full" (docs/belief_propagation.md). Messages from a neighbour that do not
 decode, or that BP refuses, are counted (`bad_messages`) and dropped.
 
+The phase delays are the brain's timing assumption; what arrives too late for its phase is counted:
+`late_digests` (after the node sent its matches), `late_matches` (after its cluster solve), `late_estimates`
+(after its BP started).
+
 One image a round: a second `SceneImage` is ignored (`images_ignored`). `snapshot` / `restore` keep the round's
 results (`GraphState`); a round cannot resume after a restart (its features are not kept, its neighbours have
 moved on), so a brain restored after its image is "done" with what it had (`restored_mid_round` when it was not
@@ -279,12 +283,18 @@ class GraphBrain(Brain):
             self._count("bad_messages")
             return []
         if isinstance(msg, FeatureDigestMsg):
+            if self.phase not in ("wait", "digest"):
+                self._count("late_digests")  # after this node sent its matches: its edge with the sender is not in them
             self.digests[ev.src] = msg
             if self.features is not None:
                 self._match(ev.src)
         elif isinstance(msg, FeatureMatchesMsg):
+            if self.phase not in ("wait", "digest", "matches"):
+                self._count("late_matches")  # after this node's cluster solve: not in its tracks
             self.reports[ev.src] = msg
         elif isinstance(msg, ClusterEstimateMsg):
+            if self.phase in ("bp", "done"):
+                self._count("late_estimates")  # after this node's BP started: not among its neighbours
             self.others[ev.src] = msg
         elif isinstance(msg, BeliefMsg):
             if self.bp is None:

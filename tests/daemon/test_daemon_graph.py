@@ -160,9 +160,12 @@ def test_six_daemons_find_the_vision_graph_and_calibrate_without_a_wand_over_zen
             "node": {"id": i, "camera": scene_url(i), "network": "vgraph", "brains": ["graph"],
                      "state_dir": str(tmp_path / f"s{i}")},
             "clock": {"epoch_unix_s": epoch, "status_interval_s": 0.25},
-            # BP 30 s after the image: the six clusters' solves (6 cameras each, 2-3 s each on one core) share two
-            # cores and one interpreter here
-            "graph": {"image_at_s": image_at_s, "bp_after_s": 30.0}})
+            # six daemons share two cores and one interpreter here: SIFT on six images and 30 digest matches take
+            # seconds, not the default 2 s, and the six cluster solves (6 cameras each, 3-4 s each on one core)
+            # 20-35 s; the phases wait for them (a cluster solved later than bp_after_s is left out of the others'
+            # BP: late_estimates), and BP runs at most 20 rounds
+            "graph": {"image_at_s": image_at_s, "matches_after_s": 4.0, "cluster_after_s": 6.0,
+                      "bp_after_s": 34.0, "bp_rounds": 20}})
         daemons.append(Daemon(cfg, session=sessions[i]))
         threads.append(threading.Thread(target=daemons[-1].run, kwargs={"install_signals": False}, daemon=True))
         threads[-1].start()
@@ -196,6 +199,8 @@ def test_six_daemons_find_the_vision_graph_and_calibrate_without_a_wand_over_zen
         assert s["brain_errors"] == {} and s["errors"] == 0, (i, s["last_error"])
         assert g[i]["t_image_s"] == pytest.approx(image_at_s, abs=1e-3)  # one instant for all
         assert s["traffic"]["by_kind_bits_sent"].get("digest", 0) > 0
+        late = {k: v for k, v in g[i]["counters"].items() if k in ("late_digests", "late_matches")}
+        assert not late, (i, late)  # the digests and matches came within their phases: the clusters are the simulator's
 
     # the vision graph: an edge found when either end decided it (measured: all 15 true edges, nothing else)
     found = {tuple(sorted((i, j))) for i, s in g.items() for j in s["edges_decided"]}
