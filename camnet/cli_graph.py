@@ -2,14 +2,25 @@
 
 `camnet graph digest IMAGE` writes one camera's digest; `camnet graph build IMAGES...` finds the vision graph of many
 images (every image's digest matched against every other image), draws it and, given a simulated scene's ground
-truth, scores it (P_d, P_fa, the ROC). Each command calls its own run_* function.
+truth, scores it (P_d, P_fa, the ROC); `camnet graph status` shows a network of vision-graph daemons. Each command
+calls its own run_* function (status: camnet.status.render_graph_table).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated
 
 import typer
+
+from camnet.cli_daemon import (
+    ConnectOption,
+    IntervalOption,
+    NetworkOption,
+    TimeoutOption,
+    WatchOption,
+    ZenohConfigOption,
+)
 
 NAME = "graph"
 app = typer.Typer(
@@ -435,3 +446,31 @@ def build_cmd(
     progress = None if quiet else (lambda msg: typer.echo(msg, err=True))
     typer.echo(run_build(images, output, png=png, truth=truth, roc=roc, n_features=features, n_dims=dims,
                          n_cells=cells, threshold=threshold, rule=rule, max_detected=max_detected, progress=progress))
+
+
+@app.command("status")
+def status_cmd(
+    network: NetworkOption = "camnet",
+    connect: ConnectOption = [],  # noqa: B006 - typer copies the default
+    zenoh_config: ZenohConfigOption = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print every vision-graph node's status as one JSON "
+                                          "document.")] = False,
+    watch: WatchOption = False,
+    interval_s: IntervalOption = 1.0,
+    timeout_s: TimeoutOption = 2.0,
+) -> None:
+    """Every vision-graph camera of a network (node.brains = ["graph"]): its round's phase, the image's instant,
+    the edges it decided and its vision neighbours, its cluster (or why it has none), the cluster solve's mean
+    reprojection, whether its estimate was refined by belief propagation, and the messages that came too late
+    for their phase (docs/vision_graph.md, "The daemon"). --json gives every figure, the estimates included.
+
+    Example: camnet graph status --network lab --connect tcp/192.0.2.10:7447 --watch
+    """
+    from camnet.cli_daemon import status_view
+    from camnet.status import render_graph_table
+
+    def graph_only(snap: dict) -> dict:
+        return {**snap, "nodes": {n: s for n, s in snap["nodes"].items() if s.get("graph")}}
+
+    status_view(network, connect, zenoh_config, as_json, watch, interval_s, timeout_s, graph_only,
+                render_graph_table)

@@ -499,6 +499,47 @@ def render_track_tables(snapshot: dict) -> list:
     return [cams, targets]
 
 
+def graph_rows(snapshot: dict) -> list[list[str]]:
+    """`camnet graph status`'s table as text: one row per vision-graph node (its round's phase, the edges it
+    decided, its vision neighbours, its cluster and the solve's mean reprojection, BP, what came too late and the
+    last error), nodes by id."""
+    rows = []
+    for nid, s in sorted(snapshot["nodes"].items(), key=lambda kv: int(kv[0])):
+        g = s.get("graph")
+        if not g:
+            continue
+        est = g.get("estimate")
+        late = sum(v for k, v in (g.get("counters") or {}).items() if k.startswith("late_"))
+        refused = [k for k in ("cluster_implausible", "no_cluster", "cluster_failed") if g["counters"].get(k)]
+        cluster = ",".join(str(c) for c in g["cluster"]) or ("-" if not refused else refused[0])
+        rows.append([str(nid), g["phase"], f"{g['image_at_s']:.0f}",
+                     ",".join(str(k) for k in g["edges_decided"]) or "-",
+                     ",".join(str(k) for k in g["vision_neighbours"]) or "-", cluster,
+                     "-" if g["mean_px"] is None else f"{g['mean_px']:.2f}",
+                     "-" if est is None else ("refined" if est["refined"] else "own"),
+                     f"{g['bp_rounds']}{' diverged' if g['bp_diverged'] else ''}", str(late),
+                     s.get("last_error") or ""])
+    return rows
+
+
+GRAPH_COLUMNS = ("node", "phase", "image at s", "edges decided", "vision nbrs", "cluster", "mean px", "estimate",
+                 "BP rounds", "late msgs", "last error")
+
+
+def render_graph_table(snapshot: dict) -> list:
+    """Rich renderables of `camnet graph status`: the vision-graph nodes' table (`graph_rows`)."""
+    from rich.table import Table
+
+    rows = graph_rows(snapshot)
+    t = Table(title=f"vision-graph network {snapshot['network']!r}: {len(rows)} camera(s) answering",
+              title_justify="left")
+    for col in GRAPH_COLUMNS:
+        t.add_column(col, overflow="fold")
+    for r in rows:
+        t.add_row(*r)
+    return [t]
+
+
 def calibration_view(snapshot: dict, *, wide: bool = False, changed: set[tuple[str, str]] | None = None,
                      cells: dict[str, dict[str, str]] | None = None, legend: str | None = None) -> list:
     """`camnet calibrate status`'s renderables: the table, where to wave next, the query's errors."""

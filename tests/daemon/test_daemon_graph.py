@@ -26,7 +26,7 @@ from camnet.cli_daemon import free_ports
 from camnet.daemon import Daemon, daemon_config_from_dict
 from camnet.errors import ConfigError, InputError
 from camnet.geometry import so3
-from camnet.status import query_status
+from camnet.status import graph_rows, query_status
 from camnet.transport.zenoh_transport import open_session, zenoh_config
 from camnet.vision import bp
 from camnet.vision.cluster_types import ClusterEstimate
@@ -142,7 +142,7 @@ def _own_errors(owner: int, cams: dict, scene) -> tuple[float, float, float]:
 
 
 @pytest.mark.slow
-def test_six_daemons_find_the_vision_graph_and_calibrate_without_a_wand_over_zenoh(tmp_path):
+def test_six_daemons_find_the_vision_graph_and_calibrate_without_a_wand_over_zenoh(tmp_path, cli):
     from camnet.drivers.camera.mock_scene import scene_of
 
     scene = scene_of(KIND, VIEWS, SEED, W, H)
@@ -187,6 +187,13 @@ def test_six_daemons_find_the_vision_graph_and_calibrate_without_a_wand_over_zen
             time.sleep(0.5)
         phases = {i: s["graph"]["phase"] for i, s in nodes.items()}
         assert len(nodes) == VIEWS and set(phases.values()) == {"done"}, phases
+        # the operator's view of it: `camnet graph status`
+        code, out, err = cli(["graph", "status", "--network", "vgraph", "--connect", ep[0], "--json"])
+        assert code == 0, err
+        seen = json.loads(out)["nodes"]
+        assert sorted(int(n) for n in seen) == list(range(VIEWS))
+        rows = graph_rows({"network": "vgraph", "nodes": seen})
+        assert [r[0] for r in rows] == [str(i) for i in range(VIEWS)] and {r[1] for r in rows} == {"done"}
     finally:
         for d in daemons:
             d.stop_event.set()
@@ -241,3 +248,15 @@ def test_the_example_config_loads():
 
     cfg = load_daemon_config(Path(__file__).resolve().parents[2] / "configs" / "graph.example.toml")
     assert cfg.brains == ("graph",) and cfg.graph.image_at_s is None and cfg.graph.focal == "estimate"
+
+
+def test_the_graph_status_table_says_why_a_node_has_no_cluster():
+    from camnet.status import render_graph_table
+
+    g = {"phase": "done", "image_at_s": 6.0, "edges_decided": [1, 2], "vision_neighbours": [1, 2, 3], "cluster": [],
+         "mean_px": None, "estimate": None, "bp_rounds": 0, "bp_diverged": False,
+         "counters": {"cluster_implausible": 1, "late_digests": 2}}
+    snap = {"network": "lab", "nodes": {4: {"graph": g, "last_error": None}, 2: {"graph": None}}}
+    (row,) = graph_rows(snap)
+    assert row[:6] == ["4", "done", "6", "1,2", "1,2,3", "cluster_implausible"] and row[9] == "2"
+    assert len(render_graph_table(snap)) == 1
