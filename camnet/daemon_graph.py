@@ -22,7 +22,7 @@ from camnet.vision.graph_brain import GraphBrain, GraphConfig, SceneImage
 
 FOCAL = ("estimate", "known")
 BP_VARIANTS = ("full", "diagonal")
-_T_CAPTURE_TOLERANCE_S = 5e-4  # a frame stamped this close to the image instant is of it (u32 ms on the wire)
+_T_CAPTURE_TOLERANCE_S = 5e-4  # a frame stamped this close to the image instant is of it (stamps in ns, rounded)
 
 
 @dataclass(frozen=True)

@@ -260,3 +260,17 @@ def test_the_graph_status_table_says_why_a_node_has_no_cluster():
     (row,) = graph_rows(snap)
     assert row[:6] == ["4", "done", "6", "1,2", "1,2,3", "cluster_implausible"] and row[9] == "2"
     assert len(render_graph_table(snap)) == 1
+
+
+def test_the_camera_prior_takes_the_models_principal_point_and_distortion_and_its_focal_length_if_known():
+    import math
+
+    from camnet.daemon_graph import GraphDaemonConfig, camera_prior
+    from camnet.geometry.camera import PinholeCamera
+
+    cam = PinholeCamera(W, H, 300.0, 300.0, 241.0, 178.5, (-0.1, 0.02, 0.0, 0.0, 0.0))
+    p = camera_prior(cam, GraphDaemonConfig(fov_deg=70.0))
+    start = p.start_camera()
+    assert not p.f_known and start.fx == pytest.approx(0.5 * W / math.tan(math.radians(35.0)))
+    assert (start.cx, start.cy, tuple(start.dist)) == (241.0, 178.5, cam.dist)
+    assert camera_prior(cam, GraphDaemonConfig(focal="known")).start_camera() == cam
