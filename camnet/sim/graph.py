@@ -85,14 +85,16 @@ def priors_for(scene, fov_deg: float) -> list[CameraPrior]:
 
 def run_graph(kind: str, views: int, seed: int, *, width: int = 640, height: int = 480, range_m: float | None = None,
               config: GraphConfig | None = None, fov_deg: float = 60.0, central: bool = True,
-              max_time_s: float = 30.0, progress=None) -> GraphReport:
+              max_time_s: float = 30.0, progress=None, noise_seed: int | None = None) -> GraphReport:
+    """The run on scene (kind, views, seed); `noise_seed` draws the images' sensor noise (default: the scene
+    seed; `mock://scene`'s frame at t s is the draw round(1000 t))."""
     from camnet.calib.feature_solve import solve_images
     from camnet.world.textured import make_scene, render_view, true_vision_graph
 
     cfg = config or GraphConfig(fov_deg=fov_deg)
     wall0 = time.perf_counter()
     scene = make_scene(kind, views, seed, width=width, height=height)
-    images = [render_view(scene, i, seed=seed) for i in range(views)]
+    images = [render_view(scene, i, seed=seed if noise_seed is None else noise_seed) for i in range(views)]
     t_scene = time.perf_counter() - wall0
     say = progress or (lambda _m: None)
     say(f"scene {kind} ({views} views, {width}x{height}) in {t_scene:.1f} s")

@@ -220,8 +220,8 @@ def test_six_daemons_find_the_vision_graph_and_calibrate_without_a_wand_over_zen
     assert p_d >= 0.9 and p_fa <= 0.1, (sorted(found), sorted(true_e))
 
     # the clusters: each camera's own cluster's estimate of it, aligned to the truth by a similarity (the cluster's
-    # frame and scale are its own). In the simulator on this scene, three noise draws (camnet sim graph --scene
-    # building --views 6 --seed 2 --width 480 --height 360): 3-5 of the 6 nodes solve a cluster (of all 6 cameras;
+    # frame and scale are its own). In the simulator on this scene, three other noise draws
+    # (tests/bench/bench_graph_daemon_scene.py): 3-5 of the 6 nodes solve a cluster (of all 6 cameras;
     # the others are refused, a focal length run off: cluster_implausible); 10 of their 12 clusters place their own
     # camera within 0.14 m (2.2 % of the 6.3 m the cameras span), 1.1° and 3 % of the truth, 2 fall into wrong
     # minima (0.7 m and 18°, 2.6 m and 37°; docs/feature_calibration.md). Here: two clusters or more, each fitting
