@@ -195,12 +195,13 @@ def test_six_daemons_find_the_vision_graph_and_calibrate_without_a_wand_over_zen
         rows = graph_rows({"network": "vgraph", "nodes": seen})
         assert [r[0] for r in rows] == [str(i) for i in range(VIEWS)] and {r[1] for r in rows} == {"done"}
     finally:
-        for d in daemons:
-            d.stop_event.set()
-        for t in threads:
-            t.join(timeout=15.0)
         if operator is not None:
             operator.close()
+        # the star's leaves first, its hub (daemon 0) last, one at a time: closing all six routers of one process
+        # at once was seen to panic inside Zenoh's router (unregister_router_entities, in a link's teardown)
+        for d, t in reversed(list(zip(daemons, threads, strict=True))):
+            d.stop_event.set()
+            t.join(timeout=15.0)
     g = {int(i): s["graph"] for i, s in nodes.items()}
     for i, s in nodes.items():
         assert s["brain_errors"] == {} and s["errors"] == 0, (i, s["last_error"])
