@@ -157,6 +157,43 @@ def residuals(T, m, u, cam, frame, sh, intr, uv):
 
 
 @njit(cache=True)
+def tangent_basis(u):
+    """(F, 3, 2) orthonormal bases of the planes perpendicular to the unit vectors u (F, 3): b1 = u × a / |u × a|
+    with a = x̂ unless u is within 26° of it (then ŷ), b2 = u × b1."""
+    F = u.shape[0]
+    out = np.empty((F, 3, 2))
+    for f in range(F):
+        u0, u1, u2 = u[f, 0], u[f, 1], u[f, 2]
+        if abs(u0) < 0.9:  # a = (1, 0, 0)
+            b0, b1_, b2 = 0.0, u2, -u1
+        else:  # a = (0, 1, 0)
+            b0, b1_, b2 = -u2, 0.0, u0
+        n = math.sqrt(b0 * b0 + b1_ * b1_ + b2 * b2)
+        b0, b1_, b2 = b0 / n, b1_ / n, b2 / n
+        out[f, 0, 0], out[f, 1, 0], out[f, 2, 0] = b0, b1_, b2
+        out[f, 0, 1] = u1 * b2 - u2 * b1_
+        out[f, 1, 1] = u2 * b0 - u0 * b2
+        out[f, 2, 1] = u0 * b1_ - u1 * b0
+    return out
+
+
+@njit(cache=True)
+def frame_update(m, u, Bu, df):
+    """The frames' step: m + df[:, :3] and u moved in its tangent plane by df[:, 3:], renormalised."""
+    F = m.shape[0]
+    m_new = np.empty((F, 3))
+    u_new = np.empty((F, 3))
+    for f in range(F):
+        for i in range(3):
+            m_new[f, i] = m[f, i] + df[f, i]
+            u_new[f, i] = u[f, i] + Bu[f, i, 0] * df[f, 3] + Bu[f, i, 1] * df[f, 4]
+        n = math.sqrt(u_new[f, 0] ** 2 + u_new[f, 1] ** 2 + u_new[f, 2] ** 2)
+        for i in range(3):
+            u_new[f, i] /= n
+    return m_new, u_new
+
+
+@njit(cache=True)
 def huber_cost(e, sigma, k):
     """Σ ρ(|e_j| / σ) over the (n, 2) residuals, Huber's ρ: r²/2 within k, k r − k²/2 beyond."""
     total = 0.0

@@ -85,25 +85,9 @@ class BAResult:
     history: list[float] = field(default_factory=list)
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise a × b of (n, 3) arrays: np.cross's arithmetic without its axis handling."""
-    out = np.empty((len(a), 3))
-    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
-    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
-    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-    return out
-
-
 def tangent_basis(u: np.ndarray) -> np.ndarray:
-    """(F, 3, 2) orthonormal bases of the planes perpendicular to unit vectors u."""
-    u = np.asarray(u, dtype=float)
-    a = np.where(np.abs(u[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
-    b1 = _cross(u, a)
-    b1 /= np.sqrt(np.add.reduce(b1 * b1, axis=1))[:, None]  # np.linalg.norm(axis=1)
-    out = np.empty((len(u), 3, 2))
-    out[:, :, 0] = b1
-    out[:, :, 1] = _cross(u, b1)
-    return out
+    """(F, 3, 2) orthonormal bases of the planes perpendicular to unit vectors u (ba_kernels.tangent_basis)."""
+    return ba_kernels.tangent_basis(np.ascontiguousarray(u, dtype=float).reshape(-1, 3))
 
 
 class WandBundleAdjuster:
@@ -394,10 +378,7 @@ class WandBundleAdjuster:
                     else:
                         out.intr[c, 3] += dc[col]
                 col += _SLOT_WIDTH[k]
-        out.m = state.m + df[:, :3]
-        Bu = self._tangent_basis(state)
-        u = state.u + np.einsum("fij,fj->fi", Bu, df[:, 3:])
-        out.u = u / np.linalg.norm(u, axis=1, keepdims=True)
+        out.m, out.u = ba_kernels.frame_update(state.m, state.u, self._tangent_basis(state), df)
         return out
 
 
