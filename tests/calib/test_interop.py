@@ -1,5 +1,6 @@
-"""Other tools' calibration files: anipose / Pose2Sim TOML and OpenCV FileStorage written and read back, files in
-the layouts those tools write (hand-written fixtures), the Blender script run against a recording stand-in of
+"""Other tools' calibration files: anipose / Pose2Sim TOML and OpenCV FileStorage written and read back, each export
+read back by its tool's own reader (aniposelib, pycolmap, OpenCV FileStorage), files in the layouts those tools write
+(hand-written fixtures), the Blender script run against a recording stand-in of
 `bpy` and its cameras checked by Blender's own projection, and the errors of bad files."""
 
 from __future__ import annotations
@@ -168,13 +169,72 @@ def _re(text: str) -> str:
     return re.escape(text)
 
 
-def test_aniposelib_parser_reads_the_export(tmp_path):
-    """aniposelib reads with the `toml` package (TOML 0.5): it reads the export as Python's own TOML parser does."""
-    import toml
+def _world_points(cal: Calibration, cid: str, intr: PinholeCamera, n: int = 40, seed: int = 1) -> np.ndarray:
+    """Points 2–6 m in front of camera `cid`, inside its image (away from the edges, where distortion is mild)."""
+    rng = np.random.default_rng(seed)
+    uv = rng.uniform([0.2 * intr.width, 0.2 * intr.height], [0.8 * intr.width, 0.8 * intr.height], size=(n, 2))
+    xy = (uv - [intr.cx, intr.cy]) / [intr.fx, intr.fy]
+    p_cam = np.column_stack([xy, np.ones(n)]) * rng.uniform(2.0, 6.0, size=(n, 1))
+    pose = cal.cameras[cid]
+    return p_cam @ pose.R_world_camera.T + pose.t_world_camera
+
+
+def _camnet_pixels(cal: Calibration, cid: str, intr: PinholeCamera, X_world: np.ndarray) -> np.ndarray:
+    pose = cal.cameras[cid]
+    return intr.project((X_world - pose.t_world_camera) @ pose.R_world_camera)
+
+
+def test_aniposelib_loads_the_export(tmp_path):
+    """aniposelib's CameraGroup.load reads the export: names in camnet's order, size, K, distortion, world→camera
+    pose; its cv2.projectPoints of world points lands on camnet's own projection."""
+    from aniposelib.cameras import CameraGroup
 
     cal, intr = _network()
-    write_export(cal, intr, "anipose", tmp_path / "c.toml")
-    assert toml.loads((tmp_path / "c.toml").read_text()) == tomllib.loads((tmp_path / "c.toml").read_text())
+    write_export(cal, intr, "anipose", tmp_path / "calibration.toml")
+    group = CameraGroup.load(str(tmp_path / "calibration.toml"))
+    assert group.get_names() == sorted(cal.cameras)
+    for cam in group.cameras:
+        cid, k, pose = cam.get_name(), intr[cam.get_name()], cal.cameras[cam.get_name()]
+        assert tuple(cam.get_size()) == (k.width, k.height)
+        np.testing.assert_allclose(cam.get_camera_matrix(), k.K, rtol=1e-12)
+        np.testing.assert_allclose(cam.get_distortions(), k.dist, atol=1e-15)
+        np.testing.assert_allclose(so3.exp(cam.get_rotation()), pose.R_world_camera.T, atol=1e-12)
+        np.testing.assert_allclose(cam.get_translation(), -pose.R_world_camera.T @ pose.t_world_camera, atol=1e-12)
+        X = _world_points(cal, cid, k)
+        np.testing.assert_allclose(cam.project(X).reshape(-1, 2), _camnet_pixels(cal, cid, k, X), atol=1e-6)
+
+
+# -- COLMAP text -----------------------------------------------------------------------------------
+def test_pycolmap_reads_the_colmap_export(tmp_path):
+    """pycolmap.Reconstruction reads the text model: one camera and one image per camnet camera, the OPENCV /
+    FULL_OPENCV parameters, cam_from_world = camnet's world→camera pose, and COLMAP's own projection of world
+    points equal to camnet's."""
+    import pycolmap
+
+    cal, intr = _network()
+    write_export(cal, intr, "colmap", tmp_path / "model")
+    rec = pycolmap.Reconstruction(str(tmp_path / "model"))
+    assert rec.num_cameras() == len(cal.cameras) and rec.num_reg_images() == len(cal.cameras)
+    assert rec.num_points3D() == 0
+    by_name = {image.name: image for image in rec.images.values()}
+    assert sorted(by_name) == sorted(f"{cid}.png" for cid in cal.cameras)
+    for cid, k in intr.items():
+        image = by_name[f"{cid}.png"]
+        cam = rec.cameras[image.camera_id]
+        k3 = k.dist[4]
+        model = "OPENCV" if k3 == 0.0 else "FULL_OPENCV"
+        assert cam.model.name == model and (cam.width, cam.height) == (k.width, k.height)
+        np.testing.assert_allclose(cam.calibration_matrix(), k.K, rtol=1e-9)
+        np.testing.assert_allclose(cam.params[4:9] if k3 else cam.params[4:8], k.dist if k3 else k.dist[:4],
+                                   rtol=1e-9, atol=1e-15)
+        pose = cal.cameras[cid]
+        cam_from_world = image.cam_from_world()
+        np.testing.assert_allclose(cam_from_world.rotation.matrix(), pose.R_world_camera.T, atol=1e-10)
+        np.testing.assert_allclose(cam_from_world.translation, -pose.R_world_camera.T @ pose.t_world_camera,
+                                   atol=1e-10)
+        np.testing.assert_allclose(image.projection_center(), pose.t_world_camera, atol=1e-10)
+        X = _world_points(cal, cid, k)
+        np.testing.assert_allclose(cam.img_from_cam(cam_from_world * X), _camnet_pixels(cal, cid, k, X), atol=1e-6)
 
 
 # -- OpenCV FileStorage ----------------------------------------------------------------------------
