@@ -11,30 +11,16 @@ Pipeline:
 3. `build_tracks`: union-find over (camera, feature) nodes joined by the pairs' matches (SciPy's connected
    components); a track holding two features of one camera is inconsistent and dropped whole.
 4. `solve_network`: an incremental start and a global robust bundle adjustment with focal length, on the
-   cluster solve's model (camnet/calib/features.py: its problem, projection and analytic Jacobians, robust losses,
-   triangulation are reused). What differs from a cluster: no nucleus seen by every camera is needed; the start
-   pair is the pair sharing most tracks whose two-view reconstruction has a median triangulation angle ≥
-   `min_start_angle_deg` (3°); cameras are resected in order of the triangulated points they see (at least
-   `min_register_points`, 25: with 10-15, cameras resected from a few points on one wall were posed metres off
-   and pulled the rest after them); and the adjustment's reduced camera system is built *sparsely* — a point
-   touches a few of the network's cameras, so the Schur complement W V⁻¹ Wᵀ is a product of sparse matrices
-   (SciPy), not a dense sum over points of all-camera blocks (features.py's form, quadratic in the cameras here).
-
-   The scenes are mostly planar facades and walls, where focal length and distance trade off (two-view focal
-   estimation is degenerate on a plane, and so is a resection's), so a focal-length minimum that still fits the
-   pixels is near. Against it: each unknown focal length has a Gaussian prior around its guess,
-   σ = `focal_prior_rel_sigma` (25 %) of the guess, a residual of the adjustment weighted by the image noise
-   (a guess from a nominal field of view is within ±20 % for the cameras simulated); a camera is resected at its
-   focal guess (SQPnP in RANSAC, pose refined with the points fixed) and its focal length is refined only in the
-   adjustment that follows, with every registered camera; that adjustment is global (30 iterations) after every
-   registration (`global_every` 1: after every 4, errors of the first cameras carried into a wrong minimum); after
-   each registration the points are re-triangulated and sightings beyond `track_px` (4 px) dropped; a
-   registration is undone (the camera left out) when its adjustment moves a focal length beyond
-   `max_focal_jump` (3) prior σ from its guess or when fewer than half its resection points still fit
-   (`min_kept_fraction`). A camera too few triangulated points see is posed from its pair with a registered
-   camera (essential matrix at the focal guesses) when ≥ `min_scale_points` (3) triangulated points fix the
-   baseline's length consistently; otherwise it is left out and reported. When a model leaves cameras out, up to
-   `max_starts` (3) models are grown from start pairs outside it and the largest is kept.
+   cluster solve's model and code (camnet/calib/features.py: its problem, projection and analytic Jacobians,
+   robust losses, triangulation, the sparse adjustment `_adjust`, the registration `_grow` with its focal priors,
+   resection at the focal guess and undone registrations, and the final rounds `_refine`). What differs from a
+   cluster: no nucleus seen by every camera is needed; the start pair is the pair sharing most tracks whose
+   two-view reconstruction has a median triangulation angle ≥ `min_start_angle_deg` (3°); cameras are resected
+   in order of the triangulated points they see (`RegistrationOptions`, features.py's docstring); and a camera too
+   few triangulated points see is posed from its pair with a registered camera (essential matrix at the focal
+   guesses) when ≥ `min_scale_points` (3) triangulated points fix the baseline's length consistently; otherwise it
+   is left out and reported. When a model leaves cameras out, up to `max_starts` (3) models are grown from start
+   pairs outside it and the largest is kept.
 5. `feature_calibration`: the camnet `Calibration` (reference = lowest camera id, its frame the world) with the
    scale fixed by a stated rule (`scale_by`: a known distance between two camera centres; without it the
    distance between the reference and the next registered camera is 1), and the estimated intrinsics.
@@ -52,36 +38,26 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 import scipy.sparse
 from scipy.sparse.csgraph import connected_components
 
 from camnet.calib.features import (
     CameraPrior,
     ClusterOptions,
-    _camera_columns,
-    _enough_views,
-    _loss_weights,
     _normalised,
     _pair_rows,
     _Problem,
-    _project,
+    _refine,
     _residuals,
-    _robust_cost,
-    _robust_sigma,
+    _start_and_grow,
     _State,
     _triangulate,
-    levenberg_marquardt,
-    noise_sigma_for,
 )
 from camnet.calib.formats import Calibration, CameraPose, sorted_ids
 from camnet.errors import CalibrationError, InputError
 from camnet.geometry import so3
 from camnet.geometry.camera import PinholeCamera
-from camnet.geometry.resection import resect
 from camnet.vision.cluster_types import PointTracks
-
-_NCOL = 10
 
 
 @dataclass(frozen=True)
@@ -90,22 +66,11 @@ class FeatureSolveOptions:
     ransac_px: float = 1.5  # MAGSAC's threshold on the pairs' fundamental matrices
     min_matches: int = 20  # epipolar inliers a pair needs to count
     min_track_views: int = 2
-    min_start_angle_deg: float = 3.0
-    min_register_points: int = 25
-    local_iterations: int = 8  # LM iterations after each registration
-    global_every: int = 1  # a full adjustment (30 iterations) after every this many registrations
-    # σ of the Gaussian prior on each unknown focal length around its guess, relative to the guess (None: no prior)
-    focal_prior_rel_sigma: float | None = 0.25
-    track_px: float = 4.0  # a sighting's reprojection limit after each registration (loose for the start pair)
     min_pair_tracks: int = 40  # tracks a camera shares with a registered one to be posed from their pair
     min_scale_points: int = 3  # triangulated points that fix that pair's baseline length
     max_scale_spread: float = 0.1  # their depth ratios' median absolute deviation (log) to trust it
-    resect_focal: bool = False  # estimate the focal length in the resection (else only in the adjustments)
-    min_kept_fraction: float = 0.5  # of a resection's points whose sightings must still fit after its adjustment
-    max_focal_jump: float = 3.0  # a registration that moves a focal length beyond this many prior σ is refused
-    max_starts: int = 3  # models grown from different start pairs when one leaves cameras out; the largest is kept
-    max_start_attempts: int = 30  # candidate start pairs examined (by shared tracks)
-    cluster: ClusterOptions = field(default_factory=ClusterOptions)  # loss, knee, outlier cut, iterations
+    # loss, knee, outlier cut, iterations, focal prior, and the start and registration (`cluster.registration`)
+    cluster: ClusterOptions = field(default_factory=ClusterOptions)
 
 
 @dataclass(frozen=True)
@@ -213,144 +178,7 @@ def build_tracks(n_features: list[int], pairs: list[PairMatches], xy_px: list[np
 
 
 # --------------------------------------------------------------------------------------------------------------
-# the sparse adjustment
-
-
-def _sparse_adjust(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarray, free_cams: np.ndarray,
-                   loss_scale_px: float, max_iterations: int, f_free_ok: bool = True, rel_tol: float = 1e-8,
-                   fixed: int | None = None, f_prior_w: np.ndarray | None = None) -> _State:
-    """features._adjust's robust Levenberg–Marquardt with the reduced camera system assembled sparsely:
-    S = U − W V⁻¹ Wᵀ with W (cameras × 3 points) a sparse matrix of one 10×3 block per sighting. `f_prior_w`
-    (m,): the weight (1/px² of focal length, in the cost's px² units) of each focal length's Gaussian prior around
-    its starting value, ½ w (f − f₀)² added to the cost (0: none)."""
-    fix = prob.owner_k if fixed is None else fixed
-    f_free = prob.f_free & f_free_ok
-    cols = _camera_columns(prob, opt, free_cams, fix_owner=False, f_free=f_free)
-    cols[fix, 0:6] = -1
-    free = np.flatnonzero(cols.ravel() >= 0)
-    free = free[np.argsort(cols.ravel()[free])]
-    free_mask = (cols >= 0).astype(float)
-    m = prob.m
-    cam, pt = prob.cam[use], prob.pt[use]
-    pts, inv = np.unique(pt, return_inverse=True)
-    q = len(pts)
-    order = np.argsort(inv, kind="stable")
-    starts = np.flatnonzero(np.r_[True, inv[order][1:] != inv[order][:-1]])
-    w_rows = (cam[:, None] * _NCOL + np.arange(_NCOL)[None, :])[:, :, None].repeat(3, axis=2)  # (n, 10, 3)
-    w_cols = (inv[:, None] * 3 + np.arange(3)[None, :])[:, None, :].repeat(_NCOL, axis=1)
-    c = loss_scale_px
-    f0 = np.array([b.fx for b in prob.start])
-    wf = np.zeros(m) if f_prior_w is None else np.where(f_free, f_prior_w, 0.0)
-
-    def total(st: _State) -> float:
-        return _robust_cost(_residuals(prob, st, use), opt.loss, c) + 0.5 * float(np.sum(wf * (st.f - f0) ** 2))
-
-    def linearise(st: _State):
-        uv, Jc, Jp = _project(prob, st, use, True)
-        e = uv - prob.uv[use]
-        w = _loss_weights(e, opt.loss, c)
-        Jc = Jc * free_mask[cam][:, None, :]
-        wJc, wJp = Jc * w[:, :, None], Jp * w[:, :, None]
-        U = np.zeros((m, _NCOL, _NCOL))
-        gc = np.zeros((m, _NCOL))
-        for k in range(m):
-            sel = cam == k
-            if sel.any():
-                U[k] = np.einsum("nri,nrj->ij", wJc[sel], Jc[sel])
-                gc[k] = -np.einsum("nri,nr->i", wJc[sel], e[sel])
-        U[:, 6, 6] += wf
-        gc[:, 6] -= wf * (st.f - f0)
-        V = np.add.reduceat((np.swapaxes(wJp, 1, 2) @ Jp)[order], starts, axis=0)
-        gp = -np.add.reduceat((np.swapaxes(wJp, 1, 2) @ e[:, :, None])[order, :, 0], starts, axis=0)
-        Wr = np.swapaxes(wJc, 1, 2) @ Jp  # (n, 10, 3)
-        Wsp = scipy.sparse.csr_matrix((Wr.ravel(), (w_rows.ravel(), w_cols.ravel())), shape=(m * _NCOL, 3 * q))
-        Ud_f = scipy.linalg.block_diag(*U)[np.ix_(free, free)]
-        return V, gp, Wsp, Ud_f, gc.ravel()[free]
-
-    def solve(system, st: _State, lam: float) -> _State | None:
-        V, gp, Wsp, Ud_f, g_f = system
-        Vd = V + (lam * np.einsum("qii->qi", V) + 1e-12)[:, :, None] * np.eye(3)
-        try:
-            Vinv = np.linalg.inv(Vd)
-        except np.linalg.LinAlgError:
-            return None
-        Vsp = scipy.sparse.bsr_matrix((Vinv, np.arange(q), np.arange(q + 1)), shape=(3 * q, 3 * q))
-        Y = (Wsp @ Vsp).tocsr()
-        WVW = (Y @ Wsp.T).toarray()[np.ix_(free, free)]
-        WVg = (Y @ gp.ravel())[free]
-        S = Ud_f - WVW
-        S[np.diag_indices(len(free))] += lam * np.diag(Ud_f) + 1e-12
-        try:
-            dc = scipy.linalg.cho_solve(scipy.linalg.cho_factor(S), g_f - WVg)
-        except np.linalg.LinAlgError:
-            return None
-        dfull = np.zeros(m * _NCOL)
-        dfull[free] = dc
-        dp = (Vinv @ (gp - (Wsp.T @ dfull).reshape(q, 3))[:, :, None])[:, :, 0]
-        return _apply(st, dfull.reshape(m, _NCOL), pts, dp)
-
-    return levenberg_marquardt(s, total, linearise, solve, max_iterations, rel_tol)
-
-
-def _apply(s: _State, d: np.ndarray, pts: np.ndarray, dp: np.ndarray) -> _State:
-    t = s.copy()
-    t.omega, t.C = t.omega + d[:, 0:3], t.C + d[:, 3:6]
-    t.f, t.cx, t.cy, t.k1 = t.f + d[:, 6], t.cx + d[:, 7], t.cy + d[:, 8], t.k1 + d[:, 9]
-    t.X[pts] += dp
-    return t
-
-
-def _f_prior_w(prob: _Problem, opt: FeatureSolveOptions, sigma_px: float) -> np.ndarray | None:
-    """Weights of the focal priors in the cost's px² units: (σ_px / σ_f)², σ_f = rel σ × the guess."""
-    if opt.focal_prior_rel_sigma is None:
-        return None
-    f0 = np.array([b.fx for b in prob.start])
-    return (sigma_px / (opt.focal_prior_rel_sigma * f0)) ** 2
-
-
-# --------------------------------------------------------------------------------------------------------------
 # the network solve
-
-
-def _register_camera(prob: _Problem, opt: FeatureSolveOptions, s: _State, c: int, rows: np.ndarray,
-                     loose_px: float, sigma_px: float) -> None:
-    """Resect camera c at its focal guess (SQPnP in RANSAC, `camnet.geometry.resection`), refine its pose on the
-    inliers with the points fixed, then pose and focal length with the focal prior as one more residual (a plane's
-    points leave focal length and distance trading off; the prior keeps f near the guess unless the pixels say
-    otherwise). Raises CalibrationError when it cannot be resected or the focal length lands beyond
-    `max_focal_jump` prior σ of its guess."""
-    from scipy.optimize import least_squares
-
-    f0 = prob.start[c].fx
-    s.f[c] = f0
-    xy = _normalised(prob, s, rows)
-    got = resect(s.X[prob.pt[rows]], xy, loose_px / f0, min_points=6)
-    if got is None:
-        raise CalibrationError(f"camera {prob.cam_ids[c]} could not be resected from {len(rows)} points")
-    T, inl = got
-    r = rows[inl]
-    free_f = bool(prob.f_free[c]) and opt.focal_prior_rel_sigma is not None and opt.resect_focal
-    sd_f = (opt.focal_prior_rel_sigma or 1.0) * f0
-
-    def fun(v):
-        t = s.copy()
-        t.omega[c], t.C[c] = v[:3], v[3:6]
-        if len(v) > 6:
-            t.f[c] = v[6]
-        e = _residuals(prob, t, r).ravel()
-        return np.r_[e, sigma_px * (v[6] - f0) / sd_f] if len(v) > 6 else e
-
-    scale = max(opt.ransac_px, 1.0)
-    v = np.r_[so3.log(T[:3, :3]), -T[:3, :3].T @ T[:3, 3]]
-    v = least_squares(fun, v, method="trf", loss="cauchy", f_scale=scale, x_scale="jac", max_nfev=50).x
-    if free_f:
-        v = least_squares(fun, np.r_[v, f0], method="trf", loss="cauchy", f_scale=scale, x_scale="jac",
-                          max_nfev=50).x
-        if not abs(v[6] - f0) <= opt.max_focal_jump * sd_f:
-            raise CalibrationError(f"camera {prob.cam_ids[c]}: resection puts its focal length at {v[6]:.0f} px, "
-                                   f"{opt.max_focal_jump} prior σ from the guess {f0:.0f} px")
-        s.f[c] = v[6]
-    s.omega[c], s.C[c] = v[:3], v[3:6]
 
 
 def _extend_by_pair(prob: _Problem, opt: FeatureSolveOptions, s: _State, registered: np.ndarray,
@@ -411,112 +239,6 @@ def _extend_by_pair(prob: _Problem, opt: FeatureSolveOptions, s: _State, registe
     return None
 
 
-def _start_pair(prob: _Problem, opt: FeatureSolveOptions, s: _State, a: int, b: int):
-    """Pose b relative to a (a at the origin) from the fundamental matrix with the focal guesses; returns the
-    median triangulation angle (deg) of the shared points, or None."""
-    import cv2
-
-    ra, rb = _pair_rows(prob, a, b)
-    if len(ra) < 12:
-        return None
-    xa, xb = prob.xy[ra], prob.xy[rb]
-    Ka, Kb = np.diag([s.f[a], s.f[a], 1.0]), np.diag([s.f[b], s.f[b], 1.0])
-    try:
-        F, mask = cv2.findFundamentalMat(xa * s.f[a], xb * s.f[b], cv2.USAC_MAGSAC, opt.ransac_px, 0.9999)
-    except cv2.error:
-        return None
-    if F is None or mask is None or int(mask.sum()) < 12:
-        return None
-    E = Kb.T @ F[:3] @ Ka
-    _, R, t, m2 = cv2.recoverPose(E, xa, xb, np.eye(3), mask=mask.copy())
-    s.omega[a], s.C[a] = 0.0, 0.0
-    s.omega[b] = so3.log(R)
-    s.C[b] = -R.T @ t.ravel()
-    good = m2.ravel() > 0
-    if good.sum() < 12:
-        return None
-    da = np.column_stack([xa[good], np.ones(good.sum())])
-    db = np.column_stack([xb[good], np.ones(good.sum())]) @ R  # b's rays in a's axes
-    cosang = np.sum(da * db, axis=1) / np.linalg.norm(da, axis=1) / np.linalg.norm(db, axis=1)
-    return float(np.degrees(np.median(np.arccos(np.clip(cosang, -1, 1)))))
-
-
-def _grow(prob: _Problem, opt: FeatureSolveOptions, s: _State, ka: int, kb: int):
-    """From the posed start pair (ka, kb), register every camera that can be: resection where it sees
-    `min_register_points` triangulated points, else its pair with a registered camera (`_extend_by_pair`); a short
-    adjustment after each, a longer one after every `global_every`. Returns (state, registered, sightings used,
-    camera id → why not registered), or None when the start pair triangulates fewer than `min_register_points`."""
-    copt = opt.cluster
-    unregistered: dict[int, str] = {}
-    m = prob.m
-    registered = np.zeros(m, dtype=bool)
-    registered[[ka, kb]] = True
-    failed = np.zeros(m, dtype=bool)
-    loose = 0.03 * max(math.hypot(c.width, c.height) for c in prob.start)
-    use = _triangulate(prob, s, np.flatnonzero(registered[prob.cam]), loose, 2)
-    if len(np.unique(prob.pt[use])) < opt.min_register_points:  # the pair's geometry explains too few tracks
-        return None
-    s = _sparse_adjust(prob, copt, s, use, registered, 2.0 * max(opt.ransac_px, 1.0), opt.local_iterations,
-                       f_free_ok=False)
-    since_global = 0
-    while True:
-        have = np.zeros(prob.p, dtype=bool)
-        have[prob.pt[use]] = True
-        counts = np.array([int(np.sum(have[prob.pt[prob.cam == k]])) if not (registered[k] or failed[k]) else -1
-                           for k in range(m)])
-        if counts.max() < opt.min_register_points and (
-                c := _extend_by_pair(prob, opt, s, registered, failed, have)) is not None:
-            counts[c] = -2  # posed by its pair: registered below without a resection
-        if counts.max() < opt.min_register_points and not (counts == -2).any():
-            for k in np.flatnonzero(~registered & ~failed):
-                unregistered[int(prob.cam_ids[k])] = (f"sees {max(counts[k], 0)} triangulated points, "
-                                                      f"{opt.min_register_points} needed")
-            break
-        c = int(np.argmax(counts)) if not (counts == -2).any() else int(np.flatnonzero(counts == -2)[0])
-        rows = np.flatnonzero((prob.cam == c) & have[prob.pt])
-        before = (s.copy(), use)
-        try:
-            if counts[c] != -2:
-                _register_camera(prob, opt, s, c, rows, loose, max(opt.ransac_px, 1.0))
-        except CalibrationError:
-            failed[c] = True
-            unregistered[int(prob.cam_ids[c])] = f"could not be resected from {len(rows)} points"
-            continue
-        registered[c] = True
-        since_global += 1
-        use = _triangulate(prob, s, np.flatnonzero(registered[prob.cam]), loose, 2)
-        sig = _robust_sigma(_residuals(prob, s, use))
-        # the loose threshold admitted what the focal guesses could not explain; once the new camera is refined,
-        # a sighting beyond track_px is a wrong match and leaves before it pulls the adjustment
-        use = _triangulate(prob, s, use, max(opt.track_px, copt.outlier_sigma * sig), 2)
-        sig = _robust_sigma(_residuals(prob, s, use))
-        it = 30 if since_global >= opt.global_every else opt.local_iterations
-        if it == 30:
-            since_global = 0
-        s = _sparse_adjust(prob, copt, s, use, registered, copt.loss_knee_sigma * max(sig, opt.ransac_px), it,
-                           f_free_ok=registered.sum() >= 3, rel_tol=1e-5,
-                           f_prior_w=_f_prior_w(prob, opt, max(sig, opt.ransac_px)))
-        f0 = np.array([b.fx for b in prob.start])
-        jump = registered & prob.f_free & (np.abs(s.f / f0 - 1.0) > opt.max_focal_jump * (opt.focal_prior_rel_sigma
-                                                                                          or np.inf))
-        if jump.any():
-            # the focal lengths ran off along a plane's focal–distance valley: this camera is not added
-            s, use = before
-            registered[c], failed[c] = False, True
-            unregistered[int(prob.cam_ids[c])] = (f"its adjustment moved camera {prob.cam_ids[np.argmax(jump)]}'s "
-                                                  f"focal length beyond {opt.max_focal_jump} prior σ of its guess")
-            continue
-        kept = int(np.isin(rows, use).sum())
-        if counts[c] != -2 and kept < max(opt.min_register_points, opt.min_kept_fraction * len(rows)):
-            # a wrong resection: its points' sightings no longer fit once the structure is re-triangulated
-            s, use = before
-            registered[c], failed[c] = False, True
-            unregistered[int(prob.cam_ids[c])] = (f"resected from {len(rows)} points but {kept} fit after the "
-                                                  f"adjustment")
-            continue
-    return s, registered, use, unregistered
-
-
 def solve_network(tracks: PointTracks, priors: dict[int, CameraPrior], *,
                   options: FeatureSolveOptions | None = None) -> NetworkSolution:
     """Incremental registration of every camera that can be posed and a global robust bundle adjustment with
@@ -529,55 +251,22 @@ def solve_network(tracks: PointTracks, priors: dict[int, CameraPrior], *,
     pri = {int(k): p for k, p in priors.items() if k in seen}
     if len(pri) < 2:
         raise CalibrationError(f"feature solve: {len(pri)} camera(s) share tracks with another; at least 2 needed")
-    cam_ids = sorted(pri)
-    # pairs ranked by shared tracks
-    by_cam = {c: set(tracks.point[tracks.cam == c].tolist()) for c in cam_ids}
-    cand = sorted(((len(by_cam[a] & by_cam[b]), a, b) for i, a in enumerate(cam_ids) for b in cam_ids[i + 1:]),
-                  reverse=True)
     relaxed = ClusterOptions(**{**copt.__dict__, "min_cameras": 2, "min_nucleus": 0})
     if len(pri) < 3:
         raise CalibrationError("feature solve: needs at least 3 cameras with tracks")
-    best = None
-    starts = 0
-    for attempt, (_n, a, b) in enumerate(cand):
-        if _n < 12 or attempt >= opt.max_start_attempts or starts >= opt.max_starts:
-            break
-        if best is not None and (best[2][best[0].cam_ids == a].any() or best[2][best[0].cam_ids == b].any()):
-            continue  # this pair is in the model already grown
-        prob = _Problem.build(tracks, pri, a, relaxed)
-        s = prob.initial_state()
-        ka, kb = int(np.searchsorted(prob.cam_ids, a)), int(np.searchsorted(prob.cam_ids, b))
-        ang = _start_pair(prob, opt, s, ka, kb)
-        if ang is None or ang < opt.min_start_angle_deg:
-            continue
-        got = _grow(prob, opt, s, ka, kb)
-        if got is None:
-            continue
-        starts += 1
-        if best is None or got[1].sum() > best[2].sum():
-            best = (prob, *got)
-        if best[2].all():
-            break
+    prob = _Problem.build(tracks, pri, min(pri), relaxed)
+    best = _start_and_grow(prob, relaxed, opt.ransac_px,
+                           extend=lambda pr, st, reg, bad, have: _extend_by_pair(pr, opt, st, reg, bad, have))
     if best is None:
         raise CalibrationError("feature solve: no pair of cameras with enough shared tracks and baseline to start")
     t_start = time.perf_counter()
-    prob, s, registered, use, why = best
+    ka, s, registered, use, why = best
     unregistered.update(why)
     loose = 0.03 * max(math.hypot(c.width, c.height) for c in prob.start)
     t_init = time.perf_counter()
     # final: all sightings of the registered cameras, robust rounds, outlier cut, last round
     use = _triangulate(prob, s, np.flatnonzero(registered[prob.cam]), loose, copt.min_views)
-    nf = int(registered.sum())
-    for _ in range(2):
-        sig = noise_sigma_for(prob, s, use, 7 * nf)
-        s = _sparse_adjust(prob, copt, s, use, registered, copt.loss_knee_sigma * sig, copt.max_iterations,
-                           rel_tol=1e-6, f_prior_w=_f_prior_w(prob, opt, sig))
-    for last in (False, True):
-        sig = copt.sigma_px or noise_sigma_for(prob, s, use, 7 * nf)
-        e = _residuals(prob, s, use)
-        use = _enough_views(prob, use[np.linalg.norm(e, axis=1) <= copt.outlier_sigma * sig], copt.min_views)
-        s = _sparse_adjust(prob, copt, s, use, registered, copt.loss_knee_sigma * sig, copt.max_iterations,
-                           rel_tol=1e-10 if last else 1e-6, f_prior_w=_f_prior_w(prob, opt, sig))
+    s, use, sig = _refine(prob, copt, s, use, registered, 7 * int(registered.sum()), 1e-10, fixed=ka)
     t_ba = time.perf_counter()
     e = _residuals(prob, s, use)
     r = np.linalg.norm(e, axis=1)

@@ -8,11 +8,11 @@ with the structure marginalised.
 
 Initialisation. Two starts are implemented:
 
-* ``"incremental"`` (the default): the owner and the neighbour sharing most points with it are posed from the
-  fundamental matrix (OpenCV USAC/MAGSAC, no focal length needed for the inlier test) turned into an essential
-  matrix with the focal guesses (or from an essential matrix directly when both intrinsics are known), the others
-  are resected one by one (SQPnP in RANSAC, `camnet.geometry.resection`) with their focal length refined on the
-  spot, and each registration is followed by a short robust adjustment.
+* ``"incremental"`` (the default): a start pair posed from the fundamental matrix (OpenCV USAC/MAGSAC, no focal
+  length needed for the inlier test) made an essential matrix with the focal guesses, then the other cameras
+  registered one by one ("Registration" below); a member that cannot be is refused and the cluster solved without
+  it when the rest still has `min_cameras`, the owner and a nucleus of `min_nucleus` (`ClusterSolution.refused`
+  says which and why; else CalibrationError).
 * ``"factorisation"``: the paper's start — Sturm–Triggs projective factorisation of the nucleus (Hartley-normalised
   images, alternating projective depths and the rank-4 SVD), metric upgrade by the absolute dual quadric (zero
   skew, unit aspect ratio, known principal point; Pollefeys et al.'s weighted linear equations), then triangulation
@@ -26,14 +26,42 @@ uses every track, not only the nucleus. Measured (tests/bench/bench_cluster_feat
 incremental start ends within 0.33 % of the scene size in camera centre, the factorisation start 6–33 % off. The
 factorisation is kept (and tested) as the paper's method and as a second opinion on clean tracks.
 
+Registration (`_grow`, `RegistrationOptions`; the central feature solve, camnet/calib/feature_solve.py, grows its
+model by the same code). The scenes are mostly planar facades and walls, where focal length and distance trade off
+(two-view focal estimation is degenerate on a plane, and so is a resection's), so a focal-length minimum that still
+fits the pixels is near. Against it:
+
+* the start pair is the pair sharing most points whose two-view reconstruction has a median triangulation angle
+  ≥ `min_start_angle_deg` (3°), not necessarily the owner's (a short baseline leaves depth and focal length
+  free); when a model leaves cameras out, up to `max_starts` (3) models are grown from start pairs outside it and
+  the one registering most cameras is kept (`_start_and_grow`);
+
+* each unknown focal length has a Gaussian prior around its guess, σ = `focal_prior_rel_sigma` (25 %) of the
+  guess, one more residual of every adjustment, weighted by the image noise (a guess from a nominal field of view
+  is within ±20 % for the cameras simulated);
+* a camera is resected at its focal guess (SQPnP in RANSAC, pose refined with the points fixed) and only when it
+  sees `min_register_points` (25) triangulated points (with 10–15, cameras resected from a few points on one wall
+  were posed metres off and pulled the rest after them); its focal length is refined only in the adjustment that
+  follows, with every registered camera;
+* that adjustment is global (`global_iterations`, 30) after every registration (`global_every` 1: after every 4,
+  errors of the first cameras carried into a wrong minimum); before it the points are re-triangulated and
+  sightings beyond `track_px` (4 px) dropped;
+* a registration is undone (the camera refused) when its adjustment moves a focal length beyond `max_focal_jump`
+  (3) prior σ from its guess, or when fewer than `min_kept_fraction` (half) of its resection points still fit.
+
+The focal priors are part of the cost of every adjustment, the final one included, but not of `info`: `info` is
+what the pixels say, so that the belief propagation, which adds the information of several clusters sharing a
+camera, does not count one camera's prior once per cluster.
+
 Adjustment. Levenberg–Marquardt with the points' 3×3 blocks eliminated by the Schur complement (the shape of
 camnet/calib/bundle.py's wand adjuster), an analytic Jacobian, IRLS weights of SciPy's robust losses and
 Marquardt's scale-invariant damping. Not `scipy.optimize.least_squares`: on a sparse Jacobian its trust region is
 solved inexactly by LSMR, and in the long, curved valley that unknown focal lengths make (optical axes that nearly
 meet), it stalled — 3 cameras, 400 points, focal guesses 25 % off: stopped on `xtol` at cost 6.4e4 where the
 exact solution is at 1.8e2 — while its exact (dense) solver reached the minimum but took about 40 s on that
-cluster. Each LM step here solves the reduced camera system exactly (a 6-camera, 2000-point cluster, start
-included, takes 2–4 s on one core). Residuals are distorted-pixel reprojection errors; the projection is the OpenCV
+cluster. Each LM step here solves the reduced camera system exactly, assembled with SciPy's sparse products (a
+6-camera, 2000-point cluster, start included, takes 2–4 s on one core; the central solve's network of tens of
+cameras uses the same `_adjust`). Residuals are distorted-pixel reprojection errors; the projection is the OpenCV
 model of docs/conventions.md with fx = f, fy = f · (fy/fx of the prior) (square pixels for an unknown camera).
 Optional unknowns per unknown-intrinsics camera: the principal point and k1 (off by default: with a few cameras
 the principal point trades against the rotations — 10 px is 0.8° at f = 700 px — and k1 is usually known or
@@ -67,6 +95,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
+import scipy.sparse
 from scipy.optimize import least_squares
 
 from camnet.errors import CalibrationError
@@ -124,6 +153,25 @@ class CameraPrior:
 
 
 @dataclass(frozen=True)
+class RegistrationOptions:
+    """The incremental registration both the cluster solve and the central feature solve grow their models by
+    (`_grow`; module docstring, "Registration")."""
+
+    min_start_angle_deg: float = 3.0  # a start pair's median triangulation angle
+    max_starts: int = 3  # models grown from different start pairs when one leaves cameras out; the largest is kept
+    max_start_attempts: int = 30  # candidate start pairs examined (by shared tracks)
+    min_register_points: int = 25  # triangulated points a camera must see to be resected
+    local_iterations: int = 8  # LM iterations of the pose-only adjustment of the start pair
+    global_iterations: int = 30  # LM iterations of the adjustment of every registered camera after each registration
+    global_every: int = 1  # that adjustment after every this many registrations (`local_iterations` between)
+    track_px: float = 4.0  # a sighting's reprojection limit after each registration (loose for the start pair)
+    resect_focal: bool = False  # estimate the focal length in the resection (else only in the adjustments)
+    min_kept_fraction: float = 0.5  # of a resection's points whose sightings must still fit after its adjustment
+    max_focal_jump: float = 3.0  # a registration that moves a focal length beyond this many prior σ is undone
+    floor_px: float = 1.5  # the least noise the registration's adjustments assume (loss knee, resection refit)
+
+
+@dataclass(frozen=True)
 class ClusterOptions:
     init: str = "incremental"  # or "factorisation" (module docstring)
     loss: str = "huber"  # or "cauchy", "soft_l1", "linear"
@@ -138,6 +186,9 @@ class ClusterOptions:
     sigma_px: float | None = None  # image noise; None: estimated from the residuals
     known_f_rel_sigma: float = 1e-6  # a known focal length's pinning in `info` (σ_f = this × f)
     max_iterations: int = 50  # Levenberg–Marquardt iterations per adjustment round
+    # σ of the Gaussian prior on each unknown focal length around its guess, relative to the guess (None: no prior)
+    focal_prior_rel_sigma: float | None = 0.25
+    registration: RegistrationOptions = field(default_factory=RegistrationOptions)
 
 
 @dataclass(frozen=True)
@@ -152,6 +203,7 @@ class ClusterSolution:
     nucleus: np.ndarray  # point ids seen by every camera
     sigma_px: float  # σ̂ the information is scaled by
     timings_s: dict[str, float] = field(default_factory=dict)
+    refused: dict[int, str] = field(default_factory=dict)  # members the registration left out, and why
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -185,14 +237,19 @@ def solve_cluster(tracks: PointTracks, cameras: dict[int, CameraPrior], owner: i
     if len(nuc) < opt.min_nucleus:
         raise CalibrationError(f"cluster of {owner}: nucleus of {len(nuc)} points seen by all {prob.m} cameras "
                                f"{prob.cam_ids.tolist()}, at least {opt.min_nucleus} needed")
+    refused: dict[int, str] = {}
     if opt.init == "incremental":
-        state, use = _init_incremental(prob, opt)
+        state, registered, refused = _init_incremental(prob, opt)
+        if refused:
+            prob, state, nuc = _without(prob, opt, state, registered, tracks, cameras, refused)
+        use = _triangulate(prob, state, np.arange(len(prob.cam)), _loose_px(prob), opt.min_views)
     elif opt.init == "factorisation":
         state, use = _init_factorisation(prob, opt, nuc)
     else:
         raise CalibrationError(f"cluster options: init must be 'incremental' or 'factorisation', got {opt.init!r}")
     t_init = time.perf_counter()
-    state, use, sigma = _refine(prob, opt, state, use)
+    n_cam = int(_camera_columns(prob, opt, np.ones(prob.m, dtype=bool), fix_owner=False).max()) + 1
+    state, use, sigma = _refine(prob, opt, state, use, np.ones(prob.m, dtype=bool), n_cam, 1e-12)
     state = _normalise_gauge(prob, state, use)
     info, sigma = _information(prob, opt, state, use, sigma)
     t_ba = time.perf_counter()
@@ -216,7 +273,26 @@ def solve_cluster(tracks: PointTracks, cameras: dict[int, CameraPrior], owner: i
         R = so3.exp(state.omega[k])
         T[int(c)] = se3.make(R.T, state.C[k])
     return ClusterSolution(est, cams, T, prob.point_ids[pts_used], inlier, nuc, sigma,
-                           {"init": t_init - t0, "adjust": t_ba - t_init, "total": t_ba - t0})
+                           {"init": t_init - t0, "adjust": t_ba - t_init, "total": t_ba - t0}, refused)
+
+
+def _without(prob: _Problem, opt: ClusterOptions, s: _State, registered: np.ndarray, tracks: PointTracks,
+             cameras: dict[int, CameraPrior], refused: dict[int, str]):
+    """The cluster of the registered members (the problem rebuilt on them, the state carried over), when it still
+    has `min_cameras` members and a nucleus of `min_nucleus`; else CalibrationError naming the refusals."""
+    owner = int(prob.cam_ids[prob.owner_k])
+    keep = {int(c): cameras[int(c)] for c in prob.cam_ids[registered]}
+    why = "; ".join(f"camera {c}: {w}" for c, w in sorted(refused.items()))
+    nuc = nucleus(tracks, sorted(keep))
+    if len(keep) < max(opt.min_cameras, 3) or len(nuc) < opt.min_nucleus:
+        raise CalibrationError(f"cluster of {owner}: {len(keep)} of {prob.m} cameras registered with a nucleus of "
+                               f"{len(nuc)} points ({why})")
+    sub = _Problem.build(tracks, keep, owner, opt)
+    k = np.searchsorted(prob.cam_ids, sub.cam_ids)
+    t = sub.initial_state()
+    t.omega, t.C, t.f, t.cx, t.cy, t.k1 = (a[k].copy() for a in (s.omega, s.C, s.f, s.cx, s.cy, s.k1))
+    t.X = s.X[np.searchsorted(prob.point_ids, sub.point_ids)].copy()
+    return sub, t, nuc
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -476,21 +552,98 @@ def levenberg_marquardt(s, total, linearise, solve, max_iterations: int, rel_tol
 
 
 def _adjust(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarray, free_cams: np.ndarray,
-            loss_scale_px: float, max_iterations: int, f_free_ok: bool = True, rel_tol: float = 1e-10) -> _State:
-    """Robust Levenberg–Marquardt on the cameras `free_cams` (the owner's pose fixed) and the points seen in
-    `use`: IRLS weights of the loss, the points' 3×3 blocks eliminated by the Schur complement so each step solves
-    the (exact) reduced camera system."""
+            loss_scale_px: float, max_iterations: int, f_free_ok: bool = True, rel_tol: float = 1e-8,
+            fixed: int | None = None, f_prior_w: np.ndarray | None = None) -> _State:
+    """Robust Levenberg–Marquardt on the cameras `free_cams` (camera `fixed`'s pose held, by default the owner's)
+    and the points seen in `use`: IRLS weights of the loss, the points' 3×3 blocks eliminated by the Schur
+    complement, so each step solves the (exact) reduced camera system S = U − W V⁻¹ Wᵀ. W (cameras × 3 points) is
+    a sparse matrix of one 10×3 block per sighting and the products are SciPy's sparse ones: a point touches a few of
+    a network's cameras, so a dense sum over points of all-camera blocks would grow with the square of the cameras.
+    `f_prior_w` (m,): the weight (in the cost's px² units) of each unknown focal length's Gaussian prior around its
+    starting value, ½ w (f − f₀)² added to the cost (None or 0: none)."""
+    fix = prob.owner_k if fixed is None else fixed
     f_free = prob.f_free & f_free_ok
-    cols = _camera_columns(prob, opt, free_cams, fix_owner=True, f_free=f_free)
+    cols = _camera_columns(prob, opt, free_cams, fix_owner=False, f_free=f_free)
+    cols[fix, 0:6] = -1
+    free = np.flatnonzero(cols.ravel() >= 0)
+    free = free[np.argsort(cols.ravel()[free])]
+    free_mask = (cols >= 0).astype(float)
+    m = prob.m
+    cam, pt = prob.cam[use], prob.pt[use]
+    pts, inv = np.unique(pt, return_inverse=True)
+    q = len(pts)
+    order = np.argsort(inv, kind="stable")
+    starts = np.flatnonzero(np.r_[True, inv[order][1:] != inv[order][:-1]])
+    w_rows = (cam[:, None] * _NCOL + np.arange(_NCOL)[None, :])[:, :, None].repeat(3, axis=2)  # (n, 10, 3)
+    w_cols = (inv[:, None] * 3 + np.arange(3)[None, :])[:, None, :].repeat(_NCOL, axis=1)
     c = loss_scale_px
+    f0 = np.array([b.fx for b in prob.start])
+    wf = np.zeros(m) if f_prior_w is None else np.where(f_free, f_prior_w, 0.0)
 
-    def solve(ne: _Normal, st: _State, lam: float) -> _State | None:
-        step = _lm_step(ne, lam)
-        return None if step is None else _apply_step(prob, st, cols, ne.pts, *step)
+    def total(st: _State) -> float:
+        return _robust_cost(_residuals(prob, st, use), opt.loss, c) + 0.5 * float(np.sum(wf * (st.f - f0) ** 2))
 
-    return levenberg_marquardt(s, lambda st: _robust_cost(_residuals(prob, st, use), opt.loss, c),
-                               lambda st: _normal_equations(prob, st, use, cols, opt.loss, c), solve,
-                               max_iterations, rel_tol)
+    def linearise(st: _State):
+        uv, Jc, Jp = _project(prob, st, use, True)
+        e = uv - prob.uv[use]
+        w = _loss_weights(e, opt.loss, c)
+        Jc = Jc * free_mask[cam][:, None, :]
+        wJc, wJp = Jc * w[:, :, None], Jp * w[:, :, None]
+        U = np.zeros((m, _NCOL, _NCOL))
+        gc = np.zeros((m, _NCOL))
+        for k in range(m):
+            sel = cam == k
+            if sel.any():
+                U[k] = np.einsum("nri,nrj->ij", wJc[sel], Jc[sel])
+                gc[k] = -np.einsum("nri,nr->i", wJc[sel], e[sel])
+        U[:, 6, 6] += wf
+        gc[:, 6] -= wf * (st.f - f0)
+        V = np.add.reduceat((np.swapaxes(wJp, 1, 2) @ Jp)[order], starts, axis=0)
+        gp = -np.add.reduceat((np.swapaxes(wJp, 1, 2) @ e[:, :, None])[order, :, 0], starts, axis=0)
+        Wr = np.swapaxes(wJc, 1, 2) @ Jp  # (n, 10, 3)
+        Wsp = scipy.sparse.csr_matrix((Wr.ravel(), (w_rows.ravel(), w_cols.ravel())), shape=(m * _NCOL, 3 * q))
+        Ud_f = scipy.linalg.block_diag(*U)[np.ix_(free, free)]
+        return V, gp, Wsp, Ud_f, gc.ravel()[free]
+
+    def solve(system, st: _State, lam: float) -> _State | None:
+        V, gp, Wsp, Ud_f, g_f = system
+        Vd = V + (lam * np.einsum("qii->qi", V) + 1e-12)[:, :, None] * np.eye(3)
+        try:
+            Vinv = np.linalg.inv(Vd)
+        except np.linalg.LinAlgError:
+            return None
+        Vsp = scipy.sparse.bsr_matrix((Vinv, np.arange(q), np.arange(q + 1)), shape=(3 * q, 3 * q))
+        Y = (Wsp @ Vsp).tocsr()
+        WVW = (Y @ Wsp.T).toarray()[np.ix_(free, free)]
+        WVg = (Y @ gp.ravel())[free]
+        S = Ud_f - WVW
+        S[np.diag_indices(len(free))] += lam * np.diag(Ud_f) + 1e-12
+        try:
+            dc = scipy.linalg.cho_solve(scipy.linalg.cho_factor(S), g_f - WVg)
+        except np.linalg.LinAlgError:
+            return None
+        dfull = np.zeros(m * _NCOL)
+        dfull[free] = dc
+        dp = (Vinv @ (gp - (Wsp.T @ dfull).reshape(q, 3))[:, :, None])[:, :, 0]
+        return _apply(st, dfull.reshape(m, _NCOL), pts, dp)
+
+    return levenberg_marquardt(s, total, linearise, solve, max_iterations, rel_tol)
+
+
+def _apply(s: _State, d: np.ndarray, pts: np.ndarray, dp: np.ndarray) -> _State:
+    t = s.copy()
+    t.omega, t.C = t.omega + d[:, 0:3], t.C + d[:, 3:6]
+    t.f, t.cx, t.cy, t.k1 = t.f + d[:, 6], t.cx + d[:, 7], t.cy + d[:, 8], t.k1 + d[:, 9]
+    t.X[pts] += dp
+    return t
+
+
+def _f_prior_w(prob: _Problem, opt: ClusterOptions, sigma_px: float) -> np.ndarray | None:
+    """Weights of the focal priors in the cost's px² units: (σ_px / σ_f)², σ_f = rel σ × the guess."""
+    if opt.focal_prior_rel_sigma is None:
+        return None
+    f0 = np.array([b.fx for b in prob.start])
+    return (sigma_px / (opt.focal_prior_rel_sigma * f0)) ** 2
 
 
 @dataclass
@@ -543,37 +696,6 @@ def _schur(ne: _Normal, Vinv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.einsum("qik,qjk->ij", Y, ne.Wp), np.einsum("qik,qk->i", Y, ne.gp)
 
 
-def _lm_step(ne: _Normal, lam: float):
-    """(δ cameras, δ points) of the damped system, or None when it is not positive definite."""
-    nc = len(ne.gc)
-    Vd = ne.V + (lam * np.einsum("qii->qi", ne.V) + 1e-12)[:, :, None] * np.eye(3)
-    try:
-        Vinv = np.linalg.inv(Vd)
-    except np.linalg.LinAlgError:
-        return None
-    WVW, WVg = _schur(ne, Vinv)
-    S = ne.U - WVW
-    S[np.diag_indices(nc)] += lam * np.diag(ne.U) + 1e-12
-    try:
-        dc = scipy.linalg.cho_solve(scipy.linalg.cho_factor(S), ne.gc - WVg) if nc else np.zeros(0)
-    except np.linalg.LinAlgError:
-        return None
-    dp = (Vinv @ (ne.gp - np.swapaxes(ne.Wp, 1, 2) @ dc)[:, :, None])[:, :, 0]
-    return dc, dp
-
-
-def _apply_step(prob: _Problem, s: _State, cols: np.ndarray, pts: np.ndarray, dc: np.ndarray,
-                dp: np.ndarray) -> _State:
-    t = s.copy()
-    full = np.column_stack([t.omega, t.C, t.f, t.cx, t.cy, t.k1])  # (m, 10)
-    has = cols >= 0
-    full[has] += dc[cols[has]]
-    t.omega, t.C = full[:, 0:3].copy(), full[:, 3:6].copy()
-    t.f, t.cx, t.cy, t.k1 = (full[:, j].copy() for j in range(6, 10))
-    t.X[pts] += dp
-    return t
-
-
 def _robust_cost(e: np.ndarray, loss: str, c: float) -> float:
     """½ c² Σ ρ((e/c)²) over residual components, scipy's loss functions."""
     z = (e / c) ** 2
@@ -588,34 +710,30 @@ def _robust_cost(e: np.ndarray, loss: str, c: float) -> float:
     return float(0.5 * c * c * np.sum(r))
 
 
-def _refine(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarray):
-    """Robust rounds, outlier culling, the last round; returns the state, the sightings used and σ̂."""
-    free = np.ones(prob.m, dtype=bool)
-    for _ in range(2):  # σ̂ and the loss's knee settle as the model does
-        sig = _noise_sigma(prob, opt, s, use)
-        s = _adjust(prob, opt, s, use, free, opt.loss_knee_sigma * sig, opt.max_iterations, rel_tol=1e-6)
+def _refine(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarray, free: np.ndarray, n_camera_params: int,
+            last_rel_tol: float, fixed: int | None = None):
+    """The final adjustment of the cluster and the network solves: two robust rounds (σ̂ and the loss's knee settle
+    as the model does), the sightings beyond `outlier_sigma` σ̂ dropped, the last round; the focal priors in each.
+    Camera `fixed`'s pose is held (default: the owner's). Returns the state, the sightings used and σ̂."""
+    for _ in range(2):
+        sig = noise_sigma_for(prob, s, use, n_camera_params)
+        s = _adjust(prob, opt, s, use, free, opt.loss_knee_sigma * sig, opt.max_iterations, rel_tol=1e-6,
+                    fixed=fixed, f_prior_w=_f_prior_w(prob, opt, sig))
     for last in (False, True):
-        sig = opt.sigma_px or _noise_sigma(prob, opt, s, use)
+        sig = opt.sigma_px or noise_sigma_for(prob, s, use, n_camera_params)
         e = _residuals(prob, s, use)
-        good = np.linalg.norm(e, axis=1) <= opt.outlier_sigma * sig
-        use = _enough_views(prob, use[good], opt.min_views)
+        use = _enough_views(prob, use[np.linalg.norm(e, axis=1) <= opt.outlier_sigma * sig], opt.min_views)
         s = _adjust(prob, opt, s, use, free, opt.loss_knee_sigma * sig, opt.max_iterations,
-                    rel_tol=1e-12 if last else 1e-6)
+                    rel_tol=last_rel_tol if last else 1e-6, fixed=fixed, f_prior_w=_f_prior_w(prob, opt, sig))
     return s, use, sig
 
 
-def _noise_sigma(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarray) -> float:
-    """The image noise σ (px per axis) from the residuals: their robust spread (median |e|) scaled up by
-    √(2n / dof), since a fit leaves residuals smaller than the noise by the parameters it absorbs (a point seen
-    twice keeps a quarter of the variance). Every residual's own spread is at most this σ, so a cut at 4 σ drops
-    an inlier with probability ≤ e⁻⁸."""
-    n_cam = int(_camera_columns(prob, opt, np.ones(prob.m, dtype=bool), fix_owner=False).max()) + 1
-    return noise_sigma_for(prob, s, use, n_cam)
-
-
 def noise_sigma_for(prob: _Problem, s: _State, use: np.ndarray, n_camera_params: int) -> float:
-    """`_noise_sigma`'s rule for a fit with `n_camera_params` free camera parameters (the 7 of the gauge given
-    back), the points' 3 each."""
+    """The image noise σ (px per axis) of a fit with `n_camera_params` free camera parameters (the 7 of the gauge
+    given back): the residuals' robust spread (median |e|) scaled up by √(2n / dof), since a fit leaves residuals
+    smaller than the noise by the parameters it absorbs (the points' 3 each; a point seen twice keeps a quarter of
+    the variance). Every residual's own spread is at most this σ, so a cut at 4 σ drops an inlier with probability
+    ≤ e⁻⁸."""
     e = _residuals(prob, s, use)
     n = len(use)
     dof = 2 * n - 3 * len(np.unique(prob.pt[use])) - n_camera_params + 7
@@ -776,49 +894,17 @@ def _normalised(prob: _Problem, s: _State, use: np.ndarray) -> np.ndarray:
 
 
 def _init_incremental(prob: _Problem, opt: ClusterOptions):
-    import cv2
-
-    o = prob.owner_k
-    s = prob.initial_state()
-    # the neighbour sharing most points with the owner
-    own_pts = set(prob.pt[prob.cam == o].tolist())
-    shared = [len(own_pts & set(prob.pt[prob.cam == k].tolist())) if k != o else -1 for k in range(prob.m)]
-    b = int(np.argmax(shared))
-    ro, rb = _pair_rows(prob, o, b)
-    xo, xb = prob.xy[ro], prob.xy[rb]
-    if not prob.f_free[o] and not prob.f_free[b]:
-        thr = opt.ransac_px / math.sqrt(s.f[o] * s.f[b])
-        E, mask = cv2.findEssentialMat(xo, xb, np.eye(3), method=cv2.USAC_MAGSAC, prob=0.9999, threshold=thr)
-    else:
-        Ko, Kb = np.diag([s.f[o], s.f[o], 1.0]), np.diag([s.f[b], s.f[b], 1.0])
-        po, pb = xo * s.f[o], xb * s.f[b]
-        F, mask = cv2.findFundamentalMat(po, pb, cv2.USAC_MAGSAC, opt.ransac_px, 0.9999)
-        E = None if F is None else Kb.T @ F[:3] @ Ko
-    if E is None or mask is None or int(mask.sum()) < 8:
-        raise CalibrationError(f"cluster of {prob.cam_ids[o]}: no epipolar geometry between cameras "
-                               f"{prob.cam_ids[o]} and {prob.cam_ids[b]}")
-    E = E[:3]
-    _, R, t, _ = cv2.recoverPose(E, xo, xb, np.eye(3), mask=mask.copy())
-    s.omega[b] = so3.log(R)
-    s.C[b] = -R.T @ t.ravel()
-    registered = np.zeros(prob.m, dtype=bool)
-    registered[[o, b]] = True
-    loose = _loose_px(prob)
-    use = _triangulate(prob, s, np.flatnonzero(registered[prob.cam]), loose, 2)
-    while not registered.all():
-        have = np.zeros(prob.p, dtype=bool)
-        have[prob.pt[use]] = True
-        counts = [int(np.sum(have[prob.pt[prob.cam == k]])) if not registered[k] else -1 for k in range(prob.m)]
-        c = int(np.argmax(counts))
-        rows = np.flatnonzero((prob.cam == c) & have[prob.pt])
-        _register(prob, opt, s, c, rows, loose)
-        registered[c] = True
-        use = _triangulate(prob, s, np.flatnonzero(registered[prob.cam]), loose, 2)
-        sig = _robust_sigma(_residuals(prob, s, use))
-        s = _adjust(prob, opt, s, use, registered, opt.loss_knee_sigma * max(sig, opt.ransac_px), 15,
-                    f_free_ok=registered.sum() >= 3, rel_tol=1e-5)
-    use = _triangulate(prob, s, np.arange(len(prob.cam)), loose, opt.min_views)
-    return s, use
+    """`_start_and_grow` on the cluster. Returns (state, registered, camera id → why refused); CalibrationError when
+    no pair starts a model or the owner is not in it."""
+    best = _start_and_grow(prob, opt, opt.ransac_px)
+    owner = int(prob.cam_ids[prob.owner_k])
+    if best is None:
+        raise CalibrationError(f"cluster of {owner}: no pair of cameras shares {opt.registration.min_register_points} "
+                               f"triangulated points at a median angle ≥ {opt.registration.min_start_angle_deg}°")
+    _ka, s, registered, _use, refused = best
+    if not registered[prob.owner_k]:
+        raise CalibrationError(f"cluster of {owner}: the owner is not registered ({refused.get(owner, '')})")
+    return s, registered, refused
 
 
 def _pair_rows(prob: _Problem, a: int, b: int) -> tuple[np.ndarray, np.ndarray]:
@@ -833,33 +919,184 @@ def _loose_px(prob: _Problem) -> float:
     return 0.03 * max(math.hypot(c.width, c.height) for c in prob.start)
 
 
-def _register(prob: _Problem, opt: ClusterOptions, s: _State, c: int, rows: np.ndarray, loose_px: float) -> None:
-    """Resect camera c from the points triangulated so far (SQPnP in RANSAC with its focal guess), then refine its
-    pose (and focal length when unknown) on the inliers with the points fixed."""
+def _start_pair(prob: _Problem, ransac_px: float, s: _State, a: int, b: int):
+    """Pose b relative to a (a at the origin) from the fundamental matrix (MAGSAC, `ransac_px`) made an essential
+    matrix with the focal guesses; returns the median triangulation angle (deg) of the shared points, or None."""
+    import cv2
+
+    ra, rb = _pair_rows(prob, a, b)
+    if len(ra) < 12:
+        return None
+    xa, xb = prob.xy[ra], prob.xy[rb]
+    Ka, Kb = np.diag([s.f[a], s.f[a], 1.0]), np.diag([s.f[b], s.f[b], 1.0])
+    try:
+        F, mask = cv2.findFundamentalMat(xa * s.f[a], xb * s.f[b], cv2.USAC_MAGSAC, ransac_px, 0.9999)
+    except cv2.error:
+        return None
+    if F is None or mask is None or int(mask.sum()) < 12:
+        return None
+    E = Kb.T @ F[:3] @ Ka
+    _, R, t, m2 = cv2.recoverPose(E, xa, xb, np.eye(3), mask=mask.copy())
+    s.omega[a], s.C[a] = 0.0, 0.0
+    s.omega[b] = so3.log(R)
+    s.C[b] = -R.T @ t.ravel()
+    good = m2.ravel() > 0
+    if good.sum() < 12:
+        return None
+    da = np.column_stack([xa[good], np.ones(good.sum())])
+    db = np.column_stack([xb[good], np.ones(good.sum())]) @ R  # b's rays in a's axes
+    cosang = np.sum(da * db, axis=1) / np.linalg.norm(da, axis=1) / np.linalg.norm(db, axis=1)
+    return float(np.degrees(np.median(np.arccos(np.clip(cosang, -1, 1)))))
+
+
+def _start_and_grow(prob: _Problem, opt: ClusterOptions, ransac_px: float, extend=None):
+    """Models grown (`_grow`) from start pairs in order of the tracks they share (at least 12), a pair kept as a
+    start when its median triangulation angle is ≥ `min_start_angle_deg`; when a model leaves cameras out, the next
+    start pair outside it is tried, up to `max_starts` models from `max_start_attempts` pairs; the model registering
+    most cameras is kept. Returns (start camera ka, state, registered, sightings used, camera id → why refused), or
+    None when no pair starts a model."""
+    ropt = opt.registration
+    by_cam = [set(prob.pt[prob.cam == k].tolist()) for k in range(prob.m)]
+    cand = sorted(((len(by_cam[a] & by_cam[b]), int(prob.cam_ids[a]), int(prob.cam_ids[b]), a, b)
+                   for a in range(prob.m) for b in range(a + 1, prob.m)), reverse=True)
+    best = None
+    starts = 0
+    for attempt, (n, _ia, _ib, ka, kb) in enumerate(cand):
+        if n < 12 or attempt >= ropt.max_start_attempts or starts >= ropt.max_starts:
+            break
+        if best is not None and (best[2][ka] or best[2][kb]):
+            continue  # this pair is in the model already grown
+        s = prob.initial_state()
+        ang = _start_pair(prob, ransac_px, s, ka, kb)
+        if ang is None or ang < ropt.min_start_angle_deg:
+            continue
+        got = _grow(prob, opt, s, ka, kb, extend)
+        if got is None:
+            continue
+        starts += 1
+        if best is None or got[1].sum() > best[2].sum():
+            best = (ka, *got)
+        if best[2].all():
+            break
+    return best
+
+
+def _register_camera(prob: _Problem, opt: ClusterOptions, s: _State, c: int, rows: np.ndarray,
+                     loose_px: float) -> None:
+    """Resect camera c at its focal guess (SQPnP in RANSAC, `camnet.geometry.resection`) and refine its pose on the
+    inliers with the points fixed; with `resect_focal`, then pose and focal length with the focal prior as one more
+    residual (a plane's points leave focal length and distance trading off; the prior keeps f near the guess
+    unless the pixels say otherwise). Raises CalibrationError when it cannot be resected or (`resect_focal`) the
+    focal length lands beyond `max_focal_jump` prior σ of its guess."""
+    ropt = opt.registration
+    f0 = prob.start[c].fx
+    s.f[c] = f0
     xy = _normalised(prob, s, rows)
-    got = resect(s.X[prob.pt[rows]], xy, loose_px / s.f[c], min_points=6)
+    got = resect(s.X[prob.pt[rows]], xy, loose_px / f0, min_points=6)
     if got is None:
-        raise CalibrationError(f"cluster of {prob.cam_ids[prob.owner_k]}: camera {prob.cam_ids[c]} could not be "
-                               f"resected from the {len(rows)} points it shares with the cameras posed before it")
+        raise CalibrationError(f"camera {prob.cam_ids[c]} could not be resected from {len(rows)} points")
     T, inl = got
-    s.omega[c] = so3.log(T[:3, :3])
-    s.C[c] = -T[:3, :3].T @ T[:3, 3]
     r = rows[inl]
-    free_f = bool(prob.f_free[c])
+    free_f = bool(prob.f_free[c]) and opt.focal_prior_rel_sigma is not None and ropt.resect_focal
+    sd_f = (opt.focal_prior_rel_sigma or 1.0) * f0
+    sigma_px = ropt.floor_px
 
     def fun(v):
         t = s.copy()
         t.omega[c], t.C[c] = v[:3], v[3:6]
-        if free_f:
+        if len(v) > 6:
             t.f[c] = v[6]
-        return _residuals(prob, t, r).ravel()
+        e = _residuals(prob, t, r).ravel()
+        return np.r_[e, sigma_px * (v[6] - f0) / sd_f] if len(v) > 6 else e
 
-    v0 = np.concatenate([s.omega[c], s.C[c], [s.f[c]] if free_f else []])
-    res = least_squares(fun, v0, method="trf", loss="cauchy", f_scale=max(opt.ransac_px, 1.0), x_scale="jac",
-                        max_nfev=50)
-    s.omega[c], s.C[c] = res.x[:3], res.x[3:6]
-    if free_f and res.x[6] > 0:
-        s.f[c] = res.x[6]
+    v = np.r_[so3.log(T[:3, :3]), -T[:3, :3].T @ T[:3, 3]]
+    v = least_squares(fun, v, method="trf", loss="cauchy", f_scale=sigma_px, x_scale="jac", max_nfev=50).x
+    if free_f:
+        v = least_squares(fun, np.r_[v, f0], method="trf", loss="cauchy", f_scale=sigma_px, x_scale="jac",
+                          max_nfev=50).x
+        if not abs(v[6] - f0) <= ropt.max_focal_jump * sd_f:
+            raise CalibrationError(f"camera {prob.cam_ids[c]}: resection puts its focal length at {v[6]:.0f} px, "
+                                   f"{ropt.max_focal_jump} prior σ from the guess {f0:.0f} px")
+        s.f[c] = v[6]
+    s.omega[c], s.C[c] = v[:3], v[3:6]
+
+
+def _grow(prob: _Problem, opt: ClusterOptions, s: _State, ka: int, kb: int, extend=None):
+    """From the posed start pair (ka, kb; ka's pose is held in every adjustment), register every camera that can
+    be: resected (`_register_camera`) where it sees `min_register_points` triangulated points, else posed by
+    `extend(prob, s, registered, failed, have)` when given (returns the camera posed, or None); after each
+    registration the points re-triangulated, sightings beyond `track_px` dropped and an adjustment of every
+    registered camera with the focal priors (`global_iterations`, after every `global_every`); the registration
+    undone (the camera refused) when that adjustment moves a focal length beyond `max_focal_jump` prior σ of its
+    guess or keeps fewer than `min_kept_fraction` of its resection's points. Returns (state, registered, sightings
+    used, camera id → why refused), or None when the start pair triangulates fewer than `min_register_points`."""
+    ropt = opt.registration
+    refused: dict[int, str] = {}
+    m = prob.m
+    registered = np.zeros(m, dtype=bool)
+    registered[[ka, kb]] = True
+    failed = np.zeros(m, dtype=bool)
+    loose = _loose_px(prob)
+    floor = ropt.floor_px
+    use = _triangulate(prob, s, np.flatnonzero(registered[prob.cam]), loose, 2)
+    if len(np.unique(prob.pt[use])) < ropt.min_register_points:  # the pair's geometry explains too few tracks
+        return None
+    s = _adjust(prob, opt, s, use, registered, 2.0 * floor, ropt.local_iterations, f_free_ok=False, fixed=ka)
+    since_global = 0
+    f0 = np.array([b.fx for b in prob.start])
+    while True:
+        have = np.zeros(prob.p, dtype=bool)
+        have[prob.pt[use]] = True
+        counts = np.array([int(np.sum(have[prob.pt[prob.cam == k]])) if not (registered[k] or failed[k]) else -1
+                           for k in range(m)])
+        if extend is not None and counts.max() < ropt.min_register_points and (
+                c := extend(prob, s, registered, failed, have)) is not None:
+            counts[c] = -2  # posed by `extend`: registered below without a resection
+        if counts.max() < ropt.min_register_points and not (counts == -2).any():
+            for k in np.flatnonzero(~registered & ~failed):
+                refused[int(prob.cam_ids[k])] = (f"sees {max(counts[k], 0)} triangulated points, "
+                                                 f"{ropt.min_register_points} needed")
+            break
+        c = int(np.argmax(counts)) if not (counts == -2).any() else int(np.flatnonzero(counts == -2)[0])
+        rows = np.flatnonzero((prob.cam == c) & have[prob.pt])
+        before = (s.copy(), use)
+        try:
+            if counts[c] != -2:
+                _register_camera(prob, opt, s, c, rows, loose)
+        except CalibrationError:
+            failed[c] = True
+            refused[int(prob.cam_ids[c])] = f"could not be resected from {len(rows)} points"
+            continue
+        registered[c] = True
+        since_global += 1
+        use = _triangulate(prob, s, np.flatnonzero(registered[prob.cam]), loose, 2)
+        sig = _robust_sigma(_residuals(prob, s, use))
+        # the loose threshold admitted what the focal guesses could not explain; once the new camera is refined,
+        # a sighting beyond track_px is a wrong match and leaves before it pulls the adjustment
+        use = _triangulate(prob, s, use, max(ropt.track_px, opt.outlier_sigma * sig), 2)
+        sig = max(_robust_sigma(_residuals(prob, s, use)), floor)
+        it = ropt.global_iterations if since_global >= ropt.global_every else ropt.local_iterations
+        if since_global >= ropt.global_every:
+            since_global = 0
+        s = _adjust(prob, opt, s, use, registered, opt.loss_knee_sigma * sig, it, f_free_ok=registered.sum() >= 3,
+                    rel_tol=1e-5, fixed=ka, f_prior_w=_f_prior_w(prob, opt, sig))
+        jump = registered & prob.f_free & (np.abs(s.f / f0 - 1.0) > ropt.max_focal_jump * (opt.focal_prior_rel_sigma
+                                                                                           or np.inf))
+        if jump.any():
+            # the focal lengths ran off along a plane's focal–distance valley: this camera is not added
+            s, use = before
+            registered[c], failed[c] = False, True
+            refused[int(prob.cam_ids[c])] = (f"its adjustment moved camera {prob.cam_ids[np.argmax(jump)]}'s "
+                                             f"focal length beyond {ropt.max_focal_jump} prior σ of its guess")
+            continue
+        kept = int(np.isin(rows, use).sum())
+        if counts[c] != -2 and kept < max(ropt.min_register_points, ropt.min_kept_fraction * len(rows)):
+            # a wrong resection: its points' sightings no longer fit once the structure is re-triangulated
+            s, use = before
+            registered[c], failed[c] = False, True
+            refused[int(prob.cam_ids[c])] = f"resected from {len(rows)} points but {kept} fit after the adjustment"
+            continue
+    return s, registered, use, refused
 
 
 # --------------------------------------------------------------------------------------------------------------
