@@ -25,10 +25,12 @@ Phases, timed from the node's own image (`SceneImage`, the body's capture) on th
    over clusters that disagree grossly (a cluster solved into a wrong minimum) can run away; this keeps one
    node's runaway from being its answer.
 
-A cluster solution with a focal length beyond `max_focal_ratio` (2) of its starting guess is refused
-(`cluster_implausible`): with 3-4 cameras seeing mostly one far facade, a focal length trades against depth and the
-adjustment can run off to several times the truth while fitting the pixels well; the field-of-view guess is never
-off by 2× for a camera of known kind.
+A member the cluster solve cannot register (too few triangulated points, a resection its adjustment does not keep,
+a focal length it moves beyond 3 prior σ) is left out of the cluster (`cluster_members_refused`); a cluster that
+cannot be solved is `cluster_failed`. A cluster solution with a focal length beyond `max_focal_ratio` (2) of its
+starting guess is refused (`cluster_implausible`): with 3-4 cameras seeing mostly one far facade, a focal length
+trades against depth and the final adjustment can still run off while fitting the pixels well; the field-of-view
+guess is never off by 2× for a camera of known kind.
 
 Defaults: the phase delays leave a radio of tens of milliseconds' latency ample time (a phase waits for the one
 before it at every node: the images are taken together); the unknown focal length starts at a 60° horizontal
@@ -426,6 +428,8 @@ class GraphBrain(Brain):
         if not all(1.0 / self.config.max_focal_ratio <= r <= self.config.max_focal_ratio for r in ratio):
             self._count("cluster_implausible")  # a focal length the data did not determine ran off
             return []
+        if sol.refused:
+            self._count("cluster_members_refused", len(sol.refused))  # solved without members it could not register
         self.solution = sol
         self.initial = sol.estimate
         self.mean_px = _mean_reprojection(tracks, sol)

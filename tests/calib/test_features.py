@@ -285,3 +285,22 @@ def test_k1_and_principal_point_options():
     assert np.all(np.abs(ev[:7]) < 1e-9) and np.all(ev[7:] > 1e-6)
     # less information about θ than with the principal point known
     assert np.trace(both.estimate.info[6::7, 6::7]) < np.trace(sol.estimate.info[6::7, 6::7])
+
+
+def test_a_member_that_cannot_be_registered_is_refused():
+    """A member whose sightings are all wrong matches (random pixels) is left out and the others solved as
+    without it; a cluster left with fewer than 3 registered cameras is an error that names the refusal."""
+    cl = make_cluster(4, 300, 22, outlier_frac=0.05)
+    t = cl.tracks
+    rng = np.random.default_rng(22)
+    uv = t.uv.copy()
+    bad = t.cam == 3
+    uv[bad] = rng.uniform([0, 0], [W - 1, H - 1], (int(bad.sum()), 2))
+    tracks = PointTracks(t.cam, t.point, uv)
+    sol = solve_cluster(tracks, priors(cl, seed=22), owner=0)
+    assert sol.estimate.cameras == (0, 1, 2) and list(sol.refused) == [3], sol.refused
+    err = errors(cl, sol)
+    assert err["centre_pct"] < 1.0 and err["rot_deg"] < 0.2 and err["f_pct"] < 1.0, err
+    three = {k: v for k, v in priors(cl, seed=22).items() if k != 2}
+    with pytest.raises(CalibrationError, match=r"2 of 3 cameras registered .*camera 3: "):
+        solve_cluster(tracks.subset(tracks.cam != 2), three, owner=0)
