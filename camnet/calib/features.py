@@ -213,8 +213,9 @@ class ClusterSolution:
 def calibrate_cluster(tracks: PointTracks, cameras: dict[int, CameraPrior], owner: int, *,
                       options: ClusterOptions | None = None) -> ClusterEstimate:
     """Calibrate the cluster `cameras` (the owner and its neighbours) from `tracks` (sightings by cameras outside
-    `cameras` are ignored). Raises CalibrationError when the cluster is too small, has too small a nucleus, or a
-    camera cannot be registered."""
+    `cameras` are ignored). Raises CalibrationError when the cluster is too small, has too small a nucleus, or is
+    left so by the members the registration refuses (the estimate leaves out a refused member when the rest is a
+    cluster; `solve_cluster`'s `refused` says which)."""
     return solve_cluster(tracks, cameras, owner, options=options).estimate
 
 
