@@ -222,12 +222,12 @@ def test_six_daemons_find_the_vision_graph_and_calibrate_without_a_wand_over_zen
 
     # the clusters: each camera's own cluster's estimate of it, aligned to the truth by a similarity (the cluster's
     # frame and scale are its own). In the simulator on this scene, three other noise draws
-    # (tests/bench/bench_graph_daemon_scene.py): 3-5 of the 6 nodes solve a cluster (of all 6 cameras;
-    # the others are refused, a focal length run off: cluster_implausible); 10 of their 12 clusters place their own
-    # camera within 0.14 m (2.2 % of the 6.3 m the cameras span), 1.1° and 3 % of the truth, 2 fall into wrong
-    # minima (0.7 m and 18°, 2.6 m and 37°; docs/feature_calibration.md). Here: two clusters or more, each fitting
-    # its sightings within a pixel, and one at least as good as the simulator's good ones (within 2.5 % of the span,
-    # 1.5° and 3 %).
+    # (tests/bench/bench_graph_daemon_scene.py): 6, 3 and 6 of the 6 nodes solve a cluster (of all 6 cameras; the
+    # others are refused, a focal length run off: cluster_implausible); 12 of the 15 clusters place their own
+    # camera within 0.66 m (10 % of the 6.3 m the cameras span) and 2.4°, six of them within 0.051 m, 0.45° and
+    # 0.8 %; 3 fall into wrong minima (1.5-3.0 m, 11-23°; docs/feature_calibration.md). Here (measured: six
+    # clusters, 0.038-0.32 m, 0.64-0.87°, 0.5-3.9 %): two clusters or more, each fitting its sightings within a
+    # pixel, and one at least as good as the simulator's good ones (within 2.5 % of the span, 1.5° and 3 %).
     span = max(np.linalg.norm(a.T_world_cam[:3, 3] - b.T_world_cam[:3, 3]) for a in scene.views for b in scene.views)
     errs = {}
     for i, s in g.items():
