@@ -56,6 +56,14 @@ def solve_cmd(
     initial_gate_deg: float = typer.Option(5.0, "--initial-gate-deg", help="With --initial: a camera whose "
                                            "previous pose misses its LED sightings by more than this angle "
                                            "(atan of the median residual / fx) is initialised from its pairs instead."),
+    estimate_clock_offsets: bool = typer.Option(False, "--estimate-clock-offsets", help="Free-running cameras: "
+                                                "estimate each camera's clock offset from the wand tracks and "
+                                                "resample the tracks at common instants. On by itself when the "
+                                                "timestamps do not group into shared frames."),
+    shared_clock: bool = typer.Option(False, "--shared-clock", help="The timestamps are one clock: never estimate "
+                                      "clock offsets."),
+    max_clock_offset_s: float = typer.Option(1.0, "--max-clock-offset-s", help="The largest difference of two "
+                                             "cameras' clock offsets the search considers (s)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display."),
 ) -> None:
     """Solve every camera's pose in one metric frame from LED-wand observations.
@@ -96,6 +104,16 @@ def solve_cmd(
 
     Example: camnet calibrate solve --features out/courtyard/view_*.png
     --scale-from out/courtyard/ground_truth.json -o calib.json
+
+    Free-running cameras (each on its own clock and frame rate): when the
+    timestamps do not group into shared frames, or with
+    --estimate-clock-offsets, each camera's clock offset is estimated from
+    the wand tracks (a pair search, then refined against the solve), every
+    track interpolated at common instants, and the offsets ± σ reported
+    (calibration.json: each camera's "clock").
+
+    Example: camnet calibrate solve --observations obs.csv --intrinsics
+    intr.json --wand-length 1.0 --estimate-clock-offsets -o calib.json
     """
     from camnet.errors import InputError
 
@@ -123,9 +141,14 @@ def solve_cmd(
         raise InputError("--wand-length is required with --observations", where="--wand-length")
     from camnet.calib.solve import SolveOptions, run_solve
 
+    if estimate_clock_offsets and shared_clock:
+        raise InputError("--estimate-clock-offsets and --shared-clock contradict each other",
+                         where="--shared-clock")
+    clock_mode = "estimate" if estimate_clock_offsets else "shared" if shared_clock else "auto"
     opts = SolveOptions(sync_tolerance_s=sync_tolerance_s, min_shared_frames=min_shared_frames,
                         reference=reference, progress=not quiet, initial_gate_deg=initial_gate_deg,
-                        leave_out_undetermined=leave_out_undetermined)
+                        leave_out_undetermined=leave_out_undetermined, clock_offsets=clock_mode,
+                        max_clock_offset_s=max_clock_offset_s)
     extra = tuple(p for p, on in (("principal_point", estimate_principal_point), ("k1", estimate_k1)) if on)
     report = run_solve(observations, intrinsics, wand_length_m, output, opts, initial,
                        estimate_focal=estimate_focal, estimate_with_focal=extra)

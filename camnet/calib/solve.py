@@ -77,6 +77,20 @@ class SolveOptions:
     # a camera whose focal length is estimated joins the tree at the focal length that fits its pair best
     # (`_focal_search`); False: at its start (docs/calibrate.md says what that costs from ±20 %)
     focal_search: bool = True
+    # free-running cameras (docs/calibrate.md): "auto" estimates each camera's clock offset when the timestamps do
+    # not group into shared frames (fewer than half of the rows share a frame with another camera), "estimate"
+    # always, "shared" never (the timestamps are one clock)
+    clock_offsets: str = "auto"
+    # camera id -> its clock offset (s, stamp − the reference's clock) when known: resampled with these, not
+    # estimated
+    clock_offsets_s: dict[str, float] | None = None
+    max_clock_offset_s: float = 1.0  # the largest |offset difference| of two cameras the pair search considers
+    resample_rate_hz: float | None = None  # the common instants' rate; None: the lowest camera rate
+    max_gap_periods: float = 2.5  # a track is interpolated between frames at most this many periods apart
+    clock_tol_s: float = 5e-5  # offsets moving less than this in a round end the refinement
+    clock_rounds: int = 4  # most solves of the refinement
+    max_clock_sigma_s: float = 2e-3  # an offset with a larger σ is not determined
+    min_clock_sightings: int = 60  # LED sightings (inliers) an offset is refined on, at least
 
 
 @dataclass
@@ -108,6 +122,12 @@ class SolveResult:
     camera_index: dict[str, int] = field(default_factory=dict)
     # the calibrated cameras' intrinsics: as given, or as estimated (SolveOptions.estimate)
     intrinsics: dict[str, PinholeCamera] = field(default_factory=dict)
+    # the fitted wand of each frame the adjustment used: its time (s, the timestamps' clock) and LED 1, LED 2 in the
+    # reference camera's frame (m)
+    wand_times_s: np.ndarray | None = None
+    wand_led_world_m: np.ndarray | None = None
+    # free-running cameras: camera id -> {"offset_s", "sigma_offset_s", "rate_hz", "sightings", "estimated"}
+    clocks: dict[str, dict] | None = None
 
 
 class _Progress:
@@ -165,8 +185,73 @@ def solve(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_length_m
           initial_source: str = "--initial") -> SolveResult:
     """The network's poses from the observations. `initial`: a previous calibration (any world frame and unit;
     cameras matched by id) whose poses, where they agree with the observations, replace the pairwise
-    initialisation; `initial_source` names it in errors and notes."""
+    initialisation; `initial_source` names it in errors and notes. Free-running cameras (SolveOptions
+    .clock_offsets, docs/calibrate.md): their clock offsets estimated (or taken as given) and their tracks resampled
+    at common instants."""
     opts = options or SolveOptions()
+    why = _free_running(obs, opts)
+    if why is None:
+        return _solve_shared(obs, intrinsics, wand_length_m, opts, source=source, initial=initial,
+                             initial_source=initial_source)
+    from camnet.calib.free_running import solve_free_running
+
+    return solve_free_running(obs, intrinsics, wand_length_m, opts, why, source=source, initial=initial,
+                              initial_source=initial_source)
+
+
+def _free_running(obs: Observations, opts: SolveOptions) -> str | None:
+    """Why the rows are solved as free-running cameras, or None for one shared clock."""
+    if opts.clock_offsets not in ("auto", "estimate", "shared"):
+        raise InputError(f"must be 'auto', 'estimate' or 'shared', found {opts.clock_offsets!r}",
+                         where="clock_offsets")
+    if opts.clock_offsets_s is not None:
+        return "clock offsets given"
+    if opts.clock_offsets == "estimate":
+        return "clock offsets asked to be estimated"
+    if opts.clock_offsets == "shared" or len(obs) == 0:
+        return None
+    coincide = _coinciding_rows(obs, opts.sync_tolerance_s)
+    if coincide is None or coincide >= 0.5:
+        return None
+    return (f"the timestamps do not group into shared frames: of the rows of two cameras taken within a frame "
+            f"period of each other, a median {100 * coincide:.0f} % per pair agree within --sync-tolerance-s="
+            f"{opts.sync_tolerance_s:g}")
+
+
+def _coinciding_rows(obs: Observations, tolerance_s: float, min_rows: int = 20) -> float | None:
+    """Over the pairs of cameras, the median share of one camera's rows that have a row of the other within
+    `tolerance_s`, among those with a row of the other within its frame period (the pairs with `min_rows` of
+    these; of the two directions the larger, so a 30 Hz camera on a 60 Hz one's clock counts as shared). One
+    clock gives ≈ 1; free-running clocks ≈ 2 · tolerance / period. None: no pair has the rows to tell."""
+    stamps = {}
+    for cid in obs.camera_ids:
+        t = np.sort(obs.timestamp[obs.camera_id == cid])
+        d = np.diff(t)
+        d = d[d > tolerance_s]
+        if len(d):
+            stamps[cid] = (t, float(np.percentile(d, 10)))
+    cids = list(stamps)
+
+    def share(a, b):
+        ta, (tb, period_b) = stamps[a][0], stamps[b]
+        i = np.clip(np.searchsorted(tb, ta), 1, len(tb) - 1)
+        gap = np.minimum(np.abs(ta - tb[i - 1]), np.abs(tb[i] - ta))
+        near = gap < period_b
+        return (float(np.mean(gap[near] <= tolerance_s)) if near.sum() >= min_rows else None)
+
+    shares = []
+    for k, a in enumerate(cids):
+        for b in cids[k + 1:]:
+            v = [x for x in (share(a, b), share(b, a)) if x is not None]
+            if v:
+                shares.append(max(v))
+    return float(np.median(shares)) if shares else None
+
+
+def _solve_shared(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_length_m: float,
+                  opts: SolveOptions, *, source: str, initial: Calibration | None, initial_source: str
+                  ) -> SolveResult:
+    """The solve of rows on one shared clock (`solve`)."""
     t_start = time.perf_counter()
     _validate(obs, intrinsics, wand_length_m, source)
     ids, cams, frame, cam_of_row, uv, xy = _sightings(obs, intrinsics, opts, source)
@@ -251,10 +336,15 @@ def solve(obs: Observations, intrinsics: dict[str, PinholeCamera], wand_length_m
     row_of[cam_of_row, frame] = np.arange(len(obs))
     rows = row_of[np.asarray(cam_list)[o_all.cam], frame_list[o_all.frame]]
     led_status[rows, o_all.led] = np.where(keep, 1, np.where(inlier["gated"], 3, 2))
+    frame_time = np.empty(F)
+    frame_time[frame] = obs.timestamp
+    used = np.unique(o_all.frame[keep])
+    half = 0.5 * wand_length_m * result.state.u[used]
     return SolveResult(calib, per_camera, wand_score, sig, rms_all, frames_used, int(np.sum(~keep)),
                        time.perf_counter() - t_start, ba=result, notes=notes,
                        camera_index={cid: i for i, cid in enumerate(ids)}, led_status=led_status,
-                       intrinsics={ids[c]: cams[c] for c in cam_list})
+                       intrinsics={ids[c]: cams[c] for c in cam_list}, wand_times_s=frame_time[frame_list[used]],
+                       wand_led_world_m=np.stack([result.state.m[used] + half, result.state.m[used] - half], axis=1))
 
 
 @dataclass
@@ -951,6 +1041,15 @@ def format_report(res: SolveResult) -> str:
         if "k1" in r:
             parts.append(f"k1 {r['k1']:.4f} ± {r['sigma_k1']:.4f} (start {r['start']['k1']:.4f})")
         lines.append(f"{cid:>8} {'; '.join(parts)}; {r['frames']} frames, {r['cameras_linked']} cameras linked")
+    if res.clocks:
+        given = not any(v["estimated"] for v in res.clocks.values())
+        lines.append("clock offsets (stamp − the reference camera's clock" + (", given" if given else
+                     "; ± 1σ, marginal over the camera's pose, the wand held") + "):")
+        for cid in sorted_ids(res.clocks):
+            v = res.clocks[cid]
+            sd = "" if v["sigma_offset_s"] is None else f" ± {1e3 * v['sigma_offset_s']:.3f}"
+            n = "" if v["sightings"] is None else f", {v['sightings']} sightings"
+            lines.append(f"{cid:>8} {1e3 * v['offset_s']:10.3f}{sd} ms at {v['rate_hz']:.2f} Hz{n}")
     lines += [f"note: {n}" for n in res.notes]
     return "\n".join(lines)
 

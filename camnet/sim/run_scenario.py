@@ -34,9 +34,17 @@ def run_scenario(name: str, *, seed: int, out_dir: str | Path, overrides: dict[s
         cameras={cid: (T[:3, :3], T[:3, 3]) for cid, T in sc.T_world_cam.items()},
         wand_length_m=sc.wand_length_m,
         scenario={"name": sc.config.name, "seed": seed, "config": cfg},
-        extra={"injected": injected},
+        extra={"injected": injected,
+               **({"clocks": {cid: clk.as_dict() for cid, clk in sc.clocks.items()}} if sc.clocks else {})},
     )
     return (f"wrote {out}/observations.csv ({len(obs)} rows, {len(sc.camera_ids)} cameras, "
-            f"{len(sc.frame_times_s)} frames), intrinsics.json, ground_truth.json{guess}; "
+            f"{_frames(sc)}), intrinsics.json, ground_truth.json{guess}; "
             f"injected: {injected['dropped_leds']} dropped LEDs, {len(injected['reflections'])} reflections, "
             f"{len(injected['swaps'])} swaps")
+
+
+def _frames(sc) -> str:
+    if not sc.free_running:
+        return f"{len(sc.frame_times_s)} frames"
+    rates = sorted({clk.rate_hz for clk in sc.clocks.values()})
+    return f"free-running cameras at {'/'.join(f'{r:g}' for r in rates)} Hz, clocks in ground_truth.json"

@@ -67,6 +67,13 @@ class ScenarioConfig:
     wand_pause_s: float = 0.0  # waypoints, sweeps: stop this long at each waypoint / end of a pass
     wand_regions: int = 4  # regions: sub-boxes of the wand's box, a grid in x and y
     wand_region_s: float = 150.0  # regions: time spent in one before moving on to the next
+    # free-running cameras ([clocks], docs/scenarios.md): each camera's frame rate picked from these (None: every
+    # camera at rate_hz), its clock's offset (s) and drift (ppm) drawn from these ranges, its first frame at
+    # "aligned" (true time 0) or "random" (a uniform fraction of its frame period) phase
+    clock_rates_hz: tuple[float, ...] | None = None
+    clock_offset_s: tuple[float, float] = (0.0, 0.0)
+    clock_drift_ppm: tuple[float, float] = (0.0, 0.0)
+    clock_phase: str = "aligned"
 
     @property
     def frame_count(self) -> int:
@@ -110,7 +117,7 @@ _MIN_REGION_M = 1.0  # narrowest region (x and y) a wand can wander in
 
 # Every key a scenario TOML may hold (docs/scenarios.md); a typo is an error, not a silently ignored key.
 _KNOWN_KEYS: dict[str, set[str]] = {
-    "": {"name", "description", "world", "cameras", "noise", "wand", "realism"},
+    "": {"name", "description", "world", "cameras", "noise", "wand", "realism", "clocks"},
     "world": {"layout", "size_m"},
     "cameras": {"count", "resolutions", "principal_jitter_px", "distortion",
                 # cube_planes
@@ -124,6 +131,7 @@ _KNOWN_KEYS: dict[str, set[str]] = {
     "wand": {"length_m", "speed_mps", "wall_margin_m", "height_range_m", "turn_rate_rad_s", "rate_hz",
              "duration_s", "count", "path", "pause_s", "regions", "region_s"},
     "realism": {"drop_rate", "reflection_rate", "reflection_offset_px", "swap_rate", "min_separation_px"},
+    "clocks": {"rates_hz", "offset_s", "drift_ppm", "phase"},
 }
 
 
@@ -204,6 +212,24 @@ def load_scenario_config(name_or_path: str | Path, overrides: dict[str, Any] | N
     if hr is not None:
         hr = _nums(wand, "height_range_m", f"{w} [wand]", 2)
     path_name = _wand_path_options(wand, f"{w} [wand]")
+    clocks = raw.get("clocks", {})
+    rates = clocks.get("rates_hz")
+    if rates is not None:
+        if (not isinstance(rates, list) or not rates
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and 0 < x < math.inf
+                           for x in rates)):
+            raise ConfigError(f"'rates_hz' must be a non-empty list of frame rates > 0, found {rates!r}",
+                              where=f"{w} [clocks]")
+        rates = tuple(float(x) for x in rates)
+    offset_s = _nums(clocks, "offset_s", f"{w} [clocks]", 2, (0.0, 0.0))
+    drift_ppm = _nums(clocks, "drift_ppm", f"{w} [clocks]", 2, (0.0, 0.0))
+    for key, (lo_c, hi_c) in (("offset_s", offset_s), ("drift_ppm", drift_ppm)):
+        if lo_c > hi_c:
+            raise ConfigError(f"'{key}' must be [min, max] with min <= max, found {[lo_c, hi_c]}",
+                              where=f"{w} [clocks]")
+    phase = _get(clocks, "phase", str, f"{w} [clocks]", "aligned")
+    if phase not in ("aligned", "random"):
+        raise ConfigError(f"clocks.phase must be 'aligned' or 'random', found {phase!r}", where=f"{w} [clocks]")
     cfg = ScenarioConfig(
         name=str(raw.get("name", path.stem)),
         description=str(raw.get("description", "")),
@@ -235,6 +261,10 @@ def load_scenario_config(name_or_path: str | Path, overrides: dict[str, Any] | N
         wand_pause_s=_num(wand, "pause_s", f"{w} [wand]", 2.0 if path_name == "sweeps" else 0.0),
         wand_regions=_get(wand, "regions", int, f"{w} [wand]", 4),
         wand_region_s=_num(wand, "region_s", f"{w} [wand]", 150.0),
+        clock_rates_hz=rates,
+        clock_offset_s=offset_s,
+        clock_drift_ppm=drift_ppm,
+        clock_phase=phase,
     )
     if not 1 <= cfg.wand_count <= 255:
         raise ConfigError(f"wand.count must be in 1..255 (one target id each), found {cfg.wand_count}", where=w)
@@ -307,6 +337,41 @@ def _tilt(normal: np.ndarray, tilt_rad: float, azimuth_rad: float) -> np.ndarray
     return so3.exp(axis * tilt_rad) @ normal
 
 
+@dataclass(frozen=True)
+class CameraClock:
+    """A free-running camera's frames and clock: it captures at true times `phase_s + k / rate_hz` and stamps each
+    frame `offset_s + (1 + drift_ppm · 1e-6) · t_true` (s)."""
+
+    rate_hz: float
+    phase_s: float = 0.0
+    offset_s: float = 0.0
+    drift_ppm: float = 0.0
+
+    def stamp(self, t_true_s: np.ndarray) -> np.ndarray:
+        return self.offset_s + (1.0 + 1e-6 * self.drift_ppm) * np.asarray(t_true_s, dtype=float)
+
+    def as_dict(self) -> dict[str, float]:
+        return {"rate_hz": self.rate_hz, "phase_s": self.phase_s, "offset_s": self.offset_s,
+                "drift_ppm": self.drift_ppm}
+
+
+def _draw_clocks(cfg: ScenarioConfig, seed: int) -> list[CameraClock]:
+    """Each camera's clock from `default_rng([seed, 4])`, four draws per camera whatever the ranges (rate, phase,
+    offset, drift), so a scenario with offsets and its copy with offsets of zero have the same rates and phases."""
+    rng = np.random.default_rng([seed, 4])
+    rates = cfg.clock_rates_hz or (cfg.rate_hz,)
+    out = []
+    for _ in range(cfg.camera_count):
+        rate = rates[int(rng.integers(len(rates)))]
+        ph, off, dr = rng.uniform(0.0, 1.0, 3)
+        phase_s = ph / rate if cfg.clock_phase == "random" else 0.0
+        lo_o, hi_o = cfg.clock_offset_s
+        lo_d, hi_d = cfg.clock_drift_ppm
+        out.append(CameraClock(float(rate), float(phase_s), float(lo_o + off * (hi_o - lo_o)),
+                               float(lo_d + dr * (hi_d - lo_d))))
+    return out
+
+
 @dataclass
 class Scenario:
     config: ScenarioConfig
@@ -318,6 +383,21 @@ class Scenario:
     _dir_t: np.ndarray
     _dir_q: np.ndarray
     wand_index: int = 0  # which of config.wand_count wands this view follows (for_wand)
+    clocks: dict[str, CameraClock] = field(default_factory=dict)  # camera id -> its clock ([clocks])
+
+    @property
+    def free_running(self) -> bool:
+        """Whether any camera's frames or stamps differ from the shared clock's `frame_times_s`."""
+        return any(c != CameraClock(self.config.rate_hz) for c in self.clocks.values())
+
+    def capture_times_s(self, camera_id: str) -> np.ndarray:
+        """The true times (s, the world's clock) at which a camera captures its frames: `frame_times_s` for a
+        camera on the shared clock, else `phase_s + k / rate_hz` within the duration."""
+        clk = self.clocks.get(camera_id)
+        if clk is None or (clk.rate_hz == self.config.rate_hz and clk.phase_s == 0.0):
+            return self.frame_times_s
+        n = math.floor((self.config.duration_s - clk.phase_s) * clk.rate_hz - 1e-9) + 1
+        return clk.phase_s + np.arange(max(n, 0)) / clk.rate_hz
 
     @property
     def camera_ids(self) -> list[str]:
@@ -363,9 +443,12 @@ class Scenario:
         """Observation rows for all frames, and a record of the injected corruptions."""
         cfg = self.config
         rng = np.random.default_rng([self.seed, 2] if self.wand_index == 0 else [self.seed, 2, self.wand_index])
-        P1, P2 = self.wand_at(self.frame_times_s)
+        shared = self.wand_at(self.frame_times_s)
         rows_cam, rows_t, rows_a, rows_b = [], [], [], []
         for cid in self.camera_ids:
+            times = self.capture_times_s(cid)
+            P1, P2 = shared if times is self.frame_times_s else self.wand_at(times)
+            stamps = times if cid not in self.clocks else self.clocks[cid].stamp(times)
             uv1, vis1 = self.project(cid, P1)
             uv2, vis2 = self.project(cid, P2)
             sep = np.linalg.norm(uv1 - uv2, axis=1)
@@ -374,7 +457,7 @@ class Scenario:
             a = np.where(vis1[idx, None], uv1[idx], np.nan)
             b = np.where(vis2[idx, None], uv2[idx], np.nan)
             rows_cam.append(np.full(len(idx), cid, dtype=object))
-            rows_t.append(self.frame_times_s[idx])
+            rows_t.append(stamps[idx])
             rows_a.append(a)
             rows_b.append(b)
         cam = np.concatenate(rows_cam)
@@ -456,8 +539,15 @@ def build_scenario(name_or_path: str | Path = "cube50", seed: int = 0,
     ids = [str(i) for i in range(cfg.camera_count)]
     t_samples, centers, dirs = _wand_trajectory(cfg, rng_wand)
     frame_times = np.arange(cfg.frame_count) / cfg.rate_hz
+    clocks = dict(zip(ids, _draw_clocks(cfg, seed), strict=True)) if _has_clocks(cfg) else {}
     return Scenario(cfg, seed, dict(zip(ids, intr, strict=True)), dict(zip(ids, poses, strict=True)),
-                    frame_times, CubicSpline(t_samples, centers, axis=0), t_samples, dirs)
+                    frame_times, CubicSpline(t_samples, centers, axis=0), t_samples, dirs, clocks=clocks)
+
+
+def _has_clocks(cfg: ScenarioConfig) -> bool:
+    """Whether [clocks] asks for anything but every camera on the shared clock at rate_hz."""
+    return (cfg.clock_rates_hz not in (None, (cfg.rate_hz,)) or cfg.clock_offset_s != (0.0, 0.0)
+            or cfg.clock_drift_ppm != (0.0, 0.0) or cfg.clock_phase != "aligned")
 
 
 def focal_guesses(intrinsics: dict[str, PinholeCamera], error_rel: float, seed: int) -> dict[str, PinholeCamera]:
