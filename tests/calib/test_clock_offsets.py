@@ -113,3 +113,22 @@ def test_shared_clock_path_unchanged():
     for cid, pose in shared.calibration.cameras.items():
         np.testing.assert_array_equal(auto.calibration.cameras[cid].T_world_camera, pose.T_world_camera)
         np.testing.assert_array_equal(auto.calibration.cameras[cid].covariance, pose.covariance)
+
+
+def test_cli_flags_and_ground_truth_clocks(tmp_path, cli):
+    import json
+
+    code, _out, err = cli(["sim", "scenario", "tiny8", "--seed", "0", "--duration-s", "2", "--out", str(tmp_path)])
+    assert code == 0, err
+    assert "clocks" not in json.loads((tmp_path / "ground_truth.json").read_text())
+    from camnet.sim.run_scenario import run_scenario
+
+    msg = run_scenario("tiny8", seed=0, out_dir=tmp_path / "free", overrides={**FREE, "wand.duration_s": 2.0})
+    assert "free-running cameras at" in msg and "clocks in ground_truth.json" in msg
+    gt = json.loads((tmp_path / "free" / "ground_truth.json").read_text())
+    sc = build_scenario("tiny8", seed=0, overrides={**FREE, "wand.duration_s": 2.0})
+    assert gt["clocks"] == {c: clk.as_dict() for c, clk in sc.clocks.items()}
+    code, _out, err = cli(["calibrate", "solve", "--observations", str(tmp_path / "observations.csv"),
+                          "--intrinsics", str(tmp_path / "intrinsics.json"), "--wand-length", "0.8",
+                          "--estimate-clock-offsets", "--shared-clock", "-q"])
+    assert code == 2 and "contradict" in err
