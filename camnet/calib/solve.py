@@ -88,7 +88,7 @@ class SolveOptions:
     resample_rate_hz: float | None = None  # the common instants' rate; None: the lowest camera rate
     max_gap_periods: float = 2.5  # a track is interpolated between frames at most this many periods apart
     clock_tol_s: float = 5e-5  # offsets moving less than this in a round end the refinement
-    clock_rounds: int = 4  # most solves of the refinement
+    clock_rounds: int = 8  # most solves of the refinement
     max_clock_sigma_s: float = 2e-3  # an offset with a larger σ is not determined
     min_clock_sightings: int = 60  # LED sightings (inliers) an offset is refined on, at least
 
