@@ -56,7 +56,7 @@ def solve_free_running(obs: Observations, intrinsics: dict[str, PinholeCamera], 
         rounds += 1
         robs = clocks.resample({c: tracks[c] for c in offsets}, offsets, rate, opts.max_gap_periods)
         res = _solve_shared(robs, intrinsics, wand_length_m, shared_opts, source=source, initial=start,
-                            initial_source=initial_source)
+                            initial_source=initial_source if start is initial else "the previous solve")
         if not estimated:
             break
         fits = _refine(res, robs, tracks, offsets, opts)
