@@ -384,6 +384,10 @@ def track_cmd(
         "--saturation-sd-m", min=0.0, help="Tracking better than this standard deviation (m) is worth little in "
         "the value, so imaging can compete with it (default 0.2, docs/tracking.md); 0 for the paper's Eq. 18 "
         "(information summed).")] = None,
+    compute_time: Annotated[bool, typer.Option(
+        "--compute-time", help="The nodes' compute takes simulated time (each handler's processor time advances "
+        "its node's clock): an image's turns run one after another and end by its deadline, cut short where the "
+        "time runs out. Measured times vary from run to run; without it a turn takes no time.")] = False,
 ) -> None:
     """Track walking targets with the paper's three PTZ cameras over a 12 m × 12 m floor (papers/002, Sec. VI-C):
     the tracker brains on the simulated radio, the cameras choosing their settings each image, the heads moving.
@@ -417,7 +421,7 @@ def track_cmd(
     for c in controls:
         r = run_tracking(TrackOptions(control=c, targets=targets, weights=w, walk=walk, steps=steps, seed=seed,
                                       loss=loss, size_fraction=size_fraction, identified=identified, room=room,
-                                      value=ValueParams() if saturation_sd_m is None
+                                      compute_time=compute_time, value=ValueParams() if saturation_sd_m is None
                                       else ValueParams(saturation_sd_m=saturation_sd_m), **extra))
         runs[c] = r
         s = r.summary
@@ -426,7 +430,10 @@ def track_cmd(
                    f"{s['imaging_utility_mean']:.2f}, high-weight target {s['pixels_on_high_weight_median']:.0f} px "
                    f"tall (median), {s['bits_per_target_per_image']:.0f} bits per target per image per node, "
                    f"{s['turns_per_image']:.1f} turns per image ({s['turn_bits_per_node_per_image']:.0f} bits per "
-                   f"node), busiest node's compute {s['compute_s_median'] * 1e3:.0f} ms per image (median)")
+                   f"node), busiest node's compute {s['compute_s_median'] * 1e3:.0f} ms per image (median)"
+                   + ("" if s["turns_end_s_max"] is None else
+                      f", last turn ended {s['turns_end_s_max'] * 1e3:.0f} ms after the image at most "
+                      f"({s['counters'].get('turns_cut_at_deadline', 0)} turns cut at the deadline)"))
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         from camnet.sim.track_plots import write_track_figures

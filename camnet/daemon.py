@@ -507,7 +507,7 @@ class Daemon:
 
             self.tracking = TrackingPart(cfg.node_id, cfg.tracking, self.camera, self.state_dir,
                                          backoff=Backoff(cfg.reconnect_min_s, cfg.reconnect_max_s),
-                                         monotonic=self.clock.clocks.monotonic_s)
+                                         monotonic=self.clock.clocks.monotonic_s, clock=self.clock.now_s)
             self.tracking.open()
             brains.append(self.tracking.brain(saved.get(TRACKING)))
             self.factories[TRACKING] = self.tracking.brain

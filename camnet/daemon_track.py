@@ -133,7 +133,7 @@ class TrackingPart:
     """The tracking glue of one daemon: builds the brain, feeds it one image per period, steers the head."""
 
     def __init__(self, node_id: int, config: TrackingConfig, camera, state_dir: Path, *, backoff=None,
-                 monotonic=None) -> None:
+                 monotonic=None, clock=None) -> None:
         import time
 
         from camnet.daemon_devices import Backoff
@@ -175,6 +175,7 @@ class TrackingPart:
         self._head_failures = 0  # failed requests in a row
         self._backoff = backoff or Backoff(0.5, 30.0)
         self._monotonic = monotonic or time.monotonic
+        self._clock = clock  # the brain's events' clock (the shared clock): a turn's search ends by the deadline
         self._t_retry: float | None = None
         self._last_head = None  # the head's last reading (a mock camera renders through it while the head is down)
         self.last_reached: PtzSetting | None = None
@@ -269,8 +270,8 @@ class TrackingPart:
     def brain(self, saved: dict | None) -> TrackerNode:
         cam = self.cameras[self.node_id]
         if saved is not None:
-            return TrackerNode.restore(saved, cam, self.control)
-        return TrackerNode(self.node_id, cam, len(self.cameras), self.tracker_config, self.control)
+            return TrackerNode.restore(saved, cam, self.control, clock=self._clock)
+        return TrackerNode(self.node_id, cam, len(self.cameras), self.tracker_config, self.control, clock=self._clock)
 
     def close(self) -> None:
         if self._log is not None:

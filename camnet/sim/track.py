@@ -8,6 +8,13 @@ all turns in this process, as the paper's simulation has them, with ``max_turns`
 of Fig. 2); each head then moves towards its new setting at its pan, tilt and zoom rates for the rest of the
 period.
 
+With ``compute_time`` the nodes' compute takes simulated time, as it does on a network of cameras: a handler's
+processor time (the thread's CPU clock: each camera has its own processor, the machine running the simulation may
+be shared) advances its node's clock (the clock its brain is given, which ends a turn's search by the deadline),
+its messages leave when it ends, and an event that reaches a node still busy waits until it is free. The turns of
+an image then run one after another in simulated time, as the token has them, and the run reports when each
+image's last turn ended. Without it (the default, deterministic) a handler takes no simulated time.
+
 Controls: ``cooperative`` (the biased ordering of Eqs. 20-24), ``sequential`` (the cameras in turn, no bias),
 ``best`` (always the camera with the largest β), ``fixed`` (every camera at its wide start setting, no control).
 """
@@ -16,7 +23,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -95,6 +102,7 @@ class TrackOptions:
     identified: bool = False  # the targets carry markers of distinct colours: each detection shows its target's
     zoom_px: tuple[float, float] = ROOM_ZOOM_PX  # the lens's focal lengths (pixels), widest and longest
     room: str = "ucr3"  # camnet.world.rooms.ROOMS: ucr3 (the paper's three cameras), hall10 (ten)
+    compute_time: bool = False  # the nodes' processor time in their handlers advances their simulated clocks
     value: ValueParams = field(default_factory=ValueParams)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     rates: HeadRates = field(default_factory=HeadRates)
@@ -150,7 +158,17 @@ def run_tracking(opts: TrackOptions) -> TrackRun:
     if opts.control != "fixed":
         control = ControlSetup(dict(enumerate(cams)), dict(enumerate(limits)), dict(enumerate(wide)), opts.value,
                                SearchParams(), TurnConfig(plan_s=opts.plan_s, max_turns=opts.max_turns))
-    nodes = [TrackerNode(i, cams[i], C, opts.tracker, control, ORDERS.get(opts.control)) for i in range(C)]
+    free_s = [0.0] * C  # when each node's last handler ended (compute_time)
+    started = [(0.0, 0.0)] * C  # each node's running handler: its simulated start and the thread's CPU clock then
+
+    def clock_of(i: int):
+        def now_s() -> float:
+            t0, w0 = started[i]
+            return t0 + (time.thread_time() - w0)
+        return now_s
+
+    nodes = [TrackerNode(i, cams[i], C, opts.tracker, control, ORDERS.get(opts.control),
+                         clock_of(i) if opts.compute_time else None) for i in range(C)]
     transports = [MemoryTransport(i, radio.neighbours(i)) for i in range(C)]
     for i, n in enumerate(nodes):
         transports[i].set_interest(n.wants)
@@ -158,15 +176,25 @@ def run_tracking(opts: TrackOptions) -> TrackRun:
             if up:
                 n.handle(NeighbourUp(0.0, k))
     reached, commanded = list(wide), list(wide)
-    rows, compute_s = [], []
-    busy = [0.0] * C  # each node's wall time in its handlers this image
+    rows, compute_s, turns_end_s = [], [], []
+    busy = [0.0] * C  # each node's processor time in its handlers this image
+    last_turn_s = [0.0]  # this image's last turn's end, after the capture (compute_time)
 
     def drive(i: int, ev) -> None:
-        transports[i].set_time(ev.t_s)
-        w0 = time.perf_counter()
+        if opts.compute_time and free_s[i] > ev.t_s:
+            ev = replace(ev, t_s=free_s[i])  # the node is busy until then
+        w0 = time.thread_time()
+        started[i] = (ev.t_s, w0)
+        turns_before = nodes[i].counters.get("turns", 0)
         out = nodes[i].handle(ev)
-        busy[i] += time.perf_counter() - w0
+        dt = time.thread_time() - w0
+        busy[i] += dt
+        t_end = ev.t_s + dt if opts.compute_time else ev.t_s
+        free_s[i] = t_end
+        transports[i].set_time(t_end)
         send(transports[i], out)
+        if nodes[i].counters.get("turns", 0) > turns_before:
+            last_turn_s[0] = max(last_turn_s[0], t_end - t)
         for o in out:
             if isinstance(o, HeadCommand):
                 commanded[i] = limits[i].clip(PtzSetting(o.pan_rad, o.tilt_rad, o.zoom))
@@ -178,6 +206,7 @@ def run_tracking(opts: TrackOptions) -> TrackRun:
         t = k * T_s
         x_true = truth[k]
         busy[:] = [0.0] * C
+        last_turn_s[0] = 0.0
         for i, cam in enumerate(cams):
             drive(i, TrackWeights(t, _weights_of_tracks(nodes[i], x_true, weights)))
             uv, seen = detect(cam, reached[i], x_true, rng)
@@ -198,10 +227,12 @@ def run_tracking(opts: TrackOptions) -> TrackRun:
                 for i in range(C):
                     drive(i, Tick(t_now))
         compute_s.append(max(busy))
+        turns_end_s.append(last_turn_s[0])
         rows.append(_score(k, t, x_true, weights, nodes, cams, reached, opts))
         # the heads move from the deadline to the next image
         reached = [opts.rates.move(reached[i], commanded[i], T_s - opts.plan_s) for i in range(C)]
-    return TrackRun(rows, _summary(rows, opts, radio, compute_s, nodes), cams, ROOMS[opts.room].floor_m, weights)
+    return TrackRun(rows, _summary(rows, opts, radio, compute_s, nodes, turns_end_s), cams, ROOMS[opts.room].floor_m,
+                    weights)
 
 
 def _weights_of_tracks(node: TrackerNode, x_true: np.ndarray, weights: np.ndarray) -> dict[int, float]:
@@ -244,7 +275,7 @@ def _score(k, t, x_true, weights, nodes, cams, reached, opts) -> dict:
             "settings": [[s.pan_rad, s.tilt_rad, s.zoom] for s in reached]}
 
 
-def _summary(rows, opts, radio, compute_s, nodes) -> dict:
+def _summary(rows, opts, radio, compute_s, nodes, turns_end_s) -> dict:
     burn = min(10, len(rows) // 4)  # the start: tracks are born
     rs = rows[burn:]
     err = np.array([[np.inf if v is None else v for v in r["error_m"]] for r in rs])
@@ -270,6 +301,9 @@ def _summary(rows, opts, radio, compute_s, nodes) -> dict:
         "turns_per_image": float(sum(n.counters.get("turns", 0) for n in nodes) / len(rows)),
         "compute_s_median": float(np.median(compute_s)),
         "compute_s_max": float(np.max(compute_s)),
+        # with compute_time: when each image's last turn ended, after its capture (against plan_s)
+        "turns_end_s_median": float(np.median(turns_end_s)) if opts.compute_time else None,
+        "turns_end_s_max": float(np.max(turns_end_s)) if opts.compute_time else None,
         "counters": {k: int(np.sum([n.counters.get(k, 0) for n in nodes]))
                      for k in sorted({k for n in nodes for k in n.counters})},
     }

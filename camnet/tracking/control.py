@@ -12,13 +12,17 @@ so every turn raises V or leaves it.
 
 The turns stop when the optimum is reached (every camera has had a turn since the last one that changed a setting
 by more than its tolerance, and none changed anything), after ``max_turns``, or when the time budget of the
-paper's Fig. 2 runs out (``clock`` and ``deadline_s``, injected: the search itself reads no clock).
+paper's Fig. 2 runs out (``clock`` and ``deadline_s``, injected: nothing here reads a clock of its own). The
+budget bounds a turn too: its evaluations go in pieces (the joint grid in rows of pan, each golden-section step),
+and a piece starts only if it is expected to end before the deadline (the mean time of the same pieces so far in
+the turn), so a turn that starts with time left ends by the deadline with the best setting it has found.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 from scipy.optimize import minimize_scalar
@@ -107,12 +111,67 @@ class SearchResult:
     order: list[int] = field(default_factory=list)
 
 
+class _OutOfTimeError(Exception):
+    """The next piece of a turn's search would end past the deadline."""
+
+
+class TimeBudget:
+    """The time a turn has: ``clock`` (seconds, the deadline's scale) and ``deadline_s``. The search's pieces are
+    batches of settings evaluated at once (a row of the joint grid, a bracketing line) and single evaluations (the
+    golden-section steps); a piece starts only if the clock, plus its expected duration (its settings times the
+    mean time per setting of its kind so far), plus one single evaluation (the setting a cut turn keeps is
+    evaluated once more), is before the deadline. ``spent`` carries the means over from earlier turns (a node's
+    own: its processor's speed); None for ``clock`` or ``deadline_s``: no bound."""
+
+    def __init__(self, clock: Callable[[], float] | None = None, deadline_s: float | None = None,
+                 spent: dict[str, tuple[float, int]] | None = None) -> None:
+        self.clock = clock if deadline_s is not None else None
+        self.deadline_s = deadline_s
+        self.spent = {} if spent is None else spent  # kind → (total seconds, settings evaluated)
+        self.cut = False  # a piece was not started for want of time
+
+    def left(self) -> bool:
+        """Some time is left at all."""
+        return self.clock is None or self.clock() < self.deadline_s
+
+    def per_setting_s(self, kind: str) -> float:
+        total, n = self.spent.get(kind, (0.0, 0))
+        return total / n if n else 0.0
+
+    def run(self, kind: str, work: Callable[[], float | np.ndarray], settings: int = 1, check: bool = True):
+        """``work()``, evaluating ``settings`` settings, timed as a piece of ``kind`` ("batch" or "point");
+        unless ``check`` is False only if it is expected to end in time (else `_OutOfTimeError`)."""
+        if self.clock is None:
+            return work()
+        t0 = self.clock()
+        if check and t0 + settings * self.per_setting_s(kind) + self.per_setting_s("point") >= self.deadline_s:
+            self.cut = True
+            raise _OutOfTimeError
+        out = work()
+        total, n = self.spent.get(kind, (0.0, 0))
+        self.spent[kind] = (total + self.clock() - t0, n + settings)
+        return out
+
+
+class Response(NamedTuple):
+    """A camera's turn: its setting, the setting's term, V with it, the settings evaluated, whether the setting
+    changed by more than the tolerance, and whether the time budget cut the search short."""
+
+    setting: PtzSetting
+    term: CameraTerm
+    value: float
+    evaluations: int
+    moved: bool
+    cut: bool = False
+
+
 def best_response(model: ValueModel, i: int, settings: list[PtzSetting], terms: list[CameraTerm],
-                  limits: PtzLimits, params: SearchParams) -> tuple[PtzSetting, CameraTerm, float, int, bool]:
-    """Camera i's best setting with the others fixed: (setting, its term, V, evaluations, moved)."""
+                  limits: PtzLimits, params: SearchParams, budget: TimeBudget | None = None) -> Response:
+    """Camera i's best setting with the others fixed; within ``budget`` (the best found when it runs out)."""
+    budget = budget or TimeBudget()
     current, term = settings[i], terms[i]
     others = terms[:i] + terms[i + 1:]
-    best_v = model.value([*others, term])
+    best_v = budget.run("point", lambda: model.value([*others, term]), check=False)  # times one evaluation
     n_eval = 1
     start = current
     axes = {"pan_rad": np.linspace(*limits.pan_rad, params.grid_pan),
@@ -120,41 +179,68 @@ def best_response(model: ValueModel, i: int, settings: list[PtzSetting], terms: 
             "zoom": np.geomspace(*limits.zoom, params.grid_zoom)}
     P, T, Z = np.meshgrid(*(axes[k] if k in params.optimise else [getattr(current, k)] for k in PARAMS),
                           indexing="ij")
-    v_grid = model.values_many(others, model.terms_many(i, P.ravel(), T.ravel(), Z.ravel()))
-    n_eval += v_grid.size
+    # the joint grid, a row of pan at a time (the pieces the budget counts)
+    v_grid = np.full(P.shape, -np.inf)
+    for r in range(P.shape[0]):
+        try:
+            v_grid[r] = budget.run("batch", lambda r=r: model.values_many(
+                others, model.terms_many(i, P[r].ravel(), T[r].ravel(), Z[r].ravel())), P[r].size).reshape(
+                P.shape[1:])
+        except _OutOfTimeError:
+            break  # the best of the rows evaluated
+        n_eval += P[r].size
     k = int(np.argmax(v_grid))
-    if v_grid[k] > best_v:
+    if v_grid.ravel()[k] > best_v:
         current = PtzSetting(float(P.ravel()[k]), float(T.ravel()[k]), float(Z.ravel()[k]))
         term = model.term(i, current)
         best_v = model.value([*others, term])
-    for _ in range(params.sweeps):
-        swept = False
-        for name in params.optimise:
-            lo, hi = getattr(limits, name)
+    try:
+        if budget.cut:
+            raise _OutOfTimeError
+        for _ in range(params.sweeps):
+            swept = False
+            for name in params.optimise:
+                lo, hi = getattr(limits, name)
+                best_x = [getattr(current, name), best_v]  # the best point of the search so far
+                points = [0]
 
-            def neg_value(v: float, name=name, base=current) -> float:
-                return -model.value([*others, model.term(i, replace(base, **{name: float(v)}))])
+                def neg_value(v: float, name=name, base=current, best_x=best_x, points=points) -> float:
+                    val = budget.run("point", lambda: model.value([*others, model.term(i, replace(base, **{
+                        name: float(v)}))]))
+                    points[0] += 1
+                    if val > best_x[1]:
+                        best_x[:] = [float(v), val]
+                    return -val
 
-            xs = np.linspace(lo, hi, params.grid)
-            cols = {n: np.full(len(xs), getattr(current, n)) for n in PARAMS}
-            cols[name] = xs
-            k = int(np.argmax(model.values_many(others, model.terms_many(i, cols["pan_rad"], cols["tilt_rad"],
-                                                                          cols["zoom"]))))
-            a, b = xs[max(k - 1, 0)], xs[min(k + 1, len(xs) - 1)]
-            res = minimize_scalar(neg_value, bounds=(a, b), method="bounded",
-                                  options={"xatol": 0.25 * params.tol(name)})
-            n_eval += len(xs) + int(res.nfev)
-            if -res.fun > best_v and abs(res.x - getattr(current, name)) > 0.5 * params.tol(name):
-                changed = abs(res.x - getattr(current, name)) > params.tol(name)
-                current = replace(current, **{name: float(res.x)})
-                term = model.term(i, current)
-                best_v = model.value([*others, term])
-                n_eval += 1
-                swept = swept or changed
-        if not swept:
-            break
+                xs = np.linspace(lo, hi, params.grid)
+                cols = {n: np.full(len(xs), getattr(current, n)) for n in PARAMS}
+                cols[name] = xs
+                k = int(np.argmax(budget.run("batch", lambda cols=cols: model.values_many(
+                    others, model.terms_many(i, cols["pan_rad"], cols["tilt_rad"], cols["zoom"])), len(xs))))
+                n_eval += len(xs)
+                a, b = xs[max(k - 1, 0)], xs[min(k + 1, len(xs) - 1)]
+                try:
+                    res = minimize_scalar(neg_value, bounds=(a, b), method="bounded",
+                                          options={"xatol": 0.25 * params.tol(name)})
+                    x, v = float(res.x), -float(res.fun)
+                except _OutOfTimeError:
+                    x, v = best_x  # the search cut short: its best point so far
+                n_eval += points[0]
+                if v > best_v and abs(x - getattr(current, name)) > 0.5 * params.tol(name):
+                    changed = abs(x - getattr(current, name)) > params.tol(name)
+                    current = replace(current, **{name: x})
+                    term = model.term(i, current)
+                    best_v = model.value([*others, term])
+                    n_eval += 1
+                    swept = swept or changed
+                if budget.cut:
+                    raise _OutOfTimeError
+            if not swept:
+                break
+    except _OutOfTimeError:
+        pass  # the deadline: the best setting found so far
     moved = any(abs(getattr(current, k) - getattr(start, k)) > params.tol(k) for k in PARAMS)
-    return current, term, best_v, n_eval, moved
+    return Response(current, term, best_v, n_eval, moved, budget.cut)
 
 
 def optimise_settings(model: ValueModel, start: list[PtzSetting], limits: list[PtzLimits], params: SearchParams,
@@ -169,14 +255,19 @@ def optimise_settings(model: ValueModel, start: list[PtzSetting], limits: list[P
     turns, visited, stopped = 0, [], "max_turns"
     value = model.value(terms)
     C = len(settings)
+    budget = TimeBudget(clock, deadline_s)  # shared by the turns: each kind's mean duration carries over
     while turns < params.max_turns:
-        if clock is not None and deadline_s is not None and clock() >= deadline_s:
+        if not budget.left():
             stopped = "deadline"
             break
-        settings[i], terms[i], value, k, moved = best_response(model, i, settings, terms, limits[i], params)
+        settings[i], terms[i], value, k, moved, cut = best_response(model, i, settings, terms, limits[i], params,
+                                                                    budget)
         n_eval += k
         turns += 1
         visited.append(i)
+        if cut:
+            stopped = "deadline"
+            break
         settled = {i} if moved else settled | {i}
         if len(settled) == C:
             stopped = "optimum"

@@ -20,11 +20,12 @@ A node that does not see a target still takes part (a naive node): its share is 
 from a neighbour joins with a zero share. With a `ControlSetup` the node also takes its camera's turns at choosing
 the next settings (turns.py) from its tracks' priors at the next image, each weighted as the body last said
 (`TrackWeights`), and commands its head at the image's deadline. Events in, broadcasts and head commands out; the
-brain reads no clock.
+brain reads no clock but the one its body may give it (``clock``), and that only to end a turn by the deadline.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import ClassVar
 
@@ -190,11 +191,12 @@ class TrackerNode(Brain):
 
     def __init__(self, node_id: int, camera: TargetCamera, network_size: int,
                  config: TrackerConfig | None = None, control: ControlSetup | None = None,
-                 order: Ordering | None = None) -> None:
+                 order: Ordering | None = None, clock: Callable[[], float] | None = None) -> None:
         """``network_size``: the number of tracking nodes (the body knows it: the daemons present, the simulated
         network); every node must use the same, it weighs each node's prior in the consensus. ``control``: the
         cameras that take turns at choosing their settings, this one among them (None: the head is not steered);
-        ``order`` draws the next camera (default the biased ordering)."""
+        ``order`` draws the next camera (default the biased ordering); ``clock``: the body's clock on its events'
+        time scale, read only to end a turn's search by the image's deadline (None: a turn takes no time)."""
         if not 0 <= node_id < wire.NO_NODE:
             raise ConfigError(f"node id must be in 0..{wire.NO_NODE - 1}, found {node_id}")
         if network_size < 1:
@@ -217,7 +219,7 @@ class TrackerNode(Brain):
         if control is not None:
             kw = {} if order is None else {"order": order}
             self.turns = Turns(self.node_id, control, np.random.default_rng([self.node_id, 2]),
-                               counters=self.counters, **kw)
+                               counters=self.counters, clock=clock, **kw)
 
     # --- the contract ---------------------------------------------------------------------------
     @property
@@ -248,13 +250,13 @@ class TrackerNode(Brain):
 
     @classmethod
     def restore(cls, snap: dict, camera: TargetCamera, control: ControlSetup | None = None,
-                order: Ordering | None = None) -> TrackerNode:
-        """A node from its snapshot; ``control`` and ``order`` as given to the constructor (they are the body's
-        configuration, not the node's state)."""
+                order: Ordering | None = None, clock: Callable[[], float] | None = None) -> TrackerNode:
+        """A node from its snapshot; ``control``, ``order`` and ``clock`` as given to the constructor (they are the
+        body's configuration, not the node's state)."""
         if snap.get("format") != SNAPSHOT_FORMAT:
             raise ConfigError(f"not a tracker snapshot: format {snap.get('format')!r}, expected {SNAPSHOT_FORMAT}")
         node = cls(int(snap["node_id"]), camera, int(snap["network_size"]), TrackerConfig(**snap["config"]),
-                   control, order)
+                   control, order, clock)
         node.tracks = {t.track_id: t for t in map(Track.from_json, snap["tracks"])}
         node.next_serial = int(snap["next_serial"])
         node.last_cycle = int(snap["last_cycle"])

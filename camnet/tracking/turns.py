@@ -11,8 +11,10 @@ before its holder's posteriors waits for them; one that arrives after the deadli
 never stops travelling for long.
 
 An image's turns end at its deadline, after ``max_turns``, or when every present camera has found nothing to
-change (the optimum); at the deadline every camera commands its head (`HeadCommand`) to its own setting in the
-newest token it heard, and the head moves for the rest of the period.
+change (the optimum). With the body's clock (``clock``) a turn's search itself ends by the deadline
+(control.TimeBudget: a piece of the search starts only if it is expected to end in time) and keeps the best
+setting it found; without one a turn takes no time. At the deadline every camera commands its head
+(`HeadCommand`) to its own setting in the newest token it heard, and the head moves for the rest of the period.
 
 Loss. The sender repeats its token every ``resend_s`` until it hears a newer one (the next holder's token is the
 acknowledgement), but only while the holder can take a turn with it: while the sender's own image's turns are open
@@ -25,6 +27,7 @@ a taken-up one) meet at some node: the larger ``seq`` wins, then the lower sende
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,7 +35,7 @@ import numpy as np
 from camnet import wire
 from camnet.brain import Broadcast, HeadCommand, Output
 from camnet.errors import ConfigError
-from camnet.tracking.control import Ordering, PtzLimits, SearchParams, best_response, biased_order
+from camnet.tracking.control import Ordering, PtzLimits, SearchParams, TimeBudget, best_response, biased_order
 from camnet.tracking.messages import TurnEntry, TurnMsg
 from camnet.tracking.value import Target, ValueModel, ValueParams
 from camnet.tracking.views import PtzSetting, TargetCamera
@@ -91,10 +94,12 @@ class _Plan:
 
 class Turns:
     """The tracker brain's part that takes its camera's turns. The tracker calls `plan` after each image's last
-    consensus round, `on_token` with every `TurnMsg`, and `tick` on its timer; each returns the outputs."""
+    consensus round, `on_token` with every `TurnMsg`, and `tick` on its timer; each returns the outputs.
+    ``clock``: the body's clock on its events' time scale, read only to end a turn by the image's deadline."""
 
     def __init__(self, node_id: int, setup: ControlSetup, rng: np.random.Generator,
-                 order: Ordering = biased_order, counters: dict[str, int] | None = None) -> None:
+                 order: Ordering = biased_order, counters: dict[str, int] | None = None,
+                 clock: Callable[[], float] | None = None) -> None:
         if node_id not in setup.cameras:
             raise ConfigError(f"node {node_id} takes turns but the control setup has no camera {node_id} "
                               f"(it has {sorted(setup.cameras)})")
@@ -102,6 +107,8 @@ class Turns:
         self.setup = setup
         self.rng = rng
         self.order = order
+        self.clock = clock
+        self.search_spent: dict[str, tuple[float, int]] = {}  # this processor's time per setting evaluated
         self.counters = {} if counters is None else counters
         self.settings: dict[int, PtzSetting] = {i: setup.limits[i].clip(s) for i, s in setup.start.items()}
         self.settled: set[int] = set()
@@ -183,7 +190,8 @@ class Turns:
         out: list[Output] = []
         while self.token.next == self.node_id:
             p = self.plan_
-            if p is None or t_s >= p.deadline_s or p.cycle < self.token.cycle:
+            now_s = t_s if self.clock is None else self.clock()  # a turn just taken has taken time
+            if p is None or now_s >= p.deadline_s or p.cycle < self.token.cycle:
                 return out  # the posteriors of an image not yet in, or its deadline passed: the token waits
             alive = sorted(({self.node_id} | present) & set(self.setup.cameras))
             turn, settled = self.token.turn, set(self.settled)
@@ -209,13 +217,22 @@ class Turns:
         settings = [self.settings[i] for i in alive]
         terms = [model.term(j, s) for j, s in enumerate(settings)]
         me = alive.index(self.node_id)
+        after = TimeBudget(self.clock, p.deadline_s, self.search_spent)
         if p.targets:
-            s, terms[me], value, _, moved = best_response(model, me, settings, terms, self.setup.limits[self.node_id],
-                                                          self.setup.search)
-            self.settings[self.node_id] = settings[me] = s
+            # the search ends early enough for what follows it in the turn (the draw of the next holder)
+            r = best_response(model, me, settings, terms, self.setup.limits[self.node_id], self.setup.search,
+                              TimeBudget(self.clock, p.deadline_s - after.per_setting_s("after_search"),
+                                         self.search_spent))
+            self.settings[self.node_id] = settings[me] = r.setting
+            terms[me], value, moved = r.term, r.value, r.moved
+            if r.cut:
+                self._count("turns_cut_at_deadline")
         else:
             value, moved = 0.0, False  # nothing to plan for: the setting stays
-        nxt = alive[self.order(model, terms, settings, me, self.rng)] if len(alive) > 1 else self.node_id
+        nxt = self.node_id
+        if len(alive) > 1:
+            nxt = alive[after.run("after_search", lambda: self.order(model, terms, settings, me, self.rng),
+                                  check=False)]
         return nxt, float(value), moved
 
     def _broadcast(self, msg: TurnMsg) -> Broadcast:

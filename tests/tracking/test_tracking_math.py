@@ -14,6 +14,7 @@ from camnet.sim.track import consensus_against_central
 from camnet.tracking.control import (
     PtzLimits,
     SearchParams,
+    TimeBudget,
     alignment_weights,
     best_response,
     biased_order,
@@ -178,7 +179,7 @@ def test_best_response_never_lowers_the_value_and_the_turns_stop_at_an_optimum()
     settings = [WIDE] * 3
     terms = [m.term(i, s) for i, s in enumerate(settings)]
     v0 = m.value(terms)
-    _, t1, v1, n, _ = best_response(m, 0, settings, terms, LIMITS, SearchParams())
+    _, t1, v1, n, *_ = best_response(m, 0, settings, terms, LIMITS, SearchParams())
     assert v1 >= v0 and n > 10
     assert v1 == pytest.approx(m.value([t1, *terms[1:]]))
     res = optimise_settings(m, settings, [LIMITS] * 3, SearchParams(max_turns=40), np.random.default_rng(1))
@@ -186,16 +187,59 @@ def test_best_response_never_lowers_the_value_and_the_turns_stop_at_an_optimum()
     # every camera at the optimum is its own best response (no single-parameter move improves V)
     final = [m.term(i, s) for i, s in enumerate(res.settings)]
     for i in range(3):
-        *_, v, _, moved = best_response(m, i, res.settings, final, LIMITS, SearchParams())
+        *_, v, _, moved, _ = best_response(m, i, res.settings, final, LIMITS, SearchParams())
         assert not moved and res.value <= v <= res.value * (1 + 1e-3)
 
 
 def test_the_turns_respect_the_time_budget_of_an_injected_clock():
-    m = ValueModel(ucr3_cameras(), _scene(), ValueParams())
-    ticks = iter(range(100))
-    res = optimise_settings(m, [WIDE] * 3, [LIMITS] * 3, SearchParams(), np.random.default_rng(0),
-                            clock=lambda: float(next(ticks)), deadline_s=2.0)
-    assert res.stopped == "deadline" and res.turns == 2
+    m = _TimedModel(ucr3_cameras(), _scene(), ValueParams())
+    v0 = m.value([m.term(i, WIDE) for i in range(3)])
+    free = optimise_settings(m, [WIDE] * 3, [LIMITS] * 3, SearchParams(max_turns=9), np.random.default_rng(0))
+    took_s, m.now_s = m.now_s, 0.0
+    res = optimise_settings(m, [WIDE] * 3, [LIMITS] * 3, SearchParams(max_turns=9), np.random.default_rng(0),
+                            clock=lambda: m.now_s, deadline_s=0.4 * took_s)
+    assert free.stopped != "deadline" and res.stopped == "deadline" and 1 < res.turns < free.turns
+    assert m.now_s <= 0.4 * took_s and res.order == free.order[:res.turns]
+    assert v0 < res.value <= free.value
+
+
+class _TimedModel(ValueModel):
+    """The value model on a processor of known speed: each evaluation of V advances ``now_s`` by ``point_s``, a
+    batch of settings by ``batch_s`` a setting (the clock a test drives in place of the processor's)."""
+
+    def __init__(self, *a, point_s: float = 1e-3, batch_s: float = 5e-5, **kw) -> None:
+        super().__init__(*a, **kw)
+        self.now_s, self.point_s, self.batch_s = 0.0, point_s, batch_s
+
+    def value(self, terms):
+        self.now_s += self.point_s
+        return super().value(terms)
+
+    def values_many(self, others, cand):
+        self.now_s += self.batch_s * len(cand.p_view)
+        return super().values_many(others, cand)
+
+
+def test_a_turn_ends_by_the_deadline_with_the_best_setting_it_found():
+    m = _TimedModel(ucr3_cameras(), _scene(), ValueParams())
+    settings = [WIDE] * 3
+    terms = [m.term(i, s) for i, s in enumerate(settings)]
+    v0 = m.value(terms)
+    full = best_response(m, 1, settings, terms, LIMITS, SearchParams())
+    m.now_s, spent = 0.0, {}
+    same = best_response(m, 1, settings, terms, LIMITS, SearchParams(), TimeBudget(lambda: m.now_s, 1e9, spent))
+    took_s = m.now_s  # the whole turn, unhurried
+    assert not full.cut and not same.cut and same.setting == full.setting and same.value == full.value
+    assert full.value > v0 * 1.01  # the turn has something to find
+    for frac in (0.2, 0.5, 0.8):  # with the per-setting times of that turn, as a node has them from its last
+        m.now_s = 0.0
+        r = best_response(m, 1, settings, terms, LIMITS, SearchParams(),
+                          TimeBudget(lambda: m.now_s, frac * took_s, dict(spent)))
+        assert r.cut and m.now_s <= frac * took_s * (1 + 1e-9)
+        assert v0 <= r.value <= full.value and r.value == pytest.approx(m.value([terms[0], r.term, terms[2]]))
+    m.now_s = 0.0
+    late = best_response(m, 1, settings, terms, LIMITS, SearchParams(), TimeBudget(lambda: m.now_s, 0.0, spent))
+    assert late.cut and late.setting == WIDE and late.value == pytest.approx(v0)
 
 
 def test_ordering_favours_the_camera_that_sees_the_worst_target_across_its_weak_direction():

@@ -49,9 +49,10 @@ def _setup(**turns) -> ControlSetup:
 class Net:
     """Three `Turns` parts on a complete graph; tokens delivered after LATENCY_S unless lost or to a node down."""
 
-    def __init__(self, setup: ControlSetup, order=None, loss: float = 0.0, seed: int = 0) -> None:
+    def __init__(self, setup: ControlSetup, order=None, loss: float = 0.0, seed: int = 0, clocks=None) -> None:
         kw = {} if order is None else {"order": order}
-        self.turns = [Turns(i, setup, np.random.default_rng([i, 9]), **kw) for i in range(3)]
+        self.turns = [Turns(i, setup, np.random.default_rng([i, 9]), clock=None if clocks is None else clocks[i], **kw)
+                      for i in range(3)]
         self.present = [{j for j in range(3) if j != i} for i in range(3)]
         self.up = [True] * 3
         self.loss, self.rng = loss, np.random.default_rng(seed)
@@ -133,6 +134,37 @@ def test_the_biased_turns_raise_the_value_and_every_camera_ends_with_the_same_se
     assert views[0] == views[1] == views[2]
     # every camera that searched is settled or the image ran out of turns
     assert all(t.counters.get("turns", 0) >= 1 for t in net.turns)
+
+
+class ReadClock:
+    """A node's clock that each reading advances by ``step_s`` from the time of the event it handles: a
+    processor that slow makes every turn meet the deadline."""
+
+    def __init__(self, step_s: float) -> None:
+        self.t_s, self.step_s, self.reads = 0.0, step_s, 0
+
+    def __call__(self) -> float:
+        self.t_s += self.step_s
+        self.reads += 1
+        return self.t_s
+
+
+def test_a_node_given_a_clock_ends_its_turns_by_the_deadline_and_still_commands_the_best_it_found():
+    setup = _setup()
+    clocks = [ReadClock(0.01) for _ in range(3)]
+    net = Net(setup, clocks=clocks)
+    for k in range(2):
+        for c in clocks:
+            c.t_s = float(k)  # the image's time; the turns' readings advance it
+        net.image(k, _targets(), t_end_s=k + 0.99)
+    turns = sum(t.counters.get("turns", 0) for t in net.turns)
+    assert turns >= 2 and sum(t.counters.get("turns_cut_at_deadline", 0) for t in net.turns) == turns
+    assert all(c.reads > 0 for c in clocks if c is not None)
+    assert all(len(c) == 2 for c in net.commands.values())  # every head still commanded once an image
+    model = ValueModel(list(setup.cameras.values()), _targets(), setup.value)
+    chosen = [PtzSetting(c[-1].pan_rad, c[-1].tilt_rad, c[-1].zoom) for c in net.commands.values()]
+    assert model.value([model.term(i, s) for i, s in enumerate(chosen)]) >= model.value(
+        [model.term(i, WIDE) for i in range(3)])  # a cut turn keeps the best setting it found
 
 
 def test_without_loss_no_token_is_repeated_once_its_image_turns_are_over():
