@@ -65,9 +65,9 @@ class SearchParams:
 
 def alignment_weights(model: ValueModel, terms: list[CameraTerm], settings: list[PtzSetting],
                       exclude: int | None) -> np.ndarray:
-    """Eqs. 20-24: β over the cameras — how well each camera's horizontal observation direction of the
-    worst-tracked target lines up with that target's least-informed direction. ``exclude`` (the camera that just
-    searched) gets 0; all zero (nobody aligned) is uniform over the others."""
+    """Eqs. 20-24: β over the cameras — how well each camera's horizontal observation vector of the
+    worst-tracked target (Eq. 11's N₁, not normalised) lines up with that target's least-informed direction.
+    ``exclude`` (the camera that just searched) gets 0; all zero (nobody aligned) is uniform over the others."""
     C = len(model.cameras)
     if not len(model.targets):
         alpha = np.ones(C)
@@ -81,9 +81,7 @@ def alignment_weights(model: ValueModel, terms: list[CameraTerm], settings: list
             T = cam.model.T_world_cam(settings[i].pan_rad, settings[i].tilt_rad)
             p_cam = T[:3, :3].T @ (cam.points(model.x[jbar])[0] - T[:3, 3])
             n1 = T[:3, :3] @ np.array([p_cam[2], 0.0, -p_cam[0]])  # Eq. 11's N₁, in the world frame
-            h = n1[:2]
-            norm = np.linalg.norm(h)
-            alpha[i] = abs(h @ m2) / norm if norm > 0 else 0.0
+            alpha[i] = abs(n1[:2] @ m2)  # Eq. 23: N₁'s horizontal component as it is (its length ~ the range)
     if exclude is not None:
         alpha[exclude] = 0.0
     if alpha.sum() <= 0:

@@ -261,6 +261,28 @@ def test_ordering_favours_the_camera_that_sees_the_worst_target_across_its_weak_
     assert 1 not in picks and picks.count(2) > 40
 
 
+def test_the_alignment_is_eq_23_with_n1_as_the_paper_has_it():
+    """α_l = |N₁ₕ · m₂| with N₁ = R [z, 0, −x]ᵀ (Eq. 11), which is r₂ × d (the camera's image-down axis crossed
+    with the ray to the target, in the world): its length is the target's distance across r₂, not 1. β over the
+    cameras but the last is α normalised (Eq. 24)."""
+    cams = ucr3_cameras()
+    prior = Gaussian(np.array([3.0, 8.0, 0.0, 0.0]), np.diag([0.3, 2.0, 0.25, 0.25]))
+    m = ValueModel(cams, [Target(prior)], ValueParams())
+    settings = [PtzSetting(0.2, np.radians(-40.0), 600.0), WIDE, PtzSetting(-0.3, np.radians(-25.0), 900.0)]
+    terms = [m.term(i, s) for i, s in enumerate(settings)]
+    J = m.posterior_information(terms)[0][:2, :2]
+    m2 = np.linalg.eigh(J)[1][:, 0]
+    alpha = []
+    for cam, s in zip(cams, settings, strict=True):
+        T = cam.model.T_world_cam(s.pan_rad, s.tilt_rad)
+        d = cam.points(prior.x)[0] - T[:3, 3]
+        alpha.append(abs(np.cross(T[:3, 1], d)[:2] @ m2))
+    alpha = np.array(alpha)
+    assert np.allclose(alignment_weights(m, terms, settings, exclude=None), alpha / alpha.sum())
+    beta = alignment_weights(m, terms, settings, exclude=1)
+    assert beta[1] == 0.0 and np.allclose(beta[[0, 2]], alpha[[0, 2]] / alpha[[0, 2]].sum())
+
+
 def test_size_proportional_noise_makes_zoom_buy_no_tracking_information_beyond_its_floor():
     """σ² = σ₀² + (κ r)²: with σ₀ = 0 the information of an image is 1/(κ·size)² whatever the zoom and distance;
     with a floor, zooming in raises it towards that bound."""
