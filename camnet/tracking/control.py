@@ -14,8 +14,8 @@ The turns stop when the optimum is reached (every camera has had a turn since th
 by more than its tolerance, and none changed anything), after ``max_turns``, or when the time budget of the
 paper's Fig. 2 runs out (``clock`` and ``deadline_s``, injected: nothing here reads a clock of its own). The
 budget bounds a turn too: its evaluations go in pieces (the joint grid in rows of pan, each golden-section step),
-and a piece starts only if it is expected to end before the deadline (the mean time of the same pieces so far in
-the turn), so a turn that starts with time left ends by the deadline with the best setting it has found.
+and a piece starts only if it would end before the deadline at the slowest time the same kind of piece has taken
+(`TimeBudget`), so a turn that starts with time left ends by the deadline with the best setting it has found.
 """
 
 from __future__ import annotations
@@ -116,16 +116,16 @@ class _OutOfTimeError(Exception):
 class TimeBudget:
     """The time a turn has: ``clock`` (seconds, the deadline's scale) and ``deadline_s``. The search's pieces are
     batches of settings evaluated at once (a row of the joint grid, a bracketing line) and single evaluations (the
-    golden-section steps); a piece starts only if the clock, plus its expected duration (its settings times the
-    mean time per setting of its kind so far), plus one single evaluation (the setting a cut turn keeps is
-    evaluated once more), is before the deadline. ``spent`` carries the means over from earlier turns (a node's
-    own: its processor's speed); None for ``clock`` or ``deadline_s``: no bound."""
+    golden-section steps); a piece starts only if the clock, plus its duration at the slowest time per setting its
+    kind has taken so far, plus one single evaluation at the slowest (the setting a cut turn keeps is evaluated
+    once more), is before the deadline. ``spent`` carries those times over from earlier turns (a node's own: its
+    processor's speed); None for ``clock`` or ``deadline_s``: no bound."""
 
     def __init__(self, clock: Callable[[], float] | None = None, deadline_s: float | None = None,
-                 spent: dict[str, tuple[float, int]] | None = None) -> None:
+                 spent: dict[str, float] | None = None) -> None:
         self.clock = clock if deadline_s is not None else None
         self.deadline_s = deadline_s
-        self.spent = {} if spent is None else spent  # kind → (total seconds, settings evaluated)
+        self.spent = {} if spent is None else spent  # kind → the slowest seconds per setting evaluated
         self.cut = False  # a piece was not started for want of time
 
     def left(self) -> bool:
@@ -133,12 +133,11 @@ class TimeBudget:
         return self.clock is None or self.clock() < self.deadline_s
 
     def per_setting_s(self, kind: str) -> float:
-        total, n = self.spent.get(kind, (0.0, 0))
-        return total / n if n else 0.0
+        return self.spent.get(kind, 0.0)
 
     def run(self, kind: str, work: Callable[[], float | np.ndarray], settings: int = 1, check: bool = True):
-        """``work()``, evaluating ``settings`` settings, timed as a piece of ``kind`` ("batch" or "point");
-        unless ``check`` is False only if it is expected to end in time (else `_OutOfTimeError`)."""
+        """``work()``, evaluating ``settings`` settings, timed as a piece of ``kind``; unless ``check`` is False
+        only if it is expected to end in time (else `_OutOfTimeError`)."""
         if self.clock is None:
             return work()
         t0 = self.clock()
@@ -146,8 +145,7 @@ class TimeBudget:
             self.cut = True
             raise _OutOfTimeError
         out = work()
-        total, n = self.spent.get(kind, (0.0, 0))
-        self.spent[kind] = (total + self.clock() - t0, n + settings)
+        self.spent[kind] = max(self.spent.get(kind, 0.0), (self.clock() - t0) / settings)
         return out
 
 

@@ -108,7 +108,7 @@ class Turns:
         self.rng = rng
         self.order = order
         self.clock = clock
-        self.search_spent: dict[str, tuple[float, int]] = {}  # this processor's time per setting evaluated
+        self.search_spent: dict[str, float] = {}  # this processor's slowest time per setting evaluated
         self.counters = {} if counters is None else counters
         self.settings: dict[int, PtzSetting] = {i: setup.limits[i].clip(s) for i, s in setup.start.items()}
         self.settled: set[int] = set()
@@ -191,7 +191,9 @@ class Turns:
         while self.token.next == self.node_id:
             p = self.plan_
             now_s = t_s if self.clock is None else self.clock()  # a turn just taken has taken time
-            if p is None or now_s >= p.deadline_s or p.cycle < self.token.cycle:
+            # a turn's setting up and its draw of the next holder, at the slowest they have taken, must fit too
+            spare_s = self.search_spent.get("before_search", 0.0) + self.search_spent.get("after_search", 0.0)
+            if p is None or now_s + spare_s >= p.deadline_s or p.cycle < self.token.cycle:
                 return out  # the posteriors of an image not yet in, or its deadline passed: the token waits
             alive = sorted(({self.node_id} | present) & set(self.setup.cameras))
             turn, settled = self.token.turn, set(self.settled)
@@ -212,16 +214,16 @@ class Turns:
 
     def _turn(self, p: _Plan, alive: list[int]) -> tuple[int, float, bool]:
         """This camera's best response with the present cameras' settings held; the next holder."""
+        timer = TimeBudget(self.clock, p.deadline_s, self.search_spent)
         cams = [self.setup.cameras[i] for i in alive]
         model = ValueModel(cams, p.targets, self.setup.value)
         settings = [self.settings[i] for i in alive]
-        terms = [model.term(j, s) for j, s in enumerate(settings)]
+        terms = timer.run("before_search", lambda: [model.term(j, s) for j, s in enumerate(settings)], check=False)
         me = alive.index(self.node_id)
-        after = TimeBudget(self.clock, p.deadline_s, self.search_spent)
         if p.targets:
             # the search ends early enough for what follows it in the turn (the draw of the next holder)
             r = best_response(model, me, settings, terms, self.setup.limits[self.node_id], self.setup.search,
-                              TimeBudget(self.clock, p.deadline_s - after.per_setting_s("after_search"),
+                              TimeBudget(self.clock, p.deadline_s - timer.per_setting_s("after_search"),
                                          self.search_spent))
             self.settings[self.node_id] = settings[me] = r.setting
             terms[me], value, moved = r.term, r.value, r.moved
@@ -231,7 +233,7 @@ class Turns:
             value, moved = 0.0, False  # nothing to plan for: the setting stays
         nxt = self.node_id
         if len(alive) > 1:
-            nxt = alive[after.run("after_search", lambda: self.order(model, terms, settings, me, self.rng),
+            nxt = alive[timer.run("after_search", lambda: self.order(model, terms, settings, me, self.rng),
                                   check=False)]
         return nxt, float(value), moved
 

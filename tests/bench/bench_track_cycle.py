@@ -36,8 +36,8 @@ def main() -> None:
         s = run_tracking(opts).summary
         wall = time.perf_counter() - t0
         ends = ("" if s["turns_end_s_median"] is None else
-                f"the image's last turn ended median {s['turns_end_s_median'] * 1e3:.0f} ms, max "
-                f"{s['turns_end_s_max'] * 1e3:.0f} ms after the capture "
+                f"the image's last turn ended median {s['turns_end_s_median'] * 1e3:.1f} ms, max "
+                f"{s['turns_end_s_max'] * 1e3:.1f} ms after the capture "
                 f"({s['turns_end_s_max'] / opts.plan_s:.2f}x the {opts.plan_s:.1f} s the turns have), "
                 f"{s['counters'].get('turns_cut_at_deadline', 0)} turns cut at the deadline; ")
         print(f"{room}: {targets} targets, {a.steps} images in {wall:.0f} s: busiest node's compute per image "
