@@ -91,6 +91,26 @@ def _parse_float(text: str, *, path: Path, line: int, column: str, allow_empty: 
     return value
 
 
+class _CsvRows:
+    """csv.reader whose csv.Error (a bare carriage return inside a cell, a NUL) is an InputError with the line."""
+
+    def __init__(self, reader, path: Path) -> None:
+        self.reader, self.path = reader, path
+
+    def __iter__(self):
+        return self
+
+    def __next__(self) -> list[str]:
+        try:
+            return next(self.reader)
+        except csv.Error as e:
+            raise InputError(f"not a CSV row: {e}", where=f"{self.path}:{self.reader.line_num}") from None
+
+    @property
+    def line_num(self) -> int:
+        return self.reader.line_num
+
+
 def read_observations(path: str | Path) -> Observations:
     path = Path(path)
     if not path.is_file():
@@ -105,7 +125,7 @@ def read_observations(path: str | Path) -> Observations:
     except UnicodeDecodeError as e:
         raise InputError(f"not a UTF-8 text file ({e.reason} at byte {e.start})", where=str(path)) from None
     with io.StringIO(text) as f:
-        reader = csv.reader(f)
+        reader = _CsvRows(csv.reader(f), path)
         try:
             header = next(reader)
         except StopIteration:
@@ -194,6 +214,13 @@ def _load_json(path: Path, what: str) -> Any:
         raise InputError(f"not valid JSON: {e.msg} (column {e.colno})", where=f"{path}:{e.lineno}") from None
     except UnicodeDecodeError as e:
         raise InputError(f"not a UTF-8 text file ({e.reason} at byte {e.start})", where=str(path)) from None
+    except ValueError as e:  # an integer past Python's digit limit for str -> int
+        raise InputError(f"not readable JSON: {e}", where=str(path)) from None
+
+
+def _finite(x: float) -> bool:
+    """math.isfinite without its OverflowError on an integer beyond the float range (JSON allows any size)."""
+    return abs(x) < 2**1023 if isinstance(x, int) else math.isfinite(x)
 
 
 # the intrinsics the central wand solve can estimate (the "estimate" key of an intrinsics entry)
@@ -216,13 +243,16 @@ def parse_intrinsics_entry_marked(entry: Any, *, where: str) -> tuple[PinholeCam
     entry = dict(entry)
     if "fov_deg" in entry:
         fov = entry["fov_deg"]
-        if not isinstance(fov, (int, float)) or isinstance(fov, bool) or not 0 < fov < 180:
+        if not isinstance(fov, (int, float)) or isinstance(fov, bool) or not 0 < fov < 180:  # NaN fails too
             raise InputError(f"'fov_deg' must be a number in (0, 180) degrees, found {fov!r}", where=where)
         if "fx" in entry or "fy" in entry:
             raise InputError("give 'fov_deg' (focal length unknown) or 'fx' and 'fy', not both", where=where)
         for key in ("width", "height"):
             if not isinstance(entry.get(key), (int, float)) or isinstance(entry.get(key), bool):
                 raise InputError(f"missing key '{key}' (a number of pixels)", where=where)
+            if not (_finite(entry[key]) and 0 < entry[key] < 2**31):
+                raise InputError(f"'{key}' must be a number of pixels in 1..2^31, found {entry[key]!r:.60}",
+                                 where=where)
         f = 0.5 * entry["width"] / math.tan(math.radians(0.5 * fov))
         entry.update(fx=f, fy=f)
         entry.setdefault("cx", 0.5 * (entry["width"] - 1))
@@ -234,8 +264,8 @@ def parse_intrinsics_entry_marked(entry: Any, *, where: str) -> tuple[PinholeCam
         if key not in entry:
             raise InputError(f"missing key '{key}'", where=where)
         v = entry[key]
-        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
-            raise InputError(f"'{key}' must be a number, found {v!r}", where=where)
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not _finite(v):
+            raise InputError(f"'{key}' must be a number (finite), found {v!r:.60}", where=where)
         vals[key] = v
     for key in ("width", "height", "fx", "fy"):
         if vals[key] <= 0:
@@ -245,7 +275,7 @@ def parse_intrinsics_entry_marked(entry: Any, *, where: str) -> tuple[PinholeCam
             raise InputError(f"'{key}' must be a whole number of pixels, found {vals[key]!r}", where=where)
     dist = entry.get("dist", [0.0] * 5)
     if (not isinstance(dist, list) or len(dist) not in (4, 5, 0)
-            or not all(isinstance(d, (int, float)) and not isinstance(d, bool) and math.isfinite(d)
+            or not all(isinstance(d, (int, float)) and not isinstance(d, bool) and _finite(d)
                        for d in dist)):
         raise InputError(f"'dist' must be a list of 5 finite numbers [k1, k2, p1, p2, k3] (or 4, or empty), "
                          f"found {dist!r}", where=where)
@@ -349,6 +379,9 @@ def check_rotation(R: np.ndarray, name: str, *, where: str) -> None:
     """A proper rotation (det 1, orthonormal to 1e-3) of finite numbers, or an InputError naming `name`."""
     if R.shape != (3, 3) or not np.all(np.isfinite(R)):
         raise InputError(f"{name} must be a 3x3 matrix of finite numbers, found shape {R.shape}", where=where)
+    if np.abs(R).max() > 1.0 + 1e-3:  # no rotation has such an entry; and R^T R of huge ones overflows
+        raise InputError(f"{name} is not a rotation matrix (an entry of magnitude {np.abs(R).max():.6g}, expected "
+                         "<= 1)", where=where)
     orth_err = float(np.abs(R.T @ R - np.eye(3)).max())
     det = float(np.linalg.det(R))
     if abs(det - 1.0) > 1e-3 or orth_err > 1e-3:
@@ -364,8 +397,8 @@ def _read_pose(entry: Any, *, where: str, need_cov: bool = False) -> CameraPose:
         t = np.asarray(entry["t_world_camera"], dtype=float)
     except KeyError as e:
         raise InputError(f"missing key {e.args[0]!r}", where=where) from None
-    except (TypeError, ValueError):
-        raise InputError("R_world_camera / t_world_camera must be numeric arrays", where=where) from None
+    except (TypeError, ValueError, OverflowError):
+        raise InputError("R_world_camera / t_world_camera must be arrays of finite numbers", where=where) from None
     if R.shape != (3, 3) or t.shape != (3,):
         raise InputError(f"R_world_camera must be 3x3 and t_world_camera 3, found {R.shape} and {t.shape}",
                          where=where)
@@ -377,8 +410,8 @@ def _read_pose(entry: Any, *, where: str, need_cov: bool = False) -> CameraPose:
     if "covariance" in entry:
         try:
             cov = np.asarray(entry["covariance"], dtype=float)
-        except (TypeError, ValueError):
-            raise InputError("covariance must be a 6x6 numeric array", where=where) from None
+        except (TypeError, ValueError, OverflowError):
+            raise InputError("covariance must be a 6x6 array of finite numbers", where=where) from None
         if cov.shape != (6, 6):
             raise InputError(f"covariance must be 6x6, found {cov.shape}", where=where)
         if not np.all(np.isfinite(cov)) or np.abs(cov - cov.T).max() > 1e-9 * max(1.0, np.abs(cov).max()):
@@ -400,8 +433,8 @@ def read_calibration(path: str | Path) -> Calibration:
     cams = {str(k): _read_pose(v, where=f"{path}: cameras.{k}") for k, v in data["cameras"].items()}
     ref = str(data.get("reference_camera", sorted_ids(cams)[0] if cams else ""))
     wand = data.get("wand_length_m", math.nan)
-    if isinstance(wand, bool) or not isinstance(wand, (int, float)):
-        raise InputError(f"'wand_length_m' must be a number, found {wand!r}", where=str(path))
+    if isinstance(wand, bool) or not isinstance(wand, (int, float)) or (isinstance(wand, int) and not _finite(wand)):
+        raise InputError(f"'wand_length_m' must be a number, found {wand!r:.60}", where=str(path))
     world_frame = data.get("world_frame")
     if world_frame is not None:
         _check_world_frame(world_frame, where=f"{path}: world_frame")
@@ -416,8 +449,8 @@ def _check_world_frame(block: Any, *, where: str) -> None:
         raise InputError("expected an object with 'T_world_calib' (4x4) and 'method'", where=where)
     try:
         T = np.asarray(block["T_world_calib"], dtype=float)
-    except (TypeError, ValueError):
-        raise InputError("T_world_calib must be a 4x4 numeric array", where=where) from None
+    except (TypeError, ValueError, OverflowError):
+        raise InputError("T_world_calib must be a 4x4 array of finite numbers", where=where) from None
     if T.shape != (4, 4) or not np.all(np.isfinite(T)) or np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-9:
         raise InputError(f"T_world_calib must be a finite 4x4 rigid transform with last row 0 0 0 1, found "
                          f"shape {T.shape}", where=where)

@@ -51,7 +51,7 @@ class Foreign:
 def _array(value, name: str, shape: tuple[int, ...], *, where: str) -> np.ndarray:
     try:
         a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InputError(f"'{name}' must be numbers of shape {shape}, found {value!r}", where=where) from None
     if a.size == math.prod(shape) and a.shape != shape and len(shape) == 1:
         a = a.reshape(shape)  # a 3x1 or 1x3 matrix for a 3-vector
@@ -72,7 +72,10 @@ def camera_from_matrix(K_px, dist, width, height, *, where: str, k_name: str = "
                          f"{K.tolist()}", where=where)
     if K[0, 0] <= 0 or K[1, 1] <= 0:
         raise InputError(f"'{k_name}': fx and fy must be > 0, found {K[0, 0]:g} and {K[1, 1]:g}", where=where)
-    d = np.asarray([] if dist is None else dist, dtype=float).ravel()
+    try:
+        d = np.asarray([] if dist is None else dist, dtype=float).ravel()
+    except (TypeError, ValueError, OverflowError):
+        raise InputError(f"'{dist_name}' must be a list of numbers, found {dist!r:.80}", where=where) from None
     if not np.all(np.isfinite(d)):
         raise InputError(f"'{dist_name}' has non-finite values", where=where)
     if len(d) not in (0, 4) and len(d) < 5:
@@ -83,7 +86,7 @@ def camera_from_matrix(K_px, dist, width, height, *, where: str, k_name: str = "
                          "k1, k2, p1, p2, k3 only", where=where)
     d5 = [*d[:5].tolist(), *[0.0] * (5 - min(len(d), 5))]
     for name, v in (("width", width), ("height", height)):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or v <= 0 or v != int(v):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < 2**31 or v != int(v):
             raise InputError(f"image {name} must be a whole number of pixels > 0, found {v!r}", where=where)
     return PinholeCamera(int(width), int(height), float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]),
                          tuple(d5))
@@ -179,10 +182,10 @@ def read_anipose_toml(path: str | Path) -> Foreign:
         raise InputError("calibration file not found", where=str(path))
     try:
         doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(f"not valid TOML: {e}", where=str(path)) from None
     except UnicodeDecodeError as e:
         raise InputError(f"not a UTF-8 text file ({e.reason} at byte {e.start})", where=str(path)) from None
+    except ValueError as e:  # tomllib.TOMLDecodeError, or an integer past Python's digit limit
+        raise InputError(f"not valid TOML: {e}", where=str(path)) from None
     poses: dict[str, CameraPose] = {}
     intr: dict[str, PinholeCamera] = {}
     for key, table in doc.items():
@@ -281,14 +284,31 @@ def _fs_value(node):
     return None
 
 
-def _fs_matrix(node):
-    """The matrix of an `!!opencv-matrix` map; None for any other map (OpenCV raises on those)."""
-    import cv2
+_MATRIX_KEYS = ("rows", "cols", "dt", "data")
+_MATRIX_MAX_ELEMENTS = 1 << 16  # far more than any camera matrix, distortion or pose
 
-    try:
-        return node.mat()
-    except cv2.error:
+
+def _fs_matrix(node):
+    """The matrix of an `!!opencv-matrix` map (rows, cols, dt, data), read here from its numbers; None for any other
+    map. Not FileNode.mat(): on a map whose dt or sizes do not match its data it writes past its buffer (a heap
+    corruption that aborts the process later), where this raises an InputError."""
+    if not node.isMap() or any(node.getNode(k).empty() for k in _MATRIX_KEYS):
         return None
+    rows, cols, dt, data = (node.getNode(k) for k in _MATRIX_KEYS)
+    name = node.name() or "matrix"
+    if not (rows.isInt() and cols.isInt() and rows.real() >= 0 and cols.real() >= 0):
+        raise InputError(f"opencv-matrix {name!r}: rows and cols must be whole numbers >= 0")
+    n_rows, n_cols = int(rows.real()), int(cols.real())
+    if not (dt.isString() and len(dt.string()) == 1 and dt.string() in "ucwsifdh"):
+        raise InputError(f"opencv-matrix {name!r}: dt must be one single-channel type of u, c, w, s, i, f, d, h "
+                         f"(camnet reads single-channel matrices), found {dt.string() if dt.isString() else '?'!r}")
+    if n_rows * n_cols > _MATRIX_MAX_ELEMENTS or not data.isSeq() or data.size() != n_rows * n_cols:
+        raise InputError(f"opencv-matrix {name!r}: data must hold rows x cols = {n_rows} x {n_cols} numbers, found "
+                         f"{data.size() if data.isSeq() else 'no list'}")
+    items = [data.at(i) for i in range(data.size())]
+    if not all(v.isInt() or v.isReal() for v in items):
+        raise InputError(f"opencv-matrix {name!r}: data must be numbers")
+    return np.array([v.real() for v in items], dtype=float).reshape(n_rows, n_cols)
 
 
 def _first(node, names: tuple[str, ...], suffix: str = ""):
@@ -318,8 +338,12 @@ def _opencv_camera(get, where: str) -> tuple[CameraPose | None, PinholeCamera | 
             if size is not None and np.size(size) == 2:
                 w, h = np.ravel(size)
         if w is not None and h is not None:
-            intr = camera_from_matrix(K, dist, float(np.ravel(w)[0]), float(np.ravel(h)[0]), where=where,
-                                      k_name=k_key, dist_name="distortion")
+            w, h = (np.ravel(v)[:1] for v in (w, h))
+            if not all(v.size == 1 and np.issubdtype(v.dtype, np.number) for v in (w, h)):
+                raise InputError(f"image width and height must be numbers, found {w.tolist()} and {h.tolist()}",
+                                 where=where)
+            intr = camera_from_matrix(K, dist, float(w[0]), float(h[0]), where=where, k_name=k_key,
+                                      dist_name="distortion")
     _, R_wc = get(("R_world_camera",))
     _, t_wc = get(("t_world_camera",))
     if R_wc is not None and t_wc is not None:  # camnet's own file: the pose as camnet stores it
@@ -401,6 +425,15 @@ def read_opencv_yaml(path: str | Path) -> Foreign:
         ref = _fs_value(root.getNode("reference_camera"))
         wand = _fs_value(root.getNode("wand_length_m"))
         camnet_own = isinstance(_fs_value(root.getNode("format")), str)
+    except InputError as e:
+        if e.where is None:  # a malformed matrix, named by its key
+            raise InputError(str(e), where=str(path)) from None
+        raise
+    except cv2.error as e:  # a node of another kind than its place needs (a list where a map must be)
+        msg = str(e).strip().splitlines()[-1].strip() if str(e).strip() else "unexpected node"
+        raise InputError(f"not an OpenCV calibration ({msg})", where=str(path)) from None
+    except UnicodeDecodeError as e:  # OpenCV hands key and string bytes to Python as UTF-8
+        raise InputError(f"not a UTF-8 text file ({e.reason} at byte {e.start})", where=str(path)) from None
     finally:
         fs.release()
     cal = Calibration(_reference(poses, ref), float(wand) if isinstance(wand, np.ndarray) else math.nan, poses)
