@@ -24,6 +24,13 @@ from dataclasses import dataclass
 from camnet.errors import ConfigError
 
 
+def _finite_number(v) -> bool:
+    """An int or float (not a bool) in the float range: a config value the budget can compute with."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    return abs(v) < 2**1023 if isinstance(v, int) else math.isfinite(v)
+
+
 @dataclass(frozen=True)
 class BudgetConfig:
     energy_j_per_hour: float | None = None
@@ -32,9 +39,13 @@ class BudgetConfig:
     reserve_fraction: float = 0.25  # of the bucket, kept for estimates and control messages
 
     def __post_init__(self) -> None:
+        for k in ("energy_j_per_hour", "energy_j_total", "burst_s", "reserve_fraction"):
+            v = getattr(self, k)
+            if v is not None and not _finite_number(v):
+                raise ConfigError(f"{k} must be a finite number, found {v!r:.60}", where=f"budget.{k}")
         for k in ("energy_j_per_hour", "energy_j_total"):
             v = getattr(self, k)
-            if v is not None and not (isinstance(v, (int, float)) and v > 0 and math.isfinite(v)):
+            if v is not None and not v > 0:
                 raise ConfigError(f"{k} must be a number > 0, found {v!r}", where=f"budget.{k}")
         if self.energy_j_per_hour is not None and self.energy_j_total is not None:
             raise ConfigError("give energy_j_per_hour or energy_j_total, not both", where="budget")

@@ -113,9 +113,14 @@ _TYPES = {"node_id": int, "camera": str, "network": str, "state_dir": str, "intr
 
 def _typed(key: str, value, typ, where: str):
     if typ is float and isinstance(value, int) and not isinstance(value, bool):
+        if abs(value) >= 2**1023:
+            raise ConfigError(f"{key} must be a finite float, found an integer beyond the float range (1.8e308)",
+                              where=where)
         value = float(value)
     if not isinstance(value, typ) or (typ is not bool and isinstance(value, bool)):
-        raise ConfigError(f"{key} must be {typ.__name__}, found {value!r}", where=where)
+        raise ConfigError(f"{key} must be {typ.__name__}, found {value!r:.60}", where=where)
+    if typ is float and not math.isfinite(value):  # a NaN period or a never-ending one would stall the daemon
+        raise ConfigError(f"{key} must be a finite number, found {value!r}", where=where)
     return value
 
 
@@ -184,7 +189,10 @@ def daemon_config_from_dict(raw: dict, where: str = "node config", base_dir: Pat
     for k in b:
         if k not in known_b:
             raise ConfigError(f"unknown key budget.{k}; expected one of {', '.join(sorted(known_b))}", where=where)
-    kw["budget"] = BudgetConfig(**b)
+    try:
+        kw["budget"] = BudgetConfig(**b)
+    except ConfigError as e:
+        raise ConfigError(str(e), where=where) from None
     kw["discovery"] = DiscoveryConfig(**_typed_table("discovery", raw.get("discovery", {}), DiscoveryConfig, where))
     trk = _typed_table("tracking", raw.get("tracking", {}), TrackingConfig, where)
     cams = trk.get("cameras")
@@ -250,8 +258,10 @@ def load_daemon_config(path: str | Path) -> DaemonConfig:
     if not p.is_file():
         raise ConfigError("node config file not found", where=str(p))
     try:
-        raw = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as e:
+        raw = tomllib.loads(p.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"not a UTF-8 text file ({e.reason} at byte {e.start})", where=str(p)) from None
+    except ValueError as e:  # tomllib.TOMLDecodeError, or an integer past Python's digit limit
         raise ConfigError(f"not valid TOML: {e}", where=str(p)) from None
     return daemon_config_from_dict(raw, str(p), p.parent)
 

@@ -212,6 +212,8 @@ class NodeConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> NodeConfig:
+        if not isinstance(d, dict):
+            raise ConfigError(f"a node config is a table of parameters, found {d!r}")
         d = dict(d)
         return cls.build(d.pop("approach", "p2p"), **d)
 
@@ -247,6 +249,9 @@ def _typed(key: str, v, tp):
     if v is None and type(None) in allowed:
         return None
     if float in allowed and isinstance(v, int) and not isinstance(v, bool):
+        if abs(v) >= 2**1023:
+            raise ConfigError(f"node parameter {key!r} must be a finite number, found an integer beyond the "
+                              "float range (1.8e308)")
         v = float(v)
     if not any(isinstance(v, a) and not (isinstance(v, bool) and a is not bool) for a in allowed
                if isinstance(a, type)):

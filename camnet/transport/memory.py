@@ -12,6 +12,7 @@ heard. Bits received are counted for what was heard (`heard`), the rest is `unhe
 from __future__ import annotations
 
 import heapq
+import math
 import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -40,6 +41,9 @@ class RadioConfig:
         return cfg
 
     def validate(self, where: str) -> None:
+        for name, v in vars(self).items():
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ConfigError(f"{name} must be a finite number, found {v!r}", where=where)
         if not self.range_m > 0:
             raise ConfigError(f"radio.range_m must be > 0, found {self.range_m}", where=where)
         if not 0.0 <= self.loss < 1.0:
@@ -66,8 +70,10 @@ def load_radio_config(path: str | Path | None = None) -> RadioConfig:
     if not p.is_file():
         raise ConfigError("radio config file not found", where=str(p))
     try:
-        raw = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as e:
+        raw = tomllib.loads(p.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"not a UTF-8 text file ({e.reason} at byte {e.start})", where=str(p)) from None
+    except ValueError as e:  # tomllib.TOMLDecodeError, or an integer past Python's digit limit
         raise ConfigError(f"not valid TOML: {e}", where=str(p)) from None
     known = {
         "radio": ("range_m", "loss", "latency_s", "jitter_s"),
@@ -82,8 +88,9 @@ def load_radio_config(path: str | Path | None = None) -> RadioConfig:
                 raise ConfigError(
                     f"unknown key {sec}.{k}; expected one of {', '.join(known[sec])}", where=str(p)
                 )
-            if not isinstance(v, (int, float)) or isinstance(v, bool):
-                raise ConfigError(f"{sec}.{k} must be a number, found {v!r}", where=str(p))
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or (isinstance(v, int) and abs(v) >= 2**1023):
+                raise ConfigError(f"{sec}.{k} must be a number within the float range, found {v!r:.60}",
+                                  where=str(p))
             kw[k] = float(v)
     cfg = RadioConfig(**kw)
     cfg.validate(str(p))

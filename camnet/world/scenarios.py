@@ -98,9 +98,9 @@ def _get(d: dict, key: str, typ, where: str, default=None):
         raise ConfigError(f"missing key '{key}'", where=where)
     v = d[key]
     if typ is float and isinstance(v, int) and not isinstance(v, bool):
-        v = float(v)
+        v = float(v) if _finite(v) else math.inf
     if not isinstance(v, typ) or (isinstance(v, bool) and typ is not bool):
-        raise ConfigError(f"'{key}' must be {typ.__name__}, found {v!r}", where=where)
+        raise ConfigError(f"'{key}' must be {typ.__name__}, found {v!r:.60}", where=where)
     return v
 
 
@@ -148,25 +148,32 @@ def _check_keys(raw: dict, where: str, prefix: str = "") -> None:
 
 def _num(d: dict, key: str, where: str, default: float) -> float:
     v = d.get(key, default)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ConfigError(f"'{key}' must be a finite number, found {v!r}", where=where)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v):
+        raise ConfigError(f"'{key}' must be a finite number, found {v!r:.60}", where=where)
     return float(v)
+
+
+def _finite(x: float) -> bool:
+    """math.isfinite without its OverflowError on an integer beyond the float range (TOML allows any size)."""
+    return abs(x) < 2**1023 if isinstance(x, int) else math.isfinite(x)
 
 
 def _nums(d: dict, key: str, where: str, n: int, default=None) -> tuple[float, ...]:
     v = d.get(key, default)
     if (not isinstance(v, (list, tuple)) or len(v) != n
-            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and _finite(x)
                        for x in v)):
-        raise ConfigError(f"'{key}' must be a list of {n} numbers, found {v!r}", where=where)
+        raise ConfigError(f"'{key}' must be a list of {n} numbers, found {v!r:.80}", where=where)
     return tuple(float(x) for x in v)
 
 
 def load_scenario_config(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> ScenarioConfig:
     path = _resolve(name_or_path)
     try:
-        raw = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"not a UTF-8 text file ({e.reason} at byte {e.start})", where=str(path)) from None
+    except ValueError as e:  # tomllib.TOMLDecodeError, or an integer past Python's digit limit
         raise ConfigError(f"not valid TOML: {e}", where=str(path)) from None
     for k, v in (overrides or {}).items():
         # dotted overrides: {"realism.swap_rate": 0.01, "wand.duration_s": 30, "cameras.distortion.k1": [..]}
@@ -189,7 +196,7 @@ def load_scenario_config(name_or_path: str | Path, overrides: dict[str, Any] | N
     for r in res_list:
         ok = (isinstance(r, list) and len(r) == 4 and all(isinstance(x, int) and not isinstance(x, bool)
                                                          and x > 0 for x in r[:2])
-              and all(isinstance(x, (int, float)) and not isinstance(x, bool) and 0 < x < math.inf
+              and all(isinstance(x, (int, float)) and not isinstance(x, bool) and _finite(x) and x > 0
                       for x in r[2:])
               and r[2] <= r[3])
         if not ok:

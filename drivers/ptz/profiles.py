@@ -188,10 +188,29 @@ def _get(d: dict[str, Any], key: str, typ: type | tuple[type, ...], where: str) 
         raise ConfigError(f"missing key '{key}'", where=where)
     v = d[key]
     if isinstance(typ, tuple) and float in typ and isinstance(v, int) and not isinstance(v, bool):
-        return float(v)
+        v = float(v) if _finite(v) else math.inf
     if not isinstance(v, typ) or (isinstance(v, bool) and typ is not bool):
         raise ConfigError(f"key '{key}' must be {typ}, got {v!r}", where=where)
+    if isinstance(v, float) and not math.isfinite(v):
+        raise ConfigError(f"key '{key}' must be finite, got {v!r}", where=where)
     return v
+
+
+def _opt(d: dict[str, Any], key: str, typ: type | tuple[type, ...], default: Any, where: str) -> Any:
+    """An optional key: its default when absent, else checked like a required one."""
+    return _get(d, key, typ, where) if key in d else default
+
+
+def _finite(x: float) -> bool:
+    """math.isfinite without its OverflowError on an integer beyond the float range (TOML allows any size)."""
+    return abs(x) < 2**1023 if isinstance(x, int) else math.isfinite(x)
+
+
+def _floats(v: Any, where: str) -> tuple[float, ...]:
+    v = _list(v, where)
+    if any(isinstance(x, bool) or not isinstance(x, (int, float)) or not _finite(x) for x in v):
+        raise ConfigError(f"expected a list of finite numbers, got {v!r:.80}", where=where)
+    return tuple(float(x) for x in v)
 
 
 def _list(v: Any, where: str) -> list:
@@ -213,10 +232,10 @@ def _axis(d: dict[str, Any], where: str) -> AxisProfile:
         min_units=_get(d, "min_units", int, where),
         max_units=_get(d, "max_units", int, where),
         deg_per_unit=_get(d, "deg_per_unit", num, where),
-        sign=int(d.get("sign", 1)),
+        sign=_opt(d, "sign", int, 1, where),
         speed_min=_get(d, "speed_min", int, where),
         speed_max=_get(d, "speed_max", int, where),
-        speed_deg_s=tuple(float(v) for v in _get(d, "speed_deg_s", list, where)),
+        speed_deg_s=_floats(_get(d, "speed_deg_s", list, where), f"{where}.speed_deg_s"),
         accel_deg_s2=_get(d, "accel_deg_s2", num, where),
     )
     if ax.sign not in (1, -1):
@@ -245,8 +264,8 @@ def load_profile(name_or_path: str | Path) -> PtzProfile:
                 where="--model",
             )
     try:
-        raw = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as e:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:  # TOMLDecodeError, UnicodeDecodeError, an integer past the digit limit
         raise ConfigError(f"cannot read PTZ profile: {e}", where=str(path)) from None
     w = str(path)
     for sec in ("visca", "pan", "tilt", "zoom", "focus"):
@@ -260,12 +279,13 @@ def load_profile(name_or_path: str | Path) -> PtzProfile:
         max_units=_get(z, "max_units", int, f"{w}:zoom"),
         hfov_wide_deg=_get(z, "hfov_wide_deg", num, w),
         image_width_px=_get(z, "image_width_px", int, f"{w}:zoom"),
-        optical_units=tuple(_get(z, "optical_units", list, f"{w}:zoom")),
-        optical_magnification=tuple(float(m) for m in _get(z, "optical_magnification", list, f"{w}:zoom")),
-        digital_units=tuple(z.get("digital_units", [])),
-        digital_magnification=tuple(float(m) for m in z.get("digital_magnification", [])),
-        wide_to_tele_s=tuple(float(t) for t in _get(z, "wide_to_tele_s", list, f"{w}:zoom")),
-        speed_max=int(z.get("speed_max", 7)),
+        optical_units=tuple(_ints(_get(z, "optical_units", list, f"{w}:zoom"), f"{w}:zoom.optical_units")),
+        optical_magnification=_floats(_get(z, "optical_magnification", list, f"{w}:zoom"),
+                                      f"{w}:zoom.optical_magnification"),
+        digital_units=tuple(_ints(z.get("digital_units", []), f"{w}:zoom.digital_units")),
+        digital_magnification=_floats(z.get("digital_magnification", []), f"{w}:zoom.digital_magnification"),
+        wide_to_tele_s=_floats(_get(z, "wide_to_tele_s", list, f"{w}:zoom"), f"{w}:zoom.wide_to_tele_s"),
+        speed_max=_opt(z, "speed_max", int, 7, f"{w}:zoom"),
     )
     if (
         len(zoom.optical_units) != len(zoom.optical_magnification)
@@ -281,17 +301,17 @@ def load_profile(name_or_path: str | Path) -> PtzProfile:
         name=str(raw.get("name", Path(path.name).stem)),
         description=str(raw.get("description", "")),
         pan_nibbles=_get(v, "pan_nibbles", int, f"{w}:visca"),
-        single_speed=bool(v.get("single_speed", False)),
-        reject_zero_speed=bool(v.get("reject_zero_speed", False)),
+        single_speed=_opt(v, "single_speed", bool, False, f"{w}:visca"),
+        reject_zero_speed=_opt(v, "reject_zero_speed", bool, False, f"{w}:visca"),
         vendor_id=_get(v, "vendor_id", int, f"{w}:visca"),
         model_id=_get(v, "model_id", int, f"{w}:visca"),
-        rom_version=int(v.get("rom_version", 0)),
-        max_socket=int(v.get("max_socket", 2)),
-        baud=int(v.get("baud", 9600)),
-        command_spacing_s=float(v.get("command_spacing_s", 0.0)),
-        inquiry_spacing_s=float(v.get("inquiry_spacing_s", 0.0)),
-        ack_timeout_s=float(v.get("ack_timeout_s", 0.2)),
-        processing_latency_s=float(v.get("processing_latency_s", 0.0)),
+        rom_version=_opt(v, "rom_version", int, 0, f"{w}:visca"),
+        max_socket=_opt(v, "max_socket", int, 2, f"{w}:visca"),
+        baud=_opt(v, "baud", int, 9600, f"{w}:visca"),
+        command_spacing_s=_opt(v, "command_spacing_s", num, 0.0, f"{w}:visca"),
+        inquiry_spacing_s=_opt(v, "inquiry_spacing_s", num, 0.0, f"{w}:visca"),
+        ack_timeout_s=_opt(v, "ack_timeout_s", num, 0.2, f"{w}:visca"),
+        processing_latency_s=_opt(v, "processing_latency_s", num, 0.0, f"{w}:visca"),
         pan=_axis(raw["pan"], f"{w}:pan"),
         tilt=_axis(raw["tilt"], f"{w}:tilt"),
         zoom=zoom,
