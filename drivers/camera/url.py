@@ -312,7 +312,10 @@ def parse_camera_url(url: str) -> Settings:
     """URL → typed settings. Raises InputError naming the URL, the option and the grammar."""
     if not isinstance(url, str) or "://" not in url:
         raise InputError(f"expected a camera URL of the form scheme://...; found {url!r}\n{GRAMMAR}", where="url")
-    parts = urlsplit(url)
+    try:
+        parts = urlsplit(url)
+    except ValueError as e:  # e.g. a bracketed host that is not an IPv6 address
+        raise InputError(f"not a URL: {e}\n{GRAMMAR}", where=url) from None
     scheme = parts.scheme.lower()
     if scheme == "v4l2":
         dev = unquote(parts.netloc + parts.path) or "/dev/video0"
