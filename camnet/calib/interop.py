@@ -279,7 +279,7 @@ def _fs_value(node):
         except (TypeError, ValueError):
             return None
     if node.isMap():
-        m = _fs_matrix(node)
+        m = fs_matrix(node)
         return None if m is None else np.asarray(m, dtype=float)
     return None
 
@@ -288,7 +288,7 @@ _MATRIX_KEYS = ("rows", "cols", "dt", "data")
 _MATRIX_MAX_ELEMENTS = 1 << 16  # far more than any camera matrix, distortion or pose
 
 
-def _fs_matrix(node):
+def fs_matrix(node):
     """The matrix of an `!!opencv-matrix` map (rows, cols, dt, data), read here from its numbers; None for any other
     map. Not FileNode.mat(): on a map whose dt or sizes do not match its data it writes past its buffer (a heap
     corruption that aborts the process later), where this raises an InputError."""
@@ -404,7 +404,7 @@ def read_opencv_yaml(path: str | Path) -> Foreign:
                 maps = [(f"camera_{cid}", cid) for cid in ids_text.split(",") if cid]
             else:
                 maps = [(k, k.removeprefix("camera_")) for k in keys if root.getNode(k).isMap()
-                        and _fs_matrix(root.getNode(k)) is None]
+                        and fs_matrix(root.getNode(k)) is None]
             for key, cid in maps:
                 node = root.getNode(key)
                 if node.empty():

@@ -159,21 +159,42 @@ def _read_storage(path: Path):
 
 
 def _numbers(node, *, where: str, key: str) -> list[float]:
+    """The finite numbers of a list, a ROS {rows, cols, data} map or an !!opencv-matrix (read by
+    `camnet.calib.interop.fs_matrix`, not FileNode.mat(), which fails or writes past its buffer on a bad map)."""
+    from camnet.calib.interop import fs_matrix
+
     if node.empty() or node.isNone():
         raise InputError(f"missing key '{key}'", where=where)
-    if node.isMap():
-        data = node.getNode("data")
-        if not data.empty() and data.isSeq():
-            return [data.at(i).real() for i in range(data.size())]
-        m = node.mat()
-        if m is not None:
-            return [float(x) for x in np.ravel(m)]
-    if node.isSeq():
-        return [node.at(i).real() for i in range(node.size())]
-    m = node.mat()
-    if m is None:
-        raise InputError(f"'{key}' is not a matrix or a list of numbers", where=where)
-    return [float(x) for x in np.ravel(m)]
+    data = node.getNode("data") if node.isMap() else node
+    if data.isSeq():
+        items = [data.at(i) for i in range(data.size())]
+        if not all(v.isInt() or v.isReal() for v in items):
+            raise InputError(f"'{key}' must hold numbers only", where=where)
+        values = [v.real() for v in items]
+    else:
+        try:
+            m = fs_matrix(node)
+        except InputError as e:
+            raise InputError(str(e), where=where) from None
+        if m is None:
+            raise InputError(f"'{key}' is not a matrix or a list of numbers", where=where)
+        values = [float(x) for x in np.ravel(m)]
+    if not all(math.isfinite(v) for v in values):
+        raise InputError(f"'{key}' has non-finite values", where=where)
+    return values
+
+
+def _pixels(fs, key: str, given: int | None, *, where: str) -> int:
+    """An image size: the option's, else the file's (0 when absent, which asks for the option)."""
+    if given:
+        return given
+    node = fs.getNode(key)
+    if node.empty() or node.isNone():
+        return 0
+    v = node.real() if node.isInt() or node.isReal() else math.nan
+    if not (math.isfinite(v) and 0 < v < 2**31 and v == int(v)):
+        raise InputError(f"'{key}' must be a whole number of pixels > 0, found {node.string() or v!r}", where=where)
+    return int(v)
 
 
 def import_intrinsics(path: str | Path, *, width: int | None = None, height: int | None = None) -> PinholeCamera:
@@ -198,8 +219,8 @@ def import_intrinsics(path: str | Path, *, width: int | None = None, height: int
         raise InputError(f"distortion needs at least 4 coefficients (k1, k2, p1, p2), found {len(dist)}",
                          where=where)
     dist = (list(dist) + [0.0] * 5)[:5]
-    w = width or int(fs.getNode("image_width").real() or 0)
-    h = height or int(fs.getNode("image_height").real() or 0)
+    w = _pixels(fs, "image_width", width, where=where)
+    h = _pixels(fs, "image_height", height, where=where)
     if w <= 0 or h <= 0:
         raise InputError("image_width/image_height missing: give --width and --height", where=where)
     if K[0] <= 0 or K[4] <= 0:
