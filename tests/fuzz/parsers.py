@@ -205,6 +205,8 @@ def _in_file(parse: Callable[[Path], Any], suffix: str) -> Callable[[bytes], Non
 # Seeds: valid inputs, written by camnet's own writers or shipped in configs/
 # --------------------------------------------------------------------------------------------------------------------
 def _calibration_seeds() -> dict[str, bytes]:
+    import cv2
+
     from camnet.calib.formats import (
         Calibration,
         CameraPose,
@@ -242,8 +244,18 @@ def _calibration_seeds() -> dict[str, bytes]:
         write_observations(d / "obs.csv", obs)
         write_anipose_toml(cal, intr, d / "cal.toml")
         write_opencv_yaml(cal, intr, d / "cal.yaml")
+        fs = cv2.FileStorage(str(d / "opencv_intr.yaml"), cv2.FILE_STORAGE_WRITE)  # as cv2.calibrateCamera users
+        fs.write("image_width", 1280)
+        fs.write("image_height", 720)
+        fs.write("camera_matrix", np.array([[901.5, 0, 640.25], [0, 902.5, 360.75], [0, 0, 1]]))
+        fs.write("distortion_coefficients", np.array([[-0.21, 0.07, 0.001, -0.002, 0.01]]))
+        fs.release()
         for p in d.iterdir():
             out[p.name] = p.read_bytes()
+    out["ros_camera_info.yaml"] = (
+        b"image_width: 640\nimage_height: 480\ncamera_name: left\ncamera_matrix:\n  rows: 3\n  cols: 3\n"
+        b"  data: [500.5, 0.0, 319.5, 0.0, 501.0, 239.25, 0.0, 0.0, 1.0]\ndistortion_model: plumb_bob\n"
+        b"distortion_coefficients:\n  rows: 1\n  cols: 5\n  data: [-0.1, 0.01, 0.0, 0.001, 0.0]\n")
     out["intr_fov.json"] = _json_dump({"cameras": {"0": {"width": 640, "height": 480, "fov_deg": 70.0,
                                                          "estimate": ["k1"]}}})
     return out
@@ -399,6 +411,7 @@ def targets() -> list[Target]:
     from camnet.daemon import load_daemon_config
     from camnet.node.config import NodeConfig
     from camnet.transport.memory import load_radio_config
+    from camnet.vision.intrinsics import import_intrinsics
     from camnet.world.scenarios import load_scenario_config
 
     s = _calibration_seeds()
@@ -421,6 +434,9 @@ def targets() -> list[Target]:
                (InputError,)),
         Target("OpenCV YAML (read_opencv_yaml)", "mutated YAML bytes",
                file_inputs([s["cal.yaml"]], None, None), _in_file(read_opencv_yaml, ".yaml"), (InputError,)),
+        Target("intrinsics import (import_intrinsics: OpenCV, ROS)", "mutated YAML bytes",
+               file_inputs([s["opencv_intr.yaml"], s["ros_camera_info.yaml"]], None, None),
+               _in_file(import_intrinsics, ".yaml"), (InputError,)),
         Target("daemon TOML (load_daemon_config)", "mutated TOML bytes and values",
                file_inputs(_cfg("node.example.toml", "track.example.toml"), toml_load, _dump_toml),
                _in_file(load_daemon_config, ".toml"), (ConfigError,)),

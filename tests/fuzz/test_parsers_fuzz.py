@@ -15,6 +15,8 @@ from hypothesis import HealthCheck, given, settings
 sys.path.insert(0, str(Path(__file__).parent))
 from parsers import _calibration_seeds, outcome, targets
 
+from camnet.errors import InputError
+
 TARGETS = {t.name: t for t in targets()}
 FUZZ = settings(max_examples=100, deadline=None, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
@@ -108,3 +110,20 @@ def test_an_input_that_once_escaped_its_parser_is_the_documented_error(prefix, d
         data = data.encode()
     with pytest.raises(target.expected, match=match):
         target.run(data)
+
+
+ROS = ("image_width: 640\nimage_height: 480\ncamera_matrix:\n  rows: 3\n  cols: 3\n"
+       "  data: [500, 0, 320, 0, 500, 240, 0, 0, 1]\n")
+
+
+@pytest.mark.parametrize(("text", "match"), [
+    (ROS + "distortion_coefficients:\n  rows: 1\n  cols: 5\n  dt: d\n", "not a matrix"),  # a map with no data
+    (ROS + "distortion_coefficients: 0.1\n", "not a matrix"),
+    (ROS.replace("[500, 0, 320", "[.nan, 0, 320"), "non-finite"),
+    (ROS.replace("image_width: 640", "image_width: .inf"), "whole number of pixels"),
+    (ROS.replace("data: [500, 0,", 'data: ["a", 0,'), "numbers only"),
+])
+def test_an_intrinsics_import_that_once_escaped_its_reader_is_an_input_error(text, match):
+    target = TARGETS["intrinsics import (import_intrinsics: OpenCV, ROS)"]
+    with pytest.raises(InputError, match=match):
+        target.run(text.encode())
