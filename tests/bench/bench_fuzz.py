@@ -1,7 +1,11 @@
 """Fuzzing campaign over every parser of tests/fuzz/parsers.py (the suite's strategies): N inputs each, and the
 table of parser, inputs fuzzed, errors (the documented kind), valid results, crashes (must be 0).
 
-    OMP_NUM_THREADS=1 python tests/bench/bench_fuzz.py --examples 5000
+    MALLOC_CHECK_=3 OMP_NUM_THREADS=1 python -W error::RuntimeWarning tests/bench/bench_fuzz.py --examples 3000 --seed 1
+
+(MALLOC_CHECK_=3: glibc aborts at the first heap corruption, so a native library writing past a buffer fails
+the run where it happens; -W error::RuntimeWarning: an overflow or invalid value counts as a crash, as in the
+suite.) About 35 s per parser per 3000 inputs on one core.
 
 A crash (another exception type, a hang over parsers.HANG_S, a brain that does not count a dropped message) is
 counted, its first occurrence printed, and the exit code is 1.
@@ -14,22 +18,26 @@ import sys
 import time
 from pathlib import Path
 
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, given, seed, settings
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "fuzz"))
-from parsers import CrashError, outcome, targets
+from parsers import CrashError, outcome_counts, targets
 
 
-def campaign(target, examples: int, seed: int) -> dict:
-    counts = {"ok": 0, "error": 0, "crash": 0}
+def campaign(target, examples: int, seed_: int) -> dict:
+    counts = {"ok": 0, "error": 0, "crash": 0, "messages": 0, "dropped": 0}
     first: list[str] = []
 
+    @seed(seed_)
     @settings(max_examples=examples, deadline=None, database=None, derandomize=False,
               suppress_health_check=list(HealthCheck))
     @given(target.strategy)
     def run(x):
         try:
-            counts[outcome(target, x)] += 1
+            kind, parsed = outcome_counts(target, x)
+            counts[kind] += 1
+            for k, v in parsed.items():
+                counts[k] += v
         except CrashError as e:
             counts["crash"] += 1
             if not first:
@@ -37,7 +45,6 @@ def campaign(target, examples: int, seed: int) -> dict:
 
     target.warm()
     t0 = time.perf_counter()
-    run._hypothesis_internal_use_seed = seed
     run()
     counts["s"] = time.perf_counter() - t0
     counts["first"] = first[0] if first else ""
@@ -64,9 +71,12 @@ def main() -> int:
     print("| parser | inputs | fuzzed | errors (kind) | valid | crashes | s |")
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: |")
     for t, c in rows:
-        kind = "/".join(e.__name__ for e in t.expected) or "none (counted drops)"
         n = c["ok"] + c["error"] + c["crash"]
-        print(f"| {t.name} | {t.inputs} | {n} | {c['error']} ({kind}) | {c['ok']} | {c['crash']} | {c['s']:.0f} |")
+        if t.expected:
+            err, ok = f"{c['error']} ({'/'.join(e.__name__ for e in t.expected)})", str(c["ok"])
+        else:  # a brain: no error is expected, its drops are counted
+            err, ok = f"{c['dropped']} of {c['messages']} messages dropped, counted", f"{c['ok']} sequences"
+        print(f"| {t.name} | {t.inputs} | {n} | {err} | {ok} | {c['crash']} | {c['s']:.0f} |")
     return 1 if any(c["crash"] for _, c in rows) else 0
 
 

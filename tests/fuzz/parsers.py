@@ -44,7 +44,7 @@ class Target:
     name: str  # the parser, as the table names it
     inputs: str  # what is fed to it
     strategy: st.SearchStrategy
-    run: Callable[[Any], None]  # parses one input; returns on a valid result, raises `expected` on a bad one
+    run: Callable[[Any], dict | None]  # parses one input: returns on a valid result, raises `expected` on a bad one
     expected: tuple[type[BaseException], ...]
     warm: Callable[[], None] = lambda: None  # compiles what the parser's first use compiles (numba), untimed
 
@@ -65,20 +65,25 @@ def _deadline(seconds: float):
 
 def outcome(target: Target, x: Any) -> str:
     """ "ok" or "error" for one input; raises CrashError for anything else."""
+    return outcome_counts(target, x)[0]
+
+
+def outcome_counts(target: Target, x: Any) -> tuple[str, dict[str, int]]:
+    """The outcome and what the parser counted (a brain: messages fed, dropped; a file parser: nothing)."""
     try:
         with _deadline(HANG_S):
-            target.run(x)
+            counts = target.run(x) or {}
     except target.expected as e:
         if not str(e):
             raise CrashError(f"{target.name}: {type(e).__name__} without a message on {x!r:.300}") from e
-        return "error"
+        return "error", {}
     except CrashError:
         raise
     except BaseException as e:
         if isinstance(e, KeyboardInterrupt):
             raise
         raise CrashError(f"{target.name}: {type(e).__name__}: {e} on {x!r:.300}") from e
-    return "ok"
+    return "ok", counts
 
 
 # --------------------------------------------------------------------------------------------------------------------
@@ -355,24 +360,30 @@ def _graph_node():
     return GraphBrain(3, CameraPrior(640, 480))
 
 
-def _feed(make, counted: Callable[[Any], int]) -> Callable[[list], None]:
-    """Feed the messages to a fresh brain (its neighbour up); every message is handled or counted, the brain still
-    ticks, reports status and writes its state."""
+def _feed(make, accounted: Callable[[Any], int], dropped: Callable[[Any], int], taken: Callable[[bytes], bool]
+          ) -> Callable[[list], dict]:
+    """Feed the messages to a fresh brain (its neighbour up): every message the brain does not take uncounted
+    (`taken`) is in its counts (`accounted`), and the brain still ticks, reports status and writes its state.
+    Returns the messages fed and those counted as dropped."""
     from camnet.brain import MessageReceived, NeighbourUp, Tick
 
-    def run(msgs: list) -> None:
+    def run(msgs: list) -> dict[str, int]:
         brain = make()
         brain.handle(NeighbourUp(0.0, SENDER))
-        before = counted(brain)
+        before, before_dropped = accounted(brain), dropped(brain)
         t = 0.0
         for src, payload in msgs:
             t += 0.05
             brain.handle(MessageReceived(t, src, payload))
             brain.handle(Tick(t + 0.01))
-        if counted(brain) - before < len(msgs):
-            raise CrashError(f"{len(msgs)} messages, {counted(brain) - before} counted: {brain.status().to_json()}")
+        n_counted = accounted(brain) - before
+        must = sum(not taken(p) for _, p in msgs)
+        if n_counted < must:
+            raise CrashError(f"{must} of {len(msgs)} messages to be counted, {n_counted} counted: "
+                             f"{brain.status().to_json()}")
         brain.status().to_json()
         json.dumps(brain.snapshot(), default=float)
+        return {"messages": len(msgs), "dropped": dropped(brain) - before_dropped}
 
     return run
 
@@ -386,13 +397,38 @@ def _warm_brains() -> None:
     gate_candidates([eye, eye, eye], [np.eye(6)] * 3)
 
 
-def _calib_counted(brain) -> int:
+def _calib_dropped(brain) -> int:
     c = brain.counters
-    return c.get("received", 0) + c.get("malformed", 0) + c.get("inconsistent_sender", 0)
+    return c.get("malformed", 0) + c.get("inconsistent_sender", 0)
 
 
-def _graph_counted(brain) -> int:
-    return sum(brain.counters.values())
+def _calib_accounted(brain) -> int:
+    return brain.counters.get("received", 0) + _calib_dropped(brain)
+
+
+def _calib_taken(payload: bytes) -> bool:
+    """A calibration brain counts every message: `received` when it decodes with its sender's id, else dropped."""
+    return False
+
+
+def _graph_dropped(brain) -> int:
+    c = brain.counters
+    return c.get("bad_messages", 0) + c.get("other_messages", 0) + c.get("bp_early", 0)
+
+
+def _graph_taken(payload: bytes) -> bool:
+    """The graph brain keeps a digest, a matches report or a cluster estimate without a count (a belief message
+    too, once it runs belief propagation; before that it is counted `bp_early`)."""
+    from camnet import wire
+    from camnet.errors import CamnetError
+    from camnet.vision.digest import FeatureDigestMsg
+    from camnet.vision.graph_messages import ClusterEstimateMsg, FeatureMatchesMsg
+
+    try:
+        msg = wire.decode(payload)
+    except CamnetError:
+        return False
+    return isinstance(msg, (FeatureDigestMsg, FeatureMatchesMsg, ClusterEstimateMsg))
 
 
 # --------------------------------------------------------------------------------------------------------------------
@@ -454,11 +490,11 @@ def targets() -> list[Target]:
         Target("camera URL (parse_camera_url)", "mutated URLs", st.one_of(mutated_url(), st.text(max_size=24)),
                parse_camera_url, (InputError,)),
         Target("p2p brain: neighbour payloads", "message sequences (1-8)", _brain_inputs(),
-               _feed(lambda: _calibration_node("p2p"), _calib_counted), (),
+               _feed(lambda: _calibration_node("p2p"), _calib_accounted, _calib_dropped, _calib_taken), (),
                _warm_brains),
         Target("cluster brain: neighbour payloads", "message sequences (1-8)", _brain_inputs(),
-               _feed(lambda: _calibration_node("cluster"), _calib_counted), (),
+               _feed(lambda: _calibration_node("cluster"), _calib_accounted, _calib_dropped, _calib_taken), (),
                _warm_brains),
         Target("graph brain: graph channel payloads", "message sequences (1-8)", _brain_inputs(),
-               _feed(_graph_node, _graph_counted), ()),
+               _feed(_graph_node, _graph_dropped, _graph_dropped, _graph_taken), ()),
     ]
