@@ -397,6 +397,12 @@ def _warm_brains() -> None:
     gate_candidates([eye, eye, eye], [np.eye(6)] * 3)
 
 
+def _node_config(d: Any) -> None:
+    from camnet.node.config import NodeConfig
+
+    NodeConfig.from_dict(d)
+
+
 def _calib_dropped(brain) -> int:
     c = brain.counters
     return c.get("malformed", 0) + c.get("inconsistent_sender", 0)
@@ -445,7 +451,6 @@ def targets() -> list[Target]:
     from camnet.calib.interop import read_anipose_toml, read_opencv_yaml
     from camnet.calib.world_frame import world_frame_of
     from camnet.daemon import load_daemon_config
-    from camnet.node.config import NodeConfig
     from camnet.transport.memory import load_radio_config
     from camnet.vision.intrinsics import import_intrinsics
     from camnet.world.scenarios import load_scenario_config
@@ -477,7 +482,7 @@ def targets() -> list[Target]:
                file_inputs(_cfg("node.example.toml", "track.example.toml"), toml_load, _dump_toml),
                _in_file(load_daemon_config, ".toml"), (ConfigError,)),
         Target("node config (NodeConfig.from_dict)", "mutated [calibration] tables",
-               mutated_tree(node_seeds), lambda d: NodeConfig.from_dict(d), (ConfigError,)),
+               mutated_tree(node_seeds), _node_config, (ConfigError,)),
         Target("scenario TOML (load_scenario_config)", "mutated TOML bytes and values",
                file_inputs(_cfg("scenarios/tiny8.toml", "scenarios/cube50-waypoints.toml"), toml_load, _dump_toml),
                _in_file(load_scenario_config, ".toml"), (ConfigError,)),
