@@ -44,7 +44,7 @@ class Target:
     name: str  # the parser, as the table names it
     inputs: str  # what is fed to it
     strategy: st.SearchStrategy
-    run: Callable[[Any], dict | None]  # parses one input: returns on a valid result, raises `expected` on a bad one
+    run: Callable[[Any], Any]  # parses one input: returns on a valid result (a brain: its counts), raises `expected`
     expected: tuple[type[BaseException], ...]
     warm: Callable[[], None] = lambda: None  # compiles what the parser's first use compiles (numba), untimed
 
@@ -72,7 +72,8 @@ def outcome_counts(target: Target, x: Any) -> tuple[str, dict[str, int]]:
     """The outcome and what the parser counted (a brain: messages fed, dropped; a file parser: nothing)."""
     try:
         with _deadline(HANG_S):
-            counts = target.run(x) or {}
+            result = target.run(x)
+        counts = result if isinstance(result, dict) else {}  # a brain's counts; a parser's own result is not kept
     except target.expected as e:
         if not str(e):
             raise CrashError(f"{target.name}: {type(e).__name__} without a message on {x!r:.300}") from e
