@@ -124,11 +124,18 @@ def _read_only(value) -> None:
     if isinstance(value, np.ndarray):
         value.setflags(write=False)
     elif isinstance(value, tuple):
-        for v in value:
-            _read_only(v)
+        if value and not isinstance(value[0], (int, float, str, bytes)):  # a tuple of numbers holds no array
+            for v in value:
+                _read_only(v)
     elif dataclasses.is_dataclass(value):
-        for f in dataclasses.fields(value):
-            _read_only(getattr(value, f.name))
+        names = _FIELDS.get(type(value))
+        if names is None:
+            names = _FIELDS[type(value)] = tuple(f.name for f in dataclasses.fields(value))
+        for name in names:
+            _read_only(getattr(value, name))
+
+
+_FIELDS: dict[type, tuple[str, ...]] = {}  # a message class's field names (dataclasses.fields() costs per call)
 
 
 def size_bits(msg) -> int:

@@ -188,6 +188,7 @@ def _k_decode(name: str):
         b = x.encoded[name]
         m = None
         for _ in range(10_000):
+            wire._decode_shared.cache_clear()  # the decoding itself, not the receivers' shared copy of it
             m = wire.decode(b)
         vals = []
         for f in dataclasses.fields(m):
