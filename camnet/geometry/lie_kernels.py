@@ -181,16 +181,21 @@ def se3_log(T):
 
 
 @njit(cache=True)
-def se3_adjoint(T):
-    A = np.zeros((6, 6))
-    tx = hat3(T[0, 3], T[1, 3], T[2, 3])
-    tR = _mm3(tx, T[0:3, 0:3])
+def _upper6(D, C, c):
+    """[[D, c C], [0, D]] from 3×3 blocks: the shape of SE(3)'s adjoint and left Jacobians."""
+    out = np.zeros((6, 6))
     for i in range(3):
         for j in range(3):
-            A[i, j] = T[i, j]
-            A[i + 3, j + 3] = T[i, j]
-            A[i, j + 3] = tR[i, j]
-    return A
+            out[i, j] = D[i, j]
+            out[i + 3, j + 3] = D[i, j]
+            out[i, j + 3] = c * C[i, j]
+    return out
+
+
+@njit(cache=True)
+def se3_adjoint(T):
+    R = T[0:3, 0:3]
+    return _upper6(R, _mm3(hat3(T[0, 3], T[1, 3], T[2, 3]), R), 1.0)
 
 
 @njit(cache=True)
@@ -224,28 +229,13 @@ def se3_Q(xi):
 
 @njit(cache=True)
 def se3_left_jacobian(xi):
-    J = so3_left_jacobian(xi[3:6])
-    Q = se3_Q(xi)
-    out = np.zeros((6, 6))
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = J[i, j]
-            out[i + 3, j + 3] = J[i, j]
-            out[i, j + 3] = Q[i, j]
-    return out
+    return _upper6(so3_left_jacobian(xi[3:6]), se3_Q(xi), 1.0)
 
 
 @njit(cache=True)
 def se3_left_jacobian_inv(xi):
     Ji = so3_left_jacobian_inv(xi[3:6])
-    M = _mm3(_mm3(Ji, se3_Q(xi)), Ji)
-    out = np.zeros((6, 6))
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = Ji[i, j]
-            out[i + 3, j + 3] = Ji[i, j]
-            out[i, j + 3] = -M[i, j]
-    return out
+    return _upper6(Ji, _mm3(_mm3(Ji, se3_Q(xi)), Ji), -1.0)
 
 
 @njit(cache=True)

@@ -185,3 +185,29 @@ def test_a_huge_covariance_saturates_and_a_nan_one_is_refused():
     assert np.isfinite(msg.cov).all() and msg.cov[0, 0] >= 1e29 and msg.cov[5, 5] == 1.0
     with pytest.raises(WireError):
         wire.encode(wire.GlobalPoseMsg(1, 0, 1, 1, 1, np.eye(4), np.full((6, 6), np.nan)))
+
+
+def test_a_small_message_is_decoded_once_for_all_its_receivers_and_cannot_be_changed():
+    T = se3.exp(np.array([0.3, -0.2, 1.0, 0.1, 0.2, -0.3]))
+    cov = np.diag([1e-4, 2e-4, 3e-4, 1e-6, 2e-6, 3e-6])
+    payload = wire.encode(wire.GlobalPoseMsg(3, 0, 7, 2, 5, T, cov))
+    assert len(payload) <= wire.SHARED_DECODE_BYTES
+    a, b = wire.decode(payload), wire.decode(bytes(bytearray(payload)))  # equal bytes, another object
+    assert a is b  # one decoding, shared
+    with pytest.raises(ValueError):
+        a.T_world_sender[0, 3] = 1.0  # a receiver cannot change what the others hold
+    with pytest.raises(ValueError):
+        a.cov[0, 0] = 1.0
+    np.testing.assert_allclose(a.T_world_sender, T, atol=1e-6)
+    # a malformed payload is refused every time (an error is never held as a result)
+    for _ in range(2):
+        with pytest.raises(WireError):
+            wire.decode(payload[:-1])
+
+
+def test_a_large_message_is_decoded_afresh():
+    msg = wire.FrameCensusMsg(4, 1000, tuple((1000 + 33 * i, 2 + i % 5) for i in range(400)))
+    payload = wire.encode(msg)
+    assert len(payload) > wire.SHARED_DECODE_BYTES
+    a, b = wire.decode(payload), wire.decode(payload)
+    assert a == b and a is not b
