@@ -42,9 +42,9 @@ The phase delays are the brain's timing assumption; what arrives too late for it
 (after its BP started).
 
 One image a round: a second `SceneImage` is ignored (`images_ignored`). `snapshot` / `restore` keep the round's
-results (`GraphState`); a round cannot resume after a restart (its features are not kept, its neighbours have
-moved on), so a brain restored after its image is "done" with what it had (`restored_mid_round` when it was not
-done yet).
+results (`GraphState`); a round cannot resume after a restart (its features are not part of the state, its
+neighbours have moved on), so a brain restored after its image is "done" with what it had (`restored_mid_round`
+when it was not done yet).
 """
 
 from __future__ import annotations
@@ -198,7 +198,7 @@ class GraphBrain(Brain):
 
     def snapshot(self) -> dict:
         """The round's results as typed state (`GraphState`), JSON-able. Features, digests and the belief
-        propagation's messages are not kept (a round cannot resume: its neighbours have moved on; `restore`)."""
+        propagation's messages are left out (a round cannot resume: its neighbours have moved on; `restore`)."""
         from camnet.state import to_json
 
         st = self.status()

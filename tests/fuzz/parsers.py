@@ -73,7 +73,7 @@ def outcome_counts(target: Target, x: Any) -> tuple[str, dict[str, int]]:
     try:
         with _deadline(HANG_S):
             result = target.run(x)
-        counts = result if isinstance(result, dict) else {}  # a brain's counts; a parser's own result is not kept
+        counts = result if isinstance(result, dict) else {}  # a brain's counts; a file parser's result is not a count
     except target.expected as e:
         if not str(e):
             raise CrashError(f"{target.name}: {type(e).__name__} without a message on {x!r:.300}") from e
