@@ -516,6 +516,19 @@ class TrackingNetwork(LocalNetwork):
         return Walkers(s.targets, s.duration_s, s.seed, s.walk, s.speed)
 
 
+def wait_until(pred, timeout_s: float, what: str, detail=None, *, poll_s: float = 0.2):
+    """Poll `pred` until it returns something true and return that; after `timeout_s` raise TimeoutError saying
+    what was awaited, with `detail()` (how things looked) when given. For the tests, benchmarks and scripts that
+    drive local networks of daemons."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        got = pred()
+        if got:
+            return got
+        time.sleep(poll_s)
+    raise TimeoutError(f"timed out after {timeout_s:.0f} s waiting for {what}" + (f": {detail()}" if detail else ""))
+
+
 def wait_for_session(net: LocalNetwork, timeout_s: float):
     """An operator client session to daemon 0, once it listens (its interpreter and imports take a while)."""
     from camnet.errors import ConfigError

@@ -10,27 +10,21 @@ daemons of the paper's room.
 from __future__ import annotations
 
 import argparse
+import functools
 import io
 import os
 import tempfile
 import time
 from pathlib import Path
 
-from camnet.cli_daemon import LocalNetwork, TrackingNetwork, wait_for_session
+from camnet.cli_daemon import LocalNetwork, TrackingNetwork, wait_for_session, wait_until
 from camnet.ui.browser import HeadlessChromium
 from camnet.ui.server import OperatorUi
 
 MAX_BYTES = 300_000  # per PNG in the docs
 
 
-def _wait(pred, timeout_s: float, what: str, poll_s: float = 0.5):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        v = pred()
-        if v:
-            return v
-        time.sleep(poll_s)
-    raise TimeoutError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+_wait = functools.partial(wait_until, poll_s=0.5)
 
 
 def _save(browser: HeadlessChromium, css: str, path: Path) -> None:

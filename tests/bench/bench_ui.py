@@ -28,6 +28,7 @@ import urllib.request
 from pathlib import Path
 
 from camnet.cli_daemon import LocalNetwork, wait_for_session
+from camnet.cli_daemon import wait_until as _wait
 from camnet.ui.browser import HeadlessChromium
 from camnet.ui.server import OperatorUi
 
@@ -52,16 +53,6 @@ class FirstCameras(LocalNetwork):
         self.cam_ids = sc.camera_ids[:self.count]
         self.wand_length_m = sc.wand_length_m
         self._write_configs(list(range(self.count)))
-
-
-def _wait(pred, timeout_s: float, what: str, poll_s: float = 0.2):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        v = pred()
-        if v:
-            return v
-        time.sleep(poll_s)
-    raise TimeoutError(f"timed out after {timeout_s:.0f} s waiting for {what}")
 
 
 def _pct(v: list[float], p: float) -> float:

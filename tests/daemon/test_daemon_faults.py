@@ -12,6 +12,7 @@ operator watches it, through its status replies over Zenoh:
 
 from __future__ import annotations
 
+import functools
 import itertools
 import json
 import threading
@@ -21,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from camnet.cli_daemon import free_ports
+from camnet.cli_daemon import free_ports, wait_until
 from camnet.daemon import Daemon, daemon_config_from_dict
 from camnet.daemon_devices import Backoff, TimeSource
 from camnet.node import make_node, restore_node
@@ -31,14 +32,7 @@ from camnet.transport.zenoh_transport import open_session, zenoh_config
 RING6 = "mock://wand?scenario=ring6&camera=0&seed=0&width=320&height=240"
 
 
-def _until(pred, timeout_s: float, what: str, detail=None, poll_s: float = 0.1):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        got = pred()
-        if got:
-            return got
-        time.sleep(poll_s)
-    raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}" + (f": {detail()}" if detail else ""))
+_until = functools.partial(wait_until, poll_s=0.1)
 
 
 class Running:

@@ -20,21 +20,12 @@ import numpy as np
 import pytest
 
 from camnet.cli_daemon import free_ports
+from camnet.cli_daemon import wait_until as _until
 from camnet.daemon import Daemon, daemon_config_from_dict
 from camnet.status import query_status
 from camnet.transport.zenoh_transport import KeySpace, open_session, zenoh_config
 
 CAMERA = "mock://wand?scenario=ring6&camera={cam}&seed=0&width=320&height=240"
-
-
-def _until(pred, timeout_s: float, what: str, detail=None, poll_s: float = 0.2):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        got = pred()
-        if got:
-            return got
-        time.sleep(poll_s)
-    raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}" + (f": {detail()}" if detail else ""))
 
 
 def _client(ep):

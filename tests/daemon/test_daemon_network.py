@@ -8,6 +8,7 @@ clock and it takes the poses over. Every process is killed by process group in t
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import subprocess
@@ -18,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from camnet.cli_daemon import LocalNetwork, wait_for_session
+from camnet.cli_daemon import LocalNetwork, wait_for_session, wait_until
 from camnet.node.config import FactorsConfig
 from camnet.status import network_calibrated, query_status
 
@@ -46,15 +47,7 @@ def _rx_rates(snap: dict) -> dict[int, float]:
     return {n: s["traffic"]["bits_received"] / s["uptime_s"] for n, s in snap["nodes"].items()}
 
 
-def _wait(pred, timeout_s: float, what: str, poll_s: float = 1.0, detail=None):
-    """Poll pred until it returns something true; on timeout fail with `detail()` (what the network looked like)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        last = pred()
-        if last:
-            return last
-        time.sleep(poll_s)
-    raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}" + (f": {detail()}" if detail else ""))
+_wait = functools.partial(wait_until, poll_s=1.0)  # a status query over Zenoh costs the daemons
 
 
 def _calibration_state(snap: dict | None) -> str:

@@ -10,12 +10,13 @@ Chromium is required, not optional: a machine without it fails here with the com
 
 from __future__ import annotations
 
+import functools
 import os
 import time
 
 import pytest
 
-from camnet.cli_daemon import LocalNetwork, wait_for_session
+from camnet.cli_daemon import LocalNetwork, wait_for_session, wait_until
 from camnet.ui.browser import HeadlessChromium
 from camnet.ui.server import OperatorUi
 
@@ -48,15 +49,7 @@ return {
 """
 
 
-def _wait(pred, timeout_s: float, what: str, poll_s: float = 0.25):
-    deadline = time.monotonic() + timeout_s
-    last = None
-    while time.monotonic() < deadline:
-        last = pred()
-        if last:
-            return last
-        time.sleep(poll_s)
-    raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+_wait = functools.partial(wait_until, poll_s=0.25)
 
 
 @pytest.mark.slow
