@@ -35,8 +35,8 @@ def test_a_bad_input_is_the_documented_error_or_a_valid_result(name):
     check()
 
 
-# Inputs the fuzzers found that each parser once answered with another exception (or, the NaN and inf periods,
-# accepted into a config the daemon or simulator cannot run): each is now its documented error, naming the key.
+# Inputs the fuzzers found at the edges of each parser (another exception type is easy to raise there, and NaN or
+# inf periods would make a config the daemon or simulator cannot run): each is its documented error, naming the key.
 HUGE = "1" + "0" * 400  # an integer beyond the float range (TOML and JSON allow any size)
 LONG = "1" + "0" * 5000  # past Python's 4300-digit limit for str -> int
 HEADER = "camera_id,timestamp,u1,v1,u2,v2\n"
@@ -102,7 +102,7 @@ def _edited(prefix: str, old: str, new: str) -> bytes:
 
 
 @pytest.mark.parametrize(("prefix", "data", "match"), FOUND, ids=[f"{p}: {m}" for p, _, m in FOUND])
-def test_an_input_that_once_escaped_its_parser_is_the_documented_error(prefix, data, match):
+def test_an_edge_input_the_fuzzers_found_is_the_documented_error(prefix, data, match):
     (target,) = [t for name, t in TARGETS.items() if name.startswith(prefix)]
     if isinstance(data, tuple):
         data = _edited(prefix, *data)
@@ -123,7 +123,7 @@ ROS = ("image_width: 640\nimage_height: 480\ncamera_matrix:\n  rows: 3\n  cols: 
     (ROS.replace("image_width: 640", "image_width: .inf"), "whole number of pixels"),
     (ROS.replace("data: [500, 0,", 'data: ["a", 0,'), "numbers only"),
 ])
-def test_an_intrinsics_import_that_once_escaped_its_reader_is_an_input_error(text, match):
+def test_an_edge_input_of_the_intrinsics_import_is_an_input_error(text, match):
     target = TARGETS["intrinsics import (import_intrinsics: OpenCV, ROS)"]
     with pytest.raises(InputError, match=match):
         target.run(text.encode())
