@@ -48,6 +48,13 @@ def hat3(x, y, z):
 
 
 @njit(cache=True)
+def _angle_hat(phi):
+    """|φ| and hat(φ) of a rotation vector."""
+    x, y, z = phi[0], phi[1], phi[2]
+    return math.sqrt(x * x + y * y + z * z), hat3(x, y, z)
+
+
+@njit(cache=True)
 def _i_plus(a, K, b, KK):
     """I + a K + b KK."""
     out = np.empty((3, 3))
@@ -60,9 +67,7 @@ def _i_plus(a, K, b, KK):
 
 @njit(cache=True)
 def so3_exp(phi):
-    x, y, z = phi[0], phi[1], phi[2]
-    theta = math.sqrt(x * x + y * y + z * z)
-    K = hat3(x, y, z)
+    theta, K = _angle_hat(phi)
     if theta < SMALL_EXP:
         a, b = 1.0 - theta * theta / 6.0, 0.5 - theta * theta / 24.0
     else:
@@ -110,9 +115,7 @@ def so3_log(R):
 
 @njit(cache=True)
 def so3_left_jacobian(phi):
-    x, y, z = phi[0], phi[1], phi[2]
-    theta = math.sqrt(x * x + y * y + z * z)
-    K = hat3(x, y, z)
+    theta, K = _angle_hat(phi)
     if theta < SMALL_JAC:
         return _i_plus(0.5, K, 1.0 / 6.0, _mm3(K, K))
     s = math.sin(0.5 * theta)  # 1 - cos θ = 2 sin²(θ/2), without the cancellation at small θ
@@ -121,9 +124,7 @@ def so3_left_jacobian(phi):
 
 @njit(cache=True)
 def so3_left_jacobian_inv(phi):
-    x, y, z = phi[0], phi[1], phi[2]
-    theta = math.sqrt(x * x + y * y + z * z)
-    K = hat3(x, y, z)
+    theta, K = _angle_hat(phi)
     if theta < SMALL_JAC:
         return _i_plus(-0.5, K, 1.0 / 12.0, _mm3(K, K))
     half = 0.5 * theta
