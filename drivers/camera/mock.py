@@ -162,6 +162,33 @@ class FramePacer:
         return k
 
 
+class PacedMockCamera(CameraSource):
+    """A mock camera whose frame k is captured at t0 + k/fps of its scene's time, paced by a FramePacer and behind
+    a DevicePlug (the URL's `fps`, `t0`, `realtime`, `epoch`, `device`, `stall_while`); subclasses render frame k."""
+
+    settings: object
+    fps: float
+
+    def _pace(self, count: int) -> None:
+        """Frames 0 … count−1 at self.fps, on the shared clock from `epoch` when the URL gives one."""
+        s = self.settings
+        self._pacer = FramePacer(count, self.fps, s.realtime, None if s.epoch is None else s.epoch + s.t0)
+        self._plug = DevicePlug(s.device, s.stall_while)
+
+    @property
+    def nominal_fps(self) -> float:
+        return self.fps
+
+    def time_of(self, k: int) -> float:
+        return self.settings.t0 + k / self.fps
+
+    def _next_frame(self, timeout_s: float) -> int | None:
+        """The next frame's index once it is due (None at the stream's end); DeviceError while unplugged,
+        CaptureTimeoutError after timeout_s while stalled."""
+        self._plug.check(timeout_s)
+        return self._pacer.next()
+
+
 @functools.lru_cache(maxsize=4)
 def _scenario(name: str, seed: int):
     # building a scenario's trajectory takes seconds; cameras of one scenario share it (read-only)
@@ -170,7 +197,7 @@ def _scenario(name: str, seed: int):
     return build_scenario(name, seed)
 
 
-class MockWandCamera(CameraSource):
+class MockWandCamera(PacedMockCamera):
     def __init__(self, settings: MockWandSettings, url: str = "") -> None:
         super().__init__()
         self.settings = s = settings
@@ -194,20 +221,11 @@ class MockWandCamera(CameraSource):
         self._bg: np.ndarray | None = None
         self._noise: np.ndarray | None = None
         self._physical = None  # mock_physical.PhysicalScene, built on first use
-        self._pacer = FramePacer(self.frame_count, self.fps, s.realtime,
-                                 None if s.epoch is None else s.epoch + s.t0)
-        self._plug = DevicePlug(s.device, s.stall_while)
+        self._pace(self.frame_count)
 
     @property
     def resolution(self) -> tuple[int, int]:
         return (self.camera.width, self.camera.height)
-
-    @property
-    def nominal_fps(self) -> float:
-        return self.fps
-
-    def time_of(self, k: int) -> float:
-        return self.settings.t0 + k / self.fps
 
     # -- projection ---------------------------------------------------------------------------
     def project(self, p_world: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -403,8 +421,7 @@ class MockWandCamera(CameraSource):
 
     # -- CameraSource ----------------------------------------------------------------------------
     def read(self, timeout_s: float = 2.0) -> Frame | None:
-        self._plug.check(timeout_s)
-        k = self._pacer.next()
+        k = self._next_frame(timeout_s)
         if k is None:
             return None
         image, truth = self.render(k)

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from camnet.drivers.camera.base import CameraSource, Frame
-from camnet.drivers.camera.mock import DevicePlug, FramePacer
+from camnet.drivers.camera.base import Frame
+from camnet.drivers.camera.mock import PacedMockCamera
 from camnet.drivers.camera.url import MockSceneSettings
 
 from camnet.errors import InputError
@@ -45,7 +45,7 @@ def scene_of(kind: str, views: int, seed: int, width: int, height: int):
     return make_scene(kind, views, seed, width=width, height=height)
 
 
-class MockSceneCamera(CameraSource):
+class MockSceneCamera(PacedMockCamera):
     def __init__(self, settings: MockSceneSettings, url: str = "") -> None:
         super().__init__()
         self.settings = s = settings
@@ -59,19 +59,11 @@ class MockSceneCamera(CameraSource):
         self.T_world_cam = np.array(view.T_world_cam, dtype=float)
         self.fps = float(s.fps)
         count = sys.maxsize if s.frames is None else s.frames
-        self._pacer = FramePacer(count, self.fps, s.realtime, None if s.epoch is None else s.epoch + s.t0)
-        self._plug = DevicePlug(s.device, s.stall_while)
+        self._pace(count)
 
     @property
     def resolution(self) -> tuple[int, int]:
         return (self.camera.width, self.camera.height)
-
-    @property
-    def nominal_fps(self) -> float:
-        return self.fps
-
-    def time_of(self, k: int) -> float:
-        return self.settings.t0 + k / self.fps
 
     def project(self, X_world: np.ndarray) -> np.ndarray:
         """(n, 2) distorted pixels of world points (the truth's projection; NaN behind the camera)."""
@@ -92,8 +84,7 @@ class MockSceneCamera(CameraSource):
         return cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
 
     def read(self, timeout_s: float = 2.0) -> Frame | None:
-        self._plug.check(timeout_s)
-        k = self._pacer.next()
+        k = self._next_frame(timeout_s)
         if k is None:
             return None
         self._account(k)

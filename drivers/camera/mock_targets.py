@@ -28,8 +28,8 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from camnet.drivers.camera.base import CameraSource, Frame
-from camnet.drivers.camera.mock import DevicePlug, FramePacer, splat
+from camnet.drivers.camera.base import Frame
+from camnet.drivers.camera.mock import PacedMockCamera, splat
 from camnet.drivers.camera.url import MockTargetsSettings
 
 from camnet.geometry.camera import PinholeCamera
@@ -89,7 +89,7 @@ class TargetTruth:
     T_world_cam: np.ndarray
 
 
-class MockTargetCamera(CameraSource):
+class MockTargetCamera(PacedMockCamera):
     def __init__(self, settings: MockTargetsSettings, url: str = "") -> None:
         from camnet.drivers.ptz.profiles import load_profile
 
@@ -115,9 +115,7 @@ class MockTargetCamera(CameraSource):
         self._bg_key: HeadReading | None = None
         self._bg: np.ndarray | None = None
         self._noise: np.ndarray | None = None
-        self._pacer = FramePacer(self.frame_count, self.fps, s.realtime,
-                                 None if s.epoch is None else s.epoch + s.t0)
-        self._plug = DevicePlug(s.device, s.stall_while)
+        self._pace(self.frame_count)
 
     # -- the head ---------------------------------------------------------------------------------
     def follow(self, reading: Callable[[], HeadReading] | None) -> None:
@@ -136,13 +134,6 @@ class MockTargetCamera(CameraSource):
     @property
     def resolution(self) -> tuple[int, int]:
         return (self.settings.width, self.settings.height)
-
-    @property
-    def nominal_fps(self) -> float:
-        return self.fps
-
-    def time_of(self, k: int) -> float:
-        return self.settings.t0 + k / self.fps
 
     # -- rendering --------------------------------------------------------------------------------
     def markers_at(self, t_s: float) -> np.ndarray:
@@ -272,8 +263,7 @@ class MockTargetCamera(CameraSource):
 
     # -- CameraSource -----------------------------------------------------------------------------
     def read(self, timeout_s: float = 2.0) -> Frame | None:
-        self._plug.check(timeout_s)
-        k = self._pacer.next()
+        k = self._next_frame(timeout_s)
         if k is None:
             return None
         head = self.head()  # where the head is at the capture
