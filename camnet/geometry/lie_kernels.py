@@ -11,6 +11,7 @@ Compiled on first use and cached next to this file (`cache=True`); `compile_kern
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -292,28 +293,51 @@ def mahalanobis2(T_a, T_b, cov):
     return e @ W @ e
 
 
+def _read_only(a: np.ndarray) -> np.ndarray:
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
+def _variants(*args: np.ndarray):
+    """Every combination of the arguments as given and read-only: a decoded message's arrays are read-only
+    (wire's shared decode), which numba compiles as another type."""
+    for mask in itertools.product((False, True), repeat=len(args)):
+        yield tuple(_read_only(a) if ro else a for a, ro in zip(args, mask, strict=True))
+
+
 def compile_kernels() -> None:
     """Compile every kernel (or load it from numba's cache) for the argument layouts the callers pass: contiguous
-    arrays and the strided blocks of a 4×4 pose."""
+    arrays and the strided blocks of a 4×4 pose, writable and read-only."""
     rng = np.random.default_rng(0)
     xi = rng.normal(size=6) * 0.3
     T = se3_exp(xi)
     for phi in (xi[3:], T[:3, 3], np.zeros(3)):
-        so3_exp(phi)
-        so3_left_jacobian(phi)
-        so3_left_jacobian_inv(phi)
+        for (v,) in _variants(phi):
+            so3_exp(v)
+            so3_left_jacobian(v)
+            so3_left_jacobian_inv(v)
     for R in (T[:3, :3], np.ascontiguousarray(T[:3, :3])):
-        so3_log(R)
-    for v in (xi, T[0]):
-        se3_exp(v)
-        se3_Q(v)
-        se3_left_jacobian(v)
-        se3_left_jacobian_inv(v)
-    se3_log(T)
-    se3_inverse(T)
-    se3_adjoint(T)
-    se3_mul(T, T)
+        for (v,) in _variants(R):
+            so3_log(v)
+    for x in (xi, T[0]):
+        for (v,) in _variants(x):
+            se3_exp(v)
+            se3_Q(v)
+            se3_left_jacobian(v)
+            se3_left_jacobian_inv(v)
+    for (v,) in _variants(T):
+        se3_log(v)
+        se3_inverse(v)
+        se3_adjoint(v)
+    for a, b in _variants(T, T):
+        se3_mul(a, b)
+    for a, b in _variants(np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3])):
+        se3_make(a, b)
     se3_make(T[:3, :3], T[:3, 3])
-    fuse_se3(np.stack([T, T]), np.stack([np.eye(6), np.eye(6)]), T, 3, 1e-10, 1e-12)
-    safe_inv(np.eye(6))
-    mahalanobis2(T, T, np.eye(6))
+    for c, w, t in _variants(np.stack([T, T]), np.stack([np.eye(6), np.eye(6)]), T):
+        fuse_se3(c, w, t, 3, 1e-10, 1e-12)
+    for (v,) in _variants(np.eye(6)):
+        safe_inv(v)
+    for a, b, c in _variants(T, T, np.eye(6)):
+        mahalanobis2(a, b, c)

@@ -6,8 +6,8 @@ its own in any process. A `NodeHost` holds some of the nodes and handles their e
 simulator puts what they send on the radio in one canonical order (event time, node, event, output), so the run
 does not depend on how the nodes are spread (`workers`).
 
-`LocalHosts` keeps one host in-process; `ProcessHosts` runs `workers` hosts in processes of the standard
-library's pool machinery (`multiprocessing`, fork), node i on host i mod workers.
+`LocalHosts` keeps one host in-process; `ProcessHosts` runs `workers` hosts, node i on host i mod workers: host 0
+in the simulator's process and the others in child processes of the standard library's `multiprocessing` (fork).
 """
 
 from __future__ import annotations
@@ -104,6 +104,10 @@ class NodeHost:
     def sample(self) -> dict[int, tuple[dict, int]]:
         return {i: (n.estimates(), n.memory_bytes()) for i, n in self.nodes.items()}
 
+    def outcome(self) -> dict[int, tuple[dict, dict]]:
+        """Each node's estimates and counters: what the run's result needs of the nodes."""
+        return {i: (n.estimates(), dict(n.counters)) for i, n in self.nodes.items()}
+
     def tick_s(self) -> float:
         """The shortest tick period the nodes want."""
         return min(n.tick_s for n in self.nodes.values())
@@ -129,6 +133,9 @@ class LocalHosts:
 
     def sample(self) -> dict[int, tuple[dict, int]]:
         return self.host.sample()
+
+    def outcome(self) -> dict[int, tuple[dict, dict]]:
+        return self.host.outcome()
 
     def tick_s(self) -> float:
         return self.host.tick_s()
@@ -158,23 +165,25 @@ def _serve(conn, build: Build, ids: list[int]) -> None:
 
 
 class ProcessHosts:
-    """`workers` hosts in child processes; node i lives on host i mod workers."""
+    """`workers` hosts: node i lives on host i mod workers; host 0 in the simulator's process (it would otherwise
+    wait for the others), the rest in child processes."""
 
     def __init__(self, build: Build, ids: list[int], workers: int) -> None:
         ctx = mp.get_context("fork")
         self.parts = [[i for i in ids if i % workers == w] for w in range(workers)]
         self.parts = [p for p in self.parts if p]
         self.conns, self.procs = [], []
-        for part in self.parts:
+        for part in self.parts[1:]:
             a, b = ctx.Pipe()
             p = ctx.Process(target=_serve, args=(b, build, part), daemon=True)
             p.start()
             b.close()
             self.conns.append(a)
             self.procs.append(p)
+        self.local = NodeHost(build, self.parts[0])
         for c in self.conns:
             self._answer(c)
-        self.owner = {i: w for w, part in enumerate(self.parts) for i in part}
+        self.owner = {i: w for w, part in enumerate(self.parts) for i in part}  # 0: local, w: self.conns[w - 1]
 
     def _answer(self, conn):
         status, value = conn.recv()
@@ -182,44 +191,54 @@ class ProcessHosts:
             raise CamnetError(f"a simulator worker failed: {value}")
         return value
 
-    def _all(self, cmd: str, args_per_worker: list[tuple]) -> list:
-        for c, a in zip(self.conns, args_per_worker, strict=True):
-            c.send((cmd, a))
-        return [self._answer(c) for c in self.conns]
+    def _all(self, cmd: str) -> list:
+        for c in self.conns:
+            c.send((cmd, ()))
+        return [getattr(self.local, cmd)()] + [self._answer(c) for c in self.conns]
 
     def run(self, batch: dict[int, list[tuple]]) -> dict[int, list]:
-        per = [{} for _ in self.conns]
+        per = [{} for _ in self.parts]
         for i, events in batch.items():
             per[self.owner[i]][i] = events
-        busy = [w for w, b in enumerate(per) if b]
+        busy = [w for w in range(1, len(self.parts)) if per[w]]
         for w in busy:
-            self.conns[w].send(("run", (per[w],)))
-        out: dict[int, list] = {}
+            self.conns[w - 1].send(("run", (per[w],)))
+        out = self.local.run(per[0]) if per[0] else {}
         for w in busy:
-            out.update(self._answer(self.conns[w]))
+            out.update(self._answer(self.conns[w - 1]))
         return out
 
     def sample(self) -> dict[int, tuple[dict, int]]:
         out: dict = {}
-        for part in self._all("sample", [()] * len(self.conns)):
+        for part in self._all("sample"):
+            out.update(part)
+        return out
+
+    def outcome(self) -> dict[int, tuple[dict, dict]]:
+        out: dict = {}
+        for part in self._all("outcome"):
             out.update(part)
         return out
 
     def tick_s(self) -> float:
-        return min(self._all("tick_s", [()] * len(self.conns)))
+        return min(self._all("tick_s"))
 
     def cluster_figures(self) -> tuple[int, int]:
-        figs = self._all("cluster_figures", [()] * len(self.conns))
+        figs = self._all("cluster_figures")
         return sum(f[0] for f in figs), sum(f[1] for f in figs)
 
     def final_nodes(self) -> dict:
-        """The nodes, rebuilt here from their snapshots (what a restart would resume from)."""
+        """The nodes, those of the child processes rebuilt here from their snapshots (what a restart would resume
+        from): seconds for a large network, so the simulator asks for them only when its caller wants the nodes
+        (`RunOptions.keep_nodes`)."""
         from camnet.sim.nodes import restore_sim_node
 
         snaps: dict = {}
-        for part in self._all("snapshots", [()] * len(self.conns)):
-            snaps.update(part)
-        return {i: restore_sim_node(snaps[i]) for i in sorted(snaps)}
+        for c in self.conns:
+            c.send(("snapshots", ()))
+        for c in self.conns:
+            snaps.update(self._answer(c))
+        return dict(sorted({**self.local.nodes, **{i: restore_sim_node(s) for i, s in snaps.items()}}.items()))
 
     def close(self) -> None:
         for c in self.conns:

@@ -100,6 +100,7 @@ class RunOptions:
     seed: int = 0
     sync_tolerance_s: float = 1e-3
     workers: int = 1  # processes the nodes are spread over (1: the simulator's own); results do not depend on it
+    keep_nodes: bool = False  # with workers > 1: rebuild the nodes here from their snapshots (RunResult.nodes)
 
 
 @dataclass
@@ -111,7 +112,7 @@ class RunResult:
     per_node: dict[str, dict]
     summary: dict
     ids: list[str]
-    nodes: dict = field(default_factory=dict, repr=False)
+    nodes: dict = field(default_factory=dict, repr=False)  # by index; empty from worker processes unless keep_nodes
     radio: object = None
 
 
@@ -338,20 +339,21 @@ def _run(ds, opts, progress, observer, ids, radio, cfg, hosts, wall0) -> RunResu
     sample(t_stop)
     if progress is not None:
         progress(t_stop - t0, t_stop - t0, opts.approach)
-    nodes = hosts.final_nodes()
+    outcome = hosts.outcome()
+    nodes = hosts.final_nodes() if isinstance(hosts, LocalHosts) or opts.keep_nodes else {}
 
     ests = {}
-    for n in nodes.values():
-        ests.update(n.estimates())
+    for e, _ in outcome.values():
+        ests.update(e)
     cal = estimates_to_calibration(ests, ids, ds.wand_length_m)
     sc = score(ds.truth, cal) if cal is not None and len(cal.cameras) > 1 else None
     wall = time.perf_counter() - wall0
     per_node = {}
-    for i, n in nodes.items():
+    for i, (_, counters) in sorted(outcome.items()):
         st = radio.stats[i].to_dict()
         st.update(
             peak_memory_bytes=peak_mem[i],
-            counters=dict(n.counters),
+            counters=counters,
             radio_neighbours=len(radio.neighbours(i)),
         )
         per_node[ids[i]] = st
@@ -385,7 +387,7 @@ def _run(ds, opts, progress, observer, ids, radio, cfg, hosts, wall0) -> RunResu
             "dropped_deliveries": radio.dropped,
             "radio_diameter_hops": max(hop_from_ref.values()),
             "radio_connected": len(hop_from_ref) == len(ids),
-            "mean_radio_neighbours": float(np.mean([len(radio.neighbours(i)) for i in nodes])),
+            "mean_radio_neighbours": float(np.mean([len(radio.neighbours(i)) for i in outcome])),
         },
         "bits_sent": tot_sent,
         "bits_received": tot_recv,

@@ -134,8 +134,9 @@ def test_runs_do_not_depend_on_the_number_of_worker_processes(ds):
     timeline, bits and estimates, bit for bit (camnet/sim/hosts.py)."""
     opts = dict(approach="p2p", radio=RadioConfig(range_m=RANGE_M, loss=0.1), steps=300, settle_s=5.0)
     a = run_network(ds, RunOptions(**opts, workers=1))
-    b = run_network(ds, RunOptions(**opts, workers=2))
+    b = run_network(ds, RunOptions(**opts, workers=2, keep_nodes=True))
     assert a.timeline == b.timeline and a.summary["bits_received"] == b.summary["bits_received"]
+    assert a.per_node == b.per_node
     for i, n in a.nodes.items():
         assert n.estimates().keys() == b.nodes[i].estimates().keys()
         for k, e in n.estimates().items():
