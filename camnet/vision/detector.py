@@ -69,6 +69,8 @@ class DetectorConfig:
     max_separation_change: float = 1.5  # ratio between consecutive frames' pair separation when tracking
     static_frames: int = 3  # a candidate at the same place (±static_px) in this many consecutive frames is
     static_px: float = 0.4  # static, and rejected: indicator LEDs, lamps (a wand held still is ignored)
+    static_sigmas: float = 3.0  # a dim light's place is known only to its centroid noise: the static test's
+    max_static_px: float = 1.5  # tolerance is max(static_px, this many × Blob.centroid_sigma_px), at most max_static_px
     min_track_travel_px: float = 10.0  # a tracked LED that has moved this far may slow down to a standstill
     confirm_frames: int = 2  # a pair is reported once its track has this many consecutive consistent frames;
     # 1: no confirmation, every frame's result is reported as found (single frames)
@@ -112,6 +114,8 @@ class Blob:
     saturation: float  # saturation (0..1) of that added light
     elongation: float
     led: int | None = None  # 1 or 2 when classified
+    centroid_sigma_px: float = 0.0  # the centroid's noise (per axis) from the background's pixel noise
+    followed: bool = False  # an LED by its track, its colour lost (WandDetector._follow_colourless)
     reject: str | None = None  # why it is not an LED candidate
 
 
@@ -164,6 +168,8 @@ class WandDetector:
         """A confirmed pair's blob hues update each LED's hue model, an exponentially weighted circular mean
         (weights 1/n for the first colour_learn_frames samples, then 1/colour_learn_frames)."""
         for m, b in zip(self._hue, (det.blob1, det.blob2), strict=True):
+            if b.followed:
+                continue  # its hue is not the LED's
             m[0] += 1
             a = 1.0 / min(m[0], self.config.colour_learn_frames)
             h = math.radians(b.hue_deg)
@@ -203,12 +209,16 @@ class WandDetector:
                 continue  # not analysed, or not a light's centre: no reliable position
             # every light counts, whatever its classification: a lamp whose colour flickers across a threshold
             # between frames is still one light at one place
-            tol = cfg.static_px
+            tol = min(max(cfg.static_px, cfg.static_sigmas * b.centroid_sigma_px), cfg.max_static_px)
             for si, e in enumerate(self._static):
                 if abs(e[0] - b.uv[0]) <= tol and abs(e[1] - b.uv[1]) <= tol:
                     if e[4] != self._frames:  # a frame counts once (an ROI pass and its full-frame fallback)
                         e[3] += 1
                         e[4] = self._frames
+                        if b.centroid_sigma_px > 0:  # the place: the running mean of its sightings (noise averages)
+                            a = 1.0 / min(e[3], 8)
+                            e[0] += a * (float(b.uv[0]) - e[0])
+                            e[1] += a * (float(b.uv[1]) - e[1])
                     e[6] = box
                     seen[si] = True
                     if e[3] >= 2:
@@ -495,7 +505,26 @@ class WandDetector:
                 a = self._area[b.led - 1]
                 if a is not None and b.area_px > cfg.max_area_growth * a and self._continues(b.led - 1, b.uv):
                     b.led, b.reject = None, "merged"
+        self._follow_colourless(blobs, static)
         return self._pair(blobs, mode, static)
+
+    def _follow_colourless(self, blobs: list[Blob], static: set[int]) -> None:
+        """An LED its track follows whose colour is lost in this frame: a real sensor's core clips white, and over a
+        background of the LED's own colour (a green LED on a green poster) the halo adds no hue either. Where an
+        LED has no candidate of its colour, the one blob rejected for its colour alone (`saturation`, `colour`)
+        that continues the LED's own track (within the gate of its prediction) and not the other LED's, with the
+        track's lit area (within 1 / max_area_growth .. max_area_growth ×), is taken as that LED; two such: none.
+        Its hue does not update the LED's colour model."""
+        cfg = self.config
+        for i in range(2):
+            a = self._area[i]
+            if a is None or self._seen[i] is None or any(b.led == i + 1 and b.reject is None for b in blobs):
+                continue
+            follow = [b for bi, b in enumerate(blobs) if b.reject in ("saturation", "colour") and bi not in static
+                      and a / cfg.max_area_growth <= b.area_px <= cfg.max_area_growth * a
+                      and self._continues(i, b.uv) and not self._continues(1 - i, b.uv)]
+            if len(follow) == 1:
+                follow[0].led, follow[0].reject, follow[0].followed = i + 1, None, True
 
     def _pair(self, blobs: list[Blob], mode: str, static: set[int]) -> Detection:
         cfg = self.config
@@ -706,6 +735,15 @@ def analyse_led(image: np.ndarray, box, cfg: DetectorConfig, colours, V: np.ndar
     if area < cfg.min_area_px or area > cfg.max_area_px:
         blob.reject = "size"
         return blob
+    # centroid noise: each lit pixel's weight carries the pixel noise σ_V (the border's robust spread, an upper
+    # bound where the border has texture), so σ_u² = σ_V² Σ (x − u)² / m00² over the lit pixels
+    mad = float(np.median(np.abs(vb.astype(np.float32) - vbg)))
+    if mad > 0:
+        ml = cv2.moments(W, binaryImage=True)
+        cu, cv_ = m["m10"] / m00, m["m01"] / m00
+        spread = (ml["m20"] - 2 * cu * ml["m10"] + cu * cu * ml["m00"]
+                  + ml["m02"] - 2 * cv_ * ml["m01"] + cv_ * cv_ * ml["m00"]) / 2
+        blob.centroid_sigma_px = 1.4826 * mad * math.sqrt(max(spread, 0.0)) / m00
     if elong > cfg.max_elongation:
         blob.reject = "shape"
         return blob
