@@ -37,6 +37,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from camnet.drivers.camera import open_camera
 
 from camnet.calib.formats import (
     Calibration,
@@ -48,7 +49,6 @@ from camnet.calib.formats import (
 )
 from camnet.calib.score import score
 from camnet.calib.solve import SolveOptions, run_solve
-from camnet.drivers.camera import open_camera
 from camnet.vision.colours import parse_colour
 from camnet.vision.commands import WRONG_PX
 from camnet.vision.detector import DetectorConfig, WandDetector
