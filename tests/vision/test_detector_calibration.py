@@ -3,7 +3,7 @@ indicators of the wand's colours, blinking equipment lights, glints and an exit 
 frames' exact observations (true projections + the scenario's 0.7 px noise): tests/bench/bench_detector_calibration.py
 on a small case, three room12 cameras and 60 frames (6 clips of 10). Tolerances: every camera calibrated, the
 translation and rotation RMSE (reference camera's frame) at most 1.2 × the exact solve's (issue 22's goal;
-measured here 0.26 × / 0.19 ×, on all twelve cameras in docs/detector.md), at most 1 % of the detector's LED
+measured here 0.27 × / 0.19 ×, on all twelve cameras in docs/detector.md), at most 1 % of the detector's LED
 reports wrong (farther than 2 px from the truth; measured 0.8 %)."""
 
 from __future__ import annotations
