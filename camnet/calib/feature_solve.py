@@ -44,11 +44,14 @@ from scipy.sparse.csgraph import connected_components
 from camnet.calib.features import (
     CameraPrior,
     ClusterOptions,
+    _camera_columns,
+    _normal_equations,
     _normalised,
     _pair_rows,
     _Problem,
     _refine,
     _residuals,
+    _schur,
     _start_and_grow,
     _State,
     _triangulate,
@@ -96,8 +99,15 @@ class NetworkSolution:
     rms_px: float
     mean_px: float  # mean Euclidean reprojection error over the sightings used (the paper's figure)
     n_sightings: int
-    sigma_px: float
+    sigma_px: float  # robust σ̂ of the final residuals (px per axis, median based): the loss's knee and the cut
     timings_s: dict[str, float] = field(default_factory=dict)
+    info_sigma_px: float = math.nan  # σ̂ `info` is scaled by (`_network_information`)
+    # information of the registered cameras' parameters, the structure marginalised (`_network_information`):
+    # per camera [C (3, solve frame), ψ (3, R_world_cam = exp(ψ^) R̄, world axes), f, then cx, cy, k1 where
+    # estimated]; `info_index[k]` its rows, `info_names[k]` their names. Singular along the 7 similarity directions.
+    info: np.ndarray | None = None
+    info_index: dict[int, np.ndarray] = field(default_factory=dict)
+    info_names: dict[int, tuple[str, ...]] = field(default_factory=dict)
 
     def theta(self) -> dict[int, np.ndarray]:
         """camera → θ = (ω of R_cam_world, centre, f) as in camnet/vision/cluster_types.py."""
@@ -267,6 +277,7 @@ def solve_network(tracks: PointTracks, priors: dict[int, CameraPrior], *,
     # final: all sightings of the registered cameras, robust rounds, outlier cut, last round
     use = _triangulate(prob, s, np.flatnonzero(registered[prob.cam]), loose, copt.min_views)
     s, use, sig = _refine(prob, copt, s, use, registered, 7 * int(registered.sum()), 1e-10, fixed=ka)
+    info, index, names, info_sigma = _network_information(prob, copt, s, use, registered, sig)
     t_ba = time.perf_counter()
     e = _residuals(prob, s, use)
     r = np.linalg.norm(e, axis=1)
@@ -285,7 +296,157 @@ def solve_network(tracks: PointTracks, priors: dict[int, CameraPrior], *,
     return NetworkSolution(T, cams, s.X[pts_used].copy(), prob.point_ids[pts_used], unregistered,
                            float(np.sqrt(np.mean(r * r))), float(np.mean(r)), len(use), float(sig),
                            {"start": t_start - t0, "register": t_init - t_start, "adjust": t_ba - t_init,
-                            "total": t_ba - t0})
+                            "total": t_ba - t0}, info_sigma, info, index, names)
+
+
+_PARAM_NAMES = ("cx_m", "cy_m", "cz_m", "rx_rad", "ry_rad", "rz_rad", "f_px", "ppx_px", "ppy_px", "k1")
+
+
+def _network_information(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarray, registered: np.ndarray,
+                         sigma_px: float):
+    """The Gauss–Newton information of the registered cameras' parameters at the solution, the points
+    marginalised: S = U − W V⁻¹ Wᵀ of the adjustment's normal equations (its IRLS weights, knee at 2 `sigma_px`;
+    a point's 3×3 block by pseudo-inverse, as the cluster solve's `_information`) divided by σ̂², plus the focal
+    priors' 1/σ_f² (they are part of the solve's cost, so of its estimator's spread). σ̂ = √(Σ w e² / dof), dof =
+    2n − 3 points − (camera parameters − 7), or `ClusterOptions.sigma_px` when given: the weighted residuals'
+    mean square, not the median the loss's knee uses, because most tracks span 2-3 views, whose points absorb all
+    but one or three of their 4-6 residual components; the median of that mixture sits below √(2n / dof) × the
+    noise (on a rendered building, 8 views: noise drawn at 0.11 px, median-based σ̂ 0.08-0.09 px).
+    Re-expressed from the adjustment's additive (ω, C, f, cx, cy, k1) in [C, ψ, f, cx, cy, k1] with ψ the
+    world-axes rotation perturbation of R_world_cam. Returns (info, camera → rows, camera → names, σ̂), keyed by
+    camera id."""
+    cols = _camera_columns(prob, opt, registered, fix_owner=False)
+    nc = int(cols.max()) + 1
+    ne = _normal_equations(prob, s, use, cols, opt.loss, opt.loss_knee_sigma * sigma_px)
+    S = ne.U - _schur(ne, np.linalg.pinv(ne.V, hermitian=True))[0]
+    if opt.sigma_px is not None:
+        sig = float(opt.sigma_px)
+    else:
+        dof = max(2 * len(use) - 3 * len(ne.pts) - (nc - 7), 1)
+        sig = float(np.sqrt(np.sum(ne.w * ne.e * ne.e) / dof))
+    L = S / sig**2
+    if opt.focal_prior_rel_sigma is not None:
+        for k in np.flatnonzero(registered & prob.f_free):
+            j = cols[k, 6]
+            L[j, j] += 1.0 / (opt.focal_prior_rel_sigma * prob.start[k].fx) ** 2
+    # tangent = J · additive: δC = dC; R_cw' = exp((J_l(ω) dω)^) R_cw, so R_wc' = exp(−(R_wc J_l dω)^) R_wc
+    Jinv = np.eye(nc)
+    order = [3, 4, 5, 0, 1, 2, 6, 7, 8, 9]  # tangent slot i takes additive column order[i]
+    index, names = {}, {}
+    perm = np.empty(nc, dtype=np.int64)
+    nxt = 0
+    for k in np.flatnonzero(registered):
+        c = cols[k]
+        slots = [i for i in range(10) if c[order[i]] >= 0]
+        rows = np.arange(nxt, nxt + len(slots))
+        perm[rows] = c[[order[i] for i in slots]]
+        nxt += len(slots)
+        cid = int(prob.cam_ids[k])
+        index[cid] = rows
+        names[cid] = tuple(_PARAM_NAMES[i] for i in slots)
+        w = c[0:3]
+        if (w >= 0).all():
+            R_wc = so3.exp(s.omega[k]).T
+            Jinv[np.ix_(w, w)] = np.linalg.inv(-R_wc @ so3.left_jacobian(s.omega[k]))
+    L = Jinv.T @ L @ Jinv  # information in tangent coordinates, additive column order
+    L = L[np.ix_(perm, perm)]
+    return 0.5 * (L + L.T), index, names, sig
+
+
+@dataclass(frozen=True)
+class NetworkCovariance:
+    """The covariance of the registered cameras' parameters in a stated gauge. `cov` over the concatenation of
+    each camera's parameters (`names[c]`, rows `index[c]`): centre (m or the solve's unit, output axes), rotation
+    ψ (rad, R_world_cam = exp(ψ^) R̄, output axes), f (px), and the principal point and k1 where estimated."""
+
+    cov: np.ndarray
+    index: dict[int, np.ndarray]
+    names: dict[int, tuple[str, ...]]
+    gauge: str
+    sigma_px: float
+
+    def block(self, c: int) -> np.ndarray:
+        i = self.index[c]
+        return self.cov[np.ix_(i, i)]
+
+    def sigma(self, c: int) -> dict[str, float]:
+        """camera c's 1-σ per parameter, and its centre (√ tr) and rotation angle (√ tr, degrees)."""
+        d = np.sqrt(np.maximum(np.diag(self.block(c)), 0.0))
+        out = dict(zip(self.names[c], (float(x) for x in d), strict=True))
+        out["centre"] = float(np.sqrt(np.sum(d[0:3] ** 2)))
+        out["rotation_deg"] = float(np.degrees(np.sqrt(np.sum(d[3:6] ** 2))))
+        return out
+
+
+def network_covariance(sol: NetworkSolution, reference: int, scale_pair: tuple[int, int], *,
+                       scale: float = 1.0) -> NetworkCovariance:
+    """The covariance of `sol`'s cameras in the gauge of `feature_calibration`'s output: camera `reference`'s
+    pose fixed (its frame the world), the distance |C_a − C_b| of `scale_pair` fixed; lengths multiplied by `scale`
+    (the output's metres per solve unit). The constrained inverse [[Λ, Aᵀ], [A, 0]]⁻¹ (A the 7 gauge constraints;
+    Jacobi-scaled), then the similarity into the reference's frame."""
+    if sol.info is None:
+        raise CalibrationError("feature solve: the solution carries no information matrix")
+    L = sol.info
+    n = len(L)
+    a, b = scale_pair
+    A = np.zeros((7, n))
+    A[0:6, sol.info_index[reference][0:6]] = np.eye(6)
+    u = sol.T_world_cam[a][:3, 3] - sol.T_world_cam[b][:3, 3]
+    nu = float(np.linalg.norm(u))
+    if not nu > 0:
+        raise CalibrationError(f"cameras {a} and {b} have the same centre; they cannot fix the scale")
+    A[6, sol.info_index[a][0:3]] = u / nu
+    A[6, sol.info_index[b][0:3]] = -u / nu
+    d = 1.0 / np.sqrt(np.maximum(np.diag(L), 1e-300))
+    K = np.block([[L * np.outer(d, d), (A * d).T], [A * d, np.zeros((7, 7))]])
+    try:
+        cov = np.linalg.inv(K)[:n, :n] * np.outer(d, d)
+    except np.linalg.LinAlgError:
+        raise CalibrationError("feature solve: the information is singular beyond the gauge; a camera's parameters "
+                               "are not determined by its sightings") from None
+    R_ref_world = sol.T_world_cam[reference][:3, :3].T
+    Jm = np.eye(n)
+    for rows in sol.info_index.values():
+        Jm[np.ix_(rows[0:3], rows[0:3])] = scale * R_ref_world
+        Jm[np.ix_(rows[3:6], rows[3:6])] = R_ref_world
+    cov = Jm @ cov @ Jm.T
+    gauge = f"camera {reference}'s pose fixed (world = its frame), |C_{a} - C_{b}| fixed"
+    return NetworkCovariance(0.5 * (cov + cov.T), dict(sol.info_index), dict(sol.info_names), gauge,
+                             sol.info_sigma_px)
+
+
+def aligned_covariance(cov: NetworkCovariance, T_world_cam: dict[int, np.ndarray], cameras: list[int] | None = None
+                       ) -> NetworkCovariance:
+    """The covariance of the errors left after a 7-dof similarity fit of the estimate onto a reference over
+    `cameras` (default all), to first order: δ ↦ (I − G (Gᵀ M G)⁻¹ Gᵀ M) δ, G the similarity directions at the
+    centres of `T_world_cam` (the frame of `cov`), M the least-squares metric of `camnet.vision.bp.align_similarity`
+    (centres in units of the scene scale, rotations in rad; the focal length is not moved by a similarity). This is
+    the gauge of `camnet calibrate score` and of the distributed solve's scores."""
+    cams = sorted(cov.index) if cameras is None else sorted(cameras)
+    C = np.stack([T_world_cam[c][:3, 3] for c in cams])
+    Ls = float(np.sqrt(np.mean(np.sum((C - C.mean(axis=0)) ** 2, axis=1))))
+    rows = np.concatenate([cov.index[c] for c in cams])
+    sub = cov.cov[np.ix_(rows, rows)]
+    n = len(rows)
+    G = np.zeros((n, 7))
+    w = np.zeros(n)
+    off = 0
+    for k, c in enumerate(cams):
+        G[off:off + 3, 0:3] = np.eye(3)
+        G[off:off + 3, 3:6] = -so3.hat(C[k])
+        G[off:off + 3, 6] = C[k]
+        G[off + 3:off + 6, 3:6] = np.eye(3)
+        w[off:off + 3] = 1.0 / Ls**2
+        w[off + 3:off + 6] = 1.0
+        off += len(cov.index[c])
+    P = np.eye(n) - G @ np.linalg.solve(G.T @ (G * w[:, None]), (G * w[:, None]).T)
+    out = P @ sub @ P.T
+    index, o = {}, 0
+    for c in cams:
+        index[c] = np.arange(o, o + len(cov.index[c]))
+        o += len(cov.index[c])
+    return NetworkCovariance(0.5 * (out + out.T), index, {c: cov.names[c] for c in cams},
+                             f"7-dof similarity fit over cameras {cams}", cov.sigma_px)
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -349,18 +510,32 @@ def feature_calibration(result: FeatureSolveResult, *, scale_by: tuple[str, str,
             raise CalibrationError(f"cameras {a} and {b} have the same centre; they cannot fix the scale")
         scale = d_m / d
         rule = f"|C_{a} - C_{b}| = {d_m:g} m ({scale_source})"
+        pair = (a, b)
     else:
         ids = sorted_ids(T)
         scale = 1.0 / max(float(np.linalg.norm(T[ids[1]][:3, 3])), 1e-300)
         rule = f"unit length = |C_{ids[0]} - C_{ids[1]}| (no metric scale given)"
-    cams = {names[k]: CameraPose(T[names[k]][:3, :3].copy(), scale * T[names[k]][:3, 3], None,
-                                 {"f_px": sol.cameras[k].fx}) for k in names}
+        pair = (ids[0], ids[1])
+    k_of = {v: k for k, v in names.items()}
+    cov = network_covariance(sol, ref_k, (k_of[pair[0]], k_of[pair[1]]), scale=scale) if sol.info is not None \
+        else None
+    cams = {}
+    for k in names:
+        extra: dict = {"f_px": sol.cameras[k].fx}
+        pose_cov = None
+        if cov is not None:
+            pose_cov = cov.block(k)[0:6, 0:6]
+            extra["sigma"] = {n: v for n, v in cov.sigma(k).items() if n not in ("centre", "rotation_deg")}
+        cams[names[k]] = CameraPose(T[names[k]][:3, :3].copy(), scale * T[names[k]][:3, 3], pose_cov, extra)
     ref = names[ref_k]
     unc = {result.ids[k]: why for k, why in sol.unregistered.items()} or None
-    cal = Calibration(ref, math.nan, cams, unc,
-                      {"method": "central feature solve", "scale": rule, "mean_reprojection_px": sol.mean_px,
-                       "rms_reprojection_px": sol.rms_px, "sightings": sol.n_sightings,
-                       "points": len(sol.point_ids)})
+    summary = {"method": "central feature solve", "scale": rule, "mean_reprojection_px": sol.mean_px,
+               "rms_reprojection_px": sol.rms_px, "sightings": sol.n_sightings, "points": len(sol.point_ids)}
+    if cov is not None:
+        summary["covariance_gauge"] = (f"camera {ref}'s pose fixed (world = its frame), |C_{pair[0]} - C_{pair[1]}| "
+                                       "fixed; structure marginalised")
+        summary["covariance_sigma_px"] = sol.info_sigma_px
+    cal = Calibration(ref, math.nan, cams, unc, summary)
     intr = {names[k]: c for k, c in sol.cameras.items()}
     return cal, intr, rule
 
@@ -451,8 +626,18 @@ def run_feature_solve(images: list, output, *, intrinsics=None, fov_deg: float =
     lines = [f"feature solve: {len(res.ids)} images, {len(res.pairs)} pairs matched, {len(sol.point_ids)} points, "
              f"{sol.n_sightings} sightings; {len(sol.T_world_cam)} cameras registered",
              f"reprojection: mean {sol.mean_px:.3f} px, RMS {sol.rms_px:.3f} px; scale: {scale_rule}"]
+    if "covariance_gauge" in cal.summary:
+        lines.append(f"1-σ (σ̂ {sol.info_sigma_px:.3f} px; gauge: {cal.summary['covariance_gauge']}):")
     for cid in sorted_ids(intr):
-        lines.append(f"  camera {cid}: f {intr[cid].fx:.1f} px")
+        sg = cal.cameras[cid].extra.get("sigma")
+        if sg is None:
+            lines.append(f"  camera {cid}: f {intr[cid].fx:.1f} px")
+            continue
+        c_sig = math.sqrt(sum(sg[n] ** 2 for n in ("cx_m", "cy_m", "cz_m")))
+        r_sig = math.degrees(math.sqrt(sum(sg[n] ** 2 for n in ("rx_rad", "ry_rad", "rz_rad"))))
+        f_sig = f" ± {sg['f_px']:.1f}" if "f_px" in sg else " (held)"
+        lines.append(f"  camera {cid}: f {intr[cid].fx:.1f}{f_sig} px, centre ± {c_sig:.4f}, rotation ± "
+                     f"{r_sig:.3f}°")
     for cid, why in (cal.uncalibrated or {}).items():
         lines.append(f"  camera {cid}: not registered ({why})")
     t = res.timings_s
@@ -461,5 +646,6 @@ def run_feature_solve(images: list, output, *, intrinsics=None, fov_deg: float =
     return "\n".join(lines)
 
 
-__all__ = ["FeatureSolveOptions", "FeatureSolveResult", "NetworkSolution", "PairMatches", "build_tracks",
-           "camera_id_of", "feature_calibration", "match_pair", "run_feature_solve", "solve_images", "solve_network"]
+__all__ = ["FeatureSolveOptions", "FeatureSolveResult", "NetworkCovariance", "NetworkSolution", "PairMatches",
+           "aligned_covariance", "build_tracks", "camera_id_of", "feature_calibration", "match_pair",
+           "network_covariance", "run_feature_solve", "solve_images", "solve_network"]

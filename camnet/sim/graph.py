@@ -17,8 +17,9 @@ Scores (`GraphReport`): the vision graph against the scene's true graph (P_d, P_
 end decided it); bits per node by kind; per camera, its own cluster's estimate of it after a 7-dof alignment of
 that cluster to the truth (centre m, rotation deg, focal %), before and after BP; the RMS over every (cluster,
 camera) estimate (bp.compare_to_reference); the paper's consistency (spread of the clusters' estimates of a
-camera) before and after BP, over the largest set of clusters linked by ≥ 2 shared cameras; mean reprojection
-errors; run times.
+camera) before and after BP, over the largest set of clusters linked by ≥ 2 shared cameras, and beside it the
+central solve's 1-σ of the same cameras (its covariance in the scoring's gauge, `aligned_covariance`); mean
+reprojection errors; run times.
 """
 
 from __future__ import annotations
@@ -198,10 +199,12 @@ def run_graph(kind: str, views: int, seed: int, *, width: int = 640, height: int
         "counters": _sum_counters(brains),
     }
     comp = _largest_overlap_component(initial)
+    spreads = None
     if len(comp) >= 2:
         try:
             c0 = bp.consistency({o: initial[o] for o in comp})
             c1 = bp.consistency({o: refined[o] for o in comp})
+            spreads = (c0, c1)
             red = bp.spread_reduction(c0, c1)
             dist["consistency"] = {
                 "clusters": len(comp),
@@ -240,8 +243,16 @@ def run_graph(kind: str, views: int, seed: int, *, width: int = 640, height: int
                 per_camera.setdefault(c, {})
                 per_camera[c].update(central_centre_m=errs[c][0], central_rotation_deg=errs[c][1],
                                      central_focal_pct=errs[c][2])
+            sig = _central_sigma(sol, truth)
+            for c, v in sig.items():
+                per_camera[c].update(central_sigma_centre_m=v[0], central_sigma_rotation_deg=v[1],
+                                     central_sigma_focal_px=v[2])
             summary["central"] = {
                 "registered": len(cams), "mean_reprojection_px": sol.mean_px, "rms_reprojection_px": sol.rms_px,
+                "sigma_px": sol.sigma_px,
+                "sigma_rms": {"centre_m": _rms(v[0] for v in sig.values()),
+                              "rotation_deg": _rms(v[1] for v in sig.values()),
+                              "focal_px": _rms(v[2] for v in sig.values())},
                 "centre_m": _rms(e[0] for e in errs.values()), "rotation_deg": _rms(e[1] for e in errs.values()),
                 "focal_pct": _rms(e[2] for e in errs.values()),
                 "time_s": {k: cres.timings_s[k] for k in ("matching", "solve", "solve_register", "solve_adjust")},
@@ -254,8 +265,49 @@ def run_graph(kind: str, views: int, seed: int, *, width: int = 640, height: int
             c["distributed_over_central_reprojection"] = dm / c["mean_reprojection_px"]
             c_init = c["time_s"]["solve"]
             dist["time_s"]["central_solve_over_init_total"] = c_init / max(dist["time_s"]["init_total"], 1e-9)
+            if spreads is not None:
+                dist["consistency"]["against_central"] = _against_central(spreads, per_camera, truth)
     summary["wall_s"] = time.perf_counter() - wall0
     return GraphReport(summary, per_camera, per_node_bits, brains, cres)
+
+
+def _central_sigma(sol, truth: dict[int, np.ndarray]) -> dict[int, tuple[float, float, float]]:
+    """Per camera the central solve's 1-σ (centre m, rotation deg, focal px) in the scoring's gauge (a 7-dof
+    similarity fit over its registered cameras, `aligned_covariance`), lengths in metres by the ratio of the true to
+    the estimated scene scale over those cameras."""
+    from camnet.calib.feature_solve import aligned_covariance, network_covariance
+
+    ks = sorted(sol.T_world_cam)
+    T_ref = {c: np.linalg.inv(sol.T_world_cam[ks[0]]) @ T for c, T in sol.T_world_cam.items()}
+    acov = aligned_covariance(network_covariance(sol, ks[0], (ks[0], ks[1])), T_ref)
+    m_per_unit = bp.scene_scale(np.stack([truth[c] for c in ks])) / bp.scene_scale(
+        np.stack([np.r_[np.zeros(3), T_ref[c][:3, 3], 0.0] for c in ks]))
+    out = {}
+    for c in ks:
+        sg = acov.sigma(c)
+        out[c] = (sg["centre"] * m_per_unit, sg["rotation_deg"], sg.get("f_px", 0.0))
+    return out
+
+
+def _against_central(spreads, per_camera: dict[int, dict], truth: dict[int, np.ndarray]) -> dict:
+    """The clusters' spread of each camera before and after BP beside the central solve's σ of it, over the
+    cameras estimated by ≥ 2 clusters that the central solve registered: RMS over them of each, centres in metres
+    (the common frame's unit times the true over the common frame's scene scale)."""
+    c0, c1 = spreads
+    cams = sorted(c for c in c0.per_camera if "central_sigma_centre_m" in per_camera.get(c, {}))
+    if not cams:
+        return {"error": "no camera estimated by two clusters is registered by the central solve"}
+    out: dict = {"cameras": cams}
+    for name, cons in (("before", c0), ("after", c1)):
+        m_per_unit = bp.scene_scale(np.stack([truth[c] for c in sorted(cons.per_camera)])) / cons.scene_scale
+        v = np.array([cons.per_camera[c][1:] for c in cams])
+        out[name] = {"centre_m": float(np.sqrt(np.mean(v[:, 0] ** 2))) * m_per_unit,
+                     "rotation_deg": math.degrees(float(np.sqrt(np.mean(v[:, 1] ** 2)))),
+                     "focal_px": float(np.sqrt(np.mean(v[:, 2] ** 2)))}
+    out["central_sigma"] = {"centre_m": _rms(per_camera[c]["central_sigma_centre_m"] for c in cams),
+                            "rotation_deg": _rms(per_camera[c]["central_sigma_rotation_deg"] for c in cams),
+                            "focal_px": _rms(per_camera[c]["central_sigma_focal_px"] for c in cams)}
+    return out
 
 
 def _largest_overlap_component(ests: dict) -> list[int]:
@@ -323,6 +375,14 @@ def format_report(r: GraphReport) -> str:
                      f"(×{red['centre']:.1f}), rotation {b['rotation_deg']:.3f}° → {a['rotation_deg']:.3f}° "
                      f"(×{red['rotation']:.1f}), focal {b['focal_px']:.2f} → {a['focal_px']:.2f} px "
                      f"(×{red['focal']:.1f})")
+        ac = cons.get("against_central")
+        if ac and "error" not in ac:
+            b, a, cs = ac["before"], ac["after"], ac["central_sigma"]
+            lines.append(f"spread of the {len(ac['cameras'])} cameras the central solve registered, before → after "
+                         f"BP, and the central σ: centre {b['centre_m']:.3f} → {a['centre_m']:.3f} m (σ "
+                         f"{cs['centre_m']:.3f}), rotation {b['rotation_deg']:.3f}° → {a['rotation_deg']:.3f}° (σ "
+                         f"{cs['rotation_deg']:.3f}°), focal {b['focal_px']:.2f} → {a['focal_px']:.2f} px (σ "
+                         f"{cs['focal_px']:.2f})")
     ts = d["time_s"]
     line = (f"time: distributed init {ts['init_total']:.2f} s serial ({ts['init_max']:.2f} s slowest node), "
             f"BP {ts['bp_total']:.2f} s serial")

@@ -9,6 +9,11 @@ Prints per run: the vision graph (P_d, P_fa), clusters, mean reprojection distri
 0.34 px; the issue's goal ≤ 1.3×), the own-cluster camera errors after a 7-dof alignment to the truth (distributed
 after BP, central), the consistency factors before / after BP (the paper: centre 6×, rotation 2×, focal 1.5×),
 bits per node by kind, and run times (distributed initialisation serial and slowest node, BP, central solve).
+
+Then the consistency table: per run, over the cameras estimated by ≥ 2 linked clusters that the central solve
+registered, the RMS spread of the clusters' estimates of a camera before and after BP (centre m, rotation °, focal
+px; `camnet.sim.graph._against_central`) and the central solve's σ of the same cameras in the scoring's gauge
+(`camnet.calib.feature_solve.aligned_covariance`), with the reduction before ÷ after beside the paper's.
 """
 
 from __future__ import annotations
@@ -27,7 +32,7 @@ def main() -> None:
     ap.add_argument("--kinds", nargs="+", default=["building", "room", "courtyard"])
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
-    rows, raw = [], []
+    rows, raw, cons_rows = [], [], []
     t0 = time.perf_counter()
     for kind in a.kinds:
         for seed in a.seeds:
@@ -53,6 +58,17 @@ def main() -> None:
                 f"{c.get('time_s', {}).get('solve', float('nan')):.1f}",
             ])
             raw.append({"kind": kind, "seed": seed, "summary": s})
+            ac = cons.get("against_central", {"error": cons.get("error", "no central solve")})
+            if "error" in ac:
+                cons_rows.append([kind, seed, ac["error"]])
+            else:
+                b, af, cs = ac["before"], ac["after"], ac["central_sigma"]
+                row = [kind, seed, str(cons["clusters"]), str(len(ac["cameras"]))]
+                for key, fmt, paper in (("centre_m", ".3f", 6), ("rotation_deg", ".3f", 2), ("focal_px", ".2f", 1.5)):
+                    red = b[key] / af[key] if af[key] > 0 else float("inf")
+                    row += [f"{b[key]:{fmt}} / {af[key]:{fmt}}", f"{cs[key]:{fmt}}", f"{red:.1f} ({paper})",
+                            f"{af[key] / cs[key]:.1f}" if cs[key] > 0 else "-"]
+                cons_rows.append(row)
             print(f"{kind} seed {seed} done ({time.perf_counter() - t0:.0f} s)", flush=True)
     head = ["kind", "seed", "Pd/Pfa", "clusters", "reproj dist px", "reproj cent px", "ratio",
             "centre m dist (after/before BP)", "centre m cent", "rot deg dist", "rot deg cent", "focal % dist",
@@ -61,6 +77,15 @@ def main() -> None:
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     for r in rows:
+        print("| " + " | ".join(str(x) for x in r) + " |")
+    head = ["kind", "seed", "linked clusters", "cameras", "centre m spread before / after BP", "centre m central σ",
+            "centre ÷ (paper)", "centre after ÷ σ", "rotation ° before / after", "rotation ° central σ",
+            "rotation ÷ (paper)", "rotation after ÷ σ", "focal px before / after", "focal px central σ",
+            "focal ÷ (paper)", "focal after ÷ σ"]
+    print()
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---|" * len(head))
+    for r in cons_rows:
         print("| " + " | ".join(str(x) for x in r) + " |")
     if a.json:
         with open(a.json, "w") as f:
