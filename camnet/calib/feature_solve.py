@@ -397,7 +397,13 @@ def network_covariance(sol: NetworkSolution, reference: int, scale_pair: tuple[i
         raise CalibrationError(f"cameras {a} and {b} have the same centre; they cannot fix the scale")
     A[6, sol.info_index[a][0:3]] = u / nu
     A[6, sol.info_index[b][0:3]] = -u / nu
-    d = 1.0 / np.sqrt(np.maximum(np.diag(L), 1e-300))
+    diag = np.diag(L)
+    if not np.all(diag > 1e-12 * diag.max()):
+        bad = [f"{c}:{n}" for c, rows in sol.info_index.items() for r, n in zip(rows, sol.info_names[c], strict=True)
+               if not diag[r] > 1e-12 * diag.max()]
+        raise CalibrationError(f"feature solve: no information on {', '.join(bad)} (camera:parameter); "
+                               "its covariance is not determined")
+    d = 1.0 / np.sqrt(diag)
     K = np.block([[L * np.outer(d, d), (A * d).T], [A * d, np.zeros((7, 7))]])
     try:
         cov = np.linalg.inv(K)[:n, :n] * np.outer(d, d)
@@ -517,8 +523,12 @@ def feature_calibration(result: FeatureSolveResult, *, scale_by: tuple[str, str,
         rule = f"unit length = |C_{ids[0]} - C_{ids[1]}| (no metric scale given)"
         pair = (ids[0], ids[1])
     k_of = {v: k for k, v in names.items()}
-    cov = network_covariance(sol, ref_k, (k_of[pair[0]], k_of[pair[1]]), scale=scale) if sol.info is not None \
-        else None
+    cov, cov_note = None, "no information matrix"
+    if sol.info is not None:
+        try:
+            cov = network_covariance(sol, ref_k, (k_of[pair[0]], k_of[pair[1]]), scale=scale)
+        except CalibrationError as e:
+            cov_note = str(e)
     cams = {}
     for k in names:
         extra: dict = {"f_px": sol.cameras[k].fx}
@@ -535,6 +545,8 @@ def feature_calibration(result: FeatureSolveResult, *, scale_by: tuple[str, str,
         summary["covariance_gauge"] = (f"camera {ref}'s pose fixed (world = its frame), |C_{pair[0]} - C_{pair[1]}| "
                                        "fixed; structure marginalised")
         summary["covariance_sigma_px"] = sol.info_sigma_px
+    else:
+        summary["covariance"] = f"not given: {cov_note}"
     cal = Calibration(ref, math.nan, cams, unc, summary)
     intr = {names[k]: c for k, c in sol.cameras.items()}
     return cal, intr, rule
@@ -628,8 +640,10 @@ def run_feature_solve(images: list, output, *, intrinsics=None, fov_deg: float =
              f"reprojection: mean {sol.mean_px:.3f} px, RMS {sol.rms_px:.3f} px; scale: {scale_rule}"]
     if "covariance_gauge" in cal.summary:
         lines.append(f"1-σ (σ̂ {sol.info_sigma_px:.3f} px; gauge: {cal.summary['covariance_gauge']}):")
+    else:
+        lines.append(f"covariance {cal.summary['covariance']}")
     for cid in sorted_ids(intr):
-        sg = cal.cameras[cid].extra.get("sigma")
+        sg = (cal.cameras[cid].extra or {}).get("sigma")
         if sg is None:
             lines.append(f"  camera {cid}: f {intr[cid].fx:.1f} px")
             continue

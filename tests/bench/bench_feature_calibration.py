@@ -25,6 +25,26 @@ import time
 from camnet.sim.graph import run_graph
 
 
+def consistency_row(kind: str, seed: int, s: dict) -> list:
+    """One row of the consistency table from a run's summary."""
+    d = s["distributed"]
+    cons = d.get("consistency", {})
+    if "error" in s.get("central", {}) or "central" not in s:
+        return [kind, seed, "central solve failed"]
+    if not cons:
+        return [kind, seed, f"{d['clusters']} cluster(s), no 2 linked by 2 shared cameras"]
+    ac = cons.get("against_central", {"error": cons.get("error")})
+    if "error" in ac:
+        return [kind, seed, ac["error"]]
+    b, af, cs = ac["before"], ac["after"], ac["central_sigma"]
+    row = [kind, seed, str(cons["clusters"]), str(len(ac["cameras"]))]
+    for key, paper in (("centre_m", 6), ("rotation_deg", 2), ("focal_px", 1.5)):
+        red = b[key] / af[key] if af[key] > 0 else float("inf")
+        row += [f"{b[key]:.3g} / {af[key]:.3g}", f"{cs[key]:.3g}", f"{red:.1f} ({paper})",
+                f"{af[key] / cs[key]:.2g}" if cs[key] > 0 else "-"]
+    return row
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--views", type=int, default=20)
@@ -58,17 +78,7 @@ def main() -> None:
                 f"{c.get('time_s', {}).get('solve', float('nan')):.1f}",
             ])
             raw.append({"kind": kind, "seed": seed, "summary": s})
-            ac = cons.get("against_central", {"error": cons.get("error", "no central solve")})
-            if "error" in ac:
-                cons_rows.append([kind, seed, ac["error"]])
-            else:
-                b, af, cs = ac["before"], ac["after"], ac["central_sigma"]
-                row = [kind, seed, str(cons["clusters"]), str(len(ac["cameras"]))]
-                for key, fmt, paper in (("centre_m", ".3f", 6), ("rotation_deg", ".3f", 2), ("focal_px", ".2f", 1.5)):
-                    red = b[key] / af[key] if af[key] > 0 else float("inf")
-                    row += [f"{b[key]:{fmt}} / {af[key]:{fmt}}", f"{cs[key]:{fmt}}", f"{red:.1f} ({paper})",
-                            f"{af[key] / cs[key]:.1f}" if cs[key] > 0 else "-"]
-                cons_rows.append(row)
+            cons_rows.append(consistency_row(kind, seed, s))
             print(f"{kind} seed {seed} done ({time.perf_counter() - t0:.0f} s)", flush=True)
     head = ["kind", "seed", "Pd/Pfa", "clusters", "reproj dist px", "reproj cent px", "ratio",
             "centre m dist (after/before BP)", "centre m cent", "rot deg dist", "rot deg cent", "focal % dist",

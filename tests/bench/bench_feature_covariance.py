@@ -2,8 +2,8 @@
 scene (camnet/world/textured.py) rendered with several independent draws of the sensor noise, each draw solved
 from its images, and the spread of each camera's estimate across the draws set against the σ the solve reports.
 
-    PYTHONPATH=. python tests/bench/bench_feature_covariance.py [--views 8] [--draws 8] [--seeds 0 1]
-        [--kinds building room courtyard]
+    PYTHONPATH=. python tests/bench/bench_feature_covariance.py [--views 8] [--draws 6] [--seeds 0 1]
+        [--kinds building room courtyard] [--control SIGMA_PX]
 
 Two gauges, per scene: "fixed" — the solve's output gauge (`network_covariance`: the lowest camera registered in
 every draw fixed, the distance to the next one fixed at its true length), errors against the truth expressed in the
@@ -12,6 +12,10 @@ the cameras registered in every draw, `camnet.vision.bp.align_similarity`). Per 
 focal), the pooled ratio √mean(z²) of z = (estimate − mean over draws) / σ (σ each draw's own), over the cameras
 and axes (the reference's zero-σ parameters excluded), and the same with the error against the truth in place of
 the deviation from the mean (bias included). A ratio of 1 is a calibrated covariance; the goal is within 1.5×.
+
+`--control SIGMA_PX`: the same draws' matches and tracks (so the same track sets, varying between draws as the
+rendered ones do), with each sighting replaced by the exact projection of its track's point (triangulated with the
+true cameras) plus Gaussian noise of SIGMA_PX — the noise the covariance assumes, on the rendered scenes' geometry.
 """
 
 from __future__ import annotations
@@ -22,11 +26,19 @@ import time
 
 import numpy as np
 
-from camnet.calib.feature_solve import aligned_covariance, network_covariance, solve_images
+from camnet.calib.feature_solve import (
+    aligned_covariance,
+    build_tracks,
+    match_pair,
+    network_covariance,
+    solve_network,
+)
 from camnet.errors import CamnetError
 from camnet.geometry import so3
 from camnet.sim.graph import priors_for
 from camnet.vision import bp
+from camnet.vision.cluster_types import PointTracks
+from camnet.vision.digest import extract_features
 from camnet.world.textured import make_scene, render_view
 
 GROUPS = {"centre": slice(0, 3), "rotation": slice(3, 6), "focal": slice(6, 7)}
@@ -57,16 +69,43 @@ def _theta(T: dict[int, np.ndarray], f: dict[int, float], cams: list[int]) -> np
     return np.array([np.r_[so3.log(T[c][:3, :3].T), T[c][:3, 3], f[c]] for c in cams])
 
 
-def run_scene(kind: str, views: int, seed: int, draws: int) -> dict:
+def _control_tracks(scene, tracks: PointTracks, sigma_px: float, rng) -> PointTracks:
+    """The tracks' sightings made exact projections of their points (DLT with the true cameras) plus noise."""
+    views = scene.views
+    P = [v.camera.K @ np.linalg.inv(v.T_world_cam)[:3] for v in views]
+    und = np.empty_like(tracks.uv)
+    for k, v in enumerate(views):
+        sel = tracks.cam == k
+        und[sel] = v.camera.undistort_to_pixels(tracks.uv[sel])
+    uv = np.empty_like(tracks.uv)
+    for p in np.unique(tracks.point):
+        rows = np.flatnonzero(tracks.point == p)
+        A = np.concatenate([[x[0] * P[c][2] - P[c][0], x[1] * P[c][2] - P[c][1]]
+                            for c, x in zip(tracks.cam[rows], und[rows], strict=True)])
+        Xh = np.linalg.svd(A)[2][-1]
+        X = Xh[:3] / Xh[3]
+        for r in rows:
+            T = np.linalg.inv(views[tracks.cam[r]].T_world_cam)
+            uv[r] = views[tracks.cam[r]].camera.project((T[:3, :3] @ X + T[:3, 3])[None])[0]
+    return PointTracks(tracks.cam, tracks.point, uv + rng.normal(0.0, sigma_px, uv.shape))
+
+
+def run_scene(kind: str, views: int, seed: int, draws: int, control_px: float | None = None) -> dict:
     scene = make_scene(kind, views, seed)
     priors = priors_for(scene, 60.0)
     T_true = {i: v.T_world_cam for i, v in enumerate(scene.views)}
     f_true = {i: v.camera.fx for i, v in enumerate(scene.views)}
+    rng = np.random.default_rng([seed, 17])
     sols = []
     for d in range(draws):
-        images = [render_view(scene, i, seed=1000 + d) for i in range(views)]
+        feats = [extract_features(render_view(scene, i, seed=1000 + d)) for i in range(views)]
+        pairs = [pm for a in range(views) for b in range(a + 1, views)
+                 if len((pm := match_pair(feats[a], feats[b], a, b)).idx_a)]
+        tracks = build_tracks([len(f) for f in feats], pairs, [f.xy_px for f in feats])
+        if control_px is not None:
+            tracks = _control_tracks(scene, tracks, control_px, rng)
         try:
-            sols.append(solve_images(images, priors).solution)
+            sols.append(solve_network(tracks, dict(enumerate(priors))))
         except CamnetError as e:
             print(f"  {kind} {seed} draw {d}: {e}", flush=True)
     if len(sols) < 3:
@@ -79,10 +118,16 @@ def run_scene(kind: str, views: int, seed: int, draws: int) -> dict:
     Tt_ref = _in_frame(T_true, ref, pair, length)
     err = {"fixed": [], "aligned": []}
     sig = {"fixed": [], "aligned": []}
+    undetermined = 0
     for s in sols:
         f_est = {c: s.cameras[c].fx for c in s.cameras}
         scale = length / float(np.linalg.norm(s.T_world_cam[ref][:3, 3] - s.T_world_cam[pair][:3, 3]))
-        cov = network_covariance(s, ref, (ref, pair), scale=scale)
+        try:
+            cov = network_covariance(s, ref, (ref, pair), scale=scale)
+        except CamnetError as e:  # a parameter without information: that draw has no σ to compare with
+            print(f"  {kind} {seed}: {e}", flush=True)
+            undetermined += 1
+            continue
         T_out = _in_frame(s.T_world_cam, ref, pair, length)
         err["fixed"].append(_pose_errors(T_out, f_est, Tt_ref, f_true, cams))
         sig["fixed"].append(np.array([_sd7(cov, c) for c in cams]))
@@ -97,7 +142,10 @@ def run_scene(kind: str, views: int, seed: int, draws: int) -> dict:
         err["aligned"].append(_pose_errors(T_al, f_est, Tt_ref, f_true, cams))
         acov = aligned_covariance(cov, T_out, cams)
         sig["aligned"].append(np.array([_sd7(acov, c) for c in cams]))
-    out = {"cameras": cams, "draws": len(sols), "sigma_px": float(np.mean([s.info_sigma_px for s in sols]))}
+    if len(err["fixed"]) < 3:
+        return {"error": f"{len(err['fixed'])} draws with a covariance"}
+    out = {"cameras": cams, "draws": len(err["fixed"]), "undetermined": undetermined,
+           "sigma_px": float(np.mean([s.info_sigma_px for s in sols]))}
     for gauge in ("fixed", "aligned"):
         E, S = np.array(err[gauge]), np.array(sig[gauge])  # (draws, m, 7)
         dev = E - E.mean(axis=0)
@@ -130,15 +178,17 @@ def _sd7(cov, c: int) -> np.ndarray:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--views", type=int, default=8)
-    ap.add_argument("--draws", type=int, default=8)
+    ap.add_argument("--draws", type=int, default=6)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     ap.add_argument("--kinds", nargs="+", default=["building", "room", "courtyard"])
+    ap.add_argument("--control", type=float, default=None, metavar="SIGMA_PX",
+                    help="exact projections plus this Gaussian noise in place of the rendered features")
     a = ap.parse_args()
     t0 = time.perf_counter()
     rows = []
     for kind in a.kinds:
         for seed in a.seeds:
-            r = run_scene(kind, a.views, seed, a.draws)
+            r = run_scene(kind, a.views, seed, a.draws, a.control)
             rows.append((kind, seed, r))
             print(f"{kind} seed {seed} done ({time.perf_counter() - t0:.0f} s)", flush=True)
     head = ["kind", "seed", "draws", "cameras", "σ̂ px"]
