@@ -21,9 +21,14 @@ Pipeline:
    guesses) when ≥ `min_scale_points` (3) triangulated points fix the baseline's length consistently; otherwise it
    is left out and reported. When a model leaves cameras out, up to `max_starts` (3) models are grown from start
    pairs outside it and the largest is kept.
-5. `feature_calibration`: the camnet `Calibration` (reference = lowest camera id, its frame the world) with the
+5. `_network_information`: the information of every registered camera's parameters at the solution, the points
+   marginalised (the reduced camera system of the adjustment's normal equations over σ̂², with the focal priors);
+   `network_covariance` its inverse in the output's gauge, `aligned_covariance` in the scoring's (after a 7-dof
+   fit to a reference). docs/feature_calibration.md "Covariances".
+6. `feature_calibration`: the camnet `Calibration` (reference = lowest camera id, its frame the world) with the
    scale fixed by a stated rule (`scale_by`: a known distance between two camera centres; without it the
-   distance between the reference and the next registered camera is 1), and the estimated intrinsics.
+   distance between the reference and the next registered camera is 1), each camera's covariance in that gauge,
+   and the estimated intrinsics.
 
 Gauge: the start pair's first camera is held during the adjustment (six freedoms), Marquardt's damping takes the
 scale's; the output frame is then re-expressed in the reference camera's frame. Focal lengths are unknown unless
@@ -398,18 +403,19 @@ def network_covariance(sol: NetworkSolution, reference: int, scale_pair: tuple[i
     A[6, sol.info_index[a][0:3]] = u / nu
     A[6, sol.info_index[b][0:3]] = -u / nu
     diag = np.diag(L)
-    if not np.all(diag > 1e-12 * diag.max()):
+    if not np.all(diag > 0):
         bad = [f"{c}:{n}" for c, rows in sol.info_index.items() for r, n in zip(rows, sol.info_names[c], strict=True)
-               if not diag[r] > 1e-12 * diag.max()]
+               if not diag[r] > 0]
         raise CalibrationError(f"feature solve: no information on {', '.join(bad)} (camera:parameter); "
                                "its covariance is not determined")
     d = 1.0 / np.sqrt(diag)
+    ev = np.linalg.eigvalsh(L * np.outer(d, d))  # Jacobi-scaled: the 7 gauge directions, then the determined ones
+    if not ev[7] > 1e-12 * ev[-1]:
+        raise CalibrationError(f"feature solve: the information is singular beyond the 7 gauge directions (8th "
+                               f"eigenvalue {ev[7]:.1e} of {ev[-1]:.1e}, Jacobi-scaled); the covariance is not "
+                               "determined")
     K = np.block([[L * np.outer(d, d), (A * d).T], [A * d, np.zeros((7, 7))]])
-    try:
-        cov = np.linalg.inv(K)[:n, :n] * np.outer(d, d)
-    except np.linalg.LinAlgError:
-        raise CalibrationError("feature solve: the information is singular beyond the gauge; a camera's parameters "
-                               "are not determined by its sightings") from None
+    cov = np.linalg.inv(K)[:n, :n] * np.outer(d, d)
     R_ref_world = sol.T_world_cam[reference][:3, :3].T
     Jm = np.eye(n)
     for rows in sol.info_index.values():

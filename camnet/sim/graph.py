@@ -243,7 +243,11 @@ def run_graph(kind: str, views: int, seed: int, *, width: int = 640, height: int
                 per_camera.setdefault(c, {})
                 per_camera[c].update(central_centre_m=errs[c][0], central_rotation_deg=errs[c][1],
                                      central_focal_pct=errs[c][2])
-            sig = _central_sigma(sol, truth)
+            try:
+                sig = _central_sigma(sol, truth)
+            except CamnetError as e:  # a covariance not determined: the scores stand without it
+                sig = {}
+                say(f"central covariance: {e}")
             for c, v in sig.items():
                 per_camera[c].update(central_sigma_centre_m=v[0], central_sigma_rotation_deg=v[1],
                                      central_sigma_focal_px=v[2])

@@ -106,7 +106,7 @@ def _pooled(E: np.ndarray, S: np.ndarray, sl: slice) -> float:
 
 def test_spread_over_noise_draws_matches_sigma(draws):
     """Reference camera 0's frame, |C_0 − C_1| fixed: the estimates of every other camera across the draws against
-    the σ each draw reports. Measured spread / σ: centre 1.02, rotation 1.05, focal 1.05 (12 draws)."""
+    the σ each draw reports. Measured spread / σ: centre 1.25, rotation 1.14, focal 1.20 (10 draws)."""
     cl, sols = draws
     E, S = [], []
     for sol in sols:
