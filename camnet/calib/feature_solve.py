@@ -433,7 +433,7 @@ def aligned_covariance(cov: NetworkCovariance, T_world_cam: dict[int, np.ndarray
     `cameras` (default all), to first order: δ ↦ (I − G (Gᵀ M G)⁻¹ Gᵀ M) δ, G the similarity directions at the
     centres of `T_world_cam` (the frame of `cov`), M the least-squares metric of `camnet.vision.bp.align_similarity`
     (centres in units of the scene scale, rotations in rad; the focal length is not moved by a similarity). This is
-    the gauge of `camnet calibrate score` and of the distributed solve's scores."""
+    the gauge of `camnet sim graph`'s scores (camnet/sim/graph.py)."""
     cams = sorted(cov.index) if cameras is None else sorted(cameras)
     C = np.stack([T_world_cam[c][:3, 3] for c in cams])
     Ls = float(np.sqrt(np.mean(np.sum((C - C.mean(axis=0)) ** 2, axis=1))))
