@@ -9,6 +9,11 @@ Prints per run: the vision graph (P_d, P_fa), clusters, mean reprojection distri
 0.34 px; the issue's goal ≤ 1.3×), the own-cluster camera errors after a 7-dof alignment to the truth (distributed
 after BP, central), the consistency factors before / after BP (the paper: centre 6×, rotation 2×, focal 1.5×),
 bits per node by kind, and run times (distributed initialisation serial and slowest node, BP, central solve).
+
+Then the consistency table: per run, over the cameras estimated by ≥ 2 linked clusters that the central solve
+registered, the RMS spread of the clusters' estimates of a camera before and after BP (centre m, rotation °, focal
+px; `camnet.sim.graph._against_central`) and the central solve's σ of the same cameras in the scoring's gauge
+(`camnet.calib.feature_solve.aligned_covariance`), with the reduction before ÷ after beside the paper's.
 """
 
 from __future__ import annotations
@@ -20,6 +25,26 @@ import time
 from camnet.sim.graph import run_graph
 
 
+def consistency_row(kind: str, seed: int, s: dict) -> list:
+    """One row of the consistency table from a run's summary."""
+    d = s["distributed"]
+    cons = d.get("consistency", {})
+    if "error" in s.get("central", {}) or "central" not in s:
+        return [kind, seed, "central solve failed"]
+    if not cons:
+        return [kind, seed, f"{d['clusters']} cluster(s), no 2 linked by 2 shared cameras"]
+    ac = cons.get("against_central", {"error": cons.get("error")})
+    if "error" in ac:
+        return [kind, seed, ac["error"]]
+    b, af, cs = ac["before"], ac["after"], ac["central_sigma"]
+    row = [kind, seed, str(cons["clusters"]), str(len(ac["cameras"]))]
+    for key, paper in (("centre_m", 6), ("rotation_deg", 2), ("focal_px", 1.5)):
+        red = b[key] / af[key] if af[key] > 0 else float("inf")
+        row += [f"{b[key]:.3g} / {af[key]:.3g}", f"{cs[key]:.3g}", f"{red:.1f} ({paper})",
+                f"{af[key] / cs[key]:.2g}" if cs[key] > 0 else "-"]
+    return row
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--views", type=int, default=20)
@@ -27,7 +52,7 @@ def main() -> None:
     ap.add_argument("--kinds", nargs="+", default=["building", "room", "courtyard"])
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
-    rows, raw = [], []
+    rows, raw, cons_rows = [], [], []
     t0 = time.perf_counter()
     for kind in a.kinds:
         for seed in a.seeds:
@@ -53,6 +78,7 @@ def main() -> None:
                 f"{c.get('time_s', {}).get('solve', float('nan')):.1f}",
             ])
             raw.append({"kind": kind, "seed": seed, "summary": s})
+            cons_rows.append(consistency_row(kind, seed, s))
             print(f"{kind} seed {seed} done ({time.perf_counter() - t0:.0f} s)", flush=True)
     head = ["kind", "seed", "Pd/Pfa", "clusters", "reproj dist px", "reproj cent px", "ratio",
             "centre m dist (after/before BP)", "centre m cent", "rot deg dist", "rot deg cent", "focal % dist",
@@ -61,6 +87,15 @@ def main() -> None:
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     for r in rows:
+        print("| " + " | ".join(str(x) for x in r) + " |")
+    head = ["kind", "seed", "linked clusters", "cameras", "centre m spread before / after BP", "centre m central σ",
+            "centre ÷ (paper)", "centre after ÷ σ", "rotation ° before / after", "rotation ° central σ",
+            "rotation ÷ (paper)", "rotation after ÷ σ", "focal px before / after", "focal px central σ",
+            "focal ÷ (paper)", "focal after ÷ σ"]
+    print()
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---|" * len(head))
+    for r in cons_rows:
         print("| " + " | ".join(str(x) for x in r) + " |")
     if a.json:
         with open(a.json, "w") as f:
