@@ -173,18 +173,19 @@ def best_response(model: ValueModel, i: int, settings: list[PtzSetting], terms: 
     axes = {"pan_rad": np.linspace(*limits.pan_rad, params.grid_pan),
             "tilt_rad": np.linspace(*limits.tilt_rad, params.grid_tilt),
             "zoom": np.geomspace(*limits.zoom, params.grid_zoom)}
-    P, T, Z = np.meshgrid(*(axes[k] if k in params.optimise else [getattr(current, k)] for k in PARAMS),
-                          indexing="ij")
-    # the joint grid, a row of pan at a time (the pieces the budget counts)
-    v_grid = np.full(P.shape, -np.inf)
-    for r in range(P.shape[0]):
+    held = model.held(others)  # the others' share of V, once for every candidate of the turn
+    # the joint grid, a row of pan at a time (the pieces the budget counts): each row's poses (tilt) times zooms
+    ax = [axes[k] if k in params.optimise else np.array([getattr(current, k)]) for k in PARAMS]
+    v_grid = np.full((len(ax[0]), len(ax[1]), len(ax[2])), -np.inf)
+    for r, pan in enumerate(ax[0]):
         try:
-            v_grid[r] = budget.run("batch", lambda r=r: model.values_many(
-                others, model.terms_many(i, P[r].ravel(), T[r].ravel(), Z[r].ravel())), P[r].size).reshape(
-                P.shape[1:])
+            v_grid[r] = budget.run("batch", lambda pan=pan: model.values_many(
+                held, model.terms_many(i, pan, ax[1][:, None], ax[2][None, :])), v_grid[r].size).reshape(
+                v_grid.shape[1:])
         except _OutOfTimeError:
             break  # the best of the rows evaluated
-        n_eval += P[r].size
+        n_eval += v_grid[r].size
+    P, T, Z = np.meshgrid(*ax, indexing="ij")
     k = int(np.argmax(v_grid))
     if v_grid.ravel()[k] > best_v:
         current = PtzSetting(float(P.ravel()[k]), float(T.ravel()[k]), float(Z.ravel()[k]))
@@ -212,7 +213,7 @@ def best_response(model: ValueModel, i: int, settings: list[PtzSetting], terms: 
                 cols = {n: np.full(len(xs), getattr(current, n)) for n in PARAMS}
                 cols[name] = xs
                 k = int(np.argmax(budget.run("batch", lambda cols=cols: model.values_many(
-                    others, model.terms_many(i, cols["pan_rad"], cols["tilt_rad"], cols["zoom"])), len(xs))))
+                    held, model.terms_many(i, cols["pan_rad"], cols["tilt_rad"], cols["zoom"])), len(xs))))
                 n_eval += len(xs)
                 a, b = xs[max(k - 1, 0)], xs[min(k + 1, len(xs) - 1)]
                 try:

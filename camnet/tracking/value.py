@@ -71,9 +71,11 @@ def in_view_probability(proj: Projection, P: np.ndarray, margin_px: float = 0.0)
 
 
 def in_view_probability_many(proj: Projections, P: np.ndarray, margin_px: float = 0.0) -> np.ndarray:
-    """`in_view_probability` for S settings at once: (S, N)."""
-    S = np.einsum("snki,nij,snlj->snkl", proj.H, P, proj.H)
-    sd = np.sqrt(np.maximum(np.stack([S[..., 0, 0], S[..., 1, 1]], axis=-1), 1e-12))
+    """`in_view_probability` for S settings at once: (S, N). H's velocity columns are zero, so the image's
+    variances need only the position block of H and of ``P``."""
+    Hp = proj.H[..., POS]  # (S, N, 2, 2)
+    var = np.sum((Hp @ P[:, POS, POS]) * Hp, axis=-1)  # diag(H P Hᵀ): each image axis' variance (S, N, 2)
+    sd = np.sqrt(np.maximum(var, 1e-12))
     lo = -0.5 + margin_px
     hi = np.array([proj.width, proj.height]) - 0.5 - margin_px
     p = ndtr((hi - proj.uv_px) / sd) - ndtr((lo - proj.uv_px) / sd)
@@ -92,11 +94,20 @@ class CameraTerm:
 
 @dataclass(frozen=True)
 class CameraTerms:
-    """`CameraTerm`s of S candidate settings of one camera (leading axis S)."""
+    """`CameraTerm`s of S candidate settings of one camera (leading axis S), with as much of the information as
+    V reads: the diagonal of its position block (Eq. 15 is the least of the posterior's two diagonal entries)."""
 
-    info: np.ndarray  # (S, N, 4, 4)
+    info_pos_diag: np.ndarray  # (S, N, 2): Pr[in view] · (Hᵀ C⁻¹ H)_xx, (Hᵀ C⁻¹ H)_yy
     p_view: np.ndarray  # (S, N)
     pixels: np.ndarray  # (S, N)
+
+
+@dataclass(frozen=True)
+class HeldTerms:
+    """What the cameras a turn holds fixed give V, summed once for all the candidate settings it evaluates."""
+
+    J_pos_diag: np.ndarray  # (N, 2): the prior's and the held cameras' information on x and y (Eq. 14)
+    miss: np.ndarray  # (N,): Pr[no held camera gets a good image of the target] (the pixels imaging)
 
 
 class ValueModel:
@@ -126,18 +137,31 @@ class ValueModel:
                           / np.maximum(proj.depth_m, 1e-6), 0.0)
         noise2 = cam.sigma_px**2 + (cam.size_fraction * pixels) ** 2
         p_view = in_view_probability_many(proj, self.P, self.params.margin_px)
-        info = np.einsum("snki,snkj->snij", proj.H, proj.H) * (p_view / noise2)[..., None, None]
+        info = np.sum(proj.H[..., POS] ** 2, axis=-2) * (p_view / noise2)[..., None]  # diag(HᵀH) / σ² (S, N, 2)
         return CameraTerms(info, p_view, pixels)
 
-    def values_many(self, others: list[CameraTerm], cand: CameraTerms) -> np.ndarray:
-        """V (S,) with one camera at each candidate setting and the others' terms fixed (Eq. 18)."""
+    def held(self, others: list[CameraTerm]) -> HeldTerms:
+        """The fixed cameras' share of V (`values_many`)."""
+        J = self.J_prior + sum((t.info for t in others), np.zeros_like(self.J_prior))
+        miss = np.ones(len(self.targets))
+        if self.params.imaging == "pixels":
+            for t in others:
+                miss = miss * (1.0 - t.p_view * self._good_image(t.pixels))
+        return HeldTerms(np.diagonal(J[:, POS, POS], axis1=-2, axis2=-1), miss)
+
+    def values_many(self, others: list[CameraTerm] | HeldTerms, cand: CameraTerms) -> np.ndarray:
+        """V (S,) with one camera at each candidate setting and the others' terms fixed (Eq. 18), in one pass
+        over the candidates: ``others`` as terms, or as `held` sums them once for many calls."""
         if not len(self.targets):
             return np.zeros(len(cand.p_view))
-        J = self.J_prior + sum((t.info for t in others), np.zeros_like(self.J_prior))
-        U_T = self.tracking_utility(J[None] + cand.info)  # (S, N)
+        fixed = others if isinstance(others, HeldTerms) else self.held(others)
+        U_T = np.min(fixed.J_pos_diag + cand.info_pos_diag, axis=-1)  # Eq. 15 (S, N)
         g = self.gate(U_T.min(axis=1))
-        return np.sum(self.tracking_term(U_T) + g[:, None] * self.w[None] * self.imaging_utility(U_T, [*others, cand]),
-                      axis=1)
+        if self.params.imaging == "pixels":
+            U_I = 1.0 - fixed.miss * (1.0 - cand.p_view * self._good_image(cand.pixels))
+        else:
+            U_I = self.imaging_utility(U_T, [])
+        return np.sum(self.tracking_term(U_T) + g[:, None] * self.w[None] * U_I, axis=1)
 
     def posterior_information(self, terms: list[CameraTerm]) -> np.ndarray:
         """Eq. 14 in expectation: J⁺ (N, 4, 4)."""
@@ -162,16 +186,20 @@ class ValueModel:
         g = 0.5 * (1.0 - np.tanh(0.5 * z))  # the logistic 1/(1+e^z), without overflow
         return float(g) if g.ndim == 0 else g
 
-    def imaging_utility(self, U_T: np.ndarray, terms: list[CameraTerm | CameraTerms]) -> np.ndarray:
-        """Eq. 25, or the pixels version, per target (..., N); terms of one setting or of S at once broadcast."""
+    def imaging_utility(self, U_T: np.ndarray, terms: list[CameraTerm]) -> np.ndarray:
+        """Eq. 25, or the pixels version, per target (N,)."""
         p = self.params
         if p.imaging == "information":
             return np.exp(-(((U_T - p.r_bar) / p.sigma_r) ** 2))
         # pixels on target: the probability that at least one camera gets a good image of it
         miss = np.ones(len(self.targets))
         for t in terms:
-            miss = miss * (1.0 - t.p_view * np.exp(-(((t.pixels - p.r_bar_px) / p.sigma_r_px) ** 2)))
+            miss = miss * (1.0 - t.p_view * self._good_image(t.pixels))
         return 1.0 - miss
+
+    def _good_image(self, pixels: np.ndarray) -> np.ndarray:
+        """How good an image of ``pixels`` rows on the target is (1 at r̄_px)."""
+        return np.exp(-(((pixels - self.params.r_bar_px) / self.params.sigma_r_px) ** 2))
 
     def value(self, terms: list[CameraTerm]) -> float:
         """Eq. 18 with Eq. 14 in expectation: Σ_j U_T^j + g(θ) w^j U_I^j."""

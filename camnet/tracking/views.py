@@ -97,20 +97,29 @@ class TargetCamera:
     def project_many(self, pan_rad: np.ndarray, tilt_rad: np.ndarray, zoom: np.ndarray, x: np.ndarray
                      ) -> Projections:
         """`project` for S settings at once (the same model: T_world_base · R_y(pan) · offset · R_x(tilt) ·
-        T_tilt_cam), for searches that try many."""
-        pan, tilt, zoom = (np.atleast_1d(np.asarray(v, float)) for v in (pan_rad, tilt_rad, zoom))
+        T_tilt_cam), for searches that try many. The three arrays broadcast together to the settings' shape
+        (flattened to S, C order); the pose and the normalised image point are computed on the broadcast shape of
+        ``pan_rad`` and ``tilt_rad`` alone, the focal length on ``zoom``'s: a search's grid of poses times zooms
+        (pan and tilt of shape (P, 1), zoom (1, Z)) projects each pose once, and the zoom scales the image point
+        and its Jacobian only."""
+        pan, tilt = np.broadcast_arrays(*(np.asarray(v, float) for v in (pan_rad, tilt_rad)))
+        zoom = np.asarray(zoom, float)
+        shape = np.broadcast_shapes(pan.shape, zoom.shape)
+        pose_of = np.broadcast_to(np.arange(pan.size).reshape(pan.shape), shape).ravel()
+        zoom_of = np.broadcast_to(np.arange(zoom.size).reshape(zoom.shape), shape).ravel()
+        pan, tilt, zooms = pan.ravel(), tilt.ravel(), zoom.ravel()
         m = self.model
         T_wb, T_tc = np.asarray(m.T_world_base, float), np.asarray(m.T_tilt_cam, float)
-        R_wp = T_wb[:3, :3] @ _rot_y(pan)  # (S, 3, 3)
+        R_wp = T_wb[:3, :3] @ _rot_y(pan)  # (U, 3, 3): U poses
         t_wt = T_wb[:3, 3] + R_wp @ np.asarray(m.t_pan_tilt_m, float)
         R_wt = R_wp @ _rot_x(tilt)
         R_wc = R_wt @ T_tc[:3, :3]
         t_wc = t_wt + R_wt @ T_tc[:3, 3]
         R_cw = np.swapaxes(R_wc, 1, 2)
-        p_cam = np.einsum("sij,snj->sni", R_cw, self.points(x)[None] - t_wc[:, None, :])
+        p_cam = np.einsum("uij,unj->uni", R_cw, self.points(x)[None] - t_wc[:, None, :])
         in_front = p_cam[..., 2] > 1e-6
         safe = np.where(in_front[..., None], p_cam, np.array([0.0, 0.0, 1.0]))
-        cam0 = m.camera(float(zoom[0]))
+        cam0 = m.camera(float(zooms[0]))
         inv_z = 1.0 / safe[..., 2]
         xy = safe[..., :2] * inv_z[..., None]
         dxy = np.zeros((*safe.shape[:-1], 2, 3))
@@ -120,12 +129,12 @@ class TargetCamera:
         if cam0.has_distortion:
             dxy = cam0.distort_jacobian(xy) @ dxy
             xy = cam0.distort(xy)
-        f = np.array([m.focal_px(z) for z in zoom])
-        uv = f[:, None, None] * xy + np.array([cam0.cx, cam0.cy])
-        J = f[:, None, None, None] * dxy @ R_cw[:, None]  # (S, N, 2, 3)
-        H = np.zeros((*J.shape[:-1], 4))
-        H[..., :2] = J[..., :2]
-        return Projections(uv, H, p_cam[..., 2], in_front, f, cam0.width, cam0.height)
+        J_pos = dxy @ R_cw[:, None, :, :2]  # d(normalised xy)/d(world x, y) (U, N, 2, 2)
+        f = np.array([m.focal_px(z) for z in zooms])[zoom_of]  # (S,)
+        uv = f[:, None, None] * xy[pose_of] + np.array([cam0.cx, cam0.cy])
+        H = np.zeros((len(f), xy.shape[1], 2, 4))
+        H[..., :2] = f[:, None, None, None] * J_pos[pose_of]
+        return Projections(uv, H, p_cam[pose_of, :, 2], in_front[pose_of], f, cam0.width, cam0.height)
 
     def floor_footprint(self, setting: PtzSetting, far_m: float = 30.0, per_side: int = 16) -> np.ndarray:
         """The frame's border on the targets' plane (z = target_height_m) at ``setting``: a closed polygon (M, 2)
