@@ -72,9 +72,11 @@ def in_view_probability(proj: Projection, P: np.ndarray, margin_px: float = 0.0)
 
 def in_view_probability_many(proj: Projections, P: np.ndarray, margin_px: float = 0.0) -> np.ndarray:
     """`in_view_probability` for S settings at once: (S, N). H's velocity columns are zero, so the image's
-    variances need only the position block of H and of ``P``."""
-    Hp = proj.H[..., POS]  # (S, N, 2, 2)
-    var = np.sum((Hp @ P[:, POS, POS]) * Hp, axis=-1)  # diag(H P Hᵀ): each image axis' variance (S, N, 2)
+    variances need only the position block of H and of ``P``, elementwise: each image axis' row (a, b) of H has
+    the variance a² P_xx + 2ab P_xy + b² P_yy."""
+    a, b = proj.H_pos[..., 0], proj.H_pos[..., 1]  # (S, N, 2): each image axis' d/dx and d/dy
+    Pxx, Pxy, Pyy = (P[:, i, j][:, None] for i, j in ((0, 0), (0, 1), (1, 1)))
+    var = a * a * Pxx + 2.0 * a * b * Pxy + b * b * Pyy
     sd = np.sqrt(np.maximum(var, 1e-12))
     lo = -0.5 + margin_px
     hi = np.array([proj.width, proj.height]) - 0.5 - margin_px
@@ -137,7 +139,8 @@ class ValueModel:
                           / np.maximum(proj.depth_m, 1e-6), 0.0)
         noise2 = cam.sigma_px**2 + (cam.size_fraction * pixels) ** 2
         p_view = in_view_probability_many(proj, self.P, self.params.margin_px)
-        info = np.sum(proj.H[..., POS] ** 2, axis=-2) * (p_view / noise2)[..., None]  # diag(HᵀH) / σ² (S, N, 2)
+        H2 = proj.H_pos * proj.H_pos
+        info = (H2[..., 0, :] + H2[..., 1, :]) * (p_view / noise2)[..., None]  # diag(HᵀH) / σ² (S, N, 2)
         return CameraTerms(info, p_view, pixels)
 
     def held(self, others: list[CameraTerm]) -> HeldTerms:

@@ -42,15 +42,21 @@ class Projection:
 
 @dataclass(frozen=True)
 class Projections:
-    """Targets (N) seen through each of S settings of one camera: the arrays of `Projection` with a leading S."""
+    """Targets (N) seen through each of S settings of one camera: the arrays of `Projection` with a leading S;
+    of H its position block (its velocity columns are zero)."""
 
     uv_px: np.ndarray  # (S, N, 2)
-    H: np.ndarray  # (S, N, 2, 4)
+    H_pos: np.ndarray  # (S, N, 2, 2): d(u, v)/d(x, y)
     depth_m: np.ndarray  # (S, N)
     in_front: np.ndarray  # (S, N)
     focal_px: np.ndarray  # (S,)
     width: int
     height: int
+
+    @property
+    def H(self) -> np.ndarray:
+        """(S, N, 2, 4): d(u, v)/d(x, y, vx, vy)."""
+        return np.concatenate([self.H_pos, np.zeros_like(self.H_pos)], axis=-1)
 
 
 def _rot_y(a: np.ndarray) -> np.ndarray:
@@ -132,9 +138,8 @@ class TargetCamera:
         J_pos = dxy @ R_cw[:, None, :, :2]  # d(normalised xy)/d(world x, y) (U, N, 2, 2)
         f = np.array([m.focal_px(z) for z in zooms])[zoom_of]  # (S,)
         uv = f[:, None, None] * xy[pose_of] + np.array([cam0.cx, cam0.cy])
-        H = np.zeros((len(f), xy.shape[1], 2, 4))
-        H[..., :2] = f[:, None, None, None] * J_pos[pose_of]
-        return Projections(uv, H, p_cam[pose_of, :, 2], in_front[pose_of], f, cam0.width, cam0.height)
+        H_pos = f[:, None, None, None] * J_pos[pose_of]
+        return Projections(uv, H_pos, p_cam[pose_of, :, 2], in_front[pose_of], f, cam0.width, cam0.height)
 
     def floor_footprint(self, setting: PtzSetting, far_m: float = 30.0, per_side: int = 16) -> np.ndarray:
         """The frame's border on the targets' plane (z = target_height_m) at ``setting``: a closed polygon (M, 2)
