@@ -12,6 +12,7 @@ from camnet.errors import WireError
 from camnet.wire import register
 
 _UPPER = np.triu_indices(4)
+_SHARE_ENTRY = np.dtype([("track_id", "<u4"), ("label", "u1"), ("vals", "<f4", (14,))])  # "<IB14f", unpadded
 
 
 NO_LABEL = 255  # a track whose target carries no identity (or none seen yet) on the wire
@@ -66,16 +67,16 @@ class TrackShareMsg:
         if len(body) != cls._HEAD.size + n * cls._ENTRY.size:
             raise WireError(f"TrackShareMsg with {n} tracks must be {cls._HEAD.size + n * cls._ENTRY.size} bytes, "
                             f"found {len(body)}")
-        entries = []
-        for j in range(n):
-            tid, label, *vals = cls._ENTRY.unpack_from(body, cls._HEAD.size + j * cls._ENTRY.size)
-            vals = np.asarray(vals, float)
-            if not np.isfinite(vals).all():
-                raise WireError(f"TrackShareMsg track {tid}: non-finite share")
-            V = np.zeros((4, 4))
-            V[_UPPER] = vals[4:]
-            V = V + np.triu(V, 1).T
-            entries.append(ShareEntry(tid, vals[:4], V, -1 if label == NO_LABEL else label))
+        # every track's entry at once: a node hears one of these from each neighbour in each round
+        rec = np.frombuffer(body, _SHARE_ENTRY, count=n, offset=cls._HEAD.size)
+        vals = rec["vals"].astype(float)  # (n, 14): v, then V's upper triangle
+        bad = np.flatnonzero(~np.isfinite(vals).all(axis=1))
+        if len(bad):
+            raise WireError(f"TrackShareMsg track {int(rec['track_id'][bad[0]])}: non-finite share")
+        V = np.empty((n, 4, 4))
+        V[:, _UPPER[0], _UPPER[1]] = V[:, _UPPER[1], _UPPER[0]] = vals[:, 4:]
+        entries = [ShareEntry(tid, vals[j, :4], V[j], -1 if label == NO_LABEL else label)
+                   for j, (tid, label) in enumerate(zip(rec["track_id"].tolist(), rec["label"].tolist(), strict=True))]
         return cls(sender, cycle, rnd, tuple(entries), degree)
 
 

@@ -261,3 +261,21 @@ def test_share_messages_round_trip_and_random_bodies_raise_only_wire_error(body)
     assert wire.decode(wire.encode(labelled)).entries[0].label == 5
     with contextlib.suppress(WireError):
         wire.decode(bytes((wire.WIRE_VERSION, TrackShareMsg.TYPE_ID)) + body)
+
+
+def test_a_share_message_of_many_tracks_decodes_every_track_exactly_and_names_a_non_finite_one():
+    rng = np.random.default_rng(5)
+    entries = []
+    for j in range(20):
+        A = rng.normal(size=(4, 4))
+        V = (A + A.T).astype(np.float32).astype(float)
+        entries.append(ShareEntry(65536 + 3 * j, rng.normal(size=4).astype(np.float32).astype(float), V, j % 4 - 1))
+    back = wire.decode(wire.encode(TrackShareMsg(2, 9, 4, tuple(entries), 3)))
+    assert back.degree == 3 and len(back.entries) == 20
+    for got, sent in zip(back.entries, entries, strict=True):
+        assert (got.track_id, got.label) == (sent.track_id, sent.label)
+        assert np.array_equal(got.v, sent.v) and np.array_equal(got.V, sent.V)
+    bad = list(entries)
+    bad[7] = ShareEntry(bad[7].track_id, np.array([0.0, np.inf, 0.0, 0.0]), bad[7].V)
+    with pytest.raises(WireError, match=f"track {bad[7].track_id}: non-finite"):
+        wire.decode(wire.encode(TrackShareMsg(2, 9, 4, tuple(bad), 3)))
