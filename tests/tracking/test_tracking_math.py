@@ -315,6 +315,20 @@ def test_many_settings_project_as_each_one_does():
         assert np.allclose(many.depth_m[s], one.depth_m)
 
 
+def test_a_grid_of_poses_times_zooms_projects_as_each_setting_does():
+    """Pan and tilt of shape (T, 1) against zoom (1, Z): the settings in C order, each pose projected once."""
+    cam = ucr3_cameras(sigma_px=2.0, target_height_m=0.9)[1]
+    x = np.array([[6.0, 7.0, 0.0, 0.0], [9.5, 3.0, 0.0, 0.0], [1.0, 11.0, 0.0, 0.0]])
+    tilts, zooms = np.linspace(-1.3, 0.0, 4), np.geomspace(250.0, 2500.0, 3)
+    many = cam.project_many(0.4, tilts[:, None], zooms[None, :], x)
+    assert many.H.shape == (12, 3, 2, 4) and not many.H[..., 2:].any()
+    for s, (t, z) in enumerate((t, z) for t in tilts for z in zooms):
+        one = cam.project(PtzSetting(0.4, t, z), x)
+        front = one.in_front
+        assert np.array_equal(many.in_front[s], front) and many.focal_px[s] == pytest.approx(one.camera.fx)
+        assert np.allclose(many.uv_px[s][front], one.uv_px[front]) and np.allclose(many.H[s][front], one.H[front])
+
+
 @pytest.mark.parametrize(("imaging", "saturation_sd_m"), [("information", 0.0), ("pixels", 0.0), ("pixels", 0.2)])
 def test_the_value_of_many_candidate_settings_is_each_one_s_value(imaging, saturation_sd_m):
     cams = ucr3_cameras(sigma_px=2.0, size_fraction=0.2)
