@@ -303,6 +303,7 @@ class LocalNetwork:
     budgets: dict[int, dict] = field(default_factory=dict)  # node id -> [budget] table
     node_params: dict = field(default_factory=dict)
     extra_url: str = ""
+    camera_extra: dict[int, str] = field(default_factory=dict)  # node id -> more URL options for its camera alone
     all_neighbours: bool = False  # node.neighbours = every other daemon (no discovery from sightings)
     topology: str = "star"
     ids: list[int] = field(default_factory=list)
@@ -357,7 +358,7 @@ class LocalNetwork:
 
     def write_config(self, i: int) -> None:
         url = (f"mock://wand?scenario={self.scenario}&camera={self.cam_ids[i]}&seed={self.seed}"
-               f"&width={self.width}&height={self.height}{self.extra_url}")
+               f"&width={self.width}&height={self.height}{self.extra_url}{self.camera_extra.get(i, '')}")
         lines = [
             "[node]", f"id = {i}", f'camera = "{url}"', f'network = "{self.network}"',
             f'state_dir = "{self.state_dir(i)}"',

@@ -87,8 +87,8 @@ def node_status(d) -> dict:
 _NOT_CALIBRATING = {"approach": None, "wand_length_m": None, "role": None, "calibrated": False, "reference": None,
                     "pose": None, "pose_source": None, "solver": None, "pose_age_s": None, "intrinsics": None,
                     "neighbours": [], "discovery": None, "measurements": 0, "counters": {}, "pairs": {},
-                    "pairs_lacking": [], "coverage": None, "memory_bytes": 0, "residual": None, "cluster_head": None,
-                    "clusters": {}}
+                    "pairs_lacking": [], "coverage": None, "memory_bytes": 0, "residual": None, "moved": None,
+                    "cluster_head": None, "clusters": {}}
 
 
 def _calibration_status(d, now: float) -> dict:
@@ -146,6 +146,7 @@ def _calibration_status(d, now: float) -> dict:
         "coverage": {"fraction": cov.fraction, "counts": cov.counts.tolist(), "empty": cov.empty_cells()},
         "memory_bytes": cs.memory_bytes,
         "residual": cs.residual,
+        "moved": cs.moved,
         "cluster_head": member_head(cs.node, cs.cluster_heads),
         "clusters": {str(t): h for t, h in sorted(cs.cluster_heads.items())},
     }

@@ -676,6 +676,26 @@ class GaugeMsg:
 
 @register
 @dataclass(frozen=True)
+class MovedMsg:
+    """The sender's camera moved (docs/p2p.md, "A moved camera"): `moves` counts its detected moves (mod 2¹⁶);
+    a neighbour that hears a newer count drops what it holds of the sender's sightings, edges and pose."""
+
+    TYPE_ID: ClassVar[int] = 0x0E
+    _FMT: ClassVar[struct.Struct] = struct.Struct("<HH")
+
+    sender: int
+    moves: int
+
+    def pack_body(self) -> bytes:
+        return self._FMT.pack(self.sender, self.moves & 0xFFFF)
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> MovedMsg:
+        return cls(*_exact(cls._FMT, body, "MovedMsg"))
+
+
+@register
+@dataclass(frozen=True)
 class SightingDigestMsg:
     """When the sender's camera saw the wand (docs/daemon.md, "Neighbours on a LAN"): bit j of `bitmap` is set
     when it saw it in capture slot `slot0 + j` (slots of `SLOT_MS` ms on the shared clock). Daemons learn from

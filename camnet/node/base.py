@@ -67,6 +67,9 @@ class CalibrationStatus(BrainStatus):
     # the own camera's reprojection residual in the last neighbourhood adjustment: rms_px, sightings, outliers,
     # neighbours, t_s, taken (its edges were used) (None: none since the node started)
     residual: dict | None = None
+    # p2p: the watch for a moved camera (camnet/node/moved.py): moves, t_s, t_capture_s, recalibrated_t_s, watched,
+    # disagreeing (None: the approach does not watch)
+    moved: dict | None = None
 
 
 class Counters(dict):

@@ -149,8 +149,40 @@ class BroadcastConfig:
         _check(self.heartbeat_s > 0, "broadcast.heartbeat_s must be > 0", self.heartbeat_s)
 
 
+@dataclass(frozen=True)
+class MovedConfig:
+    """p2p: the watch for a moved (bumped) camera (camnet/node/moved.py): each multi-view frame's wand, triangulated
+    from the own sighting and one posed neighbour's with the poses held, scored per neighbour by a one-sided CUSUM of
+    its normalised squared residual; the camera moved when most of its neighbours' CUSUMs alarm."""
+
+    enabled: bool = _doc("p2p: the node watches its residuals against its neighbours' view of the wand, and on "
+                         "detecting that its camera moved drops its own evidence and calibrates again", default=True)
+    init_frames: int = _doc("frames a neighbour's residual baseline is learnt from before its CUSUM runs",
+                            default=30)
+    min_sigma_px: float = _doc("the baseline's floor (RMS px per frame and neighbour): a residual must exceed "
+                               "about 2x this, frame after frame, to count (the held poses are not exact, and a "
+                               "moved camera's residual is several px: 2 degrees at f = 330 px is 11 px)",
+                               default=1.0)
+    drift: float = _doc("the CUSUM's allowance per frame, in units of the baseline's mean square: frames with a "
+                        "normalised squared residual below it pull the sum down", default=4.0)
+    clip: float = _doc("one frame adds at most this (normalised squared residual), so a mismatched LED or two "
+                       "cannot raise an alarm alone", default=25.0)
+    threshold: float = _doc("the CUSUM's alarm level: with clip 25 and drift 4, three frames far off in a row",
+                            default=60.0)
+    window_s: float = _doc("a neighbour's alarm counts towards the own camera's move for this long (capture time)",
+                           default=20.0)
+
+    def validate(self) -> None:
+        _check(self.init_frames >= 5, "moved.init_frames must be ≥ 5", self.init_frames)
+        _check(self.min_sigma_px > 0, "moved.min_sigma_px must be > 0", self.min_sigma_px)
+        _check(self.drift > 1, "moved.drift must be > 1 (the baseline's mean)", self.drift)
+        _check(self.clip > self.drift, "moved.clip must be > moved.drift", self.clip)
+        _check(self.threshold > 0, "moved.threshold must be > 0", self.threshold)
+        _check(self.window_s > 0, "moved.window_s must be > 0", self.window_s)
+
+
 SECTIONS: dict[str, type] = {"pairs": PairsConfig, "frames": FramesConfig, "factors": FactorsConfig,
-                             "broadcast": BroadcastConfig}
+                             "broadcast": BroadcastConfig, "moved": MovedConfig}
 
 # what differs between the approaches, by dotted key
 _APPROACH_DEFAULTS: dict[str, dict[str, object]] = {
@@ -172,6 +204,7 @@ class NodeConfig:
     frames: FramesConfig = field(default_factory=FramesConfig)
     factors: FactorsConfig | None = None  # None: the approach's defaults
     broadcast: BroadcastConfig = field(default_factory=BroadcastConfig)
+    moved: MovedConfig = field(default_factory=MovedConfig)
 
     def __post_init__(self) -> None:
         if self.approach not in APPROACHES:

@@ -42,6 +42,10 @@ class EdgesState:
     peer: dict[int, Edge] = field(default_factory=dict)
     member: dict[int, dict[int, Edge]] = field(default_factory=dict)  # k -> head -> that head's T_i_k
     order: list[int] = field(default_factory=list)  # the fused edges, first heard first (fusion's order)
+    # the sequence numbers of dropped edges: the own estimate goes on from it (the other end may still hold it),
+    # and after a move the other end's is taken only newer (drop)
+    own_seq_floor: dict[int, int] = field(default_factory=dict)
+    peer_seq_floor: dict[int, int] = field(default_factory=dict)
 
 
 def seq_newer(a: int, b: int) -> bool:
@@ -85,14 +89,19 @@ class EdgeTable:
         does not replace the neighbourhood adjustment's)."""
         if k in self.state.adjusted:
             return False
-        prev = self.state.own.get(k)
-        self.state.own[k] = Edge(T_i_k, cov, n_frames, 1 if prev is None else (prev.seq + 1) & 0xFFFF)
+        self.state.own[k] = Edge(T_i_k, cov, n_frames, self._next_seq(k, 1))
         self._fuse(k)
         return True
 
-    def set_adjusted(self, k: int, T_i_k: np.ndarray, cov: np.ndarray, n_frames: int) -> None:
+    def _next_seq(self, k: int, first: int) -> int:
         prev = self.state.own.get(k)
-        self.state.own[k] = Edge(T_i_k, cov, n_frames, 0 if prev is None else (prev.seq + 1) & 0xFFFF)
+        if prev is not None:
+            return (prev.seq + 1) & 0xFFFF
+        floor = self.state.own_seq_floor.get(k)
+        return first if floor is None else (floor + 1) & 0xFFFF
+
+    def set_adjusted(self, k: int, T_i_k: np.ndarray, cov: np.ndarray, n_frames: int) -> None:
+        self.state.own[k] = Edge(T_i_k, cov, n_frames, self._next_seq(k, 0))
         self.state.adjusted.add(k)
         self._fuse(k)
 
@@ -100,7 +109,8 @@ class EdgeTable:
         """The other end's own estimate T_k_i, as it sent it. False (counted) when it is not newer than the
         one held."""
         cur = self.state.peer.get(k)
-        if cur is not None and not seq_newer(seq, cur.seq):
+        floor = self.state.peer_seq_floor.get(k) if cur is None else cur.seq
+        if floor is not None and not seq_newer(seq, floor):
             self.count("stale_pair")
             return False
         self.state.peer[k] = Edge(se3.inverse(T_k_i), se3.inverse_cov(T_k_i, cov_k_i), n_frames, seq)
@@ -117,9 +127,15 @@ class EdgeTable:
         self._fuse(k)
         return True
 
-    def drop(self, k: int) -> None:
-        """The neighbour left: every part of its edge goes."""
+    def drop(self, k: int, moved: bool = False) -> None:
+        """The neighbour left, or (`moved`) one end's camera moved: every part of its edge goes. After a move the
+        other end's estimates are taken only newer than the one dropped (one sent before it heard of the move may
+        still arrive); a neighbour that left may come back with a fresh state, whose numbers start again."""
         st = self.state
+        if k in st.own:
+            st.own_seq_floor[k] = st.own[k].seq
+        if moved and k in st.peer:
+            st.peer_seq_floor[k] = st.peer[k].seq
         st.own.pop(k, None)
         st.adjusted.discard(k)
         st.peer.pop(k, None)

@@ -68,6 +68,7 @@ class MultiView:
         self.keep: Callable[[list[tuple[int, int]]], list[bool]] | None = None
         if self.state.local is None:
             self.state.local = LocalFrames(self.fc.capacity, (cam.width, cam.height))
+        self.matured: list[tuple[int, np.ndarray, dict[int, np.ndarray]]] = []  # the last `mature`'s frames
 
     @property
     def local(self) -> LocalFrames:
@@ -86,6 +87,7 @@ class MultiView:
         """Captures older than the horizon have every sighting they will get: those with the own sighting and a
         neighbour's join the set. Returns (capture ms, cameras that saw it) of the frames that joined."""
         joined = []
+        self.matured = []
         for key in [key for key in self.state.pending if key[0] < horizon_ms]:
             t = key[0]
             d = self.state.pending.pop(key)
@@ -93,7 +95,26 @@ class MultiView:
             if own is not None and d:
                 self.local.add(t, own, d, self.rng, self.keep)
                 joined.append((t, 1 + len(d)))
+                self.matured.append((t, own, d))
         return joined
+
+    def forget(self, camera: int | None = None) -> None:
+        """Drop a neighbour's sightings from the frames (a frame left with no neighbour goes), or with None every
+        frame: the camera moved, and its sightings are of its old pose."""
+        st = self.state
+        old = st.local
+        st.local = LocalFrames(self.fc.capacity, (self.cam.width, self.cam.height))
+        self.matured = []
+        if camera is None:
+            st.pending.clear()
+        else:
+            for d in st.pending.values():
+                d.pop(camera, None)
+            for t, u, d in zip(old.t_ms, old.own, old.nbr, strict=True):
+                rest = {k: v for k, v in d.items() if k != camera}
+                if rest:
+                    st.local.add(t, u, rest, self.rng)  # below capacity: no eviction, no draw
+        st.local.total_seen = old.total_seen  # a count of the frames seen, which new frames are judged against
 
     # -- the neighbourhood adjustment -----------------------------------------------------------------
     def adjustment_due(self, t_s: float) -> bool:

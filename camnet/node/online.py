@@ -11,6 +11,7 @@ A node is assembled from parts, each with one job and the one writer of its stat
 | `pose` | pose.py | the reference, the neighbours' poses, the own pose and its source |
 | `factors` | factors.py | the factor solve (with `census`, p2p's frame ownership) |
 | `publisher` | publish.py | what was sent and what is due |
+| `moved` | moved.py | p2p: the watch for a moved camera (per-neighbour CUSUMs of the frames' residuals) |
 
 `OnlineNode` routes events to them and carries their results from one to the next; the approaches (p2p.py,
 cluster.py) add how sightings are collected and who estimates which edge, through the hooks declared here.
@@ -37,6 +38,7 @@ from camnet.brain import (
 from camnet.errors import ConfigError
 from camnet.geometry.camera import PinholeCamera
 from camnet.node.base import (
+    ESTIMATE,
     SNAPSHOT_FORMAT,
     CalibrationBrain,
     CalibrationStatus,
@@ -49,9 +51,10 @@ from camnet.node.base import (
 from camnet.node.cameras import PeerCameras, PeerCamerasState
 from camnet.node.config import NodeConfig
 from camnet.node.correspondences import MEAS_BYTES
-from camnet.node.edges import EdgesState, EdgeTable
+from camnet.node.edges import EdgesState, EdgeTable, seq_newer
 from camnet.node.factors import Census, CensusState, FactorSolve, FactorsState
 from camnet.node.frames import Adjustment, FramesState, MultiView
+from camnet.node.moved import MovedState, MoveWatch
 from camnet.node.pairs import EdgeEstimator, PairsState, TwoView
 from camnet.node.pose import GlobalPose, PoseState
 from camnet.node.publish import Publisher, PublishState
@@ -59,6 +62,7 @@ from camnet.state import from_json, to_json
 
 FACTORS_REJOIN = 1.5  # a node that left the factor solve for its budget rejoins above this × min_headroom
 NBHD_SIGMA_RATIO = 2.0  # an adjustment whose σ exceeds this × the pairs' median σ disagrees with them
+MOVED_REPEATS = 3  # a MovedMsg goes out this many times, broadcast.min_interval_s apart (a lost one is repaired)
 
 
 @dataclass
@@ -81,6 +85,7 @@ class NodeState:
     factors: FactorsState = field(default_factory=FactorsState)
     census: CensusState = field(default_factory=CensusState)
     publish: PublishState = field(default_factory=PublishState)
+    moved: MovedState = field(default_factory=MovedState)
     t_capture_ms: int = -(2**62)  # the latest capture time seen: what has all its sightings is older than it
     budget: BudgetView = field(default_factory=BudgetView)
     ended: bool = False  # EndOfData came
@@ -92,6 +97,7 @@ class OnlineNode(CalibrationBrain):
 
     state_class: ClassVar[type] = NodeState
     uses_census: ClassVar[bool] = False
+    watches_moves: ClassVar[bool] = False  # the approach runs the watch for a moved camera (moved.py)
     # attributes a restored node starts afresh (not saved): the residual is the next adjustment's (status only)
     EPHEMERAL: ClassVar[tuple[str, ...]] = ("residual",)
 
@@ -120,6 +126,8 @@ class OnlineNode(CalibrationBrain):
         if self.census is not None and self.factors is not None:
             self.frames.keep = self.census.owns_each  # a full set gives up the frames others count first
         self.publisher = Publisher(node_id, config.broadcast, self.edges, self.pose, st.publish)
+        self.moved = (MoveWatch(node_id, camera, config.moved, config.wand_length_m, st.moved)
+                      if self.watches_moves and config.moved.enabled else None)
         self.residual: dict | None = None  # the own camera's in the last adjustment (status)
 
     @property
@@ -169,8 +177,14 @@ class OnlineNode(CalibrationBrain):
         if isinstance(msg, wire.PairEstimateMsg):
             self._on_pair(msg)
         elif isinstance(msg, wire.GlobalPoseMsg):
+            floor = self.state.moved.pose_seq_floor.get(msg.sender)
+            if floor is not None and msg.sender not in self.pose.state.neighbours and not seq_newer(msg.seq, floor):
+                self.counters("stale_global_after_move")  # sent before the sender's camera moved
+                return []
             if self.pose.on_neighbour_pose(msg, t_s) and self.factors is not None:
                 self.factors.forget_pose(msg.sender)  # its messages start afresh in its new reference
+        elif isinstance(msg, wire.MovedMsg):
+            self._on_moved(msg)
         elif isinstance(msg, wire.FrameCensusMsg):
             if self.census is not None and self.factors is not None:
                 self.census.on_message(msg, self.horizon_ms())
@@ -294,11 +308,75 @@ class OnlineNode(CalibrationBrain):
         joined = self.frames.mature(self.horizon_ms())
         if self.census is not None and self.factors is not None:
             self.census.note(joined)
+        if self.moved is not None:
+            out += self._watch_moves(t_s)
         if self.frames.local.total_seen > seen and self.frames.resection_due(t_s):
             self.pose.mark_dirty()  # new frames for a resection or its refinement
         self._expire(t_s)
         self.publisher.heartbeat(t_s)
         return out
+
+    # -- a moved camera (moved.py) ---------------------------------------------------------------------
+    def _watch_moves(self, t_s: float) -> list[Output]:
+        """Score the frames that just joined against the posed neighbours; on a move of the own camera, drop its
+        evidence and announce it (`MOVED_REPEATS` times)."""
+        mst = self.moved.state
+        est = self.pose.estimate()
+        if est is not None and mst.t_detected_s is not None and mst.t_recalibrated_s is None:
+            mst.t_recalibrated_s = t_s
+        if est is not None:
+            posed = self.pose.posed(est.reference)
+            cams = self.cameras.state.cameras
+            for t_ms, uv_own, uv_nbr in self.frames.matured:
+                if self.moved.score(t_ms, uv_own, uv_nbr, est.T_world_cam, est.reference, posed, cams):
+                    self.counters("moved_detected")
+                    self.moved.moved(t_s, t_ms, MOVED_REPEATS)
+                    self._forget_own()
+                    break
+        if mst.announce_left > 0 and t_s - mst.t_announced_s >= self.config.broadcast.min_interval_s:
+            mst.announce_left -= 1
+            mst.t_announced_s = t_s
+            return [broadcast(wire.MovedMsg(self.id, mst.moves), "moved", ESTIMATE)]
+        return []
+
+    def _forget_own(self) -> None:
+        """The own camera moved: every correspondence, edge and frame, and the pose they gave, are of the old
+        pose. The neighbours' poses and intrinsics stay; the node calibrates again from new frames (a resection
+        into the network's frame first, docs/p2p.md step 9)."""
+        st = self.edges.state
+        for k in sorted(set(st.own) | set(st.peer) | set(st.member)):
+            self.edges.drop(k, moved=True)
+        self.pairs.drop_all()
+        self.frames.forget()
+        self._forget_own_collection()
+        self.pose.forget_own_pose()
+        self.publisher.forget()
+        self.residual = None
+
+    def _on_moved(self, msg: wire.MovedMsg) -> None:
+        """A neighbour's camera moved: what this node holds of its sightings, its edge and its pose is of its old
+        pose (its next pose message brings the new one)."""
+        k = msg.sender
+        mst = self.state.moved
+        if k in mst.heard and not seq_newer(msg.moves, mst.heard[k]):
+            return  # a repeat
+        mst.heard[k] = msg.moves
+        self.counters("neighbour_moved")
+        g = self.pose.state.neighbours.get(k)
+        if g is not None:
+            mst.pose_seq_floor[k] = g.seq
+        self.edges.drop(k, moved=True)
+        self._neighbour_down(k)
+        self._neighbour_up(k)
+        self.pairs.drop(k)
+        self.frames.forget(k)
+        self.publisher.forget(k)
+        if self.moved is not None:
+            self.moved.reset_pair(k)
+        self.pose.mark_dirty()
+
+    def _forget_own_collection(self) -> None:
+        """Drop the own sightings waiting to be paired (p2p's windows)."""
 
     def _recompute(self, t_s: float) -> None:
         self.pose.recompute(t_s)
@@ -371,7 +449,8 @@ class OnlineNode(CalibrationBrain):
         return CalibrationStatus(self.name, self.id, dict(self.counters), self.memory_bytes(), self.approach,
                                  self._role(), est, "" if est is None else self.pose.state.source, solver, edges,
                                  self.config.wand_length_m, residual=None if self.residual is None
-                                 else dict(self.residual))
+                                 else dict(self.residual),
+                                 moved=None if self.moved is None else self.moved.status())
 
     def _estimates_edge(self, k: int) -> bool:
         """Is this node the one that estimates the edge to k (status)?"""

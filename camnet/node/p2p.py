@@ -34,6 +34,7 @@ class P2PNode(OnlineNode):
     approach: ClassVar[str] = "p2p"
     state_class: ClassVar[type] = P2PState
     uses_census: ClassVar[bool] = True
+    watches_moves: ClassVar[bool] = True
 
     def __init__(self, node_id, camera, config, rng, state: P2PState | None = None) -> None:
         super().__init__(node_id, camera, config, rng, state)
@@ -89,6 +90,9 @@ class P2PNode(OnlineNode):
         next heartbeat (broadcast.heartbeat_s)."""
         self.windows.add_neighbour(peer)
         self.publisher.owe(peer)
+
+    def _forget_own_collection(self) -> None:
+        self.windows.forget_own()
 
     def _neighbour_down(self, k: int) -> None:
         self.windows.drop_neighbour(k)

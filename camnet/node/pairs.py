@@ -228,6 +228,17 @@ class EdgeEstimator:
             T, cov = fit.T_i_k, fit.cov
         return TwoView(T, cov, fit.n_frames + (0 if prior is None else prior.frames))
 
+    def drop(self, k: int) -> None:
+        """Everything of edge k (its set, prior, fits): one of its cameras moved."""
+        st = self.state
+        for d in (st.sets, st.priors, st.pending_evict, st.fits, st.cold_n, st.failures):
+            d.pop(k, None)
+
+    def drop_all(self) -> None:
+        """Every edge's data: the own camera moved."""
+        for k in sorted(set(self.state.sets) | set(self.state.fits) | set(self.state.priors)):
+            self.drop(k)
+
     def take_frames(self, k: int) -> PairSet | None:
         """Remove and return edge k's set (its frames move to the other end, cluster approach)."""
         return self.state.sets.pop(k, None)

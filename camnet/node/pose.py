@@ -317,6 +317,15 @@ class GlobalPose:
         st.T_world_cam, st.cov, st.cov_info = res.T_world_cam, res.cov, res.cov_conditional
         st.source = RESECTION
 
+    def forget_own_pose(self) -> None:
+        """The own camera moved (camnet/node/moved.py): no pose until new edges or a resection give one; the
+        neighbours' poses stay."""
+        st = self.state
+        st.reference, st.T_world_cam, st.hops, st.source = self.node_id, np.eye(4), 0, GRAPH
+        st.cov, st.cov_info = np.zeros((6, 6)), np.zeros((6, 6))
+        st.published, st.lost_ref, st.dirty = None, None, True
+        self.on_reference_change()
+
     def take_factor_pose(self, T_cw: np.ndarray, info_cw: np.ndarray) -> None:
         """The factor solve's pose (T_cam_world, with `info_cw` the information that sets the broadcast
         threshold)."""

@@ -76,6 +76,19 @@ class Publisher:
         if self.edges.own(k) is not None:
             self.state.edges_due.add(k)
 
+    def forget(self, k: int | None = None) -> None:
+        """Neighbour k moved (its edge goes out afresh once there is one), or with None the own camera did:
+        nothing of the old pose is due or compared with."""
+        st = self.state
+        if k is not None:
+            st.edges_sent.pop(k, None)
+            st.edges_due.discard(k)
+            return
+        st.edges_sent.clear()
+        st.edges_due.clear()
+        st.pose_sent = None
+        st.pose_due = False
+
     def heartbeat(self, t_s: float) -> None:
         hb = self.bc.heartbeat_s
         st = self.state

@@ -34,6 +34,10 @@ class SightingWindows:
     def drop_neighbour(self, k: int) -> None:
         self.state.nbr.pop(k, None)
 
+    def forget_own(self) -> None:
+        """The own camera moved: its waiting sightings are of the old pose."""
+        self.state.own = MeasurementWindow()
+
     def own(self, t_ms: int, uv: np.ndarray) -> list[tuple[int, np.ndarray]]:
         """The own sighting of capture t_ms: the neighbours' sightings of it waiting, as (neighbour, uv)."""
         self.state.own.add(t_ms, uv)

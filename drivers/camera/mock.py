@@ -6,7 +6,9 @@
   coloured clutter (kept below value 150, as with a short LED exposure) and other bright lights (white or
   off-colour lamps and optionally small lights of the LEDs' own colours); sensor noise is Gaussian.
   `Frame.t_capture_ns` is the middle of the exposure on the scenario clock; `Frame.truth` is a `LedTruth`
-  with the true (distorted) projections at that time.
+  with the true (distorted) projections at that time. With `bump_at_s=` the camera is bumped at that instant
+  (camnet/world/bump.py): frames from then on see the world from the moved pose (`pose_at(t)`, the ground
+  truth); the background is drawn in image space and does not move with it (the detector sees only the LEDs).
 * `mock://board?...` renders a chessboard or ChArUco board at random poses through a known, distorted
   camera (`MockBoardCamera.true_camera`) for intrinsics calibration tests.
 """
@@ -26,6 +28,7 @@ from camnet.drivers.camera.url import MockBoardSettings, MockWandSettings
 from camnet.errors import InputError
 from camnet.geometry.camera import PinholeCamera
 from camnet.vision.colours import LedColour, hue_distance_deg, parse_colour
+from camnet.world.bump import Bump
 
 _CLUTTER_MAX_VALUE = 150.0
 _NOISE_PAD = 64
@@ -210,7 +213,10 @@ class MockWandCamera(PacedMockCamera):
         self.cam_index = self.scenario.camera_ids.index(s.camera)
         cam = self.scenario.intrinsics[s.camera]
         self.camera = scale_camera(cam, s.width, s.height) if s.width else cam
-        self.T_world_cam = self.scenario.T_world_cam[s.camera]
+        self.T_world_cam_before = self.scenario.T_world_cam[s.camera]
+        self.bump = None if s.bump_at_s is None else Bump(
+            s.camera, s.bump_at_s, s.bump_deg, s.bump_axis, (s.bump_dx_m, s.bump_dy_m, s.bump_dz_m))
+        self.T_world_cam = self.T_world_cam_before
         self.fps = float(s.fps or self.scenario.config.rate_hz)
         end_s = self.scenario.config.duration_s if s.end_s is None else min(s.end_s, self.scenario.config.duration_s)
         span = end_s - s.t0
@@ -228,6 +234,10 @@ class MockWandCamera(PacedMockCamera):
         return (self.camera.width, self.camera.height)
 
     # -- projection ---------------------------------------------------------------------------
+    def pose_at(self, t_s: float) -> np.ndarray:
+        """T_world_cam at scenario time t_s (the moved pose from the bump on)."""
+        return self.T_world_cam_before if self.bump is None else self.bump.pose_at(self.T_world_cam_before, t_s)
+
     def project(self, p_world: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Distorted pixels, visibility and depth (m) of world points in this (possibly rescaled) camera."""
         T = self.T_world_cam
@@ -307,6 +317,7 @@ class MockWandCamera(PacedMockCamera):
         import cv2
 
         s = self.settings
+        self.T_world_cam = self.pose_at(t_mid)  # a bump is instantaneous: one pose for the whole exposure
         if s.render == "physical":
             return self._render_physical(t_mid)
         bg = self._background()

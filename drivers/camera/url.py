@@ -9,6 +9,7 @@ Grammar (every option is optional; an unknown scheme or option is an InputError 
                &lights=&same_colour_lights=&occlusion=&led1=&led2=&led_radius_m=&bloom=&psf=&realtime=
                &render=&lighting=&led_level=&room_level=&crosstalk=&blooming=&bayer=&jpeg=&rolling_shutter_us=
                &indicators=&blink=&glints=&exit_signs=&screens=&windows=&device=&stall_while=
+               &bump_at_s=&bump_deg=&bump_axis=&bump_dx_m=&bump_dy_m=&bump_dz_m=
     mock://board?pattern=&cols=&rows=&square_m=&width=&height=&fx=&k1=&k2=&views=&seed=&noise=
     mock://targets?room=&camera=&seed=&targets=&walk=&speed=&duration_s=&fps=&t0=&frames=&width=&height=
                   &profile=&noise=&marker_radius_m=&marker_height_m=&bodies=&realtime=&device=&stall_while=
@@ -150,8 +151,20 @@ class MockWandSettings:
     # faults at the device boundary (docs/drivers.md, "Faults"): files a test creates and removes
     device: str | None = None  # the camera is plugged in while this file exists (a device node's stand-in)
     stall_while: str | None = None  # while this file exists the camera is open but delivers no frame
+    # a bumped camera (camnet/world/bump.py): from scenario time bump_at_s on it sees the world from its pose turned
+    # by bump_deg about its own axis bump_axis (x tilt, y pan, z roll) and shifted by bump_d*_m in its own frame
+    bump_at_s: float | None = None
+    bump_deg: float = 0.0
+    bump_axis: str = "y"
+    bump_dx_m: float = 0.0
+    bump_dy_m: float = 0.0
+    bump_dz_m: float = 0.0
 
     def validate(self) -> None:
+        if self.bump_axis not in ("x", "y", "z"):
+            raise ValueError(f"bump_axis must be x, y or z (the camera's own axes), found {self.bump_axis!r}")
+        if self.bump_at_s is None and (self.bump_deg or self.bump_dx_m or self.bump_dy_m or self.bump_dz_m):
+            raise ValueError("a bump (bump_deg, bump_d*_m) needs its time: bump_at_s")
         if self.fps is not None and self.fps <= 0:
             raise ValueError(f"fps must be > 0, found {self.fps}")
         if self.render not in ("basic", "physical"):
