@@ -59,9 +59,12 @@ class _Watch(Observer):
         self.t_recal: float | None = None
         self.errors: tuple[float, float] = (math.nan, math.nan)
         self.tol = (0.01, 0.1)
+        self.moved: dict[int, tuple[dict, int]] = {}  # node -> (status moved, detections) at the last sample
 
     def sampled(self, t_s: float, nodes: dict[int, CalibrationBrain]) -> None:
         for i, n in nodes.items():
+            st = n.status()
+            self.moved[i] = (st.moved or {}, int(st.counters.get("moved_detected", 0)))
             est = n.estimates().get(i)
             if est is None or est.reference != 0:
                 continue
@@ -98,16 +101,15 @@ def run_bumped(scenario: str, seed: int, bump: Bump | None, *, t_end_s: float, t
     w = _Watch(truth_at, sc.T_world_cam[ids[0]], bumped, t_bump, t_mark)
     w.tol = (tol_m, tol_deg)
     steps = int(np.searchsorted(np.sort(np.unique(ds.obs.timestamp)), t_end_s))
-    res = run_network(ds, RunOptions(approach="p2p", steps=steps, sample_s=sample_s, settle_s=0.0,
-                                     node=dict(node or {})), observer=w)
+    run_network(ds, RunOptions(approach="p2p", steps=steps, sample_s=sample_s, settle_s=0.0, node=dict(node or {})),
+                observer=w)
     out = BumpedRun(scenario, seed, bump, t_end_s, bumped)
     t_first = float(np.min(ds.obs.timestamp))
-    for i, n in res.nodes.items():
-        mv = n.status().moved or {}
+    for i, (mv, detections) in w.moved.items():
         if i == bumped and mv.get("t_s") is not None:
             out.t_detect_s = mv["t_s"] - t_bump
         elif i != bumped:
-            out.false_alarms += int(n.counters.get("moved_detected", 0))
+            out.false_alarms += detections
             out.camera_hours += (t_end_s - t_first) / 3600.0
     if w.t_recal is not None:
         out.t_recalibrate_s = w.t_recal - t_bump

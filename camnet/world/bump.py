@@ -4,7 +4,7 @@ The motion is given in the camera's own frame before the bump (OpenCV axes: x ri
 `axis="y"` is a pan, `"x"` a tilt and `"z"` a roll: T_world_cam(t) = T_world_cam for t < t_s and
 T_world_cam · T_cam_before_cam_after from t_s on. The mock wand camera (`mock://wand?bump_at_s=...`) renders the
 world from the moved pose; `bumped_observations` gives the simulator the same world's observations
-(docs/scenarios.md, "A bumped camera").
+(camnet/sim/bumped.py; docs/p2p.md, "A moved camera").
 """
 
 from __future__ import annotations

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from pathlib import Path
 
@@ -58,6 +59,30 @@ def test_mock_motion_blur_integrates_the_exposure():
     da, db = det.detect(fa.image), det.detect(fb.image)
     assert db.blob1.elongation > 1.3 * da.blob1.elongation  # a 2.5 px streak on a ~4 px disc
     assert db.blob1.area_px > da.blob1.area_px
+
+
+def test_a_bumped_mock_sees_the_world_from_its_moved_pose_from_the_bump_on():
+    """bump_at_s: frames before it are the scenario's view, frames from it on the moved pose's (camnet/world/bump.py),
+    and pose_at gives that ground truth; a bump without its time is refused."""
+    from camnet.errors import InputError
+    from camnet.world.bump import Bump
+
+    url = ("mock://wand?scenario=room12&camera=2&seed=1&t0=20&frames=6&noise=0&clutter=0&lights=0"
+           "&bump_at_s=20.1&bump_deg=2&bump_axis=x&bump_dz_m=0.05")
+    sc = build_scenario("room12", 1)
+    moved = Bump("2", 20.1, 2.0, "x", (0.0, 0.0, 0.05)).moved(sc.T_world_cam["2"])
+    with open_camera(url) as cam:
+        frames = list(iter(cam.read, None))
+        assert np.allclose(cam.pose_at(20.0), sc.T_world_cam["2"]) and np.allclose(cam.pose_at(20.1), moved)
+    moved_sc = dataclasses.replace(sc, T_world_cam={**sc.T_world_cam, "2": moved})
+    for f in frames:
+        t = f.t_capture_ns / 1e9
+        world = moved_sc if t >= 20.1 else sc
+        uv, vis = world.project("2", np.stack(sc.wand_at(t)))
+        assert vis.any() and np.allclose(f.truth.uv[vis], uv[vis], atol=1e-9), t
+    assert any(f.t_capture_ns < 20.1e9 for f in frames) and any(f.t_capture_ns >= 20.1e9 for f in frames)
+    with pytest.raises(InputError, match="bump_at_s"):
+        open_camera("mock://wand?scenario=room12&camera=2&bump_deg=2")
 
 
 def test_mock_rescaled_camera_and_bad_camera_id():
