@@ -11,7 +11,9 @@ camera"):
 * `others_sigma` — per other camera, the Mahalanobis distance (6 dof, its covariance before the bump) of its pose
   change from the sample before the bump to the end; `others_max_sigma` their largest. Early in a run the poses
   still converge by more than their σ, with or without a bump, so `against_unbumped` compares the others' final
-  poses with the same world's unbumped run's, under that run's covariances;
+  poses with the same world's unbumped run's, under that run's covariances; `others_status_sigma` the change as the
+  operator's status gives it: the larger of the centre's move over `pose.sigma_position_m` and the turn over
+  `pose.sigma_rotation_deg` (the norms of the 1-σ vectors, docs/daemon.md), before the bump;
 * `false_alarms` — detections by nodes that were not bumped (on an unbumped run: every detection).
 """
 
@@ -41,6 +43,7 @@ class BumpedRun:
     bumped_error_m: float = math.nan  # the bumped camera's error against its moved pose at the end
     bumped_error_deg: float = math.nan
     others_sigma: dict[int, float] = field(default_factory=dict)
+    others_status_sigma: dict[int, float] = field(default_factory=dict)
     false_alarms: int = 0
     camera_hours: float = 0.0  # the other cameras' watched time, for a false-alarm rate
     final: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict, repr=False)  # i -> (T, cov)
@@ -118,6 +121,11 @@ def run_bumped(scenario: str, seed: int, bump: Bump | None, *, t_end_s: float, t
         if i in (bumped, 0) or i not in w.last:
             continue  # the reference's pose is the frame itself
         out.others_sigma[i] = _sigmas(w.last[i][0], T_b, cov_b)
+        sd = np.sqrt(np.clip(np.diag(se3.cov_left_to_center_rot(T_b, cov_b)), 0.0, None))
+        T_e = w.last[i][0]
+        turn = float(np.linalg.norm(so3.log(T_e[:3, :3] @ T_b[:3, :3].T)))
+        out.others_status_sigma[i] = max(float(np.linalg.norm(T_e[:3, 3] - T_b[:3, 3])) / np.linalg.norm(sd[:3]),
+                                         turn / np.linalg.norm(sd[3:]))
     out.final = w.last
     return out
 

@@ -25,10 +25,13 @@ from camnet.world.scenarios import build_scenario
 
 pytestmark = pytest.mark.slow
 
-ROOM_PARAMS = {"pairs.capacity": 600, "frames.adjust_interval_s": 5.0, "factors.lambda_min": 0.05}
+# test_daemon_network.py's room parameters, with 20 s factor epochs: the run covers the two epochs after the bumped
+# camera is back (the first one it takes part in moves the others most, docs/p2p.md "A moved camera")
+ROOM_PARAMS = {"pairs.capacity": 600, "frames.adjust_interval_s": 5.0, "factors.lambda_min": 0.05,
+               "factors.epoch_s": 20.0}
 BUMPED = 3
-BUMP_AT_S = 40.0  # shared clock (s since the network's epoch)
-END_S = 80.0  # the run is stopped here (shared clock)
+BUMP_AT_S = 30.0  # shared clock (s since the network's epoch)
+END_S = 82.0  # the run is stopped here (shared clock): after the epochs ending at 60 and 80 s
 DETECT_S = 10.0  # the bump is said in status within this (s)
 RECALIBRATE_S = 30.0  # ... and the moved pose recovered within this
 TOL_M, TOL_DEG = 0.02, 0.2  # the moved pose's tolerance (the daemons' 320x240 images: 1 px is 0.35°)
@@ -70,7 +73,7 @@ def test_bumped_camera_detected_recalibrated_others_kept(tmp_path):
         session = wait_for_session(net, 30.0)
         try:
             snap = _wait(lambda: (s := query_status(session, net.network, 2.0)) and network_calibrated(s, 6) and s,
-                         BUMP_AT_S - 5.0, "all six daemons to calibrate before the bump")
+                         BUMP_AT_S - 2.0 - clock(), "all six daemons to calibrate before the bump")
             while clock() < END_S:
                 snap = query_status(session, net.network, 2.0)
                 t = clock()
