@@ -327,6 +327,7 @@ def _payload_seeds() -> list[bytes]:
         wire.SolveStepMsg(1, 3, 4, 0, np.array([1e-3, -2.0, 0.5, 0.0, 1e-7, 3.0])),
         wire.FactorMsg(1, 0, (wire.FactorEntry(3, 5, S, np.array([2.0, -3.0, 1.0, 5e-2, 0.0, -7e-3])),)),
         wire.GaugeMsg(1, 0, 5, np.array([-1e-4, 2e-3, 0.0, 5e-6, -7e-5, 1e-3])),
+        wire.MovedMsg(1, 2),
         HeadAnnounce(1, 0, epoch=0, criterion=0.9, n_members=2),
         Join(1, 0, dst_id=3, criterion=0.8),
         JoinAck(1, 0, dst_id=3, epoch=0),

@@ -99,6 +99,10 @@ def test_other_messages_round_trip():
     gauge = wire.GaugeMsg(9, 0, 65535, np.array([-1e-4, 2e-3, 0.0, 5e-6, -7e-5, 1e-3]))
     back = wire.decode(wire.encode(gauge))
     assert back == gauge and np.allclose(back.w, gauge.w, rtol=1e-6) and len(wire.encode(gauge)) == 32
+    moved = wire.MovedMsg(9, 65535)
+    assert wire.decode(wire.encode(moved)) == moved and len(wire.encode(moved)) == 6
+    with pytest.raises(WireError, match="MovedMsg body must be 4 bytes"):
+        wire.decode(wire.encode(moved)[:-1])
 
 
 @pytest.mark.parametrize(
