@@ -100,9 +100,9 @@ class MultiView:
 
     def forget(self, camera: int | None = None) -> None:
         """Drop a neighbour's sightings from the frames (a frame left with no neighbour goes), or with None every
-        frame: the camera moved, and its sightings are of its old pose."""
+        frame: the camera moved, and its sightings are of its pose before the move."""
         st = self.state
-        old = st.local
+        prev = st.local
         st.local = LocalFrames(self.fc.capacity, (self.cam.width, self.cam.height))
         self.matured = []
         if camera is None:
@@ -110,11 +110,11 @@ class MultiView:
         else:
             for d in st.pending.values():
                 d.pop(camera, None)
-            for t, u, d in zip(old.t_ms, old.own, old.nbr, strict=True):
+            for t, u, d in zip(prev.t_ms, prev.own, prev.nbr, strict=True):
                 rest = {k: v for k, v in d.items() if k != camera}
                 if rest:
                     st.local.add(t, u, rest, self.rng)  # below capacity: no eviction, no draw
-        st.local.total_seen = old.total_seen  # a count of the frames seen, which new frames are judged against
+        st.local.total_seen = prev.total_seen  # a count of the frames seen, which new frames are judged against
 
     # -- the neighbourhood adjustment -----------------------------------------------------------------
     def adjustment_due(self, t_s: float) -> bool:

@@ -1,6 +1,6 @@
-"""The watch for a moved camera (p2p): has this node's camera been bumped since its pose was found?
+"""The watch for a moved camera (p2p): has this node's camera been bumped since it found its pose?
 
-Each multi-view frame that joins (`frames.MultiView.mature`) is scored once per neighbour k that saw it and is
+Each multi-view frame that joins (`frames.MultiView.mature`) is scored per neighbour k that saw it and is
 posed in this node's reference: the wand's two LEDs are triangulated from the own sighting and k's with the poses
 held (the own published pose, k's as heard), and the frame's squared residual e² (px²) is the reprojection error in
 both images plus the wand-length error (relative length error × half the wand's mean length in px). Two views
@@ -9,7 +9,7 @@ near the baseline shows only there.
 
 Per neighbour, a one-sided CUSUM (Page 1954) watches z = min(e² / b², `clip`) against the allowance `drift`:
 S ← max(0, S + z − drift), alarm at S ≥ `threshold`. The baseline b² is the mean square the pair's frames had
-while it was quiet: learnt from its first `init_frames` frames (their median e² × 1.44, the mean of a χ² of two
+while quiet: learnt from its first `init_frames` frames (their median e² × 1.44, the mean of a χ² of two
 degrees of freedom over its median, robust to a wrong LED), floored at `min_sigma_px`², then an exponential mean
 (1/50 a frame) of the frames that leave the sum at zero. A pair's residual grows when either end moved; which end
 did is told by the neighbours: the own camera moved when, within `window_s` of capture time, at least two pairs and

@@ -340,8 +340,8 @@ class OnlineNode(CalibrationBrain):
         return []
 
     def _forget_own(self) -> None:
-        """The own camera moved: every correspondence, edge and frame, and the pose they gave, are of the old
-        pose. The neighbours' poses and intrinsics stay; the node calibrates again from new frames (a resection
+        """The own camera moved: every correspondence, edge and frame, and the pose they gave, are of the pose
+        before the move. The neighbours' poses and intrinsics stay; the node calibrates again from new frames (a resection
         into the network's frame first, docs/p2p.md step 9)."""
         st = self.edges.state
         for k in sorted(set(st.own) | set(st.peer) | set(st.member)):
@@ -354,8 +354,8 @@ class OnlineNode(CalibrationBrain):
         self.residual = None
 
     def _on_moved(self, msg: wire.MovedMsg) -> None:
-        """A neighbour's camera moved: what this node holds of its sightings, its edge and its pose is of its old
-        pose (its next pose message brings the new one)."""
+        """A neighbour's camera moved: what this node holds of its sightings, its edge and its pose is of its pose
+        before the move (its next pose message brings the moved one)."""
         k = msg.sender
         mst = self.state.moved
         if k in mst.heard and not seq_newer(msg.moves, mst.heard[k]):

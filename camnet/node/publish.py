@@ -77,8 +77,8 @@ class Publisher:
             self.state.edges_due.add(k)
 
     def forget(self, k: int | None = None) -> None:
-        """Neighbour k moved (its edge goes out afresh once there is one), or with None the own camera did:
-        nothing of the old pose is due or compared with."""
+        """Neighbour k moved (its edge goes out afresh when there is one), or with None the own camera did:
+        nothing of the pose before the move is due or compared with."""
         st = self.state
         if k is not None:
             st.edges_sent.pop(k, None)

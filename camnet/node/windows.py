@@ -35,7 +35,7 @@ class SightingWindows:
         self.state.nbr.pop(k, None)
 
     def forget_own(self) -> None:
-        """The own camera moved: its waiting sightings are of the old pose."""
+        """The own camera moved: its waiting sightings are of its pose before the move."""
         self.state.own = MeasurementWindow()
 
     def own(self, t_ms: int, uv: np.ndarray) -> list[tuple[int, np.ndarray]]:

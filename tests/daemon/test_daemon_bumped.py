@@ -4,7 +4,7 @@ real Zenoh over loopback (routers on free ports, multicast scouting off; configs
 (`mock://wand?bump_at_s=...&bump_deg=2`). Watched through the status replies, as an operator does: the bumped
 node says it moved within `DETECT_S`, holds a pose again and comes back within `TOL_M` / `TOL_DEG` of its moved
 pose (the scenario's ground truth through camnet/world/bump.py) within `RECALIBRATE_S`, and every other camera
-ends within `K_SIGMA` of its reported σ of where it was before the bump, with no move detected by any of them.
+ends within `K_SIGMA` of its reported σ of its pose before the bump, with no move detected by any of them.
 Every process is stopped by process group in the finalizer."""
 
 from __future__ import annotations
