@@ -341,8 +341,8 @@ class OnlineNode(CalibrationBrain):
 
     def _forget_own(self) -> None:
         """The own camera moved: every correspondence, edge and frame, and the pose they gave, are of the pose
-        before the move. The neighbours' poses and intrinsics stay; the node calibrates again from new frames (a resection
-        into the network's frame first, docs/p2p.md step 9)."""
+        before the move. The neighbours' poses and intrinsics stay; the node calibrates again from new frames (a
+        resection into the network's frame first, docs/p2p.md step 9)."""
         st = self.edges.state
         for k in sorted(set(st.own) | set(st.peer) | set(st.member)):
             self.edges.drop(k, moved=True)
