@@ -169,6 +169,11 @@ class MovedConfig:
                        "cannot raise an alarm alone", default=25.0)
     threshold: float = _doc("the CUSUM's alarm level: with clip 25 and drift 4, three frames far off in a row",
                             default=60.0)
+    pose_gate_chi2: float = _doc("a neighbour's watch starts again (baseline and CUSUM) when the own held pose or "
+                                 "the neighbour's leaves the one its baseline is of by more than this squared "
+                                 "Mahalanobis distance under the pose's covariance (6: the mean of a χ²₆, about "
+                                 "one σ): the residual then measures the poses' change, not the camera's",
+                                 default=6.0)
     window_s: float = _doc("a neighbour's alarm counts towards the own camera's move for this long (capture time)",
                            default=20.0)
 
@@ -179,6 +184,7 @@ class MovedConfig:
         _check(self.clip > self.drift, "moved.clip must be > moved.drift", self.clip)
         _check(self.threshold > 0, "moved.threshold must be > 0", self.threshold)
         _check(self.window_s > 0, "moved.window_s must be > 0", self.window_s)
+        _check(self.pose_gate_chi2 > 0, "moved.pose_gate_chi2 must be > 0", self.pose_gate_chi2)
 
 
 SECTIONS: dict[str, type] = {"pairs": PairsConfig, "frames": FramesConfig, "factors": FactorsConfig,

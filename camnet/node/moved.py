@@ -11,9 +11,13 @@ Per neighbour, a one-sided CUSUM (Page 1954) watches z = min(e² / b², `clip`) 
 S ← max(0, S + z − drift), alarm at S ≥ `threshold`. The baseline b² is the mean square the pair's frames had
 while quiet: learnt from its first `init_frames` frames (their median e² × 1.44, the mean of a χ² of two
 degrees of freedom over its median, robust to a wrong LED), floored at `min_sigma_px`², then an exponential mean
-(1/50 a frame) of the frames that leave the sum at zero. A pair's residual grows when either end moved; which end
-did is told by the neighbours: the own camera moved when, within `window_s` of capture time, at least two pairs and
-more than half of those with a running CUSUM alarmed (a neighbour's move alarms only its own pair here).
+(1/50 a frame) of the frames that leave the sum at zero. The baseline is of the two held poses it was learnt at:
+when either leaves that pose by more than its covariance (squared Mahalanobis distance above `pose_gate_chi2`: a
+pose graph update, a factor epoch, a heard pose), the pair starts again, since its residual then measures the
+poses' change (early in a run they move by centimetres), not the camera's. A pair's residual grows when either
+end moved; which end did is told by the neighbours: the own camera moved when, within `window_s` of capture time,
+at least two pairs and more than half of those with a running CUSUM alarmed (a neighbour's move alarms only its
+own pair here).
 
 The one writer of the watch's state; the node acts on `score`'s verdict (online.py).
 """
@@ -27,6 +31,7 @@ import numpy as np
 from camnet.geometry import se3
 from camnet.geometry.camera import PinholeCamera
 from camnet.geometry.triangulation import triangulate_two_view
+from camnet.node import fusion
 from camnet.node.config import MovedConfig
 
 CHI2_2_MEAN_OVER_MEDIAN = 1.0 / np.log(2.0)  # 2 / (2 ln 2): a χ²₂'s mean over its median
@@ -36,6 +41,8 @@ BASELINE_RATE = 0.02  # the quiet baseline's exponential mean, per frame
 @dataclass
 class PairWatch:
     reference: int  # the frame both poses were in when the watch started
+    T_world_own: np.ndarray  # the held poses the baseline is of (own, neighbour's)
+    T_world_nbr: np.ndarray
     init_e2: list[float] = field(default_factory=list)  # the first frames' e² (px²), until the baseline is set
     base2_px2: float = 0.0  # the baseline mean square (0: still learning)
     cusum: float = 0.0
@@ -69,9 +76,9 @@ class MoveWatch:
         self.state.pairs.pop(k, None)
 
     def score(self, t_ms: int, uv_own: np.ndarray, uv_nbr: dict[int, np.ndarray], T_world_own: np.ndarray,
-              reference: int, posed: dict, cams: dict[int, PinholeCamera]) -> bool:
+              cov_own: np.ndarray, reference: int, posed: dict, cams: dict[int, PinholeCamera]) -> bool:
         """Score one frame against every posed neighbour that saw it (`posed`: neighbour -> NeighbourPose, in
-        `reference`); True when the own camera moved."""
+        `reference`; `cov_own`: the own held pose's covariance); True when the own camera moved."""
         st = self.state
         T_own_world = se3.inverse(T_world_own)
         alarmed = False
@@ -84,10 +91,17 @@ class MoveWatch:
             if e2 is None:
                 continue
             w = st.pairs.get(k)
-            if w is None or w.reference != reference:
-                w = st.pairs[k] = PairWatch(reference)
+            if w is None or w.reference != reference or self._poses_moved(w, T_world_own, cov_own, g):
+                w = st.pairs[k] = PairWatch(reference, T_world_own.copy(), g.T_world.copy())
             alarmed |= self._update(w, e2, t_ms)
         return alarmed and self._own_moved(t_ms)
+
+    def _poses_moved(self, w: PairWatch, T_world_own: np.ndarray, cov_own: np.ndarray, g) -> bool:
+        """Either held pose left the one the pair's baseline is of by more than its uncertainty (a pose graph
+        update, a factor epoch, a heard pose): the residual then measures the poses' change, not the camera's."""
+        gate = self.mc.pose_gate_chi2
+        return (fusion.mahalanobis2(T_world_own, w.T_world_own, cov_own) > gate
+                or fusion.mahalanobis2(g.T_world, w.T_world_nbr, g.cov) > gate)
 
     def _residual2(self, uv_i, uv_k, T_i_w, T_k_w, cam_k) -> float | None:
         xy_i = self.cam.undistort_pixels(uv_i)

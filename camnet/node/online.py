@@ -328,7 +328,7 @@ class OnlineNode(CalibrationBrain):
             posed = self.pose.posed(est.reference)
             cams = self.cameras.state.cameras
             for t_ms, uv_own, uv_nbr in self.frames.matured:
-                if self.moved.score(t_ms, uv_own, uv_nbr, est.T_world_cam, est.reference, posed, cams):
+                if self.moved.score(t_ms, uv_own, uv_nbr, est.T_world_cam, est.cov, est.reference, posed, cams):
                     self.counters("moved_detected")
                     self.moved.moved(t_s, t_ms, MOVED_REPEATS)
                     self._forget_own()

@@ -1,6 +1,8 @@
 """The watch for a moved camera (camnet/node/moved.py) on ring6's true poses and intrinsics, the wand's LEDs at random
 points of the room seen with 0.3 px noise: quiet frames raise no alarm; the own camera turned 2° is detected within a
-few frames of the bump; a neighbour turned 2° alarms only its own pair, and the own camera is not taken for moved."""
+few frames of the bump; a neighbour turned 2° alarms only its own pair, and the own camera is not taken for moved; the
+own held pose stepping by more than its covariance (a pose graph update, a factor epoch) restarts the pairs instead
+of raising an alarm."""
 
 from __future__ import annotations
 
@@ -42,13 +44,13 @@ def _frames(sc, poses, n, rng, own=2):
     return [{i: uv[i][j] for i in poses if seen[i][j]} for j in idx]
 
 
-def _run(watch, frames, held, t0_ms=0):
+def _run(watch, frames, held, t0_ms=0, cov_own=np.eye(6)):
     posed = {k: NeighbourPose(0, T, np.eye(6), 1, 1, 1, 0.0) for k, T in held.items() if k != watch.node_id}
     hits = []
     for j, f in enumerate(frames):
         own = f[watch.node_id]
         nbr = {k: v for k, v in f.items() if k != watch.node_id}
-        if watch.score(t0_ms + 100 * j, own, nbr, held[watch.node_id], 0, posed, cams):
+        if watch.score(t0_ms + 100 * j, own, nbr, held[watch.node_id], cov_own, 0, posed, cams):
             hits.append(j)
     return hits
 
@@ -75,3 +77,18 @@ def test_a_neighbours_turn_alarms_its_pair_alone():
     moved[4] = Bump("4", 0.0, 2.0, "x").moved(truth[4])
     assert _run(w, _frames(sc, moved, 150, rng), truth, t0_ms=10_000) == []
     assert w.disagreeing() == [4]
+
+
+def test_a_step_of_the_held_pose_beyond_its_covariance_restarts_the_pairs_and_raises_no_alarm():
+    cov = np.eye(6) * 1e-4  # 1 cm, 0.01 rad
+    step = Bump("2", 0.0, 0.5, "y").moved(truth[2])  # the held pose turned 0.5° about y ...
+    step[:3, 3] += [0.05, 0.0, 0.0]  # ... and 5 cm off: d² ≈ 25 + 8 under cov; the camera itself stays
+    for gate, alarms in ((MovedConfig().pose_gate_chi2, False), (1e9, True)):
+        rng = np.random.default_rng(2)
+        w = MoveWatch(2, cams[2], MovedConfig(pose_gate_chi2=gate), sc.wand_length_m)
+        assert _run(w, _frames(sc, truth, 100, rng), truth, cov_own=cov) == []
+        held = {**truth, 2: step}
+        hits = _run(w, _frames(sc, truth, 150, rng), held, t0_ms=10_000, cov_own=cov)
+        assert bool(hits) == alarms, (gate, hits)
+        if not alarms:
+            assert w.status()["watched"] == 5 and w.disagreeing() == []  # every pair's baseline learnt again
