@@ -171,9 +171,9 @@ class MovedConfig:
                             default=60.0)
     pose_gate_chi2: float = _doc("a neighbour's watch starts again (baseline and CUSUM) when the own held pose or "
                                  "the neighbour's leaves the one its baseline is of by more than this squared "
-                                 "Mahalanobis distance under the pose's covariance (6: the mean of a χ²₆, about "
-                                 "one σ): the residual then measures the poses' change, not the camera's",
-                                 default=6.0)
+                                 "Mahalanobis distance under the pose's covariance (22.46: 99.9 % of a χ²₆; a "
+                                 "pose's own updates stay within it, a jump of the pose graph does not): the "
+                                 "residual then measures the poses' change, not the camera's", default=22.46)
     window_s: float = _doc("a neighbour's alarm counts towards the own camera's move for this long (capture time)",
                            default=20.0)
 

@@ -82,7 +82,7 @@ def test_a_neighbours_turn_alarms_its_pair_alone():
 def test_a_step_of_the_held_pose_beyond_its_covariance_restarts_the_pairs_and_raises_no_alarm():
     cov = np.eye(6) * 1e-4  # 1 cm, 0.01 rad
     step = Bump("2", 0.0, 0.5, "y").moved(truth[2])  # the held pose turned 0.5° about y ...
-    step[:3, 3] += [0.05, 0.0, 0.0]  # ... and 5 cm off: d² ≈ 25 + 8 under cov; the camera itself stays
+    step[:3, 3] += [0.08, 0.0, 0.0]  # ... and 8 cm off: d² ≈ 64 + 8 under cov; the camera itself stays
     for gate, alarms in ((MovedConfig().pose_gate_chi2, False), (1e9, True)):
         rng = np.random.default_rng(2)
         w = MoveWatch(2, cams[2], MovedConfig(pose_gate_chi2=gate), sc.wand_length_m)
