@@ -75,26 +75,41 @@ class MoveWatch:
     def reset_pair(self, k: int) -> None:
         self.state.pairs.pop(k, None)
 
-    def score(self, t_ms: int, uv_own: np.ndarray, uv_nbr: dict[int, np.ndarray], T_world_own: np.ndarray,
-              cov_own: np.ndarray, reference: int, posed: dict, cams: dict[int, PinholeCamera]) -> bool:
-        """Score one frame against every posed neighbour that saw it (`posed`: neighbour -> NeighbourPose, in
-        `reference`; `cov_own`: the own held pose's covariance); True when the own camera moved."""
+    def score(self, frames: list[tuple[int, np.ndarray, dict[int, np.ndarray]]], T_world_own: np.ndarray,
+              cov_own: np.ndarray, reference: int, posed: dict, cams: dict[int, PinholeCamera]) -> int | None:
+        """Score frames (capture ms, own uv (2, 2), neighbour -> uv), in order, against every posed neighbour that
+        saw them (`posed`: neighbour -> NeighbourPose, in `reference`; `cov_own`: the own held pose's covariance);
+        the capture time of the frame at which the own camera moved, else None. The residuals of one neighbour's
+        frames are computed together: the poses are held for the call."""
         st = self.state
         T_own_world = se3.inverse(T_world_own)
-        alarmed = False
-        for k, uv_k in uv_nbr.items():
+        e2: dict[int, dict[int, float]] = {}  # neighbour -> frame index -> e² (absent: not scored)
+        for k in sorted({k for _, _, d in frames for k in d}):
             g = posed.get(k)
             cam_k = cams.get(k)
             if g is None or cam_k is None or g.reference != reference:
                 continue
-            e2 = self._residual2(uv_own, uv_k, T_own_world, se3.inverse(g.T_world), cam_k)
-            if e2 is None:
-                continue
-            w = st.pairs.get(k)
-            if w is None or w.reference != reference or self._poses_moved(w, T_world_own, cov_own, g):
-                w = st.pairs[k] = PairWatch(reference, T_world_own.copy(), g.T_world.copy())
-            alarmed |= self._update(w, e2, t_ms)
-        return alarmed and self._own_moved(t_ms)
+            idx = [j for j, (_, _, d) in enumerate(frames) if k in d]
+            r = self._residual2(np.stack([frames[j][1] for j in idx]), np.stack([frames[j][2][k] for j in idx]),
+                                T_own_world, se3.inverse(g.T_world), cam_k)
+            e2[k] = {j: float(v) for j, v in zip(idx, r, strict=True) if np.isfinite(v)}
+        checked: set[int] = set()  # pairs whose baseline poses were compared with the held ones in this call
+        for j, (t_ms, _, d) in enumerate(frames):
+            alarmed = False
+            for k in d:
+                v = e2.get(k, {}).get(j)
+                if v is None:
+                    continue
+                w = st.pairs.get(k)
+                if k not in checked:
+                    g = posed[k]
+                    if w is None or w.reference != reference or self._poses_moved(w, T_world_own, cov_own, g):
+                        w = st.pairs[k] = PairWatch(reference, T_world_own.copy(), g.T_world.copy())
+                    checked.add(k)
+                alarmed |= self._update(w, v, t_ms)
+            if alarmed and self._own_moved(t_ms):
+                return t_ms
+        return None
 
     def _poses_moved(self, w: PairWatch, T_world_own: np.ndarray, cov_own: np.ndarray, g) -> bool:
         """Either held pose left the one the pair's baseline is of by more than its uncertainty (a pose graph
@@ -103,18 +118,26 @@ class MoveWatch:
         return (fusion.mahalanobis2(T_world_own, w.T_world_own, cov_own) > gate
                 or fusion.mahalanobis2(g.T_world, w.T_world_nbr, g.cov) > gate)
 
-    def _residual2(self, uv_i, uv_k, T_i_w, T_k_w, cam_k) -> float | None:
-        xy_i = self.cam.undistort_pixels(uv_i)
-        xy_k = cam_k.undistort_pixels(uv_k)
-        X = triangulate_two_view(T_i_w, T_k_w, xy_i, xy_k)
+    def _residual2(self, uv_i, uv_k, T_i_w, T_k_w, cam_k) -> np.ndarray:
+        """e² (px²) of n frames (uv_i, uv_k: (n, 2, 2)); NaN where a wand lands behind a camera (the held poses
+        cannot explain that frame at all)."""
+        n = len(uv_i)
+        xy_i = self.cam.undistort_pixels(uv_i.reshape(-1, 2))
+        xy_k = cam_k.undistort_pixels(uv_k.reshape(-1, 2))
+        X = triangulate_two_view(T_i_w, T_k_w, xy_i, xy_k)  # (2n, 3): the frames' LEDs in order
         p_i = X @ T_i_w[:3, :3].T + T_i_w[:3, 3]
         p_k = X @ T_k_w[:3, :3].T + T_k_w[:3, 3]
-        if not (np.isfinite(X).all() and (p_i[:, 2] > 1e-3).all() and (p_k[:, 2] > 1e-3).all()):
-            return None  # behind a camera: the held poses cannot explain this frame at all
-        e = float(np.sum((self.cam.project(p_i) - uv_i) ** 2) + np.sum((cam_k.project(p_k) - uv_k) ** 2))
-        half_px = 0.25 * (np.linalg.norm(uv_i[0] - uv_i[1]) + np.linalg.norm(uv_k[0] - uv_k[1]))
-        rel = (np.linalg.norm(X[0] - X[1]) - self.wand_length_m) / self.wand_length_m
-        return e + float(rel * half_px) ** 2
+        ok = (np.isfinite(X).all(axis=1) & (p_i[:, 2] > 1e-3) & (p_k[:, 2] > 1e-3)).reshape(n, 2).all(axis=1)
+        safe = np.array([0.0, 0.0, 1.0])
+        p_i = np.where(np.repeat(ok, 2)[:, None], p_i, safe)
+        p_k = np.where(np.repeat(ok, 2)[:, None], p_k, safe)
+        e = (np.sum(((self.cam.project(p_i) - uv_i.reshape(-1, 2)) ** 2).reshape(n, 4), axis=1)
+             + np.sum(((cam_k.project(p_k) - uv_k.reshape(-1, 2)) ** 2).reshape(n, 4), axis=1))
+        half_px = 0.25 * (np.linalg.norm(uv_i[:, 0] - uv_i[:, 1], axis=1) + np.linalg.norm(uv_k[:, 0] - uv_k[:, 1],
+                                                                                            axis=1))
+        Xf = X.reshape(n, 2, 3)
+        rel = (np.linalg.norm(Xf[:, 0] - Xf[:, 1], axis=1) - self.wand_length_m) / self.wand_length_m
+        return np.where(ok, e + (rel * half_px) ** 2, np.nan)
 
     def _update(self, w: PairWatch, e2: float, t_ms: int) -> bool:
         """One frame into a pair's watch; True when its CUSUM alarmed at this frame."""

@@ -327,12 +327,11 @@ class OnlineNode(CalibrationBrain):
         if est is not None:
             posed = self.pose.posed(est.reference)
             cams = self.cameras.state.cameras
-            for t_ms, uv_own, uv_nbr in self.frames.matured:
-                if self.moved.score(t_ms, uv_own, uv_nbr, est.T_world_cam, est.cov, est.reference, posed, cams):
-                    self.counters("moved_detected")
-                    self.moved.moved(t_s, t_ms, MOVED_REPEATS)
-                    self._forget_own()
-                    break
+            t_ms = self.moved.score(self.frames.matured, est.T_world_cam, est.cov, est.reference, posed, cams)
+            if t_ms is not None:
+                self.counters("moved_detected")
+                self.moved.moved(t_s, t_ms, MOVED_REPEATS)
+                self._forget_own()
         if mst.announce_left > 0 and t_s - mst.t_announced_s >= self.config.broadcast.min_interval_s:
             mst.announce_left -= 1
             mst.t_announced_s = t_s

@@ -50,9 +50,17 @@ def _run(watch, frames, held, t0_ms=0, cov_own=np.eye(6)):
     for j, f in enumerate(frames):
         own = f[watch.node_id]
         nbr = {k: v for k, v in f.items() if k != watch.node_id}
-        if watch.score(t0_ms + 100 * j, own, nbr, held[watch.node_id], cov_own, 0, posed, cams):
+        if watch.score([(t0_ms + 100 * j, own, nbr)], held[watch.node_id], cov_own, 0, posed, cams) is not None:
             hits.append(j)
     return hits
+
+
+def _run_at_once(watch, frames, held, t0_ms=0, cov_own=np.eye(6)):
+    """The same frames scored in one call (as a node scores those that joined at one tick)."""
+    posed = {k: NeighbourPose(0, T, np.eye(6), 1, 1, 1, 0.0) for k, T in held.items() if k != watch.node_id}
+    batch = [(t0_ms + 100 * j, f[watch.node_id], {k: v for k, v in f.items() if k != watch.node_id})
+             for j, f in enumerate(frames)]
+    return watch.score(batch, held[watch.node_id], cov_own, 0, posed, cams)
 
 
 sc, cams, truth = _world()
@@ -67,6 +75,17 @@ def test_quiet_frames_raise_no_alarm_and_a_turn_of_the_own_camera_is_found_at_on
     moved[2] = Bump("2", 0.0, 2.0, "y").moved(truth[2])
     hits = _run(w, _frames(sc, moved, 40, rng), truth, t0_ms=40_000)
     assert hits and hits[0] <= 5, hits
+
+
+def test_frames_scored_at_once_decide_as_frames_scored_one_by_one():
+    """A node scores the frames that joined at one tick in one call: the move is found at the same frame."""
+    quiet, moved = np.random.default_rng(3), dict(truth)
+    moved[2] = Bump("2", 0.0, 2.0, "y").moved(truth[2])
+    before, after = _frames(sc, truth, 60, quiet), _frames(sc, moved, 20, quiet)
+    one, many = (MoveWatch(2, cams[2], MovedConfig(), sc.wand_length_m) for _ in range(2))
+    assert _run(one, before, truth) == [] and _run_at_once(many, before, truth) is None
+    hits = _run(one, after, truth, t0_ms=60_000)
+    assert hits and _run_at_once(many, after, truth, t0_ms=60_000) == 60_000 + 100 * hits[0]
 
 
 def test_a_neighbours_turn_alarms_its_pair_alone():
