@@ -49,17 +49,15 @@ from scipy.sparse.csgraph import connected_components
 from camnet.calib.features import (
     CameraPrior,
     ClusterOptions,
-    _camera_columns,
-    _normal_equations,
     _normalised,
     _pair_rows,
     _Problem,
     _refine,
     _residuals,
-    _schur,
     _start_and_grow,
     _State,
     _triangulate,
+    reduced_camera_system,
 )
 from camnet.calib.formats import Calibration, CameraPose, sorted_ids
 from camnet.errors import CalibrationError, InputError
@@ -320,15 +318,8 @@ def _network_information(prob: _Problem, opt: ClusterOptions, s: _State, use: np
     Re-expressed from the adjustment's additive (ω, C, f, cx, cy, k1) in [C, ψ, f, cx, cy, k1] with ψ the
     world-axes rotation perturbation of R_world_cam. Returns (info, camera → rows, camera → names, σ̂), keyed by
     camera id."""
-    cols = _camera_columns(prob, opt, registered, fix_owner=False)
+    S, cols, sig = reduced_camera_system(prob, opt, s, use, registered, sigma_px)
     nc = int(cols.max()) + 1
-    ne = _normal_equations(prob, s, use, cols, opt.loss, opt.loss_knee_sigma * sigma_px)
-    S = ne.U - _schur(ne, np.linalg.pinv(ne.V, hermitian=True))[0]
-    if opt.sigma_px is not None:
-        sig = float(opt.sigma_px)
-    else:
-        dof = max(2 * len(use) - 3 * len(ne.pts) - (nc - 7), 1)
-        sig = float(np.sqrt(np.sum(ne.w * ne.e * ne.e) / dof))
     L = S / sig**2
     if opt.focal_prior_rel_sigma is not None:
         for k in np.flatnonzero(registered & prob.f_free):

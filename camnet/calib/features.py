@@ -773,21 +773,28 @@ def _loss_weights(e: np.ndarray, loss: str, c: float) -> np.ndarray:
     return np.ones_like(z)
 
 
-def _information(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarray, sigma_robust: float):
-    """The (7m × 7m) information of θ with points (and principal point, k1) marginalised, and σ̂."""
-    cols = _camera_columns(prob, opt, np.ones(prob.m, dtype=bool), fix_owner=False)
+def reduced_camera_system(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarray, cameras: np.ndarray,
+                          sigma_robust: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """The Gauss-Newton system of the `cameras`' (mask) parameters at `s`, the points marginalised (S = U −
+    W V⁻¹ Wᵀ, the adjustment's IRLS weights with the loss's knee at `loss_knee_sigma` × `sigma_robust`), unscaled;
+    the camera columns (`_camera_columns`); and σ̂ from the weighted residuals over the degrees of freedom (the 7
+    gauge directions are not parameters), or `opt.sigma_px` when given."""
+    cols = _camera_columns(prob, opt, cameras, fix_owner=False)
     nc = int(cols.max()) + 1
     ne = _normal_equations(prob, s, use, cols, opt.loss, opt.loss_knee_sigma * sigma_robust)
-    e, w, pts, n = ne.e, ne.w, ne.pts, len(use)
     # a point whose sightings were all cut (or that sits on a baseline) has a singular block: the pseudo-inverse
     # marginalises what its sightings determine and nothing else
     S = ne.U - _schur(ne, np.linalg.pinv(ne.V, hermitian=True))[0]
-    # σ̂ from the weighted residuals with the degrees of freedom (the 7 gauge directions are not parameters)
     if opt.sigma_px is not None:
-        sigma = float(opt.sigma_px)
-    else:
-        dof = max(2 * n - (nc - 7) - 3 * len(pts), 1)
-        sigma = float(np.sqrt(np.sum(w * e * e) / dof))
+        return S, cols, float(opt.sigma_px)
+    dof = max(2 * len(use) - (nc - 7) - 3 * len(ne.pts), 1)
+    return S, cols, float(np.sqrt(np.sum(ne.w * ne.e * ne.e) / dof))
+
+
+def _information(prob: _Problem, opt: ClusterOptions, s: _State, use: np.ndarray, sigma_robust: float):
+    """The (7m × 7m) information of θ with points (and principal point, k1) marginalised, and σ̂."""
+    S, cols, sigma = reduced_camera_system(prob, opt, s, use, np.ones(prob.m, dtype=bool), sigma_robust)
+    nc = int(cols.max()) + 1
     # θ columns of each camera, in ClusterEstimate order; nuisance columns marginalised
     theta_cols = []
     for k in range(prob.m):
